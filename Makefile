@@ -1,0 +1,44 @@
+# The project's commands. `make test` and `make demo` set up a bare machine by themselves.
+SHELL := /bin/bash
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+
+VENV_STAMP := .venv/.planer-bootstrap
+BUILD_STAMP := install/.planer-built
+SOURCES := colcon.meta $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' -not -path '*/.pytest_cache/*' -not -path '*/.hypothesis/*' 2>/dev/null)
+WITH_ENV := tools/with-env
+PYTEST_ARGS ?=
+
+.PHONY: test demo bench build bootstrap clean help
+
+help:
+	@echo "make test | demo | bench | build | clean"
+
+bootstrap:
+	@tools/bootstrap.sh
+
+build: bootstrap
+	@$(MAKE) --no-print-directory $(BUILD_STAMP)
+
+# Rebuilt only when a source file or the venv changed.
+$(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
+	@echo "build: colcon build" >&2
+	@$(WITH_ENV) colcon --log-base log build --metas colcon.meta --event-handlers console_cohesion- summary+ \
+	  --cmake-args -DPython3_EXECUTABLE="$(CURDIR)/.venv/bin/python" >&2
+	@touch $@
+
+test: build
+	@$(WITH_ENV) python -m pytest -q --import-mode=importlib -p no:cacheprovider $(PYTEST_ARGS) src/*/test test
+
+demo: build
+	@$(WITH_ENV) tools/demo
+
+bench: build
+	@mkdir -p out
+	@$(WITH_ENV) python bench/run_all.py --out out/bench.json
+
+clean:
+	rm -rf build install log out
+
+# Any other target: one line, exit 2.
+.DEFAULT:
+	@echo "make: unknown target '$@' (known: test demo bench build clean)" >&2; exit 2

@@ -1,0 +1,1 @@
+"""Vibration-defect diagnosis of planed surfaces: Gaussian filter, EMD, PCA, competitive network."""

@@ -1,0 +1,17 @@
+# Controller health and performance, about 10 Hz.
+uint8 MODE_IDLE=0
+uint8 MODE_IDENTIFYING=1
+uint8 MODE_TRACKING=2
+uint8 MODE_FAULT=3
+builtin_interfaces/Time stamp    # [s] plant time of the last sample processed
+uint8 mode                       # MODE_* constant
+float64 rms_tracking_error_um    # [um] rms of reference minus estimated cutterhead position over the last revolution
+float64 vibration_amplitude_um   # [um] estimated once-per-revolution vibration amplitude, cutterhead
+uint32 model_revision            # [-] plant model in use (+1 per identification)
+uint32 gain_revision             # [-] LQG gains in use (+1 per re-design)
+uint32 reference_revision        # [-] RunoutReference.revision in use
+uint64 samples_processed         # [-] samples answered since start
+uint64 saturation_count          # [-] commands clamped to range or slew limit
+uint64 rejected_references       # [-] RunoutReference messages refused
+uint64 watchdog_trips            # [-] times the input stopped and the output went to 0 V
+string fault_reason              # empty unless mode is MODE_FAULT or a reference was just refused

@@ -1,0 +1,7 @@
+# Feed table state from its own linear encoder. Frame: "workpiece" x axis, + = feed direction.
+builtin_interfaces/Time stamp    # [s] plant clock at the sample
+uint64 sample_index              # [-] SpindleSample.sample_index taken at the same instant
+int64 position_counts            # [counts] table encoder count since start
+float64 position_mm              # [mm] table position since start, feed direction
+float64 speed_mm_s               # [mm/s] table speed, feed direction
+float64 mm_per_count             # [mm/count] table encoder resolution

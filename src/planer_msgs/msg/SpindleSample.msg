@@ -1,0 +1,13 @@
+# One control-period sample of the active spindle, published by plant_sim/spindle_plant or a hardware driver.
+# Frames: "sensor" = the two eddy-current probes mounted 45 deg from the actuator axes (thesis eq. 6.1);
+# "encoder" = spindle angle measured from the index pulse, positive in the direction of rotation.
+uint64 sample_index              # [-] control-period index, 0 at start, +1 every sample (the plant's time base)
+builtin_interfaces/Time stamp    # [s] plant clock at the sample (simulated time in lock-step mode)
+float64 period_s                 # [s] control period this sample closes (1e-3 at 1 kHz)
+uint16 encoder_count             # [counts] 0..1999 within the revolution, 2000 counts/rev; from index once index_seen
+uint32 revolution                # [rev] index pulses seen so far (0 before the first index)
+bool index_seen                  # true once the index pulse has been seen: encoder_count and angle_rad are absolute
+float64 angle_rad                # [rad] encoder angle 0..2*pi from the index pulse; NaN while index_seen is false
+float64 eddy_a_um                # [um] eddy-current probe A, sensor frame, front bearing, + = gap closing
+float64 eddy_b_um                # [um] eddy-current probe B, sensor frame, front bearing, + = gap closing
+float64 spindle_speed_rpm        # [rpm] spindle speed from the encoder

@@ -1,0 +1,1 @@
+"""Monitoring without the ros2 CLI: planer-echo and planer-topics."""

@@ -1,0 +1,1 @@
+"""Encoder-synchronised LQG run-out compensation and vibration cancellation controller."""

@@ -1,0 +1,1 @@
+"""Dynamic photometric stereo: camera simulation, reconstruction and cuttermark measurement."""
