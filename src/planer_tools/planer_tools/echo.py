@@ -1,0 +1,68 @@
+"""planer-echo TOPIC [--once] [--count N]: print messages on a topic in the shape of `ros2 topic echo`."""
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+from planer_tools.cli import OneLineArgumentParser, fail
+from planer_tools.graph import live_topic_names, qos_matching_publishers, wait_for_topic_type
+from planer_tools.msg_format import DEFAULT_TRUNCATE, format_message, import_type
+
+PROG = "planer-echo"
+
+
+def _parser():
+    p = OneLineArgumentParser(prog=PROG, description="Print messages on a ROS 2 topic (like ros2 topic echo).")
+    p.add_argument("topic", help="topic name, e.g. /spindle/sample")
+    p.add_argument("--once", action="store_true", help="print one message and exit")
+    p.add_argument("--count", type=int, default=0, help="exit after N messages (default: run until Ctrl-C)")
+    p.add_argument("--wait-s", type=float, default=5.0, help="how long to wait for the topic to appear (s)")
+    p.add_argument("--truncate", type=int, default=DEFAULT_TRUNCATE,
+                   help="show at most N array elements (0 = all), as ros2 topic echo --truncate-length")
+    return p
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    if args.count < 0:
+        return fail(PROG, f"--count must be >= 0, got {args.count}")
+    if args.wait_s <= 0:
+        return fail(PROG, f"--wait-s must be > 0, got {args.wait_s}")
+    topic = args.topic if args.topic.startswith("/") else "/" + args.topic
+    limit = 1 if args.once else args.count
+
+    rclpy.init(args=None)
+    node = rclpy.create_node("planer_echo", start_parameter_services=False)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        type_name = wait_for_topic_type(node, topic, args.wait_s, lambda t: executor.spin_once(timeout_sec=t))
+        if type_name is None:
+            live = ", ".join(live_topic_names(node)) or "none"
+            return fail(PROG, f"unknown topic '{topic}': nothing seen within {args.wait_s:g} s (live topics: {live})")
+        try:
+            msg_type = import_type(type_name)
+        except ValueError as exc:
+            return fail(PROG, f"topic '{topic}': {exc}")
+        received = 0
+
+        def on_message(msg):
+            nonlocal received
+            received += 1
+            print(format_message(msg, args.truncate))
+            print("---", flush=True)
+
+        node.create_subscription(msg_type, topic, on_message, qos_matching_publishers(node, topic))
+        while rclpy.ok() and (limit == 0 or received < limit):
+            executor.spin_once(timeout_sec=0.1)
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

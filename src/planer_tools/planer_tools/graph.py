@@ -1,0 +1,31 @@
+"""Small helpers over the ROS graph: wait for a topic's type, and a QoS that matches its publishers."""
+import time
+
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+
+def wait_for_topic_type(node, topic: str, timeout_s: float, spin_once):
+    """Return the type string of `topic` once a publisher or subscriber is seen, or None at the timeout."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        for name, types in node.get_topic_names_and_types():
+            if name == topic and types:
+                return types[0]
+        if time.monotonic() >= deadline:
+            return None
+        spin_once(0.05)
+
+
+def qos_matching_publishers(node, topic: str, depth: int = 10) -> QoSProfile:
+    """Reliable unless any publisher is best-effort; transient-local only if every publisher offers it."""
+    infos = node.get_publishers_info_by_topic(topic)
+    qos = QoSProfile(depth=depth)
+    if any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos):
+        qos.reliability = ReliabilityPolicy.BEST_EFFORT
+    if infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos):
+        qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+    return qos
+
+
+def live_topic_names(node):
+    return sorted(name for name, _ in node.get_topic_names_and_types())

@@ -1,0 +1,459 @@
+"""Linear plant dynamics of the active spindle: the two presets behind one interface.
+
+Both presets are state-space objects advanced one *control period* per ``step`` call:
+
+* ``RigDynamics`` (preset ``rig``): a physical model built from chapter 6 and integrated exactly
+  (zero-order-hold matrix exponential) on an internal grid of ``integration_step_s`` <= 0.1 ms
+  (>= 10 kHz).  The sub-steps of one control period are composed into precomputed matrices, which
+  is mathematically identical to stepping every 10 kHz sub-step (``test_spindle_dynamics`` checks
+  it) but costs one small matrix-vector product per control period.
+* ``AppendixBDynamics`` (preset ``appendix-b``): the identified 4th-order discrete model of
+  Appendix B exactly as printed (Ts = 1 ms, eq. 6.4), input = push-pull actuator voltage [V],
+  output = front-bearing displacement [um]; the innovation e of eq. 6.4 enters through F.
+
+Common interface (duck-typed, see ``PlantDynamics``)::
+
+    control_period_s, force_substeps, input_switch_substep
+    reset(); set_speed(omega_rad_s); set_rotating_force(phasor_n); settle_rotating(cos0, sin0)
+    step(drive_first_v, drive_second_v, cos0, sin0, force_v_n=None, force_h_n=None)
+    vertical_um, horizontal_um            # front bearing, ground truth
+    noise_vertical_um, noise_horizontal_um  # output-noise part of the reading (eq. 6.4b), 0 on rig
+    dc_gain_um_per_v(), resonance_hz(), frequency_response_um_per_v(f_hz)
+
+Drive: the actuator drive [V] is piecewise constant within a control period: ``drive_first_v``
+for sub-steps ``0 .. input_switch_substep-1`` and ``drive_second_v`` for the rest (this is how a
+dead time that is not a whole number of control periods enters, see ``piezo.py``).
+
+Rotating forces (imbalance, eq. 6.3): ``phasor_n`` P is the complex resultant so that the force
+on the spindle is F_v = Re(P e^{i theta}), F_h = -Im(P e^{i theta}) with theta the spindle angle
+(for P = F e^{-i a}: F_v = F cos(theta - a), F_h = F cos(theta - a + pi/2), eq. 3.16/3.18);
+``cos0, sin0`` are cos/sin of theta at the start of the period.  The spindle speed is constant
+within a period, so the forcing is integrated exactly through an augmented harmonic oscillator.
+``force_v_n``/``force_h_n`` are optional extra forces (cutting impulses) given per force
+sub-step (piecewise constant).
+
+Units: SI inside the rig model (m, m/s, N), micrometres at the interface.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from scipy.linalg import block_diag, expm, solve_sylvester
+
+__all__ = [
+    "PlantConfigError", "RigParameters", "RigDynamics", "AppendixBDynamics", "PlantDynamics",
+    "APPENDIX_B_A", "APPENDIX_B_B", "APPENDIX_B_C", "APPENDIX_B_F", "APPENDIX_B_TS_S",
+]
+
+
+class PlantConfigError(ValueError):
+    """Invalid plant configuration or command; names where, what, the value and what is expected."""
+
+    def __init__(self, where: str, what: str, value, expected: str):
+        self.where, self.what, self.value, self.expected = where, what, value, expected
+        super().__init__(f"{where}.{what} = {value!r}: expected {expected}")
+
+
+def _require(cond: bool, where: str, what: str, value, expected: str) -> None:
+    if not cond:
+        raise PlantConfigError(where, what, value, expected)
+
+
+def _finite_positive(where: str, what: str, value) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+    _require(ok, where, what, value, "a finite number > 0")
+
+
+# Appendix B, identified discrete model of the spindle with the 293 g cutterhead (section 6.5.4).
+APPENDIX_B_TS_S = 1e-3  # section 6.5.3: 1 kHz identification sampling
+APPENDIX_B_A = np.array([[0.11226, -0.86957, 0.086895, -0.00182],
+                         [0.11021, -0.46907, -0.23771, 0.02389],
+                         [0.83799, 0.13691, -0.31585, -0.41242],
+                         [0.16978, -0.00895, 0.84689, -0.39016]])
+APPENDIX_B_B = np.array([0.00064293, -0.0012282, 6.2384e-5, -0.0004514])
+APPENDIX_B_C = np.array([61.513, 33.193, 2.8596, -0.19078])
+APPENDIX_B_F = np.array([-0.0045174, -0.0092942, 0.013664, -0.012471])
+
+
+@dataclass(frozen=True)
+class RigParameters:
+    """Physical parameters of one spindle axis at the front bearing (chapter 6).
+
+    Assumptions (each from the thesis section named):
+    * Effective support stiffness k = k_p + k_s = 14 + 2 = 16 N/um (section 6.2, Fig. 6.4: one
+      pusher-plus-spring actuator in parallel with the flexural hinges).  Note: section 6.2 also
+      calls the pair "push-pull"; two 14 N/um stacks acting on the ring would give 30 N/um.  We
+      keep the thesis' 16 N/um because eq. 6.3 and Tables 8.3/8.4 are computed with it.
+    * One lumped mode at ``first_mode_hz`` = 500 Hz with the 293 g cutterhead (section 6.1,
+      Fig. 6.14), so the modal mass is m = k / (2 pi f)^2 = 1.62 kg (first principles).
+    * Damping ratio 0.2 (lightly damped, i.e. a clear resonance).  Choice: the thesis gives no
+      damping for the 500 Hz mode.  Appendix B's identified FRF peaks at 2.55 x its DC gain
+      (0.191 / 0.0751 um/V at 357 Hz) and its step response overshoots 22 %; a single mode has
+      peak ~ 1 / (2 zeta), so zeta = 0.2 reproduces that amplification (step overshoot 53 %).
+      Borrowing the pole damping of Appendix B's 354 Hz pair (zeta 0.068) instead would give
+      7.4 x amplification and 76 % overshoot, which the identified model does not show.
+    * Static gain 0.133 um/V at the front bearing (Table 6.1: least-squares slope 0.1331 um/V of
+      sensor reading vs voltage).  The free stroke of the actuator is then
+      d = G k / k_p = 0.152 um/V and the actuator force is k_p d u.
+    * Vertical (B-D) and horizontal (A-C) axes have the same structure; the horizontal pair is held
+      at 0 V (passive), driven only by imbalance and cutting forces (section 6.3).
+    * Rigid overhang: the cutterhead moves 1.26 x the front bearing (Table 6.1 DTI ratio; the
+      geometric ratio of eq. 6.2 is 1.54), valid only below the first mode (section 6.1).
+    """
+
+    piezo_stiffness_n_per_um: float = 14.0
+    hinge_stiffness_n_per_um: float = 2.0
+    first_mode_hz: float = 500.0
+    damping_ratio: float = 0.2
+    static_gain_um_per_v: float = 0.133
+
+    def __post_init__(self):
+        w = "RigParameters"
+        for name in ("piezo_stiffness_n_per_um", "hinge_stiffness_n_per_um", "first_mode_hz",
+                     "static_gain_um_per_v"):
+            _finite_positive(w, name, getattr(self, name))
+        z = self.damping_ratio
+        _require(isinstance(z, (int, float)) and math.isfinite(z) and 0 < z < 1, w, "damping_ratio", z,
+                 "0 < damping_ratio < 1 (lightly damped mode, section 6.1)")
+
+    @property
+    def stiffness_n_per_m(self) -> float:
+        return (self.piezo_stiffness_n_per_um + self.hinge_stiffness_n_per_um) * 1e6  # section 6.2
+
+    @property
+    def modal_mass_kg(self) -> float:
+        return self.stiffness_n_per_m / (2 * math.pi * self.first_mode_hz) ** 2  # m = k / w_n^2
+
+    @property
+    def damping_n_s_per_m(self) -> float:
+        return 2 * self.damping_ratio * math.sqrt(self.stiffness_n_per_m * self.modal_mass_kg)
+
+    @property
+    def free_stroke_m_per_v(self) -> float:
+        # static x = k_p d u / k  =>  d = G k / k_p  (section 6.2, Table 6.1)
+        return self.static_gain_um_per_v * 1e-6 * self.stiffness_n_per_m / (self.piezo_stiffness_n_per_um * 1e6)
+
+
+class PlantDynamics(Protocol):
+    control_period_s: float
+    force_substeps: int
+    input_switch_substep: int
+
+    def reset(self) -> None: ...
+    def set_speed(self, omega_rad_s: float) -> None: ...
+    def set_rotating_force(self, phasor_n: complex) -> None: ...
+    def settle_rotating(self, cos0: float, sin0: float) -> None: ...
+    def step(self, drive_first_v: float, drive_second_v: float, cos0: float, sin0: float,
+             force_v_n=None, force_h_n=None) -> None: ...
+
+
+def _zoh(a: np.ndarray, b: np.ndarray, t: float):
+    """Exact ZOH discretisation over t: (Phi, Gamma) from one augmented matrix exponential."""
+    n, m = a.shape[0], b.shape[1]
+    aug = np.zeros((n + m, n + m))
+    aug[:n, :n], aug[:n, n:] = a * t, b * t
+    e = expm(aug)
+    return e[:n, :n], e[:n, n:]
+
+
+# [F_v, F_h] = fmap @ [cos theta, sin theta] for P = 1 and P = i (F_h = -Im(P e^{i theta}))
+_BASIS_FORCE = (np.array([[1.0, 0.0], [0.0, -1.0]]), np.array([[0.0, -1.0], [-1.0, 0.0]]))
+
+
+class _HarmonicCache:
+    """Per-speed response to unit rotating forces, so a new rpm costs one expm pair, once."""
+
+    def __init__(self, builder):
+        self._builder, self._cache = builder, {}
+
+    def get(self, omega: float):
+        key = round(float(omega), 9)
+        if key not in self._cache:
+            if len(self._cache) > 64:
+                self._cache.clear()
+            self._cache[key] = self._builder(key)
+        return self._cache[key]
+
+
+def _periodic_state(m: np.ndarray, n: int, dtheta: float, cos0: float, sin0: float) -> np.ndarray:
+    """Steady state under the rotating force alone: z_k = Q [cos, sin]_k with Phi Q - Q Rot = -W."""
+    phi, w = m[:, :n], m[:, -2:]
+    c, s = math.cos(dtheta), math.sin(dtheta)
+    rot = np.array([[c, -s], [s, c]])  # [cos, sin](theta + dtheta) = rot @ [cos, sin](theta)
+    q = solve_sylvester(phi, -rot, -w)
+    return q @ np.array([cos0, sin0])
+
+
+class RigDynamics:
+    """Physical two-axis model of the rig (preset ``rig``), exact ZOH sub-steps of <= 0.1 ms.
+
+    States z = [a, x_v, v_v, x_h, v_h]: a = amplifier output [V] (first-order lag with
+    ``amplifier_time_constant_s``, section 6.5.3: 1424 Hz measured bandwidth), x/v = front-bearing
+    displacement [m] / velocity [m/s] of the vertical and horizontal axes:
+        m x_v'' + c x_v' + k x_v = k_p d a + F_v,    m x_h'' + c x_h' + k x_h = F_h.
+    """
+
+    n_states = 5
+
+    def __init__(self, params: RigParameters, control_period_s: float, integration_step_s: float,
+                 amplifier_time_constant_s: float, input_switch_substep: int = 0):
+        w = "RigDynamics"
+        _finite_positive(w, "control_period_s", control_period_s)
+        _finite_positive(w, "integration_step_s", integration_step_s)
+        _require(integration_step_s <= 1e-4 + 1e-15, w, "integration_step_s", integration_step_s,
+                 "<= 1e-4 s (internal integration at >= 10 kHz)")
+        n_sub = round(control_period_s / integration_step_s)
+        _require(n_sub >= 1 and abs(n_sub * integration_step_s - control_period_s) < 1e-9, w,
+                 "control_period_s", control_period_s, f"an integer multiple of integration_step_s={integration_step_s}")
+        _require(isinstance(amplifier_time_constant_s, (int, float)) and amplifier_time_constant_s >= 0, w,
+                 "amplifier_time_constant_s", amplifier_time_constant_s, ">= 0")
+        _require(isinstance(input_switch_substep, int) and 0 <= input_switch_substep < n_sub, w,
+                 "input_switch_substep", input_switch_substep, f"0 <= value < {n_sub}")
+        self.params = params
+        self.control_period_s = float(control_period_s)
+        self.integration_step_s = float(integration_step_s)
+        self.force_substeps = n_sub
+        self.input_switch_substep = input_switch_substep
+        self.amplifier_time_constant_s = float(amplifier_time_constant_s)
+
+        m, c, k = params.modal_mass_kg, params.damping_n_s_per_m, params.stiffness_n_per_m
+        kd = params.piezo_stiffness_n_per_um * 1e6 * params.free_stroke_m_per_v  # actuator force per V
+        a = np.zeros((5, 5))
+        bu = np.zeros((5, 1))
+        tau = self.amplifier_time_constant_s
+        a[1, 2] = a[3, 4] = 1.0
+        a[2, 1] = a[4, 3] = -k / m
+        a[2, 2] = a[4, 4] = -c / m
+        if tau > 0:
+            a[0, 0], bu[0, 0] = -1.0 / tau, 1.0 / tau
+            a[2, 0] = kd / m
+        else:  # no amplifier lag: the drive acts directly (state a unused)
+            bu[2, 0] = kd / m
+        e_f = np.zeros((5, 2))
+        e_f[2, 0] = e_f[4, 1] = 1.0 / m
+        self._a, self._bu, self._ef = a, bu, e_f
+
+        h, t = self.integration_step_s, self.control_period_s
+        r = input_switch_substep
+        phi = expm(a * t)
+        phi_tail, gam_tail = _zoh(a, bu, (n_sub - r) * h)
+        _, gam_head = _zoh(a, bu, r * h) if r else (None, np.zeros((5, 1)))
+        # one matrix for [z, drive_first, drive_second, cos0, sin0]
+        self._m = np.zeros((5, 9))
+        self._m[:, :5] = phi
+        self._m[:, 5] = (phi_tail @ gam_head)[:, 0]
+        self._m[:, 6] = gam_tail[:, 0]
+        # response at period end to a unit force held during force sub-step j (cutting impulses)
+        phi_h, gam_f = _zoh(a, e_f, h)
+        g = np.zeros((5, n_sub, 2))
+        p = np.eye(5)
+        for j in range(n_sub - 1, -1, -1):
+            g[:, j, :] = p @ gam_f
+            p = p @ phi_h
+        self._g_force_v = np.ascontiguousarray(g[:, :, 0])
+        self._g_force_h = np.ascontiguousarray(g[:, :, 1])
+        self._harm = _HarmonicCache(self._harmonic_basis)
+        self._omega = 0.0
+        self._basis = self._harm.get(0.0)
+        self._phasor = 0j
+        self._buf = np.zeros(9)
+        self._out = np.zeros(5)
+        self.reset()
+
+    def _harmonic_basis(self, omega: float):
+        """Response over one period to the rotating force of P = 1 and of P = i (5x2 each)."""
+        a, ef, t = self._a, self._ef, self.control_period_s
+        osc = np.array([[0.0, -omega], [omega, 0.0]])  # d/dt [cos, sin] of theta = omega t
+        out = []
+        for fmap in _BASIS_FORCE:
+            aug = np.zeros((7, 7))
+            aug[:5, :5], aug[:5, 5:], aug[5:, 5:] = a, ef @ fmap, osc
+            out.append(expm(aug * t)[:5, 5:])
+        return out
+
+    def reset(self) -> None:
+        self._buf[:] = 0.0
+        self.vertical_um = self.horizontal_um = 0.0
+        self.noise_vertical_um = self.noise_horizontal_um = 0.0
+
+    def set_speed(self, omega_rad_s: float) -> None:
+        self._omega = float(omega_rad_s)
+        self._basis = self._harm.get(omega_rad_s)
+        self.set_rotating_force(self._phasor)
+
+    def settle_rotating(self, cos0: float, sin0: float) -> None:
+        """Put the plant in the periodic steady state of the rotating force (no drive, no transient)."""
+        z = _periodic_state(self._m, 5, self._omega * self.control_period_s, cos0, sin0)
+        self._buf[:5] = z
+        self.vertical_um, self.horizontal_um = float(z[1]) * 1e6, float(z[3]) * 1e6
+
+    def set_rotating_force(self, phasor_n: complex) -> None:
+        self._phasor = complex(phasor_n)
+        w1, w2 = self._basis
+        self._m[:, 7:9] = self._phasor.real * w1 + self._phasor.imag * w2
+
+    def step(self, drive_first_v, drive_second_v, cos0, sin0, force_v_n=None, force_h_n=None) -> None:
+        buf, out = self._buf, self._out
+        buf[5] = drive_first_v
+        buf[6] = drive_second_v
+        buf[7] = cos0
+        buf[8] = sin0
+        np.dot(self._m, buf, out=out)
+        if force_v_n is not None:
+            out += self._g_force_v @ force_v_n
+        if force_h_n is not None:
+            out += self._g_force_h @ force_h_n
+        buf[:5] = out
+        self.vertical_um = float(out[1]) * 1e6
+        self.horizontal_um = float(out[3]) * 1e6
+
+    @property
+    def state(self) -> np.ndarray:
+        return self._buf[:5].copy()
+
+    # --- analysis helpers (tests, documentation) ---
+    def dc_gain_um_per_v(self) -> float:
+        return self.params.static_gain_um_per_v
+
+    def resonance_hz(self) -> float:
+        return self.params.first_mode_hz
+
+    def frequency_response_um_per_v(self, f_hz) -> np.ndarray:
+        """Continuous drive-to-vertical FRF (amplifier + mode, no dead time)."""
+        s = 2j * np.pi * np.asarray(f_hz, dtype=float)
+        p = self.params
+        m, c, k = p.modal_mass_kg, p.damping_n_s_per_m, p.stiffness_n_per_m
+        kd = p.piezo_stiffness_n_per_um * 1e6 * p.free_stroke_m_per_v
+        return 1e6 * kd / (m * s**2 + c * s + k) / (1 + self.amplifier_time_constant_s * s)
+
+
+class AppendixBDynamics:
+    """Appendix B's identified model (preset ``appendix-b``), eq. 6.4, Ts = 1 ms, both axes.
+
+    x(k+1) = A x(k) + B (u(k) + u_d(k)) + F e(k),   y(k) = C x(k) + e(k).
+    * u = push-pull drive [V]; the model already contains amplifier, actuator and the two-sample
+      lag of the rig (C B ~ 0), so no extra lag or hysteresis is added by default.
+    * The identified model has no force input.  Forces enter as the thesis' own equivalent
+      disturbance voltage u_d = F / (k G) (eq. 7.24 with eq. 6.3; G = this model's DC gain,
+      0.0751 um/V, k = 16 N/um), so a static force still gives F/k.  Forces are sampled at
+      mid-period (rotating) or averaged over the period (impulses).
+    * The horizontal axis is passive and "of the same structure": the same A, B, C, F.
+    * e: white innovation with ``innovation_std_um`` (not given in the thesis; default 0).
+      ``vertical_um`` is C x (ground truth), ``noise_vertical_um`` the e(k) added to the reading.
+    """
+
+    n_states = 8
+
+    def __init__(self, control_period_s: float = APPENDIX_B_TS_S, innovation_std_um: float = 0.0,
+                 stiffness_n_per_um: float = 16.0, rng: np.random.Generator | None = None,
+                 force_substeps: int = 10):
+        w = "AppendixBDynamics"
+        _require(abs(control_period_s - APPENDIX_B_TS_S) < 1e-12, w, "control_period_s", control_period_s,
+                 "0.001 s (Appendix B is identified at Ts = 1 ms, section 6.5.3)")
+        _require(isinstance(innovation_std_um, (int, float)) and math.isfinite(innovation_std_um)
+                 and innovation_std_um >= 0, w, "innovation_std_um", innovation_std_um, "a finite number >= 0")
+        _finite_positive(w, "stiffness_n_per_um", stiffness_n_per_um)
+        self.control_period_s = APPENDIX_B_TS_S
+        self.force_substeps = int(force_substeps)
+        self.input_switch_substep = 0
+        self.innovation_std_um = float(innovation_std_um)
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        self._noise = np.zeros(0)
+        self._noise_i = 0
+        a, b, c = APPENDIX_B_A, APPENDIX_B_B, APPENDIX_B_C
+        self._dc = float(c @ np.linalg.solve(np.eye(4) - a, b))
+        self._volt_per_n = 1.0 / (stiffness_n_per_um * self._dc)  # eq. 7.24: u_d = (F/k) / G
+        self._m = np.zeros((8, 12))  # [x_v, x_h, drive_first, drive_second, cos0, sin0]
+        self._m[:, :8] = block_diag(a, a)
+        self._m[:4, 9] = b
+        self._bv = np.concatenate([b, np.zeros(4)])
+        self._bh = np.concatenate([np.zeros(4), b])
+        self._fv = np.concatenate([APPENDIX_B_F, np.zeros(4)])
+        self._fh = np.concatenate([np.zeros(4), APPENDIX_B_F])
+        self._c = c
+        self._omega = 0.0
+        self._phasor = 0j
+        self._buf = np.zeros(12)
+        self._out = np.zeros(8)
+        self.reset()
+
+    def reset(self) -> None:
+        self._buf[:] = 0.0
+        self.vertical_um = self.horizontal_um = 0.0
+        self.noise_vertical_um = self.noise_horizontal_um = 0.0
+
+    def set_speed(self, omega_rad_s: float) -> None:
+        self._omega = float(omega_rad_s)
+        self.set_rotating_force(self._phasor)
+
+    def set_rotating_force(self, phasor_n: complex) -> None:
+        self._phasor = p = complex(phasor_n)
+        half = 0.5 * self._omega * self.control_period_s
+        ch, sh = math.cos(half), math.sin(half)
+        rot = np.array([[ch, -sh], [sh, ch]])  # [cos, sin](theta0 + half) = rot @ [cos0, sin0]
+        row_v = np.array([p.real, -p.imag]) @ rot
+        row_h = -np.array([p.imag, p.real]) @ rot
+        g = self._volt_per_n
+        self._m[:, 10:12] = g * (np.outer(self._bv, row_v) + np.outer(self._bh, row_h))
+
+    def settle_rotating(self, cos0: float, sin0: float) -> None:
+        """Put the plant in the periodic steady state of the rotating force (no drive, no noise)."""
+        z = _periodic_state(self._m, 8, self._omega * self.control_period_s, cos0, sin0)
+        self._buf[:8] = z
+        self.vertical_um, self.horizontal_um = float(self._c @ z[:4]), float(self._c @ z[4:])
+
+    def _normal(self) -> float:
+        if self._noise_i >= self._noise.size:
+            self._noise = self._rng.standard_normal(8192)
+            self._noise_i = 0
+        v = self._noise[self._noise_i]
+        self._noise_i += 1
+        return float(v)
+
+    def step(self, drive_first_v, drive_second_v, cos0, sin0, force_v_n=None, force_h_n=None) -> None:
+        buf, out = self._buf, self._out
+        buf[8] = drive_first_v
+        buf[9] = drive_second_v
+        buf[10] = cos0
+        buf[11] = sin0
+        np.dot(self._m, buf, out=out)
+        if force_v_n is not None:
+            out += self._bv * (self._volt_per_n * float(np.mean(force_v_n)))
+        if force_h_n is not None:
+            out += self._bh * (self._volt_per_n * float(np.mean(force_h_n)))
+        if self.innovation_std_um > 0:  # eq. 6.4: e drives the state through F and adds to y
+            ev, eh = self.innovation_std_um * self._normal(), self.innovation_std_um * self._normal()
+            self.noise_vertical_um, self.noise_horizontal_um = ev, eh
+            out += self._fv * ev + self._fh * eh
+        buf[:8] = out
+        c = self._c
+        self.vertical_um = float(c @ out[:4])
+        self.horizontal_um = float(c @ out[4:])
+
+    @property
+    def state(self) -> np.ndarray:
+        return self._buf[:8].copy()
+
+    def dc_gain_um_per_v(self) -> float:
+        return self._dc
+
+    def poles_hz(self) -> np.ndarray:
+        """Natural frequencies of the discrete poles, |ln(z)| / (2 pi Ts)."""
+        z = np.linalg.eigvals(APPENDIX_B_A).astype(complex)
+        return np.abs(np.log(z)) / (2 * np.pi * APPENDIX_B_TS_S)
+
+    def resonance_hz(self) -> float:
+        """Natural frequency of the least-damped complex pole pair."""
+        z = np.linalg.eigvals(APPENDIX_B_A).astype(complex)
+        z = z[np.abs(z.imag) > 1e-9]
+        zi = z[np.argmax(np.abs(z))]
+        return float(abs(np.log(zi)) / (2 * np.pi * APPENDIX_B_TS_S))
+
+    def frequency_response_um_per_v(self, f_hz) -> np.ndarray:
+        f = np.atleast_1d(np.asarray(f_hz, dtype=float))
+        zs = np.exp(2j * np.pi * f * APPENDIX_B_TS_S)
+        eye = np.eye(4)
+        return np.array([APPENDIX_B_C @ np.linalg.solve(z * eye - APPENDIX_B_A, APPENDIX_B_B) for z in zs])

@@ -1,0 +1,480 @@
+"""ECAT / CAT simulator against the thesis (chapter 3, sections 5.3 and 8.3) and first principles.
+
+Thesis figures are read from shared/reference/thesis-tables.json; the code computes everything
+from the cutting parameters.  Where the thesis contradicts its own parameters (Tables 3.3 and
+3.5) the tests pin what the exact geometry gives and check it against independent closed forms.
+"""
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plant_sim.ecat import (CuttingParams, CuttingParamsError, Vibration, default_revs,
+                            ideal_height_um, knife_paths, pitch_mm, resample_uniform,
+                            simulate_surface, simulate_trajectory, validate_params)
+
+WIDTH_TOL_MM = 0.01
+HEIGHT_TOL_UM = 0.15
+
+
+def _tables():
+    env = os.environ.get("PLANER_REFERENCE_DIR")
+    candidates = [Path(env) / "thesis-tables.json"] if env else []
+    for parent in Path(__file__).resolve().parents:
+        candidates.append(parent / "shared" / "reference" / "thesis-tables.json")
+    for path in candidates:
+        if path.is_file():
+            return json.loads(path.read_text())
+    raise FileNotFoundError("shared/reference/thesis-tables.json not found above the tests "
+                            "(set PLANER_REFERENCE_DIR)")
+
+
+TABLES = _tables()
+
+
+def _params(entry, **override):
+    p = dict(entry["params"], **override)
+    return CuttingParams(tuple(p["radii_mm"]), p["feed_mm_s"], p["rpm"], p.get("vib_um", 0.0),
+                         p.get("vib_per_rev", 1.0), p.get("psi_rad", -math.pi / 2))
+
+
+def _per_knife(surface, knives):
+    """Every mark's (width, height) grouped by knife (1-based)."""
+    out = {k: [] for k in range(1, knives + 1)}
+    for m in surface.marks:
+        out[m.knife].append((m.width_mm, m.height_um))
+    return out
+
+
+def _circle_cusps(radii, pitch, heights_mm):
+    """Independent CAT oracle: lower intersections of consecutive arcs of one repeating pattern.
+
+    Arc k: centre (k * pitch, heights[k] + R_k), radius R_k; all knives assumed visible.
+    Returns widths and heights (mean-of-cusps convention) of marks 1..len-2.
+    """
+    centres = [(k * pitch, h + r) for k, (r, h) in enumerate(zip(radii, heights_mm))]
+    cusps = []
+    for (x1, y1), r1, (x2, y2), r2 in zip(centres, radii, centres[1:], radii[1:]):
+        d = math.hypot(x2 - x1, y2 - y1)
+        a = (d * d + r1 * r1 - r2 * r2) / (2 * d)
+        h = math.sqrt(r1 * r1 - a * a)
+        ex, ey = (x2 - x1) / d, (y2 - y1) / d
+        # Of the two intersections take the lower one.
+        px, py = x1 + a * ex, y1 + a * ey
+        cands = [(px + h * ey, py - h * ex), (px - h * ey, py + h * ex)]
+        cusps.append(min(cands, key=lambda c: c[1]))
+    widths, heights = [], []
+    for k in range(1, len(radii) - 1):
+        (xl, yl), (xr, yr) = cusps[k - 1], cusps[k]
+        bottom = heights_mm[k]
+        widths.append(xr - xl)
+        heights.append((0.5 * (yl + yr) - bottom) * 1e3)
+    return widths, heights
+
+
+def _cat_oracle(params, revs):
+    """Marks of passes 0 .. N*revs-1, each bounded by its neighbours (one pass either side)."""
+    n = params.knives
+    gamma = 2 * math.pi / n
+    radii, heights = [], []
+    for k in range(-1, n * revs + 1):
+        # Rectangular-wave centre height (Fig. 3.4) sampled when knife k points down; eq. 3.8
+        # for one oscillation per revolution at psi = -pi/2.
+        phase = k * gamma * params.vib_per_rev + params.psi_rad + math.pi * params.vib_per_rev / 2
+        radii.append(params.radii_mm[k % n])
+        heights.append(params.vib_um * 1e-3 * math.cos(phase) - radii[-1])
+    return _circle_cusps(radii, pitch_mm(params), heights)
+
+
+# --- eq. 3.1 and 3.2 -------------------------------------------------------------------------
+
+@pytest.mark.parametrize("knives,feed,rpm,expected", [(6, 768, 4800, 1.6), (4, 600, 3000, 3.0),
+                                                      (2, 240, 2400, 3.0), (1, 100, 3000, 2.0)])
+def test_pitch_is_feed_over_knife_passing_rate(knives, feed, rpm, expected):
+    params = CuttingParams((70.0,) * knives, feed, rpm)
+    assert pitch_mm(params) == pytest.approx(expected, rel=1e-12)  # eq. 3.1
+    for model in ("cat", "ecat"):
+        widths = [m.width_mm for m in simulate_surface(params, model=model, revs=4).marks]
+        assert widths and np.allclose(widths, expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("radius,knives,feed,rpm", [(70, 6, 768, 4800), (75, 4, 600, 3000),
+                                                    (60, 2, 240, 2400), (120, 10, 1500, 6000)])
+def test_cat_height_equals_eq_3_2(radius, knives, feed, rpm):
+    params = CuttingParams((float(radius),) * knives, feed, rpm)
+    p = pitch_mm(params)
+    expected = (radius - math.sqrt(radius ** 2 - p * p / 4)) * 1e3  # eq. 3.2
+    assert ideal_height_um(params) == pytest.approx(expected, rel=1e-9)
+    heights = [m.height_um for m in simulate_surface(params, model="cat", revs=3).marks]
+    assert heights and np.allclose(heights, expected, rtol=1e-9)
+
+
+@pytest.mark.parametrize("params", [
+    CuttingParams((70.0,) * 6, 768, 4800),  # Table 3.1
+    CuttingParams((75.0,) * 4, 600, 3000),  # Table 5.1
+    CuttingParams((60.0,) * 4, 300, 3000),  # Table 3.4 without vibration
+])
+def test_ecat_heights_are_2_to_5_percent_below_cat(params):
+    cat = simulate_surface(params, model="cat", revs=3).mark_table.height_um
+    ecat = simulate_surface(params, model="ecat", revs=3).mark_table.height_um
+    drop = 1 - ecat / cat
+    assert np.all((drop > 0.02) & (drop < 0.05)), drop  # section 3.2 (Hynek 2004)
+    # Why: the trochoid's curvature radius at the bottom is R (1 + v_f / (omega R))^2.
+    r = float(np.mean(params.radii_mm))
+    ratio = (1 + params.feed_mm_s / (2 * math.pi * params.rpm / 60 * r)) ** -2
+    assert np.allclose(ecat / cat, ratio, rtol=0.003)
+
+
+def test_ecat_heights_below_cat_on_average_with_proud_knives():
+    """Table 3.2: per mark the drop spreads (3-6 %, the thesis too: 6.3->6.1, 3.5->3.3 um)."""
+    params = CuttingParams((70, 70, 70.003, 70, 70.002, 70), 768, 4800)
+    cat = simulate_surface(params, model="cat", revs=3).mark_table.height_um
+    ecat = simulate_surface(params, model="ecat", revs=3).mark_table.height_um
+    assert np.all(ecat < cat)
+    assert 0.02 < 1 - ecat.mean() / cat.mean() < 0.05
+
+
+# --- Tables 3.1 - 3.5 ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("table", ["table_3_1", "table_3_2", "table_3_4"])
+@pytest.mark.parametrize("model", ["cat", "ecat"])
+def test_thesis_tables_reproduce(table, model):
+    entry = TABLES[table]
+    params = _params(entry)
+    surface = simulate_surface(params, model=model, revs=entry["params"].get("revs", 3))
+    expected_w = entry[model]["width_mm"]
+    expected_h = entry[model]["height_um"]
+    marks = _per_knife(surface, params.knives)
+    for knife, rows in marks.items():
+        assert rows, f"knife {knife} left no complete mark"
+        for width, height in rows:
+            assert width == pytest.approx(expected_w[knife - 1], abs=WIDTH_TOL_MM), knife
+            assert height == pytest.approx(expected_h[knife - 1], abs=HEIGHT_TOL_UM), knife
+
+
+def test_table_3_3_exact_geometry_not_the_printed_figures():
+    """Table 3.3 (two knives, 3 um once per revolution) is not what its parameters give.
+
+    Exact arcs: knife 1 (cutterhead high) 0.90 mm / 1.35 um and knife 2 2.10 mm / 7.35 um (CAT),
+    0.892 / 2.108 mm and 1.31 / 7.31 um (ECAT).  The thesis prints 0.94 / 2.06 mm and
+    1.6 / 7.6 um: its heights differ by the 6 um the vibration requires, but both are 0.25 um
+    high and the widths 0.04 mm off, which no change of psi or convention explains.
+    """
+    entry = TABLES["table_3_3"]
+    params = _params(entry)
+    cat = _per_knife(simulate_surface(params, model="cat", revs=3), 2)
+    ecat = _per_knife(simulate_surface(params, model="ecat", revs=3), 2)
+    assert [round(cat[k][0][0], 3) for k in (1, 2)] == [0.900, 2.100]
+    assert [round(cat[k][0][1], 2) for k in (1, 2)] == [1.35, 7.35]
+    assert [w for w, _ in ecat[1]] == pytest.approx([0.892] * len(ecat[1]), abs=0.001)
+    assert [w for w, _ in ecat[2]] == pytest.approx([2.108] * len(ecat[2]), abs=0.001)
+    assert [h for _, h in ecat[1]] == pytest.approx([1.31] * len(ecat[1]), abs=0.01)
+    assert [h for _, h in ecat[2]] == pytest.approx([7.31] * len(ecat[2]), abs=0.01)
+    # ... and that is not the printed table (so this test notices if the model drifts to it).
+    printed = entry["ecat"]["width_mm"]
+    assert abs(ecat[1][0][0] - printed[0]) > 0.03
+
+
+def test_table_3_3_cat_matches_independent_circle_oracle():
+    params = _params(TABLES["table_3_3"])
+    surface = simulate_surface(params, model="cat", revs=3)
+    widths, heights = _cat_oracle(params, 3)
+    assert [m.width_mm for m in surface.marks] == pytest.approx(widths, abs=1e-9)
+    assert [m.height_um for m in surface.marks] == pytest.approx(heights, abs=1e-6)
+
+
+def test_table_3_5_stated_parameters_give_other_marks():
+    """Table 3.5: the stated twice-per-revolution vibration does not give the printed marks.
+
+    With the stated parameters (3 um, 2/rev, psi = -pi/2) the exact arcs give knife widths of
+    about 1.25, 1.79, 0.71, 1.60, 1.54, 0.91 mm; no psi brings them near the table.  The test
+    pins the geometry to the independent circle oracle and records the mismatch.
+    """
+    entry = TABLES["table_3_5"]
+    params = _params(entry)
+    surface = simulate_surface(params, model="cat", revs=3)
+    widths, heights = _cat_oracle(params, 3)
+    assert [m.width_mm for m in surface.marks] == pytest.approx(widths, abs=1e-9)
+    assert [m.height_um for m in surface.marks] == pytest.approx(heights, abs=1e-6)
+    first_rev = {m.knife: m.width_mm for m in surface.marks if m.rev == 2}
+    assert [round(first_rev[k], 2) for k in range(1, 7)] == [1.25, 1.79, 0.71, 1.60, 1.54, 0.91]
+    printed = entry["cat"]["width_mm"]
+    assert max(abs(first_rev[k] - printed[k - 1]) for k in range(1, 7)) > 0.4
+
+
+@pytest.mark.parametrize("model", ["cat", "ecat"])
+def test_table_3_5_figures_follow_from_once_per_revolution(model):
+    """Table 3.5's figures are what ONCE-per-revolution vibration gives (all else as stated).
+
+    Evidently the table was computed with d_rev = 1, not the 2 of the text: then every knife
+    reproduces within the tolerances of Tables 3.1-3.4.
+    """
+    entry = TABLES["table_3_5"]
+    surface = simulate_surface(_params(entry, vib_per_rev=1), model=model, revs=3)
+    for knife, rows in _per_knife(surface, 6).items():
+        assert rows
+        for width, height in rows:
+            assert width == pytest.approx(entry[model]["width_mm"][knife - 1], abs=WIDTH_TOL_MM)
+            assert height == pytest.approx(entry[model]["height_um"][knife - 1], abs=HEIGHT_TOL_UM)
+
+
+# --- hidden knives: section 5.3 and section 8.3 -----------------------------------------------
+
+@pytest.mark.parametrize("model", ["cat", "ecat"])
+def test_13um_once_per_rev_wipes_one_knife_at_1mm_pitch(model):
+    e = TABLES["section_5_3_fourier_failure"]
+    params = CuttingParams((e["radius_mm"],) * e["knives"], 200.0, e["rpm"], e["vib_um"],
+                           e["vib_per_rev"])
+    assert pitch_mm(params) == pytest.approx(1.0)
+    surface = simulate_surface(params, model=model, revs=5)
+    assert surface.visible_knives == (2, 3, 4)  # knife 1 cuts at the cutterhead's highest
+    # Three marks per revolution that still tile one revolution's travel (4 mm).
+    per_rev = [m.width_mm for m in surface.marks if m.rev == 3]
+    assert len(per_rev) == 3 and sum(per_rev) == pytest.approx(4.0, abs=0.05)
+
+
+@pytest.mark.parametrize("model", ["cat", "ecat"])
+def test_13um_keeps_all_four_knives_at_table_5_1_pitch(model):
+    """Section 5.3 says Table 5.1's 3 mm pitch gives a three-knife finish; kinematics keep four."""
+    e = TABLES["table_5_1_emd"]
+    vib = TABLES["section_5_3_fourier_failure"]
+    params = CuttingParams((e["radius_mm"],) * e["knives"], e["feed_mm_s"], e["rpm"],
+                           vib["vib_um"], vib["vib_per_rev"])
+    assert pitch_mm(params) == pytest.approx(3.0)
+    surface = simulate_surface(params, model=model, revs=5)
+    assert surface.visible_knives == (1, 2, 3, 4)
+    assert len(surface.marks) == 4 * 5  # "5 x 4 = 20 cuttermarks" (section 5.2.1)
+
+
+def _two_knife_params(rpm, feed):
+    e = TABLES["table_8_6_two_knife"]
+    # Table 8.6: knife 2 has the +70 um static run-out, so it is the proud (longer) knife; the
+    # front-ring compensation moved knife 1 (the shorter) down, -18 um, and knife 2 up.
+    assert e["runouts_um"] == [0, 70] and e["front_ring_pulses_um"] == [-18, 18]
+    radius = e["diameter_mm"] / 2
+    return CuttingParams(tuple(radius + r * 1e-3 for r in e["runouts_um"]), feed, rpm)
+
+
+@pytest.mark.parametrize("model", ["cat", "ecat"])
+def test_70um_runout_leaves_practically_single_knife_finish(model):
+    params = _two_knife_params(2400, 240)
+    assert params.radii_mm == pytest.approx((60.000, 60.070))
+    assert pitch_mm(params) == pytest.approx(3.0)
+    surface = simulate_surface(params, model=model, revs=4)
+    short = [m for m in surface.marks if m.knife == 1]
+    proud = [m for m in surface.marks if m.knife == 2]
+    assert short and proud
+    assert all(m.width_mm < 0.2 and m.height_um < 0.1 for m in short)
+    assert all(m.width_mm > 5.8 for m in proud)
+    # Proud + short mark = one revolution's travel: a 6 mm single-knife pitch.
+    assert proud[0].width_mm + short[0].width_mm == pytest.approx(6.0, abs=1e-9)
+
+
+def test_70um_runout_at_5mm_pitch_still_two_knives():
+    """Section 8.3, experiment 1: the 5 mm pitch was chosen so both knives still mark."""
+    surface = simulate_surface(_two_knife_params(1200, 200), revs=4)
+    assert surface.visible_knives == (1, 2)
+    assert min(m.width_mm for m in surface.marks) > 3.0
+
+
+# --- depth of cut (eq. 3.27) -------------------------------------------------------------------
+
+def test_depth_of_cut_at_or_above_peak_to_peak_changes_nothing():
+    params = _params(TABLES["table_3_4"])
+    free = simulate_surface(params, revs=3)
+    peak = free.height_um.max()
+    for doc in (peak, peak + 1, 500.0):
+        cut = simulate_surface(CuttingParams(**{**params.__dict__, "depth_of_cut_um": doc}),
+                               revs=3)
+        assert np.array_equal(cut.height_um, free.height_um)
+        assert cut.marks == free.marks
+
+
+def test_shallow_depth_of_cut_flattens_cusps_to_the_uncut_level():
+    params = CuttingParams((70.0,) * 6, 768, 4800, depth_of_cut_um=2.0)
+    surface = simulate_surface(params, model="cat", revs=3)
+    assert surface.height_um.max() == pytest.approx(2.0, abs=1e-9)  # eq. 3.27: y = d_c above
+    # Each mark is now the chord of its arc at 2 um: width 2*sqrt(2 R d - d^2).
+    r, d = 70.0, 2e-3
+    chord = 2 * math.sqrt(2 * r * d - d * d)
+    assert [m.width_mm for m in surface.marks] == pytest.approx([chord] * 18, abs=1e-9)
+    assert [m.height_um for m in surface.marks] == pytest.approx([2.0] * 18, abs=1e-6)
+    # Flat lands of uncut wood fill the rest of each pitch.
+    gaps = [b.left_mm - a.right_mm for a, b in zip(surface.marks, surface.marks[1:])]
+    assert gaps == pytest.approx([1.6 - chord] * 17, abs=1e-9)
+
+
+def test_depth_of_cut_removes_a_knife_that_never_reaches_the_wood():
+    params = _params(TABLES["table_3_4"])
+    free = simulate_surface(params, model="cat", revs=3)
+    knife1_bottom = min(m.bottom_um for m in free.marks if m.knife == 1)
+    assert knife1_bottom == pytest.approx(8.0, abs=1e-6)  # 2 x 4 um above knife 3
+    cut = simulate_surface(CuttingParams(**{**params.__dict__, "depth_of_cut_um": 6.0}),
+                           model="cat", revs=3)
+    assert cut.visible_knives == (2, 3, 4)
+    assert cut.height_um.max() == pytest.approx(6.0, abs=1e-9)
+
+
+# --- several revolutions, vibration components, trajectories -----------------------------------
+
+def test_once_per_two_revolutions_pattern_repeats_every_two_revolutions():
+    params = CuttingParams((75.0,) * 4, 600, 3000, vib_um=5, vib_per_rev=0.5)
+    assert default_revs(params) == 2  # K = 2 (eq. 3.19-3.23)
+    surface = simulate_surface(params, revs=5)
+    by = {(m.knife, m.rev): m.width_mm for m in surface.marks}
+    assert by[(2, 1)] == pytest.approx(by[(2, 3)], abs=1e-9)
+    assert by[(3, 2)] == pytest.approx(by[(3, 4)], abs=1e-9)
+    assert abs(by[(2, 1)] - by[(2, 2)]) > 0.1
+
+
+def test_two_components_in_phase_add_like_one():
+    params = CuttingParams((60.0,) * 4, 300, 3000, vib_um=1.5, vib_per_rev=1)
+    split = simulate_surface(params, vibrations=(Vibration(2.5, 1),), revs=3)
+    whole = simulate_surface(CuttingParams((60.0,) * 4, 300, 3000, 4, 1), revs=3)
+    assert split.mark_table.width_mm == pytest.approx(whole.mark_table.width_mm, abs=1e-9)
+    assert split.mark_table.height_um == pytest.approx(whole.mark_table.height_um, abs=1e-9)
+
+
+@pytest.mark.parametrize("model", ["cat", "ecat"])
+def test_sampled_trajectory_reproduces_sinusoidal_vibration(model):
+    params = _params(TABLES["table_3_4"])
+    reference = simulate_surface(params, model=model, revs=3)
+    omega = 2 * math.pi * params.rpm / 60
+    period = 60 / params.rpm
+    t = np.arange(-1.2 * period, 4.2 * period, 2e-6)  # with the lead-in and lead-out revolution
+    phase = omega * params.vib_per_rev * t + params.psi_rad
+    still = CuttingParams(params.radii_mm, params.feed_mm_s, params.rpm)
+    traj = simulate_trajectory(still, t, params.vib_um * np.cos(phase),
+                               params.vib_um * np.cos(phase + math.pi / 2), model=model, revs=3,
+                               t0_s=0.0)
+    assert traj.mark_table.width_mm == pytest.approx(reference.mark_table.width_mm, abs=2e-5)
+    assert traj.mark_table.height_um == pytest.approx(reference.mark_table.height_um, abs=2e-4)
+
+
+def test_trajectory_horizontal_motion_matters_only_in_ecat():
+    still = CuttingParams((75.0,) * 4, 600, 3000)
+    t = np.linspace(0, 0.06, 601)
+    push = 8.0 * np.sin(2 * math.pi * 50 * t)  # 8 um horizontal, once per revolution
+    zero = np.zeros_like(t)
+    for model, should_change in (("cat", False), ("ecat", True)):
+        base = simulate_trajectory(still, t, zero, zero, model=model, revs=3)
+        moved = simulate_trajectory(still, t, zero, push, model=model, revs=3)
+        change = np.abs(moved.mark_table.width_mm - base.mark_table.width_mm).max()
+        assert (change > 1e-3) == should_change, (model, change)
+
+
+def test_constant_offset_trajectory_only_shifts_heights_reference():
+    still = CuttingParams((70, 70, 70.003, 70, 70.002, 70), 768, 4800)
+    t = np.array([0.0, 1.0])
+    lifted = simulate_trajectory(still, t, [25.0, 25.0], [0.0, 0.0], revs=3)
+    plain = simulate_surface(still, revs=3)
+    assert lifted.mark_table.height_um == pytest.approx(plain.mark_table.height_um, abs=1e-9)
+    assert lifted.mark_table.width_mm == pytest.approx(plain.mark_table.width_mm, abs=1e-9)
+
+
+def test_trajectory_defaults_fit_lead_in_revs_and_lead_out_into_the_samples():
+    still = CuttingParams((75.0,) * 4, 600, 3000)
+    t = np.linspace(0.3, 0.4, 11)  # 5 revolutions at 3000 rpm
+    surface = simulate_trajectory(still, t, np.zeros_like(t))
+    assert surface.revs == 3
+    assert {m.rev for m in surface.marks} == {1, 2, 3}
+    # Knife 1 starts its first cut one revolution (0.02 s) after the first sample.
+    first = next(m for m in surface.marks if m.knife == 1 and m.rev == 1)
+    assert first.x_mm == pytest.approx(600 * (0.32 + 0.02 / 4), abs=1e-9)
+
+
+def test_uneven_knife_angles_move_the_cusps_not_the_widths():
+    """Two equal knives 1001/2000 of a turn apart (Table 8.6 encoder counts 83 and 1084)."""
+    e = TABLES["table_8_6_two_knife"]
+    counts = e["knife_counts"]
+    angle = (counts[1] - counts[0]) / 2000 * 2 * math.pi
+    params = CuttingParams((60.0, 60.0), 240, 2400)
+    surface = simulate_surface(params, model="cat", revs=2, knife_angles_rad=(0.0, angle))
+    p = pitch_mm(params)
+    lag_mm = params.feed_mm_s * (angle - math.pi) / (2 * math.pi * params.rpm / 60)
+    for m in surface.marks:
+        # Equal arcs meet half-way between centres: width stays p, the cusps shift.
+        assert m.width_mm == pytest.approx(p, abs=1e-9)
+        left = (p + lag_mm) / 2 if m.knife == 2 else (p - lag_mm) / 2
+        assert m.x_mm - m.left_mm == pytest.approx(left, abs=1e-9)
+
+
+def test_knife_angles_in_any_order_are_cut_in_time_order():
+    radii = (75.0, 75.003, 75.0, 75.001)
+    params = CuttingParams(radii, 600, 3000, 3, 1)
+    even = simulate_surface(params, revs=2)
+    # Knives numbered against the rotation: knife 2 trails by 3/4 turn, knife 4 by 1/4.
+    renumbered = CuttingParams((radii[0], radii[3], radii[2], radii[1]), 600, 3000, 3, 1)
+    angles = (0.0, 1.5 * math.pi, math.pi, 0.5 * math.pi)
+    odd = simulate_surface(renumbered, revs=2, knife_angles_rad=angles)
+    relabel = {1: 1, 2: 4, 3: 3, 4: 2}
+    assert [relabel[k] for k in odd.mark_table.knife] == list(even.mark_table.knife)
+    assert odd.mark_table.width_mm == pytest.approx(even.mark_table.width_mm, abs=1e-9)
+    assert odd.mark_table.height_um == pytest.approx(even.mark_table.height_um, abs=1e-9)
+    with pytest.raises(CuttingParamsError, match=r"knife_angles_rad\[1\]"):
+        simulate_surface(renumbered, knife_angles_rad=(0.0, 7.0, 1.0, 2.0))
+
+
+# --- outputs ---------------------------------------------------------------------------------
+
+def test_resample_uniform_exact_and_interpolated_agree_within_tolerance():
+    params = CuttingParams((75.0,) * 4, 600, 3000, 3, 1)
+    surface = simulate_surface(params, revs=5, profile_tolerance_um=0.01)
+    x, h = resample_uniform(surface, 0.01)
+    assert x[0] == surface.x_mm[0] and np.allclose(np.diff(x), 0.01)
+    assert x[-1] <= surface.x_mm[-1] + 1e-12
+    _, h_lin = resample_uniform(surface, 0.01, exact=False)
+    assert np.abs(h - h_lin).max() < 0.01
+    assert np.abs(h - h_lin).max() > 1e-4  # linear interpolation really is approximate
+    assert h.min() >= -1e-9 and np.all(np.isfinite(h))
+
+
+def test_knife_paths_cover_the_lower_half_turn():
+    params = CuttingParams((70.0, 70.003), 100, 3000)
+    x, y, knife, rev = knife_paths(params, revs=2, points=181)
+    assert x.shape == y.shape == (4, 181)
+    assert list(knife) == [1, 2, 1, 2] and list(rev) == [1, 1, 2, 2]
+    # theta = pi .. 2 pi: starts and ends level with the centre (y = R above the bottom).
+    assert y[0, 0] == pytest.approx(70.003e3, abs=1e-6) and y[1, 90] == pytest.approx(0, abs=1e-6)
+    assert np.all(np.diff(x, axis=1) > 0)
+
+
+# --- validation ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kwargs,field", [
+    (dict(radii_mm=()), "radii_mm"),
+    (dict(radii_mm=(70.0, -1.0)), "radii_mm[1]"),
+    (dict(radii_mm=(70.0, float("nan"))), "radii_mm[1]"),
+    (dict(feed_mm_s=0.0), "feed_mm_s"),
+    (dict(feed_mm_s=float("inf")), "feed_mm_s"),
+    (dict(rpm=-3000.0), "rpm"),
+    (dict(rpm=float("nan")), "rpm"),
+    (dict(vib_um=-1.0), "vib_um"),
+    (dict(vib_per_rev=0.0), "vib_per_rev"),
+    (dict(psi_rad=float("nan")), "psi_rad"),
+    (dict(depth_of_cut_um=0.0), "depth_of_cut_um"),
+    (dict(feed_mm_s=1e6), "feed_mm_s"),
+])
+def test_validation_names_field_and_expectation(kwargs, field):
+    base = dict(radii_mm=(70.0, 70.0), feed_mm_s=300.0, rpm=3000.0)
+    params = CuttingParams(**{**base, **kwargs})
+    with pytest.raises(CuttingParamsError) as info:
+        validate_params(params)
+    assert isinstance(info.value, ValueError)
+    assert info.value.field == field
+    assert str(info.value).startswith(field + ":") and "expected" in str(info.value)
+    with pytest.raises(CuttingParamsError):
+        simulate_surface(params)
+
+
+def test_trajectory_validation():
+    still = CuttingParams((75.0,) * 4, 600, 3000)
+    with pytest.raises(CuttingParamsError, match="strictly increasing"):
+        simulate_trajectory(still, [0.0, 0.0, 1.0], [0.0, 1.0, 2.0])
+    with pytest.raises(CuttingParamsError, match=r"trajectory.vertical_um\[1\]"):
+        simulate_trajectory(still, [0.0, 0.5, 1.0], [0.0, float("nan"), 2.0])
+    with pytest.raises(CuttingParamsError, match="as long as times_s"):
+        simulate_trajectory(still, [0.0, 0.5, 1.0], [0.0, 1.0])
