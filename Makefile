@@ -41,4 +41,4 @@ clean:
 
 # Any other target: one line, exit 2.
 .DEFAULT:
-	@echo "make: unknown target '$@' (known: test demo bench build clean)" >&2; exit 2
+	$(error unknown target '$@' (known: test demo bench build clean))

@@ -16,5 +16,10 @@ setup(
     maintainer_email="planer-dev@example.com",
     description="Simulated planing machine: spindle plant, feed table, ECAT surface simulator and replay driver.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["planer-surface = plant_sim.surface_cli:main"]},
+    entry_points={"console_scripts": [
+        "planer-surface = plant_sim.surface_cli:main",
+        "spindle_plant = plant_sim.spindle_plant_node:main",
+        "zero_controller = plant_sim.zero_controller_node:main",
+        "replay = plant_sim.replay_node:main",
+    ]},
 )

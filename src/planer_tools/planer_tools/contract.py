@@ -1,0 +1,26 @@
+"""The topic contract of the planing machine: names and QoS, in one place for every node and driver.
+
+A hardware driver that replaces plant_sim must publish the same topics with these profiles
+(README "Driver boundary"). Subscribers may use best effort on reliable publishers (compatible);
+the reverse is not, so publishers stay reliable.
+"""
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+SPINDLE_SAMPLE = "/spindle/sample"          # planer_msgs/SpindleSample, every control period
+ACTUATOR_COMMAND = "/spindle/command"       # planer_msgs/ActuatorCommand, one per sample
+FEED_SAMPLE = "/feed/sample"                # planer_msgs/FeedSample
+GROUND_TRUTH_PROFILE = "/surface/ground_truth"  # planer_msgs/SurfaceProfile, simulation only
+RUNOUT_REFERENCE = "/spindle/runout_reference"  # planer_msgs/RunoutReference
+CONTROLLER_STATUS = "/spindle/controller_status"  # planer_msgs/ControllerStatus
+DIAGNOSTICS = "/diagnostics"                # diagnostic_msgs/DiagnosticArray
+
+# Control-loop streams: reliable so lock-step never loses a sample, shallow so a slow reader
+# sees fresh data rather than a backlog.
+CONTROL_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.VOLATILE)
+# Latched state: the last reference/profile reaches nodes that (re)start later.
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Results consumers may sample (profiles, qualities, status).
+RESULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)

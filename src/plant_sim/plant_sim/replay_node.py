@@ -1,0 +1,81 @@
+"""replay: a driver that plays a recorded sensor log through the spindle_plant topics.
+
+Publishes SpindleSample with the same QoS, frames and units as spindle_plant (README "Driver
+boundary"), paced by the log's own time stamps divided by ``rate_factor``. Commands that answer
+its samples are counted but cannot act on a recording.
+"""
+import math
+import sys
+import time
+
+from rclpy.node import Node
+
+from planer_msgs.msg import ActuatorCommand, SpindleSample
+from planer_tools import contract
+from planer_tools.node_main import run_node
+from planer_tools.ros_params import declare
+
+from .replay import read_log
+from .spindle_plant_node import _stamp
+
+
+class ReplayNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("replay", **kwargs)
+        path = declare(self, "log_path", "", "CSV sensor log to play (see plant_sim/replay.py)")
+        self.rate_factor = declare(self, "rate_factor", 1.0, "playback speed, 1.0 = as recorded")
+        self.loop = declare(self, "loop", False, "start again at the end of the log")
+        self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0,
+                                            "start playing once this many subscribers listen")
+        if not path:
+            raise ValueError("parameter log_path is empty: expected the path of a CSV sensor log")
+        if not (math.isfinite(self.rate_factor) and self.rate_factor > 0):
+            raise ValueError(f"parameter rate_factor = {self.rate_factor}: expected > 0")
+        self.samples = read_log(path)
+        self.next = 0
+        self.commands_seen = 0
+        self.finished = False
+        self.pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
+        self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND, self._on_command,
+                                 contract.CONTROL_STREAM)
+        self._t_log0 = self.samples[0].time_s
+        self._t_wall0 = None        # set when playback starts
+        self._done_wall = None
+        dt = self.samples[1].time_s - self.samples[0].time_s if len(self.samples) > 1 else 1e-3
+        self.create_timer(max(dt / self.rate_factor, 1e-4), self._on_tick)
+
+    def _on_command(self, _msg):
+        self.commands_seen += 1
+
+    def _on_tick(self):
+        if self._done_wall is not None:
+            # Linger briefly so reliable delivery of the last samples completes before exit.
+            self.finished = time.monotonic() - self._done_wall > 0.5
+            return
+        if self._t_wall0 is None:
+            if self.pub.get_subscription_count() < self.wait_for_subscribers:
+                return
+            self._t_wall0 = time.monotonic()
+        due = self._t_log0 + (time.monotonic() - self._t_wall0) * self.rate_factor
+        while self.next < len(self.samples) and self.samples[self.next].time_s <= due:
+            s = self.samples[self.next]
+            period = (s.time_s - self.samples[self.next - 1].time_s) if self.next else 0.0
+            self.pub.publish(SpindleSample(
+                sample_index=self.next, stamp=_stamp(s.time_s), period_s=period, encoder_count=s.encoder_count,
+                revolution=s.revolution, index_seen=s.index_seen,
+                angle_rad=2 * math.pi * s.encoder_count / 2000 if s.index_seen else math.nan,
+                eddy_a_um=s.eddy_a_um, eddy_b_um=s.eddy_b_um, spindle_speed_rpm=s.spindle_speed_rpm))
+            self.next += 1
+        if self.next >= len(self.samples):
+            if self.loop:
+                self.next, self._t_wall0 = 0, time.monotonic()
+            else:
+                self._done_wall = time.monotonic()
+
+
+def main(argv=None) -> int:
+    return run_node(ReplayNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,252 @@
+"""spindle_plant: the simulated machine behind the same topics a hardware driver publishes.
+
+Publishes SpindleSample every control period and applies the ActuatorCommand that answers it;
+also publishes the feed table (FeedSample) and the ground-truth cut surface (SurfaceProfile,
+source GROUND_TRUTH, on its own topic, never mixed with the camera's measurement).
+
+Feed table and workpiece live in this node, not another: on the rig (and in any driver) both
+encoders are latched by the same acquisition card at the same instant, and cutting the
+workpiece needs the cutterhead trajectory and the table position on one time base.  Splitting
+them would mean synchronising two clocks over DDS for no gain.
+
+Modes
+- lockstep (simulated time): sample k+1 is published only when the command answering sample k
+  arrives, or after ``lockstep_timeout_s`` (a miss: the last command is held and counted).
+- realtime: a wall-clock timer paces the samples; a command that has not arrived by the next
+  tick is a missed deadline (the last command is held and counted).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+
+from planer_msgs.msg import ActuatorCommand, FeedSample, MachiningParameters, SpindleSample, SurfaceProfile
+from planer_tools import contract
+from planer_tools.node_main import run_node
+from planer_tools.ros_params import declare
+
+from .feed_table import FeedTableConfig
+from .imbalance import ImbalanceMass
+from .machine import SimulatedSpindle, SpindleConfig
+from .spindle_dynamics import PlantConfigError
+from .surface_recorder import SurfaceRecorder
+
+MODES = ("lockstep", "realtime")
+
+
+class PlantParameterError(ValueError):
+    """A node parameter that cannot configure the plant; the message says which and why."""
+
+
+def _stamp(time_s: float) -> Time:
+    sec = int(math.floor(time_s))
+    return Time(sec=sec, nanosec=int(round((time_s - sec) * 1e9)) % 1_000_000_000)
+
+
+class SpindlePlantNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("spindle_plant", **kwargs)
+        p = self._declare_parameters()
+        self.mode = p["mode"]
+        self.max_samples = p["max_samples"]
+        self.lockstep_timeout_s = p["lockstep_timeout_s"]
+        self.feed_every = p["feed_every_samples"]
+        self.machine = SimulatedSpindle(self._config(p), seed=p["seed"])
+        self.machine.set_feed_speed(p["feed_speed_mm_s"])
+        self.recorder = None
+        if p["surface_revs"] > 0:
+            self.recorder = SurfaceRecorder(p["knife_radii_mm"], p["knife_positions_counts"], p["rpm"],
+                                            p["feed_speed_mm_s"], revs_per_profile=p["surface_revs"],
+                                            spacing_mm=p["surface_spacing_mm"])
+        self.machining = MachiningParameters(knife_count=len(p["knife_radii_mm"]),
+                                             knife_radii_mm=list(p["knife_radii_mm"]),
+                                             spindle_speed_rpm=p["rpm"], feed_speed_mm_s=p["feed_speed_mm_s"])
+        self.command_v = (0.0, 0.0)     # (B, D) held between commands
+        self.answered = True            # the last published sample has its command
+        self.samples_published = 0
+        self.missed = 0                 # lock-step timeouts or real-time missed deadlines
+        self.stale_commands = 0         # commands answering another sample than the last published
+        self.profiles_published = 0
+        self.finished = False
+        self._last_publish_wall = 0.0
+
+        self.sample_pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
+        self.feed_pub = self.create_publisher(FeedSample, contract.FEED_SAMPLE, contract.CONTROL_STREAM)
+        self.surface_pub = self.create_publisher(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, contract.LATCHED)
+        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
+        self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND, self._on_command,
+                                 contract.CONTROL_STREAM)
+        period = self.machine.config.control_period_s
+        if self.mode == "realtime":
+            self.create_timer(period, self._on_realtime_tick)
+        else:
+            # Starts the loop once a controller listens; afterwards only catches missed answers.
+            self.create_timer(min(self.lockstep_timeout_s / 2, 0.05), self._on_lockstep_watchdog)
+        self.create_timer(1.0, self._publish_diagnostics)
+
+    # --- parameters ---
+    def _declare_parameters(self) -> dict:
+        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        p = {
+            "preset": d("preset", "rig", "plant model: 'rig' (physical, 10 kHz) or 'appendix-b' (identified, 1 kHz)"),
+            "mode": d("mode", "lockstep", "'lockstep' (simulated time) or 'realtime' (wall clock)"),
+            "control_rate_hz": d("control_rate_hz", 1000.0, "control rate [Hz], 1000..10000 (rig)"),
+            "rpm": d("rpm", 3000.0, "spindle speed [rpm], 600..6000"),
+            "knife_radii_mm": d("knife_radii_mm", [60.0, 59.988, 59.998, 60.001], "cutting radius per knife [mm]"),
+            "knife_positions_counts": d("knife_positions_counts", [60, 560, 1060, 1560],
+                                        "encoder count at which each knife is lowest (0..1999)"),
+            "imbalance_mass_g": d("imbalance_mass_g", 0.0, "added imbalance mass [g] (0 = none)"),
+            "imbalance_radius_mm": d("imbalance_radius_mm", 35.0, "radius of the added mass [mm], > 0"),
+            "imbalance_angle_rad": d("imbalance_angle_rad", 0.0, "spindle angle of the added mass [rad]"),
+            "residual_imbalance": d("residual_imbalance", True, "include the rig's residual imbalance (Table 6.2)"),
+            "cutting_forces": d("cutting_forces", False, "impulsive cutting force per knife engagement"),
+            "feed_speed_mm_s": d("feed_speed_mm_s", 200.0, "feed speed [mm/s]"),
+            "feed_max_mm_s": d("feed_max_mm_s", 500.0, "feed table speed limit [mm/s] (rig 500, up to 1670)"),
+            "seed": d("seed", 0, "noise seed; same seed => bit-identical lock-step runs"),
+            "lockstep_timeout_s": d("lockstep_timeout_s", 0.05, "lock-step: wait this long for a command [s]"),
+            "max_samples": d("max_samples", 0, "stop after this many samples (0 = run until shut down)"),
+            "feed_every_samples": d("feed_every_samples", 10, "publish FeedSample every N samples"),
+            "surface_revs": d("surface_revs", 3, "revolutions per ground-truth profile (0 = off)"),
+            "surface_spacing_mm": d("surface_spacing_mm", 0.01, "ground-truth profile spacing [mm]"),
+        }
+        if p["mode"] not in MODES:
+            raise PlantParameterError(f"parameter mode = {p['mode']!r}: expected one of {MODES}")
+        rate = p["control_rate_hz"]
+        if not (math.isfinite(rate) and rate > 0):
+            raise PlantParameterError(f"parameter control_rate_hz = {rate}: expected > 0 Hz")
+        if len(p["knife_positions_counts"]) != len(p["knife_radii_mm"]):
+            raise PlantParameterError(
+                f"parameter knife_positions_counts has {len(p['knife_positions_counts'])} entries: expected one "
+                f"per knife ({len(p['knife_radii_mm'])} radii in knife_radii_mm)")
+        for name in ("lockstep_timeout_s", "surface_spacing_mm"):
+            if not p[name] > 0:
+                raise PlantParameterError(f"parameter {name} = {p[name]}: expected > 0")
+        for name in ("max_samples", "surface_revs"):
+            if p[name] < 0:
+                raise PlantParameterError(f"parameter {name} = {p[name]}: expected >= 0")
+        if p["feed_every_samples"] < 1:
+            raise PlantParameterError(f"parameter feed_every_samples = {p['feed_every_samples']}: expected >= 1")
+        return p
+
+    @staticmethod
+    def _config(p) -> SpindleConfig:
+        try:
+            added = ()
+            if p["imbalance_mass_g"] != 0.0:
+                added = (ImbalanceMass(p["imbalance_mass_g"], p["imbalance_radius_mm"], p["imbalance_angle_rad"]),)
+            elif not p["imbalance_radius_mm"] > 0:
+                raise PlantParameterError(f"parameter imbalance_radius_mm = {p['imbalance_radius_mm']}: expected > 0 mm")
+            kwargs = {} if p["residual_imbalance"] else {"residual": None}
+            return SpindleConfig(
+                preset=p["preset"], rpm=p["rpm"], control_period_s=1.0 / p["control_rate_hz"],
+                knife_count=len(p["knife_radii_mm"]), knife_radii_mm=tuple(p["knife_radii_mm"]),
+                knife_angles_counts=tuple(p["knife_positions_counts"]), added_imbalance=added,
+                cutting_enabled=p["cutting_forces"], feed=FeedTableConfig(max_speed_mm_s=p["feed_max_mm_s"]),
+                **kwargs)
+        except PlantConfigError as exc:
+            raise PlantParameterError(f"bad plant parameters: {exc}") from None
+
+    # --- the loop ---
+    def _publish_sample(self):
+        if self.max_samples and self.samples_published >= self.max_samples:
+            self.finished = True
+            return
+        r = self.machine.last_reading
+        self.sample_pub.publish(SpindleSample(
+            sample_index=r.sample_index, stamp=_stamp(r.time_s), period_s=self.machine.config.control_period_s,
+            encoder_count=r.encoder_count, revolution=r.revolution, index_seen=r.index_seen,
+            angle_rad=r.angle_rad, eddy_a_um=r.eddy_a_um, eddy_b_um=r.eddy_b_um, spindle_speed_rpm=r.rpm))
+        if r.sample_index % self.feed_every == 0:
+            self.feed_pub.publish(FeedSample(
+                stamp=_stamp(r.time_s), sample_index=r.sample_index, position_counts=r.feed_position_count,
+                position_mm=r.feed_position_mm, speed_mm_s=r.feed_speed_mm_s,
+                mm_per_count=self.machine.config.feed.mm_per_count))
+        self.samples_published += 1
+        self.answered = False
+        self._last_publish_wall = time.monotonic()
+
+    def _advance(self):
+        """Step the plant one control period with the held command; record the cut surface."""
+        r = self.machine.step(*self.command_v)
+        if self.recorder is not None:
+            profile = self.recorder.add(r.time_s, r.true_angle_rad, r.cutterhead_vertical_um,
+                                        r.cutterhead_horizontal_um, r.feed_position_mm)
+            if profile is not None:
+                self._publish_profile(profile, r.time_s)
+
+    def _on_command(self, msg: ActuatorCommand):
+        if self.answered or msg.sample_index != self.machine.last_reading.sample_index:
+            self.stale_commands += 1   # late, duplicated or out of order: never applied
+            return
+        # The plant core clamps NaN / beyond +-150 V and counts them (never integrated).
+        self.command_v = (msg.voltage_b_v, msg.voltage_d_v)
+        self.answered = True
+        if self.mode == "lockstep":
+            self._advance()
+            self._publish_sample()
+
+    def _on_lockstep_watchdog(self):
+        if self.finished:
+            return
+        if self.samples_published == 0:
+            if self.sample_pub.get_subscription_count() > 0 and self.count_publishers(contract.ACTUATOR_COMMAND) > 0:
+                self._publish_sample()
+            return
+        if not self.answered and time.monotonic() - self._last_publish_wall > self.lockstep_timeout_s:
+            self.missed += 1
+            self.answered = True
+            self._advance()
+            self._publish_sample()
+
+    def _on_realtime_tick(self):
+        if self.max_samples and self.samples_published >= self.max_samples:
+            self.finished = True
+        if self.finished:
+            return
+        if self.samples_published:
+            if not self.answered:
+                self.missed += 1
+            self._advance()
+        self._publish_sample()
+
+    def _publish_profile(self, profile, time_s: float):
+        msg = SurfaceProfile(source=SurfaceProfile.SOURCE_GROUND_TRUTH, sample_spacing_mm=profile.spacing_mm,
+                             start_position_mm=profile.start_position_mm,
+                             heights=profile.heights_um.tolist(), normalised=False, params=self.machining)
+        msg.header.stamp = _stamp(time_s)
+        msg.header.frame_id = "workpiece"
+        self.surface_pub.publish(msg)
+        self.profiles_published += 1
+
+    def counters(self) -> dict:
+        r = self.machine.last_reading
+        return {"samples_published": self.samples_published, "missed": self.missed,
+                "stale_commands": self.stale_commands, "clamped_commands": r.clamped_count,
+                "nonfinite_commands": r.nonfinite_count, "profiles_published": self.profiles_published}
+
+    def _publish_diagnostics(self):
+        c = self.counters()
+        bad = c["clamped_commands"] + c["nonfinite_commands"]
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if bad or c["missed"] else DiagnosticStatus.OK,
+            name="plant_sim: spindle_plant", hardware_id="simulated-spindle",
+            message=(f"{c['clamped_commands']} commands clamped to +-150 V, {c['nonfinite_commands']} non-finite, "
+                     f"{c['missed']} missed ({self.mode})"),
+            values=[KeyValue(key=k, value=str(v)) for k, v in c.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+
+def main(argv=None) -> int:
+    return run_node(SpindlePlantNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

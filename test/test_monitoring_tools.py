@@ -1,0 +1,79 @@
+"""planer-echo and planer-topics against live publishers, run as the user runs them (subprocesses)."""
+import subprocess
+
+import rclpy
+from rclpy.qos import DurabilityPolicy, QoSProfile
+
+from planer_msgs.msg import RunoutReference, SpindleSample
+
+
+def _run(args, env, timeout_s=30):
+    return subprocess.run(args, env=env, capture_output=True, text=True, timeout=timeout_s)
+
+
+def test_echo_prints_in_ros2_topic_echo_shape(ros_context, spin_nodes, ros_env):
+    node = rclpy.create_node("echo_source", context=ros_context)
+    pub = node.create_publisher(SpindleSample, "/test/echo_sample", 10)
+    sample = SpindleSample(sample_index=7, encoder_count=1234, index_seen=True, angle_rad=3.5, eddy_a_um=-1.25)
+    node.create_timer(0.02, lambda: pub.publish(sample))
+    spin_nodes(node)
+    out = _run(["planer-echo", "/test/echo_sample", "--count", "2"], ros_env)
+    assert out.returncode == 0, out.stderr
+    blocks = [b for b in out.stdout.split("---\n") if b.strip()]
+    assert len(blocks) == 2
+    lines = blocks[0].splitlines()
+    assert "sample_index: 7" in lines
+    assert "stamp:" in lines and "  sec: 0" in lines  # nested message indented two spaces
+    assert "encoder_count: 1234" in lines
+    assert "index_seen: true" in lines
+    assert "eddy_a_um: -1.25" in lines
+
+
+def test_echo_receives_transient_local_reference_published_before_it_started(ros_context, spin_nodes, ros_env):
+    node = rclpy.create_node("echo_latched", context=ros_context)
+    qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    pub = node.create_publisher(RunoutReference, "/test/echo_reference", qos)
+    pub.publish(RunoutReference(revision=3, runout_um=[0.0, -12.0, -2.0, 1.0]))
+    spin_nodes(node)
+    out = _run(["planer-echo", "/test/echo_reference", "--once"], ros_env)
+    assert out.returncode == 0, out.stderr
+    assert "revision: 3" in out.stdout
+    assert "runout_um:\n- 0.0\n- -12.0\n- -2.0\n- 1.0" in out.stdout
+
+
+def test_echo_unknown_topic_is_one_line_exit_2(ros_env):
+    out = _run(["planer-echo", "/no/such/topic", "--wait-s", "0.5"], ros_env)
+    assert out.returncode == 2
+    assert out.stdout == ""
+    assert len(out.stderr.strip().splitlines()) == 1
+    assert "unknown topic '/no/such/topic'" in out.stderr
+
+
+def test_echo_bad_flag_is_one_line_exit_2(ros_env):
+    out = _run(["planer-echo", "/x", "--count", "many"], ros_env)
+    assert out.returncode == 2
+    assert len(out.stderr.strip().splitlines()) == 1 and "--count" in out.stderr
+
+
+def test_topics_lists_type_and_measured_rate(ros_context, spin_nodes, ros_env):
+    node = rclpy.create_node("topics_source", context=ros_context)
+    pub = node.create_publisher(SpindleSample, "/test/rate_sample", 10)
+    node.create_timer(0.01, lambda: pub.publish(SpindleSample()))  # 100 Hz
+    spin_nodes(node)
+    out = _run(["planer-topics", "--discover-s", "1.0", "--measure-s", "2.0"], ros_env)
+    assert out.returncode == 0, out.stderr
+    row = next(line for line in out.stdout.splitlines() if line.startswith("/test/rate_sample"))
+    fields = row.split()
+    assert fields[1] == "planer_msgs/msg/SpindleSample"
+    assert fields[2] == "1"  # one publisher
+    assert 60.0 < float(fields[4]) < 130.0, row
+
+
+def test_unknown_make_target_is_one_line_exit_2():
+    import pathlib
+    root = pathlib.Path(__file__).resolve().parents[1]
+    out = subprocess.run(["make", "-C", str(root), "--no-print-directory", "frobnicate"],
+                         capture_output=True, text=True, timeout=30)
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "unknown target 'frobnicate' (known: test demo bench build clean)" in lines[0]

@@ -1,0 +1,173 @@
+"""spindle_plant over real DDS: lock-step determinism, the passive cut, command safety, parameters, replay."""
+import math
+import subprocess
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from planer_msgs.msg import ActuatorCommand, SpindleSample, SurfaceProfile
+from planer_tools import contract
+from plant_sim import ecat
+from plant_sim.machine import SimulatedSpindle, SpindleConfig
+from plant_sim.replay import write_log
+from plant_sim.spindle_plant_node import SpindlePlantNode
+from plant_sim.zero_controller_node import ZeroControllerNode
+
+
+class Recorder(Node):
+    """Collects samples, profiles and diagnostics from the plant's topics."""
+
+    def __init__(self, context, name="recorder"):
+        super().__init__(name, context=context)
+        self.samples, self.profiles, self.diagnostics = [], [], []
+        self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self.samples.append, contract.CONTROL_STREAM)
+        self.create_subscription(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self.profiles.append,
+                                 contract.LATCHED)
+        self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS, self.diagnostics.append, 10)
+
+
+def _plant(context, **params):
+    return SpindlePlantNode(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+
+
+def _run_lockstep(ros_context, spin_nodes, wait_for, samples, **params):
+    plant = _plant(ros_context, max_samples=samples, **params)
+    recorder = Recorder(ros_context)
+    spinner = spin_nodes(plant, ZeroControllerNode(context=ros_context), recorder)
+    wait_for(lambda: plant.finished and len(recorder.samples) >= samples, timeout_s=60, what="lock-step run")
+    return plant, recorder, spinner
+
+
+def _eddy(samples):
+    return [(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um) for s in samples]
+
+
+def test_lockstep_runs_are_bit_identical_with_the_same_seed(ros_context, spin_nodes, wait_for):
+    runs = []
+    for _ in range(2):
+        plant, rec, spinner = _run_lockstep(ros_context, spin_nodes, wait_for, 600, seed=11, surface_revs=0)
+        runs.append(_eddy(rec.samples))
+        assert plant.missed == 0 and plant.stale_commands == 0
+        spinner.stop()
+    assert runs[0] == runs[1]
+    assert [s[0] for s in runs[0]] == list(range(600))
+    plant, rec, _ = _run_lockstep(ros_context, spin_nodes, wait_for, 600, seed=12, surface_revs=0)
+    assert _eddy(rec.samples) != runs[0]  # the seed really drives the noise
+
+
+def test_zero_input_without_imbalance_cuts_exactly_the_surface_simulator_profile(ros_context, spin_nodes, wait_for):
+    radii = [60.0, 59.988, 59.998, 60.001]
+    counts = [60, 560, 1060, 1560]
+    plant, rec, _ = _run_lockstep(ros_context, spin_nodes, wait_for, 1200, residual_imbalance=False,
+                                  knife_radii_mm=radii, knife_positions_counts=counts, rpm=1000.0,
+                                  feed_speed_mm_s=133.0, surface_revs=3, surface_spacing_mm=0.005)
+    wait_for(lambda: rec.profiles, what="a ground-truth profile")
+    got = rec.profiles[0]
+    assert got.source == SurfaceProfile.SOURCE_GROUND_TRUTH and not got.normalised
+    params = ecat.CuttingParams(tuple(radii), 133.0, 1000.0)
+    angles = [2 * math.pi * (c - counts[0]) / 2000 for c in counts]
+    expected = ecat.simulate_surface(params, revs=3, knife_angles_rad=angles)
+    _, heights = ecat.resample_uniform(expected, 0.005)
+    assert len(got.heights) == len(heights)
+    np.testing.assert_allclose(got.heights, heights, rtol=0, atol=1e-9)
+    assert got.params.knife_radii_mm.tolist() == radii
+    assert got.sample_spacing_mm == 0.005
+
+
+class BadCommander(Node):
+    """Answers every sample with NaN or far out-of-range voltages."""
+
+    def __init__(self, context):
+        super().__init__("bad_commander", context=context)
+        self.pub = self.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
+        self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._answer, contract.CONTROL_STREAM)
+
+    def _answer(self, s):
+        values = [(math.nan, 0.0), (400.0, -400.0), (0.0, math.inf), (10.0, -10.0)]
+        b, d = values[s.sample_index % 4]
+        self.pub.publish(ActuatorCommand(sample_index=s.sample_index, voltage_b_v=b, voltage_d_v=d))
+
+
+def test_nan_and_out_of_range_commands_are_clamped_counted_and_reported(ros_context, spin_nodes, wait_for):
+    plant = _plant(ros_context, max_samples=2400, surface_revs=0)
+    rec = Recorder(ros_context)
+    spin_nodes(plant, BadCommander(ros_context), rec)
+    wait_for(lambda: plant.finished, timeout_s=60, what="run with bad commands")
+    c = plant.counters()
+    assert c["nonfinite_commands"] >= 2 * 599   # NaN on B every 4th, inf on D every 4th
+    assert c["clamped_commands"] >= 599          # 400 / -400 V
+    r = plant.machine.last_reading
+    assert abs(r.applied_voltage_b_v) <= 150.0 and abs(r.applied_voltage_d_v) <= 150.0
+    assert all(math.isfinite(s.eddy_a_um) and math.isfinite(s.eddy_b_um) for s in rec.samples)
+    wait_for(lambda: rec.diagnostics, timeout_s=3, what="diagnostics")
+    status = rec.diagnostics[-1].status[0]
+    assert status.level == status.WARN and "clamped" in status.message
+
+
+def test_out_of_order_and_duplicate_commands_are_never_applied(ros_context, spin_nodes, wait_for):
+    plant = _plant(ros_context, surface_revs=0, lockstep_timeout_s=0.02)
+    node = Node("reorder", context=ros_context)
+    pub = node.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
+    seen = []
+    node.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, seen.append, contract.CONTROL_STREAM)
+    spin_nodes(plant, node)
+    wait_for(lambda: seen, what="first sample")
+    pub.publish(ActuatorCommand(sample_index=seen[0].sample_index + 5, voltage_d_v=100.0))  # from the future
+    wait_for(lambda: plant.stale_commands >= 1, what="stale command counted")
+    wait_for(lambda: plant.missed >= 1, what="lock-step timeout counted")
+    assert plant.machine.last_reading.applied_voltage_d_v == 0.0
+
+
+def test_realtime_mode_counts_missed_deadlines_without_a_controller(ros_context, spin_nodes, wait_for):
+    plant = _plant(ros_context, mode="realtime", max_samples=200, surface_revs=0)
+    spin_nodes(plant)
+    wait_for(lambda: plant.finished, timeout_s=10, what="real-time run")
+    assert plant.missed == 199  # every tick after the first found no answer
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["-p", "rpm:=-100.0"], "rpm"),
+    (["-p", "knife_radii_mm:=[60.0, 60.0]"], "knife_positions_counts"),
+    (["-p", "imbalance_mass_g:=21.0", "-p", "imbalance_radius_mm:=0.0"], "radius_mm"),
+    (["-p", "imbalance_radius_mm:=-3.0"], "imbalance_radius_mm"),
+    (["-p", "preset:=rigg"], "preset"),
+    (["-p", "mode:=fast"], "mode"),
+])
+def test_bad_parameters_are_refused_at_start_with_one_line(args, expected, ros_env):
+    out = subprocess.run(["spindle_plant", "--ros-args", *args], env=ros_env, capture_output=True, text=True,
+                         timeout=30)
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0], out.stderr
+
+
+def test_replay_driver_plays_a_log_through_the_same_topic(ros_context, spin_nodes, wait_for, tmp_path, ros_env):
+    machine = SimulatedSpindle(SpindleConfig(), seed=3)
+    readings = [machine.last_reading] + [machine.step(0.0, 0.0) for _ in range(299)]
+    log = tmp_path / "log.csv"
+    write_log(log, readings)
+    rec = Recorder(ros_context)
+    spin_nodes(rec)
+    proc = subprocess.run(["replay", "--ros-args", "-p", f"log_path:={log}", "-p", "rate_factor:=2.0",
+                           "-p", "wait_for_subscribers:=1"],
+                          env=ros_env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    wait_for(lambda: len(rec.samples) >= 300, what="replayed samples")
+    assert [s.eddy_a_um for s in rec.samples] == [r.eddy_a_um for r in readings]
+    assert [s.index_seen for s in rec.samples] == [r.index_seen for r in readings]
+    assert all(math.isnan(s.angle_rad) for s in rec.samples if not s.index_seen)
+
+
+def test_replay_refuses_a_corrupt_log_with_one_line(tmp_path, ros_env):
+    log = tmp_path / "bad.csv"
+    log.write_text("time_s,encoder_count,index_seen,eddy_a_um,eddy_b_um,spindle_speed_rpm\n"
+                   "0.000,5,0,0.1,0.2,3000\n0.001,6,0,nan,0.2,3000\n")
+    out = subprocess.run(["replay", "--ros-args", "-p", f"log_path:={log}"], env=ros_env, capture_output=True,
+                         text=True, timeout=30)
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad.csv:3" in lines[0] and "NaN" in lines[0]
