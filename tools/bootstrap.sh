@@ -11,7 +11,7 @@ python=${PLANER_PYTHON:-python3}
 
 if [ "${ROS_DISTRO:-}" = jazzy ]; then mode=ros-install; locks=("$root/tools/requirements-sci.lock")
 else mode=wheels; locks=("$root/tools/requirements-ros.lock" "$root/tools/requirements-sci.lock"); fi
-want="$mode $(cat "${locks[@]}" "$root/tools/bootstrap.sh" | sha256sum | cut -d' ' -f1)"
+want="$mode $venv $(cat "${locks[@]}" "$root/tools/bootstrap.sh" | sha256sum | cut -d' ' -f1)"
 
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then exit 0; fi
 
@@ -20,6 +20,9 @@ if ! "$python" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev
   exit 2
 fi
 echo "bootstrap: setting up $venv ($mode)" >&2
+if [ -f "$stamp" ] && [ "$(cut -d' ' -f2 "$stamp")" != "$venv" ]; then
+  rm -rf "$venv"   # a venv moved with its checkout points at the old path: make it anew
+fi
 if [ ! -x "$venv/bin/python" ]; then
   if [ "$mode" = ros-install ]; then "$python" -m venv --system-site-packages "$venv"; else "$python" -m venv "$venv"; fi
 fi
