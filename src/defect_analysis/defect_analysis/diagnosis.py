@@ -1,0 +1,409 @@
+"""Vibration-defect diagnosis of one measured profile: filter -> EMD -> PCA -> network.
+
+Pipeline (thesis chapter 5, with the additions marked "beyond the thesis"):
+
+1. Validate (``DiagnosisInputError``), resample to a uniform grid, remove roughness with the
+   0.1 mm Gaussian filter (section 5.5; half a cut-off is discarded at each end).
+2. EMD (section 5.2): IMF 1 is the defect-free waviness, the vibration is the first IMF whose
+   oscillation rate (eq. 5.5-5.8) is clearly below the mark rate -- IMF 2, unless a large
+   vibration has wiped out the cuttermarks, when it is IMF 1.  ``per_rev`` is that rate.
+3. PCA of the envelopes (section 5.4) -> nine coefficients -> the competitive network for
+   this knife count (section 5.4.3) votes for a vibration class.
+4. Beyond the thesis: the lowest points of the marks are fitted with a sinusoid of each
+   candidate rate (marks.py).  The amplitude (section 5.6: PCA gives none) comes from that
+   fit; "none" means that no candidate explains more than the detection threshold.
+5. The class: where the network and the EMD rate agree, that class; where they disagree the
+   sinusoid fit decides between the two (the rate it explains better), with lower
+   confidence and a note.
+
+What a profile cannot tell (the surface samples the cutterhead height once per knife pass,
+N times per revolution, so the sampling theorem applies; see ``observable_vibration``):
+twice per revolution on two knives is aliased to a constant (invisible, diagnosed "none");
+twice per revolution on three knives is identical to once per revolution; once per revolution
+on two knives and twice per revolution on four sit at the Nyquist rate, where the visible
+amplitude is A |cos(phase)| and can be zero; any integer-per-revolution vibration gives each
+knife a fixed offset and is indistinguishable from knife run-out; with ten knives the PCA
+coefficients of once per revolution and once per two revolutions differ by about 0.01
+(Tables 5.8-5.9), so the network alone cannot separate them and the EMD rate decides.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from . import emd as emd_mod
+from .competitive import NetworkBank
+from .gaussian_filter import DEFAULT_CUTOFF_MM, gaussian_filter, gaussian_weights
+from .marks import Marks, find_marks, fit_vibration, runouts_from_minima_um, runouts_from_widths_um
+from .pca import Envelopes, PcaError, envelopes, features, pca_2x2, pca_3x3
+
+__all__ = ["CLASSES", "PER_REV", "DEFAULT_MODEL_PATH", "Analysis", "Diagnosis",
+           "DiagnosisInputError", "analyse_profile", "classify_per_rev", "diagnose",
+           "load_model", "observable_vibration"]
+
+CLASSES = ("none", "once_per_rev", "twice_per_rev", "once_per_two_revs")
+PER_REV = {"once_per_rev": 1.0, "twice_per_rev": 2.0, "once_per_two_revs": 0.5}
+VIBRATION_CLASSES = tuple(PER_REV)
+DEFAULT_MODEL_PATH = Path(__file__).resolve().parent / "models" / "competitive_v1.json"
+DETECTION_THRESHOLD_UM = 0.5  # smallest vibration amplitude reported as a defect
+MIN_REVS = 2.0  # section 5.2.2 needs whole oscillations; once per two revolutions needs two
+_LENGTH_TOLERANCE = 0.02  # a profile of exactly two revolutions spans 2 N p up to its cusps
+MIN_SAMPLES_PER_MARK = 8
+MAX_KNIVES = 64
+_SAMPLES_PER_PITCH = 100  # analysis grid; independent of how finely the input was sampled
+_WAVINESS_RATE_FRACTION = 0.6  # an IMF faster than 0.6 N per revolution is cuttermark waviness
+
+
+class DiagnosisInputError(ValueError):
+    """Unusable input: ``field`` (where), ``problem`` (what), ``expected``."""
+
+    def __init__(self, field_name: str, problem: str, expected: str):
+        self.field = field_name
+        self.problem = problem
+        self.expected = expected
+        super().__init__(f"{field_name}: {problem}; expected {expected}")
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """Everything computed on the way (for plots, training and tests)."""
+
+    x_mm: np.ndarray  # analysis grid (after the filter's discarded ends)
+    height_um: np.ndarray  # filtered profile on that grid
+    raw_height_um: np.ndarray  # unfiltered profile on that grid
+    knives: int
+    rpm: float
+    feed_mm_s: float
+    radius_mm: float | None
+    pitch_mm: float
+    revs: float  # revolutions spanned by the analysed profile
+    noise_um: float  # estimated roughness left after the filter (1 sigma)
+    prominence_um: float  # extremum floor used by EMD, envelopes and marks
+    imfs: np.ndarray  # (k, n)
+    vibration_imf: int  # 1-based IMF taken as the vibration (0: none found)
+    per_rev: float  # eq. 5.8 on that IMF (nan if none)
+    imf_amplitude_um: float
+    envelopes: Envelopes | None
+    pca2: np.ndarray | None
+    pca3: np.ndarray | None
+    marks: Marks
+    fits_um: dict  # per-rev -> (amplitude, rms residual, offsets)
+
+    @property
+    def features(self) -> np.ndarray | None:
+        return None if self.pca3 is None else features(self.pca3)
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    vibration_class: str  # one of CLASSES
+    per_rev: float  # oscillations per revolution measured by EMD (eq. 5.8); nan for "none"
+    amplitude_um: float  # fitted vibration amplitude (0 for "none")
+    pca: list  # 3x3 absolute principal components (columns = PCs), or [] if unavailable
+    runouts_um: list  # per knife, from the mark minima (None: knife leaves no mark)
+    runouts_from_widths_um: list | None  # per knife, from mark widths (needs radius_mm)
+    confidence: float  # 0..1
+    network_class: str | None  # the competitive network's vote (None: no network)
+    notes: tuple[str, ...]
+    analysis: Analysis = field(repr=False, compare=False)
+
+    def to_json_dict(self) -> dict:
+        """The CLI's --json document (NaN written as null)."""
+        per_rev = None if not math.isfinite(self.per_rev) else round(self.per_rev, 4)
+        return {"vibration": {"class": self.vibration_class, "per_rev": per_rev,
+                              "amplitude_um": round(self.amplitude_um, 4)},
+                "pca": [[round(float(v), 6) for v in row] for row in self.pca],
+                "runouts_um": list(self.runouts_um),
+                "runouts_from_widths_um": self.runouts_from_widths_um,
+                "confidence": round(self.confidence, 3),
+                "network_class": self.network_class,
+                "notes": list(self.notes)}
+
+
+# ---------------------------------------------------------------------------------------
+# physics of what a profile can show
+
+
+def observable_vibration(knives: int, per_rev: float, amplitude_um: float,
+                         psi_rad: float) -> tuple[float, float]:
+    """(rate, amplitude) of a vertical vibration as the marks record it.
+
+    Knife k (0-based, even spacing) has its lowest point at t = (k / N + 1/4) T after knife 1
+    starts cutting (eq. 3.7, 3.17), so the surface samples b(t) = A cos(2 pi m t / T + psi)
+    (eq. 3.16) N times per revolution.  The recorded rate is m folded into [0, N/2]; at 0 the
+    vibration is invisible, at N/2 only A |cos| of the sample phase shows.
+    """
+    n = int(knives)
+    m = float(per_rev)
+    folded = abs(m - n * round(m / n))
+    if folded < 1e-9 or amplitude_um == 0:
+        return 0.0, 0.0
+    revs = 2 * max(1, int(round(1 / min(m % 1 or 1, 1))))  # enough to close the pattern
+    t = (np.arange(n * revs) / n + 0.25)  # in revolutions
+    samples = amplitude_um * np.cos(2 * math.pi * m * t + psi_rad)
+    phase = 2 * math.pi * folded * t
+    design = np.column_stack((np.cos(phase), np.sin(phase), np.ones_like(t)))
+    coef, *_ = np.linalg.lstsq(design, samples, rcond=None)
+    return folded, float(math.hypot(coef[0], coef[1]))
+
+
+def classify_per_rev(per_rev: float) -> str | None:
+    """Nearest vibration class on a log scale (boundaries at the geometric means)."""
+    if not (math.isfinite(per_rev) and per_rev > 0):
+        return None
+    return min(VIBRATION_CLASSES, key=lambda c: abs(math.log(per_rev / PER_REV[c])))
+
+
+# ---------------------------------------------------------------------------------------
+# input checks
+
+
+def _number(value, name: str, expected: str, positive: bool = True) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise DiagnosisInputError(name, f"got {value!r}", expected) from None
+    if not math.isfinite(number) or (positive and number <= 0):
+        raise DiagnosisInputError(name, f"got {number:g}", expected)
+    return number
+
+
+def _validate(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm):
+    if isinstance(knives, bool) or not isinstance(knives, (int, np.integer)):
+        try:
+            as_float = float(knives)
+        except (TypeError, ValueError):
+            raise DiagnosisInputError("knives", f"got {knives!r}", "a whole number of knives >= 1") from None
+        if not as_float.is_integer():
+            raise DiagnosisInputError("knives", f"got {knives!r}", "a whole number of knives >= 1")
+        knives = int(as_float)
+    knives = int(knives)
+    if not 1 <= knives <= MAX_KNIVES:
+        raise DiagnosisInputError("knives", f"got {knives}", f"a whole number of knives in 1..{MAX_KNIVES}")
+    rpm = _number(rpm, "rpm", "a positive finite spindle speed in rpm")
+    feed = _number(feed_mm_s, "feed_mm_s", "a positive finite feed speed in mm/s")
+    radius = None if radius_mm is None else _number(radius_mm, "radius_mm",
+                                                    "a positive finite cutter radius in mm")
+    try:
+        x = np.asarray(x_mm, dtype=float)
+        z = np.asarray(height_um, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise DiagnosisInputError("profile", f"not numeric ({exc})", "numeric x_mm and height_um") from None
+    if x.ndim != 1 or z.ndim != 1 or x.size != z.size:
+        raise DiagnosisInputError("profile", f"x_mm shape {x.shape}, height_um shape {z.shape}",
+                                  "two 1-D arrays of the same length")
+    for name, arr in (("x_mm", x), ("height_um", z)):
+        bad = np.flatnonzero(~np.isfinite(arr))
+        if bad.size:
+            raise DiagnosisInputError(f"{name}[{bad[0]}]", f"got {arr[bad[0]]}", "finite numbers")
+    if x.size < 2:
+        raise DiagnosisInputError("profile", f"{x.size} point(s)", "at least two revolutions of profile")
+    step = np.flatnonzero(np.diff(x) <= 0)
+    if step.size:
+        raise DiagnosisInputError(f"x_mm[{step[0] + 1}]", f"{x[step[0] + 1]:g} not after {x[step[0]]:g}",
+                                  "strictly increasing positions")
+    pitch = feed / (knives * rpm / 60.0)  # eq. 3.1
+    if radius is not None and pitch >= 0.5 * radius:
+        raise DiagnosisInputError("feed_mm_s", f"gives a pitch of {pitch:g} mm with {knives} knives at {rpm:g} rpm",
+                                  f"a pitch below half the radius ({0.5 * radius:g} mm)")
+    length = float(x[-1] - x[0])
+    rev_mm = pitch * knives  # feed per revolution
+    if length < MIN_REVS * rev_mm * (1 - _LENGTH_TOLERANCE):
+        raise DiagnosisInputError("profile", f"{length:g} mm long = {length / rev_mm:.2f} revolutions "
+                                  f"at {feed:g} mm/s and {rpm:g} rpm",
+                                  f"at least {MIN_REVS:g} revolutions ({MIN_REVS * rev_mm:g} mm)")
+    spacing = float(np.median(np.diff(x)))
+    if pitch < MIN_SAMPLES_PER_MARK * spacing:
+        raise DiagnosisInputError("profile", f"sample spacing {spacing:g} mm for a {pitch:g} mm pitch",
+                                  f"at least {MIN_SAMPLES_PER_MARK} samples per cuttermark "
+                                  "(check --knives, --rpm and --feed-mm-s)")
+    return x, z, knives, rpm, feed, radius, pitch
+
+
+# ---------------------------------------------------------------------------------------
+# analysis
+
+
+def _uniform(x: np.ndarray, z: np.ndarray, spacing: float):
+    count = int(math.floor((x[-1] - x[0]) / spacing + 1e-9)) + 1
+    grid = x[0] + spacing * np.arange(count)
+    return grid, np.interp(grid, x, z)
+
+
+def _filtered(x, z, cutoff_mm):
+    """Resample to a grid fine enough for the cut-off, filter, report the roughness removed."""
+    steps = np.diff(x)
+    native = float(np.median(steps))
+    fine = min(native, cutoff_mm / 10)
+    if np.allclose(steps, native, rtol=1e-6, atol=1e-12) and native <= cutoff_mm / 5:
+        gx, gz = x, z  # already uniform and fine enough: filter as measured
+        fine = native
+    else:
+        gx, gz = _uniform(x, z, fine)
+    fx, fz = gaussian_filter(gx, gz, cutoff_mm)
+    half = (gx.size - fx.size) // 2
+    rough = gz[half:half + fx.size] - fz
+    # the filter passes white roughness with gain sqrt(sum w^2); the MAD is robust to cusps
+    gain = float(np.sqrt((gaussian_weights(fine, cutoff_mm) ** 2).sum()))
+    sigma = 1.4826 * float(np.median(np.abs(rough - np.median(rough))))
+    return fx, fz, gx, gz, sigma * gain
+
+
+def analyse_profile(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
+                    cutoff_mm: float | None = DEFAULT_CUTOFF_MM) -> Analysis:
+    """Steps 1-4 of the module docstring; raises DiagnosisInputError for unusable input."""
+    x, z, knives, rpm, feed, radius, pitch = _validate(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm)
+    if cutoff_mm is None:
+        fx, fz, noise = x, z, 0.0
+        raw_x, raw_z = x, z
+    else:
+        cutoff_mm = _number(cutoff_mm, "cutoff_mm", "a positive finite cut-off in mm")
+        if cutoff_mm > 0.5 * pitch:
+            raise DiagnosisInputError("cutoff_mm", f"{cutoff_mm:g} mm for a {pitch:g} mm pitch",
+                                      "a cut-off below half the pitch (it would remove the cuttermarks)")
+        fx, fz, raw_x, raw_z, noise = _filtered(x, z, cutoff_mm)
+    spacing = pitch / _SAMPLES_PER_PITCH
+    gx, gz = _uniform(fx, fz, spacing)
+    graw = np.interp(gx, raw_x, raw_z)
+    prominence = max(0.05, 8.0 * noise)
+    revs = (gx[-1] - gx[0]) / (pitch * knives)
+
+    # EMD (section 5.2)
+    result = emd_mod.decompose(gz, prominence)
+    vib_imf, per_rev, imf_amp = 0, float("nan"), 0.0
+    for i in range(result.imfs.shape[0]):
+        rate, n_p = emd_mod.oscillations_per_rev(result.imfs[i], spacing, feed, rpm, prominence)
+        if math.isfinite(rate) and rate < _WAVINESS_RATE_FRACTION * knives and n_p >= 0.5:
+            vib_imf, per_rev = i + 1, rate
+            imf_amp = emd_mod.imf_amplitude_um(result.imfs[i], prominence)
+            break
+
+    # PCA (section 5.4)
+    env = p2 = p3 = None
+    try:
+        env = envelopes(gx, gz, prominence)
+        p2, p3 = pca_2x2(env), pca_3x3(env)
+    except PcaError:
+        pass
+
+    marks = find_marks(gx, gz, knives, pitch, prominence)
+    fits = {m: fit_vibration(marks, m, feed, rpm) for m in sorted(PER_REV.values())}
+    return Analysis(gx, gz, graw, knives, rpm, feed, radius, pitch, float(revs), noise, prominence,
+                    result.imfs, vib_imf, per_rev, imf_amp, env, p2, p3, marks, fits)
+
+
+@lru_cache(maxsize=4)
+def _cached_model(path: str, mtime: float) -> NetworkBank:
+    return NetworkBank.load(path)
+
+
+def load_model(path=None) -> NetworkBank:
+    """The trained network bank (default: the packaged models/competitive_v1.json)."""
+    path = Path(path) if path is not None else DEFAULT_MODEL_PATH
+    try:
+        mtime = path.stat().st_mtime
+    except OSError as exc:
+        raise FileNotFoundError(f"{path}: {exc.strerror}; expected a model file "
+                                "(python -m defect_analysis.training regenerates it)") from None
+    return _cached_model(str(path), mtime)
+
+
+def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
+             cutoff_mm: float | None = DEFAULT_CUTOFF_MM, model: NetworkBank | None = None) -> Diagnosis:
+    """Diagnose one profile (x_mm ascending, height_um up) cut with ``knives`` at ``rpm``, ``feed_mm_s``.
+
+    ``cutoff_mm`` None skips the roughness filter (for already filtered or simulated profiles);
+    ``model`` defaults to the packaged network bank.
+    """
+    analysis = analyse_profile(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm, cutoff_mm=cutoff_mm)
+    bank = load_model() if model is None else model
+    return decide(analysis, bank)
+
+
+def decide(a: Analysis, bank: NetworkBank) -> Diagnosis:
+    """Step 5: combine the network vote, the EMD rate and the sinusoid fits."""
+    notes: list[str] = []
+    n = a.knives
+    fits = a.fits_um
+    best_amp = max(f[0] for f in fits.values())
+    threshold = max(DETECTION_THRESHOLD_UM, 4.0 * a.noise_um)
+    net = bank.network(n)
+    net_class = None
+    net_margin = 0.0
+    if net is not None and a.pca3 is not None:
+        classes, dist = net.class_distances(features(a.pca3))
+        order = [c for c in classes if c in PER_REV]
+        d = {c: float(dist[0, classes.index(c)]) for c in order}
+        if d:
+            ranked = sorted(d, key=d.get)
+            net_class = ranked[0]
+            if len(ranked) > 1:
+                net_margin = (d[ranked[1]] - d[ranked[0]]) / max(d[ranked[1]], 1e-12)
+    elif net is None:
+        notes.append(f"no competitive network for {n} knives (trained for {bank.knife_counts}); "
+                     "class from the EMD rate alone")
+    emd_class = classify_per_rev(a.per_rev)
+
+    if best_amp < threshold:
+        vib_class = "none"
+        confidence = float(min(1.0, 1.0 - best_amp / threshold + 0.5))
+        notes.append(f"no vibration above {threshold:.2g} um in the mark minima "
+                     f"(largest fitted amplitude {best_amp:.2g} um)")
+    else:
+        candidates = [c for c in (net_class, emd_class) if c is not None]
+        if not candidates:
+            vib_class = max(PER_REV, key=lambda c: fits[PER_REV[c]][0])
+            confidence = 0.4
+            notes.append("neither EMD nor PCA gave a rate; class from the sinusoid fit alone")
+        elif len(set(candidates)) == 1:
+            vib_class = candidates[0]
+            confidence = 0.8 + 0.2 * min(1.0, net_margin * 2) if net_class else 0.7
+        else:
+            # disagreement: the fit with the smaller residual decides
+            vib_class = min(candidates, key=lambda c: fits[PER_REV[c]][1])
+            confidence = 0.5
+            notes.append(f"network ({net_class}) and EMD rate ({a.per_rev:.2f}/rev, {emd_class}) "
+                         f"disagree; the mark-minima fit prefers {vib_class}")
+    amplitude = 0.0 if vib_class == "none" else fits[PER_REV[vib_class]][0]
+    offsets = None if vib_class == "none" else fits[PER_REV[vib_class]][2]
+    runouts = runouts_from_minima_um(a.marks, offsets)
+    widths = None
+    if a.radius_mm is not None:
+        widths = runouts_from_widths_um(a.marks, a.radius_mm, a.feed_mm_s, a.rpm)
+    notes.extend(_limitations(a, vib_class))
+    per_rev = a.per_rev if vib_class != "none" else float("nan")
+    pca = [] if a.pca3 is None else a.pca3.tolist()
+    return Diagnosis(vib_class, float(per_rev), float(amplitude), pca, runouts, widths,
+                     float(round(confidence, 3)), net_class, tuple(notes), a)
+
+
+def _limitations(a: Analysis, vib_class: str) -> list[str]:
+    n = a.knives
+    notes = []
+    if n == 2:
+        notes.append("2 knives: twice-per-revolution vibration is aliased to a constant and cannot "
+                     "be seen; once per revolution is at the Nyquist rate (visible amplitude "
+                     "A|cos(phase)|)")
+    if n == 3:
+        notes.append("3 knives: twice per revolution leaves the same marks as once per revolution "
+                     "(aliasing); the two cannot be separated")
+    if n == 4:
+        notes.append("4 knives: twice per revolution is at the Nyquist rate (visible amplitude "
+                     "A|cos(phase)|, zero for some imbalance positions)")
+    if n >= 10:
+        notes.append(f"{n} knives: PCA coefficients of once per revolution and once per two "
+                     "revolutions nearly coincide (Tables 5.8-5.9); the EMD rate separates them")
+    if vib_class in ("once_per_rev", "twice_per_rev"):
+        notes.append("an integer-per-revolution vibration gives every knife a fixed offset: it "
+                     "cannot be told from knife run-out; runouts_um include it")
+    visible = a.marks.visible_knives()
+    if visible < n:
+        notes.append(f"only {visible} of {n} knives leave marks (the others' marks are cut away)")
+    if a.revs < 4 and vib_class in ("once_per_two_revs", "none"):
+        notes.append(f"profile spans {a.revs:.1f} revolutions; once per two revolutions needs "
+                     "about four to be reliable")
+    return notes

@@ -1,0 +1,142 @@
+"""Cuttermarks found in a measured profile, per-knife run-out and the vibration fit.
+
+Beyond the thesis (section 5.1 only says "the difference between the minima of the
+cuttermarks will reveal the knife run outs"):
+
+* Marks: the profile's mark-scale minima (lowest points) and the maxima (cusps) between them.
+  A mark's knife is its slot along the workpiece, round((x - x_first) / pitch) mod N, counted
+  from the first complete mark of the profile (a profile cannot say which knife is "knife 1").
+* Run-out from minima: a knife standing proud by delta cuts delta deeper, so its marks' lowest
+  points are delta lower.  ``runouts_um[k]`` = (highest mean lowest point over the knives) -
+  (knife k's mean lowest point): 0 for the knife that cuts shallowest, positive for proud
+  knives, None for a knife whose marks are all removed by the others.
+* Run-out from widths (needs the radius): with circular marks of effective radius
+  R_e = R (1 + v_f / (R omega))^2 (the trochoid's radius of curvature at its lowest point),
+  mark k is wider than the pitch p by R_e (2 delta_k - delta_(k-1) - delta_(k+1)) / p; solved
+  over the N knives (a circulant system fixed up to a constant, which the minimum sets to 0).
+* Vibration fit: the lowest points sample the cutterhead height b(t) at t = x / v_f
+  (eq. 3.25 at the knife's lowest point).  A sinusoid of m oscillations per revolution is fitted
+  to them by least squares; missing marks (section 5.3) are simply missing samples.  For an
+  integer m the sinusoid depends only on the knife slot, so it cannot be told from run-out;
+  for m = 1/2 the knife offsets are fitted jointly and the run-outs exclude the vibration.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .emd import alternating_extrema
+
+__all__ = ["Marks", "find_marks", "fit_vibration", "runouts_from_minima_um",
+           "runouts_from_widths_um"]
+
+
+@dataclass(frozen=True)
+class Marks:
+    x_mm: np.ndarray  # lowest point of each complete mark
+    bottom_um: np.ndarray  # its height
+    width_mm: np.ndarray  # cusp to cusp
+    height_um: np.ndarray  # mean of the two cusps above the lowest point
+    slot: np.ndarray  # knife slot 0..N-1 (0 = the knife of the first mark)
+    knives: int
+    pitch_mm: float
+
+    @property
+    def count(self) -> int:
+        return int(self.x_mm.size)
+
+    def visible_knives(self) -> int:
+        return int(np.unique(self.slot).size)
+
+
+def find_marks(x_mm, height_um, knives: int, pitch_mm: float, min_prominence_um: float) -> Marks:
+    """Complete marks (a cusp on each side of a lowest point) of a uniformly sampled profile."""
+    x = np.asarray(x_mm, float)
+    z = np.asarray(height_um, float)
+    maxima, minima = alternating_extrema(z, min_prominence_um)
+    xs, bottoms, widths, heights = [], [], [], []
+    for i in minima.tolist():
+        left = maxima[maxima < i]
+        right = maxima[maxima > i]
+        if left.size == 0 or right.size == 0:
+            continue
+        lo, hi = left[-1], right[0]
+        xs.append(x[i])
+        bottoms.append(z[i])
+        widths.append(x[hi] - x[lo])
+        heights.append(0.5 * (z[lo] + z[hi]) - z[i])
+    xs = np.asarray(xs)
+    slot = (np.rint((xs - xs[0]) / pitch_mm).astype(int) % knives) if xs.size else np.zeros(0, int)
+    return Marks(xs, np.asarray(bottoms), np.asarray(widths), np.asarray(heights), slot,
+                 int(knives), float(pitch_mm))
+
+
+def _phase(marks: Marks, per_rev: float, feed_mm_s: float, rpm: float) -> np.ndarray:
+    revs = marks.x_mm / feed_mm_s * rpm / 60.0  # t / T at each lowest point
+    return 2 * math.pi * per_rev * revs
+
+
+def _is_integer(per_rev: float) -> bool:
+    return abs(per_rev - round(per_rev)) < 1e-9
+
+
+def fit_vibration(marks: Marks, per_rev: float, feed_mm_s: float, rpm: float):
+    """(amplitude_um, rms residual_um, knife offsets_um or None) of the sinusoid fit."""
+    n = marks.count
+    if n < 4:
+        return 0.0, float("nan"), None
+    phase = _phase(marks, per_rev, feed_mm_s, rpm)
+    columns = [np.cos(phase), np.sin(phase)]
+    joint = not _is_integer(per_rev) and marks.visible_knives() > 1
+    if joint:  # knife offsets + sinusoid
+        slots = np.unique(marks.slot)
+        columns += [(marks.slot == s).astype(float) for s in slots]
+    else:
+        columns.append(np.ones(n))
+    design = np.column_stack(columns)
+    coef, *_ = np.linalg.lstsq(design, marks.bottom_um, rcond=None)
+    residual = marks.bottom_um - design @ coef
+    dof = max(n - np.linalg.matrix_rank(design), 1)
+    amplitude = float(math.hypot(coef[0], coef[1]))
+    offsets = None
+    if joint:
+        offsets = np.full(marks.knives, np.nan)
+        offsets[slots] = coef[2:]
+    return amplitude, float(math.sqrt(residual @ residual / dof)), offsets
+
+
+def runouts_from_minima_um(marks: Marks, offsets_um=None) -> list[float | None]:
+    """Per-knife run-out (see the module docstring); ``offsets_um`` replaces the mean minima."""
+    if offsets_um is None:
+        level = np.full(marks.knives, np.nan)
+        for s in range(marks.knives):
+            sel = marks.slot == s
+            if sel.any():
+                level[s] = marks.bottom_um[sel].mean()
+    else:
+        level = np.asarray(offsets_um, float)
+    if not np.isfinite(level).any():
+        return [None] * marks.knives
+    top = np.nanmax(level)
+    return [None if not math.isfinite(v) else round(float(top - v), 4) for v in level]
+
+
+def runouts_from_widths_um(marks: Marks, radius_mm: float, feed_mm_s: float,
+                           rpm: float) -> list[float] | None:
+    """Per-knife run-out from the mark widths; None unless every knife leaves marks."""
+    n = marks.knives
+    if marks.visible_knives() < n or n < 2:
+        return None
+    width = np.array([marks.width_mm[marks.slot == s].mean() for s in range(n)])
+    omega = 2 * math.pi * rpm / 60.0
+    r_eff = radius_mm * (1 + feed_mm_s / (radius_mm * omega)) ** 2
+    p = marks.pitch_mm
+    lap = 2 * np.eye(n) - np.roll(np.eye(n), 1, axis=1) - np.roll(np.eye(n), -1, axis=1)
+    if n == 2:
+        lap = np.array([[2.0, -2.0], [-2.0, 2.0]])
+    rhs = (width - width.mean()) * p / r_eff  # mm; the mean width equals the pitch
+    delta, *_ = np.linalg.lstsq(lap, rhs, rcond=None)
+    delta_um = delta * 1e3
+    return [round(float(v - delta_um.min()), 4) for v in delta_um]
