@@ -2,10 +2,9 @@
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from planer_tools.cli import OneLineArgumentParser, fail
-from planer_tools.graph import live_topic_names, qos_matching_publishers, wait_for_topic_type
+from planer_tools.graph import tool_node, live_topic_names, qos_matching_publishers, wait_for_topic_type
 from planer_tools.msg_format import DEFAULT_TRUNCATE, format_message, import_type
 
 PROG = "planer-echo"
@@ -31,11 +30,7 @@ def main(argv=None) -> int:
     topic = args.topic if args.topic.startswith("/") else "/" + args.topic
     limit = 1 if args.once else args.count
 
-    rclpy.init(args=None)
-    node = rclpy.create_node("planer_echo", start_parameter_services=False)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
+    with tool_node("planer_echo") as (node, executor):
         type_name = wait_for_topic_type(node, topic, args.wait_s, lambda t: executor.spin_once(timeout_sec=t))
         if type_name is None:
             live = ", ".join(live_topic_names(node)) or "none"
@@ -56,12 +51,7 @@ def main(argv=None) -> int:
         while rclpy.ok() and (limit == 0 or received < limit):
             executor.spin_once(timeout_sec=0.1)
         return 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,5 +1,9 @@
 """Small helpers over the ROS graph: wait for a topic's type, and a QoS that matches its publishers."""
+import contextlib
 import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -29,3 +33,20 @@ def qos_matching_publishers(node, topic: str, depth: int = 10) -> QoSProfile:
 
 def live_topic_names(node):
     return sorted(name for name, _ in node.get_topic_names_and_types())
+
+
+@contextlib.contextmanager
+def tool_node(name: str):
+    """rclpy initialised, one node on a SingleThreadedExecutor; always shut down. Ctrl-C ends quietly."""
+    rclpy.init(args=None)
+    node = rclpy.create_node(name, start_parameter_services=False)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        yield node, executor
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()

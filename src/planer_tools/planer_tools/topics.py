@@ -2,11 +2,9 @@
 import sys
 import time
 
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 
 from planer_tools.cli import OneLineArgumentParser, fail
-from planer_tools.graph import qos_matching_publishers
+from planer_tools.graph import tool_node, qos_matching_publishers
 from planer_tools.msg_format import import_type
 
 PROG = "planer-topics"
@@ -23,11 +21,7 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.discover_s <= 0 or args.measure_s <= 0:
         return fail(PROG, "--discover-s and --measure-s must be > 0")
-    rclpy.init(args=None)
-    node = rclpy.create_node("planer_topics", start_parameter_services=False)
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
+    with tool_node("planer_topics") as (node, executor):
         end = time.monotonic() + args.discover_s
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
@@ -54,12 +48,7 @@ def main(argv=None) -> int:
             rate = f"{counts[name] / elapsed:9.1f}" if name in counts else f"{'?':>9}"
             print(f"{name:<{width}}  {type_name:<36} {pubs:>4} {subs:>4} {rate}")
         return 0
-    except KeyboardInterrupt:
-        return 0
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    return 0
 
 
 if __name__ == "__main__":
