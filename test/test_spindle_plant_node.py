@@ -72,7 +72,7 @@ def test_zero_input_without_imbalance_cuts_exactly_the_surface_simulator_profile
     angles = [2 * math.pi * (c - counts[0]) / 2000 for c in counts]
     expected = ecat.simulate_surface(params, revs=3, knife_angles_rad=angles)
     _, heights = ecat.resample_uniform(expected, 0.005)
-    assert len(got.heights) == len(heights)
+    assert len(got.heights) == len(heights) and np.all(np.isfinite(got.heights))
     np.testing.assert_allclose(got.heights, heights, rtol=0, atol=1e-9)
     assert got.params.knife_radii_mm.tolist() == radii
     assert got.sample_spacing_mm == 0.005

@@ -55,6 +55,10 @@ _LENGTH_TOLERANCE = 0.02  # a profile of exactly two revolutions spans 2 N p up 
 MIN_SAMPLES_PER_MARK = 8
 MAX_KNIVES = 64
 _SAMPLES_PER_PITCH = 100  # analysis grid; independent of how finely the input was sampled
+_MIN_PROMINENCE_UM = 0.05  # extremum floor on clean profiles (sifting artefacts are smaller)
+_NOISE_PROMINENCE = 5.0  # roughness extrema left by the filter stay below 5 sigma
+_IMF2_NOISE_PROMINENCE = 2.0  # IMF 2 is sifted from the envelope mean: far less roughness
+_EMD_NOISE_FACTOR = 6.0  # an IMF this many roughness sigmas high is not roughness
 _WAVINESS_RATE_FRACTION = 0.6  # an IMF faster than 0.6 N per revolution is cuttermark waviness
 
 
@@ -92,6 +96,8 @@ class Analysis:
     pca3: np.ndarray | None
     marks: Marks
     fits_um: dict  # per-rev -> (amplitude, rms residual, offsets)
+    imf_rates: tuple  # per IMF: (eq. 5.8 rate, N_p, half peak-to-peak um)
+    slow_sum_rate: float  # eq. 5.8 on the sum of the vibration IMF and the slower ones
 
     @property
     def features(self) -> np.ndarray | None:
@@ -269,18 +275,24 @@ def analyse_profile(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
     spacing = pitch / _SAMPLES_PER_PITCH
     gx, gz = _uniform(fx, fz, spacing)
     graw = np.interp(gx, raw_x, raw_z)
-    prominence = max(0.05, 8.0 * noise)
+    prominence = max(_MIN_PROMINENCE_UM, _NOISE_PROMINENCE * noise)
     revs = (gx[-1] - gx[0]) / (pitch * knives)
 
     # EMD (section 5.2)
-    result = emd_mod.decompose(gz, prominence)
-    vib_imf, per_rev, imf_amp = 0, float("nan"), 0.0
+    floors = (prominence, max(_MIN_PROMINENCE_UM, _IMF2_NOISE_PROMINENCE * noise))
+    result = emd_mod.decompose(gz, floors)
+    rates = []
     for i in range(result.imfs.shape[0]):
-        rate, n_p = emd_mod.oscillations_per_rev(result.imfs[i], spacing, feed, rpm, prominence)
-        if math.isfinite(rate) and rate < _WAVINESS_RATE_FRACTION * knives and n_p >= 0.5:
-            vib_imf, per_rev = i + 1, rate
-            imf_amp = emd_mod.imf_amplitude_um(result.imfs[i], prominence)
-            break
+        floor = floors[min(i, 1)]
+        rate, n_p = emd_mod.oscillations_per_rev(result.imfs[i], spacing, feed, rpm, floor)
+        rates.append((rate, n_p, emd_mod.imf_amplitude_um(result.imfs[i], floor)))
+    vib_imf = _vibration_imf(rates, knives)
+    slow_rate = float("nan")
+    if vib_imf and vib_imf < result.imfs.shape[0]:
+        # mode mixing can split the vibration over the slower IMFs: their sum is the vibration
+        slow = result.imfs[vib_imf - 1:].sum(axis=0)
+        slow_rate = emd_mod.oscillations_per_rev(slow, spacing, feed, rpm, floors[1])[0]
+    per_rev, imf_amp = (rates[vib_imf - 1][0], rates[vib_imf - 1][2]) if vib_imf else (float("nan"), 0.0)
 
     # PCA (section 5.4)
     env = p2 = p3 = None
@@ -293,7 +305,21 @@ def analyse_profile(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
     marks = find_marks(gx, gz, knives, pitch, prominence)
     fits = {m: fit_vibration(marks, m, feed, rpm) for m in sorted(PER_REV.values())}
     return Analysis(gx, gz, graw, knives, rpm, feed, radius, pitch, float(revs), noise, prominence,
-                    result.imfs, vib_imf, per_rev, imf_amp, env, p2, p3, marks, fits)
+                    result.imfs, vib_imf, per_rev, imf_amp, env, p2, p3, marks, fits, tuple(rates), float(slow_rate))
+
+
+def _vibration_imf(rates, knives: int, wanted: str | None = None) -> int:
+    """1-based IMF taken as the vibration: the first slower than the marks (0: none).
+
+    With ``wanted``, the first such IMF whose rate falls in that class, if any.
+    """
+    slow = [i + 1 for i, (rate, n_p, _) in enumerate(rates)
+            if math.isfinite(rate) and rate < _WAVINESS_RATE_FRACTION * knives and n_p >= 0.5]
+    if wanted is not None:
+        for i in slow:
+            if classify_per_rev(rates[i - 1][0]) == wanted:
+                return i
+    return slow[0] if slow else 0
 
 
 @lru_cache(maxsize=4)
@@ -324,20 +350,27 @@ def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
     return decide(analysis, bank)
 
 
+def _significant(fit, count: int) -> bool:
+    """Amplitude >= the detection threshold and >= 4 standard errors (rms sqrt(2 / n))."""
+    amplitude, rms, _ = fit
+    if amplitude < DETECTION_THRESHOLD_UM:
+        return False
+    if not math.isfinite(rms):
+        return count >= 4
+    return amplitude >= 4.0 * rms * math.sqrt(2.0 / max(count, 1))
+
+
 def decide(a: Analysis, bank: NetworkBank) -> Diagnosis:
-    """Step 5: combine the network vote, the EMD rate and the sinusoid fits."""
+    """Step 5: three votes -- network (PCA), EMD rate, mark-minima fit; the fit breaks ties."""
     notes: list[str] = []
     n = a.knives
     fits = a.fits_um
-    best_amp = max(f[0] for f in fits.values())
-    threshold = max(DETECTION_THRESHOLD_UM, 4.0 * a.noise_um)
     net = bank.network(n)
     net_class = None
     net_margin = 0.0
     if net is not None and a.pca3 is not None:
         classes, dist = net.class_distances(features(a.pca3))
-        order = [c for c in classes if c in PER_REV]
-        d = {c: float(dist[0, classes.index(c)]) for c in order}
+        d = {c: float(dist[0, classes.index(c)]) for c in classes if c in PER_REV}
         if d:
             ranked = sorted(d, key=d.get)
             net_class = ranked[0]
@@ -345,40 +378,79 @@ def decide(a: Analysis, bank: NetworkBank) -> Diagnosis:
                 net_margin = (d[ranked[1]] - d[ranked[0]]) / max(d[ranked[1]], 1e-12)
     elif net is None:
         notes.append(f"no competitive network for {n} knives (trained for {bank.knife_counts}); "
-                     "class from the EMD rate alone")
+                     "class from the EMD rate and the mark-minima fit")
     emd_class = classify_per_rev(a.per_rev)
-
-    if best_amp < threshold:
-        vib_class = "none"
-        confidence = float(min(1.0, 1.0 - best_amp / threshold + 0.5))
-        notes.append(f"no vibration above {threshold:.2g} um in the mark minima "
-                     f"(largest fitted amplitude {best_amp:.2g} um)")
+    visible = {c: fits[PER_REV[c]] for c in PER_REV if fits[PER_REV[c]][0] > 0}
+    fit_class = min(visible, key=lambda c: visible[c][1]) if visible else None
+    detected = [c for c in visible if _significant(visible[c], a.marks.count)]
+    # A vibration much larger than the marks cuts most of them away (section 5.3): too few
+    # lowest points remain for the fit, but the EMD still sees it (IMF 1 or 2 slower than the
+    # marks).  Then the EMD amplitude stands in.
+    # The vibration then dominates the profile: take the largest of the slow IMFs.
+    slow = [i for i, (rate, n_p, _) in enumerate(a.imf_rates)
+            if math.isfinite(rate) and rate < _WAVINESS_RATE_FRACTION * n and n_p >= 0.5]
+    big = max(slow, key=lambda i: a.imf_rates[i][2]) if slow else None
+    from_imf = (not detected and big is not None
+                and classify_per_rev(a.imf_rates[big][0]) is not None
+                and a.imf_rates[big][2] >= max(DETECTION_THRESHOLD_UM, _EMD_NOISE_FACTOR * a.noise_um)
+                and a.marks.visible_knives() < n)
+    if from_imf:  # the PCA of a profile without its marks says nothing either: EMD decides
+        emd_class = classify_per_rev(a.imf_rates[big][0])
+        detected = [emd_class]
+        fit_class = None
+        net_class_vote = None
     else:
-        candidates = [c for c in (net_class, emd_class) if c is not None]
-        if not candidates:
-            vib_class = max(PER_REV, key=lambda c: fits[PER_REV[c]][0])
-            confidence = 0.4
-            notes.append("neither EMD nor PCA gave a rate; class from the sinusoid fit alone")
-        elif len(set(candidates)) == 1:
-            vib_class = candidates[0]
-            confidence = 0.8 + 0.2 * min(1.0, net_margin * 2) if net_class else 0.7
+        net_class_vote = net_class
+
+    if not detected:
+        vib_class = "none"
+        best = max((f[0] for f in fits.values()), default=0.0)
+        confidence = 0.9 if best < 0.5 * DETECTION_THRESHOLD_UM else 0.6
+        notes.append(f"no significant vibration in the mark minima (largest fitted amplitude "
+                     f"{best:.2g} um; threshold {DETECTION_THRESHOLD_UM:g} um and 4 standard errors)")
+    else:
+        votes = [c for c in (net_class_vote, emd_class, fit_class) if c is not None]
+        counts = {c: votes.count(c) for c in set(votes)}
+        top = max(counts.values())
+        leaders = [c for c in counts if counts[c] == top]
+        if len(leaders) == 1:
+            vib_class = leaders[0]
         else:
-            # disagreement: the fit with the smaller residual decides
-            vib_class = min(candidates, key=lambda c: fits[PER_REV[c]][1])
-            confidence = 0.5
-            notes.append(f"network ({net_class}) and EMD rate ({a.per_rev:.2f}/rev, {emd_class}) "
-                         f"disagree; the mark-minima fit prefers {vib_class}")
+            vib_class = fit_class if fit_class in leaders else leaders[0]
+        agree = counts.get(vib_class, 0)
+        confidence = {3: 0.9, 2: 0.7}.get(agree, 0.45)
+        if agree == 3:
+            confidence += 0.1 * min(1.0, 2 * net_margin)
+        if agree < len(votes):
+            notes.append(f"votes: network {net_class}, EMD rate {a.per_rev:.2f}/rev ({emd_class}), "
+                         f"mark-minima fit {fit_class}")
+    per_rev = float("nan")
+    if vib_class != "none":
+        imf = big + 1 if from_imf else _vibration_imf(a.imf_rates, n, vib_class)
+        per_rev = a.imf_rates[imf - 1][0] if imf else a.per_rev
+        if classify_per_rev(per_rev) != vib_class and classify_per_rev(a.slow_sum_rate) == vib_class:
+            per_rev = a.slow_sum_rate
+            notes.append(f"vibration taken as the sum of IMF {a.vibration_imf} and slower IMFs "
+                         f"(rate {per_rev:.2f}/rev)")
+        elif imf and imf != a.vibration_imf:
+            notes.append(f"vibration taken from IMF {imf} (rate {per_rev:.2f}/rev)")
     amplitude = 0.0 if vib_class == "none" else fits[PER_REV[vib_class]][0]
-    offsets = None if vib_class == "none" else fits[PER_REV[vib_class]][2]
+    if from_imf and vib_class != "none":
+        amplitude = a.imf_rates[big][2]
+        notes.append("too few cuttermarks left for the minima fit; class from the EMD rate, "
+                     "amplitude from the IMF (section 5.2.1: mean half peak-to-peak), which "
+                     "underestimates it when neighbouring knives cut the crests away")
+    offsets = None
+    if vib_class == "once_per_two_revs":  # not an integer rate: run-out separable (marks.py)
+        offsets = fit_vibration(a.marks, 0.5, a.feed_mm_s, a.rpm, knife_offsets=True)[2]
     runouts = runouts_from_minima_um(a.marks, offsets)
     widths = None
     if a.radius_mm is not None:
         widths = runouts_from_widths_um(a.marks, a.radius_mm, a.feed_mm_s, a.rpm)
     notes.extend(_limitations(a, vib_class))
-    per_rev = a.per_rev if vib_class != "none" else float("nan")
     pca = [] if a.pca3 is None else a.pca3.tolist()
     return Diagnosis(vib_class, float(per_rev), float(amplitude), pca, runouts, widths,
-                     float(round(confidence, 3)), net_class, tuple(notes), a)
+                     float(round(min(confidence, 1.0), 3)), net_class, tuple(notes), a)
 
 
 def _limitations(a: Analysis, vib_class: str) -> list[str]:

@@ -32,7 +32,7 @@ from PyEMD import EMD
 from scipy.signal import peak_prominences
 
 __all__ = ["EmdResult", "S_NUMBER", "ProfileEMD", "alternating_extrema", "decompose",
-           "imf_amplitude_um", "oscillations_per_rev"]
+           "imf_amplitude_um", "oscillations_per_rev", "significant_floor"]
 
 S_NUMBER = 3  # section 5.2: "A value of 3 is selected for the S-number"
 MAX_IMFS = 3  # IMF 1 (waviness) and IMF 2 (vibration) are used; a third catches slower trends
@@ -123,14 +123,45 @@ class EmdResult:
         return np.zeros(self.residue.shape)
 
 
-def decompose(height_um, min_prominence_um: float = 0.0, max_imfs: int = MAX_IMFS) -> EmdResult:
-    """EMD of a uniformly sampled profile (eq. 5.1-5.4)."""
+def decompose(height_um, min_prominence_um=0.0, max_imfs: int = MAX_IMFS) -> EmdResult:
+    """EMD of a uniformly sampled profile (eq. 5.1-5.4).
+
+    ``min_prominence_um`` is the extremum floor, or a sequence of floors for IMF 1, 2, ...
+    (the last one repeats): roughness that survives the filter rides on the cuttermarks and
+    ends up in IMF 1, so later IMFs can use a lower floor.  Each IMF is sifted by PyEMD from
+    the previous residue (eq. 5.3), exactly as one ``emd()`` call would, but with its floor.
+    """
     z = np.asarray(height_um, float)
-    sifter = make_emd(min_prominence_um)
-    sifter.emd(z - z.mean(), max_imf=max_imfs)
-    imfs, residue = sifter.get_imfs_and_residue()
-    imfs = np.atleast_2d(imfs) if np.size(imfs) else np.zeros((0, z.size))
-    return EmdResult(imfs, residue + z.mean())
+    floors = np.atleast_1d(np.asarray(min_prominence_um, float))
+    residue = z - z.mean()
+    imfs = []
+    for i in range(max_imfs):
+        sifter = make_emd(float(floors[min(i, floors.size - 1)]))
+        maxima, minima = alternating_extrema(residue, sifter.min_prominence)
+        if maxima.size + minima.size < 3:  # a trend: no IMF left (PyEMD's own end test)
+            break
+        sifter.emd(residue, max_imf=1)
+        found, rest = sifter.get_imfs_and_residue()
+        if np.size(found) == 0:
+            break
+        imfs.append(np.atleast_2d(found)[0])
+        residue = residue - imfs[-1]  # eq. 5.3
+    stack = np.asarray(imfs) if imfs else np.zeros((0, z.size))
+    return EmdResult(stack, residue + z.mean())
+
+
+RELATIVE_PROMINENCE = 0.25  # peaks counted for N_p: at least a quarter of the IMF's range
+
+
+def significant_floor(imf: np.ndarray, min_prominence_um: float = 0.0,
+                      relative: float = RELATIVE_PROMINENCE) -> float:
+    """Extremum floor for counting peaks: the absolute floor or a fraction of the IMF's range
+    (its central 80 %, away from the spline end effects), whichever is larger.  Riding waves
+    left by mode mixing are then not counted as oscillations."""
+    imf = np.asarray(imf, float)
+    cut = imf.size // 10
+    core = imf[cut:imf.size - cut] if imf.size > 10 else imf
+    return max(float(min_prominence_um), relative * float(np.ptp(core)) if core.size else 0.0)
 
 
 def oscillations_per_rev(imf: np.ndarray, spacing_mm: float, feed_mm_s: float, rpm: float,
@@ -140,9 +171,9 @@ def oscillations_per_rev(imf: np.ndarray, spacing_mm: float, feed_mm_s: float, r
     p_a and p_b are put at the first and last extremum of the IMF, so the measured length
     s = p_b - p_a (eq. 5.5) holds N_p = (extrema - 1) / 2 whole oscillations; t = s / v_f
     (eq. 5.6); T = 1 / omega (eq. 5.7, omega in rev/s); d_rev = T N_p / t (eq. 5.8).
-    Returns (nan, 0) when the IMF has fewer than two extrema.
+    Only peaks above ``significant_floor`` count.  Returns (nan, 0) with fewer than two extrema.
     """
-    maxima, minima = alternating_extrema(imf, min_prominence_um)
+    maxima, minima = alternating_extrema(imf, significant_floor(imf, min_prominence_um))
     ext = np.sort(np.concatenate((maxima, minima)))
     if ext.size < 2:
         return float("nan"), 0.0
@@ -155,7 +186,7 @@ def oscillations_per_rev(imf: np.ndarray, spacing_mm: float, feed_mm_s: float, r
 
 def imf_amplitude_um(imf: np.ndarray, min_prominence_um: float = 0.0) -> float:
     """Mean half peak-to-peak of an IMF between successive extrema (section 5.2.1's reading)."""
-    maxima, minima = alternating_extrema(imf, min_prominence_um)
+    maxima, minima = alternating_extrema(imf, significant_floor(imf, min_prominence_um))
     ext = np.sort(np.concatenate((maxima, minima)))
     if ext.size < 2:
         return 0.0

@@ -74,7 +74,17 @@ def find_marks(x_mm, height_um, knives: int, pitch_mm: float, min_prominence_um:
 
 
 def _phase(marks: Marks, per_rev: float, feed_mm_s: float, rpm: float) -> np.ndarray:
-    revs = marks.x_mm / feed_mm_s * rpm / 60.0  # t / T at each lowest point
+    """Vibration phase at each lowest point, from its mark index (knives cut at whole pitches).
+
+    The index round((x - x_first) / p) is used rather than x itself: a lowest point on a flat,
+    rough bottom is located to a fraction of the pitch only, and at the Nyquist rate that
+    jitter would make the cos/sin columns ill-conditioned.
+    """
+    if marks.count == 0:
+        return np.zeros(0)
+    index = np.rint((marks.x_mm - marks.x_mm[0]) / marks.pitch_mm)
+    x_nominal = marks.x_mm[0] + index * marks.pitch_mm
+    revs = x_nominal / feed_mm_s * rpm / 60.0  # t / T at each lowest point
     return 2 * math.pi * per_rev * revs
 
 
@@ -82,21 +92,30 @@ def _is_integer(per_rev: float) -> bool:
     return abs(per_rev - round(per_rev)) < 1e-9
 
 
-def fit_vibration(marks: Marks, per_rev: float, feed_mm_s: float, rpm: float):
-    """(amplitude_um, rms residual_um, knife offsets_um or None) of the sinusoid fit."""
+def fit_vibration(marks: Marks, per_rev: float, feed_mm_s: float, rpm: float,
+                  knife_offsets: bool = False):
+    """(amplitude_um, rms residual_um, knife offsets_um or None) of the sinusoid fit.
+
+    The model is a constant plus the sinusoid; with ``knife_offsets`` (only meaningful for a
+    non-integer ``per_rev``) one offset per knife replaces the constant.  A rate that folds to
+    zero at N samples per revolution is invisible: amplitude 0.
+    """
     n = marks.count
     if n < 4:
         return 0.0, float("nan"), None
+    folded = abs(per_rev - marks.knives * round(per_rev / marks.knives))
+    if folded < 1e-9:
+        return 0.0, float(np.std(marks.bottom_um)), None
     phase = _phase(marks, per_rev, feed_mm_s, rpm)
     columns = [np.cos(phase), np.sin(phase)]
-    joint = not _is_integer(per_rev) and marks.visible_knives() > 1
-    if joint:  # knife offsets + sinusoid
+    joint = knife_offsets and not _is_integer(per_rev) and marks.visible_knives() > 1
+    if joint:
         slots = np.unique(marks.slot)
         columns += [(marks.slot == s).astype(float) for s in slots]
     else:
         columns.append(np.ones(n))
     design = np.column_stack(columns)
-    coef, *_ = np.linalg.lstsq(design, marks.bottom_um, rcond=None)
+    coef, *_ = np.linalg.lstsq(design, marks.bottom_um, rcond=1e-9)
     residual = marks.bottom_um - design @ coef
     dof = max(n - np.linalg.matrix_rank(design), 1)
     amplitude = float(math.hypot(coef[0], coef[1]))
@@ -134,8 +153,6 @@ def runouts_from_widths_um(marks: Marks, radius_mm: float, feed_mm_s: float,
     r_eff = radius_mm * (1 + feed_mm_s / (radius_mm * omega)) ** 2
     p = marks.pitch_mm
     lap = 2 * np.eye(n) - np.roll(np.eye(n), 1, axis=1) - np.roll(np.eye(n), -1, axis=1)
-    if n == 2:
-        lap = np.array([[2.0, -2.0], [-2.0, 2.0]])
     rhs = (width - width.mean()) * p / r_eff  # mm; the mean width equals the pitch
     delta, *_ = np.linalg.lstsq(lap, rhs, rcond=None)
     delta_um = delta * 1e3

@@ -17,8 +17,7 @@ import argparse
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -69,11 +68,28 @@ class Record:
         return "none" if self.amplitude_um == 0 else _CLASS_OF_RATE[self.per_rev]
 
 
-def observable_class(rec: Record, threshold_um: float = 0.5) -> tuple[str, float, float]:
-    """(class, rate, amplitude) the marks can show for this record (see observable_vibration)."""
+def observable_class(rec: Record, surface=None, threshold_um: float = 0.5) -> tuple[str, float, float]:
+    """(class, rate, amplitude) that the marks of this record can show.
+
+    Rate: the simulated rate folded by sampling at N lowest points per revolution
+    (``observable_vibration``).  Amplitude: a least-squares sinusoid at that rate through the
+    exact lowest points of the simulated marks (their pass index gives the sample time), so
+    knives whose marks are cut away (section 5.3) count as missing samples; without the
+    surface, the sampling-theorem amplitude.  Below ``threshold_um`` the class is "none".
+    """
     if rec.amplitude_um == 0:
         return "none", 0.0, 0.0
     rate, amp = observable_vibration(rec.knives, rec.per_rev, rec.amplitude_um, rec.psi_rad)
+    if rate > 0 and surface is not None:
+        table = surface.mark_table
+        j = (table.rev - 1) * rec.knives + (table.knife - 1)
+        phase = 2 * math.pi * rec.per_rev * j / rec.knives
+        design = np.column_stack((np.cos(phase), np.sin(phase), np.ones_like(phase)))
+        if j.size >= 4:
+            coef, *_ = np.linalg.lstsq(design, table.bottom_um, rcond=1e-9)
+            amp = float(math.hypot(coef[0], coef[1]))
+        else:
+            amp = 0.0
     if amp < threshold_um or rate == 0:
         return "none", rate, amp
     return _CLASS_OF_RATE[min(_CLASS_OF_RATE, key=lambda r: abs(r - rate))], rate, amp
@@ -97,13 +113,18 @@ def draw_record(rng: np.random.Generator, knives: int, vib_class: str, **fixed) 
     return Record(**values)
 
 
-def record_profile(rec: Record, spacing_mm: float = SPACING_MM):
-    """Simulated, uniformly sampled, noisy profile of a record: x_mm, height_um."""
+def simulate_record(rec: Record):
+    """The simulated surface of a record (ECAT, exact marks)."""
     ecat = _ecat()
     params = ecat.CuttingParams((rec.radius_mm,) * rec.knives, rec.feed_mm_s, rec.rpm,
                                 rec.amplitude_um, rec.per_rev, rec.psi_rad)
-    surface = ecat.simulate_surface(params, revs=rec.revs, check=False)
-    x, z = ecat.resample_uniform(surface, spacing_mm, exact=False)
+    return ecat.simulate_surface(params, revs=rec.revs, check=False)
+
+
+def record_profile(rec: Record, spacing_mm: float = SPACING_MM, surface=None):
+    """Simulated, uniformly sampled, noisy profile of a record: x_mm, height_um."""
+    surface = simulate_record(rec) if surface is None else surface
+    x, z = _ecat().resample_uniform(surface, spacing_mm, exact=False)
     noise = np.random.default_rng(rec.seed).normal(0.0, rec.noise_um, z.size) if rec.noise_um else 0.0
     return x, z + noise
 
@@ -120,8 +141,8 @@ def generate_records(seed: int, count: int = DEFAULT_RECORDS, knives=KNIVES,
     return out
 
 
-def analyse_record(rec: Record) -> Analysis | None:
-    x, z = record_profile(rec)
+def analyse_record(rec: Record, surface=None) -> Analysis | None:
+    x, z = record_profile(rec, surface=surface)
     try:
         return analyse_profile(x, z, rec.knives, rec.rpm, rec.feed_mm_s, rec.radius_mm)
     except DiagnosisInputError:
@@ -132,10 +153,13 @@ def training_set(records):
     """(X, labels, knives, kept records) for the network."""
     X, y, kn, kept = [], [], [], []
     for rec in records:
-        label, _, amp = observable_class(rec)
+        surface = simulate_record(rec)
+        label, _, amp = observable_class(rec, surface)
+        if label == "none" and rec.amplitude_um > 0:
+            continue  # a vibration the marks cannot show is no example of "none" either
         if label != "none" and amp < MIN_TRAIN_AMPLITUDE_UM:
             continue
-        a = analyse_record(rec)
+        a = analyse_record(rec, surface)
         if a is None or a.pca3 is None:
             continue
         X.append(a.features)

@@ -12,6 +12,10 @@ FEED_SAMPLE = "/feed/sample"                # planer_msgs/FeedSample
 GROUND_TRUTH_PROFILE = "/surface/ground_truth"  # planer_msgs/SurfaceProfile, simulation only
 RUNOUT_REFERENCE = "/spindle/runout_reference"  # planer_msgs/RunoutReference
 CONTROLLER_STATUS = "/spindle/controller_status"  # planer_msgs/ControllerStatus
+MEASURED_PROFILE = "/surface/measured"      # planer_msgs/SurfaceProfile from the vision pipeline
+SURFACE_QUALITY = "/surface/quality"        # planer_msgs/SurfaceQuality
+PHOTOMETRIC_FRAME = "/camera/frame"         # planer_msgs/PhotometricFrame
+DEFECT_DIAGNOSIS = "/surface/diagnosis"     # planer_msgs/DefectDiagnosis
 DIAGNOSTICS = "/diagnostics"                # diagnostic_msgs/DiagnosticArray
 
 # Control-loop streams: reliable so lock-step never loses a sample, shallow so a slow reader

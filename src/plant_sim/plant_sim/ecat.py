@@ -341,7 +341,7 @@ def resample_uniform(surface: Surface, spacing_mm: float, exact: bool = True):
         return surface.x_mm.copy(), surface.height_um.copy()
     x0, x1 = surface.x_mm[0], surface.x_mm[-1]
     count = int(math.floor((x1 - x0) / spacing + 1e-9)) + 1
-    x = x0 + spacing * np.arange(count)
+    x = np.minimum(x0 + spacing * np.arange(count), x1)  # rounding must not step past the last cusp
     if exact:
         return x, surface.geometry.heights_um(x)
     return x, np.interp(x, surface.x_mm, surface.height_um)

@@ -478,3 +478,12 @@ def test_trajectory_validation():
         simulate_trajectory(still, [0.0, 0.5, 1.0], [0.0, float("nan"), 2.0])
     with pytest.raises(CuttingParamsError, match="as long as times_s"):
         simulate_trajectory(still, [0.0, 0.5, 1.0], [0.0, 1.0])
+
+
+@pytest.mark.parametrize("spacing_mm", [0.01, 0.005, 0.003, 0.1])
+def test_uniform_resampling_is_finite_to_the_last_point(spacing_mm):
+    params = CuttingParams((75.0,) * 4, 600.0, 3000.0, vib_um=13.0, vib_per_rev=1.0)
+    surface = simulate_surface(params, revs=5)
+    for exact in (True, False):
+        x, h = resample_uniform(surface, spacing_mm, exact=exact)
+        assert np.all(np.isfinite(h)) and x[-1] <= surface.x_mm[-1]

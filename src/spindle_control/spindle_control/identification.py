@@ -228,7 +228,10 @@ def _oe_sim(bnum, fden, zi, u):
     return y
 
 
-def refine_pem(u, y, a, b, c, nuisance: np.ndarray | None = None, max_nfev: int = 200):
+MAX_POLE_RADIUS = 0.99   # time constant >= 0.1 s is not spindle dynamics (first mode 500 Hz, section 6.1)
+
+
+def refine_pem(u, y, a, b, c, nuisance: np.ndarray | None = None, max_nfev: int = 40):
     """Prediction-error (output-error) refinement of (A, B, C) by least squares on eq. 6.6.
 
     ``nuisance``: optional regressor columns (sensor drift trend, spindle-synchronous vibration)
@@ -237,15 +240,15 @@ def refine_pem(u, y, a, b, c, nuisance: np.ndarray | None = None, max_nfev: int 
     n = a.shape[0]
     bnum, fden = _tf_from_ss(a, b, c)
     p = np.roots(np.r_[1.0, fden])
-    if np.max(np.abs(p)) >= 0.999:   # unstable or marginal start: pull the poles inside
-        p = np.where(np.abs(p) >= 0.999, 0.98 * p / np.abs(p), p)
+    if np.max(np.abs(p)) >= MAX_POLE_RADIUS:   # unstable or slow start: pull the poles inside
+        p = np.where(np.abs(p) >= MAX_POLE_RADIUS, 0.97 * p / np.abs(p), p)
         fden = np.real(np.poly(p))[1:]
     scale = max(np.std(y), 1e-9)
     q = np.linalg.qr(nuisance)[0] if nuisance is not None else None
 
     def resid(theta):
         bb, ff, zi = theta[:n], theta[n:2 * n], theta[2 * n:]
-        if np.max(np.abs(np.roots(np.r_[1.0, ff]))) >= 0.9995:
+        if np.max(np.abs(np.roots(np.r_[1.0, ff]))) >= MAX_POLE_RADIUS:
             return np.full(len(u), 1e3)
         e = (_oe_sim(bb, ff, zi, u) - y) / scale
         if q is not None:
@@ -256,8 +259,8 @@ def refine_pem(u, y, a, b, c, nuisance: np.ndarray | None = None, max_nfev: int 
     _, x0 = _b_x0_lstsq(a0, c0, u, y)
     zi0 = _zi_from_x0(a0, c0, x0, bnum, fden, u, y)
     theta0 = np.r_[bnum, fden, zi0]
-    sol = least_squares(resid, theta0, method="lm", max_nfev=max_nfev * (3 * n + 1), xtol=1e-10, ftol=1e-12)
-    ok = np.max(np.abs(np.roots(np.r_[1.0, sol.x[n:2 * n]]))) < 1
+    sol = least_squares(resid, theta0, method="lm", max_nfev=max_nfev * (3 * n + 1), xtol=1e-8, ftol=1e-9)
+    ok = np.max(np.abs(np.roots(np.r_[1.0, sol.x[n:2 * n]]))) < MAX_POLE_RADIUS
     theta = sol.x if ok and np.sum(resid(sol.x) ** 2) <= np.sum(resid(theta0) ** 2) else theta0
     return _ss_from_tf(theta[:n], theta[n:2 * n])
 
@@ -301,7 +304,7 @@ def fit_pct(a, b, c, u, y, nuisance: np.ndarray | None = None) -> float:
     """NRMSE fit [%] with the initial state estimated (MATLAB ``compare`` convention).
 
     With ``nuisance`` (drift trend, spindle harmonics) those components are fitted jointly and
-    removed from the measured output before the comparison: they are not caused by the input.
+    removed from the residual (not from the denominator): they are not caused by the input.
     """
     num, den = signal.ss2tf(a, b, c, np.zeros((1, 1)))
     forced = signal.lfilter(num[0], den, u)
@@ -309,10 +312,8 @@ def fit_pct(a, b, c, u, y, nuisance: np.ndarray | None = None) -> float:
     extra = nuisance if nuisance is not None else np.ones((len(u), 1))
     phi = np.column_stack([free, extra])
     theta, *_ = np.linalg.lstsq(phi, y - forced, rcond=None)
-    n = a.shape[0]
-    yh = forced + free @ theta[:n]
-    y_clean = y - extra @ theta[n:] + (np.mean(extra @ theta[n:]) if nuisance is None else 0.0)
-    return float(100.0 * (1.0 - np.linalg.norm(y_clean - yh) / max(np.linalg.norm(y_clean - np.mean(y_clean)), 1e-12)))
+    resid = y - forced - phi @ theta
+    return float(100.0 * (1.0 - np.linalg.norm(resid) / max(np.linalg.norm(y - np.mean(y)), 1e-12)))
 
 
 def balanced_realisation(a, b, c):
@@ -340,13 +341,15 @@ class IdentificationResult:
     samples: int
     notes: list = field(default_factory=list)
     raw_fit_pct_by_order: dict = field(default_factory=dict)
+    inter_sample: "InterSampleModel | None" = None
 
     def to_dict(self) -> dict:
         return {"order": self.order, "fit_pct": self.model.fit_pct,
                 "fit_pct_by_order": {str(k): v for k, v in self.fit_pct_by_order.items()},
                 "n4sid_fit_pct_by_order": {str(k): v for k, v in self.n4sid_fit_pct_by_order.items()},
                 "raw_fit_pct_by_order": {str(k): v for k, v in self.raw_fit_pct_by_order.items()},
-                "samples": self.samples, "dc_gain_um_per_v": self.model.dc_gain_um_per_v(), "notes": self.notes}
+                "samples": self.samples, "dc_gain_um_per_v": self.model.dc_gain_um_per_v(), "notes": self.notes,
+                "inter_sample": self.inter_sample.to_dict() if self.inter_sample is not None else None}
 
 
 def choose_order(fits: dict, gain_pct: float = 1.0) -> int:
@@ -358,8 +361,8 @@ def choose_order(fits: dict, gain_pct: float = 1.0) -> int:
     return max(fits, key=fits.get)
 
 
-def identify(u_v, y_um, config: SweepConfig = SweepConfig(), spindle_hz: float | None = None
-             ) -> IdentificationResult:
+def identify(u_v, y_um, config: SweepConfig = SweepConfig(), spindle_hz: float | None = None,
+             inter_sample: bool = True) -> IdentificationResult:
     """Estimate on the first half, validate on the second, choose the order, refit on all data.
 
     ``u_v[k]`` is the voltage applied after the measurement ``y_um[k]`` (controller convention, so
@@ -399,6 +402,216 @@ def identify(u_v, y_um, config: SweepConfig = SweepConfig(), spindle_hz: float |
     model = StateSpaceModel(a, b, c, b.copy(), ts, fits[order], f"sweep N4SID+PEM order {order}")
     notes = [f"order {o}: validation fit {fits[o]:.2f} % (N4SID alone {fits_n4[o]:.2f} %, without removing "
              f"drift/spindle vibration {fits_raw[o]:.2f} %)" for o in config.orders]
+    grey = None
+    if inter_sample:
+        try:
+            grey = fit_inter_sample_model(u, y, model, ts, spindle_hz)
+        except IdentificationError as err:
+            notes.append(f"inter-sample grey-box model not available: {err}")
+        if grey is not None:
+            notes.append(f"inter-sample grey-box model: {grey.mode_hz:.0f} Hz, zeta {grey.damping_ratio:.3f}, amplifier "
+                         f"{grey.amplifier_hz:.0f} Hz, dead time {1e3 * grey.delay_s:.2f} ms, validation fit "
+                         f"{grey.fit_pct:.2f} %")
+            if not grey.fit_pct >= fits[order] - GREY_BOX_TOLERANCE_PCT:
+                notes.append(f"inter-sample model rejected: its fit is more than {GREY_BOX_TOLERANCE_PCT} % below the "
+                             "black-box model's (the structure does not describe this plant)")
+                grey = None
     return IdentificationResult(model, order, {k: round(v, 3) for k, v in fits.items()},
                                 {k: round(v, 3) for k, v in fits_n4.items()}, int(u.size), notes,
-                                {k: round(v, 3) for k, v in fits_raw.items()})
+                                {k: round(v, 3) for k, v in fits_raw.items()}, grey)
+
+
+GREY_BOX_TOLERANCE_PCT = 2.0
+
+
+# --------------------------------------------------------------------------------------------
+# Grey-box inter-sample model (what the spindle does between two 1 kHz samples)
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class InterSampleModel:
+    """Continuous-time grey-box model: amplifier lag, one spindle mode, dead time (section 6.1-6.3).
+
+        G(s) = K w^2 / (s^2 + 2 zeta w s + w^2) * 1 / (1 + s / w_a) * exp(-s T_d),  u held over Ts.
+
+    The black-box N4SID model describes the plant at the samples only; knives cut between samples
+    (at 5000 rpm a 1 ms sample is 30 deg of rotation).  This model, fitted to the same sweep by
+    output-error least squares, gives the response at any instant between samples:
+    for the held input u(k) = z^k the output at t = k Ts + tau is P(z, tau) z^k with
+        P(z, tau) = sum_{j>=0} z^-j [S(tau + j Ts) - S(tau + (j-1) Ts)]
+    (S = step response with the dead time), and ``knife_kernel`` turns the harmonics of the
+    sampled output into the value at a knife instant.  Structure from the thesis' physics (a
+    500 Hz first mode, a 1424 Hz amplifier, ~1 ms response / 2 ms lag), in the spirit of Elmas'
+    (2008) grey-box model; parameters from the data.
+    """
+
+    gain_um_per_v: float
+    mode_hz: float
+    damping_ratio: float
+    amplifier_hz: float
+    delay_s: float
+    sample_period_s: float = 1e-3
+    fit_pct: float = math.nan
+
+    def _abc(self):
+        w, z, wa = 2 * math.pi * self.mode_hz, self.damping_ratio, 2 * math.pi * self.amplifier_hz
+        a = np.array([[-wa, 0.0, 0.0], [0.0, 0.0, 1.0], [w * w, -w * w, -2 * z * w]])
+        b = np.array([[wa], [0.0], [0.0]])
+        c = np.array([[0.0, self.gain_um_per_v, 0.0]])
+        return a, b, c
+
+    def step_response_um(self, t_s) -> np.ndarray:
+        """Step response S(t) including the dead time (0 before it)."""
+        a, b, c = self._abc()
+        t = np.asarray(t_s, dtype=float) - self.delay_s
+        lam, v = np.linalg.eig(a)
+        vi = np.linalg.inv(v)
+        cv, vib = (c @ v).ravel(), (vi @ b).ravel()
+        tt = np.maximum(t, 0.0)
+        # S = C A^-1 (e^{At} - I) B  =  sum_k cv_k vib_k (e^{lam_k t} - 1) / lam_k
+        s = ((np.exp(np.multiply.outer(tt, lam)) - 1.0) / lam) @ (cv * vib)
+        return np.where(t > 0, s.real, 0.0)
+
+    def discretised(self):
+        """Exact ZOH discretisation with the fractional dead time: (num, den) in q^-1."""
+        ts = self.sample_period_s
+        a, b, c = self._abc()
+        d = int(math.floor(self.delay_s / ts + 1e-12))
+        eps = self.delay_s - d * ts
+        phi, g_tail = _zoh_pair(a, b, ts - eps)
+        phi_e, g_eps = _zoh_pair(a, b, eps)
+        g_late = g_tail                                  # acts on u(k - d)
+        g_early = phi @ np.linalg.solve(phi_e, g_eps) if eps > 0 else np.zeros_like(b)  # e^{A(Ts-eps)} int_0^eps
+        phi_full = _zoh_pair(a, b, ts)[0]
+        num_l, den = signal.ss2tf(phi_full, g_late, c, np.zeros((1, 1)))
+        num_e, _ = signal.ss2tf(phi_full, g_early, c, np.zeros((1, 1)))
+        num = np.zeros(len(den) + d + 1)
+        num[d:d + len(den)] += num_l[0]
+        num[d + 1:d + 1 + len(den)] += num_e[0]
+        return num, den
+
+    def simulate_um(self, u_v) -> np.ndarray:
+        num, den = self.discretised()
+        return signal.lfilter(num, den, np.asarray(u_v, dtype=float))
+
+    def response_at(self, z: complex, tau_s: float, terms: int = 400) -> complex:
+        ts = self.sample_period_s
+        j = np.arange(terms)
+        s_now = self.step_response_um(tau_s + j * ts)
+        s_prev = self.step_response_um(tau_s + (j - 1) * ts)
+        return complex(np.sum((s_now - s_prev) * z ** (-j.astype(float))))
+
+    def baseband_response(self, omega_rad_s) -> np.ndarray:
+        """H_c(w): the component at w itself of the response to a held sampled input e^{i w k Ts}
+        (continuous plant x dead time x zero-order hold; the images at w + m 2 pi / Ts excluded)."""
+        w = np.atleast_1d(np.asarray(omega_rad_s, dtype=float))
+        ts = self.sample_period_s
+        a, b, c = self._abc()
+        out = np.empty(w.size, dtype=complex)
+        for i, wi in enumerate(w):
+            g = complex((c @ np.linalg.solve(1j * wi * np.eye(3) - a, b))[0, 0])
+            hold = ts if wi == 0 else (1 - np.exp(-1j * wi * ts)) / (1j * wi)
+            out[i] = g * np.exp(-1j * wi * self.delay_s) * hold / ts
+        return out
+
+    def kernel_table(self, omega_rad_s: float, harmonics: int, tau_points: int = 21, terms: int = 400):
+        """(taus, K[tau, h]) with K = e^{-i h w tau} P(z_h, tau) / H_c(h w), tau in [0, Ts].
+
+        If the *baseband* output (images removed) has harmonics S_h, the output at a sample
+        instant + tau is sum_h Re(S_h e^{i h theta(instant + tau)} K_h(tau)).
+        """
+        ts = self.sample_period_s
+        taus = np.linspace(0.0, ts, tau_points)
+        j = np.arange(terms)
+        tgrid = taus[:, None] + j[None, :] * ts
+        ds = self.step_response_um(tgrid) - self.step_response_um(tgrid - ts)     # (tau, j)
+        h = np.arange(1, harmonics + 1)
+        zpow = np.exp(-1j * np.outer(j, h) * omega_rad_s * ts)                     # z_h^-j  (j, h)
+        p = ds @ zpow                                                              # (tau, h)
+        hc = self.baseband_response(h * omega_rad_s)
+        k = np.exp(-1j * np.outer(taus, h) * omega_rad_s) * p / np.where(np.abs(hc) > 1e-15, hc, 1.0)
+        return taus, k
+
+    def alias_fir(self, taps: int = 24, max_fraction: float = 0.95, points: int = 200) -> np.ndarray:
+        """FIR a_1..a_M (on u(k-1)..u(k-M)) whose response is P(e^{i w Ts}, 0) - H_c(w): the part of
+        the *sampled* output that is the folded images of the hold, not the baseband response."""
+        ts = self.sample_period_s
+        w = np.linspace(0.0, max_fraction * math.pi / ts, points)
+        num, den = self.discretised()
+        zinv = np.exp(-1j * w * ts)
+        p = np.polyval(num[::-1], zinv) / np.polyval(den[::-1], zinv)
+        target = p - self.baseband_response(w)
+        m = np.arange(1, taps + 1)
+        basis = np.exp(-1j * np.outer(w * ts, m))
+        a = np.vstack([basis.real, basis.imag])
+        coef, *_ = np.linalg.lstsq(a, np.r_[target.real, target.imag], rcond=None)
+        return coef
+
+    def to_dict(self) -> dict:
+        return {"gain_um_per_v": self.gain_um_per_v, "mode_hz": self.mode_hz, "damping_ratio": self.damping_ratio,
+                "amplifier_hz": self.amplifier_hz, "delay_s": self.delay_s, "sample_period_s": self.sample_period_s,
+                "fit_pct": None if not math.isfinite(self.fit_pct) else self.fit_pct}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "InterSampleModel":
+        try:
+            fit = d.get("fit_pct")
+            return cls(float(d["gain_um_per_v"]), float(d["mode_hz"]), float(d["damping_ratio"]),
+                       float(d["amplifier_hz"]), float(d["delay_s"]), float(d.get("sample_period_s", 1e-3)),
+                       math.nan if fit is None else float(fit))
+        except (KeyError, TypeError, ValueError) as err:
+            raise IdentificationError(f"inter-sample model record is malformed: {err}") from err
+
+
+def _zoh_pair(a, b, t):
+    n = a.shape[0]
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n], aug[:n, n:] = a * t, b * t
+    e = linalg.expm(aug)
+    return e[:n, :n], e[:n, n:]
+
+
+def fit_inter_sample_model(u_v, y_um, black_box: StateSpaceModel, sample_period_s: float = 1e-3,
+                           spindle_hz: float | None = None) -> InterSampleModel:
+    """Output-error fit of ``InterSampleModel`` on the first half, validation fit on the second."""
+    u = np.asarray(u_v, dtype=float)
+    y = np.asarray(y_um, dtype=float)
+    half = u.size // 2
+    q = np.linalg.qr(nuisance_basis(half, sample_period_s, spindle_hz))[0]
+    fr = black_box.frequency_response_um_per_v(np.linspace(5, 0.49 / sample_period_s, 200))
+    f_peak = float(np.linspace(5, 0.49 / sample_period_s, 200)[np.argmax(np.abs(fr))])
+    k0 = abs(black_box.dc_gain_um_per_v())
+
+    def make(th):
+        return InterSampleModel(float(np.exp(th[0])), float(np.exp(th[1])), float(th[2]), float(np.exp(th[3])),
+                                float(th[4]), sample_period_s)
+
+    def resid(th):
+        e = make(th).simulate_um(u[:half]) - y[:half]
+        return e - q @ (q.T @ e)
+
+    best = None
+    lo = [np.log(1e-4), np.log(50.0), 0.01, np.log(100.0), 0.0]
+    hi = [np.log(10.0), np.log(2000.0), 0.9, np.log(2e4), 5e-3]
+    lag = 0.0
+    step = black_box.simulate_um(np.ones(50))
+    if k0 > 0:
+        lag = float(np.argmax(np.abs(step) >= 0.5 * k0)) * sample_period_s
+    for td0 in (max(0.0, lag - 1.0 * sample_period_s), max(0.0, lag - 0.5 * sample_period_s), lag):
+        th0 = np.clip([np.log(k0), np.log(max(f_peak, 60.0)), 0.2, np.log(1424.0), td0], lo, hi)
+        try:
+            sol = least_squares(resid, th0, bounds=(lo, hi), max_nfev=60, xtol=1e-6, ftol=1e-8)
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        if best is None or sol.cost < best.cost:
+            best = sol
+    if best is None:
+        raise IdentificationError("inter-sample model: the grey-box fit failed")
+    m = make(best.x)
+    yh = m.simulate_um(u)
+    nv = nuisance_basis(u.size - half, sample_period_s, spindle_hz)
+    e = y[half:] - yh[half:]
+    coef, *_ = np.linalg.lstsq(nv, e, rcond=None)
+    e = e - nv @ coef
+    fit = float(100.0 * (1.0 - np.linalg.norm(e) / max(np.linalg.norm(y[half:] - np.mean(y[half:])), 1e-12)))
+    return InterSampleModel(m.gain_um_per_v, m.mode_hz, m.damping_ratio, m.amplifier_hz, m.delay_s,
+                            sample_period_s, fit)

@@ -1,0 +1,275 @@
+"""Run-out reference generation (section 7.1, eq. 7.1-7.6, Table 8.1, Tables 8.6-8.7).
+
+Conventions:
+* ``runout_um[i]`` = e_i = R_i - R_s (eq. 7.1), radial, at the knife (the cutterhead), relative to
+  the reference knife, + = knife proud.  To bring every knife tip to the reference knife's level
+  at its lowest point the cutterhead is moved *up* by e_i while knife i is lowest (section 7.1;
+  Table 8.7 text: knives with -12/-2 um moved down, +1 um moved up).  Vertical is + up.
+* ``knife_position_counts[i]``: encoder count, absolute from the index pulse (0..1999), at which
+  knife i is lowest (Tables 8.6/8.7, section 8.2); theta_i = 2 pi count / 2000.
+* Frames: the reference is given at the cutterhead; the eddy-current probes and the actuators are
+  at the front bearing, and the cutterhead moves 1.26 x the front bearing below the first mode
+  (Table 6.1).  ``ReferenceProfile`` therefore holds the front-bearing reference e_i / 1.26; the
+  probe-to-actuator frame rotation of eq. 6.1 is ``sensor_to_actuator_um``.
+* Pulse shape (eq. 7.6, Figure 8.1): centred on theta_i (point C, where Table 8.2's error is
+  taken), rectangular or trapezoidal.  Width = ``pulse_width_fraction`` of the knife-passing
+  period (eq. 8.1); for a trapezoid it is the mean width (Table 8.1: "mean pulse width"), i.e.
+  top = width - (rise + fall) / 2 and base = width + (rise + fall) / 2.  The base must fit in the
+  angle to the neighbouring knives (at most 360 deg / N, section 8.2).
+* Lag advance (section 8.2): "for shorter pulse width, the pulses must be triggered in advance";
+  ``value_um(theta, advance_rad)`` evaluates r(theta + advance).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ReferenceError", "RunoutReference", "ReferenceProfile", "sensor_to_actuator_um",
+           "CUTTERHEAD_RATIO", "table_8_1_reference", "TABLE_8_1", "constrained_band_limited_target",
+           "BandLimitedTarget"]
+
+CUTTERHEAD_RATIO = 1.26        # Table 6.1: DTI at the cutterhead / probe at the front bearing
+TWO_PI = 2.0 * math.pi
+SHAPES = ("rectangular", "trapezoidal")
+
+# Table 8.1: rpm -> (knife-passing period s, rise s, fall s, mean pulse width s); amplitudes 6, 8, 5, 0 um
+TABLE_8_1 = {2000: (0.0075, 0.001, 0.001, 0.004), 3000: (0.005, 0.001, 0.001, 0.003),
+             4000: (0.00375, 0.001, 0.001, 0.002), 5000: (0.003, 0.001, 0.001, 0.002)}
+TABLE_8_1_PULSES_UM = (6.0, 8.0, 5.0, 0.0)
+TABLE_8_7_COUNTS = (60, 560, 1060, 1560)
+
+
+def sensor_to_actuator_um(x_s_um: float, y_s_um: float, angle_rad: float = math.pi / 4):
+    """Eq. 6.1: probe readings (x_s, y_s) -> actuator frame (x_a horizontal, y_a vertical)."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return c * x_s_um - s * y_s_um, s * x_s_um + c * y_s_um
+
+
+class ReferenceError(ValueError):
+    """A run-out reference was refused; ``reason`` says why (also the message)."""
+
+    def __init__(self, reason: str):
+        self.reason = reason
+        super().__init__(reason)
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float, np.floating, np.integer)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+@dataclass(frozen=True)
+class RunoutReference:
+    """Per-knife run-out reference (mirrors planer_msgs/RunoutReference)."""
+
+    runout_um: tuple
+    knife_position_counts: tuple
+    reference_knife: int = 0
+    pulse_shape: str = "trapezoidal"
+    pulse_width_fraction: float = 0.5
+    rise_time_s: float = 0.0
+    fall_time_s: float = 0.0
+    revision: int = 0
+
+    def __post_init__(self):
+        object.__setattr__(self, "runout_um", tuple(self.runout_um))
+        object.__setattr__(self, "knife_position_counts", tuple(self.knife_position_counts))
+
+    def validate(self, knife_count: int, counts_per_rev: int = 2000, rpm: float | None = None,
+                 reach_um: float | None = None, cutterhead_ratio: float = CUTTERHEAD_RATIO) -> None:
+        """Raise ``ReferenceError`` naming the first problem; ``reach_um`` is the front-bearing reach."""
+        n = len(self.runout_um)
+        if n != knife_count:
+            raise ReferenceError(f"wrong knife count: {n} run-outs for a {knife_count}-knife cutterhead")
+        if len(self.knife_position_counts) != n:
+            raise ReferenceError(f"{len(self.knife_position_counts)} knife positions for {n} run-outs")
+        for i, e in enumerate(self.runout_um):
+            if not _finite(e):
+                raise ReferenceError(f"runout_um[{i}] = {e!r} is not a finite number (NaN/inf refused)")
+        for i, c in enumerate(self.knife_position_counts):
+            if not (_finite(c) and float(c).is_integer() and 0 <= c < counts_per_rev):
+                raise ReferenceError(f"knife_position_counts[{i}] = {c!r}: expected an encoder count 0..{counts_per_rev - 1}")
+        if len(set(int(c) for c in self.knife_position_counts)) != n:
+            raise ReferenceError(f"knife_position_counts {self.knife_position_counts} has duplicate positions")
+        if not (isinstance(self.reference_knife, int) and 0 <= self.reference_knife < n):
+            raise ReferenceError(f"reference_knife = {self.reference_knife!r}: expected 0..{n - 1}")
+        if abs(self.runout_um[self.reference_knife]) > 1e-9:
+            raise ReferenceError(f"the reference knife {self.reference_knife} has run-out "
+                                 f"{self.runout_um[self.reference_knife]} um; it is 0 by definition (eq. 7.1)")
+        if self.pulse_shape not in SHAPES:
+            raise ReferenceError(f"pulse_shape = {self.pulse_shape!r}: expected one of {SHAPES}")
+        w = self.pulse_width_fraction
+        if not (_finite(w) and 0 < w <= 1):
+            raise ReferenceError(f"pulse_width_fraction = {w!r}: expected 0 < w <= 1 of the knife-passing period "
+                                 "(at most 360 deg / N, section 8.2)")
+        for name in ("rise_time_s", "fall_time_s"):
+            v = getattr(self, name)
+            if not (_finite(v) and 0 <= v <= 0.1):
+                raise ReferenceError(f"{name} = {v!r}: expected 0 <= value <= 0.1 s")
+        if self.pulse_shape == "rectangular" and (self.rise_time_s or self.fall_time_s):
+            raise ReferenceError("a rectangular pulse has rise_time_s = fall_time_s = 0")
+        if rpm is not None:
+            geom = self._geometry(counts_per_rev, rpm)
+            spacing = geom["min_spacing_rad"]
+            if geom["top_rad"] < -1e-12:
+                raise ReferenceError(f"rise + fall ({self.rise_time_s + self.fall_time_s:g} s) exceed twice the mean "
+                                     f"pulse width at {rpm:g} rpm: the trapezoid has no top")
+            if geom["base_rad"] > spacing + 1e-9:
+                raise ReferenceError(f"the pulse base ({math.degrees(geom['base_rad']):.1f} deg at {rpm:g} rpm) is wider "
+                                     f"than the {math.degrees(spacing):.1f} deg to the neighbouring knife")
+        if reach_um is not None:
+            for i, e in enumerate(self.runout_um):
+                need = abs(e) / cutterhead_ratio
+                if need > reach_um:
+                    raise ReferenceError(f"run-out beyond actuator reach: knife {i} needs {e:g} um at the cutterhead = "
+                                         f"{need:.2f} um at the front bearing; the actuators reach {reach_um:.2f} um")
+
+    def _geometry(self, counts_per_rev: int, rpm: float) -> dict:
+        n = len(self.runout_um)
+        omega = TWO_PI * rpm / 60.0
+        width = self.pulse_width_fraction * TWO_PI / n
+        rise, fall = omega * self.rise_time_s, omega * self.fall_time_s
+        ang = sorted(TWO_PI * c / counts_per_rev for c in self.knife_position_counts)
+        gaps = [(ang[(i + 1) % n] - ang[i]) % TWO_PI for i in range(n)] if n > 1 else [TWO_PI]
+        return {"width_rad": width, "rise_rad": rise, "fall_rad": fall, "top_rad": width - 0.5 * (rise + fall),
+                "base_rad": width + 0.5 * (rise + fall), "min_spacing_rad": min(gaps)}
+
+
+def table_8_1_reference(rpm: float, knife_counts=TABLE_8_7_COUNTS, pulses_um=TABLE_8_1_PULSES_UM,
+                        revision: int = 0) -> RunoutReference:
+    """Table 8.1's trapezoidal pulse train at ``rpm`` (2000-5000 rpm rows).
+
+    Other speeds (Table 8.5 runs at 1000 rpm): 1 ms rise and fall and a mean width of half the
+    knife-passing period, as in section 7.5.3's 1000 rpm test (choice; Table 8.1 has no row).
+    Knife positions: Table 8.7's four-knife cutterhead (60, 560, 1060, 1560 counts); the reference
+    knife is the one with 0 um (knife 4).
+    """
+    n = len(pulses_um)
+    period = 60.0 / (rpm * n)                       # eq. 8.1
+    row = TABLE_8_1.get(int(round(rpm)))
+    if row is not None and abs(row[0] - period) < 1e-9:
+        _, rise, fall, width = row
+    else:
+        rise, fall, width = 0.001, 0.001, 0.5 * period
+    ref = list(pulses_um).index(0.0) if 0.0 in pulses_um else 0
+    return RunoutReference(tuple(pulses_um), tuple(knife_counts), ref, "trapezoidal", width / period, rise, fall,
+                           revision)
+
+
+class ReferenceProfile:
+    """A validated reference at one speed, tabulated over one revolution in the front-bearing frame."""
+
+    def __init__(self, reference: RunoutReference, rpm: float, counts_per_rev: int = 2000,
+                 cutterhead_ratio: float = CUTTERHEAD_RATIO, table_points: int = 4000):
+        self.reference = reference
+        self.rpm = float(rpm)
+        self.counts_per_rev = counts_per_rev
+        self.cutterhead_ratio = float(cutterhead_ratio)
+        self.table_points = int(table_points)
+        self.theta_grid_rad = np.arange(self.table_points) * (TWO_PI / self.table_points)
+        self.knife_angles_rad = np.array([TWO_PI * c / counts_per_rev for c in reference.knife_position_counts])
+        self.front_bearing_um = np.array(reference.runout_um, dtype=float) / self.cutterhead_ratio
+        self.table_um = self.evaluate_um(self.theta_grid_rad)
+        self._scale = self.table_points / TWO_PI
+        self._tab = self.table_um.tolist() + [float(self.table_um[0])]
+
+    def evaluate_um(self, theta_rad) -> np.ndarray:
+        """Front-bearing reference r(theta) [um] (eq. 7.6 with the trapezoid of Figure 8.1)."""
+        ref = self.reference
+        geom = ref._geometry(self.counts_per_rev, self.rpm)
+        w, rise, fall = geom["width_rad"], geom["rise_rad"], geom["fall_rad"]
+        th = np.asarray(theta_rad, dtype=float)
+        out = np.zeros_like(th)
+        for ang, amp in zip(self.knife_angles_rad, self.front_bearing_um):
+            d = np.mod(th - ang + math.pi, TWO_PI) - math.pi       # signed angle from knife i's lowest point
+            if ref.pulse_shape == "rectangular" or (rise == 0 and fall == 0):
+                shape = (np.abs(d) <= 0.5 * w).astype(float)
+            else:
+                start, top0 = -0.5 * w - 0.5 * rise, -0.5 * w + 0.5 * rise
+                top1, end = 0.5 * w - 0.5 * fall, 0.5 * w + 0.5 * fall
+                up = np.clip((d - start) / rise, 0, 1) if rise > 0 else (d >= top0).astype(float)
+                down = np.clip((end - d) / fall, 0, 1) if fall > 0 else (d <= top1).astype(float)
+                shape = np.minimum(up, down)
+            out += amp * shape
+        return out
+
+    def value_um(self, theta_rad: float, advance_rad: float = 0.0) -> float:
+        """r(theta + advance) by linear interpolation in the table (cheap, per sample)."""
+        x = ((theta_rad + advance_rad) % TWO_PI) * self._scale
+        i = int(x)
+        if i >= self.table_points:
+            i -= self.table_points
+            x -= self.table_points
+        f = x - i
+        t = self._tab
+        return t[i] + f * (t[i + 1] - t[i])
+
+    def fourier_um(self, harmonics: int) -> np.ndarray:
+        """Complex Fourier coefficients R_h, h = 0..harmonics, r = R_0 + sum Re(R_h e^{i h theta})."""
+        spec = np.fft.rfft(self.table_um) / self.table_points
+        out = np.zeros(harmonics + 1, dtype=complex)
+        k = min(harmonics + 1, spec.size)
+        out[:k] = spec[:k]
+        out[1:] *= 2.0
+        return out
+
+    def knife_points(self):
+        """(angle rad, front-bearing um, cutterhead um) of each knife's lowest point (point C)."""
+        return [(float(a), float(v), float(e)) for a, v, e in
+                zip(self.knife_angles_rad, self.front_bearing_um, self.reference.runout_um)]
+
+
+class BandLimitedTarget:
+    """The band-limited signal closest to the reference that passes through every knife's run-out.
+
+    A periodic signal sampled at 1 kHz can only follow harmonics below the Nyquist frequency.  Of
+    all signals s = S_0 + sum_{h<=H} Re(S_h e^{i h theta}), ``solve`` returns the one that takes the
+    value e_i / 1.26 at every knife's lowest point (where the knife cuts, eq. 7.4) and is otherwise
+    closest, in weighted least squares, to the reference (weight ``plateau_weight`` where the
+    reference is flat - pulse tops and the zero level between pulses - and ``edge_weight`` on the
+    ramps).  ``kernel`` (knives x H, complex) corrects the constraint for what the plant does
+    between samples: the value at the knife instant is sum Re(S_h e^{i h theta_i} kernel_ih) when
+    the *sampled* output has harmonics S_h (see ``identification.InterSampleModel``).
+    The weighted normal matrix is factorised once; ``solve`` is a small Schur-complement solve.
+    """
+
+    def __init__(self, profile: ReferenceProfile, harmonics: int, plateau_weight: float = 1.0,
+                 edge_weight: float = 0.05):
+        self.profile = profile
+        self.harmonics = int(harmonics)
+        th = profile.theta_grid_rad[::4]
+        r = profile.evaluate_um(th)
+        h = np.arange(1, self.harmonics + 1)
+        basis = np.column_stack([np.ones_like(th), np.cos(np.outer(th, h)), -np.sin(np.outer(th, h))])
+        dr = np.abs(np.gradient(np.r_[r[-1], r, r[0]]))[1:-1]
+        wgt = np.where(dr > 1e-9, edge_weight, plateau_weight)
+        wa = basis * wgt[:, None]
+        g = basis.T @ wa
+        self._ginv = np.linalg.inv(g + 1e-12 * np.trace(g) / g.shape[0] * np.eye(g.shape[0]))
+        self._x0 = self._ginv @ (wa.T @ r)                   # unconstrained weighted LS solution
+        self._ph = np.exp(1j * np.outer(profile.knife_angles_rad, h))
+        self._b = profile.front_bearing_um.copy()
+
+    def solve(self, kernel: np.ndarray | None = None, rhs_shift_um: np.ndarray | None = None) -> np.ndarray:
+        """Complex S_0..S_H (S_0 real).  ``rhs_shift_um`` is added to the knife values (front bearing)."""
+        hh = self.harmonics
+        ph = self._ph if kernel is None else self._ph * kernel
+        cons = np.column_stack([np.ones(ph.shape[0]), ph.real, -ph.imag])
+        gic = self._ginv @ cons.T
+        b = self._b if rhs_shift_um is None else self._b + rhs_shift_um
+        try:
+            lam = np.linalg.solve(cons @ gic, cons @ self._x0 - b)
+        except np.linalg.LinAlgError:
+            lam = np.linalg.lstsq(cons @ gic, cons @ self._x0 - b, rcond=None)[0]
+        coef = self._x0 - gic @ lam
+        out = np.zeros(hh + 1, dtype=complex)
+        out[0] = coef[0]
+        out[1:] = coef[1:1 + hh] + 1j * coef[1 + hh:]
+        return out
+
+
+def constrained_band_limited_target(profile: ReferenceProfile, harmonics: int, plateau_weight: float = 1.0,
+                                    edge_weight: float = 0.05, knife_kernel: np.ndarray | None = None) -> np.ndarray:
+    """Fourier coefficients S_0..S_H of ``BandLimitedTarget`` (one-shot helper)."""
+    return BandLimitedTarget(profile, harmonics, plateau_weight, edge_weight).solve(knife_kernel)

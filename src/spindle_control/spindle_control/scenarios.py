@@ -1,0 +1,425 @@
+"""Scenarios of chapter 7/8 run in-process: ``SimulatedSpindle`` and ``SpindleController`` in lock-step.
+
+Lock-step: every control period the controller answers the sample with (V_B, V_D) and the plant
+applies them (zero-order hold) for the next period.  For the ``rig`` preset the plant is stepped
+at 10 kHz (its own internal rate) with the controller's voltage held over 10 sub-steps; the
+controller still sees one sample per 1 ms.  This is the same physics as a 1 kHz plant step (the
+rig model integrates at 10 kHz internally either way) but gives the ground truth between the
+control samples, so the error is taken where the knife actually is lowest, not at the nearest
+1 kHz sample.  ``appendix-b`` is a 1 kHz discrete model, stepped at 1 kHz.
+
+Measurement (honest, from ground truth): the cutterhead vertical displacement of the plant
+(1.26 x front bearing, Table 6.1; ``SpindleReading.cutterhead_vertical_um``) against the
+reference at the cutterhead.
+* Eq. 8.2: e_avg = mean over the non-zero pulses of |(y_ref - y_actual) / y_ref| x 100 at each
+  pulse's midpoint C (the knife's lowest point).  ``y_actual`` is taken relative to the reference
+  knife's lowest point in the same revolution, because that is what eq. 7.1 compensates (every
+  knife tip at the reference knife's level; a common offset of all knives only moves the whole
+  surface).  The absolute version (relative to 0 um) is reported too as
+  ``average_error_absolute_pct``: it additionally contains the eddy-current probe drift (+-2 um
+  per minute, section 8.4), which no sensor-based controller can see.  Each pulse's error is the
+  mean over the measured revolutions of |error| at its C.  Efficiency = 100 - e_avg (Tables 8.2, 8.5).
+* Vibration amplitude: half the peak-to-peak of the revolution-synchronous average of the ground
+  truth (the periodic, once-per-revolution-and-harmonics part: what imbalance causes);
+  ``..._raw_um`` is half the peak-to-peak of the raw signal including noise-driven motion.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import replace
+
+import numpy as np
+
+from .controller import ControllerConfig, SpindleController
+from .disturbance import estimate_vibration
+from .identification import IdentificationResult, StateSpaceModel, SweepConfig
+from .reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
+
+__all__ = ["Harness", "identify_on_machine", "run_tracking", "run_imbalance", "run_tracking_imbalance",
+           "run_chapter7", "SCENARIOS", "preset_controller_config", "appendix_b_model",
+           "TABLE_7_1_REFERENCE", "IMBALANCE_735"]
+
+TWO_PI = 2.0 * math.pi
+SCENARIOS = ("tracking", "imbalance", "tracking-imbalance", "chapter7")
+IMBALANCE_ANGLE_RAD = 1.354      # section 7.4: the only imbalance angle the thesis gives
+
+
+def _plant():
+    from plant_sim.imbalance import ImbalanceMass
+    from plant_sim.machine import SimulatedSpindle, SpindleConfig
+    return SimulatedSpindle, SpindleConfig, ImbalanceMass
+
+
+def IMBALANCE_735():
+    """21 g at 35 mm = 735 g mm (section 8.1, Table 8.3)."""
+    return [_plant()[2](21.0, 35.0, IMBALANCE_ANGLE_RAD)]
+
+
+def appendix_b_model() -> StateSpaceModel:
+    from plant_sim.spindle_dynamics import APPENDIX_B_A, APPENDIX_B_B, APPENDIX_B_C, APPENDIX_B_F
+    return StateSpaceModel(APPENDIX_B_A, APPENDIX_B_B, APPENDIX_B_C, APPENDIX_B_F, 1e-3, math.nan, "Appendix B")
+
+
+def preset_controller_config(preset: str, **overrides) -> ControllerConfig:
+    """Default tuning per model family (what the knowledge base would hold, section 7.6)."""
+    base = ControllerConfig()
+    if preset == "appendix-b":
+        base = replace(base, alpha=1.0e2, beta=1.0, rho=1.0e7, gamma=1.0)
+    return replace(base, **overrides) if overrides else base
+
+
+class Harness:
+    """Plant + controller in lock-step; records ground truth at the plant's rate."""
+
+    def __init__(self, preset: str = "rig", rpm: float = 3000.0, seed: int = 0,
+                 controller: SpindleController | None = None, knife_counts=(60, 560, 1060, 1560),
+                 knife_radii_mm=None, oversample: int | None = None, progress: bool = False,
+                 plant_overrides: dict | None = None):
+        SimulatedSpindle, SpindleConfig, _ = _plant()
+        self.oversample = oversample if oversample is not None else (10 if preset == "rig" else 1)
+        cp = 1e-3 / self.oversample
+        kw = dict(preset=preset, rpm=rpm, knife_count=len(knife_counts), knife_angles_counts=tuple(knife_counts))
+        if knife_radii_mm is not None:
+            kw["knife_radii_mm"] = tuple(knife_radii_mm)
+        else:
+            kw["knife_radii_mm"] = (60.0,) * len(knife_counts)
+        if preset == "rig":
+            kw.update(control_period_s=cp, integration_step_s=min(1e-4, cp))
+        kw.update(plant_overrides or {})
+        self.machine = SimulatedSpindle(SpindleConfig(**kw), seed=seed)
+        self.controller = controller
+        self.progress = progress
+        self._reading = self.machine.last_reading
+        self._hold = (0.0, 0.0)
+
+    def set_controller(self, controller: SpindleController | None) -> None:
+        self.controller = controller
+
+    def run(self, periods: int, record: bool = False, label: str = ""):
+        """Advance ``periods`` control periods; with ``record`` returns arrays at the plant rate."""
+        m, ctl, os_ = self.machine, self.controller, self.oversample
+        n = periods * os_
+        if record:
+            t = np.empty(n)
+            ang = np.empty(n)
+            ych = np.empty(n)
+            volt = np.empty(n)
+            rev = np.empty(n, dtype=np.int64)
+        r = self._reading
+        step = m.step
+        j = 0
+        report = max(1, periods // 10)
+        for k in range(periods):
+            if ctl is not None:
+                vb, vd, _ = ctl.on_sample(r.sample_index // os_, r.encoder_count, r.index_seen, r.eddy_a_um,
+                                          r.eddy_b_um, r.rpm, r.time_s)
+            else:
+                vb, vd = 0.0, 0.0
+            for _ in range(os_):
+                r = step(vb, vd)
+                if record:
+                    t[j] = r.time_s
+                    ang[j] = r.true_angle_rad
+                    ych[j] = r.cutterhead_vertical_um
+                    volt[j] = 0.5 * (r.applied_voltage_d_v - r.applied_voltage_b_v)
+                    rev[j] = r.revolution
+                    j += 1
+            if self.progress and label and (k + 1) % report == 0:
+                print(f"{label}: {100 * (k + 1) // periods} %", file=sys.stderr, flush=True)
+        self._reading = r
+        if record:
+            return {"time_s": t, "angle_rad": ang, "cutterhead_um": ych, "voltage_v": volt, "revolution": rev}
+        return None
+
+    def run_seconds(self, seconds: float, record: bool = False, label: str = ""):
+        return self.run(int(round(seconds / 1e-3)), record, label)
+
+    def periods_per_rev(self) -> float:
+        return 60.0 / self.machine.last_reading.rpm / 1e-3
+
+
+def identify_on_machine(preset: str = "rig", seed: int = 0, rpm: float = 600.0, config: ControllerConfig | None = None,
+                        progress: bool = False):
+    """Section 6.5 on the simulated machine: sweep at ``rpm`` (600 = slowest; the thesis' spindle stood
+    still), N4SID + PEM, order choice.  Returns the IdentificationResult."""
+    ctl = SpindleController(config or preset_controller_config(preset))
+    h = Harness(preset, rpm, seed, ctl, progress=progress)
+    ctl.start_identification(SweepConfig())
+    h.run(SweepConfig().samples + 5, label="identification")
+    return ctl.finish_identification()
+
+
+def _split(model):
+    """(StateSpaceModel, InterSampleModel | None) from a model or an IdentificationResult."""
+    if isinstance(model, IdentificationResult):
+        return model.model, model.inter_sample
+    return model, None
+
+
+# --------------------------------------------------------------------------------- evaluation
+def _synchronous_average(angle, y, bins: int = 200):
+    idx = np.minimum((angle / TWO_PI * bins).astype(int), bins - 1)
+    s = np.bincount(idx, weights=y, minlength=bins)
+    c = np.bincount(idx, minlength=bins)
+    ok = c > 0
+    avg = s[ok] / c[ok]
+    return avg
+
+
+def vibration_amplitudes(rec) -> dict:
+    y, ang = rec["cutterhead_um"], rec["angle_rad"]
+    avg = _synchronous_average(ang, y)
+    x1, _, _ = estimate_vibration(ang, y)
+    return {"amplitude_um": float(0.5 * (avg.max() - avg.min())), "first_harmonic_um": x1,
+            "raw_amplitude_um": float(0.5 * (y.max() - y.min()))}
+
+
+def pulse_errors(rec, reference: RunoutReference, counts_per_rev: int = 2000) -> dict:
+    """Eq. 8.2 at each pulse midpoint C (see module docstring), from the ground-truth record."""
+    ang, y, revs = rec["angle_rad"], rec["cutterhead_um"], rec["revolution"]
+    unwrapped = revs * TWO_PI + ang
+    knife_rad = [TWO_PI * c / counts_per_rev for c in reference.knife_position_counts]
+    e = list(reference.runout_um)
+    ref_k = reference.reference_knife
+    rev_ids = np.unique(revs)[1:-1]          # whole revolutions only
+    at_c = np.full((rev_ids.size, len(e)), np.nan)
+    for ri, rv in enumerate(rev_ids):
+        for i, th in enumerate(knife_rad):
+            target = rv * TWO_PI + th
+            j = np.searchsorted(unwrapped, target)
+            if 0 < j < unwrapped.size:
+                f = (target - unwrapped[j - 1]) / (unwrapped[j] - unwrapped[j - 1])
+                at_c[ri, i] = y[j - 1] + f * (y[j] - y[j - 1])
+    at_c = at_c[np.all(np.isfinite(at_c), axis=1)]
+    rel = at_c - at_c[:, [ref_k]]
+    pulses = []
+    for i, ei in enumerate(e):
+        if i == ref_k or ei == 0:
+            continue
+        err_rel = np.abs((ei - rel[:, i]) / ei) * 100.0
+        err_abs = np.abs((ei - at_c[:, i]) / ei) * 100.0
+        pulses.append({"knife": i + 1, "reference_um": ei, "count": int(reference.knife_position_counts[i]),
+                       "measured_um": float(np.mean(rel[:, i])), "measured_absolute_um": float(np.mean(at_c[:, i])),
+                       "error_pct": float(np.mean(err_rel)), "error_absolute_pct": float(np.mean(err_abs)),
+                       "error_worst_pct": float(np.max(err_rel))})
+    avg = float(np.mean([p["error_pct"] for p in pulses])) if pulses else 0.0
+    avg_abs = float(np.mean([p["error_absolute_pct"] for p in pulses])) if pulses else 0.0
+    return {"average_error_pct": avg, "efficiency_pct": 100.0 - avg, "average_error_absolute_pct": avg_abs,
+            "pulses": pulses, "revolutions_measured": int(at_c.shape[0]),
+            "reference_knife_level_um": float(np.mean(at_c[:, ref_k])) if at_c.size else math.nan}
+
+
+# --------------------------------------------------------------------------------- scenarios
+def _settle_and_measure(h: Harness, settle_s: float, measure_revs: int, label: str):
+    h.run_seconds(settle_s, label=f"{label} settle")
+    periods = int(math.ceil(measure_revs * h.periods_per_rev())) + 2
+    return h.run(periods, record=True, label=f"{label} measure")
+
+
+def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model: StateSpaceModel | None = None,
+                 config: ControllerConfig | None = None, imbalance=None, reference: RunoutReference | None = None,
+                 settle_s: float = 1.5, measure_revs: int = 20, progress: bool = False, keep_record: bool = False):
+    """Table 8.1 pulse trains (6, 8, 5, 0 um at knives 60/560/1060/1560 counts) tracked at ``rpm``."""
+    ref = reference if reference is not None else table_8_1_reference(rpm)
+    cfg = config if config is not None else preset_controller_config(preset)
+    if model is None:
+        model = identify_on_machine(preset, seed, progress=progress)
+    model, grey = _split(model)
+    radii = tuple(60.0 + e * 1e-3 for e in ref.runout_um)
+    ctl = SpindleController(cfg, model, grey)
+    h = Harness(preset, rpm, seed, ctl, ref.knife_position_counts, radii, progress=progress)
+    if imbalance:
+        h.machine.set_added_imbalance(imbalance)
+    h.run(5)
+    ctl.set_reference(ref)
+    rec = _settle_and_measure(h, settle_s, measure_revs, f"tracking {rpm:g} rpm")
+    out = pulse_errors(rec, ref)
+    st = ctl.status()
+    out.update({"rpm": rpm, "preset": preset, "seed": seed, "model_order": model.order,
+                "model_fit_pct": model.fit_pct, "harmonics": st.harmonics,
+                "saturation_count": st.saturation_count, "peak_voltage_v": float(np.max(np.abs(rec["voltage_v"]))),
+                "status_rms_tracking_error_um": st.rms_tracking_error_um,
+                "reference": {"runout_um": list(ref.runout_um), "knife_position_counts": list(ref.knife_position_counts),
+                              "pulse_shape": ref.pulse_shape, "pulse_width_fraction": ref.pulse_width_fraction,
+                              "rise_time_s": ref.rise_time_s, "fall_time_s": ref.fall_time_s}})
+    if keep_record:
+        out["_record"] = rec
+        out["_reference"] = ref
+    return out
+
+
+def _imbalance_run(h: Harness, ctl, settle_s, measure_revs, label):
+    h.set_controller(ctl)
+    rec = _settle_and_measure(h, settle_s, measure_revs, label)
+    return rec, vibration_amplitudes(rec)
+
+
+def run_imbalance(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model: StateSpaceModel | None = None,
+                  config: ControllerConfig | None = None, imbalance=None, settle_s: float = 1.5,
+                  measure_revs: int = 20, progress: bool = False, keep_record: bool = False):
+    """Table 8.3: 735 g mm, zero reference: uncontrolled vs feedback only vs hybrid (thesis) vs ours."""
+    cfg = config if config is not None else preset_controller_config(preset)
+    if model is None:
+        model = identify_on_machine(preset, seed, progress=progress)
+    model, grey = _split(model)
+    masses = imbalance if imbalance is not None else IMBALANCE_735()
+    out = {"rpm": rpm, "preset": preset, "seed": seed, "imbalance_g_mm": sum(m.moment_g_mm for m in masses),
+           "model_order": model.order, "model_fit_pct": model.fit_pct}
+    # 1) uncontrolled, also the thesis' predetermination of X and theta_a (section 7.4, probes + encoder)
+    h = Harness(preset, rpm, seed, None, progress=progress)
+    h.machine.set_added_imbalance(masses)
+    h.run_seconds(0.3)
+    n = int(math.ceil(20 * h.periods_per_rev()))
+    probe, ang = np.empty(n), np.empty(n)
+    for k in range(n):
+        h.run(1)
+        r = h._reading
+        probe[k] = math.sin(math.pi / 4) * r.eddy_a_um + math.cos(math.pi / 4) * r.eddy_b_um
+        ang[k] = (r.encoder_count + 0.5) * TWO_PI / 2000 if r.index_seen else math.nan
+    x_um, theta_a, _ = estimate_vibration(ang, probe)
+    rec_unc = h.run(int(math.ceil(measure_revs * h.periods_per_rev())) + 2, record=True, label="uncontrolled")
+    unc = vibration_amplitudes(rec_unc)
+    out.update({"uncontrolled_amplitude_um": unc["amplitude_um"], "uncontrolled_first_harmonic_um":
+                unc["first_harmonic_um"], "uncontrolled_raw_amplitude_um": unc["raw_amplitude_um"],
+                "predetermined_vibration_um": x_um, "predetermined_angle_rad": theta_a})
+    variants = {
+        "feedback_only": replace(cfg, learning=False, feedforward=False),
+        "hybrid_feedforward": replace(cfg, learning=False, feedforward=True),
+        "controlled": cfg,
+    }
+    records = {"uncontrolled": rec_unc}
+    for name, vcfg in variants.items():
+        ctl = SpindleController(vcfg, model, grey)
+        if vcfg.feedforward:
+            ctl.set_vibration_feedforward(x_um, theta_a)
+        rec, amp = _imbalance_run(h, ctl, settle_s, measure_revs, f"{name} {rpm:g} rpm")
+        records[name] = rec
+        prefix = "" if name == "controlled" else f"{name}_"
+        out[f"{prefix}controlled_amplitude_um" if name == "controlled" else f"{name}_amplitude_um"] = amp["amplitude_um"]
+        key = "reduction_pct" if name == "controlled" else f"{name}_reduction_pct"
+        out[key] = 100.0 * (1.0 - amp["amplitude_um"] / unc["amplitude_um"])
+        out[f"{name}_first_harmonic_um"] = amp["first_harmonic_um"]
+        out[f"{name}_raw_amplitude_um"] = amp["raw_amplitude_um"]
+        out[f"{name}_saturation_count"] = ctl.status().saturation_count
+        if name == "controlled":
+            st = ctl.status()
+            out["status_vibration_amplitude_um"] = st.vibration_amplitude_um
+            out["status_imbalance_amplitude_um"] = st.imbalance_amplitude_um
+            out["status_imbalance_angle_rad"] = st.imbalance_angle_rad
+        h.set_controller(None)
+        h.run_seconds(0.2)                 # back to the uncontrolled steady state
+    out["learning"] = cfg.learning
+    out["feedforward"] = cfg.feedforward
+    if keep_record:
+        out["_records"] = records
+    return out
+
+
+def run_tracking_imbalance(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, model=None, config=None,
+                           settle_s: float = 1.5, measure_revs: int = 20, progress: bool = False,
+                           keep_record: bool = False):
+    """Table 8.5: the Table 8.1 pulse train with the 735 g mm imbalance attached."""
+    out = run_tracking(rpm, preset, seed, model, config, IMBALANCE_735(), None, settle_s, measure_revs, progress,
+                       keep_record)
+    out["imbalance_g_mm"] = 735.0
+    return out
+
+
+# Table 7.1: 600 rpm, radii 60 / 60.015 / 60.004 / 60.009 mm at 0/90/180/270 deg, width half the period,
+# rectangular pulses (chapter 7).  The run-outs (0, 15, 4, 9 um) are halved here: 15 um at the cutterhead
+# is 11.9 um at the front bearing, and the Appendix B model reaches only 0.0751 um/V x 150 V = 11.3 um, so
+# the thesis' simulation cannot have respected the actuator range (it needs ~158 V; 200 V without the
+# 1.26 ratio).  Halved, every pulse is inside the reach and the shape is the same.
+TABLE_7_1_RUNOUTS_UM = (0.0, 15.0, 4.0, 9.0)
+TABLE_7_1_REFERENCE = RunoutReference(tuple(0.5 * e for e in TABLE_7_1_RUNOUTS_UM), (0, 500, 1000, 1500), 0,
+                                      "rectangular", 0.5, 0.0, 0.0)
+
+
+def run_chapter7(preset: str = "appendix-b", seed: int = 0, model: StateSpaceModel | None = None,
+                 config: ControllerConfig | None = None, progress: bool = False, keep_record: bool = False):
+    """Section 7.5.1 findings on the identified model (Table 7.1, 600 rpm).
+
+    * Figure 7.8 vs 7.9: the Table 7.1 reference with K_i = 0 and with integral action (thesis
+      structure: no learning, no feedforward); steady-state error = mean error over the last
+      40 % of each pulse top, in % of the run-out.
+    * Figures 7.10/7.11: an unknown vibration of 3 um (front bearing) at the spindle frequency,
+      feedback only, then with the thesis feedforward, then with our harmonic learning.
+    """
+    rpm = 600.0
+    cfg = config if config is not None else preset_controller_config(preset)
+    if model is None:
+        model = appendix_b_model() if preset == "appendix-b" else identify_on_machine(preset, seed).model
+    out = {"preset": preset, "rpm": rpm, "model": model.source, "seed": seed}
+    ref = TABLE_7_1_REFERENCE
+    records = {}
+    from plant_sim.sensors import SensorConfig
+    quiet = {"residual": None, "sensors": SensorConfig(drift_um_per_sqrt_s=0.0)}   # "no external disturbance"
+    for name, vcfg in (("without_integral", replace(cfg, learning=False, integral_action=False)),
+                       ("with_integral", replace(cfg, learning=False, integral_action=True))):
+        ctl = SpindleController(vcfg, model)
+        h = Harness(preset, rpm, seed, ctl, ref.knife_position_counts, progress=progress, plant_overrides=quiet)
+        h.run(5)
+        ctl.set_reference(ref)
+        h.run_seconds(3.0)
+        rec = h.run(int(math.ceil(5 * h.periods_per_rev())), record=True, label=name)
+        records[name] = rec
+        out[name] = _plateau_errors(rec, ref, rpm)
+    # vibration: a mass chosen so that its own once-per-revolution vibration is 3 um at the front bearing
+    _, _, ImbalanceMass = _plant()
+    phasors = []
+    for masses in ([], [ImbalanceMass(100.0, 35.0, IMBALANCE_ANGLE_RAD)]):
+        h = Harness(preset, rpm, seed, None)
+        h.machine.set_added_imbalance(masses)
+        h.run_seconds(0.5)
+        phasors.append(_phasor(h.run(int(math.ceil(10 * h.periods_per_rev())), record=True)))
+    per_100_g = abs(phasors[1] - phasors[0])
+    mass_g = 100.0 * 3.0 / per_100_g
+    masses = [ImbalanceMass(mass_g, 35.0, IMBALANCE_ANGLE_RAD)]
+    vib = run_imbalance(rpm, preset, seed, model, replace(cfg, learning=True, feedforward=False), masses,
+                        settle_s=1.5, measure_revs=10, keep_record=keep_record)
+    fb = vib["feedback_only_amplitude_um"] / CUTTERHEAD_RATIO
+    out["vibration"] = {
+        "added_imbalance_g_mm": mass_g * 35.0,
+        "uncontrolled_front_bearing_um": vib["uncontrolled_amplitude_um"] / CUTTERHEAD_RATIO,
+        "feedback_only_front_bearing_um": fb,
+        "feedback_only_reduction_pct": vib["feedback_only_reduction_pct"],
+        "feedforward_front_bearing_um": vib["hybrid_feedforward_amplitude_um"] / CUTTERHEAD_RATIO,
+        "feedforward_reduction_pct": vib["hybrid_feedforward_reduction_pct"],
+        "learning_front_bearing_um": vib["controlled_amplitude_um"] / CUTTERHEAD_RATIO,
+        "learning_reduction_pct": vib["reduction_pct"],
+        "thesis": "3 um reduced to about 1 um (66.7 %) by feedback; feedforward better (section 7.5.1)"}
+    if keep_record:
+        out["_records"] = records
+        out["_vibration_records"] = vib.get("_records")
+    return out
+
+
+def _phasor(rec):
+    y = rec["cutterhead_um"] / CUTTERHEAD_RATIO
+    th = rec["angle_rad"]
+    return complex(2 * np.mean(y * np.cos(th)), 2 * np.mean(y * np.sin(th)))
+
+
+def _plateau_errors(rec, ref: RunoutReference, rpm: float) -> dict:
+    """Steady-state error: the mean tracking error over whole revolutions (what integral action
+    removes), in % of the mean reference; plus each pulse top's level (mean over its last 40 %)."""
+    from .reference import ReferenceProfile
+    ang, y = rec["angle_rad"], rec["cutterhead_um"]
+    prof = ReferenceProfile(ref, rpm)
+    r = prof.evaluate_um(ang) * CUTTERHEAD_RATIO
+    revs = rec["revolution"]
+    whole = (revs > revs[0]) & (revs < revs[-1])
+    mean_err = float(np.mean(r[whole] - y[whole]))
+    width = ref.pulse_width_fraction * TWO_PI / len(ref.runout_um)
+    res = []
+    for i, (e, c) in enumerate(zip(ref.runout_um, ref.knife_position_counts)):
+        d = np.mod(ang - TWO_PI * c / 2000 + math.pi, TWO_PI) - math.pi
+        sel = (d > 0.1 * width) & (d < 0.5 * width)
+        if e == 0 or not np.any(sel):
+            continue
+        level = float(np.mean(y[sel]))
+        res.append({"knife": i + 1, "reference_um": e, "pulse_top_um": level,
+                    "pulse_top_error_pct": 100.0 * (e - level) / e})
+    return {"steady_state_error_um": mean_err, "steady_state_error_pct": 100.0 * mean_err / float(np.mean(r[whole])),
+            "pulses": res, "overshoot_pct": float(100.0 * (np.max(y) - max(ref.runout_um)) / max(ref.runout_um))}

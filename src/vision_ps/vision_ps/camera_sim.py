@@ -1,0 +1,405 @@
+"""Camera simulation for dynamic photometric stereo (thesis chapter 4, Appendices A and E).
+
+Frames of the planed surface moving under the camera, lit by one collimated light at a time
+(Lambert, eq. 4.1), as the new camera (Guppy PRO F-125, Sony ICX445 CCD, 1292 x 964, global
+shutter, 30 fps, Appendix E) would deliver them when hardware-triggered at feed-encoder counts
+(section 4.6.1):
+
+* surface: the profile z(x) extruded across the rows (the planed surface is a cylinder along the
+  knife axis, section 4.2.2: q = 0), plus small fibre roughness elongated along the grain, and
+  a point-by-point albedo field per species (``albedo``);
+* optics: Appendix A's focal length and k1 (OpenCV's normalised-coordinate convention), the
+  principal point at the sensor centre (Appendix A's [329, 246] is the centre of the old
+  659 x 493 sensor, fixed, not estimated: its uncertainty is 0), spatial resolution from the
+  52 mm field of view (Appendix A): 1292 / 52 = 24.85 px/mm;
+* exposure: the workpiece moves v * t_e during the exposure (motion blur, section 4.6.2), each
+  pixel integrates its footprint; shot noise, read noise, PRNU, gain, 8-bit or 12-bit ADC;
+* triggering: frames at encoder counts; the table has moved count * mm_per_count (0.2425 px per
+  count, section 4.6.1, by default), plus trigger latency and jitter; optional conveyor slip
+  (section 4.7) makes the workpiece lag the encoder.
+
+Geometry.  Machine coordinate m along the feed, from the cutterhead axis; the camera axis at
+m = ``view_offset_mm``.  A workpiece point with workpiece x (the project's frame: the table
+position when that point was cut, + = feed direction) is at m = P - x when the table is at P.
+Image columns run along the feed (the workpiece moves towards higher column index), so a
+column further along the image sees a smaller workpiece x: the image x axis is -x.
+Pure numpy/OpenCV, no ROS.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from . import albedo as albedo_mod
+from .lighting import AZIMUTHS_DEG, ZENITH_DEG, light_matrix
+
+__all__ = ["CameraConfig", "LightConfig", "MotionConfig", "Scene", "SimFrame", "CameraSim",
+           "make_scene", "trigger_step_counts", "CameraSimError"]
+
+APPENDIX_A_FOCAL_PX = (4602.48067, 4606.12577)
+APPENDIX_A_K1 = -0.11749
+APPENDIX_A_FOV_MM = 52.0  # the 52 mm x 40 mm field of view, along the columns
+THESIS_PX_PER_COUNT = 0.2425  # section 4.6.1
+
+
+class CameraSimError(ValueError):
+    """Invalid simulation input: message says what, where and what was expected."""
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Camera, lens and trigger.  Defaults: the new camera with Appendix A's lens."""
+
+    width_px: int = 1292
+    height_px: int = 964
+    focal_px: tuple[float, float] = APPENDIX_A_FOCAL_PX
+    principal_px: tuple[float, float] | None = None  # None: sensor centre ((W-1)/2, (H-1)/2)
+    dist_coeffs: tuple[float, ...] = (APPENDIX_A_K1, 0.0, 0.0, 0.0, 0.0)  # OpenCV k1 k2 p1 p2 k3
+    fov_mm: float = APPENDIX_A_FOV_MM
+    px_per_mm_override: float | None = None  # None: width_px / fov_mm
+    bits: int = 8  # 8 or 12 (12-bit data in uint16, as the camera's Mono16 mode)
+    full_well_e: float = 10000.0
+    read_noise_e: float = 10.0
+    prnu: float = 0.005  # pixel response non-uniformity (fixed pattern), relative sd
+    gain_db: float = 0.0  # manual gain 0-24.4 dB (Appendix E)
+    signal_e_per_s: float = 6.0e6  # electrons/s from a flat surface of albedo 1 under one light
+    fps: float = 30.0  # Appendix E
+    px_per_count: float = THESIS_PX_PER_COUNT
+    trigger_latency_s: float = 10e-6  # deterministic hardware trigger (section 4.6.1)
+    trigger_jitter_s: float = 1e-6
+    oversample: int = 4  # render samples per pixel along the feed
+
+    @property
+    def px_per_mm(self) -> float:
+        return float(self.px_per_mm_override or self.width_px / self.fov_mm)
+
+    @property
+    def mm_per_count(self) -> float:
+        return self.px_per_count / self.px_per_mm
+
+    @property
+    def principal(self) -> tuple[float, float]:
+        if self.principal_px is not None:
+            return tuple(map(float, self.principal_px))
+        return ((self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0)
+
+    @property
+    def camera_matrix(self) -> np.ndarray:
+        cx, cy = self.principal
+        return np.array([[self.focal_px[0], 0.0, cx], [0.0, self.focal_px[1], cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def max_dn(self) -> int:
+        return (1 << self.bits) - 1
+
+    @property
+    def dtype(self):
+        return np.uint8 if self.bits <= 8 else np.uint16
+
+    def validate(self) -> "CameraConfig":
+        def bad(name, value, expected):
+            raise CameraSimError(f"CameraConfig.{name}: got {value!r}; expected {expected}")
+        for name in ("width_px", "height_px"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 16):
+                bad(name, v, "an integer >= 16")
+        if self.bits not in (8, 12, 16):
+            bad("bits", self.bits, "8, 12 or 16")
+        for name in ("fov_mm", "full_well_e", "signal_e_per_s", "fps", "px_per_count"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                bad(name, v, "a finite value > 0")
+        if not (isinstance(self.oversample, int) and 1 <= self.oversample <= 16):
+            bad("oversample", self.oversample, "an integer in 1..16")
+        return self
+
+
+@dataclass(frozen=True)
+class LightConfig:
+    """Collimated lights at one zenith angle (sections 4.4-4.5)."""
+
+    zenith_deg: float = ZENITH_DEG
+    azimuths_deg: tuple[float, ...] = AZIMUTHS_DEG
+    intensities: tuple[float, ...] = (1.0, 1.0, 1.0)  # "approximately equal" (section 4.2.2)
+
+    def intensity(self, index: int) -> float:
+        return float(self.intensities[index]) if index < len(self.intensities) else 1.0
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """How the workpiece really moves compared with what the encoder says."""
+
+    slip_fraction: float = 0.0  # mean slip of the workpiece on the belt (section 4.7)
+    slip_sd_fraction: float = 0.0  # random slip, relative sd of the travel between two frames
+    encoder_scale_error: float = 0.0  # true mm/count = nominal * (1 + this)
+
+
+@dataclass
+class Scene:
+    """The cut surface on a workpiece grid (x = workpiece x, w = across the rows, mm)."""
+
+    x0_mm: float
+    dx_mm: float  # profile sampling (fine: camera pixel / oversample)
+    height_um: np.ndarray  # z(x), um
+    albedo: albedo_mod.AlbedoField  # pixel-spaced, u = workpiece x
+    roughness_um: np.ndarray | None  # on the albedo grid (rows w, cols x)
+    diffuse_fraction: float = 0.0  # kappa of ``lighting.lambert``
+    belt_albedo: float = 0.05  # what the camera sees beyond the workpiece ends
+    slope: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        h = np.asarray(self.height_um, np.float64)
+        self.height_um = h
+        self.slope = np.gradient(h * 1e-3, self.dx_mm)  # dz/dx, workpiece frame
+        if self.roughness_um is not None:
+            r = np.asarray(self.roughness_um, np.float64) * 1e-3
+            d = self.albedo.du_mm
+            gw, gx = np.gradient(r, self.albedo.dw_mm, d)
+            self._rough_p = gx.astype(np.float32)  # dr/dx (workpiece frame)
+            self._rough_q = gw.astype(np.float32)  # dr/dw (rows)
+        else:
+            self._rough_p = self._rough_q = None
+
+    @property
+    def x_range_mm(self) -> tuple[float, float]:
+        return self.x0_mm, self.x0_mm + self.dx_mm * (self.height_um.size - 1)
+
+
+def make_scene(x_mm, height_um, *, camera: CameraConfig | None = None, species="beech",
+               albedo_sd=None, lights: LightConfig | None = None, exposure_s: float = 1e-3,
+               gain_db: float | None = None, roughness_um: float = 0.2,
+               diffuse_fraction: float = 0.0, margin_rows_mm: float = 1.0, seed: int = 0) -> Scene:
+    """A scene from a profile (x_mm, height_um in the workpiece frame, e.g. ECAT or ground truth).
+
+    The albedo is calibrated so that the three-image composite albedo (eq. 4.4) measured by
+    this camera at ``exposure_s``/``gain_db`` has the section-4.5 spread ``albedo_sd``
+    (default: the species' Table 4.1 calibration value).  ``roughness_um`` is the rms of a fibre
+    roughness elongated along the grain (1 mm along, 0.05 mm across).
+    """
+    cam = (camera or CameraConfig()).validate()
+    lights = lights or LightConfig()
+    x = np.asarray(x_mm, np.float64)
+    h = np.asarray(height_um, np.float64)
+    if x.ndim != 1 or x.size < 2 or h.shape != x.shape or not np.all(np.diff(x) > 0):
+        raise CameraSimError(f"profile: got x {x.shape}, height {h.shape}; expected two 1-D arrays "
+                             "of the same length with strictly increasing x")
+    if not (np.all(np.isfinite(h))):
+        raise CameraSimError("profile height_um: expected finite values (NaN/inf found)")
+    pix = 1.0 / cam.px_per_mm
+    dx = pix / cam.oversample
+    n = int(math.floor((x[-1] - x[0]) / dx)) + 1
+    xf = x[0] + dx * np.arange(n)
+    hf = np.interp(xf, x, h)
+    half_rows_mm = (cam.height_px / 2.0 + 4.0) * pix + margin_rows_mm
+    tex = albedo_mod.species_texture(species)
+    noise_rel = _composite_noise_rel(cam, lights, exposure_s, gain_db, tex.base_albedo)
+    n_pix = cam.width_px * cam.height_px
+    field_ = albedo_mod.make_albedo(tex, (x[0], x[-1]), (-half_rows_mm, half_rows_mm), pix,
+                                    target_sd=albedo_sd, noise_rel=noise_rel, seed=seed,
+                                    calibration_pixels=n_pix)
+    rough = None
+    if roughness_um:
+        rng = np.random.default_rng(seed + 101)
+        white = rng.standard_normal(field_.values.shape).astype(np.float32)
+        sx, sy = 1.0 / pix / 2.355, max(0.05 / pix / 2.355, 0.5)
+        rough = cv2.GaussianBlur(white, (0, 0), sigmaX=sx, sigmaY=sy, borderType=cv2.BORDER_REFLECT)
+        rough *= roughness_um / max(float(rough.std()), 1e-12)
+    return Scene(float(xf[0]), dx, hf, field_, rough, diffuse_fraction)
+
+
+def _pixel_noise_e(cam: CameraConfig, electrons, gain_db=None):
+    """Temporal noise sd [e-] of a pixel holding ``electrons`` (shot, read, quantisation)."""
+    gain = _dn_per_e(cam, gain_db)
+    return np.sqrt(electrons + cam.read_noise_e ** 2 + (1.0 / gain) ** 2 / 12.0)
+
+
+def _dn_per_e(cam: CameraConfig, gain_db=None) -> float:
+    g = cam.gain_db if gain_db is None else gain_db
+    return cam.max_dn / cam.full_well_e * 10.0 ** (g / 20.0)
+
+
+def _composite_noise_rel(cam, lights, exposure_s, gain_db, base_albedo) -> float:
+    """Relative noise of one composite-albedo pixel (eq. 4.4) of a flat surface."""
+    az = tuple(lights.azimuths_deg[:3])
+    if len(az) < 3:
+        return cam.prnu
+    s = light_matrix(lights.zenith_deg, az)
+    m = np.linalg.inv(s)
+    cos_s = math.cos(math.radians(lights.zenith_deg))
+    e = cam.signal_e_per_s * exposure_s * base_albedo
+    temporal = float(_pixel_noise_e(cam, e, gain_db)) / e
+    amp = math.sqrt(float(np.sum((m[2] * cos_s) ** 2)))  # d eta / d I_k for n = z
+    return math.sqrt((amp * temporal) ** 2 + cam.prnu ** 2)
+
+
+def trigger_step_counts(speed_mm_s: float, camera: CameraConfig | None = None,
+                        frame_interval_s: float | None = None) -> int:
+    """Encoder counts between two triggers so that frames are at least one frame period apart."""
+    cam = camera or CameraConfig()
+    dt = 1.0 / cam.fps if frame_interval_s is None else frame_interval_s
+    if speed_mm_s <= 0:
+        return 1
+    return int(math.ceil(speed_mm_s * dt / cam.mm_per_count - 1e-9))
+
+
+@dataclass(frozen=True)
+class SimFrame:
+    """One simulated frame, with what a real camera driver would report and the truth."""
+
+    image: np.ndarray  # (rows, cols) uint8, or uint16 holding 12-bit data
+    light_index: int
+    azimuth_deg: float
+    zenith_deg: float
+    encoder_count: int
+    exposure_s: float
+    px_per_mm: float
+    table_mm: float  # true table (workpiece) position at mid-exposure [simulation truth]
+    speed_mm_s: float
+
+
+class CameraSim:
+    """Renders frames of a ``Scene``; stateful only for the random slip and the noise stream."""
+
+    def __init__(self, scene: Scene, camera: CameraConfig | None = None,
+                 lights: LightConfig | None = None, motion: MotionConfig | None = None,
+                 view_offset_mm: float = 0.0, seed: int = 0):
+        self.scene = scene
+        self.camera = (camera or CameraConfig()).validate()
+        self.lights = lights or LightConfig()
+        self.motion = motion or MotionConfig()
+        self.view_offset_mm = float(view_offset_mm)
+        self.rng = np.random.default_rng(seed)
+        cam = self.camera
+        h, w = cam.height_px, cam.width_px
+        # Where each (distorted) pixel looks: undistort every pixel centre (inverse of eq. 4.11).
+        jj, ii = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        pts = np.stack([jj.ravel(), ii.ravel()], axis=1).reshape(-1, 1, 2)
+        k = cam.camera_matrix
+        und = cv2.undistortPoints(pts, k, np.asarray(cam.dist_coeffs, np.float64), P=k)
+        und = und.reshape(h, w, 2)
+        cx, cy = cam.principal
+        self._obj_x_mm = (und[..., 0] - cx) / cam.px_per_mm  # along the feed from the axis
+        self._obj_y_mm = (und[..., 1] - cy) / cam.px_per_mm
+        self._prnu = (1.0 + cam.prnu * self.rng.standard_normal((h, w))).astype(np.float32)
+        self._slip_mm = 0.0
+        self._last_count = None
+
+    # ---- geometry -------------------------------------------------------------------------
+    def workpiece_x_mm(self, image_x_mm, table_mm: float):
+        """Workpiece x seen at undistorted image x (mm from column 0) with the table at P."""
+        cx = self.camera.principal[0] / self.camera.px_per_mm
+        return table_mm - self.view_offset_mm - (np.asarray(image_x_mm) - cx)
+
+    def table_mm_for_count(self, encoder_count: int) -> float:
+        """Where the workpiece really is when the encoder reads ``encoder_count`` (slip included)."""
+        mot = self.motion
+        nominal = encoder_count * self.camera.mm_per_count * (1.0 + mot.encoder_scale_error)
+        if self._last_count is not None and mot.slip_sd_fraction:
+            travel = abs(encoder_count - self._last_count) * self.camera.mm_per_count
+            self._slip_mm += mot.slip_sd_fraction * travel * self.rng.standard_normal()
+        self._last_count = encoder_count
+        return nominal * (1.0 - mot.slip_fraction) + self._slip_mm
+
+    # ---- rendering ------------------------------------------------------------------------
+    def radiance(self, table_mm: float, light_index: int, blur_mm: float = 0.0) -> np.ndarray:
+        """Noise-free image radiance (I_o rho shading, eq. 4.1) with the table at ``table_mm``
+        at mid-exposure and motion blur ``blur_mm`` (distance travelled during the exposure)."""
+        sc, cam, lights = self.scene, self.camera, self.lights
+        if not 0 <= light_index < len(lights.azimuths_deg):
+            raise CameraSimError(f"light_index: got {light_index}; expected 0..{len(lights.azimuths_deg) - 1}")
+        alb = sc.albedo
+        os_ = cam.oversample
+        # Workpiece x of every pixel: x = P - m_cam - obj_x.
+        xw = (table_mm - self.view_offset_mm) - self._obj_x_mm
+        pad = abs(blur_mm) + 4.0 / cam.px_per_mm
+        lo, hi = float(xw.min()) - pad, float(xw.max()) + pad
+        k0 = int(math.floor((lo - alb.u0_mm) / alb.du_mm))
+        k1 = int(math.ceil((hi - alb.u0_mm) / alb.du_mm)) + 1
+        nw, nu = alb.values.shape
+        ka, kb = max(k0, 0), min(k1, nu)
+        belt = sc.belt_albedo * lights.intensity(light_index) * math.cos(math.radians(lights.zenith_deg))
+        if kb - ka < 2:  # the workpiece is out of view
+            return np.full(xw.shape, belt, np.float32)
+        # Fine grid along x (cv2.resize linear: fine sample m sits at src (m + 0.5)/os - 0.5).
+        src = alb.values[:, ka:kb]
+        nf = (kb - ka) * os_
+        up = lambda a: cv2.resize(a, (nf, nw), interpolation=cv2.INTER_LINEAR)  # noqa: E731
+        rho = up(src)
+        xf0 = alb.u0_mm + (ka + 0.5 / os_ - 0.5) * alb.du_mm
+        dxf = alb.du_mm / os_
+        xf = xf0 + dxf * np.arange(nf)
+        inside = (xf >= sc.x_range_mm[0]) & (xf <= sc.x_range_mm[1])
+        slope_w = np.interp(xf, sc.x0_mm + sc.dx_mm * np.arange(sc.slope.size), sc.slope)
+        # Image x runs along -x (module docstring): p = dz/d(image x) = -dz/dx.
+        p = (-slope_w).astype(np.float32)[None, :]
+        if sc._rough_p is not None:
+            p = p - up(np.ascontiguousarray(sc._rough_p[:, ka:kb]))
+            q = up(np.ascontiguousarray(sc._rough_q[:, ka:kb]))
+        else:
+            q = np.float32(0.0)
+        s = light_matrix(lights.zenith_deg, [lights.azimuths_deg[light_index]])[0]
+        shade = (-p * np.float32(s[0]) - q * np.float32(s[1]) + np.float32(s[2]))
+        shade /= np.sqrt(p * p + q * q + np.float32(1.0))  # eq. 4.1
+        np.maximum(shade, 0.0, out=shade)
+        if sc.diffuse_fraction:
+            shade = (1.0 - sc.diffuse_fraction) * shade + np.float32(sc.diffuse_fraction * s[2])
+        rad = rho * shade * np.float32(lights.intensity(light_index))
+        if not inside.all():
+            rad[:, ~inside] = belt
+        # Pixel footprint (one pixel along x) and motion blur: one box each, convolved.
+        kern = _box_kernel(os_) if os_ > 1 else np.ones(1)
+        if blur_mm:
+            kern = np.convolve(kern, _box_kernel(abs(blur_mm) / dxf))
+        if kern.size > 1:
+            rad = cv2.sepFilter2D(rad, cv2.CV_32F, kern.astype(np.float32).reshape(1, -1),
+                                  np.ones((1, 1), np.float32), borderType=cv2.BORDER_REPLICATE)
+        map_x = ((xw - xf0) / dxf).astype(np.float32)
+        map_y = ((self._obj_y_mm - alb.w0_mm) / alb.dw_mm).astype(np.float32)
+        return cv2.remap(rad, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                         borderValue=float(belt))
+
+    def frame(self, encoder_count: int, light_index: int, *, speed_mm_s: float = 0.0,
+              exposure_s: float = 1e-3, gain_db: float | None = None,
+              table_mm: float | None = None) -> SimFrame:
+        """The frame triggered when the feed encoder reaches ``encoder_count``.
+
+        The table is where the encoder says (plus slip, ``MotionConfig``) when the trigger
+        fires; the exposure starts after the trigger latency (+ jitter) and lasts
+        ``exposure_s`` while the workpiece moves at ``speed_mm_s`` (feed direction).
+        ``table_mm`` overrides the trigger position (e.g. a stationary sample).
+        """
+        cam = self.camera
+        if not (isinstance(exposure_s, (int, float)) and 0 < exposure_s <= 1.0):
+            raise CameraSimError(f"exposure_s: got {exposure_s!r}; expected 0 < t <= 1 s "
+                                 "(the camera allows 35 us - 67 s)")
+        p_trig = self.table_mm_for_count(int(encoder_count)) if table_mm is None else float(table_mm)
+        delay = cam.trigger_latency_s + cam.trigger_jitter_s * self.rng.standard_normal()
+        p_mid = p_trig + speed_mm_s * (delay + exposure_s / 2.0)
+        rad = self.radiance(p_mid, light_index, speed_mm_s * exposure_s)
+        cos_s = math.cos(math.radians(self.lights.zenith_deg))
+        electrons = rad * np.float32(cam.signal_e_per_s * exposure_s / cos_s) * self._prnu
+        # Shot and read noise (Gaussian approximation of Poisson; quantisation comes from rint).
+        noise = np.sqrt(np.maximum(electrons, 0.0) + np.float32(cam.read_noise_e ** 2))
+        electrons = electrons + noise * self.rng.standard_normal(electrons.shape, np.float32)
+        np.clip(electrons, 0.0, cam.full_well_e, out=electrons)
+        dn = np.rint(electrons * np.float32(_dn_per_e(cam, gain_db)))
+        np.clip(dn, 0, cam.max_dn, out=dn)
+        return SimFrame(dn.astype(cam.dtype), int(light_index),
+                        float(self.lights.azimuths_deg[light_index]), float(self.lights.zenith_deg),
+                        int(encoder_count), float(exposure_s), cam.px_per_mm, p_mid, float(speed_mm_s))
+
+
+def _box_kernel(width_samples: float) -> np.ndarray:
+    """Normalised centred box of fractional width (in samples) for a piecewise-constant signal."""
+    w = max(float(width_samples), 1e-9)
+    half = w / 2.0
+    m = int(math.ceil(half - 0.5))
+    k = np.arange(-m, m + 1, dtype=np.float64)
+    lo = np.maximum(k - 0.5, -half)
+    hi = np.minimum(k + 0.5, half)
+    weights = np.clip(hi - lo, 0.0, None)
+    return weights / weights.sum()

@@ -1,0 +1,315 @@
+"""Cuttermarks of a measured (sampled) profile, their absolute scale, eq. 8.2 and R_max.
+
+Convention: the same as ``plant_sim.cuttermarks`` (the one that reproduces Tables 3.1-3.4):
+a mark is the stretch between the two cusps that bound it, its width is the distance between
+those cusps and its height is the mean of the two cusp heights above the mark's lowest point;
+only complete marks (a cusp on both sides) count.  ``plant_sim.cuttermarks.extract`` cannot be
+reused: it needs the knife passes and their exact envelope (``ProfileGeometry``), which a
+camera profile does not have.  So marks are found here from samples: cusps are the prominent
+local maxima; each mark's arc is fitted by a parabola over its middle part (away from the
+cusps that blur and pixel size round off), and every cusp is refined to the intersection of
+its two neighbouring arcs, the lowest point to the arc's vertex.
+
+Absolute scale.  Near its lowest point an ECAT knife path (eq. 3.25) has the radius of
+curvature R_c = (R w + v)^2 / (R w^2) = R (1 + v / (w R))^2; fitting the measured arcs' curvature
+to 1 / R_c gives the height scale of a profile whose heights are only relative (section 4.7).
+
+Pure numpy/scipy, no ROS.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import find_peaks
+
+__all__ = ["MeasuredMarks", "extract_marks", "curvature_radius_mm", "height_scale",
+           "width_sd_mm", "rmax", "attribute_marks", "MarkKnives", "knife_bottom_angles_from_counts"]
+
+
+@dataclass(frozen=True)
+class MeasuredMarks:
+    """Marks in order along x.  Heights in the units of the profile they came from."""
+
+    x_mm: np.ndarray  # lowest point
+    width_mm: np.ndarray
+    height: np.ndarray  # mean bounding-cusp height above the lowest point
+    left_mm: np.ndarray
+    right_mm: np.ndarray
+    left_height: np.ndarray  # cusp heights (profile units, same origin as the profile)
+    right_height: np.ndarray
+    bottom_height: np.ndarray
+    curvature: np.ndarray  # d2h/dx2 of the fitted arc [profile units / mm^2]
+
+    def __len__(self) -> int:
+        return int(self.x_mm.size)
+
+    def scaled(self, factor: float) -> "MeasuredMarks":
+        """Heights multiplied by ``factor`` (widths and positions unchanged)."""
+        f = float(factor)
+        return MeasuredMarks(self.x_mm, self.width_mm, self.height * f, self.left_mm,
+                             self.right_mm, self.left_height * f, self.right_height * f,
+                             self.bottom_height * f, self.curvature * f)
+
+    def as_dicts(self, units: str = "um") -> list[dict]:
+        key = "height_um" if units == "um" else "height"
+        return [{"x_mm": round(float(x), 4), "width_mm": round(float(w), 4),
+                 key: round(float(h), 4)} for x, w, h in zip(self.x_mm, self.width_mm, self.height)]
+
+
+def _empty() -> MeasuredMarks:
+    e = np.empty(0)
+    return MeasuredMarks(e, e, e, e, e, e, e, e, e)
+
+
+def dominant_period_mm(x_mm, heights, lo_mm: float = 0.3) -> float:
+    """Strongest spatial period of a profile (Hann-windowed spectrum), between lo_mm and L/3."""
+    h = np.asarray(heights, np.float64)
+    dx = float(x_mm[1] - x_mm[0])
+    n = h.size
+    spec = np.abs(np.fft.rfft((h - h.mean()) * np.hanning(n)))
+    freq = np.fft.rfftfreq(n, dx)
+    ok = (freq > 3.0 / (n * dx)) & (freq < 1.0 / lo_mm)
+    if not ok.any():
+        return n * dx
+    return float(1.0 / freq[ok][np.argmax(spec[ok])])
+
+
+def _fit_arc(x, h):
+    """Least-squares parabola h = a (x - x0)^2 + b (x - x0) + c about x0 = mean(x)."""
+    x0 = float(x.mean())
+    t = x - x0
+    a, b, c = np.polyfit(t, h, 2)
+    return x0, a, b, c
+
+
+def _arc_at(arc, x):
+    x0, a, b, c = arc
+    t = np.asarray(x) - x0
+    return (a * t + b) * t + c
+
+
+def _intersect(left, right, guess, halfwidth):
+    """x where two arcs meet, nearest to ``guess`` within +-halfwidth (None if they don't)."""
+    # Both arcs in the frame of the guess: a t^2 + b t + c.
+    def coeffs(arc):
+        x0, a, b, c = arc
+        d = guess - x0
+        return a, 2 * a * d + b, (a * d + b) * d + c
+    al, bl, cl = coeffs(left)
+    ar, br, cr = coeffs(right)
+    qa, qb, qc = al - ar, bl - br, cl - cr
+    if abs(qa) < 1e-15:
+        roots = [] if abs(qb) < 1e-15 else [-qc / qb]
+    else:
+        disc = qb * qb - 4 * qa * qc
+        if disc < 0:
+            return None
+        s = math.sqrt(disc)
+        roots = [(-qb - s) / (2 * qa), (-qb + s) / (2 * qa)]
+    roots = [r for r in roots if abs(r) <= halfwidth]
+    if not roots:
+        return None
+    return guess + min(roots, key=abs)
+
+
+def extract_marks(x_mm, heights, *, pitch_mm: float | None = None,
+                  min_prominence: float | None = None, fit_fraction: float = 0.6,
+                  refine: bool = True) -> MeasuredMarks:
+    """Complete cuttermarks of a uniformly sampled profile (module docstring).
+
+    ``pitch_mm`` (e.g. v / (N n)) sets the smallest cusp spacing considered (a third of it);
+    without it the profile's dominant period is used.  ``min_prominence`` (profile units)
+    defaults to a tenth of the 90th percentile of the peak prominences.
+    """
+    x = np.asarray(x_mm, np.float64)
+    h = np.asarray(heights, np.float64)
+    if x.size < 16 or h.shape != x.shape:
+        return _empty()
+    dx = float(x[1] - x[0])
+    period = pitch_mm if pitch_mm else dominant_period_mm(x, h)
+    distance = max(2, int(0.3 * period / dx))
+    peaks, props = find_peaks(h, distance=distance, prominence=0.0)
+    if peaks.size < 2:
+        return _empty()
+    prom = props["prominences"]
+    thr = min_prominence if min_prominence is not None else 0.1 * float(np.percentile(prom, 90))
+    peaks = peaks[prom >= thr]
+    if peaks.size < 2:
+        return _empty()
+    # Arcs: between consecutive cusps (marks) plus partial arcs before the first and after
+    # the last cusp (only to refine those cusps).
+    f0 = (1.0 - fit_fraction) / 2.0
+    bounds = np.concatenate(([0], peaks, [x.size - 1]))
+    arcs = []
+    for k in range(bounds.size - 1):
+        i0, i1 = int(bounds[k]), int(bounds[k + 1])
+        span = i1 - i0
+        if k == 0 or k == bounds.size - 2:  # partial: trim only at its cusp side
+            width = int(np.median(np.diff(peaks))) if peaks.size > 1 else span
+            trim = int(round(f0 * width))
+            a0, a1 = (i0, i1 - trim) if k == 0 else (i0 + trim, i1)
+        else:
+            trim = int(round(f0 * span))
+            a0, a1 = i0 + trim, i1 - trim
+        if a1 - a0 + 1 < 5:
+            arcs.append(None)
+            continue
+        arcs.append(_fit_arc(x[a0:a1 + 1], h[a0:a1 + 1]))
+    # Cusps: data peak refined to the meeting point of the neighbouring arcs.
+    cusp_x = x[peaks].copy()
+    cusp_h = h[peaks].copy()
+    if refine:
+        for c in range(peaks.size):
+            left, right = arcs[c], arcs[c + 1]
+            if left is None or right is None:
+                continue
+            gaps = [g for g in (peaks[c] - bounds[c], bounds[c + 2] - peaks[c]) if g > 0]
+            half = 0.25 * min(gaps) * dx
+            xc = _intersect(left, right, float(x[peaks[c]]), half)
+            if xc is not None:
+                cusp_x[c] = xc
+                cusp_h[c] = float(_arc_at(left, xc))
+    out = {k: [] for k in ("x", "w", "h", "l", "r", "lh", "rh", "b", "k")}
+    for m in range(peaks.size - 1):
+        arc = arcs[m + 1]
+        xl, xr = cusp_x[m], cusp_x[m + 1]
+        hl, hr = cusp_h[m], cusp_h[m + 1]
+        seg = slice(peaks[m], peaks[m + 1] + 1)
+        if arc is not None and arc[1] > 0:
+            x0, a, b, c = arc
+            xv = x0 - b / (2 * a)
+            if xl <= xv <= xr:
+                xb, hb = xv, float(_arc_at(arc, xv))
+            else:  # the arc's bottom is hidden: the lowest point is at a cusp (as in ECAT)
+                xb, hb = (xl, hl) if hl < hr else (xr, hr)
+            curv = 2 * a
+        else:
+            i = int(np.argmin(h[seg])) + peaks[m]
+            xb, hb, curv = float(x[i]), float(h[i]), float("nan")
+        out["x"].append(xb)
+        out["w"].append(xr - xl)
+        out["h"].append(0.5 * (hl + hr) - hb)
+        out["l"].append(xl)
+        out["r"].append(xr)
+        out["lh"].append(hl)
+        out["rh"].append(hr)
+        out["b"].append(hb)
+        out["k"].append(curv)
+    a = {k: np.asarray(v, np.float64) for k, v in out.items()}
+    return MeasuredMarks(a["x"], a["w"], a["h"], a["l"], a["r"], a["lh"], a["rh"], a["b"], a["k"])
+
+
+def curvature_radius_mm(radius_mm: float, feed_mm_s: float | None = None,
+                        rpm: float | None = None) -> float:
+    """Radius of curvature of an ECAT mark at its lowest point: R (1 + v / (w R))^2.
+
+    From eq. 3.25 (x = v t + R sin ws, y = R (1 - cos ws)) at s = 0.  Without feed and speed
+    the circular-arc value R (eq. 3.2's circle) is returned; v / (w R) is 1-4 % on the rig.
+    """
+    r = float(radius_mm)
+    if not (math.isfinite(r) and r > 0):
+        raise ValueError(f"radius_mm: got {radius_mm!r}; expected a finite radius > 0 mm")
+    if feed_mm_s is None or rpm is None:
+        return r
+    omega = 2 * math.pi * float(rpm) / 60.0
+    return r * (1.0 + float(feed_mm_s) / (omega * r)) ** 2
+
+
+def height_scale(marks: MeasuredMarks, radius_mm, feed_mm_s=None, rpm=None,
+                 knife=None) -> tuple[float, float]:
+    """Factor that turns the profile's heights into um, from the marks' curvature.
+
+    ``radius_mm``: one radius, or one per knife with ``knife`` (0-based per mark).  Returns
+    (scale, relative spread of the per-mark estimates: median absolute deviation / median);
+    NaN if no mark has a usable curvature.
+    """
+    curv = np.asarray(marks.curvature, np.float64)
+    if np.ndim(radius_mm) == 0:
+        radii = np.full(curv.size, float(radius_mm))
+    else:
+        r = np.asarray(radius_mm, np.float64)
+        kn = np.asarray(knife if knife is not None else np.zeros(curv.size, int))
+        radii = np.where(kn >= 0, r[np.clip(kn, 0, r.size - 1)], np.mean(r))
+    rc = np.array([curvature_radius_mm(r, feed_mm_s, rpm) for r in radii])
+    true_um_per_mm2 = 1e3 / rc  # d2y/dx2 = 1 / R_c [1/mm] in um / mm^2
+    ok = np.isfinite(curv) & (curv > 0)
+    if not ok.any():
+        return float("nan"), float("nan")
+    est = true_um_per_mm2[ok] / curv[ok]
+    med = float(np.median(est))
+    return med, float(np.median(np.abs(est - med)) / med)
+
+
+def width_sd_mm(widths_mm, pitch_mm: float | None = None, expected_count: int | None = None) -> float:
+    """Eq. 8.2: SD = sqrt(1/N_c sum (S_i - S)^2), S the desired pitch (mean width if None).
+
+    ``expected_count`` (e.g. knives x revolutions) counts vanished marks as width 0, as
+    Table 8.8 does (S_2 = 0.00 for the knife that left no mark).
+    """
+    w = np.asarray(widths_mm, np.float64).ravel()
+    if expected_count is not None and expected_count > w.size:
+        w = np.concatenate((w, np.zeros(int(expected_count) - w.size)))
+    if w.size == 0:
+        return float("nan")
+    ref = float(np.mean(w)) if pitch_mm is None else float(pitch_mm)
+    return float(np.sqrt(np.mean((w - ref) ** 2)))
+
+
+def rmax(heights) -> float:
+    """R_max: largest peak-to-valley height of the evaluated profile (section 8.4)."""
+    h = np.asarray(heights, np.float64)
+    h = h[np.isfinite(h)]
+    return float(h.max() - h.min()) if h.size else float("nan")
+
+
+@dataclass(frozen=True)
+class MarkKnives:
+    knife: np.ndarray  # 0-based knife per mark, -1 if unknown
+    revolution: np.ndarray  # 0-based whole turns since the first encoder sample, -1 if unknown
+    error_rad: np.ndarray  # spindle angle at the mark minus the knife's lowest-point angle
+
+
+def knife_bottom_angles_from_counts(counts, counts_per_rev: int = 2000) -> np.ndarray:
+    """Spindle angles [rad] at which each knife is lowest, from encoder counts (Tables 8.6-8.7)."""
+    return 2 * math.pi * (np.asarray(counts, np.float64) % counts_per_rev) / counts_per_rev
+
+
+def attribute_marks(mark_x_mm, table_mm, spindle_angle_rad, knife_bottom_angles_rad,
+                    tolerance_rad: float | None = None) -> MarkKnives:
+    """Which knife cut each mark, from synchronised feed and spindle encoder samples.
+
+    A mark's lowest point is cut when a knife is at its lowest while that workpiece point is
+    under the cutterhead axis.  In the project's workpiece frame a point's x is the table
+    position at that instant, so the spindle angle at the mark is the logged angle
+    interpolated at table position = mark x; the knife whose lowest-point angle is nearest
+    (within ``tolerance_rad``, default half the smallest angular gap between knives) cut it.
+    Mark order is never used: hidden knives and run-out reorder or drop marks.
+    """
+    xm = np.asarray(mark_x_mm, np.float64).ravel()
+    tab = np.asarray(table_mm, np.float64).ravel()
+    ang = np.unwrap(np.asarray(spindle_angle_rad, np.float64).ravel())
+    bottoms = np.asarray(knife_bottom_angles_rad, np.float64).ravel()
+    if tab.size != ang.size or tab.size < 2:
+        raise ValueError(f"encoder log: got {tab.size} table and {ang.size} angle samples; "
+                         "expected the same number, at least 2")
+    if np.any(np.diff(tab) <= 0):
+        raise ValueError("table_mm: expected strictly increasing positions (feed forward only)")
+    if bottoms.size == 0:
+        raise ValueError("knife_bottom_angles_rad: expected at least one knife")
+    if tolerance_rad is None:
+        if bottoms.size > 1:
+            srt = np.sort(np.mod(bottoms, 2 * math.pi))
+            gaps = np.diff(np.concatenate((srt, [srt[0] + 2 * math.pi])))
+            tolerance_rad = 0.5 * float(gaps.min())
+        else:
+            tolerance_rad = math.pi
+    theta = np.interp(xm, tab, ang)
+    inside = (xm >= tab[0]) & (xm <= tab[-1])
+    err = np.angle(np.exp(1j * (theta[:, None] - bottoms[None, :])))
+    best = np.argmin(np.abs(err), axis=1)
+    best_err = err[np.arange(xm.size), best]
+    ok = inside & (np.abs(best_err) <= tolerance_rad)
+    rev = np.floor((theta - best_err - ang[0]) / (2 * math.pi) + 1e-9).astype(int)
+    return MarkKnives(np.where(ok, best, -1), np.where(ok, rev, -1), np.where(ok, best_err, np.nan))
