@@ -171,3 +171,35 @@ def test_replay_refuses_a_corrupt_log_with_one_line(tmp_path, ros_env):
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "bad.csv:3" in lines[0] and "NaN" in lines[0]
+
+
+class StoppingCommander(Node):
+    """Answers the first `answers` samples with +-100 V, then falls silent (a dead controller)."""
+
+    def __init__(self, context, answers):
+        super().__init__("stopping_commander", context=context)
+        self.left = answers
+        self.pub = self.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
+        self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._answer, contract.CONTROL_STREAM)
+
+    def _answer(self, s):
+        if self.left > 0:
+            self.left -= 1
+            self.pub.publish(ActuatorCommand(sample_index=s.sample_index, voltage_b_v=-100.0, voltage_d_v=100.0))
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_actuators_fall_to_0_v_within_5_periods_when_commands_stop(mode, ros_context, spin_nodes, wait_for):
+    plant = _plant(ros_context, mode=mode, surface_revs=0, lockstep_timeout_s=0.01)
+    applied = []
+    plant_step = plant.machine.step
+
+    def step(vb, vd):
+        applied.append((vb, vd))
+        return plant_step(vb, vd)
+    plant.machine.step = step   # observe what the plant integrates, sample by sample
+    spin_nodes(plant, StoppingCommander(ros_context, 50))
+    wait_for(lambda: plant.safe_stops == 1 and len(applied) > 80, timeout_s=20, what="safe stop")
+    last_live = max(i for i, v in enumerate(applied) if v == (-100.0, 100.0))
+    assert applied[last_live + 5:] and all(v == (0.0, 0.0) for v in applied[last_live + 5:])
+    assert len([v for v in applied[last_live + 1:] if v != (0.0, 0.0)]) <= 4

@@ -57,6 +57,7 @@ class SpindlePlantNode(Node):
         self.max_samples = p["max_samples"]
         self.lockstep_timeout_s = p["lockstep_timeout_s"]
         self.feed_every = p["feed_every_samples"]
+        self.command_timeout_periods = p["command_timeout_periods"]
         self.machine = SimulatedSpindle(self._config(p), seed=p["seed"])
         self.machine.set_feed_speed(p["feed_speed_mm_s"])
         self.recorder = None
@@ -71,6 +72,8 @@ class SpindlePlantNode(Node):
         self.answered = True            # the last published sample has its command
         self.samples_published = 0
         self.missed = 0                 # lock-step timeouts or real-time missed deadlines
+        self.consecutive_missed = 0
+        self.safe_stops = 0             # times the actuators were set to 0 V for lack of commands
         self.stale_commands = 0         # commands answering another sample than the last published
         self.profiles_published = 0
         self.finished = False
@@ -110,6 +113,8 @@ class SpindlePlantNode(Node):
             "feed_max_mm_s": d("feed_max_mm_s", 500.0, "feed table speed limit [mm/s] (rig 500, up to 1670)"),
             "seed": d("seed", 0, "noise seed; same seed => bit-identical lock-step runs"),
             "lockstep_timeout_s": d("lockstep_timeout_s", 0.05, "lock-step: wait this long for a command [s]"),
+            "command_timeout_periods": d("command_timeout_periods", 5,
+                                         "periods without a command before the actuators go to 0 V"),
             "max_samples": d("max_samples", 0, "stop after this many samples (0 = run until shut down)"),
             "feed_every_samples": d("feed_every_samples", 10, "publish FeedSample every N samples"),
             "surface_revs": d("surface_revs", 3, "revolutions per ground-truth profile (0 = off)"),
@@ -127,6 +132,9 @@ class SpindlePlantNode(Node):
         for name in ("lockstep_timeout_s", "surface_spacing_mm"):
             if not p[name] > 0:
                 raise PlantParameterError(f"parameter {name} = {p[name]}: expected > 0")
+        if p["command_timeout_periods"] < 1:
+            raise PlantParameterError(f"parameter command_timeout_periods = {p['command_timeout_periods']}: "
+                                      "expected >= 1")
         for name in ("max_samples", "surface_revs"):
             if p[name] < 0:
                 raise PlantParameterError(f"parameter {name} = {p[name]}: expected >= 0")
@@ -187,6 +195,7 @@ class SpindlePlantNode(Node):
         # The plant core clamps NaN / beyond +-150 V and counts them (never integrated).
         self.command_v = (msg.voltage_b_v, msg.voltage_d_v)
         self.answered = True
+        self.consecutive_missed = 0
         if self.mode == "lockstep":
             self._advance()
             self._publish_sample()
@@ -199,10 +208,18 @@ class SpindlePlantNode(Node):
                 self._publish_sample()
             return
         if not self.answered and time.monotonic() - self._last_publish_wall > self.lockstep_timeout_s:
-            self.missed += 1
+            self._count_miss()
             self.answered = True
             self._advance()
             self._publish_sample()
+
+    def _count_miss(self):
+        """A sample without its command: hold the last one, but never longer than the timeout."""
+        self.missed += 1
+        self.consecutive_missed += 1
+        if self.consecutive_missed >= self.command_timeout_periods and self.command_v != (0.0, 0.0):
+            self.command_v = (0.0, 0.0)   # like an amplifier's own watchdog: safe state without a controller
+            self.safe_stops += 1
 
     def _on_realtime_tick(self):
         if self.max_samples and self.samples_published >= self.max_samples:
@@ -211,7 +228,7 @@ class SpindlePlantNode(Node):
             return
         if self.samples_published:
             if not self.answered:
-                self.missed += 1
+                self._count_miss()
             self._advance()
         self._publish_sample()
 
@@ -228,7 +245,8 @@ class SpindlePlantNode(Node):
         r = self.machine.last_reading
         return {"samples_published": self.samples_published, "missed": self.missed,
                 "stale_commands": self.stale_commands, "clamped_commands": r.clamped_count,
-                "nonfinite_commands": r.nonfinite_count, "profiles_published": self.profiles_published}
+                "nonfinite_commands": r.nonfinite_count, "profiles_published": self.profiles_published,
+                "safe_stops": self.safe_stops}
 
     def _publish_diagnostics(self):
         c = self.counters()
