@@ -16,5 +16,9 @@ setup(
     maintainer_email="planer-dev@example.com",
     description="Encoder-synchronised LQG run-out compensation and vibration cancellation controller.",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": [
+        "planer-machine = spindle_control.machine_cli:main",
+        "lqg_controller = spindle_control.lqg_controller_node:main",
+        "runout_reference = spindle_control.runout_reference_node:main",
+    ]},
 )

@@ -16,6 +16,7 @@ MEASURED_PROFILE = "/surface/measured"      # planer_msgs/SurfaceProfile from th
 SURFACE_QUALITY = "/surface/quality"        # planer_msgs/SurfaceQuality
 PHOTOMETRIC_FRAME = "/camera/frame"         # planer_msgs/PhotometricFrame
 DEFECT_DIAGNOSIS = "/surface/diagnosis"     # planer_msgs/DefectDiagnosis
+IDENTIFY_SERVICE = "/spindle/identify"      # planer_msgs/srv/Identify
 DIAGNOSTICS = "/diagnostics"                # diagnostic_msgs/DiagnosticArray
 
 # Control-loop streams: reliable so lock-step never loses a sample, shallow so a slow reader

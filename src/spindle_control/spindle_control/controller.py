@@ -12,6 +12,21 @@ Signal chain of one sample (front-bearing frame, vertical axis B-D, + up):
         - u_d(theta)                       (thesis feedforward, eq. 7.25, optional)
     safety: NaN guard, clamp +-150 V, slew limit --> u_applied;  V_D = +u, V_B = -u (push-pull)
 
+Between the samples (beyond the thesis): at 1 kHz a knife at 5000 rpm moves 30 deg per sample and
+the zero-order hold excites images of every harmonic above the Nyquist frequency, so "zero error
+at the samples" is not "zero error where the knife cuts".  With the grey-box inter-sample model of
+the identification (``InterSampleModel``) the learning works on the *baseband* output (the probe
+reading minus the folded hold images, an FIR on the applied voltage) and the band-limited target
+is placed so that the continuous output passes through e_i / 1.26 at each knife's real instant,
+given where the knives fall between the samples (re-solved at revolution boundaries, cheap) and
+the imbalance estimate (whose smooth vibration the hold does not shape).  Without that model the
+target is met at the samples only.
+
+Tuning defaults: the learning does the periodic work, so the LQG is soft (alpha = 0.01,
+rho = 100: little sensor noise fed into the spindle); learning_gain 0.1 removes ~10 % of the
+periodic error per revolution, the per-sample step is checked for stability on the model with the
+plant gain at 0.7x/1.4x and halved until stable.
+
 Modes: ``idle`` (no model: 0 V), ``identifying`` (sine sweep, then 0 V until
 ``finish_identification``), ``tracking`` (control on; with a zero reference this is vibration
 control), ``fault`` (0 V, latched until ``reset_fault``).
@@ -40,7 +55,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -80,9 +95,9 @@ class ControllerConfig:
     feedforward: thesis vibration feedforward, eq. 7.23-7.25.  learning: harmonic repetitive term.
     """
 
-    alpha: float = 1.0e4
+    alpha: float = 0.01
     beta: float = 1.0
-    rho: float = 1.0e7
+    rho: float = 100.0
     gamma: float = 1.0
     kr: float | None = None
     integral_action: bool = True
@@ -90,9 +105,9 @@ class ControllerConfig:
     lag_advance_s: float | None = None
     feedforward: bool = False
     learning: bool = True
-    learning_gain: float = 0.3
+    learning_gain: float = 0.1
     learning_leak: float = 1e-5
-    learning_nyquist_fraction: float = 0.9
+    learning_nyquist_fraction: float = 0.95
     inter_sample_correction: bool = True
     max_harmonics: int = 60
     voltage_limit_v: float = 150.0
@@ -368,6 +383,17 @@ class SpindleController:
     def lag_s(self) -> float:
         return self._lag_s
 
+    def prepare_speed(self, rpm: float) -> None:
+        """Precompute the speed-dependent design (learning harmonics, stability check, inter-sample
+        kernel; a few to ~50 ms) before the samples arrive, so that the first sample is cheap.
+        Otherwise it happens in the first ``on_sample`` and whenever the speed moves by more than
+        ``rpm_tolerance_pct``."""
+        if not (_num(rpm) and rpm > 0):
+            raise ValueError(f"prepare_speed: rpm = {rpm!r}: expected a finite speed > 0")
+        self._rpm = float(rpm)
+        if self.gains is not None:
+            self._speed_update(self._rpm)
+
     def _speed_update(self, rpm: float) -> None:
         old = self._learning
         grey = self.inter_sample if self.config.inter_sample_correction else None
@@ -398,11 +424,13 @@ class SpindleController:
             self._profile = None
             self._target = np.zeros((lr.harmonics if lr else 0) + 1, dtype=complex)
         else:
-            self._profile = ReferenceProfile(self._ref, sp.rpm, self.config.counts_per_rev, self.config.cutterhead_ratio)
+            cfg = self.config
+            self._profile = ReferenceProfile(self._ref, sp.rpm, cfg.counts_per_rev, cfg.cutterhead_ratio)
             h = lr.harmonics if lr is not None else 0
             if h > 0:
                 self._target_solver = BandLimitedTarget(self._profile, h)
                 self._target = self._target_solver.solve()
+                self._knife_phasor1 = np.exp(1j * self._profile.knife_angles_rad)
             else:
                 self._target = np.array([np.mean(self._profile.table_um)], dtype=complex)
         self._set_target(self._target)
@@ -417,15 +445,18 @@ class SpindleController:
         dt = np.mod(self._profile.knife_angles_rad - theta, TWO_PI) / sp.omega_rad_s
         taus = dt - np.floor(dt / ts) * ts
         d1 = complex(self._imb.phasors[0]) if self._imb.samples > 0 else 0j
-        if (self._knife_taus is not None and np.max(np.abs(taus - self._knife_taus)) < 2e-6
-                and abs(d1 - self._target_d1) <= 0.01 * abs(d1) + 0.002):
+        moved = self._knife_taus is None or np.max(np.abs(taus - self._knife_taus)) >= 2e-6
+        if not moved and abs(d1 - self._target_d1) <= 0.01 * abs(d1) + 0.002:
             return                                   # nothing moved: keep the target (cheap path)
-        self._knife_taus = taus
+        if moved:                                    # the knives moved relative to the samples: refactor
+            self._knife_taus = taus
+            self._kernel_now = sp.kernel_rows(taus)
+            self._prepared = solver.prepare(self._kernel_now)
         self._target_d1 = d1
-        kern = sp.kernel_rows(taus)
+        kern = self._kernel_now
         # the imbalance's smooth vibration D is not shaped by the hold: y(C) = sum Re(S K) + Re(D e^{i th}(1 - K_1))
-        shift = np.real(d1 * np.exp(1j * self._profile.knife_angles_rad) * (kern[:, 0] - 1.0))
-        self._set_target(solver.solve(kern, shift))
+        shift = np.real(d1 * self._knife_phasor1 * (kern[:, 0] - 1.0))
+        self._set_target(solver.solve(rhs_shift_um=shift, prepared=self._prepared))
 
     def _set_target(self, target: np.ndarray) -> None:
         sp, lr = self._speed, self._learning
@@ -477,6 +508,12 @@ class SpindleController:
             raise
         self._last_rejection = ""
         self._pending = reference
+
+    def refuse_reference(self, reason: str) -> None:
+        """Count a reference refused before it reached ``set_reference`` (wrong publisher, unknown
+        shape): it shows in ``status().rejected_references`` / ``fault_reason`` like any other."""
+        self.rejected_references += 1
+        self._last_rejection = f"reference refused: {reason}"
 
     def clear_reference(self) -> None:
         """Zero reference (vibration control only) from the next revolution boundary."""
@@ -538,6 +575,8 @@ class SpindleController:
         self.last_identification = res
         self._mode = "tracking"
         self._reset_loop_state()
+        self._last_index = None        # the computation may have taken many periods: restart the stream checks
+        self._last_time_s = None
         return res
 
     def abort_identification(self, reason: str = "aborted") -> None:
@@ -639,7 +678,8 @@ class SpindleController:
             self._consecutive_dropouts += 1
             if self._consecutive_dropouts >= cfg.watchdog_periods:
                 self.watchdog_trips += 1
-                return self._fault(f"{self._consecutive_dropouts} consecutive invalid samples (NaN/inf or out of range)")
+                return self._fault(f"{self._consecutive_dropouts} consecutive invalid samples "
+                                   "(NaN/inf or out of range)")
             if self._mode == "identifying":
                 self.abort_identification("sensor dropout during the sweep")
             y = math.nan
@@ -658,6 +698,13 @@ class SpindleController:
                 boundary = True
             elif idx and cnt < self._last_count:
                 boundary = True
+            elif not idx and self._index_seen:
+                # the encoder lost its absolute position (driver restart): stop tracking until the next index
+                self._index_seen = False
+                if self._pending is None:
+                    self._pending = self._ref
+                self._ref = None
+                self._rebuild_profile()
             self._index_seen = self._index_seen or idx
             self._last_count = cnt
         theta = (cnt + 0.5) * self._count_scale if (valid and self._index_seen) else math.nan
@@ -719,9 +766,8 @@ class SpindleController:
         learning = self.config.learning and have_angle and lr is not None and lr.harmonics > 0
         # references (front bearing)
         if prof is not None and not learning:
-            r_now = prof.value_um(theta)
-            r_ff = prof.value_um(theta, sp.advance_rad)
-            r_int = r_now
+            # thesis structure: the whole reference is triggered in advance by the lag (section 8.2)
+            r_int = r_ff = prof.value_um(theta, sp.advance_rad)
         elif learning:
             r_int = r_ff = float(self._target[0].real)
         else:
@@ -804,8 +850,8 @@ def learning_spectral_radius(gains: LqgGains, dtheta_rad: float, closed_loop_res
     n = gains.model.order
     if plant_gain != 1.0:
         big_a = big_a.copy()
-        big_a[:n, :] = gains.model.a @ np.eye(n, big_a.shape[0]) + plant_gain * (big_a[:n, :] -
-                                                                               gains.model.a @ np.eye(n, big_a.shape[0]))
+        a_only = gains.model.a @ np.eye(n, big_a.shape[0])        # [A, 0, 0]: the plant rows without the input
+        big_a[:n, :] = a_only + plant_gain * (big_a[:n, :] - a_only)
         b_v = b_v.copy()
         b_v[:n] *= plant_gain
     m = big_a.shape[0]

@@ -125,7 +125,7 @@ class SynchronousEstimator:
 class HarmonicLearning:
     """Per-harmonic repetitive (learning) term on preallocated buffers (see module docstring)."""
 
-    def __init__(self, closed_loop_response: np.ndarray, gain: float = 0.02, leak: float = 1e-4):
+    def __init__(self, closed_loop_response: np.ndarray, gain: float = 0.02, leak: float = 1e-5):
         t = np.asarray(closed_loop_response, dtype=complex)
         self.harmonics = t.size
         self._h = np.arange(1, t.size + 1, dtype=float)

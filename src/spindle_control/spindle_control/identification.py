@@ -363,7 +363,8 @@ def choose_order(fits: dict, gain_pct: float = 1.0) -> int:
 
 def identify(u_v, y_um, config: SweepConfig = SweepConfig(), spindle_hz: float | None = None,
              inter_sample: bool = True) -> IdentificationResult:
-    """Estimate on the first half, validate on the second, choose the order, refit on all data.
+    """Estimate on the first half, validate on the second (section 6.5.4), choose the order; the
+    chosen order's first-half model is returned (balanced, F = B) with its validation fit.
 
     ``u_v[k]`` is the voltage applied after the measurement ``y_um[k]`` (controller convention, so
     the model is strictly proper).  ``spindle_hz``: the spindle speed during the sweep (the
@@ -381,11 +382,8 @@ def identify(u_v, y_um, config: SweepConfig = SweepConfig(), spindle_hz: float |
     ts = config.sample_period_s
     half = u.size // 2
     ue, ye, uv, yv = u[:half], y[:half], u[half:], y[half:]
-    t0_v = half * ts
-    ne = nuisance_basis(ue.size, ts, spindle_hz)
+    ne = nuisance_basis(ue.size, ts, spindle_hz)      # the sin/cos pair spans any phase of the spindle
     nv = nuisance_basis(uv.size, ts, spindle_hz)
-    if spindle_hz:  # the validation half's sinusoids continue in phase; the basis spans any phase anyway
-        del t0_v
     ye_clean = _remove_nuisance(ue, ye, ne)
     fits, fits_n4, fits_raw = {}, {}, {}
     models = {}
@@ -409,7 +407,8 @@ def identify(u_v, y_um, config: SweepConfig = SweepConfig(), spindle_hz: float |
         except IdentificationError as err:
             notes.append(f"inter-sample grey-box model not available: {err}")
         if grey is not None:
-            notes.append(f"inter-sample grey-box model: {grey.mode_hz:.0f} Hz, zeta {grey.damping_ratio:.3f}, amplifier "
+            notes.append(f"inter-sample grey-box model: {grey.mode_hz:.0f} Hz, zeta {grey.damping_ratio:.3f}, "
+                         f"amplifier "
                          f"{grey.amplifier_hz:.0f} Hz, dead time {1e3 * grey.delay_s:.2f} ms, validation fit "
                          f"{grey.fit_pct:.2f} %")
             if not grey.fit_pct >= fits[order] - GREY_BOX_TOLERANCE_PCT:
@@ -570,9 +569,23 @@ def _zoh_pair(a, b, t):
     return e[:n, :n], e[:n, n:]
 
 
+AMPLIFIER_BANDWIDTH_HZ = 1424.0   # section 6.5.3: measured by Elmas (2008) at -3 dB
+FIRST_MODE_HZ = 500.0             # section 6.1 / Figure 6.14: first mode with the 293 g cutterhead
+
+
 def fit_inter_sample_model(u_v, y_um, black_box: StateSpaceModel, sample_period_s: float = 1e-3,
-                           spindle_hz: float | None = None) -> InterSampleModel:
-    """Output-error fit of ``InterSampleModel`` on the first half, validation fit on the second."""
+                           spindle_hz: float | None = None,
+                           amplifier_hz: float | None = AMPLIFIER_BANDWIDTH_HZ,
+                           mode_hz: float | None = FIRST_MODE_HZ) -> InterSampleModel:
+    """Output-error fit of ``InterSampleModel`` on the first half, validation fit on the second.
+
+    ``amplifier_hz`` and ``mode_hz`` are held at the thesis' measured values (1424 Hz, section
+    6.5.3; 500 Hz, Figure 6.14) and only gain, damping and dead time are fitted.  Choice, forced by
+    the data: samples at 1 kHz cannot tell a mode at f from one at 1000 - f, nor an amplifier lag
+    from a dead time (their aliases give the same samples), yet they move the spindle differently
+    between the samples.  Fitting them anyway gave 467-533 Hz and 1.2-9 kHz from sweep to sweep.
+    ``None`` fits the parameter too.
+    """
     u = np.asarray(u_v, dtype=float)
     y = np.asarray(y_um, dtype=float)
     half = u.size // 2
@@ -582,8 +595,9 @@ def fit_inter_sample_model(u_v, y_um, black_box: StateSpaceModel, sample_period_
     k0 = abs(black_box.dc_gain_um_per_v())
 
     def make(th):
-        return InterSampleModel(float(np.exp(th[0])), float(np.exp(th[1])), float(th[2]), float(np.exp(th[3])),
-                                float(th[4]), sample_period_s)
+        fa = float(np.exp(th[3])) if amplifier_hz is None else float(amplifier_hz)
+        fn = float(np.exp(th[1])) if mode_hz is None else float(mode_hz)
+        return InterSampleModel(float(np.exp(th[0])), fn, float(th[2]), fa, float(th[4]), sample_period_s)
 
     def resid(th):
         e = make(th).simulate_um(u[:half]) - y[:half]
@@ -597,9 +611,23 @@ def fit_inter_sample_model(u_v, y_um, black_box: StateSpaceModel, sample_period_
     if k0 > 0:
         lag = float(np.argmax(np.abs(step) >= 0.5 * k0)) * sample_period_s
     for td0 in (max(0.0, lag - 1.0 * sample_period_s), max(0.0, lag - 0.5 * sample_period_s), lag):
-        th0 = np.clip([np.log(k0), np.log(max(f_peak, 60.0)), 0.2, np.log(1424.0), td0], lo, hi)
+        th0 = np.clip([np.log(k0), np.log(max(f_peak, 60.0)), 0.2, np.log(AMPLIFIER_BANDWIDTH_HZ), td0], lo, hi)
+        free = np.ones(5, dtype=bool)
+        if amplifier_hz is not None:
+            free[3] = False
+        if mode_hz is not None:
+            free[1] = False
+
+        def resid_free(x, th0=th0, free=free):
+            th = th0.copy()
+            th[free] = x
+            return resid(th)
         try:
-            sol = least_squares(resid, th0, bounds=(lo, hi), max_nfev=60, xtol=1e-6, ftol=1e-8)
+            sol = least_squares(resid_free, th0[free], bounds=(np.array(lo)[free], np.array(hi)[free]), max_nfev=60,
+                                xtol=1e-6, ftol=1e-8)
+            full = th0.copy()
+            full[free] = sol.x
+            sol.x = full
         except (ValueError, np.linalg.LinAlgError):
             continue
         if best is None or sol.cost < best.cost:

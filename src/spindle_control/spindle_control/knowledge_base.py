@@ -153,5 +153,6 @@ class KnowledgeBase:
         if not isinstance(data, dict) or not isinstance(data.get("entries", []), list):
             raise KnowledgeBaseError(f"{path}: expected a mapping with a list 'entries'")
         if data.get("schema_version", SCHEMA_VERSION) != SCHEMA_VERSION:
-            raise KnowledgeBaseError(f"{path}: schema_version {data.get('schema_version')!r}, expected {SCHEMA_VERSION}")
+            raise KnowledgeBaseError(f"{path}: schema_version {data.get('schema_version')!r}, "
+                                     f"expected {SCHEMA_VERSION}")
         return cls([KnowledgeBaseEntry.from_dict(d, f"{path}: entries[{i}]") for i, d in enumerate(data["entries"])])

@@ -7,6 +7,8 @@ Design (``design_lqg``), with python-control for the Riccati equations:
 * LQR on the augmented plant with Q = alpha I (size n+1), R = beta I (1x1), section 7.3.3, by
   ``control.dlqr``.  The thesis writes the continuous Riccati equation (eq. 7.14) for a discrete
   design (eq. 7.7); the discrete one is solved here.  K = [K_x, K_i] (eq. 7.15).
+* ``integral=False`` keeps this K_x and sets K_i = 0 (Figure 7.8: "the only difference is that
+  the steady state error integral gain K_i has been set to zero").
 * Reference feedforward K_r (eq. 7.16-7.17): a tuning parameter in the thesis.  Default: the
   inverse static gain of the plant model, 1 / (C (I - A)^-1 B), i.e. "a proportional amount of
   control effort ... based on ... the static gain of the piezoelectric actuators" (section 7.2).
@@ -127,17 +129,18 @@ def design_lqg(model: StateSpaceModel, alpha: float = 1.0, beta: float = 1.0, rh
     n = model.order
     check_controllable(a, b)
     check_observable(a, c)
-    if integral:
-        a_aug = np.block([[a, np.zeros((n, 1))], [-c, np.ones((1, 1))]])   # eq. 7.10a with the integrator's 1
-        b_aug = np.vstack([b, np.zeros((1, 1))])
-        check_controllable(a_aug, b_aug, "the integral-augmented pair (A_hat, B_hat) of eq. 7.10 "
-                                         "(a plant zero at z = 1 blocks integral action)")
-        k, _, e_ctrl = control.dlqr(a_aug, b_aug, alpha * np.eye(n + 1), beta * np.eye(1))   # eq. 7.12-7.15
-        k = np.asarray(k).ravel()
-        kx, ki = k[:n].copy(), float(k[n])
-    else:
-        k, _, e_ctrl = control.dlqr(a, b, alpha * np.eye(n), beta * np.eye(1))
-        kx, ki = np.asarray(k).ravel().copy(), 0.0
+    a_aug = np.block([[a, np.zeros((n, 1))], [-c, np.ones((1, 1))]])   # eq. 7.10a with the integrator's 1
+    b_aug = np.vstack([b, np.zeros((1, 1))])
+    check_controllable(a_aug, b_aug, "the integral-augmented pair (A_hat, B_hat) of eq. 7.10 "
+                                     "(a plant zero at z = 1 blocks integral action)")
+    k, _, e_ctrl = control.dlqr(a_aug, b_aug, alpha * np.eye(n + 1), beta * np.eye(1))   # eq. 7.12-7.15
+    k = np.asarray(k).ravel()
+    kx, ki = k[:n].copy(), float(k[n])
+    if not integral:        # Figure 7.8: the same design with K_i set to zero
+        ki = 0.0
+        e_ctrl = np.linalg.eigvals(a - b @ kx.reshape(1, n))
+        if np.max(np.abs(e_ctrl)) >= 1.0:
+            raise LqgDesignError("with K_i = 0 the state feedback K_x alone does not stabilise the model")
     dc = float((c @ np.linalg.solve(np.eye(n) - a, b))[0, 0])
     if abs(dc) < 1e-12:
         raise LqgDesignError("the model has zero static gain: no reference feedforward K_r can be formed")

@@ -89,7 +89,8 @@ class RunoutReference:
                 raise ReferenceError(f"runout_um[{i}] = {e!r} is not a finite number (NaN/inf refused)")
         for i, c in enumerate(self.knife_position_counts):
             if not (_finite(c) and float(c).is_integer() and 0 <= c < counts_per_rev):
-                raise ReferenceError(f"knife_position_counts[{i}] = {c!r}: expected an encoder count 0..{counts_per_rev - 1}")
+                raise ReferenceError(f"knife_position_counts[{i}] = {c!r}: expected an encoder count "
+                                     f"0..{counts_per_rev - 1}")
         if len(set(int(c) for c in self.knife_position_counts)) != n:
             raise ReferenceError(f"knife_position_counts {self.knife_position_counts} has duplicate positions")
         if not (isinstance(self.reference_knife, int) and 0 <= self.reference_knife < n):
@@ -116,7 +117,8 @@ class RunoutReference:
                 raise ReferenceError(f"rise + fall ({self.rise_time_s + self.fall_time_s:g} s) exceed twice the mean "
                                      f"pulse width at {rpm:g} rpm: the trapezoid has no top")
             if geom["base_rad"] > spacing + 1e-9:
-                raise ReferenceError(f"the pulse base ({math.degrees(geom['base_rad']):.1f} deg at {rpm:g} rpm) is wider "
+                raise ReferenceError(f"the pulse base ({math.degrees(geom['base_rad']):.1f} deg at {rpm:g} rpm) "
+                                     "is wider "
                                      f"than the {math.degrees(spacing):.1f} deg to the neighbouring knife")
         if reach_um is not None:
             for i, e in enumerate(self.runout_um):
@@ -251,18 +253,25 @@ class BandLimitedTarget:
         self._ph = np.exp(1j * np.outer(profile.knife_angles_rad, h))
         self._b = profile.front_bearing_um.copy()
 
-    def solve(self, kernel: np.ndarray | None = None, rhs_shift_um: np.ndarray | None = None) -> np.ndarray:
-        """Complex S_0..S_H (S_0 real).  ``rhs_shift_um`` is added to the knife values (front bearing)."""
-        hh = self.harmonics
+    def prepare(self, kernel: np.ndarray | None = None):
+        """Factor the constraints once: the solution is then affine in the knife values b,
+        coef = x0 - W (A x0 - b), so a new right-hand side costs one small matrix-vector product."""
         ph = self._ph if kernel is None else self._ph * kernel
         cons = np.column_stack([np.ones(ph.shape[0]), ph.real, -ph.imag])
         gic = self._ginv @ cons.T
-        b = self._b if rhs_shift_um is None else self._b + rhs_shift_um
         try:
-            lam = np.linalg.solve(cons @ gic, cons @ self._x0 - b)
+            w = gic @ np.linalg.inv(cons @ gic)
         except np.linalg.LinAlgError:
-            lam = np.linalg.lstsq(cons @ gic, cons @ self._x0 - b, rcond=None)[0]
-        coef = self._x0 - gic @ lam
+            w = gic @ np.linalg.pinv(cons @ gic)
+        return self._x0 - w @ (cons @ self._x0), w
+
+    def solve(self, kernel: np.ndarray | None = None, rhs_shift_um: np.ndarray | None = None,
+              prepared=None) -> np.ndarray:
+        """Complex S_0..S_H (S_0 real).  ``rhs_shift_um`` is added to the knife values (front bearing)."""
+        hh = self.harmonics
+        base, w = prepared if prepared is not None else self.prepare(kernel)
+        b = self._b if rhs_shift_um is None else self._b + rhs_shift_um
+        coef = base + w @ b
         out = np.zeros(hh + 1, dtype=complex)
         out[0] = coef[0]
         out[1:] = coef[1:1 + hh] + 1j * coef[1 + hh:]

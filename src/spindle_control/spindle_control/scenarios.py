@@ -10,18 +10,21 @@ control samples, so the error is taken where the knife actually is lowest, not a
 
 Measurement (honest, from ground truth): the cutterhead vertical displacement of the plant
 (1.26 x front bearing, Table 6.1; ``SpindleReading.cutterhead_vertical_um``) against the
-reference at the cutterhead.
+reference at the cutterhead, after >= 1.5 s and >= 50 revolutions of settling, over 20 revolutions.
 * Eq. 8.2: e_avg = mean over the non-zero pulses of |(y_ref - y_actual) / y_ref| x 100 at each
-  pulse's midpoint C (the knife's lowest point).  ``y_actual`` is taken relative to the reference
-  knife's lowest point in the same revolution, because that is what eq. 7.1 compensates (every
-  knife tip at the reference knife's level; a common offset of all knives only moves the whole
-  surface).  The absolute version (relative to 0 um) is reported too as
-  ``average_error_absolute_pct``: it additionally contains the eddy-current probe drift (+-2 um
-  per minute, section 8.4), which no sensor-based controller can see.  Each pulse's error is the
-  mean over the measured revolutions of |error| at its C.  Efficiency = 100 - e_avg (Tables 8.2, 8.5).
+  pulse's midpoint C (the knife's lowest point, interpolated in the 10 kHz record).  ``y_actual``
+  is taken relative to the reference knife's level at that instant (interpolated between its
+  lowest points just before and after), because that is what eq. 7.1 compensates (every knife tip
+  at the reference knife's level; a common offset of all knives only moves the whole surface).
+  The absolute version (relative to 0 um) is reported too, ``average_error_absolute_pct``: it also
+  contains the eddy-current probe drift (+-2 um per minute, section 8.4; the probes drift, the
+  controller follows them), which no probe-based controller can see.  Each pulse's error is the
+  mean over the measured revolutions of |error| at its C (``error_of_mean_pct``: error of the
+  mean level).  Efficiency = 100 - e_avg (Tables 8.2, 8.5).
 * Vibration amplitude: half the peak-to-peak of the revolution-synchronous average of the ground
   truth (the periodic, once-per-revolution-and-harmonics part: what imbalance causes);
-  ``..._raw_um`` is half the peak-to-peak of the raw signal including noise-driven motion.
+  ``..._raw_amplitude_um`` is half the peak-to-peak of the raw signal including noise-driven motion,
+  ``..._first_harmonic_um`` the once-per-revolution amplitude alone.
 """
 from __future__ import annotations
 
@@ -61,11 +64,23 @@ def appendix_b_model() -> StateSpaceModel:
     return StateSpaceModel(APPENDIX_B_A, APPENDIX_B_B, APPENDIX_B_C, APPENDIX_B_F, 1e-3, math.nan, "Appendix B")
 
 
-def preset_controller_config(preset: str, **overrides) -> ControllerConfig:
-    """Default tuning per model family (what the knowledge base would hold, section 7.6)."""
-    base = ControllerConfig()
+def preset_controller_config(preset: str, thesis: bool = False, **overrides) -> ControllerConfig:
+    """Default tuning per model family (what the knowledge base would hold, section 7.6).
+
+    ``thesis=True``: the thesis' structure (LQG + optional eq. 7.25 feedforward, no learning) tuned
+    for its best feedback (alpha = 1e4: the LQR gain saturates there on the identified rig model).
+    Otherwise this controller: the learning does the periodic work, so the LQG is tuned soft
+    (alpha = 0.01, rho = 100): less sensor noise fed into the spindle.  Appendix B: alpha = 1e3
+    (a stiffer loop damps the model's own 354 Hz mode after the rectangular steps of Table 7.1).
+    """
     if preset == "appendix-b":
-        base = replace(base, alpha=1.0e2, beta=1.0, rho=1.0e7, gamma=1.0)
+        base = ControllerConfig(alpha=1.0e3, beta=1.0, rho=1.0e7, gamma=1.0)
+    elif thesis:
+        base = ControllerConfig(alpha=1.0e4, beta=1.0, rho=1.0e4, gamma=1.0)
+    else:
+        base = ControllerConfig()
+    if thesis:
+        base = replace(base, learning=False)
     return replace(base, **overrides) if overrides else base
 
 
@@ -176,23 +191,44 @@ def vibration_amplitudes(rec) -> dict:
 
 
 def pulse_errors(rec, reference: RunoutReference, counts_per_rev: int = 2000) -> dict:
-    """Eq. 8.2 at each pulse midpoint C (see module docstring), from the ground-truth record."""
+    """Eq. 8.2 at each pulse midpoint C (see module docstring), from the ground-truth record.
+
+    ``y_actual`` of knife i = cutterhead position when knife i is lowest minus the reference knife's
+    level at that instant, interpolated linearly in time between the reference knife's lowest
+    points just before and just after (eq. 7.1 compares radii at the same time; the probe drift
+    makes the level wander by ~0.03 um between two passes 45 ms apart at 1000 rpm).
+    """
     ang, y, revs = rec["angle_rad"], rec["cutterhead_um"], rec["revolution"]
     unwrapped = revs * TWO_PI + ang
     knife_rad = [TWO_PI * c / counts_per_rev for c in reference.knife_position_counts]
     e = list(reference.runout_um)
     ref_k = reference.reference_knife
+
+    def value_at(target):
+        j = np.searchsorted(unwrapped, target)
+        if not 0 < j < unwrapped.size:
+            return math.nan
+        f = (target - unwrapped[j - 1]) / (unwrapped[j] - unwrapped[j - 1])
+        return float(y[j - 1] + f * (y[j] - y[j - 1]))
+
     rev_ids = np.unique(revs)[1:-1]          # whole revolutions only
     at_c = np.full((rev_ids.size, len(e)), np.nan)
+    level = np.full((rev_ids.size, len(e)), np.nan)
+    th_ref = knife_rad[ref_k]
     for ri, rv in enumerate(rev_ids):
         for i, th in enumerate(knife_rad):
-            target = rv * TWO_PI + th
-            j = np.searchsorted(unwrapped, target)
-            if 0 < j < unwrapped.size:
-                f = (target - unwrapped[j - 1]) / (unwrapped[j] - unwrapped[j - 1])
-                at_c[ri, i] = y[j - 1] + f * (y[j] - y[j - 1])
-    at_c = at_c[np.all(np.isfinite(at_c), axis=1)]
-    rel = at_c - at_c[:, [ref_k]]
+            t = rv * TWO_PI + th
+            at_c[ri, i] = value_at(t)
+            before = rv * TWO_PI + th_ref - (TWO_PI if th_ref > th else 0.0)
+            after = before + TWO_PI
+            if i == ref_k:
+                level[ri, i] = at_c[ri, i]
+            else:
+                f = (t - before) / TWO_PI
+                level[ri, i] = (1 - f) * value_at(before) + f * value_at(after)
+    ok = np.all(np.isfinite(at_c), axis=1) & np.all(np.isfinite(level), axis=1)
+    at_c, level = at_c[ok], level[ok]
+    rel = at_c - level
     pulses = []
     for i, ei in enumerate(e):
         if i == ref_k or ei == 0:
@@ -202,7 +238,8 @@ def pulse_errors(rec, reference: RunoutReference, counts_per_rev: int = 2000) ->
         pulses.append({"knife": i + 1, "reference_um": ei, "count": int(reference.knife_position_counts[i]),
                        "measured_um": float(np.mean(rel[:, i])), "measured_absolute_um": float(np.mean(at_c[:, i])),
                        "error_pct": float(np.mean(err_rel)), "error_absolute_pct": float(np.mean(err_abs)),
-                       "error_worst_pct": float(np.max(err_rel))})
+                       "error_worst_pct": float(np.max(err_rel)),
+                       "error_of_mean_pct": float(abs(ei - np.mean(rel[:, i])) / abs(ei) * 100.0)})
     avg = float(np.mean([p["error_pct"] for p in pulses])) if pulses else 0.0
     avg_abs = float(np.mean([p["error_absolute_pct"] for p in pulses])) if pulses else 0.0
     return {"average_error_pct": avg, "efficiency_pct": 100.0 - avg, "average_error_absolute_pct": avg_abs,
@@ -211,8 +248,12 @@ def pulse_errors(rec, reference: RunoutReference, counts_per_rev: int = 2000) ->
 
 
 # --------------------------------------------------------------------------------- scenarios
+SETTLE_REVS = 50      # the learning's time constant is 1 / learning_gain revolutions
+
+
 def _settle_and_measure(h: Harness, settle_s: float, measure_revs: int, label: str):
-    h.run_seconds(settle_s, label=f"{label} settle")
+    """Settle for at least ``settle_s`` and ``SETTLE_REVS`` revolutions, then record ``measure_revs``."""
+    h.run(int(math.ceil(max(settle_s / 1e-3, SETTLE_REVS * h.periods_per_rev()))), label=f"{label} settle")
     periods = int(math.ceil(measure_revs * h.periods_per_rev())) + 2
     return h.run(periods, record=True, label=f"{label} measure")
 
@@ -240,7 +281,8 @@ def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model:
                 "model_fit_pct": model.fit_pct, "harmonics": st.harmonics,
                 "saturation_count": st.saturation_count, "peak_voltage_v": float(np.max(np.abs(rec["voltage_v"]))),
                 "status_rms_tracking_error_um": st.rms_tracking_error_um,
-                "reference": {"runout_um": list(ref.runout_um), "knife_position_counts": list(ref.knife_position_counts),
+                "reference": {"runout_um": list(ref.runout_um),
+                              "knife_position_counts": list(ref.knife_position_counts),
                               "pulse_shape": ref.pulse_shape, "pulse_width_fraction": ref.pulse_width_fraction,
                               "rise_time_s": ref.rise_time_s, "fall_time_s": ref.fall_time_s}})
     if keep_record:
@@ -249,17 +291,13 @@ def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model:
     return out
 
 
-def _imbalance_run(h: Harness, ctl, settle_s, measure_revs, label):
-    h.set_controller(ctl)
-    rec = _settle_and_measure(h, settle_s, measure_revs, label)
-    return rec, vibration_amplitudes(rec)
-
-
 def run_imbalance(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model: StateSpaceModel | None = None,
                   config: ControllerConfig | None = None, imbalance=None, settle_s: float = 1.5,
-                  measure_revs: int = 20, progress: bool = False, keep_record: bool = False):
+                  measure_revs: int = 20, progress: bool = False, keep_record: bool = False,
+                  thesis_config: ControllerConfig | None = None):
     """Table 8.3: 735 g mm, zero reference: uncontrolled vs feedback only vs hybrid (thesis) vs ours."""
     cfg = config if config is not None else preset_controller_config(preset)
+    tcfg = thesis_config if thesis_config is not None else preset_controller_config(preset, thesis=True)
     if model is None:
         model = identify_on_machine(preset, seed, progress=progress)
     model, grey = _split(model)
@@ -284,33 +322,37 @@ def run_imbalance(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model
                 unc["first_harmonic_um"], "uncontrolled_raw_amplitude_um": unc["raw_amplitude_um"],
                 "predetermined_vibration_um": x_um, "predetermined_angle_rad": theta_a})
     variants = {
-        "feedback_only": replace(cfg, learning=False, feedforward=False),
-        "hybrid_feedforward": replace(cfg, learning=False, feedforward=True),
-        "controlled": cfg,
+        "feedback_only": replace(tcfg, learning=False, feedforward=False),      # Figure 7.16
+        "hybrid_feedforward": replace(tcfg, learning=False, feedforward=True),  # Figure 7.17, eq. 7.23-7.25
+        "controlled": cfg,                                                     # this controller
     }
     records = {"uncontrolled": rec_unc}
     for name, vcfg in variants.items():
         ctl = SpindleController(vcfg, model, grey)
         if vcfg.feedforward:
             ctl.set_vibration_feedforward(x_um, theta_a)
-        rec, amp = _imbalance_run(h, ctl, settle_s, measure_revs, f"{name} {rpm:g} rpm")
+        h.set_controller(ctl)
+        rec = _settle_and_measure(h, settle_s, measure_revs, f"{name} {rpm:g} rpm")
+        amp = vibration_amplitudes(rec)
         records[name] = rec
-        prefix = "" if name == "controlled" else f"{name}_"
-        out[f"{prefix}controlled_amplitude_um" if name == "controlled" else f"{name}_amplitude_um"] = amp["amplitude_um"]
-        key = "reduction_pct" if name == "controlled" else f"{name}_reduction_pct"
-        out[key] = 100.0 * (1.0 - amp["amplitude_um"] / unc["amplitude_um"])
+        reduction = 100.0 * (1.0 - amp["amplitude_um"] / unc["amplitude_um"])
+        if name == "controlled":
+            st = ctl.status()
+            out.update({"controlled_amplitude_um": amp["amplitude_um"], "reduction_pct": reduction,
+                        "status_vibration_amplitude_um": st.vibration_amplitude_um,
+                        "status_imbalance_amplitude_um": st.imbalance_amplitude_um,
+                        "status_imbalance_angle_rad": st.imbalance_angle_rad})
+        else:
+            out.update({f"{name}_amplitude_um": amp["amplitude_um"], f"{name}_reduction_pct": reduction})
         out[f"{name}_first_harmonic_um"] = amp["first_harmonic_um"]
         out[f"{name}_raw_amplitude_um"] = amp["raw_amplitude_um"]
         out[f"{name}_saturation_count"] = ctl.status().saturation_count
-        if name == "controlled":
-            st = ctl.status()
-            out["status_vibration_amplitude_um"] = st.vibration_amplitude_um
-            out["status_imbalance_amplitude_um"] = st.imbalance_amplitude_um
-            out["status_imbalance_angle_rad"] = st.imbalance_angle_rad
         h.set_controller(None)
         h.run_seconds(0.2)                 # back to the uncontrolled steady state
     out["learning"] = cfg.learning
     out["feedforward"] = cfg.feedforward
+    out["config"] = {k: getattr(cfg, k) for k in ("alpha", "beta", "rho", "gamma", "learning_gain")}
+    out["thesis_structure_config"] = {k: getattr(tcfg, k) for k in ("alpha", "beta", "rho", "gamma")}
     if keep_record:
         out["_records"] = records
     return out

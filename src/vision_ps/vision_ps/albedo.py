@@ -12,14 +12,13 @@ chosen value, with a texture shaped like the species:
   flecks and resin canals as dark spots;
 * fibre speckle.
 
-Each component is a darkness map in [0, 1]; they combine as D = 1 - prod(1 - w_k D_k), which
-fixes the spatial structure.  A tone curve then maps D, by rank, to a darkness delta with a
-Beta(mean_dark, nu) histogram, and rho = rho_0 (1 - delta): the texture keeps its order, and
-the concentration nu (solved with Brent) sets the spread so that the scaled standard deviation,
-including the pixel noise the camera adds to the composite albedo (``noise_rel``), equals the
-target.  (A plain contrast gain on D cannot reach Table 4.1's large spreads: a continuous
-texture has too few pixels near its maximum.)  The species presets fix the texture's shape;
-their ``default_sd`` is the calibration target taken from one Table 4.1 sample each.
+Each component is a darkness map in [0, 1]; they combine as D = 1 - prod(1 - w_k D_k) (minimum
+0: the clearest wood) and rho = rho_0 max(1 - c D, floor).  The contrast c is solved (Brent) so
+that the scaled standard deviation, including the pixel noise the camera adds to the composite
+albedo (``noise_rel``), equals the target.  Large spreads need a bimodal texture (clear
+earlywood next to dark latewood bands), which the band components provide.  The species
+presets fix the texture's shape; their ``default_sd`` is the calibration target taken from one
+Table 4.1 sample each.
 
 Bound: values scaled into [0, 1] cannot have a standard deviation above 0.5 (half the pixels at
 0, half at 1), so Table 4.1's ramin sample 4 (0.5234) is not reachable by any albedo field;
@@ -32,11 +31,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import special
 from scipy.optimize import brentq
 
 __all__ = ["SpeciesTexture", "SPECIES", "AlbedoField", "AlbedoError", "darkness_map",
-           "make_albedo", "scaled_sd", "calibrate_concentration", "species_texture"]
+           "make_albedo", "scaled_sd", "calibrate_contrast", "species_texture"]
 
 ALBEDO_FLOOR = 0.02  # darkest scaled albedo (a pore is dark, not black)
 
@@ -51,7 +49,6 @@ class SpeciesTexture:
 
     name: str
     base_albedo: float          # rho_0 of the brightest wood
-    mean_dark: float            # mean darkness of the tone curve (fraction of dark figure)
     default_sd: float           # calibration target of the scaled composite-albedo SD (Table 4.1)
     ring_mm: float              # growth-band width across the grain
     latewood_fraction: float    # part of each ring that is latewood
@@ -76,22 +73,43 @@ class SpeciesTexture:
     speckle_width_mm: float
 
 
-# Shapes are qualitative wood anatomy (diffuse-porous beech and ramin, ring-porous oak with big
-# rays, softwood spruce with sharp latewood); default_sd is the first sample of each species in
-# Table 4.1 (samples 1, 3, 5 and 7), the calibration target, not a result.
+# Shapes are qualitative wood anatomy: diffuse-porous beech and ramin, ring-porous oak (vessels
+# in the earlywood), softwood spruce (sharp latewood, a few resin canals).  Along-grain bands
+# carry most of the spread; they vanish in the column average (eq. 4.8), whereas grain slope,
+# meander, pores, flecks and speckle vary along the feed and disturb SFS (Table 4.1's trend).
+# default_sd is the first sample of each species in Table 4.1 (samples 1, 3, 5 and 7): the
+# calibration target, not a result.
+def _tex(name, base, sd, **kw) -> SpeciesTexture:
+    common = dict(ring_mm=3.0, latewood_fraction=0.4, latewood_transition=0.3, band_weight=0.8,
+                  grain_slope=0.002, meander_mm=0.05, cathedral_weight=0.0,
+                  cathedral_curv_per_mm=0.03, cathedral_ring_mm=6.0, pore_density_mm2=0.0,
+                  pore_length_mm=0.6, pore_width_mm=0.15, pore_weight=0.0,
+                  pores_in_earlywood=False, fleck_density_mm2=0.0, fleck_length_mm=0.6,
+                  fleck_width_mm=0.12, fleck_weight=0.0, speckle_weight=0.05,
+                  speckle_length_mm=1.0, speckle_width_mm=0.04)
+    common.update(kw)
+    return SpeciesTexture(name, base, sd, **common)
+
+
 SPECIES = {
-    "beech": SpeciesTexture("beech", 0.80, 0.15, 0.0666, 4.0, 0.30, 0.50, 0.25, 0.02, 0.3,
-                            0.20, 0.02, 8.0, 3.0, 0.25, 0.06, 0.35, False,
-                            1.5, 0.6, 0.12, 0.60, 0.50, 0.30, 0.04),
-    "ramin": SpeciesTexture("ramin", 0.85, 0.30, 0.3346, 5.0, 0.30, 0.40, 0.30, 0.015, 0.4,
-                            0.45, 0.025, 7.0, 5.0, 0.60, 0.15, 0.90, False,
-                            0.3, 1.0, 0.10, 0.50, 0.50, 0.30, 0.04),
-    "oak": SpeciesTexture("oak", 0.65, 0.35, 0.2723, 3.0, 0.50, 0.30, 0.50, 0.02, 0.5,
-                          0.45, 0.03, 6.0, 8.0, 0.80, 0.22, 1.00, True,
-                          0.5, 2.0, 0.25, 0.80, 0.40, 0.30, 0.04),
-    "spruce": SpeciesTexture("spruce", 0.85, 0.30, 0.2765, 3.0, 0.25, 0.10, 0.80, 0.02, 0.4,
-                             0.55, 0.03, 6.0, 0.05, 1.00, 0.10, 0.70, False,
-                             0.0, 1.0, 0.10, 0.0, 0.30, 0.30, 0.04),
+    "beech": _tex("beech", 0.80, 0.0666, ring_mm=4.0, latewood_fraction=0.3,
+                  latewood_transition=0.5, band_weight=0.5, grain_slope=0.003, meander_mm=0.2,
+                  pore_density_mm2=3.0, pore_length_mm=0.25, pore_width_mm=0.06, pore_weight=0.15,
+                  fleck_density_mm2=1.5, fleck_length_mm=0.6, fleck_width_mm=0.12,
+                  fleck_weight=0.3, speckle_weight=0.3),
+    "ramin": _tex("ramin", 0.85, 0.3346, ring_mm=5.0, latewood_fraction=0.45,
+                  latewood_transition=0.2, band_weight=1.0, meander_mm=0.1,
+                  pore_density_mm2=5.0, pore_length_mm=0.6, pore_width_mm=0.15, pore_weight=0.1,
+                  speckle_weight=0.1),
+    "oak": _tex("oak", 0.65, 0.2723, ring_mm=3.0, latewood_fraction=0.45,
+                latewood_transition=0.15, band_weight=1.0, grain_slope=0.0015,
+                pore_density_mm2=8.0, pore_length_mm=0.8, pore_width_mm=0.22, pore_weight=0.1, pores_in_earlywood=True,
+                fleck_density_mm2=0.5, fleck_length_mm=2.0, fleck_width_mm=0.25,
+                fleck_weight=0.03),
+    "spruce": _tex("spruce", 0.85, 0.2765, ring_mm=3.0, latewood_fraction=0.3,
+                   latewood_transition=0.1, band_weight=0.9, grain_slope=0.0015,
+                   pore_density_mm2=0.05, pore_length_mm=1.0, pore_width_mm=0.1, pore_weight=0.5,
+                   speckle_weight=0.1),
 }
 
 
@@ -115,7 +133,7 @@ class AlbedoField:
     dw_mm: float
     values: np.ndarray  # float32, rows across the grain (w), columns along it (u)
     species: str
-    concentration: float  # Beta concentration of the tone curve (lower = more contrast)
+    contrast: float  # c of rho = rho_0 max(1 - c D, floor)
     target_sd: float
 
 
@@ -209,83 +227,83 @@ def darkness_map(species, shape, du_mm: float, dw_mm: float, u0_mm: float = 0.0,
     return dark.astype(np.float32)
 
 
-_QUANTILES = 4096
-
-
-def _tone_curve(mean_dark: float, concentration: float):
-    """Darkness quantiles of a Beta(mean, concentration) law at ranks (i + 0.5) / _QUANTILES."""
-    a = mean_dark * concentration
-    b = (1.0 - mean_dark) * concentration
-    r = (np.arange(_QUANTILES) + 0.5) / _QUANTILES
-    return special.betaincinv(a, b, r)
+def _contrast(dark: np.ndarray, contrast: float) -> np.ndarray:
+    """Scaled albedo a = max(1 - c D, floor) (1 at the clearest wood)."""
+    return np.maximum(np.float32(1.0) - np.float32(contrast) * dark, np.float32(ALBEDO_FLOOR))
 
 
 class _SdModel:
-    """Scaled SD of a = 1 - delta, delta ~ Beta(mean, nu) by rank, with camera noise, for any nu."""
+    """Scaled SD (section 4.5) of a = max(1 - c D, floor) times (1 + noise_rel n), for any c,
+    averaged over frame-sized windows (each window is scaled by its own maximum)."""
 
-    def __init__(self, n_pixels: int, mean_dark: float, noise_rel: float, seed: int):
-        self.n = int(n_pixels)
-        self.mean_dark = float(mean_dark)
+    def __init__(self, windows, noise_rel: float, seed: int):
+        self.windows = [np.ascontiguousarray(w, np.float32).ravel() for w in windows]
         self.noise_rel = float(noise_rel)
         rng = np.random.default_rng(seed + 7919)
-        # The maximum comes from the brightest pixels plus their noise: the top ranks.
-        self.k = min(self.n, 4000)
-        self.top_rank = (np.arange(self.k) + 0.5) / self.n
-        self.top_noise = rng.standard_normal(self.k) if noise_rel else np.zeros(self.k)
+        self.factors = [(1.0 + np.float32(noise_rel) * rng.standard_normal(w.size, np.float32))
+                        if noise_rel else None for w in self.windows]
+        self.d = np.concatenate(self.windows)
 
-    def __call__(self, concentration: float) -> float:
-        a = 1.0 - _tone_curve(self.mean_dark, concentration)
-        a = np.maximum(a, ALBEDO_FLOOR)
-        mean, mean2 = float(a.mean()), float((a * a).mean())
-        var = max(mean2 - mean * mean, 0.0) + self.noise_rel ** 2 * mean2
-        c = concentration
-        top = 1.0 - special.betaincinv(self.mean_dark * c, (1.0 - self.mean_dark) * c, self.top_rank)
-        peak = float(np.max(np.maximum(top, ALBEDO_FLOOR) * (1.0 + self.noise_rel * self.top_noise)))
-        return math.sqrt(var * self.n / max(self.n - 1, 1)) / peak
+    def __call__(self, contrast: float) -> float:
+        out = []
+        for w, f in zip(self.windows, self.factors):
+            a = _contrast(w, contrast)
+            out.append(scaled_sd(a if f is None else a * f))
+        return float(np.mean(out))
 
 
-def calibrate_concentration(n_pixels: int, mean_dark: float, target_sd: float,
-                            noise_rel: float = 0.0, seed: int = 0) -> float:
-    """Beta concentration nu whose tone curve gives the scaled SD ``target_sd`` (section 4.5).
-
-    Without noise nu = m (1 - m) / sd^2 - 1 (the Beta variance); with noise it is solved.
-    """
+def calibrate_contrast(dark, target_sd: float, noise_rel: float = 0.0, seed: int = 0) -> float:
+    """Contrast c such that the scaled SD of max(1 - c D, floor), with the camera's relative
+    composite-albedo noise ``noise_rel``, equals ``target_sd`` (Brent on the field itself).
+    ``dark``: one darkness map or a list of frame-sized windows of it (SDs averaged)."""
     if not (isinstance(target_sd, (int, float)) and math.isfinite(target_sd) and target_sd > 0):
         raise AlbedoError(f"albedo_sd: got {target_sd!r}; expected a finite value > 0")
     if target_sd >= 0.5:
         raise AlbedoError(f"albedo_sd: got {target_sd:g}; values scaled into [0, 1] (section 4.5) "
                           "have a standard deviation of at most 0.5")
-    model = _SdModel(n_pixels, mean_dark, noise_rel, seed)
-    lo, hi = 1e-3, 1e7
-    if model(hi) > target_sd:
+    windows = dark if isinstance(dark, (list, tuple)) else [dark]
+    model = _SdModel(windows, noise_rel, seed)
+    floor = model(0.0)
+    if target_sd <= floor:
         raise AlbedoError(f"albedo_sd: got {target_sd:g}; the camera noise alone gives "
-                          f"{model(hi):.4f} (expected a value above it)")
-    if model(lo) < target_sd:
-        raise AlbedoError(f"albedo_sd: got {target_sd:g}; a texture with mean darkness "
-                          f"{mean_dark:g} reaches at most {model(lo):.4f} (expected a smaller value)")
-    f = lambda lg: model(math.exp(lg)) - target_sd  # noqa: E731  (decreasing in nu)
-    return float(math.exp(brentq(f, math.log(lo), math.log(hi), xtol=1e-7)))
+                          f"{floor:.4f} (expected a value above it)")
+    dmax = float(model.d.max())
+    if dmax <= 0:
+        raise AlbedoError("albedo texture is uniform: no contrast can reach the target")
+    grid = np.linspace(0.0, 3.0, 16) / dmax
+    sds = np.array([model(c) for c in grid])
+    best = int(np.argmax(sds))
+    if sds[best] < target_sd:
+        raise AlbedoError(f"albedo_sd: got {target_sd:g}; this texture reaches at most "
+                          f"{sds[best]:.4f} (expected a smaller value or another texture)")
+    below = np.flatnonzero(sds[:best + 1] < target_sd)
+    lo = grid[below[-1]]
+    return float(brentq(lambda c: model(c) - target_sd, lo, grid[best], xtol=1e-7))
 
 
-def _ranks(dark: np.ndarray) -> np.ndarray:
-    """Empirical CDF value (0..1) of every pixel of the darkness map."""
-    flat = dark.ravel()
-    order = np.argsort(flat, kind="stable")
-    ranks = np.empty(flat.size, np.float64)
-    ranks[order] = (np.arange(flat.size) + 0.5) / flat.size
-    return ranks.reshape(dark.shape)
+def _frame_windows(dark: np.ndarray, shape, max_pixels: int = 2_500_000):
+    """Frame-sized windows of the field, centred across and spread along it."""
+    if shape is None:
+        return [dark]
+    rows = min(dark.shape[0], int(shape[0]))
+    cols = min(dark.shape[1], int(shape[1]))
+    count = int(max(1, min(5, max_pixels // max(rows * cols, 1))))
+    r0 = (dark.shape[0] - rows) // 2
+    starts = np.linspace(0, dark.shape[1] - cols, count).round().astype(int)
+    return [dark[r0:r0 + rows, c0:c0 + cols] for c0 in np.unique(starts)]
 
 
 def make_albedo(species, u_range_mm, w_range_mm, spacing_mm: float, *, target_sd=None,
                 noise_rel: float = 0.0, seed: int = 0,
-                calibration_pixels: int | None = None) -> AlbedoField:
+                calibration_shape: tuple[int, int] | None = None) -> AlbedoField:
     """Albedo field of a species over [u_range] x [w_range] (mm), one value per ``spacing_mm``.
 
     ``spacing_mm`` should be the camera's pixel footprint (1 / px_per_mm), so that the
     calibration sees the statistic a pixel sees.  ``target_sd`` None: the species default.
     ``noise_rel``: relative noise the camera will add to each composite-albedo pixel.
-    ``calibration_pixels``: how many pixels the statistic will be taken over (default: the
-    whole field; the maximum of more pixels is higher).
+    ``calibration_shape``: (rows, cols) of the frames the statistic will be taken on (default:
+    the whole field); the field is calibrated on up to five such windows spread along it,
+    because each frame is scaled by its own maximum.
     """
     tex = species_texture(species)
     target = tex.default_sd if target_sd is None else target_sd
@@ -296,11 +314,7 @@ def make_albedo(species, u_range_mm, w_range_mm, spacing_mm: float, *, target_sd
                           "expected increasing ranges and a positive spacing")
     shape = (int(math.ceil((w1 - w0) / spacing_mm)) + 1, int(math.ceil((u1 - u0) / spacing_mm)) + 1)
     dark = darkness_map(tex, shape, spacing_mm, spacing_mm, u0, w0, seed)
-    n_pix = dark.size if calibration_pixels is None else int(calibration_pixels)
-    nu = calibrate_concentration(n_pix, tex.mean_dark, target, noise_rel, seed)
-    # Tone curve: the texture keeps its spatial order (ranks), its histogram becomes Beta.
-    curve = 1.0 - _tone_curve(tex.mean_dark, nu)
-    r = (np.arange(_QUANTILES) + 0.5) / _QUANTILES
-    scaled = np.maximum(np.interp(_ranks(dark), r, curve), ALBEDO_FLOOR)
-    values = (tex.base_albedo * scaled).astype(np.float32)
-    return AlbedoField(u0, spacing_mm, w0, spacing_mm, values, tex.name, nu, float(target))
+    windows = _frame_windows(dark, calibration_shape)
+    contrast = calibrate_contrast(windows, target, noise_rel, seed)
+    values = (tex.base_albedo * _contrast(dark, contrast)).astype(np.float32)
+    return AlbedoField(u0, spacing_mm, w0, spacing_mm, values, tex.name, contrast, float(target))

@@ -197,10 +197,9 @@ def make_scene(x_mm, height_um, *, camera: CameraConfig | None = None, species="
     half_rows_mm = (cam.height_px / 2.0 + 4.0) * pix + margin_rows_mm
     tex = albedo_mod.species_texture(species)
     noise_rel = _composite_noise_rel(cam, lights, exposure_s, gain_db, tex.base_albedo)
-    n_pix = cam.width_px * cam.height_px
     field_ = albedo_mod.make_albedo(tex, (x[0], x[-1]), (-half_rows_mm, half_rows_mm), pix,
                                     target_sd=albedo_sd, noise_rel=noise_rel, seed=seed,
-                                    calibration_pixels=n_pix)
+                                    calibration_shape=(cam.height_px, cam.width_px))
     rough = None
     if roughness_um:
         rng = np.random.default_rng(seed + 101)
@@ -310,7 +309,8 @@ class CameraSim:
         at mid-exposure and motion blur ``blur_mm`` (distance travelled during the exposure)."""
         sc, cam, lights = self.scene, self.camera, self.lights
         if not 0 <= light_index < len(lights.azimuths_deg):
-            raise CameraSimError(f"light_index: got {light_index}; expected 0..{len(lights.azimuths_deg) - 1}")
+            raise CameraSimError(f"light_index: got {light_index}; "
+                                 f"expected 0..{len(lights.azimuths_deg) - 1}")
         alb = sc.albedo
         os_ = cam.oversample
         # Workpiece x of every pixel: x = P - m_cam - obj_x.

@@ -35,7 +35,7 @@ def lambert(p, q, zenith_deg: float, azimuth_deg: float, albedo=1.0, intensity: 
     ``diffuse_fraction`` (kappa, default 0 = pure eq. 4.1) models light that wood scatters
     under its surface and re-emits regardless of the local slope:
     I = I_o rho [(1 - kappa) max(0, n.s) + kappa cos(sigma)].  It leaves the composite albedo
-    of eq. 4.4 unchanged (n is close to z) but scales the eq. 4.7 gradient by (1 - kappa); it
+    of eq. 4.4 unchanged (n is close to z) but scales the eq. 4.7 gradient by ~(1 - kappa); it
     is one physical reason why the thesis could only report normalised heights.
     """
     s, t = math.radians(zenith_deg), math.radians(azimuth_deg)

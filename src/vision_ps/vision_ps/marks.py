@@ -25,7 +25,8 @@ import numpy as np
 from scipy.signal import find_peaks
 
 __all__ = ["MeasuredMarks", "extract_marks", "curvature_radius_mm", "height_scale",
-           "width_sd_mm", "rmax", "attribute_marks", "MarkKnives", "knife_bottom_angles_from_counts"]
+           "width_sd_mm", "rmax", "attribute_marks", "find_cusps", "MarkKnives",
+           "knife_bottom_angles_from_counts", "dominant_period_mm"]
 
 
 @dataclass(frozen=True)
@@ -41,16 +42,19 @@ class MeasuredMarks:
     right_height: np.ndarray
     bottom_height: np.ndarray
     curvature: np.ndarray  # d2h/dx2 of the fitted arc [profile units / mm^2]
+    vertex_mm: np.ndarray  # lowest point of the fitted knife path (may lie under a neighbour)
 
     def __len__(self) -> int:
         return int(self.x_mm.size)
 
-    def scaled(self, factor: float) -> "MeasuredMarks":
-        """Heights multiplied by ``factor`` (widths and positions unchanged)."""
+    def scaled(self, factor: float, origin: float = 0.0, new_origin: float = 0.0) -> "MeasuredMarks":
+        """Heights in new units: level h becomes new_origin + (h - origin) * factor (widths and
+        positions unchanged; mark heights and curvatures scale by ``factor``)."""
         f = float(factor)
+        lvl = lambda h: new_origin + (h - origin) * f  # noqa: E731
         return MeasuredMarks(self.x_mm, self.width_mm, self.height * f, self.left_mm,
-                             self.right_mm, self.left_height * f, self.right_height * f,
-                             self.bottom_height * f, self.curvature * f)
+                             self.right_mm, lvl(self.left_height), lvl(self.right_height),
+                             lvl(self.bottom_height), self.curvature * f, self.vertex_mm)
 
     def as_dicts(self, units: str = "um") -> list[dict]:
         key = "height_um" if units == "um" else "height"
@@ -60,7 +64,7 @@ class MeasuredMarks:
 
 def _empty() -> MeasuredMarks:
     e = np.empty(0)
-    return MeasuredMarks(e, e, e, e, e, e, e, e, e)
+    return MeasuredMarks(e, e, e, e, e, e, e, e, e, e)
 
 
 def dominant_period_mm(x_mm, heights, lo_mm: float = 0.3) -> float:
@@ -78,10 +82,34 @@ def dominant_period_mm(x_mm, heights, lo_mm: float = 0.3) -> float:
 
 def _fit_arc(x, h):
     """Least-squares parabola h = a (x - x0)^2 + b (x - x0) + c about x0 = mean(x)."""
-    x0 = float(x.mean())
-    t = x - x0
-    a, b, c = np.polyfit(t, h, 2)
-    return x0, a, b, c
+    return _fit_arcs(x, h, [(0, x.size - 1)])[0]
+
+
+def _fit_arcs(x, h, spans):
+    """``_fit_arc`` for many index spans [a0, a1] at once (normal equations, batched)."""
+    a0 = np.array([s[0] for s in spans], int)
+    a1 = np.array([s[1] for s in spans], int)
+    n = a1 - a0 + 1
+    width = int(n.max())
+    idx = a0[:, None] + np.arange(width)[None, :]
+    mask = np.arange(width)[None, :] < n[:, None]
+    idx = np.where(mask, idx, a0[:, None])
+    xs, hs = x[idx], h[idx]
+    w = mask.astype(np.float64)
+    x0 = (xs * w).sum(axis=1) / n
+    t = (xs - x0[:, None]) * w
+    t2 = t * t
+    m = np.empty((len(spans), 3, 3))
+    s0, s1, s2 = n.astype(np.float64), t.sum(1), t2.sum(1)
+    s3, s4 = (t2 * t).sum(1), (t2 * t2).sum(1)
+    m[:, 0] = np.stack([s4, s3, s2], 1)
+    m[:, 1] = np.stack([s3, s2, s1], 1)
+    m[:, 2] = np.stack([s2, s1, s0], 1)
+    hw = hs * w
+    rhs = np.stack([(t2 * hw).sum(1), (t * hw).sum(1), hw.sum(1)], 1)
+    coef = np.linalg.solve(m, rhs[..., None])[..., 0]
+    return [(float(x0[k]), float(coef[k, 0]), float(coef[k, 1]), float(coef[k, 2]))
+            for k in range(len(spans))]
 
 
 def _arc_at(arc, x):
@@ -114,49 +142,78 @@ def _intersect(left, right, guess, halfwidth):
     return guess + min(roots, key=abs)
 
 
+def find_cusps(x_mm, heights, *, min_spacing_mm: float | None = None,
+               min_jump: float | None = None) -> np.ndarray:
+    """Indices of the cusps of a profile made of concave-up arcs.
+
+    Within an arc the slope rises steadily (curvature 1 / R_c); at a cusp it drops at once.
+    So cusps are where the slope falls by more than noise and than a tenth of the typical
+    drop, whether or not they are local maxima (a short mark on the flank of a long one has
+    cusps that are not).  ``min_jump`` is in slope units (height units per mm).
+    """
+    x = np.asarray(x_mm, np.float64)
+    h = np.asarray(heights, np.float64)
+    dx = float(x[1] - x[0])
+    slope = np.diff(h) / dx  # slope between samples i and i + 1, at x_i + dx/2
+    k = 2
+    n = slope.size
+    if n < 2 * k + 4:
+        return np.empty(0, int)
+    ramp = float(np.median(np.diff(slope)))  # steady rise of the slope inside arcs
+    # Drop across sample i+1: mean slope after minus mean slope before, minus the steady rise.
+    c = np.concatenate(([0.0], np.cumsum(slope)))
+    i = np.arange(k, n - k + 1)
+    before = (c[i] - c[i - k]) / k
+    after = (c[i + k] - c[i]) / k
+    drop = before - after + k * ramp  # > 0 at a cusp (index i is the cusp sample)
+    resid = np.diff(slope) - ramp
+    noise = 1.4826 * float(np.median(np.abs(resid - np.median(resid))))
+    big = np.percentile(drop, 99.0) if drop.size else 0.0
+    thr = min_jump if min_jump is not None else max(8.0 * noise, 0.1 * big)
+    distance = max(3, int(round((min_spacing_mm or 0.0) / dx)))
+    peaks, _ = find_peaks(drop, height=thr, distance=distance)
+    return (i[peaks]).astype(int)
+
+
 def extract_marks(x_mm, heights, *, pitch_mm: float | None = None,
-                  min_prominence: float | None = None, fit_fraction: float = 0.6,
+                  min_jump: float | None = None, fit_fraction: float = 0.6,
                   refine: bool = True) -> MeasuredMarks:
     """Complete cuttermarks of a uniformly sampled profile (module docstring).
 
-    ``pitch_mm`` (e.g. v / (N n)) sets the smallest cusp spacing considered (a third of it);
-    without it the profile's dominant period is used.  ``min_prominence`` (profile units)
-    defaults to a tenth of the 90th percentile of the peak prominences.
+    ``pitch_mm`` (e.g. v / (N n)) only bounds the closest cusp spacing (a fifth of it);
+    ``min_jump`` is passed to ``find_cusps``.
     """
     x = np.asarray(x_mm, np.float64)
     h = np.asarray(heights, np.float64)
     if x.size < 16 or h.shape != x.shape:
         return _empty()
     dx = float(x[1] - x[0])
-    period = pitch_mm if pitch_mm else dominant_period_mm(x, h)
-    distance = max(2, int(0.3 * period / dx))
-    peaks, props = find_peaks(h, distance=distance, prominence=0.0)
-    if peaks.size < 2:
-        return _empty()
-    prom = props["prominences"]
-    thr = min_prominence if min_prominence is not None else 0.1 * float(np.percentile(prom, 90))
-    peaks = peaks[prom >= thr]
+    peaks = find_cusps(x, h, min_spacing_mm=0.2 * pitch_mm if pitch_mm else None,
+                       min_jump=min_jump)
     if peaks.size < 2:
         return _empty()
     # Arcs: between consecutive cusps (marks) plus partial arcs before the first and after
     # the last cusp (only to refine those cusps).
     f0 = (1.0 - fit_fraction) / 2.0
     bounds = np.concatenate(([0], peaks, [x.size - 1]))
-    arcs = []
+    spans, keep = [], []
+    width = int(np.median(np.diff(peaks)))
     for k in range(bounds.size - 1):
         i0, i1 = int(bounds[k]), int(bounds[k + 1])
         span = i1 - i0
         if k == 0 or k == bounds.size - 2:  # partial: trim only at its cusp side
-            width = int(np.median(np.diff(peaks))) if peaks.size > 1 else span
             trim = int(round(f0 * width))
             a0, a1 = (i0, i1 - trim) if k == 0 else (i0 + trim, i1)
         else:
             trim = int(round(f0 * span))
             a0, a1 = i0 + trim, i1 - trim
-        if a1 - a0 + 1 < 5:
-            arcs.append(None)
-            continue
-        arcs.append(_fit_arc(x[a0:a1 + 1], h[a0:a1 + 1]))
+        if a1 - a0 + 1 >= 5:
+            spans.append((a0, a1))
+            keep.append(k)
+    arcs = [None] * (bounds.size - 1)
+    if spans:
+        for k, arc in zip(keep, _fit_arcs(x, h, spans)):
+            arcs[k] = arc
     # Cusps: data peak refined to the meeting point of the neighbouring arcs.
     cusp_x = x[peaks].copy()
     cusp_h = h[peaks].copy()
@@ -166,12 +223,12 @@ def extract_marks(x_mm, heights, *, pitch_mm: float | None = None,
             if left is None or right is None:
                 continue
             gaps = [g for g in (peaks[c] - bounds[c], bounds[c + 2] - peaks[c]) if g > 0]
-            half = 0.25 * min(gaps) * dx
+            half = 0.3 * min(gaps) * dx
             xc = _intersect(left, right, float(x[peaks[c]]), half)
             if xc is not None:
                 cusp_x[c] = xc
                 cusp_h[c] = float(_arc_at(left, xc))
-    out = {k: [] for k in ("x", "w", "h", "l", "r", "lh", "rh", "b", "k")}
+    out = {k: [] for k in ("x", "w", "h", "l", "r", "lh", "rh", "b", "k", "v")}
     for m in range(peaks.size - 1):
         arc = arcs[m + 1]
         xl, xr = cusp_x[m], cusp_x[m + 1]
@@ -184,10 +241,11 @@ def extract_marks(x_mm, heights, *, pitch_mm: float | None = None,
                 xb, hb = xv, float(_arc_at(arc, xv))
             else:  # the arc's bottom is hidden: the lowest point is at a cusp (as in ECAT)
                 xb, hb = (xl, hl) if hl < hr else (xr, hr)
-            curv = 2 * a
+            curv, vert = 2 * a, xv
         else:
             i = int(np.argmin(h[seg])) + peaks[m]
             xb, hb, curv = float(x[i]), float(h[i]), float("nan")
+            vert = xb
         out["x"].append(xb)
         out["w"].append(xr - xl)
         out["h"].append(0.5 * (hl + hr) - hb)
@@ -197,8 +255,10 @@ def extract_marks(x_mm, heights, *, pitch_mm: float | None = None,
         out["rh"].append(hr)
         out["b"].append(hb)
         out["k"].append(curv)
+        out["v"].append(vert)
     a = {k: np.asarray(v, np.float64) for k, v in out.items()}
-    return MeasuredMarks(a["x"], a["w"], a["h"], a["l"], a["r"], a["lh"], a["rh"], a["b"], a["k"])
+    return MeasuredMarks(a["x"], a["w"], a["h"], a["l"], a["r"], a["lh"], a["rh"], a["b"], a["k"],
+                         a["v"])
 
 
 def curvature_radius_mm(radius_mm: float, feed_mm_s: float | None = None,
@@ -267,7 +327,8 @@ def rmax(heights) -> float:
 @dataclass(frozen=True)
 class MarkKnives:
     knife: np.ndarray  # 0-based knife per mark, -1 if unknown
-    revolution: np.ndarray  # 0-based whole turns since the first encoder sample, -1 if unknown
+    revolution: np.ndarray  # 0-based turn (knife 0 opens it) from knife 0's first lowest point
+    # in the log; -1 if unknown or cut before it
     error_rad: np.ndarray  # spindle angle at the mark minus the knife's lowest-point angle
 
 
@@ -280,10 +341,12 @@ def attribute_marks(mark_x_mm, table_mm, spindle_angle_rad, knife_bottom_angles_
                     tolerance_rad: float | None = None) -> MarkKnives:
     """Which knife cut each mark, from synchronised feed and spindle encoder samples.
 
-    A mark's lowest point is cut when a knife is at its lowest while that workpiece point is
-    under the cutterhead axis.  In the project's workpiece frame a point's x is the table
-    position at that instant, so the spindle angle at the mark is the logged angle
-    interpolated at table position = mark x; the knife whose lowest-point angle is nearest
+    A knife path bottoms out when the knife is at its lowest while that workpiece point is
+    under the cutterhead axis; pass each mark's path vertex (``MeasuredMarks.vertex_mm``: a
+    short mark on the flank of a long one has its lowest point at a cusp, not at the vertex).
+    In the project's workpiece frame a point's x is the table position at that instant, so
+    the spindle angle at the mark is the logged angle interpolated at table position = mark
+    x; the knife whose lowest-point angle is nearest
     (within ``tolerance_rad``, default half the smallest angular gap between knives) cut it.
     Mark order is never used: hidden knives and run-out reorder or drop marks.
     """
@@ -311,5 +374,13 @@ def attribute_marks(mark_x_mm, table_mm, spindle_angle_rad, knife_bottom_angles_
     best = np.argmin(np.abs(err), axis=1)
     best_err = err[np.arange(xm.size), best]
     ok = inside & (np.abs(best_err) <= tolerance_rad)
-    rev = np.floor((theta - best_err - ang[0]) / (2 * math.pi) + 1e-9).astype(int)
-    return MarkKnives(np.where(ok, best, -1), np.where(ok, rev, -1), np.where(ok, best_err, np.nan))
+    # Revolution: a turn starts with knife 0 and holds the others in angular order behind it;
+    # counted from knife 0's first lowest point in the log.
+    two_pi = 2 * math.pi
+    behind = np.mod(bottoms - bottoms[0], two_pi)
+    first0 = bottoms[0] + two_pi * math.ceil((ang[0] - bottoms[0]) / two_pi - 1e-12)
+    start = theta - best_err - behind[best]  # knife 0's lowest point opening that turn
+    rev = np.round((start - first0) / two_pi).astype(int)
+    ok_rev = ok & (rev >= 0)
+    return MarkKnives(np.where(ok, best, -1), np.where(ok_rev, rev, -1),
+                      np.where(ok, best_err, np.nan))

@@ -38,6 +38,8 @@ __all__ = ["PSConfig", "PairResult", "Reconstructor", "reconstruct_pair", "undis
 
 APPENDIX_A_FOCAL_PX = (4602.48067, 4606.12577)
 APPENDIX_A_K1 = -0.11749
+BANDS_MAX_ROW_SHIFT_PX = 4.0  # "auto": beyond this the band approximation loses accuracy
+BAND_TOLERANCE_PX = 0.05
 
 
 class PSError(ValueError):
@@ -162,6 +164,9 @@ class PSConfig:
     rpm: float | None = None
     pitch_mm: float | None = None  # desired pitch (eq. 8.2 reference, mark spacing hint)
     detrend_order: int = 1
+    undistort_mode: str = "auto"  # "bands": column-sum fast path; "remap": full cv2.remap;
+    # "auto": bands unless the lens moves rows by more than BANDS_MAX_ROW_SHIFT_PX
+    band_rows: int = 30  # largest band; halved until the x map varies < 0.05 px inside a band
 
     def validate(self) -> "PSConfig":
         def bad(name, value, expected):
@@ -173,6 +178,10 @@ class PSConfig:
             bad("zenith_deg", self.zenith_deg, "0 < zenith < 90 deg")
         if len(self.azimuths_deg) < 2:
             bad("azimuths_deg", self.azimuths_deg, "at least two azimuths (image 1, image 2)")
+        if self.undistort_mode not in ("auto", "bands", "remap"):
+            bad("undistort_mode", self.undistort_mode, "'auto', 'bands' or 'remap'")
+        if not (isinstance(self.band_rows, int) and self.band_rows >= 1):
+            bad("band_rows", self.band_rows, "an integer >= 1")
         if len(self.dist_coeffs) not in (1, 4, 5, 8):
             bad("dist_coeffs", self.dist_coeffs, "k1 alone or OpenCV's 4/5/8 coefficients")
         if self.radius_mm is not None:
@@ -222,17 +231,41 @@ class Reconstructor:
         self.camera_matrix = default_camera_matrix(cols, rows, config.focal_px, config.principal_px)
         d = config.dist_vector()
         self._identity = not np.any(d)
-        if not self._identity:
-            m1, m2 = cv2.initUndistortRectifyMap(self.camera_matrix, d, None, self.camera_matrix,
-                                                 (cols, rows), cv2.CV_32FC1)
-            self._map1, self._map2 = cv2.convertMaps(m1, m2, cv2.CV_16SC2)  # fixed point: fast
-            ones = np.ones((rows, cols), np.float32)
-            valid = cv2.remap(ones, self._map1, self._map2, cv2.INTER_LINEAR,
-                              borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            self._weights = cv2.reduce(valid, 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
-            if np.any(self._weights <= 0.5):
-                raise PSError("undistortion leaves a column without valid pixels; "
-                              "check focal_px and dist_coeffs")
+        self.mode = "none"
+        if self._identity:
+            return
+        # OpenCV's undistortion maps (eq. 4.11/4.12): source pixel of every corrected pixel.
+        m1, m2 = cv2.initUndistortRectifyMap(self.camera_matrix, d, None, self.camera_matrix,
+                                             (cols, rows), cv2.CV_32FC1)
+        self._map1, self._map2 = cv2.convertMaps(m1, m2, cv2.CV_16SC2)  # fixed point: fast remap
+        ones = np.ones((rows, cols), np.float32)
+        valid = cv2.remap(ones, self._map1, self._map2, cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        self._weights = cv2.reduce(valid, 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
+        if np.any(self._weights <= 0.5):
+            raise PSError("undistortion leaves a column without valid pixels; "
+                          "check focal_px and dist_coeffs")
+        # Fast path: only column averages (eq. 4.8) are needed, and averaging is linear.  Sum
+        # the raw frame over bands of rows, then resample each band's sums along x with the
+        # band's mean source-x map; rows keep their band (the y map moves them < 3 px).
+        row_shift = float(np.max(np.abs(m2 - np.arange(rows, dtype=np.float32)[:, None])))
+        self.mode = config.undistort_mode
+        if self.mode == "auto":
+            self.mode = "bands" if row_shift <= BANDS_MAX_ROW_SHIFT_PX else "remap"
+        hb = config.band_rows
+        while True:
+            self._bands = [(r0, min(r0 + hb, rows)) for r0 in range(0, rows, hb)]
+            bx = np.stack([m1[r0:r1].mean(axis=0) for r0, r1 in self._bands]).astype(np.float32)
+            dev = max(float(np.max(np.abs(m1[r0:r1] - bx[b])))
+                      for b, (r0, r1) in enumerate(self._bands))
+            if dev <= BAND_TOLERANCE_PX or hb == 1:
+                break
+            hb = max(1, hb // 2)
+        self._band_mapx = bx
+        self._band_mapy = np.repeat(np.arange(len(self._bands), dtype=np.float32)[:, None],
+                                    cols, axis=1)
+        bw = np.stack([valid[r0:r1].sum(axis=0) / (r1 - r0) for r0, r1 in self._bands])
+        self._band_valid = bw.astype(np.float32)  # fraction of valid rows per band and column
 
     # ---- per frame --------------------------------------------------------------------------
     def check_frame(self, image, name: str = "image") -> np.ndarray:
@@ -258,9 +291,17 @@ class Reconstructor:
         img = self.check_frame(image)
         if self._identity:
             return column_average(img)
-        und = cv2.remap(img, self._map1, self._map2, cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        s = cv2.reduce(und, 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
+        if self.mode == "remap":
+            und = cv2.remap(img, self._map1, self._map2, cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            s = cv2.reduce(und, 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
+            return s / self._weights
+        acc = cv2.CV_64F if img.dtype == np.float64 else cv2.CV_32F  # exact for 8/16-bit sums
+        sums = np.vstack([cv2.reduce(img[r0:r1], 0, cv2.REDUCE_SUM, dtype=acc)
+                          for r0, r1 in self._bands]).astype(np.float32)
+        moved = cv2.remap(sums, self._band_mapx, self._band_mapy, cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_REPLICATE)
+        s = (moved * self._band_valid).sum(axis=0, dtype=np.float64)
         return s / self._weights
 
     # ---- per pair ---------------------------------------------------------------------------
@@ -302,14 +343,14 @@ class Reconstructor:
         if scale is not None:
             height = (z - z.min()) * scale
             units = "um"
-            mk = mk.scaled(scale)
+            mk = mk.scaled(scale, float(z.min()))
         else:
             height = normalise(z)
             units = "normalised"
             rng = float(z.max() - z.min())
-            mk = mk.scaled(2.0 / rng if rng > 0 else 0.0)
-        return PairResult(x, height, units, z, p, mk, scale, spread, float(shift_px), first,
-                          marks_mod.width_sd_mm(mk.width_mm, cfg.pitch_mm) if len(mk) else float("nan"),
+            mk = mk.scaled(2.0 / rng if rng > 0 else 0.0, float(z.min()), -1.0)
+        sd = marks_mod.width_sd_mm(mk.width_mm, cfg.pitch_mm) if len(mk) else float("nan")
+        return PairResult(x, height, units, z, p, mk, scale, spread, float(shift_px), first, sd,
                           marks_mod.rmax(height), i1, i2)
 
     # ---- three images -------------------------------------------------------------------------
@@ -363,7 +404,8 @@ def reconstruct_pair(image1, image2, shift_px: float, config: PSConfig) -> PairR
     return Reconstructor(config, img.shape).pair(image1, image2, shift_px)
 
 
-def mismatch_curve(prof1, prof2, shift_px: float, mismatches_px, config: PSConfig) -> list[tuple[float, float]]:
+def mismatch_curve(prof1, prof2, shift_px: float, mismatches_px,
+                   config: PSConfig) -> list[tuple[float, float]]:
     """Correlation (eq. 4.13) of the matched profile with profiles mismatched by m px
     (Figures 4.14-4.15): image 2 registered with D + m instead of D, both profiles computed
     on the columns they share."""

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 __all__ = ["displacement_mm", "displacement_px", "shift_from_counts", "overlap", "shift_profile",
-           "shift_image"]
+           "shift_image", "exposure_offset_mm", "image_to_workpiece_mm"]
 
 
 def displacement_mm(e1_mm: float, e2_mm: float) -> float:
@@ -28,6 +28,25 @@ def displacement_px(l_mm: float, px_per_mm: float) -> float:
 def shift_from_counts(counts: float, px_per_count: float = 0.2425) -> float:
     """Eq. 4.14-4.15 with the encoder calibrated directly in px per count (section 4.6.1)."""
     return float(counts) * float(px_per_count)
+
+
+def exposure_offset_mm(speed_mm_s: float, exposure_s: float, latency_s: float = 0.0) -> float:
+    """How far the workpiece is past its trigger position at mid-exposure: v (latency + t_e/2).
+
+    Both frames of a pair share it (so D is unaffected), but a profile's position on the
+    workpiece, e.g. against a static reference, should include it.
+    """
+    return float(speed_mm_s) * (float(latency_s) + 0.5 * float(exposure_s))
+
+
+def image_to_workpiece_mm(image_x_mm, table_mm: float, view_offset_mm: float,
+                          centre_column_px: float, px_per_mm: float):
+    """Workpiece x (the project's frame: table position when that point was cut, + = feed)
+    of undistorted image x (mm from column 0), with the table at ``table_mm`` at mid-exposure
+    and the camera axis ``view_offset_mm`` downstream of the cutterhead axis.  Image x runs
+    along the feed, so it maps to decreasing workpiece x."""
+    return table_mm - view_offset_mm - (np.asarray(image_x_mm, np.float64)
+                                        - centre_column_px / px_per_mm)
 
 
 def overlap(width_px: int, shift_px: float) -> tuple[int, int]:

@@ -1,0 +1,138 @@
+#!/usr/bin/env python3
+"""Benchmark of the dynamic photometric stereo core: reconstructed pairs per second at 1292 x 964.
+
+Frames: a simulated moving oak sample (two-knife finish with a proud knife, 2 mm pitch) at
+500 mm/s, 8-bit, as the new camera (Appendix E) delivers them.  A pair is: undistortion of both
+frames for the column averages (eq. 4.11/4.12 + 4.8), registration by the encoder shift
+(eq. 4.14-4.15), gradient (eq. 4.7), Frankot-Chellappa integration, form removal, and (the
+"with marks" figure) cuttermarks with the absolute scale from the knife radius, eq. 8.2, R_max.
+Baselines in the same run: OpenCV's full-frame undistortion (cv2.remap with fixed-point maps
+from initUndistortRectifyMap) of one frame, and a plain copy of one frame.  The camera gives
+30 frames/s; with alternating lights every consecutive frame pair is a PS pair, so 30 pairs/s
+is real time and the aim is 300 pairs/s (10x).  One core: OpenCV and BLAS limited to 1 thread.
+No timing assertions anywhere.
+
+Usage: python bench/bench_vision.py [--out FILE] [--quick]
+"""
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT / "src" / "vision_ps"), str(ROOT / "src" / "plant_sim")]
+
+from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface  # noqa: E402
+from vision_ps import camera_sim as cs  # noqa: E402
+from vision_ps import photometric as ph  # noqa: E402
+
+CAMERA_FPS = 30.0
+AIM_X_REAL_TIME = 10.0
+SPEED_MM_S = 500.0
+EXPOSURE_S = 1e-4
+GAIN_DB = 20.0
+
+
+def _rate(fn, min_time_s: float) -> float:
+    """Calls per second: best of three runs of at least ``min_time_s`` each."""
+    fn()
+    best = 0.0
+    for _ in range(3):
+        count, start = 0, time.perf_counter()
+        while True:
+            fn()
+            count += 1
+            elapsed = time.perf_counter() - start
+            if elapsed >= min_time_s:
+                break
+        best = max(best, count / elapsed)
+    return best
+
+
+def _frames():
+    params = CuttingParams((60.0, 60.003), 200.0, 3000.0)
+    surf = simulate_surface(params, revs=60)
+    x, h = resample_uniform(surf, 0.005)
+    cam = cs.CameraConfig()
+    scene = cs.make_scene(x, h, camera=cam, species="oak", exposure_s=EXPOSURE_S,
+                          gain_db=GAIN_DB, seed=1)
+    sim = cs.CameraSim(scene, cam, seed=2)
+    step = cs.trigger_step_counts(SPEED_MM_S, cam)
+    e1 = int(30.0 / cam.mm_per_count)
+    f1 = sim.frame(e1, 0, speed_mm_s=SPEED_MM_S, exposure_s=EXPOSURE_S, gain_db=GAIN_DB)
+    f2 = sim.frame(e1 + step, 1, speed_mm_s=SPEED_MM_S, exposure_s=EXPOSURE_S, gain_db=GAIN_DB)
+    return cam, f1.image, f2.image, step * cam.px_per_count
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", help="also write the JSON result to this file")
+    ap.add_argument("--quick", action="store_true", help="shorter timings (smoke run)")
+    args = ap.parse_args(argv)
+    min_time = 0.05 if args.quick else 0.5
+    cv2.setNumThreads(1)
+
+    t0 = time.perf_counter()
+    cam, img1, img2, shift = _frames()
+    sim_s = time.perf_counter() - t0
+    cfg = ph.PSConfig(px_per_mm=cam.px_per_mm, radius_mm=60.0, cut_feed_mm_s=200.0, rpm=3000.0,
+                      pitch_mm=2.0)
+    rec = ph.Reconstructor(cfg, img1.shape)
+    full = ph.Reconstructor(ph.PSConfig(px_per_mm=cam.px_per_mm, undistort_mode="remap"),
+                            img1.shape)
+
+    pairs = _rate(lambda: rec.pair(img1, img2, shift, find_marks=False), min_time)
+    pairs_marks = _rate(lambda: rec.pair(img1, img2, shift), min_time)
+    pairs_remap = _rate(lambda: full.pair(img1, img2, shift, find_marks=False), min_time)
+    undistort = _rate(lambda: full.undistorted(img1), min_time)
+    copy = _rate(lambda: img1.copy(), min_time)
+    res = rec.pair(img1, img2, shift)
+    check = full.pair(img1, img2, shift, find_marks=False)
+    result = {
+        "case": {"frame_px": [cam.width_px, cam.height_px], "bits": cam.bits,
+                 "species": "oak", "speed_mm_s": SPEED_MM_S, "exposure_s": EXPOSURE_S,
+                 "shift_px": round(shift, 3), "undistort_mode": rec.mode,
+                 "marks_found": len(res.marks), "height_units": res.height_units},
+        "pairs_per_s": round(pairs, 1),
+        "pairs_per_s_with_marks": round(pairs_marks, 1),
+        "pairs_per_s_full_remap": round(pairs_remap, 1),
+        "x_real_time": round(pairs / CAMERA_FPS, 1),
+        "x_real_time_with_marks": round(pairs_marks / CAMERA_FPS, 1),
+        "aim_x_real_time": AIM_X_REAL_TIME,
+        "meets_aim": bool(pairs_marks / CAMERA_FPS >= AIM_X_REAL_TIME),
+        "baseline": {
+            "undistort_frames_per_s": round(undistort, 1),
+            "copy_frames_per_s": round(copy, 1),
+            "pair_vs_one_undistort": round(pairs / undistort, 2),
+            "pair_vs_one_copy": round(pairs / copy, 4),
+            "fast_path_speedup_vs_full_remap": round(pairs / pairs_remap, 2),
+        },
+        "fast_vs_full_remap_profile_corr": round(ph.correlation(res.height_ps_um,
+                                                                check.height_ps_um), 6),
+        "simulation_s": round(sim_s, 2),
+        "machine": {"python": platform.python_version(), "numpy": np.__version__,
+                    "opencv": cv2.__version__, "cpu": platform.processor() or platform.machine(),
+                    "threads": 1},
+    }
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

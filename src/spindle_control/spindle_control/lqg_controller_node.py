@@ -1,0 +1,219 @@
+"""lqg_controller: the encoder-synchronised LQG controller (chapter 7) as a thin ROS shell.
+
+Subscribes SpindleSample and RunoutReference (transient local: a restarted controller gets the
+last one), answers every sample with an ActuatorCommand, publishes ControllerStatus at about
+10 Hz and serves Identify (sine sweep, N4SID + PEM, order choice, re-design, stored in the
+knowledge base). All science is in `controller.py` and below.
+
+The Identify service lives on a companion node spun by its own thread: the sweep needs the
+sample stream to keep flowing through the main executor while the service call waits, and
+rclpy's EventsExecutor has no coroutine callbacks.
+"""
+import math
+import sys
+import threading
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, SpindleSample
+from planer_msgs.srv import Identify
+from planer_tools import contract
+from planer_tools.node_main import run_node
+from planer_tools.ros_params import declare
+
+from .controller import ControllerConfig, SpindleController
+from .identification import IdentificationError, SweepConfig
+from .knowledge_base import KnowledgeBase, KnowledgeBaseEntry
+from .ros_conversions import reference_from_msg, status_to_msg
+
+
+class LqgControllerNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("lqg_controller", **kwargs)
+        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        defaults = ControllerConfig()
+        cfg = dict(
+            alpha=d("alpha", defaults.alpha, "LQR state weight, Q = alpha I (section 7.3.3)"),
+            beta=d("beta", defaults.beta, "LQR input weight, R = beta I"),
+            rho=d("rho", defaults.rho, "process-noise scaling, V = rho F F^T"),
+            gamma=d("gamma", defaults.gamma, "measurement-noise scaling, Z = gamma C C^T"),
+            feedforward=d("feedforward", defaults.feedforward, "thesis imbalance feedforward (eq. 7.23-7.25)"),
+            learning=d("learning", defaults.learning, "harmonic learning of periodic errors"),
+            learning_gain=d("learning_gain", defaults.learning_gain, "learning gain per revolution"),
+            slew_limit_v_per_s=d("slew_limit_v_per_s", defaults.slew_limit_v_per_s, "actuator slew limit [V/s]"),
+            voltage_limit_v=d("voltage_limit_v", defaults.voltage_limit_v, "voltage clamp [V], at most 150",
+                              float_range=(0.0, 150.0)),
+            watchdog_periods=d("watchdog_periods", defaults.watchdog_periods, "no sample for this many periods -> 0 V"),
+            knife_count=d("knife_count", defaults.knife_count, "knives on the cutterhead", int_range=(1, 64)),
+            control_period_s=1.0 / d("control_rate_hz", 1.0 / defaults.control_period_s, "control rate [Hz]"),
+        )
+        kr = d("kr", 0.0, "reference feedforward gain K_r (0 = 1 / static gain of the model)")
+        lag = d("lag_advance_s", -1.0, "reference advance [s] (negative = the model's measured lag)")
+        if kr != 0.0:
+            cfg["kr"] = kr
+        if lag >= 0.0:
+            cfg["lag_advance_s"] = lag
+        self.kb_path = d("knowledge_base_path", "", "YAML knowledge base of gains ('' = none)")
+        self.cutterhead_mass_g = d("cutterhead_mass_g", 190.0, "cutterhead mass [g], the knowledge-base key")
+        self.rpm_hint = d("rpm", 3000.0, "spindle speed [rpm] used to look up the knowledge base at start")
+        self.allowed_reference_sources = d("reference_publishers", [""],
+                                           "node names allowed to publish references ('' = any)")
+        self.watchdog_clock = d("watchdog_clock", "wall",
+                                "'wall': no sample for watchdog_periods -> 0 V and fault (real time); 'none': "
+                                "lock-step simulation, where the plant itself waits and times out")
+        if self.watchdog_clock not in ("wall", "none"):
+            raise ValueError(f"parameter watchdog_clock = {self.watchdog_clock!r}: expected 'wall' or 'none'")
+        self.controller = SpindleController(ControllerConfig(**cfg))   # ControllerConfigError is a ValueError
+        self.knowledge = KnowledgeBase.load(self.kb_path) if self.kb_path else KnowledgeBase()
+        entry = self.knowledge.lookup(self.cutterhead_mass_g, self.rpm_hint)
+        if entry is not None:
+            self.controller.set_model(entry.model, entry.inter_sample, **entry.gains())
+            self.controller.prepare_speed(self.rpm_hint)   # the speed design (ms) must not land in sample 1
+        self.commands = 0
+        self.finished = False
+        self._period_s = cfg["control_period_s"]
+        self._identify_request = None     # set by the service thread, taken by the sample callback
+        self._identify_done = threading.Event()
+        self._identify_result = None
+        self._paused_s = 0.0   # wall time spent identifying in the sample thread, not a sensor dropout
+
+        self.cmd_pub = self.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
+        self.status_pub = self.create_publisher(ControllerStatus, contract.CONTROLLER_STATUS, contract.RESULTS)
+        self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
+        self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
+        self.create_timer(0.1, self._publish_status)
+        self.create_timer(self._period_s, self._on_watchdog)
+        self._last_stamp = None
+        self._service_node = rclpy.create_node("lqg_controller_identify", context=self.context,
+                                               start_parameter_services=False)
+        self._service_node.create_service(Identify, contract.IDENTIFY_SERVICE, self._on_identify)
+        self._service_executor = SingleThreadedExecutor(context=self.context)
+        self._service_executor.add_node(self._service_node)
+        self._service_stop = threading.Event()
+        self._service_thread = threading.Thread(target=self._spin_service, name="identify-service", daemon=True)
+        self._service_thread.start()
+
+    # --- samples ---
+    def _on_sample(self, s: SpindleSample):
+        ctl = self.controller
+        if self._identify_request is not None:
+            self._start_identification()
+        vb, vd, saturated = ctl.on_sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
+                                          s.spindle_speed_rpm, self._clock_s())
+        self.cmd_pub.publish(ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=vb,
+                                             voltage_d_v=vd, saturated=saturated))
+        self.commands += 1
+        self._last_stamp = s.stamp
+        if ctl.identification_pending:
+            self._finish_identification(s.spindle_speed_rpm)
+
+    def _clock_s(self) -> float:
+        return time.monotonic() - self._paused_s
+
+    def _on_watchdog(self):
+        if self.watchdog_clock == "wall" and self.controller.watchdog(self._clock_s()):
+            return  # latched fault: every answer carries 0 V until reset
+
+    def _on_reference(self, msg: RunoutReference):
+        publishers = [i.node_name for i in self.get_publishers_info_by_topic(contract.RUNOUT_REFERENCE)]
+        allowed = [n for n in self.allowed_reference_sources if n]
+        if allowed and not any(p in allowed for p in publishers):
+            self._refuse(f"reference revision {msg.revision} from unexpected publisher(s) {publishers}; "
+                         f"allowed {allowed}")
+            return
+        try:
+            reference = reference_from_msg(msg)
+        except ValueError as exc:
+            self._refuse(f"reference revision {msg.revision}: {exc}")
+            return
+        try:
+            self.controller.set_reference(reference)   # counts and records its own refusals
+        except ValueError as exc:
+            self.get_logger().warning(f"reference revision {msg.revision} refused: {exc}")
+
+    def _refuse(self, reason: str):
+        self.controller.refuse_reference(reason)
+        self.get_logger().warning(reason)
+
+    # --- identification (service thread waits, sample thread does the work) ---
+    def _spin_service(self):
+        while not self._service_stop.is_set() and rclpy.ok(context=self.context):
+            self._service_executor.spin_once(timeout_sec=0.05)
+
+    def _on_identify(self, request, response):
+        self._identify_done.clear()
+        sweep = {}
+        if request.sweep_amplitude_v > 0:
+            sweep["amplitude_v"] = request.sweep_amplitude_v
+        if request.sweep_duration_s > 0:
+            sweep["duration_s"] = request.sweep_duration_s
+        if request.sweep_max_hz > 0:
+            sweep["max_hz"] = request.sweep_max_hz
+        self._identify_request = sweep
+        if not self._identify_done.wait(timeout=300.0):
+            response.success, response.message = False, "identification timed out: no samples arrived"
+            self._identify_request = None
+            return response
+        ok, message, result = self._identify_result
+        response.success, response.message = ok, message
+        status = self.controller.status()
+        response.gain_revision = status.gain_revision
+        if result is not None:
+            response.fit_pct = float(result.fit_pct_by_order[result.order])
+            response.model_order = int(result.order)
+        return response
+
+    def _start_identification(self):
+        sweep, self._identify_request = self._identify_request, None
+        try:
+            self.controller.start_identification(SweepConfig(sample_period_s=self._period_s, **sweep))
+        except (IdentificationError, TypeError, ValueError) as exc:
+            self._identify_result = (False, f"identification refused: {exc}", None)
+            self._identify_done.set()
+
+    def _finish_identification(self, rpm: float):
+        started = time.monotonic()
+        try:
+            result = self.controller.finish_identification()
+        except (IdentificationError, ValueError) as exc:
+            self._identify_result = (False, str(exc), None)
+        else:
+            self.controller.prepare_speed(rpm)
+            entry = KnowledgeBaseEntry(cutterhead_mass_g=self.cutterhead_mass_g, rpm=rpm, model=result.model,
+                                       **self._gains(), inter_sample=result.inter_sample, model_order=result.order,
+                                       fit_pct=result.fit_pct_by_order[result.order])
+            self.knowledge.store(entry)
+            if self.kb_path:
+                self.knowledge.save(self.kb_path)
+            fit = result.fit_pct_by_order[result.order]
+            self._identify_result = (True, f"order {result.order}, fit {fit:.1f} % (half-split validation)", result)
+        finally:
+            self._paused_s += time.monotonic() - started
+        self._identify_done.set()
+
+    def _gains(self) -> dict:
+        c = self.controller.config
+        return {"alpha": c.alpha, "beta": c.beta, "rho": c.rho, "gamma": c.gamma, "kr": c.kr}
+
+    # --- status ---
+    def _publish_status(self):
+        stamp = self._last_stamp if self._last_stamp is not None else self.get_clock().now().to_msg()
+        self.status_pub.publish(status_to_msg(self.controller.status(), stamp))
+
+    def destroy_node(self):
+        self._service_stop.set()
+        self._service_thread.join(timeout=5.0)
+        self._service_executor.shutdown()
+        self._service_node.destroy_node()
+        return super().destroy_node()
+
+
+def main(argv=None) -> int:
+    return run_node(LqgControllerNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,43 @@
+"""planer_msgs <-> spindle_control core types (the only place that knows both)."""
+import math
+
+from planer_msgs.msg import ControllerStatus as ControllerStatusMsg
+from planer_msgs.msg import RunoutReference as RunoutReferenceMsg
+
+from .reference import RunoutReference
+
+SHAPES = {RunoutReferenceMsg.SHAPE_RECTANGULAR: "rectangular", RunoutReferenceMsg.SHAPE_TRAPEZOIDAL: "trapezoidal"}
+MODE_CODES = {"idle": ControllerStatusMsg.MODE_IDLE, "identifying": ControllerStatusMsg.MODE_IDENTIFYING,
+              "tracking": ControllerStatusMsg.MODE_TRACKING, "fault": ControllerStatusMsg.MODE_FAULT}
+
+
+def reference_from_msg(msg: RunoutReferenceMsg) -> RunoutReference:
+    """Raises ValueError (with the reason) for an unknown pulse shape; the controller validates the rest."""
+    if msg.pulse_shape not in SHAPES:
+        raise ValueError(f"pulse_shape {msg.pulse_shape}: expected {sorted(SHAPES)} (RECTANGULAR, TRAPEZOIDAL)")
+    return RunoutReference(runout_um=tuple(float(v) for v in msg.runout_um),
+                           knife_position_counts=tuple(int(c) for c in msg.knife_position_counts),
+                           reference_knife=int(msg.reference_knife), pulse_shape=SHAPES[msg.pulse_shape],
+                           pulse_width_fraction=float(msg.pulse_width_fraction), rise_time_s=float(msg.rise_time_s),
+                           fall_time_s=float(msg.fall_time_s), revision=int(msg.revision))
+
+
+def reference_to_msg(ref: RunoutReference, source: int = RunoutReferenceMsg.SOURCE_STATIC) -> RunoutReferenceMsg:
+    shape = next(code for code, name in SHAPES.items() if name == ref.pulse_shape)
+    return RunoutReferenceMsg(revision=int(ref.revision), source=source, runout_um=list(ref.runout_um),
+                              knife_position_counts=list(ref.knife_position_counts),
+                              reference_knife=int(ref.reference_knife), pulse_shape=shape,
+                              pulse_width_fraction=float(ref.pulse_width_fraction),
+                              rise_time_s=float(ref.rise_time_s), fall_time_s=float(ref.fall_time_s))
+
+
+def status_to_msg(status, stamp) -> ControllerStatusMsg:
+    def finite(v):
+        return float(v) if math.isfinite(v) else 0.0
+    return ControllerStatusMsg(
+        stamp=stamp, mode=MODE_CODES[status.mode], rms_tracking_error_um=finite(status.rms_tracking_error_um),
+        vibration_amplitude_um=finite(status.vibration_amplitude_um), model_revision=status.model_revision,
+        gain_revision=status.gain_revision, reference_revision=status.reference_revision,
+        samples_processed=status.samples_processed, saturation_count=status.saturation_count,
+        rejected_references=status.rejected_references, watchdog_trips=status.watchdog_trips,
+        fault_reason=status.fault_reason)

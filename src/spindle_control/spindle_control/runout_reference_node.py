@@ -1,0 +1,73 @@
+"""runout_reference: publishes the static (measured) knife run-outs as a latched RunoutReference.
+
+The operator's entry point for run-out compensation: parameters hold the run-outs measured on
+the cutterhead (Tables 8.6-8.7 conventions); a parameter change publishes a new revision. The
+reference is checked here for what it can know alone (finite, consistent lengths, reference knife
+at 0); the controller checks it again against its cutterhead and actuator reach.
+"""
+import sys
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+
+from planer_msgs.msg import RunoutReference as RunoutReferenceMsg
+from planer_tools import contract
+from planer_tools.node_main import run_node
+from planer_tools.ros_params import declare
+
+from .reference import ReferenceError, RunoutReference
+from .ros_conversions import reference_to_msg
+
+FIELDS = ("runouts_um", "knife_positions_counts", "reference_knife", "pulse_shape", "pulse_width_fraction",
+          "rise_time_s", "fall_time_s")
+
+
+class RunoutReferenceNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("runout_reference", **kwargs)
+        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        d("runouts_um", [0.0, -12.0, -2.0, 1.0], "run-out per knife [um] relative to the reference knife")
+        d("knife_positions_counts", [60, 560, 1060, 1560], "encoder count at which each knife is lowest")
+        d("reference_knife", 0, "0-based reference knife (its run-out is 0)")
+        d("pulse_shape", "trapezoidal", "'trapezoidal' or 'rectangular'")
+        d("pulse_width_fraction", 0.5, "pulse width as a fraction of the knife-passing period")
+        d("rise_time_s", 0.0, "trapezoid rise time [s]")
+        d("fall_time_s", 0.0, "trapezoid fall time [s]")
+        self.revision = d("first_revision", 1, "revision of the first reference published")
+        self.pub = self.create_publisher(RunoutReferenceMsg, contract.RUNOUT_REFERENCE, contract.LATCHED)
+        reference = self._reference({})
+        self.pub.publish(reference_to_msg(reference))
+        self.add_on_set_parameters_callback(self._on_set)
+
+    def _reference(self, changes: dict) -> RunoutReference:
+        v = {name: changes.get(name, self.get_parameter(name).value) for name in FIELDS}
+        ref = RunoutReference(runout_um=tuple(v["runouts_um"]), knife_position_counts=tuple(v["knife_positions_counts"]),
+                              reference_knife=v["reference_knife"], pulse_shape=v["pulse_shape"],
+                              pulse_width_fraction=v["pulse_width_fraction"], rise_time_s=v["rise_time_s"],
+                              fall_time_s=v["fall_time_s"], revision=self.revision)
+        try:
+            ref.validate(knife_count=len(ref.runout_um))
+        except ReferenceError as exc:
+            raise ValueError(f"run-out reference refused: {exc}") from None
+        return ref
+
+    def _on_set(self, params) -> SetParametersResult:
+        changes = {p.name: p.value for p in params if p.name in FIELDS}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            self.revision += 1
+            reference = self._reference(changes)
+        except ValueError as exc:
+            self.revision -= 1
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.pub.publish(reference_to_msg(reference))
+        return SetParametersResult(successful=True)
+
+
+def main(argv=None) -> int:
+    return run_node(RunoutReferenceNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

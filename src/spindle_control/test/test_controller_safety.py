@@ -1,0 +1,281 @@
+"""SpindleController safety and API: clamp, slew, watchdog, dropouts, references, index, modes."""
+import math
+
+import numpy as np
+import pytest
+
+from spindle_control.controller import ControllerConfig, ControllerConfigError, SpindleController
+from spindle_control.identification import IdentificationError, StateSpaceModel, SweepConfig
+from spindle_control.lqg import NotControllableError, NotObservableError
+from spindle_control.reference import ReferenceError, RunoutReference, table_8_1_reference
+from spindle_control.scenarios import Harness, appendix_b_model
+
+TS = 1e-3
+S2 = math.sqrt(2.0)
+
+
+class Feed:
+    """Synthetic sample stream: constant speed, encoder from the index, probes for a vertical y."""
+
+    def __init__(self, ctl, rpm=3000.0, index_after=0, start_count=0):
+        self.ctl, self.rpm, self.k = ctl, rpm, 0
+        self.count = start_count
+        self.index_after = index_after
+        self.dcount = 2000 * rpm / 60 * TS
+
+    def sample(self, y_um=0.0, index=None, a=None, b=None, k=None, t=None):
+        self.k += 1
+        self.count = (self.count + self.dcount) % 2000
+        seen = (self.k > self.index_after) if index is None else index
+        a = y_um / S2 if a is None else a
+        b = y_um / S2 if b is None else b
+        if k is not None:
+            self.k = k
+        kk = self.k
+        return self.ctl.on_sample(kk, int(self.count), seen, a, b, self.rpm, self.k * TS if t is None else t)
+
+    def run(self, n, **kw):
+        return [self.sample(**kw) for _ in range(n)]
+
+
+def controller(**cfg):
+    cfg.setdefault("alpha", 1e4)          # a stiff loop, so that the safety limits are reached
+    cfg.setdefault("rho", 1e4)
+    return SpindleController(ControllerConfig(**cfg), appendix_b_model())
+
+
+def test_push_pull_and_finite_output():
+    ctl = controller()
+    out = Feed(ctl).run(50, y_um=0.5)
+    for vb, vd, sat in out:
+        assert vb == -vd and math.isfinite(vb) and isinstance(sat, bool)
+
+
+def test_voltage_clamp_150_v():
+    ctl = controller(slew_limit_v_per_s=1e7)
+    out = Feed(ctl).run(200, y_um=-500.0)        # a huge error the actuators cannot correct
+    volts = np.array([vd for _, vd, _ in out])
+    assert np.max(np.abs(volts)) == pytest.approx(150.0)
+    assert any(sat for _, _, sat in out)
+    assert ctl.status().saturation_count > 0
+
+
+def test_slew_limit_per_period():
+    ctl = controller(slew_limit_v_per_s=1e4)     # 10 V per 1 ms period
+    out = Feed(ctl).run(100, y_um=-50.0)
+    volts = np.array([0.0] + [vd for _, vd, _ in out])
+    assert np.max(np.abs(np.diff(volts))) <= 10.0 + 1e-9
+    assert any(sat for _, _, sat in out)
+
+
+def test_default_slew_is_100_v_per_period():
+    ctl = controller()
+    volts = np.array([0.0] + [vd for _, vd, _ in Feed(ctl).run(50, y_um=-500.0)])
+    assert np.max(np.abs(np.diff(volts))) == pytest.approx(100.0)
+
+
+def test_watchdog_trips_within_5_periods_and_outputs_0_v():
+    ctl = controller()
+    f = Feed(ctl)
+    f.run(20, y_um=1.0)
+    t_last = f.k * TS
+    assert ctl.watchdog(t_last + 4.9 * TS) is False and ctl.mode == "tracking"
+    assert ctl.watchdog(t_last + 5.1 * TS) is True
+    st = ctl.status()
+    assert st.mode == "fault" and "watchdog" in st.fault_reason and st.watchdog_trips == 1
+    assert f.sample(y_um=1.0) == (0.0, 0.0, False)         # latched: 0 V
+    ctl.reset_fault()
+    assert ctl.mode == "tracking"
+
+
+def test_on_timeout_path():
+    ctl = controller()
+    Feed(ctl).run(5, y_um=1.0)
+    assert ctl.on_timeout() == (0.0, 0.0, False)
+    assert ctl.mode == "fault" and "timeout" in ctl.status().fault_reason
+
+
+def test_gap_of_5_sample_indices_is_a_fault():
+    ctl = controller()
+    f = Feed(ctl)
+    f.run(10)
+    f.sample(k=f.k + 5)                            # 4 samples missing: counted as dropouts
+    assert ctl.mode == "tracking" and ctl.status().dropouts == 4
+    assert f.sample(k=f.k + 6) == (0.0, 0.0, False)  # 5 missing: the stream stopped for 5 periods
+    assert ctl.mode == "fault" and "missing" in ctl.status().fault_reason
+
+
+def test_duplicate_sample_is_answered_again():
+    ctl = controller()
+    f = Feed(ctl)
+    f.run(10, y_um=0.3)
+    last = ctl._last_cmd
+    assert ctl.on_sample(f.k, 0, True, 0.0, 0.0, 3000.0, 1.0) == last
+
+
+@pytest.mark.parametrize("bad", [dict(a=math.nan), dict(b=math.inf), dict(a=-math.inf), dict(a="garbage")])
+def test_nonfinite_sample_is_a_dropout_never_nan_out(bad):
+    ctl = controller()
+    f = Feed(ctl)
+    f.run(20, y_um=0.5)
+    vb, vd, _ = f.sample(**bad)
+    assert math.isfinite(vb) and math.isfinite(vd)
+    assert ctl.mode == "tracking" and ctl.status().dropouts == 1
+    f.run(10, y_um=0.5)
+    for _ in range(5):
+        f.sample(**bad)
+    assert ctl.mode == "fault" and "consecutive invalid" in ctl.status().fault_reason
+    assert f.sample(y_um=0.5) == (0.0, 0.0, False)
+
+
+def test_bad_encoder_and_rpm_are_dropouts():
+    ctl = controller()
+    f = Feed(ctl)
+    f.run(5)
+    ctl.on_sample(f.k + 1, 2500, True, 0.0, 0.0, 3000.0, 0.1)
+    ctl.on_sample(f.k + 2, 10, True, 0.0, 0.0, math.nan, 0.1)
+    assert ctl.status().dropouts == 2 and ctl.mode == "tracking"
+
+
+def _boundary(f, n_max=100, **kw):
+    """Run until the encoder wraps (a revolution boundary)."""
+    for _ in range(n_max):
+        before = f.count
+        f.sample(**kw)
+        if f.count < before:
+            return
+    raise AssertionError("no boundary")
+
+
+def test_reference_switches_at_a_revolution_boundary_and_bad_ones_are_refused():
+    ctl = controller()
+    f = Feed(ctl, start_count=300)
+    f.run(3)
+    good = table_8_1_reference(3000, revision=7)
+    ctl.set_reference(good)
+    assert ctl.reference is None                  # not before the boundary
+    _boundary(f)
+    assert ctl.reference is good and ctl.status().reference_revision == 7
+    bad = RunoutReference((0.0, math.nan, 5.0, 0.0), (60, 560, 1060, 1560), 0)
+    with pytest.raises(ReferenceError) as err:
+        ctl.set_reference(bad)
+    assert "NaN" in err.value.reason
+    for bad in (RunoutReference((1.0, 2.0), (0, 1000), 0),                                  # knife count
+                RunoutReference((0.0, 60.0, 0.0, 0.0), (60, 560, 1060, 1560), 0)):            # beyond reach
+        with pytest.raises(ReferenceError):
+            ctl.set_reference(bad)
+    f.run(30)
+    st = ctl.status()
+    assert ctl.reference is good and st.rejected_references == 3
+    assert "refused" in st.fault_reason and st.mode == "tracking"
+    newer = table_8_1_reference(3000, revision=8)
+    ctl.set_reference(newer)
+    assert ctl.status().fault_reason == ""
+    _boundary(f)
+    assert ctl.reference is newer
+
+
+def test_no_runout_tracking_before_the_index():
+    ctl = controller()
+    f = Feed(ctl, index_after=10_000)             # index never seen
+    ctl.set_reference(table_8_1_reference(3000))
+    out = f.run(300, y_um=0.0)
+    assert ctl.reference is None and not ctl.status().index_seen
+    assert max(abs(vd) for _, vd, _ in out) < 1e-9    # only vibration feedback: y = 0 -> 0 V
+    # vibration feedback still acts before the index
+    vd = f.run(5, y_um=2.0)[-1][1]
+    assert vd < -1.0
+    f.index_after = f.k                           # the index passes now
+    f.run(120, y_um=0.0)
+    assert ctl.reference is not None
+    assert max(abs(vd) for _, vd, _ in f.run(20, y_um=0.0)) > 5.0   # run-out pulses are being driven
+
+
+def test_controllability_and_observability_errors():
+    a = np.diag([0.5, 0.3])
+    with pytest.raises(NotControllableError):
+        SpindleController(ControllerConfig(), StateSpaceModel(a, [1.0, 0.0], [1.0, 1.0], [1.0, 0.0]))
+    ctl = controller()
+    rev = ctl.gain_revision
+    with pytest.raises(NotObservableError):
+        ctl.set_model(StateSpaceModel(a, [1.0, 1.0], [1.0, 0.0], [1.0, 1.0]))
+    assert ctl.gain_revision == rev and ctl.model is not None      # the old design stays
+
+
+@pytest.mark.parametrize("kwargs, what", [
+    (dict(alpha=0.0), "alpha"), (dict(beta=math.nan), "beta"), (dict(voltage_limit_v=200.0), "voltage_limit_v"),
+    (dict(slew_limit_v_per_s=0.0), "slew_limit_v_per_s"), (dict(watchdog_periods=0), "watchdog_periods"),
+    (dict(kr=math.inf), "kr"), (dict(lag_advance_s=-1.0), "lag_advance_s"), (dict(learning="yes"), "learning"),
+    (dict(feedforward=1), "feedforward"), (dict(learning_gain=5.0), "learning_gain"),
+])
+def test_config_validation(kwargs, what):
+    with pytest.raises(ControllerConfigError) as err:
+        ControllerConfig(**kwargs)
+    assert err.value.what == what and str(err.value).startswith(f"ControllerConfig.{what} = ")
+
+
+def test_idle_without_model_and_identification_flow():
+    ctl = SpindleController(ControllerConfig())
+    assert ctl.mode == "idle"
+    h = Harness("appendix-b", 600.0, 0, ctl)
+    h.run(10)
+    assert ctl.status().last_voltage_v == 0.0
+    ctl.start_identification(SweepConfig(duration_s=2.0))
+    assert ctl.mode == "identifying"
+    with pytest.raises(IdentificationError):
+        ctl.start_identification()
+    h.run(2005)
+    assert ctl.identification_pending and ctl.mode == "identifying"
+    res = ctl.finish_identification()
+    st = ctl.status()
+    assert st.mode == "tracking" and st.model_revision == 1 and st.gain_revision == 1
+    assert res.order in (2, 4, 6) and res.model.fit_pct > 80
+
+
+def test_status_fields():
+    ctl = controller()
+    Feed(ctl).run(100, y_um=0.2)
+    d = ctl.status().to_dict()
+    for key in ("mode", "rms_tracking_error_um", "vibration_amplitude_um", "model_revision", "gain_revision",
+                "reference_revision", "samples_processed", "saturation_count", "rejected_references",
+                "watchdog_trips", "fault_reason"):
+        assert key in d
+    assert d["samples_processed"] == 100 and d["mode"] == "tracking"
+
+
+def test_refuse_reference_from_outside_is_counted():
+    ctl = controller()
+    ctl.refuse_reference("unexpected publisher")
+    st = ctl.status()
+    assert st.rejected_references == 1 and "unexpected publisher" in st.fault_reason and st.mode == "tracking"
+
+
+def test_losing_the_index_stops_tracking_until_it_is_seen_again():
+    ctl = controller()
+    f = Feed(ctl)
+    ctl.set_reference(table_8_1_reference(3000))
+    f.run(60)
+    ref = ctl.reference
+    assert ref is not None
+    f.sample(index=False)                      # encoder driver restarted: position relative again
+    assert ctl.reference is None
+    f.run(60)                                  # index seen again -> the same reference returns at a boundary
+    assert ctl.reference is ref
+
+
+def test_prepare_speed_precomputes_and_rejects_nonsense():
+    ctl = controller()
+    ctl.prepare_speed(3000.0)
+    assert ctl.status().harmonics == 9
+    with pytest.raises(ValueError):
+        ctl.prepare_speed(math.nan)
+
+
+def test_core_files_do_not_import_rclpy():
+    import pathlib
+    import spindle_control
+    pkg = pathlib.Path(spindle_control.__file__).parent
+    for name in ("controller", "disturbance", "identification", "knowledge_base", "lqg", "machine_cli", "reference",
+                 "scenarios"):
+        text = (pkg / f"{name}.py").read_text()
+        assert "import rclpy" not in text and "from rclpy" not in text, name

@@ -1,0 +1,62 @@
+"""Knowledge base of models and gains keyed by cutterhead mass and speed (section 7.6), YAML."""
+import math
+
+import numpy as np
+import pytest
+
+from spindle_control.controller import SpindleController, ControllerConfig
+from spindle_control.identification import InterSampleModel
+from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry, KnowledgeBaseError
+from spindle_control.scenarios import appendix_b_model
+
+
+def entry(mass, rpm, alpha=1e3):
+    return KnowledgeBaseEntry(mass, rpm, appendix_b_model(), alpha, 1.0, 1e7, 1.0, None,
+                              InterSampleModel(0.12, 500.0, 0.2, 1424.0, 1e-3, fit_pct=97.0), 4, 96.0)
+
+
+def test_roundtrip_and_reload_at_start(tmp_path):
+    kb = KnowledgeBase()
+    for mass in (0.0, 106.0, 190.0, 293.0):
+        for rpm in (1000.0, 3000.0):
+            kb.store(entry(mass, rpm, alpha=mass + rpm))
+    path = tmp_path / "kb" / "gains.yaml"
+    kb.save(path)
+    kb2 = KnowledgeBase.load(path)
+    assert len(kb2) == 8
+    e = kb2.lookup(293.0, 2900.0)
+    assert e.rpm == 3000.0 and e.alpha == 3293.0
+    assert np.allclose(e.model.a, appendix_b_model().a) and e.inter_sample.delay_s == 1e-3
+    assert kb2.lookup(291.0, 900.0).rpm == 1000.0           # same cutterhead within 5 g
+    assert kb2.lookup(500.0, 1000.0) is None                # unknown cutterhead
+    ctl = SpindleController(ControllerConfig(**e.gains()), e.model, e.inter_sample)
+    assert ctl.mode == "tracking"
+
+
+def test_store_replaces_same_key(tmp_path):
+    kb = KnowledgeBase()
+    kb.store(entry(293.0, 3000.0, alpha=1.0))
+    kb.store(entry(293.0, 3000.0, alpha=2.0))
+    assert len(kb) == 1 and kb.lookup(293.0, 3000.0).alpha == 2.0
+
+
+def test_missing_and_malformed_files(tmp_path):
+    assert len(KnowledgeBase.load(tmp_path / "none.yaml")) == 0
+    with pytest.raises(KnowledgeBaseError, match="no such"):
+        KnowledgeBase.load(tmp_path / "none.yaml", missing_ok=False)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("entries: [ {rpm: 3000} ]\n")
+    with pytest.raises(KnowledgeBaseError, match=r"entries\[0\]: missing field 'cutterhead_mass_g'"):
+        KnowledgeBase.load(bad)
+    bad.write_text("entries: [ {cutterhead_mass_g: 293, rpm: .nan, alpha: 1, model: {}} ]\n")
+    with pytest.raises(KnowledgeBaseError, match="rpm"):
+        KnowledgeBase.load(bad)
+    bad.write_text("entries: [: : :\n")
+    with pytest.raises(KnowledgeBaseError, match="not valid YAML"):
+        KnowledgeBase.load(bad)
+    good = entry(293.0, 3000.0).to_dict()
+    good["model"]["a"] = [[math.nan]]
+    kb = KnowledgeBase()
+    with pytest.raises(KnowledgeBaseError):
+        KnowledgeBaseEntry.from_dict(good)
+    del kb

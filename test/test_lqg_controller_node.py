@@ -1,0 +1,145 @@
+"""lqg_controller over real DDS: identification on demand, tracking, and every safety behaviour."""
+import math
+import time
+
+import pytest
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, SpindleSample
+from planer_msgs.srv import Identify
+from planer_tools import contract
+from plant_sim.spindle_plant_node import SpindlePlantNode
+from spindle_control.lqg_controller_node import LqgControllerNode
+from spindle_control.runout_reference_node import RunoutReferenceNode
+
+
+def _params(**kw):
+    return [Parameter(k, value=v) for k, v in kw.items()]
+
+
+class Probe(Node):
+    """Watches commands and status; can publish samples and references of its own."""
+
+    def __init__(self, context, name="probe"):
+        super().__init__(name, context=context)
+        self.commands, self.statuses = [], []
+        self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND, self.commands.append,
+                                 contract.CONTROL_STREAM)
+        self.create_subscription(ControllerStatus, contract.CONTROLLER_STATUS, self.statuses.append, contract.RESULTS)
+        self.sample_pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
+        self.ref_pub = self.create_publisher(RunoutReference, contract.RUNOUT_REFERENCE, contract.LATCHED)
+        self.identify = self.create_client(Identify, contract.IDENTIFY_SERVICE)
+
+
+def test_identify_then_track_the_static_reference_in_the_loop(ros_context, spin_nodes, wait_for):
+    plant = SpindlePlantNode(context=ros_context, parameter_overrides=_params(rpm=1000.0, surface_revs=0))
+    ctl = LqgControllerNode(context=ros_context, parameter_overrides=_params(rpm=1000.0, watchdog_clock="none"))
+    ref = RunoutReferenceNode(context=ros_context)
+    probe = Probe(ros_context)
+    spin_nodes(plant, ctl, ref, probe)
+    wait_for(probe.identify.service_is_ready, what="Identify service")
+    future = probe.identify.call_async(Identify.Request())
+    wait_for(future.done, timeout_s=120, what="identification")
+    res = future.result()
+    assert res.success, res.message
+    assert res.model_order in (2, 4, 6) and res.fit_pct > 90.0 and res.gain_revision >= 1
+    start = plant.samples_published
+    wait_for(lambda: plant.samples_published > start + 8000, timeout_s=120, what="8 s of tracking")
+    status = ctl.controller.status()
+    assert status.mode == "tracking" and status.reference_revision == 1 and status.index_seen
+    assert status.rms_tracking_error_um < 1.5   # of a 12 um peak-to-peak run-out reference
+    volts = [c.voltage_d_v for c in probe.commands]
+    assert max(abs(v) for v in volts) <= 150.0
+    assert max(abs(b - a) for a, b in zip(volts, volts[1:])) <= 100.0 + 1e-9   # slew limit, 1e5 V/s at 1 kHz
+    assert plant.missed == 0
+    wait_for(lambda: probe.statuses and probe.statuses[-1].mode == ControllerStatus.MODE_TRACKING,
+             what="status at 10 Hz")
+
+
+def _sample(k, count=None, index_seen=True, a=0.0, b=0.0):
+    return SpindleSample(sample_index=k, period_s=1e-3, encoder_count=(k * 33) % 2000 if count is None else count,
+                         index_seen=index_seen, angle_rad=0.0, eddy_a_um=a, eddy_b_um=b, spindle_speed_rpm=1000.0)
+
+
+def test_watchdog_zero_volts_and_fault_when_samples_stop(ros_context, spin_nodes, wait_for):
+    from spindle_control.scenarios import appendix_b_model
+    ctl = LqgControllerNode(context=ros_context)
+    ctl.controller.set_model(appendix_b_model())   # tracking: the watchdog guards a live loop
+    probe = Probe(ros_context)
+    spin_nodes(ctl, probe)
+    wait_for(lambda: probe.sample_pub.get_subscription_count() > 0, what="controller subscription")
+    for k in range(20):
+        probe.sample_pub.publish(_sample(k))
+        time.sleep(1e-3)
+    wait_for(lambda: len(probe.commands) == 20, what="20 answers")
+    stopped = time.monotonic()
+    wait_for(lambda: ctl.controller.status().mode == "fault", timeout_s=2, what="watchdog fault")
+    assert time.monotonic() - stopped < 0.5
+    assert "watchdog" in ctl.controller.status().fault_reason
+    probe.sample_pub.publish(_sample(20))
+    wait_for(lambda: len(probe.commands) == 21, what="answer after the fault")
+    assert probe.commands[-1].voltage_b_v == 0.0 and probe.commands[-1].voltage_d_v == 0.0
+    assert ctl.controller.status().watchdog_trips == 1
+
+
+@pytest.mark.parametrize("change, reason", [
+    (dict(runout_um=[0.0, math.nan, -2.0, 1.0]), "NaN"),
+    (dict(runout_um=[0.0, -12.0, -2.0], knife_position_counts=[60, 560, 1060]), "knife count"),
+    (dict(runout_um=[0.0, -500.0, -2.0, 1.0]), "reach"),
+])
+def test_bad_references_are_refused_and_the_last_good_kept(change, reason, ros_context, spin_nodes, wait_for):
+    ref_node = RunoutReferenceNode(context=ros_context)
+    ctl = LqgControllerNode(context=ros_context)
+    from spindle_control.scenarios import appendix_b_model
+    ctl.controller.set_model(appendix_b_model())
+    probe = Probe(ros_context, "rogue")
+    spin_nodes(ref_node, ctl, probe)
+    wait_for(lambda: ctl.controller.status().rejected_references == 0 and
+             (ctl.controller.reference is not None or ctl.controller._pending is not None), what="good reference")
+    bad = RunoutReference(revision=2, runout_um=[0.0, -12.0, -2.0, 1.0], knife_position_counts=[60, 560, 1060, 1560],
+                          pulse_shape=RunoutReference.SHAPE_TRAPEZOIDAL, pulse_width_fraction=0.5)
+    for k, v in change.items():  # noqa: B007
+        setattr(bad, k, v)
+    probe.ref_pub.publish(bad)
+    wait_for(lambda: ctl.controller.status().rejected_references == 1, what="refusal")
+    status = ctl.controller.status()
+    assert reason in status.fault_reason
+    kept = ctl.controller.reference or ctl.controller._pending
+    assert kept.revision == 1
+
+
+def test_reference_from_an_unexpected_publisher_is_refused(ros_context, spin_nodes, wait_for):
+    ctl = LqgControllerNode(context=ros_context, parameter_overrides=_params(reference_publishers=["runout_reference"]))
+    probe = Probe(ros_context, "rogue_publisher")
+    spin_nodes(ctl, probe)
+    wait_for(lambda: probe.ref_pub.get_subscription_count() > 0, what="controller subscription")
+    probe.ref_pub.publish(RunoutReference(revision=7, runout_um=[0.0] * 4, knife_position_counts=[60, 560, 1060, 1560],
+                                          pulse_width_fraction=0.5))
+    wait_for(lambda: ctl.controller.status().rejected_references == 1, what="refusal")
+    assert "unexpected publisher" in ctl.controller.status().fault_reason
+
+
+def test_restarted_controller_recovers_the_latched_reference(ros_context, spin_nodes, wait_for):
+    ref_node = RunoutReferenceNode(context=ros_context, parameter_overrides=_params(first_revision=5))
+    first = LqgControllerNode(context=ros_context)
+    spinner = spin_nodes(ref_node, first)
+    wait_for(lambda: first.controller.reference is not None or first.controller._pending is not None,
+             what="first controller's reference")
+    spinner.stop()   # the controller dies (its node is destroyed) ...
+    ref_node = RunoutReferenceNode(context=ros_context, parameter_overrides=_params(first_revision=5))
+    second = LqgControllerNode(context=ros_context)   # ... and a new one starts later
+    spin_nodes(ref_node, second)
+    wait_for(lambda: (second.controller.reference or second.controller._pending) is not None,
+             what="restarted controller's reference")
+    got = second.controller.reference or second.controller._pending
+    assert got.revision == 5 and got.runout_um == (0.0, -12.0, -2.0, 1.0)
+    assert second.controller.status().mode != "tracking" or second.controller.status().index_seen
+
+
+def test_bad_controller_parameters_are_refused_at_start(ros_env):
+    import subprocess
+    out = subprocess.run(["lqg_controller", "--ros-args", "-p", "voltage_limit_v:=400.0"], env=ros_env,
+                         capture_output=True, text=True, timeout=30)
+    assert out.returncode != 0
+    assert "voltage_limit_v" in out.stderr
