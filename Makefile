@@ -8,7 +8,7 @@ SOURCES := colcon.meta $(shell find src -type f -not -path '*/__pycache__/*' -no
 WITH_ENV := tools/with-env
 PYTEST_ARGS ?=
 
-.PHONY: test demo bench build bootstrap clean help
+.PHONY: test demo bench soak build bootstrap clean help
 
 help:
 	@echo "make test | demo | bench | build | clean"
@@ -36,9 +36,13 @@ bench: build
 	@mkdir -p out
 	@$(WITH_ENV) python bench/run_all.py --out out/bench.json
 
+soak: build
+	@mkdir -p out
+	@$(WITH_ENV) python bench/soak.py --minutes 10 --out out/soak.json
+
 clean:
 	rm -rf build install log out
 
 # Any other target: one line, exit 2.
 .DEFAULT:
-	$(error unknown target '$@' (known: test demo bench build clean))
+	$(error unknown target '$@' (known: test demo bench soak build clean))

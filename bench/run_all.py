@@ -14,7 +14,7 @@ def main():
     p.add_argument("--out", default="out/bench.json")
     p.add_argument("--only", help="comma-separated bench names (e.g. surface,plant_loop)")
     args = p.parse_args()
-    names = sorted(f.stem[len("bench_"):] for f in HERE.glob("bench_*.py"))
+    names = sorted(f.stem[len("bench_"):] for f in HERE.glob("bench_*.py"))  # soak.py: `make soak`
     if args.only:
         wanted = args.only.split(",")
         unknown = sorted(set(wanted) - set(names))

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -86,7 +87,11 @@ class SpindlePlantNode(Node):
         self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND, self._on_command,
                                  contract.CONTROL_STREAM)
         period = self.machine.config.control_period_s
+        self._cutter = ThreadPoolExecutor(max_workers=1, thread_name_prefix="surface-cut") \
+            if self.mode == "realtime" and self.recorder is not None else None
         if self.mode == "realtime":
+            # A worker holding the GIL would delay the loop by up to the 5 ms default switch interval.
+            sys.setswitchinterval(min(sys.getswitchinterval(), period / 5))
             self.create_timer(period, self._on_realtime_tick)
         else:
             # Starts the loop once a controller listens; afterwards only catches missed answers.
@@ -183,10 +188,13 @@ class SpindlePlantNode(Node):
         """Step the plant one control period with the held command; record the cut surface."""
         r = self.machine.step(*self.command_v)
         if self.recorder is not None:
-            profile = self.recorder.add(r.time_s, r.true_angle_rad, r.cutterhead_vertical_um,
-                                        r.cutterhead_horizontal_um, r.feed_position_mm)
-            if profile is not None:
-                self._publish_profile(profile, r.time_s)
+            block = self.recorder.add_deferred(r.time_s, r.true_angle_rad, r.cutterhead_vertical_um,
+                                               r.cutterhead_horizontal_um, r.feed_position_mm)
+            if block is not None:
+                if self._cutter is None:        # lock-step: simulated time waits, cut here
+                    self._publish_profile(block.cut(), r.time_s)
+                else:                           # real time: a cut takes ms, keep it off the loop
+                    self._cutter.submit(lambda b=block, t=r.time_s: self._publish_profile(b.cut(), t))
 
     def _on_command(self, msg: ActuatorCommand):
         if self.answered or msg.sample_index != self.machine.last_reading.sample_index:
@@ -240,6 +248,11 @@ class SpindlePlantNode(Node):
         msg.header.frame_id = "workpiece"
         self.surface_pub.publish(msg)
         self.profiles_published += 1
+
+    def destroy_node(self):
+        if self._cutter is not None:
+            self._cutter.shutdown(wait=True, cancel_futures=True)
+        return super().destroy_node()
 
     def counters(self) -> dict:
         r = self.machine.last_reading

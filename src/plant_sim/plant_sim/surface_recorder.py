@@ -35,6 +35,29 @@ class CutProfile:
     first_revolution: int      # 0-based revolution (of the recording) of the first cut revolution
 
 
+@dataclass(frozen=True)
+class CutBlock:
+    """A recorded block of revolutions, ready to cut (a snapshot: safe to cut on another thread)."""
+
+    recorder: "SurfaceRecorder"
+    t0_s: float
+    times_s: np.ndarray
+    vertical_um: np.ndarray
+    horizontal_um: np.ndarray
+    feed_position_mm: np.ndarray
+    first_revolution: int
+
+    def cut(self) -> CutProfile:
+        r = self.recorder
+        surface = ecat.simulate_trajectory(
+            r.params, self.times_s, self.vertical_um, self.horizontal_um, model=r.model,
+            revs=r.revs_per_profile, t0_s=self.t0_s, knife_angles_rad=r.knife_angles_rad)
+        x_mm, heights_um = ecat.resample_uniform(surface, r.spacing_mm)
+        # ECAT's x is v_f * t on the plant clock; the workpiece x is the feed-table position.
+        offset_mm = float(np.interp(self.t0_s, self.times_s, self.feed_position_mm)) - r.params.feed_mm_s * self.t0_s
+        return CutProfile(float(x_mm[0]) + offset_mm, r.spacing_mm, heights_um, surface, self.first_revolution)
+
+
 class SurfaceRecorder:
     """Accumulates (t, angle, vertical, horizontal, feed position) and yields cut profiles."""
 
@@ -63,6 +86,13 @@ class SurfaceRecorder:
     def add(self, time_s: float, true_angle_rad: float, vertical_um: float, horizontal_um: float,
             feed_position_mm: float):
         """Record one sample; return a CutProfile when a block is complete, else None."""
+        block = self.add_deferred(time_s, true_angle_rad, vertical_um, horizontal_um, feed_position_mm)
+        return None if block is None else block.cut()
+
+    def add_deferred(self, time_s: float, true_angle_rad: float, vertical_um: float, horizontal_um: float,
+                     feed_position_mm: float):
+        """As `add`, but a complete block comes back uncut (`CutBlock.cut()` does the work, milliseconds),
+        so a real-time loop can hand it to a worker instead of missing its deadline."""
         self._t.append(time_s)
         self._vert.append(vertical_um)
         self._horiz.append(horizontal_um)
@@ -74,23 +104,12 @@ class SurfaceRecorder:
         t0 = self._next_t0_s
         if time_s < t0 + (self.revs_per_profile + 2) * self.period_s:  # lead-out turn fully recorded
             return None
-        profile = self._cut(t0)
+        block = CutBlock(self, t0, np.asarray(self._t), np.asarray(self._vert), np.asarray(self._horiz),
+                         np.asarray(self._feed), self._blocks * self.revs_per_profile)
+        self._blocks += 1
         self._next_t0_s = t0 + self.revs_per_profile * self.period_s
         self._drop_before(self._next_t0_s - 1.5 * self.period_s)
-        return profile
-
-    def _cut(self, t0_s: float) -> CutProfile:
-        times = np.asarray(self._t)
-        surface = ecat.simulate_trajectory(
-            self.params, times, np.asarray(self._vert), np.asarray(self._horiz), model=self.model,
-            revs=self.revs_per_profile, t0_s=t0_s, knife_angles_rad=self.knife_angles_rad)
-        x_mm, heights_um = ecat.resample_uniform(surface, self.spacing_mm)
-        # ECAT's x is v_f * t on the plant clock; the workpiece x is the feed-table position.
-        offset_mm = float(np.interp(t0_s, times, np.asarray(self._feed))) - self.params.feed_mm_s * t0_s
-        block = self._blocks
-        self._blocks += 1
-        return CutProfile(float(x_mm[0]) + offset_mm, self.spacing_mm, heights_um, surface,
-                          block * self.revs_per_profile)
+        return block
 
     def _drop_before(self, t_s: float):
         keep = next((i for i, t in enumerate(self._t) if t >= t_s), len(self._t))

@@ -1,0 +1,93 @@
+"""Soak (not a unit test): closed loop at 1 kHz real time for 10 minutes; per-minute missed deadlines,
+sample-to-command latency percentiles and resident memory, to show neither grows.
+
+spindle_plant (real-time mode) + lqg_controller (gains from identification on the simulated rig) +
+a latency probe, one process. Run: `make soak` or `tools/with-env python bench/soak.py --minutes 10`.
+"""
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+
+from bench_controller_node import LatencyProbe
+from plant_sim.spindle_plant_node import SpindlePlantNode
+from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
+from spindle_control.lqg_controller_node import LqgControllerNode
+from spindle_control.runout_reference_node import RunoutReferenceNode
+from spindle_control.scenarios import identify_on_machine
+
+
+def rss_mb() -> float:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--minutes", type=float, default=10.0)
+    p.add_argument("--window-s", type=float, default=60.0)
+    p.add_argument("--out")
+    args = p.parse_args(argv)
+    ident = identify_on_machine("rig", seed=0)
+    kb_path = f"/tmp/planer-soak-kb-{os.getpid()}.yaml"
+    kb = KnowledgeBase()
+    kb.store(KnowledgeBaseEntry(cutterhead_mass_g=190.0, rpm=3000.0, model=ident.model, alpha=0.01, rho=100.0,
+                                inter_sample=ident.inter_sample, model_order=ident.order))
+    kb.save(kb_path)
+    context = Context()
+    rclpy.init(context=context, domain_id=10 + (os.getpid() + 71) % 90)
+    plant = SpindlePlantNode(context=context, parameter_overrides=[
+        Parameter("mode", value="realtime"), Parameter("surface_revs", value=3), Parameter("rpm", value=3000.0),
+        Parameter("imbalance_mass_g", value=21.0)])
+    ctl = LqgControllerNode(context=context, parameter_overrides=[
+        Parameter("knowledge_base_path", value=kb_path), Parameter("rpm", value=3000.0)])
+    probe = LatencyProbe(context)
+    nodes = [plant, ctl, probe, RunoutReferenceNode(context=context)]
+    executor = EventsExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    windows = []
+    end = time.monotonic() + 60.0 * args.minutes
+    while time.monotonic() < end:
+        w_end = min(end, time.monotonic() + args.window_s)
+        missed0, samples0 = plant.missed, plant.samples_published
+        probe.latency_s.clear()
+        while time.monotonic() < w_end:
+            executor.spin_once(timeout_sec=0.05)
+        lat = np.asarray(probe.latency_s) * 1e6
+        probe.sample_t.clear()
+        w = {"t_end_s": round(60.0 * args.minutes - (end - time.monotonic()), 1),
+             "samples": plant.samples_published - samples0, "missed_deadlines": plant.missed - missed0,
+             "p50_us": round(float(np.percentile(lat, 50)), 1) if lat.size else None,
+             "p99_us": round(float(np.percentile(lat, 99)), 1) if lat.size else None,
+             "rss_mb": round(rss_mb(), 1), "controller_mode": ctl.controller.status().mode}
+        windows.append(w)
+        print(f"soak: {w}", file=sys.stderr, flush=True)
+    executor.shutdown()
+    for node in nodes:
+        node.destroy_node()
+    context.try_shutdown()
+    os.unlink(kb_path)
+    rss = [w["rss_mb"] for w in windows]
+    result = {"soak": {"minutes": args.minutes, "windows": windows,
+                       "missed_deadlines_total": sum(w["missed_deadlines"] for w in windows),
+                       "rss_growth_mb_first_to_last_window": round(rss[-1] - rss[0], 1) if rss else None}}
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
