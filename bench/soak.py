@@ -5,6 +5,7 @@ spindle_plant (real-time mode) + lqg_controller (gains from identification on th
 a latency probe, one process. Run: `make soak` or `tools/with-env python bench/soak.py --minutes 10`.
 """
 import argparse
+import gc
 import json
 import os
 import sys
@@ -36,6 +37,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--minutes", type=float, default=10.0)
     p.add_argument("--window-s", type=float, default=60.0)
+    p.add_argument("--watchdog-periods", type=int, default=5)
     p.add_argument("--out")
     args = p.parse_args(argv)
     ident = identify_on_machine("rig", seed=0)
@@ -50,12 +52,15 @@ def main(argv=None):
         Parameter("mode", value="realtime"), Parameter("surface_revs", value=3), Parameter("rpm", value=3000.0),
         Parameter("imbalance_mass_g", value=21.0)])
     ctl = LqgControllerNode(context=context, parameter_overrides=[
-        Parameter("knowledge_base_path", value=kb_path), Parameter("rpm", value=3000.0)])
+        Parameter("knowledge_base_path", value=kb_path), Parameter("rpm", value=3000.0),
+        Parameter("watchdog_periods", value=args.watchdog_periods)])
     probe = LatencyProbe(context)
     nodes = [plant, ctl, probe, RunoutReferenceNode(context=context)]
     executor = EventsExecutor(context=context)
     for node in nodes:
         executor.add_node(node)
+    gc.collect()
+    gc.freeze()   # start-up objects out of the collector's way: fewer long gen-2 pauses in the loop
     windows = []
     end = time.monotonic() + 60.0 * args.minutes
     while time.monotonic() < end:
@@ -70,7 +75,8 @@ def main(argv=None):
              "samples": plant.samples_published - samples0, "missed_deadlines": plant.missed - missed0,
              "p50_us": round(float(np.percentile(lat, 50)), 1) if lat.size else None,
              "p99_us": round(float(np.percentile(lat, 99)), 1) if lat.size else None,
-             "rss_mb": round(rss_mb(), 1), "controller_mode": ctl.controller.status().mode}
+             "rss_mb": round(rss_mb(), 1), "controller_mode": ctl.controller.status().mode,
+             "fault_reason": ctl.controller.status().fault_reason, "watchdog_trips": ctl.controller.status().watchdog_trips}
         windows.append(w)
         print(f"soak: {w}", file=sys.stderr, flush=True)
     executor.shutdown()
