@@ -27,22 +27,11 @@ from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface  # 
 
 from defect_analysis import diagnosis, emd, training  # noqa: E402
 
+from benchlib import rate  # noqa: E402
+
 PARAMS = CuttingParams((75.0,) * 4, 600.0, 3000.0, 3.0, 1.0, -math.pi / 2)
 
 
-def _rate(fn, min_time_s: float) -> float:
-    fn()
-    best = 0.0
-    for _ in range(3):
-        count, start = 0, time.perf_counter()
-        while True:
-            fn()
-            count += 1
-            elapsed = time.perf_counter() - start
-            if elapsed >= min_time_s:
-                break
-        best = max(best, count / elapsed)
-    return best
 
 
 def main(argv=None) -> int:
@@ -61,9 +50,9 @@ def main(argv=None) -> int:
     d = diagnosis.diagnose(x, z, 4, 3000, 600, 75, model=model)
     a = d.analysis
 
-    diag_rate = _rate(lambda: diagnosis.diagnose(x, z, 4, 3000, 600, 75, model=model), min_time)
-    emd_rate = _rate(lambda: emd.decompose(a.height_um, (a.prominence_um, 0.05)), min_time)
-    sim_rate = _rate(lambda: simulate_surface(PARAMS, revs=5, check=False), min_time)
+    diag_rate = rate(lambda: diagnosis.diagnose(x, z, 4, 3000, 600, 75, model=model), min_time)
+    emd_rate = rate(lambda: emd.decompose(a.height_um, (a.prominence_um, 0.05)), min_time)
+    sim_rate = rate(lambda: simulate_surface(PARAMS, revs=5, check=False), min_time)
     t0 = time.perf_counter()
     _, stats = training.train(1, records)
     train_total = time.perf_counter() - t0

@@ -31,6 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "plant_sim"
 from plant_sim.dense_reference import dense_marks, dense_surface, thesis_paths  # noqa: E402
 from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface  # noqa: E402
 
+from benchlib import rate  # noqa: E402
+
 TARGET_UM = 0.01
 CASE = dict(knives=4, radius_mm=75.0, rpm=3000.0, feed_mm_s=600.0, vib_um=3.0, vib_per_rev=1.0,
             psi_rad=-math.pi / 2, revs=5, model="ecat",
@@ -40,20 +42,6 @@ PARAMS = CuttingParams((CASE["radius_mm"],) * CASE["knives"], CASE["feed_mm_s"],
 CHECK_SPACING_MM = 0.0005
 
 
-def _rate(fn, min_time_s: float) -> float:
-    """Calls per second: best of three runs of at least ``min_time_s`` each."""
-    fn()
-    best = 0.0
-    for _ in range(3):
-        count, start = 0, time.perf_counter()
-        while True:
-            fn()
-            count += 1
-            elapsed = time.perf_counter() - start
-            if elapsed >= min_time_s:
-                break
-        best = max(best, count / elapsed)
-    return best
 
 
 def _simulate(points=None, tolerance=TARGET_UM):
@@ -84,14 +72,14 @@ def main(argv=None) -> int:
                                                            - truth_marks.height_um).max()),
                       "mark_width_error_mm": float(np.abs(surface.mark_table.width_mm
                                                           - truth_marks.width_mm).max()),
-                      "profiles_per_s": _rate(lambda p=points: _simulate(points=p), min_time)})
+                      "profiles_per_s": rate(lambda p=points: _simulate(points=p), min_time)})
     reaching = next(row for row in curve if row["height_error_um"] <= TARGET_UM)
 
     auto = _simulate()
     auto_row = {"points_per_path": int((auto.x_mm.size - 1) / len(auto.marks)) + 1,
                 "height_error_um": profile_error(auto),
-                "profiles_per_s": _rate(_simulate, min_time)}
-    uniform_rate = _rate(lambda: resample_uniform(_simulate(), 0.01), min_time)
+                "profiles_per_s": rate(_simulate, min_time)}
+    uniform_rate = rate(lambda: resample_uniform(_simulate(), 0.01), min_time)
 
     # Baseline: dense sampling over the lower half-turn and a point-wise minimum.
     def baseline(points):
@@ -116,7 +104,7 @@ def main(argv=None) -> int:
             "height_error_um": float(np.abs(offset - np.median(offset)).max()),
             "mark_height_error_um": float(np.abs(heights[:n] - truth_marks.height_um[:n]).max())
             if n == truth_marks.height_um.size else None,
-            "profiles_per_s": _rate(lambda p=points: baseline(p), min_time / 4),
+            "profiles_per_s": rate(lambda p=points: baseline(p), min_time / 4),
         })
     base_reaching = next((row for row in base_curve
                           if row["height_error_um"] <= TARGET_UM

@@ -38,6 +38,8 @@ from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface  # 
 from vision_ps import camera_sim as cs  # noqa: E402
 from vision_ps import photometric as ph  # noqa: E402
 
+from benchlib import rate  # noqa: E402
+
 CAMERA_FPS = 30.0
 AIM_X_REAL_TIME = 10.0
 SPEED_MM_S = 500.0
@@ -45,20 +47,6 @@ EXPOSURE_S = 1e-4
 GAIN_DB = 20.0
 
 
-def _rate(fn, min_time_s: float) -> float:
-    """Calls per second: best of three runs of at least ``min_time_s`` each."""
-    fn()
-    best = 0.0
-    for _ in range(3):
-        count, start = 0, time.perf_counter()
-        while True:
-            fn()
-            count += 1
-            elapsed = time.perf_counter() - start
-            if elapsed >= min_time_s:
-                break
-        best = max(best, count / elapsed)
-    return best
 
 
 def _frames():
@@ -93,11 +81,11 @@ def main(argv=None) -> int:
     full = ph.Reconstructor(ph.PSConfig(px_per_mm=cam.px_per_mm, undistort_mode="remap"),
                             img1.shape)
 
-    pairs = _rate(lambda: rec.pair(img1, img2, shift, find_marks=False), min_time)
-    pairs_marks = _rate(lambda: rec.pair(img1, img2, shift), min_time)
-    pairs_remap = _rate(lambda: full.pair(img1, img2, shift, find_marks=False), min_time)
-    undistort = _rate(lambda: full.undistorted(img1), min_time)
-    copy = _rate(lambda: img1.copy(), min_time)
+    pairs = rate(lambda: rec.pair(img1, img2, shift, find_marks=False), min_time)
+    pairs_marks = rate(lambda: rec.pair(img1, img2, shift), min_time)
+    pairs_remap = rate(lambda: full.pair(img1, img2, shift, find_marks=False), min_time)
+    undistort = rate(lambda: full.undistorted(img1), min_time)
+    copy = rate(lambda: img1.copy(), min_time)
     res = rec.pair(img1, img2, shift)
     check = full.pair(img1, img2, shift, find_marks=False)
     result = {
