@@ -8,7 +8,6 @@ identification on the simulated rig (core, before the run). Baseline in the same
 step alone (SpindleController.on_sample).
 """
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -27,6 +26,8 @@ from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.scenarios import identify_on_machine
+
+from benchlib import emit
 
 DOMAIN = 10 + (os.getpid() + 57) % 90
 
@@ -107,11 +108,7 @@ def main(argv=None):
     for r in results["node_latency"]:
         print(f"{r['processes']} process(es): p50 {r['p50_us']} us, p99 {r['p99_us']} us, "
               f"missed deadlines {r['missed_deadlines']}", file=sys.stderr)
-    text = json.dumps(results, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    emit(results, args.out, indent=2)
 
 
 if __name__ == "__main__":

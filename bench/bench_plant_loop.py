@@ -7,7 +7,6 @@ baseline in the same run is the plant core stepping alone (no DDS), so the ratio
 the ROS transport costs.
 """
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -21,6 +20,8 @@ from rclpy.parameter import Parameter
 from plant_sim.machine import SimulatedSpindle, SpindleConfig
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from plant_sim.zero_controller_node import ZeroControllerNode
+
+from benchlib import emit
 
 DOMAIN = 10 + (os.getpid() + 41) % 90
 
@@ -93,11 +94,7 @@ def main(argv=None):
             results["lockstep"].append(r)
             print(f"lock-step {rate:g} Hz, {processes} process(es): {r['round_trips_per_s']:.0f} round trips/s "
                   f"= {r['x_real_time']}x real time", file=sys.stderr)
-    text = json.dumps(results, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    emit(results, args.out, indent=2)
 
 
 if __name__ == "__main__":

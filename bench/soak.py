@@ -6,7 +6,6 @@ a latency probe, one process. Run: `make soak` or `tools/with-env python bench/s
 """
 import argparse
 import gc
-import json
 import os
 import sys
 import time
@@ -23,6 +22,8 @@ from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.runout_reference_node import RunoutReferenceNode
 from spindle_control.scenarios import identify_on_machine
+
+from benchlib import emit
 
 
 def rss_mb() -> float:
@@ -88,11 +89,7 @@ def main(argv=None):
     result = {"soak": {"minutes": args.minutes, "windows": windows,
                        "missed_deadlines_total": sum(w["missed_deadlines"] for w in windows),
                        "rss_growth_mb_first_to_last_window": round(rss[-1] - rss[0], 1) if rss else None}}
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    emit(result, args.out, indent=2)
 
 
 if __name__ == "__main__":
