@@ -16,5 +16,9 @@ setup(
     maintainer_email="planer-dev@example.com",
     description="Dynamic photometric stereo: camera simulation, reconstruction and cuttermark measurement.",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": [
+        "planer-ps = vision_ps.ps_cli:main",
+        "dps_camera = vision_ps.camera_node:main",
+        "dps_pipeline = vision_ps.pipeline_node:main",
+    ]},
 )

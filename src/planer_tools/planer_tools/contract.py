@@ -29,3 +29,8 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Relia
 # Results consumers may sample (profiles, qualities, status).
 RESULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
+# Camera frames (PhotometricFrame, megabytes each): reliable so a pair is never torn by a lost
+# frame on the wire, shallow so a slow pipeline drops old frames (counted as missing partners)
+# instead of queueing seconds of images.
+SENSOR_FRAMES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)

@@ -34,7 +34,8 @@ from .registration import overlap, shift_image, shift_profile
 __all__ = ["PSConfig", "PairResult", "Reconstructor", "reconstruct_pair", "undistort",
            "column_average", "ps_gradient", "sfs_gradient", "composite_albedo",
            "scaled_albedo_sd", "correlation", "profile_from_gradient", "mismatch_curve",
-           "ProfileStitcher", "normalise", "default_camera_matrix", "PSError"]
+           "ProfileStitcher", "normalise", "default_camera_matrix", "PSError",
+           "ProfileMeasurement", "measure_profile", "detrended_marks"]
 
 APPENDIX_A_FOCAL_PX = (4602.48067, 4606.12577)
 APPENDIX_A_K1 = -0.11749
@@ -431,18 +432,69 @@ def mismatch_curve(prof1, prof2, shift_px: float, mismatches_px,
     return out
 
 
+@dataclass
+class ProfileMeasurement:
+    """A (stitched) profile measured like a pair: heights in um or normalised, its marks."""
+
+    height: np.ndarray
+    height_units: str  # "um" or "normalised"
+    marks: marks_mod.MeasuredMarks  # heights in height_units
+    scale: float | None
+    scale_spread: float | None
+    width_sd_mm: float
+    rmax: float  # in height_units
+
+
+def measure_profile(x_mm, height_ps_um, config: PSConfig, knife=None,
+                    marks: marks_mod.MeasuredMarks | None = None) -> ProfileMeasurement:
+    """``pair_from_profiles``' second half for any profile at the nominal PS scale (e.g. the
+    ``ProfileStitcher`` output of successive pairs): form removal, marks, absolute scale from
+    the knife radius (per knife with ``knife``, 0-based per mark, -1 unknown), eq. 8.2, R_max.
+    ``marks``: the marks of ``height_ps_um`` (after form removal) if already extracted."""
+    cfg = config.validate()
+    z = detrend(np.asarray(height_ps_um, np.float64), cfg.detrend_order)
+    x = np.asarray(x_mm, np.float64)
+    mk = marks if marks is not None else marks_mod.extract_marks(x, z, pitch_mm=cfg.pitch_mm)
+    scale = spread = None
+    if cfg.radius_mm is not None and len(mk):
+        s, sp = marks_mod.height_scale(mk, cfg.radius_mm, cfg.cut_feed_mm_s, cfg.rpm, knife)
+        if math.isfinite(s) and s > 0:
+            scale, spread = s, sp
+    if scale is not None:
+        height, units = (z - z.min()) * scale, "um"
+        mk = mk.scaled(scale, float(z.min()))
+    else:
+        height, units = normalise(z), "normalised"
+        rng = float(z.max() - z.min())
+        mk = mk.scaled(2.0 / rng if rng > 0 else 0.0, float(z.min()), -1.0)
+    sd = marks_mod.width_sd_mm(mk.width_mm, cfg.pitch_mm) if len(mk) else float("nan")
+    return ProfileMeasurement(height, units, mk, scale, spread, sd, marks_mod.rmax(height))
+
+
+def detrended_marks(x_mm, height_ps_um, config: PSConfig) -> marks_mod.MeasuredMarks:
+    """The marks ``measure_profile`` finds (before scaling), e.g. to attribute knives first."""
+    z = detrend(np.asarray(height_ps_um, np.float64), config.detrend_order)
+    return marks_mod.extract_marks(np.asarray(x_mm, np.float64), z, pitch_mm=config.pitch_mm)
+
+
 class ProfileStitcher:
     """Joins the profiles of successive pairs into one profile along the workpiece.
 
     Positions are in any frame fixed to the workpiece (e.g. image x minus table travel).  Each
     new segment gets the offset and tilt (FC leaves both undetermined) that best fit the
     profile already stitched where they overlap, then overlapping samples are averaged.
+    ``taper_mm`` > 0 weights each segment down linearly over that length from its ends
+    (feathering), so a segment's small disagreement enters gradually instead of as a step
+    at its edge (a step there looks like a cusp to ``marks.find_cusps``); 0: plain average.
     """
 
-    def __init__(self, spacing_mm: float):
+    def __init__(self, spacing_mm: float, taper_mm: float = 0.0):
         if not (math.isfinite(spacing_mm) and spacing_mm > 0):
             raise PSError(f"spacing_mm: got {spacing_mm!r}; expected a finite spacing > 0")
+        if not (math.isfinite(taper_mm) and taper_mm >= 0):
+            raise PSError(f"taper_mm: got {taper_mm!r}; expected a finite length >= 0")
         self.spacing_mm = float(spacing_mm)
+        self.taper_mm = float(taper_mm)
         self._origin = None
         self._sum = np.zeros(0)
         self._count = np.zeros(0)
@@ -482,8 +534,15 @@ class ProfileStitcher:
             seg = seg + coef[0] + coef[1] * (grid - t.mean())
         elif self._count.any():
             self.gaps += 1
-        self._sum[sl] += seg
-        self._count[sl] += 1
+        if self.taper_mm > 0:
+            k = np.arange(seg.size, dtype=np.float64)
+            edge = np.minimum(k, seg.size - 1 - k) + 1.0
+            w = np.clip(edge / (self.taper_mm / self.spacing_mm + 1.0), 1e-3, 1.0)
+            self._sum[sl] += seg * w
+            self._count[sl] += w
+        else:
+            self._sum[sl] += seg
+            self._count[sl] += 1
 
     def profile(self) -> tuple[np.ndarray, np.ndarray]:
         """(x_mm, heights) where at least one segment contributed."""
