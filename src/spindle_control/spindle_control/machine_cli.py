@@ -4,7 +4,11 @@
                             [--all-speeds] [--kb FILE] [--cutterhead-mass-g G] [--quiet]
 
 Scenarios: tracking (Table 8.1/8.2), imbalance (Table 8.3), tracking-imbalance (Table 8.5),
-chapter7 (section 7.5.1 on the Appendix B model).  The controller first identifies the plant
+chapter7 (section 7.5.1 on the Appendix B model); cutting scenarios (``cutting`` module):
+cutting (Table 8.7 cutterhead, Table 8.8, 2 mm pitch; --rpm 1000 or 4000, default 1000),
+cutting-imbalance (section 8.4: 4060 g mm at knife 4, 1500 rpm, 200 mm/s), two-knife (Table 8.6,
+--rpm 1200 or 2400, default 2400) and secondary-loop (section 7.6: the reference corrected from
+the camera's measurement, pass by pass).  The controller first identifies the plant
 (section 6.5 sweep, N4SID + PEM) unless ``--kb`` holds a model for this cutterhead; with ``--kb``
 a new identification is stored there.  Progress goes to stderr.  Bad flags: one line on stderr,
 exit 2.  A failure while running: one line on stderr, exit 1.
@@ -23,9 +27,15 @@ THESIS = {
     "imbalance": {1000: 80.0, 2000: 72.0, 3000: 78.2, 4000: 60.0},            # Table 8.3 reduction %
     "tracking-imbalance": {1000: 99.5, 2000: 96.6, 3000: 93.8, 4000: 75.8},   # Table 8.5 efficiency %
 }
-DEFAULT_RPM = {"tracking": 3000.0, "imbalance": 3000.0, "tracking-imbalance": 1000.0, "chapter7": 600.0}
+DEFAULT_RPM = {"tracking": 3000.0, "imbalance": 3000.0, "tracking-imbalance": 1000.0, "chapter7": 600.0,
+               "cutting": 1000.0, "cutting-imbalance": 1500.0, "two-knife": 2400.0, "secondary-loop": 1000.0}
 SPEEDS = {"tracking": (2000.0, 3000.0, 4000.0, 5000.0), "imbalance": (1000.0, 2000.0, 3000.0, 4000.0),
-          "tracking-imbalance": (1000.0, 2000.0, 3000.0, 4000.0), "chapter7": (600.0,)}
+          "tracking-imbalance": (1000.0, 2000.0, 3000.0, 4000.0), "chapter7": (600.0,),
+          "cutting": (1000.0, 4000.0), "cutting-imbalance": (1500.0,), "two-knife": (1200.0, 2400.0),
+          "secondary-loop": (1000.0,)}
+SCENARIO_CHOICES = ("tracking", "imbalance", "tracking-imbalance", "chapter7", "cutting", "cutting-imbalance",
+                    "two-knife", "secondary-loop")
+CUTTING = ("cutting", "cutting-imbalance", "two-knife", "secondary-loop")
 
 
 class _UsageError(Exception):
@@ -39,13 +49,15 @@ class _Parser(argparse.ArgumentParser):
 
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="planer-machine", description="Run a thesis scenario on the simulated planing machine.")
-    p.add_argument("scenario", choices=("tracking", "imbalance", "tracking-imbalance", "chapter7"))
+    p.add_argument("scenario", choices=SCENARIO_CHOICES)
     p.add_argument("--rpm", type=float, default=None, help="spindle speed [rpm], 600..6000")
     p.add_argument("--preset", choices=("rig", "appendix-b"), default=None,
                    help="plant preset (default rig; chapter7 defaults to appendix-b)")
     p.add_argument("--seed", type=int, default=0, help="simulation seed (deterministic)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--png", default=None, metavar="FILE", help="plot reference, position and voltage vs angle")
+    p.add_argument("--png", default=None, metavar="FILE",
+                   help="plot reference, position and voltage vs angle (cutting scenarios: the surface before/"
+                        "after compensation; secondary-loop: residual run-out per pass)")
     p.add_argument("--all-speeds", action="store_true", help="run the thesis' speeds for this scenario")
     p.add_argument("--kb", default=None, metavar="FILE",
                    help="knowledge-base YAML (section 7.6): reuse/store the model")
@@ -106,13 +118,35 @@ def _run_one(args, rpm, model, progress, keep):
         out = scenarios.run_tracking_imbalance(rpm, args.preset, args.seed, model, progress=progress,
                                                keep_record=keep)
         out["thesis"] = {"table": "8.5", "efficiency_pct": THESIS["tracking-imbalance"].get(int(rpm))}
+    elif args.scenario in CUTTING:
+        from . import cutting
+        run = {"cutting": cutting.run_cutting, "cutting-imbalance": cutting.run_cutting_imbalance,
+               "two-knife": cutting.run_two_knife, "secondary-loop": cutting.run_secondary_loop}[args.scenario]
+        out = run(rpm, args.preset, args.seed, model, progress=progress)
     else:
         out = scenarios.run_chapter7(args.preset, args.seed, model, progress=progress, keep_record=keep)
     return out
 
 
+def _cut_summary(out) -> str:
+    def one(name):
+        o = out[name]
+        m = o["measured"]
+        return (f"{name} SD {o['width_sd_mm']:.4f} mm (camera {m['width_sd_mm']:.4f}), Rmax {o['rmax_um']:.2f} um "
+                f"(camera {m['rmax_um']:.2f}), knives {o['visible_knives']} (camera {m['visible_knives']})")
+    return "; ".join(one(k) for k in ("uncompensated", "compensated"))
+
+
 def _summary(args, out) -> str:
     s = args.scenario
+    if s == "secondary-loop":
+        steps = ", ".join(f"pass {p['pass']}: {p['residual_runout_um']:.3f} um / {p['width_sd_mm']:.4f} mm"
+                          for p in out["passes"])
+        return (f"secondary-loop {out['rpm']:g} rpm: residual run-out / width SD (eq. 8.2) {steps}; "
+                f"{'converged' if out['converged'] else 'not converged'}; exact run-outs "
+                f"{out['exact_reference']['width_sd_mm']:.4f} mm")
+    if s in CUTTING:
+        return f"{s} {out['rpm']:g} rpm, {out['feed_mm_s']:.1f} mm/s: " + _cut_summary(out)
     if s in ("tracking", "tracking-imbalance"):
         pulses = ", ".join(f"knife {p['knife']} {p['reference_um']:g} um: {p['error_pct']:.2f} %"
                            for p in out["pulses"])
@@ -135,7 +169,56 @@ def _summary(args, out) -> str:
             f"learning {v['learning_front_bearing_um']:.3f} um")
 
 
+def _plot_cutting(args, out, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if args.scenario == "secondary-loop":
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+        k = [p["pass"] for p in out["passes"]]
+        ax1.plot(k, [p["residual_runout_um"] for p in out["passes"]], "bo-", label="max |true run-out - reference|")
+        ax1.axhline(1.0, color="r", ls="--", lw=0.8, label="bar 1 um")
+        ax1.axhline(0.5, color="g", ls=":", lw=0.8, label="goal 0.5 um")
+        ax1.set_yscale("log")
+        ax1.set_ylabel("residual run-out [um]")
+        ax1.set_title(f"secondary loop, {out['rpm']:g} rpm: static run-outs measured with +-{out['static_error_um']:g}"
+                      f" um error")
+        ax2.plot(k, [p["width_sd_mm"] for p in out["passes"]], "ko-", label="width SD, ground truth (eq. 8.2)")
+        ax2.plot(k, [p["measured_width_sd_mm"] for p in out["passes"]], "cs--", label="width SD, camera")
+        ax2.axhline(out["exact_reference"]["width_sd_mm"], color="m", ls="--", lw=0.8,
+                    label="exact run-outs (ground truth)")
+        ax2.set_yscale("log")
+        ax2.set_ylabel("width SD [mm]")
+        ax2.set_xlabel("pass")
+        for ax in (ax1, ax2):
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="upper right", fontsize=8)
+    else:
+        fig, axes = plt.subplots(2, 1, figsize=(11, 7), sharey=True)
+        for ax, name in zip(axes, ("uncompensated", "compensated")):
+            o = out[name]
+            xt, ht = o["_profile"]
+            xm, hm = o["measured"]["_profile"]
+            ax.plot(xt - xt[0], ht, "k-", lw=1, label="ground truth (ECAT over the simulated machine)")
+            if len(xm):
+                ax.plot(xm - xt[0], hm, "c--", lw=1, label="camera (dynamic photometric stereo)")
+            ax.set_title(f"{name}: width SD {o['width_sd_mm']:.3f} mm (camera {o['measured']['width_sd_mm']:.3f}), "
+                         f"Rmax {o['rmax_um']:.1f} um, knives {o['visible_knives']}", fontsize=10)
+            ax.set_ylabel("height [um]")
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="upper right", fontsize=8)
+        axes[1].set_xlabel(f"workpiece x over {out['sample_revolutions']} revolutions [mm]")
+        fig.suptitle(f"{args.scenario}, {out['rpm']:g} rpm, {out['feed_mm_s']:.1f} mm/s "
+                     f"({out['pitch_mm']:g} mm pitch)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def _plot(args, out, path):
+    if args.scenario in CUTTING:
+        return _plot_cutting(args, out, path)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -218,6 +301,10 @@ def main(argv=None) -> int:
         return 2
     if args.scenario == "chapter7" and args.rpm is not None and args.rpm != 600.0:
         print("planer-machine: chapter7 runs at Table 7.1's 600 rpm; drop --rpm", file=sys.stderr)
+        return 2
+    if args.scenario == "two-knife" and args.rpm is not None and args.rpm not in (1200.0, 2400.0):
+        print(f"planer-machine: two-knife --rpm {args.rpm:g}: Table 8.6 runs at 1200 (200 mm/s) or 2400 rpm "
+              "(240 mm/s)", file=sys.stderr)
         return 2
     if args.all_speeds and args.rpm is not None:
         print("planer-machine: --all-speeds and --rpm exclude each other", file=sys.stderr)

@@ -1,0 +1,589 @@
+"""Whole-machine cutting scenarios (sections 8.3-8.4) and the secondary quality loop (section 7.6).
+
+In-process and lock-step like ``scenarios``: the simulated machine (``plant_sim.machine``, rig
+preset: plant at 10 kHz, controller at 1 kHz) cuts the workpiece; ``SurfaceRecorder`` (ECAT,
+chapter 3) turns the ground-truth cutterhead trajectory into the surface the knives leave; the
+camera simulation (``vision_ps.camera_sim``) photographs that surface moving at the feed speed
+and ``vision_ps.photometric`` reconstructs it (dynamic photometric stereo, chapter 4).  Every
+result is given twice: from the ground-truth surface and from the camera's measurement.
+
+Evaluation (section 8.4).  A sample length of three revolutions in the middle of the cut; its
+passes (knife x revolution) come from the feed and spindle encoders (``secondary_loop.pass_schedule``).
+* Eq. 8.2: SD = sqrt(1/N_c sum (S_i - S)^2), S = the desired pitch v / (N n) (eq. 3.1), N_c =
+  knives x 3; a knife that left no mark counts as S_i = 0, as Table 8.8 does.
+* R_max: peak to valley of the profile over the sample length.
+* Visible knives (1-based): knives with at least one mark in the sample length.  The camera
+  attributes each measured mark to a knife from the encoders (``marks.attribute_marks``).
+Camera (choices, Appendix E camera): 256-row area of interest, 12-bit, beech texture (the
+thesis' four-knife tests were on steamed beech), triggered from the feed-table encoder
+(0.01 mm/count), exposure so that the blur is at most 0.05 mm with the gain raised to match
+(at most 24.4 dB), the pair's overlap centred on the sample length.
+
+Uncompensated = the passive spindle (0 V: no controller); compensated = this controller
+(``preset_controller_config``: LQG + harmonic learning, which also cancels imbalance) tracking
+the run-out reference of Table 8.1's shape with the static run-outs as pulses.  No effect of the
+wood is modelled (only kinematics and the machine's dynamics): the thesis' 1.26 mm (Table 8.8)
+and 3.46 mm (section 8.4) uncompensated SDs contain a knife that vanished on beech, which the
+kinematics of its stated run-outs do not give.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .controller import SpindleController
+from .reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
+from .scenarios import Harness, _split, identify_on_machine, preset_controller_config
+
+__all__ = ["Cutterhead", "TABLE_8_7_CUTTERHEAD", "TABLE_8_6_CUTTERHEAD", "CuttingMachine", "CutRecord",
+           "CUTTING_SCENARIOS", "run_cutting", "run_cutting_imbalance", "run_two_knife", "run_secondary_loop",
+           "ground_truth_quality", "camera_measurement", "camera_quality", "sample_window", "imbalance_at_knife",
+           "TABLE_8_8", "SECTION_8_4", "TWO_KNIFE_RUNS"]
+
+TWO_PI = 2.0 * math.pi
+CUTTING_SCENARIOS = ("cutting", "cutting-imbalance", "two-knife", "secondary-loop")
+FEED_MM_PER_COUNT = 0.01          # plant_sim.feed_table: the feed-table encoder
+SAMPLE_REVS = 3                   # section 8.4: "three cutterhead revolution"
+PITCH_MM = 2.0                    # section 8.4: 2 mm waviness pitch
+MAX_BLUR_MM = 0.05
+MAX_GAIN_DB = 24.4                # Appendix E: manual gain 0-24.4 dB
+CAMERA_ROWS = 256
+CAMERA_VIEW_OFFSET_MM = 150.0     # camera axis downstream of the cutterhead axis (choice)
+SETTLE_S, SETTLE_REVS = 1.5, 50   # as scenarios: the learning's time constant is 10 revolutions
+MIN_MARK_FRACTION = 0.1           # two-knife finish: the narrowest mark at least a tenth of the pitch
+
+# thesis figures, for the JSON (targets to compare with, never inputs)
+TABLE_8_8 = {1000: {"uncompensated_sd_mm": 1.26, "uncompensated_rmax_um": 20.95, "compensated_sd_mm": 0.13,
+                    "compensated_rmax_um": 13.82},
+             4000: {"compensated_sd_mm": 0.25, "compensated_rmax_um": 14.58}}
+SECTION_8_4 = {"imbalance_g_mm": 4060.0, "rpm": 1500.0, "feed_mm_s": 200.0, "vibration_um": 7.0,
+               "uncompensated_sd_mm": 3.46, "compensated_sd_mm": 0.64, "residual_vibration_um": 3.0}
+TWO_KNIFE_RUNS = {1200: 200.0, 2400: 240.0}     # Table 8.6 runs: rpm -> feed mm/s (5 mm, 3 mm pitch)
+
+
+@dataclass(frozen=True)
+class Cutterhead:
+    """Knives: static run-out [um, + = proud = larger radius] and lowest-point encoder count."""
+
+    name: str
+    runout_um: tuple
+    knife_counts: tuple
+    radius_mm: float = 60.0       # 120 mm diameter (sections 8.3, 8.4)
+    reference_knife: int = 0
+
+    @property
+    def knives(self) -> int:
+        return len(self.runout_um)
+
+    @property
+    def radii_mm(self) -> tuple:
+        return tuple(self.radius_mm + e * 1e-3 for e in self.runout_um)
+
+    @property
+    def bottom_angles_rad(self) -> np.ndarray:
+        return TWO_PI * np.asarray(self.knife_counts, np.float64) / 2000.0
+
+
+TABLE_8_7_CUTTERHEAD = Cutterhead("Table 8.7 four-knife", (0.0, -12.0, -2.0, 1.0), (60, 560, 1060, 1560))
+TABLE_8_6_CUTTERHEAD = Cutterhead("Table 8.6 two-knife", (0.0, 70.0), (83, 1084))
+
+
+def _say(progress: bool, text: str) -> None:
+    if progress:
+        print(text, file=sys.stderr, flush=True)
+
+
+def imbalance_at_knife(head: Cutterhead, knife: int, moment_g_mm: float, radius_mm: float = 35.0):
+    """A mass "at the same angular position as knife k" (section 8.4): mounted at the knife, it
+    points straight down when the knife is lowest, i.e. up (``ImbalanceMass.angle_rad``) half a
+    turn later; its force then pushes the cutterhead down under that knife (below resonance)."""
+    from plant_sim.imbalance import ImbalanceMass
+    angle = (float(head.bottom_angles_rad[knife]) + math.pi) % TWO_PI
+    return [ImbalanceMass(moment_g_mm / radius_mm, radius_mm, angle)]
+
+
+@dataclass
+class CutRecord:
+    """One cut: the ground-truth profile, the encoder log and the ground-truth trajectory."""
+
+    profile: object                 # plant_sim.surface_recorder.CutProfile
+    table_mm: np.ndarray            # feed-table encoder position, every control period
+    angle_rad: np.ndarray           # spindle encoder angle, unwrapped (count centre), same instants
+    true_time_s: np.ndarray         # plant-rate ground truth (for the true dynamic run-out)
+    true_angle_rad: np.ndarray      # unwrapped
+    true_vertical_um: np.ndarray
+    rpm: float
+    feed_mm_s: float
+    head: Cutterhead
+    reference: RunoutReference | None
+
+    @property
+    def pitch_mm(self) -> float:
+        return self.feed_mm_s / (self.head.knives * self.rpm / 60.0)     # eq. 3.1
+
+    @property
+    def x_offset_mm(self) -> float:
+        """Surface (ECAT) x -> workpiece x."""
+        return float(self.profile.start_position_mm - self.profile.surface.x_mm[0])
+
+    def profile_xy(self):
+        p = self.profile
+        return p.start_position_mm + p.spacing_mm * np.arange(p.heights_um.size), p.heights_um
+
+    def passes(self):
+        from vision_ps.secondary_loop import pass_schedule
+        return pass_schedule(self.table_mm, self.angle_rad, self.head.bottom_angles_rad)
+
+    def true_dynamic_runout_um(self, lo_mm: float, hi_mm: float) -> tuple:
+        """Mean over the passes in [lo, hi) of each knife's effective run-out relative to the reference
+        knife: (R_k - R_ref) - (y(t_k) - y(t_ref)), y = cutterhead height when the knife is lowest."""
+        head = self.head
+        passes = self.passes().select(lo_mm, hi_mm)
+        # the angle where each pass is lowest -> true time (the true angle runs with the encoder's)
+        th_enc = np.interp(passes.x_mm, self.table_mm, self.angle_rad)
+        y = np.interp(th_enc, self.true_angle_rad, self.true_vertical_um)
+        r = np.asarray(head.radii_mm) * 1e3
+        out = []
+        rev_ref = {int(rv): yy for k, rv, yy in zip(passes.knife, passes.revolution, y) if k == head.reference_knife}
+        for k in range(head.knives):
+            vals = [r[k] - r[head.reference_knife] - (yy - rev_ref[int(rv)])
+                    for kk, rv, yy in zip(passes.knife, passes.revolution, y) if kk == k and int(rv) in rev_ref]
+            out.append(float(np.mean(vals)) if vals else math.nan)
+        return tuple(out)
+
+
+class CuttingMachine:
+    """The planer: spindle + controller + feed table, lock-step, cutting workpieces."""
+
+    def __init__(self, head: Cutterhead, rpm: float, feed_mm_s: float, seed: int = 0, model=None,
+                 preset: str = "rig", imbalance=None, progress: bool = False, config=None):
+        from plant_sim.feed_table import FeedTableConfig
+        self.head, self.rpm, self.feed_mm_s, self.seed = head, float(rpm), float(feed_mm_s), int(seed)
+        self.preset, self.progress = preset, progress
+        over = {"feed": FeedTableConfig(max_speed_mm_s=max(500.0, min(1670.0, 1.25 * feed_mm_s)))}
+        self.harness = Harness(preset, rpm, seed, None, head.knife_counts, head.radii_mm, plant_overrides=over)
+        self.machine = self.harness.machine
+        if imbalance:
+            self.machine.set_added_imbalance(imbalance)
+        self._r = self.machine.last_reading
+        self._os = self.harness.oversample
+        self.controller = None
+        if model is not None:
+            m, grey = _split(model)
+            cfg = config if config is not None else preset_controller_config(preset, knife_count=head.knives)
+            self.controller = SpindleController(cfg, m, grey)
+            self.controller.prepare_speed(rpm)
+        self.compensating = False
+        self.reference: RunoutReference | None = None
+
+    # --- lock-step -------------------------------------------------------------------------
+    def _periods(self, periods: int, recorder=None, log=None, truth=None):
+        m, ctl, os_ = self.machine, (self.controller if self.compensating else None), self._os
+        r = self._r
+        profile = None
+        for _ in range(periods):
+            if ctl is not None:
+                vb, vd, _ = ctl.on_sample(r.sample_index // os_, r.encoder_count, r.index_seen, r.eddy_a_um,
+                                          r.eddy_b_um, r.rpm, r.time_s)
+            else:
+                vb = vd = 0.0
+            for _ in range(os_):
+                r = m.step(vb, vd)
+                if truth is not None:
+                    truth.append((r.time_s, r.revolution * TWO_PI + r.true_angle_rad, r.cutterhead_vertical_um))
+                if recorder is not None:
+                    p = recorder.add(r.time_s, r.true_angle_rad, r.cutterhead_vertical_um,
+                                     r.cutterhead_horizontal_um, r.feed_position_mm)
+                    if p is not None and profile is None:
+                        profile = p
+            if log is not None and r.index_seen:
+                log.append((r.feed_position_count * FEED_MM_PER_COUNT,
+                            r.revolution * TWO_PI + (r.encoder_count + 0.5) * TWO_PI / 2000.0))
+            if profile is not None:
+                break
+        self._r = r
+        return profile
+
+    def periods_per_rev(self) -> float:
+        return 60.0 / self.rpm / 1e-3
+
+    def run_seconds(self, seconds: float) -> None:
+        self._periods(int(round(seconds / 1e-3)))
+
+    def compensate(self, reference: RunoutReference | None) -> None:
+        """Switch the compensation on with ``reference`` (None: passive spindle, 0 V)."""
+        if reference is None:
+            self.compensating = False
+            self.reference = None
+            return
+        if self.controller is None:
+            raise RuntimeError("compensation needs a plant model (identify first)")
+        if not self.compensating:
+            self.compensating = True
+            self._periods(5)
+        self.controller.set_reference(reference)
+        self.reference = reference
+
+    def settle(self, label: str = "") -> None:
+        """At least 1.5 s and 50 revolutions (as ``scenarios``) with the controller on; 0.3 s passive."""
+        if self.compensating:
+            periods = int(math.ceil(max(SETTLE_S / 1e-3, SETTLE_REVS * self.periods_per_rev())))
+        else:
+            periods = 300
+        _say(self.progress, f"{label}: settling {periods / 1000:.2f} s")
+        self._periods(periods)
+
+    def cut(self, revs: int, label: str = "") -> CutRecord:
+        """Feed a workpiece through: ``revs`` revolutions of ground-truth surface and the encoder log."""
+        from plant_sim.surface_recorder import SurfaceRecorder
+        _say(self.progress, f"{label}: cutting {revs} revolutions at {self.feed_mm_s:g} mm/s")
+        self.machine.set_feed_speed(self.feed_mm_s)
+        self._periods(int(math.ceil(self.machine.feed_table.ramp_time_s / 1e-3)) + 5)
+        rec = SurfaceRecorder(self.head.radii_mm, self.head.knife_counts, self.rpm, self.feed_mm_s,
+                              revs_per_profile=revs)
+        log, truth = [], []
+        limit = int(math.ceil((revs + 4) * self.periods_per_rev())) + 10
+        profile = self._periods(limit, rec, log, truth)
+        if profile is None:
+            raise RuntimeError("the surface recorder returned no profile")
+        self.machine.set_feed_speed(0.0)
+        lg = np.asarray(log)
+        tr = np.asarray(truth)
+        return CutRecord(profile, lg[:, 0], lg[:, 1], tr[:, 0], tr[:, 1], tr[:, 2], self.rpm, self.feed_mm_s,
+                         self.head, self.reference)
+
+
+# ------------------------------------------------------------------------------- evaluation
+def sample_window(record: CutRecord, revs: int = SAMPLE_REVS) -> tuple:
+    """[lo, hi) workpiece x of ``revs`` revolutions in the middle of the cut, starting half a pitch
+    before a pass of the first knife (so every pass of the window lies well inside it)."""
+    x, _ = record.profile_xy()
+    passes = record.passes()
+    rev_mm = record.feed_mm_s * 60.0 / record.rpm
+    centre = 0.5 * (x[0] + x[-1])
+    k0 = passes.x_mm[passes.knife == 0]
+    start = k0[np.argmin(np.abs(k0 - (centre - 0.5 * revs * rev_mm)))] - 0.5 * record.pitch_mm
+    return float(start), float(start + revs * rev_mm)
+
+
+def _window_marks(marks, passes, lo, hi):
+    """Marks cut by the passes inside [lo, hi): (widths, knives 0-based, marks)."""
+    from vision_ps.secondary_loop import match_passes
+    win = passes.select(lo, hi)
+    idx = match_passes(marks, win)
+    keep = idx >= 0
+    return marks.width_mm[keep], marks.knife[keep], win
+
+
+def _quality(widths, knives, n_expected, pitch_mm, heights_um) -> dict:
+    from vision_ps.marks import rmax, width_sd_mm
+    per_knife = {}
+    for k, w in zip(knives, widths):
+        per_knife.setdefault(int(k) + 1, []).append(float(w))
+    return {"width_sd_mm": width_sd_mm(widths, pitch_mm, n_expected),               # eq. 8.2
+            "rmax_um": rmax(heights_um),
+            "visible_knives": sorted(per_knife),
+            "marks": int(len(widths)), "expected_marks": int(n_expected), "_widths_mm": [float(w) for w in widths],
+            "mean_width_mm_per_knife": {str(k): float(np.mean(v)) for k, v in sorted(per_knife.items())}}
+
+
+def ground_truth_quality(record: CutRecord, window) -> dict:
+    """Eq. 8.2, R_max and visible knives of the ground-truth surface over the sample length."""
+    from vision_ps.secondary_loop import marks_from_surface
+    lo, hi = window
+    marks = marks_from_surface(record.profile.surface, record.x_offset_mm)
+    widths, knives, win = _window_marks(marks, record.passes(), lo, hi)
+    x, h = record.profile_xy()
+    sel = (x >= lo) & (x < hi)
+    out = _quality(widths, knives, len(win), record.pitch_mm, h[sel])
+    out["_marks"] = marks
+    out["_profile"] = (x[sel], h[sel] - h[sel].min())
+    return out
+
+
+def _camera_setup(speed_mm_s: float):
+    from vision_ps import camera_sim as cs
+    px_per_mm = cs.CameraConfig().px_per_mm
+    cam = cs.CameraConfig(height_px=CAMERA_ROWS, bits=12, px_per_count=px_per_mm * FEED_MM_PER_COUNT)
+    exposure = min(1e-3, MAX_BLUR_MM / speed_mm_s)
+    gain = min(MAX_GAIN_DB, 20.0 * math.log10(1e-3 / exposure))
+    return cam, exposure, gain
+
+
+def camera_measurement(record: CutRecord, window, seed: int = 0, species: str = "beech") -> dict:
+    """Photograph the cut surface at the feed speed, reconstruct (DPS), find and attribute the marks.
+
+    Returns the reconstructed profile in the workpiece frame, the attributed marks
+    (``secondary_loop.AttributedMarks``) and the pass schedule; everything measured, nothing
+    taken from the ground truth except the scene the camera looks at.
+    """
+    from vision_ps import camera_sim as cs
+    from vision_ps import marks as vm
+    from vision_ps import photometric as ph
+    from vision_ps.registration import exposure_offset_mm, image_to_workpiece_mm
+    from vision_ps.secondary_loop import marks_from_measurement
+    v = record.feed_mm_s
+    cam, exposure, gain = _camera_setup(v)
+    x, h = record.profile_xy()
+    scene = cs.make_scene(x, h, camera=cam, species=species, exposure_s=exposure, gain_db=gain, seed=seed)
+    sim = cs.CameraSim(scene, cam, view_offset_mm=CAMERA_VIEW_OFFSET_MM, seed=seed + 1)
+    step = cs.trigger_step_counts(v, cam)
+    shift = step * cam.px_per_count                                  # eq. 4.14-4.15
+    width, pxmm, cx = cam.width_px, cam.px_per_mm, cam.principal[0]
+    offset = exposure_offset_mm(v, exposure, cam.trigger_latency_s)
+    centre_img_mm = 0.5 * (width - 1 - shift) / pxmm                 # middle of the pair's overlap
+    table1 = 0.5 * (window[0] + window[1]) + CAMERA_VIEW_OFFSET_MM + (centre_img_mm - cx / pxmm)
+    e1 = int(round((table1 - offset) / cam.mm_per_count))
+    f1 = sim.frame(e1, 0, speed_mm_s=v, exposure_s=exposure, gain_db=gain)
+    f2 = sim.frame(e1 + step, 1, speed_mm_s=v, exposure_s=exposure, gain_db=gain)
+    cfg = ph.PSConfig(px_per_mm=pxmm, radius_mm=record.head.radius_mm, cut_feed_mm_s=v, rpm=record.rpm,
+                      pitch_mm=record.pitch_mm)
+    res = ph.Reconstructor(cfg, f1.image.shape).pair(f1.image, f2.image, shift)
+    table_enc = e1 * cam.mm_per_count + offset                      # encoder's position at mid-exposure
+
+    def to_workpiece(xi):
+        return image_to_workpiece_mm(xi, table_enc, CAMERA_VIEW_OFFSET_MM, cx, pxmm)
+
+    mk = res.marks
+    if len(mk):
+        att = vm.attribute_marks(to_workpiece(mk.vertex_mm), record.table_mm, record.angle_rad,
+                                 record.head.bottom_angles_rad)
+        knives = att.knife
+    else:
+        knives = np.zeros(0, int)
+    marks = marks_from_measurement(mk, knives, to_workpiece)
+    xw = to_workpiece(res.x_mm)
+    order = np.argsort(xw)
+    return {"marks": marks, "x_mm": xw[order], "height_um": res.height[order], "units": res.height_units,
+            "scale": res.scale, "shift_px": shift, "exposure_s": exposure, "gain_db": gain, "mark_count": len(mk)}
+
+
+def camera_quality(record: CutRecord, window, seed: int = 0, measurement: dict | None = None) -> dict:
+    """Eq. 8.2, R_max and visible knives from the camera's measurement over the sample length."""
+    meas = measurement if measurement is not None else camera_measurement(record, window, seed)
+    lo, hi = window
+    widths, knives, win = _window_marks(meas["marks"], record.passes(), lo, hi)
+    sel = (meas["x_mm"] >= lo) & (meas["x_mm"] < hi)
+    h = meas["height_um"][sel]
+    out = _quality(widths, knives, len(win), record.pitch_mm, h)
+    out["height_units"] = meas["units"]
+    out["_measurement"] = meas
+    out["_profile"] = (meas["x_mm"][sel], h - h.min() if h.size else h)
+    return out
+
+
+def _revs_to_cut(record_rev_mm: float, speed_mm_s: float) -> int:
+    """Enough revolutions for the camera pair (52 mm view plus the travel between the frames)."""
+    cam, *_ = _camera_setup(speed_mm_s)
+    from vision_ps.camera_sim import trigger_step_counts
+    span = cam.width_px / cam.px_per_mm + trigger_step_counts(speed_mm_s, cam) * cam.mm_per_count + 16.0
+    return max(SAMPLE_REVS + 4, int(math.ceil(span / record_rev_mm)))
+
+
+def _finish(record: CutRecord, seed: int, label: str, progress: bool) -> dict:
+    window = sample_window(record)
+    truth = ground_truth_quality(record, window)
+    _say(progress, f"{label}: camera measurement")
+    meas = camera_quality(record, window, seed)
+    truth["measured"] = meas
+    truth["true_dynamic_runout_um"] = list(record.true_dynamic_runout_um(*window))
+    truth["_record"] = record
+    truth["_window"] = window
+    return truth
+
+
+def _model(model, preset, seed, progress):
+    return model if model is not None else identify_on_machine(preset, seed, progress=progress)
+
+
+def _compare(name: str, rpm: float, feed: float, head: Cutterhead, reference_um, seed: int, model, preset: str,
+             imbalance, progress: bool) -> dict:
+    """Cut once passive and once compensated on the same machine; evaluate both."""
+    label = f"{name} {rpm:g} rpm"
+    mach = CuttingMachine(head, rpm, feed, seed, model, preset, imbalance, progress)
+    rev_mm = feed * 60.0 / rpm
+    revs = _revs_to_cut(rev_mm, feed)
+    mach.settle(f"{label} uncompensated")
+    unc = _finish(mach.cut(revs, f"{label} uncompensated"), seed, f"{label} uncompensated", progress)
+    ref = table_8_1_reference(rpm, head.knife_counts, tuple(reference_um))
+    mach.compensate(ref)
+    mach.settle(f"{label} compensated")
+    comp = _finish(mach.cut(revs, f"{label} compensated"), seed + 17, f"{label} compensated", progress)
+    st = mach.controller.status()
+    comp["controller"] = {"saturation_count": st.saturation_count, "vibration_amplitude_um": st.vibration_amplitude_um,
+                          "rms_tracking_error_um": st.rms_tracking_error_um, "harmonics": st.harmonics}
+    pitch = feed / (head.knives * rpm / 60.0)
+    return {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "knives": head.knives, "cutterhead": head.name,
+            "static_runout_um": list(head.runout_um), "knife_counts": list(head.knife_counts),
+            "reference_um": [float(v) for v in reference_um], "sample_revolutions": SAMPLE_REVS,
+            "uncompensated": unc, "compensated": comp, "preset": preset, "seed": seed}
+
+
+def _feed_for_pitch(rpm: float, knives: int, pitch_mm: float = PITCH_MM) -> float:
+    return pitch_mm * knives * rpm / 60.0                                    # eq. 3.1
+
+
+def run_cutting(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, model=None, progress: bool = False) -> dict:
+    """Table 8.7 cutterhead, 2 mm pitch (133.3 mm/s at 1000 rpm, 533.3 mm/s at 4000 rpm), without and with
+    run-out compensation (Table 8.8)."""
+    head = TABLE_8_7_CUTTERHEAD
+    model = _model(model, preset, seed, progress)
+    out = _compare("cutting", rpm, _feed_for_pitch(rpm, head.knives), head, head.runout_um, seed, model, preset,
+                   None, progress)
+    out["thesis"] = {"table": "8.8", **TABLE_8_8.get(int(round(rpm)), {}),
+                     "note": "measured on steamed beech (knife 2 vanished uncompensated); kinematics alone "
+                             "give about 0.40 mm with all four knives visible"}
+    return out
+
+
+def run_cutting_imbalance(rpm: float = 1500.0, preset: str = "rig", seed: int = 0, model=None,
+                          progress: bool = False) -> dict:
+    """Section 8.4: 4060 g mm at knife 4's angle, 1500 rpm, 200 mm/s (2 mm pitch); compensation = run-out
+    reference + this controller's imbalance cancellation (harmonic learning)."""
+    head = TABLE_8_7_CUTTERHEAD
+    model = _model(model, preset, seed, progress)
+    masses = imbalance_at_knife(head, 3, SECTION_8_4["imbalance_g_mm"])
+    feed = SECTION_8_4["feed_mm_s"] if abs(rpm - 1500.0) < 1e-9 else _feed_for_pitch(rpm, head.knives)
+    out = _compare("cutting-imbalance", rpm, feed, head, head.runout_um, seed, model, preset, masses, progress)
+    out["imbalance_g_mm"] = SECTION_8_4["imbalance_g_mm"]
+    out["imbalance_angle_rad"] = masses[0].angle_rad
+    out["thesis"] = {"section": "8.4", "uncompensated_sd_mm": 3.46, "compensated_sd_mm": 0.64,
+                     "vibration_um": 7.0, "residual_vibration_um": 3.0,
+                     "note": "the thesis saw a single-knife finish on wood; kinematics alone give about 0.66 mm "
+                             "uncompensated with all knives visible"}
+    for key in ("uncompensated", "compensated"):
+        out[key]["vibration_um"] = _vibration_um(out[key]["_record"])
+    return out
+
+
+def _vibration_um(record: CutRecord) -> float:
+    """Once-per-revolution amplitude [um] of the cutterhead height minus the run-out reference it
+    tracks (the reference's pulses are wanted motion, not vibration); ground truth, whole revolutions."""
+    th = record.true_angle_rad
+    whole = (th >= th[0] - th[0] % TWO_PI + TWO_PI) & (th < th[-1] - th[-1] % TWO_PI)
+    th, y = th[whole], record.true_vertical_um[whole]
+    if record.reference is not None:
+        from .reference import ReferenceProfile
+        y = y - ReferenceProfile(record.reference, record.rpm).evaluate_um(np.mod(th, TWO_PI)) * CUTTERHEAD_RATIO
+    return float(abs(2.0 * np.mean(y * np.exp(-1j * th))))
+
+
+def run_two_knife(rpm: float = 2400.0, preset: str = "rig", seed: int = 0, model=None, progress: bool = False) -> dict:
+    """Table 8.6 (70 um TIR) at 1200 rpm / 200 mm/s or 2400 rpm / 240 mm/s.
+
+    The actuators reach ``SpindleController.reach_um()`` x 1.26 at the cutterhead (about 20 um), one-sided
+    from the reference knife's level (eq. 7.1: the reference knife is 0); the proud knife's pulse is clipped
+    to 98 % of that reach.  The thesis' +-18 um front-ring pulses (46 um at the cutterhead) split the
+    correction about a common offset, which a run-out reference cannot carry.
+    """
+    if int(round(rpm)) not in TWO_KNIFE_RUNS:
+        raise ValueError(f"two-knife runs at Table 8.6's {' or '.join(str(k) for k in TWO_KNIFE_RUNS)} rpm")
+    head = TABLE_8_6_CUTTERHEAD
+    feed = TWO_KNIFE_RUNS[int(round(rpm))]
+    model = _model(model, preset, seed, progress)
+    m, grey = _split(model)
+    probe = SpindleController(preset_controller_config(preset, knife_count=2), m, grey)
+    reach_cutterhead = probe.reach_um() * CUTTERHEAD_RATIO
+    ref = [float(np.clip(e, -0.98 * reach_cutterhead, 0.98 * reach_cutterhead)) for e in head.runout_um]
+    out = _compare("two-knife", rpm, feed, head, ref, seed, model, preset, None, progress)
+    out["reach_at_cutterhead_um"] = reach_cutterhead
+    out["residual_tir_um"] = float(max(abs(e - r) for e, r in zip(head.runout_um, ref)))
+    out["thesis"] = {"table": "8.6", "front_ring_pulses_um": [-18.0, 18.0], "compensated_tir_um": 46.0,
+                     "uncompensated": "single-knife finish (6 mm marks) at 2400 rpm",
+                     "compensated": "two-knife finish (3 mm marks)"}
+    pitch = out["pitch_mm"]
+    for key in ("uncompensated", "compensated"):
+        for src in (out[key], out[key]["measured"]):
+            widths = src["mean_width_mm_per_knife"]
+            src["min_width_mm"] = float(min(src["_widths_mm"])) if src["_widths_mm"] else math.nan
+            src["mean_width_mm"] = float(np.mean(src["_widths_mm"])) if src["_widths_mm"] else math.nan
+            # every pass of both knives leaves a mark of at least a tenth of the pitch (a narrower
+            # sliver on a cusp is not a cuttermark the eye, or the camera at 0.04 mm/px, counts)
+            src["two_knife_finish"] = bool(sorted(widths) == ["1", "2"] and src["marks"] == src["expected_marks"]
+                                           and src["min_width_mm"] >= MIN_MARK_FRACTION * pitch)
+    return out
+
+
+def _estimate(record: CutRecord, meas: dict, config):
+    """Dynamic run-out from every complete mark the camera measured (the pair's whole overlap)."""
+    from vision_ps.marks import curvature_radius_mm
+    from vision_ps.secondary_loop import estimate_dynamic_runout
+    marks = meas["marks"]
+    lo = float(np.min(marks.left_mm)) if len(marks) else 0.0
+    hi = float(np.max(marks.right_mm)) if len(marks) else 0.0
+    passes = record.passes().select(lo, hi)
+    rc = curvature_radius_mm(record.head.radius_mm, record.feed_mm_s, record.rpm)
+    return estimate_dynamic_runout(meas["marks"], passes, record.head.knives, record.head.reference_knife, rc, config)
+
+
+def run_secondary_loop(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, model=None, progress: bool = False,
+                       max_passes: int = 5, static_error_um: float = 3.0, config=None) -> dict:
+    """Section 7.6's secondary loop on the ``cutting`` machine.
+
+    The static run-outs are "measured" with a uniform +-``static_error_um`` error (seeded; the
+    repeatability of section 8.4; the reference knife is 0 by definition).  Each pass: settle on the
+    current reference, cut, photograph, estimate the dynamic run-out, update the reference
+    (``vision_ps.secondary_loop``).  Stops when the estimate says converged.  For comparison the same
+    machine then cuts with the exact run-outs.
+    """
+    from vision_ps.secondary_loop import LoopConfig, update_reference
+    cfg = config or LoopConfig()
+    head = TABLE_8_7_CUTTERHEAD
+    model = _model(model, preset, seed, progress)
+    feed = _feed_for_pitch(rpm, head.knives)
+    mach = CuttingMachine(head, rpm, feed, seed, model, preset, None, progress)
+    reach = mach.controller.reach_um() * CUTTERHEAD_RATIO
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 86]))
+    err = rng.uniform(-static_error_um, static_error_um, head.knives)
+    err[head.reference_knife] = 0.0
+    measured = tuple(float(e + d) for e, d in zip(head.runout_um, err))
+    ref = table_8_1_reference(rpm, head.knife_counts, (0.0,) * head.knives)
+    ref = replace(ref, runout_um=measured, reference_knife=head.reference_knife, revision=1)
+    revs = _revs_to_cut(feed * 60.0 / rpm, feed)
+    passes, converged = [], False
+    for k in range(1, max_passes + 1):
+        label = f"secondary-loop pass {k}"
+        mach.compensate(ref)
+        mach.settle(label)
+        rec = mach.cut(revs, label)
+        window = sample_window(rec)
+        truth = ground_truth_quality(rec, window)
+        _say(progress, f"{label}: camera measurement")
+        cam = camera_quality(rec, window, seed + 31 * k)
+        est = _estimate(rec, cam["_measurement"], cfg)
+        upd = update_reference(ref.runout_um, ref.reference_knife, ref.revision, est, cfg, 0.98 * reach)
+        residual = max(abs(e - r) for e, r in zip(head.runout_um, ref.runout_um))
+        passes.append({"pass": k, "revision": ref.revision, "reference_um": list(ref.runout_um),
+                       "residual_runout_um": residual, "width_sd_mm": truth["width_sd_mm"],
+                       "measured_width_sd_mm": cam["width_sd_mm"], "visible_knives": truth["visible_knives"],
+                       "measured_visible_knives": cam["visible_knives"],
+                       "true_dynamic_runout_um": list(rec.true_dynamic_runout_um(*window)),
+                       "estimate": est.to_dict(), "update": upd.to_dict()})
+        _say(progress, f"{label}: residual {residual:.3f} um, width SD {truth['width_sd_mm']:.4f} mm, "
+                       f"estimate {[round(v, 2) for v in est.runout_um]} um")
+        if upd.converged:
+            converged = True
+            break
+        if upd.applied:
+            ref = replace(ref, runout_um=upd.runout_um, revision=upd.revision)
+    # the same machine with the exact run-outs (the `cutting` result it should reach)
+    exact = replace(ref, runout_um=tuple(head.runout_um), revision=ref.revision + 1)
+    mach.compensate(exact)
+    mach.settle("secondary-loop exact run-outs")
+    rec = mach.cut(revs, "secondary-loop exact run-outs")
+    window = sample_window(rec)
+    ex = ground_truth_quality(rec, window)
+    ex_cam = camera_quality(rec, window, seed + 999)
+    final = passes[-1]
+    return {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": PITCH_MM, "static_error_um": static_error_um,
+            "true_runout_um": list(head.runout_um), "measured_static_runout_um": list(measured),
+            "loop": {"gain": cfg.gain, "step_limit_um": cfg.step_limit_um, "converged_um": cfg.converged_um,
+                     "min_marks_per_knife": cfg.min_marks_per_knife, "consistency_um": cfg.consistency_um},
+            "passes": passes, "converged": converged, "passes_run": len(passes),
+            "final_residual_runout_um": final["residual_runout_um"], "final_width_sd_mm": final["width_sd_mm"],
+            "final_measured_width_sd_mm": final["measured_width_sd_mm"],
+            "exact_reference": {"width_sd_mm": ex["width_sd_mm"], "measured_width_sd_mm": ex_cam["width_sd_mm"]},
+            "preset": preset, "seed": seed}
