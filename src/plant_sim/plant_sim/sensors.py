@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planer_tools.frames import actuator_to_sensor_um, sensor_to_actuator_um  # noqa: F401
+
 from .spindle_dynamics import _require
 
 __all__ = ["SensorConfig", "EddyCurrentSensors", "SpindleEncoder", "actuator_to_sensor_um",
@@ -32,16 +34,7 @@ __all__ = ["SensorConfig", "EddyCurrentSensors", "SpindleEncoder", "actuator_to_
 TWO_PI = 2.0 * math.pi
 
 
-def sensor_to_actuator_um(x_s_um: float, y_s_um: float, angle_rad: float = math.pi / 4):
-    """Eq. 6.1: probe readings (a, b) -> (horizontal x_a, vertical y_a)."""
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return c * x_s_um - s * y_s_um, s * x_s_um + c * y_s_um
-
-
-def actuator_to_sensor_um(x_a_um: float, y_a_um: float, angle_rad: float = math.pi / 4):
-    """Inverse of eq. 6.1: (horizontal, vertical) -> probe frame (a, b)."""
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return c * x_a_um + s * y_a_um, -s * x_a_um + c * y_a_um
+# eq. 6.1 lives with the topic contract (planer_tools.frames); re-exported here for the plant.
 
 
 def _num(x) -> bool:

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planer_tools.frames import sensor_to_actuator_um  # noqa: F401  (eq. 6.1, re-exported)
+
 __all__ = ["ReferenceError", "RunoutReference", "ReferenceProfile", "sensor_to_actuator_um",
            "CUTTERHEAD_RATIO", "table_8_1_reference", "TABLE_8_1", "constrained_band_limited_target",
            "BandLimitedTarget"]
@@ -39,12 +41,6 @@ TABLE_8_1 = {2000: (0.0075, 0.001, 0.001, 0.004), 3000: (0.005, 0.001, 0.001, 0.
              4000: (0.00375, 0.001, 0.001, 0.002), 5000: (0.003, 0.001, 0.001, 0.002)}
 TABLE_8_1_PULSES_UM = (6.0, 8.0, 5.0, 0.0)
 TABLE_8_7_COUNTS = (60, 560, 1060, 1560)
-
-
-def sensor_to_actuator_um(x_s_um: float, y_s_um: float, angle_rad: float = math.pi / 4):
-    """Eq. 6.1: probe readings (x_s, y_s) -> actuator frame (x_a horizontal, y_a vertical)."""
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return c * x_s_um - s * y_s_um, s * x_s_um + c * y_s_um
 
 
 class ReferenceError(ValueError):
