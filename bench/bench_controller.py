@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import json
 import os
 import platform
 import sys
@@ -35,6 +34,8 @@ from spindle_control.controller import SpindleController  # noqa: E402
 from spindle_control.lqg import LqgCompensator  # noqa: E402
 from spindle_control.reference import table_8_1_reference  # noqa: E402
 from spindle_control.scenarios import identify_on_machine, preset_controller_config  # noqa: E402
+
+from benchlib import emit  # noqa: E402
 
 
 def _stats(ns) -> dict:
@@ -129,11 +130,7 @@ def main(argv=None) -> int:
         "machine": {"python": platform.python_version(), "numpy": np.__version__, "platform": platform.platform(),
                     "cpu_count": os.cpu_count()},
     }
-    text = json.dumps(doc, indent=1)
-    print(text)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text + "\n")
+    emit(doc, args.out, indent=1)
     return 0
 
 

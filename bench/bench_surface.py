@@ -16,12 +16,10 @@ Usage: python bench/bench_surface.py [--out FILE] [--quick]
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "plant_sim"
 from plant_sim.dense_reference import dense_marks, dense_surface, thesis_paths  # noqa: E402
 from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface  # noqa: E402
 
-from benchlib import rate  # noqa: E402
+from benchlib import emit, rate  # noqa: E402
 
 TARGET_UM = 0.01
 CASE = dict(knives=4, radius_mm=75.0, rpm=3000.0, feed_mm_s=600.0, vib_um=3.0, vib_per_rev=1.0,
@@ -140,11 +138,7 @@ def main(argv=None) -> int:
         "host": {"python": platform.python_version(), "numpy": np.__version__,
                  "machine": platform.machine(), "cpus": os.cpu_count(), "cores_used": 1},
     }}
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text + "\n")
+    emit(result, args.out, indent=2)
     return 0
 
 

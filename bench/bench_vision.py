@@ -22,7 +22,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -38,7 +37,7 @@ from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface  # 
 from vision_ps import camera_sim as cs  # noqa: E402
 from vision_ps import photometric as ph  # noqa: E402
 
-from benchlib import rate  # noqa: E402
+from benchlib import emit, rate  # noqa: E402
 
 CAMERA_FPS = 30.0
 AIM_X_REAL_TIME = 10.0
@@ -114,11 +113,7 @@ def main(argv=None) -> int:
                     "opencv": cv2.__version__, "cpu": platform.processor() or platform.machine(),
                     "threads": 1},
     }
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text + "\n")
+    emit(result, args.out, indent=2)
     return 0
 
 

@@ -9,7 +9,6 @@ The Identify service lives on a companion node spun by its own thread: the sweep
 sample stream to keep flowing through the main executor while the service call waits, and
 rclpy's EventsExecutor has no coroutine callbacks.
 """
-import math
 import sys
 import threading
 import time
