@@ -17,6 +17,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 
 from bench_controller_node import LatencyProbe
+from planer_msgs.msg import SpindleSample
+from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from spindle_control.lqg_controller_node import LqgControllerNode
@@ -39,6 +41,7 @@ def main(argv=None):
     p.add_argument("--minutes", type=float, default=10.0)
     p.add_argument("--window-s", type=float, default=60.0)
     p.add_argument("--watchdog-periods", type=int, default=5)
+    p.add_argument("--surface-revs", type=int, default=3, help="ground-truth cut every N revs (0 = off)")
     p.add_argument("--out")
     args = p.parse_args(argv)
     ident = identify_on_machine("rig", seed=0)
@@ -50,7 +53,7 @@ def main(argv=None):
     context = Context()
     rclpy.init(context=context, domain_id=10 + (os.getpid() + 71) % 90)
     plant = SpindlePlantNode(context=context, parameter_overrides=[
-        Parameter("mode", value="realtime"), Parameter("surface_revs", value=3), Parameter("rpm", value=3000.0),
+        Parameter("mode", value="realtime"), Parameter("surface_revs", value=args.surface_revs), Parameter("rpm", value=3000.0),
         Parameter("imbalance_mass_g", value=21.0)])
     ctl = LqgControllerNode(context=context, parameter_overrides=[
         Parameter("knowledge_base_path", value=kb_path), Parameter("rpm", value=3000.0),
@@ -60,6 +63,15 @@ def main(argv=None):
     executor = EventsExecutor(context=context)
     for node in nodes:
         executor.add_node(node)
+    gaps = []      # wall time between consecutive samples seen by the probe
+    last = [None]
+
+    def on_sample_gap(_msg):
+        now = time.perf_counter()
+        if last[0] is not None:
+            gaps.append(now - last[0])
+        last[0] = now
+    probe.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, on_sample_gap, contract.CONTROL_STREAM)
     gc.collect()
     gc.freeze()   # start-up objects out of the collector's way: fewer long gen-2 pauses in the loop
     windows = []
@@ -68,6 +80,7 @@ def main(argv=None):
         w_end = min(end, time.monotonic() + args.window_s)
         missed0, samples0 = plant.missed, plant.samples_published
         probe.latency_s.clear()
+        gaps.clear()
         while time.monotonic() < w_end:
             executor.spin_once(timeout_sec=0.05)
         lat = np.asarray(probe.latency_s) * 1e6
@@ -76,6 +89,8 @@ def main(argv=None):
              "samples": plant.samples_published - samples0, "missed_deadlines": plant.missed - missed0,
              "p50_us": round(float(np.percentile(lat, 50)), 1) if lat.size else None,
              "p99_us": round(float(np.percentile(lat, 99)), 1) if lat.size else None,
+             "max_sample_gap_ms": round(1e3 * max(gaps), 2) if gaps else None,
+             "gaps_over_5_periods": int(sum(g > 5e-3 for g in gaps)),
              "rss_mb": round(rss_mb(), 1), "controller_mode": ctl.controller.status().mode,
              "fault_reason": ctl.controller.status().fault_reason, "watchdog_trips": ctl.controller.status().watchdog_trips}
         windows.append(w)

@@ -203,3 +203,12 @@ def test_actuators_fall_to_0_v_within_5_periods_when_commands_stop(mode, ros_con
     last_live = max(i for i, v in enumerate(applied) if v == (-100.0, 100.0))
     assert applied[last_live + 5:] and all(v == (0.0, 0.0) for v in applied[last_live + 5:])
     assert len([v for v in applied[last_live + 1:] if v != (0.0, 0.0)]) <= 4
+
+
+def test_realtime_mode_cuts_the_surface_off_the_control_loop(ros_context, spin_nodes, wait_for):
+    plant = _plant(ros_context, mode="realtime", max_samples=1500, surface_revs=3)
+    rec = Recorder(ros_context)
+    spin_nodes(plant, ZeroControllerNode(context=ros_context), rec)
+    wait_for(lambda: plant.finished and len(rec.profiles) >= 20, timeout_s=30, what="real-time profiles")
+    assert all(np.all(np.isfinite(p.heights)) for p in rec.profiles)
+    assert plant.missed < 0.1 * plant.samples_published

@@ -20,7 +20,8 @@ from __future__ import annotations
 import math
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -47,6 +48,11 @@ class PlantParameterError(ValueError):
 def _stamp(time_s: float) -> Time:
     sec = int(math.floor(time_s))
     return Time(sec=sec, nanosec=int(round((time_s - sec) * 1e9)) % 1_000_000_000)
+
+
+def _cut_block(block):
+    """Worker-process entry: cut one recorded block (module-level so it pickles)."""
+    return block.cut()
 
 
 class SpindlePlantNode(Node):
@@ -86,7 +92,9 @@ class SpindlePlantNode(Node):
         self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND, self._on_command,
                                  contract.CONTROL_STREAM)
         period = self.machine.config.control_period_s
-        self._cutter = ThreadPoolExecutor(max_workers=1, thread_name_prefix="surface-cut") \
+        # Real time: a cut takes ~6 ms of numpy/Python, which in a thread starves the loop of the GIL
+        # (measured: ~1000 missed deadlines/min, 27 ms gaps). It runs in its own process instead.
+        self._cutter = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) \
             if self.mode == "realtime" and self.recorder is not None else None
         if self.mode == "realtime":
             # A worker holding the GIL would delay the loop by up to the 5 ms default switch interval.
@@ -193,7 +201,8 @@ class SpindlePlantNode(Node):
                 if self._cutter is None:        # lock-step: simulated time waits, cut here
                     self._publish_profile(block.cut(), r.time_s)
                 else:                           # real time: a cut takes ms, keep it off the loop
-                    self._cutter.submit(lambda b=block, t=r.time_s: self._publish_profile(b.cut(), t))
+                    future = self._cutter.submit(_cut_block, block)
+                    future.add_done_callback(lambda f, t=r.time_s: self._publish_cut(f, t))
 
     def _on_command(self, msg: ActuatorCommand):
         if self.answered or msg.sample_index != self.machine.last_reading.sample_index:
@@ -238,6 +247,12 @@ class SpindlePlantNode(Node):
                 self._count_miss()
             self._advance()
         self._publish_sample()
+
+    def _publish_cut(self, future, time_s: float):
+        if future.cancelled() or future.exception() is not None:
+            self.get_logger().error(f"surface cut failed: {future.exception()}")
+            return
+        self._publish_profile(future.result(), time_s)
 
     def _publish_profile(self, profile, time_s: float):
         msg = SurfaceProfile(source=SurfaceProfile.SOURCE_GROUND_TRUTH, sample_spacing_mm=profile.spacing_mm,
