@@ -23,6 +23,7 @@ from rclpy.parameter import Parameter
 from planer_msgs.msg import ActuatorCommand, SpindleSample
 from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
+from spindle_control.controller import ControllerConfig
 from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.scenarios import identify_on_machine
@@ -46,6 +47,18 @@ class LatencyProbe(Node):
         t0 = self.sample_t.pop(c.sample_index, None)
         if t0 is not None:
             self.latency_s.append(time.perf_counter() - t0)
+
+
+def identified_knowledge_base(path: str, rpm: float = 3000.0, cutterhead_mass_g: float = 190.0) -> str:
+    """Identify the simulated rig (core, sine sweep) and store the gains where lqg_controller loads them."""
+    ident = identify_on_machine("rig", seed=0)
+    cfg = ControllerConfig()
+    kb = KnowledgeBase()
+    kb.store(KnowledgeBaseEntry(cutterhead_mass_g=cutterhead_mass_g, rpm=rpm, model=ident.model, alpha=cfg.alpha,
+                                beta=cfg.beta, rho=cfg.rho, gamma=cfg.gamma, kr=cfg.kr,
+                                inter_sample=ident.inter_sample, model_order=ident.order))
+    kb.save(path)
+    return path
 
 
 def _percentiles_us(values):
@@ -97,12 +110,7 @@ def main(argv=None):
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--out")
     args = p.parse_args(argv)
-    ident = identify_on_machine("rig", seed=0)
-    kb_path = f"/tmp/planer-bench-kb-{os.getpid()}.yaml"
-    kb = KnowledgeBase()
-    kb.store(KnowledgeBaseEntry(cutterhead_mass_g=190.0, rpm=3000.0, model=ident.model, alpha=0.01, rho=100.0,
-                                inter_sample=ident.inter_sample, model_order=ident.order))
-    kb.save(kb_path)
+    kb_path = identified_knowledge_base(f"/tmp/planer-bench-kb-{os.getpid()}.yaml")
     results = {"node_latency": [run(1, args.seconds, kb_path), run(2, args.seconds, kb_path)]}
     os.unlink(kb_path)
     for r in results["node_latency"]:

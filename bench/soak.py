@@ -16,14 +16,12 @@ from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 
-from bench_controller_node import LatencyProbe
+from bench_controller_node import LatencyProbe, identified_knowledge_base
 from planer_msgs.msg import SpindleSample
 from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
-from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.runout_reference_node import RunoutReferenceNode
-from spindle_control.scenarios import identify_on_machine
 
 from benchlib import emit
 
@@ -44,12 +42,7 @@ def main(argv=None):
     p.add_argument("--surface-revs", type=int, default=3, help="ground-truth cut every N revs (0 = off)")
     p.add_argument("--out")
     args = p.parse_args(argv)
-    ident = identify_on_machine("rig", seed=0)
-    kb_path = f"/tmp/planer-soak-kb-{os.getpid()}.yaml"
-    kb = KnowledgeBase()
-    kb.store(KnowledgeBaseEntry(cutterhead_mass_g=190.0, rpm=3000.0, model=ident.model, alpha=0.01, rho=100.0,
-                                inter_sample=ident.inter_sample, model_order=ident.order))
-    kb.save(kb_path)
+    kb_path = identified_knowledge_base(f"/tmp/planer-soak-kb-{os.getpid()}.yaml")
     context = Context()
     rclpy.init(context=context, domain_id=10 + (os.getpid() + 71) % 90)
     plant = SpindlePlantNode(context=context, parameter_overrides=[

@@ -5,10 +5,6 @@ import sys
 EXIT_USAGE = 2
 
 
-class UsageError(Exception):
-    """A bad invocation or bad input detected after parsing; printed as one line, exit 2."""
-
-
 class OneLineArgumentParser(argparse.ArgumentParser):
     """argparse that reports errors as a single line (what, and the usage hint) and exits 2."""
 
