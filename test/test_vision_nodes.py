@@ -157,7 +157,9 @@ def test_camera_and_pipeline_measure_the_ground_truth_marks(ros_context, spin_no
     norm = [p for p in machine.profiles if p.normalised]
     assert norm and all(min(p.heights) >= -1.0 and max(p.heights) <= 1.0 for p in norm)
     assert any(q.heights_normalised and math.isnan(q.rmax_um) for q in machine.qualities)
-    assert pipe_norm.counters()["profiles_published"] == len(norm)
+    # Every profile the normalising pipeline published arrives (it may still be finishing the last one).
+    wait_for(lambda: pipe_norm.counters()["profiles_published"] == sum(p.normalised for p in machine.profiles),
+             timeout_s=10, what="every normalised profile delivered")
 
 
 def _frames(rows=64):
