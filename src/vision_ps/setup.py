@@ -20,5 +20,6 @@ setup(
         "planer-ps = vision_ps.ps_cli:main",
         "dps_camera = vision_ps.camera_node:main",
         "dps_pipeline = vision_ps.pipeline_node:main",
+        "runout_corrector = vision_ps.runout_corrector_node:main",
     ]},
 )

@@ -11,3 +11,7 @@ float64 desired_pitch_mm         # [mm] feed per knife, v / (N n)
 float64 width_sd_mm              # [mm] standard deviation of widths about desired_pitch_mm (eq. 8.2)
 float64 rmax_um                  # [um] largest peak-to-valley height within the evaluated length
 uint8[] visible_knives           # [-] 0-based knives leaving at least one mark
+float64[] mark_left_mm           # [mm] workpiece x of each mark's left bounding cusp (left < right)
+float64[] mark_right_mm          # [mm] workpiece x of each mark's right bounding cusp
+float64[] mark_bottom_um         # [um] height of the cutting knife's own lowest point, on the scale and origin of the
+                                 #      profile's heights (normalised if flagged); NaN where that point is hidden

@@ -10,6 +10,7 @@ SPINDLE_SAMPLE = "/spindle/sample"          # planer_msgs/SpindleSample, every c
 ACTUATOR_COMMAND = "/spindle/command"       # planer_msgs/ActuatorCommand, one per sample
 FEED_SAMPLE = "/feed/sample"                # planer_msgs/FeedSample
 GROUND_TRUTH_PROFILE = "/surface/ground_truth"  # planer_msgs/SurfaceProfile, simulation only
+GROUND_TRUTH_QUALITY = "/surface/ground_truth_quality"  # planer_msgs/SurfaceQuality of it, exact (ECAT), simulation only
 RUNOUT_REFERENCE = "/spindle/runout_reference"  # planer_msgs/RunoutReference
 CONTROLLER_STATUS = "/spindle/controller_status"  # planer_msgs/ControllerStatus
 MEASURED_PROFILE = "/surface/measured"      # planer_msgs/SurfaceProfile from the vision pipeline

@@ -2,7 +2,8 @@
 
 Publishes SpindleSample every control period and applies the ActuatorCommand that answers it;
 also publishes the feed table (FeedSample) and the ground-truth cut surface (SurfaceProfile,
-source GROUND_TRUTH, on its own topic, never mixed with the camera's measurement).
+source GROUND_TRUTH, on its own topic, never mixed with the camera's measurement) with its exact
+cuttermarks (SurfaceQuality, knife and turn of each mark, eq. 8.2, on GROUND_TRUTH_QUALITY).
 
 Feed table and workpiece live in this node, not another: on the rig (and in any driver) both
 encoders are latched by the same acquisition card at the same instant, and cutting the
@@ -27,8 +28,12 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
-from planer_msgs.msg import ActuatorCommand, FeedSample, MachiningParameters, SpindleSample, SurfaceProfile
+import numpy as np
+
+from planer_msgs.msg import (ActuatorCommand, FeedSample, MachiningParameters, SpindleSample, SurfaceProfile,
+                             SurfaceQuality)
 from planer_tools import contract
+from planer_tools.surface_stats import rmax, width_sd_mm
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
 
@@ -88,6 +93,7 @@ class SpindlePlantNode(Node):
         self.sample_pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
         self.feed_pub = self.create_publisher(FeedSample, contract.FEED_SAMPLE, contract.CONTROL_STREAM)
         self.surface_pub = self.create_publisher(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, contract.LATCHED)
+        self.quality_pub = self.create_publisher(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, contract.RESULTS)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND, self._on_command,
                                  contract.CONTROL_STREAM)
@@ -261,7 +267,30 @@ class SpindlePlantNode(Node):
         msg.header.stamp = _stamp(time_s)
         msg.header.frame_id = "workpiece"
         self.surface_pub.publish(msg)
+        self.quality_pub.publish(self._ground_truth_quality(profile, msg.header))
         self.profiles_published += 1
+
+    def _ground_truth_quality(self, profile, header) -> SurfaceQuality:
+        """The profile's cuttermarks exactly as ECAT cut them (section 3.5), with the knife and turn of
+        each, eq. 8.2 over the profile's revolutions (vanished marks count as width 0)."""
+        t = profile.surface.mark_table
+        offset = profile.start_position_mm - float(profile.surface.x_mm[0])   # ECAT x -> workpiece x
+        x = np.asarray(t.x_mm, np.float64)
+        own = ~(np.isclose(x, t.left_mm, rtol=0, atol=1e-9) | np.isclose(x, t.right_mm, rtol=0, atol=1e-9))
+        p = self.machining
+        pitch = p.feed_speed_mm_s / (p.knife_count * p.spindle_speed_rpm / 60.0)   # eq. 3.1
+        expected = p.knife_count * self.recorder.revs_per_profile
+        return SurfaceQuality(
+            header=header, source=SurfaceProfile.SOURCE_GROUND_TRUTH, mark_x_mm=(x + offset).tolist(),
+            mark_width_mm=np.asarray(t.width_mm, np.float64).tolist(),
+            mark_height_um=np.asarray(t.height_um, np.float64).tolist(), heights_normalised=False,
+            mark_knife=[int(k) - 1 for k in t.knife],
+            mark_revolution=[int(profile.first_revolution + r - 1) for r in t.rev],
+            desired_pitch_mm=float(pitch), width_sd_mm=width_sd_mm(t.width_mm, pitch, expected),
+            rmax_um=rmax(profile.heights_um), visible_knives=sorted({int(k) - 1 for k in t.knife}),
+            mark_left_mm=(np.asarray(t.left_mm, np.float64) + offset).tolist(),
+            mark_right_mm=(np.asarray(t.right_mm, np.float64) + offset).tolist(),
+            mark_bottom_um=np.where(own, np.asarray(t.bottom_um, np.float64), np.nan).tolist())
 
     def destroy_node(self):
         if self._cutter is not None:

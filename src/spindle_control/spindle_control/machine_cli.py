@@ -1,14 +1,16 @@
 """``planer-machine``: run a chapter 7/8 scenario on the simulated machine, in-process and lock-step.
 
     planer-machine SCENARIO [--rpm N] [--preset rig|appendix-b] [--seed N] [--json] [--png FILE]
-                            [--all-speeds] [--kb FILE] [--cutterhead-mass-g G] [--quiet]
+                            [--all-speeds] [--kb FILE] [--cutterhead-mass-g G] [--quiet] [--graph | --processes]
 
 Scenarios: tracking (Table 8.1/8.2), imbalance (Table 8.3), tracking-imbalance (Table 8.5),
 chapter7 (section 7.5.1 on the Appendix B model); cutting scenarios (``cutting`` module):
 cutting (Table 8.7 cutterhead, Table 8.8, 2 mm pitch; --rpm 1000 or 4000, default 1000),
 cutting-imbalance (section 8.4: 4060 g mm at knife 4, 1500 rpm, 200 mm/s), two-knife (Table 8.6,
 --rpm 1200 or 2400, default 2400) and secondary-loop (section 7.6: the reference corrected from
-the camera's measurement, pass by pass).  The controller first identifies the plant
+the camera's measurement, pass by pass).  ``--graph`` runs cutting / secondary-loop through the
+ROS graph (every node, this process), ``--processes`` the same graph one process per node
+(``machine_graph``).  The controller first identifies the plant
 (section 6.5 sweep, N4SID + PEM) unless ``--kb`` holds a model for this cutterhead; with ``--kb``
 a new identification is stored there.  Progress goes to stderr.  Bad flags: one line on stderr,
 exit 2.  A failure while running: one line on stderr, exit 1.
@@ -36,6 +38,7 @@ SPEEDS = {"tracking": (2000.0, 3000.0, 4000.0, 5000.0), "imbalance": (1000.0, 20
 SCENARIO_CHOICES = ("tracking", "imbalance", "tracking-imbalance", "chapter7", "cutting", "cutting-imbalance",
                     "two-knife", "secondary-loop")
 CUTTING = ("cutting", "cutting-imbalance", "two-knife", "secondary-loop")
+GRAPH_SCENARIOS = ("cutting", "secondary-loop")
 
 
 class _UsageError(Exception):
@@ -63,6 +66,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="knowledge-base YAML (section 7.6): reuse/store the model")
     p.add_argument("--cutterhead-mass-g", type=float, default=293.0, help="knowledge-base key (default 293 g)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--graph", action="store_true",
+                      help="cutting / secondary-loop through the ROS graph, every node in this process")
+    mode.add_argument("--processes", action="store_true",
+                      help="cutting / secondary-loop through the ROS graph, one process per node (as ros2 run)")
     return p
 
 
@@ -107,6 +115,13 @@ def _identification(args, progress):
 
 def _run_one(args, rpm, model, progress, keep):
     from . import scenarios
+    if args.graph or args.processes:
+        from . import machine_graph
+        run = {"cutting": machine_graph.run_graph_cutting,
+               "secondary-loop": machine_graph.run_graph_secondary_loop}[args.scenario]
+        out = run(rpm, args.seed, processes=args.processes, progress=progress)
+        out["identification"] = out.pop("identify")
+        return out
     if args.scenario == "tracking":
         out = scenarios.run_tracking(rpm, args.preset, args.seed, model, progress=progress, keep_record=keep)
         thesis = THESIS["tracking"].get(int(rpm))
@@ -324,9 +339,21 @@ def main(argv=None) -> int:
         if not os.path.isdir(parent):
             print(f"planer-machine: --png {args.png}: directory {parent} does not exist", file=sys.stderr)
             return 2
+    graph = args.graph or args.processes
+    if graph and args.scenario not in GRAPH_SCENARIOS:
+        print(f"planer-machine: --graph/--processes run {' and '.join(GRAPH_SCENARIOS)}; {args.scenario} runs "
+              "in-process only", file=sys.stderr)
+        return 2
+    if graph and (args.kb or args.preset != "rig"):
+        print("planer-machine: --graph/--processes identify through the controller's Identify service on the rig "
+              "preset; drop --kb/--preset", file=sys.stderr)
+        return 2
     progress = not args.quiet
     try:
-        model, ident = _identification(args, progress)
+        if graph:
+            model, ident = None, {"source": "Identify service of lqg_controller (section 6.5 sweep)"}
+        else:
+            model, ident = _identification(args, progress)
         speeds = SPEEDS[args.scenario] if args.all_speeds else (args.rpm or DEFAULT_RPM[args.scenario],)
         runs = []
         for rpm in speeds:
@@ -339,12 +366,12 @@ def main(argv=None) -> int:
         if args.json:
             doc = dict(runs[0]) if len(runs) == 1 else {"scenario": args.scenario, "runs": runs}
             doc["scenario"] = args.scenario
-            doc["identification"] = ident
+            doc.setdefault("identification", ident)
             print(json.dumps(_clean(doc), indent=1, sort_keys=False))
     except KeyboardInterrupt:
         print("planer-machine: interrupted", file=sys.stderr)
         return 130
-    except (ValueError, OSError, RuntimeError, ImportError) as err:
+    except (ValueError, OSError, RuntimeError, ImportError, LookupError) as err:
         print(f"planer-machine: {type(err).__name__}: {err}".replace("\n", " "), file=sys.stderr)
         return 1
     return 0

@@ -1,7 +1,8 @@
 """runout_reference: publishes the static (measured) knife run-outs as a latched RunoutReference.
 
 The operator's entry point for run-out compensation: parameters hold the run-outs measured on
-the cutterhead (Tables 8.6-8.7 conventions); a parameter change publishes a new revision. The
+the cutterhead (Tables 8.6-8.7 conventions); a parameter change publishes a new revision, newer
+than any on the topic (the vision loop's corrections included). The
 reference is checked here for what it can know alone (finite, consistent lengths, reference knife
 at 0); the controller checks it again against its cutterhead and actuator reach.
 """
@@ -34,7 +35,9 @@ class RunoutReferenceNode(Node):
         d("rise_time_s", 0.0, "trapezoid rise time [s]")
         d("fall_time_s", 0.0, "trapezoid fall time [s]")
         self.revision = d("first_revision", 1, "revision of the first reference published")
+        self.latest_seen = 0   # highest revision on the topic (the vision loop publishes corrections too)
         self.pub = self.create_publisher(RunoutReferenceMsg, contract.RUNOUT_REFERENCE, contract.LATCHED)
+        self.create_subscription(RunoutReferenceMsg, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         reference = self._reference({})
         self.pub.publish(reference_to_msg(reference))
         self.add_on_set_parameters_callback(self._on_set)
@@ -51,15 +54,20 @@ class RunoutReferenceNode(Node):
             raise ValueError(f"run-out reference refused: {exc}") from None
         return ref
 
+    def _on_reference(self, msg: RunoutReferenceMsg):
+        self.latest_seen = max(self.latest_seen, int(msg.revision))
+
     def _on_set(self, params) -> SetParametersResult:
         changes = {p.name: p.value for p in params if p.name in FIELDS}
         if not changes:
             return SetParametersResult(successful=True)
+        previous = self.revision
         try:
-            self.revision += 1
+            # newer than anything on the topic, so the controller's status tells which one is in use
+            self.revision = max(self.revision, self.latest_seen) + 1
             reference = self._reference(changes)
         except ValueError as exc:
-            self.revision -= 1
+            self.revision = previous
             return SetParametersResult(successful=False, reason=str(exc))
         self.pub.publish(reference_to_msg(reference))
         return SetParametersResult(successful=True)

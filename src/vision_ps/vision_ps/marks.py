@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import find_peaks
 
+from planer_tools.surface_stats import rmax, width_sd_mm  # eq. 8.2, R_max (shared with the plant)
+
 __all__ = ["MeasuredMarks", "extract_marks", "curvature_radius_mm", "height_scale",
            "width_sd_mm", "rmax", "attribute_marks", "find_cusps", "MarkKnives",
            "knife_bottom_angles_from_counts", "dominant_period_mm"]
@@ -300,28 +302,6 @@ def height_scale(marks: MeasuredMarks, radius_mm, feed_mm_s=None, rpm=None,
     est = true_um_per_mm2[ok] / curv[ok]
     med = float(np.median(est))
     return med, float(np.median(np.abs(est - med)) / med)
-
-
-def width_sd_mm(widths_mm, pitch_mm: float | None = None, expected_count: int | None = None) -> float:
-    """Eq. 8.2: SD = sqrt(1/N_c sum (S_i - S)^2), S the desired pitch (mean width if None).
-
-    ``expected_count`` (e.g. knives x revolutions) counts vanished marks as width 0, as
-    Table 8.8 does (S_2 = 0.00 for the knife that left no mark).
-    """
-    w = np.asarray(widths_mm, np.float64).ravel()
-    if expected_count is not None and expected_count > w.size:
-        w = np.concatenate((w, np.zeros(int(expected_count) - w.size)))
-    if w.size == 0:
-        return float("nan")
-    ref = float(np.mean(w)) if pitch_mm is None else float(pitch_mm)
-    return float(np.sqrt(np.mean((w - ref) ** 2)))
-
-
-def rmax(heights) -> float:
-    """R_max: largest peak-to-valley height of the evaluated profile (section 8.4)."""
-    h = np.asarray(heights, np.float64)
-    h = h[np.isfinite(h)]
-    return float(h.max() - h.min()) if h.size else float("nan")
 
 
 @dataclass(frozen=True)

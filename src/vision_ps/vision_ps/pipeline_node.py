@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +39,7 @@ from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
 
 from . import marks as marks_mod
+from .encoder_log import EncoderLog
 from . import photometric as ph
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG
 from .registration import exposure_offset_mm, image_to_workpiece_mm, shift_from_counts
@@ -105,9 +105,7 @@ class DpsPipelineNode(Node):
         self._feed = None
         self._spindle_rpm = None
         self._machining = None     # MachiningParameters of the latest ground-truth profile
-        n = p["history_samples"]
-        self._spindle_log = deque(maxlen=n)  # (sample_index, absolute spindle angle rad)
-        self._feed_log = deque(maxlen=n)     # (sample_index, table position mm)
+        self._encoders = EncoderLog(p["history_samples"])
 
         self.profile_pub = self.create_publisher(SurfaceProfile, contract.MEASURED_PROFILE, contract.RESULTS)
         self.quality_pub = self.create_publisher(SurfaceQuality, contract.SURFACE_QUALITY, contract.RESULTS)
@@ -179,22 +177,12 @@ class DpsPipelineNode(Node):
     # --- encoder and machine state ---
     def _on_feed(self, msg: FeedSample):
         self._feed = msg
-        if self._feed_log and msg.sample_index <= self._feed_log[-1][0]:
-            if msg.sample_index < self._feed_log[-1][0]:  # plant restarted: old log is another run
-                self._feed_log.clear()
-                self._spindle_log.clear()
-            else:
-                return
-        self._feed_log.append((int(msg.sample_index), float(msg.position_mm)))
+        self._encoders.add_feed(msg.sample_index, msg.position_mm)
 
     def _on_spindle(self, msg: SpindleSample):
         if math.isfinite(msg.spindle_speed_rpm) and msg.spindle_speed_rpm > 0:
             self._spindle_rpm = float(msg.spindle_speed_rpm)
-        if not msg.index_seen or not math.isfinite(msg.angle_rad):
-            return
-        if self._spindle_log and msg.sample_index <= self._spindle_log[-1][0]:
-            return
-        self._spindle_log.append((int(msg.sample_index), TWO_PI * (int(msg.revolution) - 1) + float(msg.angle_rad)))
+        self._encoders.add_spindle(msg.sample_index, msg.index_seen, msg.revolution, msg.angle_rad)
 
     def _on_ground_truth(self, msg: SurfaceProfile):
         if msg.source == SurfaceProfile.SOURCE_GROUND_TRUTH:
@@ -354,16 +342,10 @@ class DpsPipelineNode(Node):
         """(knife, revolution) per mark from the encoder log; knife -1 where it cannot tell."""
         n = len(vertex_mm)
         unknown = (np.full(n, -1, int), np.zeros(n, int))
-        if n == 0 or len(self._spindle_log) < 2 or len(self._feed_log) < 2:
+        log = self._encoders.table_and_angle() if n else None
+        if log is None:
             return unknown
-        fi, fp = (np.asarray(v, np.float64) for v in zip(*self._feed_log))
-        si, sa = (np.asarray(v, np.float64) for v in zip(*self._spindle_log))
-        keep = (si >= fi[0]) & (si <= fi[-1])
-        table = np.interp(si[keep], fi, fp)
-        table, first = np.unique(table, return_index=True)  # strictly increasing (feed stops dropped)
-        angle = sa[keep][first]
-        if table.size < 2:
-            return unknown
+        table, angle = log
         try:
             att = marks_mod.attribute_marks(vertex_mm, table, angle, self.bottoms)
         except ValueError as exc:
@@ -403,13 +385,17 @@ class DpsPipelineNode(Node):
         profile.header.frame_id = "workpiece"
         mk = m.marks
         visible = sorted({int(k) for k in knife if k >= 0})
+        own = np.isclose(np.asarray(mk.x_mm), np.asarray(mk.vertex_mm), rtol=0, atol=1e-9)  # lowest point not a cusp
         quality = SurfaceQuality(header=profile.header, source=SurfaceProfile.SOURCE_MEASURED,
                                  mark_x_mm=mk.x_mm.tolist(), mark_width_mm=mk.width_mm.tolist(),
                                  mark_height_um=mk.height.tolist(), heights_normalised=not um,
                                  mark_knife=[int(k) for k in knife], mark_revolution=[int(r) for r in rev],
                                  desired_pitch_mm=float(pitch) if pitch else math.nan,
                                  width_sd_mm=float(m.width_sd_mm), rmax_um=float(m.rmax) if um else math.nan,
-                                 visible_knives=visible)
+                                 visible_knives=visible, mark_left_mm=mk.left_mm.tolist(),
+                                 mark_right_mm=mk.right_mm.tolist(),
+                                 mark_bottom_um=np.where(own, np.asarray(mk.bottom_height, np.float64),
+                                                         np.nan).tolist())
         self.profile_pub.publish(profile)
         self.profiles_published += 1
         self.quality_pub.publish(quality)

@@ -1,0 +1,515 @@
+"""The whole machine as a ROS graph (Figure 1.6): the cutting scenarios run by the nodes themselves.
+
+``cutting`` and ``secondary-loop`` of ``planer-machine`` in ``--graph`` (every node in this process,
+one executor) or ``--processes`` (one process per node, started as ``ros2 run`` would: the
+executable ``lib/<package>/<node>`` of the install prefix with ``--ros-args -p ...``).  Nodes:
+
+    spindle_plant (lock-step) -- runout_reference -- lqg_controller (identified through Identify)
+    dps_camera -- dps_pipeline -- defect_classifier (measured profiles) [-- runout_corrector]
+
+and an observer here that only listens (and calls Identify, as an operator would).  Everything the
+JSON reports is computed from topics: eq. 8.2 over the three revolutions of a ground-truth block
+(``/surface/ground_truth_quality``, the plant's exact ECAT marks) and over the camera's marks of
+the same stretch (``/surface/quality``).  ``uncompensated`` = the controller before identification
+(no model: 0 V, a passive spindle, as the in-process ``cutting`` scenario); ``compensated`` = after
+identification, the static reference switched in and the learning settled (1.5 s and 50
+revolutions, ``cutting.SETTLE_S``/``SETTLE_REVS``).
+"""
+from __future__ import annotations
+
+import importlib
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .cutting import (CAMERA_ROWS, CAMERA_VIEW_OFFSET_MM, SAMPLE_REVS, SETTLE_REVS, SETTLE_S, TABLE_8_7_CUTTERHEAD,
+                      TABLE_8_8, _camera_setup, _feed_for_pitch)
+
+__all__ = ["NodeSpec", "graph_nodes", "run_graph_cutting", "run_graph_secondary_loop", "GraphError"]
+
+RADIUS_MM = 60.0                  # Table 8.7 cutterhead: 120 mm diameter
+
+
+class GraphError(RuntimeError):
+    """The graph did not produce what the scenario waits for (names the phase and what is missing)."""
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    package: str
+    executable: str
+    factory: str                  # "module:Class" for the in-process graph
+    parameters: dict = field(default_factory=dict)
+
+    def command(self) -> list:
+        """argv as ``ros2 run package executable --ros-args -p k:=v ...`` would start it."""
+        exe = find_executable(self.package, self.executable)
+        args = [exe, "--ros-args"]
+        for k, v in self.parameters.items():
+            args += ["-p", f"{k}:={_yaml(v)}"]
+        return args
+
+
+def _yaml(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_yaml(x) for x in v) + "]"
+    if isinstance(v, float):
+        return repr(float(v))
+    if isinstance(v, str):
+        return "'" + v + "'"
+    return str(v)
+
+
+def find_executable(package: str, executable: str) -> str:
+    """``<prefix>/lib/<package>/<executable>`` on AMENT_PREFIX_PATH (what ``ros2 run`` looks up)."""
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        path = os.path.join(prefix, "lib", package, executable)
+        if prefix and os.access(path, os.X_OK):
+            return path
+    raise GraphError(f"executable {package}/{executable} not found under AMENT_PREFIX_PATH "
+                     "(source install/setup.bash or env.sh first)")
+
+
+def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, corrector: bool = False) -> list:
+    """The node set of the cutting graph: Table 8.7 cutterhead, camera set up for the feed."""
+    head = TABLE_8_7_CUTTERHEAD
+    radii = [RADIUS_MM + 1e-3 * e for e in head.runout_um]
+    counts = list(head.knife_counts)
+    _, exposure_s, gain_db = _camera_setup(feed_mm_s)
+    specs = [
+        NodeSpec("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode", {
+            "rpm": float(rpm), "feed_speed_mm_s": float(feed_mm_s), "feed_max_mm_s": max(500.0, 1.25 * feed_mm_s),
+            "knife_radii_mm": radii, "knife_positions_counts": counts, "seed": int(seed), "surface_revs": SAMPLE_REVS,
+            "lockstep_timeout_s": 2.0}),
+        NodeSpec("spindle_control", "runout_reference", "spindle_control.runout_reference_node:RunoutReferenceNode", {
+            "runouts_um": [float(v) for v in runouts_um], "knife_positions_counts": counts}),
+        NodeSpec("spindle_control", "lqg_controller", "spindle_control.lqg_controller_node:LqgControllerNode", {
+            "rpm": float(rpm), "watchdog_clock": "none", "knife_count": head.knives}),
+        NodeSpec("vision_ps", "dps_camera", "vision_ps.camera_node:DpsCameraNode", {
+            "height_px": CAMERA_ROWS, "view_offset_mm": CAMERA_VIEW_OFFSET_MM, "bits": 12, "seed": int(seed) + 1,
+            "exposure_s": float(exposure_s), "gain_db": float(gain_db)}),
+        NodeSpec("vision_ps", "dps_pipeline", "vision_ps.pipeline_node:DpsPipelineNode", {
+            "height_px": CAMERA_ROWS, "cutterhead_offset_mm": CAMERA_VIEW_OFFSET_MM, "knife_radius_mm": RADIUS_MM,
+            "knife_positions_counts": counts}),
+        NodeSpec("defect_analysis", "defect_classifier", "defect_analysis.classifier_node:DefectClassifierNode",
+                 {"source": "measured"}),
+    ]
+    if corrector:
+        specs.append(NodeSpec("vision_ps", "runout_corrector", "vision_ps.runout_corrector_node:RunoutCorrectorNode", {
+            "knife_positions_counts": counts, "knife_radius_mm": RADIUS_MM,
+            "settle_revolutions": float(SETTLE_REVS), "sample_revolutions": 2.0 * SAMPLE_REVS}))
+    return specs
+
+
+# ----------------------------------------------------------------------------------- the observer
+class _Observer:
+    """Listens to the graph (a plain rclpy node built in ``_make_observer``) and keeps what the JSON needs."""
+
+    def __init__(self, node):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from planer_msgs.msg import (ControllerStatus, DefectDiagnosis, FeedSample, RunoutReference, SpindleSample,
+                                     SurfaceProfile, SurfaceQuality)
+        from planer_tools import contract
+        self.node = node
+        self.gt_quality, self.measured, self.gt_profiles, self.measured_profiles = [], [], [], []
+        self.references, self.diagnoses, self.corrector = [], [], {}
+        self.feed = None
+        self.status = None
+        self.samples = 0
+        self.last_samples = []           # (sample_index, revolution, angle, eddy a, eddy b) of the latest turns
+        self._SurfaceProfile = SurfaceProfile
+        sub = node.create_subscription
+        sub(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, self.gt_quality.append, contract.RESULTS)
+        sub(SurfaceQuality, contract.SURFACE_QUALITY, self._on_quality, contract.RESULTS)
+        sub(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self.gt_profiles.append, contract.LATCHED)
+        sub(SurfaceProfile, contract.MEASURED_PROFILE, self._on_measured_profile, contract.RESULTS)
+        sub(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
+        sub(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
+        sub(ControllerStatus, contract.CONTROLLER_STATUS, self._on_status, contract.RESULTS)
+        sub(RunoutReference, contract.RUNOUT_REFERENCE, self.references.append, contract.LATCHED)
+        sub(DefectDiagnosis, contract.DEFECT_DIAGNOSIS, self.diagnoses.append, contract.RESULTS)
+        sub(DiagnosticArray, contract.DIAGNOSTICS, self._on_diagnostics, 10)
+
+    def _on_quality(self, msg):
+        if msg.source == self._SurfaceProfile.SOURCE_MEASURED and not msg.heights_normalised:
+            self.measured.append(msg)
+
+    def _on_measured_profile(self, msg):
+        if not msg.normalised:
+            self.measured_profiles.append(msg)
+
+    def _on_feed(self, msg):
+        self.feed = msg
+
+    def _on_status(self, msg):
+        self.status = msg
+
+    def _on_sample(self, msg):
+        self.samples += 1
+        self.last_samples.append((msg.sample_index, msg.revolution, msg.angle_rad, msg.eddy_a_um, msg.eddy_b_um,
+                                  msg.index_seen))
+        if len(self.last_samples) > 6000:
+            del self.last_samples[:2000]
+
+    def _on_diagnostics(self, msg):
+        for st in msg.status:
+            if st.name == "vision_ps: runout_corrector":
+                self.corrector = {kv.key: kv.value for kv in st.values}
+                self.corrector["message"] = st.message
+
+    @property
+    def table_mm(self) -> float:
+        return float(self.feed.position_mm) if self.feed is not None else math.nan
+
+
+# ----------------------------------------------------------------------------------- running a graph
+class _Graph:
+    """The nodes (in this process or as child processes) plus the observer, and a spin loop."""
+
+    def __init__(self, specs, processes: bool, progress: bool):
+        import rclpy
+        from rclpy.experimental import EventsExecutor
+        from rclpy.parameter import Parameter
+        self.rclpy, self.processes, self.progress = rclpy, processes, progress
+        self.context = rclpy.Context()
+        domain = int(os.environ.get("ROS_DOMAIN_ID", 20 + os.getpid() % 80))
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+        rclpy.init(context=self.context, domain_id=domain)
+        self.executor = EventsExecutor(context=self.context)
+        self.nodes, self.children = [], []
+        self.specs = specs
+        self.by_exe = {}
+        if processes:
+            for spec in specs:
+                self.children.append(subprocess.Popen(spec.command(), env=self.env, stdout=subprocess.DEVNULL,
+                                                      stderr=subprocess.PIPE, text=True, start_new_session=True))
+        else:
+            for spec in specs:
+                module, cls = spec.factory.split(":")
+                node_cls = getattr(importlib.import_module(module), cls)
+                node = node_cls(context=self.context,
+                                parameter_overrides=[Parameter(k, value=v) for k, v in spec.parameters.items()])
+                self.nodes.append(node)
+                self.by_exe[spec.executable] = node
+                self.executor.add_node(node)
+        self.obs_node = rclpy.create_node("machine_observer", context=self.context)
+        self.observer = _Observer(self.obs_node)
+        self.executor.add_node(self.obs_node)
+        self.started = time.monotonic()
+
+    def say(self, text: str):
+        if self.progress:
+            print(text, file=sys.stderr, flush=True)
+
+    def spin_until(self, done, what: str, timeout_s: float = 600.0):
+        start = last = time.monotonic()
+        while not done():
+            if time.monotonic() - start > timeout_s:
+                raise GraphError(f"{what}: nothing after {timeout_s:.0f} s (table at {self.observer.table_mm:.1f} mm, "
+                                 f"{self.observer.samples} samples seen)")
+            self._check_children(what)
+            self.executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() - last > 2.0:
+                last = time.monotonic()
+                st = self.observer.status
+                self.say(f"  {what}: {self.observer.samples / 1000.0:.1f} s simulated, table "
+                         f"{self.observer.table_mm:.0f} mm" + (f", reference rev {st.reference_revision}" if st else ""))
+
+    def _check_children(self, what: str):
+        for spec, child in zip(self.specs, self.children):
+            if child.poll() is not None:
+                err = (child.stderr.read() or "").strip().splitlines()
+                raise GraphError(f"{what}: node {spec.executable} exited with {child.returncode}"
+                                 + (f": {err[-1]}" if err else ""))
+
+    def identify(self):
+        from planer_msgs.srv import Identify
+        from planer_tools import contract
+        client = self.obs_node.create_client(Identify, contract.IDENTIFY_SERVICE)
+        self.spin_until(client.service_is_ready, "waiting for the controller's Identify service", 120)
+        self.say("  Identify: sine sweep, N4SID + PEM, LQG design")
+        future = client.call_async(Identify.Request())
+        self.spin_until(future.done, "identifying", 600)
+        res = future.result()
+        if not res.success:
+            raise GraphError(f"identification failed: {res.message}")
+        return {"message": res.message, "fit_pct": float(res.fit_pct), "order": int(res.model_order)}
+
+    def set_parameters(self, executable: str, **values):
+        """As ``ros2 param set``: through the node's parameter service."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        client = self.obs_node.create_client(SetParameters, f"/{executable}/set_parameters")
+        self.spin_until(client.service_is_ready, f"waiting for {executable}'s parameter service", 60)
+        req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        future = client.call_async(req)
+        self.spin_until(future.done, f"setting {executable} parameters", 60)
+        bad = [r.reason for r in future.result().results if not r.successful]
+        if bad:
+            raise GraphError(f"{executable} refused parameters {values}: {bad[0]}")
+
+    def close(self):
+        for child in self.children:
+            if child.poll() is None:
+                child.send_signal(signal.SIGINT)
+        for child in self.children:
+            try:
+                child.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
+            if child.stderr:
+                child.stderr.close()
+        for node in self.nodes + [self.obs_node]:
+            node.destroy_node()
+        self.executor.shutdown()
+        self.context.try_shutdown()
+
+
+# ----------------------------------------------------------------------------------- evaluation
+def _first_block_after(qualities, x_mm: float):
+    for q in qualities:
+        if len(q.mark_left_mm) and min(q.mark_left_mm) >= x_mm:
+            return q
+    return None
+
+
+def _measured_marks(measured, lo: float, hi: float, tol_mm: float):
+    """Attributed camera marks inside [lo, hi] from every measured quality, each mark once."""
+    out = []
+    for q in measured:
+        for k, a, b, w, x in zip(q.mark_knife, q.mark_left_mm, q.mark_right_mm, q.mark_width_mm, q.mark_x_mm):
+            if k < 0 or a < lo - tol_mm or b > hi + tol_mm:
+                continue
+            if any(abs(0.5 * (a + b) - 0.5 * (m[1] + m[2])) < 0.25 * w for m in out):
+                continue
+            out.append((int(k), float(a), float(b), float(w), float(x)))
+    return sorted(out, key=lambda m: m[1])
+
+
+def _covered(measured, lo, hi, pitch_mm) -> bool:
+    marks = _measured_marks(measured, lo, hi, 0.5 * pitch_mm)
+    return bool(marks) and marks[0][1] <= lo + 1.5 * pitch_mm and marks[-1][2] >= hi - 1.5 * pitch_mm
+
+
+def _per_knife(knives, widths):
+    per = {}
+    for k, w in zip(knives, widths):
+        per.setdefault(int(k) + 1, []).append(float(w))
+    return {str(k): float(np.mean(v)) for k, v in sorted(per.items())}
+
+
+def _evaluate(block, observer, knives: int, pitch_mm: float) -> dict:
+    """Eq. 8.2 over one ground-truth block and over the camera's marks of the same stretch."""
+    from planer_tools.surface_stats import rmax, width_sd_mm
+    lo, hi = float(min(block.mark_left_mm)), float(max(block.mark_right_mm))
+    expected = knives * SAMPLE_REVS
+    truth = {"width_sd_mm": float(block.width_sd_mm), "rmax_um": float(block.rmax_um),
+             "visible_knives": [int(k) + 1 for k in block.visible_knives], "marks": len(block.mark_width_mm),
+             "expected_marks": expected, "mean_width_mm_per_knife": _per_knife(block.mark_knife, block.mark_width_mm),
+             "window_mm": [round(lo, 3), round(hi, 3)]}
+    marks = _measured_marks(observer.measured, lo, hi, 0.5 * pitch_mm)
+    xm, heights = np.zeros(0), np.zeros(0)
+    for p in observer.measured_profiles:   # the camera's profile over the stretch (the fullest one)
+        x = p.start_position_mm + p.sample_spacing_mm * np.arange(len(p.heights))
+        sel = (x >= lo) & (x <= hi)
+        if sel.sum() > xm.size:
+            xm, heights = x[sel], np.asarray(p.heights)[sel]
+    truth["measured"] = {"_profile": (np.asarray(xm), np.asarray(heights) - (np.min(heights) if len(heights) else 0)),
+                         "width_sd_mm": width_sd_mm([m[3] for m in marks], pitch_mm, expected),
+                         "rmax_um": rmax(heights) if len(heights) else math.nan,
+                         "visible_knives": sorted({m[0] + 1 for m in marks}), "marks": len(marks),
+                         "mean_width_mm_per_knife": _per_knife([m[0] for m in marks], [m[3] for m in marks])}
+    return truth
+
+
+def _profile_xy(profiles, lo, hi):
+    """Ground-truth heights over [lo, hi] from the block holding most of them (for the figures)."""
+    best_x, best_h = np.zeros(0), np.zeros(0)
+    for p in profiles:
+        x = p.start_position_mm + p.sample_spacing_mm * np.arange(len(p.heights))
+        sel = (x >= lo) & (x <= hi)
+        if sel.sum() > best_x.size:
+            best_x, best_h = x[sel], np.asarray(p.heights)[sel]
+    return best_x, (best_h - best_h.min()) if best_h.size else best_h
+
+
+def _wait_block(g: _Graph, x_from_mm: float, what: str, pitch_mm: float):
+    """The first ground-truth block cut wholly after ``x_from_mm`` and the camera's view of it."""
+    obs = g.observer
+    g.spin_until(lambda: _first_block_after(obs.gt_quality, x_from_mm) is not None, f"{what}: cutting", 600)
+    block = _first_block_after(obs.gt_quality, x_from_mm)
+    lo, hi = min(block.mark_left_mm), max(block.mark_right_mm)
+    g.spin_until(lambda: _covered(obs.measured, lo, hi, pitch_mm), f"{what}: camera measuring {lo:.0f}-{hi:.0f} mm",
+                 600)
+    return block
+
+
+def _settle_distance_mm(rpm: float, feed_mm_s: float) -> float:
+    rev_mm = feed_mm_s * 60.0 / rpm
+    return max(SETTLE_S * feed_mm_s, SETTLE_REVS * rev_mm)
+
+
+def _wait_reference_active(g: _Graph, revision_ok, what: str):
+    obs = g.observer
+    g.spin_until(lambda: obs.status is not None and obs.status.mode == obs.status.MODE_TRACKING
+                 and revision_ok(obs.status.reference_revision), what, 300)
+
+
+def _one_revolution(obs, reference_msg, rpm: float) -> dict:
+    """Front-bearing vertical position (probes, eq. 6.1) against the reference over the last full turn."""
+    from planer_tools.frames import sensor_to_actuator_um
+    from .reference import CUTTERHEAD_RATIO, ReferenceProfile
+    from .ros_conversions import reference_from_msg
+    rows = [s for s in obs.last_samples if s[5]]
+    if not rows:
+        return {}
+    last_rev = rows[-1][1] - 1
+    turn = [s for s in rows if s[1] == last_rev]
+    ang = np.array([s[2] for s in turn])
+    _, y = sensor_to_actuator_um(np.array([s[3] for s in turn]), np.array([s[4] for s in turn]))
+    ref = ReferenceProfile(reference_from_msg(reference_msg), rpm).evaluate_um(ang) if reference_msg else 0 * ang
+    return {"angle_deg": np.degrees(ang).round(3).tolist(), "position_um": np.asarray(y).round(4).tolist(),
+            "reference_um": np.asarray(ref).round(4).tolist(), "cutterhead_ratio": CUTTERHEAD_RATIO}
+
+
+def _controller(obs) -> dict:
+    st = obs.status
+    return {} if st is None else {
+        "reference_revision": int(st.reference_revision), "saturation_count": int(st.saturation_count),
+        "rms_tracking_error_um": float(st.rms_tracking_error_um), "vibration_amplitude_um":
+        float(st.vibration_amplitude_um), "rejected_references": int(st.rejected_references),
+        "watchdog_trips": int(st.watchdog_trips)}
+
+
+def _diagnoses(obs, lo: float, hi: float) -> list:
+    """defect_classifier's diagnoses of the camera profiles overlapping [lo, hi] (matched by header stamp)."""
+    stamps = set()
+    for p in obs.measured_profiles:
+        x0 = p.start_position_mm
+        x1 = x0 + p.sample_spacing_mm * (len(p.heights) - 1)
+        if x1 >= lo and x0 <= hi:
+            stamps.add((p.header.stamp.sec, p.header.stamp.nanosec))
+    return [{"class": d.vibration_class, "amplitude_um": float(d.amplitude_um),
+             "oscillations_per_rev": float(d.oscillations_per_rev), "confidence": float(d.confidence),
+             "runout_um": [float(v) for v in d.runout_um], "notes": list(d.notes)}
+            for d in obs.diagnoses if (d.header.stamp.sec, d.header.stamp.nanosec) in stamps]
+
+
+def run_graph_cutting(rpm: float = 1000.0, seed: int = 0, processes: bool = False, progress: bool = False) -> dict:
+    """``cutting`` (Table 8.7 cutterhead, 2 mm pitch) through the whole graph."""
+    head = TABLE_8_7_CUTTERHEAD
+    feed = _feed_for_pitch(rpm, head.knives)
+    pitch = feed / (head.knives * rpm / 60.0)
+    g = _Graph(graph_nodes(rpm, feed, head.runout_um, seed), processes, progress)
+    try:
+        out = {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "knives": head.knives,
+               "graph": "processes" if processes else "in-process", "nodes": [s.executable for s in g.specs],
+               "static_runout_um": list(head.runout_um)}
+        obs = g.observer
+        g.say(f"cutting {rpm:g} rpm through the graph ({out['graph']}): uncompensated (controller not identified: 0 V)")
+        g.spin_until(lambda: obs.feed is not None and abs(obs.feed.speed_mm_s - feed) < 1e-6 * feed + 1e-9,
+                     "feed table reaching speed", 120)
+        unc = _wait_block(g, obs.table_mm + 0.3 * feed, "uncompensated", pitch)
+        out["identify"] = g.identify()
+        _wait_reference_active(g, lambda r: r >= 1, "compensated: waiting for the reference to switch in")
+        g.say("  compensated: settling")
+        comp = _wait_block(g, obs.table_mm + _settle_distance_mm(rpm, feed), "compensated", pitch)
+        out["uncompensated"] = _evaluate(unc, obs, head.knives, pitch)
+        out["compensated"] = _evaluate(comp, obs, head.knives, pitch)
+        out["compensated"]["controller"] = _controller(obs)
+        for key, block in (("uncompensated", unc), ("compensated", comp)):
+            lo, hi = out[key]["window_mm"]
+            x, h = _profile_xy(obs.gt_profiles, lo, hi)
+            out[key]["_profile"] = (np.asarray(x), np.asarray(h))
+        out["_one_revolution"] = _one_revolution(obs, obs.references[-1] if obs.references else None, rpm)
+        for key in ("uncompensated", "compensated"):
+            out[key]["diagnosis"] = _diagnoses(obs, *out[key]["window_mm"])
+        out["thesis"] = {"table": "8.8", **TABLE_8_8.get(int(round(rpm)), {})}
+        out["sample_revolutions"] = SAMPLE_REVS
+        out["simulated_s"] = obs.samples / 1000.0
+        out["wall_s"] = time.monotonic() - g.started
+        return out
+    finally:
+        g.close()
+
+
+def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool = False, progress: bool = False,
+                             max_passes: int = 5, static_error_um: float = 3.0) -> dict:
+    """``secondary-loop`` through the graph: runout_corrector closes the loop on the camera's marks.
+
+    Static run-outs "measured" with +-``static_error_um`` (the same seeded draw as the in-process
+    scenario); a pass = one estimate of the corrector (its /diagnostics report); afterwards the
+    operator's exact run-outs (a ``runout_reference`` parameter change) for comparison.
+    """
+    import json
+    head = TABLE_8_7_CUTTERHEAD
+    feed = _feed_for_pitch(rpm, head.knives)
+    pitch = feed / (head.knives * rpm / 60.0)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 86]))   # as cutting.run_secondary_loop
+    err = rng.uniform(-static_error_um, static_error_um, head.knives)
+    err[head.reference_knife] = 0.0
+    measured_static = [float(e + d) for e, d in zip(head.runout_um, err)]
+    g = _Graph(graph_nodes(rpm, feed, measured_static, seed, corrector=True), processes, progress)
+    try:
+        obs = g.observer
+        out = {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "static_error_um": static_error_um,
+               "true_runout_um": list(head.runout_um), "measured_static_runout_um": measured_static,
+               "graph": "processes" if processes else "in-process", "nodes": [s.executable for s in g.specs]}
+        g.say(f"secondary loop {rpm:g} rpm through the graph ({out['graph']})")
+        out["identify"] = g.identify()
+        passes, converged = [], False
+
+        def corrector_passes():
+            return int(obs.corrector.get("passes", "0"))
+
+        while len(passes) < max_passes:
+            n = len(passes)
+            g.spin_until(lambda: corrector_passes() > n and "last_pass_revision" in obs.corrector,
+                         f"pass {n + 1}: settling and measuring", 900)
+            c = {k: json.loads(v) for k, v in obs.corrector.items() if k.startswith("last_")}
+            lo, hi = c["last_window_mm"]
+            reference = c["last_pass_reference_um"]
+            residual = max(abs(e - r) for e, r in zip(head.runout_um, reference))
+            blocks = [q for q in obs.gt_quality if len(q.mark_left_mm) and min(q.mark_left_mm) >= lo - pitch
+                      and max(q.mark_right_mm) <= hi + pitch]
+            from planer_tools.surface_stats import width_sd_mm
+            cam = _measured_marks(obs.measured, lo, hi, 0.5 * pitch)
+            revs = (hi - lo) / (feed * 60.0 / rpm)
+            passes.append({"pass": n + 1, "revision": c["last_pass_revision"], "reference_um": reference,
+                           "residual_runout_um": residual,
+                           "width_sd_mm": float(np.mean([b.width_sd_mm for b in blocks])) if blocks else math.nan,
+                           "measured_width_sd_mm": width_sd_mm([m[3] for m in cam], pitch,
+                                                               int(round(revs)) * head.knives),
+                           "ground_truth_blocks": len(blocks), "estimate_um": c["last_estimate_um"],
+                           "marks": c["last_marks"], "applied": c["last_applied"], "update": c["last_update"],
+                           "new_reference_um": c["last_new_reference_um"], "window_mm": [lo, hi]})
+            g.say(f"  pass {n + 1}: residual {residual:.3f} um, width SD {passes[-1]['width_sd_mm']:.4f} mm, "
+                  f"estimate {c['last_estimate_um']} um: {c['last_update']}")
+            if c["last_converged"]:
+                converged = True
+                break
+        # the operator enters the exact run-outs: the `cutting` result the loop should reach
+        g.set_parameters("runout_reference", runouts_um=[float(v) for v in head.runout_um])
+        exact_rev = max(r.revision for r in obs.references if r.source == r.SOURCE_STATIC)
+        _wait_reference_active(g, lambda r: r == exact_rev, "exact run-outs: waiting for the switch")
+        block = _wait_block(g, obs.table_mm + _settle_distance_mm(rpm, feed), "exact run-outs", pitch)
+        exact = _evaluate(block, obs, head.knives, pitch)
+        out.update({"passes": passes, "converged": converged, "passes_run": len(passes),
+                    "final_residual_runout_um": passes[-1]["residual_runout_um"] if passes else math.nan,
+                    "final_width_sd_mm": passes[-1]["width_sd_mm"] if passes else math.nan,
+                    "exact_reference": {"revision": exact_rev, "width_sd_mm": exact["width_sd_mm"],
+                                        "measured_width_sd_mm": exact["measured"]["width_sd_mm"]}})
+        out["simulated_s"] = obs.samples / 1000.0
+        out["wall_s"] = time.monotonic() - g.started
+        return out
+    finally:
+        g.close()

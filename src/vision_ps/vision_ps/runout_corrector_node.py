@@ -1,0 +1,174 @@
+"""runout_corrector: the secondary quality loop as a node (section 7.6, Figure 1.6).
+
+Measured cuttermarks in (SurfaceQuality from dps_pipeline, with each mark's knife and cusps),
+corrected RunoutReference out (source VISION, a new revision), which lqg_controller switches in at
+its next revolution boundary.  The pass logic is in ``correction_cycle.py``, the estimate and the
+update (gain, step limit, confidence gate) in ``secondary_loop.py``; this node only converts
+messages and keeps the encoder log for the pass schedule.
+
+Inputs: RunoutReference (latched: the static one from runout_reference, an operator's, and this
+node's own), ControllerStatus (which revision is in use), SpindleSample + FeedSample (table
+position and spindle angle on one time base).  Every estimate, refusal and update is reported on
+/diagnostics with its reason.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+
+from planer_msgs.msg import ControllerStatus, FeedSample, RunoutReference, SpindleSample, SurfaceProfile, SurfaceQuality
+from planer_tools import contract
+from planer_tools.node_main import run_node
+from planer_tools.ros_params import declare
+
+from .correction_cycle import CorrectionCycle, CycleConfig
+from .encoder_log import EncoderLog
+from .marks import knife_bottom_angles_from_counts
+from .secondary_loop import LoopConfig
+
+
+def _finite(values) -> list:
+    return [round(float(v), 5) if math.isfinite(v) else None for v in values]
+
+
+class RunoutCorrectorNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("runout_corrector", **kwargs)
+        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        defaults = LoopConfig()
+        counts = d("knife_positions_counts", [60, 560, 1060, 1560], "encoder count at which each knife is lowest")
+        loop = LoopConfig(gain=d("gain", defaults.gain, "integral gain g of r <- r + g d", float_range=(0.01, 1.5)),
+                          step_limit_um=d("step_limit_um", defaults.step_limit_um, "largest change per update [um]",
+                                          float_range=(0.01, 50.0)),
+                          converged_um=d("converged_um", defaults.converged_um,
+                                         "every |estimate| below this -> converged [um]", float_range=(0.001, 10.0)),
+                          min_marks_per_knife=d("min_marks_per_knife", defaults.min_marks_per_knife,
+                                                "marks per visible knife needed for an estimate", int_range=(1, 100)))
+        max_runout = d("max_runout_um", 20.0, "clip corrected run-outs to this [um at the cutterhead] (0 = no clip; "
+                                              "0.98 x the actuators' reach of the rig is about 20 um)")
+        self.cycle = CorrectionCycle(CycleConfig(
+            knife_count=len(counts), knife_bottom_angles_rad=tuple(knife_bottom_angles_from_counts(counts)),
+            radius_mm=d("knife_radius_mm", 60.0, "knife cutting radius [mm] (mark curvature, eq. 3.25)"),
+            settle_revs=d("settle_revolutions", 50.0, "revolutions after a reference switch before marks count"),
+            sample_revs=d("sample_revolutions", 6.0, "revolutions of marks per estimate"),
+            max_abs_runout_um=max_runout if max_runout > 0 else None, loop=loop))
+        self.encoders = EncoderLog(d("history_samples", 200000, "spindle/feed samples kept for the pass schedule",
+                                     int_range=(100, 10_000_000)))
+        self.references_published = 0
+        self.references_refused = 0
+        self.last_reason = ""
+        self._feed: FeedSample | None = None
+        self._rpm = math.nan
+        self._base: RunoutReference | None = None   # the message the corrections copy their pulse shape from
+        self.pub = self.create_publisher(RunoutReference, contract.RUNOUT_REFERENCE, contract.LATCHED)
+        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
+        self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
+        self.create_subscription(ControllerStatus, contract.CONTROLLER_STATUS, self._on_status, contract.RESULTS)
+        self.create_subscription(SurfaceQuality, contract.SURFACE_QUALITY, self._on_quality, contract.RESULTS)
+        self.create_subscription(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
+        self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_spindle, contract.CONTROL_STREAM)
+        self.create_timer(1.0, self._publish_diagnostics)
+
+    # --- inputs ---
+    def _on_feed(self, msg: FeedSample):
+        self._feed = msg
+        self.encoders.add_feed(msg.sample_index, msg.position_mm)
+
+    def _on_spindle(self, msg: SpindleSample):
+        if math.isfinite(msg.spindle_speed_rpm) and msg.spindle_speed_rpm > 0:
+            self._rpm = float(msg.spindle_speed_rpm)
+        self.encoders.add_spindle(msg.sample_index, msg.index_seen, msg.revolution, msg.angle_rad)
+
+    def _rev_mm(self) -> float:
+        if self._feed is None or not (self._rpm > 0) or not math.isfinite(self._feed.speed_mm_s):
+            return math.nan
+        return self._feed.speed_mm_s * 60.0 / self._rpm
+
+    def _on_reference(self, msg: RunoutReference):
+        try:
+            self.cycle.on_reference(msg.runout_um, msg.reference_knife, msg.revision)
+        except ValueError as exc:
+            self.references_refused += 1
+            self._report(f"reference ignored: {exc}")
+            return
+        self._base = msg
+
+    def _on_status(self, msg: ControllerStatus):
+        table = self._feed.position_mm if self._feed is not None else math.nan
+        self.cycle.on_controller(msg.reference_revision, msg.mode == ControllerStatus.MODE_TRACKING, table,
+                                 self._rev_mm())
+
+    def _on_quality(self, msg: SurfaceQuality):
+        if msg.source != SurfaceProfile.SOURCE_MEASURED or msg.heights_normalised:
+            return   # heights without a scale cannot give run-outs in um
+        n = len(msg.mark_knife)
+        if not (len(msg.mark_left_mm) == len(msg.mark_right_mm) == len(msg.mark_bottom_um) == n):
+            self._report(f"quality ignored: {n} knives for {len(msg.mark_left_mm)}/{len(msg.mark_right_mm)}/"
+                         f"{len(msg.mark_bottom_um)} cusps/cusps/bottoms; expected one of each per mark")
+            return
+        self.cycle.add_marks(msg.mark_knife, msg.mark_left_mm, msg.mark_right_mm, msg.mark_bottom_um)
+        rev_mm = self._rev_mm()
+        if not self.cycle.ready(rev_mm):
+            return
+        log = self.encoders.table_and_angle()
+        if log is None:
+            self._report("estimate postponed: no encoder log yet")
+            return
+        try:
+            result = self.cycle.step(*log, self._feed.speed_mm_s, self._rpm)
+        except ValueError as exc:
+            self._report(f"estimate failed: {exc}")
+            return
+        upd = result.update
+        self._report(f"pass {result.pass_number} (revision {result.revision}): {upd.reason}; estimate "
+                     f"{[round(v, 2) for v in result.estimate.runout_um]} um from {result.marks} marks")
+        if upd.applied and not upd.converged and self._base is not None:
+            out = RunoutReference(
+                stamp=self.get_clock().now().to_msg(), revision=upd.revision, source=RunoutReference.SOURCE_VISION,
+                runout_um=list(upd.runout_um), knife_position_counts=list(self._base.knife_position_counts),
+                reference_knife=self._base.reference_knife, pulse_shape=self._base.pulse_shape,
+                pulse_width_fraction=self._base.pulse_width_fraction, rise_time_s=self._base.rise_time_s,
+                fall_time_s=self._base.fall_time_s)
+            self._base = out
+            self.pub.publish(out)
+            self.references_published += 1
+        self._publish_diagnostics()
+
+    def _report(self, reason: str):
+        self.last_reason = reason
+        self.get_logger().info(reason)
+
+    # --- status ---
+    def counters(self) -> dict:
+        return {"passes": len(self.cycle.results), "references_published": self.references_published,
+                "references_ignored": self.references_refused, "phase": self.cycle.phase,
+                "revision": self.cycle.revision}
+
+    def _publish_diagnostics(self):
+        values = [KeyValue(key=k, value=str(v)) for k, v in self.counters().items()]
+        if self.cycle.results:   # the last pass, as JSON (NaN -> null) for tools that read diagnostics
+            last = self.cycle.results[-1]
+            values += [KeyValue(key=k, value=json.dumps(v)) for k, v in (
+                ("last_pass_revision", last.revision), ("last_pass_reference_um", _finite(last.runout_um)),
+                ("last_estimate_um", _finite(last.estimate.runout_um)), ("last_window_mm", _finite(last.window_mm)),
+                ("last_marks", last.marks), ("last_applied", last.update.applied),
+                ("last_converged", last.update.converged), ("last_update", last.update.reason),
+                ("last_new_reference_um", _finite(last.update.runout_um)))]
+        level = DiagnosticStatus.WARN if self.references_refused else DiagnosticStatus.OK
+        msg = DiagnosticArray(status=[DiagnosticStatus(level=level, name="vision_ps: runout_corrector",
+                                                       hardware_id="", message=self.last_reason or self.cycle.phase,
+                                                       values=values)])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+
+def main(argv=None) -> int:
+    return run_node(RunoutCorrectorNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
