@@ -72,7 +72,8 @@ def _nan_bursts(burst):
 
 
 def test_short_eddy_current_dropouts_are_ridden_through(ros_context, spin_nodes, wait_for, rig_model):
-    plant, ctl, injector = _graph(ros_context, spin_nodes, rig_model, _nan_bursts(3))
+    # a long lock-step timeout: a miss here would be CPU load, not the dropouts under test
+    plant, ctl, injector = _graph(ros_context, spin_nodes, rig_model, _nan_bursts(3), timeout_s=1.0)
     wait_for(lambda: plant.finished, timeout_s=90, what="run with dropouts")
     status = ctl.controller.status()
     assert status.mode == "tracking" and status.dropouts >= 3 * 14

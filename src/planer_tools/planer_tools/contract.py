@@ -27,6 +27,10 @@ CONTROL_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliabili
 # Latched state: the last reference/profile reaches nodes that (re)start later.
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Ground-truth surface blocks: the camera stitches every one (a lost block is a gap in the wood it
+# renders), so a busy subscriber queues them instead of losing them; late joiners get the recent ones.
+GROUND_TRUTH_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Results consumers may sample (profiles, qualities, status).
 RESULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)

@@ -67,6 +67,8 @@ class SpindlePlantNode(Node):
         self.mode = p["mode"]
         self.max_samples = p["max_samples"]
         self.lockstep_timeout_s = p["lockstep_timeout_s"]
+        self.max_speed = p["lockstep_max_speed"]
+        self._pace_start = None         # (wall, simulated) time when pacing began
         self.feed_every = p["feed_every_samples"]
         self.command_timeout_periods = p["command_timeout_periods"]
         self.machine = SimulatedSpindle(self._config(p), seed=p["seed"])
@@ -92,7 +94,7 @@ class SpindlePlantNode(Node):
 
         self.sample_pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
         self.feed_pub = self.create_publisher(FeedSample, contract.FEED_SAMPLE, contract.CONTROL_STREAM)
-        self.surface_pub = self.create_publisher(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, contract.LATCHED)
+        self.surface_pub = self.create_publisher(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, contract.GROUND_TRUTH_STREAM)
         self.quality_pub = self.create_publisher(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, contract.RESULTS)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND, self._on_command,
@@ -131,6 +133,9 @@ class SpindlePlantNode(Node):
             "feed_max_mm_s": d("feed_max_mm_s", 500.0, "feed table speed limit [mm/s] (rig 500, up to 1670)"),
             "seed": d("seed", 0, "noise seed; same seed => bit-identical lock-step runs"),
             "lockstep_timeout_s": d("lockstep_timeout_s", 0.05, "lock-step: wait this long for a command [s]"),
+            "lockstep_max_speed": d("lockstep_max_speed", 0.0,
+                                    "lock-step: at most this many x real time (0 = as fast as the commands "
+                                    "come; slower consumers such as a camera in its own process need a limit)"),
             "command_timeout_periods": d("command_timeout_periods", 5,
                                          "periods without a command before the actuators go to 0 V"),
             "max_samples": d("max_samples", 0, "stop after this many samples (0 = run until shut down)"),
@@ -147,6 +152,9 @@ class SpindlePlantNode(Node):
             raise PlantParameterError(
                 f"parameter knife_positions_counts has {len(p['knife_positions_counts'])} entries: expected one "
                 f"per knife ({len(p['knife_radii_mm'])} radii in knife_radii_mm)")
+        if not (math.isfinite(p["lockstep_max_speed"]) and p["lockstep_max_speed"] >= 0):
+            raise PlantParameterError(f"parameter lockstep_max_speed = {p['lockstep_max_speed']}: expected >= 0 "
+                                      "(x real time, 0 = unlimited)")
         for name in ("lockstep_timeout_s", "surface_spacing_mm"):
             if not p[name] > 0:
                 raise PlantParameterError(f"parameter {name} = {p[name]}: expected > 0")
@@ -220,7 +228,19 @@ class SpindlePlantNode(Node):
         self.consecutive_missed = 0
         if self.mode == "lockstep":
             self._advance()
+            self._pace()
             self._publish_sample()
+
+    def _pace(self):
+        """Lock-step no faster than ``lockstep_max_speed`` x real time (sleeps at most 50 ms at a time)."""
+        if not self.max_speed:
+            return
+        now, sim = time.monotonic(), self.machine.last_reading.time_s
+        if self._pace_start is None:
+            self._pace_start = (now, sim)
+        ahead = (sim - self._pace_start[1]) / self.max_speed - (now - self._pace_start[0])
+        if ahead > 0.002:
+            time.sleep(min(ahead, 0.05))
 
     def _on_lockstep_watchdog(self):
         if self.finished:

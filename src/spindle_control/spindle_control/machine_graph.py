@@ -34,6 +34,11 @@ from .cutting import (CAMERA_ROWS, CAMERA_VIEW_OFFSET_MM, SAMPLE_REVS, SETTLE_RE
 __all__ = ["NodeSpec", "graph_nodes", "run_graph_cutting", "run_graph_secondary_loop", "GraphError"]
 
 RADIUS_MM = 60.0                  # Table 8.7 cutterhead: 120 mm diameter
+FRAME_TRAVEL_MM = 12.0           # table travel between frames: pairs overlap by 40 of the 52 mm view, and the
+                                  # camera renders 11 frames per simulated second at 133 mm/s instead of 30
+PROCESS_SPEED = 0.4               # x real time for --processes: the camera process renders 30-110 ms per frame
+                                  # on 2 shared cores and needs 11 frames per simulated second
+MISSED_VIEW_MM = 400.0            # the table this far past a stretch and the camera has not shown it: give up
 
 
 class GraphError(RuntimeError):
@@ -78,8 +83,14 @@ def find_executable(package: str, executable: str) -> str:
                      "(source install/setup.bash or env.sh first)")
 
 
-def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, corrector: bool = False) -> list:
-    """The node set of the cutting graph: Table 8.7 cutterhead, camera set up for the feed."""
+def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, corrector: bool = False,
+                max_speed: float = 0.0) -> list:
+    """The node set of the cutting graph: Table 8.7 cutterhead, camera set up for the feed.
+
+    ``max_speed``: the lock-step plant at most this many x real time (0 = unlimited).  In one process the
+    executor takes turns, so the camera keeps up by itself; as separate processes the plant would race
+    ahead of the camera's rendering and the camera would miss the wood it should image.
+    """
     head = TABLE_8_7_CUTTERHEAD
     radii = [RADIUS_MM + 1e-3 * e for e in head.runout_um]
     counts = list(head.knife_counts)
@@ -88,14 +99,14 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
         NodeSpec("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode", {
             "rpm": float(rpm), "feed_speed_mm_s": float(feed_mm_s), "feed_max_mm_s": max(500.0, 1.25 * feed_mm_s),
             "knife_radii_mm": radii, "knife_positions_counts": counts, "seed": int(seed), "surface_revs": SAMPLE_REVS,
-            "lockstep_timeout_s": 2.0}),
+            "lockstep_timeout_s": 2.0, "lockstep_max_speed": float(max_speed)}),
         NodeSpec("spindle_control", "runout_reference", "spindle_control.runout_reference_node:RunoutReferenceNode", {
             "runouts_um": [float(v) for v in runouts_um], "knife_positions_counts": counts}),
         NodeSpec("spindle_control", "lqg_controller", "spindle_control.lqg_controller_node:LqgControllerNode", {
             "rpm": float(rpm), "watchdog_clock": "none", "knife_count": head.knives}),
         NodeSpec("vision_ps", "dps_camera", "vision_ps.camera_node:DpsCameraNode", {
             "height_px": CAMERA_ROWS, "view_offset_mm": CAMERA_VIEW_OFFSET_MM, "bits": 12, "seed": int(seed) + 1,
-            "exposure_s": float(exposure_s), "gain_db": float(gain_db)}),
+            "exposure_s": float(exposure_s), "gain_db": float(gain_db), "fps": float(feed_mm_s) / FRAME_TRAVEL_MM}),
         NodeSpec("vision_ps", "dps_pipeline", "vision_ps.pipeline_node:DpsPipelineNode", {
             "height_px": CAMERA_ROWS, "cutterhead_offset_mm": CAMERA_VIEW_OFFSET_MM, "knife_radius_mm": RADIUS_MM,
             "knife_positions_counts": counts}),
@@ -129,7 +140,7 @@ class _Observer:
         sub = node.create_subscription
         sub(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, self.gt_quality.append, contract.RESULTS)
         sub(SurfaceQuality, contract.SURFACE_QUALITY, self._on_quality, contract.RESULTS)
-        sub(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self.gt_profiles.append, contract.LATCHED)
+        sub(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self.gt_profiles.append, contract.GROUND_TRUTH_STREAM)
         sub(SurfaceProfile, contract.MEASURED_PROFILE, self._on_measured_profile, contract.RESULTS)
         sub(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
         sub(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
@@ -342,15 +353,35 @@ def _profile_xy(profiles, lo, hi):
     return best_x, (best_h - best_h.min()) if best_h.size else best_h
 
 
-def _wait_block(g: _Graph, x_from_mm: float, what: str, pitch_mm: float):
-    """The first ground-truth block cut wholly after ``x_from_mm`` and the camera's view of it."""
+def _blocks_after(qualities, x_mm: float) -> list:
+    return [q for q in qualities if len(q.mark_left_mm) and min(q.mark_left_mm) >= x_mm]
+
+
+def _wait_block(g: _Graph, x_from_mm: float, what: str, pitch_mm: float, max_blocks: int = 12):
+    """The first ground-truth block cut wholly after ``x_from_mm`` that the camera measured too.
+
+    A camera that falls behind (its own process on a loaded machine) skips wood, as a real one
+    would; a block it skipped is passed over for the next, up to ``max_blocks``.
+    """
     obs = g.observer
-    g.spin_until(lambda: _first_block_after(obs.gt_quality, x_from_mm) is not None, f"{what}: cutting", 600)
-    block = _first_block_after(obs.gt_quality, x_from_mm)
-    lo, hi = min(block.mark_left_mm), max(block.mark_right_mm)
-    g.spin_until(lambda: _covered(obs.measured, lo, hi, pitch_mm), f"{what}: camera measuring {lo:.0f}-{hi:.0f} mm",
-                 600)
-    return block
+    for k in range(max_blocks):
+        g.spin_until(lambda: len(_blocks_after(obs.gt_quality, x_from_mm)) > k, f"{what}: cutting", 600)
+        block = _blocks_after(obs.gt_quality, x_from_mm)[k]
+        lo, hi = min(block.mark_left_mm), max(block.mark_right_mm)
+        state = {}
+
+        def measured():
+            if _covered(obs.measured, lo, hi, pitch_mm):
+                state["ok"] = True
+                return True
+            return obs.table_mm > hi + CAMERA_VIEW_OFFSET_MM + MISSED_VIEW_MM   # the camera is past it
+
+        g.spin_until(measured, f"{what}: camera measuring {lo:.0f}-{hi:.0f} mm", 600)
+        if state.get("ok"):
+            return block
+        g.say(f"  {what}: the camera skipped {lo:.0f}-{hi:.0f} mm (behind the machine); next block")
+    raise GraphError(f"{what}: the camera measured none of {max_blocks} ground-truth blocks after {x_from_mm:.0f} mm "
+                     f"({len(obs.measured)} measured profiles so far)")
 
 
 def _settle_distance_mm(rpm: float, feed_mm_s: float) -> float:
@@ -409,7 +440,8 @@ def run_graph_cutting(rpm: float = 1000.0, seed: int = 0, processes: bool = Fals
     head = TABLE_8_7_CUTTERHEAD
     feed = _feed_for_pitch(rpm, head.knives)
     pitch = feed / (head.knives * rpm / 60.0)
-    g = _Graph(graph_nodes(rpm, feed, head.runout_um, seed), processes, progress)
+    g = _Graph(graph_nodes(rpm, feed, head.runout_um, seed, max_speed=PROCESS_SPEED if processes else 0.0),
+               processes, progress)
     try:
         out = {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "knives": head.knives,
                "graph": "processes" if processes else "in-process", "nodes": [s.executable for s in g.specs],
@@ -458,7 +490,8 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
     err = rng.uniform(-static_error_um, static_error_um, head.knives)
     err[head.reference_knife] = 0.0
     measured_static = [float(e + d) for e, d in zip(head.runout_um, err)]
-    g = _Graph(graph_nodes(rpm, feed, measured_static, seed, corrector=True), processes, progress)
+    g = _Graph(graph_nodes(rpm, feed, measured_static, seed, corrector=True,
+                           max_speed=PROCESS_SPEED if processes else 0.0), processes, progress)
     try:
         obs = g.observer
         out = {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "static_error_um": static_error_um,

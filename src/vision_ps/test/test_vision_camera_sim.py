@@ -151,3 +151,19 @@ def test_config_errors_name_the_field():
         sim.frame(0, 5)
     with pytest.raises(cs.CameraSimError, match="exposure_s"):
         sim.frame(0, 0, exposure_s=0.0)
+
+
+def test_scene_track_joins_blocks_whose_grid_drifts_by_a_hair_and_resets_on_a_real_gap():
+    # The plant's blocks: 2400 samples at 0.01 mm, each starting 0.01 mm after the last one ended,
+    # minus 6e-5 mm of clock drift (as recorded from the running plant).  Flooring the end used to
+    # drop a sample, so every second block looked like a gap.
+    track = cs.SceneTrack(cs.CameraConfig(height_px=32))
+    start = 14.8494
+    for _ in range(6):
+        track.add_profile(start, 0.01, np.linspace(0.0, 1.0, 2400))
+        start += 24.0 - 6e-5
+    assert track.resets == 0
+    first, last = track.coverage_mm
+    assert first == pytest.approx(14.8494) and last == pytest.approx(start - 0.01 + 6e-5, abs=0.006)
+    track.add_profile(last + 0.05, 0.01, np.linspace(0.0, 1.0, 100))   # five samples missing: a gap
+    assert track.resets == 1

@@ -115,7 +115,7 @@ class DpsCameraNode(Node):
             except cs.CameraSimError as exc:
                 raise ValueError(f"camera simulation: {exc}") from None
             self.create_subscription(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self._on_ground_truth,
-                                     contract.LATCHED)
+                                     contract.GROUND_TRUTH_STREAM)
         elif self.source == "device":
             self._open_device(p["device"])
             self.create_timer(1.0 / p["fps"], self._on_device_tick)
@@ -361,6 +361,7 @@ class DpsCameraNode(Node):
     def counters(self) -> dict:
         return {"frames_published": self.frames_published, "triggers_out_of_view": self.triggers_out_of_view,
                 "unreadable": self.unreadable, "ground_truth_profiles": self.ground_truth_profiles,
+                "ground_truth_gaps": self.track.resets if self.track is not None else 0,
                 "frame_rate_hz": round(self.frame_rate_hz(), 2) if self.frames_published > 1 else 0.0,
                 "render_ms_mean": round(1e3 * self.render_s / self.frames_published, 2)
                 if self.frames_published and self.source == "sim" else 0.0}

@@ -470,7 +470,9 @@ class SceneTrack:
         common = grid >= xs[0]
         offset = float(np.mean(self._h[common] - np.interp(grid[common], xs, h))) if common.any() else \
             float(self._h[-1] - h[0])
-        n_new = int(math.floor((xs[-1] - self._x0) / self._dx + 1e-9)) + 1
+        # the grid point within half a sample of the block's end is covered (flooring lost it when a
+        # block's grid sat a hair before the track's, and the next block then looked like a gap)
+        n_new = int(math.floor((xs[-1] - self._x0) / self._dx + 0.5)) + 1
         new_x = self._x0 + self._dx * np.arange(self._h.size, n_new)
         self._h = np.concatenate((self._h, np.interp(new_x, xs, h) + offset))
 
