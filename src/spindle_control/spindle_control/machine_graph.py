@@ -306,9 +306,13 @@ def _measured_marks(measured, lo: float, hi: float, tol_mm: float):
     return sorted(out, key=lambda m: m[1])
 
 
-def _covered(measured, lo, hi, pitch_mm) -> bool:
+def _covered(measured, block, pitch_mm) -> bool:
+    """The camera has measured every mark of the ground-truth block (a stitch seam may lose one)."""
+    lo, hi = min(block.mark_left_mm), max(block.mark_right_mm)
     marks = _measured_marks(measured, lo, hi, 0.5 * pitch_mm)
-    return bool(marks) and marks[0][1] <= lo + 1.5 * pitch_mm and marks[-1][2] >= hi - 1.5 * pitch_mm
+    centres = [0.5 * (m[1] + m[2]) for m in marks]
+    return all(any(abs(c - 0.5 * (a + b)) < 0.25 * (b - a) for c in centres)
+               for a, b in zip(block.mark_left_mm, block.mark_right_mm))
 
 
 def _per_knife(knives, widths):
@@ -371,7 +375,7 @@ def _wait_block(g: _Graph, x_from_mm: float, what: str, pitch_mm: float, max_blo
         state = {}
 
         def measured():
-            if _covered(obs.measured, lo, hi, pitch_mm):
+            if _covered(obs.measured, block, pitch_mm):
                 state["ok"] = True
                 return True
             return obs.table_mm > hi + CAMERA_VIEW_OFFSET_MM + MISSED_VIEW_MM   # the camera is past it

@@ -1,0 +1,80 @@
+"""The whole machine through the ROS graph (issue "the whole machine"): planer-machine --graph / --processes.
+
+Every node of Figure 1.6 runs (plant, reference, controller identified through Identify, camera,
+pipeline, classifier, and for the secondary loop the runout_corrector); the figures come from
+topics only.  In-process and one-process-per-node runs must agree.
+"""
+import json
+import os
+import subprocess
+
+import pytest
+
+ALL_KNIVES = [1, 2, 3, 4]
+
+
+def _run(ros_env, *args, timeout_s=600):
+    proc = subprocess.run(["planer-machine", *args, "--json", "--quiet"], env=ros_env, capture_output=True, text=True,
+                          timeout=timeout_s)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads(proc.stdout)
+
+
+def _leftover_nodes():
+    """Node executables of this install still running (a leak of --processes)."""
+    out = subprocess.run(["pgrep", "-af", "install/[a-z_]+/lib/[a-z_]+/(spindle_plant|lqg_controller|dps_camera|"
+                          "dps_pipeline|defect_classifier|runout_reference|runout_corrector)"],
+                         capture_output=True, text=True).stdout
+    mine = os.path.realpath(os.path.join(os.path.dirname(__file__), "..", "install"))
+    return [line for line in out.splitlines() if mine in line]
+
+
+@pytest.fixture(scope="module")
+def cutting_runs():
+    env = dict(os.environ)   # conftest set this run's ROS_DOMAIN_ID and loopback discovery
+    return _run(env, "cutting", "--graph"), _run(env, "cutting", "--processes")
+
+
+def test_cutting_through_the_graph_meets_table_8_8(cutting_runs):
+    for out in cutting_runs:
+        unc, comp = out["uncompensated"], out["compensated"]
+        assert set(out["nodes"]) == {"spindle_plant", "runout_reference", "lqg_controller", "dps_camera",
+                                     "dps_pipeline", "defect_classifier"}
+        assert out["identification"]["fit_pct"] > 90.0
+        # kinematics alone for these run-outs: about 0.40 mm, all knives visible (issue text)
+        assert unc["width_sd_mm"] == pytest.approx(0.40, abs=0.02) and unc["visible_knives"] == ALL_KNIVES
+        assert comp["width_sd_mm"] <= 0.13 and comp["width_sd_mm"] <= unc["width_sd_mm"] / 4
+        assert comp["width_sd_mm"] <= 0.03                                   # the goal
+        assert comp["visible_knives"] == ALL_KNIVES and comp["marks"] == comp["expected_marks"] == 12
+        for o in (unc, comp):                                                # the camera sees the same
+            assert o["measured"]["visible_knives"] == o["visible_knives"]
+            assert abs(o["measured"]["width_sd_mm"] - o["width_sd_mm"]) < 0.02
+        assert comp["controller"]["saturation_count"] == 0 and comp["controller"]["watchdog_trips"] == 0
+
+
+def test_in_process_and_multi_process_graphs_agree(cutting_runs):
+    inproc, multi = cutting_runs
+    assert inproc["graph"] == "in-process" and multi["graph"] == "processes"
+    for key in ("uncompensated", "compensated"):
+        a, b = inproc[key], multi[key]
+        assert abs(a["width_sd_mm"] - b["width_sd_mm"]) < 0.01, key
+        assert abs(a["measured"]["width_sd_mm"] - b["measured"]["width_sd_mm"]) < 0.01, key
+        assert abs(a["rmax_um"] - b["rmax_um"]) < 1.0, key
+        assert a["visible_knives"] == b["visible_knives"], key
+        for k, w in a["mean_width_mm_per_knife"].items():
+            assert w == pytest.approx(b["mean_width_mm_per_knife"][k], abs=0.02), (key, k)
+    assert not _leftover_nodes()
+
+
+def test_secondary_loop_node_converges_through_the_graph(ros_env):
+    out = _run(ros_env, "secondary-loop", "--graph")
+    assert "runout_corrector" in out["nodes"]
+    passes = out["passes"]
+    assert out["converged"] and len(passes) <= 5
+    assert passes[0]["residual_runout_um"] > 1.0                  # the +-3 um static error is really there
+    assert out["final_residual_runout_um"] <= 1.0
+    # revisions go up by one per applied update, from the static reference's 1
+    assert [p["revision"] for p in passes] == list(range(1, len(passes) + 1))
+    exact = out["exact_reference"]["width_sd_mm"]
+    # within 10 % of the exact run-outs' result, or 1 um where both are at the micrometre level
+    assert abs(out["final_width_sd_mm"] - exact) <= max(0.1 * exact, 0.001)
