@@ -15,3 +15,6 @@ uint64 saturation_count          # [-] commands clamped to range or slew limit
 uint64 rejected_references       # [-] RunoutReference messages refused
 uint64 watchdog_trips            # [-] times the input stopped and the output went to 0 V
 string fault_reason              # empty unless mode is MODE_FAULT or a reference was just refused
+float64 reference_offset_um      # [um] common offset of the knives' targets within the actuator reach, cutterhead, + = up
+float64[] reference_clipped_um   # [um] per knife, cutterhead: the part of the run-out the reach clipped off (0 = fits)
+float64 reference_residual_tir_um  # [um] knife TIR the placed reference leaves uncorrected, cutterhead

@@ -6,7 +6,8 @@ The ROS node wraps this object; nothing here imports rclpy.  One call per contro
 
 Signal chain of one sample (front-bearing frame, vertical axis B-D, + up):
     probes (a, b) --eq. 6.1--> y [um]                  encoder count --index--> theta [rad]
-    reference (cutterhead, eq. 7.1-7.6) / 1.26 --> r(theta)  (band-limited target s(theta) with learning)
+    reference (cutterhead, eq. 7.1-7.6) / 1.26, placed within +-reach_um() (common offset, clipping;
+        reference.place_within_reach) --> r(theta)  (band-limited target s(theta) with learning)
     u = -K_x x_e - K_i i + K_r r_adv      (LQG tracking with integral action, eq. 7.22b)
         + u_L(theta)                       (harmonic learning / internal model, disturbance.py)
         - u_d(theta)                       (thesis feedforward, eq. 7.25, optional)
@@ -63,7 +64,8 @@ from .disturbance import HarmonicLearning, ImbalanceFeedforward, SynchronousEsti
 from .identification import (IdentificationError, IdentificationResult, InterSampleModel, StateSpaceModel,
                              SweepConfig, identify, sweep_voltage_v)
 from .lqg import LqgCompensator, LqgDesignError, LqgGains, closed_loop_matrices, design_lqg
-from .reference import BandLimitedTarget, CUTTERHEAD_RATIO, ReferenceError, ReferenceProfile, RunoutReference
+from .reference import (BandLimitedTarget, CUTTERHEAD_RATIO, MAX_CLIPPED_FRACTION, ReachPlacement, ReferenceError,
+                        ReferenceProfile, RunoutReference)
 
 __all__ = ["ControllerConfig", "ControllerConfigError", "ControllerStatus", "SpindleController", "MODES",
            "ReferenceError"]
@@ -93,6 +95,9 @@ class ControllerConfig:
     lag_advance_s: reference advance on the K_r path and of the feedforward (section 8.2; None = the
     model's measured lag, time to 50 % of its step response).
     feedforward: thesis vibration feedforward, eq. 7.23-7.25.  learning: harmonic repetitive term.
+    reach_fraction: the share of the voltage range the run-out reference may use (``reach_um``);
+    max_clipped_fraction: refuse a reference whose placement within the reach would leave more than
+    this share of its TIR uncorrected (``reference.place_within_reach``).
     """
 
     alpha: float = 0.01
@@ -119,6 +124,7 @@ class ControllerConfig:
     knife_count: int = 4
     counts_per_rev: int = 2000
     reach_fraction: float = 0.9
+    max_clipped_fraction: float = MAX_CLIPPED_FRACTION
     rpm_tolerance_pct: float = 0.5
     estimator_time_revs: float = 10.0
 
@@ -163,6 +169,8 @@ class ControllerConfig:
             raise ControllerConfigError("counts_per_rev", self.counts_per_rev, "an integer >= 4 (2000)")
         if not (_num(self.reach_fraction) and 0 < self.reach_fraction <= 1):
             raise ControllerConfigError("reach_fraction", self.reach_fraction, "0 < value <= 1")
+        if not (_num(self.max_clipped_fraction) and 0 <= self.max_clipped_fraction <= 1):
+            raise ControllerConfigError("max_clipped_fraction", self.max_clipped_fraction, "0..1 (share of the TIR)")
         if not (_num(self.rpm_tolerance_pct) and 0 < self.rpm_tolerance_pct <= 20):
             raise ControllerConfigError("rpm_tolerance_pct", self.rpm_tolerance_pct, "0 < value <= 20 %")
         if not (_num(self.estimator_time_revs) and 1 <= self.estimator_time_revs <= 1000):
@@ -192,6 +200,9 @@ class ControllerStatus:
     harmonics: int
     identification_pending: bool
     last_voltage_v: float
+    reference_offset_um: float = 0.0          # common offset of the knives' targets, cutterhead, + = up
+    reference_clipped_um: tuple = ()          # per knife, cutterhead: what the reach clipped off
+    reference_residual_tir_um: float = 0.0    # TIR left by the placed reference, cutterhead
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -425,7 +436,9 @@ class SpindleController:
             self._target = np.zeros((lr.harmonics if lr else 0) + 1, dtype=complex)
         else:
             cfg = self.config
-            self._profile = ReferenceProfile(self._ref, sp.rpm, cfg.counts_per_rev, cfg.cutterhead_ratio)
+            # the pulses within the actuators' two-sided reach: common offset, then clipping (reference.py)
+            self._profile = ReferenceProfile(self._ref, sp.rpm, cfg.counts_per_rev, cfg.cutterhead_ratio,
+                                             reach_um=self.reach_um())
             h = lr.harmonics if lr is not None else 0
             if h > 0:
                 self._target_solver = BandLimitedTarget(self._profile, h)
@@ -501,7 +514,8 @@ class SpindleController:
                 raise ReferenceError(f"expected a RunoutReference, got {type(reference).__name__}")
             reach = self.reach_um()
             reference.validate(self.config.knife_count, self.config.counts_per_rev,
-                               self._rpm if self._rpm > 0 else None, reach, self.config.cutterhead_ratio)
+                               self._rpm if self._rpm > 0 else None, reach, self.config.cutterhead_ratio,
+                               self.config.max_clipped_fraction)
         except ReferenceError as err:
             self.rejected_references += 1
             self._last_rejection = f"reference refused: {err.reason}"
@@ -525,6 +539,11 @@ class SpindleController:
     @property
     def reference(self) -> RunoutReference | None:
         return self._ref
+
+    @property
+    def placement(self) -> ReachPlacement | None:
+        """Where the reference in use was placed within the reach (offset, clipping), None without one."""
+        return self._profile.placement if self._profile is not None else None
 
     def reach_um(self) -> float:
         """Front-bearing reach [um]: reach_fraction x voltage limit x static gain."""
@@ -831,7 +850,15 @@ class SpindleController:
             rejected_references=self.rejected_references, watchdog_trips=self.watchdog_trips, dropouts=self.dropouts,
             fault_reason=reason, index_seen=self._index_seen, rpm=self._rpm,
             harmonics=self._learning.harmonics if self._learning is not None else 0,
-            identification_pending=self._ident_pending, last_voltage_v=self._u_prev)
+            identification_pending=self._ident_pending, last_voltage_v=self._u_prev,
+            **self._placement_status())
+
+    def _placement_status(self) -> dict:
+        pl = self.placement
+        if pl is None:
+            return {}
+        return {"reference_offset_um": pl.offset_cutterhead_um, "reference_clipped_um": pl.clipped_um,
+                "reference_residual_tir_um": pl.residual_tir_um}
 
     def imbalance_estimate(self) -> tuple:
         """(X um front bearing, theta_a rad) of the uncontrolled-equivalent once-per-rev vibration."""

@@ -119,6 +119,7 @@ class CutRecord:
     feed_mm_s: float
     head: Cutterhead
     reference: RunoutReference | None
+    reference_reach_um: float | None = None    # the controller's front-bearing reach the reference was placed in
 
     @property
     def pitch_mm(self) -> float:
@@ -252,8 +253,9 @@ class CuttingMachine:
         self.machine.set_feed_speed(0.0)
         lg = np.asarray(log)
         tr = np.asarray(truth)
+        reach = self.controller.reach_um() if (self.reference is not None and self.controller) else None
         return CutRecord(profile, lg[:, 0], lg[:, 1], tr[:, 0], tr[:, 1], tr[:, 2], self.rpm, self.feed_mm_s,
-                         self.head, self.reference)
+                         self.head, self.reference, reach)
 
 
 # ------------------------------------------------------------------------------- evaluation
@@ -400,21 +402,26 @@ def _model(model, preset, seed, progress):
 
 
 def _compare(name: str, rpm: float, feed: float, head: Cutterhead, reference_um, seed: int, model, preset: str,
-             imbalance, progress: bool) -> dict:
-    """Cut once passive and once compensated on the same machine; evaluate both."""
+             imbalance, progress: bool, reference: RunoutReference | None = None) -> dict:
+    """Cut once passive and once compensated on the same machine; evaluate both.  The reference is Table
+    8.1's pulse train with ``reference_um`` unless ``reference`` is given."""
     label = f"{name} {rpm:g} rpm"
     mach = CuttingMachine(head, rpm, feed, seed, model, preset, imbalance, progress)
     rev_mm = feed * 60.0 / rpm
     revs = _revs_to_cut(rev_mm, feed)
     mach.settle(f"{label} uncompensated")
     unc = _finish(mach.cut(revs, f"{label} uncompensated"), seed, f"{label} uncompensated", progress)
-    ref = table_8_1_reference(rpm, head.knife_counts, tuple(reference_um))
+    ref = reference if reference is not None else table_8_1_reference(rpm, head.knife_counts, tuple(reference_um))
+    reference_um = ref.runout_um
     mach.compensate(ref)
     mach.settle(f"{label} compensated")
     comp = _finish(mach.cut(revs, f"{label} compensated"), seed + 17, f"{label} compensated", progress)
     st = mach.controller.status()
     comp["controller"] = {"saturation_count": st.saturation_count, "vibration_amplitude_um": st.vibration_amplitude_um,
-                          "rms_tracking_error_um": st.rms_tracking_error_um, "harmonics": st.harmonics}
+                          "rms_tracking_error_um": st.rms_tracking_error_um, "harmonics": st.harmonics,
+                          "reach_um": mach.controller.reach_um(), "reference_offset_um": st.reference_offset_um,
+                          "reference_clipped_um": list(st.reference_clipped_um),
+                          "reference_residual_tir_um": st.reference_residual_tir_um}
     pitch = feed / (head.knives * rpm / 60.0)
     return {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "knives": head.knives, "cutterhead": head.name,
             "static_runout_um": list(head.runout_um), "knife_counts": list(head.knife_counts),
@@ -467,33 +474,41 @@ def _vibration_um(record: CutRecord) -> float:
     th, y = th[whole], record.true_vertical_um[whole]
     if record.reference is not None:
         from .reference import ReferenceProfile
-        y = y - ReferenceProfile(record.reference, record.rpm).evaluate_um(np.mod(th, TWO_PI)) * CUTTERHEAD_RATIO
+        prof = ReferenceProfile(record.reference, record.rpm, reach_um=record.reference_reach_um)
+        y = y - prof.evaluate_um(np.mod(th, TWO_PI)) * CUTTERHEAD_RATIO
     return float(abs(2.0 * np.mean(y * np.exp(-1j * th))))
 
 
-def run_two_knife(rpm: float = 2400.0, preset: str = "rig", seed: int = 0, model=None, progress: bool = False) -> dict:
+def run_two_knife(rpm: float = 2400.0, preset: str = "rig", seed: int = 0, model=None, progress: bool = False,
+                  reference: RunoutReference | None = None) -> dict:
     """Table 8.6 (70 um TIR) at 1200 rpm / 200 mm/s or 2400 rpm / 240 mm/s.
 
-    The actuators reach ``SpindleController.reach_um()`` x 1.26 at the cutterhead (about 20 um), one-sided
-    from the reference knife's level (eq. 7.1: the reference knife is 0); the proud knife's pulse is clipped
-    to 98 % of that reach.  The thesis' +-18 um front-ring pulses (46 um at the cutterhead) split the
-    correction about a common offset, which a run-out reference cannot carry.
+    The reference carries the full Table 8.6 run-outs (0, 70 um; eq. 7.1).  They span 55.6 um at the
+    front bearing, more than the actuators' one-sided reach (``SpindleController.reach_um()``, about
+    16 um, 20.6 um at the cutterhead), so the controller places them about a common offset within its
+    two-sided reach and clips the rest (``reference.place_within_reach``): the short knife is moved
+    down and the proud knife up by the same reach, as in section 8.3 (+-18 um at the front ring).
+    ``reference`` overrides the pulse train (default: Table 8.1's shape at this speed).
     """
     if int(round(rpm)) not in TWO_KNIFE_RUNS:
         raise ValueError(f"two-knife runs at Table 8.6's {' or '.join(str(k) for k in TWO_KNIFE_RUNS)} rpm")
     head = TABLE_8_6_CUTTERHEAD
     feed = TWO_KNIFE_RUNS[int(round(rpm))]
     model = _model(model, preset, seed, progress)
-    m, grey = _split(model)
-    probe = SpindleController(preset_controller_config(preset, knife_count=2), m, grey)
-    reach_cutterhead = probe.reach_um() * CUTTERHEAD_RATIO
-    ref = [float(np.clip(e, -0.98 * reach_cutterhead, 0.98 * reach_cutterhead)) for e in head.runout_um]
-    out = _compare("two-knife", rpm, feed, head, ref, seed, model, preset, None, progress)
-    out["reach_at_cutterhead_um"] = reach_cutterhead
-    out["residual_tir_um"] = float(max(abs(e - r) for e, r in zip(head.runout_um, ref)))
-    out["thesis"] = {"table": "8.6", "front_ring_pulses_um": [-18.0, 18.0], "compensated_tir_um": 46.0,
+    out = _compare("two-knife", rpm, feed, head, head.runout_um, seed, model, preset, None, progress, reference)
+    ctl = out["compensated"]["controller"]
+    out["reach_at_cutterhead_um"] = ctl["reach_um"] * CUTTERHEAD_RATIO
+    out["reference_offset_um"] = ctl["reference_offset_um"]            # cutterhead, + = up
+    out["reference_clipped_um"] = ctl["reference_clipped_um"]
+    out["residual_tir_um"] = ctl["reference_residual_tir_um"]          # what the placed reference leaves
+    thesis_fix = 2 * 18.0 * CUTTERHEAD_RATIO                             # +-18 um at the front ring
+    out["thesis"] = {"table": "8.6", "front_ring_pulses_um": [-18.0, 18.0],
+                     "compensated_tir_um": 46.0, "compensated_tir_from_pulses_um": thesis_fix,
+                     "residual_tir_um": 70.0 - 46.0,
                      "uncompensated": "single-knife finish (6 mm marks) at 2400 rpm",
-                     "compensated": "two-knife finish (3 mm marks)"}
+                     "compensated": "two-knife finish (3 mm marks)",
+                     "note": "section 8.3: the +-18 um front-ring pulses 'compensate for a TIR of about 46 um' "
+                             f"(36 um x 1.26 = {thesis_fix:.1f} um); 24 um of the 70 um stay"}
     pitch = out["pitch_mm"]
     for key in ("uncompensated", "compensated"):
         for src in (out[key], out[key]["measured"]):
@@ -504,6 +519,8 @@ def run_two_knife(rpm: float = 2400.0, preset: str = "rig", seed: int = 0, model
             # sliver on a cusp is not a cuttermark the eye, or the camera at 0.04 mm/px, counts)
             src["two_knife_finish"] = bool(sorted(widths) == ["1", "2"] and src["marks"] == src["expected_marks"]
                                            and src["min_width_mm"] >= MIN_MARK_FRACTION * pitch)
+        tdr = out[key]["true_dynamic_runout_um"]
+        out[key]["true_residual_tir_um"] = float(max(tdr) - min(tdr))   # ground truth, knife heights at C
     return out
 
 

@@ -18,6 +18,31 @@ Conventions:
   angle to the neighbouring knives (at most 360 deg / N, section 8.2).
 * Lag advance (section 8.2): "for shorter pulse width, the pulses must be triggered in advance";
   ``value_um(theta, advance_rad)`` evaluates r(theta + advance).
+
+Placement within the actuators' reach (``place_within_reach``, beyond eq. 7.1-7.6).  Eq. 7.1 is
+one-sided: the reference knife is 0, so the spindle stays at its nominal position for it and moves
+by e_i / 1.26 for knife i.  The actuators are push-pull and reach +-``reach_um`` about the nominal
+position, so a knife set spanning more than ``reach_um`` from the reference knife's level does not
+fit although it would fit in the two-sided range.  Only *differences* between the knives' heights
+at their lowest points shape the finish (eq. 7.4); a common offset c of every knife's height moves
+the whole cut surface by 1.26 c (a depth-of-cut change, section 8.3: the thesis moved the short
+knife down and the proud knife up by 18 um at the front ring, "about a common offset").  So:
+* the knives' targets e_i / 1.26 fit in [-reach, +reach]: unchanged (offset 0; every four-knife
+  reference of chapter 8 is of this kind);
+* their span fits but they do not: the smallest common offset that brings them inside;
+* their span exceeds 2 reach: centred on the range (offset -(max + min) / 2), then clipped at
+  +-reach; the clipping is split equally between the highest and the lowest knife, which
+  minimises the largest remaining knife error (the residual TIR is span - 2 reach either way).
+The offset is applied to each knife's pulse amplitude (eq. 7.6 with amplitudes e_i / 1.26 + c);
+between the pulses the spindle returns to its nominal position, so a transition is at most one
+reach (not two, as shifting the whole signal would make it) and the reference has little DC.
+``RunoutReference`` (and planer_msgs/RunoutReference.msg) is deliberately unchanged: it carries
+what was measured (eq. 7.1's semantics, reference knife 0), and where the targets go within the
+reach is the controller's decision from its own, model-dependent, reach (``reach_um()`` changes
+with every identification); an offset in the message would tie the measurement to one plant
+model.  The controller reports the offset and the clipping in its status.  A reference whose
+clipping would leave more than ``max_clipped_fraction`` of its TIR uncorrected is refused
+(``validate``): such a knife set needs re-setting, not compensation, or the message is wrong.
 """
 from __future__ import annotations
 
@@ -30,7 +55,7 @@ from planer_tools.frames import sensor_to_actuator_um  # noqa: F401  (eq. 6.1, r
 
 __all__ = ["ReferenceError", "RunoutReference", "ReferenceProfile", "sensor_to_actuator_um",
            "CUTTERHEAD_RATIO", "table_8_1_reference", "TABLE_8_1", "constrained_band_limited_target",
-           "BandLimitedTarget"]
+           "BandLimitedTarget", "ReachPlacement", "place_within_reach", "MAX_CLIPPED_FRACTION"]
 
 CUTTERHEAD_RATIO = 1.26        # Table 6.1: DTI at the cutterhead / probe at the front bearing
 TWO_PI = 2.0 * math.pi
@@ -41,6 +66,9 @@ TABLE_8_1 = {2000: (0.0075, 0.001, 0.001, 0.004), 3000: (0.005, 0.001, 0.001, 0.
              4000: (0.00375, 0.001, 0.001, 0.002), 5000: (0.003, 0.001, 0.001, 0.002)}
 TABLE_8_1_PULSES_UM = (6.0, 8.0, 5.0, 0.0)
 TABLE_8_7_COUNTS = (60, 560, 1060, 1560)
+# refuse a reference of which more than half the TIR would stay uncorrected (choice, see module docstring;
+# the thesis' Table 8.6 head leaves 24 of 70 um, 34 %)
+MAX_CLIPPED_FRACTION = 0.5
 
 
 class ReferenceError(ValueError):
@@ -73,8 +101,10 @@ class RunoutReference:
         object.__setattr__(self, "knife_position_counts", tuple(self.knife_position_counts))
 
     def validate(self, knife_count: int, counts_per_rev: int = 2000, rpm: float | None = None,
-                 reach_um: float | None = None, cutterhead_ratio: float = CUTTERHEAD_RATIO) -> None:
-        """Raise ``ReferenceError`` naming the first problem; ``reach_um`` is the front-bearing reach."""
+                 reach_um: float | None = None, cutterhead_ratio: float = CUTTERHEAD_RATIO,
+                 max_clipped_fraction: float = MAX_CLIPPED_FRACTION) -> None:
+        """Raise ``ReferenceError`` naming the first problem; ``reach_um`` is the front-bearing reach
+        (+- about the nominal position; the knives are placed within it by ``place_within_reach``)."""
         n = len(self.runout_um)
         if n != knife_count:
             raise ReferenceError(f"wrong knife count: {n} run-outs for a {knife_count}-knife cutterhead")
@@ -117,11 +147,15 @@ class RunoutReference:
                                      "is wider "
                                      f"than the {math.degrees(spacing):.1f} deg to the neighbouring knife")
         if reach_um is not None:
-            for i, e in enumerate(self.runout_um):
-                need = abs(e) / cutterhead_ratio
-                if need > reach_um:
-                    raise ReferenceError(f"run-out beyond actuator reach: knife {i} needs {e:g} um at the cutterhead = "
-                                         f"{need:.2f} um at the front bearing; the actuators reach {reach_um:.2f} um")
+            if not (_finite(max_clipped_fraction) and 0 <= max_clipped_fraction <= 1):
+                raise ReferenceError(f"max_clipped_fraction = {max_clipped_fraction!r}: expected 0..1")
+            pl = place_within_reach(self.runout_um, reach_um, cutterhead_ratio)
+            if pl.clipped_fraction > max_clipped_fraction + 1e-12:
+                raise ReferenceError(
+                    f"run-out beyond actuator reach: the knives span {pl.tir_um:g} um at the cutterhead "
+                    f"({pl.tir_um / cutterhead_ratio:.2f} um at the front bearing), the actuators reach "
+                    f"+-{reach_um:.2f} um; {100 * pl.clipped_fraction:.0f} % of the TIR would stay uncorrected "
+                    f"(limit {100 * max_clipped_fraction:.0f} %)")
 
     def _geometry(self, counts_per_rev: int, rpm: float) -> dict:
         n = len(self.runout_um)
@@ -132,6 +166,84 @@ class RunoutReference:
         gaps = [(ang[(i + 1) % n] - ang[i]) % TWO_PI for i in range(n)] if n > 1 else [TWO_PI]
         return {"width_rad": width, "rise_rad": rise, "fall_rad": fall, "top_rad": width - 0.5 * (rise + fall),
                 "base_rad": width + 0.5 * (rise + fall), "min_spacing_rad": min(gaps)}
+
+
+@dataclass(frozen=True)
+class ReachPlacement:
+    """The knives' targets placed within the two-sided reach (see module docstring).
+
+    Front-bearing frame unless the name says cutterhead: ``wanted_um`` = e_i / 1.26 (eq. 7.1),
+    ``placed_um`` = clip(wanted + offset, -reach, +reach), ``offset_um`` the common offset.
+    """
+
+    runout_um: tuple            # e_i, cutterhead (as received)
+    wanted_um: tuple
+    placed_um: tuple
+    offset_um: float
+    reach_um: float
+    cutterhead_ratio: float
+
+    @property
+    def offset_cutterhead_um(self) -> float:
+        """Common offset at the cutterhead [um], + = every knife's target moved up."""
+        return self.offset_um * self.cutterhead_ratio
+
+    @property
+    def clipped_um(self) -> tuple:
+        """Per knife, at the cutterhead: placed - (wanted + offset) (0 where the target fits)."""
+        r = self.cutterhead_ratio
+        return tuple(r * (p - w - self.offset_um) for p, w in zip(self.placed_um, self.wanted_um))
+
+    @property
+    def residual_runout_um(self) -> tuple:
+        """Per knife, at the cutterhead: run-out left after the placed compensation, e_i - 1.26 placed_i
+        (relative to one another; a common value is a depth-of-cut change)."""
+        r = self.cutterhead_ratio
+        return tuple(e - r * p for e, p in zip(self.runout_um, self.placed_um))
+
+    @property
+    def tir_um(self) -> float:
+        """Total indicated run-out of the knives at the cutterhead (max - min e_i)."""
+        return float(max(self.runout_um) - min(self.runout_um)) if self.runout_um else 0.0
+
+    @property
+    def residual_tir_um(self) -> float:
+        res = self.residual_runout_um
+        return float(max(res) - min(res)) if res else 0.0
+
+    @property
+    def clipped_fraction(self) -> float:
+        """Residual TIR / TIR (0 when everything fits)."""
+        tir = self.tir_um
+        return self.residual_tir_um / tir if tir > 0 else 0.0
+
+    def to_dict(self) -> dict:
+        return {"offset_um": self.offset_cutterhead_um, "offset_front_bearing_um": self.offset_um,
+                "placed_front_bearing_um": list(self.placed_um), "clipped_um": list(self.clipped_um),
+                "residual_runout_um": list(self.residual_runout_um), "residual_tir_um": self.residual_tir_um,
+                "reach_front_bearing_um": self.reach_um}
+
+
+def place_within_reach(runout_um, reach_um: float, cutterhead_ratio: float = CUTTERHEAD_RATIO) -> ReachPlacement:
+    """Place the knives' targets (front bearing, e_i / 1.26) within +-``reach_um``: unchanged when they fit,
+    else the smallest common offset that fits them, else centred and clipped (module docstring)."""
+    if not (_finite(reach_um) and reach_um >= 0):
+        raise ReferenceError(f"reach_um = {reach_um!r}: expected a finite reach >= 0")
+    if not (_finite(cutterhead_ratio) and cutterhead_ratio > 0):
+        raise ReferenceError(f"cutterhead_ratio = {cutterhead_ratio!r}: expected a finite ratio > 0")
+    e = tuple(float(v) for v in runout_um)
+    wanted = tuple(v / cutterhead_ratio for v in e)
+    if not wanted:
+        return ReachPlacement(e, (), (), 0.0, float(reach_um), float(cutterhead_ratio))
+    lo, hi = min(wanted), max(wanted)
+    if lo >= -reach_um and hi <= reach_um:
+        offset = 0.0
+    elif hi - lo <= 2.0 * reach_um:
+        offset = reach_um - hi if hi > reach_um else -reach_um - lo      # the smallest shift that fits
+    else:
+        offset = -0.5 * (hi + lo)                                        # centred, clipped equally
+    placed = tuple(min(reach_um, max(-reach_um, w + offset)) for w in wanted)
+    return ReachPlacement(e, wanted, placed, float(offset), float(reach_um), float(cutterhead_ratio))
 
 
 def table_8_1_reference(rpm: float, knife_counts=TABLE_8_7_COUNTS, pulses_um=TABLE_8_1_PULSES_UM,
@@ -159,7 +271,10 @@ class ReferenceProfile:
     """A validated reference at one speed, tabulated over one revolution in the front-bearing frame."""
 
     def __init__(self, reference: RunoutReference, rpm: float, counts_per_rev: int = 2000,
-                 cutterhead_ratio: float = CUTTERHEAD_RATIO, table_points: int = 4000):
+                 cutterhead_ratio: float = CUTTERHEAD_RATIO, table_points: int = 4000,
+                 reach_um: float | None = None):
+        """``reach_um`` (front bearing): place the pulses within +-reach (``place_within_reach``);
+        None: the pulses are e_i / 1.26 as received (eq. 7.6)."""
         self.reference = reference
         self.rpm = float(rpm)
         self.counts_per_rev = counts_per_rev
@@ -167,7 +282,10 @@ class ReferenceProfile:
         self.table_points = int(table_points)
         self.theta_grid_rad = np.arange(self.table_points) * (TWO_PI / self.table_points)
         self.knife_angles_rad = np.array([TWO_PI * c / counts_per_rev for c in reference.knife_position_counts])
-        self.front_bearing_um = np.array(reference.runout_um, dtype=float) / self.cutterhead_ratio
+        self.placement = (place_within_reach(reference.runout_um, reach_um, self.cutterhead_ratio)
+                          if reach_um is not None else None)
+        self.front_bearing_um = (np.array(self.placement.placed_um, dtype=float) if self.placement is not None
+                                 else np.array(reference.runout_um, dtype=float) / self.cutterhead_ratio)
         self.table_um = self.evaluate_um(self.theta_grid_rad)
         self._scale = self.table_points / TWO_PI
         self._tab = self.table_um.tolist() + [float(self.table_um[0])]
@@ -213,7 +331,8 @@ class ReferenceProfile:
         return out
 
     def knife_points(self):
-        """(angle rad, front-bearing um, cutterhead um) of each knife's lowest point (point C)."""
+        """(angle rad, front-bearing target um (placed), cutterhead run-out um) of each knife's lowest point
+        (point C)."""
         return [(float(a), float(v), float(e)) for a, v, e in
                 zip(self.knife_angles_rad, self.front_bearing_um, self.reference.runout_um)]
 

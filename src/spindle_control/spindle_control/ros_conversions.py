@@ -40,4 +40,6 @@ def status_to_msg(status, stamp) -> ControllerStatusMsg:
         gain_revision=status.gain_revision, reference_revision=status.reference_revision,
         samples_processed=status.samples_processed, saturation_count=status.saturation_count,
         rejected_references=status.rejected_references, watchdog_trips=status.watchdog_trips,
-        fault_reason=status.fault_reason)
+        fault_reason=status.fault_reason, reference_offset_um=finite(status.reference_offset_um),
+        reference_clipped_um=[finite(v) for v in status.reference_clipped_um],
+        reference_residual_tir_um=finite(status.reference_residual_tir_um))

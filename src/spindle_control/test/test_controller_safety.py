@@ -161,7 +161,7 @@ def test_reference_switches_at_a_revolution_boundary_and_bad_ones_are_refused():
         ctl.set_reference(bad)
     assert "NaN" in err.value.reason
     for bad in (RunoutReference((1.0, 2.0), (0, 1000), 0),                                  # knife count
-                RunoutReference((0.0, 60.0, 0.0, 0.0), (60, 560, 1060, 1560), 0)):            # beyond reach
+                RunoutReference((0.0, 150.0, 0.0, 0.0), (60, 560, 1060, 1560), 0)):           # beyond reach
         with pytest.raises(ReferenceError):
             ctl.set_reference(bad)
     f.run(30)

@@ -71,7 +71,7 @@ def test_rectangular_pulse_width_up_to_the_knife_spacing():
     (dict(pulse_width_fraction=1.5), "360 deg / N"),
     (dict(pulse_width_fraction=0.0), "0 < w <= 1"),
     (dict(rise_time_s=-1e-3), "rise_time_s"),
-    (dict(runout_um=(40.0, 8.0, 5.0, 0.0)), "beyond actuator reach"),
+    (dict(runout_um=(120.0, 8.0, 5.0, 0.0)), "beyond actuator reach"),    # 70 % of the TIR would stay
     (dict(pulse_width_fraction=0.9, rise_time_s=0.002, fall_time_s=0.002), "wider than"),
 ])
 def test_bad_references_refused_with_reason(kwargs, reason):
@@ -85,11 +85,14 @@ def test_bad_references_refused_with_reason(kwargs, reason):
     assert reason in err.value.reason
 
 
-def test_thesis_70_um_two_knife_runout_is_beyond_reach():
-    # Table 8.6: 70 um TIR; the thesis displaced only +-18 um at the front ring (section 8.3)
+def test_thesis_70_um_two_knife_runout_is_placed_not_refused():
+    # Table 8.6: 70 um TIR, beyond the one-sided reach (55.6 um at the front bearing > 16 um) but within
+    # the clipping limit once placed about a common offset (section 8.3: +-18 um at the front ring)
+    reach = 0.9 * 150 * 0.133
     ref = RunoutReference((0.0, 70.0), (83, 1084), 0, "rectangular", 0.9)
+    ref.validate(2, 2000, 1200.0, reach_um=reach)
     with pytest.raises(ReferenceError, match="beyond actuator reach"):
-        ref.validate(2, 2000, 1200.0, reach_um=0.9 * 150 * 0.133)
+        ref.validate(2, 2000, 1200.0, reach_um=reach, max_clipped_fraction=0.3)   # 24.8 of the 70 um (35 %) stay
 
 
 @pytest.mark.parametrize("rpm, harmonics", [(2000, 14), (4000, 7), (5000, 5)])
