@@ -40,6 +40,7 @@ from .scenarios import Harness, _split, identify_on_machine, preset_controller_c
 
 __all__ = ["Cutterhead", "TABLE_8_7_CUTTERHEAD", "TABLE_8_6_CUTTERHEAD", "CuttingMachine", "CutRecord",
            "CUTTING_SCENARIOS", "run_cutting", "run_cutting_imbalance", "run_two_knife", "run_secondary_loop",
+           "two_knife_widths_mm",
            "ground_truth_quality", "camera_measurement", "camera_quality", "sample_window", "imbalance_at_knife",
            "TABLE_8_8", "SECTION_8_4", "TWO_KNIFE_RUNS"]
 
@@ -415,9 +416,12 @@ def _compare(name: str, rpm: float, feed: float, head: Cutterhead, reference_um,
     reference_um = ref.runout_um
     mach.compensate(ref)
     mach.settle(f"{label} compensated")
+    sat_settled = mach.controller.status().saturation_count
     comp = _finish(mach.cut(revs, f"{label} compensated"), seed + 17, f"{label} compensated", progress)
     st = mach.controller.status()
-    comp["controller"] = {"saturation_count": st.saturation_count, "vibration_amplitude_um": st.vibration_amplitude_um,
+    comp["controller"] = {"saturation_count": st.saturation_count,
+                          "saturation_count_cut": st.saturation_count - sat_settled,      # during the cut only
+                          "vibration_amplitude_um": st.vibration_amplitude_um,
                           "rms_tracking_error_um": st.rms_tracking_error_um, "harmonics": st.harmonics,
                           "reach_um": mach.controller.reach_um(), "reference_offset_um": st.reference_offset_um,
                           "reference_clipped_um": list(st.reference_clipped_um),
@@ -479,6 +483,16 @@ def _vibration_um(record: CutRecord) -> float:
     return float(abs(2.0 * np.mean(y * np.exp(-1j * th))))
 
 
+def two_knife_widths_mm(pitch_mm: float, curvature_radius_mm: float, runout_um: float) -> tuple:
+    """Mark widths (short knife, proud knife) of a two-knife cut whose proud knife cuts ``runout_um`` deeper:
+    both marks are arcs of radius R_c at their lowest points (parabolas y = x^2 / 2 R_c, eq. 3.2 /
+    ``curvature_radius_mm``), one pitch apart; the short knife's mark ends where the proud knife's
+    neighbouring arcs cross it, x = (p^2 - 2 R_c d) / 2 p either side (0: the short knife vanishes)."""
+    p, d = float(pitch_mm), abs(float(runout_um)) * 1e-3
+    half = min(p, max(0.0, (p * p - 2.0 * curvature_radius_mm * d) / (2.0 * p)))
+    return 2.0 * half, 2.0 * p - 2.0 * half
+
+
 def run_two_knife(rpm: float = 2400.0, preset: str = "rig", seed: int = 0, model=None, progress: bool = False,
                   reference: RunoutReference | None = None) -> dict:
     """Table 8.6 (70 um TIR) at 1200 rpm / 200 mm/s or 2400 rpm / 240 mm/s.
@@ -501,15 +515,24 @@ def run_two_knife(rpm: float = 2400.0, preset: str = "rig", seed: int = 0, model
     out["reference_offset_um"] = ctl["reference_offset_um"]            # cutterhead, + = up
     out["reference_clipped_um"] = ctl["reference_clipped_um"]
     out["residual_tir_um"] = ctl["reference_residual_tir_um"]          # what the placed reference leaves
+    from vision_ps.marks import curvature_radius_mm
+    pitch = out["pitch_mm"]
+    rc = curvature_radius_mm(head.radius_mm, feed, rpm)
     thesis_fix = 2 * 18.0 * CUTTERHEAD_RATIO                             # +-18 um at the front ring
+    thesis_w = two_knife_widths_mm(pitch, rc, 70.0 - 46.0)
+    out["expected_widths_mm"] = {k: list(two_knife_widths_mm(pitch, rc, out[k]["true_dynamic_runout_um"][1]))
+                                 for k in ("uncompensated", "compensated")}   # from the ground-truth run-out
     out["thesis"] = {"table": "8.6", "front_ring_pulses_um": [-18.0, 18.0],
                      "compensated_tir_um": 46.0, "compensated_tir_from_pulses_um": thesis_fix,
-                     "residual_tir_um": 70.0 - 46.0,
+                     "residual_tir_um": 70.0 - 46.0, "residual_widths_mm": list(thesis_w),
                      "uncompensated": "single-knife finish (6 mm marks) at 2400 rpm",
                      "compensated": "two-knife finish (3 mm marks)",
                      "note": "section 8.3: the +-18 um front-ring pulses 'compensate for a TIR of about 46 um' "
-                             f"(36 um x 1.26 = {thesis_fix:.1f} um); 24 um of the 70 um stay"}
-    pitch = out["pitch_mm"]
+                             f"(36 um x 1.26 = {thesis_fix:.1f} um), so 24 um of the 70 um stay; at a {pitch:g} mm "
+                             f"pitch that leaves marks of about {thesis_w[0]:.2f} / {thesis_w[1]:.2f} mm, a two-knife "
+                             "finish with a 3 mm mean, not uniform 3 mm marks.  This controller's reach is "
+                             f"+-{ctl['reach_um']:.2f} um at the front bearing (identified gain x 0.9 x 150 V), "
+                             "less than the thesis' 18 um"}
     for key in ("uncompensated", "compensated"):
         for src in (out[key], out[key]["measured"]):
             widths = src["mean_width_mm_per_knife"]

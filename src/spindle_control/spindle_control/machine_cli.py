@@ -145,6 +145,17 @@ def _summary(args, out) -> str:
         return (f"secondary-loop {out['rpm']:g} rpm: residual run-out / width SD (eq. 8.2) {steps}; "
                 f"{'converged' if out['converged'] else 'not converged'}; exact run-outs "
                 f"{out['exact_reference']['width_sd_mm']:.4f} mm")
+    if s == "two-knife":
+        def marks(o):
+            w = ", ".join(f"knife {k} {v:.2f} mm" for k, v in o["mean_width_mm_per_knife"].items())
+            return f"{w}, narrowest {o['min_width_mm']:.2f} mm, two-knife finish {'yes' if o['two_knife_finish'] else 'no'}"
+        c = out["compensated"]
+        return (f"two-knife {out['rpm']:g} rpm, {out['feed_mm_s']:.1f} mm/s: " + _cut_summary(out)
+                + f"; reference offset {out['reference_offset_um']:.1f} um, residual TIR {out['residual_tir_um']:.1f} um "
+                f"(ground truth {c['true_residual_tir_um']:.1f} um, uncompensated "
+                f"{out['uncompensated']['true_residual_tir_um']:.1f} um), saturations {c['controller']['saturation_count']}"
+                f"; marks uncompensated {marks(out['uncompensated'])} (camera {marks(out['uncompensated']['measured'])})"
+                f"; compensated {marks(c)} (camera {marks(c['measured'])})")
     if s in CUTTING:
         return f"{s} {out['rpm']:g} rpm, {out['feed_mm_s']:.1f} mm/s: " + _cut_summary(out)
     if s in ("tracking", "tracking-imbalance"):

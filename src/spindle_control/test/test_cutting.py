@@ -33,6 +33,11 @@ def two_knife_2400(rig_identification):
 
 
 @pytest.fixture(scope="module")
+def two_knife_1200(rig_identification):
+    return cutting.run_two_knife(1200.0, "rig", 0, rig_identification)
+
+
+@pytest.fixture(scope="module")
 def loop(rig_identification):
     return cutting.run_secondary_loop(1000.0, "rig", 0, rig_identification)
 
@@ -62,6 +67,10 @@ def test_cutting_table_8_8(request, rpm, bar):
     assert comp["visible_knives"] == [1, 2, 3, 4]
     assert comp["rmax_um"] < unc["rmax_um"]
     assert comp["controller"]["saturation_count"] == 0
+    # the Table 8.7 run-outs fit the reach: placed as received (no offset, nothing clipped)
+    assert comp["controller"]["reference_offset_um"] == 0.0
+    assert comp["controller"]["reference_clipped_um"] == [0.0] * 4
+    assert comp["controller"]["reference_residual_tir_um"] == pytest.approx(0.0, abs=1e-12)
     # the measurement agrees with the ground truth
     _agree(unc)
     _agree(comp)
@@ -87,24 +96,70 @@ def test_cutting_imbalance_section_8_4(cut_imbalance):
     _agree(comp)
 
 
+def _placed_like_section_8_3(out):
+    """Table 8.6's 70 um through the controller's placement: short knife down, proud knife up by the whole
+    reach (about a -35 um common offset), what the reach cannot take clipped equally at both ends."""
+    reach = out["reach_at_cutterhead_um"]
+    assert 15.0 < reach < 25.0                                   # identified gain x 0.9 x 150 V x 1.26
+    assert out["reference_um"] == [0.0, 70.0]                    # the full Table 8.6 run-outs, eq. 7.1
+    assert out["reference_offset_um"] == pytest.approx(-35.0)
+    assert out["reference_clipped_um"] == pytest.approx([35.0 - reach, -(35.0 - reach)])
+    assert out["residual_tir_um"] == pytest.approx(70.0 - 2 * reach)
+    comp, unc = out["compensated"], out["uncompensated"]
+    # ground truth: the knives' heights at their lowest points leave the planned residual (probe drift,
+    # imbalance and tracking error within 1.5 um); uncompensated the 70 um are all there
+    assert comp["true_residual_tir_um"] == pytest.approx(out["residual_tir_um"], abs=1.5)
+    assert unc["true_residual_tir_um"] == pytest.approx(70.0, abs=2.0)
+    # the offset and the pulses are tracked without saturating: no clamp or slew event during the cut
+    # (the reference switch-in may be slew-limited for a sample or two)
+    assert comp["controller"]["saturation_count_cut"] == 0
+    assert comp["controller"]["saturation_count"] <= 2
+    # the marks follow from the residual run-out (circular-arc kinematics) within 0.05 mm
+    for key in ("uncompensated", "compensated"):
+        short, proud = out["expected_widths_mm"][key]
+        w = out[key]["mean_width_mm_per_knife"]
+        assert w["2"] == pytest.approx(proud, abs=0.05)
+        assert w.get("1", 0.0) == pytest.approx(short, abs=0.05)
+
+
 def test_two_knife_2400_rpm(two_knife_2400):
-    """Table 8.6, 70 um TIR, 3 mm pitch.  Compensated: both knives cut in every revolution, mean mark width
-    3 mm (two marks per 6 mm revolution), seen by the camera.  The actuators reach only ~20 um at the
-    cutterhead from the reference knife's level, so the marks are not uniform (about 1/5 mm; the thesis' own
-    46 um would leave 2/4 mm).  Uncompensated the camera sees a single-knife finish (6 mm marks); the
+    """Table 8.6, 70 um TIR, 3 mm pitch.  Compensated: the controller places the 70 um about a common offset
+    within its two-sided reach (+-16.4 um at the front bearing, 41 um of the 70 at the cutterhead; the
+    thesis' +-18 um fixed 46 um): both knives cut in every revolution with marks of about 1.8 / 4.2 mm
+    (mean 3 mm), seen by the camera - a true two-knife finish.  Uniform 3 mm marks would need +-27.8 um,
+    ~230 V, beyond the actuators.  Uncompensated the camera sees a single-knife finish (6 mm marks); the
     kinematics leave a 0.07 mm sliver of knife 1 on the cusps (vanishing needs 73 um at this pitch)."""
     out = two_knife_2400
     comp, unc = out["compensated"], out["uncompensated"]
     assert out["pitch_mm"] == pytest.approx(3.0)
+    _placed_like_section_8_3(out)
     for src in (comp, comp["measured"]):
         assert src["two_knife_finish"] and src["visible_knives"] == [1, 2]
+        assert src["marks"] == src["expected_marks"] == 6
         assert src["mean_width_mm"] == pytest.approx(3.0, abs=0.02)
-        assert src["min_width_mm"] > 0.5
-    assert unc["measured"]["visible_knives"] == [2] and not unc["measured"]["two_knife_finish"]
+        assert src["min_width_mm"] > 1.5                         # the one-sided (clipped) reference gave ~1 mm
+    for src in (unc, unc["measured"]):
+        assert not src["two_knife_finish"]
+    assert unc["measured"]["visible_knives"] == [2]
     assert unc["measured"]["mean_width_mm"] == pytest.approx(6.0, abs=0.05)
-    assert unc["min_width_mm"] < 0.1 and not unc["two_knife_finish"]
-    assert comp["width_sd_mm"] < unc["width_sd_mm"]
-    assert out["residual_tir_um"] == pytest.approx(70.0 - out["reference_um"][1])
+    assert unc["min_width_mm"] < 0.1
+    assert comp["width_sd_mm"] < unc["width_sd_mm"] / 2
+    assert comp["measured"]["width_sd_mm"] < unc["measured"]["width_sd_mm"] / 2
+    _agree(comp)
+
+
+def test_two_knife_1200_rpm(two_knife_1200):
+    """Table 8.6 at 1200 rpm / 200 mm/s, 5 mm pitch: a two-knife finish either way (the thesis chose the
+    pitch so); the compensation makes the marks more uniform (section 8.3, Figures 8.14-8.15)."""
+    out = two_knife_1200
+    comp, unc = out["compensated"], out["uncompensated"]
+    assert out["pitch_mm"] == pytest.approx(5.0)
+    _placed_like_section_8_3(out)
+    for src in (unc, unc["measured"], comp, comp["measured"]):
+        assert src["two_knife_finish"] and src["visible_knives"] == [1, 2]
+    assert comp["min_width_mm"] > unc["min_width_mm"] + 0.8
+    assert comp["width_sd_mm"] < 0.5 * unc["width_sd_mm"]
+    _agree(unc)
     _agree(comp)
 
 

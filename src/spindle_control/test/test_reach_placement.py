@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from spindle_control.controller import ControllerConfig, ControllerConfigError, SpindleController
 from spindle_control.reference import (CUTTERHEAD_RATIO, ReferenceError, ReferenceProfile, RunoutReference,
                                        place_within_reach, table_8_1_reference)
+from spindle_control import scenarios
 from spindle_control.scenarios import appendix_b_model
 
 R = CUTTERHEAD_RATIO
@@ -140,3 +141,23 @@ def test_controller_refuses_what_it_would_mostly_clip():
     strict = SpindleController(ControllerConfig(knife_count=2, max_clipped_fraction=0.0), appendix_b_model())
     with pytest.raises(ReferenceError, match="stay uncorrected"):
         strict.set_reference(RunoutReference((0.0, 70.0), (83, 1084), 0))
+
+
+@pytest.mark.parametrize("proud_um", [30.0, -30.0])
+def test_closed_loop_tracks_the_offset_without_saturating(rig_identification, proud_um):
+    """A two-knife head whose 30 um knife fits the two-sided reach only with an offset (23.8 um at the front
+    bearing > reach ~16.4 um): on the simulated rig at 2400 rpm the knives keep their 30 um difference
+    (Table 8.2's error measure, under 2 %) and the whole cutterhead sits at the common offset (within the
+    probe drift, section 8.4: +-2 um); the integrator and the learning hold the offset without a single
+    clamp or slew event."""
+    rpm = 2400.0
+    ref = table_8_1_reference(rpm, (83, 1084), (0.0, proud_um))
+    cfg = scenarios.preset_controller_config("rig", knife_count=2)
+    reach = SpindleController(cfg, rig_identification.model).reach_um()
+    offset_um = (np.sign(proud_um) * reach - proud_um / R) * R           # the smallest shift, cutterhead
+    assert abs(offset_um) > 5.0
+    out = scenarios.run_tracking(rpm, "rig", 0, rig_identification, config=cfg, reference=ref)
+    assert out["saturation_count"] == 0 and out["peak_voltage_v"] < 150.0
+    assert out["average_error_pct"] < 2.0
+    assert out["reference_knife_level_um"] == pytest.approx(offset_um, abs=1.0)
+    assert out["pulses"][0]["measured_absolute_um"] == pytest.approx(proud_um + offset_um, abs=1.0)
