@@ -21,7 +21,8 @@ thesis' four-knife tests were on steamed beech), triggered from the feed-table e
 
 Uncompensated = the passive spindle (0 V: no controller); compensated = this controller
 (``preset_controller_config``: LQG + harmonic learning, which also cancels imbalance) tracking
-the run-out reference of Table 8.1's shape with the static run-outs as pulses.  No effect of the
+the run-out reference of Table 8.1's shape with the static run-outs as pulses (placed by the controller
+within its two-sided reach, ``reference.place_within_reach``: a no-op for the Table 8.7 head).  No effect of the
 wood is modelled (only kinematics and the machine's dynamics): the thesis' 1.26 mm (Table 8.8)
 and 3.46 mm (section 8.4) uncompensated SDs contain a knife that vanished on beech, which the
 kinematics of its stated run-outs do not give.
