@@ -45,7 +45,7 @@ clipping would leave more than ``max_clipped_fraction`` of its TIR uncorrected i
 (``validate``): such a knife set needs re-setting, not compensation, or the message is wrong.
 The reach is static (``reach_fraction`` of the voltage range x the model's DC gain); the remaining
 10 % of the voltage must cover the band-limited target's overshoot, the plant's dynamics and the
-probe drift.  On the simulated rig the Table 8.6 head at +-reach peaks at about 131 V after settling
+probe drift.  On the simulated rig the Table 8.6 head at +-reach peaks at about 132 V after settling
 (1200 and 2400 rpm).  Three adjacent knives at the edge of the reach, each returning to the nominal
 level between its pulses at 3000 rpm, are not covered: the slew limit is hit once per revolution
 and the voltage creeps to 150 V as the probes drift.  The placement does not check the dynamic
