@@ -1,0 +1,179 @@
+"""Figures and out/report.md for `make demo`.
+
+Every number written into the report is taken from the summary dict that `tools/demo` writes to
+out/demo.json (rounded there once, printed here with ``str``), so the two always agree.
+"""
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def surface_figure(cut: dict, path: pathlib.Path) -> None:
+    """Ground truth and camera over the same three revolutions, before and after compensation."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharey=True)
+    for ax, key in zip(axes, ("uncompensated", "compensated")):
+        o = cut[key]
+        xt, ht = o["_profile"]
+        xm, hm = o["measured"]["_profile"]
+        x0 = xt[0] if len(xt) else 0.0
+        ax.plot(np.asarray(xt) - x0, ht, "k-", lw=1, label="ground truth (plant, ECAT)")
+        if len(xm):
+            ax.plot(np.asarray(xm) - x0, hm, "c--", lw=1, label="camera (dps_pipeline)")
+        ax.set_title(f"{key}: width SD {o['width_sd_mm']} mm (camera {o['measured']['width_sd_mm']} mm), "
+                     f"knives {o['visible_knives']}", fontsize=10)
+        ax.set_ylabel("height [um]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[1].set_xlabel("workpiece x from the start of the three revolutions [mm]")
+    fig.suptitle(f"Table 8.7 cutterhead, {cut['rpm']} rpm, {cut['feed_mm_s']} mm/s: surface before and after")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def tracking_figure(cut: dict, path: pathlib.Path) -> None:
+    """Front-bearing position (probes, eq. 6.1) against the run-out reference over one revolution."""
+    plt = _plt()
+    rev = cut["_one_revolution"]
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    ax.plot(rev["angle_deg"], rev["reference_um"], "k--", lw=1.2, label="reference (front bearing, eq. 7.1-7.6)")
+    ax.plot(rev["angle_deg"], rev["position_um"], "b.", ms=3, label="spindle position (eddy-current probes)")
+    ax.set_xlabel("spindle angle from the index [deg]")
+    ax.set_ylabel("vertical position at the front bearing [um]")
+    ax.set_title(f"one revolution at {cut['rpm']} rpm, compensated; controller rms error "
+                 f"{cut['compensated']['controller']['rms_tracking_error_um']} um")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def secondary_loop_figure(loop: dict, path: pathlib.Path) -> None:
+    """Each knife's reference per pass against its true run-out, and the residual."""
+    plt = _plt()
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    passes = loop["passes"]
+    k = [p["pass"] for p in passes]
+    for i, true in enumerate(loop["true_runout_um"]):
+        line, = ax1.plot(k, [p["reference_um"][i] for p in passes], "o-", label=f"knife {i + 1} reference")
+        ax1.axhline(true, color=line.get_color(), ls=":", lw=1)
+    ax1.set_ylabel("run-out reference [um]")
+    ax1.set_title(f"secondary loop: static run-outs with +-{loop['static_error_um']} um error; dotted = true")
+    ax1.legend(loc="best", fontsize=8, ncol=2)
+    ax2.semilogy(k, [max(p["residual_runout_um"], 1e-3) for p in passes], "bo-", label="max |true - reference|")
+    ax2.axhline(1.0, color="r", ls="--", lw=0.8, label="bar 1 um")
+    ax2.axhline(0.5, color="g", ls=":", lw=0.8, label="goal 0.5 um")
+    ax2.set_ylabel("residual run-out [um]")
+    ax2.set_xlabel("pass (the reference the pass was cut with)")
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
+    ax2.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def vibration_figure(curves: dict, vib: dict, path: pathlib.Path) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    for label, (angle, vertical) in curves.items():
+        ax.plot(angle, vertical, ".", ms=2, label=f"{label}: {vib[label]['front_bearing_amplitude_um']} um")
+    ax.set_xlabel("spindle angle from the index [deg]")
+    ax.set_ylabel("front-bearing vertical [um]")
+    ax.set_title(f"{vib['imbalance_g_mm']} g mm imbalance at {vib['rpm']} rpm: without and with cancellation")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _row(*cells) -> str:
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def _diag(d) -> str:
+    return "no diagnosis" if not d else f"{d['class']}, {d['amplitude_um']} um"
+
+
+def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
+    cut, loop, vib, diag = s["cutting"], s["secondary_loop"], s["vibration"], s["diagnosis"]
+    u, c = cut["uncompensated"], cut["compensated"]
+    lines = [
+        "# The active planing machine: demo report",
+        "",
+        "Written by `make demo` from the run it just made; every number here is in `out/demo.json`.",
+        "Every node of the graph ran: " + ", ".join(f"`{n}`" for n in cut["nodes"]) + " (and `runout_corrector` "
+        "for the secondary loop); the figures come from their topics.",
+        "",
+        f"## Cutting (Table 8.7 cutterhead, {cut['rpm']} rpm, {cut['feed_mm_s']} mm/s, {cut['pitch_mm']} mm pitch)",
+        "",
+        f"Identification through `Identify`: {cut['identification']}.",
+        "",
+        _row("", "uncompensated", "compensated", "thesis (Table 8.8)"),
+        _row("---", "---", "---", "---"),
+        _row("width SD, eq. 8.2, ground truth [mm]", u["width_sd_mm"], c["width_sd_mm"],
+             f"{cut['thesis_uncompensated_sd_mm']} / {cut['thesis_compensated_sd_mm']}"),
+        _row("width SD, camera [mm]", u["measured"]["width_sd_mm"], c["measured"]["width_sd_mm"], ""),
+        _row("R_max, ground truth [um]", u["rmax_um"], c["rmax_um"],
+             f"{cut['thesis_uncompensated_rmax_um']} / {cut['thesis_compensated_rmax_um']}"),
+        _row("visible knives (ground truth / camera)", f"{u['visible_knives']} / {u['measured']['visible_knives']}",
+             f"{c['visible_knives']} / {c['measured']['visible_knives']}", ""),
+        "",
+        "The thesis measured 1.26 mm uncompensated on steamed beech, where knife 2 vanished; the cutting",
+        "kinematics of these run-outs alone give the value above with every knife visible (no effect was",
+        "added to imitate the wood).",
+        "",
+        "![surface before and after](surface_before_after.png)",
+        "",
+        "![spindle against reference](tracking_one_revolution.png)",
+        "",
+        f"## Secondary loop ({loop['rpm']} rpm; static run-outs measured with +-{loop['static_error_um']} um error)",
+        "",
+        _row("pass", "reference revision", "reference [um]", "estimate [um]", "residual run-out [um]",
+             "width SD [mm]", "update"),
+        _row("---", "---", "---", "---", "---", "---", "---"),
+    ]
+    for p in loop["passes"]:
+        lines.append(_row(p["pass"], p["revision"], p["reference_um"], p["estimate_um"], p["residual_runout_um"],
+                          p["width_sd_mm"], p["update"]))
+    lines += [
+        "",
+        f"Converged: {loop['converged']} after {loop['passes_run']} passes; with the exact run-outs the same graph "
+        f"cuts {loop['exact_width_sd_mm']} mm (final pass {loop['final_width_sd_mm']} mm).",
+        "",
+        "![run-out estimates per pass](secondary_loop.png)",
+        "",
+        f"## Vibration ({vib['imbalance_g_mm']} g mm imbalance, {vib['rpm']} rpm)",
+        "",
+        _row("", "without cancellation", "with cancellation"),
+        _row("---", "---", "---"),
+        _row("front-bearing amplitude [um]", vib["uncontrolled"]["front_bearing_amplitude_um"],
+             vib["controlled"]["front_bearing_amplitude_um"]),
+        _row("defect_classifier on the camera's profiles", _diag(vib["uncontrolled"]["diagnosis"]),
+             _diag(vib["controlled"]["diagnosis"])),
+        "",
+        "![vibration](vibration.png)",
+        "",
+        f"## Diagnosis (section 5.3 defect: {diag['defect']})",
+        "",
+        f"`planer-diagnose`: class {diag['class']}, {diag['per_rev']} oscillations per revolution, amplitude "
+        f"{diag['amplitude_um']} um, confidence {diag['confidence']}; visible knives {diag['visible_knives']}.",
+        "",
+        "![diagnosis](diagnosis.png)",
+        "",
+    ]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path
