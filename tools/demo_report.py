@@ -76,6 +76,7 @@ def secondary_loop_figure(loop: dict, path: pathlib.Path) -> None:
     ax2.axhline(0.5, color="g", ls=":", lw=0.8, label="goal 0.5 um")
     ax2.set_ylabel("residual run-out [um]")
     ax2.set_xlabel("pass (the reference the pass was cut with)")
+    ax2.set_xticks(k)
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
     ax2.legend(loc="upper right", fontsize=8)
@@ -88,9 +89,10 @@ def vibration_figure(curves: dict, vib: dict, path: pathlib.Path) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(10, 4.5))
     for label, (angle, vertical) in curves.items():
-        ax.plot(angle, vertical, ".", ms=2, label=f"{label}: {vib[label]['front_bearing_amplitude_um']} um")
+        ax.plot(angle, vertical, ".", ms=2,
+                label=f"{label}: once-per-revolution amplitude {vib[label]['front_bearing_amplitude_um']} um")
     ax.set_xlabel("spindle angle from the index [deg]")
-    ax.set_ylabel("front-bearing vertical [um]")
+    ax.set_ylabel("front-bearing vertical minus reference [um]")
     ax.set_title(f"{vib['imbalance_g_mm']} g mm imbalance at {vib['rpm']} rpm: without and with cancellation")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
@@ -159,7 +161,7 @@ def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
         "",
         _row("", "without cancellation", "with cancellation"),
         _row("---", "---", "---"),
-        _row("front-bearing amplitude [um]", vib["uncontrolled"]["front_bearing_amplitude_um"],
+        _row("once-per-revolution amplitude at the front bearing (probes minus reference) [um]", vib["uncontrolled"]["front_bearing_amplitude_um"],
              vib["controlled"]["front_bearing_amplitude_um"]),
         _row("defect_classifier on the camera's profiles", _diag(vib["uncontrolled"]["diagnosis"]),
              _diag(vib["controlled"]["diagnosis"])),

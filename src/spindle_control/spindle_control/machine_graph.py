@@ -538,8 +538,14 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
         g.set_parameters("runout_reference", runouts_um=[float(v) for v in head.runout_um])
         exact_rev = max(r.revision for r in obs.references if r.source == r.SOURCE_STATIC)
         _wait_reference_active(g, lambda r: r == exact_rev, "exact run-outs: waiting for the switch")
-        block = _wait_block(g, obs.table_mm + _settle_distance_mm(rpm, feed), "exact run-outs", pitch)
+        x_settled = obs.table_mm + _settle_distance_mm(rpm, feed)
+        block = _wait_block(g, x_settled, "exact run-outs", pitch)
         exact = _evaluate(block, obs, head.knives, pitch)
+        # as the passes (their two blocks of the corrector's six revolutions): the mean of two blocks
+        g.spin_until(lambda: len(_blocks_after(obs.gt_quality, min(block.mark_left_mm))) >= 2,
+                     "exact run-outs: a second block", 600)
+        pair = _blocks_after(obs.gt_quality, min(block.mark_left_mm))[:2]
+        exact["width_sd_mm"] = float(np.mean([b.width_sd_mm for b in pair]))
         out.update({"passes": passes, "converged": converged, "passes_run": len(passes),
                     "final_residual_runout_um": passes[-1]["residual_runout_um"] if passes else math.nan,
                     "final_width_sd_mm": passes[-1]["width_sd_mm"] if passes else math.nan,
