@@ -38,6 +38,7 @@ FRAME_TRAVEL_MM = 12.0           # table travel between frames: pairs overlap by
                                   # camera renders 11 frames per simulated second at 133 mm/s instead of 30
 PROCESS_SPEED = 0.4               # x real time for --processes: the camera process renders 30-110 ms per frame
                                   # on 2 shared cores and needs 11 frames per simulated second
+CHECK_EVERY_S = 0.02              # how often spin_until evaluates its condition [s, wall]
 MISSED_VIEW_MM = 400.0            # the table this far past a stretch and the camera has not shown it: give up
 
 
@@ -222,11 +223,17 @@ class _Graph:
 
     def spin_until(self, done, what: str, timeout_s: float = 600.0):
         start = last = time.monotonic()
-        while not done():
-            if time.monotonic() - start > timeout_s:
+        checked = -1.0
+        while True:
+            now = time.monotonic()
+            if now - checked >= CHECK_EVERY_S:   # the conditions scan the recorded topics: not after every event
+                if done():
+                    return
+                checked = now
+                self._check_children(what)
+            if now - start > timeout_s:
                 raise GraphError(f"{what}: nothing after {timeout_s:.0f} s (table at {self.observer.table_mm:.1f} mm, "
                                  f"{self.observer.samples} samples seen)")
-            self._check_children(what)
             self.executor.spin_once(timeout_sec=0.05)
             if time.monotonic() - last > 2.0:
                 last = time.monotonic()

@@ -135,6 +135,13 @@ def test_encoder_log_joins_by_sample_index_and_restarts_with_the_plant():
     table, angle = log.table_and_angle()
     np.testing.assert_allclose(table, np.arange(2.0, 9.0))
     np.testing.assert_allclose(angle, 0.1 * np.arange(2, 9))      # revolution 1 = the first after the index
+    small = EncoderLog(4)                                           # a full ring keeps the newest, in order
+    for k in range(11):
+        small.add_spindle(k, True, 1, 0.01 * k)
+        small.add_feed(k, 0.5 * k)
+    table, angle = small.table_and_angle()
+    np.testing.assert_allclose(table, 0.5 * np.arange(7, 11))
+    np.testing.assert_allclose(angle, 0.01 * np.arange(7, 11))
     log.add_feed(0, 0.0)                                            # sample index went back: a new run
     assert log.restarts == 1 and log.table_and_angle() is None
     with pytest.raises(ValueError, match="max_samples"):

@@ -160,6 +160,11 @@ class CorrectionCycle:
             self._restart("converged" if upd.converged else "collecting", count_from_mm=hi)
         return result
 
+    def discard(self) -> None:
+        """Drop the collected marks (an estimate that could not be made): collect afresh after them."""
+        if self._marks:
+            self._restart("collecting", count_from_mm=self._span()[1])
+
     # --- internals ------------------------------------------------------------------------
     def _span(self):
         return min(m[1] for m in self._marks), max(m[2] for m in self._marks)

@@ -7,11 +7,37 @@ join is by sample index, never by arrival time.  Pure numpy, no ROS.
 from __future__ import annotations
 
 import math
-from collections import deque
-
 import numpy as np
 
 TWO_PI = 2.0 * math.pi
+
+
+class _Ring:
+    """Fixed-size ring of (sample_index, value): appends are O(1), reading it out is one copy."""
+
+    def __init__(self, size: int):
+        self.index = np.zeros(size, np.int64)
+        self.value = np.zeros(size, np.float64)
+        self.count = 0
+        self._head = 0
+
+    def append(self, index: int, value: float) -> None:
+        self.index[self._head] = index
+        self.value[self._head] = value
+        self._head = (self._head + 1) % self.index.size
+        self.count = min(self.count + 1, self.index.size)
+
+    def last_index(self):
+        return int(self.index[self._head - 1]) if self.count else None
+
+    def arrays(self):
+        if self.count < self.index.size:
+            return self.index[:self.count].astype(np.float64), self.value[:self.count].copy()
+        order = np.r_[self._head:self.index.size, 0:self._head]
+        return self.index[order].astype(np.float64), self.value[order]
+
+    def clear(self) -> None:
+        self.count = self._head = 0
 
 
 class EncoderLog:
@@ -20,41 +46,43 @@ class EncoderLog:
     def __init__(self, max_samples: int):
         if not (isinstance(max_samples, int) and max_samples >= 2):
             raise ValueError(f"EncoderLog max_samples = {max_samples!r}: expected an integer >= 2")
-        self._spindle = deque(maxlen=max_samples)  # (sample_index, absolute spindle angle rad)
-        self._feed = deque(maxlen=max_samples)     # (sample_index, table position mm)
-        self.restarts = 0                          # sample index went back: another run, log cleared
+        self._spindle = _Ring(max_samples)   # (sample_index, absolute spindle angle rad)
+        self._feed = _Ring(max_samples)      # (sample_index, table position mm)
+        self.restarts = 0                    # sample index went back: another run, log cleared
 
     def add_feed(self, sample_index: int, position_mm: float) -> None:
-        if self._feed and sample_index <= self._feed[-1][0]:
-            if sample_index < self._feed[-1][0]:   # plant restarted: the old log is another run
+        last = self._feed.last_index()
+        if last is not None and sample_index <= last:
+            if sample_index < last:          # plant restarted: the old log is another run
                 self.clear()
                 self.restarts += 1
             else:
-                return                              # duplicate
+                return                       # duplicate
         if math.isfinite(position_mm):
-            self._feed.append((int(sample_index), float(position_mm)))
+            self._feed.append(int(sample_index), float(position_mm))
 
     def add_spindle(self, sample_index: int, index_seen: bool, revolution: int, angle_rad: float) -> None:
         """Only samples with an absolute angle (index seen) count; out-of-order ones are dropped."""
         if not index_seen or not math.isfinite(angle_rad):
             return
-        if self._spindle and sample_index <= self._spindle[-1][0]:
+        last = self._spindle.last_index()
+        if last is not None and sample_index <= last:
             return
-        self._spindle.append((int(sample_index), TWO_PI * (int(revolution) - 1) + float(angle_rad)))
+        self._spindle.append(int(sample_index), TWO_PI * (int(revolution) - 1) + float(angle_rad))
 
     def clear(self) -> None:
         self._spindle.clear()
         self._feed.clear()
 
     def __len__(self) -> int:
-        return min(len(self._spindle), len(self._feed))
+        return min(self._spindle.count, self._feed.count)
 
     def table_and_angle(self):
         """(table_mm strictly increasing, unwrapped spindle angle rad) where both logs overlap, or None."""
-        if len(self._spindle) < 2 or len(self._feed) < 2:
+        if self._spindle.count < 2 or self._feed.count < 2:
             return None
-        fi, fp = (np.asarray(v, np.float64) for v in zip(*self._feed))
-        si, sa = (np.asarray(v, np.float64) for v in zip(*self._spindle))
+        fi, fp = self._feed.arrays()
+        si, sa = self._spindle.arrays()
         keep = (si >= fi[0]) & (si <= fi[-1])
         table = np.interp(si[keep], fi, fp)
         table, first = np.unique(table, return_index=True)  # strictly increasing (feed stops dropped)

@@ -121,7 +121,8 @@ class RunoutCorrectorNode(Node):
         try:
             result = self.cycle.step(*log, self._feed.speed_mm_s, self._rpm)
         except ValueError as exc:
-            self._report(f"estimate failed: {exc}")
+            self.cycle.discard()        # not the same marks again and again
+            self._report(f"estimate failed, marks discarded: {exc}")
             return
         upd = result.update
         self._report(f"pass {result.pass_number} (revision {result.revision}): {upd.reason}; estimate "
