@@ -142,6 +142,13 @@ def test_encoder_log_joins_by_sample_index_and_restarts_with_the_plant():
     table, angle = small.table_and_angle()
     np.testing.assert_allclose(table, 0.5 * np.arange(7, 11))
     np.testing.assert_allclose(angle, 0.01 * np.arange(7, 11))
+    back = EncoderLog(100)                                          # the table settling back a hair
+    for k, x in enumerate([0.0, 1.0, 2.0, 1.99, 2.5, 3.0]):
+        back.add_spindle(k, True, 1, 0.1 * k)
+        back.add_feed(k, x)
+    table, angle = back.table_and_angle()
+    np.testing.assert_allclose(table, [0.0, 1.0, 2.0, 2.5, 3.0])
+    assert np.all(np.diff(angle) > 0)
     log.add_feed(0, 0.0)                                            # sample index went back: a new run
     assert log.restarts == 1 and log.table_and_angle() is None
     with pytest.raises(ValueError, match="max_samples"):

@@ -145,7 +145,12 @@ class CorrectionCycle:
         am = AttributedMarks(np.array([m[0] for m in marks], int), np.array([m[1] for m in marks]),
                              np.array([m[2] for m in marks]), np.array([m[3] for m in marks]))
         lo, hi = self._span()
-        passes = pass_schedule(table_mm, spindle_angle_rad, cfg.knife_bottom_angles_rad).select(lo, hi)
+        # the encoder log of this stretch only: pass_schedule fits one line (constant feed and speed)
+        rev_mm = feed_mm_s * 60.0 / rpm
+        tab = np.asarray(table_mm, np.float64)
+        near = (tab >= lo - 2.0 * rev_mm) & (tab <= hi + 2.0 * rev_mm)
+        passes = pass_schedule(tab[near], np.asarray(spindle_angle_rad, np.float64)[near],
+                               cfg.knife_bottom_angles_rad).select(lo, hi)
         rc = curvature_radius_mm(cfg.radius_mm, feed_mm_s, rpm)
         est = estimate_dynamic_runout(am, passes, cfg.knife_count, self.reference_knife, rc, cfg.loop)
         upd = update_reference(self.runout_um, self.reference_knife, max(self.revision, self.latest_revision), est,

@@ -84,8 +84,11 @@ class EncoderLog:
         fi, fp = self._feed.arrays()
         si, sa = self._spindle.arrays()
         keep = (si >= fi[0]) & (si <= fi[-1])
-        table = np.interp(si[keep], fi, fp)
-        table, first = np.unique(table, return_index=True)  # strictly increasing (feed stops dropped)
+        table, angle = np.interp(si[keep], fi, fp), sa[keep]
+        # in time order, only where the table moved forward past every earlier position: stops and the
+        # table's small back-steps (its position loop settling) dropped, so both columns strictly increase
+        ahead = np.r_[True, table[1:] > np.maximum.accumulate(table)[:-1]]
+        table, angle = table[ahead], angle[ahead]
         if table.size < 2:
             return None
-        return table, sa[keep][first]
+        return table, angle
