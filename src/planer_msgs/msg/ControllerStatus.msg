@@ -15,3 +15,7 @@ uint64 saturation_count          # [-] commands clamped to range or slew limit
 uint64 rejected_references       # [-] RunoutReference messages refused
 uint64 watchdog_trips            # [-] times the input stopped and the output went to 0 V
 string fault_reason              # empty unless mode is MODE_FAULT or a reference was just refused
+uint64 rearms                    # [-] stream faults (watchdog, gap, invalid run, timeout) left by the re-arm policy
+string last_fault_reason         # latest fault's reason, kept after a re-arm (empty if none since start)
+int64 index_acquired_sample      # [-] sample_index at which the controller itself saw the index go by; -1 = not yet
+uint64 tracking_samples          # [-] samples answered in MODE_TRACKING since start

@@ -29,7 +29,8 @@ plant gain at 0.7x/1.4x and halved until stable.
 
 Modes: ``idle`` (no model: 0 V), ``identifying`` (sine sweep, then 0 V until
 ``finish_identification``), ``tracking`` (control on; with a zero reference this is vibration
-control), ``fault`` (0 V, latched until ``reset_fault``).
+control), ``fault`` (0 V; a stream fault re-arms by itself after ``rearm_after_samples`` good
+samples, see below; any other fault is latched until ``reset_fault``).
 
 Safety choices (documented here once):
 * Voltage clamp +-150 V: the actuators' rated range (section 6.3, "0 to 150 V" per actuator; the
@@ -50,6 +51,25 @@ Safety choices (documented here once):
   or ``watchdog(now_s)`` seeing no sample for that long -> 0 V and fault.
 * References are switched at a revolution boundary (encoder wrap), never mid-revolution; a
   refused reference leaves the last good one in use.
+* Index acquisition: the controller trusts the absolute angle only after it has itself seen the
+  index go by, i.e. a sample whose ``index_seen`` turned true after a false one, or an encoder
+  wrap (count decreasing) between two consecutive valid samples that both had ``index_seen``.  A
+  freshly started (restarted) controller whose driver saw the index long ago therefore regulates
+  vibration only (0 um, no learning, no run-out) until the next wrap, at most one revolution.
+* Stream faults re-arm (``rearm_after_samples``, default 300; 0 = latched until a restart or
+  ``reset_fault``).  A watchdog trip, a gap, a run of invalid samples or the node's timeout are
+  input faults, not controller faults: on this 2-core machine a single Python scheduling stall
+  of the 1 kHz loop (2-20 per minute measured, ``bench/soak.py``) trips the 5-period watchdog,
+  and latching would end closed-loop control for the run.  The output stays 0 V while the stream
+  proves itself: ``rearm_after_samples`` consecutive valid samples, each index one more than the
+  previous (stale/duplicate samples are answered with 0 V and neither count nor reset), and no
+  watchdog stall meanwhile; any invalid sample, gap or stall restarts the count.  300 samples is
+  3 revolutions at the plant's slowest speed (600 rpm) at 1 kHz and 60 watchdog windows: a dead
+  probe or a cable that glitches every few hundred ms never re-arms, a one-off stall costs 0.3 s.
+  On re-arm the loop states restart (LQG estimator and integrator, the learned transient of the
+  harmonic learning, which keeps its model-based part), the output starts from 0 V through the
+  slew limit, and the index must be re-acquired before run-out tracking (the reference waits,
+  as before the first index).  Re-arms and the last fault's reason are in the status.
 """
 from __future__ import annotations
 
@@ -66,9 +86,11 @@ from .lqg import LqgCompensator, LqgDesignError, LqgGains, closed_loop_matrices,
 from .reference import BandLimitedTarget, CUTTERHEAD_RATIO, ReferenceError, ReferenceProfile, RunoutReference
 
 __all__ = ["ControllerConfig", "ControllerConfigError", "ControllerStatus", "SpindleController", "MODES",
-           "ReferenceError"]
+           "LIVE_PARAMETERS", "LiveChange", "ReferenceError"]
 
 MODES = ("idle", "identifying", "tracking", "fault")
+# Changeable while the loop runs (prepare_live_change / apply_live_change); everything else needs a restart.
+LIVE_PARAMETERS = ("voltage_limit_v", "slew_limit_v_per_s", "learning_gain")
 TWO_PI = 2.0 * math.pi
 
 
@@ -113,6 +135,7 @@ class ControllerConfig:
     voltage_limit_v: float = 150.0
     slew_limit_v_per_s: float = 1.0e5
     watchdog_periods: int = 5
+    rearm_after_samples: int = 300
     control_period_s: float = 1e-3
     cutterhead_ratio: float = CUTTERHEAD_RATIO
     sensor_angle_rad: float = math.pi / 4
@@ -151,6 +174,10 @@ class ControllerConfig:
         if not (isinstance(self.watchdog_periods, int) and not isinstance(self.watchdog_periods, bool)
                 and 1 <= self.watchdog_periods <= 100):
             raise ControllerConfigError("watchdog_periods", self.watchdog_periods, "an integer 1..100")
+        if not (isinstance(self.rearm_after_samples, int) and not isinstance(self.rearm_after_samples, bool)
+                and 0 <= self.rearm_after_samples <= 10_000_000):
+            raise ControllerConfigError("rearm_after_samples", self.rearm_after_samples,
+                                        "an integer 0..10000000 (0 = a stream fault stays latched)")
         if not (_num(self.control_period_s) and 1e-4 <= self.control_period_s <= 1e-2):
             raise ControllerConfigError("control_period_s", self.control_period_s, "1e-4 <= value <= 1e-2 s")
         if not (_num(self.cutterhead_ratio) and 0.5 <= self.cutterhead_ratio <= 3):
@@ -171,7 +198,13 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class ControllerStatus:
-    """Snapshot for planer_msgs/ControllerStatus (plus diagnostics)."""
+    """Snapshot for planer_msgs/ControllerStatus (plus diagnostics).
+
+    rearms: stream faults left by the re-arm policy.  last_fault_reason: the latest fault's reason,
+    kept after a re-arm (``fault_reason`` is empty outside ``fault``).  index_acquired_sample: the
+    sample index at which this controller last acquired the index (-1 = not acquired since start or
+    re-arm).  tracking_samples: samples answered in ``tracking`` mode.
+    """
 
     mode: str
     rms_tracking_error_um: float
@@ -192,9 +225,23 @@ class ControllerStatus:
     harmonics: int
     identification_pending: bool
     last_voltage_v: float
+    rearms: int = 0
+    last_fault_reason: str = ""
+    index_acquired_sample: int = -1
+    tracking_samples: int = 0
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class LiveChange:
+    """A validated run-time change of ``LIVE_PARAMETERS`` (``SpindleController.prepare_live_change``)."""
+
+    changes: dict
+    config: ControllerConfig
+    speed: "_SpeedDesign | None"     # re-designed learning step (learning_gain changed), computed off the loop
+    gain_revision: int               # the design ``speed`` was computed for
 
 
 class _SpeedDesign:
@@ -293,10 +340,17 @@ class SpindleController:
         self._consecutive_dropouts = 0
         self._mode = "idle"
         self._fault_reason = ""
+        self._last_fault_reason = ""
+        self._fault_rearmable = False
+        self._good_in_fault = 0          # consecutive good samples since the fault (re-arm policy)
+        self.rearms = 0
+        self.tracking_samples = 0
         self._last_index: int | None = None
         self._last_time_s: float | None = None
         self._last_count = -1
-        self._index_seen = False
+        self._prev_idx: bool | None = None   # driver's index_seen on the previous valid sample (None: none yet)
+        self._index_seen = False              # this controller has acquired the index (absolute angle)
+        self._index_acquired_sample = -1
         self._rpm = 0.0
         self._u_prev = 0.0
         self._last_cmd = (0.0, 0.0, False)
@@ -393,6 +447,41 @@ class SpindleController:
         self._rpm = float(rpm)
         if self.gains is not None:
             self._speed_update(self._rpm)
+
+    def prepare_live_change(self, **changes) -> LiveChange:
+        """Validate a run-time change of ``LIVE_PARAMETERS`` without touching the running loop.
+
+        Raises ``ControllerConfigError`` (field, value, expected) for an unknown name or a value out of
+        range (e.g. voltage_limit_v beyond 150 V); the expensive part of a learning_gain change (the
+        learning step's stability check, section 7.4) is done here, so ``apply_live_change`` is cheap.
+        """
+        for name, value in changes.items():
+            if name not in LIVE_PARAMETERS:
+                raise ControllerConfigError(name, value, f"one of {LIVE_PARAMETERS} at run time "
+                                                         "(the others are read at start: restart the controller)")
+        cfg = replace(self.config, **changes)            # __post_init__ validates
+        speed = None
+        cur = self._speed
+        if "learning_gain" in changes and cur is not None and self.gains is not None:
+            speed = _SpeedDesign(self.gains, cfg, cur.rpm, self._lag_s, None, self._alias_taps)
+            speed.kernel_taus_s, speed.kernel = cur.kernel_taus_s, cur.kernel   # unchanged by the gain
+        return LiveChange(dict(changes), cfg, speed, self.gain_revision)
+
+    def apply_live_change(self, change: LiveChange) -> None:
+        """Install a prepared change (call between samples; takes effect at the next sample)."""
+        if not isinstance(change, LiveChange):
+            raise ControllerConfigError("change", change, "a LiveChange from prepare_live_change")
+        self.config = replace(self.config, **change.changes)
+        self._vlim = self.config.voltage_limit_v
+        self._slew_v = self.config.slew_limit_v_per_s * self._ts
+        if "learning_gain" in change.changes and self._speed is not None:
+            sp = change.speed
+            if sp is None or sp.rpm != self._speed.rpm or change.gain_revision != self.gain_revision \
+                    or self._learning is None:
+                self._speed_update(self._rpm)            # speed or gains moved meanwhile: full re-design
+            else:
+                self._speed = sp
+                self._learning.set_gain(sp.learning_step)
 
     def _speed_update(self, rpm: float) -> None:
         old = self._learning
@@ -589,22 +678,35 @@ class SpindleController:
             self._u_prev = 0.0
 
     # ------------------------------------------------------------------ safety
-    def _fault(self, reason: str):
+    def _fault(self, reason: str, rearmable: bool = True):
+        """0 V now.  ``rearmable``: an input (stream) fault, left by the re-arm policy; otherwise
+        latched until ``reset_fault``."""
         if self._mode != "fault":
+            if self._mode == "identifying":
+                self._sweep = None
+                self._ident_pending = False
+                self._ident_message = f"identification aborted: {reason}"
             self._mode = "fault"
             self._fault_reason = reason
+            self._last_fault_reason = reason
+            self._fault_rearmable = rearmable
+            self._good_in_fault = 0
+        elif not rearmable:
+            self._fault_rearmable = False
         self._u_prev = 0.0
         self._last_cmd = (0.0, 0.0, False)
         return self._last_cmd
 
     def watchdog(self, now_s: float | None = None) -> bool:
         """Call periodically; True when the input has stopped (-> 0 V and fault) or a fault is latched."""
-        if self._mode == "fault":
-            return True
         now = time.monotonic() if now_s is None else float(now_s)
+        limit = self.config.watchdog_periods * self._ts
+        if self._mode == "fault":
+            if self._last_time_s is not None and now - self._last_time_s > limit + 1e-9:
+                self._good_in_fault = 0          # stalled again: the re-arm count starts over
+            return True
         if self._last_time_s is None:
             return False
-        limit = self.config.watchdog_periods * self._ts
         if now - self._last_time_s > limit + 1e-9 and self._mode in ("tracking", "identifying"):
             self.watchdog_trips += 1
             self._fault(f"watchdog: no sample for {1e3 * (now - self._last_time_s):.1f} ms "
@@ -619,15 +721,49 @@ class SpindleController:
         return self._fault("timeout: sample stream stopped (node timeout)")
 
     def reset_fault(self) -> None:
-        """Leave the fault state; loop states restart from zero (learning keeps its model-based part)."""
+        """Leave the fault state (any fault); loop states restart from zero (learning keeps its
+        model-based part), the output from 0 V, and the index must be re-acquired before tracking."""
         if self._mode != "fault":
             return
-        self._fault_reason = ""
-        self._mode = "tracking" if self.gains is not None else "idle"
-        self._consecutive_dropouts = 0
+        self._leave_fault()
         self._last_index = None
         self._last_time_s = None
+
+    def _leave_fault(self) -> None:
+        self._fault_reason = ""
+        self._fault_rearmable = False
+        self._good_in_fault = 0
+        self._mode = "tracking" if self.gains is not None else "idle"
+        self._consecutive_dropouts = 0
         self._reset_loop_state()
+        self._forget_index()
+
+    def _forget_index(self) -> None:
+        """The absolute angle is no longer trusted: no run-out tracking until the index is re-acquired."""
+        self._index_seen = False
+        self._index_acquired_sample = -1
+        self._prev_idx = None
+        self._last_count = -1
+        if self._pending is None:
+            self._pending = self._ref
+        if self._ref is not None:
+            self._ref = None
+            self._rebuild_profile()
+
+    def _fault_sample(self, k: int | None, valid: bool) -> tuple:
+        """A sample while in fault: 0 V; count it towards the re-arm (see module docstring)."""
+        need = self.config.rearm_after_samples
+        if self._fault_rearmable and need > 0:
+            in_order = k is not None and (self._last_index is None or k == self._last_index + 1)
+            self._good_in_fault = self._good_in_fault + 1 if (valid and in_order) else 0
+            if self._good_in_fault >= need:
+                self.rearms += 1
+                self._leave_fault()          # answers this sample with 0 V, control from the next
+        if k is not None:
+            self._last_index = k if self._last_index is None else max(k, self._last_index)
+        self._u_prev = 0.0
+        self._last_cmd = (0.0, 0.0, False)
+        return self._last_cmd
 
     def _reset_loop_state(self) -> None:
         if self._comp is not None:
@@ -643,19 +779,22 @@ class SpindleController:
         """One control period: returns (voltage_b_v, voltage_d_v, saturated)."""
         cfg = self.config
         self._last_time_s = time.monotonic() if now_s is None else float(now_s)
-        if self._mode == "fault":
-            return (0.0, 0.0, False)
-        # --- sample bookkeeping: duplicates, gaps
         try:
             k = int(sample_index)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             k = None
+        if self._mode == "fault":
+            if k is not None and self._last_index is not None and k <= self._last_index:
+                return (0.0, 0.0, False)                    # stale: neither counts nor resets the re-arm
+            return self._fault_sample(k, self._sample_valid(encoder_count, eddy_a_um, eddy_b_um, rpm))
+        # --- sample bookkeeping: duplicates, gaps
         if k is not None and self._last_index is not None:
             if k <= self._last_index:
                 return self._last_cmd                       # duplicate / stale: answer again
             gap = k - self._last_index - 1
             if gap >= cfg.watchdog_periods:
                 self.watchdog_trips += 1
+                self._last_index = k                         # the re-arm counts in-order samples from here
                 return self._fault(f"watchdog: {gap} samples missing before sample {k}")
             if gap > 0:
                 self.dropouts += gap
@@ -663,16 +802,11 @@ class SpindleController:
             self._last_index = k
         self.samples_processed += 1
         # --- validate (NaN/inf -> dropout)
-        a, b = eddy_a_um, eddy_b_um
-        valid = True
-        try:
-            a, b, rpm_f = float(a), float(b), float(rpm)
-            cnt = int(encoder_count)
-        except (TypeError, ValueError, OverflowError):
-            valid, rpm_f, cnt = False, self._rpm, -1
-        if valid and not (math.isfinite(a) and math.isfinite(b) and math.isfinite(rpm_f) and 0 < rpm_f < 20000
-                          and 0 <= cnt < cfg.counts_per_rev):
-            valid = False
+        valid = self._sample_valid(encoder_count, eddy_a_um, eddy_b_um, rpm)
+        if valid:
+            a, b, rpm_f, cnt = float(eddy_a_um), float(eddy_b_um), float(rpm), int(encoder_count)
+        else:
+            rpm_f, cnt = self._rpm, -1
         if not valid:
             self.dropouts += 1
             self._consecutive_dropouts += 1
@@ -694,18 +828,18 @@ class SpindleController:
         idx = bool(index_seen) and valid
         boundary = False
         if valid:
-            if idx and not self._index_seen:
+            # an index crossing this controller saw itself: index_seen turning true, or a wrap between two
+            # consecutive valid samples with index_seen (module docstring, "Index acquisition")
+            crossed = idx and self._prev_idx is not None and (not self._prev_idx or cnt < self._last_count)
+            if crossed:
                 boundary = True
-            elif idx and cnt < self._last_count:
-                boundary = True
+                if not self._index_seen:
+                    self._index_seen = True
+                    self._index_acquired_sample = k if k is not None else -1
             elif not idx and self._index_seen:
                 # the encoder lost its absolute position (driver restart): stop tracking until the next index
-                self._index_seen = False
-                if self._pending is None:
-                    self._pending = self._ref
-                self._ref = None
-                self._rebuild_profile()
-            self._index_seen = self._index_seen or idx
+                self._forget_index()
+            self._prev_idx = idx
             self._last_count = cnt
         theta = (cnt + 0.5) * self._count_scale if (valid and self._index_seen) else math.nan
         if boundary and self._index_seen:
@@ -720,7 +854,17 @@ class SpindleController:
             self._u_prev = 0.0
             self._last_cmd = (0.0, 0.0, False)
             return self._last_cmd
+        self.tracking_samples += 1
         return self._control_sample(y, theta)
+
+    def _sample_valid(self, encoder_count, eddy_a_um, eddy_b_um, rpm) -> bool:
+        """Finite probes, 0 < rpm < 20000, encoder count in 0..counts_per_rev-1."""
+        try:
+            a, b, rpm_f, cnt = float(eddy_a_um), float(eddy_b_um), float(rpm), int(encoder_count)
+        except (TypeError, ValueError, OverflowError):
+            return False
+        return (math.isfinite(a) and math.isfinite(b) and math.isfinite(rpm_f) and 0 < rpm_f < 20000
+                and 0 <= cnt < self.config.counts_per_rev)
 
     def _identification_sample(self, y: float):
         if self._ident_pending or self._sweep is None:
@@ -807,7 +951,7 @@ class SpindleController:
         self._x_tmp += self._b_ol * u_cmd
         self._x_ol, self._x_tmp = self._x_tmp, self._x_ol
         if not math.isfinite(u_cmd):          # never NaN out
-            return self._fault("internal error: non-finite voltage")
+            return self._fault("internal error: non-finite voltage", rearmable=False)
         self._last_cmd = (-u_cmd, u_cmd, sat)
         return self._last_cmd
 
@@ -831,7 +975,9 @@ class SpindleController:
             rejected_references=self.rejected_references, watchdog_trips=self.watchdog_trips, dropouts=self.dropouts,
             fault_reason=reason, index_seen=self._index_seen, rpm=self._rpm,
             harmonics=self._learning.harmonics if self._learning is not None else 0,
-            identification_pending=self._ident_pending, last_voltage_v=self._u_prev)
+            identification_pending=self._ident_pending, last_voltage_v=self._u_prev, rearms=self.rearms,
+            last_fault_reason=self._last_fault_reason, index_acquired_sample=self._index_acquired_sample,
+            tracking_samples=self.tracking_samples)
 
     def imbalance_estimate(self) -> tuple:
         """(X um front bearing, theta_a rad) of the uncontrolled-equivalent once-per-rev vibration."""

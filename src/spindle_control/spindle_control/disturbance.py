@@ -130,10 +130,7 @@ class HarmonicLearning:
         self.harmonics = t.size
         self._h = np.arange(1, t.size + 1, dtype=float)
         self.closed_loop_response = t
-        kappa = np.where(np.abs(t) > 1e-9, 2.0 * gain / np.where(np.abs(t) > 1e-9, t, 1.0), 0.0)
-        self._p = np.ascontiguousarray(kappa.real)
-        self._q = np.ascontiguousarray(kappa.imag)
-        self.gain = float(gain)
+        self.set_gain(gain)
         self.leak = float(leak)
         self.a = np.zeros(t.size)      # Re c_h
         self.b = np.zeros(t.size)      # Im c_h
@@ -145,6 +142,14 @@ class HarmonicLearning:
         self._t1 = np.zeros(t.size)
         self._t2 = np.zeros(t.size)
         self.updates = 0
+
+    def set_gain(self, gain: float) -> None:
+        """Per-sample step mu: kappa_h = 2 mu / T_h (the learned coefficients are kept)."""
+        t = self.closed_loop_response
+        kappa = np.where(np.abs(t) > 1e-9, 2.0 * gain / np.where(np.abs(t) > 1e-9, t, 1.0), 0.0)
+        self._p = np.ascontiguousarray(kappa.real)
+        self._q = np.ascontiguousarray(kappa.imag)
+        self.gain = float(gain)
 
     @property
     def coefficients(self) -> np.ndarray:

@@ -14,6 +14,7 @@ import threading
 import time
 
 import rclpy
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -23,7 +24,7 @@ from planer_tools import contract
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
 
-from .controller import ControllerConfig, SpindleController
+from .controller import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, SpindleController
 from .identification import IdentificationError, SweepConfig
 from .knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from .ros_conversions import reference_from_msg, status_to_msg
@@ -41,11 +42,16 @@ class LqgControllerNode(Node):
             gamma=d("gamma", defaults.gamma, "measurement-noise scaling, Z = gamma C C^T"),
             feedforward=d("feedforward", defaults.feedforward, "thesis imbalance feedforward (eq. 7.23-7.25)"),
             learning=d("learning", defaults.learning, "harmonic learning of periodic errors"),
-            learning_gain=d("learning_gain", defaults.learning_gain, "learning gain per revolution"),
-            slew_limit_v_per_s=d("slew_limit_v_per_s", defaults.slew_limit_v_per_s, "actuator slew limit [V/s]"),
-            voltage_limit_v=d("voltage_limit_v", defaults.voltage_limit_v, "voltage clamp [V], at most 150",
+            learning_gain=d("learning_gain", defaults.learning_gain, "learning gain per revolution, 0..2 (live)",
+                            float_range=(0.0, 2.0)),
+            slew_limit_v_per_s=d("slew_limit_v_per_s", defaults.slew_limit_v_per_s,
+                                 "actuator slew limit [V/s], 1e3..1e7 (live)", float_range=(1e3, 1e7)),
+            voltage_limit_v=d("voltage_limit_v", defaults.voltage_limit_v, "voltage clamp [V], at most 150 (live)",
                               float_range=(0.0, 150.0)),
             watchdog_periods=d("watchdog_periods", defaults.watchdog_periods, "no sample for this many periods -> 0 V"),
+            rearm_after_samples=d("rearm_after_samples", defaults.rearm_after_samples,
+                                  "good consecutive samples after which a stream fault re-arms (0 = stay latched)",
+                                  int_range=(0, 10_000_000)),
             knife_count=d("knife_count", defaults.knife_count, "knives on the cutterhead", int_range=(1, 64)),
             control_period_s=1.0 / d("control_rate_hz", 1.0 / defaults.control_period_s, "control rate [Hz]"),
         )
@@ -78,6 +84,10 @@ class LqgControllerNode(Node):
         self._identify_done = threading.Event()
         self._identify_result = None
         self._paused_s = 0.0   # wall time spent identifying in the sample thread, not a sensor dropout
+        self._live_lock = threading.Lock()
+        self._live_values = {}    # accepted run-time changes not yet applied (merged)
+        self._live_change = None  # their LiveChange, applied before the next sample
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.cmd_pub = self.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
         self.status_pub = self.create_publisher(ControllerStatus, contract.CONTROLLER_STATUS, contract.RESULTS)
@@ -98,6 +108,10 @@ class LqgControllerNode(Node):
     # --- samples ---
     def _on_sample(self, s: SpindleSample):
         ctl = self.controller
+        if self._live_change is not None:
+            with self._live_lock:
+                change, self._live_change, self._live_values = self._live_change, None, {}
+            ctl.apply_live_change(change)
         if self._identify_request is not None:
             self._start_identification()
         vb, vd, saturated = ctl.on_sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
@@ -115,6 +129,24 @@ class LqgControllerNode(Node):
     def _on_watchdog(self):
         if self.watchdog_clock == "wall" and self.controller.watchdog(self._clock_s()):
             return  # latched fault: every answer carries 0 V until reset
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        """Run-time parameter changes (``ros2 param set``): only LIVE_PARAMETERS, validated by the core;
+        applied at the next sample.  The descriptor ranges are checked by rclpy before this."""
+        changes = {p.name: p.value for p in params}
+        fixed = sorted(n for n in changes if n not in LIVE_PARAMETERS)
+        if fixed:
+            return SetParametersResult(successful=False, reason=(
+                f"lqg_controller: {', '.join(fixed)} read at start only (restart the node); "
+                f"changeable while running: {', '.join(LIVE_PARAMETERS)}"))
+        with self._live_lock:
+            merged = {**self._live_values, **{k: float(v) for k, v in changes.items()}}
+            try:
+                change = self.controller.prepare_live_change(**merged)
+            except ControllerConfigError as exc:
+                return SetParametersResult(successful=False, reason=f"lqg_controller: refused, {exc}")
+            self._live_values, self._live_change = merged, change
+        return SetParametersResult(successful=True)
 
     def _on_reference(self, msg: RunoutReference):
         publishers = [i.node_name for i in self.get_publishers_info_by_topic(contract.RUNOUT_REFERENCE)]

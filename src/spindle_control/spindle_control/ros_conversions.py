@@ -40,4 +40,5 @@ def status_to_msg(status, stamp) -> ControllerStatusMsg:
         gain_revision=status.gain_revision, reference_revision=status.reference_revision,
         samples_processed=status.samples_processed, saturation_count=status.saturation_count,
         rejected_references=status.rejected_references, watchdog_trips=status.watchdog_trips,
-        fault_reason=status.fault_reason)
+        fault_reason=status.fault_reason, rearms=status.rearms, last_fault_reason=status.last_fault_reason,
+        index_acquired_sample=status.index_acquired_sample, tracking_samples=status.tracking_samples)

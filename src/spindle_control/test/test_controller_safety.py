@@ -207,6 +207,7 @@ def test_controllability_and_observability_errors():
     (dict(slew_limit_v_per_s=0.0), "slew_limit_v_per_s"), (dict(watchdog_periods=0), "watchdog_periods"),
     (dict(kr=math.inf), "kr"), (dict(lag_advance_s=-1.0), "lag_advance_s"), (dict(learning="yes"), "learning"),
     (dict(feedforward=1), "feedforward"), (dict(learning_gain=5.0), "learning_gain"),
+    (dict(rearm_after_samples=-1), "rearm_after_samples"), (dict(rearm_after_samples=2.5), "rearm_after_samples"),
 ])
 def test_config_validation(kwargs, what):
     with pytest.raises(ControllerConfigError) as err:
@@ -279,3 +280,121 @@ def test_core_files_do_not_import_rclpy():
                  "scenarios"):
         text = (pkg / f"{name}.py").read_text()
         assert "import rclpy" not in text and "from rclpy" not in text, name
+
+
+# ---------------------------------------------------------------- stream faults re-arm (issue 9)
+def _trip(ctl, f, kind):
+    """Inject one stream fault; returns the commands answered from the fault on."""
+    if kind == "invalid":
+        return [f.sample(a=math.nan) for _ in range(5)]
+    if kind == "gap":
+        return [f.sample(k=f.k + 6)]
+    if kind == "watchdog":
+        assert ctl.watchdog(f.k * TS + 5.1 * TS) is True
+        return []
+    assert kind == "timeout"
+    return [ctl.on_timeout()]
+
+
+def _tracking_with_reference(rearm):
+    ctl = controller(rearm_after_samples=rearm)
+    f = Feed(ctl, start_count=300)
+    ref = table_8_1_reference(3000)
+    ctl.set_reference(ref)
+    out = f.run(100, y_um=0.0)
+    assert ctl.reference is ref and ctl.status().index_seen
+    assert max(abs(vd) for _, vd, _ in out[-20:]) > 5.0        # run-out pulses are being driven
+    return ctl, f, ref
+
+
+@pytest.mark.parametrize("kind, reason", [("invalid", "consecutive invalid"), ("gap", "missing"),
+                                          ("watchdog", "no sample"), ("timeout", "timeout")])
+def test_stream_fault_rearms_after_n_good_samples_and_reacquires_the_index_before_tracking(kind, reason):
+    ctl, f, ref = _tracking_with_reference(rearm=50)
+    tripped = _trip(ctl, f, kind)
+    assert ctl.mode == "fault" and reason in ctl.status().fault_reason and ctl.status().watchdog_trips == 1
+    if kind == "invalid":    # 0 V from the 5th invalid sample on, i.e. within 5 periods of the lost input
+        assert tripped[-1] == (0.0, 0.0, False)
+    held = f.run(49, y_um=0.0)
+    assert ctl.mode == "fault" and all(c == (0.0, 0.0, False) for c in held)
+    assert f.sample(y_um=0.0) == (0.0, 0.0, False)               # the 50th good sample re-arms, itself at 0 V
+    st = ctl.status()
+    assert st.mode == "tracking" and st.rearms == 1 and st.fault_reason == "" and reason in st.last_fault_reason
+    assert not st.index_seen and st.index_acquired_sample == -1 and ctl.reference is None
+    # before the controller sees the index go by: vibration regulation to 0 um only (y = 0 -> 0 V)
+    while True:
+        before = f.count
+        vb, vd, _ = f.sample(y_um=0.0)
+        if f.count < before:                                     # the encoder wrapped at this sample
+            break
+        assert vd == 0.0 and ctl.reference is None
+    assert ctl.status().index_seen and ctl.status().index_acquired_sample == f.k
+    assert ctl.reference is ref and ctl.status().reference_revision == ref.revision
+    assert max(abs(vd) for _, vd, _ in f.run(40, y_um=0.0)) > 5.0    # tracking the run-out again
+
+
+def test_after_a_rearm_the_output_starts_from_0_v_through_the_slew_limit():
+    ctl = controller(rearm_after_samples=20)
+    f = Feed(ctl)
+    assert abs(f.run(50, y_um=-500.0)[-1][1]) == pytest.approx(150.0)   # saturated before the fault
+    _trip(ctl, f, "invalid")
+    f.run(20, y_um=-500.0)
+    assert ctl.mode == "tracking"
+    volts = np.array([0.0] + [vd for _, vd, _ in f.run(10, y_um=-500.0)])   # from 0 V ...
+    assert np.max(np.abs(np.diff(volts))) <= 100.0 + 1e-9                      # ... through the slew limit
+    assert abs(volts[1]) < 100.0 and abs(volts[-1]) == pytest.approx(150.0)
+
+
+def test_rearm_zero_keeps_a_stream_fault_latched_until_reset():
+    ctl, f, _ = _tracking_with_reference(rearm=0)
+    _trip(ctl, f, "invalid")
+    out = f.run(2000, y_um=0.0)
+    st = ctl.status()
+    assert st.mode == "fault" and st.rearms == 0 and all(c == (0.0, 0.0, False) for c in out)
+    ctl.reset_fault()
+    assert ctl.mode == "tracking" and not ctl.status().index_seen and ctl.reference is None
+
+
+@pytest.mark.parametrize("bad", ["nan", "gap", "stall"])
+def test_a_bad_sample_during_the_fault_restarts_the_rearm_count(bad):
+    ctl, f, _ = _tracking_with_reference(rearm=50)
+    _trip(ctl, f, "invalid")
+    f.run(40)
+    if bad == "nan":
+        f.sample(a=math.nan)
+    elif bad == "gap":
+        f.sample(k=f.k + 2)                    # one index missing
+    else:
+        ctl.watchdog(f.k * TS + 5.1 * TS)      # the stream stalled again
+    f.run(40)
+    assert ctl.mode == "fault" and ctl.status().rearms == 0
+    f.run(10)
+    assert ctl.mode == "tracking" and ctl.status().rearms == 1
+
+
+def test_stale_samples_during_the_fault_are_answered_0_v_and_do_not_count():
+    ctl, f, _ = _tracking_with_reference(rearm=10)
+    _trip(ctl, f, "invalid")
+    f.run(9)
+    assert ctl.on_sample(f.k - 3, 0, True, 0.0, 0.0, 3000.0, f.k * TS) == (0.0, 0.0, False)
+    assert ctl.mode == "fault"
+    f.run(1)
+    assert ctl.mode == "tracking"
+
+
+def test_a_started_controller_acquires_the_index_itself_before_tracking():
+    """A (re)started controller joins a stream whose driver saw the index long ago: no run-out until a wrap."""
+    ctl = controller()
+    f = Feed(ctl, start_count=1234)          # index_seen is true from the first sample on
+    ref = table_8_1_reference(3000)
+    ctl.set_reference(ref)
+    first = True
+    while True:
+        before = f.count
+        _, vd, _ = f.sample(y_um=0.0)
+        if f.count < before and not first:
+            break
+        first = False
+        assert vd == 0.0 and not ctl.status().index_seen and ctl.reference is None
+    assert ctl.status().index_acquired_sample == f.k and ctl.reference is ref
+    assert max(abs(vd) for _, vd, _ in f.run(40, y_um=0.0)) > 5.0
