@@ -1,5 +1,8 @@
 """Soak (not a unit test): closed loop at 1 kHz real time for 10 minutes; per-minute missed deadlines,
-sample-to-command latency percentiles and resident memory, to show neither grows.
+sample-to-command latency percentiles and resident memory, to show neither grows; and how much of the
+time the loop is closed: watchdog trips and re-arms per window (a scheduling stall trips the 5-period
+watchdog, the controller re-arms after ``rearm_after_samples`` good samples) and the fraction of the
+samples answered in ``tracking``.
 
 spindle_plant (real-time mode) + lqg_controller (gains from identification on the simulated rig) +
 a latency probe, one process. Run: `make soak` or `tools/with-env python bench/soak.py --minutes 10`.
@@ -39,6 +42,8 @@ def main(argv=None):
     p.add_argument("--minutes", type=float, default=10.0)
     p.add_argument("--window-s", type=float, default=60.0)
     p.add_argument("--watchdog-periods", type=int, default=5)
+    p.add_argument("--rearm-after-samples", type=int, default=None,
+                   help="controller re-arm policy (default: ControllerConfig's)")
     p.add_argument("--surface-revs", type=int, default=3, help="ground-truth cut every N revs (0 = off)")
     p.add_argument("--out")
     args = p.parse_args(argv)
@@ -50,7 +55,9 @@ def main(argv=None):
         Parameter("imbalance_mass_g", value=21.0)])
     ctl = LqgControllerNode(context=context, parameter_overrides=[
         Parameter("knowledge_base_path", value=kb_path), Parameter("rpm", value=3000.0),
-        Parameter("watchdog_periods", value=args.watchdog_periods)])
+        Parameter("watchdog_periods", value=args.watchdog_periods)] + (
+        [] if args.rearm_after_samples is None else
+        [Parameter("rearm_after_samples", value=args.rearm_after_samples)]))
     probe = LatencyProbe(context)
     nodes = [plant, ctl, probe, RunoutReferenceNode(context=context)]
     executor = EventsExecutor(context=context)
@@ -72,20 +79,24 @@ def main(argv=None):
     while time.monotonic() < end:
         w_end = min(end, time.monotonic() + args.window_s)
         missed0, samples0 = plant.missed, plant.samples_published
+        st0 = ctl.controller.status()
         probe.latency_s.clear()
         gaps.clear()
         while time.monotonic() < w_end:
             executor.spin_once(timeout_sec=0.05)
         lat = np.asarray(probe.latency_s) * 1e6
         probe.sample_t.clear()
+        st = ctl.controller.status()
+        answered = st.samples_processed - st0.samples_processed
         w = {"t_end_s": round(60.0 * args.minutes - (end - time.monotonic()), 1),
              "samples": plant.samples_published - samples0, "missed_deadlines": plant.missed - missed0,
              "p50_us": round(float(np.percentile(lat, 50)), 1) if lat.size else None,
              "p99_us": round(float(np.percentile(lat, 99)), 1) if lat.size else None,
              "max_sample_gap_ms": round(1e3 * max(gaps), 2) if gaps else None,
              "gaps_over_5_periods": int(sum(g > 5e-3 for g in gaps)),
-             "rss_mb": round(rss_mb(), 1), "controller_mode": ctl.controller.status().mode,
-             "fault_reason": ctl.controller.status().fault_reason, "watchdog_trips": ctl.controller.status().watchdog_trips}
+             "rss_mb": round(rss_mb(), 1), "controller_mode": st.mode, "last_fault_reason": st.last_fault_reason,
+             "watchdog_trips": st.watchdog_trips - st0.watchdog_trips, "rearms": st.rearms - st0.rearms,
+             "tracking_fraction": round((st.tracking_samples - st0.tracking_samples) / answered, 4) if answered else None}
         windows.append(w)
         print(f"soak: {w}", file=sys.stderr, flush=True)
     executor.shutdown()
@@ -96,6 +107,10 @@ def main(argv=None):
     rss = [w["rss_mb"] for w in windows]
     result = {"soak": {"minutes": args.minutes, "windows": windows,
                        "missed_deadlines_total": sum(w["missed_deadlines"] for w in windows),
+                       "watchdog_trips_total": sum(w["watchdog_trips"] for w in windows),
+                       "rearms_total": sum(w["rearms"] for w in windows),
+                       "tracking_fraction_min": min((w["tracking_fraction"] for w in windows
+                                                     if w["tracking_fraction"] is not None), default=None),
                        "rss_growth_mb_first_to_last_window": round(rss[-1] - rss[0], 1) if rss else None}}
     emit(result, args.out, indent=2)
 

@@ -9,6 +9,7 @@ import math
 import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 
 from planer_msgs.msg import ActuatorCommand, SpindleSample
 from planer_tools import contract
@@ -136,10 +137,51 @@ def test_missing_index_pulse_means_no_run_out_tracking(ros_context, spin_nodes, 
     _assert_safe(injector)
 
 
-def test_out_of_range_parameter_changes_at_run_time_are_refused(ros_context, spin_nodes, rig_model):
-    ctl = LqgControllerNode(context=ros_context)
-    result = ctl.set_parameters([Parameter("voltage_limit_v", value=400.0)])[0]
-    assert not result.successful
-    assert ctl.get_parameter("voltage_limit_v").value == 150.0
-    assert "voltage_limit_v" in result.reason or result.reason   # rclpy names the violated range
-    ctl.destroy_node()
+def _set_remotely(client_node, wait_for, **values):
+    """Like `ros2 param set`: through the controller's parameter service."""
+    client = AsyncParameterClient(client_node, "lqg_controller")
+    wait_for(lambda: client.services_are_ready(), timeout_s=10, what="parameter services")
+    future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+    wait_for(future.done, timeout_s=10, what=f"set_parameters {values}")
+    return future.result().results
+
+
+def test_out_of_range_parameter_changes_at_run_time_are_refused(ros_context, spin_nodes, wait_for, rig_model):
+    # a miss here would be a command more than 0.2 s late: a stalled loop, not a loaded 2-core machine
+    plant, ctl, injector = _graph(ros_context, spin_nodes, rig_model, lambda node, s: [s], samples=2500, timeout_s=0.2)
+    client = Node("param_client", context=ros_context)
+    spin_nodes(client)
+    wait_for(lambda: plant.samples_published > 800, timeout_s=60, what="loop running")
+    config = ctl.controller.config
+    for values, words in [(dict(voltage_limit_v=400.0), "voltage_limit_v"),      # beyond the actuators' 150 V
+                          (dict(slew_limit_v_per_s=0.0), "slew_limit_v_per_s"),
+                          (dict(learning_gain=5.0), "learning_gain"),
+                          (dict(voltage_limit_v=0.0), "voltage_limit_v"),          # in the descriptor, not the core
+                          (dict(knife_count=3), "read at start only")]:
+        result = _set_remotely(client, wait_for, **values)[0]
+        assert not result.successful and words in result.reason, result.reason
+    assert ctl.get_parameter("voltage_limit_v").value == 150.0 and ctl.get_parameter("knife_count").value == 4
+    assert ctl.controller.config == config                    # the running loop is unaffected
+    wait_for(lambda: plant.finished, timeout_s=90, what="the rest of the run")
+    assert plant.missed == 0 and ctl.controller.status().mode == "tracking"
+    _assert_safe(injector)
+
+
+def test_in_range_live_changes_apply_at_the_next_sample(ros_context, spin_nodes, wait_for, rig_model):
+    plant, ctl, injector = _graph(ros_context, spin_nodes, rig_model, lambda node, s: [s], samples=3000, timeout_s=0.2)
+    client = Node("param_client", context=ros_context)
+    spin_nodes(client)
+    wait_for(lambda: plant.samples_published > 1200, timeout_s=60, what="tracking the run-out")
+    early = [c.voltage_d_v for c in injector.commands]
+    assert max(map(abs, early)) > 20.0 and max(abs(b - a) for a, b in zip(early, early[1:])) > 10.0
+    results = _set_remotely(client, wait_for, voltage_limit_v=20.0, slew_limit_v_per_s=1e4, learning_gain=0.2)
+    assert all(r.successful for r in results), [r.reason for r in results]
+    k_set = injector.commands[-1].sample_index
+    wait_for(lambda: plant.finished, timeout_s=90, what="the rest of the run")
+    late = [(c.sample_index, c.voltage_d_v) for c in injector.commands if c.sample_index >= k_set + 2]
+    assert len(late) > 500
+    assert max(abs(b[1] - a[1]) for a, b in zip(late, late[1:])) <= 10.0 + 1e-9      # 1e4 V/s at 1 kHz
+    assert max(abs(v) for k, v in late if k >= k_set + 20) <= 20.0                     # down to 20 V, then held
+    cfg = ctl.controller.config
+    assert (cfg.voltage_limit_v, cfg.slew_limit_v_per_s, cfg.learning_gain) == (20.0, 1e4, 0.2)
+    assert plant.missed == 0 and ctl.controller.status().mode == "tracking"

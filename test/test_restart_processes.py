@@ -7,7 +7,7 @@ import time
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from planer_msgs.msg import ControllerStatus
+from planer_msgs.msg import ActuatorCommand, ControllerStatus, SpindleSample
 from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
@@ -25,9 +25,14 @@ def test_killed_controller_restarts_into_tracking(ros_context, spin_nodes, wait_
     plant = SpindlePlantNode(context=ros_context, parameter_overrides=[
         Parameter("rpm", value=1000.0), Parameter("surface_revs", value=0), Parameter("lockstep_timeout_s", value=0.02)])
     watcher = Node("status_watcher", context=ros_context)
-    statuses = []
+    statuses, commands, counts = [], [], {}
     watcher.create_subscription(ControllerStatus, contract.CONTROLLER_STATUS, statuses.append, contract.RESULTS)
-    spin_nodes(plant, watcher, RunoutReferenceNode(context=ros_context))
+    watcher.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND, commands.append, contract.CONTROL_STREAM)
+    watcher.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE,
+                                lambda s: counts.__setitem__(s.sample_index, (s.encoder_count, s.index_seen)),
+                                contract.CONTROL_STREAM)
+    reference = RunoutReferenceNode(context=ros_context)
+    spin_nodes(plant, watcher, reference)
     args = ["lqg_controller", "--ros-args", "-p", f"knowledge_base_path:={kb_path}", "-p", "rpm:=1000.0",
             "-p", "watchdog_clock:=none"]
 
@@ -44,6 +49,7 @@ def test_killed_controller_restarts_into_tracking(ros_context, spin_nodes, wait_
         wait_for(lambda: plant.safe_stops >= 1, timeout_s=10, what="plant safe stop")
         assert plant.machine.last_reading.applied_voltage_d_v == 0.0
         statuses.clear()
+        commands.clear()
         second = subprocess.Popen(args, env=ros_env, stderr=subprocess.PIPE, text=True)
         wait_for(tracking_with_reference, timeout_s=60, what="restarted controller tracking the reference")
         missed_after_restart = plant.missed
@@ -51,6 +57,26 @@ def test_killed_controller_restarts_into_tracking(ros_context, spin_nodes, wait_
         assert plant.missed - missed_after_restart <= 2   # the loop is closed again
         assert plant.missed > missed_at_kill             # the outage was counted
         assert statuses[-1].model_revision >= 1           # gains from the knowledge base, no re-identification
+        # The reference came from the latched topic: published once, long before this process existed.
+        assert reference.revision == 1 and statuses[-1].reference_revision == 1
+        # The restarted controller joined a stream whose encoder had its index long ago (index_seen true
+        # from its first sample); it acquires the index itself at the first wrap it sees.
+        k0 = commands[0].sample_index
+        assert counts[k0][1]                              # the driver's index_seen was already true
+        cross = next(k for k in sorted(counts) if k > k0 and counts[k][1] and counts[k - 1][1]
+                     and counts[k][0] < counts[k - 1][0])
+        acquired = [st.index_acquired_sample for st in statuses if st.index_acquired_sample >= 0]
+        assert acquired and set(acquired) == {cross}
+        # the reference is in use only once the index is acquired ...
+        assert all(st.index_acquired_sample >= 0 for st in statuses if st.reference_revision != 0)
+        # ... and no run-out pulses are commanded before it: vibration regulation to 0 um only
+        volts = {c.sample_index: c.voltage_d_v for c in commands}
+        before = [abs(v) for k, v in volts.items() if k < cross]
+        after = [abs(v) for k, v in volts.items() if cross <= k < cross + 600]
+        print(f"restart: first sample {k0}, index crossing {cross}, |V| before max {max(before):.2f}, "
+              f"after max {max(after):.2f}")
+        assert before and max(before) < 2.0
+        assert max(after) > 10.0
     finally:
         for proc in (first, second):
             if proc is not None and proc.poll() is None:

@@ -455,17 +455,21 @@ class SpindleController:
         range (e.g. voltage_limit_v beyond 150 V); the expensive part of a learning_gain change (the
         learning step's stability check, section 7.4) is done here, so ``apply_live_change`` is cheap.
         """
-        for name, value in changes.items():
-            if name not in LIVE_PARAMETERS:
-                raise ControllerConfigError(name, value, f"one of {LIVE_PARAMETERS} at run time "
-                                                         "(the others are read at start: restart the controller)")
-        cfg = replace(self.config, **changes)            # __post_init__ validates
+        cfg = self.check_live_change(**changes)
         speed = None
         cur = self._speed
         if "learning_gain" in changes and cur is not None and self.gains is not None:
             speed = _SpeedDesign(self.gains, cfg, cur.rpm, self._lag_s, None, self._alias_taps)
             speed.kernel_taus_s, speed.kernel = cur.kernel_taus_s, cur.kernel   # unchanged by the gain
         return LiveChange(dict(changes), cfg, speed, self.gain_revision)
+
+    def check_live_change(self, **changes) -> ControllerConfig:
+        """Validation only (cheap): the config the change would give, or ``ControllerConfigError``."""
+        for name, value in changes.items():
+            if name not in LIVE_PARAMETERS:
+                raise ControllerConfigError(name, value, f"one of {LIVE_PARAMETERS} at run time "
+                                                         "(the others are read at start: restart the controller)")
+        return replace(self.config, **changes)            # __post_init__ validates
 
     def apply_live_change(self, change: LiveChange) -> None:
         """Install a prepared change (call between samples; takes effect at the next sample)."""
@@ -752,6 +756,7 @@ class SpindleController:
 
     def _fault_sample(self, k: int | None, valid: bool) -> tuple:
         """A sample while in fault: 0 V; count it towards the re-arm (see module docstring)."""
+        self.samples_processed += 1
         need = self.config.rearm_after_samples
         if self._fault_rearmable and need > 0:
             in_order = k is not None and (self._last_index is None or k == self._last_index + 1)

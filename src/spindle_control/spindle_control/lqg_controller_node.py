@@ -85,8 +85,8 @@ class LqgControllerNode(Node):
         self._identify_result = None
         self._paused_s = 0.0   # wall time spent identifying in the sample thread, not a sensor dropout
         self._live_lock = threading.Lock()
-        self._live_values = {}    # accepted run-time changes not yet applied (merged)
-        self._live_change = None  # their LiveChange, applied before the next sample
+        self._live_limits = {}    # accepted voltage/slew changes not yet applied (merged)
+        self._live_change = None  # LiveChanges ready, applied before the next sample (list)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.cmd_pub = self.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
@@ -110,8 +110,9 @@ class LqgControllerNode(Node):
         ctl = self.controller
         if self._live_change is not None:
             with self._live_lock:
-                change, self._live_change, self._live_values = self._live_change, None, {}
-            ctl.apply_live_change(change)
+                changes, self._live_change, self._live_limits = self._live_change, None, {}
+            for change in changes:
+                ctl.apply_live_change(change)
         if self._identify_request is not None:
             self._start_identification()
         vb, vd, saturated = ctl.on_sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
@@ -139,14 +140,33 @@ class LqgControllerNode(Node):
             return SetParametersResult(successful=False, reason=(
                 f"lqg_controller: {', '.join(fixed)} read at start only (restart the node); "
                 f"changeable while running: {', '.join(LIVE_PARAMETERS)}"))
-        with self._live_lock:
-            merged = {**self._live_values, **{k: float(v) for k, v in changes.items()}}
-            try:
-                change = self.controller.prepare_live_change(**merged)
-            except ControllerConfigError as exc:
-                return SetParametersResult(successful=False, reason=f"lqg_controller: refused, {exc}")
-            self._live_values, self._live_change = merged, change
+        values = {k: float(v) for k, v in changes.items()}
+        try:
+            self.controller.check_live_change(**values)
+        except ControllerConfigError as exc:
+            return SetParametersResult(successful=False, reason=f"lqg_controller: refused, {exc}")
+        limits = {k: v for k, v in values.items() if k != "learning_gain"}
+        if limits:          # cheap: ready for the next sample
+            with self._live_lock:
+                self._live_limits.update(limits)
+                self._queue_live(self.controller.prepare_live_change(**self._live_limits), replace_limits=True)
+        if "learning_gain" in values:
+            # the learning step's stability check takes ms to tens of ms: off the executor, so that no
+            # sample waits for it; installed at the first sample after it is ready
+            threading.Thread(target=self._prepare_learning_gain, args=(values["learning_gain"],),
+                             name="live-learning-gain", daemon=True).start()
         return SetParametersResult(successful=True)
+
+    def _prepare_learning_gain(self, gain: float):
+        change = self.controller.prepare_live_change(learning_gain=gain)
+        with self._live_lock:
+            self._queue_live(change, replace_limits=False)
+
+    def _queue_live(self, change, replace_limits: bool):
+        """Under _live_lock: add a change for the next sample (a newer limits change replaces the older)."""
+        queue = [c for c in (self._live_change or [])
+                 if not (replace_limits and "learning_gain" not in c.changes)]
+        self._live_change = queue + [change]
 
     def _on_reference(self, msg: RunoutReference):
         publishers = [i.node_name for i in self.get_publishers_info_by_topic(contract.RUNOUT_REFERENCE)]

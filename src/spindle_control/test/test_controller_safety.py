@@ -398,3 +398,36 @@ def test_a_started_controller_acquires_the_index_itself_before_tracking():
         assert vd == 0.0 and not ctl.status().index_seen and ctl.reference is None
     assert ctl.status().index_acquired_sample == f.k and ctl.reference is ref
     assert max(abs(vd) for _, vd, _ in f.run(40, y_um=0.0)) > 5.0
+
+
+def test_live_limit_changes_apply_at_the_next_sample_and_never_beyond_150_v():
+    ctl = controller()
+    f = Feed(ctl)
+    assert abs(f.run(30, y_um=-500.0)[-1][1]) == pytest.approx(150.0)
+    change = ctl.prepare_live_change(voltage_limit_v=40.0, slew_limit_v_per_s=2e4)
+    assert abs(f.sample(y_um=-500.0)[1]) == pytest.approx(150.0)    # prepared, not yet applied
+    ctl.apply_live_change(change)
+    volts = [abs(vd) for _, vd, _ in f.run(8, y_um=-500.0)]
+    assert volts == pytest.approx([130.0, 110.0, 90.0, 70.0, 50.0, 40.0, 40.0, 40.0])   # 20 V/period down to 40 V
+    for bad, what in ((dict(voltage_limit_v=151.0), "voltage_limit_v"), (dict(slew_limit_v_per_s=0.0),
+                      "slew_limit_v_per_s"), (dict(learning_gain=math.nan), "learning_gain"),
+                      (dict(knife_count=3), "knife_count")):
+        with pytest.raises(ControllerConfigError) as err:
+            ctl.prepare_live_change(**bad)
+        assert err.value.what == what
+    assert ctl.config.voltage_limit_v == 40.0 and ctl.config.knife_count == 4
+
+
+def test_live_learning_gain_change_keeps_what_was_learned():
+    ctl = controller()
+    f = Feed(ctl)
+    ctl.set_reference(table_8_1_reference(3000))
+    f.run(200, y_um=0.0)
+    learned = ctl._learning.coefficients.copy()
+    step = ctl._learning.gain
+    change = ctl.prepare_live_change(learning_gain=0.05)
+    assert ctl._learning.gain == step                      # nothing changes before apply
+    ctl.apply_live_change(change)
+    assert ctl.config.learning_gain == 0.05 and 0 < ctl._learning.gain < step
+    assert np.array_equal(ctl._learning.coefficients, learned)
+    assert ctl.mode == "tracking" and ctl.reference is not None
