@@ -20,13 +20,26 @@ from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 
 from bench_controller_node import LatencyProbe, identified_knowledge_base
-from planer_msgs.msg import SpindleSample
-from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.runout_reference_node import RunoutReferenceNode
 
 from benchlib import emit
+
+
+class GapProbe(LatencyProbe):
+    """The latency probe, also recording the wall time between consecutive samples (same subscription)."""
+
+    def __init__(self, context):
+        self.gaps, self._last_t = [], None
+        super().__init__(context)
+
+    def _on_sample(self, s):
+        now = time.perf_counter()
+        if self._last_t is not None:
+            self.gaps.append(now - self._last_t)
+        self._last_t = now
+        self.sample_t[s.sample_index] = now
 
 
 def rss_mb() -> float:
@@ -58,22 +71,23 @@ def main(argv=None):
         Parameter("watchdog_periods", value=args.watchdog_periods)] + (
         [] if args.rearm_after_samples is None else
         [Parameter("rearm_after_samples", value=args.rearm_after_samples)]))
-    probe = LatencyProbe(context)
+    probe = GapProbe(context)
+    gaps = probe.gaps
     nodes = [plant, ctl, probe, RunoutReferenceNode(context=context)]
     executor = EventsExecutor(context=context)
     for node in nodes:
         executor.add_node(node)
-    gaps = []      # wall time between consecutive samples seen by the probe
-    last = [None]
+    gc_pauses = []     # (generation, seconds) of every collection in the loop
+    gc_t0 = [0.0]
 
-    def on_sample_gap(_msg):
-        now = time.perf_counter()
-        if last[0] is not None:
-            gaps.append(now - last[0])
-        last[0] = now
-    probe.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, on_sample_gap, contract.CONTROL_STREAM)
+    def on_gc(phase, info):
+        if phase == "start":
+            gc_t0[0] = time.perf_counter()
+        else:
+            gc_pauses.append((info["generation"], time.perf_counter() - gc_t0[0]))
     gc.collect()
     gc.freeze()   # start-up objects out of the collector's way: fewer long gen-2 pauses in the loop
+    gc.callbacks.append(on_gc)
     windows = []
     end = time.monotonic() + 60.0 * args.minutes
     while time.monotonic() < end:
@@ -82,6 +96,7 @@ def main(argv=None):
         st0 = ctl.controller.status()
         probe.latency_s.clear()
         gaps.clear()
+        gc_pauses.clear()
         while time.monotonic() < w_end:
             executor.spin_once(timeout_sec=0.05)
         lat = np.asarray(probe.latency_s) * 1e6
@@ -94,11 +109,16 @@ def main(argv=None):
              "p99_us": round(float(np.percentile(lat, 99)), 1) if lat.size else None,
              "max_sample_gap_ms": round(1e3 * max(gaps), 2) if gaps else None,
              "gaps_over_5_periods": int(sum(g > 5e-3 for g in gaps)),
+             "gc_collections": len(gc_pauses), "gc_pauses_over_1ms": sum(d > 1e-3 for _, d in gc_pauses),
+             "gc_max_ms": round(1e3 * max((d for _, d in gc_pauses), default=0.0), 2),
+             "load_avg_1min": round(os.getloadavg()[0], 2),
              "rss_mb": round(rss_mb(), 1), "controller_mode": st.mode, "last_fault_reason": st.last_fault_reason,
              "watchdog_trips": st.watchdog_trips - st0.watchdog_trips, "rearms": st.rearms - st0.rearms,
-             "tracking_fraction": round((st.tracking_samples - st0.tracking_samples) / answered, 4) if answered else None}
+             "tracking_fraction": (round((st.tracking_samples - st0.tracking_samples) / answered, 4)
+                                   if answered else None)}
         windows.append(w)
         print(f"soak: {w}", file=sys.stderr, flush=True)
+    gc.callbacks.remove(on_gc)
     executor.shutdown()
     for node in nodes:
         node.destroy_node()

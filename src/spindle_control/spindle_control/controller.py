@@ -53,7 +53,7 @@ Safety choices (documented here once):
   refused reference leaves the last good one in use.
 * Index acquisition: the controller trusts the absolute angle only after it has itself seen the
   index go by, i.e. a sample whose ``index_seen`` turned true after a false one, or an encoder
-  wrap (count decreasing) between two consecutive valid samples that both had ``index_seen``.  A
+  wrap (count decreasing) between two valid samples it received that both had ``index_seen``.  A
   freshly started (restarted) controller whose driver saw the index long ago therefore regulates
   vibration only (0 um, no learning, no run-out) until the next wrap, at most one revolution.
 * Stream faults re-arm (``rearm_after_samples``, default 300; 0 = latched until a restart or
@@ -834,7 +834,7 @@ class SpindleController:
         boundary = False
         if valid:
             # an index crossing this controller saw itself: index_seen turning true, or a wrap between two
-            # consecutive valid samples with index_seen (module docstring, "Index acquisition")
+            # valid samples with index_seen (module docstring, "Index acquisition"; section 7.5.3)
             crossed = idx and self._prev_idx is not None and (not self._prev_idx or cnt < self._last_count)
             if crossed:
                 boundary = True

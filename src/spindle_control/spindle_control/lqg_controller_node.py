@@ -5,6 +5,13 @@ last one), answers every sample with an ActuatorCommand, publishes ControllerSta
 10 Hz and serves Identify (sine sweep, N4SID + PEM, order choice, re-design, stored in the
 knowledge base). All science is in `controller.py` and below.
 
+Faults: a stream fault (watchdog, gap, invalid samples) re-arms in the core after
+``rearm_after_samples`` good samples (parameter; 0 = latched until restart), see controller.py.
+Run-time parameter changes (``ros2 param set``): voltage_limit_v, slew_limit_v_per_s and
+learning_gain are applied at the next sample (the learning re-design runs in a short-lived thread
+so no sample waits for it); out-of-range values and every other parameter are refused with the
+reason, and the running loop keeps its configuration.
+
 The Identify service lives on a companion node spun by its own thread: the sweep needs the
 sample stream to keep flowing through the main executor while the service call waits, and
 rclpy's EventsExecutor has no coroutine callbacks.
