@@ -39,7 +39,8 @@ def test_killed_controller_restarts_into_tracking(ros_context, spin_nodes, wait_
     def tracking_with_reference():
         return statuses and statuses[-1].mode == ControllerStatus.MODE_TRACKING and statuses[-1].reference_revision == 1
 
-    first = subprocess.Popen(args, env=ros_env, stderr=subprocess.PIPE, text=True)
+    logs = [open(tmp_path / f"controller_{i}.log", "w") for i in (1, 2)]   # files: a full pipe would block it
+    first = subprocess.Popen(args, env=ros_env, stderr=logs[0], text=True)
     second = None
     try:
         wait_for(tracking_with_reference, timeout_s=60, what="first controller tracking the reference")
@@ -50,10 +51,16 @@ def test_killed_controller_restarts_into_tracking(ros_context, spin_nodes, wait_
         assert plant.machine.last_reading.applied_voltage_d_v == 0.0
         statuses.clear()
         commands.clear()
-        second = subprocess.Popen(args, env=ros_env, stderr=subprocess.PIPE, text=True)
-        wait_for(tracking_with_reference, timeout_s=60, what="restarted controller tracking the reference")
+        second = subprocess.Popen(args, env=ros_env, stderr=logs[1], text=True)
+        try:
+            wait_for(tracking_with_reference, timeout_s=60, what="restarted controller tracking the reference")
+        except BaseException:
+            print(f"last statuses: {statuses[-3:]}\nrestarted controller's log:\n"
+                  f"{(tmp_path / 'controller_2.log').read_text()[-3000:]}")
+            raise
         missed_after_restart = plant.missed
         time.sleep(1.0)
+        print(f"restart: missed in the second after tracking {plant.missed - missed_after_restart}")
         assert plant.missed - missed_after_restart <= 2   # the loop is closed again
         assert plant.missed > missed_at_kill             # the outage was counted
         assert statuses[-1].model_revision >= 1           # gains from the knowledge base, no re-identification
@@ -69,16 +76,20 @@ def test_killed_controller_restarts_into_tracking(ros_context, spin_nodes, wait_
         assert acquired and set(acquired) == {cross}
         # the reference is in use only once the index is acquired ...
         assert all(st.index_acquired_sample >= 0 for st in statuses if st.reference_revision != 0)
-        # ... and no run-out pulses are commanded before it: vibration regulation to 0 um only
+        # ... and no run-out pulse (~80 V here: 12 um / 1.26 / 0.12 um/V) is commanded before it, only
+        # vibration regulation (a few V); the pulses come at the first revolution boundary after both the
+        # crossing and the latched reference's arrival (discovery may take longer than a lock-step revolution)
         volts = {c.sample_index: c.voltage_d_v for c in commands}
         before = [abs(v) for k, v in volts.items() if k < cross]
-        after = [abs(v) for k, v in volts.items() if cross <= k < cross + 600]
+        pulses = [k for k, v in sorted(volts.items()) if abs(v) > 40.0]
         print(f"restart: first sample {k0}, index crossing {cross}, |V| before max {max(before):.2f}, "
-              f"after max {max(after):.2f}")
-        assert before and max(before) < 2.0
-        assert max(after) > 10.0
+              f"first pulse at {pulses[0] if pulses else None}")
+        assert before and max(before) < 10.0
+        assert pulses and pulses[0] >= cross
     finally:
         for proc in (first, second):
             if proc is not None and proc.poll() is None:
                 proc.terminate()
                 proc.wait(timeout=10)
+        for log in logs:
+            log.close()
