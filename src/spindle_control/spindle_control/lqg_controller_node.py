@@ -136,7 +136,7 @@ class LqgControllerNode(Node):
 
     def _on_watchdog(self):
         if self.watchdog_clock == "wall" and self.controller.watchdog(self._clock_s()):
-            return  # latched fault: every answer carries 0 V until reset
+            return  # fault: every answer carries 0 V until the core re-arms (or for good with rearm 0)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Run-time parameter changes (``ros2 param set``): only LIVE_PARAMETERS, validated by the core;
