@@ -18,3 +18,7 @@ string fault_reason              # empty unless mode is MODE_FAULT or a referenc
 float64 reference_offset_um      # [um] common offset of the knives' targets within the actuator reach, cutterhead, + = up
 float64[] reference_clipped_um   # [um] per knife, cutterhead: the part of the run-out the reach clipped off (0 = fits)
 float64 reference_residual_tir_um  # [um] knife TIR the placed reference leaves uncorrected, cutterhead
+uint64 rearms                    # [-] stream faults (watchdog, gap, invalid run, timeout) left by the re-arm policy
+string last_fault_reason         # latest fault's reason, kept after a re-arm (empty if none since start)
+int64 index_acquired_sample      # [-] sample_index at which the controller itself saw the index go by; -1 = not yet
+uint64 tracking_samples          # [-] samples answered in MODE_TRACKING since start

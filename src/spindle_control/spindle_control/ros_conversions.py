@@ -42,4 +42,6 @@ def status_to_msg(status, stamp) -> ControllerStatusMsg:
         rejected_references=status.rejected_references, watchdog_trips=status.watchdog_trips,
         fault_reason=status.fault_reason, reference_offset_um=finite(status.reference_offset_um),
         reference_clipped_um=[finite(v) for v in status.reference_clipped_um],
-        reference_residual_tir_um=finite(status.reference_residual_tir_um))
+        reference_residual_tir_um=finite(status.reference_residual_tir_um), rearms=status.rearms,
+        last_fault_reason=status.last_fault_reason, index_acquired_sample=status.index_acquired_sample,
+        tracking_samples=status.tracking_samples)
