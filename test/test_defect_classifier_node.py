@@ -1,6 +1,5 @@
 """defect_classifier over DDS: a defective profile is diagnosed; an unusable one is skipped and counted."""
 import numpy as np
-import rclpy
 from rclpy.node import Node
 
 from defect_analysis.classifier_node import DefectClassifierNode

@@ -66,6 +66,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="knowledge-base YAML (section 7.6): reuse/store the model")
     p.add_argument("--cutterhead-mass-g", type=float, default=293.0, help="knowledge-base key (default 293 g)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--static-missing", action="store_true",
+                   help="secondary-loop: no static run-out measurement (the loop starts from 0 um)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--graph", action="store_true",
                       help="cutting / secondary-loop through the ROS graph, every node in this process")
@@ -119,7 +121,8 @@ def _run_one(args, rpm, model, progress, keep):
         from . import machine_graph
         run = {"cutting": machine_graph.run_graph_cutting,
                "secondary-loop": machine_graph.run_graph_secondary_loop}[args.scenario]
-        out = run(rpm, args.seed, processes=args.processes, progress=progress)
+        extra = {"static_missing": True} if args.static_missing else {}
+        out = run(rpm, args.seed, processes=args.processes, progress=progress, **extra)
         out["identification"] = out.pop("identify")
         return out
     if args.scenario == "tracking":
@@ -351,6 +354,9 @@ def main(argv=None) -> int:
             print(f"planer-machine: --png {args.png}: directory {parent} does not exist", file=sys.stderr)
             return 2
     graph = args.graph or args.processes
+    if args.static_missing and not (graph and args.scenario == "secondary-loop"):
+        print("planer-machine: --static-missing is for secondary-loop --graph/--processes", file=sys.stderr)
+        return 2
     if graph and args.scenario not in GRAPH_SCENARIOS:
         print(f"planer-machine: --graph/--processes run {' and '.join(GRAPH_SCENARIOS)}; {args.scenario} runs "
               "in-process only", file=sys.stderr)

@@ -24,7 +24,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -486,12 +486,13 @@ def run_graph_cutting(rpm: float = 1000.0, seed: int = 0, processes: bool = Fals
 
 
 def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool = False, progress: bool = False,
-                             max_passes: int = 5, static_error_um: float = 3.0) -> dict:
+                             max_passes: int = 5, static_error_um: float = 3.0, static_missing: bool = False) -> dict:
     """``secondary-loop`` through the graph: runout_corrector closes the loop on the camera's marks.
 
     Static run-outs "measured" with +-``static_error_um`` (the same seeded draw as the in-process
     scenario); a pass = one estimate of the corrector (its /diagnostics report); afterwards the
     operator's exact run-outs (a ``runout_reference`` parameter change) for comparison.
+    ``static_missing``: no static measurement (all 0); the step limit then sets how many passes it takes.
     """
     import json
     head = TABLE_8_7_CUTTERHEAD
@@ -501,6 +502,8 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
     err = rng.uniform(-static_error_um, static_error_um, head.knives)
     err[head.reference_knife] = 0.0
     measured_static = [float(e + d) for e, d in zip(head.runout_um, err)]
+    if static_missing:      # section 8.4's other case: no static measurement at all, the loop starts from 0
+        measured_static, static_error_um = [0.0] * head.knives, math.nan
     g = _Graph(graph_nodes(rpm, feed, measured_static, seed, corrector=True,
                            max_speed=PROCESS_SPEED if processes else 0.0), processes, progress)
     try:

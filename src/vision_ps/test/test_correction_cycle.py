@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 from plant_sim.ecat import CuttingParams, simulate_surface
-from vision_ps import marks as mk
 from vision_ps.correction_cycle import CorrectionCycle, CycleConfig
 from vision_ps.encoder_log import EncoderLog
 from vision_ps.secondary_loop import LoopConfig, marks_from_surface

@@ -21,6 +21,7 @@ table stood at x, so "cut after the settling point" is "left cusp beyond that ta
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,7 +84,8 @@ class CorrectionCycle:
         self.reference_knife = 0
         self.revision = 0            # revision of the reference the loop works on
         self.latest_revision = 0     # highest revision seen on the topic (any publisher)
-        self.results: list[PassResult] = []
+        self.passes = 0
+        self.results: deque[PassResult] = deque(maxlen=100)   # the latest passes (a node runs for months)
         self._count_from_mm = math.nan   # marks count from this workpiece x (settled wood)
         self._marks: list[tuple] = []   # (knife, left, right, bottom)
 
@@ -155,7 +157,8 @@ class CorrectionCycle:
         est = estimate_dynamic_runout(am, passes, cfg.knife_count, self.reference_knife, rc, cfg.loop)
         upd = update_reference(self.runout_um, self.reference_knife, max(self.revision, self.latest_revision), est,
                                cfg.loop, cfg.max_abs_runout_um)
-        result = PassResult(len(self.results) + 1, self.revision, self.runout_um, (lo, hi), len(marks), est, upd)
+        self.passes += 1
+        result = PassResult(self.passes, self.revision, self.runout_um, (lo, hi), len(marks), est, upd)
         self.results.append(result)
         if upd.applied and not upd.converged:
             self.runout_um, self.revision = tuple(upd.runout_um), int(upd.revision)

@@ -145,7 +145,7 @@ class RunoutCorrectorNode(Node):
 
     # --- status ---
     def counters(self) -> dict:
-        return {"passes": len(self.cycle.results), "references_published": self.references_published,
+        return {"passes": self.cycle.passes, "references_published": self.references_published,
                 "references_ignored": self.references_refused, "phase": self.cycle.phase,
                 "revision": self.cycle.revision}
 
