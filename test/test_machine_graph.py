@@ -78,3 +78,13 @@ def test_secondary_loop_node_converges_through_the_graph(ros_env):
     exact = out["exact_reference"]["width_sd_mm"]
     # within 10 % of the exact run-outs' result, or 1 um where both are at the micrometre level
     assert abs(out["final_width_sd_mm"] - exact) <= max(0.1 * exact, 0.001)
+
+
+def test_secondary_loop_finds_the_runouts_with_no_static_measurement(ros_env):
+    """Section 8.4's other case: static run-outs missing entirely; the 5 um step limit sets the pace."""
+    out = _run(ros_env, "secondary-loop", "--graph", "--static-missing")
+    passes = out["passes"]
+    assert passes[0]["reference_um"] == [0.0, 0.0, 0.0, 0.0] and passes[0]["residual_runout_um"] == 12.0
+    steps = [max(abs(a - b) for a, b in zip(p["new_reference_um"], p["reference_um"])) for p in passes[:-1]]
+    assert all(s <= 5.0 + 1e-9 for s in steps)                       # LoopConfig.step_limit_um
+    assert out["converged"] and len(passes) <= 5 and out["final_residual_runout_um"] <= 1.0
