@@ -11,6 +11,9 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>planer_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>plant_sim</exec_depend>        <!-- cutting scenarios and the machine graph run the plant, -->
+  <exec_depend>vision_ps</exec_depend>        <!-- the camera and pipeline, -->
+  <exec_depend>defect_analysis</exec_depend>  <!-- and the classifier -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
