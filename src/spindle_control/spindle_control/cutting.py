@@ -560,6 +560,15 @@ def _estimate(record: CutRecord, meas: dict, config):
     return estimate_dynamic_runout(meas["marks"], passes, record.head.knives, record.head.reference_knife, rc, config)
 
 
+def measured_static_runouts(head: Cutterhead, seed: int, error_um: float) -> tuple:
+    """The static run-outs as a dial gauge would give them: each off by a uniform +-``error_um`` (seeded;
+    the 1-3 um repeatability of section 8.4); the reference knife is 0 by definition."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 86]))
+    err = rng.uniform(-error_um, error_um, head.knives)
+    err[head.reference_knife] = 0.0
+    return tuple(float(e + d) for e, d in zip(head.runout_um, err))
+
+
 def run_secondary_loop(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, model=None, progress: bool = False,
                        max_passes: int = 5, static_error_um: float = 3.0, config=None) -> dict:
     """Section 7.6's secondary loop on the ``cutting`` machine.
@@ -577,10 +586,7 @@ def run_secondary_loop(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, 
     feed = _feed_for_pitch(rpm, head.knives)
     mach = CuttingMachine(head, rpm, feed, seed, model, preset, None, progress)
     reach = mach.controller.reach_um() * CUTTERHEAD_RATIO
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 86]))
-    err = rng.uniform(-static_error_um, static_error_um, head.knives)
-    err[head.reference_knife] = 0.0
-    measured = tuple(float(e + d) for e, d in zip(head.runout_um, err))
+    measured = measured_static_runouts(head, seed, static_error_um)
     ref = table_8_1_reference(rpm, head.knife_counts, (0.0,) * head.knives)
     ref = replace(ref, runout_um=measured, reference_knife=head.reference_knife, revision=1)
     revs = _revs_to_cut(feed * 60.0 / rpm, feed)

@@ -24,12 +24,15 @@ import signal
 import subprocess
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from vision_ps.correction_cycle import same_mark
+
 from .cutting import (CAMERA_ROWS, CAMERA_VIEW_OFFSET_MM, SAMPLE_REVS, SETTLE_REVS, SETTLE_S, TABLE_8_7_CUTTERHEAD,
-                      TABLE_8_8, _camera_setup, _feed_for_pitch)
+                      TABLE_8_8, _camera_setup, _feed_for_pitch, measured_static_runouts)
 
 __all__ = ["NodeSpec", "graph_nodes", "run_graph_cutting", "run_graph_secondary_loop", "GraphError"]
 
@@ -123,20 +126,20 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
 
 # ----------------------------------------------------------------------------------- the observer
 class _Observer:
-    """Listens to the graph (a plain rclpy node built in ``_make_observer``) and keeps what the JSON needs."""
+    """Listens to the graph on a plain rclpy node (``_Graph.obs_node``) and keeps what the JSON needs."""
 
     def __init__(self, node):
         from diagnostic_msgs.msg import DiagnosticArray
         from planer_msgs.msg import (ControllerStatus, DefectDiagnosis, FeedSample, RunoutReference, SpindleSample,
                                      SurfaceProfile, SurfaceQuality)
         from planer_tools import contract
-        self.node = node
         self.gt_quality, self.measured, self.gt_profiles, self.measured_profiles = [], [], [], []
         self.references, self.diagnoses, self.corrector = [], [], {}
         self.feed = None
         self.status = None
         self.samples = 0
-        self.last_samples = []           # (sample_index, revolution, angle, eddy a, eddy b) of the latest turns
+        # (sample_index, revolution, angle, eddy a, eddy b, index seen) of the latest turns
+        self.last_samples = deque(maxlen=6000)
         self._SurfaceProfile = SurfaceProfile
         sub = node.create_subscription
         sub(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, self.gt_quality.append, contract.RESULTS)
@@ -168,8 +171,6 @@ class _Observer:
         self.samples += 1
         self.last_samples.append((msg.sample_index, msg.revolution, msg.angle_rad, msg.eddy_a_um, msg.eddy_b_um,
                                   msg.index_seen))
-        if len(self.last_samples) > 6000:
-            del self.last_samples[:2000]
 
     def _on_diagnostics(self, msg):
         for st in msg.status:
@@ -193,6 +194,7 @@ class _Graph:
         self.rclpy, self.processes, self.progress = rclpy, processes, progress
         self.context = rclpy.Context()
         domain = int(os.environ.get("ROS_DOMAIN_ID", 20 + os.getpid() % 80))
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")   # DDS on loopback unless asked
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
         rclpy.init(context=self.context, domain_id=domain)
         self.executor = EventsExecutor(context=self.context)
@@ -293,13 +295,6 @@ class _Graph:
 
 
 # ----------------------------------------------------------------------------------- evaluation
-def _first_block_after(qualities, x_mm: float):
-    for q in qualities:
-        if len(q.mark_left_mm) and min(q.mark_left_mm) >= x_mm:
-            return q
-    return None
-
-
 def _measured_marks(measured, lo: float, hi: float, tol_mm: float):
     """Attributed camera marks inside [lo, hi] from every measured quality, each mark once."""
     out = []
@@ -307,7 +302,7 @@ def _measured_marks(measured, lo: float, hi: float, tol_mm: float):
         for k, a, b, w, x in zip(q.mark_knife, q.mark_left_mm, q.mark_right_mm, q.mark_width_mm, q.mark_x_mm):
             if k < 0 or a < lo - tol_mm or b > hi + tol_mm:
                 continue
-            if any(abs(0.5 * (a + b) - 0.5 * (m[1] + m[2])) < 0.25 * w for m in out):
+            if any(same_mark(a, b, m[1], m[2]) for m in out):
                 continue
             out.append((int(k), float(a), float(b), float(w), float(x)))
     return sorted(out, key=lambda m: m[1])
@@ -317,8 +312,7 @@ def _covered(measured, block, pitch_mm) -> bool:
     """The camera has measured every mark of the ground-truth block (a stitch seam may lose one)."""
     lo, hi = min(block.mark_left_mm), max(block.mark_right_mm)
     marks = _measured_marks(measured, lo, hi, 0.5 * pitch_mm)
-    centres = [0.5 * (m[1] + m[2]) for m in marks]
-    return all(any(abs(c - 0.5 * (a + b)) < 0.25 * (b - a) for c in centres)
+    return all(any(same_mark(a, b, m[1], m[2]) for m in marks)
                for a, b in zip(block.mark_left_mm, block.mark_right_mm))
 
 
@@ -339,13 +333,9 @@ def _evaluate(block, observer, knives: int, pitch_mm: float) -> dict:
              "expected_marks": expected, "mean_width_mm_per_knife": _per_knife(block.mark_knife, block.mark_width_mm),
              "window_mm": [round(lo, 3), round(hi, 3)]}
     marks = _measured_marks(observer.measured, lo, hi, 0.5 * pitch_mm)
-    xm, heights = np.zeros(0), np.zeros(0)
-    for p in observer.measured_profiles:   # the camera's profile over the stretch (the fullest one)
-        x = p.start_position_mm + p.sample_spacing_mm * np.arange(len(p.heights))
-        sel = (x >= lo) & (x <= hi)
-        if sel.sum() > xm.size:
-            xm, heights = x[sel], np.asarray(p.heights)[sel]
-    truth["measured"] = {"_profile": (np.asarray(xm), np.asarray(heights) - (np.min(heights) if len(heights) else 0)),
+    truth["_profile"] = _profile_xy(observer.gt_profiles, lo, hi)
+    xm, heights = _profile_xy(observer.measured_profiles, lo, hi)   # the camera's, over the same stretch
+    truth["measured"] = {"_profile": (xm, heights),
                          "width_sd_mm": width_sd_mm([m[3] for m in marks], pitch_mm, expected),
                          "rmax_um": rmax(heights) if len(heights) else math.nan,
                          "visible_knives": sorted({m[0] + 1 for m in marks}), "marks": len(marks),
@@ -354,7 +344,7 @@ def _evaluate(block, observer, knives: int, pitch_mm: float) -> dict:
 
 
 def _profile_xy(profiles, lo, hi):
-    """Ground-truth heights over [lo, hi] from the block holding most of them (for the figures)."""
+    """Heights over [lo, hi] (above their lowest) from the profile holding most of them."""
     best_x, best_h = np.zeros(0), np.zeros(0)
     for p in profiles:
         x = p.start_position_mm + p.sample_spacing_mm * np.arange(len(p.heights))
@@ -469,10 +459,6 @@ def run_graph_cutting(rpm: float = 1000.0, seed: int = 0, processes: bool = Fals
         out["uncompensated"] = _evaluate(unc, obs, head.knives, pitch)
         out["compensated"] = _evaluate(comp, obs, head.knives, pitch)
         out["compensated"]["controller"] = _controller(obs)
-        for key, block in (("uncompensated", unc), ("compensated", comp)):
-            lo, hi = out[key]["window_mm"]
-            x, h = _profile_xy(obs.gt_profiles, lo, hi)
-            out[key]["_profile"] = (np.asarray(x), np.asarray(h))
         out["_one_revolution"] = _one_revolution(obs, obs.references[-1] if obs.references else None, rpm)
         for key in ("uncompensated", "compensated"):
             out[key]["diagnosis"] = _diagnoses(obs, *out[key]["window_mm"])
@@ -495,13 +481,12 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
     ``static_missing``: no static measurement (all 0); the step limit then sets how many passes it takes.
     """
     import json
+
+    from planer_tools.surface_stats import width_sd_mm
     head = TABLE_8_7_CUTTERHEAD
     feed = _feed_for_pitch(rpm, head.knives)
     pitch = feed / (head.knives * rpm / 60.0)
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 86]))   # as cutting.run_secondary_loop
-    err = rng.uniform(-static_error_um, static_error_um, head.knives)
-    err[head.reference_knife] = 0.0
-    measured_static = [float(e + d) for e, d in zip(head.runout_um, err)]
+    measured_static = list(measured_static_runouts(head, seed, static_error_um))   # as the in-process scenario
     if static_missing:      # section 8.4's other case: no static measurement at all, the loop starts from 0
         measured_static, static_error_um = [0.0] * head.knives, math.nan
     g = _Graph(graph_nodes(rpm, feed, measured_static, seed, corrector=True,
@@ -528,7 +513,6 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
             residual = max(abs(e - r) for e, r in zip(head.runout_um, reference))
             blocks = [q for q in obs.gt_quality if len(q.mark_left_mm) and min(q.mark_left_mm) >= lo - pitch
                       and max(q.mark_right_mm) <= hi + pitch]
-            from planer_tools.surface_stats import width_sd_mm
             cam = _measured_marks(obs.measured, lo, hi, 0.5 * pitch)
             revs = (hi - lo) / (feed * 60.0 / rpm)
             passes.append({"pass": n + 1, "revision": c["last_pass_revision"], "reference_um": reference,

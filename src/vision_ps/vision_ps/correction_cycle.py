@@ -30,9 +30,15 @@ from .marks import curvature_radius_mm
 from .secondary_loop import (AttributedMarks, LoopConfig, ReferenceUpdate, RunoutEstimate, estimate_dynamic_runout,
                              pass_schedule, update_reference)
 
-__all__ = ["CycleConfig", "CorrectionCycle", "PassResult", "PHASES"]
+__all__ = ["CycleConfig", "CorrectionCycle", "PassResult", "PHASES", "same_mark"]
 
 PHASES = ("no_reference", "waiting_for_controller", "settling", "collecting", "converged")
+
+
+def same_mark(left_mm: float, right_mm: float, other_left_mm: float, other_right_mm: float) -> bool:
+    """Two measurements of one cuttermark (overlapping profiles see it twice): centres within a
+    quarter of the first one's width."""
+    return abs(0.5 * (left_mm + right_mm) - 0.5 * (other_left_mm + other_right_mm)) < 0.25 * (right_mm - left_mm)
 
 
 @dataclass(frozen=True)
@@ -124,7 +130,7 @@ class CorrectionCycle:
             if not (0 <= int(k) < self.config.knife_count and math.isfinite(a) and math.isfinite(b) and b > a) \
                     or a < self._count_from_mm:
                 continue
-            if any(abs(0.5 * (a + b) - 0.5 * (m[1] + m[2])) < 0.25 * (b - a) for m in self._marks):
+            if any(same_mark(a, b, m[1], m[2]) for m in self._marks):
                 continue                                  # the same mark in an overlapping profile
             self._marks.append((int(k), float(a), float(b), float(h)))
             added += 1
