@@ -22,7 +22,7 @@ import time
 
 import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, SpindleSample
@@ -198,8 +198,11 @@ class LqgControllerNode(Node):
 
     # --- identification (service thread waits, sample thread does the work) ---
     def _spin_service(self):
-        while not self._service_stop.is_set() and rclpy.ok(context=self.context):
-            self._service_executor.spin_once(timeout_sec=0.05)
+        try:
+            while not self._service_stop.is_set() and rclpy.ok(context=self.context):
+                self._service_executor.spin_once(timeout_sec=0.05)
+        except ExternalShutdownException:
+            pass   # the context was shut down between the check and the wait: the node is going away
 
     def _on_identify(self, request, response):
         self._identify_done.clear()
