@@ -34,9 +34,11 @@ from vision_ps.correction_cycle import same_mark
 from .cutting import (CAMERA_ROWS, CAMERA_VIEW_OFFSET_MM, SAMPLE_REVS, SETTLE_REVS, SETTLE_S, TABLE_8_7_CUTTERHEAD,
                       TABLE_8_8, _camera_setup, _feed_for_pitch, measured_static_runouts)
 
-__all__ = ["NodeSpec", "graph_nodes", "run_graph_cutting", "run_graph_secondary_loop", "GraphError"]
+__all__ = ["NodeSpec", "graph_nodes", "run_graph_cutting", "run_graph_secondary_loop", "run_graph_vibration",
+           "GraphError"]
 
 RADIUS_MM = 60.0                  # Table 8.7 cutterhead: 120 mm diameter
+IMBALANCE_RADIUS_MM = 35.0        # where an added imbalance mass sits (as cutting.imbalance_at_knife)
 FRAME_TRAVEL_MM = 12.0           # table travel between frames: pairs overlap by 40 of the 52 mm view, and the
                                   # camera renders 11 frames per simulated second at 133 mm/s instead of 30
 PROCESS_SPEED = 0.4               # x real time for --processes: the camera process renders 30-110 ms per frame
@@ -88,8 +90,11 @@ def find_executable(package: str, executable: str) -> str:
 
 
 def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, corrector: bool = False,
-                max_speed: float = 0.0) -> list:
+                max_speed: float = 0.0, imbalance_g_mm: float = 0.0, controller: str = "lqg") -> list:
     """The node set of the cutting graph: Table 8.7 cutterhead, camera set up for the feed.
+
+    ``imbalance_g_mm``: added imbalance at 35 mm (0 = none); ``controller``: ``"lqg"`` (runout_reference +
+    lqg_controller) or ``"zero"`` (zero_controller, 0 V: the machine without cancellation).
 
     ``max_speed``: the lock-step plant at most this many x real time (0 = unlimited).  In one process the
     executor takes turns, so the camera keeps up by itself; as separate processes the plant would race
@@ -103,11 +108,8 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
         NodeSpec("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode", {
             "rpm": float(rpm), "feed_speed_mm_s": float(feed_mm_s), "feed_max_mm_s": max(500.0, 1.25 * feed_mm_s),
             "knife_radii_mm": radii, "knife_positions_counts": counts, "seed": int(seed), "surface_revs": SAMPLE_REVS,
-            "lockstep_timeout_s": 2.0, "lockstep_max_speed": float(max_speed)}),
-        NodeSpec("spindle_control", "runout_reference", "spindle_control.runout_reference_node:RunoutReferenceNode", {
-            "runouts_um": [float(v) for v in runouts_um], "knife_positions_counts": counts}),
-        NodeSpec("spindle_control", "lqg_controller", "spindle_control.lqg_controller_node:LqgControllerNode", {
-            "rpm": float(rpm), "watchdog_clock": "none", "knife_count": head.knives}),
+            "lockstep_timeout_s": 2.0, "lockstep_max_speed": float(max_speed),
+            "imbalance_mass_g": float(imbalance_g_mm) / IMBALANCE_RADIUS_MM, "imbalance_radius_mm": IMBALANCE_RADIUS_MM}),
         NodeSpec("vision_ps", "dps_camera", "vision_ps.camera_node:DpsCameraNode", {
             "height_px": CAMERA_ROWS, "view_offset_mm": CAMERA_VIEW_OFFSET_MM, "bits": 12, "seed": int(seed) + 1,
             "exposure_s": float(exposure_s), "gain_db": float(gain_db), "fps": float(feed_mm_s) / FRAME_TRAVEL_MM}),
@@ -117,6 +119,16 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
         NodeSpec("defect_analysis", "defect_classifier", "defect_analysis.classifier_node:DefectClassifierNode",
                  {"source": "measured"}),
     ]
+    if controller == "lqg":
+        specs[1:1] = [
+            NodeSpec("spindle_control", "runout_reference", "spindle_control.runout_reference_node:RunoutReferenceNode",
+                     {"runouts_um": [float(v) for v in runouts_um], "knife_positions_counts": counts}),
+            NodeSpec("spindle_control", "lqg_controller", "spindle_control.lqg_controller_node:LqgControllerNode",
+                     {"rpm": float(rpm), "watchdog_clock": "none", "knife_count": head.knives})]
+    elif controller == "zero":
+        specs.insert(1, NodeSpec("plant_sim", "zero_controller", "plant_sim.zero_controller_node:ZeroControllerNode"))
+    else:
+        raise ValueError(f"controller = {controller!r}: expected 'lqg' or 'zero'")
     if corrector:
         specs.append(NodeSpec("vision_ps", "runout_corrector", "vision_ps.runout_corrector_node:RunoutCorrectorNode", {
             "knife_positions_counts": counts, "knife_radius_mm": RADIUS_MM,
@@ -396,21 +408,28 @@ def _wait_reference_active(g: _Graph, revision_ok, what: str):
                  and revision_ok(obs.status.reference_revision), what, 300)
 
 
-def _one_revolution(obs, reference_msg, rpm: float) -> dict:
-    """Front-bearing vertical position (probes, eq. 6.1) against the reference over the last full turn."""
+def _front_bearing(rows, reference_msg, rpm: float):
+    """(angle rad, vertical position um, reference um) at the front bearing from SpindleSample rows
+    (probes, eq. 6.1; the reference the controller tracks there, 0 without one)."""
     from planer_tools.frames import sensor_to_actuator_um
-    from .reference import CUTTERHEAD_RATIO, ReferenceProfile
+    from .reference import ReferenceProfile
     from .ros_conversions import reference_from_msg
+    ang = np.array([s[2] for s in rows])
+    _, y = sensor_to_actuator_um(np.array([s[3] for s in rows]), np.array([s[4] for s in rows]))
+    ref = ReferenceProfile(reference_from_msg(reference_msg), rpm).evaluate_um(ang) if reference_msg else 0 * ang
+    return ang, np.asarray(y), np.asarray(ref)
+
+
+def _one_revolution(obs, reference_msg, rpm: float) -> dict:
+    """Front-bearing vertical position against the reference over the last full turn."""
+    from .reference import CUTTERHEAD_RATIO
     rows = [s for s in obs.last_samples if s[5]]
     if not rows:
         return {}
     last_rev = rows[-1][1] - 1
-    turn = [s for s in rows if s[1] == last_rev]
-    ang = np.array([s[2] for s in turn])
-    _, y = sensor_to_actuator_um(np.array([s[3] for s in turn]), np.array([s[4] for s in turn]))
-    ref = ReferenceProfile(reference_from_msg(reference_msg), rpm).evaluate_um(ang) if reference_msg else 0 * ang
-    return {"angle_deg": np.degrees(ang).round(3).tolist(), "position_um": np.asarray(y).round(4).tolist(),
-            "reference_um": np.asarray(ref).round(4).tolist(), "cutterhead_ratio": CUTTERHEAD_RATIO}
+    ang, y, ref = _front_bearing([s for s in rows if s[1] == last_rev], reference_msg, rpm)
+    return {"angle_deg": np.degrees(ang).round(3).tolist(), "position_um": y.round(4).tolist(),
+            "reference_um": ref.round(4).tolist(), "cutterhead_ratio": CUTTERHEAD_RATIO}
 
 
 def _controller(obs) -> dict:
@@ -547,6 +566,44 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
                                         "measured_width_sd_mm": exact["measured"]["width_sd_mm"]}})
         out["simulated_s"] = obs.samples / 1000.0
         out["wall_s"] = time.monotonic() - g.started
+        return out
+    finally:
+        g.close()
+
+
+def run_graph_vibration(controlled: bool, rpm: float = 3000.0, feed_mm_s: float = 200.0, imbalance_g_mm: float = 735.0,
+                        samples_n: int = 4000, seed: int = 0, processes: bool = False, progress: bool = False) -> dict:
+    """Imbalance vibration with (lqg_controller, identified through Identify, Table 8.7 reference) or without
+    cancellation (zero_controller): the once-per-revolution amplitude of the probes' position minus the
+    reference over the last 1000 samples of ``samples_n`` after identification, and the surface cut then."""
+    head = TABLE_8_7_CUTTERHEAD
+    pitch = feed_mm_s / (head.knives * rpm / 60.0)
+    g = _Graph(graph_nodes(rpm, feed_mm_s, head.runout_um, seed, max_speed=PROCESS_SPEED if processes else 0.0,
+                           imbalance_g_mm=imbalance_g_mm, controller="lqg" if controlled else "zero"),
+               processes, progress)
+    try:
+        obs = g.observer
+        out = {"nodes": [s.executable for s in g.specs]}
+        if controlled:
+            out["identification"] = g.identify()
+        begin = obs.samples
+        g.spin_until(lambda: obs.feed is not None and obs.samples > begin, "first samples", 120)
+        g.spin_until(lambda: obs.samples >= begin + samples_n - 1000, "cutting", 600)
+        x_window = obs.table_mm            # the wood cut while the vibration below is measured
+        g.spin_until(lambda: obs.samples >= begin + samples_n, "cutting", 600)
+        reference = obs.references[-1] if (controlled and obs.references) else None
+        rows = [s for s in obs.last_samples if s[5]][-1000:]
+        ang, y, ref = _front_bearing(rows, reference, rpm)
+        vib = y - ref                      # the run-out pulses are wanted motion, not vibration
+        vib -= np.mean(vib)
+        out["front_bearing_amplitude_um"] = float(abs(2.0 * np.mean(vib * np.exp(-1j * ang))))   # once per rev
+        out["_curve"] = (np.degrees(ang), vib)
+        out["simulated_s"] = obs.samples / 1000.0
+        out["x_real_time"] = out["simulated_s"] / (time.monotonic() - g.started)
+        block = _wait_block(g, x_window, "camera catching up", pitch)
+        out.update(_evaluate(block, obs, head.knives, pitch))
+        diag = _diagnoses(obs, *out["window_mm"])
+        out["diagnosis"] = {"class": diag[0]["class"], "amplitude_um": diag[0]["amplitude_um"]} if diag else None
         return out
     finally:
         g.close()
