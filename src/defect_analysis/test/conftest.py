@@ -8,17 +8,11 @@ for pkg in ("plant_sim", "defect_analysis"):
     if path not in sys.path:
         sys.path.insert(0, path)
 
-import json  # noqa: E402
-
 import pytest  # noqa: E402
 
-_TABLES = _SRC.parents[1] / "shared" / "reference" / "thesis-tables.json"
-if not _TABLES.exists():
-    _TABLES = _SRC.parents[1].parent / "shared" / "reference" / "thesis-tables.json"
+from planer_tools.thesis_reference import load_tables  # noqa: E402
 
 
 @pytest.fixture(scope="session")
 def thesis_tables():
-    if not _TABLES.exists():
-        pytest.skip(f"{_TABLES} not present")
-    return json.loads(_TABLES.read_text())
+    return load_tables(__file__)

@@ -4,14 +4,12 @@ Thesis figures are read from shared/reference/thesis-tables.json; the code compu
 from the cutting parameters.  Where the thesis contradicts its own parameters (Tables 3.3 and
 3.5) the tests pin what the exact geometry gives and check it against independent closed forms.
 """
-import json
 import math
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from planer_tools.thesis_reference import load_tables
 from plant_sim.ecat import (CuttingParams, CuttingParamsError, Vibration, default_revs,
                             ideal_height_um, knife_paths, pitch_mm, resample_uniform,
                             simulate_surface, simulate_trajectory, validate_params)
@@ -20,19 +18,7 @@ WIDTH_TOL_MM = 0.01
 HEIGHT_TOL_UM = 0.15
 
 
-def _tables():
-    env = os.environ.get("PLANER_REFERENCE_DIR")
-    candidates = [Path(env) / "thesis-tables.json"] if env else []
-    for parent in Path(__file__).resolve().parents:
-        candidates.append(parent / "shared" / "reference" / "thesis-tables.json")
-    for path in candidates:
-        if path.is_file():
-            return json.loads(path.read_text())
-    raise FileNotFoundError("shared/reference/thesis-tables.json not found above the tests "
-                            "(set PLANER_REFERENCE_DIR)")
-
-
-TABLES = _tables()
+TABLES = load_tables(__file__)
 
 
 def _params(entry, **override):

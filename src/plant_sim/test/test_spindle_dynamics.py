@@ -1,24 +1,19 @@
 """Plant presets: Appendix B exactly as printed, rig physics from chapter 6, exact sub-stepping, sweeps."""
-import json
 import math
-import pathlib
 
 import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from planer_tools.thesis_reference import load_tables
 from plant_sim.machine import SimulatedSpindle, SpindleConfig
 from plant_sim.sensors import SensorConfig, sensor_to_actuator_um
 from plant_sim.spindle_dynamics import (APPENDIX_B_A, APPENDIX_B_B, APPENDIX_B_C, APPENDIX_B_F,
                                         AppendixBDynamics, PlantConfigError, RigDynamics, RigParameters)
 
-TABLES = pathlib.Path("/work/shared/reference/thesis-tables.json")
-
 
 def test_appendix_b_matrices_exactly_as_printed():
-    if not TABLES.exists():
-        pytest.skip("thesis tables not available")
-    ab = json.loads(TABLES.read_text())["appendix_b_model"]
+    ab = load_tables(__file__)["appendix_b_model"]
     assert np.array_equal(APPENDIX_B_A, np.array(ab["A"]))
     assert np.array_equal(APPENDIX_B_B, np.array(ab["B"])[:, 0])
     assert np.array_equal(APPENDIX_B_C, np.array(ab["C"])[0])

@@ -85,7 +85,9 @@ def test_cli_png(tmp_path, capsys):
     png = tmp_path / "run.png"
     assert machine_cli.main(["imbalance", "--rpm", "4000", "--png", str(png), "--quiet"]) == 0
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
-    assert "reduction" in capsys.readouterr().out or True
+    summary = capsys.readouterr().out
+    assert summary.startswith("imbalance 4000 rpm (rig): uncontrolled ") and summary.count("\n") == 1
+    assert "controlled" in summary and "%)" in summary
 
 
 @pytest.mark.parametrize("argv", [["bogus"], ["tracking", "--rpm", "abc"], ["tracking", "--rpm", "100"],

@@ -1,26 +1,21 @@
 """Shared simulation factories for the vision_ps tests (cached: scenes cost ~0.3-1 s)."""
 import functools
-import json
 import math
-import pathlib
 
 import numpy as np
 import pytest
 
+from planer_tools.thesis_reference import load_tables
 from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface
 from vision_ps import camera_sim as cs
 from vision_ps import photometric as ph
 from vision_ps.registration import exposure_offset_mm
 
-TABLES = pathlib.Path("/work/shared/reference/thesis-tables.json")
-
 
 @pytest.fixture(scope="session")
 def thesis():
     """The transcribed thesis tables (targets the tests compare with, never code inputs)."""
-    if not TABLES.exists():
-        pytest.skip(f"{TABLES} not available")
-    return json.loads(TABLES.read_text())
+    return load_tables(__file__)
 
 
 @functools.lru_cache(maxsize=None)
