@@ -48,7 +48,8 @@ if [ "$mode" = wheels ]; then
   # machine's Python include and site-packages; point them at this machine's (idempotent).
   py_include=$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
   site=$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
-  grep -rlF '/opt/python/cp311-cp311/' "$venv/share" 2>/dev/null | while read -r f; do
+  # (grep finds nothing once fixed: `|| true`, or pipefail would end a re-run here)
+  { grep -rlF '/opt/python/cp311-cp311/' "$venv/share" 2>/dev/null || true; } | while read -r f; do
     sed -i -e "s#/opt/python/cp311-cp311/include/python3.11#$py_include#g" \
            -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages#$site#g" "$f"
   done

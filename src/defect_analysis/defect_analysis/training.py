@@ -38,6 +38,7 @@ SPACING_MM = 0.01
 MIN_TRAIN_AMPLITUDE_UM = 1.0
 _CLASS_OF_RATE = {0.5: "once_per_two_revs", 1.0: "once_per_rev", 2.0: "twice_per_rev"}
 DEFAULT_RECORDS = 720
+DEFAULT_SEED = 1  # the packaged model
 NETWORK = {"nodes_per_class": 3, "learning_rate": 0.1, "epochs": 300}
 
 
@@ -190,7 +191,7 @@ def train(seed: int, count: int = DEFAULT_RECORDS) -> tuple[NetworkBank, dict]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m defect_analysis.training",
                                  description="Regenerate the competitive-network model file.")
-    ap.add_argument("--seed", type=int, default=1, help="generator seed (default 1, the packaged model)")
+    ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help="generator seed (default 1, the packaged model)")
     ap.add_argument("--out", default=str(DEFAULT_MODEL_PATH), help="model file to write")
     ap.add_argument("--records", type=int, default=DEFAULT_RECORDS,
                     help=f"records to simulate (default {DEFAULT_RECORDS}, at least 600)")
