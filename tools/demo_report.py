@@ -176,6 +176,21 @@ def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
         "![diagnosis](diagnosis.png)",
         "",
     ]
+    held = diag["heldout"]
+    lines += [
+        f"The packaged model on the held-out set (`python -m defect_analysis.heldout`: {held['scored']} records "
+        f"scored, {held['borderline_not_scored']} borderline not scored): class accuracy {held['accuracy']}, "
+        f"oscillations per revolution correct in {held['per_rev_correct']}, amplitude within 20 % in "
+        f"{held['amplitude_within_20_pct']} of {held['vibration_records']} vibration records. Confusion per knife "
+        "count: each cell counts the records of one true class diagnosed as " + " / ".join(held["classes"]) + ".",
+        "",
+        _row("knives", "accuracy", *(f"truth {c}" for c in held["classes"])),
+        _row(*["---"] * (2 + len(held["classes"]))),
+    ]
+    for n, cell in held["per_knife"].items():
+        lines.append(_row(n, cell["accuracy"], *(" / ".join(str(v) for v in row)
+                                                   for row in cell["confusion_truth_by_diagnosed"])))
+    lines.append("")
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path

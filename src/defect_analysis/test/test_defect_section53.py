@@ -126,3 +126,16 @@ def test_runouts_table_3_2(thesis_tables):
     assert np.allclose(d.runouts_um, expected, atol=0.15)
     assert np.allclose(d.runouts_from_widths_um, expected, atol=0.4)
     assert d.vibration_class in ("none", "once_per_rev", "twice_per_rev")
+
+
+@pytest.mark.parametrize("per_rev, expected", [(1.0, "once_per_rev"), (0.5, "once_per_two_revs")])
+def test_ten_knives_are_separated_by_the_emd_rate_and_say_so(per_rev, expected):
+    """Tables 5.8-5.9: on ten knives the PCA coefficients of once per revolution and once per two
+    revolutions nearly coincide; the diagnosis still separates them (EMD rate) and its notes say which
+    input could not."""
+    _, x, z = _profile(10, 75.0, 1000.0, 3000.0, vib_um=5.0, per_rev=per_rev, revs=6, noise_um=0.05)
+    d = D.diagnose(x, z, 10, 3000.0, 1000.0, 75.0)
+    assert d.vibration_class == expected
+    assert d.per_rev == pytest.approx(per_rev, rel=0.25)
+    assert d.amplitude_um == pytest.approx(5.0, rel=0.2)
+    assert any("10 knives" in n and "Tables 5.8-5.9" in n for n in d.notes)

@@ -9,13 +9,23 @@ from dataclasses import replace
 
 import pytest
 
+from planer_tools.thesis_reference import load_tables
 from spindle_control import machine_cli
 from spindle_control.scenarios import (preset_controller_config, run_chapter7, run_imbalance, run_tracking,
                                        run_tracking_imbalance)
 
-TABLE_8_2 = {2000: 1.4, 3000: 1.4, 4000: 3.2, 5000: 3.3}      # average error %, (thesis: 3.3 % at 4000-5000 rpm)
-TABLE_8_3 = {1000: 80.0, 2000: 72.0, 3000: 78.2, 4000: 60.0}  # vibration reduction %
-TABLE_8_5 = {1000: 99.5, 2000: 96.6, 3000: 93.8, 4000: 75.8}  # efficiency %
+_TABLES = load_tables(__file__)
+
+
+def _column(table: str, column: str) -> dict:
+    t = _TABLES[table]
+    i = t["columns"].index(column)
+    return {int(row[0]): float(row[i]) for row in t["rows"]}
+
+
+TABLE_8_2 = _column("table_8_2_tracking_error_pct", "avg")              # average error %
+TABLE_8_3 = _column("table_8_3_vibration", "reduction_pct")             # vibration reduction %
+TABLE_8_5 = _column("table_8_5_tracking_with_imbalance", "efficiency")  # efficiency %
 
 
 @pytest.mark.parametrize("rpm", sorted(TABLE_8_2))
@@ -78,7 +88,15 @@ def test_cli_json(capsys):
     assert doc["scenario"] == "tracking" and doc["rpm"] == 5000
     assert {"average_error_pct", "efficiency_pct", "pulses"} <= set(doc)
     assert all("error_pct" in p for p in doc["pulses"])
-    assert doc["identification"]["order"] in (2, 4, 6) and doc["thesis"]["average_error_pct"] == 3.3
+    assert doc["identification"]["order"] in (2, 4, 6) and doc["thesis"]["table"] == "8.2"
+    assert doc["thesis"]["average_error_pct"] == TABLE_8_2[5000]
+
+
+def test_the_thesis_figures_the_command_prints_are_the_tables():
+    """machine_cli.THESIS (the comparison column of the JSON) is a transcription: check it."""
+    assert machine_cli.THESIS["tracking"] == TABLE_8_2
+    assert machine_cli.THESIS["imbalance"] == TABLE_8_3
+    assert machine_cli.THESIS["tracking-imbalance"] == TABLE_8_5
 
 
 def test_cli_png(tmp_path, capsys):

@@ -82,9 +82,15 @@ def dynamic_vs_static(species, radii, feed, rpm, speed_mm_s, exposure_s, gain_db
     return ph.correlation(detrend(a), detrend(b)), shift, true_shift
 
 
+def match_marks(measured_x, truth_x, tol=0.3):
+    """For each measured mark, the nearest ground-truth mark (index) and whether it is within tol mm."""
+    idx = np.array([int(np.argmin(np.abs(truth_x - x))) for x in measured_x])
+    return idx, np.abs(truth_x[idx] - measured_x) < tol
+
+
 @pytest.fixture(scope="session")
 def sims():
     """The factories above, as a fixture (tests run under --import-mode=importlib too)."""
     import types
     return types.SimpleNamespace(ecat_profile=ecat_profile, rig=rig,
-                                 dynamic_vs_static=dynamic_vs_static)
+                                 dynamic_vs_static=dynamic_vs_static, match_marks=match_marks)

@@ -109,10 +109,11 @@ def test_full_frame_dynamic_pair_and_albedo(sims):
     truth = np.interp(xw, x, h)
     assert ph.correlation(detrend(res.height), detrend(truth)) > 0.99
     assert res.height_units == "um" and len(res.marks) >= 15
-    widths = np.sort(res.marks.width_mm)
-    true_w = np.sort(surf.mark_table.width_mm)
-    assert widths[0] == pytest.approx(true_w[0], abs=0.05)
-    assert widths[-1] == pytest.approx(true_w[-1], abs=0.05)
+    t = surf.mark_table
+    idx, ok = sims.match_marks(sim.workpiece_x_mm(res.marks.x_mm, frames[0].table_mm), t.x_mm)
+    assert ok.all()   # every mark measured on the moving workpiece is one the knives cut ...
+    np.testing.assert_allclose(res.marks.width_mm, t.width_mm[idx], atol=0.05)   # ... its width within 0.05 mm
+    np.testing.assert_allclose(res.marks.height, t.height_um[idx], rtol=0.10)     # ... its height within 10 %
     sd, _ = rec.albedo_sd(frames[0].image, frames[1].image, frames[2].image, shift, 2 * shift)
     assert sd == pytest.approx(scene.albedo.target_sd, rel=0.06)
 

@@ -23,12 +23,6 @@ CASES = {
 }
 
 
-def _match(measured_x, truth_x, tol=0.3):
-    idx = np.array([int(np.argmin(np.abs(truth_x - x))) for x in measured_x])
-    ok = np.abs(truth_x[idx] - measured_x) < tol
-    return idx, ok
-
-
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_marks_of_exact_profiles_follow_the_ecat_convention(sims, case):
     """Sampled at the camera's pixel spacing, the marks equal plant_sim's (same convention:
@@ -38,7 +32,7 @@ def test_marks_of_exact_profiles_follow_the_ecat_convention(sims, case):
     xs = np.arange(x[0], x[-1], 1.0 / PX_MM)
     m = mk.extract_marks(xs, surf.geometry.heights_um(xs))
     t = surf.mark_table
-    idx, ok = _match(m.x_mm, t.x_mm)
+    idx, ok = sims.match_marks(m.x_mm, t.x_mm)
     assert ok.all()
     assert len(m) >= t.knife.size - 2  # only the partial marks at the ends are missing
     np.testing.assert_allclose(m.width_mm, t.width_mm[idx], atol=0.02)
@@ -63,7 +57,7 @@ def test_camera_marks_with_absolute_scale(sims, case):
     assert res.scale == pytest.approx(1 / 0.8, rel=0.02)
     xw = sim.workpiece_x_mm(res.marks.x_mm, 40.0)
     t = surf.mark_table
-    idx, ok = _match(xw, t.x_mm)
+    idx, ok = sims.match_marks(xw, t.x_mm)
     assert ok.all() and len(res.marks) >= 10
     np.testing.assert_allclose(res.marks.width_mm, t.width_mm[idx], atol=0.05)
     np.testing.assert_allclose(res.marks.height, t.height_um[idx], rtol=0.10)
@@ -171,7 +165,7 @@ def test_attribution_through_the_camera(sims):
     table, angle = _ecat_log(params, x[-1] / feed + 0.05, 0.0)
     bottoms = np.arange(4) * math.pi / 2
     got = mk.attribute_marks(sim.workpiece_x_mm(res.marks.vertex_mm, 40.0), table, angle, bottoms)
-    idx, ok = _match(sim.workpiece_x_mm(res.marks.x_mm, 40.0), surf.mark_table.x_mm)
+    idx, ok = sims.match_marks(sim.workpiece_x_mm(res.marks.x_mm, 40.0), surf.mark_table.x_mm)
     assert ok.all() and len(res.marks) > 30
     np.testing.assert_array_equal(got.knife, surf.mark_table.knife[idx] - 1)
 
