@@ -431,3 +431,14 @@ def test_live_learning_gain_change_keeps_what_was_learned():
     assert ctl.config.learning_gain == 0.05 and 0 < ctl._learning.gain < step
     assert np.array_equal(ctl._learning.coefficients, learned)
     assert ctl.mode == "tracking" and ctl.reference is not None
+
+
+def test_measured_lag_is_the_half_rise_time_of_the_model():
+    """Section 8.2 advances the reference by the measured lag: the 50 % point of the step response."""
+    from spindle_control.controller import measured_lag_s
+    delay = StateSpaceModel(a=np.eye(3, k=-1), b=np.array([1.0, 0.0, 0.0]),
+                            c=np.array([0.0, 0.0, 0.2]), f=np.zeros(3))       # three samples of dead time
+    assert measured_lag_s(delay) == pytest.approx(3e-3)
+    first_order = StateSpaceModel(a=np.array([[0.8]]), b=np.array([0.2]), c=np.array([1.0]), f=np.zeros(1))
+    # y_k = 1 - 0.8^k crosses 0.5 at k = ceil(ln 0.5 / ln 0.8) = 4 samples
+    assert measured_lag_s(first_order) == pytest.approx(4e-3)

@@ -4,8 +4,9 @@ import math
 import numpy as np
 import pytest
 
+from spindle_control.controller import measured_lag_s
 from spindle_control.identification import (IdentificationError, StateSpaceModel, SweepConfig, choose_order,
-                                            fit_pct, identify, n4sid, sweep_voltage_v)
+                                            fit_pct, identify, n4sid, refine_pem, sweep_voltage_v)
 from spindle_control.scenarios import appendix_b_model
 
 
@@ -50,7 +51,28 @@ def test_rig_identification(rig_identification):
     assert res.model.dc_gain_um_per_v() == pytest.approx(0.133, rel=0.15)   # small-signal gain, hysteresis
     g = res.inter_sample
     assert g is not None and 0.8e-3 <= g.delay_s <= 1.3e-3                # the rig's 1 ms dead time
+    assert 1.5e-3 <= measured_lag_s(res.model) <= 2.6e-3                  # section 6.3: total lag ~2 ms
     assert np.max(np.abs(np.linalg.eigvals(res.model.a))) < 0.99
+    for order, n4 in res.n4sid_fit_pct_by_order.items():      # PEM starts from N4SID and never loses fit
+        if np.isfinite(n4):
+            assert res.fit_pct_by_order[order] >= n4 - 0.05, (order, n4, res.fit_pct_by_order)
+
+
+def test_prediction_error_refinement_improves_on_n4sid():
+    """N4SID is only a starting point: with drifting (coloured) probe noise, and when the order is
+    too low, minimising the output error moves the model closer to the true plant.  Judged against
+    the noise-free response of the validation half."""
+    from scipy import signal
+    m = appendix_b_model()
+    u = sweep_voltage_v()
+    clean = m.simulate_um(u)
+    noise = signal.lfilter([1.0], [1.0, -0.95], np.random.default_rng(0).normal(size=u.size))
+    y = clean + 0.03 * np.std(clean) * noise
+    for order, at_least_pct in ((4, 5.0), (2, 1.0)):
+        a, b, c, _, _ = n4sid(u[:3000], y[:3000], order)
+        a2, b2, c2 = refine_pem(u[:3000], y[:3000], a, b, c)[:3]
+        before, after = fit_pct(a, b, c, u[3000:], clean[3000:]), fit_pct(a2, b2, c2, u[3000:], clean[3000:])
+        assert after >= before + at_least_pct, (order, before, after)
 
 
 def test_bad_data_refused():
