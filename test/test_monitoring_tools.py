@@ -77,3 +77,16 @@ def test_unknown_make_target_is_one_line_exit_2():
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "unknown target 'frobnicate' (known: test demo bench soak build clean)" in lines[0]
+
+
+def test_a_second_set_up_installs_and_builds_nothing():
+    """`make test` ran the set-up just now: run again with nothing changed, it must neither reinstall
+    (the bootstrap's stamp matches, it prints nothing) nor rebuild (the build stamp is up to date)."""
+    import pathlib
+    root = pathlib.Path(__file__).resolve().parents[1]
+    assert (root / ".venv" / ".planer-bootstrap").is_file(), "no .venv/.planer-bootstrap: run the tests through `make test`"
+    boot = subprocess.run([str(root / "tools" / "bootstrap.sh")], capture_output=True, text=True, timeout=60)
+    assert boot.returncode == 0 and boot.stdout == "" and boot.stderr == "", boot.stderr
+    build = subprocess.run(["make", "-C", str(root), "-q", "--no-print-directory", "install/.planer-built"],
+                           capture_output=True, text=True, timeout=60)
+    assert build.returncode == 0, "make considers the build out of date after `make test` built it"

@@ -473,3 +473,24 @@ def test_uniform_resampling_is_finite_to_the_last_point(spacing_mm):
     for exact in (True, False):
         x, h = resample_uniform(surface, spacing_mm, exact=exact)
         assert np.all(np.isfinite(h)) and x[-1] <= surface.x_mm[-1]
+
+
+@pytest.mark.parametrize("model", ["cat", "ecat"])
+def test_components_of_different_rates_equal_their_sampled_sum(model):
+    """Once per revolution plus once per two revolutions plus 3 per revolution at other phases: the
+    pattern repeats after the least common multiple (2 revolutions), and the analytic components
+    cut the same marks as their sum given as a sampled trajectory."""
+    still = CuttingParams((70.0, 70.004, 70.0, 70.002), 400.0, 4000.0)
+    parts = (Vibration(2.0, 1.0, -math.pi / 2), Vibration(1.0, 0.5, 0.3), Vibration(0.5, 3.0, 1.1))
+    assert default_revs(still, parts) == 2
+    reference = simulate_surface(still, vibrations=parts, model=model, revs=4)
+    omega = 2 * math.pi * still.rpm / 60
+    period = 60 / still.rpm
+    t = np.arange(-1.2 * period, 6.2 * period, 2e-6)
+    vertical = sum(v.amplitude_um * np.cos(omega * v.per_rev * t + v.psi_rad) for v in parts)
+    horizontal = sum(v.amplitude_um * np.cos(omega * v.per_rev * t + v.psi_rad + math.pi / 2) for v in parts)
+    traj = simulate_trajectory(still, t, vertical, horizontal, model=model, revs=4, t0_s=0.0)
+    assert len(traj.marks) == len(reference.marks) >= 12
+    assert traj.mark_table.width_mm == pytest.approx(reference.mark_table.width_mm, abs=2e-5)
+    assert traj.mark_table.height_um == pytest.approx(reference.mark_table.height_um, abs=2e-4)
+    assert [m.knife for m in traj.marks] == [m.knife for m in reference.marks]
