@@ -22,6 +22,7 @@ from rclpy.parameter import Parameter
 
 from planer_msgs.msg import ActuatorCommand, SpindleSample
 from planer_tools import contract
+from planer_tools.node_main import freeze_start_up_objects
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.controller import ControllerConfig
 from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
@@ -88,6 +89,7 @@ def run(processes: int, seconds: float, kb_path: str) -> dict:
                                      env=dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN)))
         for node in nodes:
             executor.add_node(node)
+        freeze_start_up_objects()   # as every node executable does (planer_tools.node_main)
         end = time.monotonic() + seconds + 30
         while not plant.finished and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)

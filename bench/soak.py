@@ -20,6 +20,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 
 from bench_controller_node import LatencyProbe, identified_knowledge_base
+from planer_tools.node_main import freeze_start_up_objects
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.runout_reference_node import RunoutReferenceNode
@@ -85,8 +86,7 @@ def main(argv=None):
             gc_t0[0] = time.perf_counter()
         else:
             gc_pauses.append((info["generation"], time.perf_counter() - gc_t0[0]))
-    gc.collect()
-    gc.freeze()   # start-up objects out of the collector's way: fewer long gen-2 pauses in the loop
+    freeze_start_up_objects()   # as every node executable does: fewer long gen-2 pauses in the loop
     gc.callbacks.append(on_gc)
     windows = []
     end = time.monotonic() + 60.0 * args.minutes

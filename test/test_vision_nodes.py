@@ -265,6 +265,38 @@ def test_folder_source_three_lights_pairs_and_albedo(ros_context, spin_nodes, wa
     assert not sink.profiles[0].normalised
 
 
+def test_device_source_reads_a_video_file_in_order_with_the_latest_feed_count(ros_context, spin_nodes, wait_for,
+                                                                               tmp_path):
+    """Device mode through OpenCV VideoCapture (here a lossless FFV1 file; a camera index or URL takes
+    the same path): frames published in file order, lights by frame order, the encoder count the
+    latest FeedSample (software latched), pixels as written, and the node finishes at the end."""
+    import cv2
+    sim, count, step, cam = _frames()
+    images = [sim.frame(count + k * step, k % 2).image for k in range(4)]
+    video = tmp_path / "run.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"FFV1"), 30.0, images[0].shape[::-1], isColor=False)
+    assert writer.isOpened()
+    for img in images:
+        writer.write(img)
+    writer.release()
+    got = []
+    machine = Machine(ros_context)
+    machine.create_subscription(PhotometricFrame, contract.PHOTOMETRIC_FRAME, got.append, contract.SENSOR_FRAMES)
+    camera = DpsCameraNode(context=ros_context, parameter_overrides=_params(
+        source="device", device=str(video), height_px=images[0].shape[0], fps=40.0))
+    spin_nodes(machine)
+    wait_for(lambda: camera.pub.get_subscription_count() > 0 and machine.feed_pub.get_subscription_count() > 0,
+             what="discovery")
+    machine.feed_pub.publish(FeedSample(position_counts=4321, position_mm=43.21, speed_mm_s=0.0, mm_per_count=0.01))
+    spin_nodes(camera)   # its frame timer starts now, with the FeedSample already queued
+    wait_for(lambda: camera.finished, what="end of the video file")
+    wait_for(lambda: len(got) == camera.frames_published, what="every frame delivered")
+    assert camera.frames_published == 4 and [f.light_index for f in got] == [0, 1, 0, 1]
+    decoded = [image_from_msg(f.image)[0] for f in got]
+    assert all(np.array_equal(d, img) for d, img in zip(decoded, images))
+    assert {f.feed_encoder_count for f in got[1:]} == {4321}   # the first may precede the FeedSample
+
+
 def test_image_conversion_round_trip_without_ros_traffic():
     sim, count, _, _ = _frames(rows=32)
     msg = frame_message(sim.frame(count, 1), 7)

@@ -1,8 +1,9 @@
 """One `main` for every node executable: init, build the node, spin, shut down cleanly.
 
 Bad parameters (a ValueError from the node's constructor) are one line on stderr and exit 2,
-never a traceback. Nodes with a ``finished`` attribute stop spinning once it becomes true.
+never a traceback.  Start-up objects are frozen out of the garbage collector before spinning. Nodes with a ``finished`` attribute stop spinning once it becomes true.
 """
+import gc
 import sys
 
 import rclpy
@@ -19,6 +20,14 @@ def spin_until_finished(executor, nodes, should_stop=lambda: False):
         executor.spin_once(timeout_sec=0.1)
 
 
+def freeze_start_up_objects() -> None:
+    """Move everything built at start-up out of the collector's reach (gc.freeze): the loop's
+    gen-2 collections then walk only what the loop allocates, not the node's models and modules,
+    which shortens the pauses a 1 kHz loop sees as missed deadlines."""
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(node_cls, argv=None) -> int:
     args = sys.argv if argv is None else argv
     rclpy.init(args=args)
@@ -30,6 +39,7 @@ def run_node(node_cls, argv=None) -> int:
             return 2
         executor = EventsExecutor()
         executor.add_node(node)
+        freeze_start_up_objects()
         try:
             spin_until_finished(executor, [node])
         except (KeyboardInterrupt, ExternalShutdownException):

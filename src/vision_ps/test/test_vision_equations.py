@@ -172,3 +172,31 @@ def test_undistortion_straightens_a_distorted_line():
     assert bent >= 5
     # Straight at x = 370 again (up to the rounding of the drawn pixels).
     assert np.percentile(np.abs(cols - 370), 95) <= 1 and np.ptp(cols) < bent / 2
+
+
+def test_full_brown_model_undoes_eq_4_11_written_out():
+    """Eq. 4.11 by hand (radial k1 k2 k3, tangential p1 p2) moves a grid of dots; ph.undistort with the
+    same coefficients puts every dot back where the ideal pinhole camera sees it (< 0.1 px)."""
+    w, h = 480, 360
+    k = ph.default_camera_matrix(w, h, (500.0, 500.0))
+    k1, k2, p1, p2, k3 = -0.25, 0.08, 0.002, -0.0015, -0.01
+    ideal = np.array([(x, y) for x in np.arange(60.0, w - 50, 60) for y in np.arange(50.0, h - 40, 50)])
+    x, y = ((ideal - k[:2, 2]) / [k[0, 0], k[1, 1]]).T
+    r2 = x * x + y * y
+    radial = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)     # eq. 4.11
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    seen = np.c_[xd * k[0, 0] + k[0, 2], yd * k[1, 1] + k[1, 2]]
+    rows, cols = np.mgrid[0:h, 0:w]
+    img = np.zeros((h, w), np.float64)
+    for cx, cy in seen:                                               # soft dots, sub-pixel centres
+        img += np.exp(-((cols - cx) ** 2 + (rows - cy) ** 2) / (2 * 1.5 ** 2))
+    fixed = ph.undistort(img.astype(np.float32), k, [k1, k2, p1, p2, k3])
+    for ux, uy in ideal:
+        r0, c0 = int(round(uy)), int(round(ux))
+        win = fixed[r0 - 6:r0 + 7, c0 - 6:c0 + 7].astype(np.float64)
+        wr, wc = np.mgrid[r0 - 6:r0 + 7, c0 - 6:c0 + 7]
+        centre = np.array([(win * wc).sum(), (win * wr).sum()]) / win.sum()
+        assert np.hypot(*(centre - (ux, uy))) < 0.1, (ux, uy, centre)
+    moved = np.hypot(*(seen - ideal).T)
+    assert moved.max() > 5.0          # the distortion was not negligible
