@@ -210,7 +210,7 @@ class SpindlePlantNode(Node):
         r = self.machine.step(*self.command_v)
         if self.recorder is not None:
             block = self.recorder.add_deferred(r.time_s, r.true_angle_rad, r.cutterhead_vertical_um,
-                                               r.cutterhead_horizontal_um, r.feed_position_mm)
+                                               r.cutterhead_horizontal_um, r.feed_position_mm, r.feed_speed_mm_s)
             if block is not None:
                 if self._cutter is None:        # lock-step: simulated time waits, cut here
                     self._publish_profile(block.cut(), r.time_s)

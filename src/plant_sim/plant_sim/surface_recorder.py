@@ -7,6 +7,11 @@ before it), the surface simulator (``ecat.simulate_trajectory``) cuts that block
 radii and angular positions, so compensation and vibration show up in the wood exactly as the
 knives would leave it.  Pure Python, no ROS: the node only converts the result to a message.
 
+The surface simulator feeds at one constant speed (x = v_f t), so only wood cut at the set feed
+speed is cut here: while the table is still accelerating (its first <= 50 ms, section 6.4), or
+whenever its speed differs from the set speed, the pending block is dropped and the next one starts
+a lead-in revolution after the table is back at speed (``samples_off_speed`` counts them).
+
 Knife positions are encoder counts at which each knife is lowest (Tables 8.6-8.7); the plant's
 encoder counts from the index, which is at true angle 0, so knife k is lowest when the true
 angle equals 2*pi*count_k/2000.  The ECAT clock convention is that knife 1 points along -x a
@@ -82,17 +87,25 @@ class SurfaceRecorder:
         self._t, self._vert, self._horiz, self._feed = [], [], [], []
         self._next_t0_s = None   # ECAT t0 of the next block (knife 1 points along -x)
         self._blocks = 0
+        self.samples_off_speed = 0
 
     def add(self, time_s: float, true_angle_rad: float, vertical_um: float, horizontal_um: float,
-            feed_position_mm: float):
-        """Record one sample; return a CutProfile when a block is complete, else None."""
-        block = self.add_deferred(time_s, true_angle_rad, vertical_um, horizontal_um, feed_position_mm)
+            feed_position_mm: float, feed_speed_mm_s: float | None = None):
+        """Record one sample; return a CutProfile when a block is complete, else None.
+        ``feed_speed_mm_s``: the table's speed now (None: assumed at the set speed)."""
+        block = self.add_deferred(time_s, true_angle_rad, vertical_um, horizontal_um, feed_position_mm,
+                                  feed_speed_mm_s)
         return None if block is None else block.cut()
 
     def add_deferred(self, time_s: float, true_angle_rad: float, vertical_um: float, horizontal_um: float,
-                     feed_position_mm: float):
+                     feed_position_mm: float, feed_speed_mm_s: float | None = None):
         """As `add`, but a complete block comes back uncut (`CutBlock.cut()` does the work, milliseconds),
         so a real-time loop can hand it to a worker instead of missing its deadline."""
+        if feed_speed_mm_s is not None and abs(feed_speed_mm_s - self.params.feed_mm_s) > 1e-9 * self.params.feed_mm_s:
+            self.samples_off_speed += 1    # ramp or speed change: ECAT's x = v_f t does not hold
+            self._t, self._vert, self._horiz, self._feed = [], [], [], []
+            self._next_t0_s = None
+            return None
         self._t.append(time_s)
         self._vert.append(vertical_um)
         self._horiz.append(horizontal_um)

@@ -47,3 +47,24 @@ def test_zero_motion_block_equals_the_simulator_and_vibration_changes_it():
 def test_knife_count_mismatch_is_refused():
     with pytest.raises(ValueError, match="one per knife"):
         SurfaceRecorder(RADII, COUNTS[:3], 1000.0, 133.0)
+
+
+def test_wood_cut_while_the_table_accelerates_is_not_passed_off_as_steady_feed():
+    """The table ramps to 500 mm/s in 50 ms (section 6.4), five revolutions at 6000 rpm: the first block
+    starts a lead-in revolution after the table reached speed and equals the simulator's steady cut."""
+    rpm, feed, accel = 6000.0, 500.0, 10000.0
+    rec = SurfaceRecorder(RADII, COUNTS, rpm, feed, revs_per_profile=3, spacing_mm=0.01)
+    omega, ramp_s = 2 * math.pi * rpm / 60, feed / accel
+    first = None
+    for k in range(2000):
+        t = k * 1e-4
+        v = min(feed, accel * t)
+        x = 0.5 * accel * t * t if t < ramp_s else 0.5 * accel * ramp_s ** 2 + feed * (t - ramp_s)
+        first = rec.add(t, (1.0 + omega * t) % (2 * math.pi), 0.0, 0.0, x, v)
+        if first is not None:
+            break
+    assert first is not None and rec.samples_off_speed == int(math.ceil(ramp_s / 1e-4))
+    angles = [2 * math.pi * (c - COUNTS[0]) / 2000 for c in COUNTS]
+    steady = ecat.simulate_surface(ecat.CuttingParams(RADII, feed, rpm), revs=3, knife_angles_rad=angles)
+    np.testing.assert_allclose(first.heights_um, ecat.resample_uniform(steady, 0.01)[1], atol=1e-9)
+    assert first.start_position_mm > 0.5 * accel * ramp_s ** 2    # on wood cut after the ramp

@@ -199,7 +199,7 @@ class CuttingMachine:
                     truth.append((r.time_s, r.revolution * TWO_PI + r.true_angle_rad, r.cutterhead_vertical_um))
                 if recorder is not None:
                     p = recorder.add(r.time_s, r.true_angle_rad, r.cutterhead_vertical_um,
-                                     r.cutterhead_horizontal_um, r.feed_position_mm)
+                                     r.cutterhead_horizontal_um, r.feed_position_mm, r.feed_speed_mm_s)
                     if p is not None and profile is None:
                         profile = p
             if log is not None and r.index_seen:
