@@ -1,6 +1,8 @@
 """planer-echo and planer-topics against live publishers, run as the user runs them (subprocesses)."""
+import os
 import subprocess
 
+import pytest
 import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile
 
@@ -90,3 +92,24 @@ def test_a_second_set_up_installs_and_builds_nothing():
     build = subprocess.run(["make", "-C", str(root), "-q", "--no-print-directory", "install/.planer-built"],
                            capture_output=True, text=True, timeout=60)
     assert build.returncode == 0, "make considers the build out of date after `make test` built it"
+
+
+@pytest.mark.parametrize("exe, parameter", [("spindle_plant", "rpm"), ("replay", "log_path"),
+                                             ("lqg_controller", "alpha"), ("dps_camera", "source"),
+                                             ("defect_classifier", "cutoff_mm")])
+def test_node_executables_list_their_parameters_on_help(exe, parameter):
+    out = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith(f"usage: {exe} [--ros-args") and f"-p {parameter}:=" in out.stdout
+
+
+def test_a_misspelt_parameter_is_named_not_silently_ignored():
+    proc = subprocess.Popen(["zero_controller", "--ros-args", "-p", "rpmm:=3000.0"], stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, ROS_DOMAIN_ID=str(50 + os.getpid() % 40)))
+    try:
+        line = proc.stderr.readline()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    assert "unknown parameter(s) rpmm ignored" in line
+    assert proc.returncode == 0     # SIGTERM is a clean stop

@@ -1,7 +1,11 @@
 """One `main` for every node executable: init, build the node, spin, shut down cleanly.
 
 Bad parameters (a ValueError from the node's constructor) are one line on stderr and exit 2,
-never a traceback.  Start-up objects are frozen out of the garbage collector before spinning. Nodes with a ``finished`` attribute stop spinning once it becomes true.
+never a traceback.  ``--help`` lists the node's parameters (name, default, description) and exits 0.
+Parameters given on the command line that the node does not declare are named in a warning (a
+typo would otherwise be silently ignored by rclpy).  Start-up objects are frozen out of the garbage
+collector before spinning.  SIGINT/SIGTERM end the node quietly with exit 0, also when the
+shutdown catches a callback mid-publish.
 """
 import gc
 import sys
@@ -28,15 +32,61 @@ def freeze_start_up_objects() -> None:
     gc.freeze()
 
 
+_BUILT_IN = {"use_sim_time", "start_type_description_service"}   # every rclpy node has these
+
+
+def _wants_help(args) -> bool:
+    user = args[1:args.index("--ros-args")] if "--ros-args" in args else args[1:]
+    return "--help" in user or "-h" in user
+
+
+def parameter_help(node) -> str:
+    """The node's declared parameters as `--help` prints them."""
+    lines = []
+    for name in sorted(node._parameters):            # rclpy keeps declared parameters here
+        if name in _BUILT_IN:
+            continue
+        desc = node.describe_parameter(name)
+        value = node.get_parameter(name).value
+        lines.append(f"  -p {name}:={value!r}".ljust(44) + f" {desc.description}")
+    return "\n".join(lines)
+
+
+def _print_help(node_cls, exe: str) -> None:
+    class _Described(node_cls):          # declare the parameters; a refusal of the defaults is fine here
+        def __init__(self):
+            try:
+                super().__init__()
+            except ValueError:
+                pass
+
+    node = _Described()
+    doc = (sys.modules[node_cls.__module__].__doc__ or node_cls.__doc__ or "").strip().splitlines()
+    print(f"usage: {exe} [--ros-args -p NAME:=VALUE ...]\n{doc[0] if doc else ''}\n\nparameters (defaults):")
+    print(parameter_help(node))
+    node.destroy_node()
+
+
+def _warn_unknown_overrides(node) -> None:
+    unknown = sorted(set(getattr(node, "_parameter_overrides", {})) - set(node._parameters))
+    if unknown:
+        node.get_logger().warning(f"unknown parameter(s) {', '.join(unknown)} ignored (known: "
+                                  f"{', '.join(sorted(set(node._parameters) - _BUILT_IN)) or 'none'})")
+
+
 def run_node(node_cls, argv=None) -> int:
     args = sys.argv if argv is None else argv
     rclpy.init(args=args)
     try:
+        if _wants_help(args):
+            _print_help(node_cls, args[0].rsplit("/", 1)[-1])
+            return 0
         try:
             node = node_cls()
         except ValueError as exc:
             print(f"{node_cls.__name__}: {exc}", file=sys.stderr)
             return 2
+        _warn_unknown_overrides(node)
         executor = EventsExecutor()
         executor.add_node(node)
         freeze_start_up_objects()
@@ -44,6 +94,10 @@ def run_node(node_cls, argv=None) -> int:
             spin_until_finished(executor, [node])
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
+        except Exception:
+            if rclpy.ok():
+                raise
+            # SIGTERM/SIGINT shut the context down while a callback was publishing: a clean stop
         finally:
             executor.shutdown()
             node.destroy_node()
