@@ -161,6 +161,30 @@ def test_replay_driver_plays_a_log_through_the_same_topic(ros_context, spin_node
     assert all(math.isnan(s.angle_rad) for s in rec.samples if not s.index_seen)
 
 
+def test_replay_loop_is_one_continuing_stream(ros_context, spin_nodes, wait_for, tmp_path, ros_env):
+    """Looped playback keeps the contract: sample_index +1 per sample, stamps and revolutions forward."""
+    machine = SimulatedSpindle(SpindleConfig(rpm=3000.0), seed=3)
+    readings = [machine.last_reading] + [machine.step(0.0, 0.0) for _ in range(99)]
+    log = tmp_path / "log.csv"
+    write_log(log, readings)
+    rec = Recorder(ros_context)
+    spin_nodes(rec)
+    proc = subprocess.Popen(["replay", "--ros-args", "-p", f"log_path:={log}", "-p", "rate_factor:=4.0",
+                             "-p", "loop:=true", "-p", "wait_for_subscribers:=1"], env=ros_env)
+    try:
+        wait_for(lambda: len(rec.samples) >= 250, what="two and a half passes")
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    s = rec.samples[:250]
+    assert [m.sample_index for m in s] == list(range(250))
+    t = [m.stamp.sec + 1e-9 * m.stamp.nanosec for m in s]
+    assert all(b > a for a, b in zip(t, t[1:])) and all(m.period_s > 0 for m in s[1:])
+    seen = [m.revolution for m in s if m.index_seen]
+    assert all(b >= a for a, b in zip(seen, seen[1:])) and seen[-1] > max(r.revolution for r in readings)
+    assert [m.eddy_a_um for m in s[100:200]] == [r.eddy_a_um for r in readings]
+
+
 def test_replay_refuses_a_corrupt_log_with_one_line(tmp_path, ros_env):
     log = tmp_path / "bad.csv"
     log.write_text("time_s,encoder_count,index_seen,eddy_a_um,eddy_b_um,spindle_speed_rpm\n"

@@ -2,7 +2,11 @@
 
 Publishes SpindleSample with the same QoS, frames and units as spindle_plant (README "Driver
 boundary"), paced by the log's own time stamps divided by ``rate_factor``. Commands that answer
-its samples are counted but cannot act on a recording.
+its samples are counted but cannot act on a recording.  With ``loop`` the log plays again and again
+as one continuing stream: sample_index, stamp and revolution keep increasing across the seam (the
+contract), while probe readings, encoder count and index state start over from the log's first
+sample (a jump in angle unless the log holds whole revolutions; before the log's index the angle is
+again unknown).
 """
 import math
 import sys
@@ -33,6 +37,7 @@ class ReplayNode(Node):
             raise ValueError(f"parameter rate_factor = {self.rate_factor}: expected > 0")
         self.samples = read_log(path)
         self.next = 0
+        self.loops = 0             # completed passes through the log (loop mode)
         self.commands_seen = 0
         self.finished = False
         self.pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
@@ -42,6 +47,10 @@ class ReplayNode(Node):
         self._t_wall0 = None        # set when playback starts
         self._done_wall = None
         dt = self.samples[1].time_s - self.samples[0].time_s if len(self.samples) > 1 else 1e-3
+        self._period_s = dt
+        # one pass in stream time and revolutions, so that a looped stream keeps counting forward
+        self._span_s = self.samples[-1].time_s - self.samples[0].time_s + dt
+        self._span_revs = self.samples[-1].revolution - self.samples[0].revolution + 1
         self.create_timer(max(dt / self.rate_factor, 1e-4), self._on_tick)
 
     def _on_command(self, _msg):
@@ -59,16 +68,20 @@ class ReplayNode(Node):
         due = self._t_log0 + (time.monotonic() - self._t_wall0) * self.rate_factor
         while self.next < len(self.samples) and self.samples[self.next].time_s <= due:
             s = self.samples[self.next]
-            period = (s.time_s - self.samples[self.next - 1].time_s) if self.next else 0.0
+            period = (s.time_s - self.samples[self.next - 1].time_s) if self.next else (
+                self._period_s if self.loops else 0.0)
             self.pub.publish(SpindleSample(
-                sample_index=self.next, stamp=_stamp(s.time_s), period_s=period, encoder_count=s.encoder_count,
-                revolution=s.revolution, index_seen=s.index_seen,
+                sample_index=self.loops * len(self.samples) + self.next,
+                stamp=_stamp(s.time_s + self.loops * self._span_s), period_s=period, encoder_count=s.encoder_count,
+                revolution=s.revolution + (self.loops * self._span_revs if s.index_seen else 0),
+                index_seen=s.index_seen,
                 angle_rad=2 * math.pi * s.encoder_count / 2000 if s.index_seen else math.nan,
                 eddy_a_um=s.eddy_a_um, eddy_b_um=s.eddy_b_um, spindle_speed_rpm=s.spindle_speed_rpm))
             self.next += 1
         if self.next >= len(self.samples):
             if self.loop:
                 self.next, self._t_wall0 = 0, time.monotonic()
+                self.loops += 1
             else:
                 self._done_wall = time.monotonic()
 
