@@ -11,7 +11,7 @@ PYTEST_ARGS ?=
 .PHONY: test demo bench soak build bootstrap clean help
 
 help:
-	@echo "make test | demo | bench | build | clean"
+	@echo "make test | demo | bench | soak | build | clean"
 
 bootstrap:
 	@tools/bootstrap.sh

@@ -126,9 +126,7 @@ def write_png(d: Diagnosis, path: str) -> None:
     names = {1: "IMF 1 (waviness)"}
     for i in range(n_imf):
         ax = axes[2 + i]
-        label = names.get(i + 1, f"IMF {i + 1}")
-        if i + 1 == a.vibration_imf:
-            label += " (vibration)"
+        label = f"IMF {i + 1} (vibration)" if i + 1 == a.vibration_imf else names.get(i + 1, f"IMF {i + 1}")
         ax.plot(a.x_mm, a.imfs[i], color=f"C{4 + i}", lw=0.9, label=label)
         ax.set_ylabel("height [um]")
         ax.legend(loc="upper right", fontsize=8)
@@ -152,7 +150,7 @@ def main(argv=None) -> int:
                 raise _InputError(f"--png {args.png}: cannot write ({exc.strerror or exc}); "
                                   "expected a writable path") from None
     except _InputError as exc:
-        print(str(exc), file=sys.stderr)
+        print(f"planer-diagnose: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except DiagnosisInputError as exc:
         print(f"planer-diagnose: {args.profile}: {exc}", file=sys.stderr)

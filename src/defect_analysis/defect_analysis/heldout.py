@@ -138,9 +138,10 @@ def evaluate(records, model=None, progress=None) -> HeldOutResult:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m defect_analysis.heldout", description=__doc__.split("\n")[0])
-    p.add_argument("--seed", type=int, default=HELDOUT_SEED)
+    p.add_argument("--seed", type=int, default=HELDOUT_SEED,
+                   help=f"generator seed of the held-out set (default {HELDOUT_SEED}; not the model's seed 1)")
     p.add_argument("--per-cell", type=int, default=8, help="records per (knife count, class)")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the summary (confusion matrices) as JSON")
     args = p.parse_args(argv)
     if args.per_cell < 1:
         print(f"heldout: --per-cell {args.per_cell}: expected >= 1", file=sys.stderr)

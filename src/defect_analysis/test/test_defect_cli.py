@@ -74,7 +74,7 @@ def test_bad_input_one_line_exit_2(tmp_path, capsys, case):
     assert rc == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
-    assert where in lines[0] and "Traceback" not in err
+    assert lines[0].startswith("planer-diagnose: ") and where in lines[0] and "Traceback" not in err
 
 
 def test_module_entry_point_no_traceback(tmp_path):

@@ -47,7 +47,9 @@ def main(argv=None) -> int:
             print(format_message(msg, args.truncate))
             print("---", flush=True)
 
-        node.create_subscription(msg_type, topic, on_message, qos_matching_publishers(node, topic))
+        # a deep reader queue: printing is slower than a 1 kHz stream, and --count N should show N
+        # consecutive messages rather than whatever survived a keep-last-10 queue
+        node.create_subscription(msg_type, topic, on_message, qos_matching_publishers(node, topic, depth=1000))
         while rclpy.ok() and (limit == 0 or received < limit):
             executor.spin_once(timeout_sec=0.1)
         return 0

@@ -196,9 +196,10 @@ def profile_figure(surface, params):
         ax.plot(cusp_x, cusp_h, "v", color="k", ms=4, label="mark bounds (cusps)")
     ax.set_xlabel("position along the workpiece x [mm]")
     ax.set_ylabel("height above the deepest point [\u00b5m]")
+    vibration = (f"vibration {params.vib_um:g} \u00b5m x {params.vib_per_rev:g}/rev" if params.vib_um
+                 else "no vibration")
     ax.set_title(f"{surface.model.upper()}: {params.knives} knives, {params.rpm:g} rpm, "
-                 f"{params.feed_mm_s:g} mm/s, pitch {surface.pitch_mm:.3f} mm, "
-                 f"vibration {params.vib_um:g} \u00b5m x {params.vib_per_rev:g}/rev")
+                 f"{params.feed_mm_s:g} mm/s, pitch {surface.pitch_mm:.3f} mm, {vibration}")
     ax.margins(y=0.15)
     ax.grid(alpha=0.3)
     handles, labels = ax.get_legend_handles_labels()

@@ -37,6 +37,16 @@ SPEEDS = {"tracking": (2000.0, 3000.0, 4000.0, 5000.0), "imbalance": (1000.0, 20
           "secondary-loop": (1000.0,)}
 SCENARIO_CHOICES = ("tracking", "imbalance", "tracking-imbalance", "chapter7", "cutting", "cutting-imbalance",
                     "two-knife", "secondary-loop")
+SCENARIO_HELP = """scenarios (default speed in brackets; --all-speeds runs the thesis' speeds):
+  tracking            Table 8.1 run-out pulses, no added imbalance: tracking error at pulse midpoints (Table 8.2) [3000]
+  imbalance           735 g mm added imbalance, zero reference: vibration reduction (Table 8.3) [3000]
+  tracking-imbalance  both at once: efficiency (Table 8.5) [1000]
+  chapter7            the Appendix B model at 600 rpm: integral action and vibration rejection (section 7.5)
+  cutting             Table 8.7 cutterhead cut uncompensated and compensated, ground truth and camera (Table 8.8) [1000]
+  cutting-imbalance   cutting with an added imbalance [1500]
+  two-knife           Table 8.6: two knives, 70 um TIR, 1200 or 2400 rpm [2400]
+  secondary-loop      vision-corrected run-outs, pass by pass (section 7.6) [1000]
+"""
 CUTTING = ("cutting", "cutting-imbalance", "two-knife", "secondary-loop")
 GRAPH_SCENARIOS = ("cutting", "secondary-loop")
 
@@ -51,12 +61,13 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="planer-machine", description="Run a thesis scenario on the simulated planing machine.")
-    p.add_argument("scenario", choices=SCENARIO_CHOICES)
+    p = _Parser(prog="planer-machine", description="Run a thesis scenario on the simulated planing machine.",
+                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=SCENARIO_HELP)
+    p.add_argument("scenario", choices=SCENARIO_CHOICES, help="see the list below")
     p.add_argument("--rpm", type=float, default=None, help="spindle speed [rpm], 600..6000")
     p.add_argument("--preset", choices=("rig", "appendix-b"), default=None,
                    help="plant preset (default rig; chapter7 defaults to appendix-b)")
-    p.add_argument("--seed", type=int, default=0, help="simulation seed (deterministic)")
+    p.add_argument("--seed", type=int, default=0, help="simulation seed (deterministic; default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--png", default=None, metavar="FILE",
                    help="plot reference, position and voltage vs angle (cutting scenarios: the surface before/"
@@ -67,7 +78,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--cutterhead-mass-g", type=float, default=293.0, help="knowledge-base key (default 293 g)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--static-missing", action="store_true",
-                   help="secondary-loop: no static run-out measurement (the loop starts from 0 um)")
+                   help="secondary-loop with --graph/--processes: no static run-out measurement (the loop "
+                        "starts from 0 um)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--graph", action="store_true",
                       help="cutting / secondary-loop through the ROS graph, every node in this process")
