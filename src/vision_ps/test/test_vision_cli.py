@@ -125,3 +125,24 @@ def test_bad_input_is_one_line_and_exit_2(capsys, frames, change, needle):
     assert len(lines) == 1 and lines[0].startswith("planer-ps: "), err
     assert needle in lines[0]
     assert "Traceback" not in err and out == ""
+
+
+def test_sample_frames_command_writes_what_planer_ps_reconstructs(tmp_path, capsys):
+    """python -m vision_ps.sample_frames: frames + encoders.csv + truth.csv, and the planer-ps command it
+    prints measures the one-knife 2 mm marks (widths within 0.05 mm, heights within 10 % of p^2/8R)."""
+    import shlex
+    from vision_ps import sample_frames
+    assert sample_frames.main([str(tmp_path), "--rows", "128"]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert (tmp_path / "frame2.png").is_file() and (tmp_path / "truth.csv").read_text().startswith("x_mm,height_um")
+    assert (tmp_path / "encoders.csv").read_text().splitlines()[1].startswith("frame0.png,")
+    argv = shlex.split(printed[1])
+    assert argv[0] == "planer-ps" and main(argv[1:]) == 0
+    d = json.loads(capsys.readouterr().out)
+    widths = np.array([m["width_mm"] for m in d["marks"]])
+    heights = np.array([m["height_um"] for m in d["marks"]])
+    assert d["height_units"] == "um" and len(widths) >= 20
+    np.testing.assert_allclose(widths, 2.0, atol=0.05)
+    np.testing.assert_allclose(heights, 2.0 ** 2 / (8 * 60.0) * 1e3, rtol=0.10)   # eq. 3.2
+    assert sample_frames.main([str(tmp_path), "--frames", "1"]) == 2
+    assert "--frames 1: expected >= 2" in capsys.readouterr().err
