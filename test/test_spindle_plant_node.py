@@ -185,6 +185,27 @@ def test_replay_loop_is_one_continuing_stream(ros_context, spin_nodes, wait_for,
     assert [m.eddy_a_um for m in s[100:200]] == [r.eddy_a_um for r in readings]
 
 
+def test_planer_record_writes_a_log_that_replay_reads(ros_context, spin_nodes, wait_for, tmp_path, ros_env):
+    """Record the live stream (here the simulated plant, on a rig its driver) in the replay format."""
+    from plant_sim.replay import read_log
+    from plant_sim.zero_controller_node import ZeroControllerNode
+    out = tmp_path / "recorded.csv"
+    recorder = subprocess.Popen(["planer-record", str(out), "--count", "300"], env=ros_env,
+                                stderr=subprocess.PIPE, text=True)
+    try:
+        plant = _plant(ros_context, rpm=3000.0, surface_revs=0, lockstep_max_speed=1.0)
+        wait_for(lambda: plant.sample_pub.get_subscription_count() >= 1, what="planer-record subscribed")
+        spin_nodes(plant, ZeroControllerNode(context=ros_context))
+        _, err = recorder.communicate(timeout=60)
+    finally:
+        recorder.kill()
+    assert recorder.returncode == 0 and "wrote 300 samples" in err and "0 gaps" in err, err
+    log = read_log(out)          # the replay driver's own validation (format, time order, values)
+    assert len(log) == 300 and any(s.index_seen for s in log)
+    assert all(b.time_s > a.time_s for a, b in zip(log, log[1:]))
+    assert {s.spindle_speed_rpm for s in log} == {3000.0}
+
+
 def test_replay_refuses_a_corrupt_log_with_one_line(tmp_path, ros_env):
     log = tmp_path / "bad.csv"
     log.write_text("time_s,encoder_count,index_seen,eddy_a_um,eddy_b_um,spindle_speed_rpm\n"
