@@ -143,3 +143,27 @@ def test_bad_controller_parameters_are_refused_at_start(ros_env):
                          capture_output=True, text=True, timeout=30)
     assert out.returncode != 0
     assert "voltage_limit_v" in out.stderr
+
+
+def test_operator_commands_identify_and_change_parameters(ros_context, spin_nodes, wait_for, ros_env):
+    """planer-identify and planer-param, run as an operator runs them (subprocesses, no ros2 CLI)."""
+    import subprocess
+    plant = SpindlePlantNode(context=ros_context, parameter_overrides=_params(rpm=1000.0, surface_revs=0))
+    ctl = LqgControllerNode(context=ros_context, parameter_overrides=_params(rpm=1000.0, watchdog_clock="none"))
+    spin_nodes(plant, ctl)
+
+    def run(*argv, timeout=180):
+        return subprocess.run(list(argv), env=ros_env, capture_output=True, text=True, timeout=timeout)
+
+    out = run("planer-identify")
+    assert out.returncode == 0, out.stderr
+    fields = dict(line.split(": ", 1) for line in out.stdout.strip().splitlines())
+    assert fields["success"] == "True" and float(fields["fit_pct"]) > 90.0 and int(fields["gain_revision"]) >= 1
+    assert run("planer-param", "set", "lqg_controller", "voltage_limit_v", "100.0").returncode == 0
+    got = run("planer-param", "get", "lqg_controller", "voltage_limit_v")
+    assert got.returncode == 0 and float(got.stdout) == 100.0
+    refused = run("planer-param", "set", "lqg_controller", "voltage_limit_v", "400.0")
+    assert refused.returncode == 2 and refused.stderr.startswith("planer-param: refused")
+    fixed = run("planer-param", "set", "lqg_controller", "alpha", "2.0")
+    assert fixed.returncode == 2 and "read at start only" in fixed.stderr
+    assert run("planer-param", "get", "no_such_node", "x", "--timeout-s", "1").returncode == 2

@@ -16,5 +16,7 @@ setup(
     maintainer_email="planer-dev@example.com",
     description="Monitoring without the ros2 CLI: planer-echo and planer-topics.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["planer-echo = planer_tools.echo:main", "planer-topics = planer_tools.topics:main"]},
+    entry_points={"console_scripts": ["planer-echo = planer_tools.echo:main", "planer-topics = planer_tools.topics:main",
+                                     "planer-identify = planer_tools.service_tools:identify_main",
+                                     "planer-param = planer_tools.service_tools:param_main"]},
 )

@@ -1,0 +1,110 @@
+"""Operator commands for the graph's services where the ros2 CLI is missing (its wheels do not exist here).
+
+``planer-identify [--amplitude-v V] [--duration-s S] [--max-hz F] [--timeout-s T]``: ask lqg_controller
+to identify the spindle and re-tune (the ``Identify`` service; the spindle must be turning and its
+samples flowing), print the answer.  Same as ``ros2 service call /spindle/identify planer_msgs/srv/Identify``.
+
+``planer-param get|set NODE NAME [VALUE]``: read or change a node's parameter through its parameter
+services, as ``ros2 param get|set``; a refusal prints the node's reason and exits 2.
+"""
+import sys
+
+from planer_tools import contract
+from planer_tools.cli import OneLineArgumentParser, fail
+from planer_tools.graph import tool_node
+
+
+def _wait(executor, done, timeout_s: float) -> bool:
+    waited = 0.0
+    while not done() and waited < timeout_s:
+        executor.spin_once(timeout_sec=0.1)
+        waited += 0.1
+    return done()
+
+
+def identify_main(argv=None) -> int:
+    prog = "planer-identify"
+    p = OneLineArgumentParser(prog=prog, description="Identify the spindle and re-tune lqg_controller (Identify).")
+    p.add_argument("--amplitude-v", type=float, default=0.0, help="sweep amplitude [V] (0: the 25 V default)")
+    p.add_argument("--duration-s", type=float, default=0.0, help="sweep duration [s] (0: the 6 s default)")
+    p.add_argument("--max-hz", type=float, default=0.0, help="sweep end frequency [Hz] (0: the 1 kHz default)")
+    p.add_argument("--timeout-s", type=float, default=600.0, help="give up after T seconds (default 600)")
+    args = p.parse_args(argv)
+    for name in ("amplitude_v", "duration_s", "max_hz"):
+        value = getattr(args, name)
+        if not value >= 0:
+            return fail(prog, f"--{name.replace('_', '-')} {value}: expected >= 0 (0 = default)")
+    if not args.timeout_s > 0:
+        return fail(prog, f"--timeout-s {args.timeout_s}: expected > 0 s")
+    from planer_msgs.srv import Identify
+    with tool_node("planer_identify") as (node, executor):
+        client = node.create_client(Identify, contract.IDENTIFY_SERVICE)
+        if not _wait(executor, client.service_is_ready, 10.0):
+            return fail(prog, f"no {contract.IDENTIFY_SERVICE} service within 10 s (is lqg_controller running?)")
+        future = client.call_async(Identify.Request(sweep_amplitude_v=args.amplitude_v,
+                                                    sweep_duration_s=args.duration_s, sweep_max_hz=args.max_hz))
+        if not _wait(executor, future.done, args.timeout_s):
+            return fail(prog, f"no answer within {args.timeout_s:g} s (are spindle samples flowing?)")
+        r = future.result()
+        print(f"success: {r.success}\nmessage: {r.message}\nfit_pct: {r.fit_pct:.2f}\n"
+              f"model_order: {r.model_order}\ngain_revision: {r.gain_revision}")
+        return 0 if r.success else 1
+    return 1
+
+
+def _value(text: str):
+    """A command-line value typed as ros2 param set types it (YAML-like: bool, int, float, string, lists)."""
+    import yaml
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def param_main(argv=None) -> int:
+    prog = "planer-param"
+    p = OneLineArgumentParser(prog=prog, description="Get or set a node parameter (like ros2 param get/set).")
+    p.add_argument("verb", choices=("get", "set"))
+    p.add_argument("node", help="node name, e.g. lqg_controller")
+    p.add_argument("name", help="parameter name")
+    p.add_argument("value", nargs="?", help="new value (set), typed as YAML: 1.5, 3, true, [1, 2]")
+    p.add_argument("--timeout-s", type=float, default=10.0)
+    args = p.parse_args(argv)
+    if (args.verb == "set") != (args.value is not None):
+        return fail(prog, "set needs NODE NAME VALUE; get takes NODE NAME only")
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    from rclpy.parameter import Parameter, parameter_value_to_python
+    node_name = args.node.lstrip("/")
+    with tool_node("planer_param") as (node, executor):
+        if args.verb == "get":
+            client = node.create_client(GetParameters, f"/{node_name}/get_parameters")
+            request = GetParameters.Request(names=[args.name])
+        else:
+            try:
+                param = Parameter(args.name, value=_value(args.value))
+            except (TypeError, ValueError) as exc:
+                return fail(prog, f"value {args.value!r}: {exc}")
+            client = node.create_client(SetParameters, f"/{node_name}/set_parameters")
+            request = SetParameters.Request(parameters=[param.to_parameter_msg()])
+        if not _wait(executor, client.service_is_ready, args.timeout_s):
+            return fail(prog, f"node '{node_name}' has no parameter service within {args.timeout_s:g} s")
+        future = client.call_async(request)
+        if not _wait(executor, future.done, args.timeout_s):
+            return fail(prog, f"node '{node_name}' did not answer within {args.timeout_s:g} s")
+        result = future.result()
+        if args.verb == "get":
+            value = parameter_value_to_python(result.values[0]) if result.values else None
+            if value is None:
+                return fail(prog, f"node '{node_name}' has no parameter '{args.name}'")
+            print(value)
+            return 0
+        outcome = result.results[0]
+        if not outcome.successful:
+            return fail(prog, f"refused: {outcome.reason or 'no reason given'}")
+        print(f"set {args.name} = {args.value}")
+        return 0
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(identify_main())
