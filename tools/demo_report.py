@@ -105,8 +105,13 @@ def _row(*cells) -> str:
     return "| " + " | ".join(str(c) for c in cells) + " |"
 
 
-def _diag(d) -> str:
-    return "no diagnosis" if not d else f"{d['class']}, {d['amplitude_um']} um"
+def diagnosis_text(d) -> str:
+    return "no diagnosis" if not d else f"{d['class']}, {d['amplitude_um']:.2f} um"
+
+
+def _caveats(d) -> list:
+    """The classifier's own notes on what it could not separate in this profile."""
+    return [n for n in (d or {}).get("notes", []) if "cannot" in n or "only" in n]
 
 
 def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
@@ -126,10 +131,10 @@ def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
         _row("", "uncompensated", "compensated", "thesis (Table 8.8)"),
         _row("---", "---", "---", "---"),
         _row("width SD, eq. 8.2, ground truth [mm]", u["width_sd_mm"], c["width_sd_mm"],
-             f"{cut['thesis_uncompensated_sd_mm']} / {cut['thesis_compensated_sd_mm']}"),
+             f"{cut['thesis']['uncompensated_sd_mm']} / {cut['thesis']['compensated_sd_mm']}"),
         _row("width SD, camera [mm]", u["measured"]["width_sd_mm"], c["measured"]["width_sd_mm"], ""),
         _row("R_max, ground truth [um]", u["rmax_um"], c["rmax_um"],
-             f"{cut['thesis_uncompensated_rmax_um']} / {cut['thesis_compensated_rmax_um']}"),
+             f"{cut['thesis']['uncompensated_rmax_um']} / {cut['thesis']['compensated_rmax_um']}"),
         _row("visible knives (ground truth / camera)", f"{u['visible_knives']} / {u['measured']['visible_knives']}",
              f"{c['visible_knives']} / {c['measured']['visible_knives']}", ""),
         "",
@@ -153,7 +158,7 @@ def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
     lines += [
         "",
         f"Converged: {loop['converged']} after {loop['passes_run']} passes; with the exact run-outs the same graph "
-        f"cuts {loop['exact_width_sd_mm']} mm (final pass {loop['final_width_sd_mm']} mm).",
+        f"cuts {loop['exact_reference']['width_sd_mm']} mm (final pass {loop['final_width_sd_mm']} mm).",
         "",
         "![run-out estimates per pass](secondary_loop.png)",
         "",
@@ -163,8 +168,14 @@ def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
         _row("---", "---", "---"),
         _row("once-per-revolution amplitude at the front bearing (probes minus reference) [um]", vib["uncontrolled"]["front_bearing_amplitude_um"],
              vib["controlled"]["front_bearing_amplitude_um"]),
-        _row("defect_classifier on the camera's profiles", _diag(vib["uncontrolled"]["diagnosis"]),
-             _diag(vib["controlled"]["diagnosis"])),
+        _row("defect_classifier on the camera's profiles", diagnosis_text(vib["uncontrolled"]["diagnosis"]),
+             diagnosis_text(vib["controlled"]["diagnosis"])),
+        "",
+        "The camera sees the knives' run-outs (Table 8.7: 0, -12, -2, 1 um) and the imbalance in one surface. An",
+        "integer number of oscillations per revolution gives every knife a fixed offset, so the classifier cannot",
+        "tell the two apart: its class describes the combined pattern, not the imbalance alone. Its notes:",
+        *[f"- {n}" for n in sorted(set(_caveats(vib["uncontrolled"]["diagnosis"])
+                                       + _caveats(vib["controlled"]["diagnosis"])))],
         "",
         "![vibration](vibration.png)",
         "",

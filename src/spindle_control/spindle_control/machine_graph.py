@@ -603,7 +603,8 @@ def run_graph_vibration(controlled: bool, rpm: float = 3000.0, feed_mm_s: float 
         block = _wait_block(g, x_window, "camera catching up", pitch)
         out.update(_evaluate(block, obs, head.knives, pitch))
         diag = _diagnoses(obs, *out["window_mm"])
-        out["diagnosis"] = {"class": diag[0]["class"], "amplitude_um": diag[0]["amplitude_um"]} if diag else None
+        out["diagnosis"] = ({k: diag[0][k] for k in ("class", "amplitude_um", "oscillations_per_rev", "notes")}
+                            if diag else None)
         return out
     finally:
         g.close()
