@@ -16,6 +16,8 @@ import sys
 
 import numpy as np
 
+from planer_tools.cli import png_path_problem
+
 from .competitive import ModelFileError
 from .diagnosis import Diagnosis, DiagnosisInputError, diagnose
 
@@ -141,6 +143,9 @@ def write_png(d: Diagnosis, path: str) -> None:
 def main(argv=None) -> int:
     try:
         args = _parser().parse_args(argv)
+        bad_png = png_path_problem("--png", args.png) if args.png else None
+        if bad_png:
+            raise _InputError(bad_png)
         x, z = read_profile(args.profile)
         d = diagnose(x, z, args.knives, args.rpm, args.feed_mm_s, args.radius_mm)
         if args.png:

@@ -16,3 +16,26 @@ class OneLineArgumentParser(argparse.ArgumentParser):
 def fail(prog: str, message: str) -> int:
     print(f"{prog}: {message}", file=sys.stderr)
     return EXIT_USAGE
+
+
+def png_path_problem(flag: str, path: str) -> str | None:
+    """Why ``path`` cannot take a PNG plot (checked before any work), or None.  Shared by every command
+    with --png so that a bad path is refused at once in the same words, not after a long run."""
+    import os
+    if not path.lower().endswith(".png"):
+        return f"{flag} {path}: expected a file name ending in .png"
+    if os.path.isdir(path):
+        return f"{flag} {path}: is a directory; expected a file name ending in .png"
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        return f"{flag} {path}: directory {parent} does not exist"
+    if not os.access(parent, os.W_OK):
+        return f"{flag} {path}: directory {parent} is not writable"
+    return None
+
+
+def finite_seconds_problem(flag: str, value: float, most_s: float = 86400.0) -> str | None:
+    """Why a duration flag is unusable (NaN, infinite, <= 0 or absurdly long would hang), or None."""
+    if not (0.0 < value <= most_s):       # also false for NaN
+        return f"{flag} {value:g}: expected 0 < seconds <= {most_s:g}"
+    return None

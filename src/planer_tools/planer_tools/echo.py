@@ -3,7 +3,7 @@ import sys
 
 import rclpy
 
-from planer_tools.cli import OneLineArgumentParser, fail
+from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem
 from planer_tools.graph import tool_node, live_topic_names, qos_matching_publishers, wait_for_topic_type
 from planer_tools.msg_format import DEFAULT_TRUNCATE, format_message, import_type
 
@@ -25,8 +25,10 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.count < 0:
         return fail(PROG, f"--count must be >= 0, got {args.count}")
-    if args.wait_s <= 0:
-        return fail(PROG, f"--wait-s must be > 0, got {args.wait_s}")
+    if finite_seconds_problem("--wait-s", args.wait_s, 3600.0):
+        return fail(PROG, finite_seconds_problem("--wait-s", args.wait_s, 3600.0))
+    if args.once and args.count:
+        return fail(PROG, "--once and --count exclude each other")
     topic = args.topic if args.topic.startswith("/") else "/" + args.topic
     limit = 1 if args.once else args.count
 

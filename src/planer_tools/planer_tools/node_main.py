@@ -7,8 +7,12 @@ typo would otherwise be silently ignored by rclpy).  Start-up objects are frozen
 collector before spinning.  SIGINT/SIGTERM end the node quietly with exit 0, also when the
 shutdown catches a callback mid-publish.
 """
+import contextlib
 import gc
+import os
 import sys
+import tempfile
+import types
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -74,17 +78,49 @@ def _warn_unknown_overrides(node) -> None:
                                   f"{', '.join(sorted(set(node._parameters) - _BUILT_IN)) or 'none'})")
 
 
+@contextlib.contextmanager
+def _stderr_held():
+    """Hold what C code writes to stderr (fd 2) meanwhile; ``.text`` has it afterwards."""
+    held = types.SimpleNamespace(text="")
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield held
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            held.text = tmp.read().decode(errors="replace")
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def run_node(node_cls, argv=None) -> int:
     args = sys.argv if argv is None else argv
-    rclpy.init(args=args)
+    exe = args[0].rsplit("/", 1)[-1] if args else node_cls.__name__
+    try:
+        with _stderr_held() as held:      # rcl logs a parse failure itself: keep it for the one line
+            rclpy.init(args=args)
+    except Exception as exc:              # malformed --ros-args, a missing or corrupt --params-file
+        print(f"{exe}: bad ROS arguments: {_one_line(exc)}; expected --ros-args -p NAME:=VALUE ...",
+              file=sys.stderr)
+        return 2
+    sys.stderr.write(held.text)
     try:
         if _wants_help(args):
-            _print_help(node_cls, args[0].rsplit("/", 1)[-1])
+            _print_help(node_cls, exe)
             return 0
         try:
             node = node_cls()
         except ValueError as exc:
-            print(f"{node_cls.__name__}: {exc}", file=sys.stderr)
+            print(f"{node_cls.__name__}: {_one_line(exc)}", file=sys.stderr)
+            return 2
+        except Exception as exc:          # a refusal the node did not phrase itself: still one line
+            print(f"{node_cls.__name__}: cannot start: {type(exc).__name__}: {_one_line(exc)}", file=sys.stderr)
             return 2
         _warn_unknown_overrides(node)
         executor = EventsExecutor()

@@ -1,8 +1,41 @@
 """Declaring ROS parameters with descriptors in one line each (the demo nodes' style, less repetition).
 
-Kept free of node logic so every package's node declares parameters the same way.
+Kept free of node logic so every package's node declares parameters the same way.  What the user
+types on the command line is forgiven where it is unambiguous (``-p rpm:=3000`` for a double,
+``[60, 60]`` for a double array, ``[]`` for an empty list) and otherwise refused as a ValueError
+that names the parameter, the value and what was expected (``run_node`` prints it in one line).
+NaN and infinity are refused for every parameter declared with a range.
 """
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+
+def _expected(default) -> str:
+    if isinstance(default, bool):
+        return "true or false"
+    if isinstance(default, float):
+        return "a number"
+    if isinstance(default, int):
+        return "an integer"
+    if isinstance(default, str):
+        return "a string"
+    if isinstance(default, (list, tuple)) and default and isinstance(default[0], float):
+        return "a list of numbers, e.g. [1.0, 2.0]"
+    if isinstance(default, (list, tuple)):
+        return "a list of integers, e.g. [1, 2]"
+    return type(default).__name__
+
+
+def _forgiven(default, given):
+    """The override converted to the default's type where that loses nothing, else None."""
+    def whole(v):
+        return isinstance(v, int) and not isinstance(v, bool)
+    if isinstance(default, float) and whole(given):
+        return float(given)
+    if isinstance(default, (list, tuple)) and default and isinstance(default[0], float) \
+            and isinstance(given, (list, tuple)) and given and all(whole(v) for v in given):
+        return [float(v) for v in given]
+    return None
 
 
 def declare(node, name: str, default, description: str, *, float_range=None, int_range=None,
@@ -14,4 +47,23 @@ def declare(node, name: str, default, description: str, *, float_range=None, int
                                                               to_value=float(float_range[1]), step=0.0)]
     if int_range is not None:
         descriptor.integer_range = [IntegerRange(from_value=int(int_range[0]), to_value=int(int_range[1]), step=1)]
-    return node.declare_parameter(name, default, descriptor).value
+    overrides = getattr(node, "_parameter_overrides", {})
+    given = overrides[name].value if name in overrides else None
+    try:
+        try:
+            value = node.declare_parameter(name, default, descriptor).value
+            if value is None and default is not None:     # `-p name:=[]` arrives as "not set"
+                raise ValueError(f"parameter {name} has no value: expected {_expected(default)}"
+                                 + (", not an empty list" if isinstance(default, (list, tuple)) else ""))
+            return value
+        except InvalidParameterTypeException:
+            if isinstance(default, (list, tuple)) and isinstance(given, (bytes, list, tuple)) and len(given) == 0:
+                raise ValueError(f"parameter {name} = []: expected {_expected(default)}, not an empty list") from None
+            fixed = _forgiven(default, given)
+            if fixed is None:
+                raise ValueError(f"parameter {name} = {given!r}: expected {_expected(default)}") from None
+            return node.declare_parameter(name, fixed, descriptor, ignore_override=True).value
+    except InvalidParameterValueException:
+        bounds = (f"{float_range[0]:g}..{float_range[1]:g}" if float_range is not None
+                  else f"{int_range[0]}..{int_range[1]}" if int_range is not None else "a valid value")
+        raise ValueError(f"parameter {name} = {given!r}: expected {bounds}") from None

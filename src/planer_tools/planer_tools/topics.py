@@ -3,7 +3,7 @@ import sys
 import time
 
 
-from planer_tools.cli import OneLineArgumentParser, fail
+from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem
 from planer_tools.graph import tool_node, qos_matching_publishers
 from planer_tools.msg_format import import_type
 
@@ -19,8 +19,10 @@ def _parser():
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    if args.discover_s <= 0 or args.measure_s <= 0:
-        return fail(PROG, "--discover-s and --measure-s must be > 0")
+    problem = (finite_seconds_problem("--discover-s", args.discover_s, 3600.0)
+               or finite_seconds_problem("--measure-s", args.measure_s, 3600.0))
+    if problem:
+        return fail(PROG, problem)
     with tool_node("planer_topics") as (node, executor):
         end = time.monotonic() + args.discover_s
         while time.monotonic() < end:

@@ -124,15 +124,17 @@ class SpindlePlantNode(Node):
             "knife_radii_mm": d("knife_radii_mm", [60.0, 59.988, 59.998, 60.001], "cutting radius per knife [mm]"),
             "knife_positions_counts": d("knife_positions_counts", [60, 560, 1060, 1560],
                                         "encoder count at which each knife is lowest (0..1999)"),
-            "imbalance_mass_g": d("imbalance_mass_g", 0.0, "added imbalance mass [g] (0 = none)"),
+            "imbalance_mass_g": d("imbalance_mass_g", 0.0, "added imbalance mass [g] (0 = none), at most 500",
+                                  float_range=(0.0, 500.0)),
             "imbalance_radius_mm": d("imbalance_radius_mm", 35.0, "radius of the added mass [mm], > 0"),
             "imbalance_angle_rad": d("imbalance_angle_rad", 0.0, "spindle angle of the added mass [rad]"),
             "residual_imbalance": d("residual_imbalance", True, "include the rig's residual imbalance (Table 6.2)"),
             "cutting_forces": d("cutting_forces", False, "impulsive cutting force per knife engagement"),
-            "feed_speed_mm_s": d("feed_speed_mm_s", 200.0, "feed speed [mm/s]"),
+            "feed_speed_mm_s": d("feed_speed_mm_s", 200.0, "feed speed [mm/s]", float_range=(0.0, 1670.0)),
             "feed_max_mm_s": d("feed_max_mm_s", 500.0, "feed table speed limit [mm/s] (rig 500, up to 1670)"),
             "seed": d("seed", 0, "noise seed; same seed => bit-identical lock-step runs"),
-            "lockstep_timeout_s": d("lockstep_timeout_s", 0.05, "lock-step: wait this long for a command [s]"),
+            "lockstep_timeout_s": d("lockstep_timeout_s", 0.05, "lock-step: wait this long for a command [s]",
+                                    float_range=(1e-4, 60.0)),
             "lockstep_max_speed": d("lockstep_max_speed", 0.0,
                                     "lock-step: at most this many x real time (0 = as fast as the commands "
                                     "come; slower consumers such as a camera in its own process need a limit)"),
@@ -141,13 +143,21 @@ class SpindlePlantNode(Node):
             "max_samples": d("max_samples", 0, "stop after this many samples (0 = run until shut down)"),
             "feed_every_samples": d("feed_every_samples", 10, "publish FeedSample every N samples"),
             "surface_revs": d("surface_revs", 3, "revolutions per ground-truth profile (0 = off)"),
-            "surface_spacing_mm": d("surface_spacing_mm", 0.01, "ground-truth profile spacing [mm]"),
+            "surface_spacing_mm": d("surface_spacing_mm", 0.01, "ground-truth profile spacing [mm], 0.001..0.1",
+                                    float_range=(0.001, 0.1)),
         }
         if p["mode"] not in MODES:
             raise PlantParameterError(f"parameter mode = {p['mode']!r}: expected one of {MODES}")
         rate = p["control_rate_hz"]
         if not (math.isfinite(rate) and rate > 0):
             raise PlantParameterError(f"parameter control_rate_hz = {rate}: expected > 0 Hz")
+        bad_radii = [r for r in p["knife_radii_mm"] if not (math.isfinite(r) and 10.0 <= r <= 500.0)]
+        if bad_radii:
+            raise PlantParameterError(f"parameter knife_radii_mm has {bad_radii[0]!r}: expected radii of 10..500 mm")
+        counts = list(p["knife_positions_counts"])
+        if any(not 0 <= c < 2000 for c in counts) or len(set(counts)) != len(counts):
+            raise PlantParameterError(f"parameter knife_positions_counts = {counts}: expected distinct encoder "
+                                      "counts 0..1999, one per knife")
         if len(p["knife_positions_counts"]) != len(p["knife_radii_mm"]):
             raise PlantParameterError(
                 f"parameter knife_positions_counts has {len(p['knife_positions_counts'])} entries: expected one "

@@ -13,10 +13,13 @@ import os
 import sys
 from fractions import Fraction
 
+from planer_tools.cli import png_path_problem
+
 from .ecat import (CuttingParams, CuttingParamsError, MODELS, PROFILE_TOLERANCE_UM,
                    simulate_surface)
 
 PROG = "planer-surface"
+MAX_KNIVES = 64
 
 # Where each validated field comes from on the command line.
 _FLAGS = {
@@ -87,6 +90,8 @@ def _whole(text: str, flag: str, expected: str) -> int:
 
 def _read_inputs(args):
     knives = _whole(args.knives, "--knives", "a whole number of knives N >= 1")
+    if knives > MAX_KNIVES:
+        raise InputError(f"--knives: got {knives}; expected at most {MAX_KNIVES} knives (as the controller)")
     parts = [part.strip() for part in args.radii_mm.split(",")]
     if len(parts) not in (1, knives):
         raise InputError(f"--radii-mm: got {len(parts)} radii for --knives {knives}; "
@@ -213,6 +218,9 @@ def profile_figure(surface, params):
 def main(argv=None) -> int:
     try:
         args = _parser().parse_args(argv)
+        bad_png = png_path_problem("--png", args.png) if args.png else None
+        if bad_png:
+            raise InputError(bad_png)
         params, revs, tolerance = _read_inputs(args)
         surface = simulate_surface(params, model=args.model, revs=revs,
                                    profile_tolerance_um=tolerance)

@@ -147,7 +147,7 @@ def test_bad_input_from_the_process_has_no_traceback():
     proc = subprocess.run([sys.executable, "-m", "plant_sim.surface_cli", "--knives", "3",
                            "--radii-mm", "60,60", "--feed-mm-s", "300", "--rpm", "3000"],
                           capture_output=True, text=True, cwd=src,
-                          env={"PYTHONPATH": str(src), "PATH": "/usr/bin:/bin"})
+                          env={"PYTHONPATH": f"{src}:{src.parent / 'planer_tools'}", "PATH": "/usr/bin:/bin"})
     assert proc.returncode == 2
     assert proc.stderr.strip() == ("planer-surface: error: --radii-mm: got 2 radii for "
                                    "--knives 3; expected 1 radius or 3 comma-separated radii "

@@ -60,17 +60,21 @@ class LqgControllerNode(Node):
                                   "good consecutive samples after which a stream fault re-arms (0 = stay latched)",
                                   int_range=(0, 10_000_000)),
             knife_count=d("knife_count", defaults.knife_count, "knives on the cutterhead", int_range=(1, 64)),
-            control_period_s=1.0 / d("control_rate_hz", 1.0 / defaults.control_period_s, "control rate [Hz]"),
+            control_period_s=1.0 / d("control_rate_hz", 1.0 / defaults.control_period_s, "control rate [Hz], 100..20000",
+                                     float_range=(100.0, 20000.0)),
         )
         kr = d("kr", 0.0, "reference feedforward gain K_r (0 = 1 / static gain of the model)")
-        lag = d("lag_advance_s", -1.0, "reference advance [s] (negative = the model's measured lag)")
+        lag = d("lag_advance_s", -1.0, "reference advance [s] (negative = the model's measured lag), at most 0.02",
+                float_range=(-1.0, 0.02))
         if kr != 0.0:
             cfg["kr"] = kr
         if lag >= 0.0:
             cfg["lag_advance_s"] = lag
         self.kb_path = d("knowledge_base_path", "", "YAML knowledge base of gains ('' = none)")
-        self.cutterhead_mass_g = d("cutterhead_mass_g", 190.0, "cutterhead mass [g], the knowledge-base key")
-        self.rpm_hint = d("rpm", 3000.0, "spindle speed [rpm] used to look up the knowledge base at start")
+        self.cutterhead_mass_g = d("cutterhead_mass_g", 190.0, "cutterhead mass [g], the knowledge-base key",
+                                   float_range=(0.0, 20000.0))
+        self.rpm_hint = d("rpm", 3000.0, "spindle speed [rpm] used to look up the knowledge base at start",
+                          float_range=(600.0, 6000.0))
         self.allowed_reference_sources = d("reference_publishers", [""],
                                            "node names allowed to publish references ('' = any)")
         self.watchdog_clock = d("watchdog_clock", "wall",

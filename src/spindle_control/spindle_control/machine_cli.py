@@ -22,6 +22,8 @@ import json
 import math
 import sys
 
+from planer_tools.cli import png_path_problem
+
 __all__ = ["main"]
 
 THESIS = {
@@ -359,12 +361,9 @@ def main(argv=None) -> int:
     if args.png and args.all_speeds:
         print("planer-machine: --png draws one run; use --rpm instead of --all-speeds", file=sys.stderr)
         return 2
-    if args.png:
-        import os
-        parent = os.path.dirname(os.path.abspath(args.png))
-        if not os.path.isdir(parent):
-            print(f"planer-machine: --png {args.png}: directory {parent} does not exist", file=sys.stderr)
-            return 2
+    if args.png and png_path_problem("--png", args.png):
+        print(f"planer-machine: {png_path_problem('--png', args.png)}", file=sys.stderr)
+        return 2
     graph = args.graph or args.processes
     if args.static_missing and not (graph and args.scenario == "secondary-loop"):
         print("planer-machine: --static-missing is for secondary-loop --graph/--processes", file=sys.stderr)

@@ -21,6 +21,8 @@ import sys
 
 import numpy as np
 
+from planer_tools.cli import png_path_problem
+
 __all__ = ["main"]
 
 PROG = "planer-ps"
@@ -242,6 +244,9 @@ def _write_png(path: str, res, curve) -> None:
 def main(argv=None) -> int:
     try:
         args = _parser().parse_args(argv)
+        bad_png = png_path_problem("--png", args.png) if args.png else None
+        if bad_png:
+            raise UsageError(bad_png)
         out = _run(args)
         res, curve = out.pop("_result"), out.pop("_curve")
         if args.csv:
