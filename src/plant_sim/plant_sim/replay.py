@@ -13,6 +13,9 @@ from dataclasses import dataclass
 
 REQUIRED = ("time_s", "encoder_count", "index_seen", "eddy_a_um", "eddy_b_um", "spindle_speed_rpm")
 COUNTS_PER_REV = 2000
+MAX_RPM = 6000.0          # the rig's range (sections 6.2, 6.5.3)
+MAX_PROBE_UM = 1000.0     # eddy-current probes read micrometres about their stand-off, far below a millimetre
+_FLAGS = {"0": False, "1": True, "false": False, "true": True, "False": False, "True": True}
 
 
 class ReplayLogError(ValueError):
@@ -62,7 +65,10 @@ def read_log(path) -> list[LoggedSample]:
         try:
             t = float(row[col["time_s"]])
             count = int(row[col["encoder_count"]])
-            index = row[col["index_seen"]].strip() in ("1", "true", "True")
+            flag = row[col["index_seen"]].strip()
+            if flag not in _FLAGS:
+                raise ReplayLogError(f"{path}:{line}: index_seen {flag!r}; expected 0 or 1")
+            index = _FLAGS[flag]
             a, b, rpm = (float(row[col[c]]) for c in ("eddy_a_um", "eddy_b_um", "spindle_speed_rpm"))
         except ValueError as exc:
             raise ReplayLogError(f"{path}:{line}: not a number ({exc})") from None
@@ -70,6 +76,14 @@ def read_log(path) -> list[LoggedSample]:
             raise ReplayLogError(f"{path}:{line}: NaN or inf in a sample; expected finite values")
         if t <= last_t:
             raise ReplayLogError(f"{path}:{line}: time_s {t} not after {last_t}; expected strictly increasing time")
+        if not 0.0 <= rpm <= MAX_RPM:
+            raise ReplayLogError(f"{path}:{line}: spindle_speed_rpm {rpm:g}; expected 0..{MAX_RPM:g} rpm")
+        if max(abs(a), abs(b)) > MAX_PROBE_UM:
+            raise ReplayLogError(f"{path}:{line}: eddy-current reading {max(abs(a), abs(b)):g} um; expected within "
+                                 f"+-{MAX_PROBE_UM:g} um (the probes' range)")
+        if samples and samples[-1].index_seen and not index:
+            raise ReplayLogError(f"{path}:{line}: index_seen went from 1 to 0; expected it to stay 1 once the "
+                                 "index pulse was seen")
         if not 0 <= count < COUNTS_PER_REV:
             raise ReplayLogError(f"{path}:{line}: encoder_count {count}; expected 0..{COUNTS_PER_REV - 1}")
         if index and last_count is not None and count < last_count:

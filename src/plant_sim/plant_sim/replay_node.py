@@ -27,10 +27,11 @@ class ReplayNode(Node):
     def __init__(self, **kwargs):
         super().__init__("replay", **kwargs)
         path = declare(self, "log_path", "", "CSV sensor log to play (see plant_sim/replay.py)")
-        self.rate_factor = declare(self, "rate_factor", 1.0, "playback speed, 1.0 = as recorded")
+        self.rate_factor = declare(self, "rate_factor", 1.0, "playback speed, 1.0 = as recorded, 0.001..1000",
+                                   float_range=(1e-3, 1e3))
         self.loop = declare(self, "loop", False, "start again at the end of the log")
         self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0,
-                                            "start playing once this many subscribers listen")
+                                            "start playing once this many subscribers listen", int_range=(0, 1000))
         if not path:
             raise ValueError("parameter log_path is empty: expected the path of a CSV sensor log")
         if not (math.isfinite(self.rate_factor) and self.rate_factor > 0):
