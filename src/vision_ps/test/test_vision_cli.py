@@ -112,10 +112,18 @@ def test_human_output(capsys, frames):
     (lambda a, fr: a.extend(["--radius-mm", "0"]), "--radius-mm"),
     (lambda a, fr: a.extend(["--image3", fr["paths"][2], "--azimuths-deg", "0,180"]), "three azimuths"),
     (lambda a, fr: [a.pop(0), a.pop(0)], "--image1"),
+    (lambda a, fr: a.__setitem__(3, str(fr["dir"] / "black.png")), "every pixel is 0"),
+    (lambda a, fr: a.__setitem__(3, str(fr["dir"] / "burnt.png")), "saturated at 255"),
+    (lambda a, fr: a.__setitem__(3, a[1]), "the same pixels as --image1"),
+    (lambda a, fr: a.extend(["--png", str(fr["dir"] / "plot.jpg")]), "ending in .png"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, frames, change, needle):
     d = frames["dir"]
-    cv2.imwrite(str(d / "small.png"), np.zeros((100, 120), np.uint8))
+    cv2.imwrite(str(d / "small.png"), np.random.default_rng(0).integers(10, 200, (100, 120)).astype(np.uint8))
+    cv2.imwrite(str(d / "black.png"), np.zeros((256, 1292), np.uint8))
+    burnt = cv2.imread(frames["paths"][1], cv2.IMREAD_UNCHANGED)
+    burnt[:, :200] = 255                                          # 15 % of the frame clipped
+    cv2.imwrite(str(d / "burnt.png"), burnt)
     cv2.imwrite(str(d / "color.png"), np.zeros((256, 1292, 3), np.uint8))
     argv = _base(frames)
     change(argv, frames)

@@ -27,6 +27,7 @@ __all__ = ["main"]
 
 PROG = "planer-ps"
 DEFAULT_MISMATCH_PX = (1.0, 2.0, 4.0, 8.0, 15.0)
+SATURATION_FRACTION = 0.01   # as the pipeline's frame validation (vision_ps.validation)
 
 
 class UsageError(Exception):
@@ -98,6 +99,16 @@ def _read(path: str, flag: str) -> np.ndarray:
                          "expected a single-channel (grayscale) image")
     if img.dtype not in (np.uint8, np.uint16):
         raise UsageError(f"{flag} {path}: {img.dtype} pixels; expected 8- or 16-bit")
+    lo, hi = int(img.min()), int(img.max())
+    if lo == hi:
+        raise UsageError(f"{flag} {path}: every pixel is {lo} (no image of the surface); expected a lit, "
+                         "exposed frame")
+    full = np.iinfo(img.dtype).max if not (img.dtype == np.uint16 and hi <= 4095) else 4095   # 12-bit data
+    clipped = float(np.mean(img == full)) if hi == full else 0.0
+    if clipped > SATURATION_FRACTION:
+        raise UsageError(f"{flag} {path}: {100 * clipped:.1f} % of the pixels saturated at {full}; expected at most "
+                         f"{100 * SATURATION_FRACTION:g} % (shorter exposure or less gain): eq. 4.7 needs the "
+                         "true intensities")
     return img
 
 
@@ -132,6 +143,9 @@ def _run(args) -> dict:
     img1 = _read(args.image1, "--image1")
     img2 = _read(args.image2, "--image2")
     img3 = _read(args.image3, "--image3") if args.image3 else None
+    if img1.shape == img2.shape and np.array_equal(img1, img2):
+        raise UsageError(f"--image2 {args.image2}: the same pixels as --image1; expected a frame under the "
+                         "other light")
     for flag, path, img in (("--image2", args.image2, img2), ("--image3", args.image3, img3)):
         if img is not None and img.shape != img1.shape:
             raise UsageError(f"{flag} {path}: {img.shape[1]} x {img.shape[0]} px; expected "
