@@ -223,6 +223,11 @@ def _validate(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm):
                                   f"at {feed:g} mm/s and {rpm:g} rpm",
                                   f"at least {MIN_REVS:g} revolutions ({MIN_REVS * rev_mm:g} mm)")
     spacing = float(np.median(np.diff(x)))
+    gap = int(np.argmax(np.diff(x)))
+    if x[gap + 1] - x[gap] > max(0.5 * pitch, 10.0 * spacing):   # a hole would be bridged by interpolation
+        raise DiagnosisInputError(f"x_mm[{gap + 1}]", f"{x[gap + 1] - x[gap]:g} mm after the previous sample "
+                                  f"(median spacing {spacing:g} mm)",
+                                  f"no gap wider than half a cuttermark ({0.5 * pitch:g} mm): one continuous profile")
     if pitch < MIN_SAMPLES_PER_MARK * spacing:
         raise DiagnosisInputError("profile", f"sample spacing {spacing:g} mm for a {pitch:g} mm pitch",
                                   f"at least {MIN_SAMPLES_PER_MARK} samples per cuttermark "

@@ -160,3 +160,11 @@ def test_diagnose_input_errors(kwargs, field):
         D.diagnose(x, z, args["knives"], args["rpm"], args["feed_mm_s"], args["radius_mm"])
     assert info.value.field == field and "expected" in str(info.value)
     assert isinstance(info.value, ValueError)
+
+
+def test_a_hole_in_the_profile_is_refused_not_bridged():
+    """A 1000 mm hole would be interpolated into a slow 'vibration' (0.03 oscillations per revolution)."""
+    x = np.r_[np.arange(0.0, 30.0, 0.01), np.arange(1030.0, 1060.0, 0.01)]
+    z = np.cos(2 * np.pi * x / 1.0)
+    with pytest.raises(D.DiagnosisInputError, match=r"x_mm\[3000\].*no gap wider than half a cuttermark"):
+        D.diagnose(x, z, 4, 3000.0, 200.0, 75.0)
