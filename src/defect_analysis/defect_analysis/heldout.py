@@ -12,13 +12,14 @@ Command: ``python -m defect_analysis.heldout [--seed S] [--per-cell N] [--json]`
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from planer_tools.cli import OneLineArgumentParser, fail
 
 from . import diagnosis as D
 from . import training as T
@@ -137,20 +138,20 @@ def evaluate(records, model=None, progress=None) -> HeldOutResult:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m defect_analysis.heldout", description=__doc__.split("\n")[0])
+    p = OneLineArgumentParser(prog="python -m defect_analysis.heldout", description=__doc__.split("\n")[0])
     p.add_argument("--seed", type=int, default=HELDOUT_SEED,
                    help=f"generator seed of the held-out set (default {HELDOUT_SEED}; not the model's seed 1)")
     p.add_argument("--per-cell", type=int, default=8, help="records per (knife count, class)")
     p.add_argument("--json", action="store_true", help="print the summary (confusion matrices) as JSON")
     args = p.parse_args(argv)
-    if args.per_cell < 1:
-        print(f"heldout: --per-cell {args.per_cell}: expected >= 1", file=sys.stderr)
-        return 2
+    if not 1 <= args.per_cell <= 1000:
+        return fail(p.prog, f"--per-cell {args.per_cell}: expected 1..1000 records per knife count and class")
+    if args.seed < 0:
+        return fail(p.prog, f"--seed {args.seed}: expected an integer >= 0")
     try:
         records = heldout_records(args.seed, per_cell=args.per_cell)
     except ValueError as err:
-        print(f"heldout: {err}", file=sys.stderr)
-        return 2
+        return fail(p.prog, str(err))
     result = evaluate(records, progress=lambda s: print(s, file=sys.stderr, flush=True))
     print(json.dumps(result.summary(), indent=1) if args.json else result.table())
     return 0

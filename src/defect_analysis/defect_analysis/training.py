@@ -13,13 +13,15 @@ regenerates the model file (default: the packaged models/competitive_v1.json).
 """
 from __future__ import annotations
 
-import argparse
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
+
+from planer_tools.cli import OneLineArgumentParser, fail
 
 from .competitive import FORMAT_VERSION, NetworkBank
 from .diagnosis import (DEFAULT_MODEL_PATH, PER_REV, Analysis, DiagnosisInputError,
@@ -189,16 +191,23 @@ def train(seed: int, count: int = DEFAULT_RECORDS) -> tuple[NetworkBank, dict]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m defect_analysis.training",
-                                 description="Regenerate the competitive-network model file.")
+    ap = OneLineArgumentParser(prog="python -m defect_analysis.training",
+                               description="Regenerate the competitive-network model file.")
     ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help="generator seed (default 1, the packaged model)")
     ap.add_argument("--out", default=str(DEFAULT_MODEL_PATH), help="model file to write")
     ap.add_argument("--records", type=int, default=DEFAULT_RECORDS,
-                    help=f"records to simulate (default {DEFAULT_RECORDS}, at least 600)")
+                    help=f"records to simulate (default {DEFAULT_RECORDS}; the thesis used 600; at least "
+                         f"{len(KNIVES) * 4}, one per knife count and class)")
     args = ap.parse_args(argv)
-    if args.records < 1:
-        print(f"--records: got {args.records}; expected a positive count", file=sys.stderr)
-        return 2
+    prog = ap.prog
+    least = len(KNIVES) * (1 + len(PER_REV))
+    if args.records < least:
+        return fail(prog, f"--records {args.records}: expected at least {least} (one per knife count and class)")
+    if args.seed < 0:
+        return fail(prog, f"--seed {args.seed}: expected an integer >= 0")
+    out_dir = os.path.dirname(os.path.abspath(args.out or "."))
+    if not args.out or os.path.isdir(args.out) or not os.path.isdir(out_dir) or not os.access(out_dir, os.W_OK):
+        return fail(prog, f"--out {args.out!r}: expected a writable file path for the model (JSON)")
     bank, stats = train(args.seed, args.records)
     bank.save(args.out)
     print(f"wrote {args.out}: {stats['used']} of {stats['records']} records, "
