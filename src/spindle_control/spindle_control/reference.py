@@ -76,6 +76,7 @@ TABLE_8_7_COUNTS = (60, 560, 1060, 1560)
 # refuse a reference of which more than half the TIR would stay uncorrected (choice, see module docstring;
 # the thesis' Table 8.6 head leaves 24 of 70 um, 34 %)
 MAX_CLIPPED_FRACTION = 0.5
+MAX_RUNOUT_UM = 200.0   # planer knives are set to a few um; 200 um is far beyond any run-out (Table 8.6: 70)
 
 
 class ReferenceError(ValueError):
@@ -120,6 +121,9 @@ class RunoutReference:
         for i, e in enumerate(self.runout_um):
             if not _finite(e):
                 raise ReferenceError(f"runout_um[{i}] = {e!r} is not a finite number (NaN/inf refused)")
+            if abs(e) > MAX_RUNOUT_UM:
+                raise ReferenceError(f"runout_um[{i}] = {e!r}: expected within +-{MAX_RUNOUT_UM:g} um (a knife this "
+                                     "far out is a setting error, not a run-out)")
         for i, c in enumerate(self.knife_position_counts):
             if not (_finite(c) and float(c).is_integer() and 0 <= c < counts_per_rev):
                 raise ReferenceError(f"knife_position_counts[{i}] = {c!r}: expected an encoder count "

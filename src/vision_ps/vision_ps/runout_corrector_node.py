@@ -49,7 +49,11 @@ class RunoutCorrectorNode(Node):
                           min_marks_per_knife=d("min_marks_per_knife", defaults.min_marks_per_knife,
                                                 "marks per visible knife needed for an estimate", int_range=(1, 100)))
         max_runout = d("max_runout_um", 20.0, "clip corrected run-outs to this [um at the cutterhead] (0 = no clip; "
-                                              "0.98 x the actuators' reach of the rig is about 20 um)")
+                                              "0.98 x the actuators' reach of the rig is about 20 um)",
+                       float_range=(0.0, 200.0))
+        if len(set(counts)) != len(counts) or any(not 0 <= c < 2000 for c in counts):
+            raise ValueError(f"parameter knife_positions_counts = {list(counts)}: expected distinct encoder counts "
+                             "0..1999, one per knife")
         self.cycle = CorrectionCycle(CycleConfig(
             knife_count=len(counts), knife_bottom_angles_rad=tuple(knife_bottom_angles_from_counts(counts)),
             radius_mm=d("knife_radius_mm", 60.0, "knife cutting radius [mm] (mark curvature, eq. 3.25)"),
