@@ -86,7 +86,8 @@ def test_watchdog_zero_volts_and_fault_when_samples_stop(ros_context, spin_nodes
 @pytest.mark.parametrize("change, reason", [
     (dict(runout_um=[0.0, math.nan, -2.0, 1.0]), "NaN"),
     (dict(runout_um=[0.0, -12.0, -2.0], knife_position_counts=[60, 560, 1060]), "knife count"),
-    (dict(runout_um=[0.0, -500.0, -2.0, 1.0]), "reach"),
+    (dict(runout_um=[0.0, -150.0, -2.0, 1.0]), "reach"),
+    (dict(runout_um=[0.0, -500.0, -2.0, 1.0]), "within +-200 um"),
 ])
 def test_bad_references_are_refused_and_the_last_good_kept(change, reason, ros_context, spin_nodes, wait_for):
     ref_node = RunoutReferenceNode(context=ros_context)

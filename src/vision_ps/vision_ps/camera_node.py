@@ -164,12 +164,17 @@ class DpsCameraNode(Node):
                              f"light ({p['lights']})")
         if not 0 < p["zenith_deg"] < 90:
             raise ValueError(f"parameter zenith_deg = {p['zenith_deg']}: expected 0 < zenith < 90 deg")
+        az = list(p["azimuths_deg"])
+        if not all(math.isfinite(a) for a in az) or \
+                abs(math.cos(math.radians(az[0])) - math.cos(math.radians(az[1]))) < 1e-6:
+            raise ValueError(f"parameter azimuths_deg = {az}: expected finite azimuths, lights 0 and 1 with "
+                             "cos(t1) != cos(t2) (eq. 4.7)")
         for name in ("width_px", "height_px"):
-            if p[name] < 16:
-                raise ValueError(f"parameter {name} = {p[name]}: expected >= 16 px")
-        for name in ("fps", "fov_mm"):
-            if not (math.isfinite(p[name]) and p[name] > 0):
-                raise ValueError(f"parameter {name} = {p[name]}: expected > 0")
+            if not 16 <= p[name] <= 8192:
+                raise ValueError(f"parameter {name} = {p[name]}: expected 16..8192 px")
+        for name, most in (("fps", 1000.0), ("fov_mm", 2000.0), ("view_offset_mm", 5000.0)):
+            if not (math.isfinite(p[name]) and 0 < p[name] <= most):
+                raise ValueError(f"parameter {name} = {p[name]}: expected 0 < value <= {most:g}")
         if not 35e-6 <= p["exposure_s"] <= 1.0:
             raise ValueError(f"parameter exposure_s = {p['exposure_s']}: expected 35e-6..1 s")
         if not 0.0 <= p["gain_db"] <= 24.4:

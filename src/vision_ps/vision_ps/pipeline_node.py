@@ -147,13 +147,16 @@ class DpsPipelineNode(Node):
         }
         if not 0 < p["zenith_deg"] < 90:
             raise ValueError(f"parameter zenith_deg = {p['zenith_deg']}: expected 0 < zenith < 90 deg")
-        if len(p["azimuths_deg"]) < 2:
-            raise ValueError(f"parameter azimuths_deg = {list(p['azimuths_deg'])}: expected at least two")
+        if len(p["azimuths_deg"]) < 2 or not all(math.isfinite(a) for a in p["azimuths_deg"]):
+            raise ValueError(f"parameter azimuths_deg = {list(p['azimuths_deg'])}: expected at least two finite "
+                             "azimuths")
         if abs(math.cos(math.radians(p["azimuths_deg"][0])) - math.cos(math.radians(p["azimuths_deg"][1]))) < 1e-6:
             raise ValueError(f"parameter azimuths_deg = {list(p['azimuths_deg'])}: lights 0 and 1 need "
                              "cos(t1) != cos(t2) (eq. 4.7)")
-        if not p["knife_positions_counts"]:
-            raise ValueError("parameter knife_positions_counts: expected at least one knife")
+        counts = list(p["knife_positions_counts"])
+        if not counts or len(set(counts)) != len(counts) or any(not 0 <= c < 2000 for c in counts):
+            raise ValueError(f"parameter knife_positions_counts = {counts}: expected distinct encoder counts "
+                             "0..1999, one per knife")
         for name in ("px_per_count", "mm_per_count", "knife_radius_mm", "rpm", "feed_mm_s", "stitch_taper_mm"):
             if not (math.isfinite(p[name]) and p[name] >= 0):
                 raise ValueError(f"parameter {name} = {p[name]}: expected >= 0 (0 = unknown/automatic)")
@@ -162,8 +165,10 @@ class DpsPipelineNode(Node):
         if p["profile_every_pairs"] < 1:
             raise ValueError(f"parameter profile_every_pairs = {p['profile_every_pairs']}: expected >= 1")
         for name in ("width_px", "height_px"):
-            if p[name] < 16:
-                raise ValueError(f"parameter {name} = {p[name]}: expected >= 16 px")
+            if not 16 <= p[name] <= 8192:
+                raise ValueError(f"parameter {name} = {p[name]}: expected 16..8192 px")
+        if not p["rpm"] <= 6000.0:
+            raise ValueError(f"parameter rpm = {p['rpm']}: expected 0 (unknown) or up to 6000 rpm")
         if not 8 < p["bits"] <= 16:
             raise ValueError(f"parameter bits = {p['bits']}: expected 9..16 (mono16 data bits)")
         if not 0 <= p["saturation_fraction"] < 1:
