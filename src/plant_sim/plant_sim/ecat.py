@@ -35,6 +35,11 @@ MODELS = ("ecat", "cat")
 LEAD_REVS = 1  # revolutions simulated before and after, so that edge marks are bounded
 PROFILE_TOLERANCE_UM = 0.01  # default: profile polyline within 0.01 um of the exact surface
 _MAX_PATTERN_REVS = 24
+# Beyond these the geometry is degenerate (no marks, or below float resolution), not a planer:
+MAX_RADIUS_MM = 10_000.0
+MAX_PER_REV = 1000.0          # 100 kHz at 6000 rpm
+MAX_ABS_PSI_RAD = 1e6         # larger angles lose the phase to rounding
+MIN_PITCH_MM = 1e-4
 
 
 @dataclass(frozen=True)
@@ -96,6 +101,9 @@ def validate_params(params: CuttingParams, vibrations=(), trajectory=None, revs=
         raise CuttingParamsError("radii_mm", f"got {radii!r}", "at least one knife (N >= 1)")
     radii = tuple(_positive(r, f"radii_mm[{i}]", "a positive finite radius in mm")
                   for i, r in enumerate(radii))
+    for i, r in enumerate(radii):
+        if r > MAX_RADIUS_MM:
+            raise CuttingParamsError(f"radii_mm[{i}]", f"got {r:g}", f"a radius up to {MAX_RADIUS_MM:g} mm")
     feed = _positive(params.feed_mm_s, "feed_mm_s", "a positive finite feed speed in mm/s")
     rpm = _positive(params.rpm, "rpm", "a positive finite spindle speed in rpm")
     vib = _finite(params.vib_um, "vib_um", "a finite amplitude >= 0 um")
@@ -103,12 +111,23 @@ def validate_params(params: CuttingParams, vibrations=(), trajectory=None, revs=
         raise CuttingParamsError("vib_um", f"got {vib:g}", "a finite amplitude >= 0 um")
     per_rev = _positive(params.vib_per_rev, "vib_per_rev",
                         "a positive finite number of oscillations per revolution")
+    if per_rev > MAX_PER_REV:
+        raise CuttingParamsError("vib_per_rev", f"got {per_rev:g}",
+                                 f"at most {MAX_PER_REV:g} oscillations per revolution")
     psi = _finite(params.psi_rad, "psi_rad", "a finite angle in rad")
+    if abs(psi) > MAX_ABS_PSI_RAD:
+        raise CuttingParamsError("psi_rad", f"got {psi:g}", f"an angle within +-{MAX_ABS_PSI_RAD:g} rad")
     doc = params.depth_of_cut_um
+    r_min = min(radii)
     if doc is not None:
         doc = _positive(doc, "depth_of_cut_um", "a positive finite depth in um (or none)")
-    r_min = min(radii)
+        if doc > 1e3 * r_min:
+            raise CuttingParamsError("depth_of_cut_um", f"got {doc:g}",
+                                     f"a depth below the smallest radius ({1e3 * r_min:g} um)")
     pitch = feed / (len(radii) * rpm / 60)
+    if pitch < MIN_PITCH_MM:
+        raise CuttingParamsError("feed_mm_s", f"gives a pitch of {pitch:g} mm with {len(radii)} knives at {rpm:g} rpm",
+                                 f"a pitch of at least {MIN_PITCH_MM:g} mm (0.1 um)")
     if pitch >= 0.5 * r_min:
         raise CuttingParamsError(
             "feed_mm_s", f"gives a pitch of {pitch:g} mm with {len(radii)} knives at {rpm:g} rpm",
@@ -183,7 +202,7 @@ def _pattern_revs(per_rev_values) -> int | None:
     revs = 1
     for f in per_rev_values:
         frac = Fraction(f).limit_denominator(_MAX_PATTERN_REVS)
-        if abs(float(frac) - f) > 1e-9:
+        if abs(float(frac) - f) > 1e-6 * max(1.0, f):   # 0.3333333 typed for 1/3 repeats after 3 revolutions
             return None
         revs = math.lcm(revs, frac.denominator)
     return revs if revs <= _MAX_PATTERN_REVS else None

@@ -494,3 +494,21 @@ def test_components_of_different_rates_equal_their_sampled_sum(model):
     assert traj.mark_table.width_mm == pytest.approx(reference.mark_table.width_mm, abs=2e-5)
     assert traj.mark_table.height_um == pytest.approx(reference.mark_table.height_um, abs=2e-4)
     assert [m.knife for m in traj.marks] == [m.knife for m in reference.marks]
+
+
+@pytest.mark.parametrize("params, field", [
+    (CuttingParams((75.0,) * 4, 1e-12, 3000.0), "feed_mm_s"),            # pitch 5e-15 mm: no marks
+    (CuttingParams((75.0,) * 4, 200.0, 1e12), "feed_mm_s"),
+    (CuttingParams((75.0,) * 4, 200.0, 3000.0, 13.0, 1e9), "vib_per_rev"),
+    (CuttingParams((75.0,) * 4, 200.0, 3000.0, 1.0, 1.0, 1e300), "psi_rad"),
+    (CuttingParams((75.0,) * 4, 200.0, 3000.0, depth_of_cut_um=1e9), "depth_of_cut_um"),
+    (CuttingParams((1e300,), 200.0, 3000.0), "radii_mm[0]"),
+])
+def test_degenerate_geometry_is_refused_not_simulated(params, field):
+    with pytest.raises(CuttingParamsError) as err:
+        validate_params(params)
+    assert err.value.field == field
+
+
+def test_a_typed_decimal_period_repeats_like_the_fraction():
+    assert default_revs(CuttingParams((75.0,) * 4, 200.0, 3000.0, 3.0, 0.3333333)) == 3
