@@ -41,7 +41,10 @@ fi
 if [ ! -x "$venv/bin/python" ]; then
   if [ "$mode" = ros-install ]; then "$python" -m venv --system-site-packages "$venv"; else "$python" -m venv "$venv"; fi
 fi
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check "${locks[@]/#/-r}"
+# (this machine's pip configuration names find-links folders that do not exist: pip says so once per
+# package; those lines are dropped, every other message is kept)
+"$venv/bin/python" -m pip install --quiet --disable-pip-version-check "${locks[@]/#/-r}" \
+  2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
 
 if [ "$mode" = wheels ]; then
   # Fix-up 2 of shared/notes/ros2-on-this-machine.md: the wheels' CMake exports name the wheel build
