@@ -40,3 +40,8 @@ def test_once_per_rev_defect_is_diagnosed_and_short_profile_skipped(ros_context,
     wait_for(lambda: classifier.skipped == 1, what="short profile skipped")
     assert "revolution" in classifier.last_skip_reason
     assert len(got) == 1  # nothing published from it
+    mismatched = _profile_msg(ecat.simulate_surface(params, revs=5))
+    mismatched.params.knife_radii_mm = [75.0, 75.0]
+    pub.publish(mismatched)
+    wait_for(lambda: classifier.skipped == 2, what="radii/knife mismatch skipped")
+    assert "2 radii for 4 knives" in classifier.last_skip_reason and len(got) == 1

@@ -52,6 +52,11 @@ class DefectClassifierNode(Node):
         try:
             if msg.normalised:
                 raise DiagnosisInputError("heights", "normalised heights", "heights in um")
+            if radii and len(radii) != int(p.knife_count):
+                raise DiagnosisInputError("params.knife_radii_mm", f"{len(radii)} radii for {p.knife_count} knives",
+                                          "one radius per knife (or none)")
+            if not (math.isfinite(msg.sample_spacing_mm) and msg.sample_spacing_mm > 0):
+                raise DiagnosisInputError("sample_spacing_mm", f"got {msg.sample_spacing_mm}", "a spacing > 0 mm")
             d = diagnose(x_mm, np.asarray(msg.heights), int(p.knife_count), p.spindle_speed_rpm, p.feed_speed_mm_s,
                          radius_mm=float(np.mean(radii)) if radii else None,
                          cutoff_mm=self.cutoff_mm or None, model=self.model)
