@@ -23,7 +23,8 @@ class Recorder(Node):
     def __init__(self, context, name="recorder"):
         super().__init__(name, context=context)
         self.samples, self.profiles, self.diagnostics = [], [], []
-        self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self.samples.append, contract.CONTROL_STREAM)
+        self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self.samples.append,
+                                 contract.with_depth(contract.CONTROL_STREAM, 5000))   # loses nothing under load
         self.create_subscription(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self.profiles.append,
                                  contract.LATCHED)
         self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS, self.diagnostics.append, 10)
@@ -144,11 +145,17 @@ def test_bad_parameters_are_refused_at_start_with_one_line(args, expected, ros_e
     assert len(lines) == 1 and expected in lines[0], out.stderr
 
 
-def test_replay_driver_plays_a_log_through_the_same_topic(ros_context, spin_nodes, wait_for, tmp_path, ros_env):
-    machine = SimulatedSpindle(SpindleConfig(), seed=3)
-    readings = [machine.last_reading] + [machine.step(0.0, 0.0) for _ in range(299)]
+def _recorded_log(tmp_path, samples, **config):
+    """A log of the simulated plant at 0 V (what a rig driver would have recorded) and its readings."""
+    machine = SimulatedSpindle(SpindleConfig(**config), seed=3)
+    readings = [machine.last_reading] + [machine.step(0.0, 0.0) for _ in range(samples - 1)]
     log = tmp_path / "log.csv"
     write_log(log, readings)
+    return log, readings
+
+
+def test_replay_driver_plays_a_log_through_the_same_topic(ros_context, spin_nodes, wait_for, tmp_path, ros_env):
+    log, readings = _recorded_log(tmp_path, 300)
     rec = Recorder(ros_context)
     spin_nodes(rec)
     proc = subprocess.run(["replay", "--ros-args", "-p", f"log_path:={log}", "-p", "rate_factor:=2.0",
@@ -163,10 +170,7 @@ def test_replay_driver_plays_a_log_through_the_same_topic(ros_context, spin_node
 
 def test_replay_loop_is_one_continuing_stream(ros_context, spin_nodes, wait_for, tmp_path, ros_env):
     """Looped playback keeps the contract: sample_index +1 per sample, stamps and revolutions forward."""
-    machine = SimulatedSpindle(SpindleConfig(rpm=3000.0), seed=3)
-    readings = [machine.last_reading] + [machine.step(0.0, 0.0) for _ in range(99)]
-    log = tmp_path / "log.csv"
-    write_log(log, readings)
+    log, readings = _recorded_log(tmp_path, 100, rpm=3000.0)
     rec = Recorder(ros_context)
     spin_nodes(rec)
     proc = subprocess.Popen(["replay", "--ros-args", "-p", f"log_path:={log}", "-p", "rate_factor:=4.0",

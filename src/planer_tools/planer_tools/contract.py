@@ -39,3 +39,10 @@ RESULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Reli
 # instead of queueing seconds of images.
 SENSOR_FRAMES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE)
+
+
+def with_depth(profile: QoSProfile, depth: int) -> QoSProfile:
+    """The same QoS with another history depth: a recorder of a 1 kHz stream needs a reader queue that
+    holds what arrives while it is busy (the publisher's keep-last-10 is about freshness, not loss)."""
+    return QoSProfile(history=profile.history, depth=int(depth), reliability=profile.reliability,
+                      durability=profile.durability)

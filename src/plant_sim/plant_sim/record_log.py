@@ -50,7 +50,8 @@ def main(argv=None) -> int:
                                     eddy_a_um=s.eddy_a_um, eddy_b_um=s.eddy_b_um, rpm=s.spindle_speed_rpm))
 
     with tool_node("planer_record") as (node, executor):
-        node.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, on_sample, _deep(contract.CONTROL_STREAM))
+        node.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, on_sample,
+                                 contract.with_depth(contract.CONTROL_STREAM, 1000))
         waited = 0.0
         while len(rows) < args.count:
             before = len(rows)
@@ -64,12 +65,6 @@ def main(argv=None) -> int:
     print(f"{PROG}: wrote {len(rows)} samples to {args.out} ({state['gaps']} gaps in sample_index, "
           f"{state['dropped']} out-of-order samples dropped)", file=sys.stderr)
     return 0
-
-
-def _deep(qos):
-    """The control stream's QoS with a reader queue deep enough for a 1 kHz stream."""
-    from rclpy.qos import QoSProfile
-    return QoSProfile(history=qos.history, depth=1000, reliability=qos.reliability, durability=qos.durability)
 
 
 if __name__ == "__main__":

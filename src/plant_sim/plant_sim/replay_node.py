@@ -22,6 +22,8 @@ from planer_tools.ros_params import declare
 from .replay import read_log
 from .spindle_plant_node import _stamp
 
+MATCH_SETTLE_S = 0.3
+
 
 class ReplayNode(Node):
     def __init__(self, **kwargs):
@@ -47,6 +49,7 @@ class ReplayNode(Node):
         self._t_log0 = self.samples[0].time_s
         self._t_wall0 = None        # set when playback starts
         self._done_wall = None
+        self._ready_since = None    # when the wanted subscribers were first all there
         dt = self.samples[1].time_s - self.samples[0].time_s if len(self.samples) > 1 else 1e-3
         self._period_s = dt
         # one pass in stream time and revolutions, so that a looped stream keeps counting forward
@@ -64,8 +67,16 @@ class ReplayNode(Node):
             return
         if self._t_wall0 is None:
             if self.pub.get_subscription_count() < self.wait_for_subscribers:
+                self._ready_since = None
                 return
-            self._t_wall0 = time.monotonic()
+            # DDS matches a reader and a writer one side at a time: a writer that publishes the instant it
+            # sees the reader can lose the first samples on the reader's side.  Wait a moment for both sides.
+            now = time.monotonic()
+            if self.wait_for_subscribers and self._ready_since is None:
+                self._ready_since = now
+            if self.wait_for_subscribers and now - self._ready_since < MATCH_SETTLE_S:
+                return
+            self._t_wall0 = now
         due = self._t_log0 + (time.monotonic() - self._t_wall0) * self.rate_factor
         while self.next < len(self.samples) and self.samples[self.next].time_s <= due:
             s = self.samples[self.next]
