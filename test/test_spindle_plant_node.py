@@ -1,5 +1,6 @@
 """spindle_plant over real DDS: lock-step determinism, the passive cut, command safety, parameters, replay."""
 import math
+import re
 import subprocess
 
 import numpy as np
@@ -203,10 +204,14 @@ def test_planer_record_writes_a_log_that_replay_reads(ros_context, spin_nodes, w
         _, err = recorder.communicate(timeout=60)
     finally:
         recorder.kill()
-    assert recorder.returncode == 0 and "wrote 300 samples" in err and "0 gaps" in err, err
+    match = re.search(r"wrote 300 samples to .* \((\d+) gaps in sample_index", err)
+    assert recorder.returncode == 0 and match, err
     log = read_log(out)          # the replay driver's own validation (format, time order, values)
     assert len(log) == 300 and any(s.index_seen for s in log)
-    assert all(b.time_s > a.time_s for a, b in zip(log, log[1:]))
+    steps = [b.time_s - a.time_s for a, b in zip(log, log[1:])]
+    assert all(dt > 0 for dt in steps)
+    # a sample lost on the way (reliable only within the publisher's keep-last history) is a 2 ms step
+    assert sum(dt > 1.5e-3 for dt in steps) == int(match.group(1))
     assert {s.spindle_speed_rpm for s in log} == {3000.0}
 
 
