@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 
-from planer_tools.cli import png_path_problem
+from planer_tools.cli import png_path_problem, quiet_on_closed_pipe
 
 from .competitive import ModelFileError
 from .diagnosis import Diagnosis, DiagnosisInputError, diagnose
@@ -141,6 +141,7 @@ def write_png(d: Diagnosis, path: str) -> None:
 
 
 def main(argv=None) -> int:
+    quiet_on_closed_pipe()
     try:
         args = _parser().parse_args(argv)
         bad_png = png_path_problem("--png", args.png) if args.png else None

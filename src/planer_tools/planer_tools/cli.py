@@ -39,3 +39,11 @@ def finite_seconds_problem(flag: str, value: float, most_s: float = 86400.0) -> 
     if not (0.0 < value <= most_s):       # also false for NaN
         return f"{flag} {value:g}: expected 0 < seconds <= {most_s:g}"
     return None
+
+
+def quiet_on_closed_pipe() -> None:
+    """End quietly when stdout's reader goes away (``planer-echo ... | head``), as Unix tools do,
+    instead of a BrokenPipeError traceback."""
+    import signal
+    if hasattr(signal, "SIGPIPE"):
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)

@@ -3,7 +3,7 @@ import sys
 
 import rclpy
 
-from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem
+from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem, quiet_on_closed_pipe
 from planer_tools.graph import tool_node, live_topic_names, qos_matching_publishers, wait_for_topic_type
 from planer_tools.msg_format import DEFAULT_TRUNCATE, format_message, import_type
 
@@ -22,6 +22,7 @@ def _parser():
 
 
 def main(argv=None) -> int:
+    quiet_on_closed_pipe()
     args = _parser().parse_args(argv)
     if args.count < 0:
         return fail(PROG, f"--count must be >= 0, got {args.count}")

@@ -3,7 +3,7 @@ import sys
 import time
 
 
-from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem
+from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem, quiet_on_closed_pipe
 from planer_tools.graph import tool_node, qos_matching_publishers
 from planer_tools.msg_format import import_type
 
@@ -18,6 +18,7 @@ def _parser():
 
 
 def main(argv=None) -> int:
+    quiet_on_closed_pipe()
     args = _parser().parse_args(argv)
     problem = (finite_seconds_problem("--discover-s", args.discover_s, 3600.0)
                or finite_seconds_problem("--measure-s", args.measure_s, 3600.0))

@@ -13,7 +13,7 @@ import os
 import sys
 from fractions import Fraction
 
-from planer_tools.cli import png_path_problem
+from planer_tools.cli import png_path_problem, quiet_on_closed_pipe
 
 from .ecat import (CuttingParams, CuttingParamsError, MODELS, PROFILE_TOLERANCE_UM,
                    simulate_surface)
@@ -216,6 +216,7 @@ def profile_figure(surface, params):
 
 
 def main(argv=None) -> int:
+    quiet_on_closed_pipe()
     try:
         args = _parser().parse_args(argv)
         bad_png = png_path_problem("--png", args.png) if args.png else None

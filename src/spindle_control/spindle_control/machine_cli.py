@@ -22,7 +22,7 @@ import json
 import math
 import sys
 
-from planer_tools.cli import png_path_problem
+from planer_tools.cli import png_path_problem, quiet_on_closed_pipe
 
 __all__ = ["main"]
 
@@ -330,6 +330,7 @@ def _plot(args, out, path):
 
 
 def main(argv=None) -> int:
+    quiet_on_closed_pipe()
     try:
         args = _parser().parse_args(argv)
     except _UsageError as err:

@@ -116,6 +116,8 @@ def test_human_output(capsys, frames):
     (lambda a, fr: a.__setitem__(3, str(fr["dir"] / "burnt.png")), "saturated at 255"),
     (lambda a, fr: a.__setitem__(3, a[1]), "the same pixels as --image1"),
     (lambda a, fr: a.extend(["--png", str(fr["dir"] / "plot.jpg")]), "ending in .png"),
+    (lambda a, fr: a.extend(["--shift3-px", "80"]), "without --image3"),
+    (lambda a, fr: a.extend(["--radius-mm", "60", "--rpm", "3000"]), "one given without the other"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, frames, change, needle):
     d = frames["dir"]

@@ -21,7 +21,7 @@ import sys
 
 import numpy as np
 
-from planer_tools.cli import png_path_problem
+from planer_tools.cli import png_path_problem, quiet_on_closed_pipe
 
 __all__ = ["main"]
 
@@ -125,6 +125,13 @@ def _run(args) -> dict:
 
     s_r = _positive(args.px_per_mm, "--px-per-mm")
     _positive(args.px_per_count, "--px-per-count")
+    if (args.shift3_px is not None or args.shift3_counts is not None) and not args.image3:
+        raise UsageError("--shift3-px/--shift3-counts: given without --image3; expected them only with a third image")
+    if (args.rpm is None) != (args.cut_feed_mm_s is None):
+        raise UsageError("--rpm and --cut-feed-mm-s: one given without the other; expected both (the ECAT mark "
+                         "curvature needs the feed per revolution) or neither")
+    if (args.rpm is not None) and args.radius_mm is None:
+        raise UsageError("--rpm/--cut-feed-mm-s: given without --radius-mm; expected the knife radius too")
     for flag in ("radius_mm", "cut_feed_mm_s", "rpm", "pitch_mm"):
         _positive(getattr(args, flag), "--" + flag.replace("_", "-"))
     if not 0 < args.zenith_deg < 90:
@@ -256,6 +263,7 @@ def _write_png(path: str, res, curve) -> None:
 
 
 def main(argv=None) -> int:
+    quiet_on_closed_pipe()
     try:
         args = _parser().parse_args(argv)
         bad_png = png_path_problem("--png", args.png) if args.png else None
