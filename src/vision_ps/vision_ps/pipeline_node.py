@@ -160,8 +160,6 @@ class DpsPipelineNode(Node):
         for name in ("px_per_count", "mm_per_count", "knife_radius_mm", "rpm", "feed_mm_s", "stitch_taper_mm"):
             if not (math.isfinite(p[name]) and p[name] >= 0):
                 raise ValueError(f"parameter {name} = {p[name]}: expected >= 0 (0 = unknown/automatic)")
-        if not math.isfinite(p["cutterhead_offset_mm"]):
-            raise ValueError(f"parameter cutterhead_offset_mm = {p['cutterhead_offset_mm']}: expected finite mm")
         if p["profile_every_pairs"] < 1:
             raise ValueError(f"parameter profile_every_pairs = {p['profile_every_pairs']}: expected >= 1")
         for name in ("width_px", "height_px"):
@@ -173,10 +171,14 @@ class DpsPipelineNode(Node):
             raise ValueError(f"parameter bits = {p['bits']}: expected 9..16 (mono16 data bits)")
         if not 0 <= p["saturation_fraction"] < 1:
             raise ValueError(f"parameter saturation_fraction = {p['saturation_fraction']}: expected 0..1")
-        if p["history_samples"] < 2:
-            raise ValueError(f"parameter history_samples = {p['history_samples']}: expected >= 2")
-        if not (math.isfinite(p["k1"]) and math.isfinite(p["trigger_latency_s"]) and p["trigger_latency_s"] >= 0):
-            raise ValueError("parameters k1 / trigger_latency_s: expected finite values (latency >= 0 s)")
+        if not 2 <= p["history_samples"] <= 10_000_000:
+            raise ValueError(f"parameter history_samples = {p['history_samples']}: expected 2..10000000 "
+                             "(200000 = 200 s at 1 kHz)")
+        # physically sensible bounds: beyond them the value is a typo, and the pipeline would run on regardless
+        for name, lo, hi, unit in (("k1", -1.0, 1.0, ""), ("trigger_latency_s", 0.0, 0.1, " s"),
+                                   ("stitch_taper_mm", 0.0, 50.0, " mm"), ("cutterhead_offset_mm", 0.0, 5000.0, " mm")):
+            if not (math.isfinite(p[name]) and lo <= p[name] <= hi):
+                raise ValueError(f"parameter {name} = {p[name]}: expected {lo:g}..{hi:g}{unit}")
         return p
 
     # --- encoder and machine state ---
