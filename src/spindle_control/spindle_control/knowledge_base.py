@@ -147,7 +147,10 @@ class KnowledgeBase:
             with open(path, encoding="utf-8") as fh:
                 data = yaml.safe_load(fh)
         except yaml.YAMLError as err:
-            raise KnowledgeBaseError(f"{path}: not valid YAML ({err})") from err
+            raise KnowledgeBaseError(f"{path}: not valid YAML ({' '.join(str(err).split())})") from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise KnowledgeBaseError(f"{path}: cannot read ({getattr(err, 'strerror', None) or err}); expected a "
+                                     "YAML knowledge-base file") from None
         if data is None:
             return cls()
         if not isinstance(data, dict) or not isinstance(data.get("entries", []), list):

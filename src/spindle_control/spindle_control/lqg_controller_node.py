@@ -16,6 +16,7 @@ The Identify service lives on a companion node spun by its own thread: the sweep
 sample stream to keep flowing through the main executor while the service call waits, and
 rclpy's EventsExecutor has no coroutine callbacks.
 """
+import os
 import sys
 import threading
 import time
@@ -84,6 +85,9 @@ class LqgControllerNode(Node):
             raise ValueError(f"parameter watchdog_clock = {self.watchdog_clock!r}: expected 'wall' or 'none'")
         self.controller = SpindleController(ControllerConfig(**cfg))   # ControllerConfigError is a ValueError
         self.knowledge = KnowledgeBase.load(self.kb_path) if self.kb_path else KnowledgeBase()
+        if self.kb_path and not os.path.exists(self.kb_path):
+            self.get_logger().info(f"no knowledge base at {self.kb_path} yet: it is written after the first "
+                                   "identification (Identify)")
         entry = self.knowledge.lookup(self.cutterhead_mass_g, self.rpm_hint)
         if entry is not None:
             self.controller.set_model(entry.model, entry.inter_sample, **entry.gains())

@@ -24,6 +24,8 @@ import sys
 
 from planer_tools.cli import png_path_problem, quiet_on_closed_pipe
 
+from .knowledge_base import KnowledgeBaseError
+
 __all__ = ["main"]
 
 THESIS = {
@@ -400,6 +402,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("planer-machine: interrupted", file=sys.stderr)
         return 130
+    except KnowledgeBaseError as err:          # bad input (--kb), not a failed run
+        print(f"planer-machine: --kb {err}", file=sys.stderr)
+        return 2
     except (ValueError, OSError, RuntimeError, ImportError, LookupError) as err:
         print(f"planer-machine: {type(err).__name__}: {err}".replace("\n", " "), file=sys.stderr)
         return 1

@@ -60,3 +60,13 @@ def test_missing_and_malformed_files(tmp_path):
     with pytest.raises(KnowledgeBaseError):
         KnowledgeBaseEntry.from_dict(good)
     del kb
+
+
+def test_unreadable_knowledge_base_is_one_clear_error(tmp_path):
+    with pytest.raises(KnowledgeBaseError, match=r"cannot read \(Is a directory\); expected a YAML"):
+        KnowledgeBase.load(tmp_path)
+    binary = tmp_path / "kb.yaml"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(KnowledgeBaseError) as err:
+        KnowledgeBase.load(binary)
+    assert "\n" not in str(err.value)
