@@ -29,7 +29,8 @@ class DefectClassifierNode(Node):
         if source not in SOURCES:
             raise ValueError(f"parameter source = {source!r}: expected one of {sorted(SOURCES)}")
         self.source = SOURCES[source]
-        self.cutoff_mm = declare(self, "cutoff_mm", 0.1, "Gaussian roughness filter cut-off [mm], 0 = off")
+        self.cutoff_mm = declare(self, "cutoff_mm", 0.1, "Gaussian roughness filter cut-off [mm], 0 = off, at most 10",
+                                 float_range=(0.0, 10.0))
         if not (math.isfinite(self.cutoff_mm) and self.cutoff_mm >= 0):
             raise ValueError(f"parameter cutoff_mm = {self.cutoff_mm}: expected >= 0 mm")
         topic = contract.GROUND_TRUTH_PROFILE if self.source == SurfaceProfile.SOURCE_GROUND_TRUTH \

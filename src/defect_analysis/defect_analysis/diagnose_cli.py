@@ -49,7 +49,7 @@ def _parser() -> argparse.ArgumentParser:
 def read_profile(path: str):
     """x_mm, height_um from the CSV; _InputError naming the line for anything malformed."""
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:   # -sig: spreadsheets write a BOM
             rows = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError) as exc:
         reason = getattr(exc, "strerror", None) or str(exc)

@@ -291,6 +291,12 @@ class DpsCameraNode(Node):
     # --- device and folder ---
     def _open_device(self, device: str):
         import cv2
+        if not device.strip():
+            raise ValueError("parameter device is empty: expected a camera index, URL or video file")
+        try:  # OpenCV's own probing messages would add lines to stderr
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+        except AttributeError:
+            pass
         target = int(device) if device.strip().isdigit() else device
         cap = cv2.VideoCapture(target)
         if not cap.isOpened():
