@@ -113,3 +113,32 @@ def test_a_misspelt_parameter_is_named_not_silently_ignored():
         proc.wait(timeout=10)
     assert "unknown parameter(s) rpmm ignored" in line
     assert proc.returncode == 0     # SIGTERM is a clean stop
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["spindle_plant", "--ros-args", "-p", "rpm:=abc"], "SpindlePlantNode: parameter rpm = 'abc': expected a number"),
+    (["spindle_plant", "--ros-args", "-p", "knife_radii_mm:=[]"], "parameter knife_radii_mm has no value"),
+    (["spindle_plant", "--ros-args", "-p", "imbalance_mass_g:=1e9"], "imbalance_mass_g = 1000000000.0: expected 0..500"),
+    (["lqg_controller", "--ros-args", "-p", "voltage_limit_v:=200.0"], "voltage_limit_v = 200.0: expected 0..150"),
+    (["lqg_controller", "--ros-args", "-p", "rpm:=nan"], "parameter rpm = nan: expected 600..6000"),
+    (["zero_controller", "--ros-args", "-p"], "zero_controller: bad ROS arguments:"),
+    (["zero_controller", "--ros-args", "--params-file", "/nonexistent.yaml"], "zero_controller: bad ROS arguments:"),
+])
+def test_bad_node_parameters_are_one_line_and_exit_2(argv, says, ros_env):
+    out = subprocess.run(argv, env=ros_env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.count("\n") == 1 and says in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def test_parameters_typed_as_users_type_them_are_taken(ros_context):
+    """-p rpm:=3000 (an integer) for a double, [60, 60, 60, 60] for a double array."""
+    from rclpy.parameter import Parameter
+    from plant_sim.spindle_plant_node import SpindlePlantNode
+    node = SpindlePlantNode(context=ros_context, parameter_overrides=[
+        Parameter("rpm", value=2000), Parameter("knife_radii_mm", value=[60, 60, 60, 60]),
+        Parameter("surface_revs", value=0)])
+    try:
+        assert node.get_parameter("rpm").value == 2000.0 and isinstance(node.get_parameter("rpm").value, float)
+        assert node.get_parameter("knife_radii_mm").value == [60.0] * 4
+    finally:
+        node.destroy_node()
