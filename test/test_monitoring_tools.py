@@ -142,3 +142,23 @@ def test_parameters_typed_as_users_type_them_are_taken(ros_context):
         assert node.get_parameter("knife_radii_mm").value == [60.0] * 4
     finally:
         node.destroy_node()
+
+
+def test_sigterm_stops_a_busy_graph_cleanly(ros_env):
+    """Plant, controller, camera and pipeline at work (the camera renders and publishes megabyte frames):
+    SIGTERM lands mid-publish, yet each process ends with exit 0 and no traceback (it used to be an
+    RCLError traceback and exit 1 from the camera and the plant)."""
+    import signal
+    import time
+    procs = [subprocess.Popen(argv, env=ros_env, stderr=subprocess.PIPE, text=True)
+             for argv in (["spindle_plant", "--ros-args", "-p", "rpm:=1000.0", "-p", "lockstep_max_speed:=1.0"],
+                          ["zero_controller"], ["dps_camera", "--ros-args", "-p", "height_px:=256"],
+                          ["dps_pipeline", "--ros-args", "-p", "height_px:=256"])]
+    try:
+        time.sleep(8.0)
+    finally:
+        for p in procs:
+            p.send_signal(signal.SIGTERM)
+        results = [(p.wait(timeout=20), p.stderr.read()) for p in procs]
+    for code, err in results:
+        assert code == 0 and "Traceback" not in err, err
