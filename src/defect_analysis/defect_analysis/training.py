@@ -41,6 +41,7 @@ MIN_TRAIN_AMPLITUDE_UM = 1.0
 _CLASS_OF_RATE = {0.5: "once_per_two_revs", 1.0: "once_per_rev", 2.0: "twice_per_rev"}
 DEFAULT_RECORDS = 720
 DEFAULT_SEED = 1  # the packaged model
+MIN_RECORDS = len(KNIVES) * (1 + len(PER_REV))  # one per knife count and class
 NETWORK = {"nodes_per_class": 3, "learning_rate": 0.1, "epochs": 300}
 
 
@@ -197,12 +198,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(DEFAULT_MODEL_PATH), help="model file to write")
     ap.add_argument("--records", type=int, default=DEFAULT_RECORDS,
                     help=f"records to simulate (default {DEFAULT_RECORDS}; the thesis used 600; at least "
-                         f"{len(KNIVES) * 4}, one per knife count and class)")
+                         f"{MIN_RECORDS}, one per knife count and class)")
     args = ap.parse_args(argv)
     prog = ap.prog
-    least = len(KNIVES) * (1 + len(PER_REV))
-    if args.records < least:
-        return fail(prog, f"--records {args.records}: expected at least {least} (one per knife count and class)")
+    if args.records < MIN_RECORDS:
+        return fail(prog, f"--records {args.records}: expected at least {MIN_RECORDS} "
+                          "(one per knife count and class)")
     if args.seed < 0:
         return fail(prog, f"--seed {args.seed}: expected an integer >= 0")
     out_dir = os.path.dirname(os.path.abspath(args.out or "."))

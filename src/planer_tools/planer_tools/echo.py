@@ -26,8 +26,8 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.count < 0:
         return fail(PROG, f"--count must be >= 0, got {args.count}")
-    if finite_seconds_problem("--wait-s", args.wait_s, 3600.0):
-        return fail(PROG, finite_seconds_problem("--wait-s", args.wait_s, 3600.0))
+    if problem := finite_seconds_problem("--wait-s", args.wait_s, 3600.0):
+        return fail(PROG, problem)
     if args.once and args.count:
         return fail(PROG, "--once and --count exclude each other")
     topic = args.topic if args.topic.startswith("/") else "/" + args.topic

@@ -2,8 +2,8 @@
 
 Kept free of node logic so every package's node declares parameters the same way.  What the user
 types on the command line is forgiven where it is unambiguous (``-p rpm:=3000`` for a double,
-``[60, 60]`` for a double array, ``[]`` for an empty list) and otherwise refused as a ValueError
-that names the parameter, the value and what was expected (``run_node`` prints it in one line).
+``[60, 60]`` for a double array) and otherwise refused as a ValueError that names the parameter,
+the value and what was expected (``run_node`` prints it in one line); an empty list is refused.
 NaN and infinity are refused for every parameter declared with a range.
 """
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -24,6 +24,11 @@ def _expected(default) -> str:
     if isinstance(default, (list, tuple)):
         return "a list of integers, e.g. [1, 2]"
     return type(default).__name__
+
+
+def _no_value(name: str, default) -> str:
+    return (f"parameter {name} has no value: expected {_expected(default)}"
+            + (", not an empty list" if isinstance(default, (list, tuple)) else ""))
 
 
 def _forgiven(default, given):
@@ -53,12 +58,11 @@ def declare(node, name: str, default, description: str, *, float_range=None, int
         try:
             value = node.declare_parameter(name, default, descriptor).value
             if value is None and default is not None:     # `-p name:=[]` arrives as "not set"
-                raise ValueError(f"parameter {name} has no value: expected {_expected(default)}"
-                                 + (", not an empty list" if isinstance(default, (list, tuple)) else ""))
+                raise ValueError(_no_value(name, default))
             return value
         except InvalidParameterTypeException:
             if isinstance(default, (list, tuple)) and isinstance(given, (bytes, list, tuple)) and len(given) == 0:
-                raise ValueError(f"parameter {name} = []: expected {_expected(default)}, not an empty list") from None
+                raise ValueError(_no_value(name, default)) from None
             fixed = _forgiven(default, given)
             if fixed is None:
                 raise ValueError(f"parameter {name} = {given!r}: expected {_expected(default)}") from None
@@ -67,3 +71,13 @@ def declare(node, name: str, default, description: str, *, float_range=None, int
         bounds = (f"{float_range[0]:g}..{float_range[1]:g}" if float_range is not None
                   else f"{int_range[0]}..{int_range[1]}" if int_range is not None else "a valid value")
         raise ValueError(f"parameter {name} = {given!r}: expected {bounds}") from None
+
+
+def knife_positions_problem(counts, counts_per_rev: int = 2000) -> str | None:
+    """Why ``knife_positions_counts`` cannot place the knives, or None (one check for every node that
+    takes the parameter): distinct encoder counts within a revolution, at least one."""
+    counts = list(counts)
+    if not counts or len(set(counts)) != len(counts) or any(not 0 <= c < counts_per_rev for c in counts):
+        return (f"parameter knife_positions_counts = {counts}: expected distinct encoder counts "
+                f"0..{counts_per_rev - 1}, one per knife")
+    return None

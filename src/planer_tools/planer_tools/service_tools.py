@@ -10,7 +10,7 @@ services, as ``ros2 param get|set``; a refusal prints the node's reason and exit
 import sys
 
 from planer_tools import contract
-from planer_tools.cli import OneLineArgumentParser, fail
+from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem
 from planer_tools.graph import tool_node
 
 
@@ -34,8 +34,8 @@ def identify_main(argv=None) -> int:
         value = getattr(args, name)
         if not value >= 0:
             return fail(prog, f"--{name.replace('_', '-')} {value}: expected >= 0 (0 = default)")
-    if not args.timeout_s > 0:
-        return fail(prog, f"--timeout-s {args.timeout_s}: expected > 0 s")
+    if problem := finite_seconds_problem("--timeout-s", args.timeout_s):
+        return fail(prog, problem)
     from planer_msgs.srv import Identify
     with tool_node("planer_identify") as (node, executor):
         client = node.create_client(Identify, contract.IDENTIFY_SERVICE)
@@ -72,6 +72,8 @@ def param_main(argv=None) -> int:
     args = p.parse_args(argv)
     if (args.verb == "set") != (args.value is not None):
         return fail(prog, "set needs NODE NAME VALUE; get takes NODE NAME only")
+    if problem := finite_seconds_problem("--timeout-s", args.timeout_s):
+        return fail(prog, problem)
     from rcl_interfaces.srv import GetParameters, SetParameters
     from rclpy.parameter import Parameter, parameter_value_to_python
     node_name = args.node.lstrip("/")

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 
 from planer_msgs.msg import SpindleSample
 from planer_tools import contract
-from planer_tools.cli import OneLineArgumentParser, fail
+from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem
 from planer_tools.graph import tool_node
 
 from .replay import write_log
@@ -30,8 +30,8 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.count < 2:
         return fail(PROG, f"--count {args.count}: expected >= 2 samples")
-    if not args.wait_s > 0:
-        return fail(PROG, f"--wait-s {args.wait_s}: expected > 0 s")
+    if problem := finite_seconds_problem("--wait-s", args.wait_s, 3600.0):
+        return fail(PROG, problem)
     try:
         open(args.out, "a").close()
     except OSError as exc:

@@ -36,8 +36,6 @@ class ReplayNode(Node):
                                             "start playing once this many subscribers listen", int_range=(0, 1000))
         if not path:
             raise ValueError("parameter log_path is empty: expected the path of a CSV sensor log")
-        if not (math.isfinite(self.rate_factor) and self.rate_factor > 0):
-            raise ValueError(f"parameter rate_factor = {self.rate_factor}: expected > 0")
         self.samples = read_log(path)
         self.next = 0
         self.loops = 0             # completed passes through the log (loop mode)

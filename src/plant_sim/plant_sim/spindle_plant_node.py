@@ -35,7 +35,7 @@ from planer_msgs.msg import (ActuatorCommand, FeedSample, MachiningParameters, S
 from planer_tools import contract
 from planer_tools.surface_stats import rmax, width_sd_mm
 from planer_tools.node_main import run_node
-from planer_tools.ros_params import declare
+from planer_tools.ros_params import declare, knife_positions_problem
 
 from .feed_table import FeedTableConfig
 from .imbalance import ImbalanceMass
@@ -154,10 +154,8 @@ class SpindlePlantNode(Node):
         bad_radii = [r for r in p["knife_radii_mm"] if not (math.isfinite(r) and 10.0 <= r <= 500.0)]
         if bad_radii:
             raise PlantParameterError(f"parameter knife_radii_mm has {bad_radii[0]!r}: expected radii of 10..500 mm")
-        counts = list(p["knife_positions_counts"])
-        if any(not 0 <= c < 2000 for c in counts) or len(set(counts)) != len(counts):
-            raise PlantParameterError(f"parameter knife_positions_counts = {counts}: expected distinct encoder "
-                                      "counts 0..1999, one per knife")
+        if problem := knife_positions_problem(p["knife_positions_counts"]):
+            raise PlantParameterError(problem)
         if len(p["knife_positions_counts"]) != len(p["knife_radii_mm"]):
             raise PlantParameterError(
                 f"parameter knife_positions_counts has {len(p['knife_positions_counts'])} entries: expected one "

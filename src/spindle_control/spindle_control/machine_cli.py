@@ -364,8 +364,8 @@ def main(argv=None) -> int:
     if args.png and args.all_speeds:
         print("planer-machine: --png draws one run; use --rpm instead of --all-speeds", file=sys.stderr)
         return 2
-    if args.png and png_path_problem("--png", args.png):
-        print(f"planer-machine: {png_path_problem('--png', args.png)}", file=sys.stderr)
+    if args.png and (problem := png_path_problem("--png", args.png)):
+        print(f"planer-machine: {problem}", file=sys.stderr)
         return 2
     graph = args.graph or args.processes
     if args.static_missing and not (graph and args.scenario == "secondary-loop"):

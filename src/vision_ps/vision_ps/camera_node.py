@@ -36,7 +36,7 @@ from planer_tools.ros_params import declare
 
 from . import camera_sim as cs
 from .albedo import SPECIES
-from .lighting import AZIMUTHS_DEG, ZENITH_DEG
+from .lighting import AZIMUTHS_DEG, ZENITH_DEG, ps_azimuths_problem
 
 SOURCES = ("sim", "device", "folder")
 CSV_COLUMNS = ("file", "encoder_count", "light_index")
@@ -164,11 +164,8 @@ class DpsCameraNode(Node):
                              f"light ({p['lights']})")
         if not 0 < p["zenith_deg"] < 90:
             raise ValueError(f"parameter zenith_deg = {p['zenith_deg']}: expected 0 < zenith < 90 deg")
-        az = list(p["azimuths_deg"])
-        if not all(math.isfinite(a) for a in az) or \
-                abs(math.cos(math.radians(az[0])) - math.cos(math.radians(az[1]))) < 1e-6:
-            raise ValueError(f"parameter azimuths_deg = {az}: expected finite azimuths, lights 0 and 1 with "
-                             "cos(t1) != cos(t2) (eq. 4.7)")
+        if problem := ps_azimuths_problem(p["azimuths_deg"]):
+            raise ValueError(f"parameter azimuths_deg = {problem}")
         for name in ("width_px", "height_px"):
             if not 16 <= p[name] <= 8192:
                 raise ValueError(f"parameter {name} = {p[name]}: expected 16..8192 px")

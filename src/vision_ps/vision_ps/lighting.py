@@ -11,10 +11,21 @@ import math
 
 import numpy as np
 
-__all__ = ["light_direction", "light_matrix", "lambert", "ZENITH_DEG", "AZIMUTHS_DEG"]
+__all__ = ["light_direction", "light_matrix", "lambert", "ps_azimuths_problem", "ZENITH_DEG", "AZIMUTHS_DEG"]
 
 ZENITH_DEG = 80.0  # section 4.4/4.5: optimum 80-85 deg; 80 deg used for Table 4.1
 AZIMUTHS_DEG = (0.0, 180.0, 150.0)  # PS pair (Fig. 4.2) and the third light for albedo (sec. 4.5)
+
+
+def ps_azimuths_problem(azimuths_deg) -> str | None:
+    """Why these azimuths cannot light a photometric pair, or None: at least two finite azimuths, and
+    lights 0 and 1 with cos(t1) != cos(t2), or eq. 4.7 has no solution."""
+    az = list(azimuths_deg)
+    if len(az) < 2 or not all(math.isfinite(a) for a in az):
+        return f"{az}: expected at least two finite azimuths"
+    if abs(math.cos(math.radians(az[0])) - math.cos(math.radians(az[1]))) < 1e-6:
+        return f"{az}: lights 0 and 1 need cos(t1) != cos(t2) (eq. 4.7)"
+    return None
 
 
 def light_direction(zenith_deg: float, azimuth_deg: float) -> np.ndarray:

@@ -36,12 +36,12 @@ from planer_msgs.msg import (FeedSample, MachiningParameters, PhotometricFrame, 
                              SurfaceQuality)
 from planer_tools import contract
 from planer_tools.node_main import run_node
-from planer_tools.ros_params import declare
+from planer_tools.ros_params import declare, knife_positions_problem
 
 from . import marks as marks_mod
 from .encoder_log import EncoderLog
 from . import photometric as ph
-from .lighting import AZIMUTHS_DEG, ZENITH_DEG
+from .lighting import AZIMUTHS_DEG, ZENITH_DEG, ps_azimuths_problem
 from .registration import exposure_offset_mm, image_to_workpiece_mm, shift_from_counts
 from .validation import REASONS, FrameInfo, validate_frame
 
@@ -147,16 +147,10 @@ class DpsPipelineNode(Node):
         }
         if not 0 < p["zenith_deg"] < 90:
             raise ValueError(f"parameter zenith_deg = {p['zenith_deg']}: expected 0 < zenith < 90 deg")
-        if len(p["azimuths_deg"]) < 2 or not all(math.isfinite(a) for a in p["azimuths_deg"]):
-            raise ValueError(f"parameter azimuths_deg = {list(p['azimuths_deg'])}: expected at least two finite "
-                             "azimuths")
-        if abs(math.cos(math.radians(p["azimuths_deg"][0])) - math.cos(math.radians(p["azimuths_deg"][1]))) < 1e-6:
-            raise ValueError(f"parameter azimuths_deg = {list(p['azimuths_deg'])}: lights 0 and 1 need "
-                             "cos(t1) != cos(t2) (eq. 4.7)")
-        counts = list(p["knife_positions_counts"])
-        if not counts or len(set(counts)) != len(counts) or any(not 0 <= c < 2000 for c in counts):
-            raise ValueError(f"parameter knife_positions_counts = {counts}: expected distinct encoder counts "
-                             "0..1999, one per knife")
+        if problem := ps_azimuths_problem(p["azimuths_deg"]):
+            raise ValueError(f"parameter azimuths_deg = {problem}")
+        if problem := knife_positions_problem(p["knife_positions_counts"]):
+            raise ValueError(problem)
         for name in ("px_per_count", "mm_per_count", "knife_radius_mm", "rpm", "feed_mm_s", "stitch_taper_mm"):
             if not (math.isfinite(p[name]) and p[name] >= 0):
                 raise ValueError(f"parameter {name} = {p[name]}: expected >= 0 (0 = unknown/automatic)")

@@ -23,7 +23,7 @@ from rclpy.node import Node
 from planer_msgs.msg import ControllerStatus, FeedSample, RunoutReference, SpindleSample, SurfaceProfile, SurfaceQuality
 from planer_tools import contract
 from planer_tools.node_main import run_node
-from planer_tools.ros_params import declare
+from planer_tools.ros_params import declare, knife_positions_problem
 
 from .correction_cycle import CorrectionCycle, CycleConfig
 from .encoder_log import EncoderLog
@@ -51,9 +51,8 @@ class RunoutCorrectorNode(Node):
         max_runout = d("max_runout_um", 20.0, "clip corrected run-outs to this [um at the cutterhead] (0 = no clip; "
                                               "0.98 x the actuators' reach of the rig is about 20 um)",
                        float_range=(0.0, 200.0))
-        if len(set(counts)) != len(counts) or any(not 0 <= c < 2000 for c in counts):
-            raise ValueError(f"parameter knife_positions_counts = {list(counts)}: expected distinct encoder counts "
-                             "0..1999, one per knife")
+        if problem := knife_positions_problem(counts):
+            raise ValueError(problem)
         self.cycle = CorrectionCycle(CycleConfig(
             knife_count=len(counts), knife_bottom_angles_rad=tuple(knife_bottom_angles_from_counts(counts)),
             radius_mm=d("knife_radius_mm", 60.0, "knife cutting radius [mm] (mark curvature, eq. 3.25)"),
