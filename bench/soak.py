@@ -65,8 +65,8 @@ def main(argv=None):
     context = Context()
     rclpy.init(context=context, domain_id=10 + (os.getpid() + 71) % 90)
     plant = SpindlePlantNode(context=context, parameter_overrides=[
-        Parameter("mode", value="realtime"), Parameter("surface_revs", value=args.surface_revs), Parameter("rpm", value=3000.0),
-        Parameter("imbalance_mass_g", value=21.0)])
+        Parameter("mode", value="realtime"), Parameter("surface_revs", value=args.surface_revs),
+        Parameter("rpm", value=3000.0), Parameter("imbalance_mass_g", value=21.0)])
     ctl = LqgControllerNode(context=context, parameter_overrides=[
         Parameter("knowledge_base_path", value=kb_path), Parameter("rpm", value=3000.0),
         Parameter("watchdog_periods", value=args.watchdog_periods)] + (

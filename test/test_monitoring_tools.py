@@ -86,7 +86,8 @@ def test_a_second_set_up_installs_and_builds_nothing():
     (the bootstrap's stamp matches, it prints nothing) nor rebuild (the build stamp is up to date)."""
     import pathlib
     root = pathlib.Path(__file__).resolve().parents[1]
-    assert (root / ".venv" / ".planer-bootstrap").is_file(), "no .venv/.planer-bootstrap: run the tests through `make test`"
+    assert (root / ".venv" / ".planer-bootstrap").is_file(), \
+        "no .venv/.planer-bootstrap: run the tests through `make test`"
     boot = subprocess.run([str(root / "tools" / "bootstrap.sh")], capture_output=True, text=True, timeout=60)
     assert boot.returncode == 0 and boot.stdout == "" and boot.stderr == "", boot.stderr
     build = subprocess.run(["make", "-C", str(root), "-q", "--no-print-directory", "install/.planer-built"],
@@ -118,7 +119,8 @@ def test_a_misspelt_parameter_is_named_not_silently_ignored():
 @pytest.mark.parametrize("argv, says", [
     (["spindle_plant", "--ros-args", "-p", "rpm:=abc"], "SpindlePlantNode: parameter rpm = 'abc': expected a number"),
     (["spindle_plant", "--ros-args", "-p", "knife_radii_mm:=[]"], "parameter knife_radii_mm has no value"),
-    (["spindle_plant", "--ros-args", "-p", "imbalance_mass_g:=1e9"], "imbalance_mass_g = 1000000000.0: expected 0..500"),
+    (["spindle_plant", "--ros-args", "-p", "imbalance_mass_g:=1e9"],
+     "imbalance_mass_g = 1000000000.0: expected 0..500"),
     (["lqg_controller", "--ros-args", "-p", "voltage_limit_v:=200.0"], "voltage_limit_v = 200.0: expected 0..150"),
     (["lqg_controller", "--ros-args", "-p", "rpm:=nan"], "parameter rpm = nan: expected 600..6000"),
     (["zero_controller", "--ros-args", "-p"], "zero_controller: bad ROS arguments:"),

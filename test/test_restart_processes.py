@@ -23,7 +23,8 @@ def test_killed_controller_restarts_into_tracking(ros_context, spin_nodes, wait_
                                 inter_sample=ident.inter_sample, model_order=ident.order))
     kb.save(kb_path)
     plant = SpindlePlantNode(context=ros_context, parameter_overrides=[
-        Parameter("rpm", value=1000.0), Parameter("surface_revs", value=0), Parameter("lockstep_timeout_s", value=0.02)])
+        Parameter("rpm", value=1000.0), Parameter("surface_revs", value=0),
+        Parameter("lockstep_timeout_s", value=0.02)])
     watcher = Node("status_watcher", context=ros_context)
     statuses, commands, counts = [], [], {}
     watcher.create_subscription(ControllerStatus, contract.CONTROLLER_STATUS, statuses.append, contract.RESULTS)

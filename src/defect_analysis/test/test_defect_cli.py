@@ -59,9 +59,11 @@ BAD = {
     "empty": lambda t: ([str(_bad(t, "e.csv", ""))] + ARGS, "e.csv"),
     "too short": lambda t: ([str(_csv(t / "s.csv", revs=1))] + ARGS, "revolutions"),
     "knives 0": lambda t: ([str(_csv(t / "k.csv")), "--knives", "0", "--rpm", "3000", "--feed-mm-s", "600"], "knives"),
-    "negative rpm": lambda t: ([str(_csv(t / "r.csv")), "--knives", "4", "--rpm", "-3000", "--feed-mm-s", "600"], "rpm"),
+    "negative rpm": lambda t: ([str(_csv(t / "r.csv")), "--knives", "4", "--rpm", "-3000", "--feed-mm-s", "600"],
+                               "rpm"),
     "pitch vs radius": lambda t: ([str(_csv(t / "q.csv")), *ARGS, "--radius-mm", "4"], "pitch"),
-    "knives not int": lambda t: ([str(_csv(t / "i.csv")), "--knives", "2.5", "--rpm", "3000", "--feed-mm-s", "600"], "--knives"),
+    "knives not int": lambda t: ([str(_csv(t / "i.csv")), "--knives", "2.5", "--rpm", "3000", "--feed-mm-s", "600"],
+                                 "--knives"),
     "missing option": lambda t: ([str(_csv(t / "m.csv")), "--knives", "4"], "required"),
 }
 

@@ -207,7 +207,8 @@ class RigDynamics:
                  "<= 1e-4 s (internal integration at >= 10 kHz)")
         n_sub = round(control_period_s / integration_step_s)
         _require(n_sub >= 1 and abs(n_sub * integration_step_s - control_period_s) < 1e-9, w,
-                 "control_period_s", control_period_s, f"an integer multiple of integration_step_s={integration_step_s}")
+                 "control_period_s", control_period_s,
+                 f"an integer multiple of integration_step_s={integration_step_s}")
         _require(isinstance(amplifier_time_constant_s, (int, float)) and amplifier_time_constant_s >= 0, w,
                  "amplifier_time_constant_s", amplifier_time_constant_s, ">= 0")
         _require(isinstance(input_switch_substep, int) and 0 <= input_switch_substep < n_sub, w,

@@ -94,7 +94,8 @@ class SpindlePlantNode(Node):
 
         self.sample_pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
         self.feed_pub = self.create_publisher(FeedSample, contract.FEED_SAMPLE, contract.CONTROL_STREAM)
-        self.surface_pub = self.create_publisher(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, contract.GROUND_TRUTH_STREAM)
+        self.surface_pub = self.create_publisher(SurfaceProfile, contract.GROUND_TRUTH_PROFILE,
+                                                 contract.GROUND_TRUTH_STREAM)
         self.quality_pub = self.create_publisher(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, contract.RESULTS)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND, self._on_command,
@@ -183,7 +184,8 @@ class SpindlePlantNode(Node):
             if p["imbalance_mass_g"] != 0.0:
                 added = (ImbalanceMass(p["imbalance_mass_g"], p["imbalance_radius_mm"], p["imbalance_angle_rad"]),)
             elif not p["imbalance_radius_mm"] > 0:
-                raise PlantParameterError(f"parameter imbalance_radius_mm = {p['imbalance_radius_mm']}: expected > 0 mm")
+                raise PlantParameterError(
+                    f"parameter imbalance_radius_mm = {p['imbalance_radius_mm']}: expected > 0 mm")
             kwargs = {} if p["residual_imbalance"] else {"residual": None}
             return SpindleConfig(
                 preset=p["preset"], rpm=p["rpm"], control_period_s=1.0 / p["control_rate_hz"],

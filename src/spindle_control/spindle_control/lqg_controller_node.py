@@ -61,8 +61,8 @@ class LqgControllerNode(Node):
                                   "good consecutive samples after which a stream fault re-arms (0 = stay latched)",
                                   int_range=(0, 10_000_000)),
             knife_count=d("knife_count", defaults.knife_count, "knives on the cutterhead", int_range=(1, 64)),
-            control_period_s=1.0 / d("control_rate_hz", 1.0 / defaults.control_period_s, "control rate [Hz], 100..20000",
-                                     float_range=(100.0, 20000.0)),
+            control_period_s=1.0 / d("control_rate_hz", 1.0 / defaults.control_period_s,
+                                     "control rate [Hz], 100..20000", float_range=(100.0, 20000.0)),
         )
         kr = d("kr", 0.0, "reference feedforward gain K_r (0 = 1 / static gain of the model)")
         lag = d("lag_advance_s", -1.0, "reference advance [s] (negative = the model's measured lag), at most 0.02",

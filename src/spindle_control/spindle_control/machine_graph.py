@@ -109,7 +109,8 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
             "rpm": float(rpm), "feed_speed_mm_s": float(feed_mm_s), "feed_max_mm_s": max(500.0, 1.25 * feed_mm_s),
             "knife_radii_mm": radii, "knife_positions_counts": counts, "seed": int(seed), "surface_revs": SAMPLE_REVS,
             "lockstep_timeout_s": 2.0, "lockstep_max_speed": float(max_speed),
-            "imbalance_mass_g": float(imbalance_g_mm) / IMBALANCE_RADIUS_MM, "imbalance_radius_mm": IMBALANCE_RADIUS_MM}),
+            "imbalance_mass_g": float(imbalance_g_mm) / IMBALANCE_RADIUS_MM,
+            "imbalance_radius_mm": IMBALANCE_RADIUS_MM}),
         NodeSpec("vision_ps", "dps_camera", "vision_ps.camera_node:DpsCameraNode", {
             "height_px": CAMERA_ROWS, "view_offset_mm": CAMERA_VIEW_OFFSET_MM, "bits": 12, "seed": int(seed) + 1,
             "exposure_s": float(exposure_s), "gain_db": float(gain_db), "fps": float(feed_mm_s) / FRAME_TRAVEL_MM}),
@@ -253,7 +254,8 @@ class _Graph:
                 last = time.monotonic()
                 st = self.observer.status
                 self.say(f"  {what}: {self.observer.samples / 1000.0:.1f} s simulated, table "
-                         f"{self.observer.table_mm:.0f} mm" + (f", reference rev {st.reference_revision}" if st else ""))
+                         f"{self.observer.table_mm:.0f} mm"
+                         + (f", reference rev {st.reference_revision}" if st else ""))
 
     def _check_children(self, what: str):
         for spec, child in zip(self.specs, self.children):

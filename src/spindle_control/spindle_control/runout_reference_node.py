@@ -45,7 +45,8 @@ class RunoutReferenceNode(Node):
 
     def _reference(self, changes: dict) -> RunoutReference:
         v = {name: changes.get(name, self.get_parameter(name).value) for name in FIELDS}
-        ref = RunoutReference(runout_um=tuple(v["runouts_um"]), knife_position_counts=tuple(v["knife_positions_counts"]),
+        ref = RunoutReference(runout_um=tuple(v["runouts_um"]),
+                              knife_position_counts=tuple(v["knife_positions_counts"]),
                               reference_knife=v["reference_knife"], pulse_shape=v["pulse_shape"],
                               pulse_width_fraction=v["pulse_width_fraction"], rise_time_s=v["rise_time_s"],
                               fall_time_s=v["fall_time_s"], revision=self.revision)
