@@ -7,11 +7,13 @@ BUILD_STAMP := install/.planer-built
 SOURCES := colcon.meta $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' -not -path '*/.pytest_cache/*' -not -path '*/.hypothesis/*' 2>/dev/null)
 WITH_ENV := tools/with-env
 PYTEST_ARGS ?=
+# The edit-test loop's tier: every package's core tests and the pure (ROS-free) cross-package tests, no graphs.
+FAST_TESTS := src/*/test test/test_package_dependencies.py
 
-.PHONY: test demo bench soak build bootstrap clean help
+.PHONY: test test-fast lint demo bench soak build bootstrap clean help
 
 help:
-	@echo "make test | demo | bench | soak | build | clean"
+	@echo "make test | test-fast | lint | demo | bench | soak | build | clean"
 
 bootstrap:
 	@tools/bootstrap.sh
@@ -26,8 +28,15 @@ $(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
 	  --cmake-args -DPython3_EXECUTABLE="$(CURDIR)/.venv/bin/python" >&2
 	@touch $@
 
-test: build
+# ruff, pinned in the lock files, configured in ruff.toml; `make test` and `make test-fast` run it first.
+lint: bootstrap
+	@.venv/bin/ruff check --quiet .
+
+test: lint build
 	@$(WITH_ENV) python -m pytest -q --import-mode=importlib -p no:cacheprovider $(PYTEST_ARGS) src/*/test test
+
+test-fast: lint build
+	@$(WITH_ENV) python -m pytest -q --import-mode=importlib -p no:cacheprovider $(PYTEST_ARGS) $(FAST_TESTS)
 
 demo: build
 	@$(WITH_ENV) tools/demo
@@ -45,4 +54,4 @@ clean:
 
 # Any other target: one line, exit 2.
 .DEFAULT:
-	$(error unknown target '$@' (known: test demo bench soak build clean))
+	$(error unknown target '$@' (known: test test-fast lint demo bench soak build clean))
