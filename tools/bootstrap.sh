@@ -47,7 +47,7 @@ fi
   2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
 
 if [ "$mode" = wheels ]; then
-  # Fix-up 2 of shared/notes/ros2-on-this-machine.md: the wheels' CMake exports name the wheel build
+  # Fix-up 2 (the PyPI ROS wheels): the wheels' CMake exports name the wheel build
   # machine's Python include and site-packages; point them at this machine's (idempotent).
   py_include=$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
   site=$("$venv/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')

@@ -6,6 +6,7 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
+    package_data={PACKAGE: ["data/*.json"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
@@ -16,7 +17,8 @@ setup(
     maintainer_email="planer-dev@example.com",
     description="Monitoring without the ros2 CLI: planer-echo and planer-topics.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["planer-echo = planer_tools.echo:main", "planer-topics = planer_tools.topics:main",
+    entry_points={"console_scripts": ["planer-echo = planer_tools.echo:main",
+                                     "planer-topics = planer_tools.topics:main",
                                      "planer-identify = planer_tools.service_tools:identify_main",
                                      "planer-param = planer_tools.service_tools:param_main"]},
 )

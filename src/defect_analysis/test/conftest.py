@@ -15,4 +15,4 @@ from planer_tools.thesis_reference import load_tables  # noqa: E402
 
 @pytest.fixture(scope="session")
 def thesis_tables():
-    return load_tables(__file__)
+    return load_tables()

@@ -1,32 +1,59 @@
-"""Where the thesis' machine-readable tables live, found one way for every test and benchmark.
+"""The thesis' tables, machine-readable, carried as package data and found one way everywhere.
 
-The tables are targets to compare with, never inputs to the code.  They sit in
-``shared/reference/thesis-tables.json`` beside the clone (``../shared``); ``PLANER_REFERENCE_DIR``
-points elsewhere.  A missing file is an error that says where it looked, not a silent skip.
+The tables (``planer_tools/data/thesis-tables.json``, transcribed from the thesis) are targets to compare
+with and the thesis machine's description (knife run-outs and positions, reference pulse trains); the
+code computes every result itself. ``PLANER_REFERENCE_DIR`` points at another directory holding a
+``thesis-tables.json`` (for a corrected transcription); nothing outside the installed package is read
+otherwise. A missing or malformed file is an error that says where it looked.
 """
+import functools
 import json
 import os
+from importlib import resources
 from pathlib import Path
 
-__all__ = ["tables_path", "load_tables"]
+__all__ = ["TABLES_FILE", "tables_path", "load_tables", "table", "column"]
 
-_RELATIVE = Path("shared") / "reference" / "thesis-tables.json"
+TABLES_FILE = "thesis-tables.json"
 
 
-def tables_path(start: str | os.PathLike | None = None) -> Path:
-    """The tables file: $PLANER_REFERENCE_DIR, else ``shared/reference`` above ``start`` or the cwd."""
+def tables_path() -> Path:
+    """The tables file: ``$PLANER_REFERENCE_DIR/thesis-tables.json`` if set, else the packaged copy."""
     env = os.environ.get("PLANER_REFERENCE_DIR")
-    candidates = [Path(env) / "thesis-tables.json"] if env else []
-    for origin in (Path(start).resolve() if start else None, Path.cwd().resolve()):
-        if origin is not None:
-            candidates += [parent / _RELATIVE for parent in (origin, *origin.parents)]
-    for path in candidates:
-        if path.is_file():
-            return path
-    raise FileNotFoundError(f"{_RELATIVE} not found above {start or Path.cwd()} "
-                            "(expected ../shared beside the clone, or set PLANER_REFERENCE_DIR)")
+    path = Path(env) / TABLES_FILE if env else Path(str(resources.files("planer_tools") / "data" / TABLES_FILE))
+    if not path.is_file():
+        where = f"PLANER_REFERENCE_DIR={env}" if env else "the planer_tools package data"
+        raise FileNotFoundError(f"{TABLES_FILE} not found at {path} ({where})")
+    return path
 
 
-def load_tables(start: str | os.PathLike | None = None) -> dict:
-    """The parsed tables (see :func:`tables_path`)."""
-    return json.loads(tables_path(start).read_text(encoding="utf-8"))
+@functools.lru_cache(maxsize=4)
+def _load(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a readable tables file ({exc})") from None
+
+
+def load_tables() -> dict:
+    """The parsed tables (see :func:`tables_path`); one parse per process, a fresh copy per call."""
+    return json.loads(json.dumps(_load(tables_path())))
+
+
+def table(name: str) -> dict:
+    """One table by its key (``"table_8_2_tracking_error_pct"``); a missing key names the known ones."""
+    tables = _load(tables_path())
+    if name not in tables:
+        raise KeyError(f"no table {name!r} in {tables_path()} (known: {', '.join(sorted(tables))})")
+    return json.loads(json.dumps(tables[name]))
+
+
+def column(name: str, col: str, key_col: int = 0) -> dict:
+    """``{row[key_col]: row[col]}`` of a table with ``columns``/``rows``; integral numeric keys as int."""
+    t = table(name)
+    i = t["columns"].index(col)
+
+    def key(v):
+        return int(v) if isinstance(v, (int, float)) and float(v).is_integer() else v
+
+    return {key(row[key_col]): row[i] for row in t["rows"]}

@@ -1,6 +1,6 @@
 """ECAT / CAT simulator against the thesis (chapter 3, sections 5.3 and 8.3) and first principles.
 
-Thesis figures are read from shared/reference/thesis-tables.json; the code computes everything
+Thesis figures are read from the packaged tables (planer_tools.thesis_reference); the code computes everything
 from the cutting parameters.  Where the thesis contradicts its own parameters (Tables 3.3 and
 3.5) the tests pin what the exact geometry gives and check it against independent closed forms.
 """
@@ -18,7 +18,7 @@ WIDTH_TOL_MM = 0.01
 HEIGHT_TOL_UM = 0.15
 
 
-TABLES = load_tables(__file__)
+TABLES = load_tables()
 
 
 def _params(entry, **override):

@@ -13,7 +13,7 @@ from plant_sim.spindle_dynamics import (APPENDIX_B_A, APPENDIX_B_B, APPENDIX_B_C
 
 
 def test_appendix_b_matrices_exactly_as_printed():
-    ab = load_tables(__file__)["appendix_b_model"]
+    ab = load_tables()["appendix_b_model"]
     assert np.array_equal(APPENDIX_B_A, np.array(ab["A"]))
     assert np.array_equal(APPENDIX_B_B, np.array(ab["B"])[:, 0])
     assert np.array_equal(APPENDIX_B_C, np.array(ab["C"])[0])

@@ -35,6 +35,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from planer_tools import thesis_reference
+
 from .controller import SpindleController
 from .reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
 from .scenarios import Harness, _split, identify_on_machine, preset_controller_config
@@ -57,13 +59,25 @@ CAMERA_VIEW_OFFSET_MM = 150.0     # camera axis downstream of the cutterhead axi
 SETTLE_S, SETTLE_REVS = 1.5, 50   # as scenarios: the learning's time constant is 10 revolutions
 MIN_MARK_FRACTION = 0.1           # two-knife finish: the narrowest mark at least a tenth of the pitch
 
-# thesis figures, for the JSON (targets to compare with, never inputs)
-TABLE_8_8 = {1000: {"uncompensated_sd_mm": 1.26, "uncompensated_rmax_um": 20.95, "compensated_sd_mm": 0.13,
-                    "compensated_rmax_um": 13.82},
-             4000: {"compensated_sd_mm": 0.25, "compensated_rmax_um": 14.58}}
-SECTION_8_4 = {"imbalance_g_mm": 4060.0, "rpm": 1500.0, "feed_mm_s": 200.0, "vibration_um": 7.0,
-               "uncompensated_sd_mm": 3.46, "compensated_sd_mm": 0.64, "residual_vibration_um": 3.0}
-TWO_KNIFE_RUNS = {1200: 200.0, 2400: 240.0}     # Table 8.6 runs: rpm -> feed mm/s (5 mm, 3 mm pitch)
+
+
+def _table_8_8() -> dict:
+    """Table 8.8 as rpm -> {uncompensated,compensated}_{sd_mm,rmax_um} (for the JSON; never inputs)."""
+    out: dict = {}
+    for finish, rmax_um, *_, sd_mm in thesis_reference.table("table_8_8_quality")["rows"]:
+        kind, rpm, _unit = finish.split()
+        out.setdefault(int(rpm), {}).update({f"{kind}_sd_mm": sd_mm, f"{kind}_rmax_um": rmax_um})
+    return out
+
+
+_S84 = thesis_reference.table("section_8_4_imbalance_cut")
+TABLE_8_8 = _table_8_8()
+SECTION_8_4 = {"imbalance_g_mm": float(_S84["imbalance_g_mm"]), "rpm": float(_S84["rpm"]),
+               "feed_mm_s": float(_S84["feed_mm_s"]), "vibration_um": float(_S84["vibration_um_at_cutterhead"]),
+               "uncompensated_sd_mm": _S84["sd_uncompensated_mm"], "compensated_sd_mm": _S84["sd_compensated_mm"],
+               "residual_vibration_um": float(_S84["residual_vibration_um"])}
+_T86 = thesis_reference.table("table_8_6_two_knife")
+TWO_KNIFE_RUNS = {int(r["rpm"]): float(r["feed_mm_s"]) for r in _T86["runs"]}   # Table 8.6: rpm -> feed mm/s
 
 
 @dataclass(frozen=True)
@@ -89,8 +103,13 @@ class Cutterhead:
         return TWO_PI * np.asarray(self.knife_counts, np.float64) / 2000.0
 
 
-TABLE_8_7_CUTTERHEAD = Cutterhead("Table 8.7 four-knife", (0.0, -12.0, -2.0, 1.0), (60, 560, 1060, 1560))
-TABLE_8_6_CUTTERHEAD = Cutterhead("Table 8.6 two-knife", (0.0, 70.0), (83, 1084))
+def _thesis_cutterhead(name: str, key: str) -> Cutterhead:
+    t = thesis_reference.table(key)
+    return Cutterhead(name, tuple(float(e) for e in t["runouts_um"]), tuple(int(c) for c in t["knife_counts"]))
+
+
+TABLE_8_7_CUTTERHEAD = _thesis_cutterhead("Table 8.7 four-knife", "table_8_7_four_knife")
+TABLE_8_6_CUTTERHEAD = _thesis_cutterhead("Table 8.6 two-knife", "table_8_6_two_knife")
 
 
 def _say(progress: bool, text: str) -> None:
@@ -462,8 +481,8 @@ def run_cutting_imbalance(rpm: float = 1500.0, preset: str = "rig", seed: int = 
     out = _compare("cutting-imbalance", rpm, feed, head, head.runout_um, seed, model, preset, masses, progress)
     out["imbalance_g_mm"] = SECTION_8_4["imbalance_g_mm"]
     out["imbalance_angle_rad"] = masses[0].angle_rad
-    out["thesis"] = {"section": "8.4", "uncompensated_sd_mm": 3.46, "compensated_sd_mm": 0.64,
-                     "vibration_um": 7.0, "residual_vibration_um": 3.0,
+    out["thesis"] = {"section": "8.4", **{k: SECTION_8_4[k] for k in ("uncompensated_sd_mm", "compensated_sd_mm",
+                                                                        "vibration_um", "residual_vibration_um")},
                      "note": "the thesis saw a single-knife finish on wood; kinematics alone give about 0.66 mm "
                              "uncompensated with all knives visible"}
     for key in ("uncompensated", "compensated"):

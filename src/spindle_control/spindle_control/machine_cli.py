@@ -22,16 +22,17 @@ import json
 import math
 import sys
 
+from planer_tools import thesis_reference
 from planer_tools.cli import png_path_problem, quiet_on_closed_pipe
 
 from .knowledge_base import KnowledgeBaseError
 
 __all__ = ["main"]
 
-THESIS = {
-    "tracking": {2000: 1.4, 3000: 1.4, 4000: 3.2, 5000: 3.3},                 # Table 8.2 average error %
-    "imbalance": {1000: 80.0, 2000: 72.0, 3000: 78.2, 4000: 60.0},            # Table 8.3 reduction %
-    "tracking-imbalance": {1000: 99.5, 2000: 96.6, 3000: 93.8, 4000: 75.8},   # Table 8.5 efficiency %
+THESIS = {  # the comparison column of the JSON, rpm -> figure
+    "tracking": thesis_reference.column("table_8_2_tracking_error_pct", "avg"),                # average error %
+    "imbalance": thesis_reference.column("table_8_3_vibration", "reduction_pct"),              # reduction %
+    "tracking-imbalance": thesis_reference.column("table_8_5_tracking_with_imbalance", "efficiency"),  # %
 }
 DEFAULT_RPM = {"tracking": 3000.0, "imbalance": 3000.0, "tracking-imbalance": 1000.0, "chapter7": 600.0,
                "cutting": 1000.0, "cutting-imbalance": 1500.0, "two-knife": 2400.0, "secondary-loop": 1000.0}
@@ -182,13 +183,17 @@ def _summary(args, out) -> str:
     if s == "two-knife":
         def marks(o):
             w = ", ".join(f"knife {k} {v:.2f} mm" for k, v in o["mean_width_mm_per_knife"].items())
-            return f"{w}, narrowest {o['min_width_mm']:.2f} mm, two-knife finish {'yes' if o['two_knife_finish'] else 'no'}"
+            return (f"{w}, narrowest {o['min_width_mm']:.2f} mm, "
+                    f"two-knife finish {'yes' if o['two_knife_finish'] else 'no'}")
         c = out["compensated"]
         return (f"two-knife {out['rpm']:g} rpm, {out['feed_mm_s']:.1f} mm/s: " + _cut_summary(out)
-                + f"; reference offset {out['reference_offset_um']:.1f} um, residual TIR {out['residual_tir_um']:.1f} um "
+                + f"; reference offset {out['reference_offset_um']:.1f} um, "
+                f"residual TIR {out['residual_tir_um']:.1f} um "
                 f"(ground truth {c['true_residual_tir_um']:.1f} um, uncompensated "
-                f"{out['uncompensated']['true_residual_tir_um']:.1f} um), saturations {c['controller']['saturation_count']}"
-                f"; marks uncompensated {marks(out['uncompensated'])} (camera {marks(out['uncompensated']['measured'])})"
+                f"{out['uncompensated']['true_residual_tir_um']:.1f} um), "
+                f"saturations {c['controller']['saturation_count']}"
+                f"; marks uncompensated {marks(out['uncompensated'])} "
+                f"(camera {marks(out['uncompensated']['measured'])})"
                 f"; compensated {marks(c)} (camera {marks(c['measured'])})")
     if s in CUTTING:
         return f"{s} {out['rpm']:g} rpm, {out['feed_mm_s']:.1f} mm/s: " + _cut_summary(out)

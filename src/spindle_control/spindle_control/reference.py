@@ -58,6 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planer_tools import thesis_reference
 from planer_tools.frames import sensor_to_actuator_um  # noqa: F401  (eq. 6.1, re-exported)
 
 __all__ = ["ReferenceError", "RunoutReference", "ReferenceProfile", "sensor_to_actuator_um",
@@ -68,11 +69,12 @@ CUTTERHEAD_RATIO = 1.26        # Table 6.1: DTI at the cutterhead / probe at the
 TWO_PI = 2.0 * math.pi
 SHAPES = ("rectangular", "trapezoidal")
 
-# Table 8.1: rpm -> (knife-passing period s, rise s, fall s, mean pulse width s); amplitudes 6, 8, 5, 0 um
-TABLE_8_1 = {2000: (0.0075, 0.001, 0.001, 0.004), 3000: (0.005, 0.001, 0.001, 0.003),
-             4000: (0.00375, 0.001, 0.001, 0.002), 5000: (0.003, 0.001, 0.001, 0.002)}
-TABLE_8_1_PULSES_UM = (6.0, 8.0, 5.0, 0.0)
-TABLE_8_7_COUNTS = (60, 560, 1060, 1560)
+# Table 8.1: rpm -> (knife-passing period s, rise s, fall s, mean pulse width s), its pulse amplitudes;
+# Table 8.7's knife positions
+_T81 = thesis_reference.table("table_8_1_reference")
+TABLE_8_1 = {int(rpm): tuple(float(v) for v in rest) for rpm, *rest in _T81["rows"]}
+TABLE_8_1_PULSES_UM = tuple(float(e) for e in _T81["pulses_um"])
+TABLE_8_7_COUNTS = tuple(int(c) for c in thesis_reference.table("table_8_7_four_knife")["knife_counts"])
 # refuse a reference of which more than half the TIR would stay uncorrected (choice, see module docstring;
 # the thesis' Table 8.6 head leaves 24 of 70 um, 34 %)
 MAX_CLIPPED_FRACTION = 0.5

@@ -9,6 +9,7 @@ import json
 
 import pytest
 
+from planer_tools import thesis_reference
 from spindle_control import cutting, machine_cli, scenarios
 
 
@@ -83,9 +84,10 @@ def test_cutting_imbalance_section_8_4(cut_imbalance):
     Compensated (run-out reference + the controller's imbalance cancellation): at most 0.64 mm, a quarter
     of the uncompensated SD, goal 0.05 mm."""
     unc, comp = cut_imbalance["uncompensated"], cut_imbalance["compensated"]
-    assert unc["vibration_um"] == pytest.approx(7.0, rel=0.2)
+    thesis = thesis_reference.table("section_8_4_imbalance_cut")
+    assert unc["vibration_um"] == pytest.approx(thesis["vibration_um_at_cutterhead"], rel=0.2)
     assert unc["width_sd_mm"] == pytest.approx(0.66, abs=0.06)
-    assert comp["width_sd_mm"] <= 0.64
+    assert comp["width_sd_mm"] <= thesis["sd_compensated_mm"]
     assert comp["width_sd_mm"] <= unc["width_sd_mm"] / 4
     assert comp["width_sd_mm"] <= 0.05                         # goal
     assert comp["vibration_um"] < 1.0 and comp["visible_knives"] == [1, 2, 3, 4]

@@ -14,7 +14,7 @@ from spindle_control import machine_cli
 from spindle_control.scenarios import (preset_controller_config, run_chapter7, run_imbalance, run_tracking,
                                        run_tracking_imbalance)
 
-_TABLES = load_tables(__file__)
+_TABLES = load_tables()
 
 
 def _column(table: str, column: str) -> dict:
@@ -90,13 +90,6 @@ def test_cli_json(capsys):
     assert all("error_pct" in p for p in doc["pulses"])
     assert doc["identification"]["order"] in (2, 4, 6) and doc["thesis"]["table"] == "8.2"
     assert doc["thesis"]["average_error_pct"] == TABLE_8_2[5000]
-
-
-def test_the_thesis_figures_the_command_prints_are_the_tables():
-    """machine_cli.THESIS (the comparison column of the JSON) is a transcription: check it."""
-    assert machine_cli.THESIS["tracking"] == TABLE_8_2
-    assert machine_cli.THESIS["imbalance"] == TABLE_8_3
-    assert machine_cli.THESIS["tracking-imbalance"] == TABLE_8_5
 
 
 def test_cli_png(tmp_path, capsys):

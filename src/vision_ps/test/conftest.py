@@ -15,7 +15,7 @@ from vision_ps.registration import exposure_offset_mm
 @pytest.fixture(scope="session")
 def thesis():
     """The transcribed thesis tables (targets the tests compare with, never code inputs)."""
-    return load_tables(__file__)
+    return load_tables()
 
 
 @functools.lru_cache(maxsize=None)

@@ -21,13 +21,14 @@ def _flat_scene(cam, rho=0.6, length_mm=120.0):
     return cs.Scene(0.0, dx, np.zeros(int(length_mm / dx) + 1), field, None)
 
 
-def test_defaults_are_the_new_camera_with_appendix_a_lens():
+def test_defaults_are_the_new_camera_with_appendix_a_lens(thesis):
     cam = cs.CameraConfig()
-    assert (cam.width_px, cam.height_px) == (1292, 964)
-    assert cam.px_per_mm == pytest.approx(1292 / 52.0)  # 24.85 px/mm from the 52 mm view
+    lens, sensor = thesis["appendix_a_camera"], thesis["new_camera"]
+    assert [cam.width_px, cam.height_px] == sensor["image_px"]
+    assert cam.px_per_mm == pytest.approx(sensor["image_px"][0] / lens["fov_mm"][0])  # 24.85 px/mm, 52 mm view
     assert cam.principal == (645.5, 481.5)  # sensor centre (Appendix A's is the old centre)
-    assert cam.dist_coeffs[0] == -0.11749 and cam.focal_px[0] == pytest.approx(4602.48067)
-    assert cam.mm_per_count == pytest.approx(0.2425 / cam.px_per_mm)
+    assert cam.dist_coeffs[0] == lens["k1"] and cam.focal_px[0] == pytest.approx(lens["focal_px"][0])
+    assert cam.mm_per_count == pytest.approx(thesis["table_4_2_dynamic_vs_static"]["px_per_count"] / cam.px_per_mm)
 
 
 @pytest.mark.parametrize("bits,dtype", [(8, np.uint8), (12, np.uint16)])
