@@ -11,8 +11,11 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>planer_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>plant_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-emd-signal-pip</exec_depend>  <!-- PyEMD; no rosdep key -->
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>
