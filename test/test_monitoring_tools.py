@@ -78,7 +78,8 @@ def test_unknown_make_target_is_one_line_exit_2():
                          capture_output=True, text=True, timeout=30)
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and "unknown target 'frobnicate' (known: test test-fast lint demo bench soak build clean)" in lines[0]
+    known = "(known: test test-fast lint demo bench soak build clean)"
+    assert len(lines) == 1 and f"unknown target 'frobnicate' {known}" in lines[0]
 
 
 def test_a_second_set_up_installs_and_builds_nothing():
