@@ -23,9 +23,12 @@ build: bootstrap
 
 # Rebuilt only when a source file or the venv changed.
 $(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
-	@echo "build: colcon build" >&2
+	@mkdir -p log
+	@echo "build: colcon build (output in log/colcon-build.log)" >&2
 	@$(WITH_ENV) colcon --log-base log build --metas colcon.meta --event-handlers console_cohesion- summary+ \
-	  --cmake-args -DPython3_EXECUTABLE="$(CURDIR)/.venv/bin/python" >&2
+	  --cmake-args -DPython3_EXECUTABLE="$(CURDIR)/.venv/bin/python" >log/colcon-build.log 2>&1 \
+	  || { tail -n 40 log/colcon-build.log >&2; \
+	       echo "build: colcon build failed; full output in log/colcon-build.log" >&2; exit 1; }
 	@touch $@
 
 # ruff, pinned in the lock files, configured in ruff.toml; `make test` and `make test-fast` run it first.
