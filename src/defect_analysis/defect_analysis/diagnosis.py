@@ -127,6 +127,7 @@ class Diagnosis:
                 "runouts_from_widths_um": self.runouts_from_widths_um,
                 "confidence": round(self.confidence, 3),
                 "network_class": self.network_class,
+                "knives_leaving_marks": self.analysis.marks.visible_knives(),
                 "notes": list(self.notes)}
 
 
@@ -479,7 +480,7 @@ def _limitations(a: Analysis, vib_class: str) -> list[str]:
                      "cannot be told from knife run-out; runouts_um include it")
     visible = a.marks.visible_knives()
     if visible < n:
-        notes.append(f"only {visible} of {n} knives leave marks (the others' marks are cut away)")
+        notes.append(f"only {visible} of {n} knives leave marks (the others' are cut away or left as slivers)")
     if a.revs < 4 and vib_class in ("once_per_two_revs", "none"):
         notes.append(f"profile spans {a.revs:.1f} revolutions; once per two revolutions needs "
                      "about four to be reliable")

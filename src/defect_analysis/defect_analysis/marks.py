@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from plant_sim.cuttermarks import has_own_trough
 
 from .emd import alternating_extrema
 
@@ -42,13 +43,16 @@ class Marks:
     slot: np.ndarray  # knife slot 0..N-1 (0 = the knife of the first mark)
     knives: int
     pitch_mm: float
+    left_um: np.ndarray  # the bounding cusps' heights
+    right_um: np.ndarray
 
     @property
     def count(self) -> int:
         return int(self.x_mm.size)
 
     def visible_knives(self) -> int:
-        return int(np.unique(self.slot).size)
+        """Knife slots with a mark of their own, as ``plant_sim.cuttermarks.has_own_trough`` counts them."""
+        return int(np.unique(self.slot[has_own_trough(self.left_um, self.right_um, self.bottom_um)]).size)
 
 
 def find_marks(x_mm, height_um, knives: int, pitch_mm: float, min_prominence_um: float) -> Marks:
@@ -56,7 +60,7 @@ def find_marks(x_mm, height_um, knives: int, pitch_mm: float, min_prominence_um:
     x = np.asarray(x_mm, float)
     z = np.asarray(height_um, float)
     maxima, minima = alternating_extrema(z, min_prominence_um)
-    xs, bottoms, widths, heights = [], [], [], []
+    xs, bottoms, widths, heights, lefts, rights = [], [], [], [], [], []
     for i in minima.tolist():
         left = maxima[maxima < i]
         right = maxima[maxima > i]
@@ -67,10 +71,12 @@ def find_marks(x_mm, height_um, knives: int, pitch_mm: float, min_prominence_um:
         bottoms.append(z[i])
         widths.append(x[hi] - x[lo])
         heights.append(0.5 * (z[lo] + z[hi]) - z[i])
+        lefts.append(z[lo])
+        rights.append(z[hi])
     xs = np.asarray(xs)
     slot = (np.rint((xs - xs[0]) / pitch_mm).astype(int) % knives) if xs.size else np.zeros(0, int)
     return Marks(xs, np.asarray(bottoms), np.asarray(widths), np.asarray(heights), slot,
-                 int(knives), float(pitch_mm))
+                 int(knives), float(pitch_mm), np.asarray(lefts), np.asarray(rights))
 
 
 def _phase(marks: Marks, per_rev: float, feed_mm_s: float, rpm: float) -> np.ndarray:

@@ -77,13 +77,27 @@ def test_section_5_3_thirteen_um_once_per_rev_on_four_knives(thesis_tables, feed
 
 def test_section_5_3_geometry_what_vanishes(thesis_tables):
     # The thesis says 600 mm/s gives a three-knife finish; the kinematics keep all four there
-    # (thesis-tables.json note).  At 200 mm/s (1 mm pitch) one knife's marks do vanish.
+    # (thesis-tables.json note).  At 200 mm/s (1 mm pitch) knife 1's passes vanish and knives 2
+    # and 4 leave only slivers on knife 3's flanks: one knife leaves marks of its own.
     s = thesis_tables["section_5_3_fourier_failure"]
     at600, *_ = _profile(4, 75, 600, 3000, 13.0, 1.0, -math.pi / 2, 5)
     at200, *_ = _profile(4, 75, 200, 3000, 13.0, 1.0, -math.pi / 2, 5)
     assert len(at600.visible_knives) == 4
-    assert len(at200.visible_knives) == 3
+    assert {m.knife for m in at200.marks} == {2, 3, 4}
+    assert at200.visible_knives == (3,)
     assert "three-knife" in s["note"]
+
+
+@pytest.mark.parametrize("feed_mm_s,vib_um,noise_um", [(600, 13.0, 0.0), (200, 13.0, 0.0), (200, 13.0, 0.2),
+                                                       (200, 4.0, 0.0), (200, 0.0, 0.0)])
+def test_the_diagnosis_counts_the_knives_the_surface_shows(feed_mm_s, vib_um, noise_um):
+    # One definition (plant_sim.cuttermarks.has_own_trough): the simulator's visible knives and the
+    # diagnosis' count of knives leaving marks agree on the same profile, slivers and all.
+    surface, x, z = _profile(4, 75, feed_mm_s, 3000, vib_um, 1.0, -math.pi / 2, 5, noise_um=noise_um, seed=3)
+    d = D.diagnose(x, z, 4, 3000, feed_mm_s, 75)
+    assert d.to_json_dict()["knives_leaving_marks"] == len(surface.visible_knives)
+    visible = len(surface.visible_knives)
+    assert any(f"only {visible} of 4 knives" in n for n in d.notes) == (visible < 4)
 
 
 def test_imbalance_positions_change_the_pattern_not_the_diagnosis():

@@ -37,6 +37,7 @@ from planer_tools.surface_stats import rmax, width_sd_mm
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
 
+from .cuttermarks import has_own_trough
 from .feed_table import FeedTableConfig
 from .imbalance import ImbalanceMass
 from .machine import SimulatedSpindle, SpindleConfig
@@ -306,7 +307,7 @@ class SpindlePlantNode(Node):
         t = profile.surface.mark_table
         offset = profile.start_position_mm - float(profile.surface.x_mm[0])   # ECAT x -> workpiece x
         x = np.asarray(t.x_mm, np.float64)
-        own = ~(np.isclose(x, t.left_mm, rtol=0, atol=1e-9) | np.isclose(x, t.right_mm, rtol=0, atol=1e-9))
+        own = has_own_trough(t.left_um, t.right_um, t.bottom_um)   # slivers' lowest points are cusps
         p = self.machining
         pitch = p.feed_speed_mm_s / (p.knife_count * p.spindle_speed_rpm / 60.0)   # eq. 3.1
         expected = p.knife_count * self.recorder.revs_per_profile
@@ -317,7 +318,7 @@ class SpindlePlantNode(Node):
             mark_knife=[int(k) - 1 for k in t.knife],
             mark_revolution=[int(profile.first_revolution + r - 1) for r in t.rev],
             desired_pitch_mm=float(pitch), width_sd_mm=width_sd_mm(t.width_mm, pitch, expected),
-            rmax_um=rmax(profile.heights_um), visible_knives=sorted({int(k) - 1 for k in t.knife}),
+            rmax_um=rmax(profile.heights_um), visible_knives=[k - 1 for k in profile.surface.visible_knives],
             mark_left_mm=(np.asarray(t.left_mm, np.float64) + offset).tolist(),
             mark_right_mm=(np.asarray(t.right_mm, np.float64) + offset).tolist(),
             mark_bottom_um=np.where(own, np.asarray(t.bottom_um, np.float64), np.nan).tolist())

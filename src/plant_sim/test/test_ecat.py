@@ -216,7 +216,8 @@ def test_13um_once_per_rev_wipes_one_knife_at_1mm_pitch(model):
                            e["vib_per_rev"])
     assert pitch_mm(params) == pytest.approx(1.0)
     surface = simulate_surface(params, model=model, revs=5)
-    assert surface.visible_knives == (2, 3, 4)  # knife 1 cuts at the cutterhead's highest
+    assert {m.knife for m in surface.marks} == {2, 3, 4}  # knife 1 cuts at the cutterhead's highest
+    assert surface.visible_knives == (3,)  # knives 2 and 4 leave slivers on knife 3's flanks
     # Three marks per revolution that still tile one revolution's travel (4 mm).
     per_rev = [m.width_mm for m in surface.marks if m.rev == 3]
     assert len(per_rev) == 3 and sum(per_rev) == pytest.approx(4.0, abs=0.05)

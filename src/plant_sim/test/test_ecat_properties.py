@@ -5,6 +5,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from plant_sim.cuttermarks import MIN_MARK_DEPTH_UM
 from plant_sim.dense_reference import dense_surface, thesis_paths
 from plant_sim.ecat import CuttingParams, simulate_surface
 
@@ -44,7 +45,8 @@ def test_marks_tile_the_covered_length_without_overlap(case):
     for a, b in zip(marks, marks[1:]):
         assert a.right_mm <= b.left_mm  # no overlap (equal: they share the cusp)
     assert np.all(surface.height_um >= 0) and np.all(np.diff(surface.x_mm) > 0)
-    assert list(surface.visible_knives) == sorted({m.knife for m in marks})
+    own = {m.knife for m in marks if min(m.left_um, m.right_um) - m.bottom_um >= MIN_MARK_DEPTH_UM}
+    assert list(surface.visible_knives) == sorted(own)  # slivers and shallow troughs are not marks
     assert all(1 <= m.knife <= params.knives and 1 <= m.rev <= revs for m in marks)
 
 

@@ -42,7 +42,7 @@ def test_json_reports_hidden_knife(capsys):
                                  "200", "--rpm", "3000", "--vib-um", "13", "--json"])
     assert code == 0
     report = json.loads(out)
-    assert report["visible_knives"] == [2, 3, 4]
+    assert report["visible_knives"] == [3]  # knives 2 and 4: slivers on knife 3's flanks
     assert {m["knife"] for m in report["marks"]} == {2, 3, 4}
 
 

@@ -310,15 +310,18 @@ class _Graph:
 
 # ----------------------------------------------------------------------------------- evaluation
 def _measured_marks(measured, lo: float, hi: float, tol_mm: float):
-    """Attributed camera marks inside [lo, hi] from every measured quality, each mark once."""
+    """Attributed camera marks inside [lo, hi] from every measured quality, each mark once:
+    (knife, left, right, width, x, bottom; bottom NaN unless the mark is a trough of its own)."""
     out = []
     for q in measured:
-        for k, a, b, w, x in zip(q.mark_knife, q.mark_left_mm, q.mark_right_mm, q.mark_width_mm, q.mark_x_mm):
+        bottoms = q.mark_bottom_um if len(q.mark_bottom_um) == len(q.mark_knife) else [math.nan] * len(q.mark_knife)
+        for k, a, b, w, x, z in zip(q.mark_knife, q.mark_left_mm, q.mark_right_mm, q.mark_width_mm, q.mark_x_mm,
+                                    bottoms):
             if k < 0 or a < lo - tol_mm or b > hi + tol_mm:
                 continue
             if any(same_mark(a, b, m[1], m[2]) for m in out):
                 continue
-            out.append((int(k), float(a), float(b), float(w), float(x)))
+            out.append((int(k), float(a), float(b), float(w), float(x), float(z)))
     return sorted(out, key=lambda m: m[1])
 
 
@@ -352,7 +355,8 @@ def _evaluate(block, observer, knives: int, pitch_mm: float) -> dict:
     truth["measured"] = {"_profile": (xm, heights),
                          "width_sd_mm": width_sd_mm([m[3] for m in marks], pitch_mm, expected),
                          "rmax_um": rmax(heights) if len(heights) else math.nan,
-                         "visible_knives": sorted({m[0] + 1 for m in marks}), "marks": len(marks),
+                         "visible_knives": sorted({m[0] + 1 for m in marks if math.isfinite(m[5])}),
+                         "marks": len(marks),
                          "mean_width_mm_per_knife": _per_knife([m[0] for m in marks], [m[3] for m in marks])}
     return truth
 

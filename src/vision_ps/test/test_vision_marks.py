@@ -131,7 +131,7 @@ def test_attribution_from_encoder_never_assumes_order():
     params = CuttingParams((75.0,) * 4, 200.0, 3000.0, 13.0, 1.0)
     surf = simulate_surface(params, revs=6, knife_angles_rad=angles)
     t = surf.mark_table
-    assert len(surf.visible_knives) == 3
+    assert len(set(t.knife.tolist())) == 3
     table, angle = _ecat_log(params, 0.2, bottoms[0])
     # The lowest point of a mark on a flank is its cusp, not where its knife bottomed out:
     # attribute by the path vertex (for an ECAT mark: v * t_bottom, from the passes).

@@ -36,6 +36,7 @@ from planer_msgs.msg import (FeedSample, MachiningParameters, PhotometricFrame, 
                              SurfaceQuality)
 from planer_tools import contract
 from planer_tools.node_main import run_node
+from plant_sim.cuttermarks import MIN_MARK_DEPTH_UM, has_own_trough
 from planer_tools.ros_params import declare, knife_positions_problem
 
 from . import marks as marks_mod
@@ -385,8 +386,11 @@ class DpsPipelineNode(Node):
         profile.header.stamp = stamp
         profile.header.frame_id = "workpiece"
         mk = m.marks
-        visible = sorted({int(k) for k in knife if k >= 0})
-        own = np.isclose(np.asarray(mk.x_mm), np.asarray(mk.vertex_mm), rtol=0, atol=1e-9)  # lowest point not a cusp
+        # a mark of its own: the fitted lowest point is the mark's, and a trough as deep as cuttermarks.has_own_trough
+        # asks (on a normalised profile, any depth)
+        own = (np.isclose(np.asarray(mk.x_mm), np.asarray(mk.vertex_mm), rtol=0, atol=1e-9)
+               & has_own_trough(mk.left_height, mk.right_height, mk.bottom_height, MIN_MARK_DEPTH_UM if um else 0.0))
+        visible = sorted({int(k) for k, o in zip(knife, own) if k >= 0 and o})
         quality = SurfaceQuality(header=profile.header, source=SurfaceProfile.SOURCE_MEASURED,
                                  mark_x_mm=mk.x_mm.tolist(), mark_width_mm=mk.width_mm.tolist(),
                                  mark_height_um=mk.height.tolist(), heights_normalised=not um,
