@@ -107,31 +107,50 @@ def write_png(d: Diagnosis, path: str) -> None:
 
     a = d.analysis
     n_imf = min(a.imfs.shape[0], 3)
-    fig, axes = plt.subplots(2 + n_imf, 1, figsize=(10, 2.4 * (2 + n_imf)), sharex=True)
+    residue_um = a.height_um - a.imfs.sum(axis=0)   # what the sifting left: the slowest trend
+    fig, axes = plt.subplots(3 + n_imf, 1, figsize=(12, 2.3 * (3 + n_imf)), sharex=True)
+
+    def legend(ax):  # beside the axes, never over the curves
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
+
     ax = axes[0]
-    ax.plot(a.x_mm, a.raw_height_um, color="0.75", lw=0.6, label="measured")
-    ax.plot(a.x_mm, a.height_um, color="C0", lw=1.0, label="Gaussian-filtered (0.1 mm)")
-    ax.set_ylabel("height [um]")
-    ax.set_title(f"{d.vibration_class}: {d.amplitude_um:.2f} um"
-                 + ("" if d.vibration_class == "none" else f", {d.per_rev:.2f} per revolution"))
-    ax.legend(loc="upper right", fontsize=8)
+    ax.plot(a.x_mm, a.height_um, color="C0", lw=2.5, alpha=0.45, label="Gaussian-filtered (0.1 mm)")
+    ax.plot(a.x_mm, a.raw_height_um, color="k", lw=0.6, label="measured")
+    ax.set_title("profile: measured and filtered (section 5.5)", fontsize=10)
+    legend(ax)
     ax = axes[1]
     mean = a.height_um.mean()
-    ax.plot(a.x_mm, a.height_um - mean, color="C0", lw=0.8, label="profile (mean removed)")
+    ax.plot(a.x_mm, a.height_um - mean, color="C0", lw=0.8, label="filtered profile\n(mean removed)")
     if a.envelopes is not None:
         e = a.envelopes
         ax.plot(e.x_mm, e.upper_um, "C3--", lw=1, label="upper envelope")
         ax.plot(e.x_mm, e.lower_um, "C2--", lw=1, label="lower envelope")
         ax.plot(e.x_mm, e.mean_um, "k:", lw=1, label="mean envelope")
-    ax.set_ylabel("height [um]")
-    ax.legend(loc="upper right", fontsize=8)
-    names = {1: "IMF 1 (waviness)"}
+        ax.set_title("envelopes through the cusps and mark bottoms (PCA input, section 5.4)", fontsize=10)
+    else:
+        ax.set_title("envelopes: too few extrema for envelopes (no PCA)", fontsize=10)
+    legend(ax)
     for i in range(n_imf):
         ax = axes[2 + i]
-        label = f"IMF {i + 1} (vibration)" if i + 1 == a.vibration_imf else names.get(i + 1, f"IMF {i + 1}")
-        ax.plot(a.x_mm, a.imfs[i], color=f"C{4 + i}", lw=0.9, label=label)
+        rate = a.imf_rates[i][0]
+        role = ("vibration" if i + 1 == a.vibration_imf
+                else "cuttermark waviness" if i == 0 else "slower component")
+        ax.plot(a.x_mm, a.imfs[i], color=f"C{4 + i}", lw=0.9, label=f"IMF {i + 1}")
+        ax.set_title(f"IMF {i + 1} ({role}): "
+                     + (f"{rate:.2f} oscillations per revolution (eq. 5.8)" if math.isfinite(rate)
+                        else "no whole oscillation"), fontsize=10)
+        legend(ax)
+    ax = axes[-1]
+    ax.plot(a.x_mm, residue_um, color="0.3", lw=0.9, label="residue")
+    ax.set_title(f"residue: filtered profile minus the {a.imfs.shape[0]} IMF(s)", fontsize=10)
+    ax.ticklabel_format(axis="y", useOffset=False)
+    legend(ax)
+    for ax in axes:
         ax.set_ylabel("height [um]")
-        ax.legend(loc="upper right", fontsize=8)
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(f"planer-diagnose: {d.vibration_class}, {d.amplitude_um:.2f} um"
+                 + ("" if d.vibration_class == "none" else f", {d.per_rev:.2f} per revolution")
+                 + f" ({a.knives} knives, {a.rpm:g} rpm, {a.feed_mm_s:g} mm/s)")
     axes[-1].set_xlabel("x along the workpiece [mm]")
     fig.tight_layout()
     try:
