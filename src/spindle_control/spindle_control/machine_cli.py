@@ -266,6 +266,15 @@ def _plot_cutting(args, out, path):
     plt.close(fig)
 
 
+def tracking_title(scenario: str, out: dict) -> str:
+    """The tracking figure's title: the JSON's average_error_pct (Table 8.2's criterion, at the pulse
+    midpoints from the reference knife's level) and average_error_absolute_pct, which the curves show."""
+    return (f"{scenario}, {out['rpm']:g} rpm, {out['preset']}: average error {out['average_error_pct']:.2f} % "
+            "(Table 8.2: pulse midpoints, from the reference knife's level)\n"
+            f"absolute error {out['average_error_absolute_pct']:.2f} % (from the reference's zero, as drawn: "
+            "includes the probe drift)")
+
+
 def _plot(args, out, path):
     if args.scenario in CUTTING:
         return _plot_cutting(args, out, path)
@@ -276,7 +285,7 @@ def _plot(args, out, path):
 
     from .reference import CUTTERHEAD_RATIO, ReferenceProfile
 
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(13, 7), sharex=True)
 
     def last_revs(rec, n=2):
         rv = rec["revolution"]
@@ -297,8 +306,7 @@ def _plot(args, out, path):
         ax1.plot(x, prof.evaluate_um(rec["angle_rad"][sel]) * CUTTERHEAD_RATIO, "k--", label="reference (cutterhead)")
         ax1.plot(x, rec["cutterhead_um"][sel], "b-", lw=1, label="spindle position at the cutterhead (ground truth)")
         ax2.plot(x, rec["voltage_v"][sel], "r-", lw=1, label="actuator voltage (V_D - V_B) / 2")
-        ax1.set_title(f"{s}, {out['rpm']:g} rpm, {out['preset']}: "
-                      f"average error {out['average_error_pct']:.2f} % (eq. 8.2)")
+        ax1.set_title(tracking_title(s, out), fontsize=10)
     elif s == "imbalance":
         recs = out["_records"]
         for name, style in (("uncontrolled", "k-"), ("feedback_only", "c-"), ("hybrid_feedforward", "g-"),
@@ -330,7 +338,7 @@ def _plot(args, out, path):
     ax2.set_xlabel("encoder angle from the index [deg] (two revolutions)")
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)   # off the curves
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -90,6 +90,10 @@ def test_cli_json(capsys):
     assert all("error_pct" in p for p in doc["pulses"])
     assert doc["identification"]["order"] in (2, 4, 6) and doc["thesis"]["table"] == "8.2"
     assert doc["thesis"]["average_error_pct"] == TABLE_8_2[5000]
+    # the --png title names the JSON's two errors with their values; eq. 8.2 is the width SD elsewhere
+    title = machine_cli.tracking_title("tracking", doc)
+    assert f"average error {doc['average_error_pct']:.2f} % (Table 8.2" in title
+    assert f"absolute error {doc['average_error_absolute_pct']:.2f} %" in title and "eq. 8.2" not in title
 
 
 def test_cli_png(tmp_path, capsys):
