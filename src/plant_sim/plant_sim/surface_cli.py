@@ -183,14 +183,15 @@ def profile_figure(surface, params):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(10, 4), dpi=120)
+    fig, ax = plt.subplots(figsize=(11.5, 4), dpi=120)
     colours = plt.get_cmap("tab10")
     x, h = surface.x_mm, surface.height_um
     ax.plot(x, h, color="0.6", lw=0.8, label="surface profile")
     labelled = set()
     for mark in surface.marks:
         inside = (x >= mark.left_mm) & (x <= mark.right_mm)
-        label = None if mark.knife in labelled else f"knife {mark.knife}"
+        label = None if mark.knife in labelled else (
+            f"knife {mark.knife}" + ("" if mark.knife in surface.visible_knives else " (slivers only)"))
         labelled.add(mark.knife)
         ax.plot(x[inside], h[inside], color=colours((mark.knife - 1) % 10), lw=1.8, label=label)
         ax.annotate(f"K{mark.knife}", (mark.x_mm, mark.bottom_um), textcoords="offset points",
@@ -209,8 +210,8 @@ def profile_figure(surface, params):
     ax.grid(alpha=0.3)
     handles, labels = ax.get_legend_handles_labels()
     order = sorted(range(len(labels)), key=lambda i: (not labels[i].startswith("knife"), labels[i]))
-    ax.legend([handles[i] for i in order], [labels[i] for i in order], loc="upper right",
-              fontsize=7, ncol=2)
+    ax.legend([handles[i] for i in order], [labels[i] for i in order], loc="upper left",
+              bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=7)   # beside the axes, off the profile
     fig.tight_layout()
     return fig
 

@@ -233,7 +233,7 @@ def _write_png(path: str, res, curve) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6.5))
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10.5, 6.5))
     a1.plot(res.x_mm, res.height, lw=0.8, color="tab:blue")
     mk = res.marks
     if len(mk):
@@ -241,7 +241,7 @@ def _write_png(path: str, res, curve) -> None:
         cx = np.concatenate((mk.left_mm, mk.right_mm[-1:]))
         ch = np.concatenate((mk.left_height, mk.right_height[-1:]))
         a1.plot(cx, ch, "^", ms=4, color="tab:green", label="cusps")
-        a1.legend(loc="upper right", fontsize=8)
+        a1.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)   # off the data
     a1.set_xlabel("x from image 1 column 0 [mm]")
     a1.set_ylabel("height [um]" if res.height_units == "um" else "height (normalised)")
     a1.set_title(f"DPS profile, D = {res.shift_px:.2f} px, {len(mk)} marks")
