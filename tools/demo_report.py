@@ -17,10 +17,15 @@ def _plt():
     return plt
 
 
+def _legend_beside(ax, **kw) -> None:
+    """Legend to the right of the axes, never over the curves."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8, **kw)
+
+
 def surface_figure(cut: dict, path: pathlib.Path) -> None:
     """Ground truth and camera over the same three revolutions, before and after compensation."""
     plt = _plt()
-    fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharey=True)
+    fig, axes = plt.subplots(2, 1, figsize=(12, 7), sharey=True)
     for ax, key in zip(axes, ("uncompensated", "compensated")):
         o = cut[key]
         xt, ht = o["_profile"]
@@ -33,7 +38,7 @@ def surface_figure(cut: dict, path: pathlib.Path) -> None:
                      f"knives {o['visible_knives']}", fontsize=10)
         ax.set_ylabel("height [um]")
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
+        _legend_beside(ax)
     axes[1].set_xlabel("workpiece x from the start of the three revolutions [mm]")
     fig.suptitle(f"Table 8.7 cutterhead, {cut['rpm']} rpm, {cut['feed_mm_s']} mm/s: surface before and after")
     fig.tight_layout()
@@ -45,7 +50,7 @@ def tracking_figure(cut: dict, path: pathlib.Path) -> None:
     """Front-bearing position (probes, eq. 6.1) against the run-out reference over one revolution."""
     plt = _plt()
     rev = cut["_one_revolution"]
-    fig, ax = plt.subplots(figsize=(10, 4.5))
+    fig, ax = plt.subplots(figsize=(12, 4.5))
     ax.plot(rev["angle_deg"], rev["reference_um"], "k--", lw=1.2, label="reference (front bearing, eq. 7.1-7.6)")
     ax.plot(rev["angle_deg"], rev["position_um"], "b.", ms=3, label="spindle position (eddy-current probes)")
     ax.set_xlabel("spindle angle from the index [deg]")
@@ -53,7 +58,7 @@ def tracking_figure(cut: dict, path: pathlib.Path) -> None:
     ax.set_title(f"one revolution at {cut['rpm']} rpm, compensated; controller rms error "
                  f"{cut['compensated']['controller']['rms_tracking_error_um']} um")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
+    _legend_beside(ax)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -62,7 +67,7 @@ def tracking_figure(cut: dict, path: pathlib.Path) -> None:
 def secondary_loop_figure(loop: dict, path: pathlib.Path) -> None:
     """Each knife's reference per pass against its true run-out, and the residual."""
     plt = _plt()
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
     passes = loop["passes"]
     k = [p["pass"] for p in passes]
     for i, true in enumerate(loop["true_runout_um"]):
@@ -70,7 +75,7 @@ def secondary_loop_figure(loop: dict, path: pathlib.Path) -> None:
         ax1.axhline(true, color=line.get_color(), ls=":", lw=1)
     ax1.set_ylabel("run-out reference [um]")
     ax1.set_title(f"secondary loop: static run-outs with +-{loop['static_error_um']} um error; dotted = true")
-    ax1.legend(loc="best", fontsize=8, ncol=2)
+    _legend_beside(ax1)
     ax2.semilogy(k, [max(p["residual_runout_um"], 1e-3) for p in passes], "bo-", label="max |true - reference|")
     ax2.axhline(1.0, color="r", ls="--", lw=0.8, label="bar 1 um")
     ax2.axhline(0.5, color="g", ls=":", lw=0.8, label="goal 0.5 um")
@@ -79,7 +84,7 @@ def secondary_loop_figure(loop: dict, path: pathlib.Path) -> None:
     ax2.set_xticks(k)
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
-    ax2.legend(loc="upper right", fontsize=8)
+    _legend_beside(ax2)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -87,15 +92,15 @@ def secondary_loop_figure(loop: dict, path: pathlib.Path) -> None:
 
 def vibration_figure(curves: dict, vib: dict, path: pathlib.Path) -> None:
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(10, 4.5))
+    fig, ax = plt.subplots(figsize=(12, 4.5))
     for label, (angle, vertical) in curves.items():
         ax.plot(angle, vertical, ".", ms=2,
-                label=f"{label}: once-per-revolution amplitude {vib[label]['front_bearing_amplitude_um']} um")
+                label=f"{label}: once-per-revolution\namplitude {vib[label]['front_bearing_amplitude_um']} um")
     ax.set_xlabel("spindle angle from the index [deg]")
     ax.set_ylabel("front-bearing vertical minus reference [um]")
     ax.set_title(f"{vib['imbalance_g_mm']} g mm imbalance at {vib['rpm']} rpm: without and with cancellation")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
+    _legend_beside(ax, markerscale=4)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -135,7 +140,8 @@ def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
         _row("width SD, camera [mm]", u["measured"]["width_sd_mm"], c["measured"]["width_sd_mm"], ""),
         _row("R_max, ground truth [um]", u["rmax_um"], c["rmax_um"],
              f"{cut['thesis']['uncompensated_rmax_um']} / {cut['thesis']['compensated_rmax_um']}"),
-        _row("visible knives (ground truth / camera)", f"{u['visible_knives']} / {u['measured']['visible_knives']}",
+        _row("knives leaving marks (ground truth / camera)",
+             f"{u['visible_knives']} / {u['measured']['visible_knives']}",
              f"{c['visible_knives']} / {c['measured']['visible_knives']}", ""),
         "",
         "The thesis measured 1.26 mm uncompensated on steamed beech, where knife 2 vanished; the cutting",
@@ -182,7 +188,8 @@ def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
         f"## Diagnosis (section 5.3 defect: {diag['defect']})",
         "",
         f"`planer-diagnose`: class {diag['class']}, {diag['per_rev']} oscillations per revolution, amplitude "
-        f"{diag['amplitude_um']} um, confidence {diag['confidence']}; visible knives {diag['visible_knives']}.",
+        f"{diag['amplitude_um']} um, confidence {diag['confidence']}; knives leaving marks "
+        f"{diag['visible_knives']} (surface simulator), {diag['knives_leaving_marks']} of 4 (planer-diagnose).",
         "",
         "![diagnosis](diagnosis.png)",
         "",
