@@ -143,6 +143,8 @@ def write_png(d: Diagnosis, path: str) -> None:
     ax = axes[-1]
     ax.plot(a.x_mm, residue_um, color="0.3", lw=0.9, label="residue")
     ax.set_title(f"residue: filtered profile minus the {a.imfs.shape[0]} IMF(s)", fontsize=10)
+    half_um = max(0.6 * float(np.ptp(residue_um)), 0.5)   # a flat residue gets a readable 1 um span
+    ax.set_ylim(float(np.mean(residue_um)) - half_um, float(np.mean(residue_um)) + half_um)
     ax.ticklabel_format(axis="y", useOffset=False)
     legend(ax)
     for ax in axes:
