@@ -4,12 +4,14 @@ Bad parameters (a ValueError from the node's constructor) are one line on stderr
 never a traceback.  ``--help`` lists the node's parameters (name, default, description) and exits 0.
 Parameters given on the command line that the node does not declare are named in a warning (a
 typo would otherwise be silently ignored by rclpy).  Start-up objects are frozen out of the garbage
-collector before spinning.  SIGINT/SIGTERM end the node quietly with exit 0, also when the
-shutdown catches a callback mid-publish.
+collector before spinning.  SIGINT/SIGTERM end the node quietly with exit 0: the signal only asks
+the spin loop to stop (within its 0.1 s wait, or when the running callback returns), and the
+context is shut down after the executor, so no callback ever publishes on a dead context.
 """
 import contextlib
 import gc
 import os
+import signal
 import sys
 import tempfile
 import types
@@ -17,6 +19,7 @@ import types
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
+from rclpy.signals import SignalHandlerOptions
 
 
 def spin_until_finished(executor, nodes, should_stop=lambda: False):
@@ -104,12 +107,15 @@ def run_node(node_cls, argv=None) -> int:
     exe = args[0].rsplit("/", 1)[-1] if args else node_cls.__name__
     try:
         with _stderr_held() as held:      # rcl logs a parse failure itself: keep it for the one line
-            rclpy.init(args=args)
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:              # malformed --ros-args, a missing or corrupt --params-file
         print(f"{exe}: bad ROS arguments: {_one_line(exc)}; expected --ros-args -p NAME:=VALUE ...",
               file=sys.stderr)
         return 2
     sys.stderr.write(held.text)
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
     try:
         if _wants_help(args):
             _print_help(node_cls, exe)
@@ -127,7 +133,7 @@ def run_node(node_cls, argv=None) -> int:
         executor.add_node(node)
         freeze_start_up_objects()
         try:
-            spin_until_finished(executor, [node])
+            spin_until_finished(executor, [node], lambda: bool(stop))
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except Exception:
