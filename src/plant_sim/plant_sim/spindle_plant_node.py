@@ -120,7 +120,8 @@ class SpindlePlantNode(Node):
         d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
         p = {
             "preset": d("preset", "rig", "plant model: 'rig' (physical, 10 kHz) or 'appendix-b' (identified, 1 kHz)"),
-            "mode": d("mode", "lockstep", "'lockstep' (simulated time) or 'realtime' (wall clock)"),
+            "mode": d("mode", "lockstep", "'lockstep' (simulated time) or 'realtime' (wall clock); read-only, "
+                      "controllers read it to know whether wall time between samples is a fault", read_only=True),
             "control_rate_hz": d("control_rate_hz", 1000.0, "control rate [Hz], 1000..10000 (rig)"),
             "rpm": d("rpm", 3000.0, "spindle speed [rpm], 600..6000"),
             "knife_radii_mm": d("knife_radii_mm", [60.0, 59.988, 59.998, 60.001], "cutting radius per knife [mm]"),

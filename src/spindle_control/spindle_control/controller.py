@@ -649,7 +649,7 @@ class SpindleController:
         if self._mode == "fault":
             raise IdentificationError(f"identification refused: controller in fault ({self._fault_reason})")
         if self._mode == "identifying":
-            raise IdentificationError("identification already running")
+            raise IdentificationError("identification refused: already running")
         cfg = sweep if sweep is not None else SweepConfig(sample_period_s=self._ts)
         if abs(cfg.sample_period_s - self._ts) > 1e-12:
             raise IdentificationError(f"sweep sampled at {cfg.sample_period_s} s, controller runs at {self._ts} s")
@@ -662,6 +662,11 @@ class SpindleController:
         self._ident_prev_mode = self._mode
         self._ident_message = ""
         self._mode = "identifying"
+
+    @property
+    def identification_message(self) -> str:
+        """How the latest identification ended ('' while none has ended since the last start)."""
+        return self._ident_message
 
     @property
     def identification_pending(self) -> bool:

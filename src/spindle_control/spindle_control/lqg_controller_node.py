@@ -22,7 +22,8 @@ import threading
 import time
 
 import rclpy
-from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.msg import ParameterType, SetParametersResult
+from rcl_interfaces.srv import GetParameters
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -36,6 +37,10 @@ from .controller import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError
 from .identification import IdentificationError, SweepConfig
 from .knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from .ros_conversions import reference_from_msg, status_to_msg
+
+WATCHDOG_CLOCKS = ("plant", "wall", "none")
+PLANT_CLOCK_POLL_S = 0.1     # how often the sample publishers are looked up (watchdog_clock 'plant')
+IDENTIFY_STALL_S = 5.0       # an Identify call that sees no sample for this long is answered as failed
 
 
 class LqgControllerNode(Node):
@@ -78,11 +83,13 @@ class LqgControllerNode(Node):
                           float_range=(600.0, 6000.0))
         self.allowed_reference_sources = d("reference_publishers", [""],
                                            "node names allowed to publish references ('' = any)")
-        self.watchdog_clock = d("watchdog_clock", "wall",
-                                "'wall': no sample for watchdog_periods -> 0 V and fault (real time); 'none': "
-                                "lock-step simulation, where the plant itself waits and times out")
-        if self.watchdog_clock not in ("wall", "none"):
-            raise ValueError(f"parameter watchdog_clock = {self.watchdog_clock!r}: expected 'wall' or 'none'")
+        self.watchdog_clock = d("watchdog_clock", "plant",
+                                "'plant': follow the sample publisher's 'mode' parameter (lockstep: no wall-clock "
+                                "watchdog, the plant waits and times out itself; anything else or unknown: 'wall'); "
+                                "'wall': no sample for watchdog_periods -> 0 V and fault (real time); 'none': off")
+        if self.watchdog_clock not in WATCHDOG_CLOCKS:
+            raise ValueError(f"parameter watchdog_clock = {self.watchdog_clock!r}: expected one of "
+                             f"{', '.join(map(repr, WATCHDOG_CLOCKS))}")
         self.controller = SpindleController(ControllerConfig(**cfg))   # ControllerConfigError is a ValueError
         self.knowledge = KnowledgeBase.load(self.kb_path) if self.kb_path else KnowledgeBase()
         if self.kb_path and not os.path.exists(self.kb_path):
@@ -99,6 +106,13 @@ class LqgControllerNode(Node):
         self._identify_done = threading.Event()
         self._identify_result = None
         self._paused_s = 0.0   # wall time spent identifying in the sample thread, not a sensor dropout
+        self._sweeping = False          # a sweep started for an Identify call is running
+        self._finishing = False         # N4SID + PEM running in the sample thread (no samples meanwhile)
+        self._abort_reason = None       # set by the service thread, taken by the sample callback
+        self._wall_watchdog = self.watchdog_clock != "none"   # 'plant': on until the plant says lockstep
+        self._plant_modes = {}          # (namespace, name) of each sample publisher -> its 'mode' or None
+        self._mode_clients = {}         # the same keys -> GetParameters client
+        self._mode_asked = set()        # keys whose 'mode' was asked for
         self._live_lock = threading.Lock()
         self._live_limits = {}    # accepted voltage/slew changes not yet applied (merged)
         self._live_change = None  # LiveChanges ready, applied before the next sample (list)
@@ -110,6 +124,8 @@ class LqgControllerNode(Node):
         self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         self.create_timer(0.1, self._publish_status)
         self.create_timer(self._period_s, self._on_watchdog)
+        if self.watchdog_clock == "plant":
+            self.create_timer(PLANT_CLOCK_POLL_S, self._follow_plant_clock)
         self._last_stamp = None
         self._service_node = rclpy.create_node("lqg_controller_identify", context=self.context,
                                                start_parameter_services=False)
@@ -130,6 +146,9 @@ class LqgControllerNode(Node):
                 ctl.apply_live_change(change)
         if self._identify_request is not None:
             self._start_identification()
+        if self._abort_reason is not None:
+            ctl.abort_identification(self._abort_reason)
+            self._abort_reason = None
         vb, vd, saturated = ctl.on_sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
                                           s.spindle_speed_rpm, self._clock_s())
         self.cmd_pub.publish(ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=vb,
@@ -138,13 +157,49 @@ class LqgControllerNode(Node):
         self._last_stamp = s.stamp
         if ctl.identification_pending:
             self._finish_identification(s.spindle_speed_rpm)
+        elif self._sweeping and ctl.mode != "identifying":
+            self._sweep_ended()
 
     def _clock_s(self) -> float:
         return time.monotonic() - self._paused_s
 
     def _on_watchdog(self):
-        if self.watchdog_clock == "wall" and self.controller.watchdog(self._clock_s()):
-            return  # fault: every answer carries 0 V until the core re-arms (or for good with rearm 0)
+        if self._wall_watchdog and self.controller.watchdog(self._clock_s()):
+            # fault: every answer carries 0 V until the core re-arms (or for good with rearm 0)
+            if self._sweeping:
+                self._sweep_ended()
+
+    def _follow_plant_clock(self):
+        """watchdog_clock 'plant': ask each publisher of the samples for its 'mode' parameter. The
+        wall-clock watchdog is off only while every one says 'lockstep' (the plant waits for this
+        controller, so wall time between samples is no fault); a publisher without the parameter, one
+        not answering yet, or none at all counts as real time."""
+        pubs = {(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(contract.SPINDLE_SAMPLE)}
+        if pubs != set(self._plant_modes):
+            for key in set(self._mode_clients) - pubs:
+                self.destroy_client(self._mode_clients.pop(key))
+                self._mode_asked.discard(key)
+            self._plant_modes = {key: self._plant_modes.get(key) for key in pubs}
+        for key, mode in self._plant_modes.items():
+            if mode is not None:
+                continue
+            client = self._mode_clients.get(key)
+            if client is None:
+                client = self._mode_clients[key] = self.create_client(
+                    GetParameters, f"{key[0].rstrip('/')}/{key[1]}/get_parameters")
+            if key not in self._mode_asked and client.service_is_ready():
+                self._mode_asked.add(key)
+                future = client.call_async(GetParameters.Request(names=["mode"]))
+                future.add_done_callback(lambda f, key=key: self._on_plant_mode(key, f))
+        self._wall_watchdog = not (self._plant_modes and all(m == "lockstep" for m in self._plant_modes.values()))
+
+    def _on_plant_mode(self, key, future):
+        if key not in self._plant_modes or future.cancelled() or future.exception() is not None:
+            return
+        values = future.result().values
+        mode = values[0].string_value if values and values[0].type == ParameterType.PARAMETER_STRING else ""
+        self._plant_modes[key] = mode or "unknown"
+        self._wall_watchdog = not all(m == "lockstep" for m in self._plant_modes.values())
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Run-time parameter changes (``ros2 param set``): only LIVE_PARAMETERS, validated by the core;
@@ -211,9 +266,14 @@ class LqgControllerNode(Node):
                 self._service_executor.spin_once(timeout_sec=0.05)
         except ExternalShutdownException:
             pass   # the context was shut down between the check and the wait: the node is going away
+        except Exception:
+            if rclpy.ok(context=self.context) and not self._service_stop.is_set():
+                raise
+            # SIGTERM/SIGINT shut the context down while an answer was being sent: a clean stop
 
     def _on_identify(self, request, response):
         self._identify_done.clear()
+        self._identify_result = None
         sweep = {}
         if request.sweep_amplitude_v > 0:
             sweep["amplitude_v"] = request.sweep_amplitude_v
@@ -222,9 +282,8 @@ class LqgControllerNode(Node):
         if request.sweep_max_hz > 0:
             sweep["max_hz"] = request.sweep_max_hz
         self._identify_request = sweep
-        if not self._identify_done.wait(timeout=300.0):
-            response.success, response.message = False, "identification timed out: no samples arrived"
-            self._identify_request = None
+        if (failure := self._wait_for_identification()) is not None:
+            response.success, response.message = False, failure
             return response
         ok, message, result = self._identify_result
         response.success, response.message = ok, message
@@ -235,16 +294,46 @@ class LqgControllerNode(Node):
             response.model_order = int(result.order)
         return response
 
+    def _wait_for_identification(self) -> str | None:
+        """Wait for the sample thread's answer; the reason when there will be none (no samples, shut down)."""
+        seen, progress = self.commands, time.monotonic()
+        while not self._identify_done.wait(timeout=0.05):
+            if self._service_stop.is_set() or not rclpy.ok(context=self.context):
+                self._identify_request = None
+                return "identification not finished: lqg_controller is shutting down"
+            if self.commands != seen or self._finishing:
+                seen, progress = self.commands, time.monotonic()
+            elif time.monotonic() - progress > IDENTIFY_STALL_S:
+                where = f"no sample on {contract.SPINDLE_SAMPLE} for {IDENTIFY_STALL_S:g} s"
+                if self._identify_request is not None:
+                    self._identify_request = None
+                    return f"identification not started: {where} (is the plant running?)"
+                self._abort_reason = where        # the next sample, if any, ends the sweep
+                return f"identification aborted: {where}"
+        return None
+
     def _start_identification(self):
         sweep, self._identify_request = self._identify_request, None
         try:
             self.controller.start_identification(SweepConfig(sample_period_s=self._period_s, **sweep))
-        except (IdentificationError, TypeError, ValueError) as exc:
-            self._identify_result = (False, f"identification refused: {exc}", None)
+        except IdentificationError as exc:
+            self._identify_result = (False, str(exc), None)
             self._identify_done.set()
+        except (TypeError, ValueError) as exc:
+            self._identify_result = (False, f"identification refused: bad sweep: {exc}", None)
+            self._identify_done.set()
+        else:
+            self._sweeping = True
+
+    def _sweep_ended(self):
+        """The sweep stopped without a result (fault, sensor dropout, abort): answer the call now."""
+        self._sweeping = False
+        self._identify_result = (False, self.controller.identification_message or "identification aborted", None)
+        self._identify_done.set()
 
     def _finish_identification(self, rpm: float):
         started = time.monotonic()
+        self._sweeping, self._finishing = False, True
         try:
             result = self.controller.finish_identification()
         except (IdentificationError, ValueError) as exc:
@@ -261,6 +350,7 @@ class LqgControllerNode(Node):
             self._identify_result = (True, f"order {result.order}, fit {fit:.1f} % (half-split validation)", result)
         finally:
             self._paused_s += time.monotonic() - started
+            self._finishing = False
         self._identify_done.set()
 
     def _gains(self) -> dict:
@@ -274,7 +364,7 @@ class LqgControllerNode(Node):
 
     def destroy_node(self):
         self._service_stop.set()
-        self._service_thread.join(timeout=5.0)
+        self._service_thread.join(timeout=1.0)
         self._service_executor.shutdown()
         self._service_node.destroy_node()
         return super().destroy_node()
