@@ -8,7 +8,7 @@ SOURCES := colcon.meta $(shell find src -type f -not -path '*/__pycache__/*' -no
 WITH_ENV := tools/with-env
 PYTEST_ARGS ?=
 # The edit-test loop's tier: every package's core tests and the pure (ROS-free) cross-package tests, no graphs.
-FAST_TESTS := src/*/test test/test_package_dependencies.py
+FAST_TESTS := src/*/test test/test_package_dependencies.py test/test_thesis_reference.py
 
 .PHONY: test test-fast lint demo bench soak build bootstrap clean help
 
@@ -42,7 +42,7 @@ test-fast: lint build
 	@$(WITH_ENV) python -m pytest -q --import-mode=importlib -p no:cacheprovider $(PYTEST_ARGS) $(FAST_TESTS)
 
 demo: build
-	@$(WITH_ENV) tools/demo
+	@$(WITH_ENV) planer-demo
 
 bench: build
 	@mkdir -p out

@@ -33,7 +33,7 @@ from plant_sim.machine import SimulatedSpindle, SpindleConfig  # noqa: E402
 from spindle_control.controller import SpindleController  # noqa: E402
 from spindle_control.lqg import LqgCompensator  # noqa: E402
 from spindle_control.reference import table_8_1_reference  # noqa: E402
-from spindle_control.scenarios import identify_on_machine, preset_controller_config  # noqa: E402
+from planer_bringup.scenarios import identify_on_machine, preset_controller_config  # noqa: E402
 
 from benchlib import emit  # noqa: E402
 

@@ -27,7 +27,7 @@ from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.controller import ControllerConfig
 from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from spindle_control.lqg_controller_node import LqgControllerNode
-from spindle_control.scenarios import identify_on_machine
+from planer_bringup.scenarios import identify_on_machine
 
 from benchlib import emit
 

@@ -16,7 +16,7 @@ from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.runout_reference_node import RunoutReferenceNode
-from spindle_control.scenarios import identify_on_machine
+from planer_bringup.scenarios import identify_on_machine
 
 RAW = "/plant/raw_sample"
 

@@ -63,7 +63,7 @@ def _sample(k, count=None, index_seen=True, a=0.0, b=0.0):
 
 
 def test_watchdog_zero_volts_and_fault_when_samples_stop(ros_context, spin_nodes, wait_for):
-    from spindle_control.scenarios import appendix_b_model
+    from planer_bringup.scenarios import appendix_b_model
     ctl = LqgControllerNode(context=ros_context)
     ctl.controller.set_model(appendix_b_model())   # tracking: the watchdog guards a live loop
     probe = Probe(ros_context)
@@ -92,7 +92,7 @@ def test_watchdog_zero_volts_and_fault_when_samples_stop(ros_context, spin_nodes
 def test_bad_references_are_refused_and_the_last_good_kept(change, reason, ros_context, spin_nodes, wait_for):
     ref_node = RunoutReferenceNode(context=ros_context)
     ctl = LqgControllerNode(context=ros_context)
-    from spindle_control.scenarios import appendix_b_model
+    from planer_bringup.scenarios import appendix_b_model
     ctl.controller.set_model(appendix_b_model())
     probe = Probe(ros_context, "rogue")
     spin_nodes(ref_node, ctl, probe)

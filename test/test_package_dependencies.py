@@ -106,7 +106,8 @@ PYTHON_PACKAGES = sorted(name for name, folder in workspace_packages().items() i
 
 
 def test_every_python_package_is_checked():
-    assert PYTHON_PACKAGES == ["defect_analysis", "planer_tools", "plant_sim", "spindle_control", "vision_ps"]
+    assert PYTHON_PACKAGES == ["defect_analysis", "planer_bringup", "planer_tools", "plant_sim", "spindle_control",
+                               "vision_ps"]
 
 
 @pytest.mark.parametrize("package", PYTHON_PACKAGES)
@@ -148,3 +149,52 @@ def test_a_missing_dependency_is_named_with_file_line_and_key(tmp_path, monkeypa
     assert found == ["src/demo_pkg/demo_pkg/node.py:4: demo_pkg imports numpy but its package.xml does not "
                      "declare 'python3-numpy' (depend or exec_depend): add <exec_depend>python3-numpy"
                      "</exec_depend> to src/demo_pkg/package.xml"]
+
+
+# The layering: planer_msgs <- planer_tools <- {plant_sim, spindle_control, vision_ps, defect_analysis}
+# <- planer_bringup.  Between the middle packages one edge is kept: vision_ps and defect_analysis use
+# plant_sim's surface simulator to make synthetic inputs (sample frames for the camera's folder source,
+# the classifier's training profiles); nothing of theirs needs the plant at run time on a machine.
+LAYER_ALLOWS = {
+    "planer_tools": {"planer_msgs"},
+    "plant_sim": {"planer_msgs", "planer_tools"},
+    "spindle_control": {"planer_msgs", "planer_tools"},
+    "vision_ps": {"planer_msgs", "planer_tools", "plant_sim"},
+    "defect_analysis": {"planer_msgs", "planer_tools", "plant_sim"},
+    "planer_bringup": {"planer_msgs", "planer_tools", "plant_sim", "spindle_control", "vision_ps",
+                       "defect_analysis"},
+}
+# what a package's tests may import beyond its code's layer (test_depend only)
+TEST_ALLOWS = {"spindle_control": {"plant_sim"}}
+
+
+def layering_problems(package: str, folder: Path, workspace) -> list:
+    out = []
+    for sub, allowed in ((folder / package, LAYER_ALLOWS[package]),
+                         (folder / "test", LAYER_ALLOWS[package] | TEST_ALLOWS.get(package, set()))):
+        for path in sorted(sub.rglob("*.py")) if sub.is_dir() else ():
+            for line, module in imports(path.read_text(encoding="utf-8"), str(path)):
+                if module in workspace and module != package and module not in allowed:
+                    out.append(f"{path.relative_to(folder.parent)}:{line}: {package} imports {module}, above or "
+                               f"beside it in the layering (allowed: {', '.join(sorted(allowed)) or 'none'})")
+    return out
+
+
+def test_every_package_has_a_layer():
+    assert set(LAYER_ALLOWS) == set(PYTHON_PACKAGES)
+
+
+@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+def test_packages_depend_downwards_only(package):
+    workspace = workspace_packages()
+    found = layering_problems(package, workspace[package], workspace)
+    assert not found, f"{len(found)} import(s) against the layering:\n" + "\n".join(found)
+
+
+def test_the_layering_check_sees_an_upward_import(tmp_path):
+    pkg = tmp_path / "spindle_control"
+    (pkg / "spindle_control").mkdir(parents=True)
+    (pkg / "spindle_control" / "x.py").write_text("def f():\n    from planer_bringup import scenarios\n")
+    found = layering_problems("spindle_control", pkg, {"planer_bringup": pkg, "spindle_control": pkg})
+    assert len(found) == 1 and found[0].startswith("spindle_control/spindle_control/x.py:2: spindle_control imports "
+                                                   "planer_bringup")

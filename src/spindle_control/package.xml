@@ -12,13 +12,9 @@
   <exec_depend>planer_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>plant_sim</exec_depend>        <!-- cutting scenarios and the machine graph run the plant, -->
-  <exec_depend>vision_ps</exec_depend>        <!-- the camera and pipeline, -->
-  <exec_depend>defect_analysis</exec_depend>  <!-- and the classifier -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-control-pip</exec_depend>  <!-- no rosdep key for python-control on Python 3 -->
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

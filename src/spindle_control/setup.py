@@ -17,7 +17,6 @@ setup(
     description="Encoder-synchronised LQG run-out compensation and vibration cancellation controller.",
     license="Apache-2.0",
     entry_points={"console_scripts": [
-        "planer-machine = spindle_control.machine_cli:main",
         "lqg_controller = spindle_control.lqg_controller_node:main",
         "runout_reference = spindle_control.runout_reference_node:main",
     ]},

@@ -26,7 +26,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from plant_sim.cuttermarks import has_own_trough
+from planer_tools.surface_stats import has_own_trough
 
 from .emd import alternating_extrema
 
@@ -51,7 +51,7 @@ class Marks:
         return int(self.x_mm.size)
 
     def visible_knives(self) -> int:
-        """Knife slots with a mark of their own, as ``plant_sim.cuttermarks.has_own_trough`` counts them."""
+        """Knife slots with a mark of their own, as ``planer_tools.surface_stats.has_own_trough`` counts them."""
         return int(np.unique(self.slot[has_own_trough(self.left_um, self.right_um, self.bottom_um)]).size)
 
 

@@ -91,7 +91,7 @@ def test_section_5_3_geometry_what_vanishes(thesis_tables):
 @pytest.mark.parametrize("feed_mm_s,vib_um,noise_um", [(600, 13.0, 0.0), (200, 13.0, 0.0), (200, 13.0, 0.2),
                                                        (200, 4.0, 0.0), (200, 0.0, 0.0)])
 def test_the_diagnosis_counts_the_knives_the_surface_shows(feed_mm_s, vib_um, noise_um):
-    # One definition (plant_sim.cuttermarks.has_own_trough): the simulator's visible knives and the
+    # One definition (planer_tools.surface_stats.has_own_trough): the simulator's visible knives and the
     # diagnosis' count of knives leaving marks agree on the same profile, slivers and all.
     surface, x, z = _profile(4, 75, feed_mm_s, 3000, vib_um, 1.0, -math.pi / 2, 5, noise_um=noise_um, seed=3)
     d = D.diagnose(x, z, 4, 3000, feed_mm_s, 75)

@@ -1,11 +1,35 @@
-"""Surface-quality figures shared by the plant's ground truth and the camera pipeline.
+"""Surface-quality figures shared by the plant's ground truth, the camera pipeline and the diagnosis.
 
-Eq. 8.2 (cuttermark width spread) and R_max (section 8.4) in one place, so a ground-truth
-figure and a measured one are computed the same way.  Pure numpy.
+Eq. 8.2 (cuttermark width spread), R_max (section 8.4) and what counts as a knife's mark, in one place so
+that a ground-truth figure and a measured one are computed the same way.  Pure numpy.
 """
 import numpy as np
 
-__all__ = ["width_sd_mm", "rmax"]
+__all__ = ["width_sd_mm", "rmax", "MIN_MARK_DEPTH_UM", "has_own_trough", "knives_leaving_marks"]
+
+# A trough shallower than this below its lower cusp is no mark of its own: the camera's mark depths scatter
+# by about 0.1 um around the ground truth (735 g mm imbalance at 3000 rpm, 0.12 um and 0.5 um troughs).
+MIN_MARK_DEPTH_UM = 0.25
+
+
+def has_own_trough(left_um, right_um, bottom_um, min_depth_um: float = MIN_MARK_DEPTH_UM) -> np.ndarray:
+    """Per mark: its lowest point lies at least ``min_depth_um`` (and > 0) below both bounding cusps.
+
+    The one definition of a knife "leaving a mark", shared by the surface simulator, the plant's
+    ground truth, the camera and the diagnosis: a pass whose stretch of surface is a sliver on a
+    neighbour's flank (its lowest point is a cusp) or a shallower trough is part of the surface,
+    but no cuttermark one can see or measure (section 5.3).  NaN heights give False.
+    """
+    depth = np.minimum(np.asarray(left_um, float), np.asarray(right_um, float)) - np.asarray(bottom_um, float)
+    with np.errstate(invalid="ignore"):
+        return (depth >= min_depth_um) & (depth > 0)
+
+
+def knives_leaving_marks(knife, left_um, right_um, bottom_um,
+                         min_depth_um: float = MIN_MARK_DEPTH_UM) -> tuple[int, ...]:
+    """Sorted knives (as numbered in ``knife``) with at least one mark of their own (``has_own_trough``)."""
+    own = has_own_trough(left_um, right_um, bottom_um, min_depth_um)
+    return tuple(int(k) for k in np.unique(np.asarray(knife)[own]))
 
 
 def width_sd_mm(widths_mm, pitch_mm: float | None = None, expected_count: int | None = None) -> float:

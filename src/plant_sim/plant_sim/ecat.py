@@ -20,6 +20,8 @@ from math import pi
 
 import numpy as np
 
+from planer_tools.surface_stats import knives_leaving_marks
+
 from . import cuttermarks
 from .cuttermarks import Mark, MarkArrays, ProfileGeometry
 from .envelope import lower_envelope
@@ -245,10 +247,10 @@ class Surface:
 
     @property
     def visible_knives(self) -> tuple[int, ...]:
-        """Sorted 1-based knives that leave at least one mark of their own (``cuttermarks.has_own_trough``:
+        """Sorted 1-based knives that leave at least one mark of their own (``surface_stats.has_own_trough``:
         a pass that only leaves a sliver on a neighbour's flank is in ``marks`` but not visible)."""
         t = self.mark_table
-        return cuttermarks.knives_leaving_marks(t.knife, t.left_um, t.right_um, t.bottom_um)
+        return knives_leaving_marks(t.knife, t.left_um, t.right_um, t.bottom_um)
 
 
 def _run(params, model, revs, points_per_mark, tolerance_um, vibrations, trajectory, t0_s,

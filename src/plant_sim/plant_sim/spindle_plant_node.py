@@ -33,11 +33,10 @@ import numpy as np
 from planer_msgs.msg import (ActuatorCommand, FeedSample, MachiningParameters, SpindleSample, SurfaceProfile,
                              SurfaceQuality)
 from planer_tools import contract
-from planer_tools.surface_stats import rmax, width_sd_mm
+from planer_tools.surface_stats import has_own_trough, rmax, width_sd_mm
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
 
-from .cuttermarks import has_own_trough
 from .feed_table import FeedTableConfig
 from .imbalance import ImbalanceMass
 from .machine import SimulatedSpindle, SpindleConfig

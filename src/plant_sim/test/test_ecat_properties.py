@@ -5,7 +5,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from plant_sim.cuttermarks import MIN_MARK_DEPTH_UM
+from planer_tools.surface_stats import MIN_MARK_DEPTH_UM
 from plant_sim.dense_reference import dense_surface, thesis_paths
 from plant_sim.ecat import CuttingParams, simulate_surface
 

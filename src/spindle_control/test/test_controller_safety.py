@@ -4,11 +4,18 @@ import math
 import numpy as np
 import pytest
 
+from planer_tools import thesis_reference
 from spindle_control.controller import ControllerConfig, ControllerConfigError, SpindleController
-from spindle_control.identification import IdentificationError, StateSpaceModel, SweepConfig
+from spindle_control.identification import StateSpaceModel
 from spindle_control.lqg import NotControllableError, NotObservableError
 from spindle_control.reference import ReferenceError, RunoutReference, table_8_1_reference
-from spindle_control.scenarios import Harness, appendix_b_model
+
+
+def appendix_b_model():
+    """The thesis' identified Appendix B model: a published plant model the tests know."""
+    t = thesis_reference.table("appendix_b_model")
+    return StateSpaceModel(t["A"], t["B"], t["C"], t["F"], t["Ts_s"], source="Appendix B")
+
 
 TS = 1e-3
 S2 = math.sqrt(2.0)
@@ -213,24 +220,6 @@ def test_config_validation(kwargs, what):
     with pytest.raises(ControllerConfigError) as err:
         ControllerConfig(**kwargs)
     assert err.value.what == what and str(err.value).startswith(f"ControllerConfig.{what} = ")
-
-
-def test_idle_without_model_and_identification_flow():
-    ctl = SpindleController(ControllerConfig())
-    assert ctl.mode == "idle"
-    h = Harness("appendix-b", 600.0, 0, ctl)
-    h.run(10)
-    assert ctl.status().last_voltage_v == 0.0
-    ctl.start_identification(SweepConfig(duration_s=2.0))
-    assert ctl.mode == "identifying"
-    with pytest.raises(IdentificationError):
-        ctl.start_identification()
-    h.run(2005)
-    assert ctl.identification_pending and ctl.mode == "identifying"
-    res = ctl.finish_identification()
-    st = ctl.status()
-    assert st.mode == "tracking" and st.model_revision == 1 and st.gain_revision == 1
-    assert res.order in (2, 4, 6) and res.model.fit_pct > 80
 
 
 def test_status_fields():

@@ -8,7 +8,15 @@ from spindle_control.controller import ControllerConfig, _SpeedDesign, learning_
 from spindle_control.disturbance import (HarmonicLearning, ImbalanceFeedforward, SynchronousEstimator,
                                          estimate_vibration, harmonic_count)
 from spindle_control.lqg import design_lqg
-from spindle_control.scenarios import appendix_b_model
+
+from planer_tools import thesis_reference
+from spindle_control.identification import StateSpaceModel
+
+
+def appendix_b_model():
+    """The thesis' identified Appendix B model: a published plant model the tests know."""
+    t = thesis_reference.table("appendix_b_model")
+    return StateSpaceModel(t["A"], t["B"], t["C"], t["F"], t["Ts_s"], source="Appendix B")
 
 
 def test_estimate_vibration_eq_7_23():

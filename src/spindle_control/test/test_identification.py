@@ -4,10 +4,16 @@ import math
 import numpy as np
 import pytest
 
-from spindle_control.controller import measured_lag_s
 from spindle_control.identification import (IdentificationError, StateSpaceModel, SweepConfig, choose_order,
                                             fit_pct, identify, n4sid, refine_pem, sweep_voltage_v)
-from spindle_control.scenarios import appendix_b_model
+
+from planer_tools import thesis_reference
+
+
+def appendix_b_model():
+    """The thesis' identified Appendix B model: a published plant model the tests know."""
+    t = thesis_reference.table("appendix_b_model")
+    return StateSpaceModel(t["A"], t["B"], t["C"], t["F"], t["Ts_s"], source="Appendix B")
 
 
 def test_sweep_is_three_2s_chirps_and_aliases_back_and_forth():
@@ -34,28 +40,6 @@ def test_order_rule():
     assert choose_order({2: 74.3, 4: 96.0, 6: 96.84}) == 4        # thesis: +21.7 % to 4th, +0.84 % to 6th
     assert choose_order({2: 97.9, 4: 97.96, 6: 97.96}) == 2
     assert choose_order({2: 50.0, 4: 80.0, 6: 90.0}) == 6
-
-
-def test_appendix_b_plant_identifies_as_4th_order(appendix_b_identification):
-    res = appendix_b_identification
-    assert res.order == 4
-    assert 94.0 <= res.fit_pct_by_order[4] <= 99.9                # thesis: 94-96 %
-    assert res.fit_pct_by_order[2] < res.fit_pct_by_order[4] - 10
-    assert res.model.dc_gain_um_per_v() == pytest.approx(0.0751, rel=0.03)
-
-
-def test_rig_identification(rig_identification):
-    res = rig_identification
-    assert set(res.fit_pct_by_order) == {2, 4, 6}
-    assert res.model.fit_pct > 95.0
-    assert res.model.dc_gain_um_per_v() == pytest.approx(0.133, rel=0.15)   # small-signal gain, hysteresis
-    g = res.inter_sample
-    assert g is not None and 0.8e-3 <= g.delay_s <= 1.3e-3                # the rig's 1 ms dead time
-    assert 1.5e-3 <= measured_lag_s(res.model) <= 2.6e-3                  # section 6.3: total lag ~2 ms
-    assert np.max(np.abs(np.linalg.eigvals(res.model.a))) < 0.99
-    for order, n4 in res.n4sid_fit_pct_by_order.items():      # PEM starts from N4SID and never loses fit
-        if np.isfinite(n4):
-            assert res.fit_pct_by_order[order] >= n4 - 0.05, (order, n4, res.fit_pct_by_order)
 
 
 def test_prediction_error_refinement_improves_on_n4sid():

@@ -5,9 +5,15 @@ import numpy as np
 import pytest
 
 from spindle_control.controller import SpindleController, ControllerConfig
-from spindle_control.identification import InterSampleModel
+from planer_tools import thesis_reference
+from spindle_control.identification import InterSampleModel, StateSpaceModel
 from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry, KnowledgeBaseError
-from spindle_control.scenarios import appendix_b_model
+
+
+def appendix_b_model():
+    """The thesis' identified Appendix B model: a published plant model the tests know."""
+    t = thesis_reference.table("appendix_b_model")
+    return StateSpaceModel(t["A"], t["B"], t["C"], t["F"], t["Ts_s"], source="Appendix B")
 
 
 def entry(mass, rpm, alpha=1e3):

@@ -8,7 +8,14 @@ import pytest
 from spindle_control.identification import StateSpaceModel
 from spindle_control.lqg import (LqgCompensator, LqgDesignError, NotControllableError, NotObservableError,
                                  closed_loop_matrices, design_lqg)
-from spindle_control.scenarios import appendix_b_model
+
+from planer_tools import thesis_reference
+
+
+def appendix_b_model():
+    """The thesis' identified Appendix B model: a published plant model the tests know."""
+    t = thesis_reference.table("appendix_b_model")
+    return StateSpaceModel(t["A"], t["B"], t["C"], t["F"], t["Ts_s"], source="Appendix B")
 
 
 def test_design_matches_python_control_riccati():

@@ -10,8 +10,15 @@ from hypothesis import strategies as st
 from spindle_control.controller import ControllerConfig, ControllerConfigError, SpindleController
 from spindle_control.reference import (CUTTERHEAD_RATIO, ReferenceError, ReferenceProfile, RunoutReference,
                                        place_within_reach, table_8_1_reference)
-from spindle_control import scenarios
-from spindle_control.scenarios import appendix_b_model
+
+from planer_tools import thesis_reference
+from spindle_control.identification import StateSpaceModel
+
+
+def appendix_b_model():
+    """The thesis' identified Appendix B model: a published plant model the tests know."""
+    t = thesis_reference.table("appendix_b_model")
+    return StateSpaceModel(t["A"], t["B"], t["C"], t["F"], t["Ts_s"], source="Appendix B")
 
 R = CUTTERHEAD_RATIO
 TWO_PI = 2 * math.pi
@@ -104,22 +111,6 @@ def _past_a_boundary(ctl, rpm, periods=60):
         ctl.on_sample(k, int(count), True, 0.0, 0.0, rpm, k * 1e-3)
 
 
-def test_controller_places_table_8_6_and_reports_it(rig_identification):
-    # the rig's identified plant: about 16 um of reach at the front bearing (the Appendix B model: 10 um)
-    ctl = SpindleController(ControllerConfig(knife_count=2), rig_identification.model)
-    ctl.prepare_speed(2400.0)
-    reach = ctl.reach_um()
-    assert 10.0 < reach < 25.0
-    ctl.set_reference(table_8_1_reference(2400.0, (83, 1084), (0.0, 70.0)))        # accepted, not refused
-    _past_a_boundary(ctl, 2400.0)
-    st = ctl.status()
-    assert st.rejected_references == 0 and ctl.reference is not None
-    assert st.reference_offset_um == pytest.approx(-35.0)
-    assert st.reference_clipped_um == pytest.approx((35.0 - reach * R, -(35.0 - reach * R)))
-    assert st.reference_residual_tir_um == pytest.approx(70.0 - 2 * reach * R)
-    assert ctl.placement.placed_um == pytest.approx((-reach, reach))
-
-
 def test_controller_tracks_a_fitting_four_knife_reference_as_received():
     ctl = SpindleController(ControllerConfig(), appendix_b_model())
     ref = table_8_1_reference(3000.0, (60, 560, 1060, 1560), (0.0, -12.0, -2.0, 1.0))
@@ -143,21 +134,3 @@ def test_controller_refuses_what_it_would_mostly_clip():
         strict.set_reference(RunoutReference((0.0, 70.0), (83, 1084), 0))
 
 
-@pytest.mark.parametrize("proud_um", [30.0, -30.0])
-def test_closed_loop_tracks_the_offset_without_saturating(rig_identification, proud_um):
-    """A two-knife head whose 30 um knife fits the two-sided reach only with an offset (23.8 um at the front
-    bearing > reach ~16.4 um): on the simulated rig at 2400 rpm the knives keep their 30 um difference
-    (Table 8.2's error measure, under 2 %) and the whole cutterhead sits at the common offset (within the
-    probe drift, section 8.4: +-2 um); the integrator and the learning hold the offset without a single
-    clamp or slew event."""
-    rpm = 2400.0
-    ref = table_8_1_reference(rpm, (83, 1084), (0.0, proud_um))
-    cfg = scenarios.preset_controller_config("rig", knife_count=2)
-    reach = SpindleController(cfg, rig_identification.model).reach_um()
-    offset_um = (np.sign(proud_um) * reach - proud_um / R) * R           # the smallest shift, cutterhead
-    assert abs(offset_um) > 5.0
-    out = scenarios.run_tracking(rpm, "rig", 0, rig_identification, config=cfg, reference=ref)
-    assert out["saturation_count"] == 0 and out["peak_voltage_v"] < 150.0
-    assert out["average_error_pct"] < 2.0
-    assert out["reference_knife_level_um"] == pytest.approx(offset_um, abs=1.0)
-    assert out["pulses"][0]["measured_absolute_um"] == pytest.approx(proud_um + offset_um, abs=1.0)

@@ -36,7 +36,7 @@ from planer_msgs.msg import (FeedSample, MachiningParameters, PhotometricFrame, 
                              SurfaceQuality)
 from planer_tools import contract
 from planer_tools.node_main import run_node
-from plant_sim.cuttermarks import MIN_MARK_DEPTH_UM, has_own_trough
+from planer_tools.surface_stats import MIN_MARK_DEPTH_UM, has_own_trough
 from planer_tools.ros_params import declare, knife_positions_problem
 
 from . import marks as marks_mod
@@ -386,8 +386,8 @@ class DpsPipelineNode(Node):
         profile.header.stamp = stamp
         profile.header.frame_id = "workpiece"
         mk = m.marks
-        # a mark of its own: the fitted lowest point is the mark's, and a trough as deep as cuttermarks.has_own_trough
-        # asks (on a normalised profile, any depth)
+        # a mark of its own: the fitted lowest point is the mark's, and a trough as deep as
+        # surface_stats.has_own_trough asks (on a normalised profile, any depth)
         own = (np.isclose(np.asarray(mk.x_mm), np.asarray(mk.vertex_mm), rtol=0, atol=1e-9)
                & has_own_trough(mk.left_height, mk.right_height, mk.bottom_height, MIN_MARK_DEPTH_UM if um else 0.0))
         visible = sorted({int(k) for k, o in zip(knife, own) if k >= 0 and o})

@@ -4,11 +4,11 @@ import pytest
 
 @pytest.fixture(scope="session")
 def rig_identification():
-    from spindle_control.scenarios import identify_on_machine
+    from planer_bringup.scenarios import identify_on_machine
     return identify_on_machine("rig", seed=0)
 
 
 @pytest.fixture(scope="session")
 def appendix_b_identification():
-    from spindle_control.scenarios import identify_on_machine
+    from planer_bringup.scenarios import identify_on_machine
     return identify_on_machine("appendix-b", seed=0)

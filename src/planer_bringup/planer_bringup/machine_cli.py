@@ -25,7 +25,7 @@ import sys
 from planer_tools import thesis_reference
 from planer_tools.cli import png_path_problem, quiet_on_closed_pipe
 
-from .knowledge_base import KnowledgeBaseError
+from spindle_control.knowledge_base import KnowledgeBaseError
 
 __all__ = ["main"]
 
@@ -108,7 +108,7 @@ def _clean(obj):
 
 def _identification(args, progress):
     from . import scenarios
-    from .knowledge_base import KnowledgeBase, KnowledgeBaseEntry
+    from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
     if args.scenario == "chapter7" and args.preset == "appendix-b":
         return scenarios.appendix_b_model(), {"source": "Appendix B matrices (as the thesis' simulation)"}
     kb = None
@@ -116,7 +116,7 @@ def _identification(args, progress):
         kb = KnowledgeBase.load(args.kb)
         entry = kb.lookup(args.cutterhead_mass_g, 600.0)
         if entry is not None and entry.note == f"preset={args.preset}":
-            from .identification import IdentificationResult
+            from spindle_control.identification import IdentificationResult
             res = IdentificationResult(entry.model, entry.model.order, {}, {}, 0,
                                        [f"loaded from {args.kb}"], {}, entry.inter_sample)
             return res, {"source": f"knowledge base {args.kb}", "order": entry.model.order,
@@ -283,7 +283,7 @@ def _plot(args, out, path):
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from .reference import CUTTERHEAD_RATIO, ReferenceProfile
+    from spindle_control.reference import CUTTERHEAD_RATIO, ReferenceProfile
 
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(13, 7), sharex=True)
 

@@ -37,8 +37,8 @@ import numpy as np
 
 from planer_tools import thesis_reference
 
-from .controller import SpindleController
-from .reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
+from spindle_control.controller import SpindleController
+from spindle_control.reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
 from .scenarios import Harness, _split, identify_on_machine, preset_controller_config
 
 __all__ = ["Cutterhead", "TABLE_8_7_CUTTERHEAD", "TABLE_8_6_CUTTERHEAD", "CuttingMachine", "CutRecord",
@@ -497,7 +497,7 @@ def _vibration_um(record: CutRecord) -> float:
     whole = (th >= th[0] - th[0] % TWO_PI + TWO_PI) & (th < th[-1] - th[-1] % TWO_PI)
     th, y = th[whole], record.true_vertical_um[whole]
     if record.reference is not None:
-        from .reference import ReferenceProfile
+        from spindle_control.reference import ReferenceProfile
         prof = ReferenceProfile(record.reference, record.rpm, reach_um=record.reference_reach_um)
         y = y - prof.evaluate_um(np.mod(th, TWO_PI)) * CUTTERHEAD_RATIO
     return float(abs(2.0 * np.mean(y * np.exp(-1j * th))))

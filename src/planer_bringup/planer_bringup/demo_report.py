@@ -1,6 +1,6 @@
 """Figures and out/report.md for `make demo`.
 
-Every number written into the report is taken from the summary dict that `tools/demo` writes to
+Every number written into the report is taken from the summary dict that `planer-demo` (`make demo`) writes to
 out/demo.json (rounded there once, printed here with ``str``), so the two always agree.
 """
 from __future__ import annotations

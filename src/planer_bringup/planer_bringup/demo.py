@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """make demo: the whole machine, end to end, with a report.
 
 1. Surface simulator: the section 5.3 defect (four knives, 75 mm, 3000 rpm, 13 um once per
@@ -22,11 +21,9 @@ import sys
 import time
 import traceback
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import demo_report  # noqa: E402  (tools/demo_report.py, next to this script)
+from planer_bringup import demo_report
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-OUT = ROOT / "out"
+OUT = pathlib.Path(os.environ.get("PLANER_DEMO_OUT", "out")).resolve()   # make demo: out/ of the clone
 LOG = OUT / "demo.log"  # the nodes' log lines (rcutils writes them to stderr)
 
 
@@ -54,7 +51,7 @@ def surface_defect():
 
 def vibration():
     step("4/4 vibration through the graph: Table 8.7 knives, 735 g mm imbalance, 3000 rpm, 200 mm/s")
-    from spindle_control.machine_graph import run_graph_vibration
+    from planer_bringup.machine_graph import run_graph_vibration
 
     rpm, imbalance_g_mm = 3000.0, 735.0
     results, curves = {}, {}
@@ -115,7 +112,7 @@ def diagnosis():
 
 def cutting():
     step("2/4 cutting through the ROS graph: Table 8.7 cutterhead, 1000 rpm, 133 mm/s (Table 8.8)")
-    from spindle_control.machine_graph import run_graph_cutting
+    from planer_bringup.machine_graph import run_graph_cutting
     out = run_graph_cutting(1000.0, seed=0, processes=False, progress=True)
     out["identification"] = out.pop("identify")["message"]
     u, c = out["uncompensated"], out["compensated"]
@@ -126,7 +123,7 @@ def cutting():
 
 def secondary_loop():
     step("3/4 secondary loop through the ROS graph (runout_corrector), static run-outs 3 um off")
-    from spindle_control.machine_graph import run_graph_secondary_loop
+    from planer_bringup.machine_graph import run_graph_secondary_loop
     out = run_graph_secondary_loop(1000.0, seed=0, processes=False, progress=True)
     print(f"{'converged' if out['converged'] else 'NOT converged'} after {out['passes_run']} passes: residual "
           f"{out['final_residual_runout_um']:.3f} um, width SD {out['final_width_sd_mm']:.4f} mm "
@@ -136,7 +133,7 @@ def secondary_loop():
 
 def main():
     OUT.mkdir(exist_ok=True)
-    print(f"node log lines and warnings go to {LOG.relative_to(ROOT)}", flush=True)
+    print(f"node log lines and warnings go to {LOG}", flush=True)
     saved = os.dup(2)
     with open(LOG, "w") as log:
         os.dup2(log.fileno(), 2)   # fd 2: rclpy's C logger writes there, not through sys.stderr

@@ -34,10 +34,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from .controller import ControllerConfig, SpindleController
-from .disturbance import estimate_vibration
-from .identification import IdentificationResult, StateSpaceModel, SweepConfig
-from .reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
+from spindle_control.controller import ControllerConfig, SpindleController
+from spindle_control.disturbance import estimate_vibration
+from spindle_control.identification import IdentificationResult, StateSpaceModel, SweepConfig
+from spindle_control.reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
 
 __all__ = ["Harness", "identify_on_machine", "run_tracking", "run_imbalance", "run_tracking_imbalance",
            "run_chapter7", "SCENARIOS", "preset_controller_config", "appendix_b_model",
@@ -446,7 +446,7 @@ def _phasor(rec):
 def _plateau_errors(rec, ref: RunoutReference, rpm: float) -> dict:
     """Steady-state error: the mean tracking error over whole revolutions (what integral action
     removes), in % of the mean reference; plus each pulse top's level (mean over its last 40 %)."""
-    from .reference import ReferenceProfile
+    from spindle_control.reference import ReferenceProfile
     ang, y = rec["angle_rad"], rec["cutterhead_um"]
     prof = ReferenceProfile(ref, rpm)
     r = prof.evaluate_um(ang) * CUTTERHEAD_RATIO

@@ -10,7 +10,7 @@ import json
 import pytest
 
 from planer_tools import thesis_reference
-from spindle_control import cutting, machine_cli, scenarios
+from planer_bringup import cutting, machine_cli, scenarios
 
 
 @pytest.fixture(scope="module")

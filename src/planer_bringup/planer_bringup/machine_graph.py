@@ -418,8 +418,8 @@ def _front_bearing(rows, reference_msg, rpm: float):
     """(angle rad, vertical position um, reference um) at the front bearing from SpindleSample rows
     (probes, eq. 6.1; the reference the controller tracks there, 0 without one)."""
     from planer_tools.frames import sensor_to_actuator_um
-    from .reference import ReferenceProfile
-    from .ros_conversions import reference_from_msg
+    from spindle_control.reference import ReferenceProfile
+    from spindle_control.ros_conversions import reference_from_msg
     ang = np.array([s[2] for s in rows])
     _, y = sensor_to_actuator_um(np.array([s[3] for s in rows]), np.array([s[4] for s in rows]))
     ref = ReferenceProfile(reference_from_msg(reference_msg), rpm).evaluate_um(ang) if reference_msg else 0 * ang
@@ -428,7 +428,7 @@ def _front_bearing(rows, reference_msg, rpm: float):
 
 def _one_revolution(obs, reference_msg, rpm: float) -> dict:
     """Front-bearing vertical position against the reference over the last full turn."""
-    from .reference import CUTTERHEAD_RATIO
+    from spindle_control.reference import CUTTERHEAD_RATIO
     rows = [s for s in obs.last_samples if s[5]]
     if not rows:
         return {}

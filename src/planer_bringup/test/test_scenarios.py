@@ -10,8 +10,8 @@ from dataclasses import replace
 import pytest
 
 from planer_tools.thesis_reference import load_tables
-from spindle_control import machine_cli
-from spindle_control.scenarios import (preset_controller_config, run_chapter7, run_imbalance, run_tracking,
+from planer_bringup import machine_cli
+from planer_bringup.scenarios import (preset_controller_config, run_chapter7, run_imbalance, run_tracking,
                                        run_tracking_imbalance)
 
 _TABLES = load_tables()

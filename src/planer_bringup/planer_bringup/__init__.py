@@ -1,0 +1,1 @@
+"""Whole-machine assembly: scenarios, the graph runner, planer-machine and the demo."""
