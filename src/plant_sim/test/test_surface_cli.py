@@ -85,7 +85,9 @@ def test_png_figure_has_units_legend_and_knife_labels():
     ax = fig.axes[0]
     assert "[mm]" in ax.get_xlabel() and "[\u00b5m]" in ax.get_ylabel()
     legend = [t.get_text() for t in ax.get_legend().get_texts()]
-    assert legend[:3] == ["knife 2", "knife 3", "knife 4"] and "knife 1" not in legend
+    # knife 3 alone leaves marks of its own; 2 and 4 only slivers on its flanks; knife 1 nothing
+    assert legend[:3] == ["knife 2 (slivers only)", "knife 3", "knife 4 (slivers only)"]
+    assert not any(t.startswith("knife 1") for t in legend)
     labels = [t.get_text() for t in ax.texts]
     assert labels == [f"K{m.knife}" for m in surface.marks]
     plt.close(fig)
