@@ -40,6 +40,7 @@ from .ros_conversions import reference_from_msg, status_to_msg
 
 WATCHDOG_CLOCKS = ("plant", "wall", "none")
 PLANT_CLOCK_POLL_S = 0.1     # how often the sample publishers are looked up (watchdog_clock 'plant')
+PLANT_MODE_WAIT_S = 1.0      # a new sample publisher has this long to say its mode before it counts as real time
 IDENTIFY_STALL_S = 5.0       # an Identify call that sees no sample for this long is answered as failed
 
 
@@ -111,6 +112,7 @@ class LqgControllerNode(Node):
         self._abort_reason = None       # set by the service thread, taken by the sample callback
         self._wall_watchdog = self.watchdog_clock != "none"   # 'plant': on until the plant says lockstep
         self._plant_modes = {}          # (namespace, name) of each sample publisher -> its 'mode' or None
+        self._plant_seen_s = {}         # the same keys -> when the publisher was first seen (monotonic)
         self._mode_clients = {}         # the same keys -> GetParameters client
         self._mode_asked = set()        # keys whose 'mode' was asked for
         self._live_lock = threading.Lock()
@@ -149,6 +151,8 @@ class LqgControllerNode(Node):
         if self._abort_reason is not None:
             ctl.abort_identification(self._abort_reason)
             self._abort_reason = None
+        if not self._plant_modes and self.watchdog_clock == "plant":
+            self._follow_plant_clock()    # the first sample: look the publisher up now, not at the next poll
         vb, vd, saturated = ctl.on_sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
                                           s.spindle_speed_rpm, self._clock_s())
         self.cmd_pub.publish(ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=vb,
@@ -175,11 +179,13 @@ class LqgControllerNode(Node):
         controller, so wall time between samples is no fault); a publisher without the parameter, one
         not answering yet, or none at all counts as real time."""
         pubs = {(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(contract.SPINDLE_SAMPLE)}
+        now = time.monotonic()
         if pubs != set(self._plant_modes):
             for key in set(self._mode_clients) - pubs:
                 self.destroy_client(self._mode_clients.pop(key))
                 self._mode_asked.discard(key)
             self._plant_modes = {key: self._plant_modes.get(key) for key in pubs}
+            self._plant_seen_s = {key: self._plant_seen_s.get(key, now) for key in pubs}
         for key, mode in self._plant_modes.items():
             if mode is not None:
                 continue
@@ -191,7 +197,7 @@ class LqgControllerNode(Node):
                 self._mode_asked.add(key)
                 future = client.call_async(GetParameters.Request(names=["mode"]))
                 future.add_done_callback(lambda f, key=key: self._on_plant_mode(key, f))
-        self._wall_watchdog = not (self._plant_modes and all(m == "lockstep" for m in self._plant_modes.values()))
+        self._update_wall_watchdog(now)
 
     def _on_plant_mode(self, key, future):
         if key not in self._plant_modes or future.cancelled() or future.exception() is not None:
@@ -199,7 +205,14 @@ class LqgControllerNode(Node):
         values = future.result().values
         mode = values[0].string_value if values and values[0].type == ParameterType.PARAMETER_STRING else ""
         self._plant_modes[key] = mode or "unknown"
-        self._wall_watchdog = not all(m == "lockstep" for m in self._plant_modes.values())
+        self._update_wall_watchdog(time.monotonic())
+
+    def _update_wall_watchdog(self, now: float):
+        """Off while every sample publisher says 'lockstep', or has not answered yet for less than
+        PLANT_MODE_WAIT_S (a lock-step plant's first samples must not trip it); on otherwise."""
+        waiting = lambda key: now - self._plant_seen_s[key] < PLANT_MODE_WAIT_S  # noqa: E731
+        self._wall_watchdog = not (self._plant_modes and all(
+            m == "lockstep" or (m is None and waiting(k)) for k, m in self._plant_modes.items()))
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Run-time parameter changes (``ros2 param set``): only LIVE_PARAMETERS, validated by the core;
