@@ -168,3 +168,99 @@ def test_operator_commands_identify_and_change_parameters(ros_context, spin_node
     fixed = run("planer-param", "set", "lqg_controller", "alpha", "2.0")
     assert fixed.returncode == 2 and "read at start only" in fixed.stderr
     assert run("planer-param", "get", "no_such_node", "x", "--timeout-s", "1").returncode == 2
+    misspelt = run("planer-param", "set", "lqg_controller", "voltage_limt_v", "100.0")
+    assert misspelt.returncode == 2 and "has no parameter 'voltage_limt_v'" in misspelt.stderr, misspelt.stderr
+    assert "voltage_limit_v" in misspelt.stderr.split("known:", 1)[1]   # the names it does have
+
+
+@pytest.mark.parametrize("clock, trips", [("plant", False), ("wall", True)])
+def test_the_watchdog_follows_a_lockstep_plant_that_waits(clock, trips, ros_context, spin_nodes, wait_for):
+    """A lock-step plant paced at 0.05x real time leaves 20 ms between samples: no fault when the watchdog
+    follows the plant's clock (the default), a trip when forced to the wall clock."""
+    from spindle_control.scenarios import appendix_b_model
+    plant = SpindlePlantNode(context=ros_context, parameter_overrides=_params(surface_revs=0, lockstep_max_speed=0.05))
+    ctl = LqgControllerNode(context=ros_context, parameter_overrides=_params(watchdog_clock=clock))
+    ctl.controller.set_model(appendix_b_model())   # tracking: the watchdog guards a live loop
+    spin_nodes(plant)
+    spin_nodes(ctl)          # an executor of its own: the plant's pacing sleep must not hold the watchdog up
+    if clock == "plant":
+        wait_for(lambda: list(ctl._plant_modes.values()) == ["lockstep"], what="the plant's mode")
+    wait_for(lambda: ctl.commands >= 40, timeout_s=10, what="40 answered samples")
+    status = ctl.controller.status()
+    assert (status.watchdog_trips > 0) == trips, status.last_fault_reason
+    assert clock == "wall" or status.mode == "tracking"
+
+
+def test_a_realtime_plant_that_stops_sending_trips_the_default_watchdog(ros_context, spin_nodes, wait_for):
+    from spindle_control.scenarios import appendix_b_model
+    plant = SpindlePlantNode(context=ros_context, parameter_overrides=_params(surface_revs=0, mode="realtime",
+                                                                             max_samples=600))
+    ctl = LqgControllerNode(context=ros_context)
+    ctl.controller.set_model(appendix_b_model())
+    spin_nodes(plant, ctl)
+    wait_for(lambda: list(ctl._plant_modes.values()) == ["realtime"], what="the plant's mode")
+    wait_for(lambda: plant.finished, timeout_s=10, what="600 samples")
+    stopped = time.monotonic()
+    wait_for(lambda: ctl.controller.status().mode == "fault", timeout_s=2, what="watchdog fault")
+    assert time.monotonic() - stopped < 0.5 and "watchdog" in ctl.controller.status().fault_reason
+
+
+def test_an_aborted_sweep_answers_at_once_with_the_reason(ros_context, spin_nodes, wait_for):
+    ctl = LqgControllerNode(context=ros_context)       # the probe has no 'mode': a real-time source
+    probe = Probe(ros_context)
+    spin_nodes(ctl, probe)
+    wait_for(lambda: probe.sample_pub.get_subscription_count() > 0 and probe.identify.service_is_ready(),
+             what="controller subscription and service")
+    future = probe.identify.call_async(Identify.Request())
+    k = 0
+    while ctl.controller.mode != "identifying" and k < 2000:   # samples until the sweep has started
+        probe.sample_pub.publish(_sample(k))
+        k += 1
+        time.sleep(1e-3)
+    assert ctl.controller.mode == "identifying"
+    stopped = time.monotonic()                  # the samples stop: the watchdog aborts the sweep
+    wait_for(future.done, timeout_s=5, what="the Identify answer")
+    assert time.monotonic() - stopped < 1.0
+    res = future.result()
+    assert not res.success and res.message.startswith("identification aborted: watchdog: no sample"), res.message
+    again = probe.identify.call_async(Identify.Request())
+    while not again.done() and k < 5000:        # the request is taken at the next sample
+        k += 1
+        probe.sample_pub.publish(_sample(k))
+        time.sleep(1e-3)
+    assert again.done(), "no answer to the second call"
+    message = again.result().message
+    assert message.startswith("identification refused: controller in fault (watchdog") and \
+        message.count("identification") == 1, message
+
+
+def test_sigterm_stops_the_controller_at_once_with_an_identify_call_in_flight(ros_env):
+    import signal
+    import subprocess
+    plant = subprocess.Popen(["spindle_plant", "--ros-args", "-p", "surface_revs:=0"], env=ros_env,
+                             stderr=subprocess.PIPE, text=True)
+    ctl = subprocess.Popen(["lqg_controller"], env=ros_env, stderr=subprocess.PIPE, text=True)
+    ident = subprocess.Popen(["planer-identify", "--duration-s", "60"], env=ros_env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        status = ""
+        while "mode: 1" not in status and time.monotonic() < deadline:      # the sweep is running
+            status = subprocess.run(["planer-echo", "/spindle/controller_status", "--once"], env=ros_env,
+                                    capture_output=True, text=True, timeout=60).stdout
+        assert "mode: 1 (identifying)" in status, status
+        sent = time.monotonic()
+        ctl.send_signal(signal.SIGTERM)
+        code = ctl.wait(timeout=10)
+        took_s = time.monotonic() - sent
+        answer, _ = ident.communicate(timeout=10)
+    finally:
+        for p in (plant, ctl, ident):
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                p.wait(timeout=10)
+    err = ctl.stderr.read()
+    assert code == 0 and took_s < 1.0, f"exit {code} after {took_s:.2f} s: {err}"
+    assert "Traceback" not in err and "[FATAL]" not in err, err
+    assert "success: False" in answer and "shutting down" in answer, answer
+    assert plant.returncode == 0
