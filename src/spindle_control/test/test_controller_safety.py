@@ -265,10 +265,11 @@ def test_core_files_do_not_import_rclpy():
     import pathlib
     import spindle_control
     pkg = pathlib.Path(spindle_control.__file__).parent
-    for name in ("controller", "disturbance", "identification", "knowledge_base", "lqg", "machine_cli", "reference",
-                 "scenarios"):
-        text = (pkg / f"{name}.py").read_text()
-        assert "import rclpy" not in text and "from rclpy" not in text, name
+    core = [p for p in pkg.glob("*.py") if not p.stem.endswith("_node") and p.stem != "ros_conversions"]
+    assert len(core) >= 7
+    for path in core:
+        text = path.read_text()
+        assert "import rclpy" not in text and "from rclpy" not in text and "planer_msgs" not in text, path.name
 
 
 # ---------------------------------------------------------------- stream faults re-arm (issue 9)
