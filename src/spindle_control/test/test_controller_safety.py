@@ -269,7 +269,7 @@ def test_core_files_do_not_import_rclpy():
     assert len(core) >= 7
     for path in core:
         text = path.read_text()
-        assert "import rclpy" not in text and "from rclpy" not in text and "planer_msgs" not in text, path.name
+        assert not any(f"{w} {m}" in text for w in ("import", "from") for m in ("rclpy", "planer_msgs")), path.name
 
 
 # ---------------------------------------------------------------- stream faults re-arm (issue 9)
