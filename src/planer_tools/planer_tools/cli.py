@@ -21,16 +21,22 @@ def fail(prog: str, message: str) -> int:
 def png_path_problem(flag: str, path: str) -> str | None:
     """Why ``path`` cannot take a PNG plot (checked before any work), or None.  Shared by every command
     with --png so that a bad path is refused at once in the same words, not after a long run."""
-    import os
     if not path.lower().endswith(".png"):
         return f"{flag} {path}: expected a file name ending in .png"
+    return output_path_problem(flag, path, "a file name ending in .png")
+
+
+def output_path_problem(flag: str, path: str, expected: str = "a file name") -> str | None:
+    """Why ``path`` cannot be written (a directory, a missing or read-only folder), or None; checked
+    before any work and without creating the file."""
+    import os
     if os.path.isdir(path):
-        return f"{flag} {path}: is a directory; expected a file name ending in .png"
+        return f"{flag} {path}: is a directory; expected {expected}"
     parent = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(parent):
         return f"{flag} {path}: directory {parent} does not exist"
-    if not os.access(parent, os.W_OK):
-        return f"{flag} {path}: directory {parent} is not writable"
+    if not os.access(parent, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        return f"{flag} {path}: {'file' if os.path.exists(path) else 'directory ' + parent} is not writable"
     return None
 
 

@@ -3,14 +3,17 @@
 Whatever publishes the samples (a hardware driver, spindle_plant, or replay itself) is written in
 the format ``replay`` plays (``plant_sim.replay``): one row per sample, its stamp as time_s.  Samples
 are taken in arrival order; a gap in sample_index is counted and reported, and a sample older than
-the last one written is dropped (replay needs strictly increasing time).
+the last one written is dropped (replay needs strictly increasing time).  The log is written at the
+end, atomically: a run that fails or records nothing leaves no file (an old one stays as it was).
 """
+import os
 import sys
+import tempfile
 from types import SimpleNamespace
 
 from planer_msgs.msg import SpindleSample
 from planer_tools import contract
-from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem
+from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem, output_path_problem
 from planer_tools.graph import tool_node
 
 from .replay import write_log
@@ -32,10 +35,8 @@ def main(argv=None) -> int:
         return fail(PROG, f"--count {args.count}: expected >= 2 samples")
     if problem := finite_seconds_problem("--wait-s", args.wait_s, 3600.0):
         return fail(PROG, problem)
-    try:
-        open(args.out, "a").close()
-    except OSError as exc:
-        return fail(PROG, f"{args.out}: cannot write ({exc.strerror or exc}); expected a writable path")
+    if problem := output_path_problem("OUT.csv", args.out, "a CSV file name"):
+        return fail(PROG, problem)
     rows, state = [], {"gaps": 0, "dropped": 0, "last_index": None}
 
     def on_sample(s: SpindleSample):
@@ -61,10 +62,30 @@ def main(argv=None) -> int:
                 if not rows:
                     return fail(PROG, f"no sample on {contract.SPINDLE_SAMPLE} within {args.wait_s:g} s")
                 break
-    write_log(args.out, rows)
+    if not rows:                          # interrupted before the first sample
+        return fail(PROG, f"no sample recorded from {contract.SPINDLE_SAMPLE}; {args.out} not written")
+    try:
+        _write_atomically(args.out, rows)
+    except OSError as exc:
+        return fail(PROG, f"{args.out}: cannot write ({exc.strerror or exc}); expected a writable path")
     print(f"{PROG}: wrote {len(rows)} samples to {args.out} ({state['gaps']} gaps in sample_index, "
           f"{state['dropped']} out-of-order samples dropped)", file=sys.stderr)
     return 0
+
+
+def _write_atomically(path: str, rows) -> None:
+    """The whole log or nothing at ``path``: written beside it, then renamed over it."""
+    fd, tmp = tempfile.mkstemp(prefix=".planer-record-", suffix=".csv", dir=os.path.dirname(os.path.abspath(path)))
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    try:
+        os.chmod(tmp, 0o666 & ~umask)     # as open() would have made it, not mkstemp's 0600
+        write_log(tmp, rows)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
 
 
 if __name__ == "__main__":
