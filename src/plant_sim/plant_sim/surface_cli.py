@@ -13,7 +13,7 @@ import os
 import sys
 from fractions import Fraction
 
-from planer_tools.cli import png_path_problem, quiet_on_closed_pipe
+from planer_tools.cli import output_path_problem, png_path_problem, quiet_on_closed_pipe
 
 from .ecat import (CuttingParams, CuttingParamsError, MODELS, PROFILE_TOLERANCE_UM,
                    simulate_surface)
@@ -223,6 +223,9 @@ def main(argv=None) -> int:
         bad_png = png_path_problem("--png", args.png) if args.png else None
         if bad_png:
             raise InputError(bad_png)
+        bad_csv = output_path_problem("--csv", args.csv, "a CSV file name") if args.csv else None
+        if bad_csv:
+            raise InputError(bad_csv)
         params, revs, tolerance = _read_inputs(args)
         surface = simulate_surface(params, model=args.model, revs=revs,
                                    profile_tolerance_um=tolerance)
@@ -244,9 +247,9 @@ def main(argv=None) -> int:
                       "expected it installed (pip install matplotlib)", file=sys.stderr)
                 return 1
     except OSError as error:
-        print(f"{PROG}: error: cannot write output file {error.filename!r}: {error.strerror}",
-              file=sys.stderr)
-        return 1
+        print(f"{PROG}: error: cannot write output file {error.filename!r}: {error.strerror}; "
+              "expected a writable path", file=sys.stderr)
+        return 2
     try:
         if args.json:
             print(json.dumps(_report(surface)))

@@ -159,4 +159,4 @@ def test_bad_input_from_the_process_has_no_traceback():
 
 def test_unwritable_output_is_reported_not_raised(tmp_path, capsys):
     code, _, err = _run(capsys, TABLE_3_4 + ["--csv", str(tmp_path / "missing" / "p.csv")])
-    assert code == 1 and len(err.splitlines()) == 1 and "cannot write" in err
+    assert code == 2 and len(err.splitlines()) == 1 and "missing does not exist" in err   # bad input: before the run

@@ -12,12 +12,14 @@ Command: ``python -m vision_ps.sample_frames OUT_DIR [--species oak] [--frames 3
 """
 from __future__ import annotations
 
-import argparse
+import os
 import pathlib
 import sys
 
 import cv2
 import numpy as np
+
+from planer_tools.cli import OneLineArgumentParser
 
 from . import camera_sim as cs
 from .albedo import SPECIES
@@ -59,8 +61,20 @@ def write_frames(out: pathlib.Path, species: str = "oak", frames: int = 3, speed
             f"--radius-mm {radius_mm:g} --cut-feed-mm-s {feed:g} --rpm {RPM:g} --json")
 
 
+def _out_dir_problem(out: str) -> str | None:
+    """Why OUT_DIR cannot be made or written (checked before the simulation), or None."""
+    there = pathlib.Path(out).absolute()
+    while not there.exists():
+        there = there.parent
+    if not there.is_dir():
+        return f"OUT_DIR {out}: {there} is a file; expected a directory (created if missing)"
+    if not os.access(there, os.W_OK):
+        return f"OUT_DIR {out}: directory {there} is not writable"
+    return None
+
+
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m vision_ps.sample_frames", description=__doc__.split("\n")[0])
+    p = OneLineArgumentParser(prog="python -m vision_ps.sample_frames", description=__doc__.split("\n")[0])
     p.add_argument("out", metavar="OUT_DIR", help="directory to write the frames into (created)")
     p.add_argument("--species", default="oak", choices=sorted(SPECIES), help="albedo field (Table 4.1)")
     p.add_argument("--frames", type=int, default=3, help="how many frames (lights 0, 1, 2, 0, ...; >= 2)")
@@ -74,7 +88,8 @@ def main(argv=None) -> int:
                 (1 <= args.rows <= 964, f"--rows {args.rows}: expected 1..964"),
                 (0 < args.speed_mm_s <= 1670, f"--speed-mm-s {args.speed_mm_s:g}: expected 0 < v <= 1670"),
                 (0.2 <= args.pitch_mm <= 10, f"--pitch-mm {args.pitch_mm:g}: expected 0.2..10 mm"),
-                (20 <= args.radius_mm <= 200, f"--radius-mm {args.radius_mm:g}: expected 20..200 mm")]
+                (20 <= args.radius_mm <= 200, f"--radius-mm {args.radius_mm:g}: expected 20..200 mm"),
+                (not (problem := _out_dir_problem(args.out)), problem)]
     for ok, message in problems:
         if not ok:                       # also false for NaN
             print(f"sample_frames: {message}", file=sys.stderr)
