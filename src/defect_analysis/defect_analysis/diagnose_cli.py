@@ -31,7 +31,7 @@ class _InputError(Exception):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2 (argparse prints usage too)
-        raise _InputError(f"planer-diagnose: {message}")
+        raise _InputError(f"{message} (see planer-diagnose --help)")   # main() adds the prefix
 
 
 def _parser() -> argparse.ArgumentParser:
