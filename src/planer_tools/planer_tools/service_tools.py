@@ -52,6 +52,16 @@ def identify_main(argv=None) -> int:
     return 1
 
 
+def _no_such_parameter(node, executor, node_name: str, name: str, timeout_s: float) -> str:
+    """'node X has no parameter Y', with the names it does have when it lists them in time."""
+    from rcl_interfaces.srv import ListParameters
+    client = node.create_client(ListParameters, f"/{node_name}/list_parameters")
+    future = client.call_async(ListParameters.Request()) if _wait(executor, client.service_is_ready, 1.0) else None
+    names = sorted(future.result().result.names) if future and _wait(executor, future.done, timeout_s) else []
+    known = [n for n in names if n not in ("use_sim_time", "start_type_description_service")]
+    return f"node '{node_name}' has no parameter '{name}'" + (f" (known: {', '.join(known)})" if known else "")
+
+
 def _value(text: str):
     """A command-line value typed as ros2 param set types it (YAML-like: bool, int, float, string, lists)."""
     import yaml
@@ -97,11 +107,13 @@ def param_main(argv=None) -> int:
         if args.verb == "get":
             value = parameter_value_to_python(result.values[0]) if result.values else None
             if value is None:
-                return fail(prog, f"node '{node_name}' has no parameter '{args.name}'")
+                return fail(prog, _no_such_parameter(node, executor, node_name, args.name, args.timeout_s))
             print(value)
             return 0
         outcome = result.results[0]
         if not outcome.successful:
+            if "undeclared parameter" in (outcome.reason or ""):   # rclpy's reason names none
+                return fail(prog, _no_such_parameter(node, executor, node_name, args.name, args.timeout_s))
             return fail(prog, f"refused: {outcome.reason or 'no reason given'}")
         print(f"set {args.name} = {args.value}")
         return 0
