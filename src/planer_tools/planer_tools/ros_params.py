@@ -43,6 +43,18 @@ def _forgiven(default, given):
     return None
 
 
+def _typed_on_command_line(name: str) -> str | None:
+    """The text after ``name:=`` in this process's ``-p``/``--param`` arguments (last one wins), or None."""
+    import sys
+    args, typed = sys.argv, None
+    for flag, arg in zip(args, args[1:]):
+        if flag in ("-p", "--param") and ":=" in arg:
+            key, text = arg.split(":=", 1)
+            if key.rsplit(":", 1)[-1] == name:
+                typed = text
+    return typed
+
+
 def declare(node, name: str, default, description: str, *, float_range=None, int_range=None,
             read_only: bool = False):
     """Declare `name` with a description (and optional range) and return its current value."""
@@ -64,6 +76,12 @@ def declare(node, name: str, default, description: str, *, float_range=None, int
             if isinstance(default, (list, tuple)) and isinstance(given, (bytes, list, tuple)) and len(given) == 0:
                 raise ValueError(_no_value(name, default)) from None
             fixed = _forgiven(default, given)
+            if fixed is None and isinstance(default, str) and isinstance(given, bool):
+                typed = _typed_on_command_line(name)
+                if typed is None:
+                    raise ValueError(f"parameter {name} = {given!r}: a boolean was given where a string was "
+                                     f"expected (YAML reads on/off/yes/no/true/false as booleans; quote it)") from None
+                fixed = typed      # `-p mode:=off`: YAML made a boolean of the word the user typed
             if fixed is None:
                 raise ValueError(f"parameter {name} = {given!r}: expected {_expected(default)}") from None
             return node.declare_parameter(name, fixed, descriptor, ignore_override=True).value
