@@ -73,5 +73,20 @@ def format_message(msg, truncate: int = DEFAULT_TRUNCATE, indent: int = 0) -> st
         else:
             if isinstance(value, str) and 0 < truncate < len(value):
                 value = value[:truncate] + "..."
-            lines.append(f"{pad}{field}: {_scalar(value)}")
+            name = constant_name(msg, field, value)
+            lines.append(f"{pad}{field}: {_scalar(value)}" + (f" ({name})" if name else ""))
     return "\n".join(lines)
+
+
+def constant_name(msg, field: str, value) -> str | None:
+    """The message's own name for an integer field's value, lower case (``mode`` 2 -> 'tracking' from
+    ``MODE_TRACKING = 2``); constants are matched by the field name or its last word as prefix."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        return None
+    cls = type(msg)
+    for prefix in dict.fromkeys((field.upper() + "_", field.rsplit("_", 1)[-1].upper() + "_")):
+        names = [n for n in dir(cls) if n.startswith(prefix) and n.isupper() and getattr(cls, n) == value
+                 and isinstance(getattr(cls, n), int) and not isinstance(getattr(cls, n), bool)]
+        if len(names) == 1:
+            return names[0][len(prefix):].lower()
+    return None
