@@ -177,7 +177,7 @@ def test_operator_commands_identify_and_change_parameters(ros_context, spin_node
 def test_the_watchdog_follows_a_lockstep_plant_that_waits(clock, trips, ros_context, spin_nodes, wait_for):
     """A lock-step plant paced at 0.05x real time leaves 20 ms between samples: no fault when the watchdog
     follows the plant's clock (the default), a trip when forced to the wall clock."""
-    from spindle_control.scenarios import appendix_b_model
+    from planer_bringup.scenarios import appendix_b_model
     plant = SpindlePlantNode(context=ros_context, parameter_overrides=_params(surface_revs=0, lockstep_max_speed=0.05))
     ctl = LqgControllerNode(context=ros_context, parameter_overrides=_params(watchdog_clock=clock))
     ctl.controller.set_model(appendix_b_model())   # tracking: the watchdog guards a live loop
@@ -192,7 +192,7 @@ def test_the_watchdog_follows_a_lockstep_plant_that_waits(clock, trips, ros_cont
 
 
 def test_a_realtime_plant_that_stops_sending_trips_the_default_watchdog(ros_context, spin_nodes, wait_for):
-    from spindle_control.scenarios import appendix_b_model
+    from planer_bringup.scenarios import appendix_b_model
     plant = SpindlePlantNode(context=ros_context, parameter_overrides=_params(surface_revs=0, mode="realtime",
                                                                              max_samples=600))
     ctl = LqgControllerNode(context=ros_context)
