@@ -1,30 +1,20 @@
 """Vibration-defect diagnosis of one measured profile: filter -> EMD -> PCA -> network.
 
-Pipeline (thesis chapter 5, with the additions marked "beyond the thesis"):
+Pipeline (thesis chapter 5):
 
-1. Validate (``DiagnosisInputError``), resample to a uniform grid, remove roughness with the
-   0.1 mm Gaussian filter (section 5.5; half a cut-off is discarded at each end).
-2. EMD (section 5.2): IMF 1 is the defect-free waviness, the vibration is the first IMF whose
-   oscillation rate (eq. 5.5-5.8) is clearly below the mark rate -- IMF 2, unless a large
-   vibration has wiped out the cuttermarks, when it is IMF 1.  ``per_rev`` is that rate.
-3. PCA of the envelopes (section 5.4) -> nine coefficients -> the competitive network for
-   this knife count (section 5.4.3) votes for a vibration class.
-4. Beyond the thesis: the lowest points of the marks are fitted with a sinusoid of each
-   candidate rate (marks.py).  The amplitude (section 5.6: PCA gives none) comes from that
-   fit; "none" means that no candidate explains more than the detection threshold.
-5. The class: where the network and the EMD rate agree, that class; where they disagree the
-   sinusoid fit decides between the two (the rate it explains better), with lower
-   confidence and a note.
+1. Validate (``DiagnosisInputError``), resample uniformly, remove roughness with the 0.1 mm
+   Gaussian filter (section 5.5, eq. 5.12-5.13).
+2. EMD (section 5.2): the vibration is the first IMF whose rate (eq. 5.5-5.8) is clearly below the
+   mark rate (IMF 2, or IMF 1 when the vibration wiped out the marks); ``per_rev`` is that rate.
+3. PCA of the envelopes (section 5.4) -> nine coefficients -> the competitive network for this knife
+   count (section 5.4.3) votes for a class.
+4. Beyond the thesis: a sinusoid of each candidate rate fitted to the marks' lowest points
+   (``marks.py``) gives the amplitude (section 5.6: PCA gives none) and decides where the network
+   and the EMD rate disagree (lower confidence, a note); below the detection threshold it is "none".
 
-What a profile cannot tell (the surface samples the cutterhead height once per knife pass,
-N times per revolution, so the sampling theorem applies; see ``observable_vibration``):
-twice per revolution on two knives is aliased to a constant (invisible, diagnosed "none");
-twice per revolution on three knives is identical to once per revolution; once per revolution
-on two knives and twice per revolution on four sit at the Nyquist rate, where the visible
-amplitude is A |cos(phase)| and can be zero; any integer-per-revolution vibration gives each
-knife a fixed offset and is indistinguishable from knife run-out; with ten knives the PCA
-coefficients of once per revolution and once per two revolutions differ by about 0.01
-(Tables 5.8-5.9), so the network alone cannot separate them and the EMD rate decides.
+A profile samples the cutterhead once per knife pass, so some vibrations are aliased or look like
+run-out (``observable_vibration``). The limits, and the pipeline step by step:
+``docs/diagnosis.md``.
 """
 from __future__ import annotations
 

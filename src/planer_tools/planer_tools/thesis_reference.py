@@ -4,7 +4,8 @@ The tables (``planer_tools/data/thesis-tables.json``, transcribed from the thesi
 with and the thesis machine's description (knife run-outs and positions, reference pulse trains); the
 code computes every result itself. ``PLANER_REFERENCE_DIR`` points at another directory holding a
 ``thesis-tables.json`` (for a corrected transcription); nothing outside the installed package is read
-otherwise. A missing or malformed file is an error that says where it looked.
+otherwise. A missing or malformed file is an error that says where it looked. Where a printed figure does
+not follow from the thesis' own parameters (each entry's ``note``): ``docs/thesis-errata.md``.
 """
 import functools
 import json

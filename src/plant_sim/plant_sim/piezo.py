@@ -7,27 +7,17 @@ Signal chain per control period (Hammerstein structure, a common piezo model):
         --[push-pull combination u = (H(V_D) - H(V_B)) / 2]--
         --[dead time, default 1 ms]--> drive [V] --> amplifier lag + mechanics (spindle_dynamics)
 
-Assumptions and choices:
-* Push-pull (section 6.2): D pushes the spindle up, B pushes it down (section 7.5.3: "upward ...
-  (Actuator D)", "downward ... (Actuator B)").  The plant input is u = (V_D - V_B) / 2, so the
-  push-pull command V_D = +u, V_B = -u gives exactly the single-voltage gain of Table 6.1 and the
-  input of Appendix B; driving one actuator alone gives half.  Each actuator accepts -150..+150 V.
-* Invalid commands: a non-finite value (NaN, +-inf) is never integrated - the actuator keeps its
-  last valid voltage - and is counted in ``nonfinite_count``; a finite value beyond the range is
-  clamped and counted in ``clamped_count``.
-* Hysteresis: rate-independent Prandtl-Ishlinskii play operators acting on the commanded
-  voltage.  The weights are solved in closed form so that the virgin 0 -> 150 -> 0 V loop (the
-  experiment of section 6.3) has a maximum width of ``hysteresis_pct`` of the 150 V output, and
-  scaled so that the virgin curve has unit least-squares slope at Table 6.1's voltages (40-124 V);
-  the output is "equivalent volts".  Applying it to the command (before the 1424 Hz amplifier)
-  rather than to the amplifier output is exact for a rate-independent operator except during the
-  ~0.1 ms amplifier transient.
-* Dead time: Figure 6.8 shows a ~1 ms actuator response and section 6.3 a ~2 ms total lag; the
-  identified model has C B ~ 0 (response two samples late).  We model the difference as a 1 ms
-  transport delay (DAQ, amplifier input); together with the 500 Hz mode (peak after half a
-  period, 1 ms) it gives ~2 ms from command to full displacement.
-* Amplifier: first-order lag with the 1424 Hz bandwidth measured by Elmas (2008) (section 6.5.3;
-  the datasheet says ~800 Hz).  Integrated in ``spindle_dynamics.RigDynamics``.
+Choices that matter:
+* Push-pull (sections 6.2, 7.5.3): D pushes up, B down; u = (V_D - V_B) / 2, so V_D = +u, V_B = -u
+  gives the single-voltage gain of Table 6.1 and the input of Appendix B.
+* A non-finite command is never integrated (last valid voltage kept, ``nonfinite_count``); a finite
+  one beyond +-150 V is clamped (``clamped_count``).
+* Hysteresis weights in closed form: the virgin 0 -> 150 -> 0 V loop is ``hysteresis_pct`` wide, with
+  unit least-squares slope at Table 6.1's voltages ("equivalent volts").
+* 1 ms transport delay: with the 500 Hz mode it gives the ~2 ms command-to-displacement lag of
+  section 6.3 and Appendix B's C B ~ 0. Amplifier: 1424 Hz first-order lag (section 6.5.3).
+
+The reasoning behind each (figures, alternatives): ``docs/plant-model.md``.
 """
 from __future__ import annotations
 

@@ -1,38 +1,20 @@
 """Linear plant dynamics of the active spindle: the two presets behind one interface.
 
-Both presets are state-space objects advanced one *control period* per ``step`` call:
+Both presets are state-space objects advanced one control period per ``step`` call:
 
-* ``RigDynamics`` (preset ``rig``): a physical model built from chapter 6 and integrated exactly
-  (zero-order-hold matrix exponential) on an internal grid of ``integration_step_s`` <= 0.1 ms
-  (>= 10 kHz).  The sub-steps of one control period are composed into precomputed matrices, which
-  is mathematically identical to stepping every 10 kHz sub-step (``test_spindle_dynamics`` checks
-  it) but costs one small matrix-vector product per control period.
-* ``AppendixBDynamics`` (preset ``appendix-b``): the identified 4th-order discrete model of
-  Appendix B exactly as printed (Ts = 1 ms, eq. 6.4), input = push-pull actuator voltage [V],
-  output = front-bearing displacement [um]; the innovation e of eq. 6.4 enters through F.
+* ``RigDynamics`` (preset ``rig``): a physical model from chapter 6 (16 N/um support, 500 Hz mode,
+  0.133 um/V, 1424 Hz amplifier), integrated exactly (zero-order hold) on a <= 0.1 ms grid whose
+  sub-steps are composed into one matrix per control period.
+* ``AppendixBDynamics`` (preset ``appendix-b``): the identified 4th-order model of Appendix B exactly
+  as printed (Ts = 1 ms, eq. 6.4), push-pull voltage [V] in, front-bearing displacement [um] out.
 
-Common interface (duck-typed, see ``PlantDynamics``)::
+The drive is piecewise constant within a period (``drive_first_v`` then ``drive_second_v``), which is
+how a fractional dead time enters. Rotating forces (imbalance, eq. 6.3, 3.16/3.18) are a phasor P with
+F_v = Re(P e^{i theta}), F_h = -Im(P e^{i theta}), integrated exactly through an augmented harmonic
+oscillator. SI units inside the rig model, micrometres at the interface (``PlantDynamics``).
 
-    control_period_s, force_substeps, input_switch_substep
-    reset(); set_speed(omega_rad_s); set_rotating_force(phasor_n); settle_rotating(cos0, sin0)
-    step(drive_first_v, drive_second_v, cos0, sin0, force_v_n=None, force_h_n=None)
-    vertical_um, horizontal_um            # front bearing, ground truth
-    noise_vertical_um, noise_horizontal_um  # output-noise part of the reading (eq. 6.4b), 0 on rig
-    dc_gain_um_per_v(), resonance_hz(), frequency_response_um_per_v(f_hz)
-
-Drive: the actuator drive [V] is piecewise constant within a control period: ``drive_first_v``
-for sub-steps ``0 .. input_switch_substep-1`` and ``drive_second_v`` for the rest (this is how a
-dead time that is not a whole number of control periods enters, see ``piezo.py``).
-
-Rotating forces (imbalance, eq. 6.3): ``phasor_n`` P is the complex resultant so that the force
-on the spindle is F_v = Re(P e^{i theta}), F_h = -Im(P e^{i theta}) with theta the spindle angle
-(for P = F e^{-i a}: F_v = F cos(theta - a), F_h = F cos(theta - a + pi/2), eq. 3.16/3.18);
-``cos0, sin0`` are cos/sin of theta at the start of the period.  The spindle speed is constant
-within a period, so the forcing is integrated exactly through an augmented harmonic oscillator.
-``force_v_n``/``force_h_n`` are optional extra forces (cutting impulses) given per force
-sub-step (piecewise constant).
-
-Units: SI inside the rig model (m, m/s, N), micrometres at the interface.
+The interface in full, the forcing derivation and the choice of each rig parameter (stiffness,
+damping ratio 0.2, overhang ratio): ``docs/plant-model.md``.
 """
 from __future__ import annotations
 
@@ -82,26 +64,11 @@ APPENDIX_B_F = np.array([-0.0045174, -0.0092942, 0.013664, -0.012471])
 class RigParameters:
     """Physical parameters of one spindle axis at the front bearing (chapter 6).
 
-    Assumptions (each from the thesis section named):
-    * Effective support stiffness k = k_p + k_s = 14 + 2 = 16 N/um (section 6.2, Fig. 6.4: one
-      pusher-plus-spring actuator in parallel with the flexural hinges).  Note: section 6.2 also
-      calls the pair "push-pull"; two 14 N/um stacks acting on the ring would give 30 N/um.  We
-      keep the thesis' 16 N/um because eq. 6.3 and Tables 8.3/8.4 are computed with it.
-    * One lumped mode at ``first_mode_hz`` = 500 Hz with the 293 g cutterhead (section 6.1,
-      Fig. 6.14), so the modal mass is m = k / (2 pi f)^2 = 1.62 kg (first principles).
-    * Damping ratio 0.2 (lightly damped, i.e. a clear resonance).  Choice: the thesis gives no
-      damping for the 500 Hz mode.  Appendix B's identified FRF peaks at 2.55 x its DC gain
-      (0.191 / 0.0751 um/V at 357 Hz) and its step response overshoots 22 %; a single mode has
-      peak ~ 1 / (2 zeta), so zeta = 0.2 reproduces that amplification (step overshoot 53 %).
-      Borrowing the pole damping of Appendix B's 354 Hz pair (zeta 0.068) instead would give
-      7.4 x amplification and 76 % overshoot, which the identified model does not show.
-    * Static gain 0.133 um/V at the front bearing (Table 6.1: least-squares slope 0.1331 um/V of
-      sensor reading vs voltage).  The free stroke of the actuator is then
-      d = G k / k_p = 0.152 um/V and the actuator force is k_p d u.
-    * Vertical (B-D) and horizontal (A-C) axes have the same structure; the horizontal pair is held
-      at 0 V (passive), driven only by imbalance and cutting forces (section 6.3).
-    * Rigid overhang: the cutterhead moves 1.26 x the front bearing (Table 6.1 DTI ratio; the
-      geometric ratio of eq. 6.2 is 1.54), valid only below the first mode (section 6.1).
+    k = k_p + k_s = 14 + 2 = 16 N/um (section 6.2, as eq. 6.3 and Tables 8.3/8.4 use it); one lumped
+    500 Hz mode with the 293 g cutterhead (section 6.1), modal mass k / (2 pi f)^2 = 1.62 kg; damping
+    ratio 0.2 (not in the thesis: it reproduces Appendix B's 2.55 x resonant amplification); static gain
+    0.133 um/V (Table 6.1); horizontal axis passive at 0 V (section 6.3); cutterhead 1.26 x the front
+    bearing below the first mode (Table 6.1). Why each value: ``docs/plant-model.md``.
     """
 
     piezo_stiffness_n_per_um: float = 14.0

@@ -2,7 +2,8 @@
 
 Thesis figures are read from the packaged tables (planer_tools.thesis_reference); the code computes everything
 from the cutting parameters.  Where the thesis contradicts its own parameters (Tables 3.3 and
-3.5) the tests pin what the exact geometry gives and check it against independent closed forms.
+3.5) the tests pin what the exact geometry gives and check it against independent closed forms
+(``docs/thesis-errata.md``).
 """
 import math
 
