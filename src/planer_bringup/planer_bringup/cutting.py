@@ -190,8 +190,6 @@ class CuttingMachine:
         self.machine = self.harness.machine
         if imbalance:
             self.machine.set_added_imbalance(imbalance)
-        self._r = self.machine.last_reading
-        self._os = self.harness.oversample
         self.controller = None
         if model is not None:
             m, grey = _split(model)
@@ -201,19 +199,14 @@ class CuttingMachine:
         self.compensating = False
         self.reference: RunoutReference | None = None
 
-    # --- lock-step -------------------------------------------------------------------------
+    # --- lock-step (``lockstep.LockStep``, shared with ``scenarios.Harness``) ---------------
     def _periods(self, periods: int, recorder=None, log=None, truth=None):
-        m, ctl, os_ = self.machine, (self.controller if self.compensating else None), self._os
-        r = self._r
+        ctl = self.controller if self.compensating else None
         profile = None
-        for _ in range(periods):
-            if ctl is not None:
-                vb, vd, _ = ctl.on_sample(r.sample_index // os_, r.encoder_count, r.index_seen, r.eddy_a_um,
-                                          r.eddy_b_um, r.rpm, r.time_s)
-            else:
-                vb = vd = 0.0
-            for _ in range(os_):
-                r = m.step(vb, vd)
+        on_step = None
+        if recorder is not None or truth is not None:
+            def on_step(r):
+                nonlocal profile
                 if truth is not None:
                     truth.append((r.time_s, r.revolution * TWO_PI + r.true_angle_rad, r.cutterhead_vertical_um))
                 if recorder is not None:
@@ -221,12 +214,13 @@ class CuttingMachine:
                                      r.cutterhead_horizontal_um, r.feed_position_mm, r.feed_speed_mm_s)
                     if p is not None and profile is None:
                         profile = p
+
+        def on_period(_k, r):
             if log is not None and r.index_seen:
                 log.append((r.feed_position_count * FEED_MM_PER_COUNT,
                             r.revolution * TWO_PI + (r.encoder_count + 0.5) * TWO_PI / 2000.0))
-            if profile is not None:
-                break
-        self._r = r
+            return profile is not None
+        self.harness.loop.run(periods, ctl, on_step, on_period)
         return profile
 
     def periods_per_rev(self) -> float:

@@ -39,6 +39,8 @@ from spindle_control.disturbance import estimate_vibration
 from spindle_control.identification import IdentificationResult, StateSpaceModel, SweepConfig
 from spindle_control.reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
 
+from .lockstep import LockStep
+
 __all__ = ["Harness", "identify_on_machine", "run_tracking", "run_imbalance", "run_tracking_imbalance",
            "run_chapter7", "SCENARIOS", "preset_controller_config", "appendix_b_model",
            "TABLE_7_1_REFERENCE", "IMBALANCE_735"]
@@ -103,46 +105,41 @@ class Harness:
             kw.update(control_period_s=cp, integration_step_s=min(1e-4, cp))
         kw.update(plant_overrides or {})
         self.machine = SimulatedSpindle(SpindleConfig(**kw), seed=seed)
+        self.loop = LockStep(self.machine, self.oversample)
         self.controller = controller
         self.progress = progress
-        self._reading = self.machine.last_reading
-        self._hold = (0.0, 0.0)
+
+    @property
+    def _reading(self):
+        return self.loop.reading
 
     def set_controller(self, controller: SpindleController | None) -> None:
         self.controller = controller
 
     def run(self, periods: int, record: bool = False, label: str = ""):
         """Advance ``periods`` control periods; with ``record`` returns arrays at the plant rate."""
-        m, ctl, os_ = self.machine, self.controller, self.oversample
-        n = periods * os_
+        on_step = on_period = None
         if record:
-            t = np.empty(n)
-            ang = np.empty(n)
-            ych = np.empty(n)
-            volt = np.empty(n)
+            n = periods * self.oversample
+            t, ang, ych, volt = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
             rev = np.empty(n, dtype=np.int64)
-        r = self._reading
-        step = m.step
-        j = 0
-        report = max(1, periods // 10)
-        for k in range(periods):
-            if ctl is not None:
-                vb, vd, _ = ctl.on_sample(r.sample_index // os_, r.encoder_count, r.index_seen, r.eddy_a_um,
-                                          r.eddy_b_um, r.rpm, r.time_s)
-            else:
-                vb, vd = 0.0, 0.0
-            for _ in range(os_):
-                r = step(vb, vd)
-                if record:
-                    t[j] = r.time_s
-                    ang[j] = r.true_angle_rad
-                    ych[j] = r.cutterhead_vertical_um
-                    volt[j] = 0.5 * (r.applied_voltage_d_v - r.applied_voltage_b_v)
-                    rev[j] = r.revolution
-                    j += 1
-            if self.progress and label and (k + 1) % report == 0:
-                print(f"{label}: {100 * (k + 1) // periods} %", file=sys.stderr, flush=True)
-        self._reading = r
+            j = 0
+
+            def on_step(r):
+                nonlocal j
+                t[j] = r.time_s
+                ang[j] = r.true_angle_rad
+                ych[j] = r.cutterhead_vertical_um
+                volt[j] = 0.5 * (r.applied_voltage_d_v - r.applied_voltage_b_v)
+                rev[j] = r.revolution
+                j += 1
+        if self.progress and label:
+            report = max(1, periods // 10)
+
+            def on_period(k, _r):
+                if (k + 1) % report == 0:
+                    print(f"{label}: {100 * (k + 1) // periods} %", file=sys.stderr, flush=True)
+        self.loop.run(periods, self.controller, on_step, on_period)
         if record:
             return {"time_s": t, "angle_rad": ang, "cutterhead_um": ych, "voltage_v": volt, "revolution": rev}
         return None

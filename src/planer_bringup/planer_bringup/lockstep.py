@@ -1,0 +1,46 @@
+"""The one lock-step loop of the in-process machine: plant and controller, one control period at a time.
+
+Every control period the controller answers the latest sample with (V_B, V_D) (none: 0 V, the
+passive spindle) and the plant applies them, held, over ``oversample`` sub-steps of its own (10 for
+the rig preset: 10 kHz ground truth between the 1 kHz control samples).  ``scenarios.Harness`` and
+``cutting.CuttingMachine`` both advance their machine through ``LockStep.run``; what each records
+is a callback, so the loop itself exists once.
+"""
+from __future__ import annotations
+
+__all__ = ["LockStep"]
+
+
+class LockStep:
+    """Advances ``machine`` (``plant_sim.machine.SimulatedSpindle``) in control periods."""
+
+    def __init__(self, machine, oversample: int):
+        self.machine = machine
+        self.oversample = int(oversample)
+        self.reading = machine.last_reading
+
+    def run(self, periods: int, controller=None, on_step=None, on_period=None) -> None:
+        """``periods`` control periods with ``controller`` (None: 0 V).
+
+        ``on_step(reading)`` after every plant sub-step; ``on_period(k, reading)`` after every
+        control period, returning True stops the loop there.
+        """
+        m, os_ = self.machine, self.oversample
+        step = m.step
+        r = self.reading
+        for k in range(periods):
+            if controller is not None:
+                vb, vd, _ = controller.on_sample(r.sample_index // os_, r.encoder_count, r.index_seen, r.eddy_a_um,
+                                                 r.eddy_b_um, r.rpm, r.time_s)
+            else:
+                vb = vd = 0.0
+            if on_step is None:
+                for _ in range(os_):
+                    r = step(vb, vd)
+            else:
+                for _ in range(os_):
+                    r = step(vb, vd)
+                    on_step(r)
+            if on_period is not None and on_period(k, r):
+                break
+        self.reading = r
