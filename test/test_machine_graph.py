@@ -1,4 +1,4 @@
-"""The whole machine through the ROS graph (issue "the whole machine"): planer-machine --graph / --processes.
+"""The whole machine through the ROS graph: planer-machine --graph / --processes.
 
 Every node of Figure 1.6 runs (plant, reference, controller identified through Identify, camera,
 pipeline, classifier, and for the secondary loop the runout_corrector); the figures come from
@@ -41,7 +41,7 @@ def test_cutting_through_the_graph_meets_table_8_8(cutting_runs):
         assert set(out["nodes"]) == {"spindle_plant", "runout_reference", "lqg_controller", "dps_camera",
                                      "dps_pipeline", "defect_classifier"}
         assert out["identification"]["fit_pct"] > 90.0
-        # kinematics alone for these run-outs: about 0.40 mm, all knives visible (issue text)
+        # kinematics alone for these run-outs: about 0.40 mm, all knives visible (Table 8.8 note)
         assert unc["width_sd_mm"] == pytest.approx(0.40, abs=0.02) and unc["visible_knives"] == ALL_KNIVES
         assert comp["width_sd_mm"] <= 0.13 and comp["width_sd_mm"] <= unc["width_sd_mm"] / 4
         assert comp["width_sd_mm"] <= 0.03                                   # the goal

@@ -149,8 +149,8 @@ def test_parameters_typed_as_users_type_them_are_taken(ros_context):
 
 def test_sigterm_stops_a_busy_graph_cleanly(ros_env):
     """Plant, controller, camera and pipeline at work (the camera renders and publishes megabyte frames):
-    SIGTERM lands mid-publish, yet each process ends with exit 0 and no traceback (it used to be an
-    RCLError traceback and exit 1 from the camera and the plant)."""
+    SIGTERM lands mid-publish, yet each process ends with exit 0 and no traceback (no RCLError from a
+    publish into a context that is shutting down)."""
     import signal
     import time
     procs = [subprocess.Popen(argv, env=ros_env, stderr=subprocess.PIPE, text=True)
