@@ -39,6 +39,7 @@ from planer_tools import thesis_reference
 
 from spindle_control.controller import SpindleController
 from spindle_control.reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
+from .quality import surface_quality
 from .scenarios import Harness, _split, identify_on_machine, preset_controller_config
 
 __all__ = ["Cutterhead", "TABLE_8_7_CUTTERHEAD", "TABLE_8_6_CUTTERHEAD", "CuttingMachine", "CutRecord",
@@ -295,18 +296,6 @@ def _window_marks(marks, passes, lo, hi):
     return marks.width_mm[keep], marks.knife[keep], win
 
 
-def _quality(widths, knives, n_expected, pitch_mm, heights_um) -> dict:
-    from vision_ps.marks import rmax, width_sd_mm
-    per_knife = {}
-    for k, w in zip(knives, widths):
-        per_knife.setdefault(int(k) + 1, []).append(float(w))
-    return {"width_sd_mm": width_sd_mm(widths, pitch_mm, n_expected),               # eq. 8.2
-            "rmax_um": rmax(heights_um),
-            "visible_knives": sorted(per_knife),
-            "marks": int(len(widths)), "expected_marks": int(n_expected), "_widths_mm": [float(w) for w in widths],
-            "mean_width_mm_per_knife": {str(k): float(np.mean(v)) for k, v in sorted(per_knife.items())}}
-
-
 def ground_truth_quality(record: CutRecord, window) -> dict:
     """Eq. 8.2, R_max and visible knives of the ground-truth surface over the sample length."""
     from vision_ps.secondary_loop import marks_from_surface
@@ -315,7 +304,7 @@ def ground_truth_quality(record: CutRecord, window) -> dict:
     widths, knives, win = _window_marks(marks, record.passes(), lo, hi)
     x, h = record.profile_xy()
     sel = (x >= lo) & (x < hi)
-    out = _quality(widths, knives, len(win), record.pitch_mm, h[sel])
+    out = surface_quality(widths, knives, len(win), record.pitch_mm, h[sel])
     out["_marks"] = marks
     out["_profile"] = (x[sel], h[sel] - h[sel].min())
     return out
@@ -385,7 +374,7 @@ def camera_quality(record: CutRecord, window, seed: int = 0, measurement: dict |
     widths, knives, win = _window_marks(meas["marks"], record.passes(), lo, hi)
     sel = (meas["x_mm"] >= lo) & (meas["x_mm"] < hi)
     h = meas["height_um"][sel]
-    out = _quality(widths, knives, len(win), record.pitch_mm, h)
+    out = surface_quality(widths, knives, len(win), record.pitch_mm, h)
     out["height_units"] = meas["units"]
     out["_measurement"] = meas
     out["_profile"] = (meas["x_mm"][sel], h - h.min() if h.size else h)

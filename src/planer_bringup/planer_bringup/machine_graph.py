@@ -33,6 +33,7 @@ from vision_ps.correction_cycle import same_mark
 
 from .cutting import (CAMERA_ROWS, CAMERA_VIEW_OFFSET_MM, SAMPLE_REVS, SETTLE_REVS, SETTLE_S, TABLE_8_7_CUTTERHEAD,
                       TABLE_8_8, _camera_setup, _feed_for_pitch, measured_static_runouts)
+from .quality import mean_width_per_knife, surface_quality
 
 __all__ = ["NodeSpec", "graph_nodes", "run_graph_cutting", "run_graph_secondary_loop", "run_graph_vibration",
            "GraphError"]
@@ -333,31 +334,22 @@ def _covered(measured, block, pitch_mm) -> bool:
                for a, b in zip(block.mark_left_mm, block.mark_right_mm))
 
 
-def _per_knife(knives, widths):
-    per = {}
-    for k, w in zip(knives, widths):
-        per.setdefault(int(k) + 1, []).append(float(w))
-    return {str(k): float(np.mean(v)) for k, v in sorted(per.items())}
-
-
 def _evaluate(block, observer, knives: int, pitch_mm: float) -> dict:
-    """Eq. 8.2 over one ground-truth block and over the camera's marks of the same stretch."""
-    from planer_tools.surface_stats import rmax, width_sd_mm
+    """Eq. 8.2 over one ground-truth block (the plant's figures) and over the camera's marks of the same stretch
+    (``quality.surface_quality``: a knife is visible where one of its marks is a trough of its own)."""
     lo, hi = float(min(block.mark_left_mm)), float(max(block.mark_right_mm))
     expected = knives * SAMPLE_REVS
     truth = {"width_sd_mm": float(block.width_sd_mm), "rmax_um": float(block.rmax_um),
              "visible_knives": [int(k) + 1 for k in block.visible_knives], "marks": len(block.mark_width_mm),
-             "expected_marks": expected, "mean_width_mm_per_knife": _per_knife(block.mark_knife, block.mark_width_mm),
+             "expected_marks": expected,
+             "mean_width_mm_per_knife": mean_width_per_knife(block.mark_knife, block.mark_width_mm),
              "window_mm": [round(lo, 3), round(hi, 3)]}
     marks = _measured_marks(observer.measured, lo, hi, 0.5 * pitch_mm)
     truth["_profile"] = _profile_xy(observer.gt_profiles, lo, hi)
     xm, heights = _profile_xy(observer.measured_profiles, lo, hi)   # the camera's, over the same stretch
-    truth["measured"] = {"_profile": (xm, heights),
-                         "width_sd_mm": width_sd_mm([m[3] for m in marks], pitch_mm, expected),
-                         "rmax_um": rmax(heights) if len(heights) else math.nan,
-                         "visible_knives": sorted({m[0] + 1 for m in marks if math.isfinite(m[5])}),
-                         "marks": len(marks),
-                         "mean_width_mm_per_knife": _per_knife([m[0] for m in marks], [m[3] for m in marks])}
+    q = surface_quality([m[3] for m in marks], [m[0] for m in marks], expected, pitch_mm, heights,
+                        own=[math.isfinite(m[5]) for m in marks])
+    truth["measured"] = {"_profile": (xm, heights), **{k: v for k, v in q.items() if k != "expected_marks"}}
     return truth
 
 
