@@ -10,10 +10,10 @@ PYTEST_ARGS ?=
 # The edit-test loop's tier: every package's core tests and the pure (ROS-free) cross-package tests, no graphs.
 FAST_TESTS := src/*/test test/test_package_dependencies.py test/test_thesis_reference.py
 
-.PHONY: test test-fast lint demo bench soak build bootstrap clean help
+.PHONY: test test-fast lint demo bench soak results build bootstrap clean help
 
 help:
-	@echo "make test | test-fast | lint | demo | bench | soak | build | clean"
+	@echo "make test | test-fast | lint | demo | bench | soak | results | build | clean"
 
 bootstrap:
 	@tools/bootstrap.sh
@@ -43,6 +43,7 @@ test-fast: lint build
 
 demo: build
 	@$(WITH_ENV) planer-demo
+	@$(MAKE) --no-print-directory results
 
 bench: build
 	@mkdir -p out
@@ -52,9 +53,14 @@ soak: build
 	@mkdir -p out
 	@$(WITH_ENV) python bench/soak.py --minutes 10 --out out/soak.json
 
+# docs/results.md from whichever of out/demo.json, out/bench.json, out/soak.json exist (plain Python, no build).
+results:
+	@PYTHONPATH=src/planer_bringup python3 -m planer_bringup.results \
+	  --demo out/demo.json --bench out/bench.json --soak out/soak.json --out docs/results.md
+
 clean:
 	rm -rf build install log out
 
 # Any other target: one line, exit 2.
 .DEFAULT:
-	$(error unknown target '$@' (known: test test-fast lint demo bench soak build clean))
+	$(error unknown target '$@' (known: test test-fast lint demo bench soak results build clean))

@@ -78,7 +78,7 @@ def test_unknown_make_target_is_one_line_exit_2():
                          capture_output=True, text=True, timeout=30)
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
-    known = "(known: test test-fast lint demo bench soak build clean)"
+    known = "(known: test test-fast lint demo bench soak results build clean)"
     assert len(lines) == 1 and f"unknown target 'frobnicate' {known}" in lines[0]
 
 

@@ -1,0 +1,348 @@
+"""docs/results.md from the JSON that `make demo`, `make bench` and `make soak` write (`make results`).
+
+    python -m planer_bringup.results --demo out/demo.json --bench out/bench.json --soak out/soak.json \
+        --out docs/results.md
+
+Plain Python (no rclpy, no numpy), so it runs before anything is built. Each input renders one section
+(``## Demo``, ``## Benchmarks``, ``## Soak``) headed by the file it came from and when that file was
+written. An input that is missing is named on stderr and its section is kept from the previous
+``--out`` file, if it has one; the section ``## Measured by hand`` (figures no JSON carries, each with
+the command that reproduces it) is always carried over as it is. A malformed input is one line on
+stderr and exit 2, and nothing is written.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import pathlib
+import sys
+
+HAND_HEADING = "## Measured by hand"
+SECTIONS = ("demo", "bench", "soak")
+HEADINGS = {"demo": "## Demo", "bench": "## Benchmarks", "soak": "## Soak"}
+MAKE = {"demo": "make demo", "bench": "make bench", "soak": "make soak"}
+
+
+class ResultsError(ValueError):
+    """A malformed input: the file and what is wrong with it, in one line."""
+
+
+class _Dict(dict):
+    """A JSON object that knows its key path in the document (for the error messages)."""
+
+    where: tuple = ()
+
+    def items(self):
+        return [(k, _wrap(v, self.where + (k,))) for k, v in super().items()]
+
+
+class _List(list):
+    where: tuple = ()
+
+
+def _wrap(node, where: tuple):
+    if isinstance(node, dict):
+        node = _Dict(node)
+    elif isinstance(node, list):
+        node = _List(_wrap(v, where + (i,)) for i, v in enumerate(node))
+    else:
+        return node
+    node.where = where
+    return node
+
+
+class _Doc:
+    """One JSON document with the file it came from, so that every error names the file and the key."""
+
+    def __init__(self, path: pathlib.Path, number=None):
+        self.path = path
+        self.number = number or fmt
+        try:
+            self.data = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ResultsError(f"{path}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ResultsError(f"{path}: cannot be read ({exc})") from None
+        if not isinstance(self.data, dict):
+            raise ResultsError(f"{path}: expected a JSON object at the top, got {type(self.data).__name__}")
+
+    def get(self, *keys, kind=None, obj=None):
+        """``obj[keys[0]][keys[1]]...`` (from the top when ``obj`` is None); ``kind`` checks the leaf."""
+        base = () if obj is None else getattr(obj, "where", ())
+        node = self.data if obj is None else obj
+        for i, key in enumerate(keys):
+            if isinstance(node, dict) and key in node:
+                node = node[key]
+            elif isinstance(node, list) and isinstance(key, int) and -len(node) <= key < len(node):
+                node = node[key]
+            else:
+                raise ResultsError(f"{self.path}: missing {_dotted(base + keys[:i + 1])}")
+        if kind == "number" and (isinstance(node, bool) or not isinstance(node, (int, float))):
+            raise ResultsError(f"{self.path}: {_dotted(base + keys)} should be a number, got {node!r}")
+        if kind is not None and kind != "number" and not isinstance(node, kind):
+            raise ResultsError(f"{self.path}: {_dotted(base + keys)} should be {kind.__name__}, got {node!r}")
+        return _wrap(node, base + keys)
+
+    def num(self, *keys, obj=None) -> str:
+        return self.number(self.get(*keys, kind="number", obj=obj))
+
+
+def _dotted(keys: tuple) -> str:
+    return ".".join(str(k) for k in keys)
+
+
+def fmt(x) -> str:
+    """A measured number as it reads best: integers as they are, floats to 4 significant digits."""
+    if isinstance(x, bool) or not isinstance(x, float):
+        return str(x)
+    return f"{x:.0f}" if abs(x) >= 1000 else f"{x:.4g}"
+
+
+def _table(header: list[str], rows: list[list]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+
+
+def _stamp(path: pathlib.Path) -> str:
+    mtime = dt.datetime.fromtimestamp(path.stat().st_mtime, dt.timezone.utc)
+    return mtime.strftime("%Y-%m-%d %H:%M UTC")
+
+
+# --- demo (out/demo.json, planer_bringup.demo) -------------------------------------------------------
+
+def _demo(d: _Doc) -> list[str]:
+    known = [k for k in ("surface_defect", "diagnosis", "cutting", "secondary_loop", "vibration") if k in d.data]
+    if not known:
+        raise ResultsError(f"{d.path}: none of surface_defect, diagnosis, cutting, secondary_loop, vibration")
+    out = []
+    if "surface_defect" in d.data:
+        s = d.get("surface_defect", kind=dict)
+        out += ["### Surface simulator, section 5.3 defect", "",
+                f"Knives leaving marks: {d.get('surface_defect', 'visible_knives', kind=list)}; pitch "
+                f"{d.num('surface_defect', 'pitch_mm')} mm; {d.num('marks', obj=s)} marks.", ""]
+    if "diagnosis" in d.data:
+        g = d.get("diagnosis", kind=dict)
+        out += ["### Diagnosis", "",
+                f"`planer-diagnose` on the section 5.3 profile ({d.get('defect', obj=g)}): "
+                f"{d.get('class', obj=g)}, {d.num('per_rev', obj=g)} per revolution, "
+                f"{d.num('amplitude_um', obj=g)} um, confidence {d.num('confidence', obj=g)}.", ""]
+        if "heldout" in g:
+            h = d.get("diagnosis", "heldout", kind=dict)
+            out += [f"Held-out set: {d.num('records', obj=h)} records, {d.num('scored', obj=h)} scored; class "
+                    f"accuracy {d.num('accuracy', obj=h)}, rate correct {d.num('per_rev_correct', obj=h)}, "
+                    f"amplitude within 20 % {d.num('amplitude_within_20_pct', obj=h)}.", ""]
+            per_knife = d.get("diagnosis", "heldout", "per_knife", kind=dict)
+            out += _table(["knives", "accuracy"],
+                          [[k, d.num("accuracy", obj=d.get(k, obj=per_knife, kind=dict))] for k in per_knife])
+            out.append("")
+    if "cutting" in d.data:
+        c = d.get("cutting", kind=dict)
+        unc, comp = d.get("uncompensated", obj=c, kind=dict), d.get("compensated", obj=c, kind=dict)
+        rows = []
+        for label, o in (("uncompensated", unc), ("compensated", comp)):
+            rows.append([label, d.num("width_sd_mm", obj=o), d.num("measured", "width_sd_mm", obj=o),
+                         d.num("rmax_um", obj=o), d.num("measured", "rmax_um", obj=o),
+                         f"{d.num('marks', obj=o)} / {d.num('expected_marks', obj=o)}"])
+        out += [f"### Cutting through the graph ({d.get('graph', obj=c)}), {d.num('rpm', obj=c)} rpm, "
+                f"{d.num('feed_mm_s', obj=c)} mm/s", "",
+                f"Identification: {d.get('identification', obj=c)}.", ""]
+        out += _table(["", "width SD, eq. 8.2 [mm]", "camera [mm]", "R_max [um]", "camera [um]", "marks"], rows)
+        if "thesis" in c:
+            t = d.get("thesis", obj=c, kind=dict)
+            out += ["", f"Thesis Table {d.get('table', obj=t)}: {d.num('uncompensated_sd_mm', obj=t)} / "
+                        f"{d.num('compensated_sd_mm', obj=t)} mm (steamed beech)."]
+        out += ["", f"{d.num('simulated_s', obj=c)} s simulated in {d.num('wall_s', obj=c)} s.", ""]
+    if "secondary_loop" in d.data:
+        s = d.get("secondary_loop", kind=dict)
+        passes = d.get("passes", obj=s, kind=list)
+        rows = [[d.num("pass", obj=p), d.num("revision", obj=p), d.num("residual_runout_um", obj=p),
+                 d.num("width_sd_mm", obj=p), d.num("measured_width_sd_mm", obj=p), d.get("update", obj=p)]
+                for p in passes]
+        out += [f"### Secondary loop, static run-outs {d.num('static_error_um', obj=s)} um off", ""]
+        out += _table(["pass", "revision", "residual run-out [um]", "width SD [mm]", "camera [mm]", "update"], rows)
+        out += ["", f"Converged: {d.get('converged', obj=s)} after {d.num('passes_run', obj=s)} passes; the exact "
+                    f"run-outs give {d.num('exact_reference', 'width_sd_mm', obj=s)} mm; "
+                    f"{d.num('wall_s', obj=s)} s.", ""]
+    if "vibration" in d.data:
+        v = d.get("vibration", kind=dict)
+        rows = []
+        for label, key in (("without cancellation", "uncontrolled"), ("with cancellation", "controlled")):
+            o = d.get(key, obj=v, kind=dict)
+            rows.append([label, d.num("front_bearing_amplitude_um", obj=o), d.num("width_sd_mm", obj=o),
+                         d.num("rmax_um", obj=o), d.get("visible_knives", obj=o),
+                         d.get("diagnosis", "class", obj=o)])
+        out += [f"### Vibration, {d.num('imbalance_g_mm', obj=v)} g mm at {d.num('rpm', obj=v)} rpm", ""]
+        out += _table(["", "front bearing [um]", "width SD [mm]", "R_max [um]", "knives", "diagnosis"], rows)
+        out.append("")
+    if "demo_wall_s" in d.data:
+        out += [f"The whole demo: {d.num('demo_wall_s')} s.", ""]
+    return out
+
+
+# --- bench (out/bench.json, bench/run_all.py) --------------------------------------------------------
+
+def _bench(d: _Doc) -> list[str]:
+    out = []
+    for name, doc in d.data.items():
+        if isinstance(doc, dict) and "error" in doc:
+            out += [f"### {name}", "", f"Failed: {doc['error']}.", ""]
+            continue
+        render = _BENCH.get(name)
+        if render is None:
+            continue
+        out += [f"### {name}", ""] + render(d, d.get(name, kind=dict)) + [""]
+    if not out:
+        raise ResultsError(f"{d.path}: no known benchmark (known: {', '.join(_BENCH)})")
+    return out
+
+
+def _b_controller(d, b):
+    rows = [[case, d.num("p50_us", obj=c), d.num("p99_us", obj=c), d.num("max_us", obj=c)]
+            for case, c in d.get("cases", obj=b, kind=dict).items()]
+    rows += [[f"baseline: {case}", d.num("p50_us", obj=c), d.num("p99_us", obj=c), d.num("max_us", obj=c)]
+             for case, c in d.get("baselines", obj=b, kind=dict).items()]
+    return [f"`{d.get('benchmark', obj=b)}`, {d.get('unit', obj=b)}.", ""] + _table(
+        ["case", "p50 [us]", "p99 [us]", "max [us]"], rows)
+
+
+def _b_controller_node(d, b):
+    rows = [[d.num("processes", obj=r), d.num("p50_us", obj=r), d.num("p99_us", obj=r), d.num("max_us", obj=r),
+             f"{d.num('missed_deadlines', obj=r)} of {d.num('samples', obj=r)}"]
+            for r in d.get("node_latency", obj=b, kind=list)]
+    return ["Sample-to-command latency through `lqg_controller`, 1 kHz real time.", ""] + _table(
+        ["processes", "p50 [us]", "p99 [us]", "max [us]", "missed deadlines"], rows)
+
+
+def _b_diagnosis(d, b):
+    return [f"{d.get('case', obj=b)}: {d.num('diagnoses_per_s', obj=b)} diagnoses/s (EMD alone "
+            f"{d.num('emd_alone_per_s', obj=b)}/s, surface simulation {d.num('simulate_surface_per_s', obj=b)}/s); "
+            f"training set of {d.num('training_records', obj=b)} records generated in "
+            f"{d.num('training_generate_s', obj=b)} s, trained in {d.num('training_train_s', obj=b)} s."]
+
+
+def _b_plant_loop(d, b):
+    rows = [[d.num("control_rate_hz", obj=r), d.num("processes", obj=r), d.num("round_trips_per_s", obj=r),
+             d.num("x_real_time", obj=r), d.num("round_trip_us", obj=r), d.num("missed", obj=r)]
+            for r in d.get("lockstep", obj=b, kind=list)]
+    core = [f"{d.num('control_rate_hz', obj=r)} Hz: {d.num('steps_per_s', obj=r)} steps/s "
+            f"({d.num('x_real_time', obj=r)}x real time)" for r in d.get("plant_core", obj=b, kind=list)]
+    return ["Lock-step round trips `spindle_plant` <-> `zero_controller`.", ""] + _table(
+        ["rate [Hz]", "processes", "round trips/s", "x real time", "round trip [us]", "missed"], rows) + [
+        "", "Plant core alone: " + "; ".join(core) + "."]
+
+
+def _b_surface(d, b):
+    s = d.get("surface", obj=b, kind=dict)
+    base = d.get("baseline", obj=s, kind=dict)
+    return [f"{d.num('profiles_per_s', obj=s)} profiles/s at {d.num('points_per_path', obj=s)} points per path "
+            f"(height error {d.num('height_error_um', obj=s)} um, target {d.num('target_height_error_um', obj=s)} "
+            f"um); dense sampling (eq. 3.26) needs {d.num('points_per_path', obj=base)} points per path for "
+            f"{d.num('height_error_um', obj=base)} um at {d.num('profiles_per_s', obj=base)} profiles/s: "
+            f"{d.num('speedup_vs_baseline_at_target', obj=s)}x faster at the target accuracy."]
+
+
+def _b_vision(d, b):
+    base = d.get("baseline", obj=b, kind=dict)
+    return [f"{d.num('pairs_per_s', obj=b)} pairs/s ({d.num('x_real_time', obj=b)}x real time; with marks "
+            f"{d.num('pairs_per_s_with_marks', obj=b)}/s, {d.num('x_real_time_with_marks', obj=b)}x; aim "
+            f"{d.num('aim_x_real_time', obj=b)}x); full remap {d.num('pairs_per_s_full_remap', obj=b)} pairs/s; "
+            f"one undistortion {d.num('undistort_frames_per_s', obj=base)} frames/s."]
+
+
+_BENCH = {"controller": _b_controller, "controller_node": _b_controller_node, "diagnosis": _b_diagnosis,
+          "plant_loop": _b_plant_loop, "surface": _b_surface, "vision": _b_vision}
+
+
+# --- soak (out/soak.json, bench/soak.py) -------------------------------------------------------------
+
+def _soak(d: _Doc) -> list[str]:
+    s = d.get("soak", kind=dict)
+    rows = [[d.num("t_end_s", obj=w), d.num("missed_deadlines", obj=w), d.num("p50_us", obj=w),
+             d.num("p99_us", obj=w), d.num("gaps_over_5_periods", obj=w), d.num("watchdog_trips", obj=w),
+             d.num("rearms", obj=w), d.get("tracking_fraction", obj=w), d.num("load_avg_1min", obj=w),
+             d.num("rss_mb", obj=w)] for w in d.get("windows", obj=s, kind=list)]
+    return [f"{d.num('minutes', obj=s)} min closed loop at 1 kHz real time: {d.num('missed_deadlines_total', obj=s)} "
+            f"missed deadlines, {d.num('watchdog_trips_total', obj=s)} watchdog trips, "
+            f"{d.num('rearms_total', obj=s)} re-arms, tracking at least {d.get('tracking_fraction_min', obj=s)} "
+            f"of each minute, RSS {d.get('rss_growth_mb_first_to_last_window', obj=s)} MB growth.", ""] + _table(
+        ["t [s]", "missed", "p50 [us]", "p99 [us]", "gaps > 5 ms", "trips", "re-arms", "tracking", "load",
+         "RSS [MB]"], rows)
+
+
+RENDER = {"demo": _demo, "bench": _bench, "soak": _soak}
+
+
+# --- the document ------------------------------------------------------------------------------------
+
+def split_sections(text: str) -> dict[str, str]:
+    """The previous document's ``## `` sections by heading line, each with its text up to the next one."""
+    sections, heading, lines = {}, None, []
+    for line in text.splitlines():
+        if line.startswith("## "):
+            if heading:
+                sections[heading] = "\n".join(lines).rstrip() + "\n"
+            heading, lines = line.rstrip(), [line]
+        elif heading:
+            lines.append(line)
+    if heading:
+        sections[heading] = "\n".join(lines).rstrip() + "\n"
+    return sections
+
+
+def render(inputs: dict[str, pathlib.Path | None], previous: str = "", now: dt.datetime | None = None
+           ) -> tuple[str, list[str]]:
+    """The document and the notes to print (missing inputs). Raises ``ResultsError`` on a malformed input."""
+    now = now or dt.datetime.now(dt.timezone.utc)
+    old = split_sections(previous)
+    parts, used, kept, notes = [], [], [], []
+    for key in SECTIONS:
+        path = inputs.get(key)
+        heading = HEADINGS[key]
+        if path is not None and path.is_file():
+            # demo.json is rounded once by the demo (as out/report.md prints it); bench timings are not
+            body = RENDER[key](_Doc(path, str if key == "demo" else fmt))
+            parts.append("\n".join([heading, "", f"From `{path}` (written {_stamp(path)} by `{MAKE[key]}`).", ""]
+                                   + body).rstrip() + "\n")
+            used.append(f"`{path}`")
+        else:
+            if heading in old:
+                parts.append(old[heading])
+                kept.append(heading[3:])
+            if path is not None:
+                what = f"kept the previous {heading[3:]} section" if heading in old else f"no {heading[3:]} section"
+                notes.append(f"results: {path} is missing (`{MAKE[key]}` writes it); {what}")
+    if HAND_HEADING in old:
+        parts.append(old[HAND_HEADING])
+    stamp = now.strftime("%Y-%m-%d %H:%M UTC")
+    source = ", ".join(used) if used else "no input file"
+    line = f"Generated {stamp} by `make results` (`python -m planer_bringup.results`) from {source}"
+    line += f"; kept from the previous version: {', '.join(kept)}." if kept else "."
+    head = ["# Measured results", "", line,
+            f"Every section but \"{HAND_HEADING[3:]}\" is rewritten from the JSON; edit that one by hand.", ""]
+    return "\n".join(head) + "\n" + "\n".join(parts), notes
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m planer_bringup.results", description=__doc__.splitlines()[0])
+    ap.add_argument("--demo", type=pathlib.Path, help="out/demo.json (make demo)")
+    ap.add_argument("--bench", type=pathlib.Path, help="out/bench.json (make bench)")
+    ap.add_argument("--soak", type=pathlib.Path, help="out/soak.json (make soak)")
+    ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("docs/results.md"))
+    args = ap.parse_args(argv)
+    previous = args.out.read_text() if args.out.is_file() else ""
+    try:
+        text, notes = render({"demo": args.demo, "bench": args.bench, "soak": args.soak}, previous)
+    except ResultsError as exc:
+        print(f"results: {exc}", file=sys.stderr)
+        return 2
+    for note in notes:
+        print(note, file=sys.stderr)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
+    print(f"results: wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
