@@ -322,15 +322,14 @@ def _camera_setup(speed_mm_s: float):
 def camera_measurement(record: CutRecord, window, seed: int = 0, species: str = "beech") -> dict:
     """Photograph the cut surface at the feed speed, reconstruct (DPS), find and attribute the marks.
 
+    One pair, through the camera pipeline's own core (``vision_ps.pair_pipeline.PairPipeline.measure_pair``).
     Returns the reconstructed profile in the workpiece frame, the attributed marks
     (``secondary_loop.AttributedMarks``) and the pass schedule; everything measured, nothing
     taken from the ground truth except the scene the camera looks at.
     """
     from vision_ps import camera_sim as cs
-    from vision_ps import marks as vm
-    from vision_ps import photometric as ph
-    from vision_ps.registration import exposure_offset_mm, image_to_workpiece_mm
-    from vision_ps.secondary_loop import marks_from_measurement
+    from vision_ps.pair_pipeline import Frame, PairPipeline, PipelineConfig
+    from vision_ps.registration import exposure_offset_mm
     v = record.feed_mm_s
     cam, exposure, gain = _camera_setup(v)
     x, h = record.profile_xy()
@@ -343,28 +342,21 @@ def camera_measurement(record: CutRecord, window, seed: int = 0, species: str = 
     centre_img_mm = 0.5 * (width - 1 - shift) / pxmm                 # middle of the pair's overlap
     table1 = 0.5 * (window[0] + window[1]) + CAMERA_VIEW_OFFSET_MM + (centre_img_mm - cx / pxmm)
     e1 = int(round((table1 - offset) / cam.mm_per_count))
-    f1 = sim.frame(e1, 0, speed_mm_s=v, exposure_s=exposure, gain_db=gain)
-    f2 = sim.frame(e1 + step, 1, speed_mm_s=v, exposure_s=exposure, gain_db=gain)
-    cfg = ph.PSConfig(px_per_mm=pxmm, radius_mm=record.head.radius_mm, cut_feed_mm_s=v, rpm=record.rpm,
-                      pitch_mm=record.pitch_mm)
-    res = ph.Reconstructor(cfg, f1.image.shape).pair(f1.image, f2.image, shift)
-    table_enc = e1 * cam.mm_per_count + offset                      # encoder's position at mid-exposure
-
-    def to_workpiece(xi):
-        return image_to_workpiece_mm(xi, table_enc, CAMERA_VIEW_OFFSET_MM, cx, pxmm)
-
-    mk = res.marks
-    if len(mk):
-        att = vm.attribute_marks(to_workpiece(mk.vertex_mm), record.table_mm, record.angle_rad,
-                                 record.head.bottom_angles_rad)
-        knives = att.knife
-    else:
-        knives = np.zeros(0, int)
-    marks = marks_from_measurement(mk, knives, to_workpiece)
-    xw = to_workpiece(res.x_mm)
-    order = np.argsort(xw)
-    return {"marks": marks, "x_mm": xw[order], "height_um": res.height[order], "units": res.height_units,
-            "scale": res.scale, "shift_px": shift, "exposure_s": exposure, "gain_db": gain, "mark_count": len(mk)}
+    frames = [sim.frame(e, light, speed_mm_s=v, exposure_s=exposure, gain_db=gain)
+              for e, light in ((e1, 0), (e1 + step, 1))]
+    pipe = PairPipeline(PipelineConfig(width_px=cam.width_px, height_px=cam.height_px,
+                                       cutterhead_offset_mm=CAMERA_VIEW_OFFSET_MM,
+                                       trigger_latency_s=cam.trigger_latency_s,
+                                       knife_positions_counts=tuple(record.head.knife_counts)))
+    f1, f2 = (Frame(f.image, k, f.light_index, f.encoder_count, f.px_per_mm, f.exposure_s)
+              for k, f in enumerate(frames))
+    m = pipe.measure_pair(f1, f2, cam.px_per_count, v, record.head.radius_mm, v, record.rpm, record.pitch_mm,
+                          record.table_mm, record.angle_rad)
+    res = m.result
+    order = np.argsort(m.x_mm)
+    return {"marks": m.marks, "x_mm": m.x_mm[order], "height_um": res.height[order], "units": res.height_units,
+            "scale": res.scale, "shift_px": shift, "exposure_s": exposure, "gain_db": gain,
+            "mark_count": len(res.marks)}
 
 
 def camera_quality(record: CutRecord, window, seed: int = 0, measurement: dict | None = None) -> dict:
