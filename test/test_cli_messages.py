@@ -24,7 +24,8 @@ def test_a_bad_flag_is_one_line_with_the_prefix_once(argv, ros_env):
 
 
 @pytest.mark.parametrize("argv", [
-    ["planer-surface", "--knives", "4", "--radii-mm", "75", "--feed-mm-s", "200", "--rpm", "3000", "--csv", "{bad}/s.csv"],
+    ["planer-surface", "--knives", "4", "--radii-mm", "75", "--feed-mm-s", "200", "--rpm", "3000",
+     "--csv", "{bad}/s.csv"],
     ["planer-record", "{bad}/log.csv", "--wait-s", "0.5"],
     [sys.executable, "-m", "vision_ps.sample_frames", "{bad}/frames"],
     ["planer-diagnose", "{bad}/p.csv", "--knives", "4", "--rpm", "3000", "--feed-mm-s", "200", "--png", "{bad}/d.png"],
