@@ -7,7 +7,8 @@ column-wise averages (eq. 4.8) -> register frame 2 by the encoder displacement (
 removal -> cuttermarks, absolute scale from the knife radius (``marks``), eq. 8.2, R_max.
 Also: shape-from-shading gradient (eq. 4.10), three-image composite albedo (eq. 4.4) and its
 scaled spread (section 4.5), correlation (eq. 4.13), correlation against mismatch
-(Figures 4.14-4.15) and stitching of successive pairs along the workpiece.
+(Figures 4.14-4.15); stitching and measuring whole profiles are in ``profiles``, the configuration
+in ``ps_config`` (both re-exported here).
 
 Conventions: image columns run along the feed direction x, rows across it; azimuth from +x
 (towards higher column index); the workpiece moves towards higher column index, so column j of
@@ -29,22 +30,18 @@ from . import marks as marks_mod
 from .albedo import scaled_sd
 from .integration import detrend, frankot_chellappa_1d
 from .lighting import light_matrix
+from .profiles import ProfileMeasurement, ProfileStitcher, detrended_marks, measure_profile, normalise
+from .ps_config import APPENDIX_A_FOCAL_PX, APPENDIX_A_K1, PSConfig, PSError
 from .registration import overlap, shift_image, shift_profile
 
 __all__ = ["PSConfig", "PairResult", "Reconstructor", "reconstruct_pair", "undistort",
            "column_average", "ps_gradient", "sfs_gradient", "composite_albedo",
            "scaled_albedo_sd", "correlation", "profile_from_gradient", "mismatch_curve",
            "ProfileStitcher", "normalise", "default_camera_matrix", "PSError",
-           "ProfileMeasurement", "measure_profile", "detrended_marks"]
+           "ProfileMeasurement", "measure_profile", "detrended_marks", "APPENDIX_A_FOCAL_PX", "APPENDIX_A_K1"]
 
-APPENDIX_A_FOCAL_PX = (4602.48067, 4606.12577)
-APPENDIX_A_K1 = -0.11749
 BANDS_MAX_ROW_SHIFT_PX = 4.0  # "auto": beyond this the band approximation loses accuracy
 BAND_TOLERANCE_PX = 0.05
-
-
-class PSError(ValueError):
-    """Bad reconstruction input: the message names what, where and what was expected."""
 
 
 def default_camera_matrix(width_px: int, height_px: int, focal_px=APPENDIX_A_FOCAL_PX,
@@ -141,59 +138,6 @@ def correlation(a, b) -> float:
 def profile_from_gradient(p, dx_mm: float, detrend_order: int = 1) -> np.ndarray:
     """Height [um] from the gradient: Frankot-Chellappa (section 4.2.4) and form removal."""
     return detrend(frankot_chellappa_1d(p, dx_mm) * 1e3, detrend_order)
-
-
-def normalise(heights) -> np.ndarray:
-    """Heights mapped onto [-1, 1] (what SurfaceProfile carries when normalised)."""
-    h = np.asarray(heights, np.float64)
-    lo, hi = float(h.min()), float(h.max())
-    return np.zeros_like(h) if hi <= lo else 2.0 * (h - lo) / (hi - lo) - 1.0
-
-
-@dataclass(frozen=True)
-class PSConfig:
-    """Everything the reconstruction needs besides the frames."""
-
-    px_per_mm: float
-    zenith_deg: float = 80.0
-    azimuths_deg: tuple[float, ...] = (0.0, 180.0, 150.0)  # image 1, image 2 (, image 3)
-    focal_px: tuple[float, float] = APPENDIX_A_FOCAL_PX
-    principal_px: tuple[float, float] | None = None  # None: image centre
-    dist_coeffs: tuple[float, ...] = (APPENDIX_A_K1,)  # k1 only (eq. 4.12) or 5 (eq. 4.11)
-    radius_mm: float | tuple[float, ...] | None = None  # knife radius: absolute scale
-    cut_feed_mm_s: float | None = None  # cutting feed and speed refine R_c (marks module)
-    rpm: float | None = None
-    pitch_mm: float | None = None  # desired pitch (eq. 8.2 reference, mark spacing hint)
-    detrend_order: int = 1
-    undistort_mode: str = "auto"  # "bands": column-sum fast path; "remap": full cv2.remap;
-    # "auto": bands unless the lens moves rows by more than BANDS_MAX_ROW_SHIFT_PX
-    band_rows: int = 30  # largest band; halved until the x map varies < 0.05 px inside a band
-
-    def validate(self) -> "PSConfig":
-        def bad(name, value, expected):
-            raise PSError(f"{name}: got {value!r}; expected {expected}")
-        if not (isinstance(self.px_per_mm, (int, float)) and math.isfinite(self.px_per_mm)
-                and self.px_per_mm > 0):
-            bad("px_per_mm", self.px_per_mm, "a finite resolution > 0 px/mm")
-        if not (isinstance(self.zenith_deg, (int, float)) and 0 < self.zenith_deg < 90):
-            bad("zenith_deg", self.zenith_deg, "0 < zenith < 90 deg")
-        if len(self.azimuths_deg) < 2:
-            bad("azimuths_deg", self.azimuths_deg, "at least two azimuths (image 1, image 2)")
-        if self.undistort_mode not in ("auto", "bands", "remap"):
-            bad("undistort_mode", self.undistort_mode, "'auto', 'bands' or 'remap'")
-        if not (isinstance(self.band_rows, int) and self.band_rows >= 1):
-            bad("band_rows", self.band_rows, "an integer >= 1")
-        if len(self.dist_coeffs) not in (1, 4, 5, 8):
-            bad("dist_coeffs", self.dist_coeffs, "k1 alone or OpenCV's 4/5/8 coefficients")
-        if self.radius_mm is not None:
-            for r in np.atleast_1d(self.radius_mm):
-                if not (math.isfinite(float(r)) and float(r) > 0):
-                    bad("radius_mm", self.radius_mm, "finite knife radii > 0 mm")
-        return self
-
-    def dist_vector(self) -> np.ndarray:
-        d = np.asarray(self.dist_coeffs, np.float64)
-        return np.array([d[0], 0.0, 0.0, 0.0, 0.0]) if d.size == 1 else d
 
 
 @dataclass
@@ -430,124 +374,3 @@ def mismatch_curve(prof1, prof2, shift_px: float, mismatches_px,
         out.append((float(m), correlation(profile_from_gradient(good, dx, cfg.detrend_order),
                                           profile_from_gradient(bad, dx, cfg.detrend_order))))
     return out
-
-
-@dataclass
-class ProfileMeasurement:
-    """A (stitched) profile measured like a pair: heights in um or normalised, its marks."""
-
-    height: np.ndarray
-    height_units: str  # "um" or "normalised"
-    marks: marks_mod.MeasuredMarks  # heights in height_units
-    scale: float | None
-    scale_spread: float | None
-    width_sd_mm: float
-    rmax: float  # in height_units
-
-
-def measure_profile(x_mm, height_ps_um, config: PSConfig, knife=None,
-                    marks: marks_mod.MeasuredMarks | None = None) -> ProfileMeasurement:
-    """``pair_from_profiles``' second half for any profile at the nominal PS scale (e.g. the
-    ``ProfileStitcher`` output of successive pairs): form removal, marks, absolute scale from
-    the knife radius (per knife with ``knife``, 0-based per mark, -1 unknown), eq. 8.2, R_max.
-    ``marks``: the marks of ``height_ps_um`` (after form removal) if already extracted."""
-    cfg = config.validate()
-    z = detrend(np.asarray(height_ps_um, np.float64), cfg.detrend_order)
-    x = np.asarray(x_mm, np.float64)
-    mk = marks if marks is not None else marks_mod.extract_marks(x, z, pitch_mm=cfg.pitch_mm)
-    scale = spread = None
-    if cfg.radius_mm is not None and len(mk):
-        s, sp = marks_mod.height_scale(mk, cfg.radius_mm, cfg.cut_feed_mm_s, cfg.rpm, knife)
-        if math.isfinite(s) and s > 0:
-            scale, spread = s, sp
-    if scale is not None:
-        height, units = (z - z.min()) * scale, "um"
-        mk = mk.scaled(scale, float(z.min()))
-    else:
-        height, units = normalise(z), "normalised"
-        rng = float(z.max() - z.min())
-        mk = mk.scaled(2.0 / rng if rng > 0 else 0.0, float(z.min()), -1.0)
-    sd = marks_mod.width_sd_mm(mk.width_mm, cfg.pitch_mm) if len(mk) else float("nan")
-    return ProfileMeasurement(height, units, mk, scale, spread, sd, marks_mod.rmax(height))
-
-
-def detrended_marks(x_mm, height_ps_um, config: PSConfig) -> marks_mod.MeasuredMarks:
-    """The marks ``measure_profile`` finds (before scaling), e.g. to attribute knives first."""
-    z = detrend(np.asarray(height_ps_um, np.float64), config.detrend_order)
-    return marks_mod.extract_marks(np.asarray(x_mm, np.float64), z, pitch_mm=config.pitch_mm)
-
-
-class ProfileStitcher:
-    """Joins the profiles of successive pairs into one profile along the workpiece.
-
-    Positions are in any frame fixed to the workpiece (e.g. image x minus table travel).  Each
-    new segment gets the offset and tilt (FC leaves both undetermined) that best fit the
-    profile already stitched where they overlap, then overlapping samples are averaged.
-    ``taper_mm`` > 0 weights each segment down linearly over that length from its ends
-    (feathering), so a segment's small disagreement enters gradually instead of as a step
-    at its edge (a step there looks like a cusp to ``marks.find_cusps``); 0: plain average.
-    """
-
-    def __init__(self, spacing_mm: float, taper_mm: float = 0.0):
-        if not (math.isfinite(spacing_mm) and spacing_mm > 0):
-            raise PSError(f"spacing_mm: got {spacing_mm!r}; expected a finite spacing > 0")
-        if not (math.isfinite(taper_mm) and taper_mm >= 0):
-            raise PSError(f"taper_mm: got {taper_mm!r}; expected a finite length >= 0")
-        self.spacing_mm = float(spacing_mm)
-        self.taper_mm = float(taper_mm)
-        self._origin = None
-        self._sum = np.zeros(0)
-        self._count = np.zeros(0)
-        self.gaps = 0
-
-    def add(self, start_mm: float, heights, spacing_mm: float | None = None) -> None:
-        h = np.asarray(heights, np.float64)
-        step = self.spacing_mm if spacing_mm is None else float(spacing_mm)
-        if h.size < 2:
-            return
-        if self._origin is None:
-            self._origin = float(start_mm)
-        g0 = int(math.ceil((start_mm - self._origin) / self.spacing_mm - 1e-9))
-        g1 = int(math.floor((start_mm + step * (h.size - 1) - self._origin) / self.spacing_mm + 1e-9))
-        if g1 < g0:
-            return
-        grid = self._origin + self.spacing_mm * np.arange(g0, g1 + 1)
-        seg = np.interp(grid, start_mm + step * np.arange(h.size), h)
-        if g0 < 0:  # grow to the left
-            pad = -g0
-            self._sum = np.concatenate((np.zeros(pad), self._sum))
-            self._count = np.concatenate((np.zeros(pad), self._count))
-            self._origin -= pad * self.spacing_mm
-            g1 += pad
-            g0 = 0
-        if g1 + 1 > self._sum.size:
-            extra = g1 + 1 - self._sum.size
-            self._sum = np.concatenate((self._sum, np.zeros(extra)))
-            self._count = np.concatenate((self._count, np.zeros(extra)))
-        sl = slice(g0, g1 + 1)
-        have = self._count[sl] > 0
-        if have.sum() >= 8:
-            cur = self._sum[sl][have] / self._count[sl][have]
-            t = grid[have]
-            a = np.vstack((np.ones_like(t), t - t.mean())).T
-            coef, *_ = np.linalg.lstsq(a, cur - seg[have], rcond=None)
-            seg = seg + coef[0] + coef[1] * (grid - t.mean())
-        elif self._count.any():
-            self.gaps += 1
-        if self.taper_mm > 0:
-            k = np.arange(seg.size, dtype=np.float64)
-            edge = np.minimum(k, seg.size - 1 - k) + 1.0
-            w = np.clip(edge / (self.taper_mm / self.spacing_mm + 1.0), 1e-3, 1.0)
-            self._sum[sl] += seg * w
-            self._count[sl] += w
-        else:
-            self._sum[sl] += seg
-            self._count[sl] += 1
-
-    def profile(self) -> tuple[np.ndarray, np.ndarray]:
-        """(x_mm, heights) where at least one segment contributed."""
-        if self._origin is None:
-            return np.zeros(0), np.zeros(0)
-        ok = self._count > 0
-        x = self._origin + self.spacing_mm * np.arange(self._sum.size)
-        return x[ok], self._sum[ok] / self._count[ok]
