@@ -30,7 +30,7 @@ for sub in ("src/plant_sim", "src/spindle_control"):
     sys.path.insert(0, str(ROOT / sub))
 
 from plant_sim.machine import SimulatedSpindle, SpindleConfig  # noqa: E402
-from spindle_control.controller import SpindleController  # noqa: E402
+from spindle_control.controller import Sample, SpindleController  # noqa: E402
 from spindle_control.lqg import LqgCompensator  # noqa: E402
 from spindle_control.reference import table_8_1_reference  # noqa: E402
 from planer_bringup.scenarios import identify_on_machine, preset_controller_config  # noqa: E402
@@ -56,15 +56,16 @@ def _controller_case(ident, cfg, rpm: float, samples: int, reference=True) -> di
         if k == 5 and reference:
             ctl.set_reference(ref)
         t0 = clock()
-        vb, vd, _ = ctl.on_sample(r.sample_index, r.encoder_count, r.index_seen, r.eddy_a_um, r.eddy_b_um, r.rpm,
-                                  r.time_s)
+        cmd = ctl.update(Sample(r.sample_index, r.encoder_count, r.index_seen, r.eddy_a_um, r.eddy_b_um, r.rpm,
+                                r.time_s))
         t1 = clock()
+        vb, vd = cmd.voltage_b_v, cmd.voltage_d_v
         if k >= warm:
             ns[k - warm] = t1 - t0
         r = m.step(vb, vd)
     st = ctl.status()
     out = _stats(ns)
-    out.update({"rpm": rpm, "harmonics": st.harmonics, "mode": st.mode, "learning": cfg.learning})
+    out.update({"rpm": rpm, "harmonics": st.harmonics, "mode": str(st.mode), "learning": cfg.learning})
     return out
 
 

@@ -112,7 +112,7 @@ def main(argv=None):
              "gc_collections": len(gc_pauses), "gc_pauses_over_1ms": sum(d > 1e-3 for _, d in gc_pauses),
              "gc_max_ms": round(1e3 * max((d for _, d in gc_pauses), default=0.0), 2),
              "load_avg_1min": round(os.getloadavg()[0], 2),
-             "rss_mb": round(rss_mb(), 1), "controller_mode": st.mode, "last_fault_reason": st.last_fault_reason,
+             "rss_mb": round(rss_mb(), 1), "controller_mode": str(st.mode), "last_fault_reason": st.last_fault_reason,
              "watchdog_trips": st.watchdog_trips - st0.watchdog_trips, "rearms": st.rearms - st0.rearms,
              "tracking_fraction": (round((st.tracking_samples - st0.tracking_samples) / answered, 4)
                                    if answered else None)}

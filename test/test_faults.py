@@ -14,6 +14,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from planer_msgs.msg import ActuatorCommand, SpindleSample
 from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
+from spindle_control.controller_io import Mode
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.runout_reference_node import RunoutReferenceNode
 from planer_bringup.scenarios import identify_on_machine
@@ -77,7 +78,7 @@ def test_short_eddy_current_dropouts_are_ridden_through(ros_context, spin_nodes,
     plant, ctl, injector = _graph(ros_context, spin_nodes, rig_model, _nan_bursts(3), timeout_s=1.0)
     wait_for(lambda: plant.finished, timeout_s=90, what="run with dropouts")
     status = ctl.controller.status()
-    assert status.mode == "tracking" and status.dropouts >= 3 * 14
+    assert status.mode is Mode.TRACKING and status.dropouts >= 3 * 14
     assert plant.missed == 0
     _assert_safe(injector)
 
@@ -90,7 +91,7 @@ def test_long_dropout_faults_to_0_v_within_5_periods(ros_context, spin_nodes, wa
     plant, ctl, injector = _graph(ros_context, spin_nodes, rig_model, fault, samples=1600)
     wait_for(lambda: plant.finished, timeout_s=90, what="run into the dropout")
     status = ctl.controller.status()
-    assert status.mode == "fault" and "invalid samples" in status.fault_reason
+    assert status.mode is Mode.FAULT and "invalid samples" in status.fault_reason
     after = [c for c in injector.commands if c.sample_index >= 1500 + 5]
     assert after and all(c.voltage_b_v == 0.0 and c.voltage_d_v == 0.0 for c in after)
     _assert_safe(injector)
@@ -103,7 +104,7 @@ def test_message_loss_is_counted_and_the_loop_goes_on(ros_context, spin_nodes, w
     wait_for(lambda: plant.finished, timeout_s=120, what="lossy run")
     assert plant.missed >= 25                      # the plant timed out on each lost sample ...
     status = ctl.controller.status()
-    assert status.mode == "tracking" and status.dropouts >= 25   # ... and the controller saw the gaps
+    assert status.mode is Mode.TRACKING and status.dropouts >= 25   # ... and the controller saw the gaps
     _assert_safe(injector)
 
 
@@ -119,7 +120,7 @@ def test_reordered_samples_are_never_answered_twice_or_backwards(ros_context, sp
     plant, ctl, injector = _graph(ros_context, spin_nodes, rig_model, fault)
     wait_for(lambda: plant.finished, timeout_s=120, what="reordered run")
     status = ctl.controller.status()
-    assert status.mode == "tracking"
+    assert status.mode is Mode.TRACKING
     answered = [c.sample_index for c in injector.commands]
     fresh = [k for i, k in enumerate(answered) if k > max(answered[:i], default=-1)]
     assert len(fresh) >= 0.95 * len(answered)
@@ -164,7 +165,7 @@ def test_out_of_range_parameter_changes_at_run_time_are_refused(ros_context, spi
     assert ctl.get_parameter("voltage_limit_v").value == 150.0 and ctl.get_parameter("knife_count").value == 4
     assert ctl.controller.config == config                    # the running loop is unaffected
     wait_for(lambda: plant.finished, timeout_s=90, what="the rest of the run")
-    assert plant.missed == 0 and ctl.controller.status().mode == "tracking"
+    assert plant.missed == 0 and ctl.controller.status().mode is Mode.TRACKING
     _assert_safe(injector)
 
 
@@ -185,4 +186,4 @@ def test_in_range_live_changes_apply_at_the_next_sample(ros_context, spin_nodes,
     assert max(abs(v) for k, v in late if k >= k_set + 20) <= 20.0                     # down to 20 V, then held
     cfg = ctl.controller.config
     assert (cfg.voltage_limit_v, cfg.slew_limit_v_per_s, cfg.learning_gain) == (20.0, 1e4, 0.2)
-    assert plant.missed == 0 and ctl.controller.status().mode == "tracking"
+    assert plant.missed == 0 and ctl.controller.status().mode is Mode.TRACKING

@@ -10,6 +10,7 @@ from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, 
 from planer_msgs.srv import Identify
 from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
+from spindle_control.controller_io import Mode
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.runout_reference_node import RunoutReferenceNode
 
@@ -47,7 +48,7 @@ def test_identify_then_track_the_static_reference_in_the_loop(ros_context, spin_
     start = plant.samples_published
     wait_for(lambda: plant.samples_published > start + 8000, timeout_s=120, what="8 s of tracking")
     status = ctl.controller.status()
-    assert status.mode == "tracking" and status.reference_revision == 1 and status.index_seen
+    assert status.mode is Mode.TRACKING and status.reference_revision == 1 and status.index_seen
     assert status.rms_tracking_error_um < 1.5   # of a 12 um peak-to-peak run-out reference
     volts = [c.voltage_d_v for c in probe.commands]
     assert max(abs(v) for v in volts) <= 150.0
@@ -74,7 +75,7 @@ def test_watchdog_zero_volts_and_fault_when_samples_stop(ros_context, spin_nodes
         time.sleep(1e-3)
     wait_for(lambda: len(probe.commands) == 20, what="20 answers")
     stopped = time.monotonic()
-    wait_for(lambda: ctl.controller.status().mode == "fault", timeout_s=2, what="watchdog fault")
+    wait_for(lambda: ctl.controller.status().mode is Mode.FAULT, timeout_s=2, what="watchdog fault")
     assert time.monotonic() - stopped < 0.5
     assert "watchdog" in ctl.controller.status().fault_reason
     probe.sample_pub.publish(_sample(20))
@@ -97,7 +98,8 @@ def test_bad_references_are_refused_and_the_last_good_kept(change, reason, ros_c
     probe = Probe(ros_context, "rogue")
     spin_nodes(ref_node, ctl, probe)
     wait_for(lambda: ctl.controller.status().rejected_references == 0 and
-             (ctl.controller.reference is not None or ctl.controller._pending is not None), what="good reference")
+             (ctl.controller.reference is not None or ctl.controller.pending_reference is not None),
+             what="good reference")
     bad = RunoutReference(revision=2, runout_um=[0.0, -12.0, -2.0, 1.0], knife_position_counts=[60, 560, 1060, 1560],
                           pulse_shape=RunoutReference.SHAPE_TRAPEZOIDAL, pulse_width_fraction=0.5)
     for k, v in change.items():  # noqa: B007
@@ -106,7 +108,7 @@ def test_bad_references_are_refused_and_the_last_good_kept(change, reason, ros_c
     wait_for(lambda: ctl.controller.status().rejected_references == 1, what="refusal")
     status = ctl.controller.status()
     assert reason in status.fault_reason
-    kept = ctl.controller.reference or ctl.controller._pending
+    kept = ctl.controller.reference or ctl.controller.pending_reference
     assert kept.revision == 1
 
 
@@ -125,17 +127,17 @@ def test_restarted_controller_recovers_the_latched_reference(ros_context, spin_n
     ref_node = RunoutReferenceNode(context=ros_context, parameter_overrides=_params(first_revision=5))
     first = LqgControllerNode(context=ros_context)
     spinner = spin_nodes(ref_node, first)
-    wait_for(lambda: first.controller.reference is not None or first.controller._pending is not None,
+    wait_for(lambda: first.controller.reference is not None or first.controller.pending_reference is not None,
              what="first controller's reference")
     spinner.stop()   # the controller dies (its node is destroyed) ...
     ref_node = RunoutReferenceNode(context=ros_context, parameter_overrides=_params(first_revision=5))
     second = LqgControllerNode(context=ros_context)   # ... and a new one starts later
     spin_nodes(ref_node, second)
-    wait_for(lambda: (second.controller.reference or second.controller._pending) is not None,
+    wait_for(lambda: (second.controller.reference or second.controller.pending_reference) is not None,
              what="restarted controller's reference")
-    got = second.controller.reference or second.controller._pending
+    got = second.controller.reference or second.controller.pending_reference
     assert got.revision == 5 and got.runout_um == (0.0, -12.0, -2.0, 1.0)
-    assert second.controller.status().mode != "tracking" or second.controller.status().index_seen
+    assert second.controller.status().mode is not Mode.TRACKING or second.controller.status().index_seen
 
 
 def test_bad_controller_parameters_are_refused_at_start(ros_env):
@@ -188,7 +190,7 @@ def test_the_watchdog_follows_a_lockstep_plant_that_waits(clock, trips, ros_cont
     wait_for(lambda: ctl.commands >= 40, timeout_s=10, what="40 answered samples")
     status = ctl.controller.status()
     assert (status.watchdog_trips > 0) == trips, status.last_fault_reason
-    assert clock == "wall" or status.mode == "tracking"
+    assert clock == "wall" or status.mode is Mode.TRACKING
 
 
 def test_a_realtime_plant_that_stops_sending_trips_the_default_watchdog(ros_context, spin_nodes, wait_for):
@@ -201,7 +203,7 @@ def test_a_realtime_plant_that_stops_sending_trips_the_default_watchdog(ros_cont
     wait_for(lambda: list(ctl._plant_modes.values()) == ["realtime"], what="the plant's mode")
     wait_for(lambda: plant.finished, timeout_s=10, what="600 samples")
     stopped = time.monotonic()
-    wait_for(lambda: ctl.controller.status().mode == "fault", timeout_s=2, what="watchdog fault")
+    wait_for(lambda: ctl.controller.status().mode is Mode.FAULT, timeout_s=2, what="watchdog fault")
     assert time.monotonic() - stopped < 0.5 and "watchdog" in ctl.controller.status().fault_reason
 
 
@@ -213,11 +215,11 @@ def test_an_aborted_sweep_answers_at_once_with_the_reason(ros_context, spin_node
              what="controller subscription and service")
     future = probe.identify.call_async(Identify.Request())
     k = 0
-    while ctl.controller.mode != "identifying" and k < 2000:   # samples until the sweep has started
+    while ctl.controller.mode is not Mode.IDENTIFYING and k < 2000:   # samples until the sweep has started
         probe.sample_pub.publish(_sample(k))
         k += 1
         time.sleep(1e-3)
-    assert ctl.controller.mode == "identifying"
+    assert ctl.controller.mode is Mode.IDENTIFYING
     stopped = time.monotonic()                  # the samples stop: the watchdog aborts the sweep
     wait_for(future.done, timeout_s=5, what="the Identify answer")
     assert time.monotonic() - stopped < 1.0

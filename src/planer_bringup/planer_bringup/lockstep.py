@@ -8,6 +8,8 @@ is a callback, so the loop itself exists once.
 """
 from __future__ import annotations
 
+from spindle_control.controller_io import Sample
+
 __all__ = ["LockStep"]
 
 
@@ -30,8 +32,9 @@ class LockStep:
         r = self.reading
         for k in range(periods):
             if controller is not None:
-                vb, vd, _ = controller.on_sample(r.sample_index // os_, r.encoder_count, r.index_seen, r.eddy_a_um,
-                                                 r.eddy_b_um, r.rpm, r.time_s)
+                cmd = controller.update(Sample(r.sample_index // os_, r.encoder_count, r.index_seen, r.eddy_a_um,
+                                               r.eddy_b_um, r.rpm, r.time_s))
+                vb, vd = cmd.voltage_b_v, cmd.voltage_d_v
             else:
                 vb = vd = 0.0
             if on_step is None:

@@ -8,8 +8,10 @@ import pytest
 
 from planer_bringup import scenarios
 from planer_bringup.scenarios import Harness
-from spindle_control.controller import ControllerConfig, SpindleController, measured_lag_s
-from spindle_control.identification import IdentificationError, SweepConfig
+from spindle_control.controller import ControllerConfig, Mode, Sample, SpindleController
+from spindle_control.design import measured_lag_s
+from spindle_control.plant_model import IdentificationError
+from spindle_control.sweep import SweepConfig
 from spindle_control.reference import CUTTERHEAD_RATIO, table_8_1_reference
 
 R = CUTTERHEAD_RATIO
@@ -20,7 +22,7 @@ def _past_a_boundary(ctl, rpm, periods=60):
     count = 0.0
     for k in range(1, periods + 1):
         count = (count + 2000 * rpm / 60 * 1e-3) % 2000
-        ctl.on_sample(k, int(count), True, 0.0, 0.0, rpm, k * 1e-3)
+        ctl.update(Sample(k, int(count), True, 0.0, 0.0, rpm, k * 1e-3))
 
 
 def test_appendix_b_plant_identifies_as_4th_order(appendix_b_identification):
@@ -83,17 +85,17 @@ def test_closed_loop_tracks_the_offset_without_saturating(rig_identification, pr
 
 def test_idle_without_model_and_identification_flow():
     ctl = SpindleController(ControllerConfig())
-    assert ctl.mode == "idle"
+    assert ctl.mode is Mode.IDLE
     h = Harness("appendix-b", 600.0, 0, ctl)
     h.run(10)
     assert ctl.status().last_voltage_v == 0.0
     ctl.start_identification(SweepConfig(duration_s=2.0))
-    assert ctl.mode == "identifying"
+    assert ctl.mode is Mode.IDENTIFYING
     with pytest.raises(IdentificationError):
         ctl.start_identification()
     h.run(2005)
-    assert ctl.identification_pending and ctl.mode == "identifying"
+    assert ctl.identification_pending and ctl.mode is Mode.IDENTIFYING
     res = ctl.finish_identification()
     st = ctl.status()
-    assert st.mode == "tracking" and st.model_revision == 1 and st.gain_revision == 1
+    assert st.mode is Mode.TRACKING and st.model_revision == 1 and st.gain_revision == 1
     assert res.order in (2, 4, 6) and res.model.fit_pct > 80

@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from .identification import IdentificationError, InterSampleModel, StateSpaceModel
+from .inter_sample import InterSampleModel
+from .plant_model import IdentificationError, StateSpaceModel
 
 __all__ = ["KnowledgeBase", "KnowledgeBaseEntry", "KnowledgeBaseError"]
 

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from .identification import StateSpaceModel
+from .plant_model import StateSpaceModel
 
 __all__ = ["LqgDesignError", "NotControllableError", "NotObservableError", "LqgGains", "design_lqg",
            "LqgCompensator", "closed_loop_matrices", "check_controllable", "check_observable"]

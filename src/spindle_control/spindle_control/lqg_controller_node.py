@@ -3,10 +3,10 @@
 Subscribes SpindleSample and RunoutReference (transient local: a restarted controller gets the
 last one), answers every sample with an ActuatorCommand, publishes ControllerStatus at about
 10 Hz and serves Identify (sine sweep, N4SID + PEM, order choice, re-design, stored in the
-knowledge base). All science is in `controller.py` and below.
+knowledge base). All science is in ``controller.SpindleController`` and its parts.
 
 Faults: a stream fault (watchdog, gap, invalid samples) re-arms in the core after
-``rearm_after_samples`` good samples (parameter; 0 = latched until restart), see controller.py.
+``rearm_after_samples`` good samples (parameter; 0 = latched until restart), see supervision.py.
 Run-time parameter changes (``ros2 param set``): voltage_limit_v, slew_limit_v_per_s and
 learning_gain are applied at the next sample (the learning re-design runs in a short-lived thread
 so no sample waits for it); out-of-range values and every other parameter are refused with the
@@ -33,8 +33,9 @@ from planer_tools import contract
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
 
-from .controller import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, SpindleController
-from .identification import IdentificationError, SweepConfig
+from .controller import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, Mode, Sample, SpindleController
+from .plant_model import IdentificationError
+from .sweep import SweepConfig
 from .knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from .ros_conversions import reference_from_msg, status_to_msg
 
@@ -153,15 +154,15 @@ class LqgControllerNode(Node):
             self._abort_reason = None
         if not self._plant_modes and self.watchdog_clock == "plant":
             self._follow_plant_clock()    # the first sample: look the publisher up now, not at the next poll
-        vb, vd, saturated = ctl.on_sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
-                                          s.spindle_speed_rpm, self._clock_s())
-        self.cmd_pub.publish(ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=vb,
-                                             voltage_d_v=vd, saturated=saturated))
+        cmd = ctl.update(Sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
+                                s.spindle_speed_rpm, self._clock_s()))
+        self.cmd_pub.publish(ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=cmd.voltage_b_v,
+                                             voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated))
         self.commands += 1
         self._last_stamp = s.stamp
         if ctl.identification_pending:
             self._finish_identification(s.spindle_speed_rpm)
-        elif self._sweeping and ctl.mode != "identifying":
+        elif self._sweeping and ctl.mode is not Mode.IDENTIFYING:
             self._sweep_ended()
 
     def _clock_s(self) -> float:

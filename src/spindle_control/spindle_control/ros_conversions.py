@@ -4,11 +4,12 @@ import math
 from planer_msgs.msg import ControllerStatus as ControllerStatusMsg
 from planer_msgs.msg import RunoutReference as RunoutReferenceMsg
 
+from .controller_io import Mode
 from .reference import RunoutReference
 
 SHAPES = {RunoutReferenceMsg.SHAPE_RECTANGULAR: "rectangular", RunoutReferenceMsg.SHAPE_TRAPEZOIDAL: "trapezoidal"}
-MODE_CODES = {"idle": ControllerStatusMsg.MODE_IDLE, "identifying": ControllerStatusMsg.MODE_IDENTIFYING,
-              "tracking": ControllerStatusMsg.MODE_TRACKING, "fault": ControllerStatusMsg.MODE_FAULT}
+MODE_CODES = {Mode.IDLE: ControllerStatusMsg.MODE_IDLE, Mode.IDENTIFYING: ControllerStatusMsg.MODE_IDENTIFYING,
+              Mode.TRACKING: ControllerStatusMsg.MODE_TRACKING, Mode.FAULT: ControllerStatusMsg.MODE_FAULT}
 
 
 def reference_from_msg(msg: RunoutReferenceMsg) -> RunoutReference:

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from planer_tools import thesis_reference
-from spindle_control.controller import ControllerConfig, ControllerConfigError, SpindleController
-from spindle_control.identification import StateSpaceModel
+from spindle_control.controller import ControllerConfig, ControllerConfigError, Mode, Sample, SpindleController
+from spindle_control.plant_model import StateSpaceModel
 from spindle_control.lqg import NotControllableError, NotObservableError
 from spindle_control.reference import ReferenceError, RunoutReference, table_8_1_reference
 
@@ -19,6 +19,11 @@ def appendix_b_model():
 
 TS = 1e-3
 S2 = math.sqrt(2.0)
+
+
+def volts(cmd):
+    """(V_B, V_D, saturated) of a Command."""
+    return cmd.voltage_b_v, cmd.voltage_d_v, cmd.saturated
 
 
 class Feed:
@@ -39,7 +44,8 @@ class Feed:
         if k is not None:
             self.k = k
         kk = self.k
-        return self.ctl.on_sample(kk, int(self.count), seen, a, b, self.rpm, self.k * TS if t is None else t)
+        stamp = self.k * TS if t is None else t
+        return volts(self.ctl.update(Sample(kk, int(self.count), seen, a, b, self.rpm, stamp)))
 
     def run(self, n, **kw):
         return [self.sample(**kw) for _ in range(n)]
@@ -86,20 +92,20 @@ def test_watchdog_trips_within_5_periods_and_outputs_0_v():
     f = Feed(ctl)
     f.run(20, y_um=1.0)
     t_last = f.k * TS
-    assert ctl.watchdog(t_last + 4.9 * TS) is False and ctl.mode == "tracking"
+    assert ctl.watchdog(t_last + 4.9 * TS) is False and ctl.mode is Mode.TRACKING
     assert ctl.watchdog(t_last + 5.1 * TS) is True
     st = ctl.status()
-    assert st.mode == "fault" and "watchdog" in st.fault_reason and st.watchdog_trips == 1
+    assert st.mode is Mode.FAULT and "watchdog" in st.fault_reason and st.watchdog_trips == 1
     assert f.sample(y_um=1.0) == (0.0, 0.0, False)         # latched: 0 V
     ctl.reset_fault()
-    assert ctl.mode == "tracking"
+    assert ctl.mode is Mode.TRACKING
 
 
 def test_on_timeout_path():
     ctl = controller()
     Feed(ctl).run(5, y_um=1.0)
-    assert ctl.on_timeout() == (0.0, 0.0, False)
-    assert ctl.mode == "fault" and "timeout" in ctl.status().fault_reason
+    assert volts(ctl.on_timeout()) == (0.0, 0.0, False)
+    assert ctl.mode is Mode.FAULT and "timeout" in ctl.status().fault_reason
 
 
 def test_gap_of_5_sample_indices_is_a_fault():
@@ -107,17 +113,16 @@ def test_gap_of_5_sample_indices_is_a_fault():
     f = Feed(ctl)
     f.run(10)
     f.sample(k=f.k + 5)                            # 4 samples missing: counted as dropouts
-    assert ctl.mode == "tracking" and ctl.status().dropouts == 4
+    assert ctl.mode is Mode.TRACKING and ctl.status().dropouts == 4
     assert f.sample(k=f.k + 6) == (0.0, 0.0, False)  # 5 missing: the stream stopped for 5 periods
-    assert ctl.mode == "fault" and "missing" in ctl.status().fault_reason
+    assert ctl.mode is Mode.FAULT and "missing" in ctl.status().fault_reason
 
 
 def test_duplicate_sample_is_answered_again():
     ctl = controller()
     f = Feed(ctl)
-    f.run(10, y_um=0.3)
-    last = ctl._last_cmd
-    assert ctl.on_sample(f.k, 0, True, 0.0, 0.0, 3000.0, 1.0) == last
+    last = f.run(10, y_um=0.3)[-1]
+    assert volts(ctl.update(Sample(f.k, 0, True, 0.0, 0.0, 3000.0, 1.0))) == last
 
 
 @pytest.mark.parametrize("bad", [dict(a=math.nan), dict(b=math.inf), dict(a=-math.inf), dict(a="garbage")])
@@ -127,11 +132,11 @@ def test_nonfinite_sample_is_a_dropout_never_nan_out(bad):
     f.run(20, y_um=0.5)
     vb, vd, _ = f.sample(**bad)
     assert math.isfinite(vb) and math.isfinite(vd)
-    assert ctl.mode == "tracking" and ctl.status().dropouts == 1
+    assert ctl.mode is Mode.TRACKING and ctl.status().dropouts == 1
     f.run(10, y_um=0.5)
     for _ in range(5):
         f.sample(**bad)
-    assert ctl.mode == "fault" and "consecutive invalid" in ctl.status().fault_reason
+    assert ctl.mode is Mode.FAULT and "consecutive invalid" in ctl.status().fault_reason
     assert f.sample(y_um=0.5) == (0.0, 0.0, False)
 
 
@@ -139,9 +144,9 @@ def test_bad_encoder_and_rpm_are_dropouts():
     ctl = controller()
     f = Feed(ctl)
     f.run(5)
-    ctl.on_sample(f.k + 1, 2500, True, 0.0, 0.0, 3000.0, 0.1)
-    ctl.on_sample(f.k + 2, 10, True, 0.0, 0.0, math.nan, 0.1)
-    assert ctl.status().dropouts == 2 and ctl.mode == "tracking"
+    ctl.update(Sample(f.k + 1, 2500, True, 0.0, 0.0, 3000.0, 0.1))
+    ctl.update(Sample(f.k + 2, 10, True, 0.0, 0.0, math.nan, 0.1))
+    assert ctl.status().dropouts == 2 and ctl.mode is Mode.TRACKING
 
 
 def _boundary(f, n_max=100, **kw):
@@ -174,7 +179,7 @@ def test_reference_switches_at_a_revolution_boundary_and_bad_ones_are_refused():
     f.run(30)
     st = ctl.status()
     assert ctl.reference is good and st.rejected_references == 3
-    assert "refused" in st.fault_reason and st.mode == "tracking"
+    assert "refused" in st.fault_reason and st.mode is Mode.TRACKING
     newer = table_8_1_reference(3000, revision=8)
     ctl.set_reference(newer)
     assert ctl.status().fault_reason == ""
@@ -237,7 +242,7 @@ def test_refuse_reference_from_outside_is_counted():
     ctl = controller()
     ctl.refuse_reference("unexpected publisher")
     st = ctl.status()
-    assert st.rejected_references == 1 and "unexpected publisher" in st.fault_reason and st.mode == "tracking"
+    assert st.rejected_references == 1 and "unexpected publisher" in st.fault_reason and st.mode is Mode.TRACKING
 
 
 def test_losing_the_index_stops_tracking_until_it_is_seen_again():
@@ -272,7 +277,7 @@ def test_core_files_do_not_import_rclpy():
         assert not any(f"{w} {m}" in text for w in ("import", "from") for m in ("rclpy", "planer_msgs")), path.name
 
 
-# ---------------------------------------------------------------- stream faults re-arm (issue 9)
+# ---------------------------------------------------------------- stream faults re-arm
 def _trip(ctl, f, kind):
     """Inject one stream fault; returns the commands answered from the fault on."""
     if kind == "invalid":
@@ -283,7 +288,7 @@ def _trip(ctl, f, kind):
         assert ctl.watchdog(f.k * TS + 5.1 * TS) is True
         return []
     assert kind == "timeout"
-    return [ctl.on_timeout()]
+    return [volts(ctl.on_timeout())]
 
 
 def _tracking_with_reference(rearm):
@@ -302,14 +307,14 @@ def _tracking_with_reference(rearm):
 def test_stream_fault_rearms_after_n_good_samples_and_reacquires_the_index_before_tracking(kind, reason):
     ctl, f, ref = _tracking_with_reference(rearm=50)
     tripped = _trip(ctl, f, kind)
-    assert ctl.mode == "fault" and reason in ctl.status().fault_reason and ctl.status().watchdog_trips == 1
+    assert ctl.mode is Mode.FAULT and reason in ctl.status().fault_reason and ctl.status().watchdog_trips == 1
     if kind == "invalid":    # 0 V from the 5th invalid sample on, i.e. within 5 periods of the lost input
         assert tripped[-1] == (0.0, 0.0, False)
     held = f.run(49, y_um=0.0)
-    assert ctl.mode == "fault" and all(c == (0.0, 0.0, False) for c in held)
+    assert ctl.mode is Mode.FAULT and all(c == (0.0, 0.0, False) for c in held)
     assert f.sample(y_um=0.0) == (0.0, 0.0, False)               # the 50th good sample re-arms, itself at 0 V
     st = ctl.status()
-    assert st.mode == "tracking" and st.rearms == 1 and st.fault_reason == "" and reason in st.last_fault_reason
+    assert st.mode is Mode.TRACKING and st.rearms == 1 and st.fault_reason == "" and reason in st.last_fault_reason
     assert not st.index_seen and st.index_acquired_sample == -1 and ctl.reference is None
     # before the controller sees the index go by: vibration regulation to 0 um only (y = 0 -> 0 V)
     while True:
@@ -329,7 +334,7 @@ def test_after_a_rearm_the_output_starts_from_0_v_through_the_slew_limit():
     assert abs(f.run(50, y_um=-500.0)[-1][1]) == pytest.approx(150.0)   # saturated before the fault
     _trip(ctl, f, "invalid")
     f.run(20, y_um=-500.0)
-    assert ctl.mode == "tracking"
+    assert ctl.mode is Mode.TRACKING
     volts = np.array([0.0] + [vd for _, vd, _ in f.run(10, y_um=-500.0)])   # from 0 V ...
     assert np.max(np.abs(np.diff(volts))) <= 100.0 + 1e-9                      # ... through the slew limit
     assert abs(volts[1]) < 100.0 and abs(volts[-1]) == pytest.approx(150.0)
@@ -340,9 +345,9 @@ def test_rearm_zero_keeps_a_stream_fault_latched_until_reset():
     _trip(ctl, f, "invalid")
     out = f.run(2000, y_um=0.0)
     st = ctl.status()
-    assert st.mode == "fault" and st.rearms == 0 and all(c == (0.0, 0.0, False) for c in out)
+    assert st.mode is Mode.FAULT and st.rearms == 0 and all(c == (0.0, 0.0, False) for c in out)
     ctl.reset_fault()
-    assert ctl.mode == "tracking" and not ctl.status().index_seen and ctl.reference is None
+    assert ctl.mode is Mode.TRACKING and not ctl.status().index_seen and ctl.reference is None
 
 
 @pytest.mark.parametrize("bad", ["nan", "gap", "stall"])
@@ -357,19 +362,19 @@ def test_a_bad_sample_during_the_fault_restarts_the_rearm_count(bad):
     else:
         ctl.watchdog(f.k * TS + 5.1 * TS)      # the stream stalled again
     f.run(40)
-    assert ctl.mode == "fault" and ctl.status().rearms == 0
+    assert ctl.mode is Mode.FAULT and ctl.status().rearms == 0
     f.run(10)
-    assert ctl.mode == "tracking" and ctl.status().rearms == 1
+    assert ctl.mode is Mode.TRACKING and ctl.status().rearms == 1
 
 
 def test_stale_samples_during_the_fault_are_answered_0_v_and_do_not_count():
     ctl, f, _ = _tracking_with_reference(rearm=10)
     _trip(ctl, f, "invalid")
     f.run(9)
-    assert ctl.on_sample(f.k - 3, 0, True, 0.0, 0.0, 3000.0, f.k * TS) == (0.0, 0.0, False)
-    assert ctl.mode == "fault"
+    assert volts(ctl.update(Sample(f.k - 3, 0, True, 0.0, 0.0, 3000.0, f.k * TS))) == (0.0, 0.0, False)
+    assert ctl.mode is Mode.FAULT
     f.run(1)
-    assert ctl.mode == "tracking"
+    assert ctl.mode is Mode.TRACKING
 
 
 def test_a_started_controller_acquires_the_index_itself_before_tracking():
@@ -413,19 +418,19 @@ def test_live_learning_gain_change_keeps_what_was_learned():
     f = Feed(ctl)
     ctl.set_reference(table_8_1_reference(3000))
     f.run(200, y_um=0.0)
-    learned = ctl._learning.coefficients.copy()
-    step = ctl._learning.gain
+    learned = ctl.law.learning.coefficients.copy()
+    step = ctl.law.learning.gain
     change = ctl.prepare_live_change(learning_gain=0.05)
-    assert ctl._learning.gain == step                      # nothing changes before apply
+    assert ctl.law.learning.gain == step                      # nothing changes before apply
     ctl.apply_live_change(change)
-    assert ctl.config.learning_gain == 0.05 and 0 < ctl._learning.gain < step
-    assert np.array_equal(ctl._learning.coefficients, learned)
-    assert ctl.mode == "tracking" and ctl.reference is not None
+    assert ctl.config.learning_gain == 0.05 and 0 < ctl.law.learning.gain < step
+    assert np.array_equal(ctl.law.learning.coefficients, learned)
+    assert ctl.mode is Mode.TRACKING and ctl.reference is not None
 
 
 def test_measured_lag_is_the_half_rise_time_of_the_model():
     """Section 8.2 advances the reference by the measured lag: the 50 % point of the step response."""
-    from spindle_control.controller import measured_lag_s
+    from spindle_control.design import measured_lag_s
     delay = StateSpaceModel(a=np.eye(3, k=-1), b=np.array([1.0, 0.0, 0.0]),
                             c=np.array([0.0, 0.0, 0.2]), f=np.zeros(3))       # three samples of dead time
     assert measured_lag_s(delay) == pytest.approx(3e-3)

@@ -4,13 +4,14 @@ import math
 import numpy as np
 import pytest
 
-from spindle_control.controller import ControllerConfig, _SpeedDesign, learning_spectral_radius
+from spindle_control.controller_config import ControllerConfig
+from spindle_control.design import SpeedDesign, learning_spectral_radius
 from spindle_control.disturbance import (HarmonicLearning, ImbalanceFeedforward, SynchronousEstimator,
                                          estimate_vibration, harmonic_count)
 from spindle_control.lqg import design_lqg
 
 from planer_tools import thesis_reference
-from spindle_control.identification import StateSpaceModel
+from spindle_control.plant_model import StateSpaceModel
 
 
 def appendix_b_model():
@@ -57,7 +58,7 @@ def test_learning_cancels_a_periodic_disturbance_on_the_model():
     m = appendix_b_model()
     g = design_lqg(m, alpha=1e3, rho=1e7)
     rpm = 3000.0
-    sp = _SpeedDesign(g, ControllerConfig(), rpm, 0.0)
+    sp = SpeedDesign(g, ControllerConfig(), rpm, 0.0)
     lr = HarmonicLearning(sp.closed_loop_response, sp.learning_step)
     from spindle_control.lqg import LqgCompensator
     comp = LqgCompensator(g)
@@ -80,7 +81,7 @@ def test_learning_cancels_a_periodic_disturbance_on_the_model():
 
 def test_learning_loop_is_checked_for_stability():
     g = design_lqg(appendix_b_model(), alpha=1e3, rho=1e7)
-    sp = _SpeedDesign(g, ControllerConfig(), 1000.0, 0.0)
+    sp = SpeedDesign(g, ControllerConfig(), 1000.0, 0.0)
     assert sp.learning_stable
     assert learning_spectral_radius(g, 2 * math.pi * 1000 / 60e3, sp.closed_loop_response, sp.learning_step) < 1
     # a far too large step is unstable - and the design halves it until it is not

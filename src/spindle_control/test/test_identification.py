@@ -4,8 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from spindle_control.identification import (IdentificationError, StateSpaceModel, SweepConfig, choose_order,
-                                            fit_pct, identify, n4sid, refine_pem, sweep_voltage_v)
+from spindle_control.identification import choose_order, identify
+from spindle_control.plant_model import IdentificationError, StateSpaceModel
+from spindle_control.subspace import fit_pct, n4sid, refine_pem
+from spindle_control.sweep import SweepConfig, sweep_voltage_v
 
 from planer_tools import thesis_reference
 

@@ -4,9 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from spindle_control.controller import SpindleController, ControllerConfig
+from spindle_control.controller import ControllerConfig, Mode, SpindleController
 from planer_tools import thesis_reference
-from spindle_control.identification import InterSampleModel, StateSpaceModel
+from spindle_control.inter_sample import InterSampleModel
+from spindle_control.plant_model import StateSpaceModel
 from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry, KnowledgeBaseError
 
 
@@ -36,7 +37,7 @@ def test_roundtrip_and_reload_at_start(tmp_path):
     assert kb2.lookup(291.0, 900.0).rpm == 1000.0           # same cutterhead within 5 g
     assert kb2.lookup(500.0, 1000.0) is None                # unknown cutterhead
     ctl = SpindleController(ControllerConfig(**e.gains()), e.model, e.inter_sample)
-    assert ctl.mode == "tracking"
+    assert ctl.mode is Mode.TRACKING
 
 
 def test_store_replaces_same_key(tmp_path):

@@ -5,7 +5,7 @@ import control
 import numpy as np
 import pytest
 
-from spindle_control.identification import StateSpaceModel
+from spindle_control.plant_model import StateSpaceModel
 from spindle_control.lqg import (LqgCompensator, LqgDesignError, NotControllableError, NotObservableError,
                                  closed_loop_matrices, design_lqg)
 

@@ -7,12 +7,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spindle_control.controller import ControllerConfig, ControllerConfigError, SpindleController
+from spindle_control.controller import ControllerConfig, ControllerConfigError, Sample, SpindleController
 from spindle_control.reference import (CUTTERHEAD_RATIO, ReferenceError, ReferenceProfile, RunoutReference,
                                        place_within_reach, table_8_1_reference)
 
 from planer_tools import thesis_reference
-from spindle_control.identification import StateSpaceModel
+from spindle_control.plant_model import StateSpaceModel
 
 
 def appendix_b_model():
@@ -108,7 +108,7 @@ def _past_a_boundary(ctl, rpm, periods=60):
     count = 0.0
     for k in range(1, periods + 1):
         count = (count + 2000 * rpm / 60 * 1e-3) % 2000
-        ctl.on_sample(k, int(count), True, 0.0, 0.0, rpm, k * 1e-3)
+        ctl.update(Sample(k, int(count), True, 0.0, 0.0, rpm, k * 1e-3))
 
 
 def test_controller_tracks_a_fitting_four_knife_reference_as_received():
@@ -118,7 +118,7 @@ def test_controller_tracks_a_fitting_four_knife_reference_as_received():
     ctl.set_reference(ref)
     _past_a_boundary(ctl, 3000.0)
     assert ctl.reference is ref
-    assert np.array_equal(ctl._profile.table_um, ReferenceProfile(ref, 3000.0).table_um)
+    assert np.array_equal(ctl.schedule.profile.table_um, ReferenceProfile(ref, 3000.0).table_um)
     st = ctl.status()
     assert st.reference_offset_um == 0.0 and st.reference_residual_tir_um == 0.0
     assert st.reference_clipped_um == (0.0,) * 4

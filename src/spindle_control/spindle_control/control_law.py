@@ -1,0 +1,217 @@
+"""The control law: LQG compensator + harmonic learning + vibration feedforward, and the online estimates.
+
+Per sample, with y the probe reading (eq. 6.1) and theta the encoder angle:
+
+    u = -K_x x_e - K_i i + K_r r_adv      LQG tracking with integral action (eq. 7.22b, lqg.py)
+        + u_L(theta)                       harmonic learning / internal model (disturbance.py)
+        - u_d(theta)                       thesis vibration feedforward (eq. 7.25, optional)
+
+then the output limits, and the compensator's time update with the voltage actually applied
+(integrator frozen while saturated).  Choices:
+
+* Without learning the whole reference is advanced by the lag (section 8.2); with learning the
+  target is the band-limited s(theta) of the reference schedule and the learning removes the
+  periodic error, so the LQG is soft (docs/controller/safety.md, tuning).
+* With the inter-sample model the learning sees the *baseband* output: the probe reading minus
+  the folded images of the hold, an FIR on the applied voltage (docs/controller/inter-sample.md).
+* Online estimates: the uncontrolled-equivalent once-per-revolution vibration (probe minus what
+  the model says the applied voltage did) for the imbalance, the residual vibration, and the rms
+  tracking error over the last revolution (cutterhead, x 1.26).
+* Without the angle (no index yet) only the LQG acts, regulating to 0 um.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .controller_config import ControllerConfig
+from .design import SpeedDesign, measured_lag_s
+from .disturbance import HarmonicLearning, ImbalanceFeedforward, SynchronousEstimator
+from .inter_sample import InterSampleModel
+from .lqg import LqgCompensator, LqgGains
+from .reference import ReferenceProfile
+
+__all__ = ["ControlLaw"]
+
+
+class ControlLaw:
+    """LQG + learning + feedforward on one model and speed (see module docstring)."""
+
+    def __init__(self, config: ControllerConfig):
+        self.config = config
+        self._ts = config.control_period_s
+        self.gains: LqgGains | None = None
+        self.comp: LqgCompensator | None = None
+        self.speed: SpeedDesign | None = None
+        self.learning: HarmonicLearning | None = None
+        self.inter_sample: InterSampleModel | None = None
+        self.lag_s = 0.0
+        self.alias_taps: np.ndarray | None = None
+        self._target = np.zeros(1, dtype=complex)
+        self._target_a = np.zeros(0)
+        self._target_b = np.zeros(0)
+        self._ff_manual: tuple | None = None
+        self.ff: ImbalanceFeedforward | None = None
+        self.imbalance = SynchronousEstimator(1)
+        self.residual = SynchronousEstimator(1)
+        self._x_ol = np.zeros(0)
+        self._x_tmp = np.zeros(0)
+        self._err_buf = np.zeros(0)
+        self._err_i = 0
+        self._err_n = 0
+
+    # ------------------------------------------------------------------ design
+    def install(self, gains: LqgGains, inter_sample: InterSampleModel | None) -> None:
+        """New gains (and model); the speed design is dropped until ``set_speed``."""
+        self.gains = gains
+        self.inter_sample = inter_sample
+        self.comp = LqgCompensator(gains)
+        m = gains.model
+        self.lag_s = self.config.lag_advance_s if self.config.lag_advance_s is not None else measured_lag_s(m)
+        self._x_ol = np.zeros(m.order)
+        self._x_tmp = np.zeros(m.order)
+        grey = inter_sample if self.config.inter_sample_correction else None
+        self.alias_taps = grey.alias_fir() if grey is not None else None
+        nt = self.alias_taps.size if self.alias_taps is not None else 0
+        self._alias_rev = np.ascontiguousarray(self.alias_taps[::-1]) if nt else np.zeros(0)
+        self._u_hist = np.zeros(2 * nt)
+        self._u_pos = 0
+        self._a_ol = np.ascontiguousarray(m.a)
+        self._b_ol = np.ascontiguousarray(m.b.ravel())
+        self._c_ol = np.ascontiguousarray(m.c.ravel())
+        self.speed = None
+        self.learning = None
+
+    @property
+    def harmonics(self) -> int:
+        return self.learning.harmonics if self.learning is not None else 0
+
+    def set_speed(self, rpm: float) -> None:
+        """Speed design, learning (keeping what was learned) and estimators for ``rpm``."""
+        old = self.learning
+        grey = self.inter_sample if self.config.inter_sample_correction else None
+        self.speed = sp = SpeedDesign(self.gains, self.config, rpm, self.lag_s, grey, self.alias_taps)
+        self.learning = HarmonicLearning(sp.closed_loop_response, sp.learning_step, self.config.learning_leak)
+        if old is not None and old.harmonics and self.learning.harmonics:
+            k = min(old.harmonics, self.learning.harmonics)
+            # keep what was learned (mostly the imbalance, which scales with speed^2: restart from it)
+            c = np.zeros(self.learning.harmonics, dtype=complex)
+            c[:k] = (old.coefficients - (old.a0 + 1j * old.b0))[:k]
+            self.learning.a[:] = c.real
+            self.learning.b[:] = c.imag
+        n_rev = max(1, int(round(60.0 / rpm / self._ts)))
+        self._err_buf = np.zeros(n_rev)
+        self._err_i = 0
+        self._err_n = 0
+        tau = self.config.estimator_time_revs * n_rev
+        self.imbalance = SynchronousEstimator(1, tau)
+        self.residual = SynchronousEstimator(1, tau)
+
+    def learning_design(self, config: ControllerConfig) -> SpeedDesign | None:
+        """The learning step re-designed for ``config`` at the current speed (kernel unchanged)."""
+        cur = self.speed
+        if cur is None or self.gains is None:
+            return None
+        speed = SpeedDesign(self.gains, config, cur.rpm, self.lag_s, None, self.alias_taps)
+        speed.kernel_taus_s, speed.kernel = cur.kernel_taus_s, cur.kernel   # unchanged by the gain
+        return speed
+
+    def use_learning_design(self, speed: SpeedDesign) -> None:
+        self.speed = speed
+        self.learning.set_gain(speed.learning_step)
+
+    def set_target(self, target: np.ndarray) -> None:
+        """Target phasors [mean, h = 1..H] from the reference schedule; the learning's model-based
+        part c_h0 = S_h / T_h follows it."""
+        sp, lr = self.speed, self.learning
+        self._target = target
+        self._target_a = np.ascontiguousarray(self._target[1:].real)
+        self._target_b = np.ascontiguousarray(self._target[1:].imag)
+        if lr is not None and lr.harmonics:
+            t = sp.closed_loop_response
+            c0 = np.where(np.abs(t) > 1e-9, self._target[1:] / np.where(np.abs(t) > 1e-9, t, 1.0), 0.0)
+            lr.set_baseline(c0, shift_learned=True)
+
+    def set_feedforward(self, amplitude_um: float, angle_rad: float) -> None:
+        """Predetermined vibration X [um] and imbalance angle theta_a (eq. 7.23)."""
+        self._ff_manual = (float(amplitude_um), float(angle_rad))
+        self.rebuild_ff()
+
+    def rebuild_ff(self) -> None:
+        """u_d = X cos(theta - theta_a) / G_s (eq. 7.23-7.24), advanced by the lag."""
+        self.ff = None
+        if not self.config.feedforward or self.gains is None:
+            return
+        g = self.gains.model.dc_gain_um_per_v()
+        if self._ff_manual is not None:
+            self.ff = ImbalanceFeedforward(self._ff_manual[0], self._ff_manual[1], g, self.lag_s)
+
+    def reset(self) -> None:
+        """Loop states from zero (estimator, integrator, learned transient; the model-based part stays)."""
+        if self.comp is not None:
+            self.comp.reset()
+        if self.learning is not None:
+            self.learning.reset()
+        self._x_ol[:] = 0.0
+
+    # ------------------------------------------------------------------ the sample
+    def step(self, y: float, theta: float, profile: ReferenceProfile | None, limit) -> tuple[float, bool]:
+        """One sample: (u applied, saturated).  ``y`` NaN = dropout, ``theta`` NaN = no angle;
+        ``limit(u) -> (u, saturated)`` is the output limiter."""
+        comp, sp, lr = self.comp, self.speed, self.learning
+        have_angle = theta == theta
+        prof = profile if have_angle else None
+        learning = self.config.learning and have_angle and lr is not None and lr.harmonics > 0
+        # references (front bearing)
+        if prof is not None and not learning:
+            # thesis structure: the whole reference is triggered in advance by the lag (section 8.2)
+            r_int = r_ff = prof.value_um(theta, sp.advance_rad)
+        elif learning:
+            r_int = r_ff = float(self._target[0].real)
+        else:
+            r_int = r_ff = 0.0
+        u = comp.control_v(y, r_ff)                                        # eq. 7.22b
+        s_now = r_int
+        if learning:
+            u += lr.output_v(theta)
+            s_now = r_int + float(self._target_a @ lr._cos - self._target_b @ lr._sin)
+        if self.ff is not None and have_angle:
+            u -= self.ff.disturbance_input_v(theta, sp.omega_rad_s)       # eq. 7.25
+        u_cmd, sat = limit(u)
+        comp.update(u_cmd, y, r_int, integrate=not sat)                    # eq. 7.19, 7.8
+        nt = self._alias_rev.size
+        if nt:
+            p = self._u_pos
+            alias = float(self._alias_rev @ self._u_hist[p + 1:p + 1 + nt])   # u(k-M) .. u(k-1)
+            p = (p + 1) % nt
+            self._u_hist[p] = u_cmd
+            self._u_hist[p + nt] = u_cmd
+            self._u_pos = p
+        else:
+            alias = 0.0
+        if y == y:
+            if learning and not sat:
+                lr.learn(s_now - y + alias)
+            # online estimates: uncontrolled-equivalent vibration and residual
+            y_ol = float(self._c_ol @ self._x_ol)
+            if have_angle:
+                self.imbalance.update1(theta, y - y_ol)
+                self.residual.update1(theta, y - (s_now if learning else (prof.value_um(theta) if prof else 0.0)))
+                r_raw = prof.value_um(theta) if prof is not None else 0.0
+                self._err_buf[self._err_i] = self.config.cutterhead_ratio * (r_raw - y)
+                self._err_i = (self._err_i + 1) % self._err_buf.size
+                self._err_n = min(self._err_n + 1, self._err_buf.size)
+        np.dot(self._a_ol, self._x_ol, out=self._x_tmp)
+        self._x_tmp += self._b_ol * u_cmd
+        self._x_ol, self._x_tmp = self._x_tmp, self._x_ol
+        return u_cmd, sat
+
+    # ------------------------------------------------------------------ estimates
+    def imbalance_phasor(self) -> complex:
+        return complex(self.imbalance.phasors[0]) if self.imbalance.samples > 0 else 0j
+
+    def rms_error_um(self) -> float:
+        """rms tracking error over the last revolution, cutterhead [um]."""
+        n = self._err_n
+        return float(math.sqrt(np.mean(self._err_buf[:n] ** 2))) if n else 0.0

@@ -1,0 +1,76 @@
+"""Identification sweep recording: plays the sweep one sample at a time and records (u, y).
+
+The controller drives the actuators with ``sweep_voltage_v`` through the output limits, records
+the voltage applied and the probe reading of each sample (``u[k]`` is applied after ``y[k]`` is
+measured), and, once the sweep is complete, ``identify`` runs N4SID + PEM on the record (about
+1 s: off the control loop).  A dropout or a fault during the sweep stops it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .identification import IdentificationResult, identify
+from .plant_model import IdentificationError
+from .sweep import SweepConfig, sweep_voltage_v
+
+__all__ = ["SweepRecorder", "NO_SWEEP"]
+
+NO_SWEEP = "no recorded sweep to identify (start_identification first, wait for the end)"
+
+
+class SweepRecorder:
+    """One sweep at a time: ``start``, then ``next_voltage_v``/``record`` per sample, then ``identify``."""
+
+    def __init__(self, sample_period_s: float):
+        self._ts = sample_period_s
+        self.config: SweepConfig | None = None
+        self._sweep: np.ndarray | None = None    # the voltage sequence; None = not running
+        self._k = 0
+        self._u: list = []
+        self._y: list = []
+        self._rpm = 0.0
+        self.pending = False                     # recorded, waiting for ``identify``
+        self.message = ""                        # how the latest sweep ended ('' while none has ended)
+
+    def start(self, sweep: SweepConfig | None, rpm: float) -> None:
+        cfg = sweep if sweep is not None else SweepConfig(sample_period_s=self._ts)
+        if abs(cfg.sample_period_s - self._ts) > 1e-12:
+            raise IdentificationError(f"sweep sampled at {cfg.sample_period_s} s, controller runs at {self._ts} s")
+        self.config = cfg
+        self._sweep = sweep_voltage_v(cfg)
+        self._k = 0
+        self._u, self._y = [], []
+        self._rpm = rpm
+        self.pending = False
+        self.message = ""
+
+    @property
+    def playing(self) -> bool:
+        return not self.pending and self._sweep is not None
+
+    def next_voltage_v(self, rpm: float) -> float:
+        """The sweep's next voltage (before the output limits); ``rpm``: the speed now."""
+        self._rpm = rpm
+        return float(self._sweep[self._k])
+
+    def record(self, applied_v: float, y_um: float) -> None:
+        self._u.append(applied_v)
+        self._y.append(y_um)
+        self._k += 1
+        if self._k >= self._sweep.size:
+            self.pending = True
+
+    def stop(self, message: str) -> None:
+        """The sweep ends without a result (dropout, fault, abort)."""
+        self._sweep = None
+        self.pending = False
+        self.message = message
+
+    def identify(self) -> IdentificationResult:
+        """N4SID + PEM on the recorded sweep, order choice (raises ``IdentificationError``)."""
+        if not self.pending:
+            raise IdentificationError(NO_SWEEP)
+        u, y = np.array(self._u), np.array(self._y)
+        rpm = self._rpm
+        self.pending = False
+        return identify(u, y, self.config, spindle_hz=rpm / 60.0 if rpm > 0 else None)
