@@ -1,37 +1,14 @@
 """LQG tracking controller with integral action (section 7.3, eq. 7.7-7.22).
 
-Design (``design_lqg``), with python-control for the Riccati equations:
-* Augmented plant (eq. 7.8-7.10) x_hat = [x; i], i(k+1) = i(k) + r(k) - C x(k).  The thesis
-  prints the lower-right block of A_hat as 0 (eq. 7.10a), which would make i(k+1) = -C x(k) and
-  contradicts the running sum of eq. 7.8; we use 1 (as MATLAB's ``lqi`` does).
-* LQR on the augmented plant with Q = alpha I (size n+1), R = beta I (1x1), section 7.3.3, by
-  ``control.dlqr``.  The thesis writes the continuous Riccati equation (eq. 7.14) for a discrete
-  design (eq. 7.7); the discrete one is solved here.  K = [K_x, K_i] (eq. 7.15).
-* ``integral=False`` keeps this K_x and sets K_i = 0 (Figure 7.8: "the only difference is that
-  the steady state error integral gain K_i has been set to zero").
-* Reference feedforward K_r (eq. 7.16-7.17): a tuning parameter in the thesis.  Default: the
-  inverse static gain of the plant model, 1 / (C (I - A)^-1 B), i.e. "a proportional amount of
-  control effort ... based on ... the static gain of the piezoelectric actuators" (section 7.2).
-  With the state feedback K_x closing the loop this is not the closed loop's static inverse, so
-  without integral action a steady-state error remains (Figure 7.8); the integrator removes it.
-* Steady-state Kalman filter (eq. 7.18-7.21) by ``control.dlqe`` with V = rho F^T F and
-  Z = gamma C C^T (section 7.3.3).  Eq. 7.20 is again printed in continuous form; the discrete
-  filter Riccati equation is solved.
-* Compensator (eq. 7.22).  Eq. 7.22a as printed, (A - B K_x - L C + L K_x) x_e + L y, has a
-  dimensionally odd "+ L K_x" term and drops the integral and reference terms of u; we run the
-  filter on the input actually applied, which is the standard form of the same compensator:
-      x_e(k|k)   = x_e(k) + M (y(k) - C x_e(k))            (measurement update, M = P C^T (C P C^T + Z)^-1)
-      u(k)       = -K_x x_e(k|k) - K_i i(k) + K_r r(k) + u_extra(k)      (eq. 7.22b / 7.25)
-      x_e(k+1)   = A x_e(k|k) + B u_applied(k)             (eq. 7.19 with L = A M)
-      i(k+1)     = i(k) + r(k) - y(k)                      (eq. 7.8; frozen while saturated: anti-windup)
-  Using the filtered estimate x_e(k|k) (the "current" Kalman estimator) instead of the predictor
-  x_e(k) of eq. 7.19 removes one sample of delay from the loop; ``current_estimator=False``
-  gives the thesis' predictor form.
-Controllability of (A, B) and of the augmented pair, and observability of (A, C), are checked
-(``control.ctrb``/``control.obsv``, rank with an SVD tolerance) and refused with a clear error.
-
-The per-sample ``LqgCompensator.step`` works on preallocated numpy buffers (no allocation in the
-loop body apart from Python floats) and costs a few microseconds.
+``design_lqg``: augmented plant x_hat = [x; i] with i(k+1) = i(k) + r(k) - C x(k) (eq. 7.8-7.10),
+discrete LQR with Q = alpha I, R = beta I (eq. 7.12-7.15, ``control.dlqr``), K_r = 1 / static
+gain by default (eq. 7.16-7.17), steady-state Kalman filter with V = rho F^T F, Z = gamma C C^T
+(eq. 7.18-7.21, ``control.dlqe``).  Controllability and observability are checked and refused
+with a clear error.  ``LqgCompensator``: eq. 7.22 per sample on preallocated buffers (a few
+microseconds), the filter run on the voltage actually applied, the integrator frozen while
+saturated, the "current" estimator x_e(k|k) by default (one sample less delay than the
+predictor of eq. 7.19).  Where the thesis' printed equations are wrong (eq. 7.10a, 7.14, 7.20,
+7.22a) and what is used instead: docs/controller/lqg-errata.md.
 """
 from __future__ import annotations
 
