@@ -7,7 +7,7 @@ executable ``lib/<package>/<node>`` of the install prefix with ``--ros-args -p .
     spindle_plant (lock-step) -- runout_reference -- lqg_controller (identified through Identify)
     dps_camera -- dps_pipeline -- defect_classifier (measured profiles) [-- runout_corrector]
 
-and an observer here that only listens (and calls Identify, as an operator would).  Everything the
+and an observer that only listens (``graph_runner``; it calls Identify, as an operator would).  Everything the
 JSON reports is computed from topics: eq. 8.2 over the three revolutions of a ground-truth block
 (``/surface/ground_truth_quality``, the plant's exact ECAT marks) and over the camera's marks of
 the same stretch (``/surface/quality``).  ``uncompensated`` = the controller before identification
@@ -17,15 +17,8 @@ revolutions, ``cutting.SETTLE_S``/``SETTLE_REVS``).
 """
 from __future__ import annotations
 
-import importlib
 import math
-import os
-import signal
-import subprocess
-import sys
 import time
-from collections import deque
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -33,6 +26,7 @@ from vision_ps.correction_cycle import same_mark
 
 from .cutting import (CAMERA_ROWS, CAMERA_VIEW_OFFSET_MM, SAMPLE_REVS, SETTLE_REVS, SETTLE_S, TABLE_8_7_CUTTERHEAD,
                       TABLE_8_8, _camera_setup, _feed_for_pitch, measured_static_runouts)
+from .graph_runner import GraphError, NodeSpec, _Graph
 from .quality import mean_width_per_knife, surface_quality
 
 __all__ = ["NodeSpec", "graph_nodes", "run_graph_cutting", "run_graph_secondary_loop", "run_graph_vibration",
@@ -43,51 +37,8 @@ IMBALANCE_RADIUS_MM = 35.0        # where an added imbalance mass sits (as cutti
 FRAME_TRAVEL_MM = 12.0           # table travel between frames: pairs overlap by 40 of the 52 mm view, and the
                                   # camera renders 11 frames per simulated second at 133 mm/s instead of 30
 PROCESS_SPEED = 0.4               # x real time for --processes: the camera process renders 30-110 ms per frame
-                                  # on 2 shared cores and needs 11 frames per simulated second
-CHECK_EVERY_S = 0.02              # how often spin_until evaluates its condition [s, wall]
+                                  # and needs 11 frames per simulated second
 MISSED_VIEW_MM = 400.0            # the table this far past a stretch and the camera has not shown it: give up
-
-
-class GraphError(RuntimeError):
-    """The graph did not produce what the scenario waits for (names the phase and what is missing)."""
-
-
-@dataclass(frozen=True)
-class NodeSpec:
-    package: str
-    executable: str
-    factory: str                  # "module:Class" for the in-process graph
-    parameters: dict = field(default_factory=dict)
-
-    def command(self) -> list:
-        """argv as ``ros2 run package executable --ros-args -p k:=v ...`` would start it."""
-        exe = find_executable(self.package, self.executable)
-        args = [exe, "--ros-args"]
-        for k, v in self.parameters.items():
-            args += ["-p", f"{k}:={_yaml(v)}"]
-        return args
-
-
-def _yaml(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_yaml(x) for x in v) + "]"
-    if isinstance(v, float):
-        return repr(float(v))
-    if isinstance(v, str):
-        return "'" + v + "'"
-    return str(v)
-
-
-def find_executable(package: str, executable: str) -> str:
-    """``<prefix>/lib/<package>/<executable>`` on AMENT_PREFIX_PATH (what ``ros2 run`` looks up)."""
-    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        path = os.path.join(prefix, "lib", package, executable)
-        if prefix and os.access(path, os.X_OK):
-            return path
-    raise GraphError(f"executable {package}/{executable} not found under AMENT_PREFIX_PATH "
-                     "(source install/setup.bash or env.sh first)")
 
 
 def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, corrector: bool = False,
@@ -136,177 +87,6 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
             "knife_positions_counts": counts, "knife_radius_mm": RADIUS_MM,
             "settle_revolutions": float(SETTLE_REVS), "sample_revolutions": 2.0 * SAMPLE_REVS}))
     return specs
-
-
-# ----------------------------------------------------------------------------------- the observer
-class _Observer:
-    """Listens to the graph on a plain rclpy node (``_Graph.obs_node``) and keeps what the JSON needs."""
-
-    def __init__(self, node):
-        from diagnostic_msgs.msg import DiagnosticArray
-        from planer_msgs.msg import (ControllerStatus, DefectDiagnosis, FeedSample, RunoutReference, SpindleSample,
-                                     SurfaceProfile, SurfaceQuality)
-        from planer_tools import contract
-        self.gt_quality, self.measured, self.gt_profiles, self.measured_profiles = [], [], [], []
-        self.references, self.diagnoses, self.corrector = [], [], {}
-        self.feed = None
-        self.status = None
-        self.samples = 0
-        # (sample_index, revolution, angle, eddy a, eddy b, index seen) of the latest turns
-        self.last_samples = deque(maxlen=6000)
-        self._SurfaceProfile = SurfaceProfile
-        sub = node.create_subscription
-        sub(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, self.gt_quality.append, contract.RESULTS)
-        sub(SurfaceQuality, contract.SURFACE_QUALITY, self._on_quality, contract.RESULTS)
-        sub(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self.gt_profiles.append, contract.GROUND_TRUTH_STREAM)
-        sub(SurfaceProfile, contract.MEASURED_PROFILE, self._on_measured_profile, contract.RESULTS)
-        sub(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
-        sub(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
-        sub(ControllerStatus, contract.CONTROLLER_STATUS, self._on_status, contract.RESULTS)
-        sub(RunoutReference, contract.RUNOUT_REFERENCE, self.references.append, contract.LATCHED)
-        sub(DefectDiagnosis, contract.DEFECT_DIAGNOSIS, self.diagnoses.append, contract.RESULTS)
-        sub(DiagnosticArray, contract.DIAGNOSTICS, self._on_diagnostics, 10)
-
-    def _on_quality(self, msg):
-        if msg.source == self._SurfaceProfile.SOURCE_MEASURED and not msg.heights_normalised:
-            self.measured.append(msg)
-
-    def _on_measured_profile(self, msg):
-        if not msg.normalised:
-            self.measured_profiles.append(msg)
-
-    def _on_feed(self, msg):
-        self.feed = msg
-
-    def _on_status(self, msg):
-        self.status = msg
-
-    def _on_sample(self, msg):
-        self.samples += 1
-        self.last_samples.append((msg.sample_index, msg.revolution, msg.angle_rad, msg.eddy_a_um, msg.eddy_b_um,
-                                  msg.index_seen))
-
-    def _on_diagnostics(self, msg):
-        for st in msg.status:
-            if st.name == "vision_ps: runout_corrector":
-                self.corrector = {kv.key: kv.value for kv in st.values}
-                self.corrector["message"] = st.message
-
-    @property
-    def table_mm(self) -> float:
-        return float(self.feed.position_mm) if self.feed is not None else math.nan
-
-
-# ----------------------------------------------------------------------------------- running a graph
-class _Graph:
-    """The nodes (in this process or as child processes) plus the observer, and a spin loop."""
-
-    def __init__(self, specs, processes: bool, progress: bool):
-        import rclpy
-        from rclpy.experimental import EventsExecutor
-        from rclpy.parameter import Parameter
-        self.rclpy, self.processes, self.progress = rclpy, processes, progress
-        self.context = rclpy.Context()
-        domain = int(os.environ.get("ROS_DOMAIN_ID", 20 + os.getpid() % 80))
-        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")   # DDS on loopback unless asked
-        self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
-        rclpy.init(context=self.context, domain_id=domain)
-        self.executor = EventsExecutor(context=self.context)
-        self.nodes, self.children = [], []
-        self.specs = specs
-        self.by_exe = {}
-        if processes:
-            for spec in specs:
-                self.children.append(subprocess.Popen(spec.command(), env=self.env, stdout=subprocess.DEVNULL,
-                                                      stderr=subprocess.PIPE, text=True, start_new_session=True))
-        else:
-            for spec in specs:
-                module, cls = spec.factory.split(":")
-                node_cls = getattr(importlib.import_module(module), cls)
-                node = node_cls(context=self.context,
-                                parameter_overrides=[Parameter(k, value=v) for k, v in spec.parameters.items()])
-                self.nodes.append(node)
-                self.by_exe[spec.executable] = node
-                self.executor.add_node(node)
-        self.obs_node = rclpy.create_node("machine_observer", context=self.context)
-        self.observer = _Observer(self.obs_node)
-        self.executor.add_node(self.obs_node)
-        self.started = time.monotonic()
-
-    def say(self, text: str):
-        if self.progress:
-            print(text, file=sys.stderr, flush=True)
-
-    def spin_until(self, done, what: str, timeout_s: float = 600.0):
-        start = last = time.monotonic()
-        checked = -1.0
-        while True:
-            now = time.monotonic()
-            if now - checked >= CHECK_EVERY_S:   # the conditions scan the recorded topics: not after every event
-                if done():
-                    return
-                checked = now
-                self._check_children(what)
-            if now - start > timeout_s:
-                raise GraphError(f"{what}: nothing after {timeout_s:.0f} s (table at {self.observer.table_mm:.1f} mm, "
-                                 f"{self.observer.samples} samples seen)")
-            self.executor.spin_once(timeout_sec=0.05)
-            if time.monotonic() - last > 2.0:
-                last = time.monotonic()
-                st = self.observer.status
-                self.say(f"  {what}: {self.observer.samples / 1000.0:.1f} s simulated, table "
-                         f"{self.observer.table_mm:.0f} mm"
-                         + (f", reference rev {st.reference_revision}" if st else ""))
-
-    def _check_children(self, what: str):
-        for spec, child in zip(self.specs, self.children):
-            if child.poll() is not None:
-                err = (child.stderr.read() or "").strip().splitlines()
-                raise GraphError(f"{what}: node {spec.executable} exited with {child.returncode}"
-                                 + (f": {err[-1]}" if err else ""))
-
-    def identify(self):
-        from planer_msgs.srv import Identify
-        from planer_tools import contract
-        client = self.obs_node.create_client(Identify, contract.IDENTIFY_SERVICE)
-        self.spin_until(client.service_is_ready, "waiting for the controller's Identify service", 120)
-        self.say("  Identify: sine sweep, N4SID + PEM, LQG design")
-        future = client.call_async(Identify.Request())
-        self.spin_until(future.done, "identifying", 600)
-        res = future.result()
-        if not res.success:
-            raise GraphError(f"identification failed: {res.message}")
-        return {"message": res.message, "fit_pct": float(res.fit_pct), "order": int(res.model_order)}
-
-    def set_parameters(self, executable: str, **values):
-        """As ``ros2 param set``: through the node's parameter service."""
-        from rcl_interfaces.srv import SetParameters
-        from rclpy.parameter import Parameter
-        client = self.obs_node.create_client(SetParameters, f"/{executable}/set_parameters")
-        self.spin_until(client.service_is_ready, f"waiting for {executable}'s parameter service", 60)
-        req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
-        future = client.call_async(req)
-        self.spin_until(future.done, f"setting {executable} parameters", 60)
-        bad = [r.reason for r in future.result().results if not r.successful]
-        if bad:
-            raise GraphError(f"{executable} refused parameters {values}: {bad[0]}")
-
-    def close(self):
-        for child in self.children:
-            if child.poll() is None:
-                child.send_signal(signal.SIGINT)
-        for child in self.children:
-            try:
-                child.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                child.kill()
-                child.wait()
-            if child.stderr:
-                child.stderr.close()
-        for node in self.nodes + [self.obs_node]:
-            node.destroy_node()
-        self.executor.shutdown()
-        self.context.try_shutdown()
 
 
 # ----------------------------------------------------------------------------------- evaluation
