@@ -92,7 +92,8 @@ def test_watchdog_zero_volts_and_fault_when_samples_stop(ros_context, spin_nodes
 ])
 def test_bad_references_are_refused_and_the_last_good_kept(change, reason, ros_context, spin_nodes, wait_for):
     ref_node = RunoutReferenceNode(context=ros_context)
-    ctl = LqgControllerNode(context=ros_context)
+    ctl = LqgControllerNode(context=ros_context,
+                            parameter_overrides=_params(reference_publishers=["runout_reference", "rogue"]))
     from planer_bringup.scenarios import appendix_b_model
     ctl.controller.set_model(appendix_b_model())
     probe = Probe(ros_context, "rogue")
@@ -101,7 +102,8 @@ def test_bad_references_are_refused_and_the_last_good_kept(change, reason, ros_c
              (ctl.controller.reference is not None or ctl.controller.pending_reference is not None),
              what="good reference")
     bad = RunoutReference(revision=2, runout_um=[0.0, -12.0, -2.0, 1.0], knife_position_counts=[60, 560, 1060, 1560],
-                          pulse_shape=RunoutReference.SHAPE_TRAPEZOIDAL, pulse_width_fraction=0.5)
+                          pulse_shape=RunoutReference.SHAPE_TRAPEZOIDAL, pulse_width_fraction=0.5,
+                          publisher="/rogue")
     for k, v in change.items():  # noqa: B007
         setattr(bad, k, v)
     probe.ref_pub.publish(bad)
@@ -112,15 +114,32 @@ def test_bad_references_are_refused_and_the_last_good_kept(change, reason, ros_c
     assert kept.revision == 1
 
 
-def test_reference_from_an_unexpected_publisher_is_refused(ros_context, spin_nodes, wait_for):
-    ctl = LqgControllerNode(context=ros_context, parameter_overrides=_params(reference_publishers=["runout_reference"]))
+def test_references_from_unknown_publishers_are_refused_counted_and_the_last_good_kept(ros_context, spin_nodes,
+                                                                                      wait_for):
+    """Defaults: only runout_reference and runout_corrector; a rogue naming itself, one naming nobody and one
+    naming a node that is not on the graph are each refused and counted under the name they give."""
+    ref_node = RunoutReferenceNode(context=ros_context)
+    ctl = LqgControllerNode(context=ros_context)
+    from planer_bringup.scenarios import appendix_b_model
+    ctl.controller.set_model(appendix_b_model())
     probe = Probe(ros_context, "rogue_publisher")
-    spin_nodes(ctl, probe)
-    wait_for(lambda: probe.ref_pub.get_subscription_count() > 0, what="controller subscription")
-    probe.ref_pub.publish(RunoutReference(revision=7, runout_um=[0.0] * 4, knife_position_counts=[60, 560, 1060, 1560],
-                                          pulse_width_fraction=0.5))
-    wait_for(lambda: ctl.controller.status().rejected_references == 1, what="refusal")
-    assert "unexpected publisher" in ctl.controller.status().fault_reason
+    spin_nodes(ref_node, ctl, probe)
+    wait_for(lambda: ctl.controller.reference is not None or ctl.controller.pending_reference is not None,
+             what="the good reference from runout_reference")
+    rogue = dict(revision=7, runout_um=[0.0, 5.0, 0.0, 0.0], knife_position_counts=[60, 560, 1060, 1560],
+                 pulse_width_fraction=0.5)
+    probe.ref_pub.publish(RunoutReference(**rogue, publisher="/rogue_publisher"))
+    wait_for(lambda: ctl.controller.status().rejected_references == 1, what="refusal of the rogue")
+    assert "from /rogue_publisher, not an allowed publisher" in ctl.controller.status().fault_reason
+    probe.ref_pub.publish(RunoutReference(**rogue))
+    wait_for(lambda: ctl.controller.status().rejected_references == 2, what="refusal of an unnamed one")
+    assert "names no publisher" in ctl.controller.status().fault_reason
+    probe.ref_pub.publish(RunoutReference(**rogue, publisher="/elsewhere/runout_corrector"))
+    wait_for(lambda: ctl.controller.status().rejected_references == 3, timeout_s=5, what="refusal of a ghost")
+    assert "name not on the graph" in ctl.controller.status().fault_reason
+    assert ctl.refused_reference_sources == {"/rogue_publisher": 1, "<unnamed>": 1, "/elsewhere/runout_corrector": 1}
+    kept = ctl.controller.reference or ctl.controller.pending_reference
+    assert kept.revision == 1 and kept.runout_um == (0.0, -12.0, -2.0, 1.0)
 
 
 def test_restarted_controller_recovers_the_latched_reference(ros_context, spin_nodes, wait_for):

@@ -90,7 +90,8 @@ class BadCommander(Node):
     def _answer(self, s):
         values = [(math.nan, 0.0), (400.0, -400.0), (0.0, math.inf), (10.0, -10.0)]
         b, d = values[s.sample_index % 4]
-        self.pub.publish(ActuatorCommand(sample_index=s.sample_index, voltage_b_v=b, voltage_d_v=d))
+        self.pub.publish(ActuatorCommand(sample_index=s.sample_index, voltage_b_v=b, voltage_d_v=d,
+                                         commander=self.get_fully_qualified_name()))
 
 
 def test_nan_and_out_of_range_commands_are_clamped_counted_and_reported(ros_context, spin_nodes, wait_for):
@@ -117,7 +118,8 @@ def test_out_of_order_and_duplicate_commands_are_never_applied(ros_context, spin
     node.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, seen.append, contract.CONTROL_STREAM)
     spin_nodes(plant, node)
     wait_for(lambda: seen, what="first sample")
-    pub.publish(ActuatorCommand(sample_index=seen[0].sample_index + 5, voltage_d_v=100.0))  # from the future
+    pub.publish(ActuatorCommand(sample_index=seen[0].sample_index + 5, voltage_d_v=100.0,  # from the future
+                                commander="/reorder"))
     wait_for(lambda: plant.stale_commands >= 1, what="stale command counted")
     wait_for(lambda: plant.missed >= 1, what="lock-step timeout counted")
     assert plant.machine.last_reading.applied_voltage_d_v == 0.0
@@ -238,7 +240,8 @@ class StoppingCommander(Node):
     def _answer(self, s):
         if self.left > 0:
             self.left -= 1
-            self.pub.publish(ActuatorCommand(sample_index=s.sample_index, voltage_b_v=-100.0, voltage_d_v=100.0))
+            self.pub.publish(ActuatorCommand(sample_index=s.sample_index, voltage_b_v=-100.0, voltage_d_v=100.0,
+                                             commander=self.get_fully_qualified_name()))
 
 
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])

@@ -22,3 +22,5 @@ uint64 rearms                    # [-] stream faults (watchdog, gap, invalid run
 string last_fault_reason         # latest fault's reason, kept after a re-arm (empty if none since start)
 int64 index_acquired_sample      # [-] sample_index at which the controller itself saw the index go by; -1 = not yet
 uint64 tracking_samples          # [-] samples answered in MODE_TRACKING since start
+string[] rival_commanders        # [-] other nodes publishing on /spindle/command (a fault if the driver obeys one)
+string driver_commander          # [-] whom the driver says it obeys (SpindleSample.commander of the latest sample)

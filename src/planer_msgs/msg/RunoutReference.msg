@@ -14,3 +14,4 @@ uint8 pulse_shape                # SHAPE_* constant
 float64 pulse_width_fraction     # [-] pulse width as a fraction of the knife-passing period (0 < w <= 1)
 float64 rise_time_s              # [s] trapezoid rise time (0 for rectangular)
 float64 fall_time_s              # [s] trapezoid fall time (0 for rectangular)
+string publisher                 # [-] fully qualified name of the issuing node (checked against the graph)

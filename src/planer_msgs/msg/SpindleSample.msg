@@ -11,3 +11,6 @@ float64 angle_rad                # [rad] encoder angle 0..2*pi from the index pu
 float64 eddy_a_um                # [um] eddy-current probe A, sensor frame, front bearing, + = gap closing
 float64 eddy_b_um                # [um] eddy-current probe B, sensor frame, front bearing, + = gap closing
 float64 spindle_speed_rpm        # [rpm] spindle speed from the encoder
+float64 applied_voltage_b_v      # [V] actuator B as the driver applied it over the period this sample closes
+float64 applied_voltage_d_v      # [V] actuator D, the same
+string commander                 # [-] the node whose commands the driver obeys ('' = none locked yet)

@@ -20,6 +20,18 @@ def wait_for_topic_type(node, topic: str, timeout_s: float, spin_once):
         spin_once(0.05)
 
 
+def fully_qualified(namespace: str, name: str) -> str:
+    """``/ns/name`` from a graph entry's node namespace and node name."""
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+def publisher_names(node, topic: str) -> set:
+    """Fully qualified names of the nodes publishing on ``topic`` now (endpoints whose node is not
+    discovered yet, which the graph names ``_NODE_NAME_UNKNOWN_``, are left out until it is)."""
+    return {fully_qualified(i.node_namespace, i.node_name) for i in node.get_publishers_info_by_topic(topic)
+            if i.node_name != "_NODE_NAME_UNKNOWN_"}
+
+
 def qos_matching_publishers(node, topic: str, depth: int = 10) -> QoSProfile:
     """Reliable unless any publisher is best-effort; transient-local only if every publisher offers it."""
     infos = node.get_publishers_info_by_topic(topic)

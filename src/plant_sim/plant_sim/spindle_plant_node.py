@@ -34,9 +34,11 @@ from planer_msgs.msg import (ActuatorCommand, FeedSample, MachiningParameters, S
                              SurfaceQuality)
 from planer_tools import contract
 from planer_tools.surface_stats import has_own_trough, rmax, width_sd_mm
+from planer_tools.graph import publisher_names
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
 
+from .commander import CommanderLock
 from .feed_table import FeedTableConfig
 from .imbalance import ImbalanceMass
 from .machine import SimulatedSpindle, SpindleConfig
@@ -44,6 +46,8 @@ from .spindle_dynamics import PlantConfigError
 from .surface_recorder import SurfaceRecorder
 
 MODES = ("lockstep", "realtime")
+GRAPH_POLL_S = 0.1        # how often the command topic's publishers are looked up [s]
+INTRUSION_HOLD_S = 2.0    # /diagnostics stays at ERROR this long after a refused command [s]
 
 
 class PlantParameterError(ValueError):
@@ -88,6 +92,11 @@ class SpindlePlantNode(Node):
         self.consecutive_missed = 0
         self.safe_stops = 0             # times the actuators were set to 0 V for lack of commands
         self.stale_commands = 0         # commands answering another sample than the last published
+        self.lock = CommanderLock(p["commander"])   # the one sender whose commands are applied
+        self._command_publishers = set()  # fully qualified names publishing on the command topic (graph)
+        self._graph_checked_s = -1.0
+        self._intrusion_s = -math.inf     # wall time of the latest refused command
+        self._intruders_reported = set()
         self.profiles_published = 0
         self.finished = False
         self._last_publish_wall = 0.0
@@ -113,6 +122,7 @@ class SpindlePlantNode(Node):
             # Starts the loop once a controller listens; afterwards only catches missed answers.
             self.create_timer(min(self.lockstep_timeout_s / 2, 0.05), self._on_lockstep_watchdog)
         self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(GRAPH_POLL_S, self._poll_commanders)
 
     # --- parameters ---
     def _declare_parameters(self) -> dict:
@@ -140,6 +150,8 @@ class SpindlePlantNode(Node):
             "lockstep_max_speed": d("lockstep_max_speed", 0.0,
                                     "lock-step: at most this many x real time (0 = as fast as the commands "
                                     "come; slower consumers such as a camera in its own process need a limit)"),
+            "commander": d("commander", "", "obey only this node's commands (fully qualified, e.g. /lqg_controller); "
+                           "'' = lock onto the sender of the first valid command", read_only=True),
             "command_timeout_periods": d("command_timeout_periods", 5,
                                          "periods without a command before the actuators go to 0 V"),
             "max_samples": d("max_samples", 0, "stop after this many samples (0 = run until shut down)"),
@@ -206,7 +218,9 @@ class SpindlePlantNode(Node):
         self.sample_pub.publish(SpindleSample(
             sample_index=r.sample_index, stamp=_stamp(r.time_s), period_s=self.machine.config.control_period_s,
             encoder_count=r.encoder_count, revolution=r.revolution, index_seen=r.index_seen,
-            angle_rad=r.angle_rad, eddy_a_um=r.eddy_a_um, eddy_b_um=r.eddy_b_um, spindle_speed_rpm=r.rpm))
+            angle_rad=r.angle_rad, eddy_a_um=r.eddy_a_um, eddy_b_um=r.eddy_b_um, spindle_speed_rpm=r.rpm,
+            applied_voltage_b_v=r.applied_voltage_b_v, applied_voltage_d_v=r.applied_voltage_d_v,
+            commander=self.lock.locked))
         if r.sample_index % self.feed_every == 0:
             self.feed_pub.publish(FeedSample(
                 stamp=_stamp(r.time_s), sample_index=r.sample_index, position_counts=r.feed_position_count,
@@ -229,7 +243,35 @@ class SpindlePlantNode(Node):
                     future = self._cutter.submit(_cut_block, block)
                     future.add_done_callback(lambda f, t=r.time_s: self._publish_cut(f, t))
 
+    # --- one commander ---
+    def _poll_commanders(self):
+        """Refresh who publishes commands; release the lock when the locked commander has gone."""
+        self._command_publishers = publisher_names(self, contract.ACTUATOR_COMMAND)
+        self._graph_checked_s = time.monotonic()
+        if gone := self.lock.release_if_gone(self._command_publishers):
+            self.get_logger().warning(f"commander {gone} left the graph: the next valid sender takes over")
+
+    def _obeys(self, msg: ActuatorCommand) -> bool:
+        expected = self.lock.configured or self.lock.locked
+        if msg.commander and msg.commander not in self._command_publishers and msg.commander == (expected or
+                msg.commander) and time.monotonic() - self._graph_checked_s > 0.02:
+            self._poll_commanders()   # a commander just discovered: look again before refusing (at most 50 Hz)
+        verdict = self.lock.check(msg.commander, self._command_publishers)
+        if verdict.reason and verdict.apply:
+            self.get_logger().info(f"commands: {verdict.reason}")
+        if verdict.apply:
+            return True
+        self._intrusion_s = time.monotonic()
+        name = msg.commander or "<unnamed>"
+        if name not in self._intruders_reported:
+            self._intruders_reported.add(name)
+            self.get_logger().error(f"command from {name} refused: {verdict.reason}")
+            self._publish_diagnostics()       # at once, not at the next 1 Hz report
+        return False
+
     def _on_command(self, msg: ActuatorCommand):
+        if not self._obeys(msg):
+            return                     # never applied, counted per claimed sender
         if self.answered or msg.sample_index != self.machine.last_reading.sample_index:
             self.stale_commands += 1   # late, duplicated or out of order: never applied
             return
@@ -333,17 +375,23 @@ class SpindlePlantNode(Node):
         return {"samples_published": self.samples_published, "missed": self.missed,
                 "stale_commands": self.stale_commands, "clamped_commands": r.clamped_count,
                 "nonfinite_commands": r.nonfinite_count, "profiles_published": self.profiles_published,
-                "safe_stops": self.safe_stops}
+                "safe_stops": self.safe_stops, "commander": self.lock.locked or "none",
+                "refused_commands": self.lock.refused_total, "commander_handovers": self.lock.handovers}
 
     def _publish_diagnostics(self):
         c = self.counters()
         bad = c["clamped_commands"] + c["nonfinite_commands"]
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.WARN if bad or c["missed"] else DiagnosticStatus.OK,
-            name="plant_sim: spindle_plant", hardware_id="simulated-spindle",
-            message=(f"{c['clamped_commands']} commands clamped to +-150 V, {c['nonfinite_commands']} non-finite, "
-                     f"{c['missed']} missed ({self.mode})"),
-            values=[KeyValue(key=k, value=str(v)) for k, v in c.items()])
+        message = (f"{c['clamped_commands']} commands clamped to +-150 V, {c['nonfinite_commands']} non-finite, "
+                   f"{c['missed']} missed ({self.mode})")
+        level = DiagnosticStatus.WARN if bad or c["missed"] else DiagnosticStatus.OK
+        if time.monotonic() - self._intrusion_s < INTRUSION_HOLD_S:
+            level = DiagnosticStatus.ERROR
+            others = ", ".join(f"{n} ({k})" for n, k in sorted(self.lock.refused.items()))
+            message = f"commands from other senders refused: {others}; obeying {c['commander']}; " + message
+        values = [KeyValue(key=k, value=str(v)) for k, v in c.items()]
+        values += [KeyValue(key=f"refused_from {n}", value=str(k)) for n, k in sorted(self.lock.refused.items())]
+        status = DiagnosticStatus(level=level, name="plant_sim: spindle_plant", hardware_id="simulated-spindle",
+                                  message=message, values=values)
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)

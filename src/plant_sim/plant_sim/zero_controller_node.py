@@ -16,11 +16,13 @@ class ZeroControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__("zero_controller", **kwargs)
         self.answered = 0
+        self._name = self.get_fully_qualified_name()
         self.pub = self.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
         self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
 
     def _on_sample(self, sample: SpindleSample):
-        self.pub.publish(ActuatorCommand(sample_index=sample.sample_index, stamp=sample.stamp))
+        self.pub.publish(ActuatorCommand(sample_index=sample.sample_index, stamp=sample.stamp,
+                                         commander=self._name))
         self.answered += 1
 
 

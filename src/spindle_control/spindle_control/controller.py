@@ -311,6 +311,15 @@ class SpindleController:
         self._last = _ZERO
         return _ZERO
 
+    def hold_fault(self, reason: str) -> None:
+        """An outside condition that makes commanding unsafe while it lasts (the driver obeys another
+        commander): 0 V and fault now; every further report restarts the re-arm count."""
+        if self._mode is Mode.FAULT:
+            self.stream.restart_rearm_count()
+            self.stream.fault_reason = reason
+        else:
+            self._fault(reason)
+
     def watchdog(self, now_s: float | None = None) -> bool:
         """Call periodically; True when the input has stopped (-> 0 V and fault) or a fault is latched."""
         now = time.monotonic() if now_s is None else float(now_s)

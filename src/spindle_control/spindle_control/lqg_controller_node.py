@@ -31,6 +31,7 @@ from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, 
 from planer_msgs.srv import Identify
 from planer_tools import contract
 from planer_tools.node_main import run_node
+from planer_tools.graph import publisher_names
 from planer_tools.ros_params import declare
 
 from .controller import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, Mode, Sample, SpindleController
@@ -40,6 +41,9 @@ from .knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from .ros_conversions import reference_from_msg, status_to_msg
 
 WATCHDOG_CLOCKS = ("plant", "wall", "none")
+DEFAULT_REFERENCE_PUBLISHERS = ("runout_reference", "runout_corrector")
+RIVAL_POLL_S = 0.1           # how often other publishers on the command topic are looked for
+REFERENCE_GRAPH_WAIT_S = 1.0  # a reference whose publisher is not on the graph yet waits this long
 PLANT_CLOCK_POLL_S = 0.1     # how often the sample publishers are looked up (watchdog_clock 'plant')
 PLANT_MODE_WAIT_S = 1.0      # a new sample publisher has this long to say its mode before it counts as real time
 IDENTIFY_STALL_S = 5.0       # an Identify call that sees no sample for this long is answered as failed
@@ -83,8 +87,10 @@ class LqgControllerNode(Node):
                                    float_range=(0.0, 20000.0))
         self.rpm_hint = d("rpm", 3000.0, "spindle speed [rpm] used to look up the knowledge base at start",
                           float_range=(600.0, 6000.0))
-        self.allowed_reference_sources = d("reference_publishers", [""],
-                                           "node names allowed to publish references ('' = any)")
+        self.allowed_reference_sources = d("reference_publishers", list(DEFAULT_REFERENCE_PUBLISHERS),
+                                           "node names (or fully qualified names) whose references are taken; "
+                                           "a reference must name its publisher and the name must be on the graph",
+                                           read_only=True)
         self.watchdog_clock = d("watchdog_clock", "plant",
                                 "'plant': follow the sample publisher's 'mode' parameter (lockstep: no wall-clock "
                                 "watchdog, the plant waits and times out itself; anything else or unknown: 'wall'); "
@@ -116,6 +122,11 @@ class LqgControllerNode(Node):
         self._plant_seen_s = {}         # the same keys -> when the publisher was first seen (monotonic)
         self._mode_clients = {}         # the same keys -> GetParameters client
         self._mode_asked = set()        # keys whose 'mode' was asked for
+        self.name = self.get_fully_qualified_name()
+        self.rivals = []                 # other publishers on the command topic
+        self.driver_commander = ""       # whom the driver obeys, from the latest sample
+        self.refused_reference_sources = {}   # claimed publisher -> references refused
+        self._pending_refs = []          # (reference, first seen) waiting for its publisher on the graph
         self._live_lock = threading.Lock()
         self._live_limits = {}    # accepted voltage/slew changes not yet applied (merged)
         self._live_change = None  # LiveChanges ready, applied before the next sample (list)
@@ -126,6 +137,7 @@ class LqgControllerNode(Node):
         self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
         self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         self.create_timer(0.1, self._publish_status)
+        self.create_timer(RIVAL_POLL_S, self._look_for_rivals)
         self.create_timer(self._period_s, self._on_watchdog)
         if self.watchdog_clock == "plant":
             self.create_timer(PLANT_CLOCK_POLL_S, self._follow_plant_clock)
@@ -154,10 +166,14 @@ class LqgControllerNode(Node):
             self._abort_reason = None
         if not self._plant_modes and self.watchdog_clock == "plant":
             self._follow_plant_clock()    # the first sample: look the publisher up now, not at the next poll
+        self.driver_commander = s.commander
+        if s.commander and s.commander != self.name:
+            ctl.hold_fault(f"not in charge: the driver obeys {s.commander}")
         cmd = ctl.update(Sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
                                 s.spindle_speed_rpm, self._clock_s()))
         self.cmd_pub.publish(ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=cmd.voltage_b_v,
-                                             voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated))
+                                             voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated,
+                                             commander=self.name))
         self.commands += 1
         self._last_stamp = s.stamp
         if ctl.identification_pending:
@@ -252,12 +268,43 @@ class LqgControllerNode(Node):
                  if not (replace_limits and "learning_gain" not in c.changes)]
         self._live_change = queue + [change]
 
-    def _on_reference(self, msg: RunoutReference):
-        publishers = [i.node_name for i in self.get_publishers_info_by_topic(contract.RUNOUT_REFERENCE)]
-        allowed = [n for n in self.allowed_reference_sources if n]
-        if allowed and not any(p in allowed for p in publishers):
-            self._refuse(f"reference revision {msg.revision} from unexpected publisher(s) {publishers}; "
-                         f"allowed {allowed}")
+    # --- one commander, known reference sources ---
+    def _look_for_rivals(self):
+        """Other publishers on the command topic: reported in the status (a fault once the driver obeys one)."""
+        rivals = sorted(publisher_names(self, contract.ACTUATOR_COMMAND) - {self.name})
+        if rivals != self.rivals and rivals:
+            self.get_logger().error(f"rival commander(s) on {contract.ACTUATOR_COMMAND}: {', '.join(rivals)}")
+        self.rivals = rivals
+        if self._pending_refs:
+            waiting, self._pending_refs = self._pending_refs, []
+            for msg, since in waiting:
+                self._on_reference(msg, since)
+
+    def _reference_source_problem(self, msg: RunoutReference, since: float) -> str | None:
+        """Why a reference's publisher is not accepted (None: accepted; '' : not on the graph yet, wait)."""
+        name = msg.publisher
+        if not name:
+            return "names no publisher"
+        short = name.rsplit("/", 1)[-1]
+        if name not in self.allowed_reference_sources and short not in self.allowed_reference_sources:
+            return f"from {name}, not an allowed publisher ({', '.join(self.allowed_reference_sources)})"
+        if name not in publisher_names(self, contract.RUNOUT_REFERENCE):
+            if time.monotonic() - since < REFERENCE_GRAPH_WAIT_S:
+                return ""
+            return f"from {name}, which does not publish on {contract.RUNOUT_REFERENCE} (name not on the graph)"
+        return None
+
+    def _on_reference(self, msg: RunoutReference, since: float | None = None):
+        since = time.monotonic() if since is None else since
+        problem = self._reference_source_problem(msg, since)
+        if problem == "":
+            self._pending_refs.append((msg, since))    # discovery can lag the latched message: look again
+            return
+        if problem is not None:
+            name = msg.publisher or "<unnamed>"
+            self.refused_reference_sources[name] = self.refused_reference_sources.get(name, 0) + 1
+            self._refuse(f"reference revision {msg.revision} refused: {problem} "
+                         f"({self.refused_reference_sources[name]} from it so far)")
             return
         try:
             reference = reference_from_msg(msg)
@@ -374,7 +421,9 @@ class LqgControllerNode(Node):
     # --- status ---
     def _publish_status(self):
         stamp = self._last_stamp if self._last_stamp is not None else self.get_clock().now().to_msg()
-        self.status_pub.publish(status_to_msg(self.controller.status(), stamp))
+        msg = status_to_msg(self.controller.status(), stamp)
+        msg.rival_commanders, msg.driver_commander = list(self.rivals), self.driver_commander
+        self.status_pub.publish(msg)
 
     def destroy_node(self):
         self._service_stop.set()

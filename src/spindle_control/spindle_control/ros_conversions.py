@@ -23,13 +23,16 @@ def reference_from_msg(msg: RunoutReferenceMsg) -> RunoutReference:
                            fall_time_s=float(msg.fall_time_s), revision=int(msg.revision))
 
 
-def reference_to_msg(ref: RunoutReference, source: int = RunoutReferenceMsg.SOURCE_STATIC) -> RunoutReferenceMsg:
+def reference_to_msg(ref: RunoutReference, source: int = RunoutReferenceMsg.SOURCE_STATIC,
+                     publisher: str = "") -> RunoutReferenceMsg:
+    """``publisher``: the issuing node's fully qualified name (controllers take references from known ones)."""
     shape = next(code for code, name in SHAPES.items() if name == ref.pulse_shape)
     return RunoutReferenceMsg(revision=int(ref.revision), source=source, runout_um=list(ref.runout_um),
                               knife_position_counts=list(ref.knife_position_counts),
                               reference_knife=int(ref.reference_knife), pulse_shape=shape,
                               pulse_width_fraction=float(ref.pulse_width_fraction),
-                              rise_time_s=float(ref.rise_time_s), fall_time_s=float(ref.fall_time_s))
+                              rise_time_s=float(ref.rise_time_s), fall_time_s=float(ref.fall_time_s),
+                              publisher=publisher)
 
 
 def status_to_msg(status, stamp) -> ControllerStatusMsg:

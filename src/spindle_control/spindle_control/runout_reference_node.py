@@ -40,7 +40,7 @@ class RunoutReferenceNode(Node):
         self.pub = self.create_publisher(RunoutReferenceMsg, contract.RUNOUT_REFERENCE, contract.LATCHED)
         self.create_subscription(RunoutReferenceMsg, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         reference = self._reference({})
-        self.pub.publish(reference_to_msg(reference))
+        self.pub.publish(reference_to_msg(reference, publisher=self.get_fully_qualified_name()))
         self.add_on_set_parameters_callback(self._on_set)
 
     def _reference(self, changes: dict) -> RunoutReference:
@@ -71,7 +71,7 @@ class RunoutReferenceNode(Node):
         except ValueError as exc:
             self.revision = previous
             return SetParametersResult(successful=False, reason=str(exc))
-        self.pub.publish(reference_to_msg(reference))
+        self.pub.publish(reference_to_msg(reference, publisher=self.get_fully_qualified_name()))
         return SetParametersResult(successful=True)
 
 

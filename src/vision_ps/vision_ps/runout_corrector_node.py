@@ -136,7 +136,7 @@ class RunoutCorrectorNode(Node):
                 runout_um=list(upd.runout_um), knife_position_counts=list(self._base.knife_position_counts),
                 reference_knife=self._base.reference_knife, pulse_shape=self._base.pulse_shape,
                 pulse_width_fraction=self._base.pulse_width_fraction, rise_time_s=self._base.rise_time_s,
-                fall_time_s=self._base.fall_time_s)
+                fall_time_s=self._base.fall_time_s, publisher=self.get_fully_qualified_name())
             self._base = out
             self.pub.publish(out)
             self.references_published += 1
