@@ -285,3 +285,37 @@ def test_sigterm_stops_the_controller_at_once_with_an_identify_call_in_flight(ro
     assert "Traceback" not in err and "[FATAL]" not in err, err
     assert "success: False" in answer and "shutting down" in answer, answer
     assert plant.returncode == 0
+
+
+def test_a_controller_the_driver_does_not_obey_is_in_fault_not_tracking(ros_context, spin_nodes, wait_for):
+    """Samples saying the driver obeys another commander: fault with the reason, 0 V; back to tracking (re-arm)
+    once the driver obeys this controller again."""
+    from planer_bringup.scenarios import appendix_b_model
+    ctl = LqgControllerNode(context=ros_context, parameter_overrides=_params(watchdog_clock="none",
+                                                                            rearm_after_samples=20))
+    ctl.controller.set_model(appendix_b_model())
+    probe = Probe(ros_context)
+    spin_nodes(ctl, probe)
+    wait_for(lambda: probe.sample_pub.get_subscription_count() > 0, what="controller subscription")
+    for k in range(10):
+        probe.sample_pub.publish(_sample(k))
+        time.sleep(1e-3)
+    wait_for(lambda: len(probe.commands) == 10, what="10 answers")
+    assert ctl.controller.status().mode is Mode.TRACKING
+    for k in range(10, 40):
+        s = _sample(k)
+        s.commander = "/zero_controller"
+        probe.sample_pub.publish(s)
+        time.sleep(1e-3)
+    wait_for(lambda: len(probe.commands) == 40, what="answers while another commands")
+    status = ctl.controller.status()
+    assert status.mode is Mode.FAULT and "not in charge: the driver obeys /zero_controller" in status.fault_reason
+    assert all(c.voltage_b_v == 0.0 and c.voltage_d_v == 0.0 for c in probe.commands[11:40])
+    assert all(c.commander == "/lqg_controller" for c in probe.commands)
+    for k in range(40, 70):
+        s = _sample(k)
+        s.commander = "/lqg_controller"
+        probe.sample_pub.publish(s)
+        time.sleep(1e-3)
+    wait_for(lambda: len(probe.commands) == 70, what="answers once obeyed again")
+    assert ctl.controller.status().mode is Mode.TRACKING and ctl.controller.status().rearms == 1
