@@ -19,8 +19,8 @@ def _grants():
     assert root.tag == "policy" and root.get("version") == "0.2.0"
     for enclave in root.iter("enclave"):
         for profile in enclave.iter("profile"):
-            g = out.setdefault((enclave.get("path"), profile.get("node")), {k: set() for k in
-                                                                           ("publish", "subscribe", "reply", "request")})
+            kinds = ("publish", "subscribe", "reply", "request")
+            g = out.setdefault((enclave.get("path"), profile.get("node")), {k: set() for k in kinds})
             for group in list(profile.iter("topics")) + list(profile.iter("services")):
                 for kind in g:
                     if group.get(kind) == "ALLOW":
