@@ -1,25 +1,17 @@
 """dps_camera: PhotometricFrame on /camera/frame, triggered at feed-encoder positions (thesis 4.6.1).
 
-Sources (parameter ``source``)
-- ``sim`` (default): the camera simulation (``camera_sim``) looking at the ground-truth surface.
-  Ground-truth SurfaceProfiles (latched) are stitched by start_position_mm into a growing scene
-  (``camera_sim.SceneTrack``); FeedSamples drive hardware triggering: one trigger every
-  ``trigger_step_counts`` counts (default: the fewest counts that keep the frames a frame period
-  apart at the current speed, ``camera_sim.trigger_step_counts``), lights alternating 0, 1 (, 2).
-  A frame is the one triggered at that exact count (the card latches the encoder), so FeedSamples
-  lost on the way delay frames but never misplace them.  Triggers whose field of view is not all
-  on cut ground truth are skipped (workpiece not yet in view) or held until the cut arrives.
-- ``device``: an OpenCV VideoCapture (camera index, URL or video file) read at ``fps``; light
-  index by frame order, encoder count = the latest FeedSample (software latched, not exact).
-- ``folder``: images listed in a CSV ``file,encoder_count,light_index`` published at ``fps``.
-The node stops (``finished``) after ``max_frames`` frames or at the end of a file source.
+A thin shell over ``frame_sources`` (parameter ``source``: ``sim`` (default), ``device`` or ``folder``):
+it declares and checks the parameters, passes FeedSamples (and, for ``sim``, the latched ground-truth
+SurfaceProfiles) to the source, polls ``device``/``folder`` sources at ``fps``, stamps and publishes the
+frames the source gives and reports its counters on /diagnostics.  A ``sim`` frame is stamped by
+interpolating the FeedSample stamps at its trigger count, a ``device`` frame with the latest FeedSample's,
+a ``folder`` frame with the node's clock.  The node stops (``finished``) after ``max_frames`` frames or at
+the end of a file source.
 """
 from __future__ import annotations
 
 import array
-import csv
 import math
-import os
 import sys
 import time
 
@@ -36,10 +28,8 @@ from planer_tools.ros_params import declare
 
 from . import camera_sim as cs
 from .albedo import SPECIES
+from .frame_sources import SOURCES, make_frame_source
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG, ps_azimuths_problem
-
-SOURCES = ("sim", "device", "folder")
-CSV_COLUMNS = ("file", "encoder_count", "light_index")
 
 
 def _stamp(time_s: float) -> Time:
@@ -84,45 +74,30 @@ class DpsCameraNode(Node):
         p = self._declare_parameters()
         self.p = p
         self.source = p["source"]
-        self.lights = p["lights"]
-        self.max_frames = p["max_frames"]
-        self.camera = cs.CameraConfig(width_px=p["width_px"], height_px=p["height_px"], fov_mm=p["fov_mm"],
-                                      bits=p["bits"])
-        self.light_config = cs.LightConfig(zenith_deg=p["zenith_deg"], azimuths_deg=tuple(p["azimuths_deg"]))
         self.frames_published = 0
-        self.finished = False
-        self.triggers_out_of_view = 0   # field of view not all on cut surface: no frame
-        self.unreadable = 0             # folder/device images that could not be read
-        self.ground_truth_profiles = 0
-        self.render_s = 0.0
         self._first_frame_wall = None
         self._last_frame_wall = None
         self._feed = None               # latest FeedSample
         self._prev_feed = None
-        self.sim = None
-        self.track = None
-        self.next_trigger = None
-        self._capture = None
-        self._rows = []
+        self.frame_source = None
 
         self.pub = self.create_publisher(PhotometricFrame, contract.PHOTOMETRIC_FRAME, contract.SENSOR_FRAMES)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         self.create_subscription(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
-        if self.source == "sim":
-            try:
-                self.track = cs.SceneTrack(self.camera, lights=self.light_config, species=p["species"],
-                                           exposure_s=p["exposure_s"], gain_db=p["gain_db"], seed=p["seed"])
-            except cs.CameraSimError as exc:
-                raise ValueError(f"camera simulation: {exc}") from None
+        self.frame_source = make_frame_source(p, logger=self.get_logger())
+        if self.frame_source.wants_ground_truth:
             self.create_subscription(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self._on_ground_truth,
                                      contract.GROUND_TRUTH_STREAM)
-        elif self.source == "device":
-            self._open_device(p["device"])
-            self.create_timer(1.0 / p["fps"], self._on_device_tick)
-        else:
-            self._rows = self._read_csv(p["folder"], p["encoder_csv"])
-            self.create_timer(1.0 / p["fps"], self._on_folder_tick)
+        if self.frame_source.polled:
+            self.create_timer(1.0 / p["fps"], self._on_tick)
         self.create_timer(1.0, self._publish_diagnostics)
+
+    # the source's state, read by tests and diagnostics
+    finished = property(lambda self: self.frame_source.finished)
+    unreadable = property(lambda self: self.frame_source.unreadable)
+    triggers_out_of_view = property(lambda self: self.frame_source.triggers_out_of_view)
+    ground_truth_profiles = property(lambda self: self.frame_source.ground_truth_profiles)
+    track = property(lambda self: getattr(self.frame_source, "track", None))
 
     # --- parameters ---
     def _declare_parameters(self) -> dict:
@@ -186,63 +161,22 @@ class DpsCameraNode(Node):
         return p
 
     # --- publishing ---
-    def _camera_frame(self, image, light: int, count: int) -> cs.SimFrame:
-        """A device/folder image described like a simulated frame (no simulation truth)."""
-        return cs.SimFrame(image, int(light), float(self.light_config.azimuths_deg[light]),
-                           float(self.light_config.zenith_deg), int(count), float(self.p["exposure_s"]),
-                           float(self.camera.px_per_mm), float("nan"), 0.0)
+    def _publish_all(self, frames):
+        for frame in frames:
+            self.pub.publish(frame_message(frame, self.frames_published, self._stamp_for(frame)))
+            self.frames_published += 1
+            now = time.monotonic()
+            if self._first_frame_wall is None:
+                self._first_frame_wall = now
+            self._last_frame_wall = now
 
-    def _publish(self, frame: cs.SimFrame, stamp: Time | None):
-        self.pub.publish(frame_message(frame, self.frames_published, stamp))
-        self.frames_published += 1
-        now = time.monotonic()
-        if self._first_frame_wall is None:
-            self._first_frame_wall = now
-        self._last_frame_wall = now
-        if self.max_frames and self.frames_published >= self.max_frames:
-            self.finished = True
-
-    def frame_rate_hz(self) -> float:
-        """Mean rate of the frames published so far (wall clock)."""
-        if self.frames_published < 2:
-            return float("nan")
-        return (self.frames_published - 1) / max(self._last_frame_wall - self._first_frame_wall, 1e-9)
-
-    # --- simulation ---
-    def _on_ground_truth(self, msg: SurfaceProfile):
-        if msg.source != SurfaceProfile.SOURCE_GROUND_TRUTH:
-            return
-        try:
-            self.track.add_profile(msg.start_position_mm, msg.sample_spacing_mm, np.asarray(msg.heights))
-        except cs.CameraSimError as exc:
-            self.get_logger().warning(f"ground-truth profile ignored: {exc}")
-            return
-        self.ground_truth_profiles += 1
-        if self.track.scene is None:  # warm up: make the first albedo chunks before triggers need them
-            first, last = self.track.coverage_mm
-            self.track.scene_for(first, min(last, first + self.camera.fov_mm))
-        self._trigger()
-
-    def _on_feed(self, msg: FeedSample):
-        if self._feed is not None and msg.position_counts < self._feed.position_counts - 1:
-            self.next_trigger = None  # table moved back (new run): start triggering afresh
-        self._prev_feed, self._feed = self._feed, msg
-        if self.source == "sim":
-            self._ensure_sim(msg.mm_per_count)
-            self._trigger()
-
-    def _ensure_sim(self, mm_per_count: float):
-        """The camera sim with the feed encoder's calibration (frames carry its counts)."""
-        if not (math.isfinite(mm_per_count) and mm_per_count > 0):
-            return
-        cam = self.camera
-        px_per_count = mm_per_count * cam.px_per_mm
-        if self.sim is not None and math.isclose(self.sim.camera.px_per_count, px_per_count, rel_tol=1e-12):
-            return
-        self.camera = cs.CameraConfig(width_px=cam.width_px, height_px=cam.height_px, fov_mm=cam.fov_mm,
-                                      bits=cam.bits, px_per_count=px_per_count)
-        self.sim = cs.CameraSim(None, self.camera, self.light_config,
-                                view_offset_mm=self.p["view_offset_mm"], seed=self.p["seed"] + 1)
+    def _stamp_for(self, frame: cs.SimFrame) -> Time:
+        rule = self.frame_source.stamp_by
+        if rule == "trigger":
+            return self._trigger_stamp(frame.encoder_count)
+        if rule == "feed" and self._feed is not None:
+            return self._feed.stamp
+        return self.get_clock().now().to_msg()
 
     def _trigger_stamp(self, count: int) -> Time:
         a, b = self._prev_feed, self._feed
@@ -252,126 +186,31 @@ class DpsCameraNode(Node):
         f = (count - a.position_counts) / (b.position_counts - a.position_counts)
         return _stamp(ta + min(max(f, 0.0), 1.0) * (tb - ta))
 
-    def _trigger(self):
-        """Fire every trigger the encoder has passed whose view is on the cut ground truth."""
-        if self.sim is None or self._feed is None or self.track.coverage_mm is None or self.finished:
-            return
-        feed = self._feed
-        speed = float(feed.speed_mm_s)
-        if not speed > 0:
-            return  # the trigger counts forward feed only (stopped or reversing: no frames)
-        exposure = self.p["exposure_s"]
-        step = self.p["trigger_step_counts"] or cs.trigger_step_counts(
-            speed, self.camera, 1.0 / self.p["fps"])
-        if self.next_trigger is None:
-            self.next_trigger = int(feed.position_counts)
-        while self.next_trigger <= feed.position_counts and not self.finished:
-            count = self.next_trigger
-            mid = count * self.camera.mm_per_count + speed * (self.camera.trigger_latency_s + exposure / 2.0)
-            lo, hi = self.sim.view_range_mm(mid, speed * exposure)
-            first, last = self.track.coverage_mm
-            if lo < first:
-                self.triggers_out_of_view += 1
-                self.next_trigger = count + step
-                continue
-            if hi > last:
-                return  # the cut surface under the camera has not arrived yet: hold this trigger
-            self.sim.scene = self.track.scene_for(lo, hi)
-            t0 = time.perf_counter()
-            light = self.frames_published % self.lights
-            f = self.sim.frame(count, light, speed_mm_s=speed, exposure_s=exposure, gain_db=self.p["gain_db"])
-            self.render_s += time.perf_counter() - t0
-            self._publish(f, self._trigger_stamp(count))
-            self.track.forget_before(lo - 5.0)
-            self.next_trigger = count + step
+    def frame_rate_hz(self) -> float:
+        """Mean rate of the frames published so far (wall clock)."""
+        if self.frames_published < 2:
+            return float("nan")
+        return (self.frames_published - 1) / max(self._last_frame_wall - self._first_frame_wall, 1e-9)
 
-    # --- device and folder ---
-    def _open_device(self, device: str):
-        import cv2
-        if not device.strip():
-            raise ValueError("parameter device is empty: expected a camera index, URL or video file")
-        try:  # OpenCV's own probing messages would add lines to stderr
-            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
-        except AttributeError:
-            pass
-        target = int(device) if device.strip().isdigit() else device
-        cap = cv2.VideoCapture(target)
-        if not cap.isOpened():
-            raise ValueError(f"parameter device = {device!r}: cannot open it with OpenCV VideoCapture; "
-                             "expected a camera index, URL or readable video file")
-        self._capture = cap
+    # --- inputs ---
+    def _on_ground_truth(self, msg: SurfaceProfile):
+        if msg.source != SurfaceProfile.SOURCE_GROUND_TRUTH:
+            return
+        self._publish_all(self.frame_source.add_ground_truth(msg.start_position_mm, msg.sample_spacing_mm,
+                                                             msg.heights))
 
-    def _encoder_now(self) -> int:
-        return int(self._feed.position_counts) if self._feed is not None else 0
+    def _on_feed(self, msg: FeedSample):
+        self._prev_feed, self._feed = self._feed, msg
+        self._publish_all(self.frame_source.on_feed(msg.position_counts, msg.speed_mm_s, msg.mm_per_count))
 
-    def _on_device_tick(self):
-        if self.finished:
-            return
-        import cv2
-        ok, img = self._capture.read()
-        if not ok or img is None:
-            self.get_logger().info("device: no more frames")
-            self.finished = True
-            return
-        if img.ndim == 3:
-            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-        if img.dtype not in (np.uint8, np.uint16):
-            self.unreadable += 1
-            return
-        stamp = self._feed.stamp if self._feed is not None else self.get_clock().now().to_msg()
-        light = self.frames_published % self.lights
-        self._publish(self._camera_frame(img, light, self._encoder_now()), stamp)
-
-    @staticmethod
-    def _read_csv(folder: str, name: str) -> list:
-        if not folder or not os.path.isdir(folder):
-            raise ValueError(f"parameter folder = {folder!r}: expected an existing directory of images")
-        path = name if os.path.isabs(name) else os.path.join(folder, name)
-        try:
-            with open(path, newline="", encoding="utf-8") as fh:
-                reader = csv.DictReader(fh)
-                missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or [])]
-                if missing:
-                    raise ValueError(f"parameter encoder_csv = {path}: columns {reader.fieldnames}; "
-                                     f"expected {','.join(CSV_COLUMNS)}")
-                rows = []
-                for line, row in enumerate(reader, start=2):
-                    try:
-                        rows.append((os.path.join(folder, row["file"]), int(row["encoder_count"]),
-                                     int(row["light_index"])))
-                    except (TypeError, ValueError):
-                        raise ValueError(f"encoder_csv {path} line {line}: {row}; expected a file name and "
-                                         "integer encoder_count and light_index") from None
-        except OSError as exc:
-            raise ValueError(f"parameter encoder_csv = {path}: cannot read ({exc.strerror or exc})") from None
-        if not rows:
-            raise ValueError(f"encoder_csv {path}: no rows; expected one line per image")
-        return rows
-
-    def _on_folder_tick(self):
-        if self.finished:
-            return
-        import cv2
-        if not self._rows:
-            self.finished = True
-            return
-        path, count, light = self._rows.pop(0)
-        img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
-        if img is None or img.ndim != 2 or img.dtype not in (np.uint8, np.uint16) \
-                or not 0 <= light < len(self.light_config.azimuths_deg):
-            self.unreadable += 1
-            self.get_logger().warning(f"folder: {path} skipped (unreadable, not a mono 8/16-bit image, "
-                                      f"or light {light} unknown)")
-            return
-        self._publish(self._camera_frame(img, light, count), self.get_clock().now().to_msg())
+    def _on_tick(self):
+        self._publish_all(self.frame_source.poll())
 
     # --- status ---
     def counters(self) -> dict:
-        return {"frames_published": self.frames_published, "triggers_out_of_view": self.triggers_out_of_view,
-                "unreadable": self.unreadable, "ground_truth_profiles": self.ground_truth_profiles,
-                "ground_truth_gaps": self.track.resets if self.track is not None else 0,
+        return {"frames_published": self.frames_published, **self.frame_source.counters(),
                 "frame_rate_hz": round(self.frame_rate_hz(), 2) if self.frames_published > 1 else 0.0,
-                "render_ms_mean": round(1e3 * self.render_s / self.frames_published, 2)
+                "render_ms_mean": round(1e3 * self.frame_source.render_s / self.frames_published, 2)
                 if self.frames_published and self.source == "sim" else 0.0}
 
     def _publish_diagnostics(self):
@@ -387,9 +226,8 @@ class DpsCameraNode(Node):
         self.diag_pub.publish(msg)
 
     def destroy_node(self):
-        if self._capture is not None:
-            self._capture.release()
-            self._capture = None
+        if self.frame_source is not None:
+            self.frame_source.close()
         return super().destroy_node()
 
 

@@ -1,0 +1,303 @@
+"""Where the ``dps_camera`` node's frames come from: one interface, three sources (thesis 4.6.1).
+
+- ``SimFrameSource``: the camera simulation looking at the ground truth, stitched into a growing scene
+  (``SceneTrack``).  Hardware triggering: one trigger every ``trigger_step_counts`` counts (0: the fewest
+  that keep frames a frame period apart, ``camera_sim.trigger_step_counts``); a frame carries the exact
+  count it was triggered at, so lost feed samples delay frames but never misplace them.  A trigger whose
+  view (mid-exposure table ``count * mm/count + v (latency + exposure / 2)``, widened by the blur) is not
+  all on cut ground truth is skipped (workpiece not yet in view) or held until the cut arrives.
+- ``DeviceFrameSource``: an OpenCV VideoCapture (index, URL or video file); the count is the latest feed
+  sample's (software latched, not exact).
+- ``FolderFrameSource``: images listed in a CSV ``file,encoder_count,light_index``.
+
+Every source answers ``on_feed``, ``add_ground_truth`` and ``poll`` with the frames now due, an iterable of
+``camera_sim.SimFrame`` (device and folder images carry no simulation truth).  The sim renders lazily, one
+frame per step of the iteration, so the node publishes each before the next is rendered (a burst would
+overrun the frame topic's depth-4 queue).  A source cycles the lights by frame order (folder: the CSV's) and
+is ``finished`` after ``max_frames`` frames (0: never) or at the end of a file.  ``polled`` sources are read at the node's frame rate; ``stamp_by`` says how the node stamps a
+frame: ``trigger`` (feed stamps interpolated at its count), ``feed`` (the latest feed sample's) or
+``clock`` (now).  ``make_frame_source`` picks one from the node's parameters.  No ROS.
+"""
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import os
+import time
+from collections.abc import Iterable, Iterator
+
+import cv2
+import numpy as np
+
+from . import camera_sim as cs
+
+__all__ = ["SOURCES", "CSV_COLUMNS", "FrameSource", "SimFrameSource", "DeviceFrameSource", "FolderFrameSource",
+           "make_frame_source"]
+
+SOURCES = ("sim", "device", "folder")
+CSV_COLUMNS = ("file", "encoder_count", "light_index")
+
+
+class FrameSource:
+    """The frames of one camera source; subclasses override the hooks their source reacts to."""
+
+    polled = False              # True: the node calls ``poll`` at its frame rate
+    wants_ground_truth = False  # True: the node passes ground-truth profiles to ``add_ground_truth``
+    stamp_by = "clock"          # "trigger", "feed" or "clock" (see the module docstring)
+
+    def __init__(self, camera: cs.CameraConfig | None = None, lights: cs.LightConfig | None = None, *,
+                 cycle: int = 2, exposure_s: float = 1e-3, max_frames: int = 0, logger=None):
+        self.camera = camera or cs.CameraConfig()
+        self.lights = lights or cs.LightConfig()
+        self.cycle = int(cycle)         # lights cycled by frame order: 2 (PS pair) or 3 (with the albedo light)
+        self.exposure_s = float(exposure_s)
+        self.max_frames = int(max_frames)
+        self.log = logger or logging.getLogger(__name__)
+        self.frames = 0                 # frames given out
+        self.finished = False
+        self.unreadable = 0             # device/folder images that could not be read
+        self.triggers_out_of_view = 0   # sim: field of view not all on cut surface, no frame
+        self.ground_truth_profiles = 0
+        self.render_s = 0.0
+        self.position_counts = None     # of the latest feed sample
+
+    # --- the hooks (each returns the frames now due) ---
+    def on_feed(self, position_counts: int, speed_mm_s: float, mm_per_count: float) -> Iterable[cs.SimFrame]:
+        """A feed-encoder sample."""
+        self.position_counts = position_counts
+        return []
+
+    def add_ground_truth(self, start_mm: float, spacing_mm: float, heights_um) -> Iterable[cs.SimFrame]:
+        """A block of the cut surface's ground truth (workpiece x from ``start_mm``)."""
+        return []
+
+    def poll(self) -> Iterable[cs.SimFrame]:
+        """The node's frame timer."""
+        return []
+
+    def close(self) -> None:
+        pass
+
+    def counters(self) -> dict:
+        return {"triggers_out_of_view": self.triggers_out_of_view, "unreadable": self.unreadable,
+                "ground_truth_profiles": self.ground_truth_profiles, "ground_truth_gaps": 0}
+
+    # --- helpers ---
+    def _next_light(self) -> int:
+        return self.frames % self.cycle
+
+    def _emit(self, frame: cs.SimFrame) -> cs.SimFrame:
+        self.frames += 1
+        if self.max_frames and self.frames >= self.max_frames:
+            self.finished = True
+        return frame
+
+    def _image_frame(self, image, light: int, count: int) -> cs.SimFrame:
+        """A device/folder image described like a simulated frame (no simulation truth)."""
+        return cs.SimFrame(image, int(light), float(self.lights.azimuths_deg[light]), float(self.lights.zenith_deg),
+                           int(count), float(self.exposure_s), float(self.camera.px_per_mm), float("nan"), 0.0)
+
+
+class SimFrameSource(FrameSource):
+    """The camera simulation over the streamed ground truth, triggered by the feed encoder."""
+
+    wants_ground_truth = True
+    stamp_by = "trigger"
+
+    def __init__(self, camera=None, lights=None, *, species="beech", gain_db: float = 0.0, seed: int = 0,
+                 view_offset_mm: float = 100.0, fps: float = 30.0, trigger_step_counts: int = 0, **common):
+        super().__init__(camera, lights, **common)
+        self.gain_db = gain_db
+        self.seed = int(seed)
+        self.view_offset_mm = view_offset_mm
+        self.fps = fps
+        self.trigger_step = trigger_step_counts
+        try:
+            self.track = cs.SceneTrack(self.camera, lights=self.lights, species=species, exposure_s=self.exposure_s,
+                                       gain_db=gain_db, seed=self.seed)
+        except cs.CameraSimError as exc:
+            raise ValueError(f"camera simulation: {exc}") from None
+        self.sim = None                 # made with the feed encoder's calibration (``_ensure_sim``)
+        self.next_trigger = None
+        self._feed = None               # (position_counts, speed_mm_s) of the latest feed sample
+
+    def counters(self) -> dict:
+        return {**super().counters(), "ground_truth_gaps": self.track.resets}
+
+    def add_ground_truth(self, start_mm, spacing_mm, heights_um):
+        try:
+            self.track.add_profile(start_mm, spacing_mm, np.asarray(heights_um))
+        except cs.CameraSimError as exc:
+            self.log.warning(f"ground-truth profile ignored: {exc}")
+            return []
+        self.ground_truth_profiles += 1
+        if self.track.scene is None:  # warm up: make the first albedo chunks before triggers need them
+            first, last = self.track.coverage_mm
+            self.track.scene_for(first, min(last, first + self.camera.fov_mm))
+        return self._trigger()
+
+    def on_feed(self, position_counts, speed_mm_s, mm_per_count):
+        if self._feed is not None and position_counts < self._feed[0] - 1:
+            self.next_trigger = None  # table moved back (new run): start triggering afresh
+        self._feed = (position_counts, speed_mm_s)
+        self._ensure_sim(mm_per_count)
+        return self._trigger()
+
+    def _ensure_sim(self, mm_per_count: float):
+        """The camera sim with the feed encoder's calibration (frames carry its counts)."""
+        if not (math.isfinite(mm_per_count) and mm_per_count > 0):
+            return
+        cam = self.camera
+        px_per_count = mm_per_count * cam.px_per_mm
+        if self.sim is not None and math.isclose(self.sim.camera.px_per_count, px_per_count, rel_tol=1e-12):
+            return
+        self.camera = cs.CameraConfig(width_px=cam.width_px, height_px=cam.height_px, fov_mm=cam.fov_mm,
+                                      bits=cam.bits, px_per_count=px_per_count)
+        self.sim = cs.CameraSim(None, self.camera, self.lights, view_offset_mm=self.view_offset_mm,
+                                seed=self.seed + 1)
+
+    def _trigger(self) -> Iterator[cs.SimFrame]:
+        """Fire every trigger the encoder has passed whose view is on the cut ground truth (lazily)."""
+        if self.sim is None or self._feed is None or self.track.coverage_mm is None or self.finished:
+            return
+        position, speed = self._feed[0], float(self._feed[1])
+        if not speed > 0:
+            return  # the trigger counts forward feed only (stopped or reversing: no frames)
+        exposure = self.exposure_s
+        step = self.trigger_step or cs.trigger_step_counts(speed, self.camera, 1.0 / self.fps)
+        if self.next_trigger is None:
+            self.next_trigger = int(position)
+        while self.next_trigger <= position and not self.finished:
+            count = self.next_trigger
+            mid = count * self.camera.mm_per_count + speed * (self.camera.trigger_latency_s + exposure / 2.0)
+            lo, hi = self.sim.view_range_mm(mid, speed * exposure)
+            first, last = self.track.coverage_mm
+            if lo < first:
+                self.triggers_out_of_view += 1
+                self.next_trigger = count + step
+                continue
+            if hi > last:
+                return  # the cut surface under the camera has not arrived yet: hold this trigger
+            self.sim.scene = self.track.scene_for(lo, hi)
+            t0 = time.perf_counter()
+            f = self.sim.frame(count, self._next_light(), speed_mm_s=speed, exposure_s=exposure,
+                               gain_db=self.gain_db)
+            self.render_s += time.perf_counter() - t0
+            yield self._emit(f)
+            self.track.forget_before(lo - 5.0)
+            self.next_trigger = count + step
+
+
+class DeviceFrameSource(FrameSource):
+    """An OpenCV VideoCapture: a camera index, a URL or a video file, read one frame per poll."""
+
+    polled = True
+    stamp_by = "feed"
+
+    def __init__(self, device: str, camera=None, lights=None, **common):
+        super().__init__(camera, lights, **common)
+        self._capture = None
+        if not device.strip():
+            raise ValueError("parameter device is empty: expected a camera index, URL or video file")
+        try:  # OpenCV's own probing messages would add lines to stderr
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+        except AttributeError:
+            pass
+        target = int(device) if device.strip().isdigit() else device
+        cap = cv2.VideoCapture(target)
+        if not cap.isOpened():
+            raise ValueError(f"parameter device = {device!r}: cannot open it with OpenCV VideoCapture; "
+                             "expected a camera index, URL or readable video file")
+        self._capture = cap
+
+    def poll(self):
+        if self.finished:
+            return []
+        ok, img = self._capture.read()
+        if not ok or img is None:
+            self.log.info("device: no more frames")
+            self.finished = True
+            return []
+        if img.ndim == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        if img.dtype not in (np.uint8, np.uint16):
+            self.unreadable += 1
+            return []
+        count = int(self.position_counts) if self.position_counts is not None else 0
+        return [self._emit(self._image_frame(img, self._next_light(), count))]
+
+    def close(self):
+        if self._capture is not None:
+            self._capture.release()
+            self._capture = None
+
+
+def read_encoder_csv(folder: str, name: str) -> list[tuple[str, int, int]]:
+    """(image path, encoder count, light index) per row of the folder's CSV ``file,encoder_count,light_index``."""
+    if not folder or not os.path.isdir(folder):
+        raise ValueError(f"parameter folder = {folder!r}: expected an existing directory of images")
+    path = name if os.path.isabs(name) else os.path.join(folder, name)
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            missing = [c for c in CSV_COLUMNS if c not in (reader.fieldnames or [])]
+            if missing:
+                raise ValueError(f"parameter encoder_csv = {path}: columns {reader.fieldnames}; "
+                                 f"expected {','.join(CSV_COLUMNS)}")
+            rows = []
+            for line, row in enumerate(reader, start=2):
+                try:
+                    rows.append((os.path.join(folder, row["file"]), int(row["encoder_count"]),
+                                 int(row["light_index"])))
+                except (TypeError, ValueError):
+                    raise ValueError(f"encoder_csv {path} line {line}: {row}; expected a file name and "
+                                     "integer encoder_count and light_index") from None
+    except OSError as exc:
+        raise ValueError(f"parameter encoder_csv = {path}: cannot read ({exc.strerror or exc})") from None
+    if not rows:
+        raise ValueError(f"encoder_csv {path}: no rows; expected one line per image")
+    return rows
+
+
+class FolderFrameSource(FrameSource):
+    """Images listed in the folder's encoder CSV, one per poll; unreadable ones are counted and skipped."""
+
+    polled = True
+    stamp_by = "clock"
+
+    def __init__(self, folder: str, encoder_csv: str = "encoders.csv", camera=None, lights=None, **common):
+        super().__init__(camera, lights, **common)
+        self.rows = read_encoder_csv(folder, encoder_csv)
+
+    def poll(self):
+        if self.finished:
+            return []
+        if not self.rows:
+            self.finished = True
+            return []
+        path, count, light = self.rows.pop(0)
+        img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+        if img is None or img.ndim != 2 or img.dtype not in (np.uint8, np.uint16) \
+                or not 0 <= light < len(self.lights.azimuths_deg):
+            self.unreadable += 1
+            self.log.warning(f"folder: {path} skipped (unreadable, not a mono 8/16-bit image, "
+                             f"or light {light} unknown)")
+            return []
+        return [self._emit(self._image_frame(img, light, count))]
+
+
+def make_frame_source(p, logger=None) -> FrameSource:
+    """The source named by ``p["source"]``, set up from ``p``, the dps_camera parameters by name."""
+    camera = cs.CameraConfig(width_px=p["width_px"], height_px=p["height_px"], fov_mm=p["fov_mm"], bits=p["bits"])
+    lights = cs.LightConfig(zenith_deg=p["zenith_deg"], azimuths_deg=tuple(p["azimuths_deg"]))
+    common = dict(cycle=p["lights"], exposure_s=p["exposure_s"], max_frames=p["max_frames"], logger=logger)
+    if p["source"] == "sim":
+        return SimFrameSource(camera, lights, species=p["species"], gain_db=p["gain_db"], seed=p["seed"],
+                              view_offset_mm=p["view_offset_mm"], fps=p["fps"],
+                              trigger_step_counts=p["trigger_step_counts"], **common)
+    if p["source"] == "device":
+        return DeviceFrameSource(p["device"], camera, lights, **common)
+    if p["source"] == "folder":
+        return FolderFrameSource(p["folder"], p["encoder_csv"], camera, lights, **common)
+    raise ValueError(f"parameter source = {p['source']!r}: expected one of {SOURCES}")
