@@ -14,9 +14,10 @@ Every source answers ``on_feed``, ``add_ground_truth`` and ``poll`` with the fra
 ``camera_sim.SimFrame`` (device and folder images carry no simulation truth).  The sim renders lazily, one
 frame per step of the iteration, so the node publishes each before the next is rendered (a burst would
 overrun the frame topic's depth-4 queue).  A source cycles the lights by frame order (folder: the CSV's) and
-is ``finished`` after ``max_frames`` frames (0: never) or at the end of a file.  ``polled`` sources are read at the node's frame rate; ``stamp_by`` says how the node stamps a
-frame: ``trigger`` (feed stamps interpolated at its count), ``feed`` (the latest feed sample's) or
-``clock`` (now).  ``make_frame_source`` picks one from the node's parameters.  No ROS.
+is ``finished`` after ``max_frames`` frames (0: never) or at the end of a file.  ``polled`` sources are read
+at the node's frame rate; ``stamp_by`` says how the node stamps a frame: ``trigger`` (feed stamps
+interpolated at its count), ``feed`` (the latest feed sample's) or ``clock`` (now).  ``make_frame_source``
+picks one from the node's parameters.  No ROS.
 """
 from __future__ import annotations
 
