@@ -104,7 +104,8 @@ def test_a_rogue_controller_is_never_obeyed_reported_and_the_cut_unchanged(ros_c
     assert mismatched == held, f"samples applied something else: {sorted(set(mismatched) - set(held))[:3]}"
     assert len(held) <= plant.missed
     assert any(abs(v) > 1.0 for k in checked for v in rec.applied[k])      # the controller was really working
-    assert plant.lock.locked == "/lqg_controller" and plant.lock.refused["/zero_controller"] >= len(theirs) - 5
+    # (a rogue command the plant's keep-last queue dropped under load was not applied either)
+    assert plant.lock.locked == "/lqg_controller" and plant.lock.refused["/zero_controller"] >= 0.95 * len(theirs)
     assert status.mode is Mode.TRACKING and rivals == ["/zero_controller"]
     assert rec.statuses[-1].driver_commander == "/lqg_controller"
     assert ctl.driver_commander == "/lqg_controller"
@@ -127,6 +128,14 @@ def test_the_lock_refuses_others_and_hands_over_only_when_the_commander_left():
     assert lock.release_if_gone(pubs) == "" and lock.locked == "/lqg_controller"
     assert lock.release_if_gone({"/zero_controller"}) == "/lqg_controller" and lock.handovers == 1
     assert lock.check("/zero_controller", {"/zero_controller"}).apply and lock.locked == "/zero_controller"
+
+
+def test_a_sender_whose_node_is_not_discovered_yet_is_not_refused_for_its_name():
+    """Across hosts the graph knows a publisher before the node owning it: the first command still counts."""
+    lock = CommanderLock()
+    assert not lock.check("/lqg_controller", set()).apply
+    assert lock.check("/lqg_controller", set(), undiscovered=1).apply and lock.locked == "/lqg_controller"
+    assert lock.release_if_gone(set(), undiscovered=1) == ""
 
 
 def test_a_configured_commander_is_the_only_one_obeyed():

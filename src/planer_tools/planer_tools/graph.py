@@ -25,11 +25,20 @@ def fully_qualified(namespace: str, name: str) -> str:
     return f"{namespace.rstrip('/')}/{name}"
 
 
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"   # the graph's name for an endpoint whose node is not discovered yet
+
+
+def publishers_on(node, topic: str) -> tuple[set, int]:
+    """(fully qualified names of the nodes publishing on ``topic`` now, how many publishers have no
+    known node yet: discovery tells endpoints before the node that owns them, most visibly across hosts)."""
+    infos = node.get_publishers_info_by_topic(topic)
+    names = {fully_qualified(i.node_namespace, i.node_name) for i in infos if i.node_name != UNKNOWN_NODE}
+    return names, sum(i.node_name == UNKNOWN_NODE for i in infos)
+
+
 def publisher_names(node, topic: str) -> set:
-    """Fully qualified names of the nodes publishing on ``topic`` now (endpoints whose node is not
-    discovered yet, which the graph names ``_NODE_NAME_UNKNOWN_``, are left out until it is)."""
-    return {fully_qualified(i.node_namespace, i.node_name) for i in node.get_publishers_info_by_topic(topic)
-            if i.node_name != "_NODE_NAME_UNKNOWN_"}
+    """Fully qualified names of the nodes publishing on ``topic`` now (see :func:`publishers_on`)."""
+    return publishers_on(node, topic)[0]
 
 
 def qos_matching_publishers(node, topic: str, depth: int = 10) -> QoSProfile:

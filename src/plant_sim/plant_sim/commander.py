@@ -41,25 +41,26 @@ class CommanderLock:
         if self.configured and not self.configured.startswith("/"):
             self.configured = "/" + self.configured
 
-    def check(self, claimed: str, publishers) -> Verdict:
+    def check(self, claimed: str, publishers, undiscovered: int = 0) -> Verdict:
         """Judge one command whose sender says it is ``claimed``; ``publishers``: the fully qualified names of
-        the nodes publishing on the command topic now (from the graph)."""
+        the nodes publishing on the command topic now (from the graph); ``undiscovered``: publishers whose
+        node the graph does not know yet (the claim may be one of them: not refused for its name then)."""
         if not claimed:
             return self._refuse("<unnamed>", "the command names no commander")
         if self.configured and claimed != self.configured:
             return self._refuse(claimed, f"the driver obeys {self.configured} only (configured)")
         if self.locked and claimed != self.locked:
             return self._refuse(claimed, f"the driver obeys {self.locked}")
-        if claimed not in publishers:
+        if claimed not in publishers and not undiscovered:
             return self._refuse(claimed, f"{claimed} does not publish on the command topic (name not on the graph)")
         if not self.locked:
             self.locked = claimed
             return Verdict(True, f"locked onto {claimed}")
         return Verdict(True)
 
-    def release_if_gone(self, publishers) -> str:
+    def release_if_gone(self, publishers, undiscovered: int = 0) -> str:
         """Release the lock when the locked commander no longer publishes; returns its name ('' if kept)."""
-        if self.locked and self.locked not in publishers:
+        if self.locked and self.locked not in publishers and not undiscovered:
             gone, self.locked = self.locked, ""
             self.handovers += 1
             return gone

@@ -34,7 +34,7 @@ from planer_msgs.msg import (ActuatorCommand, FeedSample, MachiningParameters, S
                              SurfaceQuality)
 from planer_tools import contract
 from planer_tools.surface_stats import has_own_trough, rmax, width_sd_mm
-from planer_tools.graph import publisher_names
+from planer_tools.graph import publishers_on
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
 
@@ -94,6 +94,7 @@ class SpindlePlantNode(Node):
         self.stale_commands = 0         # commands answering another sample than the last published
         self.lock = CommanderLock(p["commander"])   # the one sender whose commands are applied
         self._command_publishers = set()  # fully qualified names publishing on the command topic (graph)
+        self._undiscovered = 0            # publishers there whose node the graph does not know yet
         self._graph_checked_s = -1.0
         self._intrusion_s = -math.inf     # wall time of the latest refused command
         self._intruders_reported = set()
@@ -246,9 +247,9 @@ class SpindlePlantNode(Node):
     # --- one commander ---
     def _poll_commanders(self):
         """Refresh who publishes commands; release the lock when the locked commander has gone."""
-        self._command_publishers = publisher_names(self, contract.ACTUATOR_COMMAND)
+        self._command_publishers, self._undiscovered = publishers_on(self, contract.ACTUATOR_COMMAND)
         self._graph_checked_s = time.monotonic()
-        if gone := self.lock.release_if_gone(self._command_publishers):
+        if gone := self.lock.release_if_gone(self._command_publishers, self._undiscovered):
             self.get_logger().warning(f"commander {gone} left the graph: the next valid sender takes over")
 
     def _obeys(self, msg: ActuatorCommand) -> bool:
@@ -256,7 +257,7 @@ class SpindlePlantNode(Node):
         if msg.commander and msg.commander not in self._command_publishers and msg.commander == (expected or
                 msg.commander) and time.monotonic() - self._graph_checked_s > 0.02:
             self._poll_commanders()   # a commander just discovered: look again before refusing (at most 50 Hz)
-        verdict = self.lock.check(msg.commander, self._command_publishers)
+        verdict = self.lock.check(msg.commander, self._command_publishers, self._undiscovered)
         if verdict.reason and verdict.apply:
             self.get_logger().info(f"commands: {verdict.reason}")
         if verdict.apply:
