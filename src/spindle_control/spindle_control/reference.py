@@ -19,37 +19,13 @@ Conventions:
 * Lag advance (section 8.2): "for shorter pulse width, the pulses must be triggered in advance";
   ``value_um(theta, advance_rad)`` evaluates r(theta + advance).
 
-Placement within the actuators' reach (``place_within_reach``, beyond eq. 7.1-7.6).  Eq. 7.1 is
-one-sided: the reference knife is 0, so the spindle stays at its nominal position for it and moves
-by e_i / 1.26 for knife i.  The actuators are push-pull and reach +-``reach_um`` about the nominal
-position, so a knife set spanning more than ``reach_um`` from the reference knife's level does not
-fit although it would fit in the two-sided range.  Only *differences* between the knives' heights
-at their lowest points shape the finish (eq. 7.4); a common offset c of every knife's height moves
-the whole cut surface by 1.26 c (a depth-of-cut change, section 8.3: the thesis moved the short
-knife down and the proud knife up by 18 um at the front ring, "about a common offset").  So:
-* the knives' targets e_i / 1.26 fit in [-reach, +reach]: unchanged (offset 0; every four-knife
-  reference of chapter 8 is of this kind);
-* their span fits but they do not: the smallest common offset that brings them inside;
-* their span exceeds 2 reach: centred on the range (offset -(max + min) / 2), then clipped at
-  +-reach; the clipping is split equally between the highest and the lowest knife, which
-  minimises the largest remaining knife error (the residual TIR is span - 2 reach either way).
-The offset is applied to each knife's pulse amplitude (eq. 7.6 with amplitudes e_i / 1.26 + c);
-between the pulses the spindle returns to its nominal position, so a transition is at most one
-reach (not two, as shifting the whole signal would make it) and the reference has little DC.
-``RunoutReference`` (and planer_msgs/RunoutReference.msg) is deliberately unchanged: it carries
-what was measured (eq. 7.1's semantics, reference knife 0), and where the targets go within the
-reach is the controller's decision from its own, model-dependent, reach (``reach_um()`` changes
-with every identification); an offset in the message would tie the measurement to one plant
-model.  The controller reports the offset and the clipping in its status.  A reference whose
-clipping would leave more than ``max_clipped_fraction`` of its TIR uncorrected is refused
-(``validate``): such a knife set needs re-setting, not compensation, or the message is wrong.
-The reach is static (``reach_fraction`` of the voltage range x the model's DC gain); the remaining
-10 % of the voltage must cover the band-limited target's overshoot, the plant's dynamics and the
-probe drift.  On the simulated rig the Table 8.6 head at +-reach peaks at about 132 V after settling
-(1200 and 2400 rpm).  Three adjacent knives at the edge of the reach, each returning to the nominal
-level between its pulses at 3000 rpm, are not covered: the slew limit is hit once per revolution
-and the voltage creeps to 150 V as the probes drift.  The placement does not check the dynamic
-voltage.
+Placement within the actuators' reach (``place_within_reach``, the project's addition beyond eq.
+7.1-7.6): eq. 7.1 is one-sided; the knives' targets are shifted by the smallest common offset that brings them
+within the two-sided reach (a common offset only moves the whole surface, eq. 7.4), centred and clipped equally
+when their span exceeds it; a reference that would leave more than ``max_clipped_fraction`` of its TIR
+uncorrected is refused. ``RunoutReference`` stays what was measured; the offset is the controller's decision
+from its identified reach and is reported in its status. Why, and what it does not cover:
+``docs/controller/reach-placement.md``.
 """
 from __future__ import annotations
 

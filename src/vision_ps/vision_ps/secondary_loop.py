@@ -6,31 +6,10 @@ compensation still leaves - shows only in the surface.  This module estimates it
 cuttermarks of one measured profile, with the knife that cut each mark known from the encoders
 (``marks.attribute_marks``), and turns it into a corrected reference.  Pure numpy, no ROS.
 
-Geometry (ECAT, eq. 3.25).  Near its lowest point a knife path is, to fourth order in the
-rotation angle, the parabola  y = z + (x - x_p)^2 / (2 R_c)  with R_c = R (1 + v / (w R))^2
-(``marks.curvature_radius_mm``; the trochoid x = v t + R sin(w s), y = R (1 - cos(w s)) is even
-in x about its lowest point, so no odd term).  x_p is the workpiece x of the pass's lowest point
-(the table position when the knife is lowest: from the feed and spindle encoders), z its height.
-With d = -z (run-out: + = proud = cuts deeper), two passes a, b that meet at a cusp give
-
-    c_ab = (x_a + x_b) / 2 + R_c (d_a - d_b) / (x_b - x_a)                         (cusp)
-
-(equal curvatures: the difference of the two parabolas is linear in x).  So each measured cusp
-gives one run-out difference, 1 um per R_c / s mm of cusp shift (0.031 mm at 2 mm pitch,
-R = 60 mm); the mark width S_i = c_right - c_left is the same relation differenced, the
-CAT result S_i = p + (R / p)(2 d_i - d_(i-1) - d_(i+1)).  A common offset delta of all measured
-cusps (camera registration along the feed) is estimated too, so only widths-like information is
-used from the cusp positions.  Second, independent estimate: each mark's lowest point lies at
--d (+ an unknown level and tilt, which photometric-stereo integration leaves, section 4.2.4).
-
-Hidden knife.  If passes a and b meet with the pass k of another knife between them, k's path
-lies above the envelope everywhere; with equal curvatures that is decided at the cusp alone:
-path_k(c) >= path_a(c), i.e.
-
-    d_k <= d_a - ((c - x_a)^2 - (c - x_k)^2) / (2 R_c)                            (bound)
-
-the knife is recessed by at least what hides it; its run-out is unknown beyond that bound, so
-the update moves its reference by the step limit in the direction that lowers the knife.
+Each measured cusp between passes a and b gives one run-out difference (parabolic knife paths near their
+lowest points, ECAT eq. 3.25: c_ab = (x_a + x_b) / 2 + R_c (d_a - d_b) / (x_b - x_a)); each mark bottom gives
+-d_k up to a level and tilt; a knife hidden between two passes is bounded from the cusp alone. Derivation:
+``docs/vision/secondary-loop.md``.
 
 Update (integral action on the measured residual):  r_k <- r_k + g d_k  per knife, each step
 limited to +-``step_limit_um``, the reference knife stays 0 (eq. 7.1), the revision increments.
