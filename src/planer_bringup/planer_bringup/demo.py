@@ -22,6 +22,7 @@ import time
 import traceback
 
 from planer_bringup import demo_report
+from planer_tools.cli import OneLineArgumentParser
 
 OUT = pathlib.Path(os.environ.get("PLANER_DEMO_OUT", "out")).resolve()   # make demo: out/ of the clone
 LOG = OUT / "demo.log"  # the nodes' log lines (rcutils writes them to stderr)
@@ -131,7 +132,9 @@ def secondary_loop():
     return out
 
 
-def main():
+def main(argv=None):
+    OneLineArgumentParser(prog="planer-demo", description=__doc__.split("\n\n")[0] + " Writes into "
+                          "$PLANER_DEMO_OUT (default ./out).").parse_args(argv)
     OUT.mkdir(exist_ok=True)
     print(f"node log lines and warnings go to {LOG}", flush=True)
     saved = os.dup(2)
