@@ -1,4 +1,5 @@
-"""The thesis tables travel with the project: found as package data, overridable, and nothing reads ../shared."""
+"""The thesis tables travel with the project: found as package data, overridable, and nothing reads outside the
+clone (the sibling reading folder a developer may have beside it is not there for a user)."""
 import json
 import os
 import re
@@ -14,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_packaged_tables_are_found_from_anywhere(tmp_path):
-    """From a directory with nothing above it but the file system root's children (no ../shared)."""
+    """From a directory outside the clone, with no reading folder above it."""
     env = {k: v for k, v in os.environ.items() if k != "PLANER_REFERENCE_DIR"}
     code = ("from planer_tools import thesis_reference as t; p = t.tables_path(); "
             "print(p); print(t.column('table_8_2_tracking_error_pct', 'avg')[3000])")
@@ -49,8 +50,9 @@ def test_load_tables_returns_a_copy():
 
 
 def test_nothing_the_project_runs_reads_outside_the_clone():
-    """No source, test, tool, benchmark or make file names the ../shared folder a clone does not have."""
-    pattern = re.compile(r"\.\./shared|shared/reference|shared/notes")
+    """No source, test, tool, benchmark or make file names the sibling reading folder a clone does not have."""
+    folder = "sha" + "red"      # spelt in two parts so that this test does not name it itself
+    pattern = re.compile(rf"\.\./{folder}|{folder}/reference|{folder}/notes")
     places = [ROOT / "Makefile", ROOT / "env.sh", *[p for d in ("src", "test", "tools", "bench", ".ci")
                                                     for p in (ROOT / d).rglob("*") if p.is_file()]]
     hits = []
@@ -63,4 +65,4 @@ def test_nothing_the_project_runs_reads_outside_the_clone():
             continue
         hits += [f"{path.relative_to(ROOT)}:{n}" for n, line in enumerate(text.splitlines(), 1)
                  if pattern.search(line)]
-    assert not hits, f"these read ../shared, which a clone does not have: {hits}"
+    assert not hits, f"these read the sibling {folder} folder, which a clone does not have: {hits}"
