@@ -7,6 +7,7 @@ code computes every result itself. ``PLANER_REFERENCE_DIR`` points at another di
 otherwise. A missing or malformed file is an error that says where it looked. Where a printed figure does
 not follow from the thesis' own parameters (each entry's ``note``): ``docs/thesis-errata.md``.
 """
+import copy
 import functools
 import json
 import os
@@ -38,7 +39,7 @@ def _load(path: Path) -> dict:
 
 def load_tables() -> dict:
     """The parsed tables (see :func:`tables_path`); one parse per process, a fresh copy per call."""
-    return json.loads(json.dumps(_load(tables_path())))
+    return copy.deepcopy(_load(tables_path()))
 
 
 def table(name: str) -> dict:
@@ -46,7 +47,7 @@ def table(name: str) -> dict:
     tables = _load(tables_path())
     if name not in tables:
         raise KeyError(f"no table {name!r} in {tables_path()} (known: {', '.join(sorted(tables))})")
-    return json.loads(json.dumps(tables[name]))
+    return copy.deepcopy(tables[name])
 
 
 def column(name: str, col: str, key_col: int = 0) -> dict:

@@ -254,8 +254,9 @@ class SpindlePlantNode(Node):
 
     def _obeys(self, msg: ActuatorCommand) -> bool:
         expected = self.lock.configured or self.lock.locked
-        if msg.commander and msg.commander not in self._command_publishers and msg.commander == (expected or
-                msg.commander) and time.monotonic() - self._graph_checked_s > 0.02:
+        could_lead = msg.commander and (not expected or msg.commander == expected)
+        if could_lead and msg.commander not in self._command_publishers \
+                and time.monotonic() - self._graph_checked_s > 0.02:
             self._poll_commanders()   # a commander just discovered: look again before refusing (at most 50 Hz)
         verdict = self.lock.check(msg.commander, self._command_publishers, self._undiscovered)
         if verdict.reason and verdict.apply:

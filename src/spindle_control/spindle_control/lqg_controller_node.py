@@ -31,7 +31,7 @@ from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, 
 from planer_msgs.srv import Identify
 from planer_tools import contract
 from planer_tools.node_main import run_node
-from planer_tools.graph import publisher_names
+from planer_tools.graph import fully_qualified, publisher_names
 from planer_tools.ros_params import declare
 
 from .controller import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, Mode, Sample, SpindleController
@@ -42,7 +42,7 @@ from .ros_conversions import reference_from_msg, status_to_msg
 
 WATCHDOG_CLOCKS = ("plant", "wall", "none")
 DEFAULT_REFERENCE_PUBLISHERS = ("runout_reference", "runout_corrector")
-RIVAL_POLL_S = 0.1           # how often other publishers on the command topic are looked for
+GRAPH_POLL_S = 0.1           # how often rivals on the command topic and waiting references are looked at
 REFERENCE_GRAPH_WAIT_S = 1.0  # a reference whose publisher is not on the graph yet waits this long
 PLANT_CLOCK_POLL_S = 0.1     # how often the sample publishers are looked up (watchdog_clock 'plant')
 PLANT_MODE_WAIT_S = 1.0      # a new sample publisher has this long to say its mode before it counts as real time
@@ -137,7 +137,7 @@ class LqgControllerNode(Node):
         self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
         self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         self.create_timer(0.1, self._publish_status)
-        self.create_timer(RIVAL_POLL_S, self._look_for_rivals)
+        self.create_timer(GRAPH_POLL_S, self._poll_graph)
         self.create_timer(self._period_s, self._on_watchdog)
         if self.watchdog_clock == "plant":
             self.create_timer(PLANT_CLOCK_POLL_S, self._follow_plant_clock)
@@ -209,7 +209,7 @@ class LqgControllerNode(Node):
             client = self._mode_clients.get(key)
             if client is None:
                 client = self._mode_clients[key] = self.create_client(
-                    GetParameters, f"{key[0].rstrip('/')}/{key[1]}/get_parameters")
+                    GetParameters, f"{fully_qualified(*key)}/get_parameters")
             if key not in self._mode_asked and client.service_is_ready():
                 self._mode_asked.add(key)
                 future = client.call_async(GetParameters.Request(names=["mode"]))
@@ -269,8 +269,9 @@ class LqgControllerNode(Node):
         self._live_change = queue + [change]
 
     # --- one commander, known reference sources ---
-    def _look_for_rivals(self):
-        """Other publishers on the command topic: reported in the status (a fault once the driver obeys one)."""
+    def _poll_graph(self):
+        """Other publishers on the command topic (reported in the status; a fault once the driver obeys one),
+        and references that waited for their publisher to appear on the graph."""
         rivals = sorted(publisher_names(self, contract.ACTUATOR_COMMAND) - {self.name})
         if rivals != self.rivals and rivals:
             self.get_logger().error(f"rival commander(s) on {contract.ACTUATOR_COMMAND}: {', '.join(rivals)}")
