@@ -1,7 +1,13 @@
 # Voltages for the vertical piezo actuator pair, answering exactly one SpindleSample.
+# With a command horizon the controller also sends what it would command for the next H samples if no
+# newer command arrived (its own prediction, without measurement updates): a driver whose next command
+# is late applies the prediction for that sample instead of holding a stale voltage, so a missed deadline
+# costs almost nothing. Empty arrays = no horizon (the driver holds, then falls to 0 V).
 uint64 sample_index              # [-] SpindleSample.sample_index this command answers (lock-step key)
 builtin_interfaces/Time stamp    # [s] plant time of the answered sample (copied from it)
 float64 voltage_b_v              # [V] actuator B, -150..150 (rated range); actuator frame, + = extends
 float64 voltage_d_v              # [V] actuator D, -150..150 (rated range); actuator frame, + = extends
 bool saturated                   # true if the controller clamped its demand to the rated range or slew limit
 string commander                 # [-] fully qualified name of the sending node; the driver obeys one commander
+float64[] horizon_voltage_b_v     # [V] actuator B for samples sample_index+1 .. sample_index+H (empty = none)
+float64[] horizon_voltage_d_v     # [V] actuator D, the same samples (same length as horizon_voltage_b_v)

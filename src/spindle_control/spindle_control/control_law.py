@@ -18,6 +18,8 @@ then the output limits, and the compensator's time update with the voltage actua
   the model says the applied voltage did) for the imbalance, the residual vibration, and the rms
   tracking error over the last revolution (cutterhead, x 1.26).
 * Without the angle (no index yet) only the LQG acts, regulating to 0 um.
+* ``predict``: the command horizon, the next H voltages without measurements (horizon.py);
+  ``correct_applied``: the voltage the driver reports it applied replaces the one meant.
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ import numpy as np
 from .controller_config import ControllerConfig
 from .design import SpeedDesign, measured_lag_s
 from .disturbance import HarmonicLearning, ImbalanceFeedforward, SynchronousEstimator
+from .horizon import HorizonPredictor
 from .inter_sample import InterSampleModel
 from .lqg import LqgCompensator, LqgGains
 from .reference import ReferenceProfile
@@ -60,6 +63,10 @@ class ControlLaw:
         self._err_buf = np.zeros(0)
         self._err_i = 0
         self._err_n = 0
+        self.horizon: HorizonPredictor | None = None
+        self._theta = float("nan")       # the last step's angle, learning state and reference (for predict)
+        self._learning_on = False
+        self._profile: ReferenceProfile | None = None
 
     # ------------------------------------------------------------------ design
     def install(self, gains: LqgGains, inter_sample: InterSampleModel | None) -> None:
@@ -80,6 +87,8 @@ class ControlLaw:
         self._a_ol = np.ascontiguousarray(m.a)
         self._b_ol = np.ascontiguousarray(m.b.ravel())
         self._c_ol = np.ascontiguousarray(m.c.ravel())
+        h = self.config.horizon_samples
+        self.horizon = HorizonPredictor(m.a, m.b, gains.kx, h) if h > 0 else None
         self.speed = None
         self.learning = None
 
@@ -107,6 +116,8 @@ class ControlLaw:
         tau = self.config.estimator_time_revs * n_rev
         self.imbalance = SynchronousEstimator(1, tau)
         self.residual = SynchronousEstimator(1, tau)
+        if self.horizon is not None:
+            self.horizon.set_speed(sp.omega_rad_s * self._ts, self.learning.harmonics)
 
     def learning_design(self, config: ControllerConfig) -> SpeedDesign | None:
         """The learning step re-designed for ``config`` at the current speed (kernel unchanged)."""
@@ -180,6 +191,7 @@ class ControlLaw:
             u -= self.ff.disturbance_input_v(theta, sp.omega_rad_s)       # eq. 7.25
         u_cmd, sat = limit(u)
         comp.update(u_cmd, y, r_int, integrate=not sat)                    # eq. 7.19, 7.8
+        self._theta, self._learning_on, self._profile = theta, learning, prof
         nt = self._alias_rev.size
         if nt:
             p = self._u_pos
@@ -206,6 +218,40 @@ class ControlLaw:
         self._x_tmp += self._b_ol * u_cmd
         self._x_ol, self._x_tmp = self._x_tmp, self._x_ol
         return u_cmd, sat
+
+    def correct_applied(self, delta_v: float) -> None:
+        """The driver applied u + ``delta_v`` instead of the last step's u: the time updates that used
+        u (compensator, open-loop model, alias history) take the voltage actually applied."""
+        comp = self.comp
+        comp._xe += comp._b * delta_v
+        self._x_ol += self._b_ol * delta_v
+        if self._alias_rev.size:
+            nt, p = self._alias_rev.size, self._u_pos
+            self._u_hist[p] += delta_v
+            self._u_hist[p + nt] += delta_v
+
+    def predict(self) -> np.ndarray | None:
+        """u for the H samples after the last ``step`` without measurements (horizon.py); None
+        without a horizon or before the speed design."""
+        hz, comp, sp = self.horizon, self.comp, self.speed
+        if hz is None or comp is None or sp is None or hz.dtheta_rad is None:
+            return None
+        w = np.full(hz.samples, -comp._ki * comp.integral_um)
+        theta = self._theta
+        if self._learning_on:
+            lr = self.learning
+            w += comp._kr * float(self._target[0].real)
+            c, s = lr._cos, lr._sin                                         # e^{i h theta_k}
+            w += hz.periodic_v(lr.a * c - lr.b * s, lr.a * s + lr.b * c)    # u_L at theta_k + j dtheta
+        elif self._profile is not None:
+            w += comp._kr * self._profile.values_um(hz.future_angles_rad(theta), sp.advance_rad)
+        if self.ff is not None and theta == theta:
+            ff = self.ff
+            d = ff.amplitude_um / ff.static_gain_um_per_v * complex(
+                math.cos(theta + sp.omega_rad_s * ff.advance_s - ff.angle_rad),
+                math.sin(theta + sp.omega_rad_s * ff.advance_s - ff.angle_rad))
+            w -= hz.first_harmonic_v(d)                                     # eq. 7.23-7.25 ahead
+        return hz.predict(comp._xe, w)
 
     # ------------------------------------------------------------------ estimates
     def imbalance_phasor(self) -> complex:

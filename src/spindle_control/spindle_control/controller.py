@@ -22,12 +22,22 @@ Modes (``Mode``): IDLE (no model: 0 V), IDENTIFYING (sweep, then 0 V until
 until ``reset_fault``).  On leaving a fault the loop states restart, the output starts from 0 V
 through the slew limit and the index must be re-acquired.  The safety choices and their reasons:
 docs/controller/safety.md.
+
+Real time (docs/controller/horizon.md): each command carries the next ``horizon_samples``
+voltages predicted without measurements (``Command.horizon_u_v``; the sweep itself while
+identifying, 0 V in the modes without control), so a driver whose next command is late applies
+the prediction.  The voltage the driver reports it applied (``Sample.applied_u_v``) replaces the
+one meant in the estimator, the online estimates and the sweep record.  ``update(s,
+answer=False)`` is the catch-up path: the same estimator update, no horizon.  A watchdog call that
+comes late (this process was not running) restarts the input's window instead of tripping.
 """
 from __future__ import annotations
 
 import math
 import time
 from dataclasses import replace
+
+import numpy as np
 
 from .control_law import ControlLaw
 from .controller_config import (LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, LiveChange,
@@ -78,6 +88,10 @@ class SpindleController:
         self._mode_before_sweep = Mode.IDLE
         self._rpm = 0.0
         self._last = _ZERO
+        self._last_u = None           # the last answer's u, and who made it ('law', 'sweep' or None)
+        self._last_source = None
+        self._watchdog_call_s = None
+        self._zero_horizon = np.zeros(cfg.horizon_samples)
         if model is not None:
             self.set_model(model, inter_sample)
 
@@ -324,6 +338,12 @@ class SpindleController:
         """Call periodically; True when the input has stopped (-> 0 V and fault) or a fault is latched."""
         now = time.monotonic() if now_s is None else float(now_s)
         sup = self.stream
+        prev, self._watchdog_call_s = self._watchdog_call_s, now
+        window = self.config.watchdog_periods * self._ts
+        if prev is not None and now - prev > window and sup.last_time_s is not None:
+            # this call is late: the controller itself did not run, samples may be waiting
+            sup.last_time_s = max(sup.last_time_s, now)
+            return self._mode is Mode.FAULT
         if self._mode is Mode.FAULT:
             if sup.stalled(now):
                 sup.restart_rearm_count()          # stalled again: the re-arm count starts over
@@ -366,27 +386,60 @@ class SpindleController:
         self.limiter.u_prev = 0.0
 
     # ------------------------------------------------------------------ the sample
-    def update(self, sample: Sample) -> Command:
-        """One control period: the command answering ``sample``."""
+    def update(self, sample: Sample, answer: bool = True) -> Command:
+        """One control period: the command answering ``sample``.  ``answer`` False: a sample the
+        caller will not answer because a newer one is waiting (catch-up: no horizon)."""
         sup = self.stream
         sup.last_time_s = time.monotonic() if sample.stamp_s is None else float(sample.stamp_s)
         k = sup.index_of(sample.sample_index)
-        answer = k if k is not None else -1
+        index = k if k is not None else -1
+        zeros = self._zero_horizon if (answer and self._zero_horizon.size) else None
         if self._mode is Mode.FAULT:
+            self._last_source = None
             if sup.is_stale(k):
-                return Command(answer, *_ZERO)           # stale: neither counts nor resets the re-arm
+                return Command(index, *_ZERO, zeros)     # stale: neither counts nor resets the re-arm
             if sup.fault_sample(k, sup.valid(sample)):
                 self._leave_fault()                      # re-armed: this sample at 0 V, control from the next
             self.limiter.u_prev = 0.0
             self._last = _ZERO
-            return Command(answer, *_ZERO)
+            return Command(index, *_ZERO, zeros)
         if sup.is_stale(k):
-            return Command(answer, *self._last)          # duplicate / stale: answer again
+            return Command(index, *self._last)           # duplicate / stale: answer again
+        previous = sup.last_index
         reason = sup.admit(k)
         if reason is not None:
-            return Command(answer, *self._fault(reason))
-        return Command(answer, *self._sample(sample, k))
+            self._last_source = None
+            return Command(index, *self._fault(reason), zeros)
+        if sample.applied_u_v is not None and previous is not None and k == previous + 1:
+            self._take_applied(float(sample.applied_u_v))
+        self._last_source = None
+        out = self._sample(sample, k)
+        horizon = self._horizon() if answer and self._zero_horizon.size else None
+        return Command(index, *out, horizon)
 
+    def _take_applied(self, applied_v: float) -> None:
+        """The driver's report of the voltage applied over the period that closed (the answer to the
+        previous sample, or its prediction) replaces the voltage meant, where it was used."""
+        if not math.isfinite(applied_v):
+            return
+        delta = applied_v - self._last_u if self._last_u is not None else 0.0
+        if delta != 0.0:
+            if self._last_source == "law" and self._mode is Mode.TRACKING and self.law.comp is not None:
+                self.law.correct_applied(delta)
+            elif self._last_source == "sweep" and self._mode is Mode.IDENTIFYING:
+                self.sweep.correct_last(applied_v)
+        self.limiter.u_prev = applied_v
+
+    def _horizon(self) -> np.ndarray:
+        """The next H voltages without measurements: the law's prediction, the sweep, or 0 V; clamped."""
+        lim = self.limiter.limit_v
+        if self._last_source == "law":
+            u = self.law.predict()
+            if u is not None:
+                return np.clip(u, -lim, lim, out=u)
+        elif self._last_source == "sweep":
+            return np.clip(self.sweep.upcoming_v(self._zero_horizon.size), -lim, lim)
+        return self._zero_horizon
     def _sample(self, s: Sample, k: int | None) -> tuple:
         cfg = self.config
         valid = self.stream.valid(s)
@@ -432,6 +485,7 @@ class SpindleController:
         if not math.isfinite(u):          # never NaN out
             return self._fault("internal error: non-finite voltage", rearmable=False)
         self._last = (-u, u, sat)
+        self._last_u, self._last_source = u, "law"
         return self._last
 
     def _identification_sample(self, y: float) -> tuple:
@@ -443,6 +497,7 @@ class SpindleController:
         u, sat = self.limiter.limit(rec.next_voltage_v(self._rpm))
         rec.record(u, y)
         self._last = (-u, u, sat)
+        self._last_u, self._last_source = u, "sweep"
         return self._last
 
     # ------------------------------------------------------------------ status

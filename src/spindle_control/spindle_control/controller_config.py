@@ -78,6 +78,7 @@ class ControllerConfig:
     max_clipped_fraction: float = MAX_CLIPPED_FRACTION
     rpm_tolerance_pct: float = 0.5
     estimator_time_revs: float = 10.0
+    horizon_samples: int = 50
 
     def __post_init__(self):
         pos = lambda name: finite_number(getattr(self, name)) and getattr(self, name) > 0  # noqa: E731
@@ -129,6 +130,10 @@ class ControllerConfig:
             raise ControllerConfigError("max_clipped_fraction", self.max_clipped_fraction, "0..1 (share of the TIR)")
         if not (finite_number(self.rpm_tolerance_pct) and 0 < self.rpm_tolerance_pct <= 20):
             raise ControllerConfigError("rpm_tolerance_pct", self.rpm_tolerance_pct, "0 < value <= 20 %")
+        if not (isinstance(self.horizon_samples, int) and not isinstance(self.horizon_samples, bool)
+                and 0 <= self.horizon_samples <= 1000):
+            raise ControllerConfigError("horizon_samples", self.horizon_samples,
+                                        "an integer 0..1000 (samples predicted with each command; 0 = none)")
         if not (finite_number(self.estimator_time_revs) and 1 <= self.estimator_time_revs <= 1000):
             raise ControllerConfigError("estimator_time_revs", self.estimator_time_revs, "1..1000 revolutions")
 

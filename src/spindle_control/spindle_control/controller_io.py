@@ -10,6 +10,8 @@ from __future__ import annotations
 import enum
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 __all__ = ["Sample", "Command", "Mode", "ControllerStatus"]
 
 
@@ -31,6 +33,8 @@ class Sample:
 
     Not validated here: an invalid value (NaN probe, count out of range) is a dropout for the
     stream supervision, not an exception.  ``stamp_s`` None = the controller's monotonic clock.
+    ``applied_u_v``: u = (V_D - V_B) / 2 as the driver applied it (None = as commanded); the
+    estimator and the identification use it instead of the voltage they meant to apply.
     """
 
     sample_index: int
@@ -40,16 +44,22 @@ class Sample:
     eddy_b_um: float
     speed_rpm: float
     stamp_s: float | None = None
+    applied_u_v: float | None = None   # push-pull voltage the driver applied over the period this sample closes
 
 
 @dataclass(frozen=True, slots=True)
 class Command:
-    """The answer to one sample: push-pull voltages (V_B = -V_D) and whether a limit acted."""
+    """The answer to one sample: push-pull voltages (V_B = -V_D) and whether a limit acted.
+
+    ``horizon_u_v``: u = V_D = -V_B for samples sample_index + 1 .. + H if no newer command
+    arrives (the command horizon, ``horizon.py``); None = no horizon.
+    """
 
     sample_index: int
     voltage_b_v: float
     voltage_d_v: float
     saturated: bool
+    horizon_u_v: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -310,6 +310,11 @@ class ReferenceProfile:
         t = self._tab
         return t[i] + f * (t[i + 1] - t[i])
 
+    def values_um(self, theta_rad: np.ndarray, advance_rad: float = 0.0) -> np.ndarray:
+        """``value_um`` at many angles at once (the command horizon's future angles)."""
+        x = np.mod(np.asarray(theta_rad, dtype=float) + advance_rad, TWO_PI) * self._scale
+        return np.interp(x, np.arange(self.table_points + 1, dtype=float), self._tab)
+
     def fourier_um(self, harmonics: int) -> np.ndarray:
         """Complex Fourier coefficients R_h, h = 0..harmonics, r = R_0 + sum Re(R_h e^{i h theta})."""
         spec = np.fft.rfft(self.table_um) / self.table_points

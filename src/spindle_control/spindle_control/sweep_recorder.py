@@ -2,7 +2,7 @@
 
 The controller drives the actuators with ``sweep_voltage_v`` through the output limits, records
 the voltage applied and the probe reading of each sample (``u[k]`` is applied after ``y[k]`` is
-measured), and, once the sweep is complete, ``identify`` runs N4SID + PEM on the record (about
+measured; ``correct_last`` puts in what the driver reports it applied), and, once the sweep is complete, ``identify`` runs N4SID + PEM on the record (about
 1 s: off the control loop).  A dropout or a fault during the sweep stops it.
 """
 from __future__ import annotations
@@ -59,6 +59,19 @@ class SweepRecorder:
         self._k += 1
         if self._k >= self._sweep.size:
             self.pending = True
+
+    def correct_last(self, applied_v: float) -> None:
+        """The driver applied ``applied_v`` for the last recorded sample: record that instead."""
+        if self._u:
+            self._u[-1] = applied_v
+
+    def upcoming_v(self, n: int) -> np.ndarray:
+        """The next ``n`` sweep voltages (before the output limits); 0 V past the sweep's end."""
+        out = np.zeros(n)
+        if self._sweep is not None and not self.pending:
+            part = self._sweep[self._k:self._k + n]
+            out[:part.size] = part
+        return out
 
     def stop(self, message: str) -> None:
         """The sweep ends without a result (dropout, fault, abort)."""
