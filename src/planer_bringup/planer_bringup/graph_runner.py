@@ -4,7 +4,12 @@
 starts the nodes (in-process, or as ``ros2 run`` would: ``lib/<package>/<executable> --ros-args -p ...``
 from the install prefix), adds an observer node that only listens (``_Observer``: the topics the
 scenarios' JSON is computed from) and spins until a condition holds.  The scenarios are in
-``machine_graph``.
+``machine_graph``; the real-time runs in ``realtime``.
+
+``light=True`` (real-time runs, where this observer is one more process on the cores): the samples are
+received best-effort and only counted (``samples``, ``last_index``), none kept.  ``log_dir``: each child's
+stderr goes to ``<log_dir>/<executable>.log`` instead of a pipe (a long run's log would fill a pipe and
+block the node).
 """
 from __future__ import annotations
 
@@ -69,7 +74,7 @@ def find_executable(package: str, executable: str) -> str:
 class _Observer:
     """Listens to the graph on a plain rclpy node (``_Graph.obs_node``) and keeps what the JSON needs."""
 
-    def __init__(self, node):
+    def __init__(self, node, light: bool = False):
         from diagnostic_msgs.msg import DiagnosticArray
         from planer_msgs.msg import (ControllerStatus, DefectDiagnosis, FeedSample, RunoutReference, SpindleSample,
                                      SurfaceProfile, SurfaceQuality)
@@ -79,6 +84,9 @@ class _Observer:
         self.feed = None
         self.status = None
         self.samples = 0
+        self.last_index = -1              # sample_index of the newest sample received
+        self.plant = {}                   # the plant's latest /diagnostics KeyValues ("plant_sim: spindle_plant")
+        self.plant_reports = 0            # how many of those reports arrived
         # (sample_index, revolution, angle, eddy a, eddy b, index seen) of the latest turns
         self.last_samples = deque(maxlen=6000)
         self._SurfaceProfile = SurfaceProfile
@@ -88,7 +96,12 @@ class _Observer:
         sub(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self.gt_profiles.append, contract.GROUND_TRUTH_STREAM)
         sub(SurfaceProfile, contract.MEASURED_PROFILE, self._on_measured_profile, contract.RESULTS)
         sub(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
-        sub(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
+        if light:
+            from rclpy.qos import QoSProfile, ReliabilityPolicy
+            sub(SpindleSample, contract.SPINDLE_SAMPLE, self._count_sample,
+                QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        else:
+            sub(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
         sub(ControllerStatus, contract.CONTROLLER_STATUS, self._on_status, contract.RESULTS)
         sub(RunoutReference, contract.RUNOUT_REFERENCE, self.references.append, contract.LATCHED)
         sub(DefectDiagnosis, contract.DEFECT_DIAGNOSIS, self.diagnoses.append, contract.RESULTS)
@@ -108,8 +121,13 @@ class _Observer:
     def _on_status(self, msg):
         self.status = msg
 
+    def _count_sample(self, msg):
+        self.samples += 1
+        self.last_index = msg.sample_index
+
     def _on_sample(self, msg):
         self.samples += 1
+        self.last_index = msg.sample_index
         self.last_samples.append((msg.sample_index, msg.revolution, msg.angle_rad, msg.eddy_a_um, msg.eddy_b_um,
                                   msg.index_seen))
 
@@ -118,6 +136,9 @@ class _Observer:
             if st.name == "vision_ps: runout_corrector":
                 self.corrector = {kv.key: kv.value for kv in st.values}
                 self.corrector["message"] = st.message
+            elif st.name == "plant_sim: spindle_plant":
+                self.plant = {kv.key: kv.value for kv in st.values}
+                self.plant_reports += 1
 
     @property
     def table_mm(self) -> float:
@@ -128,7 +149,7 @@ class _Observer:
 class _Graph:
     """The nodes (in this process or as child processes) plus the observer, and a spin loop."""
 
-    def __init__(self, specs, processes: bool, progress: bool):
+    def __init__(self, specs, processes: bool, progress: bool, light: bool = False, log_dir: str | None = None):
         import rclpy
         from rclpy.experimental import EventsExecutor
         from rclpy.parameter import Parameter
@@ -140,25 +161,68 @@ class _Graph:
         rclpy.init(context=self.context, domain_id=domain)
         self.executor = EventsExecutor(context=self.context)
         self.nodes, self.children = [], []
-        self.specs = specs
+        self.specs = []
         self.by_exe = {}
-        if processes:
-            for spec in specs:
-                self.children.append(subprocess.Popen(spec.command(), env=self.env, stdout=subprocess.DEVNULL,
-                                                      stderr=subprocess.PIPE, text=True, start_new_session=True))
-        else:
-            for spec in specs:
-                module, cls = spec.factory.split(":")
-                node_cls = getattr(importlib.import_module(module), cls)
-                node = node_cls(context=self.context,
-                                parameter_overrides=[Parameter(k, value=v) for k, v in spec.parameters.items()])
-                self.nodes.append(node)
-                self.by_exe[spec.executable] = node
-                self.executor.add_node(node)
+        self.log_dir = log_dir
+        self._Parameter = Parameter
+        for spec in specs:
+            self.add(spec)
         self.obs_node = rclpy.create_node("machine_observer", context=self.context)
-        self.observer = _Observer(self.obs_node)
+        self.observer = _Observer(self.obs_node, light)
         self.executor.add_node(self.obs_node)
         self.started = time.monotonic()
+
+    def add(self, spec: NodeSpec):
+        """Start one more node (a child process or a node on this executor)."""
+        if self.processes:
+            err = subprocess.PIPE
+            if self.log_dir is not None:
+                err = open(os.path.join(self.log_dir, f"{spec.executable}.log"), "w")
+            self.children.append(subprocess.Popen(spec.command(), env=self.env, stdout=subprocess.DEVNULL,
+                                                  stderr=err, text=True, start_new_session=True))
+            if err is not subprocess.PIPE:
+                err.close()            # the child has its own descriptor
+        else:
+            module, cls = spec.factory.split(":")
+            node_cls = getattr(importlib.import_module(module), cls)
+            node = node_cls(context=self.context,
+                            parameter_overrides=[self._Parameter(k, value=v) for k, v in spec.parameters.items()])
+            self.nodes.append(node)
+            self.by_exe[spec.executable] = node
+            self.executor.add_node(node)
+        self.specs.append(spec)
+
+    def child(self, executable: str) -> subprocess.Popen:
+        """The child process running ``executable`` (processes=True)."""
+        for spec, child in zip(self.specs, self.children):
+            if spec.executable == executable:
+                return child
+        raise GraphError(f"no child process runs {executable}")
+
+    def stop(self, executable: str, timeout_s: float = 30.0) -> int:
+        """SIGINT to one child and wait for it (a node that writes a file on shutdown, then the rest)."""
+        child = self.child(executable)
+        if child.poll() is None:
+            child.send_signal(signal.SIGINT)
+            try:
+                child.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
+        return child.returncode
+
+    def stderr_tail(self, executable: str) -> str:
+        """The last line the child wrote on stderr ('' if none or not kept)."""
+        child = self.child(executable)
+        if self.log_dir is not None:
+            try:
+                with open(os.path.join(self.log_dir, f"{executable}.log")) as f:
+                    lines = f.read().strip().splitlines()
+            except OSError:
+                return ""
+        else:
+            lines = (child.stderr.read() or "").strip().splitlines() if child.stderr else []
+        return lines[-1] if lines else ""
 
     def say(self, text: str):
         if self.progress:
@@ -188,9 +252,9 @@ class _Graph:
     def _check_children(self, what: str):
         for spec, child in zip(self.specs, self.children):
             if child.poll() is not None:
-                err = (child.stderr.read() or "").strip().splitlines()
+                err = self.stderr_tail(spec.executable)
                 raise GraphError(f"{what}: node {spec.executable} exited with {child.returncode}"
-                                 + (f": {err[-1]}" if err else ""))
+                                 + (f": {err}" if err else ""))
 
     def identify(self):
         from planer_msgs.srv import Identify

@@ -2,6 +2,7 @@
 
     planer-machine SCENARIO [--rpm N] [--preset rig|appendix-b] [--seed N] [--json] [--png FILE]
                             [--all-speeds] [--kb FILE] [--cutterhead-mass-g G] [--quiet] [--graph | --processes]
+                            [--realtime [--horizon H] [--load N]]
 
 Scenarios: tracking (Table 8.1/8.2), imbalance (Table 8.3), tracking-imbalance (Table 8.5),
 chapter7 (section 7.5.1 on the Appendix B model); cutting scenarios (``cutting`` module):
@@ -10,7 +11,9 @@ cutting-imbalance (section 8.4: 4060 g mm at knife 4, 1500 rpm, 200 mm/s), two-k
 --rpm 1200 or 2400, default 2400) and secondary-loop (section 7.6: the reference corrected from
 the camera's measurement, pass by pass).  ``--graph`` runs cutting / secondary-loop through the
 ROS graph (every node, this process), ``--processes`` the same graph one process per node
-(``machine_graph``).  The controller first identifies the plant
+(``machine_graph``).  ``--processes --realtime`` runs tracking, imbalance, tracking-imbalance or cutting
+with the plant on the wall clock (``realtime``), optionally beside ``--load N`` busy processes.
+The controller first identifies the plant
 (section 6.5 sweep, N4SID + PEM) unless ``--kb`` holds a model for this cutterhead; with ``--kb``
 a new identification is stored there.  Progress goes to stderr.  Bad flags: one line on stderr,
 exit 2.  A failure while running: one line on stderr, exit 1.
@@ -54,6 +57,8 @@ SCENARIO_HELP = """scenarios (default speed in brackets; --all-speeds runs the t
 """
 CUTTING = ("cutting", "cutting-imbalance", "two-knife", "secondary-loop")
 GRAPH_SCENARIOS = ("cutting", "secondary-loop")
+REALTIME_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance", "cutting")   # realtime.REALTIME_SCENARIOS
+DEFAULT_HORIZON_SAMPLES = 50      # lqg_controller's horizon_samples default
 
 
 class _UsageError(Exception):
@@ -90,6 +95,15 @@ def _parser() -> argparse.ArgumentParser:
                       help="cutting / secondary-loop through the ROS graph, every node in this process")
     mode.add_argument("--processes", action="store_true",
                       help="cutting / secondary-loop through the ROS graph, one process per node (as ros2 run)")
+    p.add_argument("--realtime", action="store_true",
+                   help="with --processes: tracking, imbalance, tracking-imbalance or cutting with the plant on the "
+                        "wall clock (mode realtime) and the controller in its own process; figures from the plant's "
+                        "ground truth, plus the deadline counters (fresh/predicted/held/zero periods, watchdog trips)")
+    p.add_argument("--horizon", type=int, default=None, metavar="H",
+                   help=f"with --realtime: the controller's command horizon [samples] the driver applies when a "
+                        f"command is late (0 = none: hold, then 0 V; default {DEFAULT_HORIZON_SAMPLES})")
+    p.add_argument("--load", type=int, default=None, metavar="N",
+                   help="with --realtime: N CPU-bound busy processes beside the graph for the run (default 0)")
     return p
 
 
@@ -134,6 +148,10 @@ def _identification(args, progress):
 
 def _run_one(args, rpm, model, progress, keep):
     from . import scenarios
+    if args.realtime:
+        from .realtime import run_realtime
+        horizon = DEFAULT_HORIZON_SAMPLES if args.horizon is None else args.horizon
+        return run_realtime(args.scenario, rpm, args.seed, horizon, args.load or 0, progress, args.preset, args.kb)
     if args.graph or args.processes:
         from . import machine_graph
         run = {"cutting": machine_graph.run_graph_cutting,
@@ -172,8 +190,28 @@ def _cut_summary(out) -> str:
     return "; ".join(one(k) for k in ("uncompensated", "compensated"))
 
 
+def _realtime_summary(args, out) -> str:
+    s = args.scenario
+    if s in ("tracking", "tracking-imbalance"):
+        figure = f"average error {out['average_error_pct']:.2f} %, efficiency {out['efficiency_pct']:.2f} %"
+    elif s == "imbalance":
+        figure = (f"uncontrolled {out['uncontrolled_amplitude_um']:.3f} um, controlled "
+                  f"{out['controlled_amplitude_um']:.3f} um ({out['reduction_pct']:.1f} %)")
+    else:
+        figure = (f"width SD uncompensated {out['uncompensated']['width_sd_mm']:.4f} mm, compensated "
+                  f"{out['compensated']['width_sd_mm']:.4f} mm")
+    d = out["deadline"]
+    parts = ", ".join(f"{k} {d[k]}" for k in ("fresh", "predicted", "held", "zero", "late", "skipped") if k in d)
+    return (f"{s} {out['rpm']:g} rpm real time ({out['preset']}, horizon {out['horizon_samples']}, load "
+            f"{out['load_processes']}): {figure}; {d.get('samples', 0)} samples ({parts}), watchdog trips "
+            f"{d['watchdog_trips']} (driver {d['driver_watchdog_trips']}, controller "
+            f"{d['controller_watchdog_trips']}), re-arms {d['rearms']}")
+
+
 def _summary(args, out) -> str:
     s = args.scenario
+    if args.realtime:
+        return _realtime_summary(args, out)
     if s == "secondary-loop":
         steps = ", ".join(f"pass {p['pass']}: {p['residual_runout_um']:.3f} um / {p['width_sd_mm']:.4f} mm"
                           for p in out["passes"])
@@ -344,6 +382,28 @@ def _plot(args, out, path):
     plt.close(fig)
 
 
+def _realtime_problem(args) -> str | None:
+    """Why the --realtime/--horizon/--load combination is refused (None = fine)."""
+    if not args.realtime:
+        for flag, value in (("--horizon", args.horizon), ("--load", args.load)):
+            if value is not None:
+                return f"{flag} is for --realtime runs"
+        return None
+    if not args.processes:
+        return "--realtime needs --processes (plant and controller each in its own process)"
+    if args.scenario not in REALTIME_SCENARIOS:
+        return f"--realtime runs {', '.join(REALTIME_SCENARIOS)}; not {args.scenario}"
+    if args.horizon is not None and args.horizon < 0:
+        return f"--horizon {args.horizon}: expected an integer >= 0 samples"
+    if args.load is not None and args.load < 0:
+        return f"--load {args.load}: expected an integer >= 0 processes"
+    if args.scenario == "cutting" and args.preset != "rig":
+        return "--realtime cutting runs the rig preset (Table 8.7 cutterhead); drop --preset"
+    if args.png:
+        return "--png draws lock-step runs; drop it with --realtime"
+    return None
+
+
 def main(argv=None) -> int:
     quiet_on_closed_pipe()
     try:
@@ -380,7 +440,10 @@ def main(argv=None) -> int:
     if args.png and (problem := png_path_problem("--png", args.png)):
         print(f"planer-machine: {problem}", file=sys.stderr)
         return 2
-    graph = args.graph or args.processes
+    if (problem := _realtime_problem(args)) is not None:
+        print(f"planer-machine: {problem}", file=sys.stderr)
+        return 2
+    graph = (args.graph or args.processes) and not args.realtime
     if args.static_missing and not (graph and args.scenario == "secondary-loop"):
         print("planer-machine: --static-missing is for secondary-loop --graph/--processes", file=sys.stderr)
         return 2
@@ -394,7 +457,9 @@ def main(argv=None) -> int:
         return 2
     progress = not args.quiet
     try:
-        if graph:
+        if args.realtime:
+            model, ident = None, {"source": "Identify service of lqg_controller, in real time (section 6.5 sweep)"}
+        elif graph:
             model, ident = None, {"source": "Identify service of lqg_controller (section 6.5 sweep)"}
         else:
             model, ident = _identification(args, progress)

@@ -1,0 +1,409 @@
+"""Quality measured in real time, across processes, optionally on a loaded machine.
+
+``planer-machine SCENARIO --processes --realtime [--horizon H] [--load N]``: ``spindle_plant`` runs on the
+wall clock (``mode:=realtime``) and ``lqg_controller`` in its own process, each started as ``ros2 run``
+starts them (``graph_runner``), beside ``N`` CPU-bound processes.  A command that misses its period is
+replaced by the driver: the controller's horizon prediction for that sample, else the held voltage, else
+0 V; the figures show what the missed deadlines cost against the lock-step scenario, the reference.
+
+Choices that matter
+- The figures come from the plant's ground truth at its integration rate (10 kHz, rig), which the plant
+  writes as an .npz when it stops (``truth_log_path``), cut into windows by ``sample_index``.  The runner
+  (a third process on the cores) only counts the samples and keeps the newest index.
+- Same plant set-up, windows and evaluators as the lock-step scenarios (``scenarios.run_tracking``,
+  ``run_imbalance``, ``run_tracking_imbalance``): settle >= 1.5 s and ``SETTLE_REVS`` revolutions, measure
+  20 revolutions; ``imbalance`` compares the controller against the uncontrolled spindle only (the thesis'
+  feedback-only and feedforward variants are lock-step only).
+- The uncontrolled baselines (imbalance, cutting) are the controller before identification (0 V); with a
+  knowledge base (``kb_path``: gains loaded, no Identify) the controller is started after the baseline.
+- ``cutting``: plant, runout_reference and lqg_controller only; the camera nodes are left out (a camera
+  process rendering frames cannot keep up in real time on two cores); width SD and R_max from the plant's
+  exact ground truth (``/surface/ground_truth_quality``).
+- The controller's watchdog is left at its default (``watchdog_clock: plant``: on for a real-time plant).
+"""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from .graph_runner import GraphError, NodeSpec, _Graph
+
+__all__ = ["REALTIME_SCENARIOS", "cpu_load", "run_realtime", "load_truth", "truth_window", "evaluate",
+           "deadline_block"]
+
+REALTIME_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance", "cutting")
+PRESETS = ("rig", "appendix-b")
+PERIOD_S = 1e-3                   # control period of the plant's default 1 kHz
+TRUTH_LOG_S = 120.0               # the plant's ground-truth ring buffer: longer than any run here [s]
+UNCONTROLLED_SETTLE_S = 0.3       # as run_imbalance: run-up before its 20-revolution predetermination
+PREDETERMINATION_REVS = 20        # ... whose revolutions pass before the uncontrolled record
+LOAD_MAX_S = 1800.0               # a load process exits by itself after this long, whatever happens [s]
+KB_MASS_G = 190.0                 # lqg_controller's default cutterhead_mass_g: the knowledge-base key
+PLANT_STATUS_KEYS = ("samples_published", "fresh", "predicted", "held", "zero", "driver_watchdog_trips", "late",
+                     "skipped", "missed", "stale_commands")
+
+_BUSY = "import time\nend = time.monotonic() + {max_s!r}\nwhile time.monotonic() < end:\n    pass\n"
+
+
+# ----------------------------------------------------------------------------------- CPU load
+@contextlib.contextmanager
+def cpu_load(n: int, max_s: float = LOAD_MAX_S):
+    """``n`` CPU-bound processes (busy loops) for the duration of the block; yields their pids.
+
+    Each exits by itself after ``max_s`` even if this process is killed; on leaving the block they are
+    terminated and waited for.
+    """
+    if n < 0:
+        raise ValueError(f"load = {n}: expected >= 0 processes")
+    procs = []
+    try:
+        for _ in range(n):
+            procs.append(subprocess.Popen([sys.executable, "-c", _BUSY.format(max_s=float(max_s))],
+                                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.DEVNULL, start_new_session=True))
+        yield [p.pid for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+# ----------------------------------------------------------------------------------- the truth log
+def load_truth(path: str) -> tuple[dict, dict]:
+    """(record arrays with ``sample_index``, the plant's deadline counters) from the plant's .npz."""
+    with np.load(path, allow_pickle=False) as z:
+        rec = {"sample_index": np.asarray(z["sample_index"], np.int64), "time_s": np.asarray(z["time_s"], float),
+               "angle_rad": np.asarray(z["true_angle_rad"], float),
+               "revolution": np.asarray(z["revolution"], np.int64),
+               "cutterhead_um": np.asarray(z["cutterhead_um"], float),
+               "voltage_v": np.asarray(z["voltage_v"], float)}
+        deadline = json.loads(str(z["deadline_json"][()]))
+    return rec, deadline
+
+
+def truth_window(rec: dict, first_index: int, periods: int, what: str) -> dict:
+    """The rows of control periods ``first_index`` .. ``first_index + periods - 1`` (the evaluators' record)."""
+    idx = rec["sample_index"]
+    sel = (idx >= first_index) & (idx < first_index + periods)
+    have = np.unique(idx[sel]).size
+    if have < periods:
+        span = f"{idx.min()}..{idx.max()}" if idx.size else "none"
+        raise GraphError(f"{what}: the plant's truth log holds {have} of the {periods} periods from sample "
+                         f"{first_index} (it holds samples {span})")
+    return {k: v[sel] for k, v in rec.items() if k != "sample_index"}
+
+
+def deadline_block(plant: dict, status: dict) -> dict:
+    """The deadline figures of a run: the plant driver's counters and the controller's watchdog/re-arms."""
+    driver = int(plant.get("driver_watchdog_trips", 0))
+    ctl = int(status.get("watchdog_trips", 0))
+    samples = int(plant.get("samples", 0))
+    out = {k: int(plant[k]) for k in ("samples", "fresh", "predicted", "held", "zero", "late", "skipped",
+                                      "stale_commands") if k in plant}
+    out.update({"watchdog_trips": driver + ctl, "driver_watchdog_trips": driver, "controller_watchdog_trips": ctl,
+                "rearms": int(status.get("rearms", 0)),
+                "latency_p50_us": _num(plant.get("latency_p50_us")),
+                "latency_p99_us": _num(plant.get("latency_p99_us")),
+                "predicted_fraction": int(plant.get("predicted", 0)) / samples if samples else math.nan,
+                "zero_fraction": int(plant.get("zero", 0)) / samples if samples else math.nan})
+    return out
+
+
+def _num(v) -> float:
+    return float(v) if v is not None else math.nan
+
+
+def evaluate(scenario: str, truth_path: str, windows: dict, reference=None) -> dict:
+    """The scenario's figures and the deadline counters from the plant's truth log.
+
+    ``windows``: name -> (first sample_index, periods): ``measure`` (tracking, tracking-imbalance) or
+    ``uncontrolled`` and ``controlled`` (imbalance); none for cutting (its figures are the ground-truth
+    qualities).  ``reference``: the RunoutReference tracked (tracking scenarios).
+    """
+    from .scenarios import pulse_errors, vibration_amplitudes
+    rec, plant = load_truth(truth_path)
+    out = {}
+    if scenario in ("tracking", "tracking-imbalance"):
+        w = truth_window(rec, *windows["measure"], what="measure window")
+        out.update(pulse_errors(w, reference))
+        out["peak_voltage_v"] = float(np.max(np.abs(w["voltage_v"])))
+    elif scenario == "imbalance":
+        unc = vibration_amplitudes(truth_window(rec, *windows["uncontrolled"], what="uncontrolled window"))
+        ctl_w = truth_window(rec, *windows["controlled"], what="controlled window")
+        ctl = vibration_amplitudes(ctl_w)
+        out.update({"uncontrolled_amplitude_um": unc["amplitude_um"],
+                    "uncontrolled_first_harmonic_um": unc["first_harmonic_um"],
+                    "uncontrolled_raw_amplitude_um": unc["raw_amplitude_um"],
+                    "controlled_amplitude_um": ctl["amplitude_um"],
+                    "controlled_first_harmonic_um": ctl["first_harmonic_um"],
+                    "controlled_raw_amplitude_um": ctl["raw_amplitude_um"],
+                    "reduction_pct": 100.0 * (1.0 - ctl["amplitude_um"] / unc["amplitude_um"]),
+                    "peak_voltage_v": float(np.max(np.abs(ctl_w["voltage_v"])))})
+    elif scenario != "cutting":
+        raise ValueError(f"scenario {scenario!r}: expected one of {', '.join(REALTIME_SCENARIOS)}")
+    out["windows"] = {k: {"first_sample": int(a), "periods": int(n)} for k, (a, n) in windows.items()}
+    out["_plant_counters"] = plant
+    return out
+
+
+# ----------------------------------------------------------------------------------- the node set
+def _reference(scenario: str, rpm: float):
+    from spindle_control.reference import RunoutReference, table_8_1_reference
+    if scenario == "imbalance":          # run_imbalance: no reference (zero run-outs)
+        return RunoutReference((0.0, 0.0, 0.0, 0.0), (60, 560, 1060, 1560), 0, "trapezoidal", 0.5, 0.0, 0.0)
+    return table_8_1_reference(rpm)
+
+
+def _controller_gains(preset: str) -> dict:
+    from .scenarios import preset_controller_config
+    cfg = preset_controller_config(preset)
+    return {k: float(getattr(cfg, k)) for k in ("alpha", "beta", "rho", "gamma")}
+
+
+def node_specs(scenario: str, rpm: float, seed: int, horizon: int, preset: str, truth_path: str,
+               kb_path: str | None) -> tuple[list, object]:
+    """(plant, [runout_reference,] lqg_controller) NodeSpecs and the reference tracked (None for cutting)."""
+    truth = {"mode": "realtime", "truth_log_path": truth_path, "truth_log_s": TRUTH_LOG_S}
+    ctl_extra = {"horizon_samples": int(horizon)}
+    if kb_path:
+        ctl_extra.update(knowledge_base_path=kb_path, cutterhead_mass_g=KB_MASS_G)
+    if scenario == "cutting":
+        from .cutting import TABLE_8_7_CUTTERHEAD, _feed_for_pitch
+        from .machine_graph import graph_nodes
+        head = TABLE_8_7_CUTTERHEAD
+        keep = {"spindle_plant", "runout_reference", "lqg_controller"}
+        specs = [s for s in graph_nodes(rpm, _feed_for_pitch(rpm, head.knives), head.runout_um, seed)
+                 if s.executable in keep]
+        out = []
+        for s in specs:
+            p = {k: v for k, v in s.parameters.items() if not k.startswith("lockstep_")}
+            if s.executable == "spindle_plant":
+                p.update(truth)
+            elif s.executable == "lqg_controller":
+                p.pop("watchdog_clock", None)            # default 'plant': the wall-clock watchdog is on
+                p.update(ctl_extra)
+            out.append(dataclasses.replace(s, parameters=p))
+        return out, None
+    from .scenarios import IMBALANCE_735
+    ref = _reference(scenario, rpm)
+    radii = [60.0 + 1e-3 * e for e in ref.runout_um] if scenario != "imbalance" else [60.0] * 4
+    plant = {"preset": preset, "rpm": float(rpm), "seed": int(seed), "knife_radii_mm": radii,
+             "knife_positions_counts": list(ref.knife_position_counts), "surface_revs": 0, **truth}
+    if scenario in ("imbalance", "tracking-imbalance"):
+        m = IMBALANCE_735()[0]
+        plant.update(imbalance_mass_g=float(m.mass_g), imbalance_radius_mm=float(m.radius_mm),
+                     imbalance_angle_rad=float(m.angle_rad))
+    specs = [NodeSpec("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode", plant)]
+    if scenario != "imbalance":
+        specs.append(NodeSpec("spindle_control", "runout_reference",
+                              "spindle_control.runout_reference_node:RunoutReferenceNode", {
+                                  "runouts_um": [float(v) for v in ref.runout_um],
+                                  "knife_positions_counts": list(ref.knife_position_counts),
+                                  "reference_knife": int(ref.reference_knife), "pulse_shape": ref.pulse_shape,
+                                  "pulse_width_fraction": float(ref.pulse_width_fraction),
+                                  "rise_time_s": float(ref.rise_time_s), "fall_time_s": float(ref.fall_time_s)}))
+    specs.append(NodeSpec("spindle_control", "lqg_controller", "spindle_control.lqg_controller_node:LqgControllerNode",
+                          {"rpm": float(rpm), "knife_count": len(ref.runout_um), **_controller_gains(preset),
+                           **ctl_extra}))
+    return specs, (ref if scenario != "imbalance" else None)
+
+
+def _kb_identification(kb_path: str, rpm: float) -> dict:
+    from spindle_control.knowledge_base import KnowledgeBase
+    entry = KnowledgeBase.load(kb_path).lookup(KB_MASS_G, rpm)
+    if entry is None:
+        raise ValueError(f"knowledge base {kb_path} has no entry for a {KB_MASS_G:g} g cutterhead")
+    return {"fit_pct": float(entry.fit_pct), "order": int(entry.model.order),
+            "message": f"gains loaded from knowledge base {kb_path} (no Identify)"}
+
+
+# ----------------------------------------------------------------------------------- running
+def _status(st) -> dict:
+    if st is None:
+        return {}
+    return {"mode": int(st.mode), "watchdog_trips": int(st.watchdog_trips), "rearms": int(st.rearms),
+            "reference_revision": int(st.reference_revision), "model_revision": int(st.model_revision),
+            "saturation_count": int(st.saturation_count), "samples_processed": int(st.samples_processed),
+            "tracking_samples": int(st.tracking_samples), "last_fault_reason": st.last_fault_reason}
+
+
+def _counters(plant: dict) -> dict:
+    out = {}
+    for k in PLANT_STATUS_KEYS:
+        try:
+            out[k] = int(float(plant[k]))
+        except (KeyError, ValueError):
+            pass
+    return out
+
+
+def _periods_per_rev(rpm: float) -> float:
+    return 60.0 / rpm / PERIOD_S
+
+
+def _wait_index(g: _Graph, index: int, what: str, timeout_s: float = 120.0):
+    g.spin_until(lambda: g.observer.last_index >= index, what, timeout_s)
+
+
+def _wait_tracking(g: _Graph, need_reference: bool, what: str):
+    obs = g.observer
+
+    def ok():
+        st = obs.status
+        return (st is not None and st.mode == st.MODE_TRACKING and st.model_revision >= 1
+                and (st.reference_revision >= 1 or not need_reference))
+    g.spin_until(ok, what, 300)
+
+
+def _plant_report(g: _Graph, what: str) -> dict:
+    """The plant's next /diagnostics counters (1 Hz)."""
+    n = g.observer.plant_reports
+    g.spin_until(lambda: g.observer.plant_reports > n, what, 30)
+    return _counters(g.observer.plant)
+
+
+def _gt_block_after(g: _Graph, x_mm: float, what: str):
+    from .machine_graph import _blocks_after
+    obs = g.observer
+    g.spin_until(lambda: len(_blocks_after(obs.gt_quality, x_mm)) > 0, what, 300)
+    return _blocks_after(obs.gt_quality, x_mm)[0]
+
+
+def _truth_quality(block, knives: int) -> dict:
+    from .cutting import SAMPLE_REVS
+    from .quality import mean_width_per_knife
+    return {"width_sd_mm": float(block.width_sd_mm), "rmax_um": float(block.rmax_um),
+            "visible_knives": [int(k) + 1 for k in block.visible_knives], "marks": len(block.mark_width_mm),
+            "expected_marks": knives * SAMPLE_REVS,
+            "mean_width_mm_per_knife": mean_width_per_knife(block.mark_knife, block.mark_width_mm),
+            "window_mm": [round(float(min(block.mark_left_mm)), 3), round(float(max(block.mark_right_mm)), 3)]}
+
+
+def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, load: int = 0, progress: bool = False,
+                 preset: str = "rig", kb_path: str | None = None, settle_s: float = 1.5,
+                 measure_revs: int = 20) -> dict:
+    """One scenario in real time, plant and controller in their own processes, ``load`` busy processes beside.
+
+    ``horizon``: lqg_controller's ``horizon_samples`` (0 = none); ``kb_path``: None = identify in real
+    time through Identify, a path = lqg_controller loads its gains from that knowledge base.
+    """
+    if scenario not in REALTIME_SCENARIOS:
+        raise ValueError(f"scenario {scenario!r}: real time runs {', '.join(REALTIME_SCENARIOS)}")
+    if preset not in PRESETS or (scenario == "cutting" and preset != "rig"):
+        raise ValueError(f"preset {preset!r}: expected {' or '.join(PRESETS)} (cutting: rig)")
+    if not (isinstance(horizon, int) and horizon >= 0):
+        raise ValueError(f"horizon = {horizon!r}: expected an integer >= 0 samples")
+    if not (math.isfinite(rpm) and 600.0 <= rpm <= 6000.0):
+        raise ValueError(f"rpm = {rpm}: expected 600..6000")
+    ident = _kb_identification(kb_path, rpm) if kb_path else None
+    started = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix="planer-realtime-") as tmp:
+        truth_path = os.path.join(tmp, "truth.npz")
+        specs, ref = node_specs(scenario, rpm, seed, horizon, preset, truth_path, kb_path)
+        baseline = scenario in ("imbalance", "cutting")
+        deferred = [s for s in specs if s.executable == "lqg_controller"] if (baseline and kb_path) else []
+        with cpu_load(load):
+            g = _Graph([s for s in specs if s not in deferred], processes=True, progress=progress, light=True,
+                       log_dir=tmp)
+            try:
+                obs = g.observer
+                g.say(f"{scenario} {rpm:g} rpm in real time, one process per node, horizon {horizon} samples, "
+                      f"{load} load processes")
+                g.spin_until(lambda: obs.samples > 0, "waiting for the plant's samples", 120)
+                windows, phases, run = {}, {}, {}
+                if scenario == "cutting":
+                    run = _run_cutting(g, rpm, deferred, ident)
+                    ident = run.pop("identification")
+                else:
+                    if scenario == "imbalance":
+                        first = obs.last_index + int(math.ceil(
+                            UNCONTROLLED_SETTLE_S / PERIOD_S + PREDETERMINATION_REVS * _periods_per_rev(rpm)))
+                        n = int(math.ceil(measure_revs * _periods_per_rev(rpm))) + 2
+                        g.say("  uncontrolled (controller not identified: 0 V)")
+                        _wait_index(g, first + n, "uncontrolled window")
+                        windows["uncontrolled"] = (first, n)
+                        for s in deferred:
+                            g.add(s)
+                    if ident is None:
+                        g.say("  identifying in real time (Identify)")
+                        ident = g.identify()
+                    _wait_tracking(g, scenario != "imbalance", "waiting for the model and reference in use")
+                    settle_first = obs.last_index
+                    phases["settle_start_counters"] = _plant_report(g, "plant report at settling")
+                    settle = int(math.ceil(max(settle_s / PERIOD_S, _settle_revs() * _periods_per_rev(rpm))))
+                    n = int(math.ceil(measure_revs * _periods_per_rev(rpm))) + 2
+                    g.say("  settling and measuring")
+                    _wait_index(g, settle_first + settle + n, "settling and measuring")
+                    windows["controlled" if scenario == "imbalance" else "measure"] = (settle_first + settle, n)
+                    phases["measure_end_counters"] = _plant_report(g, "plant report after measuring")
+                status = _status(obs.status)           # before the stop: the controller's counters of the run
+                code = g.stop("spindle_plant")
+                if code != 0:
+                    raise GraphError(f"spindle_plant exited with {code} on SIGINT: {g.stderr_tail('spindle_plant')}")
+                if not os.path.exists(truth_path):
+                    raise GraphError(f"spindle_plant wrote no truth log at {truth_path} (a plant without the "
+                                     "truth_log_path parameter?): " + (g.stderr_tail("spindle_plant") or "no log"))
+            finally:
+                g.close()
+        out = evaluate(scenario, truth_path, windows, ref)
+    plant = out.pop("_plant_counters")
+    doc = {"scenario": scenario, "rpm": float(rpm), "preset": preset, "seed": int(seed), "realtime": True,
+           "processes": True, "horizon_samples": int(horizon), "load_processes": int(load),
+           "nodes": [s.executable for s in specs]}
+    doc.update(run)
+    doc.update(out)
+    doc["deadline"] = deadline_block(plant, status)
+    a, b = phases.get("settle_start_counters"), phases.get("measure_end_counters")
+    if a and b:
+        doc["deadline_settle_and_measure"] = {k: b[k] - a[k] for k in a if k in b}
+    doc["controller"] = status
+    doc["identification"] = ident
+    if ref is not None:
+        doc["reference"] = {"runout_um": list(ref.runout_um), "knife_position_counts": list(ref.knife_position_counts)}
+    doc["wall_s"] = time.monotonic() - started
+    return doc
+
+
+def _settle_revs() -> int:
+    from .scenarios import SETTLE_REVS
+    return SETTLE_REVS
+
+
+def _run_cutting(g: _Graph, rpm: float, deferred: list, ident) -> dict:
+    """Uncompensated (controller not identified: 0 V) and compensated ground-truth blocks, as machine_graph."""
+    from .cutting import TABLE_8_7_CUTTERHEAD, TABLE_8_8, _feed_for_pitch
+    from .machine_graph import _settle_distance_mm
+    head = TABLE_8_7_CUTTERHEAD
+    feed = _feed_for_pitch(rpm, head.knives)
+    obs = g.observer
+    g.spin_until(lambda: obs.feed is not None and abs(obs.feed.speed_mm_s - feed) < 1e-6 * feed + 1e-9,
+                 "feed table reaching speed", 120)
+    g.say("  uncompensated (controller not identified: 0 V)")
+    unc = _gt_block_after(g, obs.table_mm + 0.3 * feed, "uncompensated: cutting")
+    for s in deferred:
+        g.add(s)
+    if ident is None:
+        g.say("  identifying in real time (Identify)")
+        ident = g.identify()
+    _wait_tracking(g, True, "compensated: waiting for the reference to switch in")
+    g.say("  compensated: settling")
+    comp = _gt_block_after(g, obs.table_mm + _settle_distance_mm(rpm, feed), "compensated: cutting")
+    return {"feed_mm_s": feed, "pitch_mm": feed / (head.knives * rpm / 60.0), "knives": head.knives,
+            "static_runout_um": list(head.runout_um), "camera": "left out in real time (ground truth only)",
+            "uncompensated": _truth_quality(unc, head.knives), "compensated": _truth_quality(comp, head.knives),
+            "thesis": {"table": "8.8", **TABLE_8_8.get(int(round(rpm)), {})}, "identification": ident}
