@@ -1,138 +1,198 @@
-"""Soak (not a unit test): closed loop at 1 kHz real time for 10 minutes; per-minute missed deadlines,
-sample-to-command latency percentiles and resident memory, to show neither grows; and how much of the
-time the loop is closed: watchdog trips and re-arms per window (a scheduling stall trips the 5-period
-watchdog, the controller re-arms after ``rearm_after_samples`` good samples) and the fraction of the
-samples answered in ``tracking``.
+"""Soak (not a unit test): the two-process real-time loop for 10 minutes on a loaded machine.
 
-spindle_plant (real-time mode) + lqg_controller (gains from identification on the simulated rig) +
-a latency probe, one process. Run: `make soak` or `tools/with-env python bench/soak.py --minutes 10`.
+spindle_plant (mode realtime, 3000 rpm, 735 g mm imbalance) and lqg_controller (gains from identification on
+the simulated rig, loaded from a knowledge base; command horizon default 50 samples), each in its own
+process as ``ros2 run`` starts them (``planer_bringup.graph_runner``), beside ``--load N`` CPU-bound
+processes (default 2). Per window (default 1 minute), as deltas: the plant driver's deadline counters from
+its /diagnostics (fresh, predicted, held, zero periods, driver watchdog trips, late, skipped), the
+controller's watchdog trips and re-arms and the fraction answered in tracking (ControllerStatus), the
+predicted fraction, and the resident memory of the plant and controller processes; growth first to last.
+Then a ``--baseline-minutes`` run (default 2) with horizon 0 beside it: the ratio of watchdog trips and
+zero periods per minute shows what the horizon saves.
+
+Run: `make soak` or `tools/with-env python bench/soak.py --minutes 10`.
 """
 import argparse
-import gc
+import math
 import os
 import sys
+import tempfile
 import time
 
-import numpy as np
-import rclpy
-from rclpy.context import Context
-from rclpy.experimental import EventsExecutor
-from rclpy.parameter import Parameter
+from tqdm import tqdm
 
-from bench_controller_node import LatencyProbe, identified_knowledge_base
-from planer_tools.node_main import freeze_start_up_objects
-from plant_sim.spindle_plant_node import SpindlePlantNode
-from spindle_control.lqg_controller_node import LqgControllerNode
-from spindle_control.runout_reference_node import RunoutReferenceNode
+from bench_controller_node import identified_knowledge_base
+from planer_bringup import realtime
+from planer_bringup.graph_runner import GraphError, NodeSpec, _Graph
 
 from benchlib import emit
 
-
-class GapProbe(LatencyProbe):
-    """The latency probe, also recording the wall time between consecutive samples (same subscription)."""
-
-    def __init__(self, context):
-        self.gaps, self._last_t = [], None
-        super().__init__(context)
-
-    def _on_sample(self, s):
-        now = time.perf_counter()
-        if self._last_t is not None:
-            self.gaps.append(now - self._last_t)
-        self._last_t = now
-        self.sample_t[s.sample_index] = now
+RPM = 3000.0
+DELTA_KEYS = ("samples_published", "fresh", "predicted", "held", "zero", "driver_watchdog_trips", "late", "skipped",
+              "missed", "stale_commands")
 
 
-def rss_mb() -> float:
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    return float("nan")
+def rss_mb(pid: int) -> float:
+    """Resident memory of process ``pid`` [MB] (/proc/<pid>/status VmRSS)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except FileNotFoundError:
+        pass
+    return math.nan
+
+
+def _specs(args, horizon: int, kb_path: str, truth_path: str) -> list:
+    plant = {"mode": "realtime", "surface_revs": args.surface_revs, "rpm": RPM, "imbalance_mass_g": 21.0,
+             "truth_log_path": truth_path, "truth_log_s": 1.0}      # the log only for its deadline counters
+    ctl = {"knowledge_base_path": kb_path, "cutterhead_mass_g": realtime.KB_MASS_G, "rpm": RPM,
+           "horizon_samples": int(horizon), "watchdog_periods": args.watchdog_periods}
+    if args.rearm_after_samples is not None:
+        ctl["rearm_after_samples"] = args.rearm_after_samples
+    return [NodeSpec("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode", plant),
+            NodeSpec("spindle_control", "lqg_controller", "spindle_control.lqg_controller_node:LqgControllerNode",
+                     ctl)]
+
+
+def _counters(plant: dict) -> dict:
+    out = {}
+    for k in DELTA_KEYS:
+        try:
+            out[k] = int(float(plant[k]))
+        except (KeyError, ValueError):
+            pass
+    for k in ("latency_p50_us", "latency_p99_us"):
+        if k in plant:
+            out[k] = float(plant[k])
+    return out
+
+
+def _window(t_end_s, c0, c1, st0, st1, pids) -> dict:
+    d = {k: c1[k] - c0[k] for k in DELTA_KEYS if k in c0 and k in c1}
+    samples = d.get("samples_published", 0)
+    answered = st1.samples_processed - st0.samples_processed
+    rss = {name: round(rss_mb(pid), 1) for name, pid in pids.items()}
+    w = {"t_end_s": round(t_end_s, 1), "samples": samples, **{k: v for k, v in d.items() if k != "samples_published"},
+         "missed_deadlines": d.get("missed"),
+         "predicted_fraction": round(d["predicted"] / samples, 5) if samples and "predicted" in d else None,
+         "zero_fraction": round(d["zero"] / samples, 5) if samples and "zero" in d else None,
+         "p50_us": c1.get("latency_p50_us"), "p99_us": c1.get("latency_p99_us"),
+         "watchdog_trips": int(st1.watchdog_trips - st0.watchdog_trips), "rearms": int(st1.rearms - st0.rearms),
+         "tracking_fraction": round((st1.tracking_samples - st0.tracking_samples) / answered, 4) if answered else None,
+         "controller_mode": int(st1.mode), "last_fault_reason": st1.last_fault_reason,
+         "load_avg_1min": round(os.getloadavg()[0], 2), "rss_mb_plant": rss["spindle_plant"],
+         "rss_mb_controller": rss["lqg_controller"], "rss_mb": round(sum(rss.values()), 1)}
+    w.pop("missed", None)
+    return w
+
+
+def soak(args, horizon: int, minutes: float, kb_path: str, label: str) -> dict:
+    """One soak run; per-window deltas and the totals."""
+    with tempfile.TemporaryDirectory(prefix="planer-soak-") as tmp, \
+            realtime.cpu_load(args.load, max_s=60.0 * minutes + 600.0):
+        truth_path = os.path.join(tmp, "truth.npz")
+        g = _Graph(_specs(args, horizon, kb_path, truth_path), processes=True, progress=False, light=True,
+                   log_dir=tmp)
+        windows = []
+        try:
+            obs = g.observer
+            g.spin_until(lambda: obs.status is not None and obs.status.mode == obs.status.MODE_TRACKING
+                         and obs.plant_reports > 0, f"{label}: waiting for the loop to close", 120)
+            pids = {name: g.child(name).pid for name in ("spindle_plant", "lqg_controller")}
+            total_s = 60.0 * minutes
+            start = time.monotonic()
+            bar = tqdm(total=int(round(total_s)), desc=f"soak {label}", unit="s", file=sys.stderr,
+                       disable=args.quiet, dynamic_ncols=True, leave=True)
+            c0, st0 = _counters(obs.plant), obs.status
+            while time.monotonic() - start < total_s - 1e-6:
+                w_end = min(start + total_s, time.monotonic() + args.window_s)
+                while time.monotonic() < w_end:
+                    step_end = min(w_end, time.monotonic() + 1.0)
+                    g.spin_until(lambda: time.monotonic() >= step_end, f"{label}: soaking", args.window_s + 60)
+                    bar.n = int(time.monotonic() - start)
+                    bar.refresh()
+                c1, st1 = _counters(obs.plant), obs.status
+                windows.append(_window(time.monotonic() - start, c0, c1, st0, st1, pids))
+                c0, st0 = c1, st1
+                w = windows[-1]
+                bar.set_postfix_str(f"predicted {w['predicted_fraction']}, zero {w.get('zero')}, "
+                                    f"trips {w['watchdog_trips']}, RSS {w['rss_mb']} MB")
+            bar.close()
+            if g.stop("spindle_plant") != 0:
+                raise GraphError(f"spindle_plant did not stop cleanly: {g.stderr_tail('spindle_plant')}")
+            final = obs.status
+        finally:
+            g.close()
+        deadline = None
+        if os.path.exists(truth_path):
+            _, plant = realtime.load_truth(truth_path)
+            deadline = realtime.deadline_block(plant, {"watchdog_trips": final.watchdog_trips,
+                                                       "rearms": final.rearms})
+    rss = [w["rss_mb"] for w in windows]
+
+    def total(key):
+        values = [w[key] for w in windows if w.get(key) is not None]
+        return sum(values) if values else None
+    samples = total("samples")
+    return {"minutes": minutes, "horizon_samples": horizon, "load_processes": args.load, "windows": windows,
+            "missed_deadlines_total": total("missed_deadlines"), "watchdog_trips_total": total("watchdog_trips"),
+            "driver_watchdog_trips_total": total("driver_watchdog_trips"), "zero_total": total("zero"),
+            "predicted_total": total("predicted"), "rearms_total": total("rearms"), "samples_total": samples,
+            "predicted_fraction": (total("predicted") / samples) if samples and total("predicted") is not None
+            else None,
+            "tracking_fraction_min": min((w["tracking_fraction"] for w in windows
+                                          if w["tracking_fraction"] is not None), default=None),
+            "rss_growth_mb_first_to_last_window": round(rss[-1] - rss[0], 1) if rss else None,
+            "rss_growth_mb_plant": round(windows[-1]["rss_mb_plant"] - windows[0]["rss_mb_plant"], 1)
+            if windows else None,
+            "rss_growth_mb_controller": round(windows[-1]["rss_mb_controller"] - windows[0]["rss_mb_controller"], 1)
+            if windows else None,
+            "deadline": deadline}
+
+
+def _per_minute_ratio(run: dict, base: dict, key: str):
+    a, b = run.get(key), base.get(key)
+    if a is None or b is None or not run["minutes"] or not base["minutes"]:
+        return None
+    a, b = a / run["minutes"], b / base["minutes"]
+    return round(a / b, 4) if b else None
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--minutes", type=float, default=10.0)
-    p.add_argument("--window-s", type=float, default=60.0)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--minutes", type=float, default=10.0, help="length of the main run [min]")
+    p.add_argument("--window-s", type=float, default=60.0, help="window length [s]")
+    p.add_argument("--load", type=int, default=2, help="CPU-bound busy processes beside the loop (default 2)")
+    p.add_argument("--horizon", type=int, default=50, help="lqg_controller horizon_samples of the main run")
+    p.add_argument("--baseline-minutes", type=float, default=2.0,
+                   help="length of the horizon-0 comparison run [min] (0 = none)")
     p.add_argument("--watchdog-periods", type=int, default=5)
     p.add_argument("--rearm-after-samples", type=int, default=None,
                    help="controller re-arm policy (default: ControllerConfig's)")
     p.add_argument("--surface-revs", type=int, default=3, help="ground-truth cut every N revs (0 = off)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--out")
     args = p.parse_args(argv)
-    kb_path = identified_knowledge_base(f"/tmp/planer-soak-kb-{os.getpid()}.yaml")
-    context = Context()
-    rclpy.init(context=context, domain_id=10 + (os.getpid() + 71) % 90)
-    plant = SpindlePlantNode(context=context, parameter_overrides=[
-        Parameter("mode", value="realtime"), Parameter("surface_revs", value=args.surface_revs),
-        Parameter("rpm", value=3000.0), Parameter("imbalance_mass_g", value=21.0)])
-    ctl = LqgControllerNode(context=context, parameter_overrides=[
-        Parameter("knowledge_base_path", value=kb_path), Parameter("rpm", value=3000.0),
-        Parameter("watchdog_periods", value=args.watchdog_periods)] + (
-        [] if args.rearm_after_samples is None else
-        [Parameter("rearm_after_samples", value=args.rearm_after_samples)]))
-    probe = GapProbe(context)
-    gaps = probe.gaps
-    nodes = [plant, ctl, probe, RunoutReferenceNode(context=context)]
-    executor = EventsExecutor(context=context)
-    for node in nodes:
-        executor.add_node(node)
-    gc_pauses = []     # (generation, seconds) of every collection in the loop
-    gc_t0 = [0.0]
-
-    def on_gc(phase, info):
-        if phase == "start":
-            gc_t0[0] = time.perf_counter()
-        else:
-            gc_pauses.append((info["generation"], time.perf_counter() - gc_t0[0]))
-    freeze_start_up_objects()   # as every node executable does: fewer long gen-2 pauses in the loop
-    gc.callbacks.append(on_gc)
-    windows = []
-    end = time.monotonic() + 60.0 * args.minutes
-    while time.monotonic() < end:
-        w_end = min(end, time.monotonic() + args.window_s)
-        missed0, samples0 = plant.missed, plant.samples_published
-        st0 = ctl.controller.status()
-        probe.latency_s.clear()
-        gaps.clear()
-        gc_pauses.clear()
-        while time.monotonic() < w_end:
-            executor.spin_once(timeout_sec=0.05)
-        lat = np.asarray(probe.latency_s) * 1e6
-        probe.sample_t.clear()
-        st = ctl.controller.status()
-        answered = st.samples_processed - st0.samples_processed
-        w = {"t_end_s": round(60.0 * args.minutes - (end - time.monotonic()), 1),
-             "samples": plant.samples_published - samples0, "missed_deadlines": plant.missed - missed0,
-             "p50_us": round(float(np.percentile(lat, 50)), 1) if lat.size else None,
-             "p99_us": round(float(np.percentile(lat, 99)), 1) if lat.size else None,
-             "max_sample_gap_ms": round(1e3 * max(gaps), 2) if gaps else None,
-             "gaps_over_5_periods": int(sum(g > 5e-3 for g in gaps)),
-             "gc_collections": len(gc_pauses), "gc_pauses_over_1ms": sum(d > 1e-3 for _, d in gc_pauses),
-             "gc_max_ms": round(1e3 * max((d for _, d in gc_pauses), default=0.0), 2),
-             "load_avg_1min": round(os.getloadavg()[0], 2),
-             "rss_mb": round(rss_mb(), 1), "controller_mode": str(st.mode), "last_fault_reason": st.last_fault_reason,
-             "watchdog_trips": st.watchdog_trips - st0.watchdog_trips, "rearms": st.rearms - st0.rearms,
-             "tracking_fraction": (round((st.tracking_samples - st0.tracking_samples) / answered, 4)
-                                   if answered else None)}
-        windows.append(w)
-        print(f"soak: {w}", file=sys.stderr, flush=True)
-    gc.callbacks.remove(on_gc)
-    executor.shutdown()
-    for node in nodes:
-        node.destroy_node()
-    context.try_shutdown()
-    os.unlink(kb_path)
-    rss = [w["rss_mb"] for w in windows]
-    result = {"soak": {"minutes": args.minutes, "windows": windows,
-                       "missed_deadlines_total": sum(w["missed_deadlines"] for w in windows),
-                       "watchdog_trips_total": sum(w["watchdog_trips"] for w in windows),
-                       "rearms_total": sum(w["rearms"] for w in windows),
-                       "tracking_fraction_min": min((w["tracking_fraction"] for w in windows
-                                                     if w["tracking_fraction"] is not None), default=None),
-                       "rss_growth_mb_first_to_last_window": round(rss[-1] - rss[0], 1) if rss else None}}
-    emit(result, args.out, indent=2)
+    for name in ("minutes", "window_s"):
+        if not getattr(args, name) > 0:
+            p.error(f"--{name.replace('_', '-')} must be > 0")
+    if args.load < 0 or args.horizon < 0 or args.baseline_minutes < 0:
+        p.error("--load, --horizon and --baseline-minutes must be >= 0")
+    kb_path = identified_knowledge_base(f"/tmp/planer-soak-kb-{os.getpid()}.yaml", rpm=RPM)
+    try:
+        result = soak(args, args.horizon, args.minutes, kb_path, f"horizon {args.horizon}")
+        if args.baseline_minutes > 0:
+            base = soak(args, 0, args.baseline_minutes, kb_path, "horizon 0 (baseline)")
+            result["baseline_horizon_0"] = base
+            result["ratio_to_baseline_per_minute"] = {
+                "watchdog_trips": _per_minute_ratio(result, base, "watchdog_trips_total"),
+                "driver_watchdog_trips": _per_minute_ratio(result, base, "driver_watchdog_trips_total"),
+                "zero_periods": _per_minute_ratio(result, base, "zero_total")}
+    finally:
+        os.unlink(kb_path)
+    emit({"soak": result}, args.out, indent=2)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,107 @@
+"""Quality in real time across processes against the lock-step reference (``planer_bringup.realtime``).
+
+tracking and imbalance at 3000 rpm, spindle_plant (mode realtime) and lqg_controller each in its own
+process, for the command horizon {default 50, 0} x {0, 2} CPU-bound load processes; beside them the
+lock-step figure of the same scenario, preset and seed (in-process, ``scenarios.run_tracking`` /
+``run_imbalance``). To keep the bench bounded the model is identified once (lock-step, the same result the
+lock-step figures use) and loaded by lqg_controller from a knowledge base; one more tracking run under
+load 2 identifies in real time through Identify, its fit reported next to the lock-step fit.
+Ratios: real-time / lock-step average error (reduction for imbalance), predicted fraction of the periods,
+horizon 0 / default.
+"""
+import argparse
+import math
+import os
+import sys
+import tempfile
+
+from planer_bringup import realtime, scenarios
+from spindle_control.controller import ControllerConfig
+from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
+
+from benchlib import emit
+
+RPM = 3000.0
+PRESET = "rig"
+HORIZONS = (50, 0)
+LOADS = (0, 2)
+FIGURE = {"tracking": "average_error_pct", "imbalance": "reduction_pct"}
+DEADLINE_KEYS = ("samples", "fresh", "predicted", "held", "zero", "watchdog_trips", "driver_watchdog_trips",
+                 "controller_watchdog_trips", "rearms", "late", "skipped", "latency_p50_us", "latency_p99_us",
+                 "predicted_fraction", "zero_fraction")
+
+
+def _kb(path: str, ident) -> str:
+    cfg = ControllerConfig()
+    kb = KnowledgeBase()
+    kb.store(KnowledgeBaseEntry(cutterhead_mass_g=realtime.KB_MASS_G, rpm=RPM, model=ident.model, alpha=cfg.alpha,
+                                beta=cfg.beta, rho=cfg.rho, gamma=cfg.gamma, kr=cfg.kr,
+                                inter_sample=ident.inter_sample, model_order=ident.order,
+                                fit_pct=ident.fit_pct_by_order[ident.order]))
+    kb.save(path)
+    return path
+
+
+def _ratio(a, b):
+    """a / b, None when either is missing or not finite or b is 0."""
+    ok = all(isinstance(v, (int, float)) and math.isfinite(v) for v in (a, b))
+    return a / b if ok and b else None
+
+
+def _brief(out: dict, scenario: str) -> dict:
+    keep = {FIGURE[scenario]: out[FIGURE[scenario]], "deadline": {k: out["deadline"].get(k) for k in DEADLINE_KEYS},
+            "horizon_samples": out["horizon_samples"], "load_processes": out["load_processes"],
+            "identification": out["identification"], "wall_s": round(out["wall_s"], 1)}
+    if scenario == "tracking":
+        keep["efficiency_pct"] = out["efficiency_pct"]
+    else:
+        keep["uncontrolled_amplitude_um"] = out["uncontrolled_amplitude_um"]
+        keep["controlled_amplitude_um"] = out["controlled_amplitude_um"]
+    if "deadline_settle_and_measure" in out:
+        keep["deadline_settle_and_measure"] = out["deadline_settle_and_measure"]
+    return keep
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scenarios", default="tracking,imbalance")
+    p.add_argument("--out")
+    args = p.parse_args(argv)
+    print("bench_realtime: lock-step identification", file=sys.stderr, flush=True)
+    ident = scenarios.identify_on_machine(PRESET, args.seed)
+    lockstep_fit = float(ident.fit_pct_by_order[ident.order])
+    result = {"rpm": RPM, "preset": PRESET, "seed": args.seed,
+              "lockstep_identification": {"fit_pct": lockstep_fit, "order": int(ident.order)}, "scenarios": {}}
+    with tempfile.TemporaryDirectory(prefix="planer-bench-rt-") as tmp:
+        kb_path = _kb(os.path.join(tmp, "kb.yaml"), ident)
+        for scenario in args.scenarios.split(","):
+            run_lock = scenarios.run_tracking if scenario == "tracking" else scenarios.run_imbalance
+            print(f"bench_realtime: {scenario} lock-step", file=sys.stderr, flush=True)
+            lock = run_lock(RPM, PRESET, args.seed, ident)
+            figure = FIGURE[scenario]
+            s = {"figure": figure, "lockstep": {figure: lock[figure]}, "realtime": {}}
+            for horizon in HORIZONS:
+                for load in LOADS:
+                    name = f"horizon_{horizon}_load_{load}"
+                    print(f"bench_realtime: {scenario} real time, {name}", file=sys.stderr, flush=True)
+                    out = realtime.run_realtime(scenario, RPM, args.seed, horizon, load, preset=PRESET,
+                                                kb_path=kb_path)
+                    s["realtime"][name] = r = _brief(out, scenario)
+                    r["realtime_over_lockstep"] = _ratio(r[figure], lock[figure])
+            for load in LOADS:
+                h0, h = s["realtime"][f"horizon_0_load_{load}"], s["realtime"][f"horizon_{HORIZONS[0]}_load_{load}"]
+                s[f"horizon_0_over_default_load_{load}"] = {
+                    figure: _ratio(h0[figure], h[figure]),
+                    "watchdog_trips": _ratio(h0["deadline"]["watchdog_trips"], h["deadline"]["watchdog_trips"]),
+                    "zero": _ratio(h0["deadline"].get("zero"), h["deadline"].get("zero"))}
+            result["scenarios"][scenario] = s
+        print("bench_realtime: tracking, real-time Identify under load 2", file=sys.stderr, flush=True)
+        out = realtime.run_realtime("tracking", RPM, args.seed, HORIZONS[0], 2, preset=PRESET, kb_path=None)
+        result["realtime_identify_load_2"] = dict(_brief(out, "tracking"), lockstep_fit_pct=lockstep_fit,
+                                                  realtime_fit_pct=out["identification"]["fit_pct"])
+    emit(result, args.out, indent=2)
+
+
+if __name__ == "__main__":
+    main()
