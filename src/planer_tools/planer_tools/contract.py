@@ -20,9 +20,10 @@ DEFECT_DIAGNOSIS = "/surface/diagnosis"     # planer_msgs/DefectDiagnosis
 IDENTIFY_SERVICE = "/spindle/identify"      # planer_msgs/srv/Identify
 DIAGNOSTICS = "/diagnostics"                # diagnostic_msgs/DiagnosticArray
 
-# Control-loop streams: reliable so lock-step never loses a sample, shallow so a slow reader
-# sees fresh data rather than a backlog.
-CONTROL_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+# Control-loop streams: reliable so lock-step never loses a sample; 200 deep so that a controller
+# late by up to 200 ms still gets every sample in order and catches up (estimator update for each,
+# an answer for the newest) instead of seeing a gap.
+CONTROL_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.VOLATILE)
 # Latched state: the last reference/profile reaches nodes that (re)start later.
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,

@@ -12,14 +12,27 @@ them would mean synchronising two clocks over DDS for no gain.
 
 Modes
 - lockstep (simulated time): sample k+1 is published only when the command answering sample k
-  arrives, or after ``lockstep_timeout_s`` (a miss: the last command is held and counted).
-- realtime: a wall-clock timer paces the samples; a command that has not arrived by the next
-  tick is a missed deadline (the last command is held and counted).
+  arrives, or after ``lockstep_timeout_s`` (a miss).
+- realtime: samples are due at absolute times t0 + k T (deadline pacing, not a chain of sleeps);
+  a command that has not arrived when its period closes is a missed deadline.  When the node
+  falls behind the clock it steps every overdue period (each with its own voltages) and publishes
+  the samples late, counted; beyond ``MAX_BEHIND_PERIODS`` it skips publishing them, counted.
+What a period gets when its command is missing (the command horizon's prediction, the held
+voltage, or 0 V through the slew limit): ``command_buffer.CommandBuffer``; each sample says what
+was applied over the period it closes and where it came from, and /diagnostics counts each kind.
+
+``truth_log_path``: keep the last ``truth_log_s`` of ground truth (cutterhead position, true
+angle, applied voltage) and write it as .npz at shutdown, with the driver's deadline counters.
+The machine is then stepped at its 0.1 ms integration step (as the in-process scenarios do) so the
+trajectory between samples is recorded too.
 """
 from __future__ import annotations
 
+import json
 import math
+import os
 import sys
+import tempfile
 import time
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
@@ -38,6 +51,7 @@ from planer_tools.graph import publishers_on
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
 
+from .command_buffer import FRESH, SOURCES, CommandBuffer
 from .commander import CommanderLock
 from .feed_table import FeedTableConfig
 from .imbalance import ImbalanceMass
@@ -48,6 +62,42 @@ from .surface_recorder import SurfaceRecorder
 MODES = ("lockstep", "realtime")
 GRAPH_POLL_S = 0.1        # how often the command topic's publishers are looked up [s]
 INTRUSION_HOLD_S = 2.0    # /diagnostics stays at ERROR this long after a refused command [s]
+MAX_BEHIND_PERIODS = 200  # real time: further behind than this, overdue samples are skipped, not published
+LATENCY_BIN_US = 10.0     # histogram of sample -> fresh command latency (bounded memory for soaks)
+LATENCY_BINS = 10_000     # up to 100 ms
+
+
+class _TruthLog:
+    """Ring buffer of the last ``seconds`` of ground truth at the machine's step."""
+
+    FIELDS = ("sample_index", "time_s", "true_angle_rad", "revolution", "cutterhead_um", "voltage_v")
+
+    def __init__(self, seconds: float, step_s: float):
+        n = max(1, int(round(seconds / step_s)))
+        self.arrays = {f: np.zeros(n, dtype=np.int64 if f in ("sample_index", "revolution") else np.float64)
+                       for f in self.FIELDS}
+        self._cols = [self.arrays[f] for f in self.FIELDS]
+        self.size, self.i, self.full = n, 0, False
+
+    def add(self, sample_index: int, r) -> None:
+        i = self.i
+        si, t, ang, rev, y, v = self._cols
+        si[i], t[i], ang[i], rev[i], y[i] = sample_index, r.time_s, r.true_angle_rad, r.revolution, \
+            r.cutterhead_vertical_um
+        v[i] = 0.5 * (r.applied_voltage_d_v - r.applied_voltage_b_v)
+        self.i = i + 1
+        if self.i == self.size:
+            self.i, self.full = 0, True
+
+    def write(self, path: str, deadline: dict) -> None:
+        order = np.r_[self.i:self.size, 0:self.i] if self.full else np.arange(self.i)
+        out = {f: a[order] for f, a in self.arrays.items()}
+        out["deadline_json"] = np.array(json.dumps(deadline))
+        folder = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(suffix=".npz", dir=folder)
+        os.close(fd)
+        np.savez(tmp, **out)
+        os.replace(tmp, path)
 
 
 class PlantParameterError(ValueError):
@@ -75,7 +125,13 @@ class SpindlePlantNode(Node):
         self._pace_start = None         # (wall, simulated) time when pacing began
         self.feed_every = p["feed_every_samples"]
         self.command_timeout_periods = p["command_timeout_periods"]
-        self.machine = SimulatedSpindle(self._config(p), seed=p["seed"])
+        self.period_s = 1.0 / p["control_rate_hz"]
+        self.truth_log_path = p["truth_log_path"]
+        # with a truth log the machine steps at its 0.1 ms integration step (rig), 10 per 1 ms period
+        oversample = self.truth_log_path and p["preset"] == "rig"
+        self._os = max(1, math.ceil(self.period_s / 1e-4 - 1e-9)) if oversample else 1
+        self.machine = SimulatedSpindle(self._config(p, self._os), seed=p["seed"])
+        self.truth = _TruthLog(p["truth_log_s"], self.period_s / self._os) if self.truth_log_path else None
         self.machine.set_feed_speed(p["feed_speed_mm_s"])
         self.recorder = None
         if p["surface_revs"] > 0:
@@ -85,13 +141,19 @@ class SpindlePlantNode(Node):
         self.machining = MachiningParameters(knife_count=len(p["knife_radii_mm"]),
                                              knife_radii_mm=list(p["knife_radii_mm"]),
                                              spindle_speed_rpm=p["rpm"], feed_speed_mm_s=p["feed_speed_mm_s"])
-        self.command_v = (0.0, 0.0)     # (B, D) held between commands
+        self.buffer = CommandBuffer(150.0, p["slew_limit_v_per_s"] * self.period_s, p["command_timeout_periods"])
+        self.sample_index = 0           # the last sample published (control periods)
         self.answered = True            # the last published sample has its command
         self.samples_published = 0
-        self.missed = 0                 # lock-step timeouts or real-time missed deadlines
-        self.consecutive_missed = 0
-        self.safe_stops = 0             # times the actuators were set to 0 V for lack of commands
-        self.stale_commands = 0         # commands answering another sample than the last published
+        self.missed = 0                 # periods closed without their fresh command (lock-step timeouts, deadlines)
+        self.stale_commands = 0         # duplicates, out of order, or answering a sample not published yet
+        self.late_commands = 0          # answering an earlier sample: too late to apply, their horizon is used
+        self.late_samples = 0           # real time: published more than one period after they were due
+        self.skipped_samples = 0        # real time: never published, the node was too far behind
+        self._applied_source, self._applied_index = FRESH, -1
+        self._t0 = None                 # real time: wall time at which sample 0 was due
+        self._publish_wall = np.zeros(1024)
+        self._latency_hist = np.zeros(LATENCY_BINS + 1, dtype=np.int64)
         self.lock = CommanderLock(p["commander"])   # the one sender whose commands are applied
         self._command_publishers = set()  # fully qualified names publishing on the command topic (graph)
         self._undiscovered = 0            # publishers there whose node the graph does not know yet
@@ -151,6 +213,12 @@ class SpindlePlantNode(Node):
             "lockstep_max_speed": d("lockstep_max_speed", 0.0,
                                     "lock-step: at most this many x real time (0 = as fast as the commands "
                                     "come; slower consumers such as a camera in its own process need a limit)"),
+            "slew_limit_v_per_s": d("slew_limit_v_per_s", 1.0e5, "driver slew limit for predicted, held and "
+                                    "zero voltages [V/s] (the controller's default)", float_range=(1e3, 1e7)),
+            "truth_log_path": d("truth_log_path", "", "write the last truth_log_s of ground truth and the deadline "
+                                "counters as .npz here at shutdown ('' = off)", read_only=True),
+            "truth_log_s": d("truth_log_s", 60.0, "seconds of ground truth the truth log keeps",
+                             float_range=(0.01, 600.0), read_only=True),
             "commander": d("commander", "", "obey only this node's commands (fully qualified, e.g. /lqg_controller); "
                            "'' = lock onto the sender of the first valid command", read_only=True),
             "command_timeout_periods": d("command_timeout_periods", 5,
@@ -192,7 +260,7 @@ class SpindlePlantNode(Node):
         return p
 
     @staticmethod
-    def _config(p) -> SpindleConfig:
+    def _config(p, oversample: int = 1) -> SpindleConfig:
         try:
             added = ()
             if p["imbalance_mass_g"] != 0.0:
@@ -202,7 +270,8 @@ class SpindlePlantNode(Node):
                     f"parameter imbalance_radius_mm = {p['imbalance_radius_mm']}: expected > 0 mm")
             kwargs = {} if p["residual_imbalance"] else {"residual": None}
             return SpindleConfig(
-                preset=p["preset"], rpm=p["rpm"], control_period_s=1.0 / p["control_rate_hz"],
+                preset=p["preset"], rpm=p["rpm"], control_period_s=1.0 / p["control_rate_hz"] / oversample,
+                **({"integration_step_s": 1.0 / p["control_rate_hz"] / oversample} if oversample > 1 else {}),
                 knife_count=len(p["knife_radii_mm"]), knife_radii_mm=tuple(p["knife_radii_mm"]),
                 knife_angles_counts=tuple(p["knife_positions_counts"]), added_imbalance=added,
                 cutting_enabled=p["cutting_forces"], feed=FeedTableConfig(max_speed_mm_s=p["feed_max_mm_s"]),
@@ -211,29 +280,44 @@ class SpindlePlantNode(Node):
             raise PlantParameterError(f"bad plant parameters: {exc}") from None
 
     # --- the loop ---
-    def _publish_sample(self):
+    def _publish_sample(self, late: bool = False):
         if self.max_samples and self.samples_published >= self.max_samples:
             self.finished = True
             return
         r = self.machine.last_reading
+        n = self.sample_index
         self.sample_pub.publish(SpindleSample(
-            sample_index=r.sample_index, stamp=_stamp(r.time_s), period_s=self.machine.config.control_period_s,
+            sample_index=n, stamp=_stamp(r.time_s), period_s=self.period_s,
             encoder_count=r.encoder_count, revolution=r.revolution, index_seen=r.index_seen,
             angle_rad=r.angle_rad, eddy_a_um=r.eddy_a_um, eddy_b_um=r.eddy_b_um, spindle_speed_rpm=r.rpm,
             applied_voltage_b_v=r.applied_voltage_b_v, applied_voltage_d_v=r.applied_voltage_d_v,
+            applied_source=self._applied_source, applied_command_index=self._applied_index,
             commander=self.lock.locked))
-        if r.sample_index % self.feed_every == 0:
+        if n % self.feed_every == 0:
             self.feed_pub.publish(FeedSample(
-                stamp=_stamp(r.time_s), sample_index=r.sample_index, position_counts=r.feed_position_count,
+                stamp=_stamp(r.time_s), sample_index=n, position_counts=r.feed_position_count,
                 position_mm=r.feed_position_mm, speed_mm_s=r.feed_speed_mm_s,
                 mm_per_count=self.machine.config.feed.mm_per_count))
         self.samples_published += 1
+        self.late_samples += late
         self.answered = False
-        self._last_publish_wall = time.monotonic()
+        self._last_publish_wall = self._publish_wall[n % self._publish_wall.size] = time.monotonic()
 
     def _advance(self):
-        """Step the plant one control period with the held command; record the cut surface."""
-        r = self.machine.step(*self.command_v)
+        """Close period n -> n+1: the voltages the command buffer picks, held over the machine's
+        steps; record the truth log and the cut surface."""
+        n = self.sample_index
+        vb, vd, src, m = self.buffer.voltages_for(n)
+        if src != FRESH and self.samples_published:
+            self.missed += 1
+        step, truth = self.machine.step, self.truth
+        for _ in range(self._os):
+            r = step(vb, vd)
+            if truth is not None:
+                truth.add(n, r)
+        self.buffer.record_applied(r.applied_voltage_b_v, r.applied_voltage_d_v)
+        self._applied_source, self._applied_index = src, m
+        self.sample_index = n + 1
         if self.recorder is not None:
             block = self.recorder.add_deferred(r.time_s, r.true_angle_rad, r.cutterhead_vertical_um,
                                                r.cutterhead_horizontal_um, r.feed_position_mm, r.feed_speed_mm_s)
@@ -274,13 +358,18 @@ class SpindlePlantNode(Node):
     def _on_command(self, msg: ActuatorCommand):
         if not self._obeys(msg):
             return                     # never applied, counted per claimed sender
-        if self.answered or msg.sample_index != self.machine.last_reading.sample_index:
-            self.stale_commands += 1   # late, duplicated or out of order: never applied
+        k = msg.sample_index
+        if k > self.sample_index or k <= self.buffer.index:
+            self.stale_commands += 1   # duplicated, out of order, or for a sample not published: never applied
             return
         # The plant core clamps NaN / beyond +-150 V and counts them (never integrated).
-        self.command_v = (msg.voltage_b_v, msg.voltage_d_v)
+        self.buffer.offer(k, msg.voltage_b_v, msg.voltage_d_v, msg.horizon_voltage_b_v, msg.horizon_voltage_d_v)
+        if k < self.sample_index:
+            self.late_commands += 1    # its period has closed; its horizon still covers the next ones
+            return
         self.answered = True
-        self.consecutive_missed = 0
+        lat_us = 1e6 * (time.monotonic() - self._publish_wall[k % self._publish_wall.size])
+        self._latency_hist[min(int(lat_us / LATENCY_BIN_US), LATENCY_BINS)] += 1
         if self.mode == "lockstep":
             self._advance()
             self._pace()
@@ -305,29 +394,35 @@ class SpindlePlantNode(Node):
                 self._publish_sample()
             return
         if not self.answered and time.monotonic() - self._last_publish_wall > self.lockstep_timeout_s:
-            self._count_miss()
             self.answered = True
-            self._advance()
+            self._advance()            # the command buffer: prediction, held voltage or 0 V
             self._publish_sample()
 
-    def _count_miss(self):
-        """A sample without its command: hold the last one, but never longer than the timeout."""
-        self.missed += 1
-        self.consecutive_missed += 1
-        if self.consecutive_missed >= self.command_timeout_periods and self.command_v != (0.0, 0.0):
-            self.command_v = (0.0, 0.0)   # like an amplifier's own watchdog: safe state without a controller
-            self.safe_stops += 1
-
     def _on_realtime_tick(self):
+        """Deadline pacing: sample n is due at t0 + n T; step every overdue period, publish late ones
+        (counted), skip publishing beyond MAX_BEHIND_PERIODS (counted)."""
         if self.max_samples and self.samples_published >= self.max_samples:
             self.finished = True
         if self.finished:
             return
-        if self.samples_published:
-            if not self.answered:
-                self._count_miss()
+        now = time.monotonic()
+        if self._t0 is None:
+            self._t0 = now
+            self._publish_sample()
+            return
+        due = int((now - self._t0) / self.period_s + 0.5)   # nearest: timer jitter of +-T/2 is not lateness
+        behind = due - self.sample_index
+        while self.sample_index < due:
             self._advance()
-        self._publish_sample()
+            n = self.sample_index
+            if due - n >= MAX_BEHIND_PERIODS:
+                self.skipped_samples += 1
+                continue
+            self._publish_sample(late=now - (self._t0 + n * self.period_s) > self.period_s)
+            if self.finished:
+                return
+        if behind > 1:
+            self.get_logger().debug(f"{behind} periods behind the clock at sample {self.sample_index}")
 
     def _publish_cut(self, future, time_s: float):
         if future.cancelled() or future.exception() is not None:
@@ -370,22 +465,55 @@ class SpindlePlantNode(Node):
     def destroy_node(self):
         if self._cutter is not None:
             self._cutter.shutdown(wait=True, cancel_futures=True)
+        if self.truth is not None:
+            try:
+                self.truth.write(self.truth_log_path, self.deadline_counters())
+            except OSError as exc:
+                self.get_logger().error(f"truth log {self.truth_log_path} not written: {exc}")
         return super().destroy_node()
+
+    @property
+    def safe_stops(self) -> int:
+        """Times the actuators fell to 0 V for lack of a usable command (driver watchdog trips)."""
+        return self.buffer.watchdog_trips
+
+    def latency_percentile_us(self, q: float) -> float:
+        """q-th percentile of sample publish -> fresh command arrival [us] (NaN before any)."""
+        h = self._latency_hist
+        total = int(h.sum())
+        if total == 0:
+            return math.nan
+        i = int(np.searchsorted(np.cumsum(h), q / 100.0 * total))
+        return (i + 0.5) * LATENCY_BIN_US
+
+    def deadline_counters(self) -> dict:
+        """What each period got and how the clock was kept (the ``deadline`` of the real-time scenarios)."""
+        return {"mode": self.mode, "samples": self.samples_published, **self.buffer.counters(),
+                "late": self.late_samples, "skipped": self.skipped_samples, "stale_commands": self.stale_commands,
+                "late_commands": self.late_commands, "missed": self.missed,
+                "latency_p50_us": self.latency_percentile_us(50), "latency_p99_us": self.latency_percentile_us(99)}
 
     def counters(self) -> dict:
         r = self.machine.last_reading
+        c = self.deadline_counters()
         return {"samples_published": self.samples_published, "missed": self.missed,
                 "stale_commands": self.stale_commands, "clamped_commands": r.clamped_count,
                 "nonfinite_commands": r.nonfinite_count, "profiles_published": self.profiles_published,
-                "safe_stops": self.safe_stops, "commander": self.lock.locked or "none",
-                "refused_commands": self.lock.refused_total, "commander_handovers": self.lock.handovers}
+                "safe_stops": self.buffer.watchdog_trips, "commander": self.lock.locked or "none",
+                "refused_commands": self.lock.refused_total, "commander_handovers": self.lock.handovers,
+                **{k: c[k] for k in (*SOURCES, "driver_watchdog_trips", "late", "skipped", "late_commands",
+                                     "latency_p50_us", "latency_p99_us")}}
 
     def _publish_diagnostics(self):
         c = self.counters()
         bad = c["clamped_commands"] + c["nonfinite_commands"]
         message = (f"{c['clamped_commands']} commands clamped to +-150 V, {c['nonfinite_commands']} non-finite, "
-                   f"{c['missed']} missed ({self.mode})")
-        level = DiagnosticStatus.WARN if bad or c["missed"] else DiagnosticStatus.OK
+                   f"{c['missed']} missed ({self.mode}): periods {c['fresh']} fresh, {c['predicted']} predicted, "
+                   f"{c['held']} held, {c['zero']} zero, {c['driver_watchdog_trips']} watchdog trips; "
+                   f"samples {c['late']} late, {c['skipped']} skipped")
+        # a missed deadline the horizon covered costs nothing: only held/zero periods and skips warn
+        unsafe = c["held"] + c["driver_watchdog_trips"] + c["skipped"]
+        level = DiagnosticStatus.WARN if bad or unsafe else DiagnosticStatus.OK
         if time.monotonic() - self._intrusion_s < INTRUSION_HOLD_S:
             level = DiagnosticStatus.ERROR
             others = ", ".join(f"{n} ({k})" for n, k in sorted(self.lock.refused.items()))

@@ -12,6 +12,13 @@ learning_gain are applied at the next sample (the learning re-design runs in a s
 so no sample waits for it); out-of-range values and every other parameter are refused with the
 reason, and the running loop keeps its configuration.
 
+Real time: every command carries the command horizon (``horizon_samples``, read-only; the next H
+voltages without measurements, see controller.py), and the voltage the driver reports it applied
+(SpindleSample.applied_voltage_*) replaces the one meant.  When samples queue up (this process was
+late), the callback takes every waiting one: the estimator is updated with each in order and only
+the newest is answered, so no stale sample gets a command.  rclpy has no public "take"; the
+subscription handle's ``take_message`` is what rclpy's own executors call.
+
 The Identify service lives on a companion node spun by its own thread: the sweep needs the
 sample stream to keep flowing through the main executor while the service call waits, and
 rclpy's EventsExecutor has no coroutine callbacks.
@@ -47,6 +54,7 @@ REFERENCE_GRAPH_WAIT_S = 1.0  # a reference whose publisher is not on the graph 
 PLANT_CLOCK_POLL_S = 0.1     # how often the sample publishers are looked up (watchdog_clock 'plant')
 PLANT_MODE_WAIT_S = 1.0      # a new sample publisher has this long to say its mode before it counts as real time
 IDENTIFY_STALL_S = 5.0       # an Identify call that sees no sample for this long is answered as failed
+MAX_CATCH_UP = 1000          # samples taken at once when the controller is behind
 
 
 class LqgControllerNode(Node):
@@ -74,6 +82,10 @@ class LqgControllerNode(Node):
             knife_count=d("knife_count", defaults.knife_count, "knives on the cutterhead", int_range=(1, 64)),
             control_period_s=1.0 / d("control_rate_hz", 1.0 / defaults.control_period_s,
                                      "control rate [Hz], 100..20000", float_range=(100.0, 20000.0)),
+            horizon_samples=d("horizon_samples", defaults.horizon_samples,
+                              "command horizon: voltages predicted ahead with each command, so a late command "
+                              "costs almost nothing (0 = none: the driver holds, then 0 V)",
+                              int_range=(0, 1000), read_only=True),
         )
         kr = d("kr", 0.0, "reference feedforward gain K_r (0 = 1 / static gain of the model)")
         lag = d("lag_advance_s", -1.0, "reference advance [s] (negative = the model's measured lag), at most 0.02",
@@ -108,6 +120,7 @@ class LqgControllerNode(Node):
             self.controller.set_model(entry.model, entry.inter_sample, **entry.gains())
             self.controller.prepare_speed(self.rpm_hint)   # the speed design (ms) must not land in sample 1
         self.commands = 0
+        self.caught_up = 0              # samples taken while behind: estimator update, no answer
         self.finished = False
         self._period_s = cfg["control_period_s"]
         self._identify_request = None     # set by the service thread, taken by the sample callback
@@ -134,7 +147,8 @@ class LqgControllerNode(Node):
 
         self.cmd_pub = self.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
         self.status_pub = self.create_publisher(ControllerStatus, contract.CONTROLLER_STATUS, contract.RESULTS)
-        self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
+        self._sample_sub = self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample,
+                                                    contract.CONTROL_STREAM)
         self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         self.create_timer(0.1, self._publish_status)
         self.create_timer(GRAPH_POLL_S, self._poll_graph)
@@ -153,6 +167,24 @@ class LqgControllerNode(Node):
 
     # --- samples ---
     def _on_sample(self, s: SpindleSample):
+        batch = [s] + self._take_waiting()
+        for older in batch[:-1]:
+            self._process(older, answer=False)
+            self.caught_up += 1
+        self._process(batch[-1], answer=True)
+
+    def _take_waiting(self) -> list:
+        """Samples already queued behind the one being handled (empty when the controller keeps up)."""
+        sub, out = self._sample_sub, []
+        while len(out) < MAX_CATCH_UP:
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                break
+            out.append(taken[0])
+        return out
+
+    def _process(self, s: SpindleSample, answer: bool):
         ctl = self.controller
         if self._live_change is not None:
             with self._live_lock:
@@ -170,11 +202,17 @@ class LqgControllerNode(Node):
         if s.commander and s.commander != self.name:
             ctl.hold_fault(f"not in charge: the driver obeys {s.commander}")
         cmd = ctl.update(Sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
-                                s.spindle_speed_rpm, self._clock_s()))
-        self.cmd_pub.publish(ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=cmd.voltage_b_v,
-                                             voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated,
-                                             commander=self.name))
-        self.commands += 1
+                                s.spindle_speed_rpm, self._clock_s(),
+                                0.5 * (s.applied_voltage_d_v - s.applied_voltage_b_v)), answer)
+        if answer:
+            msg = ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=cmd.voltage_b_v,
+                                  voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated, commander=self.name)
+            if cmd.horizon_u_v is not None:
+                u = cmd.horizon_u_v.tolist()
+                msg.horizon_voltage_d_v = u
+                msg.horizon_voltage_b_v = [-v for v in u]
+            self.cmd_pub.publish(msg)
+            self.commands += 1
         self._last_stamp = s.stamp
         if ctl.identification_pending:
             self._finish_identification(s.spindle_speed_rpm)
@@ -358,13 +396,14 @@ class LqgControllerNode(Node):
 
     def _wait_for_identification(self) -> str | None:
         """Wait for the sample thread's answer; the reason when there will be none (no samples, shut down)."""
-        seen, progress = self.commands, time.monotonic()
+        handled = lambda: self.commands + self.caught_up  # noqa: E731
+        seen, progress = handled(), time.monotonic()
         while not self._identify_done.wait(timeout=0.05):
             if self._service_stop.is_set() or not rclpy.ok(context=self.context):
                 self._identify_request = None
                 return "identification not finished: lqg_controller is shutting down"
-            if self.commands != seen or self._finishing:
-                seen, progress = self.commands, time.monotonic()
+            if handled() != seen or self._finishing:
+                seen, progress = handled(), time.monotonic()
             elif time.monotonic() - progress > IDENTIFY_STALL_S:
                 where = f"no sample on {contract.SPINDLE_SAMPLE} for {IDENTIFY_STALL_S:g} s"
                 if self._identify_request is not None:

@@ -2,7 +2,8 @@
 
 The controller drives the actuators with ``sweep_voltage_v`` through the output limits, records
 the voltage applied and the probe reading of each sample (``u[k]`` is applied after ``y[k]`` is
-measured; ``correct_last`` puts in what the driver reports it applied), and, once the sweep is complete, ``identify`` runs N4SID + PEM on the record (about
+measured; ``correct_last`` puts in what the driver reports it applied),
+and, once the sweep is complete, ``identify`` runs N4SID + PEM on the record (about
 1 s: off the control loop).  A dropout or a fault during the sweep stops it.
 """
 from __future__ import annotations
