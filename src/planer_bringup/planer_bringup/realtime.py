@@ -19,7 +19,8 @@ Choices that matter
 - ``cutting``: plant, runout_reference and lqg_controller only; the camera nodes are left out (a camera
   process rendering frames cannot keep up in real time on two cores); width SD and R_max from the plant's
   exact ground truth (``/surface/ground_truth_quality``).
-- The controller's watchdog is left at its default (``watchdog_clock: plant``: on for a real-time plant).
+- The controller's watchdog is left at its default (``watchdog_clock: plant``: on for a real-time plant);
+  a sweep it aborts (one stall of the stream) is retried, up to ``IDENTIFY_ATTEMPTS``, the reasons kept.
 """
 from __future__ import annotations
 
@@ -47,6 +48,7 @@ TRUTH_LOG_S = 120.0               # the plant's ground-truth ring buffer: longer
 UNCONTROLLED_SETTLE_S = 0.3       # as run_imbalance: run-up before its 20-revolution predetermination
 PREDETERMINATION_REVS = 20        # ... whose revolutions pass before the uncontrolled record
 LOAD_MAX_S = 1800.0               # a load process exits by itself after this long, whatever happens [s]
+IDENTIFY_ATTEMPTS = 3             # a real-time sweep is aborted by one stall of the stream (watchdog): retried
 KB_MASS_G = 190.0                 # lqg_controller's default cutterhead_mass_g: the knowledge-base key
 PLANT_STATUS_KEYS = ("samples_published", "fresh", "predicted", "held", "zero", "driver_watchdog_trips", "late",
                      "skipped", "missed", "stale_commands")
@@ -340,8 +342,7 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, lo
                         for s in deferred:
                             g.add(s)
                     if ident is None:
-                        g.say("  identifying in real time (Identify)")
-                        ident = g.identify()
+                        ident = _identify(g)
                     _wait_tracking(g, scenario != "imbalance", "waiting for the model and reference in use")
                     settle_first = obs.last_index
                     phases["settle_start_counters"] = _plant_report(g, "plant report at settling")
@@ -384,6 +385,20 @@ def _settle_revs() -> int:
     return SETTLE_REVS
 
 
+def _identify(g: _Graph) -> dict:
+    """Identify through the service, up to IDENTIFY_ATTEMPTS times; the aborted attempts' reasons are kept."""
+    failures = []
+    while True:
+        g.say("  identifying in real time (Identify)" + (f", attempt {len(failures) + 1}" if failures else ""))
+        try:
+            return dict(g.identify(), attempts=len(failures) + 1, failed_attempts=failures)
+        except GraphError as err:
+            if not str(err).startswith("identification failed") or len(failures) + 1 >= IDENTIFY_ATTEMPTS:
+                raise GraphError(f"{err} (attempt {len(failures) + 1} of {IDENTIFY_ATTEMPTS}"
+                                 + (f"; earlier: {'; '.join(failures)})" if failures else ")")) from None
+            failures.append(str(err))
+
+
 def _run_cutting(g: _Graph, rpm: float, deferred: list, ident) -> dict:
     """Uncompensated (controller not identified: 0 V) and compensated ground-truth blocks, as machine_graph."""
     from .cutting import TABLE_8_7_CUTTERHEAD, TABLE_8_8, _feed_for_pitch
@@ -398,8 +413,7 @@ def _run_cutting(g: _Graph, rpm: float, deferred: list, ident) -> dict:
     for s in deferred:
         g.add(s)
     if ident is None:
-        g.say("  identifying in real time (Identify)")
-        ident = g.identify()
+        ident = _identify(g)
     _wait_tracking(g, True, "compensated: waiting for the reference to switch in")
     g.say("  compensated: settling")
     comp = _gt_block_after(g, obs.table_mm + _settle_distance_mm(rpm, feed), "compensated: cutting")
