@@ -397,6 +397,9 @@ def _identify(g: _Graph) -> dict:
                 raise GraphError(f"{err} (attempt {len(failures) + 1} of {IDENTIFY_ATTEMPTS}"
                                  + (f"; earlier: {'; '.join(failures)})" if failures else ")")) from None
             failures.append(str(err))
+            obs = g.observer            # a controller in fault refuses Identify: wait for its re-arm
+            g.spin_until(lambda: obs.status is not None and obs.status.mode != obs.status.MODE_FAULT,
+                         "waiting for the controller to re-arm before identifying again", 60)
 
 
 def _run_cutting(g: _Graph, rpm: float, deferred: list, ident) -> dict:
