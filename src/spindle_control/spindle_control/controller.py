@@ -339,7 +339,7 @@ class SpindleController:
         now = time.monotonic() if now_s is None else float(now_s)
         sup = self.stream
         prev, self._watchdog_call_s = self._watchdog_call_s, now
-        window = self.config.watchdog_periods * self._ts
+        window = self.config.stall_periods * self._ts
         if prev is not None and now - prev > window and sup.last_time_s is not None:
             # this call is late: the controller itself did not run, samples may be waiting
             sup.last_time_s = max(sup.last_time_s, now)
@@ -351,7 +351,7 @@ class SpindleController:
         if sup.stalled(now) and self._mode in (Mode.TRACKING, Mode.IDENTIFYING):
             sup.watchdog_trips += 1
             self._fault(f"watchdog: no sample for {1e3 * (now - sup.last_time_s):.1f} ms "
-                        f"(> {self.config.watchdog_periods} periods)")
+                        f"(> {self.config.stall_periods} periods)")
             return True
         return False
 

@@ -80,6 +80,13 @@ class ControllerConfig:
     estimator_time_revs: float = 10.0
     horizon_samples: int = 50
 
+    @property
+    def stall_periods(self) -> int:
+        """Periods without a sample before the input counts as stopped: ``watchdog_periods``, or the
+        command horizon if longer (the driver applies the horizon meanwhile and falls to 0 V itself
+        after it, so an earlier fault would add no safety, only the re-arm's 0 V)."""
+        return max(self.watchdog_periods, self.horizon_samples)
+
     def __post_init__(self):
         pos = lambda name: finite_number(getattr(self, name)) and getattr(self, name) > 0  # noqa: E731
         for name in ("alpha", "beta", "rho", "gamma"):

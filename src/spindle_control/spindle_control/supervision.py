@@ -7,7 +7,7 @@ stream has proved itself for a re-arm.  The choices (docs/controller/safety.md):
 
 * Invalid samples (NaN/inf probes or speed, an encoder count out of range) are dropouts;
   ``watchdog_periods`` consecutive ones, a gap of that many sample indices, or no sample for that
-  long -> fault.
+  long (or for the command horizon if longer: the driver applies it meanwhile) -> fault.
 * Index acquisition (section 7.5.3): the absolute angle is trusted only after this controller has
   itself seen the index go by - ``index_seen`` turning true after a false one, or an encoder wrap
   between two valid samples that both had ``index_seen``.
@@ -125,8 +125,8 @@ class StreamSupervisor:
 
     # ------------------------------------------------------------------ watchdog, fault, re-arm
     def stalled(self, now_s: float) -> bool:
-        """No sample for more than ``watchdog_periods`` periods."""
-        limit = self.config.watchdog_periods * self._ts
+        """No sample for more than ``stall_periods`` periods (``watchdog_periods`` or the horizon)."""
+        limit = self.config.stall_periods * self._ts
         return self.last_time_s is not None and now_s - self.last_time_s > limit + 1e-9
 
     def trip(self, reason: str, rearmable: bool) -> None:

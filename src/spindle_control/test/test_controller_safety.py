@@ -54,6 +54,7 @@ class Feed:
 def controller(**cfg):
     cfg.setdefault("alpha", 1e4)          # a stiff loop, so that the safety limits are reached
     cfg.setdefault("rho", 1e4)
+    cfg.setdefault("horizon_samples", 0)  # the watchdog's own window (a horizon lengthens it: test_horizon.py)
     return SpindleController(ControllerConfig(**cfg), appendix_b_model())
 
 

@@ -150,8 +150,15 @@ def test_modes_without_control_predict_zero():
     assert cmd.voltage_d_v == 0.0 and np.all(cmd.horizon_u_v == 0.0) and cmd.horizon_u_v.size == 10
 
 
+def test_with_a_horizon_the_input_counts_as_stopped_after_the_horizon():
+    ctl = _tracking_controller(horizon_samples=50)
+    t_last = 0.599
+    assert not any(ctl.watchdog(t_last + 1e-3 * j) for j in range(1, 50))
+    assert ctl.watchdog(t_last + 0.0505) and ctl.mode is Mode.FAULT
+
+
 def test_a_late_watchdog_call_restarts_the_window_instead_of_tripping():
-    ctl = _tracking_controller()
+    ctl = _tracking_controller(horizon_samples=0)
     ctl.watchdog(0.600)
     assert not ctl.watchdog(0.601)
     # the process was stopped for 30 ms: the first call after it must not blame the input
