@@ -14,7 +14,7 @@ and tests, not for the controller.  Same config + same seed => bit-identical rea
 numpy SeedSequence per machine, spawned per component; no global RNG).
 
 API:  SimulatedSpindle(config: SpindleConfig = SpindleConfig(), seed: int = 0)
-      .step(voltage_b_v, voltage_d_v) -> SpindleReading     .last_reading
+      .step(voltage_b_v, voltage_d_v[, truth]) -> SpindleReading     .last_reading  .truth_substeps
       .set_rpm(rpm)  .set_added_imbalance([ImbalanceMass])  .set_cutting(bool)
       .clear_sensor_offset()  .set_feed_speed(mm_s)  .feed_table  .plant  .piezo  .sensors
 """
@@ -229,6 +229,11 @@ class SimulatedSpindle:
         return self._last
 
     @property
+    def truth_substeps(self) -> int:
+        """Rows ``step(..., truth)`` fills per period: the integration sub-steps (rig), or 1."""
+        return self._dyn.force_substeps if isinstance(self._dyn, RigDynamics) else 1
+
+    @property
     def plant(self):
         """The dynamics object (``RigDynamics`` or ``AppendixBDynamics``)."""
         return self._dyn
@@ -276,14 +281,24 @@ class SimulatedSpindle:
         self._dyn.set_rotating_force(rotating_force_phasor_n(self._masses, self._omega, self._residual))
 
     # --- the control period ---
-    def step(self, voltage_b_v: float, voltage_d_v: float) -> SpindleReading:
-        """Apply V_B, V_D [V] for one control period; return the sample at its end."""
+    def step(self, voltage_b_v: float, voltage_d_v: float, truth: np.ndarray | None = None) -> SpindleReading:
+        """Apply V_B, V_D [V] for one control period; return the sample at its end.
+
+        ``truth``: a (``truth_substeps``, 2) array to receive (true angle [rad, not wrapped, from
+        this period's start angle], cutterhead vertical [um]) at the end of every sub-step; the
+        last row is the reading's.
+        """
         d1, d2 = self._piezo.command(voltage_b_v, voltage_d_v)
         th0 = self._frac
         dyn = self._dyn
+        sub = None
+        if truth is not None and isinstance(dyn, RigDynamics):
+            sub = self._sub_um if hasattr(self, "_sub_um") else self._sub_buffers()
         if self._cutting_on:
             fv, fh = self._cutting.forces(th0, self._omega)
-            dyn.step(d1, d2, math.cos(th0), math.sin(th0), fv, fh)
+            dyn.step(d1, d2, math.cos(th0), math.sin(th0), fv, fh, **({"substeps_um": sub} if sub is not None else {}))
+        elif sub is not None:
+            dyn.step(d1, d2, math.cos(th0), math.sin(th0), substeps_um=sub)
         else:
             dyn.step(d1, d2, math.cos(th0), math.sin(th0))
         frac = th0 + self._dtheta
@@ -295,7 +310,22 @@ class SimulatedSpindle:
         self._k += 1
         self._feed.advance(self._t)
         self._last = r = self._reading()
+        if truth is not None:
+            if sub is None:
+                truth[-1, 0], truth[-1, 1] = th0 + self._dtheta, r.cutterhead_vertical_um
+            else:
+                th = th0 + self._sub_frac * self._dtheta               # sub-step angles
+                c, s = np.cos(th), np.sin(th)
+                rr, ri = self._run_re, self._run_im
+                truth[:, 0] = th
+                truth[:, 1] = self._ratio * (sub[:, 0] + rr * c - ri * s)   # as _reading: kinematic run-out
         return r
+
+    def _sub_buffers(self):
+        n = self._dyn.force_substeps
+        self._sub_um = np.zeros((n, 2))
+        self._sub_frac = np.arange(1, n + 1) / n
+        return self._sub_um
 
     def _reading(self) -> SpindleReading:
         frac = self._frac

@@ -223,9 +223,30 @@ class RigDynamics:
             p = p @ phi_h
         self._g_force_v = np.ascontiguousarray(g[:, :, 0])
         self._g_force_h = np.ascontiguousarray(g[:, :, 1])
+        # states at the end of every sub-step j = 1..n_sub: [z, drives] part and unit-force responses
+        self._sub_m = np.zeros((n_sub, 5, 9))
+        self._sub_gv = np.zeros((n_sub, 5, n_sub))
+        self._sub_gh = np.zeros((n_sub, 5, n_sub))
+        phi_h_pows = [np.eye(5)]
+        for _ in range(n_sub):
+            phi_h_pows.append(phi_h_pows[-1] @ phi_h)
+        for j in range(1, n_sub + 1):
+            self._sub_m[j - 1, :, :5] = phi_h_pows[j]
+            if j <= r:
+                self._sub_m[j - 1, :, 5] = _zoh(a, bu, j * h)[1][:, 0]
+            else:
+                self._sub_m[j - 1, :, 5] = (phi_h_pows[j - r] @ gam_head)[:, 0]
+                self._sub_m[j - 1, :, 6] = _zoh(a, bu, (j - r) * h)[1][:, 0]
+            for i in range(j):                      # force held during sub-step i, seen at the end of j
+                g_ij = phi_h_pows[j - 1 - i] @ gam_f
+                self._sub_gv[j - 1, :, i] = g_ij[:, 0]
+                self._sub_gh[j - 1, :, i] = g_ij[:, 1]
+        self._sub_flat = self._sub_m.reshape(n_sub * 5, 9)
+        self._sub_harm = _HarmonicCache(self._sub_harmonic_basis)
         self._harm = _HarmonicCache(self._harmonic_basis)
         self._omega = 0.0
         self._basis = self._harm.get(0.0)
+        self._sub_basis = self._sub_harm.get(0.0)
         self._phasor = 0j
         self._buf = np.zeros(9)
         self._out = np.zeros(5)
@@ -242,6 +263,22 @@ class RigDynamics:
             out.append(expm(aug * t)[:5, 5:])
         return out
 
+    def _sub_harmonic_basis(self, omega: float):
+        """Response at the end of each sub-step to the rotating force of P = 1 and of P = i."""
+        a, ef, h = self._a, self._ef, self.integration_step_s
+        osc = np.array([[0.0, -omega], [omega, 0.0]])
+        out = []
+        for fmap in _BASIS_FORCE:
+            aug = np.zeros((7, 7))
+            aug[:5, :5], aug[:5, 5:], aug[5:, 5:] = a, ef @ fmap, osc
+            e_h = expm(aug * h)
+            e, w = np.eye(7), np.zeros((self.force_substeps, 5, 2))
+            for j in range(self.force_substeps):
+                e = e @ e_h
+                w[j] = e[:5, 5:]
+            out.append(w)
+        return out
+
     def reset(self) -> None:
         self._buf[:] = 0.0
         self.vertical_um = self.horizontal_um = 0.0
@@ -250,6 +287,7 @@ class RigDynamics:
     def set_speed(self, omega_rad_s: float) -> None:
         self._omega = float(omega_rad_s)
         self._basis = self._harm.get(omega_rad_s)
+        self._sub_basis = self._sub_harm.get(omega_rad_s)
         self.set_rotating_force(self._phasor)
 
     def settle_rotating(self, cos0: float, sin0: float) -> None:
@@ -262,13 +300,26 @@ class RigDynamics:
         self._phasor = complex(phasor_n)
         w1, w2 = self._basis
         self._m[:, 7:9] = self._phasor.real * w1 + self._phasor.imag * w2
+        s1, s2 = self._sub_basis
+        self._sub_m[:, :, 7:9] = self._phasor.real * s1 + self._phasor.imag * s2
 
-    def step(self, drive_first_v, drive_second_v, cos0, sin0, force_v_n=None, force_h_n=None) -> None:
+    def step(self, drive_first_v, drive_second_v, cos0, sin0, force_v_n=None, force_h_n=None,
+             substeps_um=None) -> None:
+        """One control period.  ``substeps_um``: an (n_sub, 2) array to receive the front-bearing
+        (vertical, horizontal) displacement [um] at the end of every integration sub-step."""
         buf, out = self._buf, self._out
         buf[5] = drive_first_v
         buf[6] = drive_second_v
         buf[7] = cos0
         buf[8] = sin0
+        if substeps_um is not None:
+            z = (self._sub_flat @ buf).reshape(-1, 5)
+            if force_v_n is not None:
+                z += self._sub_gv @ np.asarray(force_v_n, dtype=float)
+            if force_h_n is not None:
+                z += self._sub_gh @ np.asarray(force_h_n, dtype=float)
+            substeps_um[:, 0] = z[:, 1] * 1e6
+            substeps_um[:, 1] = z[:, 3] * 1e6
         np.dot(self._m, buf, out=out)
         if force_v_n is not None:
             out += self._g_force_v @ force_v_n

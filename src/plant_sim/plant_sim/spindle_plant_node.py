@@ -23,8 +23,8 @@ was applied over the period it closes and where it came from, and /diagnostics c
 
 ``truth_log_path``: keep the last ``truth_log_s`` of ground truth (cutterhead position, true
 angle, applied voltage) and write it as .npz at shutdown, with the driver's deadline counters.
-The machine is then stepped at its 0.1 ms integration step (as the in-process scenarios do) so the
-trajectory between samples is recorded too.
+The rows are the machine's integration sub-steps (0.1 ms, rig), the same trajectory the in-process
+scenarios record at 10 kHz.
 """
 from __future__ import annotations
 
@@ -61,6 +61,7 @@ from .surface_recorder import SurfaceRecorder
 
 MODES = ("lockstep", "realtime")
 GRAPH_POLL_S = 0.1        # how often the command topic's publishers are looked up [s]
+TWO_PI = 2.0 * math.pi
 INTRUSION_HOLD_S = 2.0    # /diagnostics stays at ERROR this long after a refused command [s]
 MAX_BEHIND_PERIODS = 200  # real time: further behind than this, overdue samples are skipped, not published
 LATENCY_BIN_US = 10.0     # histogram of sample -> fresh command latency (bounded memory for soaks)
@@ -79,13 +80,24 @@ class _TruthLog:
         self._cols = [self.arrays[f] for f in self.FIELDS]
         self.size, self.i, self.full = n, 0, False
 
-    def add(self, sample_index: int, r) -> None:
+    def add(self, sample_index: int, t0_s: float, step_s: float, revolution: int, truth: np.ndarray,
+            voltage_v: float) -> None:
+        """One period's rows: ``truth`` (n, 2) = (angle from the period's start revolution, cutterhead um)."""
+        n = truth.shape[0]
         i = self.i
+        if i + n > self.size:                 # wrap: write row by row (rare)
+            for j in range(n):
+                self.add(sample_index, t0_s + j * step_s, step_s, revolution, truth[j:j + 1], voltage_v)
+            return
         si, t, ang, rev, y, v = self._cols
-        si[i], t[i], ang[i], rev[i], y[i] = sample_index, r.time_s, r.true_angle_rad, r.revolution, \
-            r.cutterhead_vertical_um
-        v[i] = 0.5 * (r.applied_voltage_d_v - r.applied_voltage_b_v)
-        self.i = i + 1
+        wraps = truth[:, 0] >= TWO_PI
+        si[i:i + n] = sample_index
+        t[i:i + n] = t0_s + step_s * np.arange(1, n + 1)
+        ang[i:i + n] = truth[:, 0] - TWO_PI * wraps
+        rev[i:i + n] = revolution + wraps
+        y[i:i + n] = truth[:, 1]
+        v[i:i + n] = voltage_v
+        self.i = i + n
         if self.i == self.size:
             self.i, self.full = 0, True
 
@@ -127,11 +139,12 @@ class SpindlePlantNode(Node):
         self.command_timeout_periods = p["command_timeout_periods"]
         self.period_s = 1.0 / p["control_rate_hz"]
         self.truth_log_path = p["truth_log_path"]
-        # with a truth log the machine steps at its 0.1 ms integration step (rig), 10 per 1 ms period
-        oversample = self.truth_log_path and p["preset"] == "rig"
-        self._os = max(1, math.ceil(self.period_s / 1e-4 - 1e-9)) if oversample else 1
-        self.machine = SimulatedSpindle(self._config(p, self._os), seed=p["seed"])
-        self.truth = _TruthLog(p["truth_log_s"], self.period_s / self._os) if self.truth_log_path else None
+        self.machine = SimulatedSpindle(self._config(p), seed=p["seed"])
+        self.truth = self._truth_rows = None
+        if self.truth_log_path:          # rows at the integration sub-steps (rig: 0.1 ms) between the samples
+            rows = self.machine.truth_substeps
+            self.truth = _TruthLog(p["truth_log_s"], self.period_s / rows)
+            self._truth_rows = np.zeros((rows, 2))
         self.machine.set_feed_speed(p["feed_speed_mm_s"])
         self.recorder = None
         if p["surface_revs"] > 0:
@@ -260,7 +273,7 @@ class SpindlePlantNode(Node):
         return p
 
     @staticmethod
-    def _config(p, oversample: int = 1) -> SpindleConfig:
+    def _config(p) -> SpindleConfig:
         try:
             added = ()
             if p["imbalance_mass_g"] != 0.0:
@@ -270,8 +283,7 @@ class SpindlePlantNode(Node):
                     f"parameter imbalance_radius_mm = {p['imbalance_radius_mm']}: expected > 0 mm")
             kwargs = {} if p["residual_imbalance"] else {"residual": None}
             return SpindleConfig(
-                preset=p["preset"], rpm=p["rpm"], control_period_s=1.0 / p["control_rate_hz"] / oversample,
-                **({"integration_step_s": 1.0 / p["control_rate_hz"] / oversample} if oversample > 1 else {}),
+                preset=p["preset"], rpm=p["rpm"], control_period_s=1.0 / p["control_rate_hz"],
                 knife_count=len(p["knife_radii_mm"]), knife_radii_mm=tuple(p["knife_radii_mm"]),
                 knife_angles_counts=tuple(p["knife_positions_counts"]), added_imbalance=added,
                 cutting_enabled=p["cutting_forces"], feed=FeedTableConfig(max_speed_mm_s=p["feed_max_mm_s"]),
@@ -310,11 +322,14 @@ class SpindlePlantNode(Node):
         vb, vd, src, m = self.buffer.voltages_for(n)
         if src != FRESH and self.samples_published:
             self.missed += 1
-        step, truth = self.machine.step, self.truth
-        for _ in range(self._os):
-            r = step(vb, vd)
-            if truth is not None:
-                truth.add(n, r)
+        if self.truth is None:
+            r = self.machine.step(vb, vd)
+        else:
+            prev = self.machine.last_reading
+            r = self.machine.step(vb, vd, self._truth_rows)
+            rows = self._truth_rows.shape[0]
+            self.truth.add(n, prev.time_s, self.period_s / rows, prev.revolution, self._truth_rows,
+                           0.5 * (r.applied_voltage_d_v - r.applied_voltage_b_v))
         self.buffer.record_applied(r.applied_voltage_b_v, r.applied_voltage_d_v)
         self._applied_source, self._applied_index = src, m
         self.sample_index = n + 1
