@@ -20,10 +20,10 @@ DEFECT_DIAGNOSIS = "/surface/diagnosis"     # planer_msgs/DefectDiagnosis
 IDENTIFY_SERVICE = "/spindle/identify"      # planer_msgs/srv/Identify
 DIAGNOSTICS = "/diagnostics"                # diagnostic_msgs/DiagnosticArray
 
-# Control-loop streams: reliable so lock-step never loses a sample; 200 deep so that a controller
-# late by up to 200 ms still gets every sample in order and catches up (estimator update for each,
-# an answer for the newest) instead of seeing a gap.
-CONTROL_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE,
+# Control-loop streams: reliable so lock-step never loses a sample; 1000 deep so that a controller
+# late by up to 1 s (1 kHz) still gets every sample in order and catches up (estimator update for
+# each, an answer for the newest) instead of seeing a gap.
+CONTROL_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.VOLATILE)
 # Latched state: the last reference/profile reaches nodes that (re)start later.
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,

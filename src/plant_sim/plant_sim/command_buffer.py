@@ -7,8 +7,9 @@ At the tick that closes period n -> n+1 the driver applies, in this order:
    (``horizon[n - m - 1]`` for a command answering sample m < n);
 3. **held**: otherwise, for a command without a horizon, the last voltage until
    ``hold_periods`` periods have passed without a command (the behaviour without a horizon);
-4. **zero**: otherwise 0 V, reached through the slew limit; the step into it is one driver
-   watchdog trip.
+4. **zero**: otherwise 0 V, reached through the slew limit; the step into it from a voltage
+   other than 0 V is one driver watchdog trip (a controller that planned 0 V, e.g. while it
+   identifies, has not tripped anything).
 
 Predicted, held and zero voltages are clamped to the rated range and slew-limited from the
 voltage applied before, like the controller's own output (a fresh command has been limited by its
@@ -83,8 +84,8 @@ class CommandBuffer:
         else:
             vb, vd = self._limited(0.0, 0.0)
             src = ZERO
-            if self._last_source != ZERO:
-                self.watchdog_trips += 1
+            if self._last_source != ZERO and self.applied != (0.0, 0.0):
+                self.watchdog_trips += 1         # the driver had to take the actuators to 0 V itself
             m = m if m >= 0 else -1
         self.counts[src] += 1
         self._last_source = src

@@ -63,7 +63,7 @@ MODES = ("lockstep", "realtime")
 GRAPH_POLL_S = 0.1        # how often the command topic's publishers are looked up [s]
 TWO_PI = 2.0 * math.pi
 INTRUSION_HOLD_S = 2.0    # /diagnostics stays at ERROR this long after a refused command [s]
-MAX_BEHIND_PERIODS = 200  # real time: further behind than this, overdue samples are skipped, not published
+MAX_BEHIND_PERIODS = 1000  # real time: further behind than this, overdue samples are skipped, not published
 LATENCY_BIN_US = 10.0     # histogram of sample -> fresh command latency (bounded memory for soaks)
 LATENCY_BINS = 10_000     # up to 100 ms
 

@@ -58,6 +58,13 @@ def test_without_any_command_the_output_is_zero_and_no_trip_is_counted():
     assert b.watchdog_trips == 0
 
 
+def test_a_horizon_that_ends_at_0_v_is_no_trip():
+    b = _buffer()
+    b.offer(0, -5.0, 5.0, [0.0, 0.0], [0.0, 0.0])
+    assert [b.voltages_for(n)[2] for n in range(5)] == [FRESH, PREDICTED, PREDICTED, ZERO, ZERO]
+    assert b.watchdog_trips == 0
+
+
 @pytest.mark.parametrize("kw", [{"voltage_limit_v": 0.0}, {"slew_v_per_period": float("nan")}, {"hold_periods": 0}])
 def test_bad_settings_are_refused(kw):
     with pytest.raises(ValueError, match=next(iter(kw))):
