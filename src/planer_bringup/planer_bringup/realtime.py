@@ -21,6 +21,7 @@ Choices that matter
   exact ground truth (``/surface/ground_truth_quality``).
 - The controller's watchdog is left at its default (``watchdog_clock: plant``: on for a real-time plant);
   a sweep it aborts (one stall of the stream) is retried, up to ``IDENTIFY_ATTEMPTS``, the reasons kept.
+- ``stalls`` x ``stall_controller_ms``: lqg_controller SIGSTOPped that long, spread over the measure window.
 """
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ import dataclasses
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -298,11 +300,12 @@ def _truth_quality(block, knives: int) -> dict:
 
 def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, load: int = 0, progress: bool = False,
                  preset: str = "rig", kb_path: str | None = None, settle_s: float = 1.5,
-                 measure_revs: int = 20) -> dict:
+                 measure_revs: int = 20, stalls: int = 0, stall_controller_ms: float = 0.0) -> dict:
     """One scenario in real time, plant and controller in their own processes, ``load`` busy processes beside.
 
     ``horizon``: lqg_controller's ``horizon_samples`` (0 = none); ``kb_path``: None = identify in real
-    time through Identify, a path = lqg_controller loads its gains from that knowledge base.
+    time through Identify, a path = lqg_controller loads its gains from that knowledge base.  ``stalls``
+    times ``stall_controller_ms`` each: the controller process stopped in the measure window (not cutting).
     """
     if scenario not in REALTIME_SCENARIOS:
         raise ValueError(f"scenario {scenario!r}: real time runs {', '.join(REALTIME_SCENARIOS)}")
@@ -312,6 +315,11 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, lo
         raise ValueError(f"horizon = {horizon!r}: expected an integer >= 0 samples")
     if not (math.isfinite(rpm) and 600.0 <= rpm <= 6000.0):
         raise ValueError(f"rpm = {rpm}: expected 600..6000")
+    if not (isinstance(stalls, int) and stalls >= 0 and math.isfinite(stall_controller_ms)
+            and stall_controller_ms >= 0.0 and (stalls == 0) == (stall_controller_ms == 0.0)):
+        raise ValueError(f"stalls = {stalls!r} of {stall_controller_ms!r} ms: expected both > 0 or both 0")
+    if stalls and scenario == "cutting":
+        raise ValueError("stalls: cutting has no measure window")
     ident = _kb_identification(kb_path, rpm) if kb_path else None
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="planer-realtime-") as tmp:
@@ -346,9 +354,14 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, lo
                     _wait_tracking(g, scenario != "imbalance", "waiting for the model and reference in use")
                     settle_first = obs.last_index
                     phases["settle_start_counters"] = _plant_report(g, "plant report at settling")
+                    phases["settle_start_status"] = _status(obs.status)
                     settle = int(math.ceil(max(settle_s / PERIOD_S, _settle_revs() * _periods_per_rev(rpm))))
                     n = int(math.ceil(measure_revs * _periods_per_rev(rpm))) + 2
                     g.say("  settling and measuring")
+                    if stalls:
+                        _wait_index(g, settle_first + settle, "settling")
+                        phases["measure_start_counters"] = _plant_report(g, "plant report at measuring")
+                        stopped = _stall_controller(g, stalls, stall_controller_ms, settle_first + settle + n)
                     _wait_index(g, settle_first + settle + n, "settling and measuring")
                     windows["controlled" if scenario == "imbalance" else "measure"] = (settle_first + settle, n)
                     phases["measure_end_counters"] = _plant_report(g, "plant report after measuring")
@@ -372,6 +385,14 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, lo
     a, b = phases.get("settle_start_counters"), phases.get("measure_end_counters")
     if a and b:
         doc["deadline_settle_and_measure"] = {k: b[k] - a[k] for k in a if k in b}
+        s0 = phases["settle_start_status"]          # and the controller's, from its status
+        doc["deadline_settle_and_measure"].update(
+            {f"controller_{k}": status[k] - s0[k] for k in ("watchdog_trips", "rearms") if k in s0 and k in status})
+    if stalls:
+        a = phases["measure_start_counters"]
+        doc["stalls"] = {"count": stalls, "ms": float(stall_controller_ms), "stopped_ms": stopped,
+                         "measure_counters": {k: b[k] - a[k] for k in a if k in b}}
+        doc["stalls"]["predicted"] = doc["stalls"]["measure_counters"].get("predicted")
     doc["controller"] = status
     doc["identification"] = ident
     if ref is not None:
@@ -383,6 +404,29 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, lo
 def _settle_revs() -> int:
     from .scenarios import SETTLE_REVS
     return SETTLE_REVS
+
+
+def _stall_controller(g: _Graph, count: int, ms: float, end_index: int) -> list:
+    """SIGSTOP lqg_controller for ``ms``, SIGCONT, ``count`` times evenly spread before sample ``end_index``.
+
+    Returns each stop's wall length [ms].
+    """
+    child, start = g.child("lqg_controller"), g.observer.last_index
+    step = (end_index - start) / count
+    if step * PERIOD_S * 1e3 < 2.0 * ms:
+        raise GraphError(f"stalls: {end_index - start} periods left of the measure window cannot hold {count} "
+                         f"stalls of {ms:g} ms (a longer measure_revs)")
+    stopped = []
+    for i in range(count):
+        _wait_index(g, int(start + (i + 0.5) * step), f"stall {i + 1} of {count}")
+        t0 = time.monotonic()
+        child.send_signal(signal.SIGSTOP)
+        try:
+            time.sleep(ms / 1e3)
+        finally:
+            child.send_signal(signal.SIGCONT)
+        stopped.append(round((time.monotonic() - t0) * 1e3, 2))
+    return stopped
 
 
 def _identify(g: _Graph) -> dict:

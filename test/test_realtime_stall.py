@@ -1,0 +1,64 @@
+"""A controller process stalled for 30 ms (SIGSTOP/SIGCONT) in the middle of tracking leaves the cut unchanged
+within the noise and trips no watchdog when the command horizon covers it (issue 15's must-show test).
+
+Slow system test (~40 s): tracking at 3000 rpm in real time, spindle_plant and lqg_controller each in its own
+process (``realtime.run_realtime``), load 0, gains from a knowledge base (lock-step identification, as
+bench/bench_realtime.py does); 5 stalls of 30 ms spread over a 150-revolution (3 s) measure window.
+"""
+import pytest
+
+from planer_bringup import realtime, scenarios
+from spindle_control.controller import ControllerConfig
+from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
+
+RPM = 3000.0
+MEASURE_REVS = 150          # 3 s at 3000 rpm: holds 5 stalls after the plant report that opens the window
+STALLS, STALL_MS = 5, 30.0
+COVERED = 25                # predicted periods a 30 ms stall gives at least (some of it passes before a miss)
+
+
+@pytest.fixture(scope="module")
+def kb_path(tmp_path_factory):
+    ident = scenarios.identify_on_machine("rig", seed=0)
+    cfg = ControllerConfig()
+    kb = KnowledgeBase()
+    kb.store(KnowledgeBaseEntry(cutterhead_mass_g=realtime.KB_MASS_G, rpm=RPM, model=ident.model, alpha=cfg.alpha,
+                                beta=cfg.beta, rho=cfg.rho, gamma=cfg.gamma, kr=cfg.kr,
+                                inter_sample=ident.inter_sample, model_order=ident.order,
+                                fit_pct=ident.fit_pct_by_order[ident.order]))
+    path = str(tmp_path_factory.mktemp("kb") / "gains.yaml")
+    kb.save(path)
+    return path
+
+
+def _track(kb_path, horizon, stalls):
+    out = realtime.run_realtime("tracking", RPM, 0, horizon, 0, kb_path=kb_path, measure_revs=MEASURE_REVS,
+                                stalls=stalls, stall_controller_ms=STALL_MS if stalls else 0.0)
+    print(f"horizon {horizon}, {stalls} stalls: {out['average_error_pct']:.3f} %, settle+measure "
+          f"{out['deadline_settle_and_measure']}, stalls {out.get('stalls')}")     # seen with pytest -s
+    return out
+
+
+def test_stalled_controller_is_covered_by_the_horizon(kb_path):
+    plain = _track(kb_path, 50, 0)
+    stalled = _track(kb_path, 50, STALLS)
+    s, phase = stalled["stalls"], stalled["deadline_settle_and_measure"]
+    assert "stalls" not in plain
+    assert s["count"] == STALLS and len(s["stopped_ms"]) == STALLS and min(s["stopped_ms"]) >= STALL_MS
+    # the stalls happened and the horizon filled them (an unstalled run has some predicted periods too, on a
+    # busy machine tens to a couple of hundred in 3 s, so this alone does not prove the stops: stopped_ms does)
+    assert s["measure_counters"]["predicted"] >= STALLS * COVERED, s
+    assert phase["zero"] == 0 and phase["held"] == 0, phase
+    assert phase["driver_watchdog_trips"] == 0 and phase["controller_watchdog_trips"] == 0, phase
+    # The bound: 4 unstalled runs gave 0.32, 0.34, 0.40, 0.41 % (range 0.08 pp), 3 stalled ones 0.43, 0.47,
+    # 0.48 % (about +0.1 pp); the same stalls without a horizon give ~12 %.  0.3 pp (or half the unstalled figure
+    # if that is larger) is twice the largest stalled-unstalled difference seen and 40 times below the failure.
+    a, b = plain["average_error_pct"], stalled["average_error_pct"]
+    assert abs(b - a) < max(0.3, 0.5 * a), (a, b)
+
+
+def test_without_a_horizon_the_same_stalls_trip(kb_path):
+    out = _track(kb_path, 0, STALLS)
+    phase = out["deadline_settle_and_measure"]
+    assert out["stalls"]["measure_counters"]["predicted"] == 0
+    assert phase["driver_watchdog_trips"] > 0 or phase["zero"] > 0, phase
