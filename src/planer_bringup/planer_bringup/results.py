@@ -87,6 +87,17 @@ class _Doc:
     def num(self, *keys, obj=None) -> str:
         return self.number(self.get(*keys, kind="number", obj=obj))
 
+    def opt(self, *keys, obj=None) -> str:
+        """As ``num``, but a missing key, null or NaN reads "-" (figures a run may not have)."""
+        node = self.data if obj is None else obj
+        for key in keys:
+            if not isinstance(node, dict) or node.get(key) is None:
+                return "-"
+            node = node[key]
+        if isinstance(node, float) and node != node:
+            return "-"
+        return self.num(*keys, obj=obj)
+
 
 def _dotted(keys: tuple) -> str:
     return ".".join(str(k) for k in keys)
@@ -207,8 +218,8 @@ def _b_controller(d, b):
 
 
 def _b_controller_node(d, b):
-    rows = [[d.num("processes", obj=r), d.num("p50_us", obj=r), d.num("p99_us", obj=r), d.num("max_us", obj=r),
-             f"{d.num('missed_deadlines', obj=r)} of {d.num('samples', obj=r)}"]
+    rows = [[d.num("processes", obj=r), d.opt("p50_us", obj=r), d.opt("p99_us", obj=r), d.opt("max_us", obj=r),
+             f"{d.opt('missed_deadlines', obj=r)} of {d.opt('samples', obj=r)}"]
             for r in d.get("node_latency", obj=b, kind=list)]
     return ["Sample-to-command latency through `lqg_controller`, 1 kHz real time.", ""] + _table(
         ["processes", "p50 [us]", "p99 [us]", "max [us]", "missed deadlines"], rows)
@@ -250,24 +261,67 @@ def _b_vision(d, b):
             f"one undistortion {d.num('undistort_frames_per_s', obj=base)} frames/s."]
 
 
+def _b_realtime(d, b):
+    """bench/bench_realtime.py: each scenario's real-time runs against its lock-step figure."""
+    def row(label, figure, lockstep, r):
+        dl = d.get("deadline", obj=r, kind=dict)
+        return [label, d.num("horizon_samples", obj=r), d.num("load_processes", obj=r), figure,
+                d.opt(figure, obj=r), lockstep, d.opt("predicted_fraction", obj=dl),
+                f"{d.opt('driver_watchdog_trips', obj=dl)} + {d.opt('controller_watchdog_trips', obj=dl)}"]
+    rows = []
+    for scenario, s in d.get("scenarios", obj=b, kind=dict).items():
+        figure = d.get("figure", obj=s, kind=str)
+        lockstep = d.opt("lockstep", figure, obj=s)
+        rows += [row(scenario, figure, lockstep, r) for r in d.get("realtime", obj=s, kind=dict).values()]
+    ident = b.get("realtime_identify_load_2")
+    if isinstance(ident, dict):
+        r = d.get("realtime_identify_load_2", obj=b, kind=dict)
+        rows.append(row(f"tracking, Identify in real time (fit {d.opt('realtime_fit_pct', obj=r)} %, lock-step "
+                        f"{d.opt('lockstep_fit_pct', obj=r)} %)", "average_error_pct", "-", r))
+    return [f"Real time across processes at {d.opt('rpm', obj=b)} rpm ({b.get('preset', '-')} preset), against the "
+            "lock-step figure; trips: driver + controller watchdog over the whole run.", ""] + _table(
+        ["scenario", "horizon", "load", "figure", "real time", "lock-step", "predicted fraction", "trips"], rows)
+
+
 _BENCH = {"controller": _b_controller, "controller_node": _b_controller_node, "diagnosis": _b_diagnosis,
-          "plant_loop": _b_plant_loop, "surface": _b_surface, "vision": _b_vision}
+          "plant_loop": _b_plant_loop, "realtime": _b_realtime, "surface": _b_surface, "vision": _b_vision}
 
 
 # --- soak (out/soak.json, bench/soak.py) -------------------------------------------------------------
 
 def _soak(d: _Doc) -> list[str]:
     s = d.get("soak", kind=dict)
-    rows = [[d.num("t_end_s", obj=w), d.num("missed_deadlines", obj=w), d.num("p50_us", obj=w),
-             d.num("p99_us", obj=w), d.num("gaps_over_5_periods", obj=w), d.num("watchdog_trips", obj=w),
-             d.num("rearms", obj=w), d.get("tracking_fraction", obj=w), d.num("load_avg_1min", obj=w),
-             d.num("rss_mb", obj=w)] for w in d.get("windows", obj=s, kind=list)]
-    return [f"{d.num('minutes', obj=s)} min closed loop at 1 kHz real time: {d.num('missed_deadlines_total', obj=s)} "
-            f"missed deadlines, {d.num('watchdog_trips_total', obj=s)} watchdog trips, "
-            f"{d.num('rearms_total', obj=s)} re-arms, tracking at least {d.get('tracking_fraction_min', obj=s)} "
-            f"of each minute, RSS {d.get('rss_growth_mb_first_to_last_window', obj=s)} MB growth.", ""] + _table(
-        ["t [s]", "missed", "p50 [us]", "p99 [us]", "gaps > 5 ms", "trips", "re-arms", "tracking", "load",
-         "RSS [MB]"], rows)
+    out = _soak_run(d, s, "closed loop")
+    base = s.get("baseline_horizon_0")
+    if isinstance(base, dict):
+        out += [""] + _soak_run(d, d.get("baseline_horizon_0", obj=s, kind=dict), "baseline")
+        ratio = s.get("ratio_to_baseline_per_minute")
+        if isinstance(ratio, dict):
+            r = d.get("ratio_to_baseline_per_minute", obj=s, kind=dict)
+            x = {k: d.opt(k, obj=r) + ("x" if d.opt(k, obj=r) != "-" else "")
+                 for k in ("watchdog_trips", "driver_watchdog_trips", "zero_periods")}
+            out += ["", f"Per minute against the baseline: controller watchdog trips {x['watchdog_trips']}, driver "
+                        f"watchdog trips {x['driver_watchdog_trips']}, zero periods {x['zero_periods']}."]
+    return out
+
+
+def _soak_run(d: _Doc, s, label: str) -> list[str]:
+    """One soak run (bench/soak.py): its totals and a row per window; figures a window lacks read "-"."""
+    rows = [[d.num("t_end_s", obj=w), d.opt("samples", obj=w), d.opt("fresh", obj=w), d.opt("predicted", obj=w),
+             d.opt("held", obj=w), d.opt("zero", obj=w), d.opt("driver_watchdog_trips", obj=w),
+             d.opt("watchdog_trips", obj=w), d.opt("rearms", obj=w), d.opt("p50_us", obj=w), d.opt("p99_us", obj=w),
+             d.opt("rss_mb_plant", obj=w), d.opt("rss_mb_controller", obj=w)]
+            for w in d.get("windows", obj=s, kind=list)]
+    return [f"{label.capitalize()}: {d.num('minutes', obj=s)} min at 1 kHz real time, horizon "
+            f"{d.opt('horizon_samples', obj=s)} samples, {d.opt('load_processes', obj=s)} load processes: "
+            f"{d.opt('samples_total', obj=s)} periods, predicted fraction {d.opt('predicted_fraction', obj=s)}, "
+            f"{d.opt('zero_total', obj=s)} zero; watchdog trips {d.opt('driver_watchdog_trips_total', obj=s)} "
+            f"driver + {d.opt('watchdog_trips_total', obj=s)} controller, {d.opt('rearms_total', obj=s)} re-arms; "
+            f"tracking at least {d.opt('tracking_fraction_min', obj=s)} of each window; RSS growth "
+            f"{d.opt('rss_growth_mb_plant', obj=s)} MB plant, {d.opt('rss_growth_mb_controller', obj=s)} MB "
+            "controller.", ""] + _table(
+        ["t [s]", "samples", "fresh", "predicted", "held", "zero", "driver trips", "controller trips", "re-arms",
+         "p50 [us]", "p99 [us]", "RSS plant [MB]", "RSS controller [MB]"], rows)
 
 
 RENDER = {"demo": _demo, "bench": _bench, "soak": _soak}

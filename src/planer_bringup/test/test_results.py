@@ -103,3 +103,83 @@ def test_main_writes_the_document_and_names_each_missing_file(inputs, tmp_path, 
     err = capsys.readouterr().err
     assert code == 0 and "0.4321" in out.read_text()
     assert "nothing.json is missing (`make bench` writes it)" in err and f"wrote {out}" in err
+
+
+def _window(t_end_s, **over):
+    w = {"t_end_s": t_end_s, "samples": 60000, "fresh": 59000, "predicted": 990, "held": 0, "zero": 10,
+         "driver_watchdog_trips": 1, "late": 3, "skipped": 0, "stale_commands": 0, "missed_deadlines": 1000,
+         "predicted_fraction": 0.0165, "zero_fraction": 0.00017, "p50_us": 410.0, "p99_us": 2890.0,
+         "watchdog_trips": 2, "rearms": 2, "tracking_fraction": 0.9981, "controller_mode": 2, "last_fault_reason": "",
+         "load_avg_1min": 3.1, "rss_mb_plant": 101.5, "rss_mb_controller": 88.25, "rss_mb": 189.8}
+    w.update(over)
+    return w
+
+
+SOAK = {"soak": {
+    "minutes": 2.0, "horizon_samples": 50, "load_processes": 2,
+    "windows": [_window(60.0), _window(120.0, p50_us=None, p99_us=None, predicted_fraction=None, zero=None,
+                                       rss_mb_controller=88.75)],
+    "missed_deadlines_total": 2000, "watchdog_trips_total": 4, "driver_watchdog_trips_total": 2, "zero_total": 10,
+    "predicted_total": 1980, "rearms_total": 4, "samples_total": 120000, "predicted_fraction": 0.0165,
+    "tracking_fraction_min": 0.9981, "rss_growth_mb_first_to_last_window": 0.5, "rss_growth_mb_plant": 0.0,
+    "rss_growth_mb_controller": 0.5, "deadline": None,
+    "baseline_horizon_0": {"minutes": 1.0, "horizon_samples": 0, "load_processes": 2,
+                           "windows": [_window(60.0, predicted=0, zero=777, driver_watchdog_trips=31)],
+                           "watchdog_trips_total": 12, "driver_watchdog_trips_total": 31, "zero_total": 777,
+                           "rearms_total": 12, "samples_total": 60000, "predicted_fraction": 0.0,
+                           "tracking_fraction_min": None, "rss_growth_mb_plant": None,
+                           "rss_growth_mb_controller": None},
+    "ratio_to_baseline_per_minute": {"watchdog_trips": 0.1667, "driver_watchdog_trips": 0.03226,
+                                     "zero_periods": None}}}
+
+
+def _rt(figure_value, horizon, load, predicted_fraction, driver, controller):
+    return {"average_error_pct": figure_value, "horizon_samples": horizon, "load_processes": load,
+            "deadline": {"predicted_fraction": predicted_fraction, "driver_watchdog_trips": driver,
+                         "controller_watchdog_trips": controller, "latency_p50_us": float("nan")}}
+
+
+REALTIME = {"rpm": 3000.0, "preset": "rig", "seed": 0, "lockstep_identification": {"fit_pct": 97.5, "order": 4},
+            "scenarios": {"tracking": {"figure": "average_error_pct", "lockstep": {"average_error_pct": 0.2468},
+                                       "realtime": {"horizon_50_load_0": _rt(0.3969, 50, 0, 0.0421, 0, 0),
+                                                    "horizon_0_load_2": _rt(11.25, 0, 2, 0.0, 17, 3)}}},
+            "realtime_identify_load_2": dict(_rt(0.5123, 50, 2, 0.0777, 1, 0), lockstep_fit_pct=97.5,
+                                             realtime_fit_pct=96.25)}
+
+
+def test_the_soak_renders_its_windows_and_the_baseline_with_missing_figures_as_dashes(inputs):
+    inputs["soak"].write_text(json.dumps(SOAK))
+    text, notes = results.render(inputs, now=NOW)
+    soak = text[text.index("## Soak"):]
+    assert notes == []
+    assert "Closed loop: 2 min at 1 kHz real time, horizon 50 samples, 2 load processes: 120000 periods" in soak
+    assert "watchdog trips 2 driver + 4 controller, 4 re-arms" in soak
+    assert "| 60 | 60000 | 59000 | 990 | 0 | 10 | 1 | 2 | 2 | 410 | 2890 | 101.5 | 88.25 |" in soak
+    assert "| 120 | 60000 | 59000 | 990 | 0 | - | 1 | 2 | 2 | - | - | 101.5 | 88.75 |" in soak
+    assert "Baseline: 1 min at 1 kHz real time, horizon 0 samples" in soak and "| 777 | 31 |" in soak
+    assert "tracking at least - of each window; RSS growth - MB plant" in soak
+    assert "controller watchdog trips 0.1667x, driver watchdog trips 0.03226x, zero periods -." in soak
+
+
+def test_a_malformed_soak_window_is_one_line(inputs, tmp_path, capsys):
+    inputs["soak"].write_text(json.dumps({"soak": {"minutes": 1.0, "windows": [_window(60.0, fresh="many")]}}))
+    code = results.main(["--soak", str(inputs["soak"]), "--out", str(tmp_path / "r.md")])
+    err = capsys.readouterr().err
+    assert code == 2 and "soak.json: soak.windows.0.fresh should be a number, got 'many'" in err, err
+    inputs["soak"].write_text(json.dumps({"soak": {"minutes": 1.0, "windows": [{"samples": 5}]}}))
+    assert results.main(["--soak", str(inputs["soak"]), "--out", str(tmp_path / "r.md")]) == 2
+    assert "missing soak.windows.0.t_end_s" in capsys.readouterr().err
+
+
+def test_the_realtime_bench_renders_a_row_per_run_beside_the_lockstep_figure(inputs):
+    inputs["bench"].write_text(json.dumps({**BENCH, "realtime": REALTIME,
+                                           "controller_node": {"node_latency": [
+                                               {"processes": 1, "p50_us": None, "p99_us": None, "max_us": None,
+                                                "missed_deadlines": 0, "samples": 10500}]}}))
+    text, _ = results.render(inputs, now=NOW)
+    assert "### realtime" in text and "at 3000 rpm (rig preset)" in text
+    assert "| tracking | 50 | 0 | average_error_pct | 0.3969 | 0.2468 | 0.0421 | 0 + 0 |" in text
+    assert "| tracking | 0 | 2 | average_error_pct | 11.25 | 0.2468 | 0 | 17 + 3 |" in text
+    assert ("| tracking, Identify in real time (fit 96.25 %, lock-step 97.5 %) | 50 | 2 | average_error_pct | "
+            "0.5123 | - | 0.0777 | 1 + 0 |") in text
+    assert "| 1 | - | - | - | 0 of 10500 |" in text
