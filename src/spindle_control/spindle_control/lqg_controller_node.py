@@ -152,7 +152,8 @@ class LqgControllerNode(Node):
         self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         self.create_timer(0.1, self._publish_status)
         self.create_timer(GRAPH_POLL_S, self._poll_graph)
-        self.create_timer(self._period_s, self._on_watchdog)
+        # the watchdog looks 5 times per stall window: every period without a horizon, every 10 with H = 50
+        self.create_timer(self._period_s * max(1, self.controller.config.stall_periods // 5), self._on_watchdog)
         if self.watchdog_clock == "plant":
             self.create_timer(PLANT_CLOCK_POLL_S, self._follow_plant_clock)
         self._last_stamp = None
