@@ -63,6 +63,10 @@ def _sample(k, count=None, index_seen=True, a=0.0, b=0.0):
                          index_seen=index_seen, angle_rad=0.0, eddy_a_um=a, eddy_b_um=b, spindle_speed_rpm=1000.0)
 
 
+def _answered(probe, index: int) -> bool:
+    return bool(probe.commands) and probe.commands[-1].sample_index == index
+
+
 def test_watchdog_zero_volts_and_fault_when_samples_stop(ros_context, spin_nodes, wait_for):
     from planer_bringup.scenarios import appendix_b_model
     ctl = LqgControllerNode(context=ros_context)
@@ -73,13 +77,14 @@ def test_watchdog_zero_volts_and_fault_when_samples_stop(ros_context, spin_nodes
     for k in range(20):
         probe.sample_pub.publish(_sample(k))
         time.sleep(1e-3)
-    wait_for(lambda: len(probe.commands) == 20, what="20 answers")
+    # samples that queued up are caught up (estimator only) and only the newest is answered
+    wait_for(lambda: _answered(probe, 19), what="the answer to sample 19")
     stopped = time.monotonic()
     wait_for(lambda: ctl.controller.status().mode is Mode.FAULT, timeout_s=2, what="watchdog fault")
     assert time.monotonic() - stopped < 0.5
     assert "watchdog" in ctl.controller.status().fault_reason
     probe.sample_pub.publish(_sample(20))
-    wait_for(lambda: len(probe.commands) == 21, what="answer after the fault")
+    wait_for(lambda: _answered(probe, 20), what="answer after the fault")
     assert probe.commands[-1].voltage_b_v == 0.0 and probe.commands[-1].voltage_d_v == 0.0
     assert ctl.controller.status().watchdog_trips == 1
 
@@ -197,10 +202,11 @@ def test_operator_commands_identify_and_change_parameters(ros_context, spin_node
 @pytest.mark.parametrize("clock, trips", [("plant", False), ("wall", True)])
 def test_the_watchdog_follows_a_lockstep_plant_that_waits(clock, trips, ros_context, spin_nodes, wait_for):
     """A lock-step plant paced at 0.05x real time leaves 20 ms between samples: no fault when the watchdog
-    follows the plant's clock (the default), a trip when forced to the wall clock."""
+    follows the plant's clock (the default), a trip when forced to the wall clock (without a command horizon,
+    whose 50 ms would cover the 20 ms)."""
     from planer_bringup.scenarios import appendix_b_model
     plant = SpindlePlantNode(context=ros_context, parameter_overrides=_params(surface_revs=0, lockstep_max_speed=0.05))
-    ctl = LqgControllerNode(context=ros_context, parameter_overrides=_params(watchdog_clock=clock))
+    ctl = LqgControllerNode(context=ros_context, parameter_overrides=_params(watchdog_clock=clock, horizon_samples=0))
     ctl.controller.set_model(appendix_b_model())   # tracking: the watchdog guards a live loop
     spin_nodes(plant)
     spin_nodes(ctl)          # an executor of its own: the plant's pacing sleep must not hold the watchdog up
@@ -300,22 +306,22 @@ def test_a_controller_the_driver_does_not_obey_is_in_fault_not_tracking(ros_cont
     for k in range(10):
         probe.sample_pub.publish(_sample(k))
         time.sleep(1e-3)
-    wait_for(lambda: len(probe.commands) == 10, what="10 answers")
+    wait_for(lambda: _answered(probe, 9), what="the answer to sample 9")
     assert ctl.controller.status().mode is Mode.TRACKING
     for k in range(10, 40):
         s = _sample(k)
         s.commander = "/zero_controller"
         probe.sample_pub.publish(s)
         time.sleep(1e-3)
-    wait_for(lambda: len(probe.commands) == 40, what="answers while another commands")
+    wait_for(lambda: _answered(probe, 39), what="answers while another commands")
     status = ctl.controller.status()
     assert status.mode is Mode.FAULT and "not in charge: the driver obeys /zero_controller" in status.fault_reason
-    assert all(c.voltage_b_v == 0.0 and c.voltage_d_v == 0.0 for c in probe.commands[11:40])
+    assert all(c.voltage_b_v == 0.0 and c.voltage_d_v == 0.0 for c in probe.commands if 11 <= c.sample_index < 40)
     assert all(c.commander == "/lqg_controller" for c in probe.commands)
     for k in range(40, 70):
         s = _sample(k)
         s.commander = "/lqg_controller"
         probe.sample_pub.publish(s)
         time.sleep(1e-3)
-    wait_for(lambda: len(probe.commands) == 70, what="answers once obeyed again")
+    wait_for(lambda: _answered(probe, 69), what="answers once obeyed again")
     assert ctl.controller.status().mode is Mode.TRACKING and ctl.controller.status().rearms == 1
