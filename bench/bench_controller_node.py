@@ -24,9 +24,8 @@ from planer_msgs.msg import ActuatorCommand, SpindleSample
 from planer_tools import contract
 from planer_tools.node_main import freeze_start_up_objects
 from plant_sim.spindle_plant_node import SpindlePlantNode
-from spindle_control.controller import ControllerConfig
-from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from spindle_control.lqg_controller_node import LqgControllerNode
+from planer_bringup import realtime
 from planer_bringup.scenarios import identify_on_machine
 
 from benchlib import emit
@@ -50,16 +49,9 @@ class LatencyProbe(Node):
             self.latency_s.append(time.perf_counter() - t0)
 
 
-def identified_knowledge_base(path: str, rpm: float = 3000.0, cutterhead_mass_g: float = 190.0) -> str:
+def identified_knowledge_base(path: str, rpm: float = 3000.0) -> str:
     """Identify the simulated rig (core, sine sweep) and store the gains where lqg_controller loads them."""
-    ident = identify_on_machine("rig", seed=0)
-    cfg = ControllerConfig()
-    kb = KnowledgeBase()
-    kb.store(KnowledgeBaseEntry(cutterhead_mass_g=cutterhead_mass_g, rpm=rpm, model=ident.model, alpha=cfg.alpha,
-                                beta=cfg.beta, rho=cfg.rho, gamma=cfg.gamma, kr=cfg.kr,
-                                inter_sample=ident.inter_sample, model_order=ident.order))
-    kb.save(path)
-    return path
+    return realtime.save_gains(identify_on_machine("rig", seed=0), path, rpm)
 
 
 def _percentiles_us(values):

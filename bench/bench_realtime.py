@@ -16,8 +16,6 @@ import sys
 import tempfile
 
 from planer_bringup import realtime, scenarios
-from spindle_control.controller import ControllerConfig
-from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 
 from benchlib import emit
 
@@ -29,17 +27,6 @@ FIGURE = {"tracking": "average_error_pct", "imbalance": "reduction_pct"}
 DEADLINE_KEYS = ("samples", "fresh", "predicted", "held", "zero", "watchdog_trips", "driver_watchdog_trips",
                  "controller_watchdog_trips", "rearms", "late", "skipped", "latency_p50_us", "latency_p99_us",
                  "predicted_fraction", "zero_fraction")
-
-
-def _kb(path: str, ident) -> str:
-    cfg = ControllerConfig()
-    kb = KnowledgeBase()
-    kb.store(KnowledgeBaseEntry(cutterhead_mass_g=realtime.KB_MASS_G, rpm=RPM, model=ident.model, alpha=cfg.alpha,
-                                beta=cfg.beta, rho=cfg.rho, gamma=cfg.gamma, kr=cfg.kr,
-                                inter_sample=ident.inter_sample, model_order=ident.order,
-                                fit_pct=ident.fit_pct_by_order[ident.order]))
-    kb.save(path)
-    return path
 
 
 def _ratio(a, b):
@@ -74,7 +61,7 @@ def main(argv=None):
     result = {"rpm": RPM, "preset": PRESET, "seed": args.seed,
               "lockstep_identification": {"fit_pct": lockstep_fit, "order": int(ident.order)}, "scenarios": {}}
     with tempfile.TemporaryDirectory(prefix="planer-bench-rt-") as tmp:
-        kb_path = _kb(os.path.join(tmp, "kb.yaml"), ident)
+        kb_path = realtime.save_gains(ident, os.path.join(tmp, "kb.yaml"), RPM)
         for scenario in args.scenarios.split(","):
             run_lock = scenarios.run_tracking if scenario == "tracking" else scenarios.run_imbalance
             print(f"bench_realtime: {scenario} lock-step", file=sys.stderr, flush=True)

@@ -57,12 +57,7 @@ def _specs(args, horizon: int, kb_path: str, truth_path: str) -> list:
 
 
 def _counters(plant: dict) -> dict:
-    out = {}
-    for k in DELTA_KEYS:
-        try:
-            out[k] = int(float(plant[k]))
-        except (KeyError, ValueError):
-            pass
+    out = realtime.plant_counters(plant, DELTA_KEYS)
     for k in ("latency_p50_us", "latency_p99_us"):
         if k in plant:
             out[k] = float(plant[k])

@@ -8,8 +8,6 @@ bench/bench_realtime.py does); 5 stalls of 30 ms spread over a 150-revolution (3
 import pytest
 
 from planer_bringup import realtime, scenarios
-from spindle_control.controller import ControllerConfig
-from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 
 RPM = 3000.0
 MEASURE_REVS = 150          # 3 s at 3000 rpm: holds 5 stalls after the plant report that opens the window
@@ -20,15 +18,7 @@ COVERED = 25                # predicted periods a 30 ms stall gives at least (so
 @pytest.fixture(scope="module")
 def kb_path(tmp_path_factory):
     ident = scenarios.identify_on_machine("rig", seed=0)
-    cfg = ControllerConfig()
-    kb = KnowledgeBase()
-    kb.store(KnowledgeBaseEntry(cutterhead_mass_g=realtime.KB_MASS_G, rpm=RPM, model=ident.model, alpha=cfg.alpha,
-                                beta=cfg.beta, rho=cfg.rho, gamma=cfg.gamma, kr=cfg.kr,
-                                inter_sample=ident.inter_sample, model_order=ident.order,
-                                fit_pct=ident.fit_pct_by_order[ident.order]))
-    path = str(tmp_path_factory.mktemp("kb") / "gains.yaml")
-    kb.save(path)
-    return path
+    return realtime.save_gains(ident, str(tmp_path_factory.mktemp("kb") / "gains.yaml"), RPM)
 
 
 def _track(kb_path, horizon, stalls):

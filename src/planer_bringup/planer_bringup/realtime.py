@@ -41,7 +41,7 @@ import numpy as np
 from .graph_runner import GraphError, NodeSpec, _Graph
 
 __all__ = ["REALTIME_SCENARIOS", "cpu_load", "run_realtime", "load_truth", "truth_window", "evaluate",
-           "deadline_block"]
+           "deadline_block", "save_gains", "plant_counters"]
 
 REALTIME_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance", "cutting")
 PRESETS = ("rig", "appendix-b")
@@ -246,9 +246,24 @@ def _status(st) -> dict:
             "tracking_samples": int(st.tracking_samples), "last_fault_reason": st.last_fault_reason}
 
 
-def _counters(plant: dict) -> dict:
+def save_gains(ident, path: str, rpm: float) -> str:
+    """Store an identification with the default gains where lqg_controller loads them (knowledge_base_path)."""
+    from spindle_control.controller import ControllerConfig
+    from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
+    cfg = ControllerConfig()
+    kb = KnowledgeBase()
+    kb.store(KnowledgeBaseEntry(cutterhead_mass_g=KB_MASS_G, rpm=rpm, model=ident.model, alpha=cfg.alpha,
+                                beta=cfg.beta, rho=cfg.rho, gamma=cfg.gamma, kr=cfg.kr,
+                                inter_sample=ident.inter_sample, model_order=ident.order,
+                                fit_pct=ident.fit_pct_by_order[ident.order]))
+    kb.save(path)
+    return path
+
+
+def plant_counters(plant: dict, keys=PLANT_STATUS_KEYS) -> dict:
+    """The plant's /diagnostics KeyValues as integers (the ``keys`` present)."""
     out = {}
-    for k in PLANT_STATUS_KEYS:
+    for k in keys:
         try:
             out[k] = int(float(plant[k]))
         except (KeyError, ValueError):
@@ -278,7 +293,7 @@ def _plant_report(g: _Graph, what: str) -> dict:
     """The plant's next /diagnostics counters (1 Hz)."""
     n = g.observer.plant_reports
     g.spin_until(lambda: g.observer.plant_reports > n, what, 30)
-    return _counters(g.observer.plant)
+    return plant_counters(g.observer.plant)
 
 
 def _gt_block_after(g: _Graph, x_mm: float, what: str):
