@@ -3,15 +3,18 @@
 tracking and imbalance at 3000 rpm, spindle_plant (mode realtime) and lqg_controller each in its own
 process, for the command horizon {default 50, 0} x {0, 2} CPU-bound load processes; beside them the
 lock-step figure of the same scenario, preset and seed (in-process, ``scenarios.run_tracking`` /
-``run_imbalance``). To keep the bench bounded the model is identified once (lock-step, the same result the
-lock-step figures use) and loaded by lqg_controller from a knowledge base; one more tracking run under
-load 2 identifies in real time through Identify, its fit reported next to the lock-step fit.
+``run_imbalance``), for each of the plant seeds (``--seeds``, default 0, 1, 2: the figures depend on the
+noise and power-up angle by more than real time changes them, so one seed says little; medians are reported
+and the ratio is taken seed by seed). To keep the bench bounded the model is identified once (lock-step,
+the same result the lock-step figures use) and loaded by lqg_controller from a knowledge base; one more
+tracking run under load 2 identifies in real time through Identify, its fit reported next to the lock-step fit.
 Ratios: real-time / lock-step average error (reduction for imbalance), predicted fraction of the periods,
 horizon 0 / default.
 """
 import argparse
 import math
 import os
+import statistics
 import sys
 import tempfile
 
@@ -49,43 +52,74 @@ def _brief(out: dict, scenario: str) -> dict:
     return keep
 
 
+def _median(values):
+    vals = [v for v in values if isinstance(v, (int, float)) and math.isfinite(v)]
+    return float(statistics.median(vals)) if vals else None
+
+
+def _controlled_phase(runs: list) -> dict:
+    """The settle + measure counters summed over the seeds' runs (start-up and shutdown excluded)."""
+    keys = ("samples_published", "fresh", "predicted", "held", "zero", "late", "skipped", "driver_watchdog_trips",
+            "controller_watchdog_trips", "controller_rearms")
+    total = {k: sum(int(r.get("deadline_settle_and_measure", {}).get(k) or 0) for r in runs) for k in keys}
+    n = total["samples_published"]
+    total["predicted_fraction"] = total["predicted"] / n if n else None
+    total["zero_fraction"] = total["zero"] / n if n else None
+    return total
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", default="0,1,2", help="plant seeds (noise and power-up angle), comma-separated")
     p.add_argument("--scenarios", default="tracking,imbalance")
     p.add_argument("--out")
     args = p.parse_args(argv)
+    seeds = [int(v) for v in args.seeds.split(",")]
     print("bench_realtime: lock-step identification", file=sys.stderr, flush=True)
-    ident = scenarios.identify_on_machine(PRESET, args.seed)
+    ident = scenarios.identify_on_machine(PRESET, seeds[0])
     lockstep_fit = float(ident.fit_pct_by_order[ident.order])
-    result = {"rpm": RPM, "preset": PRESET, "seed": args.seed,
+    result = {"rpm": RPM, "preset": PRESET, "seeds": seeds,
               "lockstep_identification": {"fit_pct": lockstep_fit, "order": int(ident.order)}, "scenarios": {}}
     with tempfile.TemporaryDirectory(prefix="planer-bench-rt-") as tmp:
         kb_path = realtime.save_gains(ident, os.path.join(tmp, "kb.yaml"), RPM)
         for scenario in args.scenarios.split(","):
             run_lock = scenarios.run_tracking if scenario == "tracking" else scenarios.run_imbalance
-            print(f"bench_realtime: {scenario} lock-step", file=sys.stderr, flush=True)
-            lock = run_lock(RPM, PRESET, args.seed, ident)
             figure = FIGURE[scenario]
-            s = {"figure": figure, "lockstep": {figure: lock[figure]}, "realtime": {}}
+            lock = {}
+            for seed in seeds:
+                print(f"bench_realtime: {scenario} lock-step, seed {seed}", file=sys.stderr, flush=True)
+                lock[seed] = run_lock(RPM, PRESET, seed, ident)[figure]
+            s = {"figure": figure, "lockstep": {figure: _median(lock.values()), "by_seed": lock}, "realtime": {}}
             for horizon in HORIZONS:
                 for load in LOADS:
                     name = f"horizon_{horizon}_load_{load}"
-                    print(f"bench_realtime: {scenario} real time, {name}", file=sys.stderr, flush=True)
-                    out = realtime.run_realtime(scenario, RPM, args.seed, horizon, load, preset=PRESET,
-                                                kb_path=kb_path)
-                    s["realtime"][name] = r = _brief(out, scenario)
-                    r["realtime_over_lockstep"] = _ratio(r[figure], lock[figure])
+                    by_seed = {}
+                    for seed in seeds:
+                        print(f"bench_realtime: {scenario} real time, {name}, seed {seed}", file=sys.stderr,
+                              flush=True)
+                        out = realtime.run_realtime(scenario, RPM, seed, horizon, load, preset=PRESET,
+                                                    kb_path=kb_path)
+                        by_seed[seed] = r = _brief(out, scenario)
+                        r["realtime_over_lockstep"] = _ratio(r[figure], lock[seed])
+                    runs = list(by_seed.values())
+                    s["realtime"][name] = {
+                        figure: _median(r[figure] for r in runs), "horizon_samples": horizon, "load_processes": load,
+                        "realtime_over_lockstep": _median(r["realtime_over_lockstep"] for r in runs),
+                        "deadline": _controlled_phase(runs), "by_seed": by_seed}
             for load in LOADS:
                 h0, h = s["realtime"][f"horizon_0_load_{load}"], s["realtime"][f"horizon_{HORIZONS[0]}_load_{load}"]
                 s[f"horizon_0_over_default_load_{load}"] = {
                     figure: _ratio(h0[figure], h[figure]),
-                    "watchdog_trips": _ratio(h0["deadline"]["watchdog_trips"], h["deadline"]["watchdog_trips"]),
-                    "zero": _ratio(h0["deadline"].get("zero"), h["deadline"].get("zero"))}
+                    "zero_periods": (h0["deadline"]["zero"], h["deadline"]["zero"]),
+                    "watchdog_trips": (h0["deadline"]["driver_watchdog_trips"] + h0["deadline"][
+                        "controller_watchdog_trips"], h["deadline"]["driver_watchdog_trips"] + h["deadline"][
+                        "controller_watchdog_trips"])}
             result["scenarios"][scenario] = s
         print("bench_realtime: tracking, real-time Identify under load 2", file=sys.stderr, flush=True)
-        out = realtime.run_realtime("tracking", RPM, args.seed, HORIZONS[0], 2, preset=PRESET, kb_path=None)
-        result["realtime_identify_load_2"] = dict(_brief(out, "tracking"), lockstep_fit_pct=lockstep_fit,
+        out = realtime.run_realtime("tracking", RPM, seeds[0], HORIZONS[0], 2, preset=PRESET, kb_path=None)
+        brief = _brief(out, "tracking")
+        result["realtime_identify_load_2"] = dict(brief, deadline=_controlled_phase([brief]),
+                                                  lockstep_fit_pct=lockstep_fit,
                                                   realtime_fit_pct=out["identification"]["fit_pct"])
     emit(result, args.out, indent=2)
 

@@ -278,8 +278,9 @@ def _b_realtime(d, b):
         r = d.get("realtime_identify_load_2", obj=b, kind=dict)
         rows.append(row(f"tracking, Identify in real time (fit {d.opt('realtime_fit_pct', obj=r)} %, lock-step "
                         f"{d.opt('lockstep_fit_pct', obj=r)} %)", "average_error_pct", "-", r))
-    return [f"Real time across processes at {d.opt('rpm', obj=b)} rpm ({b.get('preset', '-')} preset), against the "
-            "lock-step figure; trips: driver + controller watchdog over the whole run.", ""] + _table(
+    return [f"Real time across processes at {d.opt('rpm', obj=b)} rpm ({b.get('preset', '-')} preset), against "
+            "the lock-step figure (medians over the plant seeds; lock-step on the same seeds); predicted fraction "
+            "and trips (driver + controller watchdog) over the settle and measure windows.", ""] + _table(
         ["scenario", "horizon", "load", "figure", "real time", "lock-step", "predicted fraction", "trips"], rows)
 
 
