@@ -278,6 +278,7 @@ class ReferenceProfile:
         self.table_um = self.evaluate_um(self.theta_grid_rad)
         self._scale = self.table_points / TWO_PI
         self._tab = self.table_um.tolist() + [float(self.table_um[0])]
+        self._tab_grid = None
 
     def evaluate_um(self, theta_rad) -> np.ndarray:
         """Front-bearing reference r(theta) [um] (eq. 7.6 with the trapezoid of Figure 8.1)."""
@@ -312,8 +313,10 @@ class ReferenceProfile:
 
     def values_um(self, theta_rad: np.ndarray, advance_rad: float = 0.0) -> np.ndarray:
         """``value_um`` at many angles at once (the command horizon's future angles)."""
+        if self._tab_grid is None:           # built on first use: most profiles never predict
+            self._tab_grid = (np.arange(self.table_points + 1, dtype=float), np.asarray(self._tab))
         x = np.mod(np.asarray(theta_rad, dtype=float) + advance_rad, TWO_PI) * self._scale
-        return np.interp(x, np.arange(self.table_points + 1, dtype=float), self._tab)
+        return np.interp(x, *self._tab_grid)
 
     def fourier_um(self, harmonics: int) -> np.ndarray:
         """Complex Fourier coefficients R_h, h = 0..harmonics, r = R_0 + sum Re(R_h e^{i h theta})."""
