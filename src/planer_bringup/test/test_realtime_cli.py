@@ -26,7 +26,7 @@ from planer_bringup.graph_runner import GraphError
     (["cutting", "--processes", "--horizon", "0"], "--horizon is for --realtime runs"),
     (["tracking", "--processes", "--realtime", "--load", "two"], "argument --load: invalid int value"),
     (["cutting", "--processes", "--realtime", "--preset", "appendix-b"], "cutting runs the rig preset"),
-    (["tracking", "--processes", "--realtime", "--png", "out/t.png"], "--png draws lock-step runs"),
+    (["tracking", "--processes", "--realtime", "--png", "t.png"], "--png draws lock-step runs"),
 ])
 def test_bad_realtime_flags_are_one_line_and_exit_2(capsys, argv, expected):
     assert machine_cli.main(argv) == 2
