@@ -3,11 +3,14 @@
 tracking and imbalance at 3000 rpm, spindle_plant (mode realtime) and lqg_controller each in its own
 process, for the command horizon {default 50, 0} x {0, 2} CPU-bound load processes; beside them the
 lock-step figure of the same scenario, preset and seed (in-process, ``scenarios.run_tracking`` /
-``run_imbalance``), for each of the plant seeds (``--seeds``, default 0, 1, 2: the figures depend on the
-noise and power-up angle by more than real time changes them, so one seed says little; medians are reported
-and the ratio is taken seed by seed). To keep the bench bounded the model is identified once (lock-step,
-the same result the lock-step figures use) and loaded by lqg_controller from a knowledge base; one more
-tracking run under load 2 identifies in real time through Identify, its fit reported next to the lock-step fit.
+``run_imbalance``). Choices:
+* Plant seeds 0, 1, 2 (``--seeds``): the figure depends on the noise and power-up angle by more than real
+  time changes it, so one seed says little; medians are reported and the ratio is taken seed by seed.
+* 100 revolutions measured (the scenarios' 20 leave the figure noisier).
+* The tracking reference is the plant spindle_plant runs: stepped once per period with its sub-step
+  ground truth (``oversample=1``).
+* The model is identified once (lock-step) and loaded by lqg_controller from a knowledge base; one more
+  tracking run under load 2 identifies in real time through Identify, its fit beside the lock-step fit.
 Ratios: real-time / lock-step average error (reduction for imbalance), predicted fraction of the periods,
 horizon 0 / default.
 """
@@ -27,6 +30,7 @@ PRESET = "rig"
 HORIZONS = (50, 0)
 LOADS = (0, 2)
 FIGURE = {"tracking": "average_error_pct", "imbalance": "reduction_pct"}
+MEASURE_REVS = 100      # 2 s at 3000 rpm: five times the scenarios' 20, the figure's noise shrinks with it
 DEADLINE_KEYS = ("samples", "fresh", "predicted", "held", "zero", "watchdog_trips", "driver_watchdog_trips",
                  "controller_watchdog_trips", "rearms", "late", "skipped", "latency_p50_us", "latency_p99_us",
                  "predicted_fraction", "zero_fraction")
@@ -83,7 +87,12 @@ def main(argv=None):
     with tempfile.TemporaryDirectory(prefix="planer-bench-rt-") as tmp:
         kb_path = realtime.save_gains(ident, os.path.join(tmp, "kb.yaml"), RPM)
         for scenario in args.scenarios.split(","):
-            run_lock = scenarios.run_tracking if scenario == "tracking" else scenarios.run_imbalance
+            if scenario == "tracking":     # the plant spindle_plant runs: stepped once per period, sub-step truth
+                def run_lock(*a):
+                    return scenarios.run_tracking(*a, oversample=1, measure_revs=MEASURE_REVS)
+            else:
+                def run_lock(*a):
+                    return scenarios.run_imbalance(*a, measure_revs=MEASURE_REVS)
             figure = FIGURE[scenario]
             lock = {}
             for seed in seeds:
@@ -98,7 +107,7 @@ def main(argv=None):
                         print(f"bench_realtime: {scenario} real time, {name}, seed {seed}", file=sys.stderr,
                               flush=True)
                         out = realtime.run_realtime(scenario, RPM, seed, horizon, load, preset=PRESET,
-                                                    kb_path=kb_path)
+                                                    kb_path=kb_path, measure_revs=MEASURE_REVS)
                         by_seed[seed] = r = _brief(out, scenario)
                         r["realtime_over_lockstep"] = _ratio(r[figure], lock[seed])
                     runs = list(by_seed.values())

@@ -8,6 +8,8 @@ is a callback, so the loop itself exists once.
 """
 from __future__ import annotations
 
+import numpy as np
+
 from spindle_control.controller_io import Sample
 
 __all__ = ["LockStep"]
@@ -16,10 +18,13 @@ __all__ = ["LockStep"]
 class LockStep:
     """Advances ``machine`` (``plant_sim.machine.SimulatedSpindle``) in control periods."""
 
-    def __init__(self, machine, oversample: int):
+    def __init__(self, machine, oversample: int, truth: bool = False):
+        """``truth``: fill ``self.truth`` with the machine's sub-step ground truth every step
+        (``SimulatedSpindle.step(..., truth)``), for a machine stepped once per period."""
         self.machine = machine
         self.oversample = int(oversample)
         self.reading = machine.last_reading
+        self.truth = np.zeros((machine.truth_substeps, 2)) if truth else None
 
     def run(self, periods: int, controller=None, on_step=None, on_period=None) -> None:
         """``periods`` control periods with ``controller`` (None: 0 V).
@@ -28,7 +33,7 @@ class LockStep:
         control period, returning True stops the loop there.
         """
         m, os_ = self.machine, self.oversample
-        step = m.step
+        step = m.step if self.truth is None else (lambda vb, vd, _s=m.step, _t=self.truth: _s(vb, vd, _t))
         r = self.reading
         for k in range(periods):
             if controller is not None:

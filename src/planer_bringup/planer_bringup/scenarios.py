@@ -105,7 +105,9 @@ class Harness:
             kw.update(control_period_s=cp, integration_step_s=min(1e-4, cp))
         kw.update(plant_overrides or {})
         self.machine = SimulatedSpindle(SpindleConfig(**kw), seed=seed)
-        self.loop = LockStep(self.machine, self.oversample)
+        # stepped once per period (oversample 1, as spindle_plant does): record the sub-step ground truth
+        self._rows = self.machine.truth_substeps if self.oversample == 1 else 1
+        self.loop = LockStep(self.machine, self.oversample, truth=self._rows > 1)
         self.controller = controller
         self.progress = progress
 
@@ -120,13 +122,26 @@ class Harness:
         """Advance ``periods`` control periods; with ``record`` returns arrays at the plant rate."""
         on_step = on_period = None
         if record:
-            n = periods * self.oversample
+            rows = self._rows
+            n = periods * self.oversample * rows
             t, ang, ych, volt = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
             rev = np.empty(n, dtype=np.int64)
             j = 0
+            prev = [self.loop.reading]
 
             def on_step(r):
                 nonlocal j
+                if rows > 1:                   # the sub-steps of the period that r closes
+                    tr, p = self.loop.truth, prev[0]
+                    wraps = tr[:, 0] >= TWO_PI
+                    t[j:j + rows] = p.time_s + (r.time_s - p.time_s) * np.arange(1, rows + 1) / rows
+                    ang[j:j + rows] = tr[:, 0] - TWO_PI * wraps
+                    ych[j:j + rows] = tr[:, 1]
+                    rev[j:j + rows] = p.revolution + wraps
+                    volt[j:j + rows] = 0.5 * (r.applied_voltage_d_v - r.applied_voltage_b_v)
+                    prev[0] = r
+                    j += rows
+                    return
                 t[j] = r.time_s
                 ang[j] = r.true_angle_rad
                 ych[j] = r.cutterhead_vertical_um
@@ -257,8 +272,12 @@ def _settle_and_measure(h: Harness, settle_s: float, measure_revs: int, label: s
 
 def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model: StateSpaceModel | None = None,
                  config: ControllerConfig | None = None, imbalance=None, reference: RunoutReference | None = None,
-                 settle_s: float = 1.5, measure_revs: int = 20, progress: bool = False, keep_record: bool = False):
-    """Table 8.1 pulse trains (6, 8, 5, 0 um at knives 60/560/1060/1560 counts) tracked at ``rpm``."""
+                 settle_s: float = 1.5, measure_revs: int = 20, progress: bool = False, keep_record: bool = False,
+                 oversample: int | None = None):
+    """Table 8.1 pulse trains (6, 8, 5, 0 um at knives 60/560/1060/1560 counts) tracked at ``rpm``.
+
+    ``oversample`` 1: the machine stepped once per period with its sub-step ground truth, the plant
+    ``spindle_plant`` runs (its sensors read once per period); None: 10 steps per period (rig)."""
     ref = reference if reference is not None else table_8_1_reference(rpm)
     cfg = config if config is not None else preset_controller_config(preset)
     if model is None:
@@ -266,7 +285,7 @@ def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model:
     model, grey = _split(model)
     radii = tuple(60.0 + e * 1e-3 for e in ref.runout_um)
     ctl = SpindleController(cfg, model, grey)
-    h = Harness(preset, rpm, seed, ctl, ref.knife_position_counts, radii, progress=progress)
+    h = Harness(preset, rpm, seed, ctl, ref.knife_position_counts, radii, oversample=oversample, progress=progress)
     if imbalance:
         h.machine.set_added_imbalance(imbalance)
     h.run(5)
