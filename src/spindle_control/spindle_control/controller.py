@@ -43,7 +43,7 @@ from .control_law import ControlLaw
 from .controller_config import (LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, LiveChange,
                                 finite_number)
 from .controller_io import Command, ControllerStatus, Mode, Sample
-from .identification import IdentificationResult
+from .identification import IdentificationResult, identify
 from .inter_sample import InterSampleModel
 from .lqg import LqgDesignError, LqgGains, design_lqg
 from .output_limit import OutputLimiter
@@ -283,24 +283,50 @@ class SpindleController:
         return self.sweep.pending
 
     def finish_identification(self) -> IdentificationResult:
-        """N4SID + PEM on the recorded sweep, order choice, re-design (may take ~1 s; call off the loop)."""
+        """N4SID + PEM on the recorded sweep, order choice, re-design (may take ~1 s; call off the loop).
+
+        The same in two steps, so that the samples keep being answered (0 V) meanwhile:
+        ``identify_recorded`` (the computation; it only reads the record taken from the recorder, so it
+        may run in another thread) and ``install_identification`` (between samples)."""
         if not self.sweep.pending:
             raise IdentificationError(NO_SWEEP)
         try:
-            res = self.sweep.identify()
+            res = self.identify_recorded()
+        except IdentificationError as err:
+            self.fail_identification(err)
+            raise
+        self.install_identification(res)
+        self.stream.restart()      # the computation may have taken many periods: restart the stream checks
+        return res
+
+    def identify_recorded(self) -> IdentificationResult:
+        """N4SID + PEM + order choice on the recorded sweep; the controller answers 0 V until
+        ``install_identification`` (or ``fail_identification``)."""
+        u, y, cfg, spindle_hz = self.sweep.take()
+        return identify(u, y, cfg, spindle_hz=spindle_hz)
+
+    def install_identification(self, res: IdentificationResult) -> None:
+        """Re-design on an identified model and track (call between samples)."""
+        if self._mode is not Mode.IDENTIFYING:
+            raise IdentificationError(f"identification result dropped: the controller left identification "
+                                      f"({self.sweep.message or self._mode})")
+        try:
             self.set_model(res.model, res.inter_sample)
         except (IdentificationError, LqgDesignError) as err:
-            prev = self._mode_before_sweep
-            self._mode = prev if prev is not Mode.IDENTIFYING else Mode.IDLE
-            if self.gains is None:
-                self._mode = Mode.IDLE
-            self.sweep.message = f"identification failed: {err}"
+            self.fail_identification(err)
             raise
         self.last_identification = res
         self._mode = Mode.TRACKING
         self._reset_loop_state()
-        self.stream.restart()      # the computation may have taken many periods: restart the stream checks
-        return res
+
+    def fail_identification(self, err: Exception) -> None:
+        """The identification ended without a model: back to the mode before the sweep."""
+        if self._mode is Mode.IDENTIFYING:
+            prev = self._mode_before_sweep
+            self._mode = prev if prev is not Mode.IDENTIFYING else Mode.IDLE
+            if self.gains is None:
+                self._mode = Mode.IDLE
+        self.sweep.message = f"identification failed: {err}"
 
     def abort_identification(self, reason: str = "aborted") -> None:
         if self._mode is Mode.IDENTIFYING:

@@ -21,7 +21,9 @@ subscription handle's ``take_message`` is what rclpy's own executors call.
 
 The Identify service lives on a companion node spun by its own thread: the sweep needs the
 sample stream to keep flowing through the main executor while the service call waits, and
-rclpy's EventsExecutor has no coroutine callbacks.
+rclpy's EventsExecutor has no coroutine callbacks. With a real-time plant, N4SID + PEM (a second or
+more) run in a worker thread on the recorded sweep while the samples are answered with 0 V, and the
+model is installed between two samples; with a lock-step plant (which waits) they run in the callback.
 """
 import os
 import sys
@@ -126,9 +128,9 @@ class LqgControllerNode(Node):
         self._identify_request = None     # set by the service thread, taken by the sample callback
         self._identify_done = threading.Event()
         self._identify_result = None
-        self._paused_s = 0.0   # wall time spent identifying in the sample thread, not a sensor dropout
         self._sweeping = False          # a sweep started for an Identify call is running
-        self._finishing = False         # N4SID + PEM running in the sample thread (no samples meanwhile)
+        self._finishing = False         # N4SID + PEM running in a worker thread (the samples get 0 V meanwhile)
+        self._identified = None         # (result, error, rpm) from the worker, installed at the next sample
         self._abort_reason = None       # set by the service thread, taken by the sample callback
         self._wall_watchdog = self.watchdog_clock != "none"   # 'plant': on until the plant says lockstep
         self._plant_modes = {}          # (namespace, name) of each sample publisher -> its 'mode' or None
@@ -192,6 +194,8 @@ class LqgControllerNode(Node):
                 changes, self._live_change, self._live_limits = self._live_change, None, {}
             for change in changes:
                 ctl.apply_live_change(change)
+        if self._identified is not None:
+            self._install_identification()
         if self._identify_request is not None:
             self._start_identification()
         if self._abort_reason is not None:
@@ -215,13 +219,13 @@ class LqgControllerNode(Node):
             self.cmd_pub.publish(msg)
             self.commands += 1
         self._last_stamp = s.stamp
-        if ctl.identification_pending:
+        if ctl.identification_pending and not self._finishing:
             self._finish_identification(s.spindle_speed_rpm)
         elif self._sweeping and ctl.mode is not Mode.IDENTIFYING:
             self._sweep_ended()
 
     def _clock_s(self) -> float:
-        return time.monotonic() - self._paused_s
+        return time.monotonic()
 
     def _on_watchdog(self):
         if self._wall_watchdog and self.controller.watchdog(self._clock_s()):
@@ -434,13 +438,46 @@ class LqgControllerNode(Node):
         self._identify_done.set()
 
     def _finish_identification(self, rpm: float):
-        started = time.monotonic()
+        """N4SID + PEM (a second or more).  Real time (wall-clock watchdog on): in a worker thread, the
+        samples keep being answered with 0 V meanwhile so the stream never backs up, and the result is
+        installed between two samples.  Lock-step: here, since the plant waits (deterministic runs)."""
         self._sweeping, self._finishing = False, True
-        try:
-            result = self.controller.finish_identification()
-        except (IdentificationError, ValueError) as exc:
-            self._identify_result = (False, str(exc), None)
+        if not self._wall_watchdog:
+            try:
+                result = self.controller.finish_identification()
+            except (IdentificationError, ValueError) as exc:
+                self._identification_ended(None, exc, rpm)
+            else:
+                self._identification_ended(result, None, rpm)
+            return
+
+        def work():
+            try:
+                self._identified = (self.controller.identify_recorded(), None, rpm)
+            except (IdentificationError, ValueError) as exc:
+                self._identified = (None, exc, rpm)
+            self._finishing = False
+        threading.Thread(target=work, name="identification", daemon=True).start()
+
+    def _install_identification(self):
+        """In the sample thread: install the worker's model (or its failure)."""
+        result, error, rpm = self._identified
+        self._identified = None
+        if error is None:
+            try:
+                self.controller.install_identification(result)
+            except (IdentificationError, ValueError) as exc:
+                error = exc
         else:
+            self.controller.fail_identification(error)
+        self._identification_ended(result if error is None else None, error, rpm)
+
+    def _identification_ended(self, result, error, rpm: float):
+        """Speed design, knowledge base, and the answer to the Identify call."""
+        try:
+            if error is not None:
+                self._identify_result = (False, str(error), None)
+                return
             self.controller.prepare_speed(rpm)
             entry = KnowledgeBaseEntry(cutterhead_mass_g=self.cutterhead_mass_g, rpm=rpm, model=result.model,
                                        **self._gains(), inter_sample=result.inter_sample, model_order=result.order,
@@ -451,9 +488,8 @@ class LqgControllerNode(Node):
             fit = result.fit_pct_by_order[result.order]
             self._identify_result = (True, f"order {result.order}, fit {fit:.1f} % (half-split validation)", result)
         finally:
-            self._paused_s += time.monotonic() - started
             self._finishing = False
-        self._identify_done.set()
+            self._identify_done.set()
 
     def _gains(self) -> dict:
         c = self.controller.config

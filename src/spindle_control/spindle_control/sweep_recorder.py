@@ -80,11 +80,17 @@ class SweepRecorder:
         self.pending = False
         self.message = message
 
-    def identify(self) -> IdentificationResult:
-        """N4SID + PEM on the recorded sweep, order choice (raises ``IdentificationError``)."""
+    def take(self) -> tuple:
+        """The recorded sweep (u, y, config, spindle_hz); the recorder is then idle (0 V, not playing)."""
         if not self.pending:
             raise IdentificationError(NO_SWEEP)
         u, y = np.array(self._u), np.array(self._y)
         rpm = self._rpm
         self.pending = False
-        return identify(u, y, self.config, spindle_hz=rpm / 60.0 if rpm > 0 else None)
+        self._sweep = None
+        return u, y, self.config, (rpm / 60.0 if rpm > 0 else None)
+
+    def identify(self) -> IdentificationResult:
+        """N4SID + PEM on the recorded sweep, order choice (raises ``IdentificationError``)."""
+        u, y, cfg, spindle_hz = self.take()
+        return identify(u, y, cfg, spindle_hz=spindle_hz)
