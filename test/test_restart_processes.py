@@ -52,6 +52,7 @@ def test_killed_controller_restarts_into_tracking(ros_context, spin_nodes, wait_
         assert plant.machine.last_reading.applied_voltage_d_v == 0.0
         statuses.clear()
         commands.clear()
+        started_at = plant.machine.last_reading.sample_index
         second = subprocess.Popen(args, env=ros_env, stderr=logs[1], text=True)
         try:
             wait_for(tracking_with_reference, timeout_s=60, what="restarted controller tracking the reference")
@@ -74,13 +75,18 @@ def test_killed_controller_restarts_into_tracking(ros_context, spin_nodes, wait_
         # The reference came from the latched topic: published once, long before this process existed.
         assert reference.revision == 1 and statuses[-1].reference_revision == 1
         # The restarted controller joined a stream whose encoder had its index long ago (index_seen true
-        # from its first sample); it acquires the index itself at the first wrap it sees.
+        # from its first sample); it acquires the index itself at the first wrap it sees. Samples that
+        # queued up while it started are caught up (estimator only, not answered), so that wrap may lie
+        # before its first answer: a wrap after it was started, no later than the first after that answer.
         k0 = commands[0].sample_index
         assert counts[k0][1]                              # the driver's index_seen was already true
-        cross = next(k for k in sorted(counts) if k > k0 and counts[k][1] and counts[k - 1][1]
-                     and counts[k][0] < counts[k - 1][0])
-        acquired = [st.index_acquired_sample for st in statuses if st.index_acquired_sample >= 0]
-        assert acquired and set(acquired) == {cross}
+        wraps = [k for k in sorted(counts) if k > started_at and counts[k][1]
+                 and counts.get(k - 1, (0, False))[1] and counts[k][0] < counts[k - 1][0]]
+        first_after = next(k for k in wraps if k > k0)
+        acquired = {st.index_acquired_sample for st in statuses if st.index_acquired_sample >= 0}
+        assert len(acquired) == 1, acquired
+        cross = next(iter(acquired))
+        assert cross in wraps and cross <= first_after, (cross, wraps[:4], k0)
         # the reference is in use only once the index is acquired ...
         assert all(st.index_acquired_sample >= 0 for st in statuses if st.reference_revision != 0)
         # ... and no run-out pulse (~80 V here: 12 um / 1.26 / 0.12 um/V) is commanded before it, only
@@ -89,9 +95,9 @@ def test_killed_controller_restarts_into_tracking(ros_context, spin_nodes, wait_
         volts = {c.sample_index: c.voltage_d_v for c in commands}
         before = [abs(v) for k, v in volts.items() if k < cross]
         pulses = [k for k, v in sorted(volts.items()) if abs(v) > 40.0]
-        print(f"restart: first sample {k0}, index crossing {cross}, |V| before max {max(before):.2f}, "
+        print(f"restart: first sample {k0}, index crossing {cross}, |V| before max {max(before, default=0.0):.2f}, "
               f"first pulse at {pulses[0] if pulses else None}")
-        assert before and max(before) < 10.0
+        assert max(before, default=0.0) < 10.0      # none answered before it when it was caught up
         assert pulses and pulses[0] >= cross
     finally:
         for proc in (first, second):
