@@ -86,7 +86,6 @@ class CommandBuffer:
             src = ZERO
             if self._last_source != ZERO and self.applied != (0.0, 0.0):
                 self.watchdog_trips += 1         # the driver had to take the actuators to 0 V itself
-            m = m if m >= 0 else -1
         self.counts[src] += 1
         self._last_source = src
         self.applied = (vb, vd)

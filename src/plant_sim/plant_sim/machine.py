@@ -197,6 +197,10 @@ class SimulatedSpindle:
             self._piezo = PiezoActuators(cfg.piezo_config, t, t)
             self._dyn = AppendixBDynamics(t, cfg.innovation_std_um, cfg.rig.stiffness_n_per_m * 1e-6,
                                           np.random.default_rng(s_plant))
+        # sub-step ground truth (``step(..., truth)``): the rig's integration sub-steps; None = period ends only
+        n_sub = self._dyn.force_substeps if isinstance(self._dyn, RigDynamics) else 0
+        self._sub_um = np.zeros((n_sub, 2)) if n_sub else None
+        self._sub_frac = np.arange(1, n_sub + 1) / n_sub if n_sub else None
         self._sensors = EddyCurrentSensors(cfg.sensors, t, np.random.default_rng(s_sens))
         power_on = float(np.random.default_rng(s_enc).uniform(0.0, TWO_PI))
         self._encoder = SpindleEncoder(cfg.sensors.encoder_counts_per_rev, power_on)
@@ -231,7 +235,7 @@ class SimulatedSpindle:
     @property
     def truth_substeps(self) -> int:
         """Rows ``step(..., truth)`` fills per period: the integration sub-steps (rig), or 1."""
-        return self._dyn.force_substeps if isinstance(self._dyn, RigDynamics) else 1
+        return self._sub_um.shape[0] if self._sub_um is not None else 1
 
     @property
     def plant(self):
@@ -291,16 +295,13 @@ class SimulatedSpindle:
         d1, d2 = self._piezo.command(voltage_b_v, voltage_d_v)
         th0 = self._frac
         dyn = self._dyn
-        sub = None
-        if truth is not None and isinstance(dyn, RigDynamics):
-            sub = self._sub_um if hasattr(self, "_sub_um") else self._sub_buffers()
+        sub = self._sub_um if truth is not None and self._sub_um is not None else None
+        kw = {} if sub is None else {"substeps_um": sub}
         if self._cutting_on:
             fv, fh = self._cutting.forces(th0, self._omega)
-            dyn.step(d1, d2, math.cos(th0), math.sin(th0), fv, fh, **({"substeps_um": sub} if sub is not None else {}))
-        elif sub is not None:
-            dyn.step(d1, d2, math.cos(th0), math.sin(th0), substeps_um=sub)
+            dyn.step(d1, d2, math.cos(th0), math.sin(th0), fv, fh, **kw)
         else:
-            dyn.step(d1, d2, math.cos(th0), math.sin(th0))
+            dyn.step(d1, d2, math.cos(th0), math.sin(th0), **kw)
         frac = th0 + self._dtheta
         if frac >= TWO_PI:
             n = int(frac // TWO_PI)
@@ -320,12 +321,6 @@ class SimulatedSpindle:
                 truth[:, 0] = th
                 truth[:, 1] = self._ratio * (sub[:, 0] + rr * c - ri * s)   # as _reading: kinematic run-out
         return r
-
-    def _sub_buffers(self):
-        n = self._dyn.force_substeps
-        self._sub_um = np.zeros((n, 2))
-        self._sub_frac = np.arange(1, n + 1) / n
-        return self._sub_um
 
     def _reading(self) -> SpindleReading:
         frac = self._frac

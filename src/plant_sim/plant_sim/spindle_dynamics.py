@@ -214,33 +214,30 @@ class RigDynamics:
         self._m[:, :5] = phi
         self._m[:, 5] = (phi_tail @ gam_head)[:, 0]
         self._m[:, 6] = gam_tail[:, 0]
-        # response at period end to a unit force held during force sub-step j (cutting impulses)
+        # states at the end of every sub-step j = 1..n_sub: [z, drives] part and the responses to a unit
+        # force held during sub-step i < j (cutting impulses); the period end is j = n_sub
         phi_h, gam_f = _zoh(a, e_f, h)
-        g = np.zeros((5, n_sub, 2))
-        p = np.eye(5)
-        for j in range(n_sub - 1, -1, -1):
-            g[:, j, :] = p @ gam_f
-            p = p @ phi_h
-        self._g_force_v = np.ascontiguousarray(g[:, :, 0])
-        self._g_force_h = np.ascontiguousarray(g[:, :, 1])
-        # states at the end of every sub-step j = 1..n_sub: [z, drives] part and unit-force responses
+        _, gam_h = _zoh(a, bu, h)
+        phi_h_pows, gam = [np.eye(5)], [np.zeros((5, 1))]     # Phi(h)^j and Gamma(j h) = sum_i<j Phi(h)^i Gamma(h)
+        for _ in range(n_sub):
+            gam.append(gam[-1] + phi_h_pows[-1] @ gam_h)
+            phi_h_pows.append(phi_h_pows[-1] @ phi_h)
         self._sub_m = np.zeros((n_sub, 5, 9))
         self._sub_gv = np.zeros((n_sub, 5, n_sub))
         self._sub_gh = np.zeros((n_sub, 5, n_sub))
-        phi_h_pows = [np.eye(5)]
-        for _ in range(n_sub):
-            phi_h_pows.append(phi_h_pows[-1] @ phi_h)
         for j in range(1, n_sub + 1):
             self._sub_m[j - 1, :, :5] = phi_h_pows[j]
             if j <= r:
-                self._sub_m[j - 1, :, 5] = _zoh(a, bu, j * h)[1][:, 0]
+                self._sub_m[j - 1, :, 5] = gam[j][:, 0]
             else:
                 self._sub_m[j - 1, :, 5] = (phi_h_pows[j - r] @ gam_head)[:, 0]
-                self._sub_m[j - 1, :, 6] = _zoh(a, bu, (j - r) * h)[1][:, 0]
-            for i in range(j):                      # force held during sub-step i, seen at the end of j
+                self._sub_m[j - 1, :, 6] = gam[j - r][:, 0]
+            for i in range(j):
                 g_ij = phi_h_pows[j - 1 - i] @ gam_f
                 self._sub_gv[j - 1, :, i] = g_ij[:, 0]
                 self._sub_gh[j - 1, :, i] = g_ij[:, 1]
+        self._g_force_v = np.ascontiguousarray(self._sub_gv[-1])
+        self._g_force_h = np.ascontiguousarray(self._sub_gh[-1])
         self._sub_flat = self._sub_m.reshape(n_sub * 5, 9)
         self._sub_harm = _HarmonicCache(self._sub_harmonic_basis)
         self._harm = _HarmonicCache(self._harmonic_basis)
