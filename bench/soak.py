@@ -28,8 +28,6 @@ from planer_bringup.graph_runner import GraphError, NodeSpec, _Graph
 from benchlib import emit
 
 RPM = 3000.0
-DELTA_KEYS = ("samples_published", "fresh", "predicted", "held", "zero", "driver_watchdog_trips", "late", "skipped",
-              "missed", "stale_commands")
 
 
 def rss_mb(pid: int) -> float:
@@ -57,7 +55,7 @@ def _specs(args, horizon: int, kb_path: str, truth_path: str) -> list:
 
 
 def _counters(plant: dict) -> dict:
-    out = realtime.plant_counters(plant, DELTA_KEYS)
+    out = realtime.plant_counters(plant)
     for k in ("latency_p50_us", "latency_p99_us"):
         if k in plant:
             out[k] = float(plant[k])
@@ -65,7 +63,7 @@ def _counters(plant: dict) -> dict:
 
 
 def _window(t_end_s, c0, c1, st0, st1, pids) -> dict:
-    d = {k: c1[k] - c0[k] for k in DELTA_KEYS if k in c0 and k in c1}
+    d = {k: c1[k] - c0[k] for k in realtime.PLANT_STATUS_KEYS if k in c0 and k in c1}
     samples = d.get("samples_published", 0)
     answered = st1.samples_processed - st0.samples_processed
     rss = {name: round(rss_mb(pid), 1) for name, pid in pids.items()}

@@ -114,16 +114,22 @@ def _covered(measured, block, pitch_mm) -> bool:
                for a, b in zip(block.mark_left_mm, block.mark_right_mm))
 
 
+def truth_summary(block, knives: int) -> dict:
+    """The plant's exact figures of one ground-truth block (SurfaceQuality, eq. 8.2)."""
+    lo, hi = float(min(block.mark_left_mm)), float(max(block.mark_right_mm))
+    return {"width_sd_mm": float(block.width_sd_mm), "rmax_um": float(block.rmax_um),
+            "visible_knives": [int(k) + 1 for k in block.visible_knives], "marks": len(block.mark_width_mm),
+            "expected_marks": knives * SAMPLE_REVS,
+            "mean_width_mm_per_knife": mean_width_per_knife(block.mark_knife, block.mark_width_mm),
+            "window_mm": [round(lo, 3), round(hi, 3)]}
+
+
 def _evaluate(block, observer, knives: int, pitch_mm: float) -> dict:
     """Eq. 8.2 over one ground-truth block (the plant's figures) and over the camera's marks of the same stretch
     (``quality.surface_quality``: a knife is visible where one of its marks is a trough of its own)."""
     lo, hi = float(min(block.mark_left_mm)), float(max(block.mark_right_mm))
     expected = knives * SAMPLE_REVS
-    truth = {"width_sd_mm": float(block.width_sd_mm), "rmax_um": float(block.rmax_um),
-             "visible_knives": [int(k) + 1 for k in block.visible_knives], "marks": len(block.mark_width_mm),
-             "expected_marks": expected,
-             "mean_width_mm_per_knife": mean_width_per_knife(block.mark_knife, block.mark_width_mm),
-             "window_mm": [round(lo, 3), round(hi, 3)]}
+    truth = truth_summary(block, knives)
     marks = _measured_marks(observer.measured, lo, hi, 0.5 * pitch_mm)
     truth["_profile"] = _profile_xy(observer.gt_profiles, lo, hi)
     xm, heights = _profile_xy(observer.measured_profiles, lo, hi)   # the camera's, over the same stretch

@@ -303,16 +303,6 @@ def _gt_block_after(g: _Graph, x_mm: float, what: str):
     return _blocks_after(obs.gt_quality, x_mm)[0]
 
 
-def _truth_quality(block, knives: int) -> dict:
-    from .cutting import SAMPLE_REVS
-    from .quality import mean_width_per_knife
-    return {"width_sd_mm": float(block.width_sd_mm), "rmax_um": float(block.rmax_um),
-            "visible_knives": [int(k) + 1 for k in block.visible_knives], "marks": len(block.mark_width_mm),
-            "expected_marks": knives * SAMPLE_REVS,
-            "mean_width_mm_per_knife": mean_width_per_knife(block.mark_knife, block.mark_width_mm),
-            "window_mm": [round(float(min(block.mark_left_mm)), 3), round(float(max(block.mark_right_mm)), 3)]}
-
-
 def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, load: int = 0, progress: bool = False,
                  preset: str = "rig", kb_path: str | None = None, settle_s: float = 1.5,
                  measure_revs: int = 20, stalls: int = 0, stall_controller_ms: float = 0.0) -> dict:
@@ -464,7 +454,7 @@ def _identify(g: _Graph) -> dict:
 def _run_cutting(g: _Graph, rpm: float, deferred: list, ident) -> dict:
     """Uncompensated (controller not identified: 0 V) and compensated ground-truth blocks, as machine_graph."""
     from .cutting import TABLE_8_7_CUTTERHEAD, TABLE_8_8, _feed_for_pitch
-    from .machine_graph import _settle_distance_mm
+    from .machine_graph import _settle_distance_mm, truth_summary
     head = TABLE_8_7_CUTTERHEAD
     feed = _feed_for_pitch(rpm, head.knives)
     obs = g.observer
@@ -481,5 +471,5 @@ def _run_cutting(g: _Graph, rpm: float, deferred: list, ident) -> dict:
     comp = _gt_block_after(g, obs.table_mm + _settle_distance_mm(rpm, feed), "compensated: cutting")
     return {"feed_mm_s": feed, "pitch_mm": feed / (head.knives * rpm / 60.0), "knives": head.knives,
             "static_runout_um": list(head.runout_um), "camera": "left out in real time (ground truth only)",
-            "uncompensated": _truth_quality(unc, head.knives), "compensated": _truth_quality(comp, head.knives),
+            "uncompensated": truth_summary(unc, head.knives), "compensated": truth_summary(comp, head.knives),
             "thesis": {"table": "8.8", **TABLE_8_8.get(int(round(rpm)), {})}, "identification": ident}

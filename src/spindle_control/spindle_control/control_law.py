@@ -222,8 +222,7 @@ class ControlLaw:
     def correct_applied(self, delta_v: float) -> None:
         """The driver applied u + ``delta_v`` instead of the last step's u: the time updates that used
         u (compensator, open-loop model, alias history) take the voltage actually applied."""
-        comp = self.comp
-        comp._xe += comp._b * delta_v
+        self.comp.correct_applied(delta_v)
         self._x_ol += self._b_ol * delta_v
         if self._alias_rev.size:
             nt, p = self._alias_rev.size, self._u_pos
@@ -236,22 +235,21 @@ class ControlLaw:
         hz, comp, sp = self.horizon, self.comp, self.speed
         if hz is None or comp is None or sp is None or hz.dtheta_rad is None:
             return None
-        w = np.full(hz.samples, -comp._ki * comp.integral_um)
+        g = comp.gains
+        w = np.full(hz.samples, -g.ki * comp.integral_um)
         theta = self._theta
         if self._learning_on:
-            lr = self.learning
-            w += comp._kr * float(self._target[0].real)
-            c, s = lr._cos, lr._sin                                         # e^{i h theta_k}
-            w += hz.periodic_v(lr.a * c - lr.b * s, lr.a * s + lr.b * c)    # u_L at theta_k + j dtheta
+            w += g.kr * float(self._target[0].real)
+            w += hz.periodic_v(*self.learning.phasors_now())                # u_L at theta_k + j dtheta
         elif self._profile is not None:
-            w += comp._kr * self._profile.values_um(hz.future_angles_rad(theta), sp.advance_rad)
+            w += g.kr * self._profile.values_um(hz.future_angles_rad(theta), sp.advance_rad)
         if self.ff is not None and theta == theta:
             ff = self.ff
             d = ff.amplitude_um / ff.static_gain_um_per_v * complex(
                 math.cos(theta + sp.omega_rad_s * ff.advance_s - ff.angle_rad),
                 math.sin(theta + sp.omega_rad_s * ff.advance_s - ff.angle_rad))
             w -= hz.first_harmonic_v(d)                                     # eq. 7.23-7.25 ahead
-        return hz.predict(comp._xe, w)
+        return hz.predict(comp.predicted_state, w)
 
     # ------------------------------------------------------------------ estimates
     def imbalance_phasor(self) -> complex:

@@ -179,6 +179,11 @@ class HarmonicLearning:
         np.sin(self._ph, out=self._sin)
         return float(self.a @ self._cos - self.b @ self._sin)
 
+    def phasors_now(self) -> tuple[np.ndarray, np.ndarray]:
+        """(Re, Im) of c_h e^{i h theta} at the angle of the last ``output_v``."""
+        c, s = self._cos, self._sin
+        return self.a * c - self.b * s, self.a * s + self.b * c
+
     def learn(self, error_um: float) -> None:
         """c_h += kappa_h e e^{-i h theta} (theta of the last ``output_v``), with leak to c_h0."""
         c, s, p, q, t1, t2 = self._cos, self._sin, self._p, self._q, self._t1, self._t2

@@ -219,6 +219,16 @@ class LqgCompensator:
     def predicted_output_um(self) -> float:
         return float(self._c @ self._xe)
 
+    @property
+    def predicted_state(self) -> np.ndarray:
+        """x_e(k+1|k) after the last time update (a view: the command horizon starts from it)."""
+        return self._xe
+
+    def correct_applied(self, delta_v: float) -> None:
+        """The last time update used u, the actuators got u + ``delta_v``: x_e(k+1|k) += B delta (eq. 7.19
+        is linear in u)."""
+        self._xe += self._b * delta_v
+
     def control_v(self, measurement_um: float, reference_ff_um: float) -> float:
         """Measurement update with y(k) and the LQG voltage -K_x x_e(k|k) - K_i i(k) + K_r r(k).
 
