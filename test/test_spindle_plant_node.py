@@ -2,6 +2,7 @@
 import math
 import re
 import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -123,6 +124,30 @@ def test_out_of_order_and_duplicate_commands_are_never_applied(ros_context, spin
     wait_for(lambda: plant.stale_commands >= 1, what="stale command counted")
     wait_for(lambda: plant.missed >= 1, what="lock-step timeout counted")
     assert plant.machine.last_reading.applied_voltage_d_v == 0.0
+
+
+def test_a_delivered_command_is_applied_even_when_the_timeout_timer_runs_first(ros_context, wait_for):
+    # A process stalled past the lock-step timeout wakes with both the command and the timer ready;
+    # whichever the executor dispatches first, the command that arrived is the one applied.
+    plant = _plant(ros_context, surface_revs=0, lockstep_timeout_s=0.05)
+    node = Node("stalled", context=ros_context)
+    pub = node.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
+    wait_for(lambda: plant.count_publishers(contract.ACTUATOR_COMMAND) == 1, what="command publisher discovered")
+    plant._publish_sample()
+    pub.publish(ActuatorCommand(sample_index=0, voltage_d_v=7.0, commander="/stalled"))
+    time.sleep(0.2)                          # delivered, not dispatched; the timeout has long passed
+    plant._on_lockstep_watchdog()
+    assert plant.missed == 0 and plant.sample_index == 1
+    assert plant.machine.last_reading.applied_voltage_d_v == 7.0
+    plant._on_lockstep_watchdog()            # sample 1 is fresh: nothing to time out yet
+    assert plant.missed == 0 and plant.sample_index == 1
+    time.sleep(0.2)                          # a stall: the timeout waits one more check, then counts
+    plant._on_lockstep_watchdog()
+    assert plant.missed == 0 and plant.sample_index == 1
+    plant._on_lockstep_watchdog()
+    assert plant.missed == 1 and plant.sample_index == 2
+    node.destroy_node()
+    plant.destroy_node()
 
 
 def test_realtime_mode_counts_missed_deadlines_without_a_controller(ros_context, spin_nodes, wait_for):

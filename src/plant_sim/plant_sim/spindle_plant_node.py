@@ -176,6 +176,8 @@ class SpindlePlantNode(Node):
         self.profiles_published = 0
         self.finished = False
         self._last_publish_wall = 0.0
+        self._watchdog_wall = math.inf      # lock-step: wall time of the latest timeout check
+        self._deferred = -1                 # lock-step: the sample whose timeout a stall deferred
 
         self.sample_pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
         self.feed_pub = self.create_publisher(FeedSample, contract.FEED_SAMPLE, contract.CONTROL_STREAM)
@@ -183,8 +185,8 @@ class SpindlePlantNode(Node):
                                                  contract.GROUND_TRUTH_STREAM)
         self.quality_pub = self.create_publisher(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, contract.RESULTS)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
-        self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND, self._on_command,
-                                 contract.CONTROL_STREAM)
+        self._command_sub = self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND,
+                                                     self._on_command, contract.CONTROL_STREAM)
         period = self.machine.config.control_period_s
         # Real time: a cut takes ~6 ms of numpy/Python, which in a thread starves the loop of the GIL
         # (measured: ~1000 missed deadlines/min, 27 ms gaps). It runs in its own process instead.
@@ -408,10 +410,33 @@ class SpindlePlantNode(Node):
             if self.sample_pub.get_subscription_count() > 0 and self.count_publishers(contract.ACTUATOR_COMMAND) > 0:
                 self._publish_sample()
             return
-        if not self.answered and time.monotonic() - self._last_publish_wall > self.lockstep_timeout_s:
-            self.answered = True
-            self._advance()            # the command buffer: prediction, held voltage or 0 V
-            self._publish_sample()
+        now = time.monotonic()
+        stalled = now - self._watchdog_wall > max(self.lockstep_timeout_s, 0.02)
+        self._watchdog_wall = now
+        if self.answered or now - self._last_publish_wall <= self.lockstep_timeout_s:
+            return
+        n = self.sample_index
+        self._take_waiting_commands()       # arrived, but this timer was dispatched first
+        if self.sample_index != n:
+            return                          # answered (lock-step advanced and published the next)
+        # Only wall time this node could watch counts: after a stall of the whole process (callbacks
+        # blocked, descheduled) the command gets one more watchdog period to be delivered, once per sample.
+        if stalled and self._deferred != self.sample_index:
+            self._deferred = self.sample_index
+            return
+        self.answered = True
+        self._advance()                # the command buffer: prediction, held voltage or 0 V
+        self._publish_sample()
+
+    def _take_waiting_commands(self):
+        """Handle the commands already delivered to the subscription, oldest first, until one answers."""
+        sub, n = self._command_sub, self.sample_index
+        while self.sample_index == n and not self.answered:
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is None:
+                return
+            self._on_command(taken[0])
 
     def _on_realtime_tick(self):
         """Deadline pacing: sample n is due at t0 + n T; step every overdue period, publish late ones
