@@ -15,6 +15,11 @@ bool index_seen                  # true once the index pulse has been seen: enco
 float64 angle_rad                # [rad] encoder angle 0..2*pi from the index pulse; NaN while index_seen is false
 float64 eddy_a_um                # [um] eddy-current probe A, sensor frame, front bearing, + = gap closing
 float64 eddy_b_um                # [um] eddy-current probe B, sensor frame, front bearing, + = gap closing
+# Probe oversampling (optional, for identifying what happens between the samples): probes A and B read at the
+# end of each of N equal parts of the period this sample closes, oldest first; the last equals eddy_a_um /
+# eddy_b_um. Empty when the driver does not oversample its probes.
+float64[] eddy_a_sub_um          # [um] probe A at t - (N-1-j) period_s / N, j = 0..N-1
+float64[] eddy_b_sub_um          # [um] probe B, the same instants
 float64 spindle_speed_rpm        # [rpm] spindle speed from the encoder
 float64 applied_voltage_b_v      # [V] actuator B as the driver applied it over the period this sample closes
 float64 applied_voltage_d_v      # [V] actuator D, the same
