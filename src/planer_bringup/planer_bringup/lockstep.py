@@ -25,30 +25,39 @@ class LockStep:
         self.oversample = int(oversample)
         self.reading = machine.last_reading
         self.truth = np.zeros((machine.truth_substeps, 2)) if truth else None
+        self._sub = (None, None)          # the probe readings within the period that ``reading`` closed
 
     def run(self, periods: int, controller=None, on_step=None, on_period=None) -> None:
         """``periods`` control periods with ``controller`` (None: 0 V).
 
         ``on_step(reading)`` after every plant sub-step; ``on_period(k, reading)`` after every
-        control period, returning True stops the loop there.
+        control period, returning True stops the loop there.  With ``oversample`` > 1 each sample
+        carries the probe readings of the sub-steps of the period it closes (probe oversampling).
         """
         m, os_ = self.machine, self.oversample
         step = m.step if self.truth is None else (lambda vb, vd, _s=m.step, _t=self.truth: _s(vb, vd, _t))
         r = self.reading
+        sub_a, sub_b = self._sub
         for k in range(periods):
             if controller is not None:
                 cmd = controller.update(Sample(r.sample_index // os_, r.encoder_count, r.index_seen, r.eddy_a_um,
-                                               r.eddy_b_um, r.rpm, r.time_s))
+                                               r.eddy_b_um, r.rpm, r.time_s, None, sub_a, sub_b))
                 vb, vd = cmd.voltage_b_v, cmd.voltage_d_v
             else:
                 vb = vd = 0.0
-            if on_step is None:
-                for _ in range(os_):
+            if os_ > 1:
+                sub_a, sub_b = [0.0] * os_, [0.0] * os_
+                for i in range(os_):
                     r = step(vb, vd)
+                    sub_a[i], sub_b[i] = r.eddy_a_um, r.eddy_b_um
+                    if on_step is not None:
+                        on_step(r)
+            elif on_step is None:
+                r = step(vb, vd)
             else:
-                for _ in range(os_):
-                    r = step(vb, vd)
-                    on_step(r)
+                r = step(vb, vd)
+                on_step(r)
             if on_period is not None and on_period(k, r):
                 break
         self.reading = r
+        self._sub = (sub_a, sub_b)

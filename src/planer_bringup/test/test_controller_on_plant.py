@@ -39,7 +39,8 @@ def test_rig_identification(rig_identification):
     assert res.model.fit_pct > 95.0
     assert res.model.dc_gain_um_per_v() == pytest.approx(0.133, rel=0.15)   # small-signal gain, hysteresis
     g = res.inter_sample
-    assert g is not None and 0.8e-3 <= g.delay_s <= 1.3e-3                # the rig's 1 ms dead time
+    assert g is not None and g.phases == 10                               # the probes read at 10 kHz
+    assert 1.0e-3 <= g.delay_s(0.05) <= 1.4e-3        # the rig's 1 ms dead time, amplifier and mode rise
     assert 1.5e-3 <= measured_lag_s(res.model) <= 2.6e-3                  # section 6.3: total lag ~2 ms
     assert np.max(np.abs(np.linalg.eigvals(res.model.a))) < 0.99
     for order, n4 in res.n4sid_fit_pct_by_order.items():      # PEM starts from N4SID and never loses fit

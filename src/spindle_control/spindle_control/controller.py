@@ -256,10 +256,12 @@ class SpindleController:
         """Where the reference in use was placed within the reach (offset, clipping), None without one."""
         return self.schedule.placement
 
-    def reach_um(self) -> float:
-        """Front-bearing reach [um]: reach_fraction x voltage limit x static gain."""
-        g = abs(self.model.dc_gain_um_per_v()) if self.model is not None else 0.133  # Table 6.1 slope
-        return self.config.reach_fraction * self.limiter.limit_v * g
+    def reach_um(self) -> float | None:
+        """Front-bearing reach [um]: reach_fraction x voltage limit x the identified static gain; None
+        before a model is known (a reference is then checked for everything but its reach)."""
+        if self.model is None:
+            return None
+        return self.config.reach_fraction * self.limiter.limit_v * abs(self.model.dc_gain_um_per_v())
 
     # ------------------------------------------------------------------ identification
     def start_identification(self, sweep: SweepConfig | None = None) -> None:
@@ -302,8 +304,8 @@ class SpindleController:
     def identify_recorded(self) -> IdentificationResult:
         """N4SID + PEM + order choice on the recorded sweep; the controller answers 0 V until
         ``install_identification`` (or ``fail_identification``)."""
-        u, y, cfg, spindle_hz = self.sweep.take()
-        return identify(u, y, cfg, spindle_hz=spindle_hz)
+        u, y, y_sub, cfg, spindle_hz = self.sweep.take()
+        return identify(u, y, cfg, spindle_hz=spindle_hz, y_sub_um=y_sub)
 
     def install_identification(self, res: IdentificationResult) -> None:
         """Re-design on an identified model and track (call between samples)."""
@@ -501,7 +503,7 @@ class SpindleController:
                 self.law.set_target(target)
         # --- modes without control
         if self._mode is Mode.IDENTIFYING:
-            return self._identification_sample(y)
+            return self._identification_sample(y, s if valid else None)
         if self._mode is not Mode.TRACKING or self.law.comp is None:
             self.limiter.u_prev = 0.0
             self._last = _ZERO
@@ -514,14 +516,19 @@ class SpindleController:
         self._last_u, self._last_source = u, "law"
         return self._last
 
-    def _identification_sample(self, y: float) -> tuple:
+    def _identification_sample(self, y: float, s: Sample | None) -> tuple:
         rec = self.sweep
         if not rec.playing:
             self.limiter.u_prev = 0.0
             self._last = _ZERO
             return _ZERO
         u, sat = self.limiter.limit(rec.next_voltage_v(self._rpm))
-        rec.record(u, y)
+        y_sub = None
+        if s is not None and s.eddy_sub_a_um is not None and s.eddy_sub_b_um is not None \
+                and len(s.eddy_sub_a_um) == len(s.eddy_sub_b_um):
+            y_sub = self._sin_phi * np.asarray(s.eddy_sub_a_um, dtype=float) \
+                + self._cos_phi * np.asarray(s.eddy_sub_b_um, dtype=float)     # eq. 6.1 at each instant
+        rec.record(u, y, y_sub)
         self._last = (-u, u, sat)
         self._last_u, self._last_source = u, "sweep"
         return self._last

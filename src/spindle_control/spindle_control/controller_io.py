@@ -45,6 +45,8 @@ class Sample:
     speed_rpm: float
     stamp_s: float | None = None
     applied_u_v: float | None = None   # push-pull voltage the driver applied over the period this sample closes
+    eddy_sub_a_um: object = None       # probe A at M equal steps within that period (last = eddy_a_um); None = not read
+    eddy_sub_b_um: object = None       # probe B, the same instants
 
 
 @dataclass(frozen=True, slots=True)

@@ -6,8 +6,10 @@
 projected out.  ``choose_order`` takes the lowest order whose validation fit is within
 ``order_gain_pct`` (1 %) of the best - the thesis' trade-off (4th order at 94-96 %).  The chosen
 model is returned balanced with F = B (process noise of eq. 7.18 as an input disturbance: an
-output-error fit has no noise model).  The inter-sample grey-box model (``inter_sample.py``) is
-fitted on the same data and kept only if its fit is within 2 % of the black-box model's.
+output-error fit has no noise model).  When the driver oversampled its probes during the sweep,
+the inter-sample model (``inter_sample.py``, one FIR per instant within the period) is fitted on
+the same record and kept only if its fit is within 2 % of the black-box model's; without them
+what happens between the samples is not observable and no inter-sample model is made.
 The procedure, the sweep's aliasing and the thesis' sweep-duration inconsistency:
 docs/controller/identification.md.
 """
@@ -58,14 +60,16 @@ def choose_order(fits: dict, gain_pct: float = 1.0) -> int:
 
 
 def identify(u_v, y_um, config: SweepConfig = SweepConfig(), spindle_hz: float | None = None,
-             inter_sample: bool = True) -> IdentificationResult:
+             inter_sample: bool = True, y_sub_um=None) -> IdentificationResult:
     """Estimate on the first half, validate on the second (section 6.5.4), choose the order; the
     chosen order's first-half model is returned (balanced, F = B) with its validation fit.
 
     ``u_v[k]`` is the voltage applied after the measurement ``y_um[k]`` (controller convention, so
     the model is strictly proper).  ``spindle_hz``: the spindle speed during the sweep (the
     thesis' spindle stood still; the simulated one turns at >= 600 rpm), whose synchronous
-    vibration is projected out together with the sensor drift.
+    vibration is projected out together with the sensor drift.  ``y_sub_um`` (N, M): the
+    vertical displacement at M instants within the period each sample closes (probe
+    oversampling), for the inter-sample model; None = not recorded.
     """
     u = np.asarray(u_v, dtype=float).ravel()
     y = np.asarray(y_um, dtype=float).ravel()
@@ -97,19 +101,22 @@ def identify(u_v, y_um, config: SweepConfig = SweepConfig(), spindle_hz: float |
     notes = [f"order {o}: validation fit {fits[o]:.2f} % (N4SID alone {fits_n4[o]:.2f} %, without removing "
              f"drift/spindle vibration {fits_raw[o]:.2f} %)" for o in config.orders]
     grey = None
-    if inter_sample:
+    if inter_sample and y_sub_um is None:
+        notes.append("no inter-sample model: the probes were read once per period, and samples at the control "
+                     "rate do not show what happens between them (the targets are met at the samples)")
+    elif inter_sample:
         try:
-            grey = fit_inter_sample_model(u, y, model, ts, spindle_hz)
+            grey = fit_inter_sample_model(u, y_sub_um, ts, spindle_hz)
         except IdentificationError as err:
-            notes.append(f"inter-sample grey-box model not available: {err}")
+            notes.append(f"inter-sample model not available: {err}")
         if grey is not None:
-            notes.append(f"inter-sample grey-box model: {grey.mode_hz:.0f} Hz, zeta {grey.damping_ratio:.3f}, "
-                         f"amplifier "
-                         f"{grey.amplifier_hz:.0f} Hz, dead time {1e3 * grey.delay_s:.2f} ms, validation fit "
-                         f"{grey.fit_pct:.2f} %")
+            notes.append(f"inter-sample model: {grey.phases} instants per period, {grey.taps.shape[1]} taps, dead "
+                         f"time {1e3 * grey.delay_s(0.05):.2f} ms (5 % of the step), lag {1e3 * grey.delay_s(0.5):.2f} "
+                         f"ms (50 %), validation fit {grey.fit_pct:.2f} % (worst instant "
+                         f"{min(grey.fit_pct_by_phase):.2f} %)")
             if not grey.fit_pct >= fits[order] - GREY_BOX_TOLERANCE_PCT:
                 notes.append(f"inter-sample model rejected: its fit is more than {GREY_BOX_TOLERANCE_PCT} % below the "
-                             "black-box model's (the structure does not describe this plant)")
+                             "black-box model's")
                 grey = None
     return IdentificationResult(model, order, {k: round(v, 3) for k, v in fits.items()},
                                 {k: round(v, 3) for k, v in fits_n4.items()}, int(u.size), notes,

@@ -1,135 +1,155 @@
-"""Grey-box model of the spindle between two samples: amplifier lag, one mode, dead time (sections 6.1-6.3).
+"""What happens between two samples, identified from a sweep whose probes were read M times a period.
 
-    G(s) = K w^2 / (s^2 + 2 zeta w s + w^2) * 1 / (1 + s / w_a) * exp(-s T_d),  u held over Ts.
+At 1 kHz a knife at 5000 rpm moves 30 deg per sample, and the zero-order hold excites images of
+every harmonic above the Nyquist frequency, so "zero error at the samples" is not "zero error where
+the knife cuts".  Samples at the control rate cannot show what happens between them (a mode at f
+and one at 1/Ts - f, an amplifier lag and a dead time give the same samples), so this model is
+identified from probe readings taken M times per period during the sweep (``SpindleSample``'s
+``eddy_*_sub_um``), with no assumed structure:
 
-The black-box model describes the plant at the samples only; the knives cut between them (at
-5000 rpm a 1 ms sample is 30 deg).  ``InterSampleModel`` gives the response at any instant:
-``kernel_table`` maps the harmonics of the baseband output to the value at a knife instant and
-``alias_fir`` is the part of the sampled output made of the folded images of the hold.
-``fit_inter_sample_model`` fits gain, damping and dead time to the sweep with the amplifier
-(1424 Hz) and the mode (500 Hz) held at the thesis' values.  Derivation and the reasons for
-these choices: docs/controller/inter-sample.md.
+    y(k Ts + tau_j) = sum_{m=0}^{L-1} g_j[m] u(k - m),   tau_j = j Ts / M,  j = 1..M
+
+(u(k) held over [k Ts, (k+1) Ts); the lifted system of the sampled plant, one FIR per phase, least
+squares with sensor drift and spindle-synchronous vibration fitted jointly; the length L with the
+best validation fit on the second half of the sweep, then re-estimated on the whole sweep).  For u(k) = z^k the
+output at k Ts + tau is P(z, tau) z^k, P(z, tau_j) = sum_m g_j[m] z^-m.  f(tau) = P(z, tau)
+e^{-i w tau} is Ts-periodic; its Fourier coefficients are the hold's images, its mean is the
+baseband response H_c(w), and its trigonometric interpolation gives P at any tau.
+``kernel_table`` and ``alias_fir`` are what the controller uses (docs/controller/inter-sample.md).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import linalg, signal
-from scipy.optimize import least_squares
 
-from .plant_model import IdentificationError, StateSpaceModel
+from .plant_model import IdentificationError
 from .subspace import nuisance_basis
 
-__all__ = ["InterSampleModel", "fit_inter_sample_model", "AMPLIFIER_BANDWIDTH_HZ", "FIRST_MODE_HZ"]
+__all__ = ["InterSampleModel", "fit_inter_sample_model", "FIR_TAPS"]
+
+# FIR lengths tried [periods]; the validation fit chooses (80 ms: a 350 Hz mode with damping 0.05 has
+# decayed to 2e-4; a short FIR has less estimation noise where the plant settles sooner)
+FIR_TAPS = (10, 15, 20, 30, 40, 60, 80)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class InterSampleModel:
-    """Continuous-time grey-box model G(s) of the module docstring; the response at any instant.
+    """The lifted FIR model of the module docstring.
 
-    For the held input u(k) = z^k the output at t = k Ts + tau is P(z, tau) z^k with
-    P(z, tau) = sum_{j>=0} z^-j [S(tau + j Ts) - S(tau + (j-1) Ts)], S the step response with the
-    dead time (docs/controller/inter-sample.md).
+    Parameters
+    ----------
+    taps : ndarray, shape (M, L)
+        g_j[m] [um/V]: row j - 1 is the response at tau_j = j Ts / M after the sample to u(k - m).
+    sample_period_s : float
+        Ts.
+    fit_pct : float
+        Validation fit (second half of the sweep), mean over the phases.
+    fit_pct_by_phase : tuple
+        The same per phase tau_1 .. tau_M.
     """
 
-    gain_um_per_v: float
-    mode_hz: float
-    damping_ratio: float
-    amplifier_hz: float
-    delay_s: float
+    taps: np.ndarray
     sample_period_s: float = 1e-3
     fit_pct: float = math.nan
+    fit_pct_by_phase: tuple = field(default=())
 
-    def _abc(self):
-        w, z, wa = 2 * math.pi * self.mode_hz, self.damping_ratio, 2 * math.pi * self.amplifier_hz
-        a = np.array([[-wa, 0.0, 0.0], [0.0, 0.0, 1.0], [w * w, -w * w, -2 * z * w]])
-        b = np.array([[wa], [0.0], [0.0]])
-        c = np.array([[0.0, self.gain_um_per_v, 0.0]])
-        return a, b, c
+    def __post_init__(self):
+        g = np.asarray(self.taps, dtype=float)
+        if g.ndim != 2 or g.shape[0] < 2 or g.shape[1] < 2 or not np.all(np.isfinite(g)):
+            raise IdentificationError(f"InterSampleModel.taps: expected a finite (phases >= 2, taps >= 2) array, "
+                                      f"got shape {g.shape}")
+        if not (math.isfinite(self.sample_period_s) and self.sample_period_s > 0):
+            raise IdentificationError(f"InterSampleModel.sample_period_s = {self.sample_period_s}: expected > 0 s")
+        object.__setattr__(self, "taps", g)
 
-    def step_response_um(self, t_s) -> np.ndarray:
-        """Step response S(t) including the dead time (0 before it)."""
-        a, b, c = self._abc()
-        t = np.asarray(t_s, dtype=float) - self.delay_s
-        lam, v = np.linalg.eig(a)
-        vi = np.linalg.inv(v)
-        cv, vib = (c @ v).ravel(), (vi @ b).ravel()
-        tt = np.maximum(t, 0.0)
-        # S = C A^-1 (e^{At} - I) B  =  sum_k cv_k vib_k (e^{lam_k t} - 1) / lam_k
-        s = ((np.exp(np.multiply.outer(tt, lam)) - 1.0) / lam) @ (cv * vib)
-        return np.where(t > 0, s.real, 0.0)
+    @property
+    def phases(self) -> int:
+        return self.taps.shape[0]
 
-    def discretised(self):
-        """Exact ZOH discretisation with the fractional dead time: (num, den) in q^-1."""
-        ts = self.sample_period_s
-        a, b, c = self._abc()
-        d = int(math.floor(self.delay_s / ts + 1e-12))
-        eps = self.delay_s - d * ts
-        phi, g_tail = _zoh_pair(a, b, ts - eps)
-        phi_e, g_eps = _zoh_pair(a, b, eps)
-        g_late = g_tail                                  # acts on u(k - d)
-        g_early = phi @ np.linalg.solve(phi_e, g_eps) if eps > 0 else np.zeros_like(b)  # e^{A(Ts-eps)} int_0^eps
-        phi_full = _zoh_pair(a, b, ts)[0]
-        num_l, den = signal.ss2tf(phi_full, g_late, c, np.zeros((1, 1)))
-        num_e, _ = signal.ss2tf(phi_full, g_early, c, np.zeros((1, 1)))
-        num = np.zeros(len(den) + d + 1)
-        num[d:d + len(den)] += num_l[0]
-        num[d + 1:d + 1 + len(den)] += num_e[0]
-        return num, den
+    @property
+    def phase_times_s(self) -> np.ndarray:
+        """tau_j = j Ts / M, j = 1..M."""
+        return np.arange(1, self.phases + 1) * self.sample_period_s / self.phases
 
     def simulate_um(self, u_v) -> np.ndarray:
-        num, den = self.discretised()
-        return signal.lfilter(num, den, np.asarray(u_v, dtype=float))
+        """(N, M): the response at k Ts + tau_j to the held inputs u(0..N-1) from rest."""
+        u = np.asarray(u_v, dtype=float)
+        return np.column_stack([np.convolve(u, g)[:u.size] for g in self.taps])
 
-    def response_at(self, z: complex, tau_s: float, terms: int = 400) -> complex:
-        ts = self.sample_period_s
-        j = np.arange(terms)
-        s_now = self.step_response_um(tau_s + j * ts)
-        s_prev = self.step_response_um(tau_s + (j - 1) * ts)
-        return complex(np.sum((s_now - s_prev) * z ** (-j.astype(float))))
+    def step_response_um(self, steps: int = 20) -> np.ndarray:
+        """Response to a unit step at t = 0 at every k Ts + tau_j, flattened in time order."""
+        return np.cumsum(self.taps[:, :steps], axis=1).T.ravel()
+
+    def delay_s(self, fraction: float = 0.05) -> float:
+        """First instant the step response reaches ``fraction`` of its final value (dead time for 5 %,
+        the lag for 50 %), linearly interpolated between the phase instants."""
+        s = self.step_response_um(self.taps.shape[1])
+        final = float(np.sum(self.taps[-1]))
+        t = np.arange(1, s.size + 1) * self.sample_period_s / self.phases
+        if final == 0:
+            return math.nan
+        r = s / final
+        i = int(np.argmax(r >= fraction))
+        if r[i] < fraction:
+            return math.nan
+        if i == 0:
+            return float(t[0] * fraction / r[0]) if r[0] > 0 else float(t[0])
+        return float(t[i - 1] + (fraction - r[i - 1]) / (r[i] - r[i - 1]) * (t[i] - t[i - 1]))
+
+    def _periodic(self, omega_rad_s: np.ndarray) -> np.ndarray:
+        """f(tau_j) = P(z, tau_j) e^{-i w tau_j} (rows: frequencies, columns: tau_1..tau_M)."""
+        w = np.atleast_1d(np.asarray(omega_rad_s, dtype=float))
+        m = np.arange(self.taps.shape[1])
+        zpow = np.exp(-1j * np.outer(m, w) * self.sample_period_s)            # z^-m  (taps, freq)
+        p = (self.taps @ zpow).T                                               # (freq, M)
+        return p * np.exp(-1j * np.outer(w, self.phase_times_s))
 
     def baseband_response(self, omega_rad_s) -> np.ndarray:
-        """H_c(w): the component at w itself of the response to a held sampled input e^{i w k Ts}
-        (continuous plant x dead time x zero-order hold; the images at w + m 2 pi / Ts excluded)."""
-        w = np.atleast_1d(np.asarray(omega_rad_s, dtype=float))
-        ts = self.sample_period_s
-        a, b, c = self._abc()
-        out = np.empty(w.size, dtype=complex)
-        for i, wi in enumerate(w):
-            g = complex((c @ np.linalg.solve(1j * wi * np.eye(3) - a, b))[0, 0])
-            hold = ts if wi == 0 else (1 - np.exp(-1j * wi * ts)) / (1j * wi)
-            out[i] = g * np.exp(-1j * wi * self.delay_s) * hold / ts
-        return out
+        """H_c(w): the component at w itself of the response to the held input e^{i w k Ts} (the mean
+        of f over the period; images at w + 2 pi n / Ts excluded)."""
+        return self._periodic(omega_rad_s).mean(axis=1)
 
-    def kernel_table(self, omega_rad_s: float, harmonics: int, tau_points: int = 21, terms: int = 400):
+    def response_at(self, omega_rad_s, tau_s) -> np.ndarray:
+        """P(e^{i w Ts}, tau) for tau in [0, Ts] (trigonometric interpolation of f between the phases)."""
+        w = np.atleast_1d(np.asarray(omega_rad_s, dtype=float))
+        tau = np.atleast_1d(np.asarray(tau_s, dtype=float))
+        return self._interpolate(self._periodic(w), tau) * np.exp(1j * np.outer(w, tau))
+
+    def _interpolate(self, f: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """f at ``tau`` from its M samples at tau_1..tau_M = Ts (f(0) = f(Ts)): (freq, len(tau))."""
+        mm = self.phases
+        ordered = np.roll(f, 1, axis=1)                    # samples at 0, Ts/M, .., (M-1) Ts/M
+        coef = np.fft.fft(ordered, axis=1) / mm
+        n = np.fft.fftfreq(mm, 1.0 / mm)                  # image index
+        arg = 2j * np.pi * np.outer(n, tau) / self.sample_period_s
+        basis = np.exp(arg)
+        if mm % 2 == 0:                                   # the Nyquist image: a cosine, not one exponential
+            basis[mm // 2] = np.cos(np.pi * mm * tau / self.sample_period_s)
+        return coef @ basis
+
+    def kernel_table(self, omega_rad_s: float, harmonics: int, tau_points: int = 21):
         """(taus, K[tau, h]) with K = e^{-i h w tau} P(z_h, tau) / H_c(h w), tau in [0, Ts].
 
         If the *baseband* output (images removed) has harmonics S_h, the output at a sample
         instant + tau is sum_h Re(S_h e^{i h theta(instant + tau)} K_h(tau)).
         """
-        ts = self.sample_period_s
-        taus = np.linspace(0.0, ts, tau_points)
-        j = np.arange(terms)
-        tgrid = taus[:, None] + j[None, :] * ts
-        ds = self.step_response_um(tgrid) - self.step_response_um(tgrid - ts)     # (tau, j)
-        h = np.arange(1, harmonics + 1)
-        zpow = np.exp(-1j * np.outer(j, h) * omega_rad_s * ts)                     # z_h^-j  (j, h)
-        p = ds @ zpow                                                              # (tau, h)
-        hc = self.baseband_response(h * omega_rad_s)
-        k = np.exp(-1j * np.outer(taus, h) * omega_rad_s) * p / np.where(np.abs(hc) > 1e-15, hc, 1.0)
-        return taus, k
+        taus = np.linspace(0.0, self.sample_period_s, tau_points)
+        h = np.arange(1, harmonics + 1) * float(omega_rad_s)
+        f = self._periodic(h)
+        hc = f.mean(axis=1)
+        k = self._interpolate(f, taus) / np.where(np.abs(hc) > 1e-15, hc, 1.0)[:, None]
+        return taus, k.T
 
     def alias_fir(self, taps: int = 24, max_fraction: float = 0.95, points: int = 200) -> np.ndarray:
         """FIR a_1..a_M (on u(k-1)..u(k-M)) whose response is P(e^{i w Ts}, 0) - H_c(w): the part of
         the *sampled* output that is the folded images of the hold, not the baseband response."""
         ts = self.sample_period_s
         w = np.linspace(0.0, max_fraction * math.pi / ts, points)
-        num, den = self.discretised()
         zinv = np.exp(-1j * w * ts)
-        p = np.polyval(num[::-1], zinv) / np.polyval(den[::-1], zinv)
-        target = p - self.baseband_response(w)
+        sampled = zinv * np.polyval(self.taps[-1][::-1], zinv)      # y(k) = sum g_M[m] u(k - 1 - m)
+        target = sampled - self.baseband_response(w)
         m = np.arange(1, taps + 1)
         basis = np.exp(-1j * np.outer(w * ts, m))
         a = np.vstack([basis.real, basis.imag])
@@ -137,98 +157,79 @@ class InterSampleModel:
         return coef
 
     def to_dict(self) -> dict:
-        return {"gain_um_per_v": self.gain_um_per_v, "mode_hz": self.mode_hz, "damping_ratio": self.damping_ratio,
-                "amplifier_hz": self.amplifier_hz, "delay_s": self.delay_s, "sample_period_s": self.sample_period_s,
-                "fit_pct": None if not math.isfinite(self.fit_pct) else self.fit_pct}
+        return {"taps_um_per_v": self.taps.tolist(), "sample_period_s": self.sample_period_s,
+                "fit_pct": None if not math.isfinite(self.fit_pct) else self.fit_pct,
+                "fit_pct_by_phase": list(self.fit_pct_by_phase)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "InterSampleModel":
         try:
             fit = d.get("fit_pct")
-            return cls(float(d["gain_um_per_v"]), float(d["mode_hz"]), float(d["damping_ratio"]),
-                       float(d["amplifier_hz"]), float(d["delay_s"]), float(d.get("sample_period_s", 1e-3)),
-                       math.nan if fit is None else float(fit))
+            return cls(np.asarray(d["taps_um_per_v"], dtype=float), float(d.get("sample_period_s", 1e-3)),
+                       math.nan if fit is None else float(fit), tuple(float(v) for v in d.get("fit_pct_by_phase", ())))
         except (KeyError, TypeError, ValueError) as err:
-            raise IdentificationError(f"inter-sample model record is malformed: {err}") from err
+            raise IdentificationError(f"inter-sample model record is malformed (expected taps_um_per_v, "
+                                      f"the lifted FIR of a probe-oversampled sweep): {err}") from err
 
 
-def _zoh_pair(a, b, t):
-    n = a.shape[0]
-    aug = np.zeros((n + 1, n + 1))
-    aug[:n, :n], aug[:n, n:] = a * t, b * t
-    e = linalg.expm(aug)
-    return e[:n, :n], e[:n, n:]
+def _fir_regressors(u: np.ndarray, taps: int) -> np.ndarray:
+    """Rows k: u(k), u(k-1), .., u(k-taps+1) (zeros before the record)."""
+    return np.lib.stride_tricks.sliding_window_view(np.r_[np.zeros(taps - 1), u], taps)[:, ::-1]
 
 
-AMPLIFIER_BANDWIDTH_HZ = 1424.0   # section 6.5.3: measured by Elmas (2008) at -3 dB
-FIRST_MODE_HZ = 500.0             # section 6.1 / Figure 6.14: first mode with the 293 g cutterhead
+def fit_inter_sample_model(u_v, y_sub_um, sample_period_s: float = 1e-3, spindle_hz: float | None = None,
+                           taps: tuple = FIR_TAPS) -> InterSampleModel:
+    """The lifted FIR model: each length in ``taps`` estimated on the first half of the sweep and
+    validated on the second (section 6.5.4), the best re-estimated on the whole sweep.
 
+    Parameters
+    ----------
+    u_v : array_like, shape (N,)
+        u[k], the voltage applied after sample k (held over the period that follows).
+    y_sub_um : array_like, shape (N, M)
+        Row k: the vertical displacement [um] at the M instants within the period that sample k
+        closes (the last column is sample k itself); a NaN row = not read (left out).
+    sample_period_s : float
+    spindle_hz : float, optional
+        Spindle speed during the sweep: its synchronous vibration is fitted jointly (as the drift).
+    taps : tuple of int
+        FIR lengths L [periods] to choose from.
 
-def fit_inter_sample_model(u_v, y_um, black_box: StateSpaceModel, sample_period_s: float = 1e-3,
-                           spindle_hz: float | None = None,
-                           amplifier_hz: float | None = AMPLIFIER_BANDWIDTH_HZ,
-                           mode_hz: float | None = FIRST_MODE_HZ) -> InterSampleModel:
-    """Output-error fit of ``InterSampleModel`` on the first half, validation fit on the second.
-
-    ``amplifier_hz`` and ``mode_hz`` are held (1424 Hz, section 6.5.3; 500 Hz, Figure 6.14) and only
-    gain, damping and dead time are fitted: 1 kHz samples cannot tell a mode at f from one at
-    1000 - f, nor an amplifier lag from a dead time (docs/controller/inter-sample.md).  ``None``
-    fits the parameter too.
+    Returns
+    -------
+    InterSampleModel
+        With the validation fit of the chosen length.
     """
-    u = np.asarray(u_v, dtype=float)
-    y = np.asarray(y_um, dtype=float)
-    half = u.size // 2
-    q = np.linalg.qr(nuisance_basis(half, sample_period_s, spindle_hz))[0]
-    fr = black_box.frequency_response_um_per_v(np.linspace(5, 0.49 / sample_period_s, 200))
-    f_peak = float(np.linspace(5, 0.49 / sample_period_s, 200)[np.argmax(np.abs(fr))])
-    k0 = abs(black_box.dc_gain_um_per_v())
-
-    def make(th):
-        fa = float(np.exp(th[3])) if amplifier_hz is None else float(amplifier_hz)
-        fn = float(np.exp(th[1])) if mode_hz is None else float(mode_hz)
-        return InterSampleModel(float(np.exp(th[0])), fn, float(th[2]), fa, float(th[4]), sample_period_s)
-
-    def resid(th):
-        e = make(th).simulate_um(u[:half]) - y[:half]
-        return e - q @ (q.T @ e)
-
+    u = np.asarray(u_v, dtype=float).ravel()
+    ys = np.asarray(y_sub_um, dtype=float)
+    if ys.ndim != 2 or ys.shape[0] != u.size or ys.shape[1] < 2:
+        raise IdentificationError(f"inter-sample model: need u (N,) and probe sub-samples (N, M >= 2), got "
+                                  f"{u.shape} and {ys.shape}")
+    lmax = max(taps)
+    # period p (u[p] held) is closed by sample p + 1: y(p Ts + tau_j) = ys[p + 1, j - 1]; rows of a
+    # sample without sub-samples (NaN, e.g. the first) are left out
+    x = _fir_regressors(u[:-1], lmax)[lmax:]
+    y = ys[1:][lmax:]
+    ok = np.all(np.isfinite(y), axis=1)
+    if np.count_nonzero(~ok) > 0.1 * ok.size:
+        raise IdentificationError(f"inter-sample model: {np.count_nonzero(~ok)} of {ok.size} samples lack "
+                                  "finite probe sub-samples")
+    x, y = x[ok], y[ok]
+    n = x.shape[0]
+    if n < 8 * lmax:
+        raise IdentificationError(f"inter-sample model: {u.size} samples are too few for {lmax} FIR taps")
+    half = n // 2
+    ne, nv = nuisance_basis(half, sample_period_s, spindle_hz), nuisance_basis(n - half, sample_period_s, spindle_hz)
+    dev = np.maximum(np.linalg.norm(y[half:] - y[half:].mean(axis=0), axis=0), 1e-12)
     best = None
-    lo = [np.log(1e-4), np.log(50.0), 0.01, np.log(100.0), 0.0]
-    hi = [np.log(10.0), np.log(2000.0), 0.9, np.log(2e4), 5e-3]
-    lag = 0.0
-    step = black_box.simulate_um(np.ones(50))
-    if k0 > 0:
-        lag = float(np.argmax(np.abs(step) >= 0.5 * k0)) * sample_period_s
-    for td0 in (max(0.0, lag - 1.0 * sample_period_s), max(0.0, lag - 0.5 * sample_period_s), lag):
-        th0 = np.clip([np.log(k0), np.log(max(f_peak, 60.0)), 0.2, np.log(AMPLIFIER_BANDWIDTH_HZ), td0], lo, hi)
-        free = np.ones(5, dtype=bool)
-        if amplifier_hz is not None:
-            free[3] = False
-        if mode_hz is not None:
-            free[1] = False
-
-        def resid_free(x, th0=th0, free=free):
-            th = th0.copy()
-            th[free] = x
-            return resid(th)
-        try:
-            sol = least_squares(resid_free, th0[free], bounds=(np.array(lo)[free], np.array(hi)[free]), max_nfev=60,
-                                xtol=1e-6, ftol=1e-8)
-            full = th0.copy()
-            full[free] = sol.x
-            sol.x = full
-        except (ValueError, np.linalg.LinAlgError):
-            continue
-        if best is None or sol.cost < best.cost:
-            best = sol
-    if best is None:
-        raise IdentificationError("inter-sample model: the grey-box fit failed")
-    m = make(best.x)
-    yh = m.simulate_um(u)
-    nv = nuisance_basis(u.size - half, sample_period_s, spindle_hz)
-    e = y[half:] - yh[half:]
-    coef, *_ = np.linalg.lstsq(nv, e, rcond=None)
-    e = e - nv @ coef
-    fit = float(100.0 * (1.0 - np.linalg.norm(e) / max(np.linalg.norm(y[half:] - np.mean(y[half:])), 1e-12)))
-    return InterSampleModel(m.gain_um_per_v, m.mode_hz, m.damping_ratio, m.amplifier_hz, m.delay_s,
-                            sample_period_s, fit)
+    for L in sorted(taps):
+        coef, *_ = np.linalg.lstsq(np.column_stack([x[:half, :L], ne]), y[:half], rcond=None)
+        e = y[half:] - x[half:, :L] @ coef[:L]
+        c2, *_ = np.linalg.lstsq(nv, e, rcond=None)
+        fits = 100.0 * (1.0 - np.linalg.norm(e - nv @ c2, axis=0) / dev)
+        if best is None or np.mean(fits) > np.mean(best[1]):
+            best = (L, fits)
+    L, fits = best
+    coef, *_ = np.linalg.lstsq(np.column_stack([x[:, :L], nuisance_basis(n, sample_period_s, spindle_hz)]), y,
+                               rcond=None)
+    return InterSampleModel(coef[:L].T, sample_period_s, float(np.mean(fits)), tuple(round(float(f), 3) for f in fits))

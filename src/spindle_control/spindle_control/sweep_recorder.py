@@ -29,6 +29,7 @@ class SweepRecorder:
         self._k = 0
         self._u: list = []
         self._y: list = []
+        self._y_sub: list = []                   # per sample the sub-period probe readings (or None)
         self._rpm = 0.0
         self.pending = False                     # recorded, waiting for ``identify``
         self.message = ""                        # how the latest sweep ended ('' while none has ended)
@@ -40,7 +41,7 @@ class SweepRecorder:
         self.config = cfg
         self._sweep = sweep_voltage_v(cfg)
         self._k = 0
-        self._u, self._y = [], []
+        self._u, self._y, self._y_sub = [], [], []
         self._rpm = rpm
         self.pending = False
         self.message = ""
@@ -54,9 +55,12 @@ class SweepRecorder:
         self._rpm = rpm
         return float(self._sweep[self._k])
 
-    def record(self, applied_v: float, y_um: float) -> None:
+    def record(self, applied_v: float, y_um: float, y_sub_um=None) -> None:
+        """``y_sub_um``: the vertical displacement at equal steps within the period this sample closed
+        (probe oversampling, None = not read)."""
         self._u.append(applied_v)
         self._y.append(y_um)
+        self._y_sub.append(y_sub_um)
         self._k += 1
         if self._k >= self._sweep.size:
             self.pending = True
@@ -81,16 +85,32 @@ class SweepRecorder:
         self.message = message
 
     def take(self) -> tuple:
-        """The recorded sweep (u, y, config, spindle_hz); the recorder is then idle (0 V, not playing)."""
+        """The recorded sweep (u, y, y_sub or None, config, spindle_hz); the recorder is then idle."""
         if not self.pending:
             raise IdentificationError(NO_SWEEP)
         u, y = np.array(self._u), np.array(self._y)
+        y_sub = _sub_samples(self._y_sub)
         rpm = self._rpm
         self.pending = False
         self._sweep = None
-        return u, y, self.config, (rpm / 60.0 if rpm > 0 else None)
+        return u, y, y_sub, self.config, (rpm / 60.0 if rpm > 0 else None)
 
     def identify(self) -> IdentificationResult:
         """N4SID + PEM on the recorded sweep, order choice (raises ``IdentificationError``)."""
-        u, y, cfg, spindle_hz = self.take()
-        return identify(u, y, cfg, spindle_hz=spindle_hz)
+        u, y, y_sub, cfg, spindle_hz = self.take()
+        return identify(u, y, cfg, spindle_hz=spindle_hz, y_sub_um=y_sub)
+
+
+def _sub_samples(rows: list):
+    """(N, M) with NaN rows where a sample had none, if at least 90 % have the same M >= 2; else None."""
+    sizes = [len(r) for r in rows if r is not None]
+    if not sizes:
+        return None
+    m = max(set(sizes), key=sizes.count)
+    if m < 2 or sizes.count(m) < 0.9 * len(rows):
+        return None
+    out = np.full((len(rows), m), np.nan)
+    for i, r in enumerate(rows):
+        if r is not None and len(r) == m:
+            out[i] = r
+    return out

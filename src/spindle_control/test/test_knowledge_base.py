@@ -17,9 +17,12 @@ def appendix_b_model():
     return StateSpaceModel(t["A"], t["B"], t["C"], t["F"], t["Ts_s"], source="Appendix B")
 
 
+LIFTED_TAPS = np.outer(np.linspace(0.1, 1.0, 10), [0.0, 0.05, 0.04, 0.02, 0.01])   # an inter-sample FIR
+
+
 def entry(mass, rpm, alpha=1e3):
     return KnowledgeBaseEntry(mass, rpm, appendix_b_model(), alpha, 1.0, 1e7, 1.0, None,
-                              InterSampleModel(0.12, 500.0, 0.2, 1424.0, 1e-3, fit_pct=97.0), 4, 96.0)
+                              InterSampleModel(LIFTED_TAPS, 1e-3, fit_pct=97.0), 4, 96.0)
 
 
 def test_roundtrip_and_reload_at_start(tmp_path):
@@ -33,7 +36,7 @@ def test_roundtrip_and_reload_at_start(tmp_path):
     assert len(kb2) == 8
     e = kb2.lookup(293.0, 2900.0)
     assert e.rpm == 3000.0 and e.alpha == 3293.0
-    assert np.allclose(e.model.a, appendix_b_model().a) and e.inter_sample.delay_s == 1e-3
+    assert np.allclose(e.model.a, appendix_b_model().a) and np.array_equal(e.inter_sample.taps, LIFTED_TAPS)
     assert kb2.lookup(291.0, 900.0).rpm == 1000.0           # same cutterhead within 5 g
     assert kb2.lookup(500.0, 1000.0) is None                # unknown cutterhead
     ctl = SpindleController(ControllerConfig(**e.gains()), e.model, e.inter_sample)
