@@ -11,6 +11,7 @@ import subprocess
 import pytest
 
 ALL_KNIVES = [1, 2, 3, 4]
+ORACLE = "compensated_exact_runouts_oracle"
 
 
 def _run(ros_env, *args, timeout_s=600):
@@ -36,26 +37,37 @@ def cutting_runs():
 
 
 def test_cutting_through_the_graph_meets_table_8_8(cutting_runs):
+    """runout_reference gets the dial gauge's run-outs (``compensated``: Table 8.8's bar), then the exact ones
+    (the oracle: the 0.03 mm goal)."""
+    from planer_bringup.cut_machine import TABLE_8_7_CUTTERHEAD
+    from planer_bringup.dial_gauge import DialGauge
+    measured = list(DialGauge().measure(TABLE_8_7_CUTTERHEAD, 0))
     for out in cutting_runs:
-        unc, comp = out["uncompensated"], out["compensated"]
+        unc, comp, oracle = out["uncompensated"], out["compensated"], out[ORACLE]
         assert set(out["nodes"]) == {"spindle_plant", "runout_reference", "lqg_controller", "dps_camera",
                                      "dps_pipeline", "defect_classifier"}
         assert out["identification"]["fit_pct"] > 90.0
+        assert out["static_measurement"]["instrument"] == "dial gauge"
+        assert out["static_measurement"]["measured_runout_um"] == out["reference_um"] == measured
+        assert oracle["reference_um"] == list(TABLE_8_7_CUTTERHEAD.runout_um) and "oracle" in oracle["note"]
         # kinematics alone for these run-outs: about 0.40 mm, all knives visible (Table 8.8 note)
         assert unc["width_sd_mm"] == pytest.approx(0.40, abs=0.02) and unc["visible_knives"] == ALL_KNIVES
         assert comp["width_sd_mm"] <= 0.13 and comp["width_sd_mm"] <= unc["width_sd_mm"] / 4
-        assert comp["width_sd_mm"] <= 0.03                                   # the goal
-        assert comp["visible_knives"] == ALL_KNIVES and comp["marks"] == comp["expected_marks"] == 12
-        for o in (unc, comp):                                                # the camera sees the same
+        assert oracle["width_sd_mm"] <= 0.03                                 # the goal, with the exact run-outs
+        assert oracle["width_sd_mm"] < comp["width_sd_mm"] / 4
+        assert comp["controller"]["reference_revision"] < oracle["controller"]["reference_revision"]
+        for o in (comp, oracle):
+            assert o["visible_knives"] == ALL_KNIVES and o["marks"] == o["expected_marks"] == 12
+            assert o["controller"]["saturation_count"] == 0 and o["controller"]["watchdog_trips"] == 0
+        for o in (unc, comp, oracle):                                        # the camera sees the same
             assert o["measured"]["visible_knives"] == o["visible_knives"]
             assert abs(o["measured"]["width_sd_mm"] - o["width_sd_mm"]) < 0.02
-        assert comp["controller"]["saturation_count"] == 0 and comp["controller"]["watchdog_trips"] == 0
 
 
 def test_in_process_and_multi_process_graphs_agree(cutting_runs):
     inproc, multi = cutting_runs
     assert inproc["graph"] == "in-process" and multi["graph"] == "processes"
-    for key in ("uncompensated", "compensated"):
+    for key in ("uncompensated", "compensated", ORACLE):
         a, b = inproc[key], multi[key]
         assert abs(a["width_sd_mm"] - b["width_sd_mm"]) < 0.01, key
         assert abs(a["measured"]["width_sd_mm"] - b["measured"]["width_sd_mm"]) < 0.01, key
@@ -70,6 +82,8 @@ def test_secondary_loop_node_converges_through_the_graph(ros_env):
     out = _run(ros_env, "secondary-loop", "--graph")
     assert "runout_corrector" in out["nodes"]
     passes = out["passes"]
+    assert out["static_measurement"]["instrument"] == "dial gauge" and out["static_measurement"]["error_um"] == 3.0
+    assert passes[0]["reference_um"] == out["static_measurement"]["measured_runout_um"]
     assert out["converged"] and len(passes) <= 5
     assert passes[0]["residual_runout_um"] > 1.0                  # the +-3 um static error is really there
     assert out["final_residual_runout_um"] <= 1.0

@@ -22,10 +22,14 @@ thesis' four-knife tests were on steamed beech), triggered from the feed-table e
 Uncompensated = the passive spindle (0 V: no controller); compensated = this controller
 (``preset_controller_config``: LQG + harmonic learning, which also cancels imbalance) tracking
 the run-out reference of Table 8.1's shape with the static run-outs as pulses (placed by the controller
-within its two-sided reach, ``reference.place_within_reach``: a no-op for the Table 8.7 head).  No effect of the
-wood is modelled (only kinematics and the machine's dynamics): the thesis' 1.26 mm (Table 8.8)
-and 3.46 mm (section 8.4) uncompensated SDs contain a knife that vanished on beech, which the
-kinematics of its stated run-outs do not give.
+within its two-sided reach, ``reference.place_within_reach``: a no-op for the Table 8.7 head).  The static
+run-outs are what a user measures on the stopped spindle before cutting: a simulated dial gauge
+(``dial_gauge.DialGauge()``: 1 um graduation, +-2 um setting error, section 8.4), named in the JSON
+(``static_measurement``).  The same machine then cuts with the plant's exact run-outs, an oracle
+(``compensated_exact_runouts_oracle``): the gap between the two is what the secondary loop can still
+gain.  No effect of the wood is modelled (only kinematics and the machine's dynamics): the thesis'
+1.26 mm (Table 8.8) and 3.46 mm (section 8.4) uncompensated SDs contain a knife that vanished on
+beech, which the kinematics of its stated run-outs do not give.
 """
 from __future__ import annotations
 
@@ -40,12 +44,13 @@ from spindle_control.reference import CUTTERHEAD_RATIO, RunoutReference, table_8
 
 from .cut_machine import (FEED_MM_PER_COUNT, SETTLE_REVS, SETTLE_S, TABLE_8_6_CUTTERHEAD, TABLE_8_7_CUTTERHEAD,
                           CutRecord, Cutterhead, CuttingMachine, _say, imbalance_at_knife)
+from .dial_gauge import DialGauge
 from .quality import surface_quality
 from .scenarios import identify_on_machine
 
 __all__ = ["Cutterhead", "TABLE_8_7_CUTTERHEAD", "TABLE_8_6_CUTTERHEAD", "CuttingMachine", "CutRecord",
            "CUTTING_SCENARIOS", "run_cutting", "run_cutting_imbalance", "run_two_knife", "run_secondary_loop",
-           "two_knife_widths_mm",
+           "two_knife_widths_mm", "static_measurement", "ORACLE", "CUT_KEYS", "SECONDARY_LOOP_GAUGE",
            "ground_truth_quality", "camera_measurement", "camera_quality", "sample_window", "imbalance_at_knife",
            "TABLE_8_8", "SECTION_8_4", "TWO_KNIFE_RUNS", "SETTLE_S", "SETTLE_REVS"]
 
@@ -58,6 +63,10 @@ MAX_GAIN_DB = 24.4                # Appendix E: manual gain 0-24.4 dB
 CAMERA_ROWS = 256
 CAMERA_VIEW_OFFSET_MM = 150.0     # camera axis downstream of the cutterhead axis (choice)
 MIN_MARK_FRACTION = 0.1           # two-knife finish: the narrowest mark at least a tenth of the pitch
+ORACLE = "compensated_exact_runouts_oracle"       # the cut compensated with the plant's exact run-outs
+EXACT_NOTE = "oracle: the plant's exact run-outs, which no static measurement gives"
+CUT_KEYS = ("uncompensated", "compensated", ORACLE)
+SECONDARY_LOOP_GAUGE = DialGauge(error_um=3.0)    # the top of section 8.4's 1-3 um: work for the loop
 
 
 
@@ -203,23 +212,23 @@ def _model(model, preset, seed, progress):
     return model if model is not None else identify_on_machine(preset, seed, progress=progress)
 
 
-def _compare(name: str, rpm: float, feed: float, head: Cutterhead, reference_um, seed: int, model, preset: str,
-             imbalance, progress: bool, reference: RunoutReference | None = None) -> dict:
-    """Cut once passive and once compensated on the same machine; evaluate both.  The reference is Table
-    8.1's pulse train with ``reference_um`` unless ``reference`` is given."""
-    label = f"{name} {rpm:g} rpm"
-    mach = CuttingMachine(head, rpm, feed, seed, model, preset, imbalance, progress)
-    rev_mm = feed * 60.0 / rpm
-    revs = _revs_to_cut(rev_mm, feed)
-    mach.settle(f"{label} uncompensated")
-    unc = _finish(mach.cut(revs, f"{label} uncompensated"), seed, f"{label} uncompensated", progress)
-    ref = reference if reference is not None else table_8_1_reference(rpm, head.knife_counts, tuple(reference_um))
-    reference_um = ref.runout_um
+def static_measurement(head: Cutterhead, seed: int, gauge: DialGauge | None = None) -> dict:
+    """The static run-outs a user measures on the stopped spindle before cutting (``dial_gauge``), as the JSON
+    gives them: the instrument, its readings and the true run-outs (both relative to the reference knife)."""
+    gauge = gauge if gauge is not None else DialGauge()
+    return {**gauge.to_dict(), "seed": int(seed), "measured_runout_um": list(gauge.measure(head, seed)),
+            "true_runout_um": list(gauge.relative_runouts(head.runout_um, head.reference_knife))}
+
+
+def _compensated_cut(mach: CuttingMachine, ref: RunoutReference, revs: int, seed: int, label: str,
+                     progress: bool) -> dict:
+    """Switch ``ref`` in, settle, cut and evaluate; the controller's figures of the cut beside."""
     mach.compensate(ref)
-    mach.settle(f"{label} compensated")
+    mach.settle(label)
     sat_settled = mach.controller.status().saturation_count
-    comp = _finish(mach.cut(revs, f"{label} compensated"), seed + 17, f"{label} compensated", progress)
+    comp = _finish(mach.cut(revs, label), seed, label, progress)
     st = mach.controller.status()
+    comp["reference_um"] = [float(v) for v in ref.runout_um]
     comp["controller"] = {"saturation_count": st.saturation_count,
                           "saturation_count_cut": st.saturation_count - sat_settled,      # during the cut only
                           "vibration_amplitude_um": st.vibration_amplitude_um,
@@ -227,11 +236,34 @@ def _compare(name: str, rpm: float, feed: float, head: Cutterhead, reference_um,
                           "reach_um": mach.controller.reach_um(), "reference_offset_um": st.reference_offset_um,
                           "reference_clipped_um": list(st.reference_clipped_um),
                           "reference_residual_tir_um": st.reference_residual_tir_um}
+    return comp
+
+
+def _compare(name: str, rpm: float, feed: float, head: Cutterhead, seed: int, model, preset: str, imbalance,
+             progress: bool, shape: RunoutReference | None = None) -> dict:
+    """Cut passive, then compensated with the dial gauge's run-outs, then (the oracle) with the exact ones, on
+    the same machine; evaluate each.  The reference is Table 8.1's pulse train (or ``shape``'s) carrying the
+    run-outs."""
+    label = f"{name} {rpm:g} rpm"
+    mach = CuttingMachine(head, rpm, feed, seed, model, preset, imbalance, progress)
+    rev_mm = feed * 60.0 / rpm
+    revs = _revs_to_cut(rev_mm, feed)
+    static = static_measurement(head, seed)
+    mach.settle(f"{label} uncompensated")
+    unc = _finish(mach.cut(revs, f"{label} uncompensated"), seed, f"{label} uncompensated", progress)
+    base = shape if shape is not None else table_8_1_reference(rpm, head.knife_counts, (0.0,) * head.knives)
+    ref = replace(base, runout_um=tuple(static["measured_runout_um"]), reference_knife=head.reference_knife)
+    comp = _compensated_cut(mach, ref, revs, seed + 17, f"{label} compensated (dial gauge)", progress)
+    exact = replace(ref, runout_um=tuple(float(v) for v in head.runout_um), revision=ref.revision + 1)
+    oracle = _compensated_cut(mach, exact, revs, seed + 29, f"{label} compensated (exact run-outs, oracle)",
+                              progress)
+    oracle["note"] = f"{EXACT_NOTE}; the gap to 'compensated' is what the secondary loop can still gain"
     pitch = feed / (head.knives * rpm / 60.0)
     return {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "knives": head.knives, "cutterhead": head.name,
-            "static_runout_um": list(head.runout_um), "knife_counts": list(head.knife_counts),
-            "reference_um": [float(v) for v in reference_um], "sample_revolutions": SAMPLE_REVS,
-            "uncompensated": unc, "compensated": comp, "preset": preset, "seed": seed}
+            "true_runout_um": list(head.runout_um), "knife_counts": list(head.knife_counts),
+            "static_measurement": static, "reference_um": [float(v) for v in ref.runout_um],
+            "sample_revolutions": SAMPLE_REVS, "uncompensated": unc, "compensated": comp, ORACLE: oracle,
+            "preset": preset, "seed": seed}
 
 
 def _feed_for_pitch(rpm: float, knives: int, pitch_mm: float = PITCH_MM) -> float:
@@ -243,8 +275,7 @@ def run_cutting(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, model=N
     run-out compensation (Table 8.8)."""
     head = TABLE_8_7_CUTTERHEAD
     model = _model(model, preset, seed, progress)
-    out = _compare("cutting", rpm, _feed_for_pitch(rpm, head.knives), head, head.runout_um, seed, model, preset,
-                   None, progress)
+    out = _compare("cutting", rpm, _feed_for_pitch(rpm, head.knives), head, seed, model, preset, None, progress)
     out["thesis"] = {"table": "8.8", **TABLE_8_8.get(int(round(rpm)), {}),
                      "note": "measured on steamed beech (knife 2 vanished uncompensated); kinematics alone "
                              "give about 0.40 mm with all four knives visible"}
@@ -259,14 +290,14 @@ def run_cutting_imbalance(rpm: float = 1500.0, preset: str = "rig", seed: int = 
     model = _model(model, preset, seed, progress)
     masses = imbalance_at_knife(head, 3, SECTION_8_4["imbalance_g_mm"])
     feed = SECTION_8_4["feed_mm_s"] if abs(rpm - 1500.0) < 1e-9 else _feed_for_pitch(rpm, head.knives)
-    out = _compare("cutting-imbalance", rpm, feed, head, head.runout_um, seed, model, preset, masses, progress)
+    out = _compare("cutting-imbalance", rpm, feed, head, seed, model, preset, masses, progress)
     out["imbalance_g_mm"] = SECTION_8_4["imbalance_g_mm"]
     out["imbalance_angle_rad"] = masses[0].angle_rad
     out["thesis"] = {"section": "8.4", **{k: SECTION_8_4[k] for k in ("uncompensated_sd_mm", "compensated_sd_mm",
                                                                         "vibration_um", "residual_vibration_um")},
                      "note": "the thesis saw a single-knife finish on wood; kinematics alone give about 0.66 mm "
                              "uncompensated with all knives visible"}
-    for key in ("uncompensated", "compensated"):
+    for key in CUT_KEYS:
         out[key]["vibration_um"] = _vibration_um(out[key]["_record"])
     return out
 
@@ -298,19 +329,21 @@ def run_two_knife(rpm: float = 2400.0, preset: str = "rig", seed: int = 0, model
                   reference: RunoutReference | None = None) -> dict:
     """Table 8.6 (70 um TIR) at 1200 rpm / 200 mm/s or 2400 rpm / 240 mm/s.
 
-    The reference carries the full Table 8.6 run-outs (0, 70 um; eq. 7.1).  They span 55.6 um at the
+    The reference carries the dial gauge's reading of the Table 8.6 run-outs (0, about 70 um; eq. 7.1; the
+    oracle the exact 0, 70 um).  They span about 55.6 um at the
     front bearing, more than the actuators' one-sided reach (``SpindleController.reach_um()``, about
     16 um, 20.6 um at the cutterhead), so the controller places them about a common offset within its
     two-sided reach and clips the rest (``reference.place_within_reach``): the short knife is moved
     down and the proud knife up by the same reach, as in section 8.3 (+-18 um at the front ring).
-    ``reference`` overrides the pulse train (default: Table 8.1's shape at this speed).
+    ``reference``: the pulse train's shape (default: Table 8.1's at this speed); its run-outs are replaced by
+    the gauge's readings (the oracle: the exact ones).
     """
     if int(round(rpm)) not in TWO_KNIFE_RUNS:
         raise ValueError(f"two-knife runs at Table 8.6's {' or '.join(str(k) for k in TWO_KNIFE_RUNS)} rpm")
     head = TABLE_8_6_CUTTERHEAD
     feed = TWO_KNIFE_RUNS[int(round(rpm))]
     model = _model(model, preset, seed, progress)
-    out = _compare("two-knife", rpm, feed, head, head.runout_um, seed, model, preset, None, progress, reference)
+    out = _compare("two-knife", rpm, feed, head, seed, model, preset, None, progress, reference)
     ctl = out["compensated"]["controller"]
     out["reach_at_cutterhead_um"] = ctl["reach_um"] * CUTTERHEAD_RATIO
     out["reference_offset_um"] = ctl["reference_offset_um"]            # cutterhead, + = up
@@ -322,7 +355,7 @@ def run_two_knife(rpm: float = 2400.0, preset: str = "rig", seed: int = 0, model
     thesis_fix = 2 * 18.0 * CUTTERHEAD_RATIO                             # +-18 um at the front ring
     thesis_w = two_knife_widths_mm(pitch, rc, 70.0 - 46.0)
     out["expected_widths_mm"] = {k: list(two_knife_widths_mm(pitch, rc, out[k]["true_dynamic_runout_um"][1]))
-                                 for k in ("uncompensated", "compensated")}   # from the ground-truth run-out
+                                 for k in CUT_KEYS}   # from the ground-truth run-out
     out["thesis"] = {"table": "8.6", "front_ring_pulses_um": [-18.0, 18.0],
                      "compensated_tir_um": 46.0, "compensated_tir_from_pulses_um": thesis_fix,
                      "residual_tir_um": 70.0 - 46.0, "residual_widths_mm": list(thesis_w),
@@ -334,7 +367,7 @@ def run_two_knife(rpm: float = 2400.0, preset: str = "rig", seed: int = 0, model
                              "finish with a 3 mm mean, not uniform 3 mm marks.  This controller's reach is "
                              f"+-{ctl['reach_um']:.2f} um at the front bearing (identified gain x 0.9 x 150 V), "
                              "less than the thesis' 18 um"}
-    for key in ("uncompensated", "compensated"):
+    for key in CUT_KEYS:
         for src in (out[key], out[key]["measured"]):
             widths = src["mean_width_mm_per_knife"]
             src["min_width_mm"] = float(min(src["_widths_mm"])) if src["_widths_mm"] else math.nan
@@ -360,24 +393,16 @@ def _estimate(record: CutRecord, meas: dict, config):
     return estimate_dynamic_runout(meas["marks"], passes, record.head.knives, record.head.reference_knife, rc, config)
 
 
-def measured_static_runouts(head: Cutterhead, seed: int, error_um: float) -> tuple:
-    """The static run-outs as a dial gauge would give them: each off by a uniform +-``error_um`` (seeded;
-    the 1-3 um repeatability of section 8.4); the reference knife is 0 by definition."""
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 86]))
-    err = rng.uniform(-error_um, error_um, head.knives)
-    err[head.reference_knife] = 0.0
-    return tuple(float(e + d) for e, d in zip(head.runout_um, err))
-
-
 def run_secondary_loop(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, model=None, progress: bool = False,
-                       max_passes: int = 5, static_error_um: float = 3.0, config=None) -> dict:
+                       max_passes: int = 5, static_error_um: float = SECONDARY_LOOP_GAUGE.error_um,
+                       config=None) -> dict:
     """Section 7.6's secondary loop on the ``cutting`` machine.
 
-    The static run-outs are "measured" with a uniform +-``static_error_um`` error (seeded; the
-    repeatability of section 8.4; the reference knife is 0 by definition).  Each pass: settle on the
-    current reference, cut, photograph, estimate the dynamic run-out, update the reference
+    The static run-outs are measured with a dial gauge (``dial_gauge.DialGauge``: 1 um graduation, a
+    +-``static_error_um`` setting error, seeded; the reference knife is 0 by definition).  Each pass: settle on
+    the current reference, cut, photograph, estimate the dynamic run-out, update the reference
     (``vision_ps.secondary_loop``).  Stops when the estimate says converged.  For comparison the same
-    machine then cuts with the exact run-outs.
+    machine then cuts with the exact run-outs (``exact_reference``, an oracle).
     """
     from vision_ps.secondary_loop import LoopConfig, update_reference
     cfg = config or LoopConfig()
@@ -386,7 +411,9 @@ def run_secondary_loop(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, 
     feed = _feed_for_pitch(rpm, head.knives)
     mach = CuttingMachine(head, rpm, feed, seed, model, preset, None, progress)
     reach = mach.controller.reach_um() * CUTTERHEAD_RATIO
-    measured = measured_static_runouts(head, seed, static_error_um)
+    gauge = replace(SECONDARY_LOOP_GAUGE, error_um=static_error_um)
+    static = static_measurement(head, seed, gauge)
+    measured = tuple(static["measured_runout_um"])
     ref = table_8_1_reference(rpm, head.knife_counts, (0.0,) * head.knives)
     ref = replace(ref, runout_um=measured, reference_knife=head.reference_knife, revision=1)
     revs = _revs_to_cut(feed * 60.0 / rpm, feed)
@@ -427,10 +454,12 @@ def run_secondary_loop(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, 
     final = passes[-1]
     return {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": PITCH_MM, "static_error_um": static_error_um,
             "true_runout_um": list(head.runout_um), "measured_static_runout_um": list(measured),
+            "static_measurement": static,
             "loop": {"gain": cfg.gain, "step_limit_um": cfg.step_limit_um, "converged_um": cfg.converged_um,
                      "min_marks_per_knife": cfg.min_marks_per_knife, "consistency_um": cfg.consistency_um},
             "passes": passes, "converged": converged, "passes_run": len(passes),
             "final_residual_runout_um": final["residual_runout_um"], "final_width_sd_mm": final["width_sd_mm"],
             "final_measured_width_sd_mm": final["measured_width_sd_mm"],
-            "exact_reference": {"width_sd_mm": ex["width_sd_mm"], "measured_width_sd_mm": ex_cam["width_sd_mm"]},
+            "exact_reference": {"width_sd_mm": ex["width_sd_mm"], "measured_width_sd_mm": ex_cam["width_sd_mm"],
+                                "note": EXACT_NOTE},
             "preset": preset, "seed": seed}

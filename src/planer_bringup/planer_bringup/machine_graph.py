@@ -13,19 +13,24 @@ JSON reports is computed from topics: eq. 8.2 over the three revolutions of a gr
 the same stretch (``/surface/quality``).  ``uncompensated`` = the controller before identification
 (no model: 0 V, a passive spindle, as the in-process ``cutting`` scenario); ``compensated`` = after
 identification, the static reference switched in and the learning settled (1.5 s and 50
-revolutions, ``cutting.SETTLE_S``/``SETTLE_REVS``).
+revolutions, ``cutting.SETTLE_S``/``SETTLE_REVS``).  The static reference is the dial gauge's reading
+(``cutting.static_measurement``, the same seeded draw as in-process), given to ``runout_reference`` as an
+operator would; ``compensated_exact_runouts_oracle`` = afterwards the plant's exact run-outs entered (a
+``runout_reference`` parameter change), settled and cut again.
 """
 from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from vision_ps.correction_cycle import same_mark
 
-from .cutting import (CAMERA_ROWS, CAMERA_VIEW_OFFSET_MM, SAMPLE_REVS, SETTLE_REVS, SETTLE_S, TABLE_8_7_CUTTERHEAD,
-                      TABLE_8_8, _camera_setup, _feed_for_pitch, measured_static_runouts)
+from .cutting import (CAMERA_ROWS, CAMERA_VIEW_OFFSET_MM, EXACT_NOTE, ORACLE, SAMPLE_REVS, SECONDARY_LOOP_GAUGE,
+                      SETTLE_REVS, SETTLE_S, TABLE_8_7_CUTTERHEAD, TABLE_8_8, _camera_setup, _feed_for_pitch,
+                      static_measurement)
 from .graph_runner import GraphError, NodeSpec, _Graph
 from .quality import mean_width_per_knife, surface_quality
 
@@ -239,17 +244,35 @@ def _diagnoses(obs, lo: float, hi: float) -> list:
             for d in obs.diagnoses if (d.header.stamp.sec, d.header.stamp.nanosec) in stamps]
 
 
+def _enter_exact_runouts(g: _Graph, head) -> int:
+    """The operator enters the plant's exact run-outs (a ``runout_reference`` parameter change); the revision
+    of the static reference that carries them, once it is on the topic."""
+    obs = g.observer
+    before = max((r.revision for r in obs.references), default=0)
+    exact = [float(v) for v in head.runout_um]
+    g.set_parameters("runout_reference", runouts_um=exact)
+
+    def published():
+        return any(r.revision > before and r.source == r.SOURCE_STATIC and len(r.runout_um) == len(exact)
+                   and np.allclose(r.runout_um, exact) for r in obs.references)
+    g.spin_until(published, "exact run-outs: waiting for the new reference", 60)
+    return max(r.revision for r in obs.references if r.source == r.SOURCE_STATIC)
+
+
 def run_graph_cutting(rpm: float = 1000.0, seed: int = 0, processes: bool = False, progress: bool = False) -> dict:
-    """``cutting`` (Table 8.7 cutterhead, 2 mm pitch) through the whole graph."""
+    """``cutting`` (Table 8.7 cutterhead, 2 mm pitch) through the whole graph: uncompensated, compensated with the
+    dial gauge's run-outs, then with the exact ones (the oracle)."""
     head = TABLE_8_7_CUTTERHEAD
     feed = _feed_for_pitch(rpm, head.knives)
     pitch = feed / (head.knives * rpm / 60.0)
-    g = _Graph(graph_nodes(rpm, feed, head.runout_um, seed, max_speed=PROCESS_SPEED if processes else 0.0),
-               processes, progress)
+    static = static_measurement(head, seed)
+    g = _Graph(graph_nodes(rpm, feed, static["measured_runout_um"], seed,
+                           max_speed=PROCESS_SPEED if processes else 0.0), processes, progress)
     try:
         out = {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "knives": head.knives,
                "graph": "processes" if processes else "in-process", "nodes": [s.executable for s in g.specs],
-               "static_runout_um": list(head.runout_um)}
+               "true_runout_um": list(head.runout_um), "static_measurement": static,
+               "reference_um": list(static["measured_runout_um"])}
         obs = g.observer
         g.say(f"cutting {rpm:g} rpm through the graph ({out['graph']}): uncompensated (controller not identified: 0 V)")
         g.spin_until(lambda: obs.feed is not None and abs(obs.feed.speed_mm_s - feed) < 1e-6 * feed + 1e-9,
@@ -257,13 +280,23 @@ def run_graph_cutting(rpm: float = 1000.0, seed: int = 0, processes: bool = Fals
         unc = _wait_block(g, obs.table_mm + 0.3 * feed, "uncompensated", pitch)
         out["identify"] = g.identify()
         _wait_reference_active(g, lambda r: r >= 1, "compensated: waiting for the reference to switch in")
-        g.say("  compensated: settling")
+        g.say("  compensated (dial-gauge run-outs): settling")
         comp = _wait_block(g, obs.table_mm + _settle_distance_mm(rpm, feed), "compensated", pitch)
+        comp_controller = _controller(obs)
+        out["_one_revolution"] = _one_revolution(obs, obs.references[-1] if obs.references else None, rpm)
+        exact_rev = _enter_exact_runouts(g, head)          # no gauge gives them: the oracle
+        _wait_reference_active(g, lambda r: r == exact_rev, "exact run-outs (oracle): waiting for the switch")
+        g.say("  compensated (exact run-outs, oracle): settling")
+        oracle = _wait_block(g, obs.table_mm + _settle_distance_mm(rpm, feed), "exact run-outs (oracle)", pitch)
         out["uncompensated"] = _evaluate(unc, obs, head.knives, pitch)
         out["compensated"] = _evaluate(comp, obs, head.knives, pitch)
-        out["compensated"]["controller"] = _controller(obs)
-        out["_one_revolution"] = _one_revolution(obs, obs.references[-1] if obs.references else None, rpm)
-        for key in ("uncompensated", "compensated"):
+        out["compensated"]["controller"] = comp_controller
+        out[ORACLE] = _evaluate(oracle, obs, head.knives, pitch)
+        out[ORACLE]["controller"] = _controller(obs)
+        out[ORACLE].update({"reference_um": list(head.runout_um), "reference_revision": exact_rev,
+                            "note": f"{EXACT_NOTE}; the gap to 'compensated' is what the secondary loop can "
+                                    "still gain"})
+        for key in ("uncompensated", "compensated", ORACLE):
             out[key]["diagnosis"] = _diagnoses(obs, *out[key]["window_mm"])
         out["thesis"] = {"table": "8.8", **TABLE_8_8.get(int(round(rpm)), {})}
         out["sample_revolutions"] = SAMPLE_REVS
@@ -275,11 +308,12 @@ def run_graph_cutting(rpm: float = 1000.0, seed: int = 0, processes: bool = Fals
 
 
 def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool = False, progress: bool = False,
-                             max_passes: int = 5, static_error_um: float = 3.0, static_missing: bool = False) -> dict:
+                             max_passes: int = 5, static_error_um: float = SECONDARY_LOOP_GAUGE.error_um,
+                             static_missing: bool = False) -> dict:
     """``secondary-loop`` through the graph: runout_corrector closes the loop on the camera's marks.
 
-    Static run-outs "measured" with +-``static_error_um`` (the same seeded draw as the in-process
-    scenario); a pass = one estimate of the corrector (its /diagnostics report); afterwards the
+    Static run-outs measured with the dial gauge at a +-``static_error_um`` setting error (the same seeded
+    draw as the in-process scenario); a pass = one estimate of the corrector (its /diagnostics report); afterwards the
     operator's exact run-outs (a ``runout_reference`` parameter change) for comparison.
     ``static_missing``: no static measurement (all 0); the step limit then sets how many passes it takes.
     """
@@ -289,16 +323,20 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
     head = TABLE_8_7_CUTTERHEAD
     feed = _feed_for_pitch(rpm, head.knives)
     pitch = feed / (head.knives * rpm / 60.0)
-    measured_static = list(measured_static_runouts(head, seed, static_error_um))   # as the in-process scenario
     if static_missing:      # section 8.4's other case: no static measurement at all, the loop starts from 0
         measured_static, static_error_um = [0.0] * head.knives, math.nan
+        static = {"instrument": "none", "measured_runout_um": measured_static, "true_runout_um": list(head.runout_um)}
+    else:                   # as the in-process scenario
+        static = static_measurement(head, seed, replace(SECONDARY_LOOP_GAUGE, error_um=static_error_um))
+        measured_static = list(static["measured_runout_um"])
     g = _Graph(graph_nodes(rpm, feed, measured_static, seed, corrector=True,
                            max_speed=PROCESS_SPEED if processes else 0.0), processes, progress)
     try:
         obs = g.observer
         out = {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "static_error_um": static_error_um,
                "true_runout_um": list(head.runout_um), "measured_static_runout_um": measured_static,
-               "graph": "processes" if processes else "in-process", "nodes": [s.executable for s in g.specs]}
+               "static_measurement": static, "graph": "processes" if processes else "in-process",
+               "nodes": [s.executable for s in g.specs]}
         g.say(f"secondary loop {rpm:g} rpm through the graph ({out['graph']})")
         out["identify"] = g.identify()
         passes, converged = [], False
@@ -331,9 +369,7 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
             if c["last_converged"]:
                 converged = True
                 break
-        # the operator enters the exact run-outs: the `cutting` result the loop should reach
-        g.set_parameters("runout_reference", runouts_um=[float(v) for v in head.runout_um])
-        exact_rev = max(r.revision for r in obs.references if r.source == r.SOURCE_STATIC)
+        exact_rev = _enter_exact_runouts(g, head)          # the `cutting` result the loop should reach (oracle)
         _wait_reference_active(g, lambda r: r == exact_rev, "exact run-outs: waiting for the switch")
         x_settled = obs.table_mm + _settle_distance_mm(rpm, feed)
         block = _wait_block(g, x_settled, "exact run-outs", pitch)
@@ -347,7 +383,8 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
                     "final_residual_runout_um": passes[-1]["residual_runout_um"] if passes else math.nan,
                     "final_width_sd_mm": passes[-1]["width_sd_mm"] if passes else math.nan,
                     "exact_reference": {"revision": exact_rev, "width_sd_mm": exact["width_sd_mm"],
-                                        "measured_width_sd_mm": exact["measured"]["width_sd_mm"]}})
+                                        "measured_width_sd_mm": exact["measured"]["width_sd_mm"],
+                                        "note": EXACT_NOTE}})
         out["simulated_s"] = obs.samples / 1000.0
         out["wall_s"] = time.monotonic() - g.started
         return out

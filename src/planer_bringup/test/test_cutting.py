@@ -1,9 +1,11 @@
 """Whole-machine cutting (sections 8.3-8.4) and the secondary quality loop (section 7.6).
 
 Measured from the ground-truth surface (ECAT over the simulated machine) and from the camera's
-measurement of it (DPS).  Bars: the thesis' Table 8.8 and section 8.4 SDs, a quarter of the
-uncompensated SD, the goals of the brief.  Where the thesis' figures do not follow from its own
-parameters the test asserts what the kinematics give (docstrings say so).
+measurement of it (DPS).  ``compensated`` = with the dial gauge's static run-outs (what a user gets
+before the secondary loop); ``compensated_exact_runouts_oracle`` = with the plant's exact run-outs.
+Bars: the thesis' Table 8.8 and section 8.4 SDs and a quarter of the uncompensated SD for the
+dial-gauge cut, the goals of the brief for the oracle.  Where the thesis' figures do not follow
+from its own parameters the test asserts what the kinematics give (docstrings say so).
 """
 import json
 
@@ -11,6 +13,8 @@ import pytest
 
 from planer_tools import thesis_reference
 from planer_bringup import cutting, machine_cli, scenarios
+from planer_bringup.cutting import ORACLE
+from planer_bringup.dial_gauge import DialGauge
 
 
 @pytest.fixture(scope="module")
@@ -52,76 +56,106 @@ def _agree(o, sd_mm=0.01, rmax_um=1.0):
     assert m["marks"] == o["marks"] == o["expected_marks"]
 
 
+def _dial_gauge_input(out, head, gauge=DialGauge()):
+    """The compensated cut tracked the gauge's readings, the oracle the exact run-outs; the compensated cut's
+    dynamic run-out is the gauge's error (true - measured) within 0.3 um, the oracle's 0 within 0.3 um."""
+    static = out["static_measurement"]
+    measured = list(gauge.measure(head, out["seed"]))
+    assert static["instrument"] == "dial gauge"
+    assert (static["resolution_um"], static["error_um"]) == (gauge.resolution_um, gauge.error_um)
+    assert static["measured_runout_um"] == measured and static["true_runout_um"] == list(head.runout_um)
+    assert measured != list(head.runout_um)                        # seed 0: the gauge is off somewhere
+    assert out["reference_um"] == out["compensated"]["reference_um"] == measured
+    assert out[ORACLE]["reference_um"] == list(head.runout_um) and "oracle" in out[ORACLE]["note"]
+    return [t - m for t, m in zip(head.runout_um, measured)]
+
+
 @pytest.mark.parametrize("rpm, bar", [(1000, 0.13), (4000, 0.25)])
 def test_cutting_table_8_8(request, rpm, bar):
-    """Compensated: at most Table 8.8 (0.13 / 0.25 mm), a quarter of the uncompensated SD and the 0.03 mm
-    goal, four-knife finish.  Uncompensated: the kinematics of the Table 8.7 run-outs give 0.40 mm with
-    all four knives visible (the thesis' 1.26 mm on beech, with knife 2 vanished, does not follow from them)."""
+    """Compensated with the dial gauge's run-outs (seed 0: 1-2 um off on three knives): at most Table 8.8
+    (0.13 / 0.25 mm) and a quarter of the uncompensated SD, four-knife finish.  The oracle (exact run-outs):
+    the 0.03 mm goal.  Uncompensated: the kinematics of the Table 8.7 run-outs give 0.40 mm with all four
+    knives visible (the thesis' 1.26 mm on beech, with knife 2 vanished, does not follow from them)."""
     out = request.getfixturevalue(f"cut_{rpm}")
-    unc, comp = out["uncompensated"], out["compensated"]
+    unc, comp, oracle = out["uncompensated"], out["compensated"], out[ORACLE]
     assert out["pitch_mm"] == pytest.approx(2.0)
     assert unc["width_sd_mm"] == pytest.approx(0.40, abs=0.02)
     assert unc["visible_knives"] == [1, 2, 3, 4]
+    gauge_error = _dial_gauge_input(out, cutting.TABLE_8_7_CUTTERHEAD)
+    assert comp["true_dynamic_runout_um"] == pytest.approx(gauge_error, abs=0.3)
+    assert oracle["true_dynamic_runout_um"] == pytest.approx([0.0] * 4, abs=0.3)
     assert comp["width_sd_mm"] <= bar
     assert comp["width_sd_mm"] <= unc["width_sd_mm"] / 4
-    assert comp["width_sd_mm"] <= 0.03                         # goal
-    assert comp["visible_knives"] == [1, 2, 3, 4]
-    assert comp["rmax_um"] < unc["rmax_um"]
-    assert comp["controller"]["saturation_count"] == 0
-    # the Table 8.7 run-outs fit the reach: placed as received (no offset, nothing clipped)
-    assert comp["controller"]["reference_offset_um"] == 0.0
-    assert comp["controller"]["reference_clipped_um"] == [0.0] * 4
-    assert comp["controller"]["reference_residual_tir_um"] == pytest.approx(0.0, abs=1e-12)
+    assert oracle["width_sd_mm"] <= 0.03                       # goal, with the exact run-outs
+    assert oracle["width_sd_mm"] < comp["width_sd_mm"] / 4     # what the secondary loop can still gain
+    for o in (comp, oracle):
+        assert o["visible_knives"] == [1, 2, 3, 4]
+        assert o["rmax_um"] < unc["rmax_um"]
+        assert o["controller"]["saturation_count"] == 0
+        # the Table 8.7 run-outs fit the reach: placed as received (no offset, nothing clipped)
+        assert o["controller"]["reference_offset_um"] == 0.0
+        assert o["controller"]["reference_clipped_um"] == [0.0] * 4
+        assert o["controller"]["reference_residual_tir_um"] == pytest.approx(0.0, abs=1e-12)
     # the measurement agrees with the ground truth
-    _agree(unc)
-    _agree(comp)
-    assert comp["measured"]["width_sd_mm"] <= 0.03
+    for o in (unc, comp, oracle):
+        _agree(o)
+    assert oracle["measured"]["width_sd_mm"] <= 0.03
 
 
 def test_cutting_imbalance_section_8_4(cut_imbalance):
     """4060 g mm at knife 4: about 7 um at the cutterhead (section 8.4); kinematics give about 0.66 mm
     uncompensated with all knives visible (the thesis' 3.46 mm single-knife finish does not follow).
-    Compensated (run-out reference + the controller's imbalance cancellation): at most 0.64 mm, a quarter
-    of the uncompensated SD, goal 0.05 mm."""
-    unc, comp = cut_imbalance["uncompensated"], cut_imbalance["compensated"]
+    Compensated (dial-gauge run-out reference + the controller's imbalance cancellation): at most 0.64 mm
+    and a quarter of the uncompensated SD; the oracle (exact run-outs): goal 0.05 mm."""
+    unc, comp, oracle = cut_imbalance["uncompensated"], cut_imbalance["compensated"], cut_imbalance[ORACLE]
     thesis = thesis_reference.table("section_8_4_imbalance_cut")
     assert unc["vibration_um"] == pytest.approx(thesis["vibration_um_at_cutterhead"], rel=0.2)
     assert unc["width_sd_mm"] == pytest.approx(0.66, abs=0.06)
+    gauge_error = _dial_gauge_input(cut_imbalance, cutting.TABLE_8_7_CUTTERHEAD)
+    assert comp["true_dynamic_runout_um"] == pytest.approx(gauge_error, abs=0.3)   # the vibration is cancelled
     assert comp["width_sd_mm"] <= thesis["sd_compensated_mm"]
     assert comp["width_sd_mm"] <= unc["width_sd_mm"] / 4
-    assert comp["width_sd_mm"] <= 0.05                         # goal
-    assert comp["vibration_um"] < 1.0 and comp["visible_knives"] == [1, 2, 3, 4]
+    assert oracle["width_sd_mm"] <= 0.05                       # goal, with the exact run-outs
+    for o in (comp, oracle):
+        assert o["vibration_um"] < 1.0 and o["visible_knives"] == [1, 2, 3, 4]
     # knife 4 proud by 1 um + 7 um vibration, knife 2 opposite: dynamic TIR about 27 um (section 8.4)
     tdr = unc["true_dynamic_runout_um"]
     assert max(tdr) - min(tdr) == pytest.approx(27.0, abs=3.0)
-    _agree(unc)
-    _agree(comp)
+    for o in (unc, comp, oracle):
+        _agree(o)
 
 
 def _placed_like_section_8_3(out):
-    """Table 8.6's 70 um through the controller's placement: short knife down, proud knife up by the whole
-    reach (about a -35 um common offset), what the reach cannot take clipped equally at both ends."""
+    """Table 8.6's 70 um (as the dial gauge reads them; the oracle: exact) through the controller's placement:
+    short knife down, proud knife up by the whole reach (a common offset of about -35 um), what the reach
+    cannot take clipped equally at both ends.  The gauge's error moves the offset and the clip, not the
+    motion: either way the knives' heights leave 70 um less twice the reach."""
     reach = out["reach_at_cutterhead_um"]
     assert 15.0 < reach < 25.0                                   # identified gain x 0.9 x 150 V x 1.26
-    assert out["reference_um"] == [0.0, 70.0]                    # the full Table 8.6 run-outs, eq. 7.1
-    assert out["reference_offset_um"] == pytest.approx(-35.0)
-    assert out["reference_clipped_um"] == pytest.approx([35.0 - reach, -(35.0 - reach)])
-    assert out["residual_tir_um"] == pytest.approx(70.0 - 2 * reach)
-    comp, unc = out["compensated"], out["uncompensated"]
-    # ground truth: the knives' heights at their lowest points leave the planned residual (probe drift,
-    # imbalance and tracking error within 1.5 um); uncompensated the 70 um are all there
-    assert comp["true_residual_tir_um"] == pytest.approx(out["residual_tir_um"], abs=1.5)
-    assert unc["true_residual_tir_um"] == pytest.approx(70.0, abs=2.0)
-    # the offset and the pulses are tracked without saturating: no clamp or slew event during the cut
-    # (the reference switch-in may be slew-limited for a sample or two)
-    assert comp["controller"]["saturation_count_cut"] == 0
-    assert comp["controller"]["saturation_count"] <= 2
+    _dial_gauge_input(out, cutting.TABLE_8_6_CUTTERHEAD)
+    measured_tir = out["reference_um"][1]
+    assert out["reference_offset_um"] == out["compensated"]["controller"]["reference_offset_um"]
+    assert out["residual_tir_um"] == pytest.approx(measured_tir - 2 * reach)     # what the placed reference leaves
+    for key, tir in (("compensated", measured_tir), (ORACLE, 70.0)):
+        ctl = out[key]["controller"]
+        assert ctl["reference_offset_um"] == pytest.approx(-tir / 2)
+        assert ctl["reference_clipped_um"] == pytest.approx([tir / 2 - reach, -(tir / 2 - reach)])
+        # ground truth: the knives' heights at their lowest points leave the true residual (probe drift,
+        # imbalance and tracking error within 1.5 um)
+        assert out[key]["true_residual_tir_um"] == pytest.approx(70.0 - 2 * reach, abs=1.5)
+        # the offset and the pulses are tracked without saturating: no clamp or slew event during the cut
+        # (the reference switch-in may be slew-limited for a sample or two)
+        assert ctl["saturation_count_cut"] == 0
+        assert ctl["saturation_count"] <= 2
+    assert out["uncompensated"]["true_residual_tir_um"] == pytest.approx(70.0, abs=2.0)
     # the marks follow from the residual run-out (circular-arc kinematics) within 0.05 mm
-    for key in ("uncompensated", "compensated"):
+    for key in cutting.CUT_KEYS:
         short, proud = out["expected_widths_mm"][key]
         w = out[key]["mean_width_mm_per_knife"]
         assert w["2"] == pytest.approx(proud, abs=0.05)
         assert w.get("1", 0.0) == pytest.approx(short, abs=0.05)
+    # beyond the reach the gauge's error does not show in the finish: the oracle cuts the same
+    assert out["compensated"]["width_sd_mm"] == pytest.approx(out[ORACLE]["width_sd_mm"], abs=0.01)
 
 
 def test_two_knife_2400_rpm(two_knife_2400):
@@ -135,7 +169,7 @@ def test_two_knife_2400_rpm(two_knife_2400):
     comp, unc = out["compensated"], out["uncompensated"]
     assert out["pitch_mm"] == pytest.approx(3.0)
     _placed_like_section_8_3(out)
-    for src in (comp, comp["measured"]):
+    for src in (comp, comp["measured"], out[ORACLE], out[ORACLE]["measured"]):
         assert src["two_knife_finish"] and src["visible_knives"] == [1, 2]
         assert src["marks"] == src["expected_marks"] == 6
         assert src["mean_width_mm"] == pytest.approx(3.0, abs=0.02)
@@ -166,18 +200,27 @@ def test_two_knife_1200_rpm(two_knife_1200):
 
 
 def test_secondary_loop_converges(loop, cut_1000):
-    """Static run-outs +-3 um off: within 5 passes the residual is at most 1 um (goal 0.5 um), and the width
-    SD is within 0.003 mm (10 % of the 0.03 mm goal) of the exact run-outs' SD.  A literal 10 % of that SD
-    (0.001-0.003 mm, i.e. 0.03-0.1 um of dynamic run-out) is below its own run-to-run scatter."""
+    """Static run-outs from the dial gauge with a +-3 um setting error: within 5 passes the residual is at most
+    1 um (goal 0.5 um), and the width SD is within 0.003 mm (10 % of the 0.03 mm goal) of the exact run-outs'
+    SD (the oracle).  A literal 10 % of that SD (0.001-0.003 mm, i.e. 0.03-0.1 um of dynamic run-out) is below
+    its own run-to-run scatter."""
     passes = loop["passes"]
+    head = cutting.TABLE_8_7_CUTTERHEAD
+    measured = list(cutting.SECONDARY_LOOP_GAUGE.measure(head, 0))
+    assert loop["static_measurement"]["error_um"] == loop["static_error_um"] == 3.0
+    assert loop["measured_static_runout_um"] == loop["static_measurement"]["measured_runout_um"] == measured
+    assert passes[0]["reference_um"] == measured
     assert loop["converged"] and len(passes) <= 5
     assert passes[0]["residual_runout_um"] > 1.0
     final = passes[-1]
     assert final["residual_runout_um"] <= 1.0
     assert final["residual_runout_um"] <= 0.5                     # goal
     exact = loop["exact_reference"]["width_sd_mm"]
+    assert "oracle" in loop["exact_reference"]["note"]
     assert final["width_sd_mm"] <= exact + 0.003
-    assert final["width_sd_mm"] <= cut_1000["compensated"]["width_sd_mm"] + 0.003
+    assert final["width_sd_mm"] <= cut_1000[ORACLE]["width_sd_mm"] + 0.003
+    # the loop gains what the dial gauge left: better than the cut compensated with the gauge's run-outs
+    assert final["width_sd_mm"] < cut_1000["compensated"]["width_sd_mm"] / 4
     assert final["measured_width_sd_mm"] <= 0.03
     # each pass's reference keeps the reference knife at 0 and gets a new revision
     assert all(p["reference_um"][0] == 0.0 for p in passes)
@@ -190,8 +233,10 @@ def test_secondary_loop_converges(loop, cut_1000):
 
 def test_deterministic_for_a_seed(rig_identification, cut_1000):
     again = cutting.run_cutting(1000.0, "rig", 0, rig_identification)
-    assert again["compensated"]["width_sd_mm"] == cut_1000["compensated"]["width_sd_mm"]
-    assert again["compensated"]["measured"]["width_sd_mm"] == cut_1000["compensated"]["measured"]["width_sd_mm"]
+    assert again["static_measurement"] == cut_1000["static_measurement"]
+    for key in ("compensated", ORACLE):
+        assert again[key]["width_sd_mm"] == cut_1000[key]["width_sd_mm"]
+        assert again[key]["measured"]["width_sd_mm"] == cut_1000[key]["measured"]["width_sd_mm"]
 
 
 @pytest.fixture
@@ -204,7 +249,9 @@ def test_cli_cutting_json(fast_identification, capsys):
     assert machine_cli.main(["cutting", "--json", "--quiet"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["scenario"] == "cutting" and doc["rpm"] == 1000
-    for key in ("uncompensated", "compensated"):
+    assert doc["static_measurement"]["instrument"] == "dial gauge"
+    assert {"resolution_um", "error_um", "measured_runout_um", "true_runout_um"} <= set(doc["static_measurement"])
+    for key in ("uncompensated", "compensated", ORACLE):
         assert {"width_sd_mm", "rmax_um", "visible_knives", "measured"} <= set(doc[key])
         assert {"width_sd_mm", "rmax_um", "visible_knives"} <= set(doc[key]["measured"])
     assert doc["thesis"]["compensated_sd_mm"] == 0.13
