@@ -1,6 +1,7 @@
 """``planer-machine``: run a chapter 7/8 scenario on the simulated machine, in-process and lock-step.
 
-    planer-machine SCENARIO [--rpm N] [--preset rig|appendix-b] [--seed N] [--json] [--png FILE]
+    planer-machine SCENARIO [--rpm N] [--preset rig|appendix-b|family] [--seed N] [--json] [--png FILE]
+                            [--plant-seed N | --plant-seeds SEEDS [--jobs N]]
                             [--all-speeds] [--kb FILE] [--cutterhead-mass-g G] [--quiet] [--graph | --processes]
                             [--realtime [--horizon H] [--load N]]
 
@@ -13,6 +14,10 @@ the camera's measurement, pass by pass).  ``--graph`` runs cutting / secondary-l
 ROS graph (every node, this process), ``--processes`` the same graph one process per node
 (``machine_graph``).  ``--processes --realtime`` runs tracking, imbalance, tracking-imbalance or cutting
 with the plant on the wall clock (``realtime``), optionally beside ``--load N`` busy processes.
+``--preset family`` draws a spindle from the plant family (``plant_sim.family``; tracking, imbalance,
+tracking-imbalance): ``--plant-seed N`` runs one, ``--plant-seeds 1-20`` runs each and summarises
+(``family_runs``).  Tracking results give the thesis-structure LQG (no learning, no feedforward) beside
+this controller, whose harmonic learning is the project's addition to the thesis.
 The controller first identifies the plant
 (section 6.5 sweep, N4SID + PEM) unless ``--kb`` holds a model for this cutterhead; with ``--kb``
 a new identification is stored there.  Progress goes to stderr.  Bad flags: one line on stderr,
@@ -58,6 +63,7 @@ SCENARIO_HELP = """scenarios (default speed in brackets; --all-speeds runs the t
 CUTTING = ("cutting", "cutting-imbalance", "two-knife", "secondary-loop")
 GRAPH_SCENARIOS = ("cutting", "secondary-loop")
 REALTIME_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance", "cutting")   # realtime.REALTIME_SCENARIOS
+FAMILY_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance")                # family_runs.BARS
 DEFAULT_HORIZON_SAMPLES = 50      # lqg_controller's horizon_samples default
 
 
@@ -75,14 +81,24 @@ def _parser() -> argparse.ArgumentParser:
                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=SCENARIO_HELP)
     p.add_argument("scenario", choices=SCENARIO_CHOICES, help="see the list below")
     p.add_argument("--rpm", type=float, default=None, help="spindle speed [rpm], 600..6000")
-    p.add_argument("--preset", choices=("rig", "appendix-b"), default=None,
-                   help="plant preset (default rig; chapter7 defaults to appendix-b)")
+    p.add_argument("--preset", choices=("rig", "appendix-b", "family"), default=None,
+                   help="plant preset (default rig; chapter7 defaults to appendix-b); family: a spindle drawn "
+                        "from the plant family (plant_sim.family) by --plant-seed or --plant-seeds")
+    fam = p.add_mutually_exclusive_group()
+    fam.add_argument("--plant-seed", type=int, default=None, metavar="N",
+                     help="with --preset family: the family plant to run (an integer >= 0)")
+    fam.add_argument("--plant-seeds", default=None, metavar="SEEDS",
+                     help="with --preset family: run every plant of SEEDS ('1-20', '1,4,7-9') and summarise "
+                          "(worst, median) beside the thesis-structure LQG")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="with --plant-seeds: plants run in N worker processes (default 1)")
     p.add_argument("--seed", type=int, default=0, help="simulation seed (deterministic; default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--png", default=None, metavar="FILE",
                    help="plot reference, position and voltage vs angle (cutting scenarios: the surface before/"
                         "after compensation; secondary-loop: residual run-out per pass)")
-    p.add_argument("--all-speeds", action="store_true", help="run the thesis' speeds for this scenario")
+    p.add_argument("--all-speeds", action="store_true",
+                   help="run the thesis' speeds for this scenario (preset family: 2000, 3000, 4000, 5000 rpm)")
     p.add_argument("--kb", default=None, metavar="FILE",
                    help="knowledge-base YAML (section 7.6): reuse/store the model")
     p.add_argument("--cutterhead-mass-g", type=float, default=293.0, help="knowledge-base key (default 293 g)")
@@ -135,7 +151,7 @@ def _identification(args, progress):
                                        [f"loaded from {args.kb}"], {}, entry.inter_sample)
             return res, {"source": f"knowledge base {args.kb}", "order": entry.model.order,
                          "fit_pct": entry.fit_pct}
-    res = scenarios.identify_on_machine(args.preset, args.seed, progress=progress)
+    res = scenarios.identify_on_machine(args.preset, args.seed, progress=progress, plant_seed=_plant_seed(args))
     info = {"source": "sweep identification (section 6.5)", **res.to_dict()}
     if kb is not None:
         cfg = scenarios.preset_controller_config(args.preset)
@@ -146,8 +162,27 @@ def _identification(args, progress):
     return res, info
 
 
+def _plant_seed(args) -> int:
+    return args.plant_seed if args.plant_seed is not None else 0
+
+
+def _thesis_structure(args, rpm, model, progress) -> dict:
+    """The same tracking run with the thesis' structure: its LQG alone (no learning, no feedforward)."""
+    from dataclasses import replace
+    from . import scenarios
+    cfg = replace(scenarios.preset_controller_config(args.preset, thesis=True), learning=False, feedforward=False)
+    run = scenarios.run_tracking if args.scenario == "tracking" else scenarios.run_tracking_imbalance
+    out = run(rpm, args.preset, args.seed, model, cfg, progress=progress, plant_seed=_plant_seed(args))
+    return {"controller": "thesis-structure LQG (no learning, no feedforward)",
+            "average_error_pct": out["average_error_pct"], "efficiency_pct": out["efficiency_pct"],
+            "pulses": [{"knife": p["knife"], "reference_um": p["reference_um"], "error_pct": p["error_pct"]}
+                       for p in out["pulses"]],
+            "config": {k: getattr(cfg, k) for k in ("alpha", "beta", "rho", "gamma")}}
+
+
 def _run_one(args, rpm, model, progress, keep):
     from . import scenarios
+    ps = _plant_seed(args)
     if args.realtime:
         from .realtime import run_realtime
         horizon = DEFAULT_HORIZON_SAMPLES if args.horizon is None else args.horizon
@@ -161,16 +196,20 @@ def _run_one(args, rpm, model, progress, keep):
         out["identification"] = out.pop("identify")
         return out
     if args.scenario == "tracking":
-        out = scenarios.run_tracking(rpm, args.preset, args.seed, model, progress=progress, keep_record=keep)
+        out = scenarios.run_tracking(rpm, args.preset, args.seed, model, progress=progress, keep_record=keep,
+                                     plant_seed=ps)
         thesis = THESIS["tracking"].get(int(rpm))
         out["thesis"] = {"table": "8.2", "average_error_pct": thesis}
+        out["thesis_structure"] = _thesis_structure(args, rpm, model, progress)
     elif args.scenario == "imbalance":
-        out = scenarios.run_imbalance(rpm, args.preset, args.seed, model, progress=progress, keep_record=keep)
+        out = scenarios.run_imbalance(rpm, args.preset, args.seed, model, progress=progress, keep_record=keep,
+                                      plant_seed=ps)
         out["thesis"] = {"table": "8.3", "reduction_pct": THESIS["imbalance"].get(int(rpm))}
     elif args.scenario == "tracking-imbalance":
         out = scenarios.run_tracking_imbalance(rpm, args.preset, args.seed, model, progress=progress,
-                                               keep_record=keep)
+                                               keep_record=keep, plant_seed=ps)
         out["thesis"] = {"table": "8.5", "efficiency_pct": THESIS["tracking-imbalance"].get(int(rpm))}
+        out["thesis_structure"] = _thesis_structure(args, rpm, model, progress)
     elif args.scenario in CUTTING:
         from . import cutting
         run = {"cutting": cutting.run_cutting, "cutting-imbalance": cutting.run_cutting_imbalance,
@@ -208,6 +247,11 @@ def _realtime_summary(args, out) -> str:
             f"{d['controller_watchdog_trips']}), re-arms {d['rearms']}")
 
 
+def _preset_label(out) -> str:
+    ps = out.get("plant_seed")
+    return f"{out['preset']} plant {ps}" if out.get("preset") == "family" and ps is not None else out["preset"]
+
+
 def _summary(args, out) -> str:
     s = args.scenario
     if args.realtime:
@@ -238,15 +282,19 @@ def _summary(args, out) -> str:
     if s in ("tracking", "tracking-imbalance"):
         pulses = ", ".join(f"knife {p['knife']} {p['reference_um']:g} um: {p['error_pct']:.2f} %"
                            for p in out["pulses"])
-        return (f"{s} {out['rpm']:g} rpm ({out['preset']}): average error {out['average_error_pct']:.2f} %, "
+        ts = out.get("thesis_structure")
+        beside = (f"; thesis-structure LQG (no learning, no feedforward) {ts['average_error_pct']:.2f} %"
+                  if ts else "")
+        return (f"{s} {out['rpm']:g} rpm ({_preset_label(out)}): average error {out['average_error_pct']:.2f} %, "
                 f"efficiency {out['efficiency_pct']:.2f} % [{pulses}]; absolute (with probe drift) "
-                f"{out['average_error_absolute_pct']:.2f} %")
+                f"{out['average_error_absolute_pct']:.2f} %" + beside)
     if s == "imbalance":
-        return (f"imbalance {out['rpm']:g} rpm ({out['preset']}): uncontrolled "
-                f"{out['uncontrolled_amplitude_um']:.3f} um, feedback only {out['feedback_only_amplitude_um']:.3f} um "
+        return (f"imbalance {out['rpm']:g} rpm ({_preset_label(out)}): uncontrolled "
+                f"{out['uncontrolled_amplitude_um']:.3f} um, thesis-structure LQG (feedback only) "
+                f"{out['feedback_only_amplitude_um']:.3f} um "
                 f"({out['feedback_only_reduction_pct']:.1f} %), "
                 f"thesis feedforward {out['hybrid_feedforward_amplitude_um']:.3f} um "
-                f"({out['hybrid_feedforward_reduction_pct']:.1f} %), controlled "
+                f"({out['hybrid_feedforward_reduction_pct']:.1f} %), this controller (LQG + harmonic learning) "
                 f"{out['controlled_amplitude_um']:.3f} um "
                 f"({out['reduction_pct']:.1f} %)")
     v = out["vibration"]
@@ -404,6 +452,68 @@ def _realtime_problem(args) -> str | None:
     return None
 
 
+def _speeds(args) -> tuple:
+    if not args.all_speeds:
+        return (args.rpm or DEFAULT_RPM[args.scenario],)
+    if args.preset == "family":
+        from .family_runs import FAMILY_SPEEDS
+        return FAMILY_SPEEDS
+    return SPEEDS[args.scenario]
+
+
+def _family_problem(args, graph: bool):
+    family = args.preset == "family"
+    if not family and (args.plant_seed is not None or args.plant_seeds is not None):
+        return "--plant-seed/--plant-seeds draw a family plant: add --preset family"
+    if not family:
+        return None if args.jobs == 1 else "--jobs runs family plants in parallel: it needs --plant-seeds"
+    if args.scenario not in FAMILY_SCENARIOS:
+        return f"--preset family runs {', '.join(FAMILY_SCENARIOS)}; not {args.scenario}"
+    if graph or args.realtime or args.kb:
+        return "--preset family runs in-process and lock-step; drop --graph/--processes/--realtime/--kb"
+    if args.plant_seed is None and args.plant_seeds is None:
+        return "--preset family needs --plant-seed N or --plant-seeds SEEDS (e.g. 1-20)"
+    if args.plant_seed is not None and args.plant_seed < 0:
+        return f"--plant-seed {args.plant_seed}: expected an integer >= 0"
+    if args.jobs < 1 or args.jobs > 64:
+        return f"--jobs {args.jobs}: expected 1..64 worker processes"
+    if args.plant_seeds is not None:
+        from .family_runs import FamilyError, parse_plant_seeds
+        try:
+            args.plant_seed_list = parse_plant_seeds(args.plant_seeds)
+        except FamilyError as err:
+            return str(err)
+        if args.png:
+            return "--png draws one run; use --plant-seed instead of --plant-seeds"
+    return None
+
+
+def _run_family(args, progress: bool) -> int:
+    from .family_runs import run_family
+    try:
+        doc = run_family(args.scenario, args.plant_seed_list, _speeds(args), args.seed, args.jobs, progress)
+    except KeyboardInterrupt:
+        print("planer-machine: interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, OSError, RuntimeError, ImportError, LookupError) as err:
+        print(f"planer-machine: {type(err).__name__}: {err}".replace("\n", " "), file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(_clean(doc), indent=1, sort_keys=False))
+        return 0
+    summ = doc["summary"]
+    unit = "%"
+    for name, label in (("controller", "this controller (LQG + harmonic learning)"),
+                        ("thesis_structure", "thesis-structure LQG (no learning, no feedforward)")):
+        st = summ[name]
+        per = ", ".join(f"{rpm} rpm worst {v['worst']:.2f} median {v['median']:.2f}" for rpm, v in st["per_rpm"].items())
+        print(f"{args.scenario} over family plants {args.plant_seeds} ({summ['figure']}), {label}: worst "
+              f"{st['worst']:.2f} {unit} (plant {st['worst_plant_seed']}, {st['worst_rpm']:g} rpm), median "
+              f"{st['median']:.2f} {unit}; {per}; bar {summ['bar']:g} {unit}: "
+              f"{'met' if st['meets_bar'] else 'not met'}")
+    return 0
+
+
 def main(argv=None) -> int:
     quiet_on_closed_pipe()
     try:
@@ -455,7 +565,12 @@ def main(argv=None) -> int:
         print("planer-machine: --graph/--processes identify through the controller's Identify service on the rig "
               "preset; drop --kb/--preset", file=sys.stderr)
         return 2
+    if (problem := _family_problem(args, graph)) is not None:
+        print(f"planer-machine: {problem}", file=sys.stderr)
+        return 2
     progress = not args.quiet
+    if args.plant_seeds is not None:
+        return _run_family(args, progress)
     try:
         if args.realtime:
             model, ident = None, {"source": "Identify service of lqg_controller, in real time (section 6.5 sweep)"}
@@ -463,10 +578,14 @@ def main(argv=None) -> int:
             model, ident = None, {"source": "Identify service of lqg_controller (section 6.5 sweep)"}
         else:
             model, ident = _identification(args, progress)
-        speeds = SPEEDS[args.scenario] if args.all_speeds else (args.rpm or DEFAULT_RPM[args.scenario],)
+        speeds = _speeds(args)
         runs = []
         for rpm in speeds:
             out = _run_one(args, rpm, model, progress, keep=bool(args.png))
+            if args.preset == "family":
+                from plant_sim.family import draw_family_plant
+                out["plant_seed"] = args.plant_seed
+                out["plant"] = draw_family_plant(args.plant_seed).to_dict()
             if args.png:
                 _plot(args, out, args.png)
             runs.append(out)

@@ -92,17 +92,20 @@ class Harness:
     def __init__(self, preset: str = "rig", rpm: float = 3000.0, seed: int = 0,
                  controller: SpindleController | None = None, knife_counts=(60, 560, 1060, 1560),
                  knife_radii_mm=None, oversample: int | None = None, progress: bool = False,
-                 plant_overrides: dict | None = None):
+                 plant_overrides: dict | None = None, plant_seed: int = 0):
         SimulatedSpindle, SpindleConfig, _ = _plant()
-        self.oversample = oversample if oversample is not None else (10 if preset == "rig" else 1)
+        stepped = preset != "appendix-b"          # rig and family: integrated at 10 kHz, probes read there too
+        self.oversample = oversample if oversample is not None else (10 if stepped else 1)
         cp = 1e-3 / self.oversample
         kw = dict(preset=preset, rpm=rpm, knife_count=len(knife_counts), knife_angles_counts=tuple(knife_counts))
         if knife_radii_mm is not None:
             kw["knife_radii_mm"] = tuple(knife_radii_mm)
         else:
             kw["knife_radii_mm"] = (60.0,) * len(knife_counts)
-        if preset == "rig":
+        if stepped:
             kw.update(control_period_s=cp, integration_step_s=min(1e-4, cp))
+        if preset == "family":
+            kw["plant_seed"] = plant_seed
         kw.update(plant_overrides or {})
         self.machine = SimulatedSpindle(SpindleConfig(**kw), seed=seed)
         # stepped once per period (oversample 1, as spindle_plant does): record the sub-step ground truth
@@ -167,11 +170,12 @@ class Harness:
 
 
 def identify_on_machine(preset: str = "rig", seed: int = 0, rpm: float = 600.0, config: ControllerConfig | None = None,
-                        progress: bool = False):
+                        progress: bool = False, plant_seed: int = 0):
     """Section 6.5 on the simulated machine: sweep at ``rpm`` (600 = slowest; the thesis' spindle stood
-    still), N4SID + PEM, order choice.  Returns the IdentificationResult."""
+    still), N4SID + PEM, order choice, and the inter-sample model from the probes read at 10 kHz (rig,
+    family).  Returns the IdentificationResult."""
     ctl = SpindleController(config or preset_controller_config(preset))
-    h = Harness(preset, rpm, seed, ctl, progress=progress)
+    h = Harness(preset, rpm, seed, ctl, progress=progress, plant_seed=plant_seed)
     ctl.start_identification(SweepConfig())
     h.run(SweepConfig().samples + 5, label="identification")
     return ctl.finish_identification()
@@ -273,7 +277,7 @@ def _settle_and_measure(h: Harness, settle_s: float, measure_revs: int, label: s
 def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model: StateSpaceModel | None = None,
                  config: ControllerConfig | None = None, imbalance=None, reference: RunoutReference | None = None,
                  settle_s: float = 1.5, measure_revs: int = 20, progress: bool = False, keep_record: bool = False,
-                 oversample: int | None = None):
+                 oversample: int | None = None, plant_seed: int = 0):
     """Table 8.1 pulse trains (6, 8, 5, 0 um at knives 60/560/1060/1560 counts) tracked at ``rpm``.
 
     ``oversample`` 1: the machine stepped once per period with its sub-step ground truth, the plant
@@ -281,11 +285,12 @@ def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model:
     ref = reference if reference is not None else table_8_1_reference(rpm)
     cfg = config if config is not None else preset_controller_config(preset)
     if model is None:
-        model = identify_on_machine(preset, seed, progress=progress)
+        model = identify_on_machine(preset, seed, progress=progress, plant_seed=plant_seed)
     model, grey = _split(model)
     radii = tuple(60.0 + e * 1e-3 for e in ref.runout_um)
     ctl = SpindleController(cfg, model, grey)
-    h = Harness(preset, rpm, seed, ctl, ref.knife_position_counts, radii, oversample=oversample, progress=progress)
+    h = Harness(preset, rpm, seed, ctl, ref.knife_position_counts, radii, oversample=oversample, progress=progress,
+                plant_seed=plant_seed)
     if imbalance:
         h.machine.set_added_imbalance(imbalance)
     h.run(5)
@@ -310,18 +315,18 @@ def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model:
 def run_imbalance(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model: StateSpaceModel | None = None,
                   config: ControllerConfig | None = None, imbalance=None, settle_s: float = 1.5,
                   measure_revs: int = 20, progress: bool = False, keep_record: bool = False,
-                  thesis_config: ControllerConfig | None = None):
+                  thesis_config: ControllerConfig | None = None, plant_seed: int = 0):
     """Table 8.3: 735 g mm, zero reference: uncontrolled vs feedback only vs hybrid (thesis) vs ours."""
     cfg = config if config is not None else preset_controller_config(preset)
     tcfg = thesis_config if thesis_config is not None else preset_controller_config(preset, thesis=True)
     if model is None:
-        model = identify_on_machine(preset, seed, progress=progress)
+        model = identify_on_machine(preset, seed, progress=progress, plant_seed=plant_seed)
     model, grey = _split(model)
     masses = imbalance if imbalance is not None else IMBALANCE_735()
     out = {"rpm": rpm, "preset": preset, "seed": seed, "imbalance_g_mm": sum(m.moment_g_mm for m in masses),
            "model_order": model.order, "model_fit_pct": model.fit_pct}
     # 1) uncontrolled, also the thesis' predetermination of X and theta_a (section 7.4, probes + encoder)
-    h = Harness(preset, rpm, seed, None, progress=progress)
+    h = Harness(preset, rpm, seed, None, progress=progress, plant_seed=plant_seed)
     h.machine.set_added_imbalance(masses)
     h.run_seconds(0.3)
     n = int(math.ceil(20 * h.periods_per_rev()))
@@ -376,10 +381,10 @@ def run_imbalance(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model
 
 def run_tracking_imbalance(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, model=None, config=None,
                            settle_s: float = 1.5, measure_revs: int = 20, progress: bool = False,
-                           keep_record: bool = False):
+                           keep_record: bool = False, plant_seed: int = 0):
     """Table 8.5: the Table 8.1 pulse train with the 735 g mm imbalance attached."""
     out = run_tracking(rpm, preset, seed, model, config, IMBALANCE_735(), None, settle_s, measure_revs, progress,
-                       keep_record)
+                       keep_record, plant_seed=plant_seed)
     out["imbalance_g_mm"] = 735.0
     return out
 

@@ -206,9 +206,10 @@ class LqgControllerNode(Node):
         self.driver_commander = s.commander
         if s.commander and s.commander != self.name:
             ctl.hold_fault(f"not in charge: the driver obeys {s.commander}")
+        sub_a, sub_b = (s.eddy_a_sub_um, s.eddy_b_sub_um) if len(s.eddy_a_sub_um) else (None, None)
         cmd = ctl.update(Sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
                                 s.spindle_speed_rpm, self._clock_s(),
-                                0.5 * (s.applied_voltage_d_v - s.applied_voltage_b_v)), answer)
+                                0.5 * (s.applied_voltage_d_v - s.applied_voltage_b_v), sub_a, sub_b), answer)
         if answer:
             msg = ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=cmd.voltage_b_v,
                                   voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated, commander=self.name)
