@@ -1,10 +1,11 @@
-"""Linear plant dynamics of the active spindle: the two presets behind one interface.
+"""Linear plant dynamics of the active spindle: two models behind one interface.
 
-Both presets are state-space objects advanced one control period per ``step`` call:
+Both are state-space objects advanced one control period per ``step`` call:
 
-* ``RigDynamics`` (preset ``rig``): a physical model from chapter 6 (16 N/um support, 500 Hz mode,
-  0.133 um/V, 1424 Hz amplifier), integrated exactly (zero-order hold) on a <= 0.1 ms grid whose
-  sub-steps are composed into one matrix per control period.
+* ``RigDynamics`` (presets ``rig`` and ``family``): a physical model from chapter 6 (16 N/um
+  support, 500 Hz mode, 0.133 um/V, 1424 Hz amplifier; optionally a second mode sharing the static
+  compliance), integrated exactly (zero-order hold) on a <= 0.1 ms grid whose sub-steps are
+  composed into one matrix per control period.
 * ``AppendixBDynamics`` (preset ``appendix-b``): the identified 4th-order model of Appendix B exactly
   as printed (Ts = 1 ms, eq. 6.4), push-pull voltage [V] in, front-bearing displacement [um] out.
 
@@ -13,8 +14,8 @@ how a fractional dead time enters. Rotating forces (imbalance, eq. 6.3, 3.16/3.1
 F_v = Re(P e^{i theta}), F_h = -Im(P e^{i theta}), integrated exactly through an augmented harmonic
 oscillator. SI units inside the rig model, micrometres at the interface (``PlantDynamics``).
 
-The interface in full, the forcing derivation and the choice of each rig parameter (stiffness,
-damping ratio 0.2, overhang ratio): ``docs/plant-model.md``.
+The interface in full, the forcing derivation, the choice of each rig parameter (stiffness,
+damping ratio 0.2, overhang ratio) and the second mode: ``docs/plant-model.md``.
 """
 from __future__ import annotations
 
@@ -44,9 +45,12 @@ def _require(cond: bool, where: str, what: str, value, expected: str) -> None:
         raise PlantConfigError(where, what, value, expected)
 
 
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _finite_positive(where: str, what: str, value) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
-    _require(ok, where, what, value, "a finite number > 0")
+    _require(_number(value) and value > 0, where, what, value, "a finite number > 0")
 
 
 # Appendix B, identified discrete model of the spindle with the 293 g cutterhead (section 6.5.4).
@@ -69,6 +73,10 @@ class RigParameters:
     ratio 0.2 (not in the thesis: it reproduces Appendix B's 2.55 x resonant amplification); static gain
     0.133 um/V (Table 6.1); horizontal axis passive at 0 V (section 6.3); cutterhead 1.26 x the front
     bearing below the first mode (Table 6.1). Why each value: ``docs/plant-model.md``.
+
+    Optional second mode (``second_mode_hz`` > 0, not on the rig): ``second_mode_share`` of the static
+    compliance 1/k sits in mode 2 and 1 - share in mode 1, k_i = k / share_i, m_i = k_i / w_i^2, so the
+    static gain and the static response to a force are unchanged (``modes``).
     """
 
     piezo_stiffness_n_per_um: float = 14.0
@@ -76,6 +84,9 @@ class RigParameters:
     first_mode_hz: float = 500.0
     damping_ratio: float = 0.2
     static_gain_um_per_v: float = 0.133
+    second_mode_hz: float = 0.0          # 0 = no second mode (the rig)
+    second_mode_damping: float = 0.0     # damping ratio of mode 2; 0 without it
+    second_mode_share: float = 0.0       # fraction of the static compliance in mode 2; 0 without it
 
     def __post_init__(self):
         w = "RigParameters"
@@ -85,18 +96,53 @@ class RigParameters:
         z = self.damping_ratio
         _require(isinstance(z, (int, float)) and math.isfinite(z) and 0 < z < 1, w, "damping_ratio", z,
                  "0 < damping_ratio < 1 (lightly damped mode, section 6.1)")
+        f2, z2, s2 = self.second_mode_hz, self.second_mode_damping, self.second_mode_share
+        _require(_number(f2) and (f2 == 0 or f2 > self.first_mode_hz), w, "second_mode_hz", f2,
+                 f"0 (no second mode) or a finite value > first_mode_hz = {self.first_mode_hz:g} Hz")
+        if f2 == 0:
+            for name in ("second_mode_damping", "second_mode_share"):
+                _require(getattr(self, name) == 0, w, name, getattr(self, name),
+                         "0 when second_mode_hz = 0 (no second mode)")
+        else:
+            _require(_number(z2) and 0 < z2 < 1, w, "second_mode_damping", z2,
+                     "0 < value < 1 (damping ratio of the second mode)")
+            _require(_number(s2) and 0 < s2 < 1, w, "second_mode_share", s2,
+                     "0 < value < 1 (fraction of the static compliance carried by the second mode)")
 
     @property
     def stiffness_n_per_m(self) -> float:
         return (self.piezo_stiffness_n_per_um + self.hinge_stiffness_n_per_um) * 1e6  # section 6.2
 
     @property
+    def has_second_mode(self) -> bool:
+        return self.second_mode_hz > 0
+
+    def modes(self) -> tuple:
+        """(stiffness [N/m], mass [kg], damping [N s/m]) of each mode, mode 1 first.
+
+        Mode i carries share_i of the static compliance: k_i = k / share_i, m_i = k_i / w_i^2,
+        c_i = 2 zeta_i sqrt(k_i m_i); sum_i 1/k_i = 1/k. One mode: k_1 = k exactly.
+        """
+        s2 = self.second_mode_share
+        out = [self._mode(1.0 - s2, self.first_mode_hz, self.damping_ratio)]
+        if self.has_second_mode:
+            out.append(self._mode(s2, self.second_mode_hz, self.second_mode_damping))
+        return tuple(out)
+
+    def _mode(self, share: float, f_hz: float, zeta: float):
+        k = self.stiffness_n_per_m if share == 1.0 else self.stiffness_n_per_m / share
+        m = k / (2 * math.pi * f_hz) ** 2  # m = k / w_n^2
+        return k, m, 2 * zeta * math.sqrt(k * m)
+
+    @property
     def modal_mass_kg(self) -> float:
-        return self.stiffness_n_per_m / (2 * math.pi * self.first_mode_hz) ** 2  # m = k / w_n^2
+        """Mass of mode 1 (the only mode on the rig: k / (2 pi f)^2)."""
+        return self.modes()[0][1]
 
     @property
     def damping_n_s_per_m(self) -> float:
-        return 2 * self.damping_ratio * math.sqrt(self.stiffness_n_per_m * self.modal_mass_kg)
+        """Damping of mode 1."""
+        return self.modes()[0][2]
 
     @property
     def free_stroke_m_per_v(self) -> float:
@@ -157,13 +203,13 @@ def _periodic_state(m: np.ndarray, n: int, dtheta: float, cos0: float, sin0: flo
 class RigDynamics:
     """Physical two-axis model of the rig (preset ``rig``), exact ZOH sub-steps of <= 0.1 ms.
 
-    States z = [a, x_v, v_v, x_h, v_h]: a = amplifier output [V] (first-order lag with
-    ``amplifier_time_constant_s``, section 6.5.3: 1424 Hz measured bandwidth), x/v = front-bearing
-    displacement [m] / velocity [m/s] of the vertical and horizontal axes:
-        m x_v'' + c x_v' + k x_v = k_p d a + F_v,    m x_h'' + c x_h' + k x_h = F_h.
+    States z = [a, x_v, v_v, x_h, v_h] (+ [x2_v, v2_v, x2_h, v2_h] with a second mode): a = amplifier
+    output [V] (first-order lag with ``amplifier_time_constant_s``, section 6.5.3: 1424 Hz measured
+    bandwidth), x/v = modal displacement [m] / velocity [m/s] of the vertical and horizontal axes,
+    for each mode i (``RigParameters.modes``):
+        m_i x_v'' + c_i x_v' + k_i x_v = k_p d a + F_v,    m_i x_h'' + c_i x_h' + k_i x_h = F_h;
+    the front-bearing displacement is the sum over the modes (one mode: the 5 states above).
     """
-
-    n_states = 5
 
     def __init__(self, params: RigParameters, control_period_s: float, integration_step_s: float,
                  amplifier_time_constant_s: float, input_switch_substep: int = 0):
@@ -187,92 +233,98 @@ class RigDynamics:
         self.input_switch_substep = input_switch_substep
         self.amplifier_time_constant_s = float(amplifier_time_constant_s)
 
-        m, c, k = params.modal_mass_kg, params.damping_n_s_per_m, params.stiffness_n_per_m
+        modes = params.modes()
+        self.n_states = n = 1 + 4 * len(modes)
+        self._two_modes = len(modes) == 2
         kd = params.piezo_stiffness_n_per_um * 1e6 * params.free_stroke_m_per_v  # actuator force per V
-        a = np.zeros((5, 5))
-        bu = np.zeros((5, 1))
+        a = np.zeros((n, n))
+        bu = np.zeros((n, 1))
+        e_f = np.zeros((n, 2))
         tau = self.amplifier_time_constant_s
-        a[1, 2] = a[3, 4] = 1.0
-        a[2, 1] = a[4, 3] = -k / m
-        a[2, 2] = a[4, 4] = -c / m
         if tau > 0:
             a[0, 0], bu[0, 0] = -1.0 / tau, 1.0 / tau
-            a[2, 0] = kd / m
-        else:  # no amplifier lag: the drive acts directly (state a unused)
-            bu[2, 0] = kd / m
-        e_f = np.zeros((5, 2))
-        e_f[2, 0] = e_f[4, 1] = 1.0 / m
+        for i, (k, m, c) in enumerate(modes):      # mode i: [x_v, v_v, x_h, v_h] at 1 + 4 i
+            xv, vv, xh, vh = 1 + 4 * i, 2 + 4 * i, 3 + 4 * i, 4 + 4 * i
+            a[xv, vv] = a[xh, vh] = 1.0
+            a[vv, xv] = a[vh, xh] = -k / m
+            a[vv, vv] = a[vh, vh] = -c / m
+            if tau > 0:
+                a[vv, 0] = kd / m
+            else:  # no amplifier lag: the drive acts directly (state a unused)
+                bu[vv, 0] = kd / m
+            e_f[vv, 0] = e_f[vh, 1] = 1.0 / m
         self._a, self._bu, self._ef = a, bu, e_f
+        self._modes, self._kd = modes, kd
 
         h, t = self.integration_step_s, self.control_period_s
         r = input_switch_substep
         phi = expm(a * t)
         phi_tail, gam_tail = _zoh(a, bu, (n_sub - r) * h)
-        _, gam_head = _zoh(a, bu, r * h) if r else (None, np.zeros((5, 1)))
+        _, gam_head = _zoh(a, bu, r * h) if r else (None, np.zeros((n, 1)))
         # one matrix for [z, drive_first, drive_second, cos0, sin0]
-        self._m = np.zeros((5, 9))
-        self._m[:, :5] = phi
-        self._m[:, 5] = (phi_tail @ gam_head)[:, 0]
-        self._m[:, 6] = gam_tail[:, 0]
+        self._m = np.zeros((n, n + 4))
+        self._m[:, :n] = phi
+        self._m[:, n] = (phi_tail @ gam_head)[:, 0]
+        self._m[:, n + 1] = gam_tail[:, 0]
         # states at the end of every sub-step j = 1..n_sub: [z, drives] part and the responses to a unit
         # force held during sub-step i < j (cutting impulses); the period end is j = n_sub
         phi_h, gam_f = _zoh(a, e_f, h)
         _, gam_h = _zoh(a, bu, h)
-        phi_h_pows, gam = [np.eye(5)], [np.zeros((5, 1))]     # Phi(h)^j and Gamma(j h) = sum_i<j Phi(h)^i Gamma(h)
+        phi_h_pows, gam = [np.eye(n)], [np.zeros((n, 1))]     # Phi(h)^j and Gamma(j h) = sum_i<j Phi(h)^i Gamma(h)
         for _ in range(n_sub):
             gam.append(gam[-1] + phi_h_pows[-1] @ gam_h)
             phi_h_pows.append(phi_h_pows[-1] @ phi_h)
-        self._sub_m = np.zeros((n_sub, 5, 9))
-        self._sub_gv = np.zeros((n_sub, 5, n_sub))
-        self._sub_gh = np.zeros((n_sub, 5, n_sub))
+        self._sub_m = np.zeros((n_sub, n, n + 4))
+        self._sub_gv = np.zeros((n_sub, n, n_sub))
+        self._sub_gh = np.zeros((n_sub, n, n_sub))
         for j in range(1, n_sub + 1):
-            self._sub_m[j - 1, :, :5] = phi_h_pows[j]
+            self._sub_m[j - 1, :, :n] = phi_h_pows[j]
             if j <= r:
-                self._sub_m[j - 1, :, 5] = gam[j][:, 0]
+                self._sub_m[j - 1, :, n] = gam[j][:, 0]
             else:
-                self._sub_m[j - 1, :, 5] = (phi_h_pows[j - r] @ gam_head)[:, 0]
-                self._sub_m[j - 1, :, 6] = gam[j - r][:, 0]
+                self._sub_m[j - 1, :, n] = (phi_h_pows[j - r] @ gam_head)[:, 0]
+                self._sub_m[j - 1, :, n + 1] = gam[j - r][:, 0]
             for i in range(j):
                 g_ij = phi_h_pows[j - 1 - i] @ gam_f
                 self._sub_gv[j - 1, :, i] = g_ij[:, 0]
                 self._sub_gh[j - 1, :, i] = g_ij[:, 1]
         self._g_force_v = np.ascontiguousarray(self._sub_gv[-1])
         self._g_force_h = np.ascontiguousarray(self._sub_gh[-1])
-        self._sub_flat = self._sub_m.reshape(n_sub * 5, 9)
+        self._sub_flat = self._sub_m.reshape(n_sub * n, n + 4)
         self._sub_harm = _HarmonicCache(self._sub_harmonic_basis)
         self._harm = _HarmonicCache(self._harmonic_basis)
         self._omega = 0.0
         self._basis = self._harm.get(0.0)
         self._sub_basis = self._sub_harm.get(0.0)
         self._phasor = 0j
-        self._buf = np.zeros(9)
-        self._out = np.zeros(5)
+        self._buf = np.zeros(n + 4)
+        self._out = np.zeros(n)
         self.reset()
 
     def _harmonic_basis(self, omega: float):
-        """Response over one period to the rotating force of P = 1 and of P = i (5x2 each)."""
-        a, ef, t = self._a, self._ef, self.control_period_s
+        """Response over one period to the rotating force of P = 1 and of P = i (n x 2 each)."""
+        a, ef, t, n = self._a, self._ef, self.control_period_s, self.n_states
         osc = np.array([[0.0, -omega], [omega, 0.0]])  # d/dt [cos, sin] of theta = omega t
         out = []
         for fmap in _BASIS_FORCE:
-            aug = np.zeros((7, 7))
-            aug[:5, :5], aug[:5, 5:], aug[5:, 5:] = a, ef @ fmap, osc
-            out.append(expm(aug * t)[:5, 5:])
+            aug = np.zeros((n + 2, n + 2))
+            aug[:n, :n], aug[:n, n:], aug[n:, n:] = a, ef @ fmap, osc
+            out.append(expm(aug * t)[:n, n:])
         return out
 
     def _sub_harmonic_basis(self, omega: float):
         """Response at the end of each sub-step to the rotating force of P = 1 and of P = i."""
-        a, ef, h = self._a, self._ef, self.integration_step_s
+        a, ef, h, n = self._a, self._ef, self.integration_step_s, self.n_states
         osc = np.array([[0.0, -omega], [omega, 0.0]])
         out = []
         for fmap in _BASIS_FORCE:
-            aug = np.zeros((7, 7))
-            aug[:5, :5], aug[:5, 5:], aug[5:, 5:] = a, ef @ fmap, osc
+            aug = np.zeros((n + 2, n + 2))
+            aug[:n, :n], aug[:n, n:], aug[n:, n:] = a, ef @ fmap, osc
             e_h = expm(aug * h)
-            e, w = np.eye(7), np.zeros((self.force_substeps, 5, 2))
+            e, w = np.eye(n + 2), np.zeros((self.force_substeps, n, 2))
             for j in range(self.force_substeps):
                 e = e @ e_h
-                w[j] = e[:5, 5:]
+                w[j] = e[:n, n:]
             out.append(w)
         return out
 
@@ -287,63 +339,86 @@ class RigDynamics:
         self._sub_basis = self._sub_harm.get(omega_rad_s)
         self.set_rotating_force(self._phasor)
 
+    def _set_outputs(self, z: np.ndarray) -> None:
+        if self._two_modes:   # front bearing = sum of the modal displacements
+            self.vertical_um = float(z[1] + z[5]) * 1e6
+            self.horizontal_um = float(z[3] + z[7]) * 1e6
+        else:
+            self.vertical_um = float(z[1]) * 1e6
+            self.horizontal_um = float(z[3]) * 1e6
+
     def settle_rotating(self, cos0: float, sin0: float) -> None:
         """Put the plant in the periodic steady state of the rotating force (no drive, no transient)."""
-        z = _periodic_state(self._m, 5, self._omega * self.control_period_s, cos0, sin0)
-        self._buf[:5] = z
-        self.vertical_um, self.horizontal_um = float(z[1]) * 1e6, float(z[3]) * 1e6
+        n = self.n_states
+        z = _periodic_state(self._m, n, self._omega * self.control_period_s, cos0, sin0)
+        self._buf[:n] = z
+        self._set_outputs(z)
 
     def set_rotating_force(self, phasor_n: complex) -> None:
         self._phasor = complex(phasor_n)
+        n = self.n_states
         w1, w2 = self._basis
-        self._m[:, 7:9] = self._phasor.real * w1 + self._phasor.imag * w2
+        self._m[:, n + 2:n + 4] = self._phasor.real * w1 + self._phasor.imag * w2
         s1, s2 = self._sub_basis
-        self._sub_m[:, :, 7:9] = self._phasor.real * s1 + self._phasor.imag * s2
+        self._sub_m[:, :, n + 2:n + 4] = self._phasor.real * s1 + self._phasor.imag * s2
 
     def step(self, drive_first_v, drive_second_v, cos0, sin0, force_v_n=None, force_h_n=None,
              substeps_um=None) -> None:
         """One control period.  ``substeps_um``: an (n_sub, 2) array to receive the front-bearing
         (vertical, horizontal) displacement [um] at the end of every integration sub-step."""
-        buf, out = self._buf, self._out
-        buf[5] = drive_first_v
-        buf[6] = drive_second_v
-        buf[7] = cos0
-        buf[8] = sin0
+        buf, out, n = self._buf, self._out, self.n_states
+        buf[n] = drive_first_v
+        buf[n + 1] = drive_second_v
+        buf[n + 2] = cos0
+        buf[n + 3] = sin0
         if substeps_um is not None:
-            z = (self._sub_flat @ buf).reshape(-1, 5)
+            z = (self._sub_flat @ buf).reshape(-1, n)
             if force_v_n is not None:
                 z += self._sub_gv @ np.asarray(force_v_n, dtype=float)
             if force_h_n is not None:
                 z += self._sub_gh @ np.asarray(force_h_n, dtype=float)
-            substeps_um[:, 0] = z[:, 1] * 1e6
-            substeps_um[:, 1] = z[:, 3] * 1e6
+            if self._two_modes:
+                np.add(z[:, 1], z[:, 5], out=substeps_um[:, 0])
+                np.add(z[:, 3], z[:, 7], out=substeps_um[:, 1])
+                substeps_um *= 1e6
+            else:
+                substeps_um[:, 0] = z[:, 1] * 1e6
+                substeps_um[:, 1] = z[:, 3] * 1e6
         np.dot(self._m, buf, out=out)
         if force_v_n is not None:
             out += self._g_force_v @ force_v_n
         if force_h_n is not None:
             out += self._g_force_h @ force_h_n
-        buf[:5] = out
-        self.vertical_um = float(out[1]) * 1e6
-        self.horizontal_um = float(out[3]) * 1e6
+        buf[:n] = out
+        self._set_outputs(out)
 
     @property
     def state(self) -> np.ndarray:
-        return self._buf[:5].copy()
+        return self._buf[:self.n_states].copy()
 
     # --- analysis helpers (tests, documentation) ---
     def dc_gain_um_per_v(self) -> float:
+        """Static drive-to-front-bearing gain: sum_i k_p d / k_i = k_p d / k for any split of the modes."""
         return self.params.static_gain_um_per_v
 
     def resonance_hz(self) -> float:
+        """Natural frequency of mode 1 (the mode carrying most of the static compliance)."""
         return self.params.first_mode_hz
 
-    def frequency_response_um_per_v(self, f_hz) -> np.ndarray:
-        """Continuous drive-to-vertical FRF (amplifier + mode, no dead time)."""
-        s = 2j * np.pi * np.asarray(f_hz, dtype=float)
+    def mode_frequencies_hz(self) -> tuple:
+        """Natural frequency of every mode, mode 1 first."""
         p = self.params
-        m, c, k = p.modal_mass_kg, p.damping_n_s_per_m, p.stiffness_n_per_m
-        kd = p.piezo_stiffness_n_per_um * 1e6 * p.free_stroke_m_per_v
-        return 1e6 * kd / (m * s**2 + c * s + k) / (1 + self.amplifier_time_constant_s * s)
+        return (p.first_mode_hz, p.second_mode_hz) if self._two_modes else (p.first_mode_hz,)
+
+    def frequency_response_um_per_v(self, f_hz) -> np.ndarray:
+        """Continuous drive-to-vertical FRF (amplifier + modes, no dead time)."""
+        s = 2j * np.pi * np.asarray(f_hz, dtype=float)
+        kd, tau = self._kd, self.amplifier_time_constant_s
+        if not self._two_modes:
+            k, m, c = self._modes[0]
+            return 1e6 * kd / (m * s**2 + c * s + k) / (1 + tau * s)
+        mech = sum(1.0 / (m * s**2 + c * s + k) for k, m, c in self._modes)
+        return 1e6 * kd * mech / (1 + tau * s)
 
 
 class AppendixBDynamics:

@@ -54,13 +54,13 @@ def test_rig_parameters_from_first_principles():
 
 def _substep_reference(dyn: RigDynamics, z0, d1, d2, switch, phasor, theta0, omega, n_fine=200):
     """Integrate the same ODE with a much finer ZOH grid (forces sampled at fine midpoints)."""
-    a, bu, ef = dyn._a, dyn._bu, dyn._ef
+    a, bu, ef, n = dyn._a, dyn._bu, dyn._ef, dyn.n_states
     t, n_sub = dyn.control_period_s, dyn.force_substeps
     dt = t / (n_sub * n_fine)
-    aug = np.zeros((8, 8))
-    aug[:5, :5], aug[:5, 5:6], aug[:5, 6:8] = a * dt, bu * dt, ef * dt
+    aug = np.zeros((n + 3, n + 3))
+    aug[:n, :n], aug[:n, n:n + 1], aug[:n, n + 1:] = a * dt, bu * dt, ef * dt
     e = expm(aug)
-    phi, gu, gf = e[:5, :5], e[:5, 5], e[:5, 6:8]
+    phi, gu, gf = e[:n, :n], e[:n, n], e[:n, n + 1:]
     z = np.array(z0, dtype=float)
     for i in range(n_sub * n_fine):
         u = d1 if i < switch * n_fine else d2
@@ -82,6 +82,74 @@ def test_rig_period_matrices_equal_substep_integration(switch):
     dyn.step(20.0, -35.0, math.cos(theta0), math.sin(theta0))
     ref = _substep_reference(dyn, z0, 20.0, -35.0, switch, phasor, theta0, omega)
     assert np.allclose(dyn.state, ref, rtol=1e-6, atol=1e-12)
+
+
+TWO_MODES = RigParameters(first_mode_hz=420.0, damping_ratio=0.12, static_gain_um_per_v=0.11,
+                          second_mode_hz=1300.0, second_mode_damping=0.04, second_mode_share=0.15)
+
+
+def test_no_second_mode_is_the_five_state_model():
+    p = RigParameters(second_mode_hz=0.0)
+    assert p == RigParameters() and not p.has_second_mode and len(p.modes()) == 1
+    assert p.modes()[0] == (p.stiffness_n_per_m, p.modal_mass_kg, p.damping_n_s_per_m)
+    dyn = RigDynamics(p, 1e-3, 1e-4, 1 / (2 * math.pi * 1424))
+    assert dyn.n_states == 5 and dyn.state.shape == (5,)
+    assert dyn._a.shape == (5, 5) and dyn._m.shape == (5, 9) and dyn._sub_m.shape == (10, 5, 9)
+    assert dyn.mode_frequencies_hz() == (500.0,) and dyn.resonance_hz() == 500.0
+
+
+def test_second_mode_shares_the_static_compliance():
+    """k_i = k / share_i, m_i = k_i / w_i^2: sum 1/k_i = 1/k, so static gain and F/k are unchanged."""
+    p = TWO_MODES
+    (k1, m1, c1), (k2, m2, c2) = p.modes()
+    k = p.stiffness_n_per_m
+    assert 1 / k1 + 1 / k2 == pytest.approx(1 / k, rel=1e-12) and k / k2 == pytest.approx(0.15)
+    assert math.sqrt(k1 / m1) / (2 * math.pi) == pytest.approx(420.0) and math.sqrt(k2 / m2) / (2 * math.pi) == \
+        pytest.approx(1300.0)
+    assert c2 / (2 * math.sqrt(k2 * m2)) == pytest.approx(0.04)
+    dyn = RigDynamics(p, 1e-3, 1e-4, 2e-4)
+    assert dyn.n_states == 9 and dyn.mode_frequencies_hz() == (420.0, 1300.0) and dyn.resonance_hz() == 420.0
+    assert abs(dyn.frequency_response_um_per_v(0.0)) == pytest.approx(0.11, rel=1e-12) == dyn.dc_gain_um_per_v()
+    force = np.full(dyn.force_substeps, 50.0)
+    for _ in range(400):
+        dyn.step(30.0, 30.0, 1.0, 0.0, force, 2 * force)
+    assert dyn.vertical_um == pytest.approx(0.11 * 30.0 + 50.0 / 16.0, rel=1e-9)
+    assert dyn.horizontal_um == pytest.approx(100.0 / 16.0, rel=1e-9)
+
+
+@pytest.mark.parametrize("kwargs, what, expected", [
+    (dict(second_mode_hz=400.0, second_mode_damping=0.05, second_mode_share=0.1), "second_mode_hz",
+     "> first_mode_hz = 500 Hz"),
+    (dict(second_mode_hz=math.inf), "second_mode_hz", "0 (no second mode) or a finite value"),
+    (dict(second_mode_hz=1200.0, second_mode_share=0.1), "second_mode_damping", "0 < value < 1"),
+    (dict(second_mode_hz=1200.0, second_mode_damping=0.05), "second_mode_share", "0 < value < 1"),
+    (dict(second_mode_hz=1200.0, second_mode_damping=0.05, second_mode_share=1.0), "second_mode_share",
+     "fraction of the static compliance"),
+    (dict(second_mode_share=0.1), "second_mode_share", "0 when second_mode_hz = 0"),
+    (dict(second_mode_damping=0.1), "second_mode_damping", "0 when second_mode_hz = 0"),
+])
+def test_second_mode_validation(kwargs, what, expected):
+    with pytest.raises(PlantConfigError) as err:
+        RigParameters(**kwargs)
+    assert err.value.what == what and str(err.value).startswith(f"RigParameters.{what} = ")
+    assert expected in str(err.value)
+
+
+@pytest.mark.parametrize("switch", [0, 4])
+def test_two_mode_period_and_sub_steps_equal_fine_integration(switch):
+    dyn = RigDynamics(TWO_MODES, 1e-3, 1e-4, 2e-4, input_switch_substep=switch)
+    omega, phasor, theta0 = 2 * math.pi * 70, 25.0 * complex(math.cos(1.2), -math.sin(1.2)), 0.4
+    dyn.set_speed(omega)
+    dyn.set_rotating_force(phasor)
+    z0 = np.array([5.0, 1e-6, 1e-3, -2e-6, 4e-4, 3e-7, -2e-4, 1e-7, 1e-4])
+    dyn._buf[:9] = z0
+    sub = np.zeros((10, 2))
+    dyn.step(20.0, -35.0, math.cos(theta0), math.sin(theta0), substeps_um=sub)
+    ref = _substep_reference(dyn, z0, 20.0, -35.0, switch, phasor, theta0, omega)
+    assert np.allclose(dyn.state, ref, rtol=1e-6, atol=1e-12)
+    assert dyn.vertical_um == pytest.approx((ref[1] + ref[5]) * 1e6, rel=1e-6)
+    assert dyn.horizontal_um == pytest.approx((ref[3] + ref[7]) * 1e6, rel=1e-6)
+    assert sub[-1] == pytest.approx([dyn.vertical_um, dyn.horizontal_um], rel=1e-9)
 
 
 def test_rig_settle_rotating_is_periodic():
