@@ -1,7 +1,8 @@
 """``SimulatedSpindle``: the simulated active spindle behind a hardware-interface-like API.
 
 Composition per control period (``step``):
-    piezo (validate/clamp, hysteresis, push-pull, dead time)  ->  plant dynamics (preset)
+    piezo (validate/clamp, hysteresis, push-pull, dead time)  ->  plant dynamics (preset: ``rig``,
+    ``appendix-b``, or ``family``: a rig-like machine drawn from ``plant_seed``, ``family.py``)
     + rotating imbalance forces / runout (eq. 6.3) + optional cutting impulses
     ->  eddy-current probes (eq. 6.1, drift, noise, 0.1 um)  +  encoder (2000 counts, index)
     +  feed table (section 6.4), all on one time base: sample n is at time n * control_period_s.
@@ -13,10 +14,14 @@ Ground-truth fields (front bearing / cutterhead displacement, true angle) are fo
 and tests, not for the controller.  Same config + same seed => bit-identical readings (one
 numpy SeedSequence per machine, spawned per component; no global RNG).
 
+Probe readings within the period (``step(..., probes)``): the same chain at the end of every
+integration sub-step, with the period's drift; the noise of all but the last comes from a stream of
+its own, so the period-end readings are bit-identical with or without them.
+
 API:  SimulatedSpindle(config: SpindleConfig = SpindleConfig(), seed: int = 0)
-      .step(voltage_b_v, voltage_d_v[, truth]) -> SpindleReading     .last_reading  .truth_substeps
+      .step(voltage_b_v, voltage_d_v[, truth][, probes]) -> SpindleReading  .last_reading  .truth_substeps
       .set_rpm(rpm)  .set_added_imbalance([ImbalanceMass])  .set_cutting(bool)
-      .clear_sensor_offset()  .set_feed_speed(mm_s)  .feed_table  .plant  .piezo  .sensors
+      .clear_sensor_offset()  .set_feed_speed(mm_s)  .feed_table  .plant  .piezo  .sensors  .family_plant
 """
 from __future__ import annotations
 
@@ -25,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .family import FamilyPlant, draw_family_plant
 from .feed_table import FeedTable, FeedTableConfig
 from .imbalance import (CuttingForce, CuttingForceConfig, ImbalanceMass, ResidualImbalance,
                         omega_rad_s, rotating_force_phasor_n)
@@ -33,9 +39,10 @@ from .sensors import EddyCurrentSensors, SensorConfig, SpindleEncoder
 from .spindle_dynamics import AppendixBDynamics, PlantConfigError, RigDynamics, RigParameters
 
 __all__ = ["SpindleConfig", "SpindleConfigError", "SimulatedSpindle", "SpindleReading", "PRESETS",
-           "MIN_RPM", "MAX_RPM"]
+           "PHYSICAL_PRESETS", "MIN_RPM", "MAX_RPM"]
 
-PRESETS = ("rig", "appendix-b")
+PRESETS = ("rig", "appendix-b", "family")
+PHYSICAL_PRESETS = ("rig", "family")   # RigDynamics, integrated exactly at >= 10 kHz
 MIN_RPM, MAX_RPM = 600.0, 6000.0  # Table 6.2 starts at 600 rpm; 6000 rpm maximum (section 6.5.3)
 TWO_PI = 2.0 * math.pi
 
@@ -64,7 +71,10 @@ class SpindleConfig:
 
     ``piezo=None`` selects the preset's actuator: ``rig`` = PiezoConfig() (11 % hysteresis, 1 ms
     dead time, 1424 Hz amplifier); ``appendix-b`` = no hysteresis and no dead time, because the
-    identified model already contains the actuator dynamics and lag and is linear.
+    identified model already contains the actuator dynamics and lag and is linear. ``rig=None``
+    selects RigParameters() (``appendix-b`` uses only its stiffness). Preset ``family`` draws both
+    from ``plant_seed`` (``family.draw_family_plant``) and refuses an explicit ``rig`` or ``piezo``;
+    the encoder's power-up angle is the draw's too, while ``seed`` still drives the noise.
     Knives default to the four-knife 120 mm cutterhead of Table 8.7 (run-outs 0, -12, -2, +1 um
     at 60, 560, 1060, 1560 counts).
     """
@@ -80,15 +90,24 @@ class SpindleConfig:
     residual: ResidualImbalance | None = field(default_factory=ResidualImbalance)
     cutting: CuttingForceConfig = field(default_factory=CuttingForceConfig)
     cutting_enabled: bool = False
-    rig: RigParameters = field(default_factory=RigParameters)
+    rig: RigParameters | None = None
     piezo: PiezoConfig | None = None
     sensors: SensorConfig = field(default_factory=SensorConfig)
     feed: FeedTableConfig = field(default_factory=FeedTableConfig)
     cutterhead_ratio: float = 1.26       # Table 6.1 mean DTI / sensor ratio
     innovation_std_um: float = 0.0       # appendix-b: e of eq. 6.4 (not given in the thesis)
+    plant_seed: int = 0                  # family: which machine (family.draw_family_plant)
 
     def __post_init__(self):
         _check(self.preset in PRESETS, "preset", self.preset, f"one of {PRESETS}")
+        ps = self.plant_seed
+        _check(isinstance(ps, (int, np.integer)) and not isinstance(ps, bool) and ps >= 0, "plant_seed", ps,
+               "an integer >= 0 (draws the machine of preset 'family')")
+        if self.preset == "family":
+            for name in ("rig", "piezo"):
+                _check(getattr(self, name) is None, name, getattr(self, name),
+                       f"None with preset 'family' (plant_seed = {ps} draws the {name}; use preset 'rig' "
+                       f"to give one)")
         _check_rpm(self.rpm)
         t, h = self.control_period_s, self.integration_step_s
         if self.preset == "appendix-b":
@@ -122,24 +141,40 @@ class SpindleConfig:
                self.added_imbalance, "a tuple of ImbalanceMass(mass_g, radius_mm, angle_rad)")
         _check(self.residual is None or isinstance(self.residual, ResidualImbalance), "residual", self.residual,
                "a ResidualImbalance or None")
-        for name, typ in (("cutting", CuttingForceConfig), ("rig", RigParameters), ("sensors", SensorConfig),
-                          ("feed", FeedTableConfig)):
+        for name, typ in (("cutting", CuttingForceConfig), ("sensors", SensorConfig), ("feed", FeedTableConfig)):
             _check(isinstance(getattr(self, name), typ), name, getattr(self, name), f"a {typ.__name__}")
+        _check(self.rig is None or isinstance(self.rig, RigParameters), "rig", self.rig,
+               "a RigParameters or None (preset default)")
         _check(isinstance(self.cutting_enabled, bool), "cutting_enabled", self.cutting_enabled, "a bool")
         _check(self.piezo is None or isinstance(self.piezo, PiezoConfig), "piezo", self.piezo,
                "a PiezoConfig or None (preset default)")
-        step = self.integration_step_s if self.preset == "rig" else 1e-3
+        step = self.integration_step_s if self.preset in PHYSICAL_PRESETS else 1e-3
         d = self.piezo_config.input_delay_s
         _check(abs(round(d / step) * step - d) < 1e-9, "piezo.input_delay_s", d,
-               f"a multiple of the model step {step:g} s")
+               f"a multiple of the model step {step:g} s"
+               + (" (preset 'family' rounds its dead time to 0.1 ms)" if self.preset == "family" else ""))
         _check(_num(self.cutterhead_ratio) and self.cutterhead_ratio > 0, "cutterhead_ratio", self.cutterhead_ratio,
                "a finite ratio > 0 (Table 6.1: 1.26)")
         _check(_num(self.innovation_std_um) and self.innovation_std_um >= 0, "innovation_std_um",
                self.innovation_std_um, "a finite value >= 0 um")
 
     @property
+    def family_plant(self) -> FamilyPlant | None:
+        """The machine ``plant_seed`` draws (preset ``family``), else None."""
+        return draw_family_plant(self.plant_seed) if self.preset == "family" else None
+
+    @property
+    def rig_parameters(self) -> RigParameters:
+        """``rig``, the preset's default RigParameters(), or the family draw's."""
+        if self.preset == "family":
+            return self.family_plant.rig_parameters()
+        return self.rig if self.rig is not None else RigParameters()
+
+    @property
     def piezo_config(self) -> PiezoConfig:
-        """``piezo`` or the preset's default actuator."""
+        """``piezo``, the preset's default actuator, or the family draw's."""
+        if self.preset == "family":
+            return self.family_plant.piezo_config()
         if self.piezo is not None:
             return self.piezo
         return PiezoConfig() if self.preset == "rig" else PiezoConfig(hysteresis_pct=0.0, input_delay_s=0.0)
@@ -189,20 +224,28 @@ class SimulatedSpindle:
         s_enc, s_sens, s_plant = np.random.SeedSequence(int(seed)).spawn(3)
         t = cfg.control_period_s
         self._t = t
-        if cfg.preset == "rig":
-            self._piezo = PiezoActuators(cfg.piezo_config, t, cfg.integration_step_s)
-            self._dyn = RigDynamics(cfg.rig, t, cfg.integration_step_s, cfg.piezo_config.amplifier_time_constant_s,
+        self._family = cfg.family_plant
+        pc = cfg.piezo_config
+        if cfg.preset in PHYSICAL_PRESETS:
+            self._piezo = PiezoActuators(pc, t, cfg.integration_step_s)
+            self._dyn = RigDynamics(cfg.rig_parameters, t, cfg.integration_step_s, pc.amplifier_time_constant_s,
                                     self._piezo.input_switch_substep)
         else:
-            self._piezo = PiezoActuators(cfg.piezo_config, t, t)
-            self._dyn = AppendixBDynamics(t, cfg.innovation_std_um, cfg.rig.stiffness_n_per_m * 1e-6,
+            self._piezo = PiezoActuators(pc, t, t)
+            self._dyn = AppendixBDynamics(t, cfg.innovation_std_um, cfg.rig_parameters.stiffness_n_per_m * 1e-6,
                                           np.random.default_rng(s_plant))
-        # sub-step ground truth (``step(..., truth)``): the rig's integration sub-steps; None = period ends only
+        # sub-step ground truth and probes (``step(..., truth, probes)``): the integration sub-steps
+        # (rig, family); None = period ends only (appendix-b)
         n_sub = self._dyn.force_substeps if isinstance(self._dyn, RigDynamics) else 0
         self._sub_um = np.zeros((n_sub, 2)) if n_sub else None
         self._sub_frac = np.arange(1, n_sub + 1) / n_sub if n_sub else None
+        self._sub_th = np.zeros(n_sub)
+        self._sub_cs = np.zeros((n_sub, 2))                  # cos, sin of the sub-step angles
+        self._sub_hv = np.zeros((max(n_sub - 1, 0), 2))      # true (horizontal, vertical) of the sub-samples
         self._sensors = EddyCurrentSensors(cfg.sensors, t, np.random.default_rng(s_sens))
         power_on = float(np.random.default_rng(s_enc).uniform(0.0, TWO_PI))
+        if self._family is not None:
+            power_on = self._family.power_up_angle_rad
         self._encoder = SpindleEncoder(cfg.sensors.encoder_counts_per_rev, power_on)
         cpr = cfg.sensors.encoder_counts_per_rev
         self._cutting = CuttingForce(cfg.cutting, [TWO_PI * c / cpr for c in cfg.knife_angles_counts],
@@ -213,6 +256,8 @@ class SimulatedSpindle:
         self._masses = cfg.added_imbalance
         rp = cfg.residual.runout_phasor_um if cfg.residual is not None else 0j
         self._run_re, self._run_im = rp.real, rp.imag
+        # kinematic run-out (horizontal, vertical) = [cos, sin] @ this (as _reading)
+        self._run_hv = np.array([[-rp.imag, rp.real], [-rp.real, -rp.imag]])
         self._ratio = cfg.cutterhead_ratio
         self._k = 0
         self._revs = 0
@@ -234,8 +279,13 @@ class SimulatedSpindle:
 
     @property
     def truth_substeps(self) -> int:
-        """Rows ``step(..., truth)`` fills per period: the integration sub-steps (rig), or 1."""
+        """Rows ``step(..., truth, probes)`` fills per period: the integration sub-steps (rig, family), or 1."""
         return self._sub_um.shape[0] if self._sub_um is not None else 1
+
+    @property
+    def family_plant(self) -> FamilyPlant | None:
+        """The drawn machine of preset ``family`` (``FamilyPlant``), None for the other presets."""
+        return self._family
 
     @property
     def plant(self):
@@ -285,17 +335,25 @@ class SimulatedSpindle:
         self._dyn.set_rotating_force(rotating_force_phasor_n(self._masses, self._omega, self._residual))
 
     # --- the control period ---
-    def step(self, voltage_b_v: float, voltage_d_v: float, truth: np.ndarray | None = None) -> SpindleReading:
+    def step(self, voltage_b_v: float, voltage_d_v: float, truth: np.ndarray | None = None,
+             probes: np.ndarray | None = None) -> SpindleReading:
         """Apply V_B, V_D [V] for one control period; return the sample at its end.
 
         ``truth``: a (``truth_substeps``, 2) array to receive (true angle [rad, not wrapped, from
         this period's start angle], cutterhead vertical [um]) at the end of every sub-step; the
         last row is the reading's.
+        ``probes``: a (``truth_substeps``, 2) array to receive the probe readings (a, b) [um] at the
+        end of every sub-step, oldest first; the last row is the reading's (eddy_a_um, eddy_b_um).
         """
+        n_rows = self.truth_substeps
+        for name, arr in (("truth", truth), ("probes", probes)):
+            if arr is not None and (getattr(arr, "shape", None) != (n_rows, 2) or arr.dtype.kind != "f"):
+                raise SpindleConfigError("SimulatedSpindle.step", name, getattr(arr, "shape", type(arr).__name__),
+                                         f"a float array of shape ({n_rows}, 2) (truth_substeps rows)")
         d1, d2 = self._piezo.command(voltage_b_v, voltage_d_v)
         th0 = self._frac
         dyn = self._dyn
-        sub = self._sub_um if truth is not None and self._sub_um is not None else None
+        sub = self._sub_um if (truth is not None or probes is not None) and self._sub_um is not None else None
         kw = {} if sub is None else {"substeps_um": sub}
         if self._cutting_on:
             fv, fh = self._cutting.forces(th0, self._omega)
@@ -311,15 +369,28 @@ class SimulatedSpindle:
         self._k += 1
         self._feed.advance(self._t)
         self._last = r = self._reading()
+        if sub is not None:
+            th, cs = self._sub_th, self._sub_cs
+            np.multiply(self._sub_frac, self._dtheta, out=th)
+            th += th0                                                    # sub-step angles
+            np.cos(th, out=cs[:, 0])
+            np.sin(th, out=cs[:, 1])
         if truth is not None:
             if sub is None:
                 truth[-1, 0], truth[-1, 1] = th0 + self._dtheta, r.cutterhead_vertical_um
             else:
-                th = th0 + self._sub_frac * self._dtheta               # sub-step angles
-                c, s = np.cos(th), np.sin(th)
+                c, s = cs[:, 0], cs[:, 1]
                 rr, ri = self._run_re, self._run_im
                 truth[:, 0] = th
                 truth[:, 1] = self._ratio * (sub[:, 0] + rr * c - ri * s)   # as _reading: kinematic run-out
+        if probes is not None:
+            if n_rows > 1:     # as _reading: kinematic run-out at each sub-step's angle, then the probes
+                hv, m = self._sub_hv, n_rows - 1
+                np.matmul(cs[:m], self._run_hv, out=hv)
+                hv += sub[:m, ::-1]
+                self._sensors.measure_within(hv, probes[:m])
+            probes[-1, 0] = r.eddy_a_um
+            probes[-1, 1] = r.eddy_b_um
         return r
 
     def _reading(self) -> SpindleReading:

@@ -11,6 +11,9 @@ on both probes.  Each probe adds, in this order: drift, white noise, quantisatio
 * Drift: "could drift by +-2 um within a minute of clearing the offset" (section 8.4).  Modelled
   as an independent random walk per probe with diffusion 1 um / sqrt(60 s) (1 sigma = 1 um after
   a minute; assumption) reflected at +-2 um, so it never leaves the band; ``clear_offset`` zeroes it.
+* Readings within the period (``measure_within``, probe oversampling): the same chain with the
+  period's drift (it walks once per period, in ``measure``) and the same noise std, drawn from a
+  stream of its own so that the period-end readings do not depend on whether they are taken.
 
 Encoder (section 7.5.3): 2000 counts per revolution and one index pulse per revolution at the
 spindle's zero angle.  It powers up at an unknown angle and counts from 0 there; until the first
@@ -82,6 +85,26 @@ class _Normals:
         return self._buf[i], self._buf[i + 1]
 
 
+class _NormalRows:
+    """(n, 2) rows of normals with std ``std`` from one Generator, drawn lazily in large blocks."""
+
+    def __init__(self, rng: np.random.Generator, std: float, block_rows: int = 8192):
+        self._rng, self._std, self._rows = rng, std, block_rows
+        self._buf = np.zeros((0, 2))
+        self._i = 0
+
+    def take(self, n: int) -> np.ndarray:
+        i = self._i
+        if i + n > self._buf.shape[0]:
+            self._buf = self._std * self._rng.standard_normal((max(self._rows, n), 2))
+            i = 0
+        self._i = i + n
+        return self._buf[i:i + n]
+
+
+_WITHIN_STREAM = 1   # SeedSequence([drift seed, 1]): the sub-sample noise, apart from the drift's stream
+
+
 class EddyCurrentSensors:
     """Probe pair a, b: frame rotation (eq. 6.1), drift, noise and 0.1 um quantisation."""
 
@@ -93,7 +116,12 @@ class EddyCurrentSensors:
         self._drift_step = config.drift_um_per_sqrt_s * math.sqrt(sample_period_s)
         self._bound = config.drift_bound_um
         self._noise = _Normals(rng)
-        self._drift_rng = _Normals(np.random.default_rng(rng.integers(2**63)))
+        drift_seed = int(rng.integers(2**63))
+        self._drift_rng = _Normals(np.random.default_rng(drift_seed))
+        self._within_noise = _NormalRows(np.random.default_rng(np.random.SeedSequence([drift_seed, _WITHIN_STREAM])),
+                                         self._noise_std)
+        # [x_s, y_s] = [h, v] @ rot: x_s = c h + s v, y_s = -s h + c v (eq. 6.1 inverted, as ``measure``)
+        self._rot = np.array([[self._c, -self._s], [self._s, self._c]])
         self.drift_a_um = 0.0
         self.drift_b_um = 0.0
 
@@ -130,6 +158,23 @@ class EddyCurrentSensors:
             xs = q * round(xs / q)
             ys = q * round(ys / q)
         return xs, ys
+
+    def measure_within(self, true_um: np.ndarray, out: np.ndarray) -> None:
+        """Readings (a, b) [um] of n true (horizontal, vertical) displacements within the current
+        period: ``true_um`` (n, 2) in, ``out`` (n, 2) filled.
+
+        Call after ``measure`` of the period: the drift is that period's (no walk here); the noise
+        has the same std but comes from the sub-sample stream, not from the readings' one.
+        """
+        np.matmul(true_um, self._rot, out=out)
+        out += (self.drift_a_um, self.drift_b_um)
+        if self._noise_std > 0:
+            out += self._within_noise.take(out.shape[0])
+        q = self._q
+        if q > 0:
+            np.divide(out, q, out=out)
+            np.rint(out, out=out)                 # half to even, as round() in measure
+            out *= q
 
 
 class SpindleEncoder:

@@ -23,11 +23,17 @@ was applied over the period it closes and where it came from, and /diagnostics c
 
 ``truth_log_path``: keep the last ``truth_log_s`` of ground truth (cutterhead position, true
 angle, applied voltage) and write it as .npz at shutdown, with the driver's deadline counters.
-The rows are the machine's integration sub-steps (0.1 ms, rig), the same trajectory the in-process
-scenarios record at 10 kHz.
+The rows are the machine's integration sub-steps (0.1 ms, rig and family), the same trajectory the
+in-process scenarios record at 10 kHz.
+
+``probe_oversampling`` N > 1: every sample also carries the probe readings at the end of each N-th
+part of the period it closes (``eddy_a_sub_um``/``eddy_b_sub_um``, oldest first, the last equal to
+``eddy_a_um``/``eddy_b_um``), picked from the machine's integration sub-steps; sample 0 closes no
+period, so its arrays are empty, as they are always with N = 1.
 """
 from __future__ import annotations
 
+import array
 import json
 import math
 import os
@@ -140,6 +146,14 @@ class SpindlePlantNode(Node):
         self.period_s = 1.0 / p["control_rate_hz"]
         self.truth_log_path = p["truth_log_path"]
         self.machine = SimulatedSpindle(self._config(p), seed=p["seed"])
+        self.probe_oversampling = self._check_probe_oversampling(p["probe_oversampling"], p["preset"])
+        self._probe_rows = None          # the machine's probe readings at every sub-step of the last period
+        self._sub_a = self._sub_b = array.array("d")     # what the next sample publishes
+        if self.probe_oversampling > 1:
+            rows = self.machine.truth_substeps
+            self._probe_rows = np.zeros((rows, 2))
+            every = rows // self.probe_oversampling
+            self._probe_pick = slice(every - 1, None, every)   # ..., the period end last
         self.truth = self._truth_rows = None
         if self.truth_log_path:          # rows at the integration sub-steps (rig: 0.1 ms) between the samples
             rows = self.machine.truth_substeps
@@ -206,10 +220,15 @@ class SpindlePlantNode(Node):
     def _declare_parameters(self) -> dict:
         d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
         p = {
-            "preset": d("preset", "rig", "plant model: 'rig' (physical, 10 kHz) or 'appendix-b' (identified, 1 kHz)"),
+            "preset": d("preset", "rig", "plant model: 'rig' (physical, 10 kHz), 'appendix-b' (identified, 1 kHz) or "
+                        "'family' (a rig-like machine drawn from plant_seed, 10 kHz)"),
+            "plant_seed": d("plant_seed", 0, "draws the family plant (used with preset 'family'): same plant_seed => "
+                            "same machine, whatever the noise seed", read_only=True),
+            "probe_oversampling": d("probe_oversampling", 10, "probe readings per period published in "
+                                    "eddy_a_sub_um/eddy_b_sub_um; 1 = none (empty arrays)", read_only=True),
             "mode": d("mode", "lockstep", "'lockstep' (simulated time) or 'realtime' (wall clock); read-only, "
                       "controllers read it to know whether wall time between samples is a fault", read_only=True),
-            "control_rate_hz": d("control_rate_hz", 1000.0, "control rate [Hz], 1000..10000 (rig)"),
+            "control_rate_hz": d("control_rate_hz", 1000.0, "control rate [Hz], 1000..10000 (rig, family)"),
             "rpm": d("rpm", 3000.0, "spindle speed [rpm], 600..6000"),
             "knife_radii_mm": d("knife_radii_mm", [60.0, 59.988, 59.998, 60.001], "cutting radius per knife [mm]"),
             "knife_positions_counts": d("knife_positions_counts", [60, 560, 1060, 1560],
@@ -274,6 +293,19 @@ class SpindlePlantNode(Node):
             raise PlantParameterError(f"parameter feed_every_samples = {p['feed_every_samples']}: expected >= 1")
         return p
 
+    def _check_probe_oversampling(self, n: int, preset: str) -> int:
+        rows = self.machine.truth_substeps
+        allowed = [k for k in range(1, rows + 1) if rows % k == 0]
+        if n not in allowed:
+            if preset == "appendix-b":
+                why = "preset 'appendix-b' steps once per period"
+            elif rows == 1:
+                why = "at this control rate a period is a single integration sub-step"
+            else:
+                why = f"it must divide the {rows} integration sub-steps per period"
+            raise PlantParameterError(f"parameter probe_oversampling = {n}: expected one of {allowed} ({why})")
+        return n
+
     @staticmethod
     def _config(p) -> SpindleConfig:
         try:
@@ -289,7 +321,7 @@ class SpindlePlantNode(Node):
                 knife_count=len(p["knife_radii_mm"]), knife_radii_mm=tuple(p["knife_radii_mm"]),
                 knife_angles_counts=tuple(p["knife_positions_counts"]), added_imbalance=added,
                 cutting_enabled=p["cutting_forces"], feed=FeedTableConfig(max_speed_mm_s=p["feed_max_mm_s"]),
-                **kwargs)
+                plant_seed=p["plant_seed"], **kwargs)
         except PlantConfigError as exc:
             raise PlantParameterError(f"bad plant parameters: {exc}") from None
 
@@ -303,7 +335,8 @@ class SpindlePlantNode(Node):
         self.sample_pub.publish(SpindleSample(
             sample_index=n, stamp=_stamp(r.time_s), period_s=self.period_s,
             encoder_count=r.encoder_count, revolution=r.revolution, index_seen=r.index_seen,
-            angle_rad=r.angle_rad, eddy_a_um=r.eddy_a_um, eddy_b_um=r.eddy_b_um, spindle_speed_rpm=r.rpm,
+            angle_rad=r.angle_rad, eddy_a_um=r.eddy_a_um, eddy_b_um=r.eddy_b_um, eddy_a_sub_um=self._sub_a,
+            eddy_b_sub_um=self._sub_b, spindle_speed_rpm=r.rpm,
             applied_voltage_b_v=r.applied_voltage_b_v, applied_voltage_d_v=r.applied_voltage_d_v,
             applied_source=self._applied_source, applied_command_index=self._applied_index,
             commander=self.lock.locked))
@@ -324,14 +357,19 @@ class SpindlePlantNode(Node):
         vb, vd, src, m = self.buffer.voltages_for(n)
         if src != FRESH and self.samples_published:
             self.missed += 1
+        probes = self._probe_rows
         if self.truth is None:
-            r = self.machine.step(vb, vd)
+            r = self.machine.step(vb, vd) if probes is None else self.machine.step(vb, vd, probes=probes)
         else:
             prev = self.machine.last_reading
-            r = self.machine.step(vb, vd, self._truth_rows)
+            r = self.machine.step(vb, vd, self._truth_rows, probes)
             rows = self._truth_rows.shape[0]
             self.truth.add(n, prev.time_s, self.period_s / rows, prev.revolution, self._truth_rows,
                            0.5 * (r.applied_voltage_d_v - r.applied_voltage_b_v))
+        if probes is not None:
+            pick = probes[self._probe_pick]
+            self._sub_a = array.array("d", pick[:, 0].tobytes())
+            self._sub_b = array.array("d", pick[:, 1].tobytes())
         self.buffer.record_applied(r.applied_voltage_b_v, r.applied_voltage_d_v)
         self._applied_source, self._applied_index = src, m
         self.sample_index = n + 1

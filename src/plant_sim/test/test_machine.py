@@ -15,7 +15,7 @@ import pytest
 from plant_sim.imbalance import CuttingForceConfig, ImbalanceMass, ResidualImbalance
 from plant_sim.machine import SimulatedSpindle, SpindleConfig, SpindleConfigError, SpindleReading
 from plant_sim.sensors import SensorConfig, sensor_to_actuator_um
-from plant_sim.spindle_dynamics import PlantConfigError
+from plant_sim.spindle_dynamics import PlantConfigError, RigParameters
 
 QUIET = SensorConfig(noise_std_um=0, resolution_um=0, drift_um_per_sqrt_s=0)
 K_N_PER_UM = 16.0
@@ -40,7 +40,7 @@ def amplitude_um(m: SimulatedSpindle, revs: int = 20):
     (dict(rpm=-100.0), "rpm", "600 <= rpm <= 6000"),
     (dict(rpm=7000.0), "rpm", "600 <= rpm <= 6000"),
     (dict(rpm=math.nan), "rpm", "600 <= rpm <= 6000"),
-    (dict(preset="hynek-fe"), "preset", "one of ('rig', 'appendix-b')"),
+    (dict(preset="hynek-fe"), "preset", "one of ('rig', 'appendix-b', 'family')"),
     (dict(knife_count=4, knife_radii_mm=(60.0, 60.0, 60.0)), "knife_radii_mm", "4 radii"),
     (dict(knife_count=2, knife_radii_mm=(60.0, 60.0)), "knife_angles_counts", "2 angles"),
     (dict(knife_radii_mm=(60.0, 0.0, 60.0, 60.0)), "knife_radii_mm", "> 0 mm"),
@@ -84,6 +84,9 @@ def test_config_is_frozen_and_presets_resolve():
     assert cfg.piezo_config.hysteresis_pct == 11.0 and cfg.piezo_config.input_delay_s == 1e-3
     ab = SpindleConfig(preset="appendix-b")
     assert ab.piezo_config.hysteresis_pct == 0.0 and ab.piezo_config.input_delay_s == 0.0
+    assert cfg.rig is None and cfg.rig_parameters == RigParameters() == ab.rig_parameters
+    own = RigParameters(first_mode_hz=450.0)
+    assert SpindleConfig(rig=own).rig_parameters is own and cfg.family_plant is None
 
 
 # --- determinism and reading -------------------------------------------------------------------
