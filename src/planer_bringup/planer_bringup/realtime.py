@@ -18,7 +18,11 @@ Choices that matter
   knowledge base (``kb_path``: gains loaded, no Identify) the controller is started after the baseline.
 - ``cutting``: plant, runout_reference and lqg_controller only; the camera nodes are left out (a camera
   process rendering frames cannot keep up in real time on two cores); width SD and R_max from the plant's
-  exact ground truth (``/surface/ground_truth_quality``).
+  exact ground truth (``/surface/ground_truth_quality``).  As the lock-step ``cutting``: ``runout_reference``
+  is given the dial gauge's readings of the static run-outs (``cutting.static_measurement``, the same seeded
+  ``DialGauge()`` draw; ``static_measurement`` in the JSON), and ``compensated`` is cut with them; afterwards
+  the plant's exact run-outs are entered (a ``runout_reference`` parameter change, as ``machine_graph``),
+  settled and cut again: ``compensated_exact_runouts_oracle``, an oracle no measurement gives.
 - The controller's watchdog is left at its default (``watchdog_clock: plant``: on for a real-time plant);
   a sweep it aborts (one stall of the stream) is retried, up to ``IDENTIFY_ATTEMPTS``, the reasons kept.
 - ``stalls`` x ``stall_controller_ms``: lqg_controller SIGSTOPped that long, spread over the measure window.
@@ -187,11 +191,12 @@ def node_specs(scenario: str, rpm: float, seed: int, horizon: int, preset: str, 
     if kb_path:
         ctl_extra.update(knowledge_base_path=kb_path, cutterhead_mass_g=KB_MASS_G)
     if scenario == "cutting":
-        from .cutting import TABLE_8_7_CUTTERHEAD, _feed_for_pitch
+        from .cutting import TABLE_8_7_CUTTERHEAD, _feed_for_pitch, static_measurement
         from .machine_graph import graph_nodes
         head = TABLE_8_7_CUTTERHEAD
         keep = {"spindle_plant", "runout_reference", "lqg_controller"}
-        specs = [s for s in graph_nodes(rpm, _feed_for_pitch(rpm, head.knives), head.runout_um, seed)
+        measured = static_measurement(head, seed)["measured_runout_um"]     # the dial gauge's, not the plant's
+        specs = [s for s in graph_nodes(rpm, _feed_for_pitch(rpm, head.knives), measured, seed)
                  if s.executable in keep]
         out = []
         for s in specs:
@@ -342,7 +347,7 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, lo
                 g.spin_until(lambda: obs.samples > 0, "waiting for the plant's samples", 120)
                 windows, phases, run = {}, {}, {}
                 if scenario == "cutting":
-                    run = _run_cutting(g, rpm, deferred, ident)
+                    run = _run_cutting(g, rpm, seed, deferred, ident)
                     ident = run.pop("identification")
                 else:
                     if scenario == "imbalance":
@@ -451,12 +456,14 @@ def _identify(g: _Graph) -> dict:
                          "waiting for the controller to re-arm before identifying again", 60)
 
 
-def _run_cutting(g: _Graph, rpm: float, deferred: list, ident) -> dict:
-    """Uncompensated (controller not identified: 0 V) and compensated ground-truth blocks, as machine_graph."""
-    from .cutting import TABLE_8_7_CUTTERHEAD, TABLE_8_8, _feed_for_pitch
-    from .machine_graph import _settle_distance_mm, truth_summary
+def _run_cutting(g: _Graph, rpm: float, seed: int, deferred: list, ident) -> dict:
+    """Uncompensated (controller not identified: 0 V), compensated (dial-gauge run-outs) and the oracle (the
+    plant's exact run-outs entered afterwards) ground-truth blocks, as machine_graph.run_graph_cutting."""
+    from .cutting import EXACT_NOTE, ORACLE, TABLE_8_7_CUTTERHEAD, TABLE_8_8, _feed_for_pitch, static_measurement
+    from .machine_graph import _enter_exact_runouts, _settle_distance_mm, _wait_reference_active, truth_summary
     head = TABLE_8_7_CUTTERHEAD
     feed = _feed_for_pitch(rpm, head.knives)
+    static = static_measurement(head, seed)        # what node_specs gave runout_reference
     obs = g.observer
     g.spin_until(lambda: obs.feed is not None and abs(obs.feed.speed_mm_s - feed) < 1e-6 * feed + 1e-9,
                  "feed table reaching speed", 120)
@@ -467,9 +474,18 @@ def _run_cutting(g: _Graph, rpm: float, deferred: list, ident) -> dict:
     if ident is None:
         ident = _identify(g)
     _wait_tracking(g, True, "compensated: waiting for the reference to switch in")
-    g.say("  compensated: settling")
+    g.say("  compensated (dial-gauge run-outs): settling")
     comp = _gt_block_after(g, obs.table_mm + _settle_distance_mm(rpm, feed), "compensated: cutting")
+    exact_rev = _enter_exact_runouts(g, head)          # no gauge gives them: the oracle
+    _wait_reference_active(g, lambda r: r == exact_rev, "exact run-outs (oracle): waiting for the switch")
+    g.say("  compensated (exact run-outs, oracle): settling")
+    oracle = _gt_block_after(g, obs.table_mm + _settle_distance_mm(rpm, feed), "exact run-outs (oracle): cutting")
     return {"feed_mm_s": feed, "pitch_mm": feed / (head.knives * rpm / 60.0), "knives": head.knives,
-            "static_runout_um": list(head.runout_um), "camera": "left out in real time (ground truth only)",
+            "true_runout_um": list(head.runout_um), "static_measurement": static,
+            "reference_um": list(static["measured_runout_um"]),
+            "camera": "left out in real time (ground truth only)",
             "uncompensated": truth_summary(unc, head.knives), "compensated": truth_summary(comp, head.knives),
+            ORACLE: dict(truth_summary(oracle, head.knives), reference_um=list(head.runout_um),
+                         reference_revision=exact_rev,
+                         note=f"{EXACT_NOTE}; the gap to 'compensated' is what the secondary loop can still gain"),
             "thesis": {"table": "8.8", **TABLE_8_8.get(int(round(rpm)), {})}, "identification": ident}

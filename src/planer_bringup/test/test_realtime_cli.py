@@ -108,6 +108,17 @@ def test_cutting_nodes_leave_the_camera_out():
     assert "watchdog_clock" not in by["lqg_controller"]
 
 
+def test_cutting_reference_is_the_dial_gauge_reading_and_the_plant_keeps_the_true_runouts():
+    from planer_bringup.cutting import TABLE_8_7_CUTTERHEAD, static_measurement
+    head = TABLE_8_7_CUTTERHEAD
+    for seed in (0, 3):
+        specs, _ = realtime.node_specs("cutting", 1000.0, seed, 50, "rig", "/tmp/t.npz", None)
+        by = {s.executable: s.parameters for s in specs}
+        assert by["runout_reference"]["runouts_um"] == static_measurement(head, seed)["measured_runout_um"]
+        assert by["runout_reference"]["runouts_um"] != list(head.runout_um)          # not the oracle
+        assert by["spindle_plant"]["knife_radii_mm"] == pytest.approx([60.0 + 1e-3 * e for e in head.runout_um])
+
+
 # ----------------------------------------------------------------------------------- JSON from a truth log
 RPM = 3000.0
 DEADLINE = {"samples": 20000, "fresh": 19000, "predicted": 800, "held": 150, "zero": 50,
