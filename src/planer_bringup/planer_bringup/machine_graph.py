@@ -394,17 +394,30 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
 
 def run_graph_vibration(controlled: bool, rpm: float = 3000.0, feed_mm_s: float = 200.0, imbalance_g_mm: float = 735.0,
                         samples_n: int = 4000, seed: int = 0, processes: bool = False, progress: bool = False) -> dict:
-    """Imbalance vibration with (lqg_controller, identified through Identify, Table 8.7 reference) or without
-    cancellation (zero_controller): the once-per-revolution amplitude of the probes' position minus the
-    reference over the last 1000 samples of ``samples_n`` after identification, and the surface cut then."""
+    """Imbalance vibration with (lqg_controller, identified through Identify) or without cancellation
+    (zero_controller): the once-per-revolution amplitude of the probes' position over the last 1000 samples of
+    ``samples_n`` after identification, and the surface cut then.
+
+    Imbalance vibration only, as the lock-step ``imbalance`` scenario (Table 8.3: 735 g mm, zero reference):
+    ``runout_reference`` publishes a zero run-out reference (``runout_reference_um``), so the controller cancels
+    the imbalance and tracks no pulses, and both sides compare the same quantity (the probes' position, nothing
+    subtracted).  The plant's knives keep the Table 8.7 run-outs, uncompensated on both sides: the surface shows
+    them with the imbalance (the compensated surface is ``run_graph_cutting``'s, with the dial gauge's run-outs).
+    No exact run-out (an oracle) enters.
+    """
     head = TABLE_8_7_CUTTERHEAD
     pitch = feed_mm_s / (head.knives * rpm / 60.0)
-    g = _Graph(graph_nodes(rpm, feed_mm_s, head.runout_um, seed, max_speed=PROCESS_SPEED if processes else 0.0,
+    zero = [0.0] * head.knives            # imbalance vibration only: no run-out compensation
+    g = _Graph(graph_nodes(rpm, feed_mm_s, zero, seed, max_speed=PROCESS_SPEED if processes else 0.0,
                            imbalance_g_mm=imbalance_g_mm, controller="lqg" if controlled else "zero"),
                processes, progress)
     try:
         obs = g.observer
-        out = {"nodes": [s.executable for s in g.specs]}
+        out = {"nodes": [s.executable for s in g.specs],
+               "runout_reference_um": zero if controlled else None, "true_runout_um": list(head.runout_um),
+               "reference": ("zero run-out reference: imbalance vibration only, as the lock-step imbalance scenario; "
+                             "the knives' run-outs left uncompensated" if controlled
+                             else "none (zero_controller, 0 V); the knives' run-outs uncompensated")}
         if controlled:
             out["identification"] = g.identify()
         begin = obs.samples
@@ -415,7 +428,7 @@ def run_graph_vibration(controlled: bool, rpm: float = 3000.0, feed_mm_s: float 
         reference = obs.references[-1] if (controlled and obs.references) else None
         rows = [s for s in obs.last_samples if s[5]][-1000:]
         ang, y, ref = _front_bearing(rows, reference, rpm)
-        vib = y - ref                      # the run-out pulses are wanted motion, not vibration
+        vib = y - ref                      # a zero reference: ref is 0 (pulses would be wanted motion)
         vib -= np.mean(vib)
         out["front_bearing_amplitude_um"] = float(abs(2.0 * np.mean(vib * np.exp(-1j * ang))))   # once per rev
         out["_curve"] = (np.degrees(ang), vib)

@@ -1,0 +1,31 @@
+"""The demo's vibration step (``machine_graph.run_graph_vibration``) is imbalance vibration only: a zero run-out
+reference, so no exact run-out (an oracle) reaches the controller, and nothing is subtracted from the probes.
+
+Slow system test (~20 s): the whole graph in this process, 735 g mm at 3000 rpm, lqg_controller identified
+through Identify.  Seen by hand (seed 0): 4.97 um without cancellation (zero_controller), 0.041 um with it; width
+SD 0.74 -> 0.59 mm, knives [3, 4] -> [1, 3, 4] (the Table 8.7 run-outs stay uncompensated on both sides).  With
+the exact run-outs as reference (before), the controlled figure read 0.72 um: the pulses' tracking error, not
+the imbalance.
+"""
+import pytest
+
+from planer_bringup.cutting import TABLE_8_7_CUTTERHEAD
+from planer_bringup.machine_graph import run_graph_vibration
+
+
+@pytest.fixture(scope="module")
+def controlled():
+    out = run_graph_vibration(True, 3000.0, 200.0, 735.0)
+    print({k: out[k] for k in ("front_bearing_amplitude_um", "width_sd_mm", "visible_knives")})   # pytest -s
+    return out
+
+
+def test_the_controller_gets_a_zero_runout_reference_and_cancels_the_imbalance(controlled):
+    assert controlled["runout_reference_um"] == [0.0] * TABLE_8_7_CUTTERHEAD.knives
+    assert controlled["true_runout_um"] == list(TABLE_8_7_CUTTERHEAD.runout_um)
+    assert "zero run-out reference" in controlled["reference"]
+    assert "runout_reference" in controlled["nodes"] and "lqg_controller" in controlled["nodes"]
+    # 735 g mm at 3000 rpm: about 5 um uncancelled (zero_controller); cancelled well under a tenth of it
+    assert controlled["front_bearing_amplitude_um"] < 0.3
+    # the run-outs are left on the surface: knife 2 (-12 um) is cut away at this 1 mm pitch
+    assert 2 not in controlled["visible_knives"] and controlled["width_sd_mm"] > 0.3
