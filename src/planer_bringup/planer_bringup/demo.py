@@ -5,11 +5,12 @@
    packaged model is scored on the held-out set (confusion matrix per knife count).
 2. `cutting` through the ROS graph (every node: plant, runout_reference, lqg_controller identified
    through Identify, dps_camera, dps_pipeline, defect_classifier): Table 8.7 cutterhead at 1000 rpm,
-   uncompensated and compensated (Table 8.8).
+   uncompensated and compensated with the dial gauge's run-outs (Table 8.8), and beside them the oracle: the
+   plant's exact run-outs, which no measurement gives (``compensated_exact_runouts_oracle``).
 3. `secondary-loop` through the graph, with runout_corrector: static run-outs 3 um off, passes
    until converged, then the exact run-outs for comparison.
 4. Vibration through the graph (``machine_graph.run_graph_vibration``): 735 g mm imbalance at 3000 rpm,
-   zero_controller against lqg_controller.
+   zero_controller against lqg_controller with a zero run-out reference (imbalance vibration only).
 Writes out/demo.json, out/report.md and its PNG figures; prints a summary table.
 """
 import json
@@ -58,16 +59,17 @@ def vibration():
     results, curves = {}, {}
     for controlled in (False, True):
         label = "controlled" if controlled else "uncontrolled"
-        print(f" {label}: " + ("runout_reference + lqg_controller" if controlled else "zero_controller")
+        print(f" {label}: " + ("runout_reference (zero run-outs: imbalance only) + lqg_controller" if controlled
+                               else "zero_controller")
               + " with the plant, camera, pipeline and classifier, lock-step over DDS")
         r = run_graph_vibration(controlled, rpm, 200.0, imbalance_g_mm, progress=True)
         curves[label] = r.pop("_curve")
         results[label] = r
-        print(f"  vibration {r['front_bearing_amplitude_um']:.3f} um (once per revolution, probes minus reference), "
+        print(f"  vibration {r['front_bearing_amplitude_um']:.3f} um (once per revolution, probes), "
               f"width SD {r['width_sd_mm']:.4f} mm, Rmax {r['rmax_um']:.3f} um, knives leaving marks "
               f"{r['visible_knives']} (ground truth); camera {r['measured']['width_sd_mm']:.4f} mm, "
               f"knives {r['measured']['visible_knives']}; diagnosis "
-              f"{demo_report.diagnosis_text(r['diagnosis'])}, {r['x_real_time']:.2f}x real time")
+              f"{demo_report.diagnosis_text(_rounded(r['diagnosis']))}, {r['x_real_time']:.2f}x real time")
     out = {"rpm": rpm, "imbalance_g_mm": imbalance_g_mm, **results}
     demo_report.vibration_figure(curves, _rounded(out), OUT / "vibration.png")
     print(f"wrote {OUT / 'vibration.png'}")
@@ -116,9 +118,11 @@ def cutting():
     from planer_bringup.machine_graph import run_graph_cutting
     out = run_graph_cutting(1000.0, seed=0, processes=False, progress=True)
     out["identification"] = out.pop("identify")["message"]
-    u, c = out["uncompensated"], out["compensated"]
-    print(f"width SD {u['width_sd_mm']:.4f} -> {c['width_sd_mm']:.4f} mm (camera {u['measured']['width_sd_mm']:.4f}"
-          f" -> {c['measured']['width_sd_mm']:.4f}); {out['wall_s']:.0f} s for {out['simulated_s']:.1f} s simulated")
+    u, c, o = out["uncompensated"], out["compensated"], out[demo_report.ORACLE]
+    print(f"width SD {u['width_sd_mm']:.4f} -> {c['width_sd_mm']:.4f} mm {demo_report.COMPENSATED} (camera "
+          f"{u['measured']['width_sd_mm']:.4f} -> {c['measured']['width_sd_mm']:.4f}); {demo_report.ORACLE_LABEL} "
+          f"{o['width_sd_mm']:.4f} mm (camera {o['measured']['width_sd_mm']:.4f}); {out['wall_s']:.0f} s for "
+          f"{out['simulated_s']:.1f} s simulated")
     return out
 
 
@@ -181,17 +185,18 @@ def _run():
     summary["demo_wall_s"] = round(time.monotonic() - started, 1)
     (OUT / "demo.json").write_text(json.dumps(_public(summary), indent=2) + "\n")
     step("summary")
-    u, c = cut["uncompensated"], cut["compensated"]
+    u, c, o = cut["uncompensated"], cut["compensated"], cut[demo_report.ORACLE]
     first, last = loop["passes"][0], loop["passes"][-1]
     print(_table([
-        ("what", "before", "after"),
+        ("what (cutting: after = compensated with the dial gauge's run-outs)", "before", "after"),
         ("cutting 1000 rpm: width SD, eq. 8.2, ground truth [mm]", u["width_sd_mm"], c["width_sd_mm"]),
         ("cutting 1000 rpm: width SD, camera [mm]", u["measured"]["width_sd_mm"], c["measured"]["width_sd_mm"]),
         ("cutting 1000 rpm: R_max [um]", u["rmax_um"], c["rmax_um"]),
+        (f"cutting 1000 rpm: width SD, ground truth, {demo_report.ORACLE_LABEL} [mm]", "-", o["width_sd_mm"]),
         ("secondary loop: residual run-out [um] (pass 1 / last)", first["residual_runout_um"],
          last["residual_runout_um"]),
         ("secondary loop: width SD [mm] (pass 1 / last)", first["width_sd_mm"], last["width_sd_mm"]),
-        (f"vibration {vib['imbalance_g_mm']:g} g mm, {vib['rpm']:g} rpm [um]",
+        (f"vibration {vib['imbalance_g_mm']:g} g mm, {vib['rpm']:g} rpm, zero run-out reference [um]",
          vib["uncontrolled"]["front_bearing_amplitude_um"], vib["controlled"]["front_bearing_amplitude_um"]),
     ]))
     print(f"section 5.3 defect: {summary['diagnosis']['class']}, "

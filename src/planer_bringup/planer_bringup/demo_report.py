@@ -9,6 +9,12 @@ import pathlib
 
 import numpy as np
 
+from .cutting import ORACLE            # "compensated_exact_runouts_oracle": the cut with the plant's exact run-outs
+
+COMPENSATED = "compensated (dial-gauge run-outs)"
+ORACLE_LABEL = "exact run-outs (oracle)"
+LABELS = {"uncompensated": "uncompensated", "compensated": COMPENSATED, ORACLE: ORACLE_LABEL}
+
 
 def _plt():
     import matplotlib
@@ -34,7 +40,7 @@ def surface_figure(cut: dict, path: pathlib.Path) -> None:
         ax.plot(np.asarray(xt) - x0, ht, "k-", lw=1, label="ground truth (plant, ECAT)")
         if len(xm):
             ax.plot(np.asarray(xm) - x0, hm, "c--", lw=1, label="camera (dps_pipeline)")
-        ax.set_title(f"{key}: width SD {o['width_sd_mm']} mm (camera {o['measured']['width_sd_mm']} mm), "
+        ax.set_title(f"{LABELS[key]}: width SD {o['width_sd_mm']} mm (camera {o['measured']['width_sd_mm']} mm), "
                      f"knives {o['visible_knives']}", fontsize=10)
         ax.set_ylabel("height [um]")
         ax.grid(True, alpha=0.3)
@@ -55,7 +61,7 @@ def tracking_figure(cut: dict, path: pathlib.Path) -> None:
     ax.plot(rev["angle_deg"], rev["position_um"], "b.", ms=3, label="spindle position (eddy-current probes)")
     ax.set_xlabel("spindle angle from the index [deg]")
     ax.set_ylabel("vertical position at the front bearing [um]")
-    ax.set_title(f"one revolution at {cut['rpm']} rpm, compensated; controller rms error "
+    ax.set_title(f"one revolution at {cut['rpm']} rpm, {COMPENSATED}; controller rms error "
                  f"{cut['compensated']['controller']['rms_tracking_error_um']} um")
     ax.grid(True, alpha=0.3)
     _legend_beside(ax)
@@ -97,7 +103,7 @@ def vibration_figure(curves: dict, vib: dict, path: pathlib.Path) -> None:
         ax.plot(angle, vertical, ".", ms=2,
                 label=f"{label}: once-per-revolution\namplitude {vib[label]['front_bearing_amplitude_um']} um")
     ax.set_xlabel("spindle angle from the index [deg]")
-    ax.set_ylabel("front-bearing vertical minus reference [um]")
+    ax.set_ylabel("front-bearing vertical, mean removed [um]")
     ax.set_title(f"{vib['imbalance_g_mm']} g mm imbalance at {vib['rpm']} rpm: without and with cancellation")
     ax.grid(True, alpha=0.3)
     _legend_beside(ax, markerscale=4)
@@ -111,7 +117,8 @@ def _row(*cells) -> str:
 
 
 def diagnosis_text(d) -> str:
-    return "no diagnosis" if not d else f"{d['class']}, {d['amplitude_um']:.2f} um"
+    """Class and amplitude as the summary holds them (rounded once there: the report's number is the JSON's)."""
+    return "no diagnosis" if not d else f"{d['class']}, {d['amplitude_um']} um"
 
 
 def _caveats(d) -> list:
@@ -121,7 +128,8 @@ def _caveats(d) -> list:
 
 def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
     cut, loop, vib, diag = s["cutting"], s["secondary_loop"], s["vibration"], s["diagnosis"]
-    u, c = cut["uncompensated"], cut["compensated"]
+    u, c, o = cut["uncompensated"], cut["compensated"], cut[ORACLE]
+    st = cut["static_measurement"]
     lines = [
         "# The active planing machine: demo report",
         "",
@@ -133,16 +141,25 @@ def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
         "",
         f"Identification through `Identify`: {cut['identification']}.",
         "",
-        _row("", "uncompensated", "compensated", "thesis (Table 8.8)"),
-        _row("---", "---", "---", "---"),
-        _row("width SD, eq. 8.2, ground truth [mm]", u["width_sd_mm"], c["width_sd_mm"],
+        f"Static run-outs: a {st['instrument']} ({st['resolution_um']} um graduation, +-{st['error_um']} um setting "
+        f"error, seed {st['seed']}) reads {st['measured_runout_um']} um for the true {st['true_runout_um']} um "
+        "(relative to the reference knife); the compensated cut tracks these readings. The oracle is the same graph "
+        "afterwards with the plant's exact run-outs entered (a `runout_reference` parameter change; "
+        f"`{ORACLE}` in `out/demo.json`): no measurement gives them, so it is no result of the machine but what "
+        "the secondary loop can still gain.",
+        "",
+        _row("", "uncompensated", COMPENSATED, ORACLE_LABEL, "thesis (Table 8.8)"),
+        _row("---", "---", "---", "---", "---"),
+        _row("width SD, eq. 8.2, ground truth [mm]", u["width_sd_mm"], c["width_sd_mm"], o["width_sd_mm"],
              f"{cut['thesis']['uncompensated_sd_mm']} / {cut['thesis']['compensated_sd_mm']}"),
-        _row("width SD, camera [mm]", u["measured"]["width_sd_mm"], c["measured"]["width_sd_mm"], ""),
-        _row("R_max, ground truth [um]", u["rmax_um"], c["rmax_um"],
+        _row("width SD, camera [mm]", u["measured"]["width_sd_mm"], c["measured"]["width_sd_mm"],
+             o["measured"]["width_sd_mm"], ""),
+        _row("R_max, ground truth [um]", u["rmax_um"], c["rmax_um"], o["rmax_um"],
              f"{cut['thesis']['uncompensated_rmax_um']} / {cut['thesis']['compensated_rmax_um']}"),
         _row("knives leaving marks (ground truth / camera)",
              f"{u['visible_knives']} / {u['measured']['visible_knives']}",
-             f"{c['visible_knives']} / {c['measured']['visible_knives']}", ""),
+             f"{c['visible_knives']} / {c['measured']['visible_knives']}",
+             f"{o['visible_knives']} / {o['measured']['visible_knives']}", ""),
         "",
         "The thesis measured 1.26 mm uncompensated on steamed beech, where knife 2 vanished; the cutting",
         "kinematics of these run-outs alone give the value above with every knife visible (no effect was",
@@ -172,12 +189,20 @@ def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
         "",
         _row("", "without cancellation", "with cancellation"),
         _row("---", "---", "---"),
-        _row("once-per-revolution amplitude at the front bearing (probes minus reference) [um]",
+        _row("once-per-revolution amplitude at the front bearing (probes) [um]",
              vib["uncontrolled"]["front_bearing_amplitude_um"], vib["controlled"]["front_bearing_amplitude_um"]),
+        _row("width SD, eq. 8.2, ground truth [mm]", vib["uncontrolled"]["width_sd_mm"],
+             vib["controlled"]["width_sd_mm"]),
+        _row("knives leaving marks (ground truth)", vib["uncontrolled"]["visible_knives"],
+             vib["controlled"]["visible_knives"]),
         _row("defect_classifier on the camera's profiles", diagnosis_text(vib["uncontrolled"]["diagnosis"]),
              diagnosis_text(vib["controlled"]["diagnosis"])),
         "",
-        "The camera sees the knives' run-outs (Table 8.7: 0, -12, -2, 1 um) and the imbalance in one surface. An",
+        "Imbalance vibration only, as the lock-step `imbalance` scenario: `runout_reference` gives `lqg_controller` "
+        f"a zero run-out reference ({vib['controlled']['runout_reference_um']} um), so both sides leave the",
+        f"knives' run-outs (Table 8.7: {vib['controlled']['true_runout_um']} um) uncompensated and the table "
+        "compares the imbalance cancellation alone; the compensated surface is the cutting section's.",
+        "The camera sees the run-outs and the imbalance in one surface (with cancellation, the run-outs alone). An",
         "integer number of oscillations per revolution gives every knife a fixed offset, so the classifier cannot",
         "tell the two apart: its class describes the combined pattern, not the imbalance alone. Its notes:",
         *[f"- {n}" for n in sorted(set(_caveats(vib["uncontrolled"]["diagnosis"])
