@@ -26,6 +26,7 @@ THIRD_PARTY = {
     "pytest": "python3-pytest",
     "scipy": "python3-scipy",
     "setuptools": "python3-setuptools",
+    "tqdm": "python3-tqdm",
     "yaml": "python3-yaml",
     # Not in rosdep for Python 3 (python.yaml has only the Python 2 era python-control-pip, and nothing for
     # EMD-signal): keys after that file's "<name>-pip" convention; the venv installs both from

@@ -164,6 +164,9 @@ def test_realtime_mode_counts_missed_deadlines_without_a_controller(ros_context,
     (["-p", "imbalance_radius_mm:=-3.0"], "imbalance_radius_mm"),
     (["-p", "preset:=rigg"], "preset"),
     (["-p", "mode:=fast"], "mode"),
+    (["-p", "probe_oversampling:=3"], "probe_oversampling = 3: expected 0 (all sub-steps) or one of [1, 2, 5, 10]"),
+    (["-p", "preset:=appendix-b"], "probe_oversampling = 10: expected one of [1]"),
+    (["-p", "preset:=family", "-p", "plant_seed:=-1"], "plant_seed = -1"),
 ])
 def test_bad_parameters_are_refused_at_start_with_one_line(args, expected, ros_env):
     out = subprocess.run(["spindle_plant", "--ros-args", *args], env=ros_env, capture_output=True, text=True,
@@ -275,9 +278,9 @@ def test_actuators_fall_to_0_v_within_5_periods_when_commands_stop(mode, ros_con
     applied = []
     plant_step = plant.machine.step
 
-    def step(vb, vd):
+    def step(vb, vd, *args, **kwargs):
         applied.append((vb, vd))
-        return plant_step(vb, vd)
+        return plant_step(vb, vd, *args, **kwargs)
     plant.machine.step = step   # observe what the plant integrates, sample by sample
     spin_nodes(plant, StoppingCommander(ros_context, 50))
     wait_for(lambda: plant.safe_stops == 1 and len(applied) > 80, timeout_s=20, what="safe stop")
@@ -293,3 +296,16 @@ def test_realtime_mode_cuts_the_surface_off_the_control_loop(ros_context, spin_n
     wait_for(lambda: plant.finished and len(rec.profiles) >= 20, timeout_s=30, what="real-time profiles")
     assert all(np.all(np.isfinite(p.heights)) for p in rec.profiles)
     assert plant.missed < 0.1 * plant.samples_published
+
+
+@pytest.mark.parametrize("params, n", [({}, 10), ({"preset": "family", "plant_seed": 3, "probe_oversampling": 5}, 5),
+                                       ({"probe_oversampling": 1}, 0)])
+def test_samples_carry_the_probe_readings_within_the_period(ros_context, spin_nodes, wait_for, params, n):
+    plant, rec, _ = _run_lockstep(ros_context, spin_nodes, wait_for, 200, surface_revs=0, **params)
+    s = rec.samples[:200]
+    assert [m.sample_index for m in s] == list(range(200))
+    assert len(s[0].eddy_a_sub_um) == 0 == len(s[0].eddy_b_sub_um)            # sample 0 closes no period
+    assert all(len(m.eddy_a_sub_um) == n == len(m.eddy_b_sub_um) for m in s[1:])
+    if n:
+        assert all((m.eddy_a_sub_um[-1], m.eddy_b_sub_um[-1]) == (m.eddy_a_um, m.eddy_b_um) for m in s[1:])
+        assert len({v for m in s[1:] for v in m.eddy_a_sub_um[:-1]}) > 10

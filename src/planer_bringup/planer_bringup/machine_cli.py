@@ -506,7 +506,8 @@ def _run_family(args, progress: bool) -> int:
     for name, label in (("controller", "this controller (LQG + harmonic learning)"),
                         ("thesis_structure", "thesis-structure LQG (no learning, no feedforward)")):
         st = summ[name]
-        per = ", ".join(f"{rpm} rpm worst {v['worst']:.2f} median {v['median']:.2f}" for rpm, v in st["per_rpm"].items())
+        per = ", ".join(f"{rpm} rpm worst {v['worst']:.2f} median {v['median']:.2f}"
+                        for rpm, v in st["per_rpm"].items())
         print(f"{args.scenario} over family plants {args.plant_seeds} ({summ['figure']}), {label}: worst "
               f"{st['worst']:.2f} {unit} (plant {st['worst_plant_seed']}, {st['worst_rpm']:g} rpm), median "
               f"{st['median']:.2f} {unit}; {per}; bar {summ['bar']:g} {unit}: "

@@ -224,8 +224,10 @@ class SpindlePlantNode(Node):
                         "'family' (a rig-like machine drawn from plant_seed, 10 kHz)"),
             "plant_seed": d("plant_seed", 0, "draws the family plant (used with preset 'family'): same plant_seed => "
                             "same machine, whatever the noise seed", read_only=True),
-            "probe_oversampling": d("probe_oversampling", 10, "probe readings per period published in "
-                                    "eddy_a_sub_um/eddy_b_sub_um; 1 = none (empty arrays)", read_only=True),
+            "probe_oversampling": d("probe_oversampling", 0, "probe readings per period published in "
+                                    "eddy_a_sub_um/eddy_b_sub_um; 0 = one per integration sub-step (10 for rig "
+                                    "and family at 1 kHz, none at 10 kHz and for appendix-b); 1 = none (empty "
+                                    "arrays)", read_only=True),
             "mode": d("mode", "lockstep", "'lockstep' (simulated time) or 'realtime' (wall clock); read-only, "
                       "controllers read it to know whether wall time between samples is a fault", read_only=True),
             "control_rate_hz": d("control_rate_hz", 1000.0, "control rate [Hz], 1000..10000 (rig, family)"),
@@ -295,6 +297,8 @@ class SpindlePlantNode(Node):
 
     def _check_probe_oversampling(self, n: int, preset: str) -> int:
         rows = self.machine.truth_substeps
+        if n == 0:
+            return rows
         allowed = [k for k in range(1, rows + 1) if rows % k == 0]
         if n not in allowed:
             if preset == "appendix-b":
@@ -303,7 +307,8 @@ class SpindlePlantNode(Node):
                 why = "at this control rate a period is a single integration sub-step"
             else:
                 why = f"it must divide the {rows} integration sub-steps per period"
-            raise PlantParameterError(f"parameter probe_oversampling = {n}: expected one of {allowed} ({why})")
+            raise PlantParameterError(f"parameter probe_oversampling = {n}: expected 0 (all sub-steps) or one of "
+                                      f"{allowed} ({why})")
         return n
 
     @staticmethod

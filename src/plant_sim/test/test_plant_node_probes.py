@@ -98,13 +98,24 @@ def test_family_preset_draws_the_plant_of_plant_seed(context):
         node.destroy_node()
 
 
+def test_the_default_reads_the_probes_at_every_integration_sub_step(context):
+    for params, rows in ((dict(), 10), (dict(preset="family"), 10), (dict(preset="appendix-b"), 1),
+                         (dict(control_rate_hz=10000.0), 1), (dict(control_rate_hz=2000.0), 5)):
+        node = _node(context, surface_revs=0, **params)
+        try:
+            assert node.probe_oversampling == rows, params
+        finally:
+            node.destroy_node()
+
+
 @pytest.mark.parametrize("params, expected", [
-    (dict(probe_oversampling=3), "probe_oversampling = 3: expected one of [1, 2, 5, 10]"),
-    (dict(probe_oversampling=0), "probe_oversampling = 0: expected one of [1, 2, 5, 10]"),
-    (dict(preset="family", probe_oversampling=20), "probe_oversampling = 20: expected one of [1, 2, 5, 10]"),
-    (dict(preset="appendix-b"), "probe_oversampling = 10: expected one of [1] (preset 'appendix-b'"),
-    (dict(control_rate_hz=10000.0), "probe_oversampling = 10: expected one of [1] (at this control rate"),
-    (dict(control_rate_hz=2000.0, probe_oversampling=2), "probe_oversampling = 2: expected one of [1, 5]"),
+    (dict(probe_oversampling=3), "probe_oversampling = 3: expected 0 (all sub-steps) or one of [1, 2, 5, 10]"),
+    (dict(probe_oversampling=-1), "probe_oversampling = -1: expected 0 (all sub-steps) or one of [1, 2, 5, 10]"),
+    (dict(preset="family", probe_oversampling=20), "probe_oversampling = 20: expected 0 (all sub-steps) or one of"),
+    (dict(preset="appendix-b", probe_oversampling=10), "or one of [1] (preset 'appendix-b'"),
+    (dict(control_rate_hz=10000.0, probe_oversampling=10), "or one of [1] (at this control rate"),
+    (dict(control_rate_hz=2000.0, probe_oversampling=2), "probe_oversampling = 2: expected 0 (all sub-steps) or "
+                                                         "one of [1, 5]"),
     (dict(preset="family", plant_seed=-1), "SpindleConfig.plant_seed = -1: expected an integer >= 0"),
 ])
 def test_parameters_the_plant_cannot_honour_are_refused(context, params, expected):
