@@ -27,7 +27,10 @@ class RunoutReferenceNode(Node):
     def __init__(self, **kwargs):
         super().__init__("runout_reference", **kwargs)
         d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
-        d("runouts_um", [0.0, -12.0, -2.0, 1.0], "run-out per knife [um] relative to the reference knife")
+        d("runouts_um", [0.0, -12.0, -2.0, 1.0],
+          "run-out per knife [um] relative to the reference knife; the default is the exact run-outs of the "
+          "Table 8.7 example cutterhead (the simulated plant's, which no measurement gives): enter your "
+          "machine's own dial-gauge readings here")
         d("knife_positions_counts", [60, 560, 1060, 1560], "encoder count at which each knife is lowest")
         d("reference_knife", 0, "0-based reference knife (its run-out is 0)")
         d("pulse_shape", "trapezoidal", "'trapezoidal' or 'rectangular'")
