@@ -148,22 +148,7 @@ def _demo(d: _Doc) -> list[str]:
                           [[k, d.num("accuracy", obj=d.get(k, obj=per_knife, kind=dict))] for k in per_knife])
             out.append("")
     if "cutting" in d.data:
-        c = d.get("cutting", kind=dict)
-        unc, comp = d.get("uncompensated", obj=c, kind=dict), d.get("compensated", obj=c, kind=dict)
-        rows = []
-        for label, o in (("uncompensated", unc), ("compensated", comp)):
-            rows.append([label, d.num("width_sd_mm", obj=o), d.num("measured", "width_sd_mm", obj=o),
-                         d.num("rmax_um", obj=o), d.num("measured", "rmax_um", obj=o),
-                         f"{d.num('marks', obj=o)} / {d.num('expected_marks', obj=o)}"])
-        out += [f"### Cutting through the graph ({d.get('graph', obj=c)}), {d.num('rpm', obj=c)} rpm, "
-                f"{d.num('feed_mm_s', obj=c)} mm/s", "",
-                f"Identification: {d.get('identification', obj=c)}.", ""]
-        out += _table(["", "width SD, eq. 8.2 [mm]", "camera [mm]", "R_max [um]", "camera [um]", "marks"], rows)
-        if "thesis" in c:
-            t = d.get("thesis", obj=c, kind=dict)
-            out += ["", f"Thesis Table {d.get('table', obj=t)}: {d.num('uncompensated_sd_mm', obj=t)} / "
-                        f"{d.num('compensated_sd_mm', obj=t)} mm (steamed beech)."]
-        out += ["", f"{d.num('simulated_s', obj=c)} s simulated in {d.num('wall_s', obj=c)} s.", ""]
+        out += _cutting(d, d.get("cutting", kind=dict))
     if "secondary_loop" in d.data:
         s = d.get("secondary_loop", kind=dict)
         passes = d.get("passes", obj=s, kind=list)
@@ -173,7 +158,7 @@ def _demo(d: _Doc) -> list[str]:
         out += [f"### Secondary loop, static run-outs {d.num('static_error_um', obj=s)} um off", ""]
         out += _table(["pass", "revision", "residual run-out [um]", "width SD [mm]", "camera [mm]", "update"], rows)
         out += ["", f"Converged: {d.get('converged', obj=s)} after {d.num('passes_run', obj=s)} passes; the exact "
-                    f"run-outs give {d.num('exact_reference', 'width_sd_mm', obj=s)} mm; "
+                    f"run-outs (oracle) give {d.num('exact_reference', 'width_sd_mm', obj=s)} mm; "
                     f"{d.num('wall_s', obj=s)} s.", ""]
     if "vibration" in d.data:
         v = d.get("vibration", kind=dict)
@@ -184,11 +169,64 @@ def _demo(d: _Doc) -> list[str]:
                          d.num("rmax_um", obj=o), d.get("visible_knives", obj=o),
                          d.get("diagnosis", "class", obj=o)])
         out += [f"### Vibration, {d.num('imbalance_g_mm', obj=v)} g mm at {d.num('rpm', obj=v)} rpm", ""]
+        ref = d.get("controlled", obj=v, kind=dict).get("runout_reference_um")
+        if isinstance(ref, list):       # demo.json since the zero reference (older ones tracked Table 8.7's run-outs)
+            out += [f"Imbalance vibration only: `lqg_controller` tracks a zero run-out reference ({ref} um), so the "
+                    "knives' run-outs are left uncompensated on both sides (the compensated surface is the cutting "
+                    "section's).", ""]
         out += _table(["", "front bearing [um]", "width SD [mm]", "R_max [um]", "knives", "diagnosis"], rows)
         out.append("")
     if "demo_wall_s" in d.data:
         out += [f"The whole demo: {d.num('demo_wall_s')} s.", ""]
     return out
+
+
+# the cut keys of planer_bringup.cutting (not imported: it needs numpy) and demo_report's labels for them
+ORACLE = "compensated_exact_runouts_oracle"
+COMPENSATED_LABEL = "compensated (dial-gauge run-outs)"
+ORACLE_LABEL = "exact run-outs (oracle)"
+
+
+def _cutting(d: _Doc, c) -> list[str]:
+    """The cutting table: uncompensated, compensated with the dial gauge's run-outs and, beside it and named so,
+    the oracle (the plant's exact run-outs entered).  A demo.json from before the dial gauge has no oracle row;
+    its ``static_runout_um`` were the plant's exact run-outs, so its compensated row is named the oracle."""
+    rows_of = [("uncompensated", "uncompensated")]
+    notes = []
+    if ORACLE in c:
+        rows_of += [(COMPENSATED_LABEL, "compensated"), (ORACLE_LABEL, ORACLE)]
+    elif "static_runout_um" in c:
+        rows_of.append((f"compensated, {ORACLE_LABEL}", "compensated"))
+        notes.append(f"This `demo.json` is from before the dial gauge: `runout_reference` was given the plant's "
+                     f"exact run-outs ({d.get('static_runout_um', obj=c)} um, `static_runout_um`), so its "
+                     "compensated figure is the oracle's; there is no dial-gauge figure.")
+    else:
+        rows_of.append(("compensated", "compensated"))
+    if "static_measurement" in c:
+        st = d.get("static_measurement", obj=c, kind=dict)
+        notes.append(f"Static run-outs: a {d.get('instrument', obj=st)} ({d.num('resolution_um', obj=st)} um "
+                     f"graduation, +-{d.num('error_um', obj=st)} um setting error, seed {d.num('seed', obj=st)}) "
+                     f"reads {d.get('measured_runout_um', obj=st)} um for the true {d.get('true_runout_um', obj=st)} "
+                     f"um; \"{COMPENSATED_LABEL}\" is cut with these readings. \"{ORACLE_LABEL}\" is the same "
+                     f"graph afterwards with the plant's exact run-outs entered (`{ORACLE}`): no measurement gives "
+                     "them, so it is no result of the machine but what the secondary loop can still gain.")
+    rows = []
+    for label, key in rows_of:
+        o = d.get(key, obj=c, kind=dict)
+        rows.append([label, d.num("width_sd_mm", obj=o), d.num("measured", "width_sd_mm", obj=o),
+                     d.num("rmax_um", obj=o), d.num("measured", "rmax_um", obj=o),
+                     f"{d.num('marks', obj=o)} / {d.num('expected_marks', obj=o)}"])
+    out = [f"### Cutting through the graph ({d.get('graph', obj=c)}), {d.num('rpm', obj=c)} rpm, "
+           f"{d.num('feed_mm_s', obj=c)} mm/s", "",
+           f"Identification: {d.get('identification', obj=c)}.", ""]
+    for note in notes:
+        out += [note, ""]
+    out += _table(["", "width SD, eq. 8.2 [mm]", "camera [mm]", "R_max [um]", "camera [um]", "marks"], rows)
+    if "thesis" in c:
+        t = d.get("thesis", obj=c, kind=dict)
+        out += ["", f"Thesis Table {d.get('table', obj=t)}: {d.num('uncompensated_sd_mm', obj=t)} / "
+                    f"{d.num('compensated_sd_mm', obj=t)} mm (steamed beech)."]
+    return out + ["", f"{d.num('simulated_s', obj=c)} s simulated in {d.num('wall_s', obj=c)} s.", ""]
 
 
 # --- bench (out/bench.json, bench/run_all.py) --------------------------------------------------------

@@ -6,6 +6,8 @@ import pytest
 
 from planer_bringup import results
 
+ORACLE = "compensated_exact_runouts_oracle"
+
 DEMO = {
     "surface_defect": {"visible_knives": [3], "pitch_mm": 1.25, "marks": 7},
     "diagnosis": {"defect": "13 um once per revolution", "class": "once_per_rev", "per_rev": 0.9876,
@@ -80,6 +82,8 @@ def test_a_missing_input_keeps_its_previous_section_and_the_hand_section_survive
     ("[1, 2]", "demo.json: expected a JSON object at the top, got list"),
     (json.dumps({"cutting": {**DEMO["cutting"], "compensated": {"width_sd_mm": 0.1}}}),
      "demo.json: missing cutting.compensated.measured"),
+    (json.dumps({"cutting": {**DEMO["cutting"], ORACLE: {"width_sd_mm": 0.1}}}),
+     "demo.json: missing cutting.compensated_exact_runouts_oracle.measured"),
     (json.dumps({**DEMO, "secondary_loop": {**DEMO["secondary_loop"], "passes": [{"pass": 1}]}}),
      "demo.json: missing secondary_loop.passes.0.revision"),
     (json.dumps({**DEMO, "demo_wall_s": "fast"}), "demo.json: demo_wall_s should be a number, got 'fast'"),
@@ -103,6 +107,58 @@ def test_main_writes_the_document_and_names_each_missing_file(inputs, tmp_path, 
     err = capsys.readouterr().err
     assert code == 0 and "0.4321" in out.read_text()
     assert "nothing.json is missing (`make bench` writes it)" in err and f"wrote {out}" in err
+
+
+DIAL_GAUGE_CUTTING = {
+    **DEMO["cutting"],
+    "static_measurement": {"instrument": "dial gauge", "resolution_um": 1.0, "error_um": 2.0, "seed": 0,
+                           "measured_runout_um": [0.0, -11.0, 0.0, 0.0], "true_runout_um": [0.0, -12.0, -2.0, 1.0]},
+    "compensated": {"width_sd_mm": 0.0913, "rmax_um": 10.4607, "marks": 12, "expected_marks": 12,
+                    "measured": {"width_sd_mm": 0.0946, "rmax_um": 10.1234}},
+    ORACLE: {"width_sd_mm": 0.0021, "rmax_um": 8.1135, "marks": 12, "expected_marks": 12,
+             "measured": {"width_sd_mm": 0.0052, "rmax_um": 7.9876}, "note": "oracle"}}
+
+
+def _cutting_rows(text):
+    section = text[text.index("### Cutting"):text.index("### Secondary loop")]
+    return section, [[c.strip() for c in line.strip("|").split("|")] for line in section.splitlines()
+                     if line.startswith("| ") and "width SD" not in line]
+
+
+def test_cutting_names_the_dial_gauge_figure_and_the_oracle_beside_it(inputs):
+    vibration = {**DEMO["vibration"], "controlled": {**DEMO["vibration"]["controlled"],
+                                                     "runout_reference_um": [0.0, 0.0, 0.0, 0.0]}}
+    inputs["demo"].write_text(json.dumps({**DEMO, "cutting": DIAL_GAUGE_CUTTING, "vibration": vibration}))
+    text, _ = results.render(inputs, now=NOW)
+    section, rows = _cutting_rows(text)
+    assert rows == [["uncompensated", "0.4321", "0.4322", "16.1111", "16.2222", "12 / 12"],
+                    ["compensated (dial-gauge run-outs)", "0.0913", "0.0946", "10.4607", "10.1234", "12 / 12"],
+                    ["exact run-outs (oracle)", "0.0021", "0.0052", "8.1135", "7.9876", "12 / 12"]]
+    assert ("a dial gauge (1.0 um graduation, +-2.0 um setting error, seed 0) reads [0.0, -11.0, 0.0, 0.0] um "
+            "for the true [0.0, -12.0, -2.0, 1.0] um") in section
+    assert f"(`{ORACLE}`): no measurement gives them" in section
+    assert "the exact run-outs (oracle) give 0.0023 mm" in text
+    assert "zero run-out reference ([0.0, 0.0, 0.0, 0.0] um)" in text
+
+
+def test_an_older_demo_json_still_renders_and_its_exact_runout_figure_is_named_the_oracle(inputs):
+    inputs["demo"].write_text(json.dumps({**DEMO, "cutting": {**DEMO["cutting"],
+                                                              "static_runout_um": [0.0, -12.0, -2.0, 1.0]}}))
+    text, _ = results.render(inputs, now=NOW)
+    section, rows = _cutting_rows(text)
+    assert [r[:2] for r in rows] == [["uncompensated", "0.4321"], ["compensated, exact run-outs (oracle)", "0.0017"]]
+    assert "from before the dial gauge" in section and "there is no dial-gauge figure" in section
+    assert "dial-gauge run-outs" not in section and "zero run-out reference" not in text
+    # without either key (the oldest files), the row is as it always was
+    inputs["demo"].write_text(json.dumps(DEMO))
+    assert [r[0] for r in _cutting_rows(results.render(inputs, now=NOW)[0])[1]] == ["uncompensated", "compensated"]
+
+
+def test_the_cut_keys_and_labels_are_the_demo_reports():
+    from planer_bringup import cutting, demo_report
+    assert results.ORACLE == cutting.ORACLE == demo_report.ORACLE
+    assert results.COMPENSATED_LABEL == demo_report.COMPENSATED
+    assert results.ORACLE_LABEL == demo_report.ORACLE_LABEL
 
 
 def _window(t_end_s, **over):
