@@ -14,6 +14,9 @@ then the output limits, and the compensator's time update with the voltage actua
   periodic error, so the LQG is soft (docs/controller/safety.md, tuning).
 * With the inter-sample model the learning sees the *baseband* output: the probe reading minus
   the folded images of the hold, an FIR on the applied voltage (docs/controller/inter-sample.md).
+  When the sample carries the probe readings within its period (``y_sub``), the error is
+  demodulated at each of those M instants and averaged instead: the images at h w + n 2 pi / Ts
+  then cancel exactly (n not a multiple of M), from measurements rather than from the model.
 * Online estimates: the uncontrolled-equivalent once-per-revolution vibration (probe minus what
   the model says the applied voltage did) for the imbalance, the residual vibration, and the rms
   tracking error over the last revolution (cutterhead, x 1.26).
@@ -29,13 +32,15 @@ import numpy as np
 
 from .controller_config import ControllerConfig
 from .design import SpeedDesign, measured_lag_s
-from .disturbance import HarmonicLearning, ImbalanceFeedforward, SynchronousEstimator
+from .disturbance import HarmonicLearning, ImbalanceFeedforward, SynchronousEstimator, harmonic_count
 from .horizon import HorizonPredictor
-from .inter_sample import InterSampleModel
+from .inter_sample import ALIAS_TAPS, InterSampleModel
 from .lqg import LqgCompensator, LqgGains
 from .reference import ReferenceProfile
 
 __all__ = ["ControlLaw"]
+
+TWO_PI = 2.0 * math.pi
 
 
 class ControlLaw:
@@ -64,6 +69,8 @@ class ControlLaw:
         self._err_i = 0
         self._err_n = 0
         self.horizon: HorizonPredictor | None = None
+        self._sub_m = 0
+        self._sub_back = np.zeros(0)
         self._theta = float("nan")       # the last step's angle, learning state and reference (for predict)
         self._learning_on = False
         self._profile: ReferenceProfile | None = None
@@ -79,9 +86,9 @@ class ControlLaw:
         self._x_ol = np.zeros(m.order)
         self._x_tmp = np.zeros(m.order)
         grey = inter_sample if self.config.inter_sample_correction else None
-        self.alias_taps = grey.alias_fir() if grey is not None else None
-        nt = self.alias_taps.size if self.alias_taps is not None else 0
-        self._alias_rev = np.ascontiguousarray(self.alias_taps[::-1]) if nt else np.zeros(0)
+        self.alias_taps = None                 # per speed (the learned harmonics), from set_speed
+        nt = ALIAS_TAPS if grey is not None else 0
+        self._alias_rev = np.zeros(nt)
         self._u_hist = np.zeros(2 * nt)
         self._u_pos = 0
         self._a_ol = np.ascontiguousarray(m.a)
@@ -100,6 +107,10 @@ class ControlLaw:
         """Speed design, learning (keeping what was learned) and estimators for ``rpm``."""
         old = self.learning
         grey = self.inter_sample if self.config.inter_sample_correction else None
+        if grey is not None:          # the hold's folded images at this speed's learned harmonics
+            h = harmonic_count(rpm, self._ts, self.config.max_harmonics, self.config.learning_nyquist_fraction)
+            self.alias_taps = grey.alias_fir(TWO_PI * rpm / 60.0 * np.arange(1, h + 1), ALIAS_TAPS)
+            self._alias_rev[:] = self.alias_taps[::-1]
         self.speed = sp = SpeedDesign(self.gains, self.config, rpm, self.lag_s, grey, self.alias_taps)
         self.learning = HarmonicLearning(sp.closed_loop_response, sp.learning_step, self.config.learning_leak)
         if old is not None and old.harmonics and self.learning.harmonics:
@@ -167,9 +178,11 @@ class ControlLaw:
         self._x_ol[:] = 0.0
 
     # ------------------------------------------------------------------ the sample
-    def step(self, y: float, theta: float, profile: ReferenceProfile | None, limit) -> tuple[float, bool]:
+    def step(self, y: float, theta: float, profile: ReferenceProfile | None, limit,
+             y_sub: np.ndarray | None = None) -> tuple[float, bool]:
         """One sample: (u applied, saturated).  ``y`` NaN = dropout, ``theta`` NaN = no angle;
-        ``limit(u) -> (u, saturated)`` is the output limiter."""
+        ``limit(u) -> (u, saturated)`` is the output limiter; ``y_sub``: the displacement at M equal
+        steps within the period this sample closes (the last is ``y``), None = not read."""
         comp, sp, lr = self.comp, self.speed, self.learning
         have_angle = theta == theta
         prof = profile if have_angle else None
@@ -204,7 +217,10 @@ class ControlLaw:
             alias = 0.0
         if y == y:
             if learning and not sat:
-                lr.learn(s_now - y + alias)
+                if y_sub is not None and self.inter_sample is not None and y_sub.size >= 2:
+                    self._learn_within_period(y_sub, theta, sp.omega_rad_s)
+                else:
+                    lr.learn(s_now - y + alias)
             # online estimates: uncontrolled-equivalent vibration and residual
             y_ol = float(self._c_ol @ self._x_ol)
             if have_angle:
@@ -218,6 +234,20 @@ class ControlLaw:
         self._x_tmp += self._b_ol * u_cmd
         self._x_ol, self._x_tmp = self._x_tmp, self._x_ol
         return u_cmd, sat
+
+    def _learn_within_period(self, y_sub: np.ndarray, theta: float, omega_rad_s: float) -> None:
+        """The learning's error demodulated at the M probe instants of the period and averaged:
+        E_h = mean_j (s(theta_j) - y_j) e^{-i h theta_j}, theta_j = theta - omega (Ts - tau_j)."""
+        m = y_sub.size
+        if self._sub_m != m:
+            self._sub_m = m
+            self._sub_back = (m - 1 - np.arange(m)) * (self._ts / m)     # Ts - tau_j
+        lr = self.learning
+        ph = np.outer(lr._h, theta - omega_rad_s * self._sub_back)      # (H, M)
+        c, s = np.cos(ph), np.sin(ph)
+        target = float(self._target[0].real) + self._target_a @ c - self._target_b @ s
+        e = target - y_sub
+        lr.learn_phasors(c @ e / m, -(s @ e) / m)
 
     def correct_applied(self, delta_v: float) -> None:
         """The driver applied u + ``delta_v`` instead of the last step's u: the time updates that used

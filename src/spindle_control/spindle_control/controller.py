@@ -509,7 +509,14 @@ class SpindleController:
             self._last = _ZERO
             return _ZERO
         self.tracking_samples += 1
-        u, sat = self.law.step(y, theta, self.schedule.profile, self.limiter.limit)
+        y_sub = None
+        if valid and s.eddy_sub_a_um is not None and s.eddy_sub_b_um is not None \
+                and len(s.eddy_sub_a_um) == len(s.eddy_sub_b_um) >= 2:
+            y_sub = self._sin_phi * np.asarray(s.eddy_sub_a_um, dtype=float) \
+                + self._cos_phi * np.asarray(s.eddy_sub_b_um, dtype=float)        # eq. 6.1 at each instant
+            if not np.all(np.isfinite(y_sub)):
+                y_sub = None
+        u, sat = self.law.step(y, theta, self.schedule.profile, self.limiter.limit, y_sub)
         if not math.isfinite(u):          # never NaN out
             return self._fault("internal error: non-finite voltage", rearmable=False)
         self._last = (-u, u, sat)

@@ -184,6 +184,22 @@ class HarmonicLearning:
         c, s = self._cos, self._sin
         return self.a * c - self.b * s, self.a * s + self.b * c
 
+    def learn_phasors(self, error_re: np.ndarray, error_im: np.ndarray) -> None:
+        """c_h += kappa_h E_h for an error already demodulated per harmonic, E_h = mean e e^{-i h theta}
+        over instants of its own (the probe readings within a period), with leak to c_h0."""
+        p, q, t1 = self._p, self._q, self._t1
+        np.multiply(p, error_re, out=t1)
+        t1 -= q * error_im
+        self.a += t1
+        np.multiply(q, error_re, out=t1)
+        t1 += p * error_im
+        self.b += t1
+        if self.leak:
+            lk = self.leak
+            self.a += lk * (self.a0 - self.a)
+            self.b += lk * (self.b0 - self.b)
+        self.updates += 1
+
     def learn(self, error_um: float) -> None:
         """c_h += kappa_h e e^{-i h theta} (theta of the last ``output_v``), with leak to c_h0."""
         c, s, p, q, t1, t2 = self._cos, self._sin, self._p, self._q, self._t1, self._t2

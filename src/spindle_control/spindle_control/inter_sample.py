@@ -15,7 +15,8 @@ best validation fit on the second half of the sweep, then re-estimated on the wh
 output at k Ts + tau is P(z, tau) z^k, P(z, tau_j) = sum_m g_j[m] z^-m.  f(tau) = P(z, tau)
 e^{-i w tau} is Ts-periodic; its Fourier coefficients are the hold's images, its mean is the
 baseband response H_c(w), and its trigonometric interpolation gives P at any tau.
-``kernel_table`` and ``alias_fir`` are what the controller uses (docs/controller/inter-sample.md).
+``kernel_table`` and ``alias_fir`` (per speed, at the learned harmonics) are what the controller
+uses (docs/controller/inter-sample.md).
 """
 from __future__ import annotations
 
@@ -32,6 +33,7 @@ __all__ = ["InterSampleModel", "fit_inter_sample_model", "FIR_TAPS"]
 # FIR lengths tried [periods]; the validation fit chooses (80 ms: a 350 Hz mode with damping 0.05 has
 # decayed to 2e-4; a short FIR has less estimation noise where the plant settles sooner)
 FIR_TAPS = (10, 15, 20, 30, 40, 60, 80)
+ALIAS_TAPS = 48     # the alias FIR on the applied voltage: exact at up to 23 harmonics (>= 1240 rpm at 1 kHz)
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,16 +144,28 @@ class InterSampleModel:
         k = self._interpolate(f, taus) / np.where(np.abs(hc) > 1e-15, hc, 1.0)[:, None]
         return taus, k.T
 
-    def alias_fir(self, taps: int = 24, max_fraction: float = 0.95, points: int = 200) -> np.ndarray:
-        """FIR a_1..a_M (on u(k-1)..u(k-M)) whose response is P(e^{i w Ts}, 0) - H_c(w): the part of
-        the *sampled* output that is the folded images of the hold, not the baseband response."""
+    def alias_fir(self, harmonics_rad_s=None, taps: int = ALIAS_TAPS, max_fraction: float = 0.95,
+                  points: int = 200, band_weight: float = 0.01) -> np.ndarray:
+        """FIR a_1..a_T (on u(k-1)..u(k-T)) whose response is A(w) = P(e^{i w Ts}, 0) - H_c(w): the part
+        of the *sampled* output that is the folded images of the hold, not the baseband response.
+
+        H_c contains fractional delays (e^{-i w tau_j}), which no short FIR follows up to the Nyquist
+        frequency; what the learning needs is A at the spindle harmonics it learns.  With
+        ``harmonics_rad_s`` the least squares fits A there (weight 1, and A(0) = 0) and over the band
+        with ``band_weight`` only (regular in between); without, over the band alone.
+        """
         ts = self.sample_period_s
         w = np.linspace(0.0, max_fraction * math.pi / ts, points)
+        weights = np.ones(points)
+        if harmonics_rad_s is not None:
+            h = np.asarray(harmonics_rad_s, dtype=float).ravel()
+            w = np.r_[0.0, h, w]
+            weights = np.r_[1.0, np.ones(h.size), np.full(points, band_weight)]
         zinv = np.exp(-1j * w * ts)
         sampled = zinv * np.polyval(self.taps[-1][::-1], zinv)      # y(k) = sum g_M[m] u(k - 1 - m)
-        target = sampled - self.baseband_response(w)
+        target = (sampled - self.baseband_response(w)) * weights
         m = np.arange(1, taps + 1)
-        basis = np.exp(-1j * np.outer(w * ts, m))
+        basis = np.exp(-1j * np.outer(w * ts, m)) * weights[:, None]
         a = np.vstack([basis.real, basis.imag])
         coef, *_ = np.linalg.lstsq(a, np.r_[target.real, target.imag], rcond=None)
         return coef

@@ -127,3 +127,15 @@ def test_bad_input_is_refused_clearly(fitted):
         InterSampleModel(np.zeros(5))
     with pytest.raises(IdentificationError, match="malformed"):
         InterSampleModel.from_dict({"gain_um_per_v": 0.1})
+
+
+def test_alias_fir_is_exact_at_the_learned_harmonics():
+    # H_c holds fractional delays that no short FIR follows up to Nyquist; at the harmonics it must be right
+    model = _true_model(_plant(lag_s=3.5e-4, delay_steps=4, share2=0.14, mode2_hz=1600.0))
+    for rpm, harmonics in ((3000.0, 9), (5000.0, 5), (1500.0, 19)):
+        h = 2 * math.pi * rpm / 60.0 * np.arange(1, harmonics + 1)
+        zinv = np.exp(-1j * h * TS)
+        want = zinv * np.polyval(model.taps[-1][::-1], zinv) - model.baseband_response(h)
+        a = model.alias_fir(h)
+        got = np.array([np.sum(a * z ** np.arange(1, a.size + 1)) for z in zinv])
+        assert np.max(np.abs(got - want)) < 2e-3 * np.min(np.abs(model.baseband_response(h))), rpm
