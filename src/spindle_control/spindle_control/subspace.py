@@ -87,7 +87,7 @@ def _oe_sim(bnum, fden, zi, u):
     return y
 
 
-MAX_POLE_RADIUS = 0.99   # time constant >= 0.1 s is not spindle dynamics (first mode 500 Hz, section 6.1)
+MAX_POLE_RADIUS = 0.99   # a time constant >= 0.1 s is drift, not the dynamics of a spindle (modes of hundreds of Hz)
 
 
 def refine_pem(u, y, a, b, c, nuisance: np.ndarray | None = None, max_nfev: int = 40):
