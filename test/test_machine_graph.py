@@ -90,8 +90,9 @@ def test_secondary_loop_node_converges_through_the_graph(ros_env):
     # revisions go up by one per applied update, from the static reference's 1
     assert [p["revision"] for p in passes] == list(range(1, len(passes) + 1))
     exact = out["exact_reference"]["width_sd_mm"]
-    # within 10 % of the exact run-outs' result, or 1 um where both are at the micrometre level
-    assert abs(out["final_width_sd_mm"] - exact) <= max(0.1 * exact, 0.001)
+    # as good as the exact run-outs (the oracle) within 10 %, or 1 um where both are at the micrometre level
+    # (where both are, the loop's own measured run-outs may do better than the oracle's)
+    assert out["final_width_sd_mm"] <= exact + max(0.1 * exact, 0.001)
 
 
 def test_secondary_loop_finds_the_runouts_with_no_static_measurement(ros_env):

@@ -165,7 +165,8 @@ def test_realtime_mode_counts_missed_deadlines_without_a_controller(ros_context,
     (["-p", "preset:=rigg"], "preset"),
     (["-p", "mode:=fast"], "mode"),
     (["-p", "probe_oversampling:=3"], "probe_oversampling = 3: expected 0 (all sub-steps) or one of [1, 2, 5, 10]"),
-    (["-p", "preset:=appendix-b"], "probe_oversampling = 10: expected one of [1]"),
+    (["-p", "preset:=appendix-b", "-p", "probe_oversampling:=10"], "probe_oversampling = 10: expected 0 (all "
+                                                                     "sub-steps) or one of [1]"),
     (["-p", "preset:=family", "-p", "plant_seed:=-1"], "plant_seed = -1"),
 ])
 def test_bad_parameters_are_refused_at_start_with_one_line(args, expected, ros_env):
