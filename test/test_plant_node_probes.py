@@ -1,30 +1,12 @@
 """spindle_plant's probe oversampling and family parameters, on the node itself (no graph, no spinning):
 the samples it publishes carry the sub-sample arrays; parameters it cannot honour are refused."""
-import os
-
 import numpy as np
 import pytest
-import rclpy
-from rclpy.context import Context
 from rclpy.parameter import Parameter
 
 from plant_sim.family import draw_family_plant
 from plant_sim.machine import SimulatedSpindle, SpindleConfig
 from plant_sim.spindle_plant_node import PlantParameterError, SpindlePlantNode
-
-DOMAIN_ID = 10 + (os.getpid() + 7) % 90
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-
-
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
-    try:
-        yield ctx
-    finally:
-        ctx.try_shutdown()
-
 
 class _Published:
     def __init__(self):
@@ -49,8 +31,8 @@ def _samples(node, periods):
 
 
 @pytest.mark.parametrize("oversampling", [10, 5, 2])
-def test_samples_carry_the_probe_readings_within_the_period(context, oversampling):
-    node = _node(context, surface_revs=0, seed=4, probe_oversampling=oversampling)
+def test_samples_carry_the_probe_readings_within_the_period(ros_context, oversampling):
+    node = _node(ros_context, surface_revs=0, seed=4, probe_oversampling=oversampling)
     try:
         msgs = _samples(node, 30)
     finally:
@@ -69,13 +51,13 @@ def test_samples_carry_the_probe_readings_within_the_period(context, oversamplin
         assert list(m.eddy_b_sub_um) == list(probes[every - 1::every, 1])
 
 
-def test_oversampling_1_publishes_empty_arrays_and_the_same_readings(context):
-    plain, over = _node(context, surface_revs=0, probe_oversampling=1), None
+def test_oversampling_1_publishes_empty_arrays_and_the_same_readings(ros_context):
+    plain, over = _node(ros_context, surface_revs=0, probe_oversampling=1), None
     try:
         a = _samples(plain, 20)
     finally:
         plain.destroy_node()
-    over = _node(context, surface_revs=0)
+    over = _node(ros_context, surface_revs=0)
     try:
         b = _samples(over, 20)
     finally:
@@ -84,8 +66,8 @@ def test_oversampling_1_publishes_empty_arrays_and_the_same_readings(context):
     assert [(m.eddy_a_um, m.eddy_b_um) for m in a] == [(m.eddy_a_um, m.eddy_b_um) for m in b]
 
 
-def test_family_preset_draws_the_plant_of_plant_seed(context):
-    node = _node(context, preset="family", plant_seed=17, surface_revs=0)
+def test_family_preset_draws_the_plant_of_plant_seed(ros_context):
+    node = _node(ros_context, preset="family", plant_seed=17, surface_revs=0)
     try:
         assert node.machine.family_plant == draw_family_plant(17)
         msgs = _samples(node, 5)
@@ -98,10 +80,10 @@ def test_family_preset_draws_the_plant_of_plant_seed(context):
         node.destroy_node()
 
 
-def test_the_default_reads_the_probes_at_every_integration_sub_step(context):
+def test_the_default_reads_the_probes_at_every_integration_sub_step(ros_context):
     for params, rows in ((dict(), 10), (dict(preset="family"), 10), (dict(preset="appendix-b"), 1),
                          (dict(control_rate_hz=10000.0), 1), (dict(control_rate_hz=2000.0), 5)):
-        node = _node(context, surface_revs=0, **params)
+        node = _node(ros_context, surface_revs=0, **params)
         try:
             assert node.probe_oversampling == rows, params
         finally:
@@ -118,7 +100,7 @@ def test_the_default_reads_the_probes_at_every_integration_sub_step(context):
                                                          "one of [1, 5]"),
     (dict(preset="family", plant_seed=-1), "SpindleConfig.plant_seed = -1: expected an integer >= 0"),
 ])
-def test_parameters_the_plant_cannot_honour_are_refused(context, params, expected):
+def test_parameters_the_plant_cannot_honour_are_refused(ros_context, params, expected):
     with pytest.raises(PlantParameterError) as err:
-        _node(context, surface_revs=0, **params)
+        _node(ros_context, surface_revs=0, **params)
     assert expected in str(err.value) and "\n" not in str(err.value)
