@@ -25,12 +25,15 @@ SOURCES = {"measured": SurfaceProfile.SOURCE_MEASURED, "ground_truth": SurfacePr
 class DefectClassifierNode(Node):
     def __init__(self, **kwargs):
         super().__init__("defect_classifier", **kwargs)
-        source = declare(self, "source", "measured", "which profiles to diagnose: 'measured' or 'ground_truth'")
+        # Both parameters are read once, here: read-only, so that a set at run time is refused ("read-only")
+        # rather than accepted and ignored.
+        source = declare(self, "source", "measured", "which profiles to diagnose: 'measured' or 'ground_truth'",
+                         read_only=True)
         if source not in SOURCES:
             raise ValueError(f"parameter source = {source!r}: expected one of {sorted(SOURCES)}")
         self.source = SOURCES[source]
         self.cutoff_mm = declare(self, "cutoff_mm", 0.1, "Gaussian roughness filter cut-off [mm], 0 = off, at most 10",
-                                 float_range=(0.0, 10.0))
+                                 float_range=(0.0, 10.0), read_only=True)
         if not (math.isfinite(self.cutoff_mm) and self.cutoff_mm >= 0):
             raise ValueError(f"parameter cutoff_mm = {self.cutoff_mm}: expected >= 0 mm")
         topic = contract.GROUND_TRUTH_PROFILE if self.source == SurfaceProfile.SOURCE_GROUND_TRUTH \

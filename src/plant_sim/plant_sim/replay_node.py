@@ -28,12 +28,15 @@ MATCH_SETTLE_S = 0.3
 class ReplayNode(Node):
     def __init__(self, **kwargs):
         super().__init__("replay", **kwargs)
-        path = declare(self, "log_path", "", "CSV sensor log to play (see plant_sim/replay.py)")
-        self.rate_factor = declare(self, "rate_factor", 1.0, "playback speed, 1.0 = as recorded, 0.001..1000",
-                                   float_range=(1e-3, 1e3))
-        self.loop = declare(self, "loop", False, "start again at the end of the log")
-        self.wait_for_subscribers = declare(self, "wait_for_subscribers", 0,
-                                            "start playing once this many subscribers listen", int_range=(0, 1000))
+        # Every parameter is read once, here: read-only, so that a set at run time is refused ("read-only")
+        # rather than accepted and ignored.
+        d = lambda *a, **k: declare(self, *a, read_only=True, **k)  # noqa: E731
+        path = d("log_path", "", "CSV sensor log to play (see plant_sim/replay.py)")
+        self.rate_factor = d("rate_factor", 1.0, "playback speed, 1.0 = as recorded, 0.001..1000",
+                             float_range=(1e-3, 1e3))
+        self.loop = d("loop", False, "start again at the end of the log")
+        self.wait_for_subscribers = d("wait_for_subscribers", 0, "start playing once this many subscribers listen",
+                                      int_range=(0, 1000))
         if not path:
             raise ValueError("parameter log_path is empty: expected the path of a CSV sensor log")
         self.samples = read_log(path)

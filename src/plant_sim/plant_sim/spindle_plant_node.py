@@ -218,18 +218,20 @@ class SpindlePlantNode(Node):
 
     # --- parameters ---
     def _declare_parameters(self) -> dict:
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        # Every parameter is read once, at start (the machine, its buffers and timers are built from them):
+        # read-only, so that a set at run time is refused ("read-only") rather than accepted and ignored.
+        d = lambda *a, **k: declare(self, *a, read_only=True, **k)  # noqa: E731
         p = {
             "preset": d("preset", "rig", "plant model: 'rig' (physical, 10 kHz), 'appendix-b' (identified, 1 kHz) or "
                         "'family' (a rig-like machine drawn from plant_seed, 10 kHz)"),
             "plant_seed": d("plant_seed", 0, "draws the family plant (used with preset 'family'): same plant_seed => "
-                            "same machine, whatever the noise seed", read_only=True),
+                            "same machine, whatever the noise seed"),
             "probe_oversampling": d("probe_oversampling", 0, "probe readings per period published in "
                                     "eddy_a_sub_um/eddy_b_sub_um; 0 = one per integration sub-step (10 for rig "
                                     "and family at 1 kHz, none at 10 kHz and for appendix-b); 1 = none (empty "
-                                    "arrays)", read_only=True),
+                                    "arrays)"),
             "mode": d("mode", "lockstep", "'lockstep' (simulated time) or 'realtime' (wall clock); read-only, "
-                      "controllers read it to know whether wall time between samples is a fault", read_only=True),
+                      "controllers read it to know whether wall time between samples is a fault"),
             "control_rate_hz": d("control_rate_hz", 1000.0, "control rate [Hz], 1000..10000 (rig, family)"),
             "rpm": d("rpm", 3000.0, "spindle speed [rpm], 600..6000"),
             "knife_radii_mm": d("knife_radii_mm", [60.0, 59.988, 59.998, 60.001], "cutting radius per knife [mm]"),
@@ -252,11 +254,11 @@ class SpindlePlantNode(Node):
             "slew_limit_v_per_s": d("slew_limit_v_per_s", 1.0e5, "driver slew limit for predicted, held and "
                                     "zero voltages [V/s] (the controller's default)", float_range=(1e3, 1e7)),
             "truth_log_path": d("truth_log_path", "", "write the last truth_log_s of ground truth and the deadline "
-                                "counters as .npz here at shutdown ('' = off)", read_only=True),
+                                "counters as .npz here at shutdown ('' = off)"),
             "truth_log_s": d("truth_log_s", 60.0, "seconds of ground truth the truth log keeps",
-                             float_range=(0.01, 600.0), read_only=True),
+                             float_range=(0.01, 600.0)),
             "commander": d("commander", "", "obey only this node's commands (fully qualified, e.g. /lqg_controller); "
-                           "'' = lock onto the sender of the first valid command", read_only=True),
+                           "'' = lock onto the sender of the first valid command"),
             "command_timeout_periods": d("command_timeout_periods", 5,
                                          "periods without a command before the actuators go to 0 V"),
             "max_samples": d("max_samples", 0, "stop after this many samples (0 = run until shut down)"),

@@ -37,8 +37,9 @@ class RunoutReferenceNode(Node):
         d("pulse_width_fraction", 0.5, "pulse width as a fraction of the knife-passing period")
         d("rise_time_s", 0.0, "trapezoid rise time [s]")
         d("fall_time_s", 0.0, "trapezoid fall time [s]")
+        # read once, for the first reference (later ones count on from the topic): read-only, a set is refused
         self.revision = d("first_revision", 1, "revision of the first reference published",
-                          int_range=(1, 2**31 - 1))
+                          int_range=(1, 2**31 - 1), read_only=True)
         self.latest_seen = 0   # highest revision on the topic (the vision loop publishes corrections too)
         self.pub = self.create_publisher(RunoutReferenceMsg, contract.RUNOUT_REFERENCE, contract.LATCHED)
         self.create_subscription(RunoutReferenceMsg, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)

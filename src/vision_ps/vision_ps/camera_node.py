@@ -101,7 +101,9 @@ class DpsCameraNode(Node):
 
     # --- parameters ---
     def _declare_parameters(self) -> dict:
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        # Every parameter is read once, when the frame source is made: read-only, so that a set at run time
+        # is refused ("read-only") rather than accepted and ignored.
+        d = lambda *a, **k: declare(self, *a, read_only=True, **k)  # noqa: E731
         p = {
             "source": d("source", "sim", "'sim' (camera simulation), 'device' (OpenCV VideoCapture) or 'folder'"),
             "device": d("device", "0", "device mode: VideoCapture index, URL or video file"),
@@ -110,17 +112,20 @@ class DpsCameraNode(Node):
                              "folder mode: CSV file,encoder_count,light_index (relative to folder)"),
             "fps": d("fps", 30.0, "device/folder mode: frame rate [Hz]; sim: camera frame rate for triggering"),
             "species": d("species", "beech", f"sim: wood species ({', '.join(SPECIES)})"),
-            "exposure_s": d("exposure_s", 1e-3, "exposure time [s], 35e-6..1 (Appendix E: 35 us and up)"),
-            "gain_db": d("gain_db", 0.0, "sim: camera gain [dB], 0..24.4 (Appendix E)"),
+            "exposure_s": d("exposure_s", 1e-3, "exposure time [s], 35e-6..1 (Appendix E: 35 us and up)",
+                            float_range=(35e-6, 1.0)),
+            "gain_db": d("gain_db", 0.0, "sim: camera gain [dB], 0..24.4 (Appendix E)", float_range=(0.0, 24.4)),
             "bits": d("bits", 8, "ADC bits: 8 (mono8) or 12 (12-bit data in mono16)"),
             "seed": d("seed", 0, "sim: noise and wood texture seed, >= 0"),
-            "lights": d("lights", 2, "lights cycled per trigger: 2 (PS pair) or 3 (third light for albedo)"),
+            "lights": d("lights", 2, "lights cycled per trigger: 2 (PS pair) or 3 (third light for albedo)",
+                        int_range=(2, 3)),
             "zenith_deg": d("zenith_deg", ZENITH_DEG, "light zenith angle [deg]"),
             "azimuths_deg": d("azimuths_deg", list(AZIMUTHS_DEG), "light azimuths from image +x [deg], per light"),
             "view_offset_mm": d("view_offset_mm", 100.0,
                                 "sim: table travel from the cutterhead axis to the camera axis [mm]"),
-            "width_px": d("width_px", 1292, "image width [px] (columns along the feed)"),
-            "height_px": d("height_px", 964, "image height [px]"),
+            "width_px": d("width_px", 1292, "image width [px] (columns along the feed), 16..8192",
+                          int_range=(16, 8192)),
+            "height_px": d("height_px", 964, "image height [px], 16..8192", int_range=(16, 8192)),
             "fov_mm": d("fov_mm", cs.APPENDIX_A_FOV_MM, "field of view along the columns [mm] (px/mm = width/fov)"),
             "trigger_step_counts": d("trigger_step_counts", 0,
                                      "sim: encoder counts between triggers (0 = fewest for the frame rate)"),
@@ -132,8 +137,6 @@ class DpsCameraNode(Node):
             raise ValueError(f"parameter species = {p['species']!r}: expected one of {tuple(SPECIES)}")
         if p["bits"] not in (8, 12):
             raise ValueError(f"parameter bits = {p['bits']}: expected 8 or 12")
-        if p["lights"] not in (2, 3):
-            raise ValueError(f"parameter lights = {p['lights']}: expected 2 or 3")
         if len(p["azimuths_deg"]) < p["lights"]:
             raise ValueError(f"parameter azimuths_deg has {len(p['azimuths_deg'])} entries: expected one per "
                              f"light ({p['lights']})")
@@ -141,16 +144,9 @@ class DpsCameraNode(Node):
             raise ValueError(f"parameter zenith_deg = {p['zenith_deg']}: expected 0 < zenith < 90 deg")
         if problem := ps_azimuths_problem(p["azimuths_deg"]):
             raise ValueError(f"parameter azimuths_deg = {problem}")
-        for name in ("width_px", "height_px"):
-            if not 16 <= p[name] <= 8192:
-                raise ValueError(f"parameter {name} = {p[name]}: expected 16..8192 px")
         for name, most in (("fps", 1000.0), ("fov_mm", 2000.0), ("view_offset_mm", 5000.0)):
             if not (math.isfinite(p[name]) and 0 < p[name] <= most):
                 raise ValueError(f"parameter {name} = {p[name]}: expected 0 < value <= {most:g}")
-        if not 35e-6 <= p["exposure_s"] <= 1.0:
-            raise ValueError(f"parameter exposure_s = {p['exposure_s']}: expected 35e-6..1 s")
-        if not 0.0 <= p["gain_db"] <= 24.4:
-            raise ValueError(f"parameter gain_db = {p['gain_db']}: expected 0..24.4 dB")
         for name in ("max_frames", "trigger_step_counts", "seed"):
             if p[name] < 0:
                 raise ValueError(f"parameter {name} = {p[name]}: expected >= 0")

@@ -78,31 +78,40 @@ class DpsPipelineNode(Node):
 
     # --- parameters ---
     def _declare_parameters(self) -> dict:
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        # Every parameter is read once, into the PipelineConfig: read-only, so that a set at run time is
+        # refused ("read-only") rather than accepted and ignored.
+        d = lambda *a, **k: declare(self, *a, read_only=True, **k)  # noqa: E731
         p = {
             "px_per_count": d("px_per_count", 0.0,
                               "encoder calibration [px/count] (0 = frame px_per_mm x mm_per_count)"),
             "mm_per_count": d("mm_per_count", 0.0, "feed encoder resolution [mm/count] (0 = from FeedSample)"),
             "zenith_deg": d("zenith_deg", ZENITH_DEG, "light zenith angle [deg]"),
             "azimuths_deg": d("azimuths_deg", list(AZIMUTHS_DEG), "azimuth of lights 0, 1(, 2) from image +x [deg]"),
-            "k1": d("k1", -0.11749, "radial lens distortion, normalised coordinates (Appendix A, eq. 4.12)"),
+            "k1": d("k1", -0.11749, "radial lens distortion, normalised coordinates (Appendix A, eq. 4.12), -1..1",
+                    float_range=(-1.0, 1.0)),
             "knife_radius_mm": d("knife_radius_mm", 0.0, "knife radius for absolute heights [mm] (0 = unknown)"),
             "radius_from_ground_truth": d("radius_from_ground_truth", False,
                                           "with knife_radius_mm 0: use the ground truth's knife radii"),
-            "rpm": d("rpm", 0.0, "spindle speed while cutting [rpm] (0 = ground truth, else SpindleSample)"),
+            "rpm": d("rpm", 0.0, "spindle speed while cutting [rpm] (0 = ground truth, else SpindleSample), "
+                     "at most 6000", float_range=(0.0, 6000.0)),
             "feed_mm_s": d("feed_mm_s", 0.0, "cutting feed [mm/s] (0 = ground truth, else FeedSample)"),
             "knife_positions_counts": d("knife_positions_counts", [60, 560, 1060, 1560],
                                         "spindle encoder count at which each knife is lowest (0..1999)"),
             "cutterhead_offset_mm": d("cutterhead_offset_mm", 100.0,
-                                      "table travel from the cut (cutterhead axis) to the camera axis [mm]"),
+                                      "table travel from the cut (cutterhead axis) to the camera axis [mm], 0..5000",
+                                      float_range=(0.0, 5000.0)),
             "profile_every_pairs": d("profile_every_pairs", 4, "publish a stitched profile every N pairs"),
-            "stitch_taper_mm": d("stitch_taper_mm", 2.0, "feathering of each pair's ends when stitching [mm]"),
-            "width_px": d("width_px", 1292, "expected frame width [px]"),
-            "height_px": d("height_px", 964, "expected frame height [px]"),
-            "bits": d("bits", 12, "significant bits of mono16 frames (12-bit camera data)"),
+            "stitch_taper_mm": d("stitch_taper_mm", 2.0, "feathering of each pair's ends when stitching [mm], 0..50",
+                                 float_range=(0.0, 50.0)),
+            "width_px": d("width_px", 1292, "expected frame width [px], 16..8192", int_range=(16, 8192)),
+            "height_px": d("height_px", 964, "expected frame height [px], 16..8192", int_range=(16, 8192)),
+            "bits": d("bits", 12, "significant bits of mono16 frames (12-bit camera data), 9..16",
+                      int_range=(9, 16)),
             "saturation_fraction": d("saturation_fraction", 0.01, "largest tolerated fraction of full-scale pixels"),
-            "trigger_latency_s": d("trigger_latency_s", 10e-6, "camera trigger latency [s] (deterministic)"),
-            "history_samples": d("history_samples", 200000, "spindle/feed samples kept for knife attribution"),
+            "trigger_latency_s": d("trigger_latency_s", 10e-6, "camera trigger latency [s] (deterministic), 0..0.1",
+                                   float_range=(0.0, 0.1)),
+            "history_samples": d("history_samples", 200000, "spindle/feed samples kept for knife attribution, "
+                                 "2..10000000 (200000 = 200 s at 1 kHz)", int_range=(2, 10_000_000)),
         }
         if not 0 < p["zenith_deg"] < 90:
             raise ValueError(f"parameter zenith_deg = {p['zenith_deg']}: expected 0 < zenith < 90 deg")
@@ -110,28 +119,13 @@ class DpsPipelineNode(Node):
             raise ValueError(f"parameter azimuths_deg = {problem}")
         if problem := knife_positions_problem(p["knife_positions_counts"]):
             raise ValueError(problem)
-        for name in ("px_per_count", "mm_per_count", "knife_radius_mm", "rpm", "feed_mm_s", "stitch_taper_mm"):
+        for name in ("px_per_count", "mm_per_count", "knife_radius_mm", "feed_mm_s"):
             if not (math.isfinite(p[name]) and p[name] >= 0):
                 raise ValueError(f"parameter {name} = {p[name]}: expected >= 0 (0 = unknown/automatic)")
         if p["profile_every_pairs"] < 1:
             raise ValueError(f"parameter profile_every_pairs = {p['profile_every_pairs']}: expected >= 1")
-        for name in ("width_px", "height_px"):
-            if not 16 <= p[name] <= 8192:
-                raise ValueError(f"parameter {name} = {p[name]}: expected 16..8192 px")
-        if not p["rpm"] <= 6000.0:
-            raise ValueError(f"parameter rpm = {p['rpm']}: expected 0 (unknown) or up to 6000 rpm")
-        if not 8 < p["bits"] <= 16:
-            raise ValueError(f"parameter bits = {p['bits']}: expected 9..16 (mono16 data bits)")
         if not 0 <= p["saturation_fraction"] < 1:
             raise ValueError(f"parameter saturation_fraction = {p['saturation_fraction']}: expected 0..1")
-        if not 2 <= p["history_samples"] <= 10_000_000:
-            raise ValueError(f"parameter history_samples = {p['history_samples']}: expected 2..10000000 "
-                             "(200000 = 200 s at 1 kHz)")
-        # physically sensible bounds: beyond them the value is a typo, and the pipeline would run on regardless
-        for name, lo, hi, unit in (("k1", -1.0, 1.0, ""), ("trigger_latency_s", 0.0, 0.1, " s"),
-                                   ("stitch_taper_mm", 0.0, 50.0, " mm"), ("cutterhead_offset_mm", 0.0, 5000.0, " mm")):
-            if not (math.isfinite(p[name]) and lo <= p[name] <= hi):
-                raise ValueError(f"parameter {name} = {p[name]}: expected {lo:g}..{hi:g}{unit}")
         return p
 
     # --- encoder and machine state ---

@@ -38,7 +38,9 @@ def _finite(values) -> list:
 class RunoutCorrectorNode(Node):
     def __init__(self, **kwargs):
         super().__init__("runout_corrector", **kwargs)
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        # Every parameter is read once, into the CorrectionCycle: read-only, so that a set at run time is
+        # refused ("read-only") rather than accepted and ignored.
+        d = lambda *a, **k: declare(self, *a, read_only=True, **k)  # noqa: E731
         defaults = LoopConfig()
         counts = d("knife_positions_counts", [60, 560, 1060, 1560], "encoder count at which each knife is lowest")
         loop = LoopConfig(gain=d("gain", defaults.gain, "integral gain g of r <- r + g d", float_range=(0.01, 1.5)),
