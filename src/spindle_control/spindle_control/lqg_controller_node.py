@@ -24,6 +24,12 @@ sample stream to keep flowing through the main executor while the service call w
 rclpy's EventsExecutor has no coroutine callbacks. With a real-time plant, N4SID + PEM (a second or
 more) run in a worker thread on the recorded sweep while the samples are answered with 0 V, and the
 model is installed between two samples; with a lock-step plant (which waits) they run in the callback.
+
+Diagnostics: "lqg_controller: control" on /diagnostics at 1 Hz (diagnostic_updater's conventions), and
+at once when the controller enters a fault: mode, samples, the sample rate over the last window against
+1 / control period, saturations, dropouts, watchdog trips, the fault and its reason, identification.
+The level rules are ``planer_tools.diagnostics.controller_level`` (ERROR in fault, STALE without a
+sample for 1 s, WARN while saturating or off rate).
 """
 import os
 import sys
@@ -31,6 +37,7 @@ import threading
 import time
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rcl_interfaces.srv import GetParameters
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -39,6 +46,7 @@ from rclpy.node import Node
 from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, SpindleSample
 from planer_msgs.srv import Identify
 from planer_tools import contract
+from planer_tools import diagnostics as diag
 from planer_tools.node_main import run_node
 from planer_tools.graph import fully_qualified, publisher_names
 from planer_tools.ros_params import declare
@@ -57,6 +65,9 @@ PLANT_CLOCK_POLL_S = 0.1     # how often the sample publishers are looked up (wa
 PLANT_MODE_WAIT_S = 1.0      # a new sample publisher has this long to say its mode before it counts as real time
 IDENTIFY_STALL_S = 5.0       # an Identify call that sees no sample for this long is answered as failed
 MAX_CATCH_UP = 1000          # samples taken at once when the controller is behind
+DIAGNOSTICS_PERIOD_S = 1.0   # /diagnostics report period (and at once on a fault)
+DIAGNOSTIC_TASK = "control"  # status name "lqg_controller: control"
+HARDWARE_ID = "active-spindle"   # the device this controller drives
 
 
 class LqgControllerNode(Node):
@@ -153,6 +164,12 @@ class LqgControllerNode(Node):
                                                     contract.CONTROL_STREAM)
         self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         self.create_timer(0.1, self._publish_status)
+        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
+        self._diag_name = diag.status_name(self.get_name(), DIAGNOSTIC_TASK)
+        self._last_sample_s = None       # monotonic time of the newest sample
+        self._diag_base = (time.monotonic(), 0, 0, 0)   # window start: time, samples handled, saturations, dropouts
+        self._diag_fault_sent = False    # the fault was reported at once (again at the next fault)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.create_timer(GRAPH_POLL_S, self._poll_graph)
         # the watchdog looks 5 times per stall window: every period without a horizon, every 10 with H = 50
         self.create_timer(self._period_s * max(1, self.controller.config.stall_periods // 5), self._on_watchdog)
@@ -220,6 +237,8 @@ class LqgControllerNode(Node):
             self.cmd_pub.publish(msg)
             self.commands += 1
         self._last_stamp = s.stamp
+        self._last_sample_s = time.monotonic()
+        self._report_fault_at_once()
         if ctl.identification_pending and not self._finishing:
             self._finish_identification(s.spindle_speed_rpm)
         elif self._sweeping and ctl.mode is not Mode.IDENTIFYING:
@@ -231,6 +250,7 @@ class LqgControllerNode(Node):
     def _on_watchdog(self):
         if self._wall_watchdog and self.controller.watchdog(self._clock_s()):
             # fault: every answer carries 0 V until the core re-arms (or for good with rearm 0)
+            self._report_fault_at_once()
             if self._sweeping:
                 self._sweep_ended()
 
@@ -502,6 +522,64 @@ class LqgControllerNode(Node):
         msg = status_to_msg(self.controller.status(), stamp)
         msg.rival_commanders, msg.driver_commander = list(self.rivals), self.driver_commander
         self.status_pub.publish(msg)
+
+    # --- diagnostics ---
+    def _report_fault_at_once(self):
+        """A fault is on /diagnostics at once, not at the next 1 Hz report (once per fault)."""
+        if self.controller.mode is Mode.FAULT:
+            if not self._diag_fault_sent:
+                self._diag_fault_sent = True
+                self._publish_diagnostics(advance=False)
+        else:
+            self._diag_fault_sent = False
+
+    def _identification_state(self) -> str:
+        if self._identify_request is not None:
+            return "requested"
+        if self._sweeping or self.controller.mode is Mode.IDENTIFYING:
+            return "sweeping"
+        if self._finishing or self._identified is not None or self.controller.identification_pending:
+            return "fitting"
+        return "none"
+
+    def _publish_diagnostics(self, advance: bool = True):
+        """The controller's status on /diagnostics; ``advance``: the 1 Hz report, which starts a new window."""
+        now = time.monotonic()
+        st = self.controller.status()
+        handled = self.commands + self.caught_up
+        t0, handled0, sat0, drop0 = self._diag_base
+        if advance:
+            self._diag_base = (now, handled, st.saturation_count, st.dropouts)
+        window = diag.ControllerWindow(
+            mode=str(st.mode), fault_reason=st.fault_reason, window_s=max(now - t0, 1e-6), samples=handled - handled0,
+            since_sample_s=None if self._last_sample_s is None else now - self._last_sample_s,
+            expected_rate_hz=1.0 / self._period_s, rate_checked=self._wall_watchdog,
+            saturations=st.saturation_count - sat0, dropouts=st.dropouts - drop0, rivals=tuple(self.rivals))
+        level, message = diag.controller_level(window)
+        values = diag.key_values({
+            "mode": str(st.mode), "fault_reason": st.fault_reason or "none",
+            "last_fault_reason": st.last_fault_reason or "none",
+            "samples_processed": st.samples_processed, "samples_in_window": window.samples,
+            "window_s": window.window_s, "sample_rate_hz": window.rate_hz,
+            "expected_rate_hz": window.expected_rate_hz,
+            "rate_checked": window.rate_checked,
+            "since_last_sample_s": "never" if window.since_sample_s is None else window.since_sample_s,
+            "saturation_count": st.saturation_count, "saturations_in_window": window.saturations,
+            "dropouts": st.dropouts, "dropouts_in_window": window.dropouts,
+            "watchdog_trips": st.watchdog_trips, "rearms": st.rearms,
+            "identification": self._identification_state(),
+            "identification_message": self.controller.identification_message or "none",
+            "model_revision": st.model_revision, "gain_revision": st.gain_revision,
+            "reference_revision": st.reference_revision, "rejected_references": st.rejected_references,
+            "rms_tracking_error_um": st.rms_tracking_error_um, "index_seen": st.index_seen, "rpm": st.rpm,
+            "commands": self.commands, "caught_up": self.caught_up,
+            "rival_commanders": tuple(self.rivals), "driver_commander": self.driver_commander or "none",
+        })
+        status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, hardware_id=HARDWARE_ID,
+                                  message=message, values=[KeyValue(key=k, value=v) for k, v in values])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
 
     def destroy_node(self):
         self._service_stop.set()
