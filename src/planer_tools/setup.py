@@ -20,5 +20,6 @@ setup(
     entry_points={"console_scripts": ["planer-echo = planer_tools.echo:main",
                                      "planer-topics = planer_tools.topics:main",
                                      "planer-identify = planer_tools.service_tools:identify_main",
-                                     "planer-param = planer_tools.service_tools:param_main"]},
+                                     "planer-param = planer_tools.service_tools:param_main",
+                                     "planer-diagnostics = planer_tools.diagnostics_cli:main"]},
 )
