@@ -58,6 +58,7 @@
           <topics publish="ALLOW">
             <topic>spindle/command</topic>
             <topic>spindle/controller_status</topic>
+            <topic>diagnostics</topic>
           </topics>
           <topics subscribe="ALLOW">
             <topic>spindle/sample</topic>
