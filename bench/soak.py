@@ -15,15 +15,13 @@ Run: `make soak` or `tools/with-env python bench/soak.py --minutes 10`.
 import argparse
 import math
 import os
-import sys
 import tempfile
 import time
-
-from tqdm import tqdm
 
 from bench_controller_node import identified_knowledge_base
 from planer_bringup import realtime
 from planer_bringup.graph_runner import GraphError, NodeSpec, _Graph
+from planer_tools.progress import phase
 
 from benchlib import emit
 
@@ -96,23 +94,20 @@ def soak(args, horizon: int, minutes: float, kb_path: str, label: str) -> dict:
             pids = {name: g.child(name).pid for name in ("spindle_plant", "lqg_controller")}
             total_s = 60.0 * minutes
             start = time.monotonic()
-            bar = tqdm(total=int(round(total_s)), desc=f"soak {label}", unit="s", file=sys.stderr,
-                       disable=args.quiet, dynamic_ncols=True, leave=True)
-            c0, st0 = _counters(obs.plant), obs.status
-            while time.monotonic() - start < total_s - 1e-6:
-                w_end = min(start + total_s, time.monotonic() + args.window_s)
-                while time.monotonic() < w_end:
-                    step_end = min(w_end, time.monotonic() + 1.0)
-                    g.spin_until(lambda: time.monotonic() >= step_end, f"{label}: soaking", args.window_s + 60)
-                    bar.n = int(time.monotonic() - start)
-                    bar.refresh()
-                c1, st1 = _counters(obs.plant), obs.status
-                windows.append(_window(time.monotonic() - start, c0, c1, st0, st1, pids))
-                c0, st0 = c1, st1
-                w = windows[-1]
-                bar.set_postfix_str(f"predicted {w['predicted_fraction']}, zero {w.get('zero')}, "
-                                    f"trips {w['watchdog_trips']}, RSS {w['rss_mb']} MB")
-            bar.close()
+            with phase(f"soak {label}", int(round(total_s)), not args.quiet, "s") as bar:
+                c0, st0 = _counters(obs.plant), obs.status
+                while time.monotonic() - start < total_s - 1e-6:
+                    w_end = min(start + total_s, time.monotonic() + args.window_s)
+                    while time.monotonic() < w_end:
+                        step_end = min(w_end, time.monotonic() + 1.0)
+                        g.spin_until(lambda: time.monotonic() >= step_end, f"{label}: soaking", args.window_s + 60)
+                        bar.set(int(time.monotonic() - start))
+                    c1, st1 = _counters(obs.plant), obs.status
+                    windows.append(_window(time.monotonic() - start, c0, c1, st0, st1, pids))
+                    c0, st0 = c1, st1
+                    w = windows[-1]
+                    bar.postfix(f"predicted {w['predicted_fraction']}, zero {w.get('zero')}, "
+                                f"trips {w['watchdog_trips']}, RSS {w['rss_mb']} MB")
             if g.stop("spindle_plant") != 0:
                 raise GraphError(f"spindle_plant did not stop cleanly: {g.stderr_tail('spindle_plant')}")
             final = obs.status

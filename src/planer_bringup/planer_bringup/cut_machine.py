@@ -8,12 +8,12 @@ the true cutterhead trajectory (``CutRecord``).  The cutterheads are Tables 8.6 
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
 
 import numpy as np
 
 from planer_tools import thesis_reference
+from planer_tools.progress import phase, say
 
 from spindle_control.controller import SpindleController
 from spindle_control.reference import RunoutReference
@@ -60,8 +60,8 @@ TABLE_8_6_CUTTERHEAD = _thesis_cutterhead("Table 8.6 two-knife", "table_8_6_two_
 
 
 def _say(progress: bool, text: str) -> None:
-    if progress:
-        print(text, file=sys.stderr, flush=True)
+    """A one-off progress line (``planer_tools.progress``: above a live bar on a terminal)."""
+    say(text, progress)
 
 
 def imbalance_at_knife(head: Cutterhead, knife: int, moment_g_mm: float, radius_mm: float = 35.0):
@@ -147,7 +147,7 @@ class CuttingMachine:
         self.reference: RunoutReference | None = None
 
     # --- lock-step (``lockstep.LockStep``, shared with ``scenarios.Harness``) ---------------
-    def _periods(self, periods: int, recorder=None, log=None, truth=None):
+    def _periods(self, periods: int, recorder=None, log=None, truth=None, bar=None):
         ctl = self.controller if self.compensating else None
         profile = None
         on_step = None
@@ -162,12 +162,21 @@ class CuttingMachine:
                     if p is not None and profile is None:
                         profile = p
 
-        def on_period(_k, r):
+        ran = 0
+        every = max(1, periods // 200) if bar is not None and bar.live else 0
+
+        def on_period(k, r):
+            nonlocal ran
+            ran = k + 1
+            if every and ran % every == 0:
+                bar.set(ran)
             if log is not None and r.index_seen:
                 log.append((r.feed_position_count * FEED_MM_PER_COUNT,
                             r.revolution * TWO_PI + (r.encoder_count + 0.5) * TWO_PI / 2000.0))
             return profile is not None
         self.harness.loop.run(periods, ctl, on_step, on_period)
+        if bar is not None:
+            bar.set(ran)
         return profile
 
     def periods_per_rev(self) -> float:
@@ -196,20 +205,20 @@ class CuttingMachine:
             periods = int(math.ceil(max(SETTLE_S / 1e-3, SETTLE_REVS * self.periods_per_rev())))
         else:
             periods = 300
-        _say(self.progress, f"{label}: settling {periods / 1000:.2f} s")
-        self._periods(periods)
+        with phase(f"{label}, settling", periods, self.progress) as bar:
+            self._periods(periods, bar=bar)
 
     def cut(self, revs: int, label: str = "") -> CutRecord:
         """Feed a workpiece through: ``revs`` revolutions of ground-truth surface and the encoder log."""
         from plant_sim.surface_recorder import SurfaceRecorder
-        _say(self.progress, f"{label}: cutting {revs} revolutions at {self.feed_mm_s:g} mm/s")
         self.machine.set_feed_speed(self.feed_mm_s)
         self._periods(int(math.ceil(self.machine.feed_table.ramp_time_s / 1e-3)) + 5)
         rec = SurfaceRecorder(self.head.radii_mm, self.head.knife_counts, self.rpm, self.feed_mm_s,
                               revs_per_profile=revs)
         log, truth = [], []
         limit = int(math.ceil((revs + 4) * self.periods_per_rev())) + 10
-        profile = self._periods(limit, rec, log, truth)
+        with phase(f"{label}, cutting {revs} revolutions at {self.feed_mm_s:g} mm/s", limit, self.progress) as bar:
+            profile = self._periods(limit, rec, log, truth, bar)
         if profile is None:
             raise RuntimeError("the surface recorder returned no profile")
         self.machine.set_feed_speed(0.0)

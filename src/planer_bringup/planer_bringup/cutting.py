@@ -39,6 +39,7 @@ from dataclasses import replace
 import numpy as np
 
 from planer_tools import thesis_reference
+from planer_tools.progress import phase
 
 from spindle_control.reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
 
@@ -199,8 +200,8 @@ def _revs_to_cut(record_rev_mm: float, speed_mm_s: float) -> int:
 def _finish(record: CutRecord, seed: int, label: str, progress: bool) -> dict:
     window = sample_window(record)
     truth = ground_truth_quality(record, window)
-    _say(progress, f"{label}: camera measurement")
-    meas = camera_quality(record, window, seed)
+    with phase(f"{label}, camera measurement", enabled=progress):
+        meas = camera_quality(record, window, seed)
     truth["measured"] = meas
     truth["true_dynamic_runout_um"] = list(record.true_dynamic_runout_um(*window))
     truth["_record"] = record
@@ -425,8 +426,8 @@ def run_secondary_loop(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, 
         rec = mach.cut(revs, label)
         window = sample_window(rec)
         truth = ground_truth_quality(rec, window)
-        _say(progress, f"{label}: camera measurement")
-        cam = camera_quality(rec, window, seed + 31 * k)
+        with phase(f"{label}, camera measurement", enabled=progress):
+            cam = camera_quality(rec, window, seed + 31 * k)
         est = _estimate(rec, cam["_measurement"], cfg)
         upd = update_reference(ref.runout_um, ref.reference_knife, ref.revision, est, cfg, 0.98 * reach)
         residual = max(abs(e - r) for e, r in zip(head.runout_um, ref.runout_um))

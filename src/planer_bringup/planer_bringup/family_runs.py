@@ -15,7 +15,6 @@ import math
 import multiprocessing
 import re
 import statistics
-import sys
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
@@ -133,11 +132,9 @@ def run_family(scenario: str, plant_seeds: list, speeds=FAMILY_SPEEDS, seed: int
     """``scenario`` over ``plant_seeds`` (one worker process per plant, ``jobs`` at a time)."""
     if scenario not in BARS:
         raise FamilyError(f"scenario {scenario!r}: the family runs {tuple(BARS)}")
-    from tqdm import tqdm
-    bar = tqdm(total=len(plant_seeds), desc=f"{scenario} over {len(plant_seeds)} family plants", unit="plant",
-               file=sys.stderr, disable=not progress, dynamic_ncols=True)
+    from planer_tools.progress import phase
     results = {}
-    try:
+    with phase(f"{scenario} over {len(plant_seeds)} family plants", len(plant_seeds), progress, "plants") as bar:
         if jobs <= 1:
             for ps in plant_seeds:
                 results[ps] = run_plant(scenario, ps, speeds, seed)
@@ -150,8 +147,6 @@ def run_family(scenario: str, plant_seeds: list, speeds=FAMILY_SPEEDS, seed: int
                 for f in as_completed(futures):
                     results[futures[f]] = f.result()
                     bar.update(1)
-    finally:
-        bar.close()
     plants = [results[ps] for ps in plant_seeds]
     return {"scenario": scenario, "preset": "family", "seed": seed, "speeds_rpm": list(speeds),
             "plant_seeds": list(plant_seeds), "plants": plants, "summary": summarise(scenario, plants),

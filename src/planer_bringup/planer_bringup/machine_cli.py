@@ -20,8 +20,9 @@ tracking-imbalance): ``--plant-seed N`` runs one, ``--plant-seeds 1-20`` runs ea
 this controller, whose harmonic learning is the project's addition to the thesis.
 The controller first identifies the plant
 (section 6.5 sweep, N4SID + PEM) unless ``--kb`` holds a model for this cutterhead; with ``--kb``
-a new identification is stored there.  Progress goes to stderr.  Bad flags: one line on stderr,
-exit 2.  A failure while running: one line on stderr, exit 1.
+a new identification is stored there.  Progress goes to stderr (``planer_tools.progress``): on a terminal
+one line per phase, updated in place; otherwise one summary line per phase; none with ``--quiet``.
+Bad flags: one line on stderr, exit 2.  A failure while running: one line on stderr, exit 1.
 """
 from __future__ import annotations
 

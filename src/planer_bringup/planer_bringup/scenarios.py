@@ -29,11 +29,11 @@ reference at the cutterhead, after >= 1.5 s and >= 50 revolutions of settling, o
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import replace
 
 import numpy as np
 
+from planer_tools.progress import phase
 from spindle_control.controller import ControllerConfig, SpindleController
 from spindle_control.disturbance import estimate_vibration
 from spindle_control.identification import IdentificationResult, StateSpaceModel, SweepConfig
@@ -151,13 +151,15 @@ class Harness:
                 volt[j] = 0.5 * (r.applied_voltage_d_v - r.applied_voltage_b_v)
                 rev[j] = r.revolution
                 j += 1
-        if self.progress and label:
-            report = max(1, periods // 10)
+        with phase(label, periods, enabled=self.progress and bool(label)) as bar:
+            if bar.live:                       # a terminal: the bar moves every 0.5 % of the phase
+                every = max(1, periods // 200)
 
-            def on_period(k, _r):
-                if (k + 1) % report == 0:
-                    print(f"{label}: {100 * (k + 1) // periods} %", file=sys.stderr, flush=True)
-        self.loop.run(periods, self.controller, on_step, on_period)
+                def on_period(k, _r):
+                    if (k + 1) % every == 0:
+                        bar.set(k + 1)
+            self.loop.run(periods, self.controller, on_step, on_period)
+            bar.set(periods)
         if record:
             return {"time_s": t, "angle_rad": ang, "cutterhead_um": ych, "voltage_v": volt, "revolution": rev}
         return None
