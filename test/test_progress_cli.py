@@ -14,7 +14,7 @@ import tty
 
 CMD = [sys.executable, "-m", "planer_bringup.machine_cli", "tracking", "--rpm", "3000"]
 PHASES = ["identification", "tracking 3000 rpm settle", "tracking 3000 rpm measure",
-          "tracking 3000 rpm settle", "tracking 3000 rpm measure"]
+          "tracking 3000 rpm, thesis-structure LQG settle", "tracking 3000 rpm, thesis-structure LQG measure"]
 PERCENT_LINE = re.compile(r"\d+ ?%$")          # the old "identification: 19 %" lines
 
 

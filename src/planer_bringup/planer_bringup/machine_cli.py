@@ -173,7 +173,8 @@ def _thesis_structure(args, rpm, model, progress) -> dict:
     from . import scenarios
     cfg = replace(scenarios.preset_controller_config(args.preset, thesis=True), learning=False, feedforward=False)
     run = scenarios.run_tracking if args.scenario == "tracking" else scenarios.run_tracking_imbalance
-    out = run(rpm, args.preset, args.seed, model, cfg, progress=progress, plant_seed=_plant_seed(args))
+    out = run(rpm, args.preset, args.seed, model, cfg, progress=progress, plant_seed=_plant_seed(args),
+              label=f"{args.scenario} {rpm:g} rpm, thesis-structure LQG")
     return {"controller": "thesis-structure LQG (no learning, no feedforward)",
             "average_error_pct": out["average_error_pct"], "efficiency_pct": out["efficiency_pct"],
             "pulses": [{"knife": p["knife"], "reference_um": p["reference_um"], "error_pct": p["error_pct"]}

@@ -279,7 +279,7 @@ def _settle_and_measure(h: Harness, settle_s: float, measure_revs: int, label: s
 def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model: StateSpaceModel | None = None,
                  config: ControllerConfig | None = None, imbalance=None, reference: RunoutReference | None = None,
                  settle_s: float = 1.5, measure_revs: int = 20, progress: bool = False, keep_record: bool = False,
-                 oversample: int | None = None, plant_seed: int = 0):
+                 oversample: int | None = None, plant_seed: int = 0, label: str | None = None):
     """Table 8.1 pulse trains (6, 8, 5, 0 um at knives 60/560/1060/1560 counts) tracked at ``rpm``.
 
     ``oversample`` 1: the machine stepped once per period with its sub-step ground truth, the plant
@@ -297,7 +297,7 @@ def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model:
         h.machine.set_added_imbalance(imbalance)
     h.run(5)
     ctl.set_reference(ref)
-    rec = _settle_and_measure(h, settle_s, measure_revs, f"tracking {rpm:g} rpm")
+    rec = _settle_and_measure(h, settle_s, measure_revs, label or f"tracking {rpm:g} rpm")
     out = pulse_errors(rec, ref)
     st = ctl.status()
     out.update({"rpm": rpm, "preset": preset, "seed": seed, "model_order": model.order,
@@ -383,10 +383,10 @@ def run_imbalance(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model
 
 def run_tracking_imbalance(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, model=None, config=None,
                            settle_s: float = 1.5, measure_revs: int = 20, progress: bool = False,
-                           keep_record: bool = False, plant_seed: int = 0):
+                           keep_record: bool = False, plant_seed: int = 0, label: str | None = None):
     """Table 8.5: the Table 8.1 pulse train with the 735 g mm imbalance attached."""
     out = run_tracking(rpm, preset, seed, model, config, IMBALANCE_735(), None, settle_s, measure_revs, progress,
-                       keep_record, plant_seed=plant_seed)
+                       keep_record, plant_seed=plant_seed, label=label or f"tracking-imbalance {rpm:g} rpm")
     out["imbalance_g_mm"] = 735.0
     return out
 
