@@ -18,7 +18,6 @@ import math
 import os
 import signal
 import subprocess
-import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -225,29 +224,33 @@ class _Graph:
         return lines[-1] if lines else ""
 
     def say(self, text: str):
-        if self.progress:
-            print(text, file=sys.stderr, flush=True)
+        from planer_tools.progress import say
+        say(text, self.progress)
 
     def spin_until(self, done, what: str, timeout_s: float = 600.0):
+        from planer_tools.progress import phase
         start = last = time.monotonic()
         checked = -1.0
-        while True:
-            now = time.monotonic()
-            if now - checked >= CHECK_EVERY_S:   # the conditions scan the recorded topics: not after every event
-                if done():
-                    return
-                checked = now
-                self._check_children(what)
-            if now - start > timeout_s:
-                raise GraphError(f"{what}: nothing after {timeout_s:.0f} s (table at {self.observer.table_mm:.1f} mm, "
-                                 f"{self.observer.samples} samples seen)")
-            self.executor.spin_once(timeout_sec=0.05)
-            if time.monotonic() - last > 2.0:
-                last = time.monotonic()
-                st = self.observer.status
-                self.say(f"  {what}: {self.observer.samples / 1000.0:.1f} s simulated, table "
-                         f"{self.observer.table_mm:.0f} mm"
-                         + (f", reference rev {st.reference_revision}" if st else ""))
+        with phase(what.strip(), None, self.progress, "samples") as bar:
+            while True:
+                now = time.monotonic()
+                if now - checked >= CHECK_EVERY_S:   # the conditions scan the recorded topics: not after every event
+                    if done():
+                        bar.set(self.observer.samples)
+                        return
+                    checked = now
+                    self._check_children(what)
+                if now - start > timeout_s:
+                    raise GraphError(f"{what}: nothing after {timeout_s:.0f} s (table at "
+                                     f"{self.observer.table_mm:.1f} mm, {self.observer.samples} samples seen)")
+                self.executor.spin_once(timeout_sec=0.05)
+                if time.monotonic() - last > 0.5:
+                    last = time.monotonic()
+                    st = self.observer.status
+                    bar.set(self.observer.samples)
+                    bar.postfix(f"{self.observer.samples / 1000.0:.1f} s simulated, table "
+                                f"{self.observer.table_mm:.0f} mm"
+                                + (f", reference rev {st.reference_revision}" if st else ""))
 
     def _check_children(self, what: str):
         for spec, child in zip(self.specs, self.children):
