@@ -5,8 +5,18 @@ last one), answers every sample with an ActuatorCommand, publishes ControllerSta
 10 Hz and serves Identify (sine sweep, N4SID + PEM, order choice, re-design, stored in the
 knowledge base). All science is in ``controller.SpindleController`` and its parts.
 
+Lifecycle (a managed node, rclpy.lifecycle): unconfigured -> configure (parameters read, controller core,
+knowledge base and its gains) -> inactive -> activate -> active (the controller commands) -> deactivate ->
+inactive -> cleanup -> unconfigured.  Whenever it is not active it still answers every sample, with 0 V reached
+from the last voltage through the slew limit (the ramp's rest, then 0 V, in the horizon): a lock-step driver
+never waits in vain, and a real-time one never applies an old horizon or holds a voltage.  Deactivate holds the
+core in a fault, so activate clears any fault (also one latched by rearm_after_samples 0) and restarts the loop
+as a re-arm does: from 0 V, index re-acquired before run-out tracking.  ``autostart`` (read-only, default true)
+configures and activates in the constructor, where a bad parameter is still a ValueError (one line, exit 2).
+Identify is refused unless active; parameters set while unconfigured are read at configure.
+
 Faults: a stream fault (watchdog, gap, invalid samples) re-arms in the core after
-``rearm_after_samples`` good samples (parameter; 0 = latched until restart), see supervision.py.
+``rearm_after_samples`` good samples (parameter; 0 = latched until deactivate + activate), see supervision.py.
 Run-time parameter changes (``ros2 param set``): voltage_limit_v, slew_limit_v_per_s and
 learning_gain are applied at the next sample (the learning re-design runs in a short-lived thread
 so no sample waits for it); out-of-range values and every other parameter are refused with the
@@ -31,6 +41,7 @@ at once when the controller enters a fault: mode, samples, the sample rate over 
 The level rules are ``planer_tools.diagnostics.controller_level`` (ERROR in fault, STALE without a
 sample for 1 s, WARN while saturating or off rate).
 """
+import math
 import os
 import sys
 import threading
@@ -41,7 +52,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rcl_interfaces.srv import GetParameters
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 
 from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, SpindleSample
 from planer_msgs.srv import Identify
@@ -70,72 +81,21 @@ DIAGNOSTIC_TASK = "control"  # status name "lqg_controller: control"
 HARDWARE_ID = "active-spindle"   # the device this controller drives
 
 
-class LqgControllerNode(Node):
+class LqgControllerNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__("lqg_controller", **kwargs)
-        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
-        defaults = ControllerConfig()
-        cfg = dict(
-            alpha=d("alpha", defaults.alpha, "LQR state weight, Q = alpha I (section 7.3.3)"),
-            beta=d("beta", defaults.beta, "LQR input weight, R = beta I"),
-            rho=d("rho", defaults.rho, "process-noise scaling, V = rho F F^T"),
-            gamma=d("gamma", defaults.gamma, "measurement-noise scaling, Z = gamma C C^T"),
-            feedforward=d("feedforward", defaults.feedforward, "thesis imbalance feedforward (eq. 7.23-7.25)"),
-            learning=d("learning", defaults.learning, "harmonic learning of periodic errors"),
-            learning_gain=d("learning_gain", defaults.learning_gain, "learning gain per revolution, 0..2 (live)",
-                            float_range=(0.0, 2.0)),
-            slew_limit_v_per_s=d("slew_limit_v_per_s", defaults.slew_limit_v_per_s,
-                                 "actuator slew limit [V/s], 1e3..1e7 (live)", float_range=(1e3, 1e7)),
-            voltage_limit_v=d("voltage_limit_v", defaults.voltage_limit_v, "voltage clamp [V], at most 150 (live)",
-                              float_range=(0.0, 150.0)),
-            watchdog_periods=d("watchdog_periods", defaults.watchdog_periods, "no sample for this many periods -> 0 V"),
-            rearm_after_samples=d("rearm_after_samples", defaults.rearm_after_samples,
-                                  "good consecutive samples after which a stream fault re-arms (0 = stay latched)",
-                                  int_range=(0, 10_000_000)),
-            knife_count=d("knife_count", defaults.knife_count, "knives on the cutterhead", int_range=(1, 64)),
-            control_period_s=1.0 / d("control_rate_hz", 1.0 / defaults.control_period_s,
-                                     "control rate [Hz], 100..20000", float_range=(100.0, 20000.0)),
-            horizon_samples=d("horizon_samples", defaults.horizon_samples,
-                              "command horizon: voltages predicted ahead with each command, so a late command "
-                              "costs almost nothing (0 = none: the driver holds, then 0 V)",
-                              int_range=(0, 1000), read_only=True),
-        )
-        kr = d("kr", 0.0, "reference feedforward gain K_r (0 = 1 / static gain of the model)")
-        lag = d("lag_advance_s", -1.0, "reference advance [s] (negative = the model's measured lag), at most 0.02",
-                float_range=(-1.0, 0.02))
-        if kr != 0.0:
-            cfg["kr"] = kr
-        if lag >= 0.0:
-            cfg["lag_advance_s"] = lag
-        self.kb_path = d("knowledge_base_path", "", "YAML knowledge base of gains ('' = none)")
-        self.cutterhead_mass_g = d("cutterhead_mass_g", 190.0, "cutterhead mass [g], the knowledge-base key",
-                                   float_range=(0.0, 20000.0))
-        self.rpm_hint = d("rpm", 3000.0, "spindle speed [rpm] used to look up the knowledge base at start",
-                          float_range=(600.0, 6000.0))
-        self.allowed_reference_sources = d("reference_publishers", list(DEFAULT_REFERENCE_PUBLISHERS),
-                                           "node names (or fully qualified names) whose references are taken; "
-                                           "a reference must name its publisher and the name must be on the graph",
-                                           read_only=True)
-        self.watchdog_clock = d("watchdog_clock", "plant",
-                                "'plant': follow the sample publisher's 'mode' parameter (lockstep: no wall-clock "
-                                "watchdog, the plant waits and times out itself; anything else or unknown: 'wall'); "
-                                "'wall': no sample for watchdog_periods -> 0 V and fault (real time); 'none': off")
-        if self.watchdog_clock not in WATCHDOG_CLOCKS:
-            raise ValueError(f"parameter watchdog_clock = {self.watchdog_clock!r}: expected one of "
-                             f"{', '.join(map(repr, WATCHDOG_CLOCKS))}")
-        self.controller = SpindleController(ControllerConfig(**cfg))   # ControllerConfigError is a ValueError
-        self.knowledge = KnowledgeBase.load(self.kb_path) if self.kb_path else KnowledgeBase()
-        if self.kb_path and not os.path.exists(self.kb_path):
-            self.get_logger().info(f"no knowledge base at {self.kb_path} yet: it is written after the first "
-                                   "identification (Identify)")
-        entry = self.knowledge.lookup(self.cutterhead_mass_g, self.rpm_hint)
-        if entry is not None:
-            self.controller.set_model(entry.model, entry.inter_sample, **entry.gains())
-            self.controller.prepare_speed(self.rpm_hint)   # the speed design (ms) must not land in sample 1
+        self.autostart = declare(self, "autostart", True, "configure and activate at start (false: start "
+                                 "unconfigured, answering 0 V until configured and activated)", read_only=True)
+        self._declare_parameters()
+        self.controller = None           # built by configure, dropped by cleanup
+        self.knowledge = None
+        self._armed = False              # active: the controller commands; otherwise every sample gets 0 V
+        self._idle_u = 0.0               # the last voltage answered while not active (ramped to 0 V)
+        self._config_timers = []         # timers that need the configuration (watchdog, plant clock)
+        self._latest_reference = None    # newest reference message, offered to the controller at configure
         self.commands = 0
         self.caught_up = 0              # samples taken while behind: estimator update, no answer
         self.finished = False
-        self._period_s = cfg["control_period_s"]
         self._identify_request = None     # set by the service thread, taken by the sample callback
         self._identify_done = threading.Event()
         self._identify_result = None
@@ -143,7 +103,7 @@ class LqgControllerNode(Node):
         self._finishing = False         # N4SID + PEM running in a worker thread (the samples get 0 V meanwhile)
         self._identified = None         # (result, error, rpm) from the worker, installed at the next sample
         self._abort_reason = None       # set by the service thread, taken by the sample callback
-        self._wall_watchdog = self.watchdog_clock != "none"   # 'plant': on until the plant says lockstep
+        self._wall_watchdog = False
         self._plant_modes = {}          # (namespace, name) of each sample publisher -> its 'mode' or None
         self._plant_seen_s = {}         # the same keys -> when the publisher was first seen (monotonic)
         self._mode_clients = {}         # the same keys -> GetParameters client
@@ -171,10 +131,6 @@ class LqgControllerNode(Node):
         self._diag_fault_sent = False    # the fault was reported at once (again at the next fault)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.create_timer(GRAPH_POLL_S, self._poll_graph)
-        # the watchdog looks 5 times per stall window: every period without a horizon, every 10 with H = 50
-        self.create_timer(self._period_s * max(1, self.controller.config.stall_periods // 5), self._on_watchdog)
-        if self.watchdog_clock == "plant":
-            self.create_timer(PLANT_CLOCK_POLL_S, self._follow_plant_clock)
         self._last_stamp = None
         self._service_node = rclpy.create_node("lqg_controller_identify", context=self.context,
                                                start_parameter_services=False)
@@ -184,10 +140,198 @@ class LqgControllerNode(Node):
         self._service_stop = threading.Event()
         self._service_thread = threading.Thread(target=self._spin_service, name="identify-service", daemon=True)
         self._service_thread.start()
+        self._configure_error = None
+        if self.autostart:
+            if self.trigger_configure() is not TransitionCallbackReturn.SUCCESS:
+                error = self._configure_error
+                self.destroy_node()
+                raise error if error is not None else ValueError("lqg_controller: configure failed")
+            self.trigger_activate()
+
+    def _declare_parameters(self):
+        """Every parameter, declared (and type/range checked) at start; ``_configure`` reads them."""
+        d = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        defaults = ControllerConfig()
+        d("alpha", defaults.alpha, "LQR state weight, Q = alpha I (section 7.3.3)")
+        d("beta", defaults.beta, "LQR input weight, R = beta I")
+        d("rho", defaults.rho, "process-noise scaling, V = rho F F^T")
+        d("gamma", defaults.gamma, "measurement-noise scaling, Z = gamma C C^T")
+        d("feedforward", defaults.feedforward, "thesis imbalance feedforward (eq. 7.23-7.25)")
+        d("learning", defaults.learning, "harmonic learning of periodic errors")
+        d("learning_gain", defaults.learning_gain, "learning gain per revolution, 0..2 (live)",
+          float_range=(0.0, 2.0))
+        d("slew_limit_v_per_s", defaults.slew_limit_v_per_s, "actuator slew limit [V/s], 1e3..1e7 (live)",
+          float_range=(1e3, 1e7))
+        d("voltage_limit_v", defaults.voltage_limit_v, "voltage clamp [V], at most 150 (live)",
+          float_range=(0.0, 150.0))
+        d("watchdog_periods", defaults.watchdog_periods, "no sample for this many periods -> 0 V")
+        d("rearm_after_samples", defaults.rearm_after_samples,
+          "good consecutive samples after which a stream fault re-arms (0 = stay latched)", int_range=(0, 10_000_000))
+        d("knife_count", defaults.knife_count, "knives on the cutterhead", int_range=(1, 64))
+        d("control_rate_hz", 1.0 / defaults.control_period_s, "control rate [Hz], 100..20000",
+          float_range=(100.0, 20000.0))
+        d("horizon_samples", defaults.horizon_samples,
+          "command horizon: voltages predicted ahead with each command, so a late command "
+          "costs almost nothing (0 = none: the driver holds, then 0 V)", int_range=(0, 1000), read_only=True)
+        d("kr", 0.0, "reference feedforward gain K_r (0 = 1 / static gain of the model)")
+        d("lag_advance_s", -1.0, "reference advance [s] (negative = the model's measured lag), at most 0.02",
+          float_range=(-1.0, 0.02))
+        d("knowledge_base_path", "", "YAML knowledge base of gains ('' = none)")
+        d("cutterhead_mass_g", 190.0, "cutterhead mass [g], the knowledge-base key", float_range=(0.0, 20000.0))
+        d("rpm", 3000.0, "spindle speed [rpm] used to look up the knowledge base at start",
+          float_range=(600.0, 6000.0))
+        self.allowed_reference_sources = d(
+            "reference_publishers", list(DEFAULT_REFERENCE_PUBLISHERS),
+            "node names (or fully qualified names) whose references are taken; "
+            "a reference must name its publisher and the name must be on the graph", read_only=True)
+        d("watchdog_clock", "plant",
+          "'plant': follow the sample publisher's 'mode' parameter (lockstep: no wall-clock "
+          "watchdog, the plant waits and times out itself; anything else or unknown: 'wall'); "
+          "'wall': no sample for watchdog_periods -> 0 V and fault (real time); 'none': off")
+
+    def _param(self, name: str):
+        return self.get_parameter(name).value
+
+    # --- lifecycle ---
+    def _configure(self):
+        """Parameters, controller core, knowledge base and its gains; raises ValueError on a bad value."""
+        p = self._param
+        cfg = {name: p(name) for name in ("alpha", "beta", "rho", "gamma", "feedforward", "learning",
+                                          "learning_gain", "slew_limit_v_per_s", "voltage_limit_v",
+                                          "watchdog_periods", "rearm_after_samples", "knife_count",
+                                          "horizon_samples")}
+        cfg["control_period_s"] = 1.0 / p("control_rate_hz")
+        if p("kr") != 0.0:
+            cfg["kr"] = p("kr")
+        if p("lag_advance_s") >= 0.0:
+            cfg["lag_advance_s"] = p("lag_advance_s")
+        watchdog_clock = p("watchdog_clock")
+        if watchdog_clock not in WATCHDOG_CLOCKS:
+            raise ValueError(f"parameter watchdog_clock = {watchdog_clock!r}: expected one of "
+                             f"{', '.join(map(repr, WATCHDOG_CLOCKS))}")
+        controller = SpindleController(ControllerConfig(**cfg))   # ControllerConfigError is a ValueError
+        kb_path, mass, rpm = p("knowledge_base_path"), p("cutterhead_mass_g"), p("rpm")
+        knowledge = KnowledgeBase.load(kb_path) if kb_path else KnowledgeBase()
+        if kb_path and not os.path.exists(kb_path):
+            self.get_logger().info(f"no knowledge base at {kb_path} yet: it is written after the first "
+                                   "identification (Identify)")
+        entry = knowledge.lookup(mass, rpm)
+        if entry is not None:
+            controller.set_model(entry.model, entry.inter_sample, **entry.gains())
+            controller.prepare_speed(rpm)   # the speed design (ms) must not land in sample 1
+        self.kb_path, self.cutterhead_mass_g, self.rpm_hint = kb_path, mass, rpm
+        self.watchdog_clock = watchdog_clock
+        self._period_s = cfg["control_period_s"]
+        self._wall_watchdog = watchdog_clock != "none"   # 'plant': on until the plant says lockstep
+        self.knowledge = knowledge
+        with self._live_lock:
+            self._live_limits, self._live_change = {}, None
+        self.controller = controller
+        # the watchdog looks 5 times per stall window: every period without a horizon, every 10 with H = 50
+        self._config_timers = [self.create_timer(self._period_s * max(1, controller.config.stall_periods // 5),
+                                                 self._on_watchdog)]
+        if watchdog_clock == "plant":
+            self._config_timers.append(self.create_timer(PLANT_CLOCK_POLL_S, self._follow_plant_clock))
+        if self._latest_reference is not None:
+            self._on_reference(self._latest_reference)
+
+    def _release_configuration(self):
+        """Back to unconfigured: no controller, no configuration timers, no plant-clock clients."""
+        for timer in self._config_timers:
+            self.destroy_timer(timer)
+        self._config_timers = []
+        for client in self._mode_clients.values():
+            self.destroy_client(client)
+        self._mode_clients, self._mode_asked, self._plant_modes, self._plant_seen_s = {}, set(), {}, {}
+        self._wall_watchdog = False
+        self._pending_refs = []
+        self.controller = None
+        self.knowledge = None
+
+    def _disarm(self, why: str):
+        """Stop commanding: every further sample is answered with 0 V, reached through the slew limit from
+        the last voltage; an identification running is ended.  The core is held in a fault, so that the
+        next activation restarts its loop states, its stream checks and the index, as a re-arm does."""
+        ctl = self.controller
+        if self._armed and ctl is not None:
+            self._idle_u = float(ctl.status().last_voltage_v)
+        self._armed = False
+        if ctl is None:
+            return
+        if self._identify_request is not None:
+            self._identify_request = None
+            self._identify_result = (False, f"identification refused: lqg_controller {why}", None)
+            self._identify_done.set()
+        if ctl.mode is not Mode.FAULT:
+            ctl.hold_fault(f"lqg_controller {why}")
+        if self._sweeping:
+            self._sweep_ended()
+
+    def on_configure(self, state: State) -> TransitionCallbackReturn:
+        self._configure_error = None
+        try:
+            self._configure()
+        except ValueError as exc:       # a bad parameter value (with autostart: one line and exit 2)
+            self._configure_error = exc
+            self._release_configuration()
+            self.get_logger().error(f"configure refused: {' '.join(str(exc).split())}")
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        ctl = self.controller
+        ctl.reset_fault()       # any fault, latched or held by deactivate: loop from 0 V, index re-acquired
+        self._diag_fault_sent = False
+        self._armed = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        self._disarm("inactive (lifecycle deactivate)")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        self._release_configuration()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
+        self._disarm("shut down (lifecycle)")
+        self._release_configuration()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: State) -> TransitionCallbackReturn:
+        self._disarm("in error (lifecycle)")
+        self._release_configuration()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _answer_zero(self, s: SpindleSample):
+        """Not active: 0 V, from the last voltage through the slew limit; the horizon carries the rest
+        of the ramp (then 0 V), so a driver applying it never steps."""
+        step = self._param("slew_limit_v_per_s") / self._param("control_rate_hz")
+        toward = lambda u: 0.0 if abs(u) <= step else u - math.copysign(step, u)  # noqa: E731
+        u = self._idle_u = toward(self._idle_u)
+        horizon, v = [], u
+        for _ in range(self._param("horizon_samples")):
+            v = toward(v)
+            horizon.append(v)
+        msg = ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=-u, voltage_d_v=u,
+                              saturated=False, commander=self.name, horizon_voltage_d_v=horizon,
+                              horizon_voltage_b_v=[-h for h in horizon])
+        self.cmd_pub.publish(msg)
+        self.commands += 1
 
     # --- samples ---
     def _on_sample(self, s: SpindleSample):
         batch = [s] + self._take_waiting()
+        if not self._armed:
+            self.caught_up += len(batch) - 1
+            newest = batch[-1]
+            self.driver_commander = newest.commander
+            if self._identified is not None and self.controller is not None:
+                self._install_identification()      # dropped by the core (not identifying): the call is answered
+            self._answer_zero(newest)
+            self._last_stamp = newest.stamp
+            self._last_sample_s = time.monotonic()
+            return
         for older in batch[:-1]:
             self._process(older, answer=False)
             self.caught_up += 1
@@ -248,7 +392,7 @@ class LqgControllerNode(Node):
         return time.monotonic()
 
     def _on_watchdog(self):
-        if self._wall_watchdog and self.controller.watchdog(self._clock_s()):
+        if self._armed and self._wall_watchdog and self.controller.watchdog(self._clock_s()):
             # fault: every answer carries 0 V until the core re-arms (or for good with rearm 0)
             self._report_fault_at_once()
             if self._sweeping:
@@ -299,6 +443,8 @@ class LqgControllerNode(Node):
         """Run-time parameter changes (``ros2 param set``): only LIVE_PARAMETERS, validated by the core;
         applied at the next sample.  The descriptor ranges are checked by rclpy before this."""
         changes = {p.name: p.value for p in params}
+        if self.controller is None:
+            return SetParametersResult(successful=True)    # unconfigured: read (and checked) at configure
         fixed = sorted(n for n in changes if n not in LIVE_PARAMETERS)
         if fixed:
             return SetParametersResult(successful=False, reason=(
@@ -360,6 +506,10 @@ class LqgControllerNode(Node):
         return None
 
     def _on_reference(self, msg: RunoutReference, since: float | None = None):
+        if since is None and (self._latest_reference is None or msg.revision >= self._latest_reference.revision):
+            self._latest_reference = msg
+        if self.controller is None:
+            return                     # unconfigured: offered to the controller at configure
         since = time.monotonic() if since is None else since
         problem = self._reference_source_problem(msg, since)
         if problem == "":
@@ -398,6 +548,11 @@ class LqgControllerNode(Node):
             # SIGTERM/SIGINT shut the context down while an answer was being sent: a clean stop
 
     def _on_identify(self, request, response):
+        if not self._armed:
+            response.success = False
+            response.message = (f"identification refused: lqg_controller is {self._state_label()}, not active "
+                                "(lifecycle: configure and activate it first)")
+            return response
         self._identify_done.clear()
         self._identify_result = None
         sweep = {}
@@ -517,7 +672,14 @@ class LqgControllerNode(Node):
         return {"alpha": c.alpha, "beta": c.beta, "rho": c.rho, "gamma": c.gamma, "kr": c.kr}
 
     # --- status ---
+    def _state_label(self) -> str:
+        if self._armed:
+            return "active"
+        return "inactive" if self.controller is not None else "unconfigured"
+
     def _publish_status(self):
+        if self.controller is None:
+            return
         stamp = self._last_stamp if self._last_stamp is not None else self.get_clock().now().to_msg()
         msg = status_to_msg(self.controller.status(), stamp)
         msg.rival_commanders, msg.driver_commander = list(self.rivals), self.driver_commander
@@ -545,6 +707,9 @@ class LqgControllerNode(Node):
     def _publish_diagnostics(self, advance: bool = True):
         """The controller's status on /diagnostics; ``advance``: the 1 Hz report, which starts a new window."""
         now = time.monotonic()
+        if not self._armed:
+            self._publish_inactive_diagnostics()
+            return
         st = self.controller.status()
         handled = self.commands + self.caught_up
         t0, handled0, sat0, drop0 = self._diag_base
@@ -576,6 +741,17 @@ class LqgControllerNode(Node):
             "rival_commanders": tuple(self.rivals), "driver_commander": self.driver_commander or "none",
         })
         status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, hardware_id=HARDWARE_ID,
+                                  message=message, values=[KeyValue(key=k, value=v) for k, v in values])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+    def _publish_inactive_diagnostics(self):
+        """Not active (lifecycle): OK, nothing is commanded; the state and the voltage being answered."""
+        message = f"{self._state_label()} (lifecycle): answering every sample with 0 V"
+        values = diag.key_values({"lifecycle_state": self._state_label(), "last_voltage_v": self._idle_u,
+                                  "commands": self.commands, "driver_commander": self.driver_commander or "none"})
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=self._diag_name, hardware_id=HARDWARE_ID,
                                   message=message, values=[KeyValue(key=k, value=v) for k, v in values])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
