@@ -21,5 +21,6 @@ setup(
                                      "planer-topics = planer_tools.topics:main",
                                      "planer-identify = planer_tools.service_tools:identify_main",
                                      "planer-param = planer_tools.service_tools:param_main",
-                                     "planer-diagnostics = planer_tools.diagnostics_cli:main"]},
+                                     "planer-diagnostics = planer_tools.diagnostics_cli:main",
+                                     "planer-lifecycle = planer_tools.lifecycle_cli:main"]},
 )
