@@ -82,7 +82,8 @@ def main(argv=None) -> int:
             reason = (f"{args.verb} is not a transition from {before}"
                       + (f" (from {before}: {', '.join(names)})" if names else ""))
         else:
-            reason = errors[-1] if errors else f"{node_name}'s {args.verb} callback failed"
+            reason = errors[-1].removeprefix(f"{args.verb} refused: ") if errors else \
+                f"{node_name}'s {args.verb} callback failed"
         print(after_label)
         print(f"{prog}: {node_name} refused {args.verb}: {reason}", file=sys.stderr)
         return 1

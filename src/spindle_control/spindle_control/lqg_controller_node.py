@@ -141,12 +141,14 @@ class LqgControllerNode(LifecycleNode):
         self._service_thread = threading.Thread(target=self._spin_service, name="identify-service", daemon=True)
         self._service_thread.start()
         self._configure_error = None
+        self._starting = self.autostart          # a configure refusal is raised by the constructor, not logged
         if self.autostart:
             if self.trigger_configure() is not TransitionCallbackReturn.SUCCESS:
                 error = self._configure_error
                 self.destroy_node()
                 raise error if error is not None else ValueError("lqg_controller: configure failed")
             self.trigger_activate()
+        self._starting = False
 
     def _declare_parameters(self):
         """Every parameter, declared (and type/range checked) at start; ``_configure`` reads them."""
@@ -274,7 +276,8 @@ class LqgControllerNode(LifecycleNode):
         except ValueError as exc:       # a bad parameter value (with autostart: one line and exit 2)
             self._configure_error = exc
             self._release_configuration()
-            self.get_logger().error(f"configure refused: {' '.join(str(exc).split())}")
+            if not self._starting:
+                self.get_logger().error(f"configure refused: {' '.join(str(exc).split())}")
             return TransitionCallbackReturn.FAILURE
         return TransitionCallbackReturn.SUCCESS
 
