@@ -33,10 +33,13 @@ def _cli(*argv):
     return code, out.getvalue().strip(), err.getvalue().strip()
 
 
-def _graph(ros_context, spin_nodes, wait_for, **ctl_params):
+def _graph(ros_context, spin_nodes, wait_for, namespace, **ctl_params):
+    """Plant and controller; the controller under its own namespace per test: a discovering process can lose
+    a managed node's services to an earlier node of the same name in this test process."""
     plant = SpindlePlantNode(context=ros_context, parameter_overrides=[
-        Parameter("rpm", value=1000.0), Parameter("surface_revs", value=0), Parameter("lockstep_timeout_s", value=1.0)])
-    ctl = LqgControllerNode(context=ros_context, parameter_overrides=[
+        Parameter("rpm", value=1000.0), Parameter("surface_revs", value=0), Parameter("lockstep_timeout_s", value=1.0),
+        Parameter("lockstep_max_speed", value=1.0)])    # real time: the calls' processes get the CPU they need
+    ctl = LqgControllerNode(context=ros_context, namespace=namespace, parameter_overrides=[
         Parameter(k, value=v) for k, v in ({"rpm": 1000.0, "watchdog_clock": "none", "autostart": False}
                                               | ctl_params).items()])
     commands = []
@@ -57,16 +60,16 @@ def _zero(commands) -> bool:
 
 
 def test_planer_lifecycle_gets_and_changes_the_state_and_names_refusals(ros_context, spin_nodes, wait_for, ros_env):
-    plant, ctl, commands = _graph(ros_context, spin_nodes, wait_for)
-    assert _run(ros_env, "lqg_controller", "get") == (0, "unconfigured", "")
+    plant, ctl, commands = _graph(ros_context, spin_nodes, wait_for, "/cli")
+    assert _run(ros_env, "cli/lqg_controller", "get") == (0, "unconfigured", "")
 
-    code, out, err = _run(ros_env, "lqg_controller", "activate")
+    code, out, err = _run(ros_env, "cli/lqg_controller", "activate")
     assert code == 1 and out == "unconfigured" and len(err.splitlines()) == 1
     assert "refused activate: activate is not a transition from unconfigured" in err and "configure" in err
 
     for verb, after in (("configure", "inactive"), ("activate", "active"), ("deactivate", "inactive"),
                         ("cleanup", "unconfigured")):
-        assert _run(ros_env, "/lqg_controller", verb) == (0, after, ""), verb
+        assert _run(ros_env, "/cli/lqg_controller", verb) == (0, after, ""), verb
     assert _zero(commands) and plant.missed == 0      # never identified: 0 V throughout
 
     for bad in (["lqg_controller", "start"], ["lqg_controller"], ["lqg_controller", "get", "--timeout-s", "nan"],
@@ -78,8 +81,8 @@ def test_planer_lifecycle_gets_and_changes_the_state_and_names_refusals(ros_cont
 
 
 def test_a_configure_refused_by_the_node_gives_its_reason(ros_context, spin_nodes, wait_for, ros_env):
-    plant, ctl, commands = _graph(ros_context, spin_nodes, wait_for, watchdog_clock="sometimes")
-    code, out, err = _run(ros_env, "lqg_controller", "configure")
+    plant, ctl, commands = _graph(ros_context, spin_nodes, wait_for, "/cli_refusal", watchdog_clock="sometimes")
+    code, out, err = _run(ros_env, "cli_refusal/lqg_controller", "configure")
     assert code == 1 and out == "unconfigured", (out, err)
     assert "refused configure" in err and "watchdog_clock" in err, err
     _more_samples(plant, wait_for, 100)

@@ -63,27 +63,29 @@ def main(argv=None) -> int:
         short = node_name.rsplit("/", 1)[-1]
         node.create_subscription(Log, "/rosout", lambda m: errors.append(m.msg)
                                  if m.level >= Log.ERROR and m.name.rsplit(".", 1)[-1] == short else None, 100)
+        # the node's log publisher found first, so that a refusal's reason is not missed
+        _wait(executor, lambda: any(i.node_name == short for i in node.get_publishers_info_by_topic("/rosout")),
+              min(args.timeout_s, 3.0))
+        available = _call(node, executor, GetAvailableTransitions, f"{base}/get_available_transitions",
+                          GetAvailableTransitions.Request(), args.timeout_s)
+        names = sorted({t.transition.label for t in available.available_transitions}) if available else []
         transition = Transition(label=args.verb)
         result = _call(node, executor, ChangeState, f"{base}/change_state",
                        ChangeState.Request(transition=transition), args.timeout_s)
         if result is None:
             return fail(prog, f"node '{node_name}' did not answer {base}/change_state within {args.timeout_s:g} s")
-        if not result.success:
-            _wait(executor, lambda: bool(errors), 0.5)       # the node's own reason, if it logged one
+        if not result.success and args.verb in names:
+            _wait(executor, lambda: bool(errors), 2.0)       # the node's own reason, if it logged one
         after = _call(node, executor, GetState, f"{base}/get_state", GetState.Request(), args.timeout_s)
         after_label = after.current_state.label if after is not None else "unknown (no answer)"
         if result.success:
             print(after_label)
             return 0
-        if after_label == before and not errors:
-            available = _call(node, executor, GetAvailableTransitions, f"{base}/get_available_transitions",
-                              GetAvailableTransitions.Request(), args.timeout_s)
-            names = sorted({t.transition.label for t in available.available_transitions}) if available else []
-            reason = (f"{args.verb} is not a transition from {before}"
-                      + (f" (from {before}: {', '.join(names)})" if names else ""))
+        if names and args.verb not in names:
+            reason = f"{args.verb} is not a transition from {before} (from {before}: {', '.join(names)})"
         else:
             reason = errors[-1].removeprefix(f"{args.verb} refused: ") if errors else \
-                f"{node_name}'s {args.verb} callback failed"
+                f"its {args.verb} callback failed (no reason on /rosout)"
         print(after_label)
         print(f"{prog}: {node_name} refused {args.verb}: {reason}", file=sys.stderr)
         return 1
