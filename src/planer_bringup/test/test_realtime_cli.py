@@ -6,8 +6,10 @@ plant's .npz format.
 import json
 import math
 import os
+import time
 
 import numpy as np
+
 import pytest
 
 from planer_bringup import machine_cli, realtime
@@ -55,8 +57,12 @@ def _alive(pid: int) -> bool:
 def test_load_processes_run_inside_the_block_and_are_gone_after():
     with realtime.cpu_load(2, max_s=60.0) as pids:
         assert len(pids) == 2 and all(_alive(p) for p in pids)
-        with open(f"/proc/{pids[0]}/cmdline", "rb") as f:
-            assert b"monotonic" in f.read()            # the busy loop with its own deadline
+        deadline, cmdline = time.monotonic() + 5.0, b""
+        while not cmdline and time.monotonic() < deadline:    # empty until the child has exec'd
+            with open(f"/proc/{pids[0]}/cmdline", "rb") as f:
+                cmdline = f.read()
+            time.sleep(0.01)
+        assert b"monotonic" in cmdline                  # the busy loop with its own deadline
     assert not any(_alive(p) for p in pids)
 
 
