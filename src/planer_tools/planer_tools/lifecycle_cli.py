@@ -10,16 +10,13 @@ import sys
 
 from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem
 from planer_tools.graph import tool_node
+from planer_tools.service_tools import spin_until
 
 VERBS = ("get", "configure", "activate", "deactivate", "cleanup")
 
 
 def _wait(executor, done, timeout_s: float) -> bool:
-    waited = 0.0
-    while not done() and waited < timeout_s:
-        executor.spin_once(timeout_sec=0.05)
-        waited += 0.05
-    return done()
+    return spin_until(executor, done, timeout_s, step_s=0.05)
 
 
 def _call(node, executor, srv_type, service: str, request, timeout_s: float):

@@ -14,12 +14,14 @@ from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem
 from planer_tools.graph import tool_node
 
 
-def _wait(executor, done, timeout_s: float) -> bool:
+def spin_until(executor, done, timeout_s: float, step_s: float = 0.1) -> bool:
+    """Spin ``executor`` until ``done()`` or ``timeout_s`` of spinning; ``done()`` at the end."""
     waited = 0.0
     while not done() and waited < timeout_s:
-        executor.spin_once(timeout_sec=0.1)
-        waited += 0.1
+        executor.spin_once(timeout_sec=step_s)
+        waited += step_s
     return done()
+
 
 
 def identify_main(argv=None) -> int:
@@ -39,11 +41,11 @@ def identify_main(argv=None) -> int:
     from planer_msgs.srv import Identify
     with tool_node("planer_identify") as (node, executor):
         client = node.create_client(Identify, contract.IDENTIFY_SERVICE)
-        if not _wait(executor, client.service_is_ready, 10.0):
+        if not spin_until(executor, client.service_is_ready, 10.0):
             return fail(prog, f"no {contract.IDENTIFY_SERVICE} service within 10 s (is lqg_controller running?)")
         future = client.call_async(Identify.Request(sweep_amplitude_v=args.amplitude_v,
                                                     sweep_duration_s=args.duration_s, sweep_max_hz=args.max_hz))
-        if not _wait(executor, future.done, args.timeout_s):
+        if not spin_until(executor, future.done, args.timeout_s):
             return fail(prog, f"no answer within {args.timeout_s:g} s (are spindle samples flowing?)")
         r = future.result()
         print(f"success: {r.success}\nmessage: {r.message}\nfit_pct: {r.fit_pct:.2f}\n"
@@ -56,8 +58,8 @@ def _no_such_parameter(node, executor, node_name: str, name: str, timeout_s: flo
     """'node X has no parameter Y', with the names it does have when it lists them in time."""
     from rcl_interfaces.srv import ListParameters
     client = node.create_client(ListParameters, f"/{node_name}/list_parameters")
-    future = client.call_async(ListParameters.Request()) if _wait(executor, client.service_is_ready, 1.0) else None
-    names = sorted(future.result().result.names) if future and _wait(executor, future.done, timeout_s) else []
+    future = client.call_async(ListParameters.Request()) if spin_until(executor, client.service_is_ready, 1.0) else None
+    names = sorted(future.result().result.names) if future and spin_until(executor, future.done, timeout_s) else []
     known = [n for n in names if n not in ("use_sim_time", "start_type_description_service")]
     return f"node '{node_name}' has no parameter '{name}'" + (f" (known: {', '.join(known)})" if known else "")
 
@@ -98,10 +100,10 @@ def param_main(argv=None) -> int:
                 return fail(prog, f"value {args.value!r}: {exc}")
             client = node.create_client(SetParameters, f"/{node_name}/set_parameters")
             request = SetParameters.Request(parameters=[param.to_parameter_msg()])
-        if not _wait(executor, client.service_is_ready, args.timeout_s):
+        if not spin_until(executor, client.service_is_ready, args.timeout_s):
             return fail(prog, f"node '{node_name}' has no parameter service within {args.timeout_s:g} s")
         future = client.call_async(request)
-        if not _wait(executor, future.done, args.timeout_s):
+        if not spin_until(executor, future.done, args.timeout_s):
             return fail(prog, f"node '{node_name}' did not answer within {args.timeout_s:g} s")
         result = future.result()
         if args.verb == "get":
