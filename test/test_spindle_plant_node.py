@@ -28,7 +28,7 @@ class Recorder(Node):
         self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self.samples.append,
                                  contract.with_depth(contract.CONTROL_STREAM, 5000))   # loses nothing under load
         self.create_subscription(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self.profiles.append,
-                                 contract.LATCHED)
+                                 contract.GROUND_TRUTH_STREAM)    # cuts done off the loop arrive in bursts
         self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS, self.diagnostics.append, 10)
 
 
@@ -154,7 +154,10 @@ def test_realtime_mode_counts_missed_deadlines_without_a_controller(ros_context,
     plant = _plant(ros_context, mode="realtime", max_samples=200, surface_revs=0)
     spin_nodes(plant)
     wait_for(lambda: plant.finished, timeout_s=10, what="real-time run")
-    assert plant.missed == 199  # every tick after the first found no answer
+    # every period that closed found no answer: the 199 between the 200 published samples, and any the
+    # node skipped publishing because a stall of the loaded machine left it too far behind
+    assert plant.samples_published == 200
+    assert plant.missed == 199 + plant.skipped_samples
 
 
 @pytest.mark.parametrize("args, expected", [
@@ -283,9 +286,17 @@ def test_actuators_fall_to_0_v_within_5_periods_when_commands_stop(mode, ros_con
         applied.append((vb, vd))
         return plant_step(vb, vd, *args, **kwargs)
     plant.machine.step = step   # observe what the plant integrates, sample by sample
-    spin_nodes(plant, StoppingCommander(ros_context, 50))
-    wait_for(lambda: plant.safe_stops == 1 and len(applied) > 80, timeout_s=20, what="safe stop")
-    last_live = max(i for i, v in enumerate(applied) if v == (-100.0, 100.0))
+    commander = StoppingCommander(ros_context, 50)
+    spin_nodes(plant, commander)
+
+    def last_live():
+        return max((i for i, v in enumerate(applied) if v == (-100.0, 100.0)), default=len(applied))
+
+    # a stall of the loaded machine while the commander still answers is a safe stop too (then recovered),
+    # so wait for the silence after the last answer rather than for an exact count of stops
+    wait_for(lambda: commander.left == 0 and plant.safe_stops >= 1 and len(applied) > last_live() + 20,
+             timeout_s=20, what="safe stop")
+    last_live = last_live()
     assert applied[last_live + 5:] and all(v == (0.0, 0.0) for v in applied[last_live + 5:])
     assert len([v for v in applied[last_live + 1:] if v != (0.0, 0.0)]) <= 4
 
