@@ -24,6 +24,17 @@
             <service>~set_parameters</service>
             <service>~set_parameters_atomically</service>
           </services>
+          <!-- managed node (lifecycle): its state services and transition events -->
+          <services reply="ALLOW">
+            <service>~get_state</service>
+            <service>~change_state</service>
+            <service>~get_available_states</service>
+            <service>~get_available_transitions</service>
+            <service>~get_transition_graph</service>
+          </services>
+          <topics publish="ALLOW">
+            <topic>~transition_event</topic>
+          </topics>
           <topics publish="ALLOW">
             <topic>spindle/sample</topic>
             <topic>feed/sample</topic>
@@ -162,6 +173,17 @@
             <service>~set_parameters</service>
             <service>~set_parameters_atomically</service>
           </services>
+          <!-- managed node (lifecycle): its state services and transition events -->
+          <services reply="ALLOW">
+            <service>~get_state</service>
+            <service>~change_state</service>
+            <service>~get_available_states</service>
+            <service>~get_available_transitions</service>
+            <service>~get_transition_graph</service>
+          </services>
+          <topics publish="ALLOW">
+            <topic>~transition_event</topic>
+          </topics>
           <topics publish="ALLOW">
             <topic>camera/frame</topic>
             <topic>diagnostics</topic>

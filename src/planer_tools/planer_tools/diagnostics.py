@@ -144,3 +144,12 @@ def table_lines(latest: dict, now_s: float | None = None, stale_after_s: float |
         rows.append((name, word, message))
     width = max([len(r[0]) for r in rows] + [4])
     return [f"{name:<{width}}  {word:<5}  {message}" for name, word, message in rows]
+
+
+# --- loop rates (drivers, cameras) ---
+def rate_level(measured_hz: float, expected_hz: float, judge: bool, tolerance: float = RATE_TOLERANCE) -> int:
+    """WARN when ``judge`` and the measured loop rate is off the expected one by more than ``tolerance``
+    (a fraction), else OK; a rate not judged (lock-step, triggered frames) is only reported."""
+    if judge and rate_problem(measured_hz, expected_hz, tolerance) is not None:
+        return WARN
+    return OK
