@@ -153,3 +153,167 @@ def rate_level(measured_hz: float, expected_hz: float, judge: bool, tolerance: f
     if judge and rate_problem(measured_hz, expected_hz, tolerance) is not None:
         return WARN
     return OK
+
+
+# --- node loops: dps_pipeline, defect_classifier, runout_corrector, runout_reference ---
+# Each judges one report window (counts are increments over it).  ERROR: the node cannot do its job;
+# STALE: nothing to judge; WARN: degraded (input lost, skipped or refused; falling behind); OK otherwise.
+FRAMES_STALE_AFTER_S = 3.0   # frames had, none for this long: the pipeline's diagnostic is STALE
+DIVERGING_PASSES = 3         # the corrector's estimate growing over this many applied passes: diverging
+
+
+def throughput_problem(done: int, arrived: int, what: str, slack: int = 0,
+                       tolerance: float = RATE_TOLERANCE) -> str | None:
+    """Why fewer were handled than arrived (by more than ``tolerance`` of them, plus ``slack``), or None."""
+    if arrived > 0 and done + slack < (1.0 - tolerance) * arrived:
+        return f"{what}: {done} of {arrived}"
+    return None
+
+
+def busy_problem(busy_s: float, window_s: float, tolerance: float = RATE_TOLERANCE) -> str | None:
+    """Falling behind: the callbacks took more than 1 - ``tolerance`` of the window (the queue grows)."""
+    if window_s > 0 and busy_s > (1.0 - tolerance) * window_s:
+        return f"busy {100.0 * busy_s / window_s:.0f} % of the time: falling behind"
+    return None
+
+
+@dataclass(frozen=True)
+class PipelineWindow:
+    """dps_pipeline over a window: ``frames`` arrived, ``lost`` (frame_index gaps), ``skipped`` (any reason,
+    the partnerless first frame of a run included), ``pairs`` measured; ``since_frame_s`` None = none yet."""
+
+    window_s: float = 1.0
+    frames: int = 0
+    lost: int = 0
+    skipped: int = 0
+    pairs: int = 0
+    busy_s: float = 0.0
+    since_frame_s: float | None = None
+    last_skip: str = ""
+
+    @property
+    def arrival_rate_hz(self) -> float:
+        """Frames per second the camera sent (arrived + lost): the rate the pipeline must keep."""
+        return (self.frames + self.lost) / self.window_s if self.window_s > 0 else 0.0
+
+    @property
+    def used_rate_hz(self) -> float:
+        return (self.frames - self.skipped) / self.window_s if self.window_s > 0 else 0.0
+
+
+def pipeline_level(w: PipelineWindow, stale_after_s: float = FRAMES_STALE_AFTER_S) -> tuple[int, str]:
+    """ERROR: every frame of the window skipped (at least 2); STALE: no frame for ``stale_after_s`` after
+    having had some; WARN: frames lost, skipped or used fewer than sent by more than RATE_TOLERANCE, or busy."""
+    if w.since_frame_s is None:
+        return OK, "waiting for frames"
+    if w.frames >= 2 and w.skipped >= w.frames:
+        return ERROR, f"every frame skipped: {w.skipped} of {w.frames} (last: {w.last_skip or 'none'})"
+    if w.frames == 0 and w.since_frame_s > stale_after_s:
+        return STALE, f"no frame for {w.since_frame_s:.1f} s"
+    warnings = []
+    if w.lost:
+        warnings.append(f"{w.lost} frames lost (frame_index gaps)")
+    if problem := throughput_problem(w.frames - w.skipped, w.frames + w.lost, "frames used", slack=1):
+        warnings.append(f"{problem} (last skip: {w.last_skip or 'none'})")
+    if problem := busy_problem(w.busy_s, w.window_s):
+        warnings.append(problem)
+    rate = f"{w.used_rate_hz:.1f} of {w.arrival_rate_hz:.1f} frames/s used, {w.pairs} pairs"
+    return (WARN, "; ".join(warnings) + f"; {rate}") if warnings else (OK, rate)
+
+
+@dataclass(frozen=True)
+class ClassifierWindow:
+    """defect_classifier over a window: profiles of its source ``received``, ``classified``, ``skipped``;
+    ``duty``: the fraction of time it was busy over the last few profiles (a profile takes seconds, longer
+    than a window); ``model_problem``: why there is no knowledge base ("" = loaded)."""
+
+    window_s: float = 1.0
+    received: int = 0
+    classified: int = 0
+    skipped: int = 0
+    duty: float = 0.0
+    model_problem: str = ""
+    last_skip: str = ""
+
+
+def classifier_level(w: ClassifierWindow) -> tuple[int, str]:
+    """ERROR: no knowledge base; WARN: profiles classified fewer than received by more than RATE_TOLERANCE
+    (skipped), or profiles arriving while it is busy (falling behind); OK otherwise."""
+    rate = f"{w.classified} of {w.received} profiles classified in {w.window_s:.1f} s"
+    if w.model_problem:
+        return ERROR, f"no knowledge base: {w.model_problem}"
+    warnings = []
+    if problem := throughput_problem(w.classified, w.received, "profiles classified"):
+        warnings.append(f"{problem} (last skip: {w.last_skip or 'none'})")
+    if w.received and (problem := busy_problem(w.duty, 1.0)):
+        warnings.append(problem)
+    return (WARN, "; ".join(warnings)) if warnings else (OK, rate)
+
+
+def duty(starts_s, busy_s) -> float:
+    """Fraction of time busy from the first start to the last (``busy_s`` of all but the last; 0 if < 2):
+    1 when each profile waited for the one before (a backlog)."""
+    span = starts_s[-1] - starts_s[0] if len(starts_s) >= 2 else 0.0
+    return sum(busy_s[:len(starts_s) - 1]) / span if span > 0 else 0.0
+
+
+def diverging(estimates_um, passes: int = DIVERGING_PASSES, converged_um: float = 0.0) -> bool:
+    """The largest |estimate| of the last ``passes`` applied passes (oldest first) grew each time, beyond
+    ``converged_um``: the loop makes the run-out worse."""
+    e = [float(v) for v in estimates_um][-passes:]
+    return len(e) == passes >= 2 and e[-1] > converged_um and all(b > a for a, b in zip(e, e[1:]))
+
+
+@dataclass(frozen=True)
+class CorrectorWindow:
+    """runout_corrector over a window: SurfaceQuality ``qualities`` received and ``qualities_ignored``,
+    ``references_ignored``, ``estimates_failed``, ``refused`` (gate), ``passes``; ``has_reference``: it holds
+    one to correct; ``estimates_um``: the largest |estimate| of the recent applied passes (oldest first)."""
+
+    phase: str
+    window_s: float = 1.0
+    qualities: int = 0
+    qualities_ignored: int = 0
+    references_ignored: int = 0
+    estimates_failed: int = 0
+    refused: int = 0
+    passes: int = 0
+    has_reference: bool = False
+    estimates_um: tuple = ()
+    converged_um: float = 0.1
+    last_reason: str = ""
+
+
+def corrector_level(w: CorrectorWindow) -> tuple[int, str]:
+    """ERROR: diverging (:func:`diverging`), or no usable reference after one was ignored; WARN: in the
+    window a reference or a quality message ignored, an estimate failed or refused by the gate, or
+    qualities used fewer than received by more than RATE_TOLERANCE; OK otherwise."""
+    if diverging(w.estimates_um, converged_um=w.converged_um):
+        peaks = ", ".join(f"{v:.2f}" for v in w.estimates_um[-DIVERGING_PASSES:])
+        return ERROR, f"diverging: largest |estimate| {peaks} um over the last {DIVERGING_PASSES} passes"
+    if not w.has_reference and w.references_ignored:
+        return ERROR, f"no usable reference: {w.last_reason}"
+    warnings = [f"{n} {what} in the window" for n, what in (
+        (w.references_ignored, "references ignored"), (w.qualities_ignored, "quality messages ignored"),
+        (w.estimates_failed, "estimates failed"), (w.refused, "estimates refused by the gate")) if n]
+    if warnings:
+        return WARN, "; ".join(warnings) + (f" (last: {w.last_reason})" if w.last_reason else "")
+    return OK, f"{w.phase}: {w.passes} passes, {w.qualities} quality messages in {w.window_s:.1f} s"
+
+
+@dataclass(frozen=True)
+class ReferenceWindow:
+    """runout_reference: its ``revision`` on the topic, ``published`` in the window; ``refusal``: why the
+    newest parameter change was refused ("" = it was applied)."""
+
+    revision: int
+    window_s: float = 1.0
+    published: int = 0
+    refusal: str = ""
+
+
+def reference_level(w: ReferenceWindow) -> tuple[int, str]:
+    """WARN while the newest parameter change is refused (the topic keeps the previous revision); else OK."""
+    if w.refusal:
+        return WARN, f"parameter change refused, revision {w.revision} stays: {w.refusal}"
+    return OK, f"revision {w.revision} published ({w.published} in {w.window_s:.1f} s)"
