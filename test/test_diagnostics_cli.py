@@ -93,3 +93,17 @@ def test_table_lines_align_and_mark_silent_statuses_stale():
     assert table_lines(latest) == ["a: long name  OK     fine", "b: x          ERROR  broken"]
     assert table_lines(latest, now_s=15.0, stale_after_s=3.0)[1] == \
         "b: x          STALE  no update for 5 s (last: ERROR, broken)"
+
+
+def test_once_shows_the_vision_classifier_and_reference_nodes(ros_context, spin_nodes, ros_env):
+    from defect_analysis.classifier_node import DefectClassifierNode
+    from spindle_control.runout_reference_node import RunoutReferenceNode
+    from vision_ps.pipeline_node import DpsPipelineNode
+    from vision_ps.runout_corrector_node import RunoutCorrectorNode
+    spin_nodes(DpsPipelineNode(context=ros_context), RunoutCorrectorNode(context=ros_context),
+               DefectClassifierNode(context=ros_context), RunoutReferenceNode(context=ros_context))
+    out = _run(["--once", "--timeout", "10"], ros_env)
+    assert out.returncode == 0, out.stderr
+    by_name = {line.split("  ")[0].strip(): line.split()[2] for line in out.stdout.splitlines()}
+    assert by_name == {"dps_pipeline: pipeline": "OK", "runout_corrector: correction": "OK",
+                       "defect_classifier: classification": "OK", "runout_reference: reference": "OK"}, out.stdout

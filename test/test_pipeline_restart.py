@@ -32,7 +32,7 @@ class Camera(Node):
 
     def _on_diag(self, msg):
         for s in msg.status:
-            if s.name == "vision_ps: dps_pipeline":
+            if s.name == "dps_pipeline: pipeline":
                 self.diagnostics.append({kv.key: kv.value for kv in s.values})
 
     def pipeline_subscribers(self):

@@ -2,23 +2,34 @@
 
 Diagnoses every profile of the configured source (measured by default; ground truth for
 simulation studies) with `diagnosis.diagnose`. A profile that cannot be diagnosed (too short,
-NaN, inconsistent parameters) is skipped, counted, and its reason logged and put in
-`/diagnostics`; nothing is published from it.
+NaN, inconsistent parameters) is skipped, counted, and its reason logged; nothing is published from it.
+Without its knowledge base (``model_path``, "" = the packaged network bank) it runs and skips every profile.
+
+Diagnostics: "defect_classifier: classification" (hardware_id "active-spindle", whose vibration it
+diagnoses) at 1 Hz and at once on ERROR: profiles classified against profiles received per second,
+skips and the last reason, the busy fraction over the last profiles.  Levels:
+``planer_tools.diagnostics.classifier_level`` (ERROR without a knowledge base, WARN skipped or falling behind).
 """
 import math
 import sys
+import time
+from collections import deque
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
 from planer_msgs.msg import DefectDiagnosis, SurfaceProfile
 from planer_tools import contract
+from planer_tools import diagnostics as diag
+from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
 
 from .diagnosis import DiagnosisInputError, diagnose, load_model
 
+DIAGNOSTIC_TASK = "classification"   # status name "defect_classifier: classification"
+HARDWARE_ID = "active-spindle"       # the spindle whose vibration it diagnoses
+RECENT_PROFILES = 5                  # the busy fraction is judged over this many profiles
 SOURCES = {"measured": SurfaceProfile.SOURCE_MEASURED, "ground_truth": SurfaceProfile.SOURCE_GROUND_TRUTH}
 
 
@@ -38,22 +49,42 @@ class DefectClassifierNode(Node):
             raise ValueError(f"parameter cutoff_mm = {self.cutoff_mm}: expected >= 0 mm")
         topic = contract.GROUND_TRUTH_PROFILE if self.source == SurfaceProfile.SOURCE_GROUND_TRUTH \
             else contract.MEASURED_PROFILE
-        self.model = load_model()
+        model_path = declare(self, "model_path", "", "knowledge base: the trained network bank (JSON); "
+                             "'' = the packaged one", read_only=True)
+        self.model, self.model_problem = None, ""
+        try:
+            self.model = load_model(model_path or None)
+        except (OSError, ValueError, KeyError) as exc:
+            self.model_problem = str(exc)
+            self.get_logger().error(f"no knowledge base, every profile is skipped: {exc}")
+        self.received = 0
         self.diagnosed = 0
         self.skipped = 0
+        self._recent = deque(maxlen=RECENT_PROFILES + 1)   # (start_s, busy_s) of the latest profiles
         self.last_skip_reason = ""
+        self._diag_base = (time.monotonic(), 0, 0, 0)   # t, received, diagnosed, skipped
         self.pub = self.create_publisher(DefectDiagnosis, contract.DEFECT_DIAGNOSIS, contract.RESULTS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
+        self.diagnostics = DiagnosticReporter(self, DIAGNOSTIC_TASK, HARDWARE_ID, self._judge)
         self.create_subscription(SurfaceProfile, topic, self._on_profile, contract.RESULTS)
-        self.create_timer(1.0, self._publish_diagnostics)
 
     def _on_profile(self, msg: SurfaceProfile):
         if msg.source != self.source:
             return
+        self.received += 1
+        t0 = time.monotonic()
+        try:
+            self._classify(msg)
+        finally:
+            self._recent.append((t0, time.monotonic() - t0))
+        self.diagnostics.check()
+
+    def _classify(self, msg: SurfaceProfile):
         p = msg.params
         radii = list(p.knife_radii_mm)
         x_mm = msg.start_position_mm + msg.sample_spacing_mm * np.arange(len(msg.heights))
         try:
+            if self.model is None:
+                raise DiagnosisInputError("model_path", self.model_problem, "a knowledge base")
             if msg.normalised:
                 raise DiagnosisInputError("heights", "normalised heights", "heights in um")
             if radii and len(radii) != int(p.knife_count):
@@ -80,15 +111,26 @@ class DefectClassifierNode(Node):
         self.pub.publish(out)
         self.diagnosed += 1
 
-    def _publish_diagnostics(self):
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.WARN if self.skipped else DiagnosticStatus.OK,
-            name="defect_analysis: defect_classifier", hardware_id="",
-            message=f"{self.diagnosed} diagnosed, {self.skipped} skipped"
-                    + (f" (last: {self.last_skip_reason})" if self.skipped else ""),
-            values=[KeyValue(key="diagnosed", value=str(self.diagnosed)),
-                    KeyValue(key="skipped", value=str(self.skipped))])
-        self.diag_pub.publish(DiagnosticArray(status=[status]))
+    def _judge(self, advance: bool):
+        """(level, message, values) over the window since the last 1 Hz report; ``advance`` starts the next."""
+        now = time.monotonic()
+        t0, received0, diagnosed0, skipped0 = self._diag_base
+        if advance:
+            self._diag_base = (now, self.received, self.diagnosed, self.skipped)
+        recent = list(self._recent)
+        w = diag.ClassifierWindow(window_s=max(now - t0, 1e-6), received=self.received - received0,
+                                  classified=self.diagnosed - diagnosed0, skipped=self.skipped - skipped0,
+                                  duty=diag.duty([t for t, _ in recent], [b for _, b in recent]),
+                                  model_problem=self.model_problem, last_skip=self.last_skip_reason)
+        level, message = diag.classifier_level(w)
+        values = {"received": self.received, "diagnosed": self.diagnosed, "skipped": self.skipped,
+                  "window_s": w.window_s, "received_in_window": w.received, "classified_in_window": w.classified,
+                  "skipped_in_window": w.skipped, "classified_rate_hz": w.classified / w.window_s,
+                  "expected_rate_hz": w.received / w.window_s, "busy_fraction": w.duty,
+                  "last_profile_s": recent[-1][1] if recent else "none",
+                  "knowledge_base": "loaded" if self.model is not None else self.model_problem,
+                  "last_skip_reason": self.last_skip_reason or "none"}
+        return level, message, values
 
 
 def main(argv=None) -> int:

@@ -4,8 +4,12 @@ A ROS shell over ``pair_pipeline.PairPipeline`` (pairing, registration, reconstr
 stitching, knife attribution; the in-process scenarios call the same class): frames are decoded
 (mono8/mono16) and handed to it, FeedSamples and SpindleSamples feed its encoder log, the latched
 ground-truth profile its machining parameters; each stitched profile it completes is published as a
-SurfaceProfile and its marks as a SurfaceQuality.  Skipped frames are counted per reason
-(``counters()``, /diagnostics at 1 Hz).
+SurfaceProfile and its marks as a SurfaceQuality.  Skipped frames are counted per reason (``counters()``).
+
+Diagnostics: "dps_pipeline: pipeline" (hardware_id "dps-camera") at 1 Hz and at once on ERROR: the frames
+used per second against the rate the camera sends them (arrived + lost, from frame_index gaps), pairs,
+skips per reason, busy fraction.  Levels: ``planer_tools.diagnostics.pipeline_level`` (ERROR every frame
+skipped, STALE no frame for 3 s, WARN frames lost, skipped or falling behind).
 """
 from __future__ import annotations
 
@@ -14,13 +18,14 @@ import sys
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from planer_msgs.msg import (FeedSample, MachiningParameters, PhotometricFrame, SpindleSample, SurfaceProfile,
                              SurfaceQuality)
 from planer_tools import contract
+from planer_tools import diagnostics as diag
+from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
 
@@ -29,6 +34,8 @@ from .pair_pipeline import SKIP_REASONS, Frame, Machining, PairPipeline, Pipelin
 
 __all__ = ["DpsPipelineNode", "image_from_msg", "SKIP_REASONS", "main"]
 
+DIAGNOSTIC_TASK = "pipeline"     # status name "dps_pipeline: pipeline"
+HARDWARE_ID = "dps-camera"        # the camera (and its lights) whose frames it measures
 ENCODINGS = {"mono8": np.dtype(np.uint8), "mono16": np.dtype(np.uint16)}
 
 
@@ -60,13 +67,16 @@ class DpsPipelineNode(Node):
 
         self.profile_pub = self.create_publisher(SurfaceProfile, contract.MEASURED_PROFILE, contract.RESULTS)
         self.quality_pub = self.create_publisher(SurfaceQuality, contract.SURFACE_QUALITY, contract.RESULTS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
+        self.frames_lost = 0          # frame_index gaps: frames the camera sent that never arrived
+        self._last_index: int | None = None
+        self._last_frame_s: float | None = None
+        self._diag_base = (time.monotonic(), 0, 0, 0, 0, 0.0)   # t, frames, lost, skipped, pairs, process_s
+        self.diagnostics = DiagnosticReporter(self, DIAGNOSTIC_TASK, HARDWARE_ID, self._judge)
         self.create_subscription(PhotometricFrame, contract.PHOTOMETRIC_FRAME, self._on_frame, contract.SENSOR_FRAMES)
         self.create_subscription(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
         self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_spindle, contract.CONTROL_STREAM)
         self.create_subscription(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self._on_ground_truth,
                                  contract.LATCHED)
-        self.create_timer(1.0, self._publish_diagnostics)
 
     # the core's state, as the node has always shown it
     frames = property(lambda self: self.core.frames)
@@ -155,11 +165,17 @@ class DpsPipelineNode(Node):
 
     def _on_frame(self, msg: PhotometricFrame):
         t0 = time.perf_counter()
+        index = int(msg.frame_index)
+        if self._last_index is not None and index > self._last_index + 1:
+            self.frames_lost += index - self._last_index - 1
+        self._last_index = index
         try:
             self._handle_frame(msg)
         finally:
             self.core.process_s += time.perf_counter() - t0
             self.core.frames += 1  # counted once handled: counters() then include its outcome
+            self._last_frame_s = time.monotonic()
+        self.diagnostics.check()
 
     def _handle_frame(self, msg: PhotometricFrame):
         img, reason, detail = image_from_msg(msg.image)
@@ -208,24 +224,30 @@ class DpsPipelineNode(Node):
         out.update(c)
         return out
 
-    def _publish_diagnostics(self):
+    def _judge(self, advance: bool):
+        """(level, message, values) over the window since the last 1 Hz report; ``advance`` starts the next."""
+        now = time.monotonic()
         c = self.counters()
-        bad = {r: n for r, n in self.skipped.items() if n}
-        worry = any(r != "missing_partner" for r in bad) or bad.get("missing_partner", 0) > 1
-        text = ", ".join(f"{r} {n}" for r, n in bad.items()) or "none"
-        message = (f"{c['frames']} frames, {c['pairs']} pairs, {c['profiles_published']} profiles; "
-                   f"skipped {c['skipped']}: {text}")
+        t0, frames0, lost0, skipped0, pairs0, busy0 = self._diag_base
+        if advance:
+            self._diag_base = (now, c["frames"], self.frames_lost, c["skipped"], c["pairs"], self.core.process_s)
+        w = diag.PipelineWindow(window_s=max(now - t0, 1e-6), frames=c["frames"] - frames0,
+                                lost=self.frames_lost - lost0, skipped=c["skipped"] - skipped0,
+                                pairs=c["pairs"] - pairs0, busy_s=self.core.process_s - busy0,
+                                since_frame_s=None if self._last_frame_s is None else now - self._last_frame_s,
+                                last_skip=self.last_skip)
+        level, message = diag.pipeline_level(w)
         if math.isfinite(self.albedo_sd):
             message += f"; albedo SD {self.albedo_sd:.4f}"
-        values = [KeyValue(key=k, value=str(v)) for k, v in c.items()]
-        values.append(KeyValue(key="albedo_sd", value=f"{self.albedo_sd:.5f}"))
-        if self.last_skip:
-            values.append(KeyValue(key="last_skip", value=self.last_skip))
-        status = DiagnosticStatus(level=DiagnosticStatus.WARN if worry else DiagnosticStatus.OK,
-                                  name="vision_ps: dps_pipeline", hardware_id="", message=message, values=values)
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        values = dict(c)
+        values.update({"frames_lost": self.frames_lost, "window_s": w.window_s, "frames_in_window": w.frames,
+                       "frames_lost_in_window": w.lost, "skipped_in_window": w.skipped, "pairs_in_window": w.pairs,
+                       "frame_rate_hz": w.frames / w.window_s, "used_rate_hz": w.used_rate_hz,
+                       "expected_rate_hz": w.arrival_rate_hz, "pair_rate_hz": w.pairs / w.window_s,
+                       "busy_fraction": w.busy_s / w.window_s,
+                       "since_last_frame_s": "never" if w.since_frame_s is None else w.since_frame_s,
+                       "albedo_sd": f"{self.albedo_sd:.5f}", "last_skip": self.last_skip or "none"})
+        return level, message, values
 
 
 def main(argv=None) -> int:

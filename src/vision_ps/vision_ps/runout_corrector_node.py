@@ -8,20 +8,27 @@ messages and keeps the encoder log for the pass schedule.
 
 Inputs: RunoutReference (latched: the static one from runout_reference, an operator's, and this
 node's own), ControllerStatus (which revision is in use), SpindleSample + FeedSample (table
-position and spindle angle on one time base).  Every estimate, refusal and update is reported on
-/diagnostics with its reason.
+position and spindle angle on one time base).
+
+Diagnostics: "runout_corrector: correction" (hardware_id "cutterhead", whose run-outs it corrects) at
+1 Hz, after every pass and at once on ERROR: phase, passes, quality messages per second, the pass rate
+against the highest the schedule allows (rpm / (settle + sample revolutions)), every estimate, refusal
+and update with its reason, the last pass as JSON.  Levels: ``planer_tools.diagnostics.corrector_level``
+(ERROR diverging or no usable reference, WARN a reference, quality or estimate ignored, failed or refused).
 """
 from __future__ import annotations
 
 import json
 import math
 import sys
+import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
 from planer_msgs.msg import ControllerStatus, FeedSample, RunoutReference, SpindleSample, SurfaceProfile, SurfaceQuality
 from planer_tools import contract
+from planer_tools import diagnostics as diag
+from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
 
@@ -29,6 +36,9 @@ from .correction_cycle import CorrectionCycle, CycleConfig
 from .encoder_log import EncoderLog
 from .marks import knife_bottom_angles_from_counts
 from .secondary_loop import LoopConfig
+
+DIAGNOSTIC_TASK = "correction"   # status name "runout_corrector: correction"
+HARDWARE_ID = "cutterhead"       # the knives whose run-outs it corrects
 
 
 def _finite(values) -> list:
@@ -63,20 +73,25 @@ class RunoutCorrectorNode(Node):
             max_abs_runout_um=max_runout if max_runout > 0 else None, loop=loop))
         self.encoders = EncoderLog(d("history_samples", 200000, "spindle/feed samples kept for the pass schedule",
                                      int_range=(100, 10_000_000)))
+        self.loop_config = loop
         self.references_published = 0
         self.references_refused = 0
+        self.qualities = 0
+        self.qualities_ignored = 0
+        self.estimates_failed = 0
+        self.estimates_refused = 0
         self.last_reason = ""
+        self._diag_base = (time.monotonic(),) + self._event_counts()
         self._feed: FeedSample | None = None
         self._rpm = math.nan
         self._base: RunoutReference | None = None   # the message the corrections copy their pulse shape from
         self.pub = self.create_publisher(RunoutReference, contract.RUNOUT_REFERENCE, contract.LATCHED)
-        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
+        self.diagnostics = DiagnosticReporter(self, DIAGNOSTIC_TASK, HARDWARE_ID, self._judge)
         self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         self.create_subscription(ControllerStatus, contract.CONTROLLER_STATUS, self._on_status, contract.RESULTS)
         self.create_subscription(SurfaceQuality, contract.SURFACE_QUALITY, self._on_quality, contract.RESULTS)
         self.create_subscription(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
         self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_spindle, contract.CONTROL_STREAM)
-        self.create_timer(1.0, self._publish_diagnostics)
 
     # --- inputs ---
     def _on_feed(self, msg: FeedSample):
@@ -99,6 +114,7 @@ class RunoutCorrectorNode(Node):
         except ValueError as exc:
             self.references_refused += 1
             self._report(f"reference ignored: {exc}")
+            self.diagnostics.check()
             return
         self._base = msg
 
@@ -110,8 +126,10 @@ class RunoutCorrectorNode(Node):
     def _on_quality(self, msg: SurfaceQuality):
         if msg.source != SurfaceProfile.SOURCE_MEASURED or msg.heights_normalised:
             return   # heights without a scale cannot give run-outs in um
+        self.qualities += 1
         n = len(msg.mark_knife)
         if not (len(msg.mark_left_mm) == len(msg.mark_right_mm) == len(msg.mark_bottom_um) == n):
+            self.qualities_ignored += 1
             self._report(f"quality ignored: {n} knives for {len(msg.mark_left_mm)}/{len(msg.mark_right_mm)}/"
                          f"{len(msg.mark_bottom_um)} cusps/cusps/bottoms; expected one of each per mark")
             return
@@ -127,9 +145,12 @@ class RunoutCorrectorNode(Node):
             result = self.cycle.step(*log, self._feed.speed_mm_s, self._rpm)
         except ValueError as exc:
             self.cycle.discard()        # not the same marks again and again
+            self.estimates_failed += 1
             self._report(f"estimate failed, marks discarded: {exc}")
             return
         upd = result.update
+        if not (upd.applied or upd.converged):
+            self.estimates_refused += 1
         self._report(f"pass {result.pass_number} (revision {result.revision}): {upd.reason}; estimate "
                      f"{[round(v, 2) for v in result.estimate.runout_um]} um from {result.marks} marks")
         if upd.applied and not upd.converged and self._base is not None:
@@ -142,7 +163,7 @@ class RunoutCorrectorNode(Node):
             self._base = out
             self.pub.publish(out)
             self.references_published += 1
-        self._publish_diagnostics()
+        self.diagnostics.publish(advance=False)
 
     def _report(self, reason: str):
         self.last_reason = reason
@@ -154,22 +175,48 @@ class RunoutCorrectorNode(Node):
                 "references_ignored": self.references_refused, "phase": self.cycle.phase,
                 "revision": self.cycle.revision}
 
-    def _publish_diagnostics(self):
-        values = [KeyValue(key=k, value=str(v)) for k, v in self.counters().items()]
+    def _event_counts(self) -> tuple:
+        return (self.qualities, self.qualities_ignored, self.references_refused, self.estimates_failed,
+                self.estimates_refused, self.cycle.passes)
+
+    def _applied_estimates_um(self) -> tuple:
+        """Largest finite |estimate| [um] of each recent applied pass, oldest first."""
+        return tuple(max((abs(v) for v in r.estimate.runout_um if math.isfinite(v)), default=0.0)
+                     for r in self.cycle.results if r.update.applied)[-diag.DIVERGING_PASSES:]
+
+    def _judge(self, advance: bool):
+        """(level, message, values) over the window since the last 1 Hz report; ``advance`` starts the next."""
+        now = time.monotonic()
+        counts = self._event_counts()
+        t0, *base = self._diag_base
+        if advance:
+            self._diag_base = (now,) + counts
+        qualities, ignored, refs, failed, refused, passes = (a - b for a, b in zip(counts, base))
+        w = diag.CorrectorWindow(phase=self.cycle.phase, window_s=max(now - t0, 1e-6), qualities=qualities,
+                                 qualities_ignored=ignored, references_ignored=refs, estimates_failed=failed,
+                                 refused=refused, passes=passes, has_reference=self.cycle.runout_um is not None,
+                                 estimates_um=self._applied_estimates_um(),
+                                 converged_um=self.loop_config.converged_um, last_reason=self.last_reason)
+        level, message = diag.corrector_level(w)
+        if level == diag.OK and self.last_reason:
+            message = self.last_reason
+        revs_per_pass = self.cycle.config.settle_revs + self.cycle.config.sample_revs
+        values = dict(self.counters())
+        values.update({"qualities": self.qualities, "qualities_ignored": self.qualities_ignored,
+                       "estimates_failed": self.estimates_failed, "estimates_refused": self.estimates_refused,
+                       "window_s": w.window_s, "qualities_in_window": w.qualities, "passes_in_window": w.passes,
+                       "quality_rate_hz": w.qualities / w.window_s, "pass_rate_hz": w.passes / w.window_s,
+                       "expected_pass_rate_hz": self._rpm / 60.0 / revs_per_pass if self._rpm > 0 else "unknown",
+                       "last_reason": self.last_reason or "none"})
         if self.cycle.results:   # the last pass, as JSON (NaN -> null) for tools that read diagnostics
             last = self.cycle.results[-1]
-            values += [KeyValue(key=k, value=json.dumps(v)) for k, v in (
+            values.update({k: json.dumps(v) for k, v in (
                 ("last_pass_revision", last.revision), ("last_pass_reference_um", _finite(last.runout_um)),
                 ("last_estimate_um", _finite(last.estimate.runout_um)), ("last_window_mm", _finite(last.window_mm)),
                 ("last_marks", last.marks), ("last_applied", last.update.applied),
                 ("last_converged", last.update.converged), ("last_update", last.update.reason),
-                ("last_new_reference_um", _finite(last.update.runout_um)))]
-        level = DiagnosticStatus.WARN if self.references_refused else DiagnosticStatus.OK
-        msg = DiagnosticArray(status=[DiagnosticStatus(level=level, name="vision_ps: runout_corrector",
-                                                       hardware_id="", message=self.last_reason or self.cycle.phase,
-                                                       values=values)])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+                ("last_new_reference_um", _finite(last.update.runout_um)))})
+        return level, message, values
 
 
 def main(argv=None) -> int:
