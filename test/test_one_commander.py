@@ -51,7 +51,7 @@ class Recorder(Node):
 
     def _on_diagnostics(self, msg):
         for st in msg.status:
-            if st.name == "plant_sim: spindle_plant" and st.level == DiagnosticStatus.ERROR:
+            if st.name == "spindle_plant: driver" and st.level == DiagnosticStatus.ERROR:
                 self.errors.append((time.monotonic(), st.message))
 
 

@@ -91,6 +91,20 @@ class CommandBuffer:
         self.applied = (vb, vd)
         return vb, vd, src, m
 
+    def zero_for(self, n: int) -> tuple:
+        """(V_B, V_D, ZERO, command index) for period n of a disarmed driver: 0 V through the slew limit
+        whatever the commands; counted as a zero period, never a watchdog trip (the driver chose it)."""
+        vb, vd = self._limited(0.0, 0.0)
+        self.counts[ZERO] += 1
+        self._last_source = ZERO
+        self.applied = (vb, vd)
+        return vb, vd, ZERO, self.index
+
+    def forget(self) -> None:
+        """Drop the newest command and its horizon (re-armed: no voltage from before applies again)."""
+        self._v, self._hb, self._hd = (0.0, 0.0), [], []
+        self.index = -1
+
     def _limited(self, vb: float, vd: float) -> tuple:
         return self._one(vb, self.applied[0]), self._one(vd, self.applied[1])
 

@@ -21,8 +21,24 @@ What a period gets when its command is missing (the command horizon's prediction
 voltage, or 0 V through the slew limit): ``command_buffer.CommandBuffer``; each sample says what
 was applied over the period it closes and where it came from, and /diagnostics counts each kind.
 
+Lifecycle (a managed node, rclpy.lifecycle; a driver as ros2_control's hardware interface): unconfigured
+(no machine, no samples) -> configure (parameters read, machine, command buffer, recorder, the loop) ->
+inactive -> activate -> active (commands applied) -> deactivate -> inactive -> cleanup -> unconfigured.
+Inactive, the loop runs as when active in both modes (samples, feed and ground truth flow: state is read
+while inactive), but the actuators get 0 V whatever the commands, reached through the command buffer's slew
+limit from the voltage last applied; such commands are counted (``ignored_commands``) and, in lock-step,
+an answer still closes its period, so nothing waits for a timeout.  Activate arms the driver from a clean
+buffer (no command or horizon from before applies) and clears the refused-sender ERROR: deactivate +
+activate clears a fault.  ``autostart`` (read-only, default true) configures and activates in the
+constructor, where a bad parameter is still a ValueError (one line, exit 2).
+
+Diagnostics: "spindle_plant: driver" on /diagnostics at 1 Hz (and at once on a refused command): the
+counters, the lifecycle state and the samples per second over the report window against control_rate_hz
+(WARN beyond ``diagnostics.RATE_TOLERANCE`` in real time only; lock-step runs at the controller's pace).
+Inactive or unconfigured is OK, saying so.
+
 ``truth_log_path``: keep the last ``truth_log_s`` of ground truth (cutterhead position, true
-angle, applied voltage) and write it as .npz at shutdown, with the driver's deadline counters.
+angle, applied voltage) and write it as .npz at cleanup or shutdown, with the driver's deadline counters.
 The rows are the machine's integration sub-steps (0.1 ms, rig and family), the same trajectory the
 in-process scenarios record at 10 kHz.
 
@@ -45,13 +61,14 @@ from concurrent.futures import ProcessPoolExecutor
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 
 import numpy as np
 
 from planer_msgs.msg import (ActuatorCommand, FeedSample, MachiningParameters, SpindleSample, SurfaceProfile,
                              SurfaceQuality)
 from planer_tools import contract
+from planer_tools import diagnostics as diag
 from planer_tools.surface_stats import has_own_trough, rmax, width_sd_mm
 from planer_tools.graph import publishers_on
 from planer_tools.node_main import run_node
@@ -72,6 +89,9 @@ INTRUSION_HOLD_S = 2.0    # /diagnostics stays at ERROR this long after a refuse
 MAX_BEHIND_PERIODS = 1000  # real time: further behind than this, overdue samples are skipped, not published
 LATENCY_BIN_US = 10.0     # histogram of sample -> fresh command latency (bounded memory for soaks)
 LATENCY_BINS = 10_000     # up to 100 ms
+DIAGNOSTICS_PERIOD_S = 1.0  # /diagnostics report period (and at once on a refused command)
+DIAGNOSTIC_TASK = "driver"  # status name "spindle_plant: driver"
+HARDWARE_ID = "simulated-spindle"
 
 
 class _TruthLog:
@@ -132,34 +152,98 @@ def _cut_block(block):
     return block.cut()
 
 
-class SpindlePlantNode(Node):
+class SpindlePlantNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__("spindle_plant", **kwargs)
-        p = self._declare_parameters()
+        self.autostart = declare(self, "autostart", True, "configure and activate at start (false: start "
+                                 "unconfigured: no machine, no samples, until configured and activated)",
+                                 read_only=True)
+        self._declare_parameters()
+        self.machine = None              # built by configure, dropped by cleanup
+        self.lock = None                 # the commander lock, built by configure
+        self._armed = False              # active: commands are applied; otherwise 0 V whatever arrives
+        self._armed_from = 0             # commands answering samples before the activation are stale
+        self._loop_timers = []
+        self._cutter = None
+        self.truth = self._truth_rows = None
+        self.ignored_commands = 0        # commands that arrived while not active (node lifetime)
+        self.finished = False
+        self._reset_counters()
+        self._command_publishers = set()  # fully qualified names publishing on the command topic (graph)
+        self._undiscovered = 0            # publishers there whose node the graph does not know yet
+        self._graph_checked_s = -1.0
+
+        self.sample_pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
+        self.feed_pub = self.create_publisher(FeedSample, contract.FEED_SAMPLE, contract.CONTROL_STREAM)
+        self.surface_pub = self.create_publisher(SurfaceProfile, contract.GROUND_TRUTH_PROFILE,
+                                                 contract.GROUND_TRUTH_STREAM)
+        self.quality_pub = self.create_publisher(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, contract.RESULTS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
+        self._diag_name = diag.status_name(self.get_name(), DIAGNOSTIC_TASK)
+        self._diag_base = (time.monotonic(), 0)   # report window start: time, samples published
+        self._command_sub = self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND,
+                                                     self._on_command, contract.CONTROL_STREAM)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self.create_timer(GRAPH_POLL_S, self._poll_commanders)
+        self._configure_error = None
+        self._starting = self.autostart          # a configure refusal is raised by the constructor, not logged
+        if self.autostart:
+            if self.trigger_configure() is not TransitionCallbackReturn.SUCCESS:
+                error = self._configure_error
+                self.destroy_node()
+                raise error if error is not None else PlantParameterError("spindle_plant: configure failed")
+            self.trigger_activate()
+        self._starting = False
+
+    def _reset_counters(self):
+        self.sample_index = 0           # the last sample published (control periods)
+        self.answered = True            # the last published sample has its command
+        self.samples_published = 0
+        self.missed = 0                 # periods closed without their fresh command (lock-step timeouts, deadlines)
+        self.stale_commands = 0         # duplicates, out of order, or answering a sample not published yet
+        self.late_commands = 0          # answering an earlier sample: too late to apply, their horizon is used
+        self.late_samples = 0           # real time: published more than one period after they were due
+        self.skipped_samples = 0        # real time: never published, the node was too far behind
+        self.profiles_published = 0
+        self._applied_source, self._applied_index = FRESH, -1
+        self._t0 = None                 # real time: wall time at which sample 0 was due
+        self._pace_start = None         # (wall, simulated) time when pacing began
+        self._publish_wall = np.zeros(1024)
+        self._latency_hist = np.zeros(LATENCY_BINS + 1, dtype=np.int64)
+        self._intrusion_s = -math.inf     # wall time of the latest refused command
+        self._intruders_reported = set()
+        self._last_publish_wall = 0.0
+        self._watchdog_wall = math.inf      # lock-step: wall time of the latest timeout check
+        self._deferred = -1                 # lock-step: the sample whose timeout a stall deferred
+
+    # --- lifecycle ---
+    def _configure(self):
+        """Parameters, machine, command buffer, recorder, truth log and the loop's timers; raises
+        PlantParameterError (a ValueError) on a bad value."""
+        p = self._read_parameters()
         self.mode = p["mode"]
         self.max_samples = p["max_samples"]
         self.lockstep_timeout_s = p["lockstep_timeout_s"]
         self.max_speed = p["lockstep_max_speed"]
-        self._pace_start = None         # (wall, simulated) time when pacing began
         self.feed_every = p["feed_every_samples"]
         self.command_timeout_periods = p["command_timeout_periods"]
         self.period_s = 1.0 / p["control_rate_hz"]
         self.truth_log_path = p["truth_log_path"]
-        self.machine = SimulatedSpindle(self._config(p), seed=p["seed"])
-        self.probe_oversampling = self._check_probe_oversampling(p["probe_oversampling"], p["preset"])
+        machine = SimulatedSpindle(self._config(p), seed=p["seed"])
+        self.probe_oversampling = self._check_probe_oversampling(machine, p["probe_oversampling"], p["preset"])
         self._probe_rows = None          # the machine's probe readings at every sub-step of the last period
         self._sub_a = self._sub_b = array.array("d")     # what the next sample publishes
         if self.probe_oversampling > 1:
-            rows = self.machine.truth_substeps
+            rows = machine.truth_substeps
             self._probe_rows = np.zeros((rows, 2))
             every = rows // self.probe_oversampling
             self._probe_pick = slice(every - 1, None, every)   # ..., the period end last
         self.truth = self._truth_rows = None
         if self.truth_log_path:          # rows at the integration sub-steps (rig: 0.1 ms) between the samples
-            rows = self.machine.truth_substeps
+            rows = machine.truth_substeps
             self.truth = _TruthLog(p["truth_log_s"], self.period_s / rows)
             self._truth_rows = np.zeros((rows, 2))
-        self.machine.set_feed_speed(p["feed_speed_mm_s"])
+        machine.set_feed_speed(p["feed_speed_mm_s"])
         self.recorder = None
         if p["surface_revs"] > 0:
             self.recorder = SurfaceRecorder(p["knife_radii_mm"], p["knife_positions_counts"], p["rpm"],
@@ -169,39 +253,12 @@ class SpindlePlantNode(Node):
                                              knife_radii_mm=list(p["knife_radii_mm"]),
                                              spindle_speed_rpm=p["rpm"], feed_speed_mm_s=p["feed_speed_mm_s"])
         self.buffer = CommandBuffer(150.0, p["slew_limit_v_per_s"] * self.period_s, p["command_timeout_periods"])
-        self.sample_index = 0           # the last sample published (control periods)
-        self.answered = True            # the last published sample has its command
-        self.samples_published = 0
-        self.missed = 0                 # periods closed without their fresh command (lock-step timeouts, deadlines)
-        self.stale_commands = 0         # duplicates, out of order, or answering a sample not published yet
-        self.late_commands = 0          # answering an earlier sample: too late to apply, their horizon is used
-        self.late_samples = 0           # real time: published more than one period after they were due
-        self.skipped_samples = 0        # real time: never published, the node was too far behind
-        self._applied_source, self._applied_index = FRESH, -1
-        self._t0 = None                 # real time: wall time at which sample 0 was due
-        self._publish_wall = np.zeros(1024)
-        self._latency_hist = np.zeros(LATENCY_BINS + 1, dtype=np.int64)
         self.lock = CommanderLock(p["commander"])   # the one sender whose commands are applied
-        self._command_publishers = set()  # fully qualified names publishing on the command topic (graph)
-        self._undiscovered = 0            # publishers there whose node the graph does not know yet
-        self._graph_checked_s = -1.0
-        self._intrusion_s = -math.inf     # wall time of the latest refused command
-        self._intruders_reported = set()
-        self.profiles_published = 0
+        self._reset_counters()
         self.finished = False
-        self._last_publish_wall = 0.0
-        self._watchdog_wall = math.inf      # lock-step: wall time of the latest timeout check
-        self._deferred = -1                 # lock-step: the sample whose timeout a stall deferred
-
-        self.sample_pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
-        self.feed_pub = self.create_publisher(FeedSample, contract.FEED_SAMPLE, contract.CONTROL_STREAM)
-        self.surface_pub = self.create_publisher(SurfaceProfile, contract.GROUND_TRUTH_PROFILE,
-                                                 contract.GROUND_TRUTH_STREAM)
-        self.quality_pub = self.create_publisher(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, contract.RESULTS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
-        self._command_sub = self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND,
-                                                     self._on_command, contract.CONTROL_STREAM)
-        period = self.machine.config.control_period_s
+        self.machine = machine
+        self._diag_base = (time.monotonic(), 0)
+        period = machine.config.control_period_s
         # Real time: a cut takes ~6 ms of numpy/Python, which in a thread starves the loop of the GIL
         # (measured: ~1000 missed deadlines/min, 27 ms gaps). It runs in its own process instead.
         self._cutter = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) \
@@ -209,16 +266,72 @@ class SpindlePlantNode(Node):
         if self.mode == "realtime":
             # A worker holding the GIL would delay the loop by up to the 5 ms default switch interval.
             sys.setswitchinterval(min(sys.getswitchinterval(), period / 5))
-            self.create_timer(period, self._on_realtime_tick)
+            self._loop_timers = [self.create_timer(period, self._on_realtime_tick)]
         else:
             # Starts the loop once a controller listens; afterwards only catches missed answers.
-            self.create_timer(min(self.lockstep_timeout_s / 2, 0.05), self._on_lockstep_watchdog)
-        self.create_timer(1.0, self._publish_diagnostics)
-        self.create_timer(GRAPH_POLL_S, self._poll_commanders)
+            self._loop_timers = [self.create_timer(min(self.lockstep_timeout_s / 2, 0.05), self._on_lockstep_watchdog)]
+
+    def _release_configuration(self):
+        """Back to unconfigured: no loop, no machine; the truth log written, the cut worker stopped."""
+        for timer in self._loop_timers:
+            self.destroy_timer(timer)
+        self._loop_timers = []
+        if self._cutter is not None:
+            self._cutter.shutdown(wait=True, cancel_futures=True)
+            self._cutter = None
+        if self.truth is not None and self.machine is not None:
+            try:
+                self.truth.write(self.truth_log_path, self.deadline_counters())
+            except OSError as exc:
+                self.get_logger().error(f"truth log {self.truth_log_path} not written: {exc}")
+        self.truth = self._truth_rows = None
+        self.machine = None
+
+    def on_configure(self, state: State) -> TransitionCallbackReturn:
+        self._configure_error = None
+        try:
+            self._configure()
+        except ValueError as exc:       # a bad parameter value (with autostart: one line and exit 2)
+            self._configure_error = exc
+            self._release_configuration()
+            if not self._starting:
+                self.get_logger().error(f"configure refused: {' '.join(str(exc).split())}")
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        self.buffer.forget()                    # no command or horizon from before applies
+        self._armed_from = self.sample_index
+        self._intrusion_s, self._intruders_reported = -math.inf, set()
+        self._armed = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        self._armed = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        self._release_configuration()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
+        self._armed = False
+        self._release_configuration()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: State) -> TransitionCallbackReturn:
+        self._armed = False
+        self._release_configuration()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _state_label(self) -> str:
+        if self._armed:
+            return "active"
+        return "inactive" if self.machine is not None else "unconfigured"
 
     # --- parameters ---
-    def _declare_parameters(self) -> dict:
-        # Every parameter is read once, at start (the machine, its buffers and timers are built from them):
+    def _declare_parameters(self) -> None:
+        # Every parameter is read at configure (the machine, its buffers and timers are built from them):
         # read-only, so that a set at run time is refused ("read-only") rather than accepted and ignored.
         d = lambda *a, **k: declare(self, *a, read_only=True, **k)  # noqa: E731
         p = {
@@ -267,6 +380,11 @@ class SpindlePlantNode(Node):
             "surface_spacing_mm": d("surface_spacing_mm", 0.01, "ground-truth profile spacing [mm], 0.001..0.1",
                                     float_range=(0.001, 0.1)),
         }
+        self._parameter_names = tuple(p)
+
+    def _read_parameters(self) -> dict:
+        """The parameters' values, checked; raises PlantParameterError on a bad one."""
+        p = {name: self.get_parameter(name).value for name in self._parameter_names}
         if p["mode"] not in MODES:
             raise PlantParameterError(f"parameter mode = {p['mode']!r}: expected one of {MODES}")
         rate = p["control_rate_hz"]
@@ -297,8 +415,9 @@ class SpindlePlantNode(Node):
             raise PlantParameterError(f"parameter feed_every_samples = {p['feed_every_samples']}: expected >= 1")
         return p
 
-    def _check_probe_oversampling(self, n: int, preset: str) -> int:
-        rows = self.machine.truth_substeps
+    @staticmethod
+    def _check_probe_oversampling(machine, n: int, preset: str) -> int:
+        rows = machine.truth_substeps
         if n == 0:
             return rows
         allowed = [k for k in range(1, rows + 1) if rows % k == 0]
@@ -361,9 +480,12 @@ class SpindlePlantNode(Node):
         """Close period n -> n+1: the voltages the command buffer picks, held over the machine's
         steps; record the truth log and the cut surface."""
         n = self.sample_index
-        vb, vd, src, m = self.buffer.voltages_for(n)
-        if src != FRESH and self.samples_published:
-            self.missed += 1
+        if self._armed:
+            vb, vd, src, m = self.buffer.voltages_for(n)
+            if src != FRESH and self.samples_published:
+                self.missed += 1
+        else:
+            vb, vd, src, m = self.buffer.zero_for(n)    # disarmed: 0 V through the slew limit
         probes = self._probe_rows
         if self.truth is None:
             r = self.machine.step(vb, vd) if probes is None else self.machine.step(vb, vd, probes=probes)
@@ -395,7 +517,7 @@ class SpindlePlantNode(Node):
         """Refresh who publishes commands; release the lock when the locked commander has gone."""
         self._command_publishers, self._undiscovered = publishers_on(self, contract.ACTUATOR_COMMAND)
         self._graph_checked_s = time.monotonic()
-        if gone := self.lock.release_if_gone(self._command_publishers, self._undiscovered):
+        if self.lock is not None and (gone := self.lock.release_if_gone(self._command_publishers, self._undiscovered)):
             self.get_logger().warning(f"commander {gone} left the graph: the next valid sender takes over")
 
     def _obeys(self, msg: ActuatorCommand) -> bool:
@@ -414,15 +536,27 @@ class SpindlePlantNode(Node):
         if name not in self._intruders_reported:
             self._intruders_reported.add(name)
             self.get_logger().error(f"command from {name} refused: {verdict.reason}")
-            self._publish_diagnostics()       # at once, not at the next 1 Hz report
+            self._publish_diagnostics(advance=False)   # at once, not at the next 1 Hz report
         return False
 
     def _on_command(self, msg: ActuatorCommand):
+        if self.machine is None:
+            self.ignored_commands += 1     # unconfigured: no machine
+            return
         if not self._obeys(msg):
             return                     # never applied, counted per claimed sender
         k = msg.sample_index
-        if k > self.sample_index or k <= self.buffer.index:
+        if k > self.sample_index or k <= self.buffer.index or k < self._armed_from:
             self.stale_commands += 1   # duplicated, out of order, or for a sample not published: never applied
+            return
+        if not self._armed:
+            self.ignored_commands += 1     # inactive: 0 V; an answer still closes its period in lock-step
+            if k == self.sample_index and not self.answered:
+                self.answered = True
+                if self.mode == "lockstep":
+                    self._advance()
+                    self._pace()
+                    self._publish_sample()
             return
         # The plant core clamps NaN / beyond +-150 V and counts them (never integrated).
         self.buffer.offer(k, msg.voltage_b_v, msg.voltage_d_v, msg.horizon_voltage_b_v, msg.horizon_voltage_d_v)
@@ -493,6 +627,7 @@ class SpindlePlantNode(Node):
         now = time.monotonic()
         if self._t0 is None:
             self._t0 = now
+            self._diag_base = (now, self.samples_published)     # the rate window starts with the loop
             self._publish_sample()
             return
         due = int((now - self._t0) / self.period_s + 0.5)   # nearest: timer jitter of +-T/2 is not lateness
@@ -548,13 +683,8 @@ class SpindlePlantNode(Node):
             mark_bottom_um=np.where(own, np.asarray(t.bottom_um, np.float64), np.nan).tolist())
 
     def destroy_node(self):
-        if self._cutter is not None:
-            self._cutter.shutdown(wait=True, cancel_futures=True)
-        if self.truth is not None:
-            try:
-                self.truth.write(self.truth_log_path, self.deadline_counters())
-            except OSError as exc:
-                self.get_logger().error(f"truth log {self.truth_log_path} not written: {exc}")
+        self._armed = False
+        self._release_configuration()
         return super().destroy_node()
 
     @property
@@ -589,24 +719,49 @@ class SpindlePlantNode(Node):
                 **{k: c[k] for k in (*SOURCES, "driver_watchdog_trips", "late", "skipped", "late_commands",
                                      "latency_p50_us", "latency_p99_us")}}
 
-    def _publish_diagnostics(self):
+    def _publish_diagnostics(self, advance: bool = True):
+        """The driver's status on /diagnostics; ``advance``: the 1 Hz report, which starts a new rate window."""
+        now = time.monotonic()
+        t0, samples0 = self._diag_base
+        if advance:
+            self._diag_base = (now, self.samples_published)
+        state = self._state_label()
+        if self.machine is None:
+            self._send_status(diag.OK, "unconfigured (lifecycle): no machine, no samples", diag.key_values(
+                {"lifecycle_state": state, "ignored_commands": self.ignored_commands}))
+            return
         c = self.counters()
-        bad = c["clamped_commands"] + c["nonfinite_commands"]
+        counted = [(k, str(v)) for k, v in c.items()]
+        rate_hz = (self.samples_published - samples0) / max(now - t0, 1e-6)
+        expected_hz = 1.0 / self.period_s
+        judged = self._armed and self.mode == "realtime" and not self.finished   # lock-step: the controller's pace
+        rate = {"lifecycle_state": state, "ignored_commands": self.ignored_commands, "sample_rate_hz": rate_hz,
+                "expected_rate_hz": expected_hz, "rate_checked": judged}
         message = (f"{c['clamped_commands']} commands clamped to +-150 V, {c['nonfinite_commands']} non-finite, "
                    f"{c['missed']} missed ({self.mode}): periods {c['fresh']} fresh, {c['predicted']} predicted, "
                    f"{c['held']} held, {c['zero']} zero, {c['driver_watchdog_trips']} watchdog trips; "
-                   f"samples {c['late']} late, {c['skipped']} skipped")
+                   f"samples {c['late']} late, {c['skipped']} skipped; {rate_hz:.0f} samples/s")
+        if not self._armed:
+            self._send_status(diag.OK, f"inactive (lifecycle): 0 V whatever the commands "
+                              f"({self.ignored_commands} ignored); " + message, diag.key_values(rate) + counted)
+            return
         # a missed deadline the horizon covered costs nothing: only held/zero periods and skips warn
         unsafe = c["held"] + c["driver_watchdog_trips"] + c["skipped"]
-        level = DiagnosticStatus.WARN if bad or unsafe else DiagnosticStatus.OK
-        if time.monotonic() - self._intrusion_s < INTRUSION_HOLD_S:
-            level = DiagnosticStatus.ERROR
+        bad = c["clamped_commands"] + c["nonfinite_commands"]
+        level = diag.worst(diag.WARN if bad or unsafe else diag.OK,
+                           diag.rate_level(rate_hz, expected_hz, judged))
+        if level == diag.WARN and (problem := judged and diag.rate_problem(rate_hz, expected_hz)):
+            message = f"{problem}; " + message
+        if now - self._intrusion_s < INTRUSION_HOLD_S:
+            level = diag.ERROR
             others = ", ".join(f"{n} ({k})" for n, k in sorted(self.lock.refused.items()))
             message = f"commands from other senders refused: {others}; obeying {c['commander']}; " + message
-        values = [KeyValue(key=k, value=str(v)) for k, v in c.items()]
-        values += [KeyValue(key=f"refused_from {n}", value=str(k)) for n, k in sorted(self.lock.refused.items())]
-        status = DiagnosticStatus(level=level, name="plant_sim: spindle_plant", hardware_id="simulated-spindle",
-                                  message=message, values=values)
+        refused = [(f"refused_from {n}", str(k)) for n, k in sorted(self.lock.refused.items())]
+        self._send_status(level, message, counted + diag.key_values(rate) + refused)
+
+    def _send_status(self, level: int, message: str, values: list):
+        status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, hardware_id=HARDWARE_ID,
+                                  message=message, values=[KeyValue(key=k, value=v) for k, v in values])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)

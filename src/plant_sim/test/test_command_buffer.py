@@ -65,6 +65,18 @@ def test_a_horizon_that_ends_at_0_v_is_no_trip():
     assert b.watchdog_trips == 0
 
 
+def test_disarmed_the_driver_ramps_to_0_v_whatever_it_holds_and_forget_drops_the_old_command():
+    b = _buffer()
+    b.offer(0, -150.0, 150.0, [-150.0] * 10, [150.0] * 10)
+    b.voltages_for(0)
+    out = [b.zero_for(n) for n in range(1, 4)]
+    assert [o[:3] for o in out] == [(-50.0, 50.0, ZERO), (0.0, 0.0, ZERO), (0.0, 0.0, ZERO)]
+    assert b.watchdog_trips == 0                                   # chosen, not a trip
+    b.forget()
+    assert b.voltages_for(4)[:3] == (0.0, 0.0, ZERO)               # the old horizon never applies again
+    assert b.watchdog_trips == 0 and b.counters()["zero"] == 4
+
+
 @pytest.mark.parametrize("kw", [{"voltage_limit_v": 0.0}, {"slew_v_per_period": float("nan")}, {"hold_periods": 0}])
 def test_bad_settings_are_refused(kw):
     with pytest.raises(ValueError, match=next(iter(kw))):
