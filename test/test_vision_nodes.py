@@ -91,7 +91,7 @@ def _match(measured_x, true_x, tol_mm=0.3):
 def test_camera_and_pipeline_measure_the_ground_truth_marks(ros_context, spin_nodes, wait_for):
     surf, x, h = _ground_truth()
     camera = DpsCameraNode(context=ros_context, parameter_overrides=_params(
-        height_px=ROWS, view_offset_mm=VIEW_MM, bits=12, seed=3, exposure_s=1e-3))
+        height_px=ROWS, cutterhead_offset_mm=VIEW_MM, bits=12, seed=3, exposure_s=1e-3))
     pipe_common = dict(height_px=ROWS, cutterhead_offset_mm=VIEW_MM, profile_every_pairs=4)
     pipe = DpsPipelineNode(context=ros_context, parameter_overrides=_params(knife_radius_mm=60.0, **pipe_common))
     pipe_norm = DpsPipelineNode(context=ros_context, namespace="normalised",

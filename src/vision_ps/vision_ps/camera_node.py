@@ -6,7 +6,21 @@ SurfaceProfiles) to the source, polls ``device``/``folder`` sources at ``fps``, 
 frames the source gives and reports its counters on /diagnostics.  A ``sim`` frame is stamped by
 interpolating the FeedSample stamps at its trigger count, a ``device`` frame with the latest FeedSample's,
 a ``folder`` frame with the node's clock.  The node stops (``finished``) after ``max_frames`` frames or at
-the end of a file source.
+the end of a file source.  ``cutterhead_offset_mm``: the camera axis downstream of the cutterhead axis
+(dps_pipeline's parameter of the same name).
+
+Lifecycle (a managed node, rclpy.lifecycle): unconfigured -> configure (parameters read and checked, the frame
+source built) -> inactive -> activate -> active (frames published) -> deactivate -> inactive -> cleanup ->
+unconfigured.  Inactive, no frame is triggered or rendered; the ground truth is still buffered (the wood under
+the camera is there whatever the camera does; what has passed the camera is forgotten), so frames resume at
+activate without a gap, triggering afresh at the current feed position.  ``autostart`` (read-only, default
+true) configures and activates in the constructor, where a bad parameter is still a ValueError (one line,
+exit 2).
+
+Diagnostics: "dps_camera: camera" on /diagnostics at 1 Hz: the counters, the lifecycle state and the frames
+per second over the report window against ``fps``, WARN beyond ``diagnostics.RATE_TOLERANCE`` for the polled
+sources (device, folder); sim frames follow the feed encoder, so their rate is reported, not judged.
+Inactive or unconfigured is OK, saying so.
 """
 from __future__ import annotations
 
@@ -18,11 +32,12 @@ import time
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from sensor_msgs.msg import Image
 
 from planer_msgs.msg import FeedSample, PhotometricFrame, SurfaceProfile
 from planer_tools import contract
+from planer_tools import diagnostics as diag
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
 
@@ -30,6 +45,10 @@ from . import camera_sim as cs
 from .albedo import SPECIES
 from .frame_sources import SOURCES, make_frame_source
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG, ps_azimuths_problem
+
+
+DIAGNOSTICS_PERIOD_S = 1.0   # /diagnostics report period
+DIAGNOSTIC_TASK = "camera"   # status name "dps_camera: camera"
 
 
 def _stamp(time_s: float) -> Time:
@@ -66,43 +85,121 @@ def frame_message(frame: cs.SimFrame, frame_index: int, stamp: Time | None = Non
     return msg
 
 
-class DpsCameraNode(Node):
+class DpsCameraNode(LifecycleNode):
     frame_message = staticmethod(frame_message)
 
     def __init__(self, **kwargs):
         super().__init__("dps_camera", **kwargs)
-        p = self._declare_parameters()
-        self.p = p
-        self.source = p["source"]
+        self.autostart = declare(self, "autostart", True, "configure and activate at start (false: start "
+                                 "unconfigured: no frame source, no frames, until configured and activated)",
+                                 read_only=True)
+        self._declare_parameters()
+        self.p = None                   # the parameters read at configure
+        self.source = self.get_parameter("source").value
+        self.frame_source = None        # built by configure, dropped by cleanup
+        self._armed = False             # active: frames published
+        self._config_handles = []       # timers and subscriptions that need the frame source
         self.frames_published = 0
         self._first_frame_wall = None
         self._last_frame_wall = None
         self._feed = None               # latest FeedSample
         self._prev_feed = None
-        self.frame_source = None
 
         self.pub = self.create_publisher(PhotometricFrame, contract.PHOTOMETRIC_FRAME, contract.SENSOR_FRAMES)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
+        self._diag_name = diag.status_name(self.get_name(), DIAGNOSTIC_TASK)
+        self._diag_base = (time.monotonic(), 0)   # report window start: time, frames published
         self.create_subscription(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
-        self.frame_source = make_frame_source(p, logger=self.get_logger())
-        if self.frame_source.wants_ground_truth:
-            self.create_subscription(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self._on_ground_truth,
-                                     contract.GROUND_TRUTH_STREAM)
-        if self.frame_source.polled:
-            self.create_timer(1.0 / p["fps"], self._on_tick)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self._configure_error = None
+        self._starting = self.autostart          # a configure refusal is raised by the constructor, not logged
+        if self.autostart:
+            if self.trigger_configure() is not TransitionCallbackReturn.SUCCESS:
+                error = self._configure_error
+                self.destroy_node()
+                raise error if error is not None else ValueError("dps_camera: configure failed")
+            self.trigger_activate()
+        self._starting = False
 
-    # the source's state, read by tests and diagnostics
-    finished = property(lambda self: self.frame_source.finished)
-    unreadable = property(lambda self: self.frame_source.unreadable)
-    triggers_out_of_view = property(lambda self: self.frame_source.triggers_out_of_view)
-    ground_truth_profiles = property(lambda self: self.frame_source.ground_truth_profiles)
+    # the source's state, read by tests and diagnostics (0 / False while unconfigured)
+    finished = property(lambda self: self.frame_source is not None and self.frame_source.finished)
+    unreadable = property(lambda self: self.frame_source.unreadable if self.frame_source else 0)
+    triggers_out_of_view = property(lambda self: self.frame_source.triggers_out_of_view if self.frame_source else 0)
+    ground_truth_profiles = property(lambda self: self.frame_source.ground_truth_profiles if self.frame_source
+                                     else 0)
     track = property(lambda self: getattr(self.frame_source, "track", None))
 
+    # --- lifecycle ---
+    def _configure(self):
+        """Parameters and the frame source (its ground-truth subscription and poll timer); raises ValueError."""
+        p = self._read_parameters()
+        source = make_frame_source(p, logger=self.get_logger())
+        self.p, self.source, self.frame_source = p, p["source"], source
+        self.frames_published = 0
+        self._first_frame_wall = self._last_frame_wall = None
+        if source.wants_ground_truth:
+            self._config_handles.append(self.create_subscription(
+                SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self._on_ground_truth, contract.GROUND_TRUTH_STREAM))
+        if source.polled:
+            self._config_handles.append(self.create_timer(1.0 / p["fps"], self._on_tick))
+        self._diag_base = (time.monotonic(), 0)
+
+    def _release_configuration(self):
+        for handle in self._config_handles:
+            if hasattr(handle, "timer_period_ns"):
+                self.destroy_timer(handle)
+            else:
+                self.destroy_subscription(handle)
+        self._config_handles = []
+        if self.frame_source is not None:
+            self.frame_source.close()
+        self.frame_source = None
+
+    def on_configure(self, state: State) -> TransitionCallbackReturn:
+        self._configure_error = None
+        try:
+            self._configure()
+        except ValueError as exc:       # a bad parameter value (with autostart: one line and exit 2)
+            self._configure_error = exc
+            self._release_configuration()
+            if not self._starting:
+                self.get_logger().error(f"configure refused: {' '.join(str(exc).split())}")
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        self.frame_source.resume()
+        self._diag_base = (time.monotonic(), self.frames_published)
+        self._armed = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        self._armed = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        self._release_configuration()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
+        self._armed = False
+        self._release_configuration()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: State) -> TransitionCallbackReturn:
+        self._armed = False
+        self._release_configuration()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _state_label(self) -> str:
+        if self._armed:
+            return "active"
+        return "inactive" if self.frame_source is not None else "unconfigured"
+
     # --- parameters ---
-    def _declare_parameters(self) -> dict:
-        # Every parameter is read once, when the frame source is made: read-only, so that a set at run time
-        # is refused ("read-only") rather than accepted and ignored.
+    def _declare_parameters(self) -> None:
+        # Every parameter is read at configure, when the frame source is made: read-only, so that a set at run
+        # time is refused ("read-only") rather than accepted and ignored.
         d = lambda *a, **k: declare(self, *a, read_only=True, **k)  # noqa: E731
         p = {
             "source": d("source", "sim", "'sim' (camera simulation), 'device' (OpenCV VideoCapture) or 'folder'"),
@@ -121,8 +218,9 @@ class DpsCameraNode(Node):
                         int_range=(2, 3)),
             "zenith_deg": d("zenith_deg", ZENITH_DEG, "light zenith angle [deg]"),
             "azimuths_deg": d("azimuths_deg", list(AZIMUTHS_DEG), "light azimuths from image +x [deg], per light"),
-            "view_offset_mm": d("view_offset_mm", 100.0,
-                                "sim: table travel from the cutterhead axis to the camera axis [mm]"),
+            "cutterhead_offset_mm": d("cutterhead_offset_mm", 100.0,
+                                      "sim: table travel from the cutterhead axis to the camera axis "
+                                      "(downstream) [mm], as dps_pipeline's"),
             "width_px": d("width_px", 1292, "image width [px] (columns along the feed), 16..8192",
                           int_range=(16, 8192)),
             "height_px": d("height_px", 964, "image height [px], 16..8192", int_range=(16, 8192)),
@@ -131,6 +229,11 @@ class DpsCameraNode(Node):
                                      "sim: encoder counts between triggers (0 = fewest for the frame rate)"),
             "max_frames": d("max_frames", 0, "stop after this many frames (0 = unlimited)"),
         }
+        self._parameter_names = tuple(p)
+
+    def _read_parameters(self) -> dict:
+        """The parameters' values, checked; raises ValueError on a bad one."""
+        p = {name: self.get_parameter(name).value for name in self._parameter_names}
         if p["source"] not in SOURCES:
             raise ValueError(f"parameter source = {p['source']!r}: expected one of {SOURCES}")
         if p["species"].lower() not in SPECIES:
@@ -144,15 +247,16 @@ class DpsCameraNode(Node):
             raise ValueError(f"parameter zenith_deg = {p['zenith_deg']}: expected 0 < zenith < 90 deg")
         if problem := ps_azimuths_problem(p["azimuths_deg"]):
             raise ValueError(f"parameter azimuths_deg = {problem}")
-        for name, most in (("fps", 1000.0), ("fov_mm", 2000.0), ("view_offset_mm", 5000.0)):
+        for name, most in (("fps", 1000.0), ("fov_mm", 2000.0), ("cutterhead_offset_mm", 5000.0)):
             if not (math.isfinite(p[name]) and 0 < p[name] <= most):
                 raise ValueError(f"parameter {name} = {p[name]}: expected 0 < value <= {most:g}")
         for name in ("max_frames", "trigger_step_counts", "seed"):
             if p[name] < 0:
                 raise ValueError(f"parameter {name} = {p[name]}: expected >= 0")
         half_view = p["fov_mm"] / 2.0
-        if p["source"] == "sim" and not p["view_offset_mm"] > half_view:
-            raise ValueError(f"parameter view_offset_mm = {p['view_offset_mm']}: expected > {half_view:g} mm "
+        if p["source"] == "sim" and not p["cutterhead_offset_mm"] > half_view:
+            raise ValueError(f"parameter cutterhead_offset_mm = {p['cutterhead_offset_mm']}: expected > "
+                             f"{half_view:g} mm "
                              "(half the field of view: the camera must look at cut surface only)")
         return p
 
@@ -190,42 +294,74 @@ class DpsCameraNode(Node):
 
     # --- inputs ---
     def _on_ground_truth(self, msg: SurfaceProfile):
-        if msg.source != SurfaceProfile.SOURCE_GROUND_TRUTH:
+        if msg.source != SurfaceProfile.SOURCE_GROUND_TRUTH or self.frame_source is None:
             return
-        self._publish_all(self.frame_source.add_ground_truth(msg.start_position_mm, msg.sample_spacing_mm,
-                                                             msg.heights))
+        frames = self.frame_source.add_ground_truth(msg.start_position_mm, msg.sample_spacing_mm, msg.heights)
+        if self._armed:
+            self._publish_all(frames)      # inactive: buffered, the frames (lazy) never rendered
 
     def _on_feed(self, msg: FeedSample):
         self._prev_feed, self._feed = self._feed, msg
-        self._publish_all(self.frame_source.on_feed(msg.position_counts, msg.speed_mm_s, msg.mm_per_count))
+        if self.frame_source is None:
+            return
+        if self._armed:
+            self._publish_all(self.frame_source.on_feed(msg.position_counts, msg.speed_mm_s, msg.mm_per_count))
+        else:
+            self.frame_source.idle(msg.position_counts, msg.speed_mm_s, msg.mm_per_count)
 
     def _on_tick(self):
-        self._publish_all(self.frame_source.poll())
+        if self._armed:
+            self._publish_all(self.frame_source.poll())
 
     # --- status ---
     def counters(self) -> dict:
-        return {"frames_published": self.frames_published, **self.frame_source.counters(),
+        src = self.frame_source
+        if src is None:
+            return {"frames_published": self.frames_published}
+        return {"frames_published": self.frames_published, **src.counters(),
                 "frame_rate_hz": round(self.frame_rate_hz(), 2) if self.frames_published > 1 else 0.0,
-                "render_ms_mean": round(1e3 * self.frame_source.render_s / self.frames_published, 2)
+                "render_ms_mean": round(1e3 * src.render_s / self.frames_published, 2)
                 if self.frames_published and self.source == "sim" else 0.0}
 
     def _publish_diagnostics(self):
+        """The camera's status on /diagnostics: counters, lifecycle state, frames per second over the report
+        window against ``fps`` (judged for polled sources only: sim frames follow the feed encoder)."""
+        now = time.monotonic()
+        t0, frames0 = self._diag_base
+        self._diag_base = (now, self.frames_published)
         c = self.counters()
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.WARN if c["unreadable"] else DiagnosticStatus.OK,
-            name="vision_ps: dps_camera", hardware_id=f"dps-camera-{self.source}",
-            message=f"{c['frames_published']} frames ({self.source}), {c['frame_rate_hz']} fps, "
-                    f"{c['triggers_out_of_view']} triggers out of view, {c['unreadable']} unreadable",
-            values=[KeyValue(key=k, value=str(v)) for k, v in c.items()])
+        state = self._state_label()
+        if self.frame_source is None:
+            self._send_status(diag.OK, "unconfigured (lifecycle): no frame source, no frames",
+                              diag.key_values({"lifecycle_state": state, **c}))
+            return
+        rate_hz = (self.frames_published - frames0) / max(now - t0, 1e-6)
+        expected_hz = float(self.p["fps"])
+        judged = self._armed and self.frame_source.polled and not self.finished
+        rate = {"lifecycle_state": state, "window_frame_rate_hz": rate_hz, "expected_rate_hz": expected_hz,
+                "rate_checked": judged}
+        values = [(k, str(v)) for k, v in c.items()] + diag.key_values(rate)
+        message = (f"{c['frames_published']} frames ({self.source}), {c['frame_rate_hz']} fps, "
+                   f"{c['triggers_out_of_view']} triggers out of view, {c['unreadable']} unreadable")
+        if not self._armed:
+            self._send_status(diag.OK, f"inactive (lifecycle): no frames; {message}", values)
+            return
+        level = diag.worst(diag.WARN if c["unreadable"] else diag.OK, diag.rate_level(rate_hz, expected_hz, judged))
+        if judged and diag.rate_problem(rate_hz, expected_hz) is not None:
+            message = f"frame rate {rate_hz:.1f} fps, expected {expected_hz:g} fps; " + message
+        self._send_status(level, message, values)
+
+    def _send_status(self, level: int, message: str, values: list):
+        status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, hardware_id=f"dps-camera-{self.source}",
+                                  message=message, values=[KeyValue(key=k, value=v) for k, v in values])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
 
     def destroy_node(self):
-        if self.frame_source is not None:
-            self.frame_source.close()
+        self._armed = False
+        self._release_configuration()
         return super().destroy_node()
-
 
 def main(argv=None) -> int:
     return run_node(DpsCameraNode, argv)

@@ -17,7 +17,8 @@ overrun the frame topic's depth-4 queue).  A source cycles the lights by frame o
 is ``finished`` after ``max_frames`` frames (0: never) or at the end of a file.  ``polled`` sources are read
 at the node's frame rate; ``stamp_by`` says how the node stamps a frame: ``trigger`` (feed stamps
 interpolated at its count), ``feed`` (the latest feed sample's) or ``clock`` (now).  ``make_frame_source``
-picks one from the node's parameters.  No ROS.
+picks one from the node's parameters.  While the node is inactive it passes feed samples to ``idle`` (no
+frames) and the ground truth as before; ``resume`` restarts triggering.  No ROS.
 """
 from __future__ import annotations
 
@@ -76,6 +77,13 @@ class FrameSource:
     def poll(self) -> Iterable[cs.SimFrame]:
         """The node's frame timer."""
         return []
+
+    def idle(self, position_counts: int, speed_mm_s: float, mm_per_count: float) -> None:
+        """A feed-encoder sample while the node publishes no frames: no trigger, nothing rendered."""
+        self.position_counts = position_counts
+
+    def resume(self) -> None:
+        """Frames again after ``idle``: triggering starts afresh at the next feed sample."""
 
     def close(self) -> None:
         pass
@@ -144,6 +152,20 @@ class SimFrameSource(FrameSource):
         self._feed = (position_counts, speed_mm_s)
         self._ensure_sim(mm_per_count)
         return self._trigger()
+
+    def idle(self, position_counts, speed_mm_s, mm_per_count):
+        """Feed position and calibration kept; the ground truth the camera has passed is forgotten (the rest
+        stays for when frames resume, so memory is bounded however long the node is inactive)."""
+        super().idle(position_counts, speed_mm_s, mm_per_count)
+        self._feed = (position_counts, speed_mm_s)
+        self._ensure_sim(mm_per_count)
+        self.next_trigger = None
+        if self.sim is not None and self.track.coverage_mm is not None:
+            lo, _ = self.sim.view_range_mm(position_counts * self.camera.mm_per_count)
+            self.track.forget_before(lo - 5.0)
+
+    def resume(self):
+        self.next_trigger = None
 
     def _ensure_sim(self, mm_per_count: float):
         """The camera sim with the feed encoder's calibration (frames carry its counts)."""
@@ -295,7 +317,7 @@ def make_frame_source(p, logger=None) -> FrameSource:
     common = dict(cycle=p["lights"], exposure_s=p["exposure_s"], max_frames=p["max_frames"], logger=logger)
     if p["source"] == "sim":
         return SimFrameSource(camera, lights, species=p["species"], gain_db=p["gain_db"], seed=p["seed"],
-                              view_offset_mm=p["view_offset_mm"], fps=p["fps"],
+                              view_offset_mm=p["cutterhead_offset_mm"], fps=p["fps"],
                               trigger_step_counts=p["trigger_step_counts"], **common)
     if p["source"] == "device":
         return DeviceFrameSource(p["device"], camera, lights, **common)
