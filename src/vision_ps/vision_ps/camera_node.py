@@ -98,7 +98,7 @@ class DpsCameraNode(LifecycleNode):
         self.source = self.get_parameter("source").value
         self.frame_source = None        # built by configure, dropped by cleanup
         self._armed = False             # active: frames published
-        self._config_handles = []       # timers and subscriptions that need the frame source
+        self._config_subs, self._config_timers = [], []   # what needs the frame source (ground truth, polling)
         self.frames_published = 0
         self._first_frame_wall = None
         self._last_frame_wall = None
@@ -138,19 +138,18 @@ class DpsCameraNode(LifecycleNode):
         self.frames_published = 0
         self._first_frame_wall = self._last_frame_wall = None
         if source.wants_ground_truth:
-            self._config_handles.append(self.create_subscription(
+            self._config_subs.append(self.create_subscription(
                 SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self._on_ground_truth, contract.GROUND_TRUTH_STREAM))
         if source.polled:
-            self._config_handles.append(self.create_timer(1.0 / p["fps"], self._on_tick))
+            self._config_timers.append(self.create_timer(1.0 / p["fps"], self._on_tick))
         self._diag_base = (time.monotonic(), 0)
 
     def _release_configuration(self):
-        for handle in self._config_handles:
-            if hasattr(handle, "timer_period_ns"):
-                self.destroy_timer(handle)
-            else:
-                self.destroy_subscription(handle)
-        self._config_handles = []
+        for sub in self._config_subs:
+            self.destroy_subscription(sub)
+        for timer in self._config_timers:
+            self.destroy_timer(timer)
+        self._config_subs, self._config_timers = [], []
         if self.frame_source is not None:
             self.frame_source.close()
         self.frame_source = None
