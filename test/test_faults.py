@@ -159,10 +159,11 @@ def test_out_of_range_parameter_changes_at_run_time_are_refused(ros_context, spi
                           (dict(slew_limit_v_per_s=0.0), "slew_limit_v_per_s"),
                           (dict(learning_gain=5.0), "learning_gain"),
                           (dict(voltage_limit_v=0.0), "voltage_limit_v"),          # in the descriptor, not the core
-                          (dict(knife_count=3), "read at start only")]:
+                          (dict(knife_positions_counts=[0, 700, 1400]), "read at start only")]:
         result = _set_remotely(client, wait_for, **values)[0]
         assert not result.successful and words in result.reason, result.reason
-    assert ctl.get_parameter("voltage_limit_v").value == 150.0 and ctl.get_parameter("knife_count").value == 4
+    assert ctl.get_parameter("voltage_limit_v").value == 150.0
+    assert len(ctl.get_parameter("knife_positions_counts").value) == 4
     assert ctl.controller.config == config                    # the running loop is unaffected
     wait_for(lambda: plant.finished, timeout_s=90, what="the rest of the run")
     assert plant.missed == 0 and ctl.controller.status().mode is Mode.TRACKING

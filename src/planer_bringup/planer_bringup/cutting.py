@@ -43,6 +43,7 @@ from planer_tools.progress import phase
 
 from spindle_control.reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
 
+from . import machine_config
 from .cut_machine import (FEED_MM_PER_COUNT, SETTLE_REVS, SETTLE_S, TABLE_8_6_CUTTERHEAD, TABLE_8_7_CUTTERHEAD,
                           CutRecord, Cutterhead, CuttingMachine, _say, imbalance_at_knife)
 from .dial_gauge import DialGauge
@@ -61,8 +62,9 @@ SAMPLE_REVS = 3                   # section 8.4: "three cutterhead revolution"
 PITCH_MM = 2.0                    # section 8.4: 2 mm waviness pitch
 MAX_BLUR_MM = 0.05
 MAX_GAIN_DB = 24.4                # Appendix E: manual gain 0-24.4 dB
-CAMERA_ROWS = 256
-CAMERA_VIEW_OFFSET_MM = 150.0     # camera axis downstream of the cutterhead axis (choice)
+_CAMERA = machine_config.node_parameters([machine_config.config_file(machine_config.CAMERA)], "dps_camera")
+CAMERA_ROWS = int(_CAMERA["height_px"])                          # config/camera.yaml, as the nodes read it
+CAMERA_VIEW_OFFSET_MM = float(_CAMERA["cutterhead_offset_mm"])   # camera axis downstream of the cutterhead's
 MIN_MARK_FRACTION = 0.1           # two-knife finish: the narrowest mark at least a tenth of the pitch
 ORACLE = "compensated_exact_runouts_oracle"       # the cut compensated with the plant's exact run-outs
 EXACT_NOTE = "oracle: the plant's exact run-outs, which no static measurement gives"

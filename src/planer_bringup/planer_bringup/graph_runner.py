@@ -1,9 +1,10 @@
 """Running a ROS graph of the machine's nodes: in this process (one executor) or one process per node.
 
-``NodeSpec`` names a node (package, executable, ``module:Class`` factory, parameters); ``_Graph``
-starts the nodes (in-process, or as ``ros2 run`` would: ``lib/<package>/<executable> --ros-args -p ...``
-from the install prefix), adds an observer node that only listens (``_Observer``: the topics the
-scenarios' JSON is computed from) and spins until a condition holds.  The scenarios are in
+``NodeSpec`` names a node (package, executable, ``module:Class`` factory, parameter files and the run's
+own parameters); ``_Graph`` starts the nodes (in-process, or as ``ros2 run`` would: ``lib/<package>/<executable>
+--ros-args --params-file ... -p ...`` from the install prefix; in-process nodes get the same arguments), brings
+the managed ones up through their lifecycle services, adds an observer node that only listens (``_Observer``:
+the topics the scenarios' JSON is computed from) and spins until a condition holds.  The scenarios are in
 ``machine_graph``; the real-time runs in ``realtime``.
 
 ``light=True`` (real-time runs, where this observer is one more process on the cores): the samples are
@@ -36,15 +37,29 @@ class NodeSpec:
     package: str
     executable: str
     factory: str                  # "module:Class" for the in-process graph
-    parameters: dict = field(default_factory=dict)
+    parameters: dict = field(default_factory=dict)   # the run's own settings, over the files
+    params_files: tuple = ()      # --params-file paths (machine_config), in order
+    managed: bool = False         # a lifecycle node: started with autostart:=false, brought up by the graph
 
-    def command(self) -> list:
-        """argv as ``ros2 run package executable --ros-args -p k:=v ...`` would start it."""
-        exe = find_executable(self.package, self.executable)
-        args = [exe, "--ros-args"]
-        for k, v in self.parameters.items():
+    def ros_args(self) -> list:
+        """``--ros-args --params-file F ... -p k:=v ...``.  rcl applies the files over the ``-p`` assignments
+        whatever their order, so a run setting that a file also sets is refused (GraphError)."""
+        if self.params_files and self.parameters:
+            from .machine_config import node_parameters
+            for path in self.params_files:
+                if clash := sorted(set(self.parameters) & set(node_parameters([path], self.executable))):
+                    raise GraphError(f"{self.executable}: {', '.join(clash)} set both by {path} and on the command "
+                                     "line (the file would win): set it in one place")
+        args = ["--ros-args"]
+        for path in self.params_files:
+            args += ["--params-file", path]
+        for k, v in ({**self.parameters, "autostart": False} if self.managed else self.parameters).items():
             args += ["-p", f"{k}:={_yaml(v)}"]
         return args
+
+    def command(self) -> list:
+        """argv as ``ros2 run package executable --ros-args --params-file F -p k:=v ...`` would start it."""
+        return [find_executable(self.package, self.executable), *self.ros_args()]
 
 
 def _yaml(v) -> str:
@@ -84,7 +99,7 @@ class _Observer:
         self.status = None
         self.samples = 0
         self.last_index = -1              # sample_index of the newest sample received
-        self.plant = {}                   # the plant's latest /diagnostics KeyValues ("plant_sim: spindle_plant")
+        self.plant = {}                   # the plant's latest /diagnostics KeyValues ("spindle_plant: driver")
         self.plant_reports = 0            # how many of those reports arrived
         # (sample_index, revolution, angle, eddy a, eddy b, index seen) of the latest turns
         self.last_samples = deque(maxlen=6000)
@@ -132,10 +147,10 @@ class _Observer:
 
     def _on_diagnostics(self, msg):
         for st in msg.status:
-            if st.name == "vision_ps: runout_corrector":
+            if st.name == "runout_corrector: correction":
                 self.corrector = {kv.key: kv.value for kv in st.values}
                 self.corrector["message"] = st.message
-            elif st.name == "plant_sim: spindle_plant":
+            elif st.name == "spindle_plant: driver":
                 self.plant = {kv.key: kv.value for kv in st.values}
                 self.plant_reports += 1
 
@@ -151,7 +166,6 @@ class _Graph:
     def __init__(self, specs, processes: bool, progress: bool, light: bool = False, log_dir: str | None = None):
         import rclpy
         from rclpy.experimental import EventsExecutor
-        from rclpy.parameter import Parameter
         self.rclpy, self.processes, self.progress = rclpy, processes, progress
         self.context = rclpy.Context()
         domain = int(os.environ.get("ROS_DOMAIN_ID", 20 + os.getpid() % 80))
@@ -163,13 +177,18 @@ class _Graph:
         self.specs = []
         self.by_exe = {}
         self.log_dir = log_dir
-        self._Parameter = Parameter
         for spec in specs:
             self.add(spec)
         self.obs_node = rclpy.create_node("machine_observer", context=self.context)
         self.observer = _Observer(self.obs_node, light)
         self.executor.add_node(self.obs_node)
+        self._clients = {}
         self.started = time.monotonic()
+        try:
+            self.bring_up()
+        except BaseException:
+            self.close()
+            raise
 
     def add(self, spec: NodeSpec):
         """Start one more node (a child process or a node on this executor)."""
@@ -184,8 +203,7 @@ class _Graph:
         else:
             module, cls = spec.factory.split(":")
             node_cls = getattr(importlib.import_module(module), cls)
-            node = node_cls(context=self.context,
-                            parameter_overrides=[self._Parameter(k, value=v) for k, v in spec.parameters.items()])
+            node = node_cls(context=self.context, cli_args=spec.ros_args())   # as the process would parse them
             self.nodes.append(node)
             self.by_exe[spec.executable] = node
             self.executor.add_node(node)
@@ -227,11 +245,12 @@ class _Graph:
         from planer_tools.progress import say
         say(text, self.progress)
 
-    def spin_until(self, done, what: str, timeout_s: float = 600.0):
+    def spin_until(self, done, what: str, timeout_s: float = 600.0, quiet: bool = False):
+        """Spin until ``done()``; one progress line (``quiet``: none, for the short waits of a bring-up)."""
         from planer_tools.progress import phase
         start = last = time.monotonic()
         checked = -1.0
-        with phase(what.strip(), None, self.progress, "samples") as bar:
+        with phase(what.strip(), None, self.progress and not quiet, "samples") as bar:
             while True:
                 now = time.monotonic()
                 if now - checked >= CHECK_EVERY_S:   # the conditions scan the recorded topics: not after every event
@@ -258,6 +277,33 @@ class _Graph:
                 err = self.stderr_tail(spec.executable)
                 raise GraphError(f"{what}: node {spec.executable} exited with {child.returncode}"
                                  + (f": {err}" if err else ""))
+
+    def bring_up(self):
+        """Configure, then activate, every managed node (started with ``autostart:=false``) through its
+        lifecycle services as ``planer-lifecycle`` would, from the list's end: the node list starts at the
+        driver, so the consumers (camera, controller) are up before the driver's clock starts."""
+        for spec in reversed(self.specs):
+            if spec.managed:
+                for verb in ("configure", "activate"):
+                    self.transition(spec.executable, verb)
+
+    def transition(self, executable: str, verb: str):
+        """One lifecycle transition (``configure``, ``activate``, ``deactivate``, ``cleanup``) of a managed
+        node, through ``/<node>/change_state``; GraphError when refused."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+        ids = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transition.TRANSITION_ACTIVATE,
+               "deactivate": Transition.TRANSITION_DEACTIVATE, "cleanup": Transition.TRANSITION_CLEANUP}
+        client = self._clients.get(executable)
+        if client is None:
+            client = self._clients[executable] = self.obs_node.create_client(ChangeState,
+                                                                             f"/{executable}/change_state")
+        self.spin_until(client.service_is_ready, f"waiting for {executable}'s lifecycle service", 60, quiet=True)
+        future = client.call_async(ChangeState.Request(transition=Transition(id=ids[verb])))
+        self.spin_until(future.done, f"{executable}: {verb}", 60, quiet=True)
+        if not future.result().success:
+            err = self.stderr_tail(executable) if self.processes else ""
+            raise GraphError(f"{executable} refused lifecycle transition {verb}" + (f": {err}" if err else ""))
 
     def identify(self):
         from planer_msgs.srv import Identify

@@ -28,27 +28,34 @@ import numpy as np
 
 from vision_ps.correction_cycle import same_mark
 
-from .cutting import (CAMERA_ROWS, CAMERA_VIEW_OFFSET_MM, EXACT_NOTE, ORACLE, SAMPLE_REVS, SECONDARY_LOOP_GAUGE,
+from .cutting import (CAMERA_VIEW_OFFSET_MM, EXACT_NOTE, ORACLE, SAMPLE_REVS, SECONDARY_LOOP_GAUGE,
                       SETTLE_REVS, SETTLE_S, TABLE_8_7_CUTTERHEAD, TABLE_8_8, _camera_setup, _feed_for_pitch,
                       static_measurement)
+from . import machine_config
 from .graph_runner import GraphError, NodeSpec, _Graph
 from .quality import mean_width_per_knife, surface_quality
 
-__all__ = ["NodeSpec", "graph_nodes", "run_graph_cutting", "run_graph_secondary_loop", "run_graph_vibration",
-           "GraphError"]
+__all__ = ["NodeSpec", "graph_nodes", "cutting_graph_nodes", "run_graph_cutting", "run_graph_secondary_loop",
+           "run_graph_vibration", "GraphError"]
 
-RADIUS_MM = 60.0                  # Table 8.7 cutterhead: 120 mm diameter
 IMBALANCE_RADIUS_MM = 35.0        # where an added imbalance mass sits (as cutting.imbalance_at_knife)
 FRAME_TRAVEL_MM = 12.0           # table travel between frames: pairs overlap by 40 of the 52 mm view, and the
                                   # camera renders 11 frames per simulated second at 133 mm/s instead of 30
 PROCESS_SPEED = 0.4               # x real time for --processes: the camera process renders 30-110 ms per frame
                                   # and needs 11 frames per simulated second
+MANAGED = ("spindle_plant", "lqg_controller", "dps_camera")   # lifecycle nodes: graph_runner.bring_up arms them
 MISSED_VIEW_MM = 400.0            # the table this far past a stretch and the camera has not shown it: give up
 
 
 def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, corrector: bool = False,
-                max_speed: float = 0.0, imbalance_g_mm: float = 0.0, controller: str = "lqg") -> list:
-    """The node set of the cutting graph: Table 8.7 cutterhead, camera set up for the feed.
+                max_speed: float = 0.0, imbalance_g_mm: float = 0.0, controller: str = "lqg",
+                machine: str = machine_config.TABLE_8_7_MACHINE) -> list:
+    """The node set of the cutting graph: the machine's parameter files, the camera set up for the feed.
+
+    Every node gets ``--params-file`` ``machine`` (the cutterhead: ``config/table_8_7_machine.yaml`` by
+    default) and ``config/camera.yaml``; the parameters below are the run's own (speed, feed, seed,
+    exposure), given after the files as a user would on the command line.  ``launch/machine.launch.py``
+    starts this same list on a ROS install.
 
     ``imbalance_g_mm``: added imbalance at 35 mm (0 = none); ``controller``: ``"lqg"`` (runout_reference +
     lqg_controller) or ``"zero"`` (zero_controller, 0 V: the machine without cancellation).
@@ -57,39 +64,37 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
     executor takes turns, so the camera keeps up by itself; as separate processes the plant would race
     ahead of the camera's rendering and the camera would miss the wood it should image.
     """
-    head = TABLE_8_7_CUTTERHEAD
-    radii = [RADIUS_MM + 1e-3 * e for e in head.runout_um]
-    counts = list(head.knife_counts)
+    files = (machine_config.config_file(machine), machine_config.config_file(machine_config.CAMERA))
     _, exposure_s, gain_db = _camera_setup(feed_mm_s)
+
+    def node(package, executable, factory, parameters=None):
+        return NodeSpec(package, executable, factory, parameters or {}, files, managed=executable in MANAGED)
     specs = [
-        NodeSpec("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode", {
+        node("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode", {
             "rpm": float(rpm), "feed_speed_mm_s": float(feed_mm_s), "feed_max_mm_s": max(500.0, 1.25 * feed_mm_s),
-            "knife_radii_mm": radii, "knife_positions_counts": counts, "seed": int(seed), "surface_revs": SAMPLE_REVS,
+            "seed": int(seed), "surface_revs": SAMPLE_REVS,
             "lockstep_timeout_s": 2.0, "lockstep_max_speed": float(max_speed),
             "imbalance_mass_g": float(imbalance_g_mm) / IMBALANCE_RADIUS_MM,
             "imbalance_radius_mm": IMBALANCE_RADIUS_MM}),
-        NodeSpec("vision_ps", "dps_camera", "vision_ps.camera_node:DpsCameraNode", {
-            "height_px": CAMERA_ROWS, "view_offset_mm": CAMERA_VIEW_OFFSET_MM, "bits": 12, "seed": int(seed) + 1,
-            "exposure_s": float(exposure_s), "gain_db": float(gain_db), "fps": float(feed_mm_s) / FRAME_TRAVEL_MM}),
-        NodeSpec("vision_ps", "dps_pipeline", "vision_ps.pipeline_node:DpsPipelineNode", {
-            "height_px": CAMERA_ROWS, "cutterhead_offset_mm": CAMERA_VIEW_OFFSET_MM, "knife_radius_mm": RADIUS_MM,
-            "knife_positions_counts": counts}),
-        NodeSpec("defect_analysis", "defect_classifier", "defect_analysis.classifier_node:DefectClassifierNode",
-                 {"source": "measured"}),
+        node("vision_ps", "dps_camera", "vision_ps.camera_node:DpsCameraNode", {
+            "seed": int(seed) + 1, "exposure_s": float(exposure_s), "gain_db": float(gain_db),
+            "fps": float(feed_mm_s) / FRAME_TRAVEL_MM}),
+        node("vision_ps", "dps_pipeline", "vision_ps.pipeline_node:DpsPipelineNode"),
+        node("defect_analysis", "defect_classifier", "defect_analysis.classifier_node:DefectClassifierNode",
+             {"source": "measured"}),
     ]
     if controller == "lqg":
         specs[1:1] = [
-            NodeSpec("spindle_control", "runout_reference", "spindle_control.runout_reference_node:RunoutReferenceNode",
-                     {"runouts_um": [float(v) for v in runouts_um], "knife_positions_counts": counts}),
-            NodeSpec("spindle_control", "lqg_controller", "spindle_control.lqg_controller_node:LqgControllerNode",
-                     {"rpm": float(rpm), "watchdog_clock": "none", "knife_count": head.knives})]
+            node("spindle_control", "runout_reference", "spindle_control.runout_reference_node:RunoutReferenceNode",
+                 {"runouts_um": [float(v) for v in runouts_um]}),
+            node("spindle_control", "lqg_controller", "spindle_control.lqg_controller_node:LqgControllerNode",
+                 {"rpm": float(rpm), "watchdog_clock": "none"})]
     elif controller == "zero":
-        specs.insert(1, NodeSpec("plant_sim", "zero_controller", "plant_sim.zero_controller_node:ZeroControllerNode"))
+        specs.insert(1, node("plant_sim", "zero_controller", "plant_sim.zero_controller_node:ZeroControllerNode"))
     else:
         raise ValueError(f"controller = {controller!r}: expected 'lqg' or 'zero'")
     if corrector:
-        specs.append(NodeSpec("vision_ps", "runout_corrector", "vision_ps.runout_corrector_node:RunoutCorrectorNode", {
-            "knife_positions_counts": counts, "knife_radius_mm": RADIUS_MM,
+        specs.append(node("vision_ps", "runout_corrector", "vision_ps.runout_corrector_node:RunoutCorrectorNode", {
             "settle_revolutions": float(SETTLE_REVS), "sample_revolutions": 2.0 * SAMPLE_REVS}))
     return specs
 
@@ -259,6 +264,18 @@ def _enter_exact_runouts(g: _Graph, head) -> int:
     return max(r.revision for r in obs.references if r.source == r.SOURCE_STATIC)
 
 
+def cutting_graph_nodes(rpm: float = 1000.0, seed: int = 0, processes: bool = True, corrector: bool = False,
+                        controller: str = "lqg") -> list:
+    """The nodes of ``cutting`` (Table 8.7 cutterhead, 2 mm pitch): what ``run_graph_cutting`` starts and
+    ``launch/machine.launch.py`` launches.  runout_reference gets the dial gauge's reading (the seeded
+    draw of ``cutting.static_measurement``); ``processes``: one process per node (the plant paced for the
+    camera's rendering, ``PROCESS_SPEED``)."""
+    head = TABLE_8_7_CUTTERHEAD
+    static = static_measurement(head, seed)
+    return graph_nodes(rpm, _feed_for_pitch(rpm, head.knives), static["measured_runout_um"], seed, corrector=corrector,
+                       max_speed=PROCESS_SPEED if processes else 0.0, controller=controller)
+
+
 def run_graph_cutting(rpm: float = 1000.0, seed: int = 0, processes: bool = False, progress: bool = False) -> dict:
     """``cutting`` (Table 8.7 cutterhead, 2 mm pitch) through the whole graph: uncompensated, compensated with the
     dial gauge's run-outs, then with the exact ones (the oracle)."""
@@ -266,8 +283,7 @@ def run_graph_cutting(rpm: float = 1000.0, seed: int = 0, processes: bool = Fals
     feed = _feed_for_pitch(rpm, head.knives)
     pitch = feed / (head.knives * rpm / 60.0)
     static = static_measurement(head, seed)
-    g = _Graph(graph_nodes(rpm, feed, static["measured_runout_um"], seed,
-                           max_speed=PROCESS_SPEED if processes else 0.0), processes, progress)
+    g = _Graph(cutting_graph_nodes(rpm, seed, processes), processes, progress)
     try:
         out = {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "knives": head.knives,
                "graph": "processes" if processes else "in-process", "nodes": [s.executable for s in g.specs],
@@ -348,7 +364,8 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
             n = len(passes)
             g.spin_until(lambda: corrector_passes() > n and "last_pass_revision" in obs.corrector,
                          f"pass {n + 1}: settling and measuring", 900)
-            c = {k: json.loads(v) for k, v in obs.corrector.items() if k.startswith("last_")}
+            c = {k: json.loads(v) for k, v in obs.corrector.items()
+                 if k.startswith("last_") and k != "last_reason"}           # the last pass, as JSON
             lo, hi = c["last_window_mm"]
             reference = c["last_pass_reference_um"]
             residual = max(abs(e - r) for e, r in zip(head.runout_um, reference))

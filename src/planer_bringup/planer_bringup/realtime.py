@@ -227,8 +227,8 @@ def node_specs(scenario: str, rpm: float, seed: int, horizon: int, preset: str, 
                                   "pulse_width_fraction": float(ref.pulse_width_fraction),
                                   "rise_time_s": float(ref.rise_time_s), "fall_time_s": float(ref.fall_time_s)}))
     specs.append(NodeSpec("spindle_control", "lqg_controller", "spindle_control.lqg_controller_node:LqgControllerNode",
-                          {"rpm": float(rpm), "knife_count": len(ref.runout_um), **_controller_gains(preset),
-                           **ctl_extra}))
+                          {"rpm": float(rpm), "knife_positions_counts": list(ref.knife_position_counts),
+                           **_controller_gains(preset), **ctl_extra}))
     return specs, (ref if scenario != "imbalance" else None)
 
 

@@ -67,6 +67,7 @@ from .plant_model import IdentificationError
 from .sweep import SweepConfig
 from .knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from .ros_conversions import reference_from_msg, status_to_msg
+from .reference import TABLE_8_7_COUNTS
 
 WATCHDOG_CLOCKS = ("plant", "wall", "none")
 DEFAULT_REFERENCE_PUBLISHERS = ("runout_reference", "runout_corrector")
@@ -169,7 +170,8 @@ class LqgControllerNode(LifecycleNode):
         d("watchdog_periods", defaults.watchdog_periods, "no sample for this many periods -> 0 V")
         d("rearm_after_samples", defaults.rearm_after_samples,
           "good consecutive samples after which a stream fault re-arms (0 = stay latched)", int_range=(0, 10_000_000))
-        d("knife_count", defaults.knife_count, "knives on the cutterhead", int_range=(1, 64))
+        d("knife_positions_counts", list(TABLE_8_7_COUNTS), "encoder count at which each knife is lowest "
+          "(the cutterhead's knives: the machine's parameter file shares it with every node)")
         d("control_rate_hz", 1.0 / defaults.control_period_s, "control rate [Hz], 100..20000",
           float_range=(100.0, 20000.0))
         d("horizon_samples", defaults.horizon_samples,
@@ -200,9 +202,14 @@ class LqgControllerNode(LifecycleNode):
         p = self._param
         cfg = {name: p(name) for name in ("alpha", "beta", "rho", "gamma", "feedforward", "learning",
                                           "learning_gain", "slew_limit_v_per_s", "voltage_limit_v",
-                                          "watchdog_periods", "rearm_after_samples", "knife_count",
+                                          "watchdog_periods", "rearm_after_samples",
                                           "horizon_samples")}
         cfg["control_period_s"] = 1.0 / p("control_rate_hz")
+        knives = list(p("knife_positions_counts"))
+        if not 1 <= len(knives) <= 64:
+            raise ValueError(f"parameter knife_positions_counts = {knives}: expected 1..64 encoder counts, "
+                             "one per knife")
+        cfg["knife_count"] = len(knives)
         if p("kr") != 0.0:
             cfg["kr"] = p("kr")
         if p("lag_advance_s") >= 0.0:

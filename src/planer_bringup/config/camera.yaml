@@ -1,0 +1,10 @@
+# The DPS camera as the cutting scenarios set it up: 256 rows of 12 bits, its axis 150 mm
+# downstream of the cutterhead axis. Combine with a cutterhead file:
+#   --params-file .../table_8_7_machine.yaml --params-file .../camera.yaml
+/**:
+  ros__parameters:
+    height_px: 256                 # image rows: the camera renders them, the pipeline expects them
+    cutterhead_offset_mm: 150.0    # camera axis downstream of the cutterhead axis (registration)
+dps_camera:
+  ros__parameters:
+    bits: 12
