@@ -177,6 +177,7 @@ class _Graph:
         self.specs = []
         self.by_exe = {}
         self.log_dir = log_dir
+        self._up = False
         for spec in specs:
             self.add(spec)
         self.obs_node = rclpy.create_node("machine_observer", context=self.context)
@@ -186,6 +187,7 @@ class _Graph:
         self.started = time.monotonic()
         try:
             self.bring_up()
+            self._up = True             # a managed node added from now on is brought up as it is added
         except BaseException:
             self.close()
             raise
@@ -208,6 +210,9 @@ class _Graph:
             self.by_exe[spec.executable] = node
             self.executor.add_node(node)
         self.specs.append(spec)
+        if self._up and spec.managed:
+            for verb in ("configure", "activate"):
+                self.transition(spec.executable, verb)
 
     def child(self, executable: str) -> subprocess.Popen:
         """The child process running ``executable`` (processes=True)."""
