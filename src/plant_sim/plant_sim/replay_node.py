@@ -7,6 +7,10 @@ as one continuing stream: sample_index, stamp and revolution keep increasing acr
 contract), while probe readings, encoder count and index state start over from the log's first
 sample (a jump in angle unless the log holds whole revolutions; before the log's index the angle is
 again unknown).
+
+Diagnostics: "replay: playback" on /diagnostics at 1 Hz (hardware_id "replay-log"): samples published per
+second over the window against the log's rate times ``rate_factor`` (WARN beyond
+``diagnostics.RATE_TOLERANCE`` while playing), the position in the log, loops and commands seen.
 """
 import math
 import sys
@@ -16,6 +20,8 @@ from rclpy.node import Node
 
 from planer_msgs.msg import ActuatorCommand, SpindleSample
 from planer_tools import contract
+from planer_tools import diagnostics as diag
+from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
 
@@ -57,6 +63,26 @@ class ReplayNode(Node):
         self._span_s = self.samples[-1].time_s - self.samples[0].time_s + dt
         self._span_revs = self.samples[-1].revolution - self.samples[0].revolution + 1
         self.create_timer(max(dt / self.rate_factor, 1e-4), self._on_tick)
+        self.published = 0
+        self._window = (time.monotonic(), 0)          # start of the report window, published then
+        self.diagnostics = DiagnosticReporter(self, "playback", "replay-log", self._judge)
+
+    def _judge(self, advance: bool):
+        """(level, message, values) over the report window: the playback rate against the log's."""
+        now = time.monotonic()
+        t0, n0 = self._window
+        rate_hz = (self.published - n0) / (now - t0) if now > t0 else math.nan
+        expected_hz = self.rate_factor / self._period_s
+        playing = self._t_wall0 is not None and self._done_wall is None
+        if advance:
+            self._window = (now, self.published)
+        level = diag.rate_level(rate_hz, expected_hz, judge=playing and now - t0 > 0.5)
+        state = "playing" if playing else ("played" if self._done_wall is not None else "waiting for subscribers")
+        message = state if level == diag.OK else f"{state}: {diag.rate_problem(rate_hz, expected_hz)}"
+        return level, message, {"state": state, "sample_rate_hz": rate_hz, "expected_rate_hz": expected_hz,
+                                "rate_checked": playing, "published": self.published,
+                                "log_position": self.next, "log_samples": len(self.samples), "loops": self.loops,
+                                "commands_seen": self.commands_seen}
 
     def _on_command(self, _msg):
         self.commands_seen += 1
@@ -78,6 +104,7 @@ class ReplayNode(Node):
             if self.wait_for_subscribers and now - self._ready_since < MATCH_SETTLE_S:
                 return
             self._t_wall0 = now
+            self._window = (now, self.published)      # the rate is judged from the first sample on
         due = self._t_log0 + (time.monotonic() - self._t_wall0) * self.rate_factor
         while self.next < len(self.samples) and self.samples[self.next].time_s <= due:
             s = self.samples[self.next]
@@ -91,6 +118,7 @@ class ReplayNode(Node):
                 angle_rad=2 * math.pi * s.encoder_count / 2000 if s.index_seen else math.nan,
                 eddy_a_um=s.eddy_a_um, eddy_b_um=s.eddy_b_um, spindle_speed_rpm=s.spindle_speed_rpm))
             self.next += 1
+            self.published += 1
         if self.next >= len(self.samples):
             if self.loop:
                 self.next, self._t_wall0 = 0, time.monotonic()
