@@ -33,6 +33,13 @@ THIRD_PARTY = {
     # tools/requirements-sci*.lock.
     "control": "python3-control-pip",
     "PyEMD": "python3-emd-signal-pip",
+    # Not in rosdep at all (pure-Python libraries from PyPI, pinned in tools/requirements-sci*.lock):
+    # keys by the same convention.
+    "rosbags": "python3-rosbags-pip",
+    "mcap": "python3-mcap-pip",
+    "mcap_ros2": "python3-mcap-ros2-support-pip",
+    "foxglove": "python3-foxglove-sdk-pip",
+    "websockets": "python3-websockets",
 }
 # ROS 2 packages the code may import (each its own key); workspace packages are found in src/.
 ROS_PACKAGES = {"ament_index_python", "builtin_interfaces", "diagnostic_msgs", "launch", "launch_ros", "lifecycle_msgs",

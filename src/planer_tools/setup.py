@@ -22,5 +22,7 @@ setup(
                                      "planer-identify = planer_tools.service_tools:identify_main",
                                      "planer-param = planer_tools.service_tools:param_main",
                                      "planer-diagnostics = planer_tools.diagnostics_cli:main",
-                                     "planer-lifecycle = planer_tools.lifecycle_cli:main"]},
+                                     "planer-lifecycle = planer_tools.lifecycle_cli:main",
+                                     "planer-record = planer_tools.record_cli:main",
+                                     "planer-bridge = planer_tools.bridge_cli:main"]},
 )

@@ -21,6 +21,6 @@ setup(
         "spindle_plant = plant_sim.spindle_plant_node:main",
         "zero_controller = plant_sim.zero_controller_node:main",
         "replay = plant_sim.replay_node:main",
-        "planer-record = plant_sim.record_log:main",
+        "planer-record-csv = plant_sim.record_log:main",
     ]},
 )
