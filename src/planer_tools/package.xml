@@ -22,6 +22,7 @@
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-mcap-pip</test_depend>
   <test_depend>python3-mcap-ros2-support-pip</test_depend>
+  <test_depend>python3-websockets</test_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>
