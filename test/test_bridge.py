@@ -20,6 +20,7 @@ from rclpy.serialization import deserialize_message
 from rosbags.typesys import get_types_from_msg
 
 from planer_msgs.msg import SpindleSample
+from std_msgs.msg import String
 from planer_tools import bridge, bridge_cli, contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from plant_sim.zero_controller_node import ZeroControllerNode
@@ -28,6 +29,7 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 SEPARATOR = "=" * 80
 MESSAGE_DATA = 0x01   # server binary opcode: subscription id u32 LE, log time u64 LE, payload
 SUBSCRIPTION_ID = 42
+LATE_TOPIC, LATE_ID = "/bridge_test/latched", 43
 BRIDGE_NODE = "planer_bridge"
 
 
@@ -81,10 +83,17 @@ def _bridge_subscribes(node, topic) -> bool:
     return any(i.node_name == BRIDGE_NODE for i in node.get_subscriptions_info_by_topic(topic))
 
 
+async def _recv(ws, deadline, what):
+    try:
+        return await asyncio.wait_for(ws.recv(), deadline - time.monotonic())
+    except TimeoutError:
+        pytest.fail(f"timed out waiting for {what}")
+
+
 async def _advertised(ws, topic, timeout_s=30.0) -> dict:
     deadline = time.monotonic() + timeout_s
     while True:
-        frame = await asyncio.wait_for(ws.recv(), max(0.1, deadline - time.monotonic()))
+        frame = await _recv(ws, deadline, f"the advertise of {topic}")
         if isinstance(frame, str):
             message = json.loads(frame)
             for channel in message.get("channels", []) if message["op"] == "advertise" else []:
@@ -92,11 +101,20 @@ async def _advertised(ws, topic, timeout_s=30.0) -> dict:
                     return channel
 
 
+async def _payload(ws, subscription_id, timeout_s=30.0) -> bytes:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        frame = await _recv(ws, deadline, f"a message on subscription {subscription_id}")
+        if isinstance(frame, bytes) and frame[0] == MESSAGE_DATA and struct.unpack_from("<I", frame, 1)[0] == \
+                subscription_id:
+            return frame[13:]
+
+
 async def _samples(ws, count, timeout_s=30.0) -> list:
     got = []
     deadline = time.monotonic() + timeout_s
     while len(got) < count:
-        frame = await asyncio.wait_for(ws.recv(), max(0.1, deadline - time.monotonic()))
+        frame = await _recv(ws, deadline, f"{count} spindle samples (got {len(got)})")
         if isinstance(frame, bytes) and frame[0] == MESSAGE_DATA:
             subscription_id, log_time_ns = struct.unpack_from("<IQ", frame, 1)
             got.append((subscription_id, log_time_ns, deserialize_message(frame[13:], SpindleSample)))
@@ -157,6 +175,14 @@ async def _watch(port, recorder):
         await ws.send(json.dumps({"op": "unsubscribe", "subscriptionIds": [SUBSCRIPTION_ID]}))
         await _until(lambda: not _bridge_subscribes(recorder, contract.SPINDLE_SAMPLE),
                      "the bridge to leave the topic once nobody watches")
+
+        latched = recorder.create_publisher(String, LATE_TOPIC, contract.LATCHED)   # appears after the connect
+        latched.publish(String(data="kept"))
+        channel = await _advertised(ws, LATE_TOPIC)
+        assert channel["schemaName"] == "std_msgs/msg/String" and channel["schema"] == "string data\n"
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": LATE_ID, "channelId": channel["id"]}]}))
+        payload = await _payload(ws, LATE_ID)
+        assert deserialize_message(payload, String).data == "kept"     # published before: transient local matched
 
 
 def test_a_port_in_use_is_one_line_and_exit_2(ros_env):
