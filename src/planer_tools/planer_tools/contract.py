@@ -16,6 +16,9 @@ CONTROLLER_STATUS = "/spindle/controller_status"  # planer_msgs/ControllerStatus
 MEASURED_PROFILE = "/surface/measured"      # planer_msgs/SurfaceProfile from the vision pipeline
 SURFACE_QUALITY = "/surface/quality"        # planer_msgs/SurfaceQuality
 PHOTOMETRIC_FRAME = "/camera/frame"         # planer_msgs/PhotometricFrame
+CAMERA_IMAGE = "/camera/image_raw"          # sensor_msgs/Image, each frame's image as in PhotometricFrame
+CAMERA_INFO = "/camera/camera_info"         # sensor_msgs/CameraInfo, the camera model, same header as the image
+CLOCK = "/clock"                            # rosgraph_msgs/Clock, plant time (simulation), for use_sim_time
 DEFECT_DIAGNOSIS = "/surface/diagnosis"     # planer_msgs/DefectDiagnosis
 IDENTIFY_SERVICE = "/spindle/identify"      # planer_msgs/srv/Identify
 DIAGNOSTICS = "/diagnostics"                # diagnostic_msgs/DiagnosticArray
@@ -40,6 +43,11 @@ RESULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Reli
 # instead of queueing seconds of images.
 SENSOR_FRAMES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=4, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE)
+
+# /clock: only the newest time matters; reliable so that reliable and best-effort subscribers (rclpy's time
+# source is best effort, depth 1) both match.
+CLOCK_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
 
 
 def with_depth(profile: QoSProfile, depth: int) -> QoSProfile:
