@@ -9,6 +9,11 @@ a ``folder`` frame with the node's clock.  The node stops (``finished``) after `
 the end of a file source.  ``cutterhead_offset_mm``: the camera axis downstream of the cutterhead axis
 (dps_pipeline's parameter of the same name).
 
+Standard topics: each frame's image, the same sensor_msgs/Image as in its PhotometricFrame (mono8, or mono16
+with 12-bit data in the low bits; header.stamp = the frame's plant time, frame_id ``camera_optical``), also on
+/camera/image_raw, with /camera/camera_info (the camera model, ``camera_info``: plumb_bob, K, D) under the same
+header, for viewers and recorders; each is published only while it has a subscriber (a frame is megabytes).
+
 Lifecycle (a managed node, rclpy.lifecycle): unconfigured -> configure (parameters read and checked, the frame
 source built) -> inactive -> activate -> active (frames published) -> deactivate -> inactive -> cleanup ->
 unconfigured.  Inactive, no frame is triggered or rendered; the ground truth is still buffered (the wood under
@@ -33,7 +38,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CameraInfo, Image
 
 from planer_msgs.msg import FeedSample, PhotometricFrame, SurfaceProfile
 from planer_tools import contract
@@ -43,6 +48,7 @@ from planer_tools.ros_params import declare
 
 from . import camera_sim as cs
 from .albedo import SPECIES
+from .camera_info import OPTICAL_FRAME, camera_info_fields
 from .frame_sources import SOURCES, make_frame_source
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG, ps_azimuths_problem
 
@@ -73,7 +79,7 @@ def image_to_msg(image) -> Image:
 
 
 def frame_message(frame: cs.SimFrame, frame_index: int, stamp: Time | None = None,
-                  frame_id: str = "camera") -> PhotometricFrame:
+                  frame_id: str = OPTICAL_FRAME) -> PhotometricFrame:
     """The PhotometricFrame of one simulated frame (no ROS traffic: usable from tests)."""
     msg = PhotometricFrame(image=image_to_msg(frame.image), frame_index=int(frame_index),
                            light_index=int(frame.light_index), light_azimuth_deg=float(frame.azimuth_deg),
@@ -83,6 +89,13 @@ def frame_message(frame: cs.SimFrame, frame_index: int, stamp: Time | None = Non
         msg.image.header.stamp = stamp
     msg.image.header.frame_id = frame_id
     return msg
+
+
+def camera_info_message(camera: cs.CameraConfig, image: Image) -> CameraInfo:
+    """The CameraInfo of ``camera`` for ``image`` (its size and header)."""
+    f = camera_info_fields(camera, int(image.width), int(image.height))
+    return CameraInfo(header=image.header, width=f["width"], height=f["height"],
+                      distortion_model=f["distortion_model"], d=f["d"], k=f["k"], r=f["r"], p=f["p"])
 
 
 class DpsCameraNode(LifecycleNode):
@@ -106,6 +119,8 @@ class DpsCameraNode(LifecycleNode):
         self._prev_feed = None
 
         self.pub = self.create_publisher(PhotometricFrame, contract.PHOTOMETRIC_FRAME, contract.SENSOR_FRAMES)
+        self.image_pub = self.create_publisher(Image, contract.CAMERA_IMAGE, contract.SENSOR_FRAMES)
+        self.info_pub = self.create_publisher(CameraInfo, contract.CAMERA_INFO, contract.SENSOR_FRAMES)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         self._diag_name = diag.status_name(self.get_name(), DIAGNOSTIC_TASK)
         self._diag_base = (time.monotonic(), 0)   # report window start: time, frames published
@@ -262,7 +277,12 @@ class DpsCameraNode(LifecycleNode):
     # --- publishing ---
     def _publish_all(self, frames):
         for frame in frames:
-            self.pub.publish(frame_message(frame, self.frames_published, self._stamp_for(frame)))
+            msg = frame_message(frame, self.frames_published, self._stamp_for(frame))
+            self.pub.publish(msg)
+            if self.image_pub.get_subscription_count():
+                self.image_pub.publish(msg.image)
+            if self.info_pub.get_subscription_count():
+                self.info_pub.publish(camera_info_message(self.frame_source.camera, msg.image))
             self.frames_published += 1
             now = time.monotonic()
             if self._first_frame_wall is None:
