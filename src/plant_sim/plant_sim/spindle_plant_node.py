@@ -42,6 +42,13 @@ angle, applied voltage) and write it as .npz at cleanup or shutdown, with the dr
 The rows are the machine's integration sub-steps (0.1 ms, rig and family), the same trajectory the
 in-process scenarios record at 10 kHz.
 
+Time: with ``publish_clock`` (read-only, default true) the plant publishes its plant time (the samples'
+stamps, from 0 at configure, in both modes) on /clock (rosgraph_msgs/Clock) just before every
+``clock_every_samples``-th sample (default 1: a publish costs ~20 us, 2 % of a 1 kHz period, and subscribers
+keep only the newest), so that nodes run with ``use_sim_time`` true follow it; its own /diagnostics are then
+stamped with the last /clock value.  The plant cannot follow the clock it publishes (its loop and watchdog
+timers would wait for themselves): ``use_sim_time`` true with ``publish_clock`` is refused.
+
 ``probe_oversampling`` N > 1: every sample also carries the probe readings at the end of each N-th
 part of the period it closes (``eddy_a_sub_um``/``eddy_b_sub_um``, oldest first, the last equal to
 ``eddy_a_um``/``eddy_b_um``), picked from the machine's integration sub-steps; sample 0 closes no
@@ -62,6 +69,7 @@ from concurrent.futures import ProcessPoolExecutor
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
+from rosgraph_msgs.msg import Clock
 
 import numpy as np
 
@@ -179,6 +187,9 @@ class SpindlePlantNode(LifecycleNode):
                                                  contract.GROUND_TRUTH_STREAM)
         self.quality_pub = self.create_publisher(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, contract.RESULTS)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
+        self.publish_clock = self.get_parameter("publish_clock").value
+        self.clock_pub = self.create_publisher(Clock, contract.CLOCK, contract.CLOCK_STREAM) \
+            if self.publish_clock else None
         self._diag_name = diag.status_name(self.get_name(), DIAGNOSTIC_TASK)
         self._diag_base = (time.monotonic(), 0)   # report window start: time, samples published
         self._command_sub = self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND,
@@ -205,6 +216,7 @@ class SpindlePlantNode(LifecycleNode):
         self.late_samples = 0           # real time: published more than one period after they were due
         self.skipped_samples = 0        # real time: never published, the node was too far behind
         self.profiles_published = 0
+        self._clock_stamp = Time()      # the last plant time published on /clock (0 before any)
         self._applied_source, self._applied_index = FRESH, -1
         self._t0 = None                 # real time: wall time at which sample 0 was due
         self._pace_start = None         # (wall, simulated) time when pacing began
@@ -226,6 +238,7 @@ class SpindlePlantNode(LifecycleNode):
         self.lockstep_timeout_s = p["lockstep_timeout_s"]
         self.max_speed = p["lockstep_max_speed"]
         self.feed_every = p["feed_every_samples"]
+        self.clock_every = p["clock_every_samples"]
         self.command_timeout_periods = p["command_timeout_periods"]
         self.period_s = 1.0 / p["control_rate_hz"]
         self.truth_log_path = p["truth_log_path"]
@@ -376,6 +389,10 @@ class SpindlePlantNode(LifecycleNode):
                                          "periods without a command before the actuators go to 0 V"),
             "max_samples": d("max_samples", 0, "stop after this many samples (0 = run until shut down)"),
             "feed_every_samples": d("feed_every_samples", 10, "publish FeedSample every N samples"),
+            "publish_clock": d("publish_clock", True, "publish the plant time on /clock (for nodes with "
+                               "use_sim_time true); then this node's use_sim_time must stay false"),
+            "clock_every_samples": d("clock_every_samples", 1, "publish /clock before every N-th sample, >= 1",
+                                     int_range=(1, 1_000_000)),
             "surface_revs": d("surface_revs", 3, "revolutions per ground-truth profile (0 = off)"),
             "surface_spacing_mm": d("surface_spacing_mm", 0.01, "ground-truth profile spacing [mm], 0.001..0.1",
                                     float_range=(0.001, 0.1)),
@@ -387,6 +404,10 @@ class SpindlePlantNode(LifecycleNode):
         p = {name: self.get_parameter(name).value for name in self._parameter_names}
         if p["mode"] not in MODES:
             raise PlantParameterError(f"parameter mode = {p['mode']!r}: expected one of {MODES}")
+        if p["publish_clock"] and self.get_parameter("use_sim_time").value:
+            raise PlantParameterError("parameter use_sim_time = true with publish_clock = true: the plant publishes "
+                                      "/clock and cannot follow it; expected use_sim_time false (or publish_clock "
+                                      "false to follow another clock)")
         rate = p["control_rate_hz"]
         if not (math.isfinite(rate) and rate > 0):
             raise PlantParameterError(f"parameter control_rate_hz = {rate}: expected > 0 Hz")
@@ -458,8 +479,12 @@ class SpindlePlantNode(LifecycleNode):
             return
         r = self.machine.last_reading
         n = self.sample_index
+        stamp = _stamp(r.time_s)
+        if self.clock_pub is not None and n % self.clock_every == 0:
+            self._clock_stamp = stamp
+            self.clock_pub.publish(Clock(clock=stamp))     # before the sample: its stamp is already "now"
         self.sample_pub.publish(SpindleSample(
-            sample_index=n, stamp=_stamp(r.time_s), period_s=self.period_s,
+            sample_index=n, stamp=stamp, period_s=self.period_s,
             encoder_count=r.encoder_count, revolution=r.revolution, index_seen=r.index_seen,
             angle_rad=r.angle_rad, eddy_a_um=r.eddy_a_um, eddy_b_um=r.eddy_b_um, eddy_a_sub_um=self._sub_a,
             eddy_b_sub_um=self._sub_b, spindle_speed_rpm=r.rpm,
@@ -468,7 +493,7 @@ class SpindlePlantNode(LifecycleNode):
             commander=self.lock.locked))
         if n % self.feed_every == 0:
             self.feed_pub.publish(FeedSample(
-                stamp=_stamp(r.time_s), sample_index=n, position_counts=r.feed_position_count,
+                stamp=stamp, sample_index=n, position_counts=r.feed_position_count,
                 position_mm=r.feed_position_mm, speed_mm_s=r.feed_speed_mm_s,
                 mm_per_count=self.machine.config.feed.mm_per_count))
         self.samples_published += 1
@@ -763,7 +788,7 @@ class SpindlePlantNode(LifecycleNode):
         status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, hardware_id=HARDWARE_ID,
                                   message=message, values=[KeyValue(key=k, value=v) for k, v in values])
         msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = self._clock_stamp if self.publish_clock else self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
 
 
