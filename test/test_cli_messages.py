@@ -13,6 +13,7 @@ def _run(argv, env, timeout_s=60):
     ["planer-diagnose", "--bogus"], ["planer-surface", "--bogus"], ["planer-machine", "--bogus"],
     ["planer-ps", "--bogus"], ["planer-echo", "--bogus"], ["planer-topics", "--bogus"],
     ["planer-identify", "--bogus"], ["planer-param", "--bogus"], ["planer-record", "--bogus"],
+    ["planer-record-csv", "--bogus"],
     [sys.executable, "-m", "vision_ps.sample_frames"], [sys.executable, "-m", "defect_analysis.heldout", "--bogus"],
 ])
 def test_a_bad_flag_is_one_line_with_the_prefix_once(argv, ros_env):
@@ -26,7 +27,8 @@ def test_a_bad_flag_is_one_line_with_the_prefix_once(argv, ros_env):
 @pytest.mark.parametrize("argv", [
     ["planer-surface", "--knives", "4", "--radii-mm", "75", "--feed-mm-s", "200", "--rpm", "3000",
      "--csv", "{bad}/s.csv"],
-    ["planer-record", "{bad}/log.csv", "--wait-s", "0.5"],
+    ["planer-record-csv", "{bad}/log.csv", "--wait-s", "0.5"],
+    ["planer-record", "{bad}/bag", "--all"],
     [sys.executable, "-m", "vision_ps.sample_frames", "{bad}/frames"],
     ["planer-diagnose", "{bad}/p.csv", "--knives", "4", "--rpm", "3000", "--feed-mm-s", "200", "--png", "{bad}/d.png"],
 ])
@@ -41,13 +43,13 @@ def test_a_bad_output_folder_is_exit_2_and_names_it(argv, tmp_path, ros_env):
 
 def test_a_failed_recording_leaves_no_file_and_an_old_log_untouched(tmp_path, ros_env):
     new = tmp_path / "new.csv"
-    out = _run(["planer-record", str(new), "--wait-s", "0.5"], ros_env)   # no sample publisher in this domain
+    out = _run(["planer-record-csv", str(new), "--wait-s", "0.5"], ros_env)   # no sample publisher in this domain
     assert out.returncode == 2 and "no sample" in out.stderr, out.stderr
     assert not new.exists() and list(tmp_path.iterdir()) == []
     old = tmp_path / "old.csv"
     old.write_text("time_s,encoder_count,index_seen,eddy_a_um,eddy_b_um,spindle_speed_rpm\n0.0,0,0,0.0,0.0,3000.0\n")
     before = old.read_text()
-    assert _run(["planer-record", str(old), "--wait-s", "0.5"], ros_env).returncode == 2
+    assert _run(["planer-record-csv", str(old), "--wait-s", "0.5"], ros_env).returncode == 2
     assert old.read_text() == before and sorted(p.name for p in tmp_path.iterdir()) == ["old.csv"]
 
 

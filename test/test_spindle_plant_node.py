@@ -229,11 +229,11 @@ def test_planer_record_writes_a_log_that_replay_reads(ros_context, spin_nodes, w
     from plant_sim.replay import read_log
     from plant_sim.zero_controller_node import ZeroControllerNode
     out = tmp_path / "recorded.csv"
-    recorder = subprocess.Popen(["planer-record", str(out), "--count", "300"], env=ros_env,
+    recorder = subprocess.Popen(["planer-record-csv", str(out), "--count", "300"], env=ros_env,
                                 stderr=subprocess.PIPE, text=True)
     try:
         plant = _plant(ros_context, rpm=3000.0, surface_revs=0, lockstep_max_speed=1.0)
-        wait_for(lambda: plant.sample_pub.get_subscription_count() >= 1, what="planer-record subscribed")
+        wait_for(lambda: plant.sample_pub.get_subscription_count() >= 1, what="planer-record-csv subscribed")
         spin_nodes(plant, ZeroControllerNode(context=ros_context))
         _, err = recorder.communicate(timeout=60)
     finally:

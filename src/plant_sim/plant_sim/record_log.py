@@ -1,4 +1,4 @@
-"""planer-record OUT.csv [--count N] [--wait-s S]: record /spindle/sample as a replay log.
+"""planer-record-csv OUT.csv [--count N] [--wait-s S]: record /spindle/sample as a replay log.
 
 Whatever publishes the samples (a hardware driver, spindle_plant, or replay itself) is written in
 the format ``replay`` plays (``plant_sim.replay``): one row per sample, its stamp as time_s.  Samples
@@ -18,7 +18,7 @@ from planer_tools.graph import tool_node
 
 from .replay import write_log
 
-PROG = "planer-record"
+PROG = "planer-record-csv"
 
 
 def _parser():
@@ -50,7 +50,7 @@ def main(argv=None) -> int:
         rows.append(SimpleNamespace(time_s=t, encoder_count=s.encoder_count, index_seen=s.index_seen,
                                     eddy_a_um=s.eddy_a_um, eddy_b_um=s.eddy_b_um, rpm=s.spindle_speed_rpm))
 
-    with tool_node("planer_record") as (node, executor):
+    with tool_node("planer_record_csv") as (node, executor):
         node.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, on_sample,
                                  contract.with_depth(contract.CONTROL_STREAM, 1000))
         waited = 0.0
