@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 __all__ = ["GraphError", "NodeSpec", "find_executable"]
 
+ANSWER_WAIT_S = 10.0             # a service answer not here by then is taken for lost (see transition)
 CHECK_EVERY_S = 0.02              # how often spin_until evaluates its condition [s, wall]
 
 
@@ -292,23 +293,48 @@ class _Graph:
                 for verb in ("configure", "activate"):
                     self.transition(spec.executable, verb)
 
-    def transition(self, executable: str, verb: str):
+    def transition(self, executable: str, verb: str, timeout_s: float = 120.0):
         """One lifecycle transition (``configure``, ``activate``, ``deactivate``, ``cleanup``) of a managed
-        node, through ``/<node>/change_state``; GraphError when refused."""
-        from lifecycle_msgs.msg import Transition
-        from lifecycle_msgs.srv import ChangeState
+        node, through ``/<node>/change_state``; GraphError when refused.
+
+        DDS may drop the answer to a request sent the moment a service is discovered (the reply writer not
+        yet matched), so an unanswered request is followed by ``get_state``: the transition is sent again
+        only if the node is still in the state it started from."""
+        from lifecycle_msgs.msg import State, Transition
+        from lifecycle_msgs.srv import ChangeState, GetState
         ids = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transition.TRANSITION_ACTIVATE,
                "deactivate": Transition.TRANSITION_DEACTIVATE, "cleanup": Transition.TRANSITION_CLEANUP}
-        client = self._clients.get(executable)
-        if client is None:
-            client = self._clients[executable] = self.obs_node.create_client(ChangeState,
-                                                                             f"/{executable}/change_state")
-        self.spin_until(client.service_is_ready, f"waiting for {executable}'s lifecycle service", 60, quiet=True)
-        future = client.call_async(ChangeState.Request(transition=Transition(id=ids[verb])))
-        self.spin_until(future.done, f"{executable}: {verb}", 60, quiet=True)
-        if not future.result().success:
-            err = self.stderr_tail(executable) if self.processes else ""
-            raise GraphError(f"{executable} refused lifecycle transition {verb}" + (f": {err}" if err else ""))
+        goal = {"configure": State.PRIMARY_STATE_INACTIVE, "activate": State.PRIMARY_STATE_ACTIVE,
+                "deactivate": State.PRIMARY_STATE_INACTIVE, "cleanup": State.PRIMARY_STATE_UNCONFIGURED}[verb]
+        change = self._client(ChangeState, f"/{executable}/change_state")
+        get = self._client(GetState, f"/{executable}/get_state")
+        self.spin_until(lambda: change.service_is_ready() and get.service_is_ready(),
+                        f"waiting for {executable}'s lifecycle services", 60, quiet=True)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            future = change.call_async(ChangeState.Request(transition=Transition(id=ids[verb])))
+            if self._answered(future, ANSWER_WAIT_S):
+                if future.result().success:
+                    return
+                err = self.stderr_tail(executable) if self.processes else ""
+                raise GraphError(f"{executable} refused lifecycle transition {verb}" + (f": {err}" if err else ""))
+            state = get.call_async(GetState.Request())
+            if self._answered(state, ANSWER_WAIT_S) and state.result().current_state.id == goal:
+                return                               # done; only its answer was lost
+            if time.monotonic() > deadline:
+                raise GraphError(f"{executable}: {verb}: no answer from its lifecycle services in {timeout_s:.0f} s")
+
+    def _client(self, srv_type, service: str):
+        if service not in self._clients:
+            self._clients[service] = self.obs_node.create_client(srv_type, service)
+        return self._clients[service]
+
+    def _answered(self, future, timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while not future.done() and time.monotonic() < end:
+            self._check_children("lifecycle bring-up")
+            self.executor.spin_once(timeout_sec=0.05)
+        return future.done()
 
     def identify(self):
         from planer_msgs.srv import Identify

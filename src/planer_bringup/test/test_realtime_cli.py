@@ -14,6 +14,7 @@ import pytest
 
 from planer_bringup import machine_cli, realtime
 from planer_bringup.graph_runner import GraphError
+from planer_bringup.machine_config import node_parameters
 
 
 # ----------------------------------------------------------------------------------- flags
@@ -122,7 +123,9 @@ def test_cutting_reference_is_the_dial_gauge_reading_and_the_plant_keeps_the_tru
         by = {s.executable: s.parameters for s in specs}
         assert by["runout_reference"]["runouts_um"] == static_measurement(head, seed)["measured_runout_um"]
         assert by["runout_reference"]["runouts_um"] != list(head.runout_um)          # not the oracle
-        assert by["spindle_plant"]["knife_radii_mm"] == pytest.approx([60.0 + 1e-3 * e for e in head.runout_um])
+        plant = next(s for s in specs if s.executable == "spindle_plant")
+        radii = node_parameters(plant.params_files, "spindle_plant")["knife_radii_mm"]   # the machine's file
+        assert radii == pytest.approx([60.0 + 1e-3 * e for e in head.runout_um])
 
 
 # ----------------------------------------------------------------------------------- JSON from a truth log
