@@ -201,24 +201,24 @@ def _with_reference(ctx, spin_nodes, wait_for, rig_model, tap):
     return ctl, spinner
 
 
-def test_a_replayed_run_gets_the_live_runs_answers(ros_context, spin_nodes, wait_for, tmp_path, rig_model,
-                                                   ros_env):
-    live = Tap(ros_context)
-    ctl, graph = _with_reference(ros_context, spin_nodes, wait_for, rig_model, live)
-    plant = SpindlePlantNode(context=ros_context, parameter_overrides=[
-        Parameter("rpm", value=RPM), Parameter("surface_revs", value=0), Parameter("max_samples", value=LIVE_SAMPLES),
+def _plant(ctx, samples):
+    return SpindlePlantNode(context=ctx, parameter_overrides=[
+        Parameter("rpm", value=RPM), Parameter("surface_revs", value=0), Parameter("max_samples", value=samples),
         Parameter("seed", value=5), Parameter("lockstep_timeout_s", value=2.0)])
-    driver = spin_nodes(plant)
-    wait_for(lambda: plant.finished and len(live.samples) >= LIVE_SAMPLES and len(live.commands) >= LIVE_SAMPLES,
+
+
+def _live_answers(plant, ctl, live, wait_for, samples):
+    wait_for(lambda: plant.finished and len(live.samples) >= samples and len(live.commands) >= samples,
              timeout_s=60, what="the live lock-step run")
     assert plant.missed == 0 and ctl.caught_up == 0          # lock-step: every sample answered in turn
-    assert [m.sample_index for _, m in live.samples] == list(range(LIVE_SAMPLES))
-    live_answers = {c.sample_index: (c.voltage_b_v, c.voltage_d_v) for c in live.commands}
-    assert max(abs(d) for _, d in live_answers.values()) > 1.0          # the controller is really tracking
-    bag = write_bag(tmp_path / "live", [(SAMPLE, t, serialize_message(m)) for t, m in live.samples])
-    driver.stop()
-    graph.stop()             # the live controller, reference and tap gone before the fresh ones start
+    assert [m.sample_index for _, m in live.samples] == list(range(samples))
+    answers = {c.sample_index: (c.voltage_b_v, c.voltage_d_v) for c in live.commands}
+    assert max(abs(d) for _, d in answers.values()) > 1.0          # the controller is really tracking
+    return answers
 
+
+def _replayed_answers_match(bag, live_answers, samples, ros_context, spin_nodes, wait_for, rig_model, ros_env):
+    """``replay`` of the bag into a fresh controller (same model and reference) answers as the live one did."""
     tap = Tap(ros_context)
     fresh, _ = _with_reference(ros_context, spin_nodes, wait_for, rig_model, tap)
     # its own process (and interpreter lock), as on a rig: the pace is the bag's, not the test's threads'
@@ -226,12 +226,53 @@ def test_a_replayed_run_gets_the_live_runs_answers(ros_context, spin_nodes, wait
                              "-p", "wait_for_subscribers:=2"],             # the controller and the tap
                             env=ros_env, capture_output=True, text=True, timeout=120)
     assert replay.returncode == 0, replay.stderr
-    wait_for(lambda: tap.commands and tap.commands[-1].sample_index == LIVE_SAMPLES - 1, timeout_s=20,
+    wait_for(lambda: tap.commands and tap.commands[-1].sample_index == samples - 1, timeout_s=20,
              what="the answer to the last sample")
     answered = {c.sample_index: (c.voltage_b_v, c.voltage_d_v) for c in tap.commands}
     assert len(tap.commands) == len(answered) and set(answered) <= set(live_answers)
-    print(f"replayed controller answered {len(answered)} of {LIVE_SAMPLES} samples "
+    print(f"replayed controller answered {len(answered)} of {samples} samples "
           f"(caught up on {fresh.caught_up})", file=sys.stderr)
     worst = max(max(abs(b - live_answers[k][0]), abs(d - live_answers[k][1])) for k, (b, d) in answered.items())
     assert worst <= 1e-9, worst
-    assert len(answered) >= 0.95 * LIVE_SAMPLES
+    assert len(answered) >= 0.95 * samples
+
+
+def test_a_replayed_run_gets_the_live_runs_answers(ros_context, spin_nodes, wait_for, tmp_path, rig_model,
+                                                   ros_env):
+    live = Tap(ros_context)
+    ctl, graph = _with_reference(ros_context, spin_nodes, wait_for, rig_model, live)
+    plant = _plant(ros_context, LIVE_SAMPLES)
+    driver = spin_nodes(plant)
+    live_answers = _live_answers(plant, ctl, live, wait_for, LIVE_SAMPLES)
+    bag = write_bag(tmp_path / "live", [(SAMPLE, t, serialize_message(m)) for t, m in live.samples])
+    driver.stop()
+    graph.stop()             # the live controller, reference and tap gone before the fresh ones start
+    _replayed_answers_match(bag, live_answers, LIVE_SAMPLES, ros_context, spin_nodes, wait_for, rig_model, ros_env)
+
+
+def test_a_run_recorded_by_planer_record_replays_with_the_same_answers(ros_context, spin_nodes, wait_for, tmp_path,
+                                                                       rig_model, ros_env):
+    samples, out = 2000, tmp_path / "recorded"
+    live = Tap(ros_context)
+    ctl, graph = _with_reference(ros_context, spin_nodes, wait_for, rig_model, live)
+    plant = _plant(ros_context, samples)          # its publishers on the graph, not yet spun: no sample yet
+    recorder = subprocess.Popen([sys.executable, "-m", "planer_tools.record_cli", str(out), "--topics", SAMPLE,
+                                 COMMAND, "--count", str(samples), "--quiet"], env=ros_env,
+                                stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(lambda: plant.sample_pub.get_subscription_count() >= 2 and ctl.cmd_pub.get_subscription_count() >= 3,
+                 timeout_s=30, what="planer-record subscribed")
+        time.sleep(0.5)          # the recorder's side of the match too (DDS matches one side at a time)
+        spin_nodes(plant)
+        live_answers = _live_answers(plant, ctl, live, wait_for, samples)
+        _, err = recorder.communicate(timeout=60)
+    finally:
+        recorder.kill()
+    assert recorder.returncode == 0, err
+    graph.stop()
+    bag = _read(out, [SAMPLE, COMMAND])
+    recorded = [deserialize_message(m.data, SpindleSample) for m in bag.messages if m.topic == SAMPLE]
+    assert [m.sample_index for m in recorded] == list(range(samples))        # every sample, in order
+    commands = [deserialize_message(m.data, ActuatorCommand) for m in bag.messages if m.topic == COMMAND]
+    assert {c.sample_index: (c.voltage_b_v, c.voltage_d_v) for c in commands}.items() <= live_answers.items()
+    _replayed_answers_match(out, live_answers, samples, ros_context, spin_nodes, wait_for, rig_model, ros_env)
