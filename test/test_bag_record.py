@@ -14,7 +14,9 @@ import pytest
 import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from rclpy.node import Node
 from rclpy.parameter import Parameter
+from std_msgs.msg import String
 
 from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
@@ -58,7 +60,11 @@ def test_a_simulated_run_is_recorded_whole_with_every_topic(ros_context, spin_no
     recorder = _start([str(out), "--all", "--count", str(samples), "--duration", "120"], ros_env)
     try:
         wait_for(lambda: _subscribed(plant, expected), timeout_s=60, what="planer-record subscribed to every topic")
-        spin_nodes(plant, controller)
+        late = Node("late_publisher", context=ros_context)         # a topic that appears while recording
+        note = late.create_publisher(String, "/late/note", contract.LATCHED)    # reaches a reader not matched yet
+        wait_for(lambda: _subscribed(late, ["/late/note"]), timeout_s=30, what="planer-record found /late/note")
+        note.publish(String(data="appeared later"))
+        spin_nodes(plant, controller, late)
         stdout, stderr = recorder.communicate(timeout=240)
     finally:
         recorder.kill()
@@ -77,6 +83,7 @@ def test_a_simulated_run_is_recorded_whole_with_every_topic(ros_context, spin_no
     counts = collections.Counter(topic for topic, _, _ in messages)
     for topic in (contract.ACTUATOR_COMMAND, contract.FEED_SAMPLE, contract.DIAGNOSTICS, contract.GROUND_TRUTH_PROFILE):
         assert counts[topic] > 0, topic
+    assert [m.data for topic, _, m in messages if topic == "/late/note"] == ["appeared later"]
     stamps = [t for topic, t, _ in messages if topic == contract.SPINDLE_SAMPLE]
     assert all(b >= a for a, b in zip(stamps, stamps[1:]))    # receive times, in arrival order
 
@@ -94,6 +101,7 @@ def test_a_simulated_run_is_recorded_whole_with_every_topic(ros_context, spin_no
     assert [(q["reliability"], q["durability"]) for q in sample_qos] == [("reliable", "volatile")]
     profile_qos = listed[contract.GROUND_TRUTH_PROFILE]["topic_metadata"]["offered_qos_profiles"]
     assert {q["durability"] for q in profile_qos} == {"transient_local"}
+    assert listed["/late/note"]["topic_metadata"]["type"] == "std_msgs/msg/String"
     assert listed[contract.SPINDLE_SAMPLE]["topic_metadata"]["type"] == "planer_msgs/msg/SpindleSample"
 
 

@@ -5,7 +5,8 @@ The bag is what ``ros2 bag record -s mcap`` writes on Jazzy (:mod:`planer_tools.
 raw (the CDR bytes as they arrived), with a QoS compatible with every publisher (reliable if all are,
 transient-local if all are) and a reader queue of ``--queue-depth`` (5000: five seconds of a 1 kHz stream
 while the recorder is held up); each message is stamped with its wall-clock receive time in ns.
-``--all`` takes every topic with a publisher at the start and looks for new ones every second.
+``--all`` takes every topic with a publisher at the start and looks for new ones every second (every
+0.1 s in the first two, while discovery is under way).
 It stops on SIGINT/SIGTERM, after ``--duration`` seconds or once ``--count`` messages of ``--count-topic``
 are written; the bag is closed either way and one summary line is printed: messages per topic and the
 gaps in ``/spindle/sample``'s ``sample_index`` (read from the bytes, no deserialisation).
@@ -25,6 +26,7 @@ from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem
 
 PROG = "planer-record"
 GRAPH_POLL_S = 1.0
+STARTUP_POLL_S, STARTUP_S = 0.1, 2.0   # discovery is under way at the start: look more often then
 DEFAULT_QUEUE_DEPTH = 5000
 
 
@@ -169,7 +171,7 @@ def record(node, executor, out_dir: str, topics=None, duration_s=None, count=Non
                 break
             if now >= next_poll and (topics is None or len(counts) + len(recorder.summary.skipped) < len(topics)):
                 recorder.poll_graph()
-                next_poll = now + GRAPH_POLL_S
+                next_poll = now + (STARTUP_POLL_S if now - start < STARTUP_S else GRAPH_POLL_S)
             executor.spin_once(timeout_sec=0.05)
     finally:
         summary = recorder.close()
