@@ -127,6 +127,8 @@ class ReplayNode(Node):
             self._emit = self._emit_bag
         else:
             self.samples = read_log(path)
+            if list(topics or ()) != list(DRIVER_TOPICS):
+                self.get_logger().warning(f"parameter topics ignored: {path} is a CSV log (topics choose a bag's)")
             self.pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
             dt = self.samples[1].time_s - self.samples[0].time_s if len(self.samples) > 1 else 1e-3
             # one pass in stream time and revolutions, so that a looped stream keeps counting forward
