@@ -20,6 +20,7 @@ import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rosbags.rosbag2 import WriterError
 
 from planer_tools import bag, msg_types
 from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem
@@ -212,8 +213,12 @@ def main(argv=None) -> int:
             for topic in topics:
                 if why := BagRecorder._not_recordable(types.get(topic, [])):
                     return fail(PROG, f"topic {topic}: {why}")
-        summary = record(node, executor, args.out_dir, topics, args.duration, args.count, count_topic,
-                         args.queue_depth, should_stop=lambda: bool(stop), log=log)
+        try:
+            summary = record(node, executor, args.out_dir, topics, args.duration, args.count, count_topic,
+                             args.queue_depth, should_stop=lambda: bool(stop), log=log)
+        except (OSError, WriterError) as exc:      # a full disk, the folder taken meanwhile
+            print(f"{PROG}: {args.out_dir}: cannot write the bag: {exc}", file=sys.stderr)
+            return 1
     finally:
         executor.shutdown()
         node.destroy_node()
