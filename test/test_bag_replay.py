@@ -161,6 +161,18 @@ def test_replay_publishes_the_recorded_bytes_with_the_recorded_qos(ros_context, 
     assert listen.references[-1].revision == 3 and list(listen.references[-1].runout_um) == [0.0, 1.0, 2.0, 3.0]
 
 
+def test_a_looped_bag_plays_again_as_recorded(ros_context, spin_nodes, wait_for, tmp_path):
+    bag = write_bag(tmp_path / "bag", [r for r in _rows(50) if r[0] == SAMPLE])
+    replay = ReplayNode(context=ros_context, parameter_overrides=[
+        Parameter("log_path", value=str(bag)), Parameter("loop", value=True), Parameter("rate_factor", value=4.0),
+        Parameter("wait_for_subscribers", value=1)])
+    listen = Listener(ros_context)
+    spin_nodes(replay, listen)
+    wait_for(lambda: len(listen.samples) >= 120, timeout_s=30, what="two and a half passes")
+    assert [m.sample_index for m in listen.samples[:120]] == (list(range(50)) * 3)[:120]
+    assert replay.loops >= 2 and not replay.finished
+
+
 # --------------------------------------------------------------------------------- live run, then its replay
 RPM = 1000.0
 LIVE_SAMPLES = 3000
