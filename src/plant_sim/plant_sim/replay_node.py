@@ -49,9 +49,10 @@ CONTRACT_QOS = {
     contract.GROUND_TRUTH_QUALITY: contract.RESULTS, contract.RUNOUT_REFERENCE: contract.LATCHED,
     contract.CONTROLLER_STATUS: contract.RESULTS, contract.PHOTOMETRIC_FRAME: contract.SENSOR_FRAMES,
     contract.MEASURED_PROFILE: contract.RESULTS, contract.SURFACE_QUALITY: contract.RESULTS,
-    contract.DEFECT_DIAGNOSIS: contract.RESULTS,
+    contract.DEFECT_DIAGNOSIS: contract.RESULTS, contract.CAMERA_IMAGE: contract.SENSOR_FRAMES,
+    contract.CAMERA_INFO: contract.SENSOR_FRAMES, contract.CLOCK: contract.CLOCK_STREAM,
 }
-DEFAULT_QOS = QoSProfile(depth=10)     # any other topic: rclpy's default (reliable, keep last 10, volatile)
+DEFAULT_QOS = QoSProfile(depth=10)     # /diagnostics, any other topic: reliable, keep last 10, volatile
 
 
 def bag_qos(topic: str, offered) -> QoSProfile:
