@@ -86,8 +86,10 @@ def run(processes: int, seconds: float, kb_path: str) -> dict:
         while not plant.finished and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         warm = probe.latency_s[500:]      # skip start-up (discovery, first revolutions)
+        c = plant.deadline_counters()
         result = dict(_percentiles_us(warm), processes=processes, missed_deadlines=plant.missed,
-                      samples=plant.samples_published)
+                      samples=plant.samples_published,
+                      periods={k: c[k] for k in ("fresh", "predicted", "held", "zero")})   # what each period got
         executor.shutdown()
         for node in nodes:
             node.destroy_node()
