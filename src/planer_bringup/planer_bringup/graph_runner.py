@@ -27,6 +27,7 @@ __all__ = ["GraphError", "NodeSpec", "find_executable"]
 
 ANSWER_WAIT_S = 10.0             # a service answer not here by then is taken for lost (see transition)
 CHECK_EVERY_S = 0.02              # how often spin_until evaluates its condition [s, wall]
+FEED_LOG_LEN = 200_000            # FeedSamples the observer keeps (table position by sample index)
 
 
 class GraphError(RuntimeError):
@@ -104,6 +105,7 @@ class _Observer:
         self.plant_reports = 0            # how many of those reports arrived
         # (sample_index, revolution, angle, eddy a, eddy b, index seen) of the latest turns
         self.last_samples = deque(maxlen=6000)
+        self.feed_log = deque(maxlen=FEED_LOG_LEN)    # (sample_index, table position mm) of every FeedSample
         self._SurfaceProfile = SurfaceProfile
         sub = node.create_subscription
         sub(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, self.gt_quality.append, contract.RESULTS)
@@ -132,6 +134,7 @@ class _Observer:
 
     def _on_feed(self, msg):
         self.feed = msg
+        self.feed_log.append((int(msg.sample_index), float(msg.position_mm)))
 
     def _on_status(self, msg):
         self.status = msg

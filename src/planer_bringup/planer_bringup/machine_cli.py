@@ -10,10 +10,12 @@ chapter7 (section 7.5.1 on the Appendix B model); cutting scenarios (``cutting``
 cutting (Table 8.7 cutterhead, Table 8.8, 2 mm pitch; --rpm 1000 or 4000, default 1000),
 cutting-imbalance (section 8.4: 4060 g mm at knife 4, 1500 rpm, 200 mm/s), two-knife (Table 8.6,
 --rpm 1200 or 2400, default 2400) and secondary-loop (section 7.6: the reference corrected from
-the camera's measurement, pass by pass).  ``--graph`` runs cutting / secondary-loop through the
-ROS graph (every node, this process), ``--processes`` the same graph one process per node
-(``machine_graph``).  ``--processes --realtime`` runs tracking, imbalance, tracking-imbalance or cutting
-with the plant on the wall clock (``realtime``), optionally beside ``--load N`` busy processes.
+the camera's measurement, pass by pass).  ``--graph`` runs cutting / cutting-imbalance / secondary-loop
+through the ROS graph (every node, this process), ``--processes`` the same graph one process per node
+(``machine_graph``); cutting-imbalance there gives each cut's diagnosis (defect_classifier on the camera's
+profile) beside the cutterhead's true vibration (the plant's ground truth).  ``--processes --realtime``
+runs tracking, imbalance, tracking-imbalance or cutting with the plant on the wall clock (``realtime``),
+optionally beside ``--load N`` busy processes.
 ``--preset family`` draws a spindle from the plant family (``plant_sim.family``; tracking, imbalance,
 tracking-imbalance): ``--plant-seed N`` runs one, ``--plant-seeds 1-20`` runs each and summarises
 (``family_runs``).  Tracking results give the thesis-structure LQG (no learning, no feedforward) beside
@@ -62,7 +64,7 @@ SCENARIO_HELP = """scenarios (default speed in brackets; --all-speeds runs the t
   secondary-loop      vision-corrected run-outs, pass by pass (section 7.6) [1000]
 """
 CUTTING = ("cutting", "cutting-imbalance", "two-knife", "secondary-loop")
-GRAPH_SCENARIOS = ("cutting", "secondary-loop")
+GRAPH_SCENARIOS = ("cutting", "cutting-imbalance", "secondary-loop")
 REALTIME_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance", "cutting")   # realtime.REALTIME_SCENARIOS
 FAMILY_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance")                # family_runs.BARS
 DEFAULT_HORIZON_SAMPLES = 50      # lqg_controller's horizon_samples default
@@ -109,9 +111,11 @@ def _parser() -> argparse.ArgumentParser:
                         "starts from 0 um)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--graph", action="store_true",
-                      help="cutting / secondary-loop through the ROS graph, every node in this process")
+                      help="cutting / cutting-imbalance / secondary-loop through the ROS graph, every node in this "
+                           "process")
     mode.add_argument("--processes", action="store_true",
-                      help="cutting / secondary-loop through the ROS graph, one process per node (as ros2 run)")
+                      help="cutting / cutting-imbalance / secondary-loop through the ROS graph, one process per node "
+                           "(as ros2 run)")
     p.add_argument("--realtime", action="store_true",
                    help="with --processes: tracking, imbalance, tracking-imbalance or cutting with the plant on the "
                         "wall clock (mode realtime) and the controller in its own process; figures from the plant's "
@@ -192,6 +196,7 @@ def _run_one(args, rpm, model, progress, keep):
     if args.graph or args.processes:
         from . import machine_graph
         run = {"cutting": machine_graph.run_graph_cutting,
+               "cutting-imbalance": machine_graph.run_graph_cutting_imbalance,
                "secondary-loop": machine_graph.run_graph_secondary_loop}[args.scenario]
         extra = {"static_missing": True} if args.static_missing else {}
         out = run(rpm, args.seed, processes=args.processes, progress=progress, **extra)
@@ -226,8 +231,14 @@ def _cut_summary(out) -> str:
     def one(name):
         o = out[name]
         m = o["measured"]
+        vib = ""
+        if "true_vibration_um" in o:
+            d = o.get("diagnosis")
+            said = (f"{d['class']}, {d['oscillations_per_rev']:g}/rev, {d['amplitude_um']:.2f} um, confidence "
+                    f"{d['confidence']:.2f}" if isinstance(d, dict) else "none")
+            vib = f", true vibration {o['true_vibration_um']:.2f} um, diagnosis {said}"
         return (f"{name} SD {o['width_sd_mm']:.4f} mm (camera {m['width_sd_mm']:.4f}), Rmax {o['rmax_um']:.2f} um "
-                f"(camera {m['rmax_um']:.2f}), knives {o['visible_knives']} (camera {m['visible_knives']})")
+                f"(camera {m['rmax_um']:.2f}), knives {o['visible_knives']} (camera {m['visible_knives']})" + vib)
     return "; ".join(one(k) for k in ("uncompensated", "compensated"))
 
 
@@ -561,7 +572,7 @@ def main(argv=None) -> int:
         print("planer-machine: --static-missing is for secondary-loop --graph/--processes", file=sys.stderr)
         return 2
     if graph and args.scenario not in GRAPH_SCENARIOS:
-        print(f"planer-machine: --graph/--processes run {' and '.join(GRAPH_SCENARIOS)}; {args.scenario} runs "
+        print(f"planer-machine: --graph/--processes run {', '.join(GRAPH_SCENARIOS)}; {args.scenario} runs "
               "in-process only", file=sys.stderr)
         return 2
     if graph and (args.kb or args.preset != "rig"):

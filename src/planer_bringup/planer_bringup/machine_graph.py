@@ -21,6 +21,8 @@ operator would; ``compensated_exact_runouts_oracle`` = afterwards the plant's ex
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 import time
 from dataclasses import replace
 
@@ -28,16 +30,18 @@ import numpy as np
 
 from vision_ps.correction_cycle import same_mark
 
-from .cutting import (CAMERA_VIEW_OFFSET_MM, EXACT_NOTE, ORACLE, SAMPLE_REVS, SECONDARY_LOOP_GAUGE,
+from .cutting import (CAMERA_VIEW_OFFSET_MM, EXACT_NOTE, ORACLE, SAMPLE_REVS, SECONDARY_LOOP_GAUGE, SECTION_8_4,
                       SETTLE_REVS, SETTLE_S, TABLE_8_7_CUTTERHEAD, TABLE_8_8, _camera_setup, _feed_for_pitch,
-                      static_measurement)
+                      imbalance_at_knife, static_measurement)
 from . import machine_config
 from .graph_runner import GraphError, NodeSpec, _Graph
 from .quality import mean_width_per_knife, surface_quality
 
-__all__ = ["NodeSpec", "graph_nodes", "cutting_graph_nodes", "run_graph_cutting", "run_graph_secondary_loop",
-           "run_graph_vibration", "GraphError"]
+__all__ = ["NodeSpec", "graph_nodes", "cutting_graph_nodes", "run_graph_cutting", "run_graph_cutting_imbalance",
+           "run_graph_secondary_loop", "run_graph_vibration", "GraphError", "diagnosis_fields", "stretch_diagnosis",
+           "stretch_samples", "once_per_rev_um", "true_vibration"]
 
+TWO_PI = 2.0 * math.pi
 IMBALANCE_RADIUS_MM = 35.0        # where an added imbalance mass sits (as cutting.imbalance_at_knife)
 FRAME_TRAVEL_MM = 12.0           # table travel between frames: pairs overlap by 40 of the 52 mm view, and the
                                   # camera renders 11 frames per simulated second at 133 mm/s instead of 30
@@ -45,11 +49,14 @@ PROCESS_SPEED = 0.4               # x real time for --processes: the camera proc
                                   # and needs 11 frames per simulated second
 MANAGED = ("spindle_plant", "lqg_controller", "dps_camera")   # lifecycle nodes: graph_runner.bring_up arms them
 MISSED_VIEW_MM = 400.0            # the table this far past a stretch and the camera has not shown it: give up
+TRUTH_LOG_S = 120.0               # the plant's ground-truth ring buffer: longer than any graph run here [s]
+DIAGNOSIS_WAIT_S = 300.0          # wall time for defect_classifier to diagnose a stretch's profile
 
 
 def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, corrector: bool = False,
                 max_speed: float = 0.0, imbalance_g_mm: float = 0.0, controller: str = "lqg",
-                machine: str = machine_config.TABLE_8_7_MACHINE) -> list:
+                machine: str = machine_config.TABLE_8_7_MACHINE, imbalance_angle_rad: float = 0.0,
+                truth_log_path: str = "") -> list:
     """The node set of the cutting graph: the machine's parameter files, the camera set up for the feed.
 
     Every node gets ``--params-file`` ``machine`` (the cutterhead: ``config/table_8_7_machine.yaml`` by
@@ -57,8 +64,10 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
     exposure), given after the files as a user would on the command line.  ``launch/machine.launch.py``
     starts this same list on a ROS install.
 
-    ``imbalance_g_mm``: added imbalance at 35 mm (0 = none); ``controller``: ``"lqg"`` (runout_reference +
-    lqg_controller) or ``"zero"`` (zero_controller, 0 V: the machine without cancellation).
+    ``imbalance_g_mm``: added imbalance at 35 mm (0 = none) at spindle angle ``imbalance_angle_rad``;
+    ``controller``: ``"lqg"`` (runout_reference + lqg_controller) or ``"zero"`` (zero_controller, 0 V: the
+    machine without cancellation).  ``truth_log_path``: the plant writes its ground truth there when cleaned up
+    (``TRUTH_LOG_S`` of it; '' = none).
 
     ``max_speed``: the lock-step plant at most this many x real time (0 = unlimited).  In one process the
     executor takes turns, so the camera keeps up by itself; as separate processes the plant would race
@@ -75,7 +84,9 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
             "seed": int(seed), "surface_revs": SAMPLE_REVS,
             "lockstep_timeout_s": 2.0, "lockstep_max_speed": float(max_speed),
             "imbalance_mass_g": float(imbalance_g_mm) / IMBALANCE_RADIUS_MM,
-            "imbalance_radius_mm": IMBALANCE_RADIUS_MM}),
+            "imbalance_radius_mm": IMBALANCE_RADIUS_MM,
+            **({"imbalance_angle_rad": float(imbalance_angle_rad)} if imbalance_angle_rad else {}),
+            **({"truth_log_path": truth_log_path, "truth_log_s": TRUTH_LOG_S} if truth_log_path else {})}),
         node("vision_ps", "dps_camera", "vision_ps.camera_node:DpsCameraNode", {
             "seed": int(seed) + 1, "exposure_s": float(exposure_s), "gain_db": float(gain_db),
             "fps": float(feed_mm_s) / FRAME_TRAVEL_MM}),
@@ -235,18 +246,134 @@ def _controller(obs) -> dict:
         "watchdog_trips": int(st.watchdog_trips)}
 
 
+def _plain(v):
+    """A message field as JSON-able Python (numbers, strings, lists, nested messages as dicts)."""
+    if isinstance(v, (bool, str)):
+        return v
+    if isinstance(v, float):
+        return float(v)
+    if hasattr(v, "get_fields_and_field_types"):
+        return {k: _plain(getattr(v, k)) for k in v.get_fields_and_field_types()}
+    if hasattr(v, "item") and getattr(v, "ndim", 1) == 0:
+        return v.item()
+    if isinstance(v, int):
+        return int(v)
+    try:
+        return [_plain(x) for x in v]
+    except TypeError:
+        return str(v)
+
+
+def diagnosis_fields(msg) -> dict:
+    """Every field of a DefectDiagnosis but its header, read from the message itself (so a message with more
+    fields gives them too); ``vibration_class`` as ``class``."""
+    return {("class" if k == "vibration_class" else k): _plain(getattr(msg, k))
+            for k in msg.get_fields_and_field_types() if k != "header"}
+
+
+def _stamp_key(msg) -> tuple:
+    return msg.header.stamp.sec, msg.header.stamp.nanosec
+
+
+def _extent_mm(p) -> tuple:
+    x0 = float(p.start_position_mm)
+    return x0, x0 + float(p.sample_spacing_mm) * (len(p.heights) - 1)
+
+
+def _coverage_mm(p, lo: float, hi: float) -> float:
+    x0, x1 = _extent_mm(p)
+    return max(0.0, min(x1, hi) - max(x0, lo))
+
+
+def stretch_diagnosis(profiles, diagnoses, lo: float, hi: float) -> dict | None:
+    """The diagnosis of the diagnosed profile covering most of [lo, hi] (matched by header stamp), with that
+    profile's extent and the part of [lo, hi] it covers; None if no profile over the stretch is diagnosed."""
+    by_stamp = {_stamp_key(d): d for d in diagnoses}
+    best = max((p for p in profiles if _stamp_key(p) in by_stamp and _coverage_mm(p, lo, hi) > 0),
+               key=lambda p: _coverage_mm(p, lo, hi), default=None)
+    if best is None:
+        return None
+    x0, x1 = _extent_mm(best)
+    return {**diagnosis_fields(by_stamp[_stamp_key(best)]), "profile_window_mm": [round(x0, 3), round(x1, 3)],
+            "stretch_covered": _coverage_mm(best, lo, hi) / (hi - lo) if hi > lo else math.nan}
+
+
+def _wait_diagnosis(g: _Graph, lo: float, hi: float, what: str) -> dict | None:
+    """defect_classifier's diagnosis of the camera's profile of [lo, hi]: the profile covering most of it so far,
+    once the classifier (which diagnoses profiles in order) has answered it or a later one."""
+    obs = g.observer
+    over = [p for p in obs.measured_profiles if _coverage_mm(p, lo, hi) > 0]
+    if not over:
+        return None
+    target = _stamp_key(max(over, key=lambda p: _coverage_mm(p, lo, hi)))
+    g.spin_until(lambda: any(_stamp_key(d) >= target for d in obs.diagnoses),
+                 f"{what}: defect_classifier diagnosing {lo:.0f}-{hi:.0f} mm", DIAGNOSIS_WAIT_S)
+    return stretch_diagnosis(obs.measured_profiles, obs.diagnoses, lo, hi)
+
+
 def _diagnoses(obs, lo: float, hi: float) -> list:
     """defect_classifier's diagnoses of the camera profiles overlapping [lo, hi] (matched by header stamp)."""
-    stamps = set()
-    for p in obs.measured_profiles:
-        x0 = p.start_position_mm
-        x1 = x0 + p.sample_spacing_mm * (len(p.heights) - 1)
-        if x1 >= lo and x0 <= hi:
-            stamps.add((p.header.stamp.sec, p.header.stamp.nanosec))
-    return [{"class": d.vibration_class, "amplitude_um": float(d.amplitude_um),
-             "oscillations_per_rev": float(d.oscillations_per_rev), "confidence": float(d.confidence),
-             "runout_um": [float(v) for v in d.runout_um], "notes": list(d.notes)}
-            for d in obs.diagnoses if (d.header.stamp.sec, d.header.stamp.nanosec) in stamps]
+    stamps = {_stamp_key(p) for p in obs.measured_profiles if _extent_mm(p)[1] >= lo and _extent_mm(p)[0] <= hi}
+    return [diagnosis_fields(d) for d in obs.diagnoses if _stamp_key(d) in stamps]
+
+
+# ----------------------------------------------------------------------------------- true vibration
+def stretch_samples(feed_log, lo_mm: float, hi_mm: float) -> tuple:
+    """(first, last) plant sample index while the table moved from ``lo_mm`` to ``hi_mm`` (workpiece x = table
+    position when the point is under the cutterhead), interpolated between FeedSamples."""
+    log = np.asarray(list(feed_log), dtype=float).reshape(-1, 2)
+    idx, pos = log[:, 0], log[:, 1]
+    moving = np.r_[np.diff(pos) > 0, True]              # at rest: the last sample before it moves on
+    idx, pos = idx[moving], pos[moving]
+    if pos.size < 2 or lo_mm < pos[0] or hi_mm > pos[-1]:
+        raise GraphError(f"table log: {lo_mm:.1f}-{hi_mm:.1f} mm outside the logged "
+                         f"{pos[0] if pos.size else math.nan:.1f}-{pos[-1] if pos.size else math.nan:.1f} mm")
+    return int(math.floor(np.interp(lo_mm, pos, idx))), int(math.ceil(np.interp(hi_mm, pos, idx)))
+
+
+def once_per_rev_um(angle_rad, y_um) -> tuple:
+    """(once-per-revolution amplitude of ``y_um`` [um], revolutions used) over the whole revolutions from the
+    start of an unwrapped angle; NaN without a whole revolution."""
+    th, y = np.asarray(angle_rad, dtype=float), np.asarray(y_um, dtype=float)
+    revs = int(math.floor((th[-1] - th[0]) / TWO_PI)) if th.size >= 2 else 0
+    if revs < 1:
+        return math.nan, 0
+    sel = th < th[0] + revs * TWO_PI
+    return float(abs(2.0 * np.mean(y[sel] * np.exp(-1j * th[sel])))), revs
+
+
+def true_vibration(rec: dict, first: int, last: int, reference_msg, rpm: float) -> dict:
+    """The cutterhead's once-per-revolution vibration [um] over plant samples ``first``..``last`` from the plant's
+    ground truth (``realtime.load_truth``): its height minus the run-out reference it tracks there (the pulses are
+    wanted motion; none before identification)."""
+    from spindle_control.reference import CUTTERHEAD_RATIO, ReferenceProfile
+    from spindle_control.ros_conversions import reference_from_msg
+    sel = (rec["sample_index"] >= first) & (rec["sample_index"] <= last)
+    th = rec["revolution"][sel] * TWO_PI + rec["angle_rad"][sel]
+    y = rec["cutterhead_um"][sel]
+    if reference_msg is not None:
+        y = y - ReferenceProfile(reference_from_msg(reference_msg), rpm).evaluate_um(np.mod(th, TWO_PI)) \
+            * CUTTERHEAD_RATIO
+    amp, revs = once_per_rev_um(th, y)
+    return {"true_vibration_um": amp, "true_vibration_revolutions": revs, "true_vibration_samples": [first, last]}
+
+
+def _tracked_reference(obs):
+    """The RunoutReference message the controller tracks now (its status' revision), None before tracking."""
+    st = obs.status
+    if st is None or st.mode != st.MODE_TRACKING:
+        return None
+    return next((r for r in reversed(obs.references) if r.revision == st.reference_revision), None)
+
+
+def _write_truth(g: _Graph, path: str) -> dict:
+    """Deactivate and clean up the plant (it writes its truth log), then read the log."""
+    from .realtime import load_truth
+    for verb in ("deactivate", "cleanup"):
+        g.transition("spindle_plant", verb)
+    if not os.path.exists(path):
+        raise GraphError(f"spindle_plant wrote no truth log at {path}")
+    return load_truth(path)[0]
 
 
 def _enter_exact_runouts(g: _Graph, head) -> int:
@@ -321,6 +448,66 @@ def run_graph_cutting(rpm: float = 1000.0, seed: int = 0, processes: bool = Fals
         return out
     finally:
         g.close()
+
+
+def run_graph_cutting_imbalance(rpm: float = 1500.0, seed: int = 0, processes: bool = False,
+                                progress: bool = False) -> dict:
+    """``cutting-imbalance`` (section 8.4: Table 8.7 cutterhead, 4060 g mm at knife 4's angle, 1500 rpm, 200 mm/s)
+    through the whole graph: uncompensated (controller not identified: 0 V), then compensated with the dial
+    gauge's run-outs and the controller's imbalance cancellation.  Each cut: eq. 8.2 as ``run_graph_cutting``,
+    defect_classifier's diagnosis of the camera's profile of the stretch (``stretch_diagnosis``) and beside it
+    the true vibration of the cutterhead over the stretch (the plant's ground truth, ``true_vibration``)."""
+    head = TABLE_8_7_CUTTERHEAD
+    moment = SECTION_8_4["imbalance_g_mm"]
+    mass = imbalance_at_knife(head, 3, moment, IMBALANCE_RADIUS_MM)[0]
+    feed = SECTION_8_4["feed_mm_s"] if abs(rpm - SECTION_8_4["rpm"]) < 1e-9 else _feed_for_pitch(rpm, head.knives)
+    pitch = feed / (head.knives * rpm / 60.0)
+    static = static_measurement(head, seed)
+    with tempfile.TemporaryDirectory(prefix="planer-graph-") as tmp:
+        truth_path = os.path.join(tmp, "truth.npz")
+        g = _Graph(graph_nodes(rpm, feed, static["measured_runout_um"], seed,
+                               max_speed=PROCESS_SPEED if processes else 0.0, imbalance_g_mm=moment,
+                               imbalance_angle_rad=mass.angle_rad, truth_log_path=truth_path), processes, progress)
+        try:
+            obs = g.observer
+            out = {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "knives": head.knives,
+                   "graph": "processes" if processes else "in-process", "nodes": [s.executable for s in g.specs],
+                   "imbalance_g_mm": moment, "imbalance_angle_rad": mass.angle_rad,
+                   "true_runout_um": list(head.runout_um), "static_measurement": static,
+                   "reference_um": list(static["measured_runout_um"])}
+            g.say(f"cutting-imbalance {rpm:g} rpm, {moment:g} g mm through the graph ({out['graph']}): "
+                  "uncompensated (controller not identified: 0 V)")
+            g.spin_until(lambda: obs.feed is not None and abs(obs.feed.speed_mm_s - feed) < 1e-6 * feed + 1e-9,
+                         "feed table reaching speed", 120)
+            cuts = {}
+            block = _wait_block(g, obs.table_mm + 0.3 * feed, "uncompensated", pitch)
+            cuts["uncompensated"] = (block, None, {})
+            out["identify"] = g.identify()
+            _wait_reference_active(g, lambda r: r >= 1, "compensated: waiting for the reference to switch in")
+            g.say("  compensated (dial-gauge run-outs, imbalance cancellation): settling")
+            block = _wait_block(g, obs.table_mm + _settle_distance_mm(rpm, feed), "compensated", pitch)
+            cuts["compensated"] = (block, _tracked_reference(obs), _controller(obs))
+            for key, (block, reference, controller) in cuts.items():
+                ev = _evaluate(block, obs, head.knives, pitch)
+                lo, hi = ev["window_mm"]
+                ev["diagnosis"] = _wait_diagnosis(g, lo, hi, key)
+                ev["_stretch"] = stretch_samples(obs.feed_log, lo, hi)
+                ev["_reference"] = reference
+                if controller:
+                    ev["controller"] = controller
+                out[key] = ev
+            out["simulated_s"] = obs.samples / 1000.0
+            rec = _write_truth(g, truth_path)
+        finally:
+            g.close()
+    for key in cuts:
+        ev = out[key]
+        ev.update(true_vibration(rec, *ev.pop("_stretch"), ev.pop("_reference"), rpm))
+    out["thesis"] = {"section": "8.4", **{k: SECTION_8_4[k] for k in ("uncompensated_sd_mm", "compensated_sd_mm",
+                                                                        "vibration_um", "residual_vibration_um")}}
+    out["sample_revolutions"] = SAMPLE_REVS
+    out["wall_s"] = time.monotonic() - g.started
+    return out
 
 
 def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool = False, progress: bool = False,
@@ -413,7 +600,8 @@ def run_graph_vibration(controlled: bool, rpm: float = 3000.0, feed_mm_s: float 
                         samples_n: int = 4000, seed: int = 0, processes: bool = False, progress: bool = False) -> dict:
     """Imbalance vibration with (lqg_controller, identified through Identify) or without cancellation
     (zero_controller): the once-per-revolution amplitude of the probes' position over the last 1000 samples of
-    ``samples_n`` after identification, and the surface cut then.
+    ``samples_n`` after identification, and the surface cut then: defect_classifier's diagnosis of the camera's
+    profile of that stretch beside the cutterhead's true vibration there (the plant's ground truth).
 
     Imbalance vibration only, as the lock-step ``imbalance`` scenario (Table 8.3: 735 g mm, zero reference):
     ``runout_reference`` publishes a zero run-out reference (``runout_reference_um``), so the controller cancels
@@ -425,37 +613,42 @@ def run_graph_vibration(controlled: bool, rpm: float = 3000.0, feed_mm_s: float 
     head = TABLE_8_7_CUTTERHEAD
     pitch = feed_mm_s / (head.knives * rpm / 60.0)
     zero = [0.0] * head.knives            # imbalance vibration only: no run-out compensation
-    g = _Graph(graph_nodes(rpm, feed_mm_s, zero, seed, max_speed=PROCESS_SPEED if processes else 0.0,
-                           imbalance_g_mm=imbalance_g_mm, controller="lqg" if controlled else "zero"),
-               processes, progress)
-    try:
-        obs = g.observer
-        out = {"nodes": [s.executable for s in g.specs],
-               "runout_reference_um": zero if controlled else None, "true_runout_um": list(head.runout_um),
-               "reference": ("zero run-out reference: imbalance vibration only, as the lock-step imbalance scenario; "
-                             "the knives' run-outs left uncompensated" if controlled
-                             else "none (zero_controller, 0 V); the knives' run-outs uncompensated")}
-        if controlled:
-            out["identification"] = g.identify()
-        begin = obs.samples
-        g.spin_until(lambda: obs.feed is not None and obs.samples > begin, "first samples", 120)
-        g.spin_until(lambda: obs.samples >= begin + samples_n - 1000, "cutting", 600)
-        x_window = obs.table_mm            # the wood cut while the vibration below is measured
-        g.spin_until(lambda: obs.samples >= begin + samples_n, "cutting", 600)
-        reference = obs.references[-1] if (controlled and obs.references) else None
-        rows = [s for s in obs.last_samples if s[5]][-1000:]
-        ang, y, ref = _front_bearing(rows, reference, rpm)
-        vib = y - ref                      # a zero reference: ref is 0 (pulses would be wanted motion)
-        vib -= np.mean(vib)
-        out["front_bearing_amplitude_um"] = float(abs(2.0 * np.mean(vib * np.exp(-1j * ang))))   # once per rev
-        out["_curve"] = (np.degrees(ang), vib)
-        out["simulated_s"] = obs.samples / 1000.0
-        out["x_real_time"] = out["simulated_s"] / (time.monotonic() - g.started)
-        block = _wait_block(g, x_window, "camera catching up", pitch)
-        out.update(_evaluate(block, obs, head.knives, pitch))
-        diag = _diagnoses(obs, *out["window_mm"])
-        out["diagnosis"] = ({k: diag[0][k] for k in ("class", "amplitude_um", "oscillations_per_rev", "notes")}
-                            if diag else None)
-        return out
-    finally:
-        g.close()
+    with tempfile.TemporaryDirectory(prefix="planer-graph-") as tmp:
+        truth_path = os.path.join(tmp, "truth.npz")
+        g = _Graph(graph_nodes(rpm, feed_mm_s, zero, seed, max_speed=PROCESS_SPEED if processes else 0.0,
+                               imbalance_g_mm=imbalance_g_mm, controller="lqg" if controlled else "zero",
+                               truth_log_path=truth_path), processes, progress)
+        try:
+            obs = g.observer
+            out = {"nodes": [s.executable for s in g.specs],
+                   "runout_reference_um": zero if controlled else None, "true_runout_um": list(head.runout_um),
+                   "reference": ("zero run-out reference: imbalance vibration only, as the lock-step imbalance "
+                                 "scenario; the knives' run-outs left uncompensated" if controlled
+                                 else "none (zero_controller, 0 V); the knives' run-outs uncompensated")}
+            if controlled:
+                out["identification"] = g.identify()
+            begin = obs.samples
+            g.spin_until(lambda: obs.feed is not None and obs.samples > begin, "first samples", 120)
+            g.spin_until(lambda: obs.samples >= begin + samples_n - 1000, "cutting", 600)
+            x_window = obs.table_mm            # the wood cut while the vibration below is measured
+            g.spin_until(lambda: obs.samples >= begin + samples_n, "cutting", 600)
+            reference = obs.references[-1] if (controlled and obs.references) else None
+            rows = [s for s in obs.last_samples if s[5]][-1000:]
+            ang, y, ref = _front_bearing(rows, reference, rpm)
+            vib = y - ref                      # a zero reference: ref is 0 (pulses would be wanted motion)
+            vib -= np.mean(vib)
+            out["front_bearing_amplitude_um"] = float(abs(2.0 * np.mean(vib * np.exp(-1j * ang))))   # once per rev
+            out["_curve"] = (np.degrees(ang), vib)
+            out["simulated_s"] = obs.samples / 1000.0
+            out["x_real_time"] = out["simulated_s"] / (time.monotonic() - g.started)
+            block = _wait_block(g, x_window, "camera catching up", pitch)
+            out.update(_evaluate(block, obs, head.knives, pitch))
+            lo, hi = out["window_mm"]
+            out["diagnosis"] = _wait_diagnosis(g, lo, hi, "diagnosis")
+            stretch = stretch_samples(obs.feed_log, lo, hi)
+            tracked = _tracked_reference(obs) if controlled else None
+            rec = _write_truth(g, truth_path)
+        finally:
+            g.close()
+    out.update(true_vibration(rec, *stretch, tracked, rpm))
+    return out
