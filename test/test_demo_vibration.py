@@ -2,10 +2,11 @@
 reference, so no exact run-out (an oracle) reaches the controller, and nothing is subtracted from the probes.
 
 Slow system test (~20 s): the whole graph in this process, 735 g mm at 3000 rpm, lqg_controller identified
-through Identify.  Seen by hand (seed 0): 4.97 um without cancellation (zero_controller), 0.041 um with it; width
-SD 0.74 -> 0.59 mm, knives [3, 4] -> [1, 3, 4] (the Table 8.7 run-outs stay uncompensated on both sides).  With
-the exact run-outs as reference (before), the controlled figure read 0.72 um: the pulses' tracking error, not
-the imbalance.
+through Identify; the diagnosis of the camera's profile is reported beside the cutterhead's true vibration over
+the same stretch (the plant's ground truth).  Seen by hand (seed 0): 4.97 um without cancellation
+(zero_controller), 0.041 um with it; width SD 0.74 -> 0.59 mm, knives [3, 4] -> [1, 3, 4] (the Table 8.7
+run-outs stay uncompensated on both sides).  With the exact run-outs as reference (before), the controlled
+figure read 0.72 um: the pulses' tracking error, not the imbalance.
 """
 import pytest
 
@@ -29,3 +30,11 @@ def test_the_controller_gets_a_zero_runout_reference_and_cancels_the_imbalance(c
     assert controlled["front_bearing_amplitude_um"] < 0.3
     # the run-outs are left on the surface: knife 2 (-12 um) is cut away at this 1 mm pitch
     assert 2 not in controlled["visible_knives"] and controlled["width_sd_mm"] > 0.3
+
+
+def test_the_diagnosis_of_the_stretch_is_given_beside_the_cutterheads_true_vibration(controlled):
+    d = controlled["diagnosis"]
+    assert {"class", "oscillations_per_rev", "amplitude_um", "confidence", "notes"} <= set(d)
+    assert 0.0 <= d["confidence"] <= 1.0
+    # the plant's ground truth over the diagnosed stretch: the cancelled imbalance, far below the 5 um
+    assert controlled["true_vibration_revolutions"] >= 1 and controlled["true_vibration_um"] < 0.3

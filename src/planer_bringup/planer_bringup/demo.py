@@ -10,7 +10,8 @@
 3. `secondary-loop` through the graph, with runout_corrector: static run-outs 3 um off, passes
    until converged, then the exact run-outs for comparison.
 4. Vibration through the graph (``machine_graph.run_graph_vibration``): 735 g mm imbalance at 3000 rpm,
-   zero_controller against lqg_controller with a zero run-out reference (imbalance vibration only).
+   zero_controller against lqg_controller with a zero run-out reference (imbalance vibration only):
+   defect_classifier's diagnosis of the camera's profile beside the cutterhead's true vibration (plant).
 Writes out/demo.json, out/report.md and its PNG figures; prints a summary table.
 """
 import json
@@ -69,7 +70,8 @@ def vibration():
               f"width SD {r['width_sd_mm']:.4f} mm, Rmax {r['rmax_um']:.3f} um, knives leaving marks "
               f"{r['visible_knives']} (ground truth); camera {r['measured']['width_sd_mm']:.4f} mm, "
               f"knives {r['measured']['visible_knives']}; diagnosis "
-              f"{demo_report.diagnosis_text(_rounded(r['diagnosis']))}, {r['x_real_time']:.2f}x real time")
+              f"{demo_report.diagnosis_text(_rounded(r['diagnosis']))} beside the true vibration "
+              f"{r['true_vibration_um']:.3f} um at the cutterhead (plant), {r['x_real_time']:.2f}x real time")
     out = {"rpm": rpm, "imbalance_g_mm": imbalance_g_mm, **results}
     demo_report.vibration_figure(curves, _rounded(out), OUT / "vibration.png")
     print(f"wrote {OUT / 'vibration.png'}")
@@ -198,7 +200,14 @@ def _run():
         ("secondary loop: width SD [mm] (pass 1 / last)", first["width_sd_mm"], last["width_sd_mm"]),
         (f"vibration {vib['imbalance_g_mm']:g} g mm, {vib['rpm']:g} rpm, zero run-out reference [um]",
          vib["uncontrolled"]["front_bearing_amplitude_um"], vib["controlled"]["front_bearing_amplitude_um"]),
+        ("vibration: true at the cutterhead (plant) [um]", vib["uncontrolled"]["true_vibration_um"],
+         vib["controlled"]["true_vibration_um"]),
+        ("vibration: diagnosed amplitude (defect_classifier) [um]",
+         (vib["uncontrolled"]["diagnosis"] or {}).get("amplitude_um", "-"),
+         (vib["controlled"]["diagnosis"] or {}).get("amplitude_um", "-")),
     ]))
+    for label in ("uncontrolled", "controlled"):
+        print(f"vibration {label}: diagnosis {demo_report.diagnosis_text(vib[label]['diagnosis'])}")
     print(f"section 5.3 defect: {summary['diagnosis']['class']}, "
           f"knives leaving marks {summary['diagnosis']['visible_knives']} (simulator), "
           f"{summary['diagnosis']['knives_leaving_marks']} of 4 (planer-diagnose)")

@@ -117,8 +117,17 @@ def _row(*cells) -> str:
 
 
 def diagnosis_text(d) -> str:
-    """Class and amplitude as the summary holds them (rounded once there: the report's number is the JSON's)."""
-    return "no diagnosis" if not d else f"{d['class']}, {d['amplitude_um']} um"
+    """Class, oscillations per revolution, amplitude and confidence as the summary holds them (rounded once
+    there: the report's number is the JSON's); a field the diagnosis lacks is left out."""
+    if not d:
+        return "no diagnosis"
+    parts = [str(d["class"])]
+    if d.get("oscillations_per_rev") is not None:
+        parts.append(f"{d['oscillations_per_rev']} per rev")
+    parts.append(f"{d['amplitude_um']} um")
+    if d.get("confidence") is not None:
+        parts.append(f"confidence {d['confidence']}")
+    return ", ".join(parts)
 
 
 def _caveats(d) -> list:
@@ -195,8 +204,10 @@ def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
              vib["controlled"]["width_sd_mm"]),
         _row("knives leaving marks (ground truth)", vib["uncontrolled"]["visible_knives"],
              vib["controlled"]["visible_knives"]),
-        _row("defect_classifier on the camera's profiles", diagnosis_text(vib["uncontrolled"]["diagnosis"]),
-             diagnosis_text(vib["controlled"]["diagnosis"])),
+        _row("defect_classifier on the camera's profile of the stretch",
+             diagnosis_text(vib["uncontrolled"]["diagnosis"]), diagnosis_text(vib["controlled"]["diagnosis"])),
+        _row("true vibration at the cutterhead over that stretch, once per revolution (plant's ground truth) [um]",
+             vib["uncontrolled"].get("true_vibration_um", "-"), vib["controlled"].get("true_vibration_um", "-")),
         "",
         "Imbalance vibration only, as the lock-step `imbalance` scenario: `runout_reference` gives `lqg_controller` "
         f"a zero run-out reference ({vib['controlled']['runout_reference_um']} um), so both sides leave the",

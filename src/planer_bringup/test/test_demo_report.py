@@ -30,13 +30,14 @@ def _summary():
                         "estimate_um": [0.0, -11.9, -1.8, 0.9], "residual_runout_um": 0.4321,
                         "width_sd_mm": 0.0123, "update": "converged"}]}
 
-    def vib(amp, sd, knives, ref):
+    def vib(amp, sd, knives, ref, true_um, diagnosed_um):
         return {"front_bearing_amplitude_um": amp, "width_sd_mm": sd, "visible_knives": knives, "rmax_um": 14.0321,
-                "runout_reference_um": ref, "true_runout_um": [0.0, -12.0, -2.0, 1.0],
-                "diagnosis": {"class": "once_per_rev", "amplitude_um": 3.0762,
-                              "notes": ["it cannot be told from knife run-out"]}}
-    vibration = {"rpm": 3000.0, "imbalance_g_mm": 735.0, "uncontrolled": vib(4.9655, 0.7388, [3, 4], None),
-                 "controlled": vib(0.041, 0.5873, [1, 3, 4], [0.0, 0.0, 0.0, 0.0])}
+                "runout_reference_um": ref, "true_runout_um": [0.0, -12.0, -2.0, 1.0], "true_vibration_um": true_um,
+                "diagnosis": {"class": "once_per_rev", "oscillations_per_rev": 1.0123, "amplitude_um": diagnosed_um,
+                              "confidence": 0.8765, "notes": ["it cannot be told from knife run-out"]}}
+    vibration = {"rpm": 3000.0, "imbalance_g_mm": 735.0,
+                 "uncontrolled": vib(4.9655, 0.7388, [3, 4], None, 6.2571, 3.0762),
+                 "controlled": vib(0.041, 0.5873, [1, 3, 4], [0.0, 0.0, 0.0, 0.0], 0.0523, 2.9)}
     diag = {"defect": "13 um once per revolution", "class": "once_per_rev", "per_rev": 1.0, "amplitude_um": 12.87,
             "confidence": 0.93, "visible_knives": [1, 2, 4], "knives_leaving_marks": 3,
             "heldout": {"scored": 210, "borderline_not_scored": 14, "accuracy": 0.9476, "per_rev_correct": 0.9619,
@@ -68,6 +69,22 @@ def test_vibration_says_it_is_imbalance_only_with_a_zero_reference(tmp_path):
     assert "(probes minus reference)" not in text
     amp = next(line for line in text.splitlines() if line.startswith("| once-per-revolution amplitude"))
     assert [c.strip() for c in amp.strip("|").split("|")][1:] == ["4.9655", "0.041"]
+
+
+def test_vibration_gives_the_diagnosis_beside_the_true_vibration(tmp_path):
+    lines = _report(tmp_path).splitlines()
+
+    def cells(prefix):
+        return [c.strip() for c in next(x for x in lines if x.startswith(prefix)).strip("|").split("|")][1:]
+    assert cells("| defect_classifier on the camera's profile") == [
+        "once_per_rev, 1.0123 per rev, 3.0762 um, confidence 0.8765", "once_per_rev, 1.0123 per rev, 2.9 um, "
+        "confidence 0.8765"]
+    assert cells("| true vibration at the cutterhead") == ["6.2571", "0.0523"]
+
+
+def test_a_diagnosis_without_the_newer_fields_still_reads():
+    assert demo_report.diagnosis_text({"class": "none", "amplitude_um": 0.1}) == "none, 0.1 um"
+    assert demo_report.diagnosis_text(None) == "no diagnosis"
 
 
 # numbers the report's own text carries (equation, table and section numbers, the thesis' beech figure)
