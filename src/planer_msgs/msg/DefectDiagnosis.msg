@@ -9,3 +9,13 @@ float64[] runout_um              # [um] per-knife run-out, radial at the knife t
                                  #      complete mark (a profile cannot tell which knife is "knife 1"); NaN = no marks
 float64 confidence               # [-] 0..1
 string[] notes                   # human-readable caveats (e.g. cases that cannot be separated)
+# What the diagnosis was conditioned on (the graph's knowledge of the knives and the spindle):
+int64 runout_reference_revision  # [-] RunoutReference.revision whose run-outs were removed from the marks; -1 = none
+bool compensation_active         # [-] true: the controller was tracking that reference (effective run-out = run-out
+                                 #      minus what it delivers, i.e. its reference_clipped_um); false: run-outs uncompensated
+float64[] removed_offset_um      # [um] per knife slot (as runout_um), the mark deepening removed before diagnosis
+                                 #      (+ = the knife's mark deeper); empty = nothing removed
+float64 surface_amplitude_um     # [um] once-per-revolution amplitude the surface shows, cutterhead; NaN = not fitted
+float64 probe_amplitude_um       # [um] once-per-revolution amplitude from the probes, front bearing; NaN = none seen
+string probe_source              # [-] "controller_status", "spindle_sample" or "" (no probe estimate)
+float64 raw_confidence           # [-] 0..1 vote agreement before calibration; confidence = its calibrated map
