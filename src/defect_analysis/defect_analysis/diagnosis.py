@@ -11,6 +11,12 @@ Pipeline (thesis chapter 5):
 4. Beyond the thesis: a sinusoid of each candidate rate fitted to the marks' lowest points
    (``marks.py``) gives the amplitude (section 5.6: PCA gives none) and decides where the network
    and the EMD rate disagree (lower confidence, a note); below the detection threshold it is "none".
+   Where the marks are cut away (section 5.3) the lower-envelope fit (``envelope_fit.py``) gives it.
+5. Conditioning (``conditioning.py``): with the knives' known effective run-outs, each mark is raised
+   by its knife's and steps 1-4 run on what is left; the probes' once-per-rev amplitude, when given,
+   is compared with the surface's (a gross disagreement is a note).
+6. Confidence: the vote agreement (raw) mapped by the isotonic calibration fitted on held-out
+   records (``calibration.py``, ``models/confidence_v1.json``).
 
 A profile samples the cutterhead once per knife pass, so some vibrations are aliased or look like
 run-out (``observable_vibration``). The limits, and the pipeline step by step:
@@ -25,13 +31,16 @@ from pathlib import Path
 
 import numpy as np
 
+from . import calibration as calib
+from . import conditioning as cond
 from . import emd as emd_mod
 from .competitive import NetworkBank
+from .envelope_fit import fit_envelope
 from .gaussian_filter import DEFAULT_CUTOFF_MM, gaussian_filter, gaussian_weights
 from .marks import Marks, find_marks, fit_vibration, runouts_from_minima_um, runouts_from_widths_um
 from .pca import Envelopes, PcaError, envelopes, features, pca_2x2, pca_3x3
 
-__all__ = ["CLASSES", "PER_REV", "DEFAULT_MODEL_PATH", "Analysis", "Diagnosis",
+__all__ = ["CLASSES", "PER_REV", "DEFAULT_MODEL_PATH", "Analysis", "Diagnosis", "decide",
            "DiagnosisInputError", "analyse_profile", "classify_per_rev", "diagnose",
            "load_model", "observable_vibration"]
 
@@ -106,6 +115,9 @@ class Diagnosis:
     network_class: str | None  # the competitive network's vote (None: no network)
     notes: tuple[str, ...]
     analysis: Analysis = field(repr=False, compare=False)
+    raw_confidence: float = math.nan  # vote agreement before calibration
+    surface_amplitude_um: float = math.nan  # once per revolution, as the (conditioned) surface shows it
+    removed_offset_um: tuple = ()  # per slot, the known mark deepening removed (+ = deeper); () = none
 
     def to_json_dict(self) -> dict:
         """The CLI's --json document (NaN written as null)."""
@@ -116,6 +128,10 @@ class Diagnosis:
                 "runouts_um": list(self.runouts_um),
                 "runouts_from_widths_um": self.runouts_from_widths_um,
                 "confidence": round(self.confidence, 3),
+                "raw_confidence": None if not math.isfinite(self.raw_confidence) else round(self.raw_confidence, 3),
+                "surface_amplitude_um": (None if not math.isfinite(self.surface_amplitude_um)
+                                         else round(self.surface_amplitude_um, 4)),
+                "removed_offset_um": [round(float(v), 4) for v in self.removed_offset_um],
                 "network_class": self.network_class,
                 "knives_leaving_marks": self.analysis.marks.visible_knives(),
                 "notes": list(self.notes)}
@@ -256,11 +272,14 @@ def _filtered(x, z, cutoff_mm):
 
 
 def analyse_profile(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
-                    cutoff_mm: float | None = DEFAULT_CUTOFF_MM) -> Analysis:
-    """Steps 1-4 of the module docstring; raises DiagnosisInputError for unusable input."""
+                    cutoff_mm: float | None = DEFAULT_CUTOFF_MM, noise_um: float = 0.0) -> Analysis:
+    """Steps 1-4 of the module docstring; raises DiagnosisInputError for unusable input.
+
+    ``noise_um`` is the roughness left in an already filtered profile (``cutoff_mm`` None).
+    """
     x, z, knives, rpm, feed, radius, pitch = _validate(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm)
     if cutoff_mm is None:
-        fx, fz, noise = x, z, 0.0
+        fx, fz, noise = x, z, float(noise_um)
         raw_x, raw_z = x, z
     else:
         cutoff_mm = _number(cutoff_mm, "cutoff_mm", "a positive finite cut-off in mm")
@@ -335,15 +354,82 @@ def load_model(path=None) -> NetworkBank:
 
 
 def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
-             cutoff_mm: float | None = DEFAULT_CUTOFF_MM, model: NetworkBank | None = None) -> Diagnosis:
+             cutoff_mm: float | None = DEFAULT_CUTOFF_MM, model: NetworkBank | None = None,
+             knife_runouts_um=None, knife_of_slot=None, conditioned_on: str = "",
+             probe_amplitude_um: float = math.nan, calibration="packaged") -> Diagnosis:
     """Diagnose one profile (x_mm ascending, height_um up) cut with ``knives`` at ``rpm``, ``feed_mm_s``.
 
-    ``cutoff_mm`` None skips the roughness filter (for already filtered or simulated profiles);
-    ``model`` defaults to the packaged network bank.
+    Parameters
+    ----------
+    x_mm, height_um : array_like
+        The profile [mm], [um, up].
+    knives : int
+    rpm, feed_mm_s : float
+    radius_mm : float, optional
+        The knives' mean cutting radius; needed for widths and the lower-envelope amplitude.
+    cutoff_mm : float or None
+        Roughness filter cut-off; None for already filtered or simulated profiles.
+    model : NetworkBank, optional
+        Defaults to the packaged network bank.
+    knife_runouts_um : sequence of float, optional
+        Per knife (0-based), the known effective run-out (``conditioning.effective_runouts_um``,
+        + = the knife's marks deeper); None: not known, the diagnosis says so.
+    knife_of_slot : sequence of int or callable, optional
+        The knife of each mark slot, or a function of the profile's ``Marks`` giving it (or None)
+        (``conditioning.knife_of_slot``); None: the cyclic order the run-outs fit best.
+    conditioned_on : str
+        What the run-outs are (for the note), e.g. "RunoutReference revision 3, uncompensated".
+    probe_amplitude_um : float
+        The probes' once-per-rev amplitude; NaN = none.
+    calibration : Calibration, "packaged" or None
+        Confidence calibration (None: the raw vote agreement is the confidence).
+
+    Returns
+    -------
+    Diagnosis
     """
     analysis = analyse_profile(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm, cutoff_mm=cutoff_mm)
     bank = load_model() if model is None else model
-    return decide(analysis, bank)
+    if calibration == "packaged":
+        calibration = calib.load_packaged()
+    pre_notes, removed = [], ()
+    raw_runouts = runouts_from_minima_um(analysis.marks)
+    final = analysis
+    if knife_runouts_um is None:
+        pre_notes.append("knife run-outs not known (no RunoutReference): a knife's run-out and an "
+                         "integer-per-revolution vibration look alike")
+    elif analysis.marks.count:
+        eff = np.asarray(knife_runouts_um, float)
+        if eff.size != analysis.knives:
+            raise DiagnosisInputError("knife_runouts_um", f"{eff.size} run-outs for {analysis.knives} knives",
+                                      "one per knife")
+        order = knife_of_slot(analysis.marks) if callable(knife_of_slot) else knife_of_slot
+        if order is None:
+            order, _ = cond.best_cyclic_knives(analysis.marks, eff)
+            how = "knife order: the cyclic one the run-outs fit best (no mark-to-knife map)"
+        else:
+            order, how = np.asarray(order, int), "knife of each mark from the measured marks"
+        offsets = eff[order] - np.nanmin(eff)
+        lifted = cond.raise_marks_um(analysis.x_mm, analysis.height_um, analysis.marks, offsets)
+        final = analyse_profile(analysis.x_mm, lifted, analysis.knives, analysis.rpm, analysis.feed_mm_s,
+                                analysis.radius_mm, cutoff_mm=None, noise_um=analysis.noise_um)
+        removed = tuple(float(v) for v in offsets)
+        pre_notes.append(f"known run-outs removed ({conditioned_on or 'given'}; {how}): "
+                         + ", ".join(f"{v:.2f}" for v in offsets) + " um per mark slot")
+    d = decide(final, bank, runouts_known=bool(removed))
+    surface_um = d.surface_amplitude_um
+    probe_note = cond.compare_amplitudes(surface_um, float(probe_amplitude_um))
+    notes = list(pre_notes) + list(d.notes)
+    if math.isfinite(probe_amplitude_um):
+        notes.append(f"probes: {probe_amplitude_um:.2f} um once per revolution (front bearing), "
+                     f"surface {surface_um:.2f} um (cutterhead)")
+    if probe_note:
+        notes.append(probe_note)
+    confidence = d.raw_confidence if calibration is None else calibration.apply(d.raw_confidence)
+    runouts = raw_runouts if removed else d.runouts_um   # with run-outs removed: as the marks show them
+    return Diagnosis(d.vibration_class, d.per_rev, d.amplitude_um, d.pca, runouts, d.runouts_from_widths_um,
+                     float(round(confidence, 3)), d.network_class, tuple(notes), final,
+                     raw_confidence=d.raw_confidence, surface_amplitude_um=surface_um, removed_offset_um=removed)
 
 
 def _significant(fit, count: int) -> bool:
@@ -356,8 +442,8 @@ def _significant(fit, count: int) -> bool:
     return amplitude >= 4.0 * rms * math.sqrt(2.0 / max(count, 1))
 
 
-def decide(a: Analysis, bank: NetworkBank) -> Diagnosis:
-    """Step 5: three votes -- network (PCA), EMD rate, mark-minima fit; the fit breaks ties."""
+def decide(a: Analysis, bank: NetworkBank, runouts_known: bool = False) -> Diagnosis:
+    """Three votes -- network (PCA), EMD rate, mark-minima fit; the fit breaks ties (uncalibrated)."""
     notes: list[str] = []
     n = a.knives
     fits = a.fits_um
@@ -431,11 +517,25 @@ def decide(a: Analysis, bank: NetworkBank) -> Diagnosis:
         elif imf and imf != a.vibration_imf:
             notes.append(f"vibration taken from IMF {imf} (rate {per_rev:.2f}/rev)")
     amplitude = 0.0 if vib_class == "none" else fits[PER_REV[vib_class]][0]
+    envelope_um = math.nan
     if from_imf and vib_class != "none":
         amplitude = a.imf_rates[big][2]
-        notes.append("too few cuttermarks left for the minima fit; class from the EMD rate, "
-                     "amplitude from the IMF (section 5.2.1: mean half peak-to-peak), which "
-                     "underestimates it when neighbouring knives cut the crests away")
+        if a.radius_mm is not None:
+            envelope_um, _ = fit_envelope(a.x_mm, a.height_um, a.marks, PER_REV[vib_class], a.feed_mm_s, a.rpm,
+                                          a.radius_mm, amplitude)
+        if math.isfinite(envelope_um):
+            notes.append(f"too few cuttermarks left for the minima fit; class from the EMD rate, amplitude "
+                         f"from the lower-envelope fit ({envelope_um:.2f} um; IMF half peak-to-peak "
+                         f"{amplitude:.2f} um): the passes cut away only bound it from below")
+            amplitude = envelope_um
+        else:
+            notes.append("too few cuttermarks left for the minima fit; class from the EMD rate, "
+                         "amplitude from the IMF (section 5.2.1: mean half peak-to-peak), which "
+                         "underestimates it when neighbouring knives cut the crests away (no radius "
+                         "for the lower-envelope fit)")
+    surface_um = fits[1.0][0]
+    if vib_class == "once_per_rev":
+        surface_um = amplitude
     offsets = None
     if vib_class == "once_per_two_revs":  # not an integer rate: run-out separable (marks.py)
         offsets = fit_vibration(a.marks, 0.5, a.feed_mm_s, a.rpm, knife_offsets=True)[2]
@@ -443,13 +543,14 @@ def decide(a: Analysis, bank: NetworkBank) -> Diagnosis:
     widths = None
     if a.radius_mm is not None:
         widths = runouts_from_widths_um(a.marks, a.radius_mm, a.feed_mm_s, a.rpm)
-    notes.extend(_limitations(a, vib_class))
+    notes.extend(_limitations(a, vib_class, runouts_known))
     pca = [] if a.pca3 is None else a.pca3.tolist()
+    raw = float(round(min(confidence, 1.0), 3))
     return Diagnosis(vib_class, float(per_rev), float(amplitude), pca, runouts, widths,
-                     float(round(min(confidence, 1.0), 3)), net_class, tuple(notes), a)
+                     raw, net_class, tuple(notes), a, raw_confidence=raw, surface_amplitude_um=float(surface_um))
 
 
-def _limitations(a: Analysis, vib_class: str) -> list[str]:
+def _limitations(a: Analysis, vib_class: str, runouts_known: bool = False) -> list[str]:
     n = a.knives
     notes = []
     if n == 2:
@@ -466,8 +567,13 @@ def _limitations(a: Analysis, vib_class: str) -> list[str]:
         notes.append(f"{n} knives: PCA coefficients of once per revolution and once per two "
                      "revolutions nearly coincide (Tables 5.8-5.9); the EMD rate separates them")
     if vib_class in ("once_per_rev", "twice_per_rev"):
-        notes.append("an integer-per-revolution vibration gives every knife a fixed offset: it "
-                     "cannot be told from knife run-out; runouts_um include it")
+        if runouts_known:
+            notes.append("an integer-per-revolution vibration gives every knife a fixed offset: diagnosed "
+                         "after the known run-outs; a knife offset the reference does not know (wear) "
+                         "still looks like it; runouts_um (as the marks show them) include it")
+        else:
+            notes.append("an integer-per-revolution vibration gives every knife a fixed offset: it "
+                         "cannot be told from knife run-out; runouts_um include it")
     visible = a.marks.visible_knives()
     if visible < n:
         notes.append(f"only {visible} of {n} knives leave marks (the others' are cut away or left as slivers)")

@@ -8,7 +8,12 @@ lowest points per revolution, its amplitude fitted through the simulator's exact
 so twice per revolution on three knives is scored as once per revolution.  Records whose visible
 amplitude is between 0.25 and 1 um are neither clearly present nor absent: counted, not scored.
 
-Command: ``python -m defect_analysis.heldout [--seed S] [--per-cell N] [--json]``.
+Confidence: the reliability table (of the diagnoses given confidence 0.8-0.9, the fraction right)
+is printed with the confusion matrices.  The calibration (``calibration.py``) is fitted on another
+seed of the same generator (``CALIBRATION_SEED``), so the held-out table is out of sample.
+
+Commands: ``python -m defect_analysis.heldout [--seed S] [--per-cell N] [--json]``;
+``python -m defect_analysis.heldout --fit-calibration [--out PATH]`` refits ``models/confidence_v1.json``.
 """
 from __future__ import annotations
 
@@ -21,13 +26,16 @@ import numpy as np
 
 from planer_tools.cli import OneLineArgumentParser, fail
 
+from . import calibration as C
 from . import diagnosis as D
 from . import training as T
 
-__all__ = ["CLASSES", "HeldOutResult", "heldout_records", "evaluate", "main"]
+__all__ = ["CLASSES", "CALIBRATION_SEED", "HeldOutResult", "heldout_records", "evaluate", "fit_calibration",
+           "main"]
 
 CLASSES = ("none", "once_per_rev", "twice_per_rev", "once_per_two_revs")
 HELDOUT_SEED = 20240
+CALIBRATION_SEED = 20241
 KNIVES = tuple(range(2, 9))
 NOISE_FRACTION = 0.10
 BORDERLINE_UM = (0.25, 1.0)
@@ -42,6 +50,10 @@ class Row:
     true_per_rev: float
     true_amplitude_um: float
     diagnosis: D.Diagnosis
+
+    @property
+    def correct(self) -> bool:
+        return self.truth == self.diagnosis.vibration_class
 
     @property
     def scored(self) -> bool:
@@ -82,8 +94,15 @@ class HeldOutResult:
         return float(np.mean([abs(r.diagnosis.amplitude_um - r.true_amplitude_um)
                               <= AMPLITUDE_TOLERANCE * r.true_amplitude_um for r in self.vibration_rows()]))
 
+    def reliability(self, raw: bool = False) -> list[dict]:
+        """Reliability table of the scored rows' (calibrated, or raw) confidence."""
+        rows = self.scored()
+        conf = [r.diagnosis.raw_confidence if raw else r.diagnosis.confidence for r in rows]
+        return C.reliability_table(conf, [r.correct for r in rows])
+
     def summary(self) -> dict:
         return {
+            "reliability": self.reliability(), "reliability_raw": self.reliability(raw=True),
             "records": len(self.rows), "scored": len(self.scored()),
             "borderline_not_scored": len(self.rows) - len(self.scored()),
             "classes": list(CLASSES), "accuracy": round(self.accuracy(), 4),
@@ -105,6 +124,17 @@ class HeldOutResult:
         lines.append(f"class accuracy {self.accuracy():.3f}; per-rev correct {self.per_rev_correct():.3f}, "
                      f"amplitude within 20 % {self.amplitude_within():.3f} of {len(self.vibration_rows())} "
                      "vibration records")
+        lines.append("confidence reliability (scored records): bin, count, fraction right, mean confidence "
+                     "-- calibrated | raw")
+        raw = {tuple(r["bin"]): r for r in self.reliability(raw=True)}
+        cal = {tuple(r["bin"]): r for r in self.reliability()}
+        for b in sorted(set(raw) | set(cal)):
+            cells = []
+            for table in (cal, raw):
+                r = table.get(b)
+                cells.append(f"{r['count']:4d} {r['right_fraction']:6.3f} {r['mean_confidence']:6.3f}" if r
+                             else f"{'-':>4} {'':6} {'':6}")
+            lines.append(f"  {b[0]:.1f}-{b[1]:.1f}: " + " | ".join(cells))
         return "\n".join(lines)
 
 
@@ -123,18 +153,43 @@ def heldout_records(seed: int = HELDOUT_SEED, knives=KNIVES, per_cell: int = 8,
     return out
 
 
-def evaluate(records, model=None, progress=None) -> HeldOutResult:
+def evaluate(records, model=None, progress=None, calibration="packaged") -> HeldOutResult:
+    """Diagnose every record (``calibration``: as ``diagnosis.diagnose``, None = raw confidence)."""
     model = model or D.load_model()
     result = HeldOutResult()
     for i, rec in enumerate(records):
         surface = T.simulate_record(rec)
         truth, rate, amp = T.observable_class(rec, surface)
         x, z = T.record_profile(rec, surface=surface)
-        d = D.diagnose(x, z, rec.knives, rec.rpm, rec.feed_mm_s, rec.radius_mm, model=model)
+        d = D.diagnose(x, z, rec.knives, rec.rpm, rec.feed_mm_s, rec.radius_mm, model=model,
+                       calibration=calibration)
         result.rows.append(Row(rec, truth, rate, amp, d))
         if progress and (i + 1) % 32 == 0:
             progress(f"held-out {i + 1}/{len(records)}")
     return result
+
+
+def fit_calibration(seed: int = CALIBRATION_SEED, per_cell: int = 8, progress=None) -> C.Calibration:
+    """Isotonic calibration of the raw confidence on the scored records of ``seed``.
+
+    Parameters
+    ----------
+    seed : int
+        Generator seed (not the model's, nor the held-out one, to keep the table out of sample).
+    per_cell : int
+        Records per (knife count, class).
+    progress : callable, optional
+
+    Returns
+    -------
+    Calibration
+    """
+    result = evaluate(heldout_records(seed, per_cell=per_cell), progress=progress, calibration=None)
+    rows = result.scored()
+    return C.fit_isotonic([r.diagnosis.raw_confidence for r in rows], [r.correct for r in rows],
+                          {"seed": seed, "per_cell": per_cell, "knives": list(KNIVES), "scored": len(rows),
+                           "noise_fraction": NOISE_FRACTION, "command": "python -m defect_analysis.heldout "
+                           f"--fit-calibration --seed {seed} --per-cell {per_cell}"})
 
 
 def main(argv=None) -> int:
@@ -143,11 +198,24 @@ def main(argv=None) -> int:
                    help=f"generator seed of the held-out set (default {HELDOUT_SEED}; not the model's seed 1)")
     p.add_argument("--per-cell", type=int, default=8, help="records per (knife count, class)")
     p.add_argument("--json", action="store_true", help="print the summary (confusion matrices) as JSON")
+    p.add_argument("--fit-calibration", action="store_true",
+                   help=f"fit the confidence calibration (default seed {CALIBRATION_SEED}) and write --out")
+    p.add_argument("--out", default=str(C.DEFAULT_CALIBRATION_PATH), help="calibration file to write")
     args = p.parse_args(argv)
+    if args.fit_calibration and args.seed == HELDOUT_SEED:
+        args.seed = CALIBRATION_SEED
     if not 1 <= args.per_cell <= 1000:
         return fail(p.prog, f"--per-cell {args.per_cell}: expected 1..1000 records per knife count and class")
     if args.seed < 0:
         return fail(p.prog, f"--seed {args.seed}: expected an integer >= 0")
+    if args.fit_calibration:
+        try:
+            cal = fit_calibration(args.seed, args.per_cell, progress=lambda s: print(s, file=sys.stderr, flush=True))
+            cal.save(args.out)
+        except (ValueError, OSError) as err:
+            return fail(p.prog, str(err))
+        print(f"wrote {args.out}: raw blocks {list(zip(cal.raw_lo, cal.raw_hi))} -> calibrated {list(cal.calibrated)}")
+        return 0
     try:
         records = heldout_records(args.seed, per_cell=args.per_cell)
     except ValueError as err:

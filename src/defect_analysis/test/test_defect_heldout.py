@@ -18,7 +18,19 @@ def test_class_accuracy_and_confusion_per_knife_count(results):
     for n in results.knife_counts():
         assert results.accuracy(n) >= 0.95, report
         assert results.confusion(n).sum() == sum(r.record.knives == n for r in results.scored())
-    assert results.accuracy() >= 0.95, report
+    assert results.accuracy() >= 0.99, report
+
+
+def test_calibrated_confidence_is_reliable_out_of_sample(results):
+    """Calibration fitted on another seed: in every well-filled bin the fraction right is near its confidence."""
+    table = results.reliability()
+    print("\n".join(str(r) for r in table))
+    assert sum(r["count"] for r in table) == len(results.scored())
+    filled = [r for r in table if r["count"] >= 20]
+    assert filled
+    for r in filled:
+        assert abs(r["right_fraction"] - r["mean_confidence"]) <= 0.1, table
+    assert all(0.0 <= r.diagnosis.confidence <= 1.0 for r in results.rows)
 
 
 def test_oscillations_per_rev_and_amplitude(results):

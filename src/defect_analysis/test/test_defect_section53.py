@@ -69,10 +69,27 @@ def test_section_5_3_thirteen_um_once_per_rev_on_four_knives(thesis_tables, feed
     d = D.diagnose(x, z, 4, s["rpm"], feed_mm_s, s["radius_mm"])
     assert d.vibration_class == "once_per_rev"
     assert abs(d.per_rev - 1.0) < 0.2
-    if feed_mm_s == 600.0:  # Table 5.1's 3 mm pitch: enough marks stay for the minima fit
+    if feed_mm_s == 600.0 or psi == -math.pi / 2:
+        # 3 mm pitch: enough marks stay for the minima fit; 1 mm pitch at the README's phase (planer-surface's
+        # default): the lower-envelope fit of the whole profile
         assert abs(d.amplitude_um - 13.0) < 0.2 * 13.0
-    else:  # 1 mm pitch: marks cut away, amplitude from the IMF, crests cut by neighbours
-        assert 0.4 * 13.0 < d.amplitude_um < 1.2 * 13.0  # measured 6.0-9.7 um: underestimated
+    else:  # 1 mm pitch, other phases: the passes cut away only bound the envelope fit from below
+        assert 0.6 * 13.0 < d.amplitude_um < 1.2 * 13.0  # measured 9.1-13.0 um
+        assert any("lower-envelope fit" in n and "bound it from below" in n for n in d.notes)
+
+
+def test_section_5_3_readme_case_within_20_percent_and_the_imf_alone_is_not(thesis_tables):
+    """The README's section 5.3 case (planer-surface --revs 3 --vib-um 13 --vib-per-rev 1, 200 mm/s, then
+    planer-diagnose): one knife leaves marks; the IMF's half peak-to-peak sees only the crests left."""
+    s = thesis_tables["section_5_3_fourier_failure"]
+    _, x, z = _profile(4, s["radius_mm"], 200.0, s["rpm"], s["vib_um"], 1.0, -math.pi / 2, revs=3)
+    d = D.diagnose(x, z, 4, s["rpm"], 200.0, s["radius_mm"])
+    assert d.vibration_class == "once_per_rev"
+    assert abs(d.amplitude_um - 13.0) < 0.2 * 13.0
+    imf_um = max(amp for rate, _, amp in d.analysis.imf_rates if math.isfinite(rate) and rate < 2.4)
+    assert imf_um < 0.8 * 13.0  # what the diagnosis reported before the envelope fit
+    no_radius = D.diagnose(x, z, 4, s["rpm"], 200.0)   # without the radius there is no envelope to fit
+    assert any("no radius for the lower-envelope fit" in n for n in no_radius.notes)
 
 
 def test_section_5_3_geometry_what_vanishes(thesis_tables):

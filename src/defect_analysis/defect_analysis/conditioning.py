@@ -1,0 +1,201 @@
+"""What the machine knows about its knives and spindle, brought to one profile's marks.
+
+Model (beyond the thesis; section 5.1: "the difference between the minima of the cuttermarks will
+reveal the knife run outs"):
+
+* Static run-out.  A knife proud by r_k (RunoutReference.runout_um, radial at the tip) cuts r_k
+  deeper, so every mark of knife k has its lowest point r_k below the others (``marks.py``).
+* Compensation.  A controller tracking that reference moves the cutterhead by the reference at each
+  knife's pass (section 7.1), so the knife's effective run-out is r_k minus what the controller
+  delivers.  It delivers the reference except what its reach clips off (ControllerStatus.
+  reference_clipped_um), so the effective run-out is that clipped part (+ = still proud); with no
+  controller tracking that revision it is r_k.  A common offset moves the whole surface (eq. 7.4) and
+  is not seen.
+* What is left.  Each point of the profile is raised by the effective run-out of the knife whose
+  mark it lies in (cusp to cusp), which is the profile the knives would cut without their run-outs up
+  to the small shift of the cusps; the diagnosis is made on that.  An integer-per-revolution vibration
+  is then no longer confounded with the known run-outs (``diagnosis.py`` notes).
+* Probes.  The eddy-current probes see the spindle directly: the once-per-revolution amplitude is
+  a least-squares fit of c + a cos(theta) + b sin(theta) to each probe over whole revolutions of the
+  encoder angle theta, the orbit radius sqrt((|A|^2 + |B|^2) / 2) (equal to either probe's amplitude
+  for the circular orbit of an imbalance).  The probes sit at the front bearing and the surface shows
+  the cutterhead, so only a gross disagreement (one sees a vibration the other does not, or a ratio
+  beyond ``DISAGREEMENT_RATIO``) is a finding.
+
+The knife that cut each mark comes from SurfaceQuality.mark_knife when the profile has one (the
+vision pipeline knows it from the encoder); otherwise the cyclic order of the reference that best
+explains the marks' levels is taken (a profile cannot say which knife is "knife 1") and noted.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .marks import Marks
+
+__all__ = ["DISAGREEMENT_RATIO", "PROBE_DETECTION_UM", "best_cyclic_knives", "compare_amplitudes",
+           "effective_runouts_um", "knife_of_slot", "probe_once_per_rev_um", "raise_marks_um"]
+
+DISAGREEMENT_RATIO = 2.0  # bearing and cutterhead amplitudes differ by the overhang: only a factor 2 is news
+PROBE_DETECTION_UM = 0.5  # the probes' once-per-rev amplitude called a vibration (as the surface's threshold)
+MIN_PROBE_REVS = 2.0
+
+
+def effective_runouts_um(runout_um, compensated: bool, clipped_um=None) -> np.ndarray:
+    """Per-knife effective run-out (+ = the knife's marks deeper), the model of the module docstring.
+
+    Parameters
+    ----------
+    runout_um : sequence of float
+        RunoutReference.runout_um, per knife [um], + = proud.
+    compensated : bool
+        A controller is tracking this reference revision.
+    clipped_um : sequence of float, optional
+        ControllerStatus.reference_clipped_um [um]: the part of each run-out the reach left uncorrected.
+
+    Returns
+    -------
+    numpy.ndarray
+        r_k uncompensated; r_k - delivered_k = clipped_k compensated (zeros without a clipped list).
+    """
+    r = np.asarray(runout_um, float)
+    if not compensated:
+        return r.copy()
+    clipped = np.zeros_like(r) if clipped_um is None or len(clipped_um) != r.size else np.asarray(clipped_um, float)
+    return np.where(np.isfinite(clipped), clipped, 0.0)
+
+
+def knife_of_slot(marks: Marks, mark_x_mm, mark_knife) -> np.ndarray | None:
+    """Knife (0-based) of each mark slot, from the nearest measured mark's knife (SurfaceQuality).
+
+    Parameters
+    ----------
+    marks : Marks
+        The diagnosis' marks (slot 0 = the first complete mark).
+    mark_x_mm, mark_knife : sequence
+        SurfaceQuality.mark_x_mm and .mark_knife (-1 = unknown).
+
+    Returns
+    -------
+    numpy.ndarray or None
+        Per slot, the majority knife; None unless the slots map one-to-one onto knives.
+    """
+    qx = np.asarray(mark_x_mm, float)
+    qk = np.asarray(mark_knife, int)
+    if qx.size == 0 or qx.size != qk.size or marks.count == 0:
+        return None
+    n = marks.knives
+    votes = np.zeros((n, n), int)
+    for x, s in zip(marks.x_mm, marks.slot):
+        i = int(np.argmin(np.abs(qx - x)))
+        if abs(qx[i] - x) <= 0.5 * marks.pitch_mm and 0 <= qk[i] < n:
+            votes[s, qk[i]] += 1
+    seen = votes.sum(axis=1) > 0
+    if not seen.any():
+        return None
+    knife = np.argmax(votes, axis=1)
+    # knives follow each other along the workpiece: extend the slots seen to the unseen ones
+    shifts = {int((knife[s] - s) % n) for s in np.flatnonzero(seen)}
+    if len(shifts) != 1:
+        return None
+    return (np.arange(n) + shifts.pop()) % n
+
+
+def best_cyclic_knives(marks: Marks, effective_um) -> tuple[np.ndarray, float]:
+    """Knife of each slot, the cyclic order for which the known run-outs best flatten the marks' levels.
+
+    Returns
+    -------
+    (numpy.ndarray, float)
+        Knife per slot and the rms [um] of the slots' mean lowest points raised by their knives' run-outs.
+    """
+    n = marks.knives
+    eff = np.asarray(effective_um, float)
+    level = np.array([marks.bottom_um[marks.slot == s].mean() if (marks.slot == s).any() else np.nan
+                      for s in range(n)])
+    ok = np.isfinite(level)
+    best = (np.arange(n), math.inf)
+    for shift in range(n):
+        knife = (np.arange(n) + shift) % n
+        left = level[ok] + eff[knife[ok]]
+        rms = float(np.std(left)) if left.size else math.inf
+        if rms < best[1] - 1e-12:
+            best = (knife, rms)
+    return best
+
+
+def raise_marks_um(x_mm, height_um, marks: Marks, offsets_um) -> np.ndarray:
+    """The profile with each mark region (cusp to cusp) raised by its slot's offset [um].
+
+    Points before the first and after the last complete mark take the slot of the pass that would
+    cut them (pitch steps from the first mark).
+    """
+    x = np.asarray(x_mm, float)
+    z = np.asarray(height_um, float)
+    off = np.nan_to_num(np.asarray(offsets_um, float))
+    if marks.count == 0:
+        return z.copy()
+    n, p = marks.knives, marks.pitch_mm
+    slot = np.rint((x - marks.x_mm[0]) / p).astype(int) % n
+    idx = np.searchsorted(x, marks.x_mm).clip(0, x.size - 1)
+    w = max(int(0.75 * p / (x[1] - x[0])), 1)
+    lo = max(int(idx[0]) - w, 0)
+    bounds = [lo + int(np.argmax(z[lo:idx[0] + 1]))]
+    bounds += [int(a + np.argmax(z[a:b + 1])) for a, b in zip(idx[:-1], idx[1:])]
+    bounds.append(int(idx[-1] + np.argmax(z[idx[-1]:idx[-1] + w + 1])))
+    for i, s in enumerate(marks.slot):
+        slot[bounds[i]:bounds[i + 1] + 1] = s
+    return z + off[slot]
+
+
+def probe_once_per_rev_um(angle_rad, a_um, b_um) -> float:
+    """Once-per-revolution orbit radius [um] from the two probes (module docstring); NaN if too short.
+
+    Parameters
+    ----------
+    angle_rad : sequence of float
+        Encoder angle from the index [rad], unwrapped or not (NaN = index not yet seen: dropped).
+    a_um, b_um : sequence of float
+        SpindleSample.eddy_a_um / eddy_b_um at those angles.
+
+    Returns
+    -------
+    float
+        sqrt((|A|^2 + |B|^2) / 2), NaN with fewer than ``MIN_PROBE_REVS`` revolutions of samples.
+    """
+    th = np.asarray(angle_rad, float)
+    a = np.asarray(a_um, float)
+    b = np.asarray(b_um, float)
+    ok = np.isfinite(th) & np.isfinite(a) & np.isfinite(b)
+    th, a, b = th[ok], a[ok], b[ok]
+    if th.size < 16:
+        return math.nan
+    revs = np.abs(np.diff(np.unwrap(th))).sum() / (2 * math.pi)
+    if revs < MIN_PROBE_REVS:
+        return math.nan
+    design = np.column_stack((np.cos(th), np.sin(th), np.ones_like(th)))
+    amp = []
+    for y in (a, b):
+        coef, *_ = np.linalg.lstsq(design, y, rcond=None)
+        amp.append(math.hypot(coef[0], coef[1]))
+    return float(math.sqrt(0.5 * (amp[0] ** 2 + amp[1] ** 2)))
+
+
+def compare_amplitudes(surface_um: float, probe_um: float, threshold_um: float = PROBE_DETECTION_UM) -> str | None:
+    """A note when the surface's and the probes' once-per-rev amplitudes disagree grossly, else None."""
+    if not (math.isfinite(surface_um) and math.isfinite(probe_um)):
+        return None
+    big_s, big_p = surface_um >= threshold_um, probe_um >= threshold_um
+    if not (big_s or big_p):
+        return None
+    ratio = surface_um / probe_um if probe_um > 0 else math.inf
+    if big_s and big_p and 1 / DISAGREEMENT_RATIO <= ratio <= DISAGREEMENT_RATIO:
+        return None
+    if ratio > 1:
+        return (f"surface shows {surface_um:.2f} um once per revolution, the probes {probe_um:.2f} um: "
+                "a knife offset the reference does not know (a worn or moved knife), or a vibration of the "
+                "cutterhead the probes at the bearing do not see")
+    return (f"probes see {probe_um:.2f} um once per revolution, the surface {surface_um:.2f} um: a vibration "
+            "the marks do not record (aliased by the knife count, cut away), or a run-out reference that "
+            "cancels it wrongly")

@@ -1,0 +1,86 @@
+"""Diagnosis conditioned on what the machine knows: known run-outs, compensation, the probes, calibration."""
+import math
+
+import numpy as np
+import pytest
+from plant_sim import ecat
+
+from defect_analysis import calibration as C
+from defect_analysis import conditioning as K
+from defect_analysis import diagnosis as D
+
+RUNOUT_UM = np.array([0.0, 3.0, 1.0, 5.0])  # knife 0..3, + = proud
+
+
+def _imbalance_with_runouts(psi=0.3, vib_um=5.0, feed=600.0, revs=5):
+    params = ecat.CuttingParams(tuple(75.0 + RUNOUT_UM * 1e-3), feed, 3000.0, vib_um, 1.0, psi)
+    surface = ecat.simulate_surface(params, revs=revs)
+    x, z = ecat.resample_uniform(surface, 0.01, exact=False)
+    return surface, x, z + np.random.default_rng(3).normal(0, 0.1, z.size)
+
+
+def test_known_runouts_turn_a_run_out_look_alike_back_into_once_per_rev():
+    surface, x, z = _imbalance_with_runouts()
+    blind = D.diagnose(x, z, 4, 3000, 600, 75.0)
+    assert blind.vibration_class == "twice_per_rev"      # the surface alone: run-outs plus imbalance
+    assert any("run-outs not known" in n for n in blind.notes)
+    t = surface.mark_table
+    known = D.diagnose(x, z, 4, 3000, 600, 75.0, knife_runouts_um=RUNOUT_UM,
+                       knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife - 1), conditioned_on="test")
+    assert known.vibration_class == "once_per_rev"
+    assert known.amplitude_um == pytest.approx(5.0, rel=0.1)
+    assert known.surface_amplitude_um == pytest.approx(5.0, rel=0.1)
+    assert sorted(known.removed_offset_um) == pytest.approx(sorted(RUNOUT_UM))
+    assert any("known run-outs removed (test" in n for n in known.notes)
+    assert not any("run-outs not known" in n for n in known.notes)
+
+
+def test_the_knife_map_follows_the_measured_marks():
+    surface, x, z = _imbalance_with_runouts()
+    a = D.analyse_profile(x, z, 4, 3000, 600, 75.0)
+    t = surface.mark_table
+    order = K.knife_of_slot(a.marks, t.x_mm, t.knife - 1)
+    first = int(t.knife[np.argmin(np.abs(t.x_mm - a.marks.x_mm[0]))]) - 1
+    assert list(order) == [(first + s) % 4 for s in range(4)]
+    assert K.knife_of_slot(a.marks, [], []) is None
+
+
+def test_compensation_leaves_only_what_the_reach_clipped():
+    r = [0.0, 3.0, 1.0, 5.0]
+    assert list(K.effective_runouts_um(r, compensated=False)) == r
+    assert list(K.effective_runouts_um(r, compensated=True, clipped_um=[0, 0, 0, 1.5])) == [0, 0, 0, 1.5]
+    assert list(K.effective_runouts_um(r, compensated=True)) == [0, 0, 0, 0]
+
+
+def test_probe_demodulation_and_the_disagreement_note():
+    th = np.linspace(0, 6 * 2 * math.pi, 6 * 20, endpoint=False)
+    a = 4.0 * np.cos(th + 0.3) + 1.0
+    b = 4.0 * np.sin(th + 0.3) - 2.0
+    assert K.probe_once_per_rev_um(np.mod(th, 2 * math.pi), a, b) == pytest.approx(4.0, rel=1e-6)
+    assert math.isnan(K.probe_once_per_rev_um(th[:20], a[:20], b[:20]))   # one revolution is not enough
+    assert K.compare_amplitudes(5.0, 4.0) is None
+    assert "worn" in K.compare_amplitudes(5.0, 0.1)
+    assert "do not record" in K.compare_amplitudes(0.2, 5.0)
+    surface, x, z = _imbalance_with_runouts()
+    t = surface.mark_table
+    d = D.diagnose(x, z, 4, 3000, 600, 75.0, knife_runouts_um=RUNOUT_UM, probe_amplitude_um=0.05,
+                   knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife - 1))
+    assert any(n.startswith("probes: 0.05 um") for n in d.notes)
+    assert any("the probes 0.05 um" in n for n in d.notes)
+
+
+def test_isotonic_calibration_is_monotone_and_shrunk():
+    raw = [0.4] * 10 + [0.6] * 10 + [0.7] * 10 + [0.95] * 10
+    right = [True] * 5 + [False] * 5 + [True] * 2 + [False] * 8 + [True] * 10 + [True] * 10
+    cal = C.fit_isotonic(raw, right)
+    values = [cal.apply(v) for v in (0.4, 0.6, 0.7, 0.95)]
+    assert values == sorted(values) and values[-1] < 1.0
+    assert cal.apply(0.4) == cal.apply(0.6)            # the violators were pooled
+    table = C.reliability_table([0.85] * 4 + [0.95] * 2, [True, True, True, False, True, True])
+    assert table[0] == {"bin": [0.8, 0.9], "count": 4, "right_fraction": 0.75, "mean_confidence": 0.85}
+
+
+def test_the_packaged_calibration_loads_and_maps_agreement_upwards():
+    cal = C.load_packaged()
+    assert cal is not None and cal.metadata["seed"] != 20240 and cal.metadata["scored"] >= 200
+    assert cal.apply(0.45) < cal.apply(0.95) <= 1.0
