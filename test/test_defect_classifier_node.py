@@ -45,3 +45,76 @@ def test_once_per_rev_defect_is_diagnosed_and_short_profile_skipped(ros_context,
     pub.publish(mismatched)
     wait_for(lambda: classifier.skipped == 2, what="radii/knife mismatch skipped")
     assert "2 radii for 4 knives" in classifier.last_skip_reason and len(got) == 1
+
+
+def test_known_runouts_let_the_node_diagnose_an_imbalance_and_say_what_it_knew(ros_context, spin_nodes, wait_for):
+    """Once per revolution (4 um) plus per-knife run-outs: with the latched RunoutReference (and the marks'
+    knives in the SurfaceQuality published with the profile) the node removes the run-outs and finds the
+    imbalance; without the reference it says the run-outs were not known."""
+    from planer_msgs.msg import ControllerStatus, RunoutReference, SurfaceQuality
+
+    runout_um = [0.0, 3.0, 1.0, 5.0]
+    params = ecat.CuttingParams(tuple(75.0 + r * 1e-3 for r in runout_um), 600.0, 3000.0, vib_um=4.0,
+                                vib_per_rev=1.0, psi_rad=0.3)
+    surface = ecat.simulate_surface(params, revs=5)
+    table = surface.mark_table
+
+    def publish_profile(pub, qpub, stamp_s):
+        msg = _profile_msg(surface)
+        msg.header.stamp.sec = stamp_s
+        msg.header.frame_id = "workpiece"
+        pub.publish(msg)
+        qpub.publish(SurfaceQuality(header=msg.header, source=SurfaceProfile.SOURCE_MEASURED,
+                                    mark_x_mm=table.x_mm.tolist(), mark_knife=[int(k) - 1 for k in table.knife]))
+
+    classifier = DefectClassifierNode(context=ros_context)
+    node = Node("profile_source", context=ros_context)
+    pub = node.create_publisher(SurfaceProfile, contract.MEASURED_PROFILE, contract.RESULTS)
+    qpub = node.create_publisher(SurfaceQuality, contract.SURFACE_QUALITY, contract.RESULTS)
+    rpub = node.create_publisher(RunoutReference, contract.RUNOUT_REFERENCE, contract.LATCHED)
+    got = []
+    node.create_subscription(DefectDiagnosis, contract.DEFECT_DIAGNOSIS, got.append, contract.RESULTS)
+    spin_nodes(classifier, node)
+    wait_for(lambda: pub.get_subscription_count() > 0 and qpub.get_subscription_count() > 0,
+             what="classifier subscriptions")
+
+    publish_profile(pub, qpub, 1)
+    wait_for(lambda: got, timeout_s=20, what="a diagnosis without the reference")
+    blind = got[0]
+    assert blind.runout_reference_revision == -1 and not blind.compensation_active
+    assert any("run-outs not known" in n for n in blind.notes)
+    assert list(blind.removed_offset_um) == []
+
+    rpub.publish(RunoutReference(revision=7, source=RunoutReference.SOURCE_STATIC, runout_um=runout_um,
+                                 knife_position_counts=[0, 500, 1000, 1500], reference_knife=0,
+                                 pulse_width_fraction=1.0))
+    wait_for(lambda: classifier.latest_reference is not None, what="the latched reference")
+    publish_profile(pub, qpub, 2)
+    wait_for(lambda: len(got) == 2, timeout_s=20, what="a diagnosis with the reference")
+    d = got[1]
+    assert d.vibration_class == "once_per_rev", list(d.notes)
+    assert 0.75 * 4.0 < d.amplitude_um < 1.25 * 4.0
+    assert d.runout_reference_revision == 7 and not d.compensation_active
+    assert sorted(d.removed_offset_um) == [0.0, 1.0, 3.0, 5.0]
+    assert any("known run-outs removed (RunoutReference revision 7, uncompensated" in n for n in d.notes)
+    assert any("knife of each mark from the measured marks" in n for n in d.notes)
+    assert not any("run-outs not known" in n for n in d.notes)
+    assert 0.0 <= d.confidence <= 1.0 and 0.0 <= d.raw_confidence <= 1.0
+    assert d.probe_source == "" and np.isnan(d.probe_amplitude_um)
+
+    # a controller tracking revision 7 (its status before the profile's stamp): compensated, nothing clipped,
+    # so no offset is left to remove; its probe estimate is reported beside the surface's
+    spub = node.create_publisher(ControllerStatus, contract.CONTROLLER_STATUS, contract.RESULTS)
+    wait_for(lambda: spub.get_subscription_count() > 0, what="status subscription")
+    status = ControllerStatus(mode=ControllerStatus.MODE_TRACKING, reference_revision=7, vibration_amplitude_um=0.05,
+                              reference_clipped_um=[0.0] * 4)
+    status.stamp.sec = 2
+    spub.publish(status)
+    wait_for(lambda: classifier.statuses, what="the controller status")
+    publish_profile(pub, qpub, 3)
+    wait_for(lambda: len(got) == 3, timeout_s=20, what="a diagnosis under compensation")
+    c = got[2]
+    assert c.runout_reference_revision == 7 and c.compensation_active
+    assert list(c.removed_offset_um) == [0.0] * 4
+    assert c.probe_source == "controller_status" and c.probe_amplitude_um == 0.05
+    assert any("the probes 0.05 um" in n for n in c.notes)     # the surface shows far more: a finding

@@ -5,6 +5,13 @@ simulation studies) with `diagnosis.diagnose`. A profile that cannot be diagnose
 NaN, inconsistent parameters) is skipped, counted, and its reason logged; nothing is published from it.
 Without its knowledge base (``model_path``, "" = the packaged network bank) it runs and skips every profile.
 
+Conditioning (the model: ``conditioning.py``): the latched RunoutReference gives the knives' run-outs;
+the ControllerStatus nearest before the profile's stamp says whether a controller tracked that revision
+(compensated: the effective run-out is its reference_clipped_um) and carries the probes' once-per-rev
+estimate (vibration_amplitude_um); with ``probe_samples`` true the node also demodulates SpindleSample's
+probes itself.  The knife of each mark comes from the SurfaceQuality published with the profile (same
+header), waited for up to ``quality_wait_s``.  The DefectDiagnosis says what it was conditioned on.
+
 Diagnostics: "defect_classifier: classification" (hardware_id "active-spindle", whose vibration it
 diagnoses) at 1 Hz and at once on ERROR: profiles classified against profiles received per second,
 skips and the last reason, the busy fraction over the last profiles.  Levels:
@@ -15,22 +22,34 @@ import sys
 import time
 from collections import deque
 
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
 import numpy as np
 from rclpy.node import Node
 
-from planer_msgs.msg import DefectDiagnosis, SurfaceProfile
+from planer_msgs.msg import (ControllerStatus, DefectDiagnosis, RunoutReference, SpindleSample, SurfaceProfile,
+                             SurfaceQuality)
 from planer_tools import contract
 from planer_tools import diagnostics as diag
 from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
 
+from . import conditioning as cond
 from .diagnosis import DiagnosisInputError, diagnose, load_model
 
 DIAGNOSTIC_TASK = "classification"   # status name "defect_classifier: classification"
 HARDWARE_ID = "active-spindle"       # the spindle whose vibration it diagnoses
 RECENT_PROFILES = 5                  # the busy fraction is judged over this many profiles
 SOURCES = {"measured": SurfaceProfile.SOURCE_MEASURED, "ground_truth": SurfaceProfile.SOURCE_GROUND_TRUTH}
+STATUS_HISTORY = 600                 # ControllerStatus kept (60 s at 10 Hz) to find the one of a profile's time
+REFERENCE_HISTORY = 16               # RunoutReference revisions kept (the controller may track an older one)
+PROBE_SAMPLES_KEPT = 4000            # SpindleSample probe readings kept (4 s at 1 kHz)
+SAMPLES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def _stamp_s(stamp) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
 
 
 class DefectClassifierNode(Node):
@@ -65,20 +84,112 @@ class DefectClassifierNode(Node):
         self._diag_base = (time.monotonic(), 0, 0, 0)   # t, received, diagnosed, skipped
         self.pub = self.create_publisher(DefectDiagnosis, contract.DEFECT_DIAGNOSIS, contract.RESULTS)
         self.diagnostics = DiagnosticReporter(self, DIAGNOSTIC_TASK, HARDWARE_ID, self._judge)
+        self.quality_wait_s = declare(self, "quality_wait_s", 0.5, "how long a profile waits for its SurfaceQuality "
+                                      "(the knife of each mark) [s]", float_range=(0.0, 10.0), read_only=True)
+        probe_samples = declare(self, "probe_samples", False, "demodulate the probes of /spindle/sample (1 kHz) for "
+                                "the once-per-rev amplitude", read_only=True)
+        self.references = {}             # revision -> RunoutReference
+        self.latest_reference = None
+        self.statuses = deque(maxlen=STATUS_HISTORY)
+        self.probe = deque(maxlen=PROBE_SAMPLES_KEPT)   # (angle_rad, eddy_a_um, eddy_b_um)
+        self.qualities = deque(maxlen=20)
+        self.pending = deque()            # (monotonic arrival, SurfaceProfile)
+        self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
+        self.create_subscription(ControllerStatus, contract.CONTROLLER_STATUS, self._on_status, contract.RESULTS)
+        quality_topic = contract.GROUND_TRUTH_QUALITY if self.source == SurfaceProfile.SOURCE_GROUND_TRUTH \
+            else contract.SURFACE_QUALITY
+        self.create_subscription(SurfaceQuality, quality_topic, self._on_quality, contract.RESULTS)
+        if probe_samples:
+            self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, SAMPLES_QOS)
         self.create_subscription(SurfaceProfile, topic, self._on_profile, contract.RESULTS)
+        self.create_timer(0.05, self._flush_pending)
+
+    def _on_reference(self, msg: RunoutReference):
+        self.references[int(msg.revision)] = msg
+        while len(self.references) > REFERENCE_HISTORY:
+            del self.references[min(self.references)]
+        self.latest_reference = msg
+
+    def _on_status(self, msg: ControllerStatus):
+        self.statuses.append(msg)
+
+    def _on_sample(self, msg: SpindleSample):
+        if msg.index_seen:
+            self.probe.append((msg.angle_rad, msg.eddy_a_um, msg.eddy_b_um))
+
+    def _on_quality(self, msg: SurfaceQuality):
+        if msg.source != self.source:
+            return
+        self.qualities.append(msg)
+        self._flush_pending()
+
+    def _quality_of(self, msg: SurfaceProfile):
+        for q in reversed(self.qualities):
+            if q.header.stamp == msg.header.stamp and q.header.frame_id == msg.header.frame_id:
+                return q
+        return None
+
+    def _flush_pending(self):
+        now = time.monotonic()
+        while self.pending:
+            arrived, msg = self.pending[0]
+            quality = self._quality_of(msg)
+            if quality is None and now - arrived < self.quality_wait_s:
+                return
+            self.pending.popleft()
+            t0 = time.monotonic()
+            try:
+                self._classify(msg, quality)
+            finally:
+                self._recent.append((t0, time.monotonic() - t0))
+            self.diagnostics.check()
 
     def _on_profile(self, msg: SurfaceProfile):
         if msg.source != self.source:
             return
         self.received += 1
-        t0 = time.monotonic()
-        try:
-            self._classify(msg)
-        finally:
-            self._recent.append((t0, time.monotonic() - t0))
-        self.diagnostics.check()
+        self.pending.append((time.monotonic(), msg))
+        self._flush_pending()
 
-    def _classify(self, msg: SurfaceProfile):
+    def _status_of(self, msg: SurfaceProfile):
+        """The latest ControllerStatus stamped no later than the profile (any, for an unstamped profile)."""
+        t = _stamp_s(msg.header.stamp)
+        before = [s for s in self.statuses if t == 0 or _stamp_s(s.stamp) <= t]
+        return before[-1] if before else None
+
+    def _conditioning(self, msg: SurfaceProfile, quality):
+        """Keyword arguments of ``diagnose`` and the message fields saying what they were."""
+        status = self._status_of(msg)
+        fields = {"runout_reference_revision": -1, "compensation_active": False, "probe_source": "",
+                  "probe_amplitude_um": math.nan}
+        kwargs = {}
+        tracking = status is not None and status.mode == ControllerStatus.MODE_TRACKING
+        ref = self.references.get(int(status.reference_revision)) if tracking else None
+        compensated = ref is not None
+        ref = ref or self.latest_reference
+        knives = int(msg.params.knife_count)
+        if ref is not None and len(ref.runout_um) == knives:
+            eff = cond.effective_runouts_um(ref.runout_um, compensated,
+                                            list(status.reference_clipped_um) if compensated else None)
+            kwargs["knife_runouts_um"] = eff
+            kwargs["conditioned_on"] = (f"RunoutReference revision {ref.revision}, "
+                                        + ("compensated: effective = what the reach clipped off" if compensated
+                                           else "uncompensated"))
+            fields.update(runout_reference_revision=int(ref.revision), compensation_active=compensated)
+        if quality is not None:
+            kwargs["quality"] = quality
+        if status is not None and math.isfinite(status.vibration_amplitude_um) and status.mode in (
+                ControllerStatus.MODE_TRACKING, ControllerStatus.MODE_IDENTIFYING):
+            fields.update(probe_amplitude_um=float(status.vibration_amplitude_um), probe_source="controller_status")
+        elif self.probe:
+            a = np.asarray(self.probe, float)
+            amp = cond.probe_once_per_rev_um(a[:, 0], a[:, 1], a[:, 2])
+            if math.isfinite(amp):
+                fields.update(probe_amplitude_um=amp, probe_source="spindle_sample")
+        kwargs["probe_amplitude_um"] = fields["probe_amplitude_um"]
+        return kwargs, fields
+
+    def _classify(self, msg: SurfaceProfile, quality=None):
         p = msg.params
         radii = list(p.knife_radii_mm)
         x_mm = msg.start_position_mm + msg.sample_spacing_mm * np.arange(len(msg.heights))
@@ -92,9 +203,14 @@ class DefectClassifierNode(Node):
                                           "one radius per knife (or none)")
             if not (math.isfinite(msg.sample_spacing_mm) and msg.sample_spacing_mm > 0):
                 raise DiagnosisInputError("sample_spacing_mm", f"got {msg.sample_spacing_mm}", "a spacing > 0 mm")
+            kwargs, fields = self._conditioning(msg, quality)
+            quality = kwargs.pop("quality", None)
+            if quality is not None and "knife_runouts_um" in kwargs:
+                kwargs["knife_of_slot"] = lambda marks: cond.knife_of_slot(marks, quality.mark_x_mm,
+                                                                           quality.mark_knife)
             d = diagnose(x_mm, np.asarray(msg.heights), int(p.knife_count), p.spindle_speed_rpm, p.feed_speed_mm_s,
                          radius_mm=float(np.mean(radii)) if radii else None,
-                         cutoff_mm=self.cutoff_mm or None, model=self.model)
+                         cutoff_mm=self.cutoff_mm or None, model=self.model, **kwargs)
         except ValueError as exc:  # DiagnosisInputError and other refusals: skip, count, say why
             self.skipped += 1
             self.last_skip_reason = str(exc)
@@ -102,7 +218,10 @@ class DefectClassifierNode(Node):
             return
         out = DefectDiagnosis(header=msg.header, vibration_class=d.vibration_class,
                               oscillations_per_rev=float(d.per_rev), amplitude_um=float(d.amplitude_um),
-                              confidence=float(d.confidence), notes=list(d.notes))
+                              confidence=float(d.confidence), notes=list(d.notes),
+                              removed_offset_um=[float(v) for v in d.removed_offset_um],
+                              surface_amplitude_um=float(d.surface_amplitude_um),
+                              raw_confidence=float(d.raw_confidence), **fields)
         if len(d.pca) == 3:
             out.pca_coefficients = [float(v) for row in d.pca for v in row]
         else:
