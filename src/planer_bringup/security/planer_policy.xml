@@ -41,6 +41,7 @@
             <topic>surface/ground_truth</topic>
             <topic>surface/ground_truth_quality</topic>
             <topic>diagnostics</topic>
+            <topic>clock</topic>
           </topics>
           <topics subscribe="ALLOW">
             <topic>spindle/command</topic>
@@ -89,6 +90,10 @@
           <services request="ALLOW">
             <service>/spindle_plant/get_parameters</service>
           </services>
+          <!-- use_sim_time: the plant's time on /clock -->
+          <topics subscribe="ALLOW">
+            <topic>clock</topic>
+          </topics>
         </profile>
         <!-- the controller process's second node: the Identify service -->
         <profile ns="/" node="lqg_controller_identify">
@@ -98,6 +103,10 @@
           <services reply="ALLOW">
             <service>spindle/identify</service>
           </services>
+          <!-- use_sim_time: the plant's time on /clock -->
+          <topics subscribe="ALLOW">
+            <topic>clock</topic>
+          </topics>
         </profile>
       </profiles>
     </enclave>
@@ -121,6 +130,10 @@
           </services>
           <topics publish="ALLOW">
             <topic>spindle/runout_reference</topic>
+          </topics>
+          <!-- use_sim_time: the plant's time on /clock -->
+          <topics subscribe="ALLOW">
+            <topic>clock</topic>
           </topics>
         </profile>
       </profiles>
@@ -151,6 +164,10 @@
             <topic>spindle/runout_reference</topic>
             <topic>surface/quality</topic>
             <topic>spindle/controller_status</topic>
+          </topics>
+          <!-- use_sim_time: the plant's time on /clock -->
+          <topics subscribe="ALLOW">
+            <topic>clock</topic>
           </topics>
         </profile>
       </profiles>
@@ -186,11 +203,17 @@
           </topics>
           <topics publish="ALLOW">
             <topic>camera/frame</topic>
+            <topic>camera/image_raw</topic>
+            <topic>camera/camera_info</topic>
             <topic>diagnostics</topic>
           </topics>
           <topics subscribe="ALLOW">
             <topic>feed/sample</topic>
             <topic>surface/ground_truth</topic>
+          </topics>
+          <!-- use_sim_time: the plant's time on /clock -->
+          <topics subscribe="ALLOW">
+            <topic>clock</topic>
           </topics>
         </profile>
       </profiles>
@@ -223,6 +246,10 @@
             <topic>feed/sample</topic>
             <topic>spindle/sample</topic>
           </topics>
+          <!-- use_sim_time: the plant's time on /clock -->
+          <topics subscribe="ALLOW">
+            <topic>clock</topic>
+          </topics>
         </profile>
       </profiles>
     </enclave>
@@ -251,6 +278,10 @@
           <topics subscribe="ALLOW">
             <topic>surface/measured</topic>
             <topic>surface/ground_truth</topic>
+          </topics>
+          <!-- use_sim_time: the plant's time on /clock -->
+          <topics subscribe="ALLOW">
+            <topic>clock</topic>
           </topics>
         </profile>
       </profiles>

@@ -46,7 +46,8 @@ def test_every_contract_topic_has_a_publisher_and_a_subscriber_in_the_policy():
     assert len(topics) >= 12
     for topic in topics:
         assert _who("publish", topic), f"{topic}: no enclave may publish it"
-        if topic not in (contract.DIAGNOSTICS, contract.DEFECT_DIAGNOSIS, contract.GROUND_TRUTH_QUALITY):
+        if topic not in (contract.DIAGNOSTICS, contract.DEFECT_DIAGNOSIS, contract.GROUND_TRUTH_QUALITY,
+                         contract.CAMERA_IMAGE, contract.CAMERA_INFO):     # for viewers and recorders
             assert _who("subscribe", topic), f"{topic}: no enclave may subscribe to it"
 
 
