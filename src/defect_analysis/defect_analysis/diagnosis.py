@@ -59,6 +59,7 @@ _NOISE_PROMINENCE = 5.0  # roughness extrema left by the filter stay below 5 sig
 _IMF2_NOISE_PROMINENCE = 2.0  # IMF 2 is sifted from the envelope mean: far less roughness
 _EMD_NOISE_FACTOR = 6.0  # an IMF this many roughness sigmas high is not roughness
 _WAVINESS_RATE_FRACTION = 0.6  # an IMF faster than 0.6 N per revolution is cuttermark waviness
+_ENVELOPE_MAX_GAIN = 6.0  # a lower-envelope amplitude beyond 6x the IMF's half peak-to-peak is not believed
 
 
 class DiagnosisInputError(ValueError):
@@ -523,6 +524,10 @@ def decide(a: Analysis, bank: NetworkBank, runouts_known: bool = False) -> Diagn
         if a.radius_mm is not None:
             envelope_um, _ = fit_envelope(a.x_mm, a.height_um, a.marks, PER_REV[vib_class], a.feed_mm_s, a.rpm,
                                           a.radius_mm, amplitude)
+        if math.isfinite(envelope_um) and envelope_um > _ENVELOPE_MAX_GAIN * amplitude:
+            notes.append(f"lower-envelope fit refused ({envelope_um:.2f} um, more than {_ENVELOPE_MAX_GAIN:g} "
+                         "times the IMF's): the profile does not constrain it")
+            envelope_um = math.nan
         if math.isfinite(envelope_um):
             notes.append(f"too few cuttermarks left for the minima fit; class from the EMD rate, amplitude "
                          f"from the lower-envelope fit ({envelope_um:.2f} um; IMF half peak-to-peak "
@@ -531,8 +536,9 @@ def decide(a: Analysis, bank: NetworkBank, runouts_known: bool = False) -> Diagn
         else:
             notes.append("too few cuttermarks left for the minima fit; class from the EMD rate, "
                          "amplitude from the IMF (section 5.2.1: mean half peak-to-peak), which "
-                         "underestimates it when neighbouring knives cut the crests away (no radius "
-                         "for the lower-envelope fit)")
+                         "underestimates it when neighbouring knives cut the crests away ("
+                         + ("no radius for the lower-envelope fit)" if a.radius_mm is None else
+                            "no lower-envelope fit: at the Nyquist rate the hidden passes' phase is not seen)"))
     surface_um = fits[1.0][0]
     if vib_class == "once_per_rev":
         surface_um = amplitude

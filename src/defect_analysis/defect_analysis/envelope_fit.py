@@ -9,7 +9,10 @@ The surface is the lower envelope of every pass's arc (chapter 3).  Near its low
 arc is the parabola b_j + (x - x_j)^2 / (2 R_e), with R_e = R (1 + v_f / (R omega))^2 (``marks.py``),
 x_j = x_0 + j p at whole pitches (eq. 3.1) and b_j = c + a cos(2 pi m t_j / T) + b sin(2 pi m t_j / T)
 - r_(k(j)), t_j = x_j / v_f (eq. 3.25), r the known run-outs.  The profile is fitted by least squares
-in (a, b, c, x_0) from several starting phases; the amplitude is hypot(a, b).  What limits it: the
+in (a, b, c, x_0) from several starting phases, with a small ridge term on (a, b) so that among
+amplitudes the profile cannot tell apart the smallest is taken; the amplitude is hypot(a, b).  At the
+Nyquist rate (m folded to N / 2) the phase that hides a pass is not observable and no fit is made.
+What limits it: the
 parabola (exact to (p / R)^2 here), the 0.1 mm roughness filter rounding the cusps, and passes whose
 whole arc is cut away, which constrain the fit only by not showing.
 """
@@ -25,6 +28,7 @@ from .marks import Marks
 __all__ = ["fit_envelope"]
 
 _START_PHASES = 8
+_RIDGE = 0.01  # [um per sample^0.5] ridge on (a, b): sqrt(n) * 0.01 um of rms per start amplitude
 
 
 def fit_envelope(x_mm, height_um, marks: Marks, per_rev: float, feed_mm_s: float, rpm: float,
@@ -53,9 +57,10 @@ def fit_envelope(x_mm, height_um, marks: Marks, per_rev: float, feed_mm_s: float
     """
     x = np.asarray(x_mm, float)
     z = np.asarray(height_um, float)
-    if marks.count == 0 or x.size < 8:
-        return math.nan, math.nan
     n, p = marks.knives, marks.pitch_mm
+    folded = abs(per_rev - n * round(per_rev / n))
+    if marks.count == 0 or x.size < 8 or folded < 1e-9 or abs(folded - 0.5 * n) < 1e-9:
+        return math.nan, math.nan
     omega = 2 * math.pi * rpm / 60.0
     r_eff_mm = radius_mm * (1 + feed_mm_s / (radius_mm * omega)) ** 2
     j = np.arange(math.floor((x[0] - marks.x_mm[0]) / p) - 1, math.ceil((x[-1] - marks.x_mm[0]) / p) + 2)
@@ -65,13 +70,15 @@ def fit_envelope(x_mm, height_um, marks: Marks, per_rev: float, feed_mm_s: float
     phase = 2 * math.pi * per_rev * x_nominal / feed_mm_s * rpm / 60.0
     cos_p, sin_p, depth = np.cos(phase), np.sin(phase), off[slot]
 
+    amp0 = max(float(amplitude_guess_um), 0.5)
+    ridge = _RIDGE * math.sqrt(x.size) / amp0
+
     def residual(theta):
         a, b, c, dx = theta
         bottom = c + a * cos_p + b * sin_p - depth
         arcs = bottom[None, :] + (x[:, None] - x_nominal[None, :] - dx) ** 2 / (2 * r_eff_mm) * 1e3
-        return arcs.min(axis=1) - z
+        return np.concatenate((arcs.min(axis=1) - z, (ridge * a, ridge * b)))
 
-    amp0 = max(float(amplitude_guess_um), 0.5)
     best = None
     for k in range(_START_PHASES):
         psi = 2 * math.pi * k / _START_PHASES
@@ -83,4 +90,5 @@ def fit_envelope(x_mm, height_um, marks: Marks, per_rev: float, feed_mm_s: float
         if best is None or fit.cost < best.cost:
             best = fit
     a, b = best.x[:2]
-    return float(math.hypot(a, b)), float(math.sqrt(2 * best.cost / x.size))
+    profile_residual = residual(best.x)[:-2]
+    return float(math.hypot(a, b)), float(math.sqrt(profile_residual @ profile_residual / x.size))
