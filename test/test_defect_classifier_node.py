@@ -84,6 +84,7 @@ def test_known_runouts_let_the_node_diagnose_an_imbalance_and_say_what_it_knew(r
     assert blind.runout_reference_revision == -1 and not blind.compensation_active
     assert any("run-outs not known" in n for n in blind.notes)
     assert list(blind.removed_offset_um) == []
+    assert blind.vibration_class != "once_per_rev"     # the surface alone: run-outs plus imbalance look otherwise
 
     rpub.publish(RunoutReference(revision=7, source=RunoutReference.SOURCE_STATIC, runout_um=runout_um,
                                  knife_position_counts=[0, 500, 1000, 1500], reference_knife=0,
@@ -118,3 +119,38 @@ def test_known_runouts_let_the_node_diagnose_an_imbalance_and_say_what_it_knew(r
     assert list(c.removed_offset_um) == [0.0] * 4
     assert c.probe_source == "controller_status" and c.probe_amplitude_um == 0.05
     assert any("the probes 0.05 um" in n for n in c.notes)     # the surface shows far more: a finding
+
+
+def test_with_probe_samples_the_node_demodulates_the_probes_itself(ros_context, spin_nodes, wait_for):
+    """No controller status: with probe_samples the once-per-rev orbit of /spindle/sample's probes (3 um) is
+    reported beside the surface's, and the surface's 13 um is a finding in the notes."""
+    import math
+
+    from rclpy.parameter import Parameter
+
+    from planer_msgs.msg import SpindleSample
+
+    classifier = DefectClassifierNode(context=ros_context, parameter_overrides=[Parameter("probe_samples", value=True)])
+    node = Node("probe_source", context=ros_context)
+    spub = node.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
+    pub = node.create_publisher(SurfaceProfile, contract.MEASURED_PROFILE, contract.RESULTS)
+    got = []
+    node.create_subscription(DefectDiagnosis, contract.DEFECT_DIAGNOSIS, got.append, contract.RESULTS)
+    spin_nodes(classifier, node)
+    wait_for(lambda: spub.get_subscription_count() > 0 and pub.get_subscription_count() > 0,
+             what="classifier subscriptions")
+    for i in range(400):   # 20 revolutions at 20 samples per revolution
+        th = 2 * math.pi * (i % 20) / 20
+        spub.publish(SpindleSample(sample_index=i, index_seen=True, angle_rad=th, eddy_a_um=3.0 * math.cos(th + 1.0),
+                                   eddy_b_um=3.0 * math.sin(th + 1.0) + 0.5))
+        if i % 20 == 19:
+            wait_for(lambda: len(classifier.probe) >= i - 100, what="probe samples")
+    wait_for(lambda: len(classifier.probe) >= 60, what="probe samples")
+    pub.publish(_profile_msg(ecat.simulate_surface(ecat.CuttingParams((75.0,) * 4, 600.0, 3000.0, vib_um=13.0,
+                                                                      vib_per_rev=1.0), revs=5)))
+    wait_for(lambda: got, timeout_s=20, what="a diagnosis")
+    d = got[0]
+    assert d.probe_source == "spindle_sample"
+    assert abs(d.probe_amplitude_um - 3.0) < 0.05
+    assert d.vibration_class == "once_per_rev" and abs(d.surface_amplitude_um - 13.0) < 0.2 * 13.0
+    assert any("the probes 3.00 um" in n and "worn" in n for n in d.notes)
