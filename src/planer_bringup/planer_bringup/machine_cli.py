@@ -234,9 +234,9 @@ def _cut_summary(out) -> str:
         vib = ""
         if "true_vibration_um" in o:
             d = o.get("diagnosis")
-            said = (f"{d['class']}, {d['oscillations_per_rev']:g}/rev, {d['amplitude_um']:.2f} um, confidence "
+            said = (f"{d['class']}, {d['oscillations_per_rev']:.2f}/rev, {d['amplitude_um']:.2f} um, confidence "
                     f"{d['confidence']:.2f}" if isinstance(d, dict) else "none")
-            vib = f", true vibration {o['true_vibration_um']:.2f} um, diagnosis {said}"
+            vib = f", true vibration {o['true_vibration_um']:.3f} um, diagnosis {said}"
         return (f"{name} SD {o['width_sd_mm']:.4f} mm (camera {m['width_sd_mm']:.4f}), Rmax {o['rmax_um']:.2f} um "
                 f"(camera {m['rmax_um']:.2f}), knives {o['visible_knives']} (camera {m['visible_knives']})" + vib)
     return "; ".join(one(k) for k in ("uncompensated", "compensated"))
