@@ -11,10 +11,14 @@ reveal the knife run outs"):
   reference_clipped_um), so the effective run-out is that clipped part (+ = still proud); with no
   controller tracking that revision it is r_k.  A common offset moves the whole surface (eq. 7.4) and
   is not seen.
-* What is left.  Each point of the profile is raised by the effective run-out of the knife whose
-  mark it lies in (cusp to cusp), which is the profile the knives would cut without their run-outs up
-  to the small shift of the cusps; the diagnosis is made on that.  An integer-per-revolution vibration
-  is then no longer confounded with the known run-outs (``diagnosis.py`` notes).
+* What is left.  With the radius, the profile is rebuilt from its marks without the run-outs: mark i
+  is the parabola b_i + r_k(i) + (x - x_i)^2 / (2 R_e) about its lowest point (R_e as in ``marks.py``)
+  and the surface their lower envelope (chapter 3), so the cusps move where the knives would put them;
+  a knife whose marks are all cut away stays missing.  Without the radius each point is raised by the
+  run-out of the knife whose mark (cusp to cusp) it lies in, which leaves steps at the cusps (they
+  spoil the marks when the run-outs are comparable to the mark depth).  The diagnosis is made on that;
+  an integer-per-revolution vibration is then no longer confounded with the known run-outs, provided
+  three or more knives leave marks (their levels fix its amplitude and phase; two do not).
 * Probes.  The eddy-current probes see the spindle directly: the once-per-revolution amplitude is
   a least-squares fit of c + a cos(theta) + b sin(theta) to each probe over whole revolutions of the
   encoder angle theta, the orbit radius sqrt((|A|^2 + |B|^2) / 2) (equal to either probe's amplitude
@@ -35,7 +39,7 @@ import numpy as np
 from .marks import Marks
 
 __all__ = ["DISAGREEMENT_RATIO", "PROBE_DETECTION_UM", "best_cyclic_knives", "compare_amplitudes",
-           "effective_runouts_um", "knife_of_slot", "probe_once_per_rev_um", "raise_marks_um"]
+           "effective_runouts_um", "knife_of_slot", "probe_once_per_rev_um", "raise_marks_um", "rebuild_marks_um"]
 
 DISAGREEMENT_RATIO = 2.0  # bearing and cutterhead amplitudes differ by the overhang: only a factor 2 is news
 PROBE_DETECTION_UM = 0.5  # the probes' once-per-rev amplitude called a vibration (as the surface's threshold)
@@ -147,6 +151,38 @@ def raise_marks_um(x_mm, height_um, marks: Marks, offsets_um) -> np.ndarray:
     for i, s in enumerate(marks.slot):
         slot[bounds[i]:bounds[i + 1] + 1] = s
     return z + off[slot]
+
+
+def rebuild_marks_um(x_mm, marks: Marks, offsets_um, radius_mm: float, feed_mm_s: float, rpm: float) -> np.ndarray:
+    """The lower envelope of the marks' parabolas, each raised by its slot's offset (module docstring).
+
+    Parameters
+    ----------
+    x_mm : numpy.ndarray
+        Where to evaluate [mm].
+    marks : Marks
+        The profile's complete marks.
+    offsets_um : sequence of float
+        Per slot [um], + = the slot's knife cuts deeper (raised by it).
+    radius_mm, feed_mm_s, rpm : float
+        Cutting conditions (R_e = R (1 + v_f / (R omega))^2).
+
+    Returns
+    -------
+    numpy.ndarray
+        Heights [um] on ``x_mm``.
+    """
+    x = np.asarray(x_mm, float)
+    off = np.nan_to_num(np.asarray(offsets_um, float))
+    omega = 2 * math.pi * rpm / 60.0
+    r_eff_mm = radius_mm * (1 + feed_mm_s / (radius_mm * omega)) ** 2
+    bottom = marks.bottom_um + off[marks.slot]
+    out = np.empty_like(x)
+    for lo in range(0, x.size, 4096):   # (points x marks) in chunks
+        xs = x[lo:lo + 4096]
+        arcs = bottom[None, :] + (xs[:, None] - marks.x_mm[None, :]) ** 2 / (2 * r_eff_mm) * 1e3
+        out[lo:lo + 4096] = arcs.min(axis=1)
+    return out
 
 
 def probe_once_per_rev_um(angle_rad, a_um, b_um) -> float:

@@ -411,18 +411,26 @@ def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
         else:
             order, how = np.asarray(order, int), "knife of each mark from the measured marks"
         offsets = eff[order] - np.nanmin(eff)
-        lifted = cond.raise_marks_um(analysis.x_mm, analysis.height_um, analysis.marks, offsets)
+        if analysis.radius_mm is not None:
+            lifted = cond.rebuild_marks_um(analysis.x_mm, analysis.marks, offsets, analysis.radius_mm,
+                                           analysis.feed_mm_s, analysis.rpm)
+        else:
+            lifted = cond.raise_marks_um(analysis.x_mm, analysis.height_um, analysis.marks, offsets)
         final = analyse_profile(analysis.x_mm, lifted, analysis.knives, analysis.rpm, analysis.feed_mm_s,
                                 analysis.radius_mm, cutoff_mm=None, noise_um=analysis.noise_um)
         removed = tuple(float(v) for v in offsets)
         pre_notes.append(f"known run-outs removed ({conditioned_on or 'given'}; {how}): "
                          + ", ".join(f"{v:.2f}" for v in offsets) + " um per mark slot")
     d = decide(final, bank, runouts_known=bool(removed))
+    if removed and final.marks.visible_knives() < 3 and d.vibration_class in ("once_per_rev", "twice_per_rev"):
+        pre_notes.append(f"only {final.marks.visible_knives()} knives leave marks: their levels (one per knife) do "
+                         "not fix an integer-per-revolution vibration's amplitude and phase (three unknowns); "
+                         "the probes' estimate is the better one")
     surface_um = d.surface_amplitude_um
     probe_note = cond.compare_amplitudes(surface_um, float(probe_amplitude_um))
     notes = list(pre_notes) + list(d.notes)
     if math.isfinite(probe_amplitude_um):
-        notes.append(f"probes: {probe_amplitude_um:.2f} um once per revolution (front bearing), "
+        notes.append(f"probes: {probe_amplitude_um:.2f} um once per revolution, "
                      f"surface {surface_um:.2f} um (cutterhead)")
     if probe_note:
         notes.append(probe_note)

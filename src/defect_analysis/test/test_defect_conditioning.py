@@ -84,3 +84,23 @@ def test_the_packaged_calibration_loads_and_maps_agreement_upwards():
     cal = C.load_packaged()
     assert cal is not None and cal.metadata["seed"] != 20240 and cal.metadata["scored"] >= 200
     assert cal.apply(0.45) < cal.apply(0.95) <= 1.0
+
+
+@pytest.mark.parametrize("psi, visible", [(-0.7, 3), (1.0, 2)])
+def test_table_8_7_runouts_at_one_mm_pitch(psi, visible):
+    """The demo's vibration step geometry (Table 8.7 run-outs, knife 2 recessed 12 um, 1 mm pitch, 5 um once
+    per revolution): rebuilt from the marks without the run-outs, three knives' levels fix the imbalance; with
+    two the diagnosis says they cannot."""
+    r = np.array([0.0, -12.0, -2.0, 1.0])
+    surface = ecat.simulate_surface(ecat.CuttingParams(tuple(60.0 + r * 1e-3), 200.0, 3000.0, 5.0, 1.0, psi), revs=6)
+    x, z = ecat.resample_uniform(surface, 0.01, exact=False)
+    z = z + np.random.default_rng(1).normal(0, 0.1, z.size)
+    assert len(surface.visible_knives) == visible
+    t = surface.mark_table
+    d = D.diagnose(x, z, 4, 3000, 200, 60.0, knife_runouts_um=r,
+                   knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife - 1))
+    if visible == 3:
+        assert D.diagnose(x, z, 4, 3000, 200, 60.0).vibration_class == "twice_per_rev"
+        assert d.vibration_class == "once_per_rev" and d.amplitude_um == pytest.approx(5.0, rel=0.1)
+    else:
+        assert any("only 2 knives leave marks" in n and "probes" in n for n in d.notes)
