@@ -68,7 +68,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rosgraph_msgs.msg import Clock
 
 import numpy as np
@@ -79,6 +79,7 @@ from planer_tools import contract
 from planer_tools import diagnostics as diag
 from planer_tools.surface_stats import has_own_trough, rmax, width_sd_mm
 from planer_tools.graph import publishers_on
+from planer_tools.managed_node import ManagedCallbacks
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
 
@@ -160,7 +161,7 @@ def _cut_block(block):
     return block.cut()
 
 
-class SpindlePlantNode(LifecycleNode):
+class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__("spindle_plant", **kwargs)
         self.autostart = declare(self, "autostart", True, "configure and activate at start (false: start "
@@ -300,42 +301,11 @@ class SpindlePlantNode(LifecycleNode):
         self.truth = self._truth_rows = None
         self.machine = None
 
-    def on_configure(self, state: State) -> TransitionCallbackReturn:
-        self._configure_error = None
-        try:
-            self._configure()
-        except ValueError as exc:       # a bad parameter value (with autostart: one line and exit 2)
-            self._configure_error = exc
-            self._release_configuration()
-            if not self._starting:
-                self.get_logger().error(f"configure refused: {' '.join(str(exc).split())}")
-            return TransitionCallbackReturn.FAILURE
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_activate(self, state: State) -> TransitionCallbackReturn:
-        self.buffer.forget()                    # no command or horizon from before applies
+    def _arm(self):
+        """Activate: no command or horizon from before applies; the refused-sender state is cleared."""
+        self.buffer.forget()
         self._armed_from = self.sample_index
         self._intrusion_s, self._intruders_reported = -math.inf, set()
-        self._armed = True
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
-        self._armed = False
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
-        self._release_configuration()
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
-        self._armed = False
-        self._release_configuration()
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_error(self, state: State) -> TransitionCallbackReturn:
-        self._armed = False
-        self._release_configuration()
-        return TransitionCallbackReturn.SUCCESS
 
     def _state_label(self) -> str:
         if self._armed:

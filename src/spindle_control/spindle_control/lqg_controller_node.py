@@ -52,12 +52,13 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rcl_interfaces.srv import GetParameters
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 
 from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, SpindleSample
 from planer_msgs.srv import Identify
 from planer_tools import contract
 from planer_tools import diagnostics as diag
+from planer_tools.managed_node import ManagedCallbacks
 from planer_tools.node_main import run_node
 from planer_tools.graph import fully_qualified, publisher_names
 from planer_tools.ros_params import declare
@@ -82,7 +83,7 @@ DIAGNOSTIC_TASK = "control"  # status name "lqg_controller: control"
 HARDWARE_ID = "active-spindle"   # the device this controller drives
 
 
-class LqgControllerNode(LifecycleNode):
+class LqgControllerNode(ManagedCallbacks, LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__("lqg_controller", **kwargs)
         self.autostart = declare(self, "autostart", True, "configure and activate at start (false: start "
@@ -276,42 +277,10 @@ class LqgControllerNode(LifecycleNode):
         if self._sweeping:
             self._sweep_ended()
 
-    def on_configure(self, state: State) -> TransitionCallbackReturn:
-        self._configure_error = None
-        try:
-            self._configure()
-        except ValueError as exc:       # a bad parameter value (with autostart: one line and exit 2)
-            self._configure_error = exc
-            self._release_configuration()
-            if not self._starting:
-                self.get_logger().error(f"configure refused: {' '.join(str(exc).split())}")
-            return TransitionCallbackReturn.FAILURE
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_activate(self, state: State) -> TransitionCallbackReturn:
-        ctl = self.controller
-        ctl.reset_fault()       # any fault, latched or held by deactivate: loop from 0 V, index re-acquired
+    def _arm(self):
+        """Activate: any fault, latched or held by deactivate, cleared: loop from 0 V, index re-acquired."""
+        self.controller.reset_fault()
         self._diag_fault_sent = False
-        self._armed = True
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
-        self._disarm("inactive (lifecycle deactivate)")
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
-        self._release_configuration()
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
-        self._disarm("shut down (lifecycle)")
-        self._release_configuration()
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_error(self, state: State) -> TransitionCallbackReturn:
-        self._disarm("in error (lifecycle)")
-        self._release_configuration()
-        return TransitionCallbackReturn.SUCCESS
 
     def _answer_zero(self, s: SpindleSample):
         """Not active: 0 V, from the last voltage through the slew limit; the horizon carries the rest

@@ -37,12 +37,13 @@ import time
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from sensor_msgs.msg import CameraInfo, Image
 
 from planer_msgs.msg import FeedSample, PhotometricFrame, SurfaceProfile
 from planer_tools import contract
 from planer_tools import diagnostics as diag
+from planer_tools.managed_node import ManagedCallbacks
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
 
@@ -98,7 +99,7 @@ def camera_info_message(camera: cs.CameraConfig, image: Image) -> CameraInfo:
                       distortion_model=f["distortion_model"], d=f["d"], k=f["k"], r=f["r"], p=f["p"])
 
 
-class DpsCameraNode(LifecycleNode):
+class DpsCameraNode(ManagedCallbacks, LifecycleNode):
     frame_message = staticmethod(frame_message)
 
     def __init__(self, **kwargs):
@@ -169,41 +170,10 @@ class DpsCameraNode(LifecycleNode):
             self.frame_source.close()
         self.frame_source = None
 
-    def on_configure(self, state: State) -> TransitionCallbackReturn:
-        self._configure_error = None
-        try:
-            self._configure()
-        except ValueError as exc:       # a bad parameter value (with autostart: one line and exit 2)
-            self._configure_error = exc
-            self._release_configuration()
-            if not self._starting:
-                self.get_logger().error(f"configure refused: {' '.join(str(exc).split())}")
-            return TransitionCallbackReturn.FAILURE
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_activate(self, state: State) -> TransitionCallbackReturn:
+    def _arm(self):
+        """Activate: frames from the current feed position on, the rate window anew."""
         self.frame_source.resume()
         self._diag_base = (time.monotonic(), self.frames_published)
-        self._armed = True
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
-        self._armed = False
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
-        self._release_configuration()
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
-        self._armed = False
-        self._release_configuration()
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_error(self, state: State) -> TransitionCallbackReturn:
-        self._armed = False
-        self._release_configuration()
-        return TransitionCallbackReturn.SUCCESS
 
     def _state_label(self) -> str:
         if self._armed:
