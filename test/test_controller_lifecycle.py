@@ -5,6 +5,7 @@ waits in vain); configure + activate make it track; deactivate ramps to 0 V thro
 fault (rearm_after_samples 0) is cleared by deactivate + activate.  planer-lifecycle: test_lifecycle_cli.py.
 """
 import math
+import time
 
 import pytest
 from lifecycle_msgs.msg import Transition
@@ -170,4 +171,23 @@ def test_autostart_is_read_only_and_a_bad_parameter_still_stops_the_start(ros_co
         result = ctl.set_parameters([Parameter("autostart", value=False)])[0]
         assert not result.successful and "read-only" in result.reason
     finally:
+        ctl.destroy_node()
+
+
+def test_the_watchdog_takes_the_samples_that_queued_while_the_process_stalled(ros_context, wait_for):
+    # A stalled process wakes with samples waiting and its watchdog timer due; whichever the executor runs
+    # first, the samples that arrived are handled before the gap is judged (the stream did not stop).
+    ctl = LqgControllerNode(context=ros_context, parameter_overrides=[Parameter("watchdog_clock", value="wall")])
+    feeder = Node("stalled_feeder", context=ros_context)
+    pub = feeder.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
+    try:
+        wait_for(lambda: ctl.count_publishers(contract.SPINDLE_SAMPLE) == 1, what="sample publisher discovered")
+        for n in range(5):
+            pub.publish(SpindleSample(sample_index=n, period_s=1e-3, spindle_speed_rpm=3000.0))
+        time.sleep(0.3)                      # delivered, not dispatched (nothing spins the controller)
+        assert ctl._last_sample_s is None
+        ctl._on_watchdog()
+        assert ctl._last_sample_s is not None and ctl.caught_up == 4     # all five taken, the newest answered
+    finally:
+        feeder.destroy_node()
         ctl.destroy_node()

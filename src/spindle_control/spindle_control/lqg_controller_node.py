@@ -300,7 +300,10 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
 
     # --- samples ---
     def _on_sample(self, s: SpindleSample):
-        batch = [s] + self._take_waiting()
+        self._handle([s] + self._take_waiting())
+
+    def _handle(self, batch: list):
+        """Samples in arrival order: the estimator takes each, only the newest is answered."""
         if not self._armed:
             self.caught_up += len(batch) - 1
             newest = batch[-1]
@@ -371,6 +374,10 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         return time.monotonic()
 
     def _on_watchdog(self):
+        if self._armed and self._wall_watchdog and (waiting := self._take_waiting()):
+            # samples that queued while this process did not run (the executor may call this timer first):
+            # the stream is alive, so they are handled before the gap is judged
+            self._handle(waiting)
         if self._armed and self._wall_watchdog and self.controller.watchdog(self._clock_s()):
             # fault: every answer carries 0 V until the core re-arms (or for good with rearm 0)
             self._report_fault_at_once()
