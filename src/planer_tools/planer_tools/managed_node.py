@@ -3,7 +3,8 @@
 A node mixes ``ManagedCallbacks`` in before ``rclpy.lifecycle.LifecycleNode`` and provides three hooks:
 ``_configure()`` (read the parameters, build the core; raises ValueError on a bad value),
 ``_release_configuration()`` (back to unconfigured) and ``_arm()`` (what activate does beyond arming);
-``_disarm(why)`` may be extended (call ``super()._disarm(why)``).  Deactivate, shutdown and error disarm;
+``_disarm(why)`` may be extended (call ``super()._disarm(why)``); the constructor ends with
+``_autostart()``.  Deactivate, shutdown and error disarm;
 cleanup, shutdown and error release the configuration.  A configure refusal while ``self._starting``
 (``autostart`` in the constructor) is kept in ``self._configure_error`` and not logged, so that the
 constructor can raise it as one line and exit 2; later it is logged and the transition fails.
@@ -19,6 +20,19 @@ class ManagedCallbacks:
     _armed = False
     _starting = False
     _configure_error = None
+
+    def _autostart(self, error_type=ValueError) -> None:
+        """With ``autostart``: configure and activate now; a refused configure destroys the node and raises
+        its ValueError (or ``error_type`` naming the node), so the node's main prints one line, exit 2."""
+        self._configure_error = None
+        self._starting = self.autostart          # a configure refusal is raised here, not logged
+        if self.autostart:
+            if self.trigger_configure() is not SUCCESS:
+                error = self._configure_error
+                self.destroy_node()
+                raise error if error is not None else error_type(f"{self.get_name()}: configure failed")
+            self.trigger_activate()
+        self._starting = False
 
     def _arm(self) -> None:
         """Activate's own work (the node's override), before the node is armed."""

@@ -68,7 +68,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleNode
 from rosgraph_msgs.msg import Clock
 
 import numpy as np
@@ -197,15 +197,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                                                      self._on_command, contract.CONTROL_STREAM)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.create_timer(GRAPH_POLL_S, self._poll_commanders)
-        self._configure_error = None
-        self._starting = self.autostart          # a configure refusal is raised by the constructor, not logged
-        if self.autostart:
-            if self.trigger_configure() is not TransitionCallbackReturn.SUCCESS:
-                error = self._configure_error
-                self.destroy_node()
-                raise error if error is not None else PlantParameterError("spindle_plant: configure failed")
-            self.trigger_activate()
-        self._starting = False
+        self._autostart(PlantParameterError)
 
     def _reset_counters(self):
         self.sample_index = 0           # the last sample published (control periods)

@@ -52,7 +52,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rcl_interfaces.srv import GetParameters
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleNode
 
 from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, SpindleSample
 from planer_msgs.srv import Identify
@@ -142,15 +142,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         self._service_stop = threading.Event()
         self._service_thread = threading.Thread(target=self._spin_service, name="identify-service", daemon=True)
         self._service_thread.start()
-        self._configure_error = None
-        self._starting = self.autostart          # a configure refusal is raised by the constructor, not logged
-        if self.autostart:
-            if self.trigger_configure() is not TransitionCallbackReturn.SUCCESS:
-                error = self._configure_error
-                self.destroy_node()
-                raise error if error is not None else ValueError("lqg_controller: configure failed")
-            self.trigger_activate()
-        self._starting = False
+        self._autostart()
 
     def _declare_parameters(self):
         """Every parameter, declared (and type/range checked) at start; ``_configure`` reads them."""

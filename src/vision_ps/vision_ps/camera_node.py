@@ -37,7 +37,7 @@ import time
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleNode
 from sensor_msgs.msg import CameraInfo, Image
 
 from planer_msgs.msg import FeedSample, PhotometricFrame, SurfaceProfile
@@ -127,15 +127,7 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
         self._diag_base = (time.monotonic(), 0)   # report window start: time, frames published
         self.create_subscription(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
-        self._configure_error = None
-        self._starting = self.autostart          # a configure refusal is raised by the constructor, not logged
-        if self.autostart:
-            if self.trigger_configure() is not TransitionCallbackReturn.SUCCESS:
-                error = self._configure_error
-                self.destroy_node()
-                raise error if error is not None else ValueError("dps_camera: configure failed")
-            self.trigger_activate()
-        self._starting = False
+        self._autostart()
 
     # the source's state, read by tests and diagnostics (0 / False while unconfigured)
     finished = property(lambda self: self.frame_source is not None and self.frame_source.finished)
