@@ -12,8 +12,11 @@ shutter, 30 fps, Appendix E) would deliver them when hardware-triggered at feed-
   principal point at the sensor centre (Appendix A's [329, 246] is the centre of the old
   659 x 493 sensor, fixed, not estimated: its uncertainty is 0), spatial resolution from the
   52 mm field of view (Appendix A): 1292 / 52 = 24.85 px/mm;
-* exposure: the workpiece moves v * t_e during the exposure (motion blur, section 4.6.2), each
-  pixel integrates its footprint; shot noise, read noise, PRNU, gain, 8-bit or 12-bit ADC;
+* exposure: the workpiece moves v * t during the lit time t (the exposure, or a strobe pulse inside
+  it: motion blur, section 4.6.2), each pixel integrates its footprint over it (a box of one pixel
+  convolved with a box of v * t); the signal scales with t (times a strobe's overdrive); shot
+  noise, read noise, PRNU, gain, 8-bit or 12-bit ADC.  Frame rate, rows read out and whether a
+  set-up can work at a feed speed: ``camera_setup``;
 * triggering: frames at encoder counts; the table has moved count * mm_per_count (0.2425 px per
   count, section 4.6.1, by default), plus trigger latency and jitter; optional conveyor slip
   (section 4.7) makes the workpiece lag the encoder.
@@ -66,7 +69,12 @@ class CameraConfig:
     prnu: float = 0.005  # pixel response non-uniformity (fixed pattern), relative sd
     gain_db: float = 0.0  # manual gain 0-24.4 dB (Appendix E)
     signal_e_per_s: float = 6.0e6  # electrons/s from a flat surface of albedo 1 under one light
-    fps: float = 30.0  # Appendix E
+    fps: float = 30.0  # Appendix E (full frame; fewer rows read faster: ``camera_setup``)
+    exposure_us: float = 1000.0  # shutter open (``frame``'s default exposure)
+    strobe_us: float = 0.0  # > 0: the light is a pulse this long inside the exposure; 0: on throughout
+    strobe_delay_us: float = 0.0  # pulse start after the shutter opens (the camera's strobe output)
+    strobe_overdrive: float = 1.0  # pulse peak light over the continuous light (LED driver overdrive)
+    strobe_jitter_s: float = 0.1e-6  # pulse start jitter of the LED driver
     px_per_count: float = THESIS_PX_PER_COUNT
     trigger_latency_s: float = 10e-6  # deterministic hardware trigger (section 4.6.1)
     trigger_jitter_s: float = 1e-6
@@ -91,6 +99,13 @@ class CameraConfig:
         cx, cy = self.principal
         return np.array([[self.focal_px[0], 0.0, cx], [0.0, self.focal_px[1], cy], [0.0, 0.0, 1.0]])
 
+    def light_s(self, exposure_s: float | None = None) -> float:
+        """Light collected per frame in seconds of the continuous light (the signal scales with it):
+        the strobe pulse times its overdrive, else the exposure."""
+        if self.strobe_us:
+            return self.strobe_us * 1e-6 * self.strobe_overdrive
+        return self.exposure_us * 1e-6 if exposure_s is None else float(exposure_s)
+
     @property
     def max_dn(self) -> int:
         return (1 << self.bits) - 1
@@ -112,6 +127,17 @@ class CameraConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 bad(name, v, "a finite value > 0")
+        for name in ("strobe_us", "strobe_delay_us"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                bad(name, v, "a finite value >= 0")
+        if not (math.isfinite(self.strobe_overdrive) and self.strobe_overdrive >= 1.0):
+            bad("strobe_overdrive", self.strobe_overdrive, "a finite value >= 1")
+        if not (math.isfinite(self.exposure_us) and 0 < self.exposure_us <= 1e6):
+            bad("exposure_us", self.exposure_us, "0 < t <= 1e6 us")
+        if self.strobe_us and self.strobe_delay_us + self.strobe_us > self.exposure_us:
+            bad("strobe_us", self.strobe_us, f"a pulse inside the {self.exposure_us:g} us exposure (delay "
+                f"{self.strobe_delay_us:g} us + pulse <= exposure)")
         if not (isinstance(self.oversample, int) and 1 <= self.oversample <= 16):
             bad("oversample", self.oversample, "an integer in 1..16")
         return self
@@ -229,7 +255,7 @@ def _composite_noise_rel(cam, lights, exposure_s, gain_db, base_albedo) -> float
     s = light_matrix(lights.zenith_deg, az)
     m = np.linalg.inv(s)
     cos_s = math.cos(math.radians(lights.zenith_deg))
-    e = cam.signal_e_per_s * exposure_s * base_albedo
+    e = cam.signal_e_per_s * cam.light_s(exposure_s) * base_albedo
     temporal = float(_pixel_noise_e(cam, e, gain_db)) / e
     amp = math.sqrt(float(np.sum((m[2] * cos_s) ** 2)))  # d eta / d I_k for n = z
     return math.sqrt((amp * temporal) ** 2 + cam.prnu ** 2)
@@ -370,25 +396,42 @@ class CameraSim:
                          borderValue=float(belt))
 
     def frame(self, encoder_count: int, light_index: int, *, speed_mm_s: float = 0.0,
-              exposure_s: float = 1e-3, gain_db: float | None = None,
+              exposure_s: float | None = None, gain_db: float | None = None,
               table_mm: float | None = None) -> SimFrame:
         """The frame triggered when the feed encoder reaches ``encoder_count``.
 
         The table is where the encoder says (plus slip, ``MotionConfig``) when the trigger
-        fires; the exposure starts after the trigger latency (+ jitter) and lasts
-        ``exposure_s`` while the workpiece moves at ``speed_mm_s`` (feed direction).
-        ``table_mm`` overrides the trigger position (e.g. a stationary sample).
+        fires; the shutter opens after the trigger latency (+ jitter) and stays open
+        ``exposure_s`` (default ``CameraConfig.exposure_us``) while the workpiece moves at
+        ``speed_mm_s`` (feed direction).  With a strobe (``CameraConfig.strobe_us``) the light is
+        a pulse ``strobe_delay_us`` after the shutter opens (+ the driver's jitter), clipped to the
+        shutter window; no ambient light (an enclosed machine).  The image integrates the light
+        over the lit time: blur v * t_lit, signal ~ t_lit (times the strobe overdrive).  The
+        frame reports t_lit as its exposure, so v (latency + t_lit / 2) is its mid-exposure offset
+        (exact for a strobe at the shutter opening).  ``table_mm`` overrides the trigger position.
         """
         cam = self.camera
+        if exposure_s is None:
+            exposure_s = cam.exposure_us * 1e-6
         if not (isinstance(exposure_s, (int, float)) and 0 < exposure_s <= 1.0):
             raise CameraSimError(f"exposure_s: got {exposure_s!r}; expected 0 < t <= 1 s "
                                  "(the camera allows 35 us - 67 s)")
         p_trig = self.table_mm_for_count(int(encoder_count)) if table_mm is None else float(table_mm)
-        delay = cam.trigger_latency_s + cam.trigger_jitter_s * self.rng.standard_normal()
-        p_mid = p_trig + speed_mm_s * (delay + exposure_s / 2.0)
-        rad = self.radiance(p_mid, light_index, speed_mm_s * exposure_s)
+        shutter_s = cam.trigger_latency_s + cam.trigger_jitter_s * self.rng.standard_normal()
+        if cam.strobe_us:
+            pulse_s, delay_s = cam.strobe_us * 1e-6, cam.strobe_delay_us * 1e-6
+            if delay_s + pulse_s > exposure_s * (1 + 1e-9):
+                raise CameraSimError(f"strobe: {cam.strobe_delay_us:g} us delay + {cam.strobe_us:g} us pulse; "
+                                     f"expected inside the {exposure_s * 1e6:g} us exposure")
+            start = shutter_s + delay_s + cam.strobe_jitter_s * self.rng.standard_normal()
+            lo, hi = max(start, shutter_s), min(start + pulse_s, shutter_s + exposure_s)
+            lit_s, mid_s, light = max(hi - lo, 0.0), 0.5 * (lo + hi), cam.strobe_overdrive
+        else:
+            lit_s, mid_s, light = float(exposure_s), shutter_s + exposure_s / 2.0, 1.0
+        p_mid = p_trig + speed_mm_s * mid_s
+        rad = self.radiance(p_mid, light_index, speed_mm_s * lit_s)
         cos_s = math.cos(math.radians(self.lights.zenith_deg))
-        electrons = rad * np.float32(cam.signal_e_per_s * exposure_s / cos_s) * self._prnu
+        electrons = rad * np.float32(cam.signal_e_per_s * light * lit_s / cos_s) * self._prnu
         # Shot and read noise (Gaussian approximation of Poisson; quantisation comes from rint).
         noise = np.sqrt(np.maximum(electrons, 0.0) + np.float32(cam.read_noise_e ** 2))
         electrons = electrons + noise * self.rng.standard_normal(electrons.shape, np.float32)
@@ -397,7 +440,7 @@ class CameraSim:
         np.clip(dn, 0, cam.max_dn, out=dn)
         return SimFrame(dn.astype(cam.dtype), int(light_index),
                         float(self.lights.azimuths_deg[light_index]), float(self.lights.zenith_deg),
-                        int(encoder_count), float(exposure_s), cam.px_per_mm, p_mid, float(speed_mm_s))
+                        int(encoder_count), float(lit_s), cam.px_per_mm, p_mid, float(speed_mm_s))
 
 
 def _box_kernel(width_samples: float) -> np.ndarray:

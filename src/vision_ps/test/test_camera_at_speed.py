@@ -1,0 +1,85 @@
+"""Frames at industrial feed speed: strobe rendering, and sample_frames -> planer-ps at 1.67 m/s."""
+import json
+import shlex
+
+import numpy as np
+import pytest
+
+from vision_ps import camera_sim as cs
+from vision_ps import sample_frames
+from vision_ps.ps_cli import main as planer_ps
+
+FAST = ["--speed-mm-s", "1670", "--fps", "110", "--rows", "128", "--exposure-us", "100", "--strobe-us", "20",
+        "--strobe-overdrive", "5"]
+
+
+def _flat_sim(camera):
+    x = np.linspace(0.0, 200.0, 4001)
+    scene = cs.make_scene(x, np.zeros_like(x), camera=camera, species="beech", roughness_um=0.0, seed=3)
+    return cs.CameraSim(scene, camera, seed=3)
+
+
+def test_strobe_sets_the_lit_time_the_blur_and_the_signal():
+    base = dict(height_px=32, trigger_jitter_s=0.0, strobe_jitter_s=0.0, exposure_us=200.0)
+    cont = _flat_sim(cs.CameraConfig(**base))
+    strobed = _flat_sim(cs.CameraConfig(**base, strobe_us=20.0, strobe_overdrive=5.0))
+    count = int(100.0 / cont.camera.mm_per_count)
+    a = cont.frame(count, 0, speed_mm_s=1670.0)
+    b = strobed.frame(count, 0, speed_mm_s=1670.0)
+    assert a.exposure_s == pytest.approx(200e-6) and b.exposure_s == pytest.approx(20e-6)
+    trig = count * cont.camera.mm_per_count
+    assert a.table_mm == pytest.approx(trig + 1670.0 * (10e-6 + 100e-6))   # latency + exposure / 2
+    assert b.table_mm == pytest.approx(trig + 1670.0 * (10e-6 + 10e-6))    # latency + pulse / 2
+    # signal ~ lit time x overdrive: 20 us x 5 = half the 200 us continuous light
+    ratio = b.image.astype(float).mean() / a.image.astype(float).mean()
+    assert ratio == pytest.approx(0.5, rel=0.03)
+    with pytest.raises(cs.CameraSimError, match="strobe_us"):
+        cs.CameraConfig(exposure_us=30.0, strobe_us=40.0).validate()
+
+
+def test_motion_blur_integrates_the_footprint_over_v_t():
+    """A sharp albedo step: its 10-90 % edge in the image widens by about v t (a box of v t px)."""
+    cam = cs.CameraConfig(height_px=16, trigger_jitter_s=0.0, exposure_us=400.0, prnu=0.0, read_noise_e=0.0)
+    x = np.linspace(0.0, 200.0, 4001)
+    scene = cs.make_scene(x, np.zeros_like(x), camera=cam, species="beech", roughness_um=0.0, seed=3)
+    scene.albedo.values[:] = 0.5
+    cols = np.arange(scene.albedo.values.shape[1]) * scene.albedo.du_mm + scene.albedo.u0_mm
+    scene.albedo.values[:, cols > 100.0] = 0.1
+    sim = cs.CameraSim(scene, cam, seed=3, view_offset_mm=0.0)
+
+    def edge_px(speed):
+        rad = sim.radiance(100.0 + 0.0, 0, speed * 400e-6).mean(axis=0)
+        lo, hi = rad.min(), rad.max()
+        t = (rad - lo) / (hi - lo)
+        return np.count_nonzero((t > 0.1) & (t < 0.9))
+
+    blur_px = 1670.0 * 400e-6 * cam.px_per_mm          # 16.6 px
+    widened = edge_px(1670.0) - edge_px(0.0)
+    assert widened == pytest.approx(0.8 * blur_px, abs=2.0)   # 10-90 % of a box of width b: 0.8 b
+
+
+def test_sample_frames_at_1670_mm_s_reconstructs_with_planer_ps(tmp_path, capsys):
+    """The Guppy PRO F-125 at 128 rows, 110 fps, a 20 us strobe: marks within 0.05 mm, correlation >= 0.98."""
+    assert sample_frames.main([str(tmp_path)] + FAST) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert "overlap 71 %" in printed[3] and "blur 33.4 um" in printed[3]
+    argv = shlex.split(printed[1])
+    assert argv[0] == "planer-ps" and planer_ps(argv[1:]) == 0
+    d = json.loads(capsys.readouterr().out)
+    widths = np.array([m["width_mm"] for m in d["marks"]])
+    assert len(widths) >= 15
+    np.testing.assert_allclose(widths, 2.0, atol=0.05)
+    cmp = sample_frames.compare_with_truth(tmp_path, d)
+    assert cmp["profile_corr"] >= 0.98 and cmp["width_error_max_mm"] <= 0.05
+
+
+def test_sample_frames_refuses_the_30_fps_camera_at_speed_with_the_numbers(tmp_path, capsys):
+    assert sample_frames.main([str(tmp_path), "--speed-mm-s", "1670"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "0 common columns" in err and "try >= 33 fps" in err
+    assert not (tmp_path / "frame0.png").exists()
+    assert sample_frames.main([str(tmp_path), "--speed-mm-s", "1670", "--fps", "300", "--rows", "64",
+                               "--exposure-us", "35"]) == 2
+    assert "above the 144.7 fps" in capsys.readouterr().err
+    assert sample_frames.main([str(tmp_path), "--speed-mm-s", "6000"]) == 2
+    assert "expected 0 < v <= 5000" in capsys.readouterr().err
