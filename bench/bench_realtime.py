@@ -7,8 +7,9 @@ lock-step figure of the same scenario, preset and seed (in-process, ``scenarios.
 * Plant seeds 0, 1, 2 (``--seeds``): the figure depends on the noise and power-up angle by more than real
   time changes it, so one seed says little; medians are reported and the ratio is taken seed by seed.
 * 100 revolutions measured (the scenarios' 20 leave the figure noisier).
-* The tracking reference is the plant spindle_plant runs: stepped once per period with its sub-step
-  ground truth (``oversample=1``).
+* The lock-step reference is the plant as spindle_plant runs it: integrated at 10 kHz, each sample
+  carrying the probe readings within its period (the node's default ``probe_oversampling``), so the
+  controller uses its inter-sample model in both.
 * The model is identified once (lock-step) and loaded by lqg_controller from a knowledge base; one more
   tracking run under load 2 identifies in real time through Identify, its fit beside the lock-step fit.
 Ratios: real-time / lock-step average error (reduction for imbalance), predicted fraction of the periods,
@@ -87,9 +88,9 @@ def main(argv=None):
     with tempfile.TemporaryDirectory(prefix="planer-bench-rt-") as tmp:
         kb_path = realtime.save_gains(ident, os.path.join(tmp, "kb.yaml"), RPM)
         for scenario in args.scenarios.split(","):
-            if scenario == "tracking":     # the plant spindle_plant runs: stepped once per period, sub-step truth
+            if scenario == "tracking":
                 def run_lock(*a):
-                    return scenarios.run_tracking(*a, oversample=1, measure_revs=MEASURE_REVS)
+                    return scenarios.run_tracking(*a, measure_revs=MEASURE_REVS)
             else:
                 def run_lock(*a):
                     return scenarios.run_imbalance(*a, measure_revs=MEASURE_REVS)
