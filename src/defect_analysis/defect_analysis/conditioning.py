@@ -5,12 +5,22 @@ reveal the knife run outs"):
 
 * Static run-out.  A knife proud by r_k (RunoutReference.runout_um, radial at the tip) cuts r_k
   deeper, so every mark of knife k has its lowest point r_k below the others (``marks.py``).
-* Compensation.  A controller tracking that reference moves the cutterhead by the reference at each
-  knife's pass (section 7.1), so the knife's effective run-out is r_k minus what the controller
-  delivers.  It delivers the reference except what its reach clips off (ControllerStatus.
-  reference_clipped_um), so the effective run-out is that clipped part (+ = still proud); with no
-  controller tracking that revision it is r_k.  A common offset moves the whole surface (eq. 7.4) and
-  is not seen.
+* Compensation.  A controller tracking a reference q_k moves the cutterhead by it at each knife's
+  pass (section 7.1), so the knife's effective run-out is r_k minus what the controller delivers.  It
+  delivers q_k except what its reach clips off (ControllerStatus.reference_clipped_um, c_k), so the
+  effective run-out is r_k - q_k + c_k (+ = still proud); with no controller tracking it, r_k.  The
+  best known r_k is a measurement given apart from the reference (the dial gauge's readings: a reference
+  may deliberately carry something else, e.g. zeros) or else the reference itself, when the effective
+  run-out is c_k.  A common offset moves the whole surface (eq. 7.4) and is not seen.
+* Detection limit.  A measurement of run-out within +-E per knife (the dial gauge: setting error plus
+  half a graduation, ``dial_gauge.py``; its reference knife reads 0 exactly) leaves an unknown offset
+  e_k, |e_k| <= E, on each knife's marks after removal.  The fitted sinusoid (a, b) of rate m is linear in
+  the marks' lowest points, (a, b) = L e with L = (rows cos, sin of pinv(design)) summed over each
+  knife's marks, so the largest amplitude the errors can fake is the support function of the box
+  mapped by L: E max_phi sum_k |cos(phi) L_ak + sin(phi) L_bk| (``runout_error_amplitude_um``; 2.8 um for
+  four evenly spaced knives at E = 2.5 um).  A worst case, not a quantile: the thesis states the
+  gauge's error as a bound (section 8.4: within 1-3 um).  The camera's height noise adds 4 standard
+  errors of the fit (``diagnosis._significant``).
 * What is left.  With the radius, the profile is rebuilt from its marks without the run-outs: mark i
   is the parabola b_i + r_k(i) + (x - x_i)^2 / (2 R_e) about its lowest point (R_e as in ``marks.py``)
   and the surface their lower envelope (chapter 3), so the cusps move where the knives would put them;
@@ -36,38 +46,46 @@ import math
 
 import numpy as np
 
-from .marks import Marks
+from .marks import Marks, mark_phase
 
 __all__ = ["DISAGREEMENT_RATIO", "PROBE_DETECTION_UM", "best_cyclic_knives", "compare_amplitudes",
-           "effective_runouts_um", "knife_of_slot", "probe_once_per_rev_um", "raise_marks_um", "rebuild_marks_um"]
+           "effective_runouts_um", "knife_of_slot", "probe_contradicts", "probe_once_per_rev_um", "raise_marks_um",
+           "rebuild_marks_um", "runout_error_amplitude_um"]
 
 DISAGREEMENT_RATIO = 2.0  # bearing and cutterhead amplitudes differ by the overhang: only a factor 2 is news
 PROBE_DETECTION_UM = 0.5  # the probes' once-per-rev amplitude called a vibration (as the surface's threshold)
 MIN_PROBE_REVS = 2.0
+_SUPPORT_ANGLES = 1440   # phi grid of the support function: relative error below 1 - cos(pi / 2880) < 1e-6
 
 
-def effective_runouts_um(runout_um, compensated: bool, clipped_um=None) -> np.ndarray:
+def effective_runouts_um(runout_um, compensated: bool, clipped_um=None, measured_um=None) -> np.ndarray:
     """Per-knife effective run-out (+ = the knife's marks deeper), the model of the module docstring.
 
     Parameters
     ----------
     runout_um : sequence of float
-        RunoutReference.runout_um, per knife [um], + = proud.
+        The reference q_k (RunoutReference.runout_um), per knife [um], + = proud.
     compensated : bool
-        A controller is tracking this reference revision.
+        A controller is tracking this reference.
     clipped_um : sequence of float, optional
         ControllerStatus.reference_clipped_um [um]: the part of each run-out the reach left uncorrected.
+    measured_um : sequence of float, optional
+        The knives' measured run-outs r_k [um] when known apart from the reference (None: r_k = q_k).
 
     Returns
     -------
     numpy.ndarray
-        r_k uncompensated; r_k - delivered_k = clipped_k compensated (zeros without a clipped list).
+        r_k uncompensated; r_k - q_k + c_k compensated (c_k = 0 without a clipped list).
     """
-    r = np.asarray(runout_um, float)
+    q = np.asarray(runout_um, float)
+    r = q if measured_um is None else np.asarray(measured_um, float)
+    if r.shape != q.shape:
+        raise ValueError(f"measured run-outs: {r.size} values for {q.size} knives of the reference; expected one "
+                         "per knife")
     if not compensated:
         return r.copy()
-    clipped = np.zeros_like(r) if clipped_um is None or len(clipped_um) != r.size else np.asarray(clipped_um, float)
-    return np.where(np.isfinite(clipped), clipped, 0.0)
+    clipped = np.zeros_like(q) if clipped_um is None or len(clipped_um) != q.size else np.asarray(clipped_um, float)
+    return r - q + np.where(np.isfinite(clipped), clipped, 0.0)
 
 
 def knife_of_slot(marks: Marks, mark_x_mm, mark_knife) -> np.ndarray | None:
@@ -218,8 +236,49 @@ def probe_once_per_rev_um(angle_rad, a_um, b_um) -> float:
     return float(math.sqrt(0.5 * (amp[0] ** 2 + amp[1] ** 2)))
 
 
-def compare_amplitudes(surface_um: float, probe_um: float, threshold_um: float = PROBE_DETECTION_UM) -> str | None:
-    """A note when the surface's and the probes' once-per-rev amplitudes disagree grossly, else None."""
+def runout_error_amplitude_um(marks: Marks, knife_of_slot, per_rev: float, feed_mm_s: float, rpm: float,
+                              error_um: float, reference_knife: int | None = None) -> float:
+    """Largest amplitude [um] of rate ``per_rev`` the run-outs' errors (|e_k| <= ``error_um``) can leave on the
+    marks' sinusoid fit (``marks.fit_vibration``, constant + cos + sin): the module docstring's support function.
+
+    Parameters
+    ----------
+    marks : Marks
+        The conditioned profile's marks.
+    knife_of_slot : sequence of int
+        The knife of each mark slot.
+    per_rev : float
+        The fitted rate [1/rev].
+    error_um : float
+        Bound of each knife's run-out error [um] (0 or NaN: exact, returns 0).
+    reference_knife : int, optional
+        The knife the measurement is relative to (its error is 0 by definition); None: every knife errs.
+    """
+    if not (math.isfinite(error_um) and error_um > 0) or marks.count < 4:
+        return 0.0
+    folded = abs(per_rev - marks.knives * round(per_rev / marks.knives))
+    if folded < 1e-9:
+        return 0.0      # invisible rate: fitted amplitude 0 (marks.fit_vibration)
+    phase = mark_phase(marks, per_rev, feed_mm_s, rpm)
+    design = np.column_stack((np.cos(phase), np.sin(phase), np.ones(marks.count)))
+    rows = np.linalg.pinv(design, rcond=1e-9)[:2]                       # (a, b) per lowest point
+    knife = np.asarray(knife_of_slot, int)[marks.slot]
+    per_knife = np.zeros((2, marks.knives))
+    np.add.at(per_knife.T, knife, rows.T)                               # L: (a, b) per unit offset of a knife
+    if reference_knife is not None and 0 <= int(reference_knife) < marks.knives:
+        per_knife[:, int(reference_knife)] = 0.0
+    phi = np.linspace(0.0, math.pi, _SUPPORT_ANGLES, endpoint=False)
+    support = np.abs(np.cos(phi)[:, None] * per_knife[0] + np.sin(phi)[:, None] * per_knife[1]).sum(axis=1)
+    return float(error_um * support.max())
+
+
+def compare_amplitudes(surface_um: float, probe_um: float, threshold_um: float = PROBE_DETECTION_UM,
+                       limit_um: float = 0.0) -> str | None:
+    """A note when the surface's and the probes' once-per-rev amplitudes disagree grossly, else None.
+
+    ``limit_um``: the surface's detection limit; a surface amplitude below it that the probes do not
+    share is said to be within what the run-outs' errors can leave.
+    """
     if not (math.isfinite(surface_um) and math.isfinite(probe_um)):
         return None
     big_s, big_p = surface_um >= threshold_um, probe_um >= threshold_um
@@ -228,6 +287,10 @@ def compare_amplitudes(surface_um: float, probe_um: float, threshold_um: float =
     ratio = surface_um / probe_um if probe_um > 0 else math.inf
     if big_s and big_p and 1 / DISAGREEMENT_RATIO <= ratio <= DISAGREEMENT_RATIO:
         return None
+    if ratio > 1 and surface_um < limit_um:
+        return (f"surface shows {surface_um:.2f} um once per revolution, the probes {probe_um:.2f} um: below the "
+                f"detection limit ({limit_um:.2f} um), the pattern is knife run-out the measurement did not give "
+                "(its error, a worn or moved knife), not a vibration of the spindle")
     if ratio > 1:
         return (f"surface shows {surface_um:.2f} um once per revolution, the probes {probe_um:.2f} um: "
                 "a knife offset the reference does not know (a worn or moved knife), or a vibration of the "
@@ -235,3 +298,13 @@ def compare_amplitudes(surface_um: float, probe_um: float, threshold_um: float =
     return (f"probes see {probe_um:.2f} um once per revolution, the surface {surface_um:.2f} um: a vibration "
             "the marks do not record (aliased by the knife count, cut away), or a run-out reference that "
             "cancels it wrongly")
+
+
+def probe_contradicts(vibration_class: str, amplitude_um: float, probe_um: float, limit_um: float = 0.0) -> bool:
+    """The probes contradict a once-per-revolution or "none" diagnosis (``compare_amplitudes`` on the diagnosed
+    once-per-rev amplitude, 0 for "none", with the threshold raised to the surface's detection limit: the
+    probes' vibration must be one the surface could show).  Other classes: the probes see once per rev only."""
+    if vibration_class not in ("once_per_rev", "none") or not math.isfinite(probe_um):
+        return False
+    amp = float(amplitude_um) if vibration_class == "once_per_rev" else 0.0
+    return compare_amplitudes(amp, probe_um, max(PROBE_DETECTION_UM, limit_um)) is not None

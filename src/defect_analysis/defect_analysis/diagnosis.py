@@ -13,8 +13,11 @@ Pipeline (thesis chapter 5):
    and the EMD rate disagree (lower confidence, a note); below the detection threshold it is "none".
    Where the marks are cut away (section 5.3) the lower-envelope fit (``envelope_fit.py``) gives it.
 5. Conditioning (``conditioning.py``): with the knives' known effective run-outs, each mark is raised
-   by its knife's and steps 1-4 run on what is left; the probes' once-per-rev amplitude, when given,
-   is compared with the surface's (a gross disagreement is a note).
+   by its knife's and steps 1-4 run on what is left.  The detection limit of each rate is then what the
+   run-outs' stated error can leave on the fit (worst case) plus 4 standard errors of the fit (the
+   camera's height noise); below it, "none".  The probes' once-per-rev amplitude, when given, is compared
+   with the surface's (a gross disagreement is a note); where they contradict the diagnosis the raw
+   score drops one agreement tier (the probes are a further witness).
 6. Confidence: the vote agreement (raw) mapped by the isotonic calibration fitted on held-out
    records (``calibration.py``, ``models/confidence_v1.json``).
 
@@ -41,7 +44,7 @@ from .marks import Marks, find_marks, fit_vibration, runouts_from_minima_um, run
 from .pca import Envelopes, PcaError, envelopes, features, pca_2x2, pca_3x3
 
 __all__ = ["CLASSES", "PER_REV", "DEFAULT_MODEL_PATH", "Analysis", "Diagnosis", "decide",
-           "DiagnosisInputError", "analyse_profile", "classify_per_rev", "diagnose",
+           "DiagnosisInputError", "analyse_profile", "classify_per_rev", "detection_limit_um", "diagnose",
            "load_model", "observable_vibration"]
 
 CLASSES = ("none", "once_per_rev", "twice_per_rev", "once_per_two_revs")
@@ -49,6 +52,7 @@ PER_REV = {"once_per_rev": 1.0, "twice_per_rev": 2.0, "once_per_two_revs": 0.5}
 VIBRATION_CLASSES = tuple(PER_REV)
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent / "models" / "competitive_v1.json"
 DETECTION_THRESHOLD_UM = 0.5  # smallest vibration amplitude reported as a defect
+RAW_TIERS = (0.45, 0.6, 0.7, 0.9)  # raw scores of decide(): one, "none" above half the threshold, two, three votes
 MIN_REVS = 2.0  # section 5.2.2 needs whole oscillations; once per two revolutions needs two
 _LENGTH_TOLERANCE = 0.02  # a profile of exactly two revolutions spans 2 N p up to its cusps
 MIN_SAMPLES_PER_MARK = 8
@@ -119,6 +123,7 @@ class Diagnosis:
     raw_confidence: float = math.nan  # vote agreement before calibration
     surface_amplitude_um: float = math.nan  # once per revolution, as the (conditioned) surface shows it
     removed_offset_um: tuple = ()  # per slot, the known mark deepening removed (+ = deeper); () = none
+    detection_limit_um: float = DETECTION_THRESHOLD_UM  # of the class' rate (once per rev for "none")
 
     def to_json_dict(self) -> dict:
         """The CLI's --json document (NaN written as null)."""
@@ -133,6 +138,7 @@ class Diagnosis:
                 "surface_amplitude_um": (None if not math.isfinite(self.surface_amplitude_um)
                                          else round(self.surface_amplitude_um, 4)),
                 "removed_offset_um": [round(float(v), 4) for v in self.removed_offset_um],
+                "detection_limit_um": round(self.detection_limit_um, 4),
                 "network_class": self.network_class,
                 "knives_leaving_marks": self.analysis.marks.visible_knives(),
                 "notes": list(self.notes)}
@@ -357,7 +363,8 @@ def load_model(path=None) -> NetworkBank:
 def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
              cutoff_mm: float | None = DEFAULT_CUTOFF_MM, model: NetworkBank | None = None,
              knife_runouts_um=None, knife_of_slot=None, conditioned_on: str = "",
-             probe_amplitude_um: float = math.nan, calibration="packaged") -> Diagnosis:
+             probe_amplitude_um: float = math.nan, calibration="packaged", runout_error_um: float = 0.0,
+             runout_reference_knife: int | None = None) -> Diagnosis:
     """Diagnose one profile (x_mm ascending, height_um up) cut with ``knives`` at ``rpm``, ``feed_mm_s``.
 
     Parameters
@@ -384,6 +391,11 @@ def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
         The probes' once-per-rev amplitude; NaN = none.
     calibration : Calibration, "packaged" or None
         Confidence calibration (None: the raw vote agreement is the confidence).
+    runout_error_um : float
+        Bound of each knife's error in the run-outs removed [um] (the dial gauge's setting error plus half a
+        graduation); it sets the detection limit (``conditioning.runout_error_amplitude_um``); 0 = exact.
+    runout_reference_knife : int, optional
+        The knife those run-outs are relative to (its error is 0 by definition); None: every knife errs.
 
     Returns
     -------
@@ -393,7 +405,7 @@ def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
     bank = load_model() if model is None else model
     if calibration == "packaged":
         calibration = calib.load_packaged()
-    pre_notes, removed = [], ()
+    pre_notes, removed, gauge = [], (), {}
     raw_runouts = runouts_from_minima_um(analysis.marks)
     final = analysis
     if knife_runouts_um is None:
@@ -421,38 +433,95 @@ def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
         removed = tuple(float(v) for v in offsets)
         pre_notes.append(f"known run-outs removed ({conditioned_on or 'given'}; {how}): "
                          + ", ".join(f"{v:.2f}" for v in offsets) + " um per mark slot")
-    d = decide(final, bank, runouts_known=bool(removed))
+        error_um = float(runout_error_um) if runout_error_um is not None else 0.0
+        if not (math.isfinite(error_um) and error_um >= 0):
+            raise DiagnosisInputError("runout_error_um", f"got {runout_error_um!r}", "a bound >= 0 um")
+        final_order = cond.knife_of_slot(final.marks, analysis.marks.x_mm, order[analysis.marks.slot]) \
+            if final.marks.count else None
+        if error_um > 0 and final_order is not None:
+            gauge = {m: cond.runout_error_amplitude_um(final.marks, final_order, m, final.feed_mm_s, final.rpm,
+                                                       error_um, runout_reference_knife) for m in PER_REV.values()}
+            pre_notes.append(f"run-outs known to +-{error_um:g} um per knife: their errors can leave up to "
+                             f"{gauge[1.0]:.2f} um once per revolution on the marks (worst case)")
+        elif error_um == 0:
+            pre_notes.append("the run-outs' error is not stated: the detection limit takes them as exact")
+    d = decide(final, bank, runouts_known=bool(removed), gauge_um=gauge)
     if removed and final.marks.visible_knives() < 3 and d.vibration_class in ("once_per_rev", "twice_per_rev"):
         pre_notes.append(f"only {final.marks.visible_knives()} knives leave marks: their levels (one per knife) do "
                          "not fix an integer-per-revolution vibration's amplitude and phase (three unknowns); "
                          "the probes' estimate is the better one")
     surface_um = d.surface_amplitude_um
-    probe_note = cond.compare_amplitudes(surface_um, float(probe_amplitude_um))
+    probe_um = float(probe_amplitude_um)
+    limit_1 = d.detection_limit_um if d.vibration_class in ("none", "once_per_rev") else \
+        _limit(final.fits_um, final.marks, 1.0, gauge)
+    probe_note = cond.compare_amplitudes(surface_um, probe_um, limit_um=limit_1)
     notes = list(pre_notes) + list(d.notes)
-    if math.isfinite(probe_amplitude_um):
-        notes.append(f"probes: {probe_amplitude_um:.2f} um once per revolution, "
+    if math.isfinite(probe_um):
+        notes.append(f"probes: {probe_um:.2f} um once per revolution, "
                      f"surface {surface_um:.2f} um (cutterhead)")
     if probe_note:
         notes.append(probe_note)
-    confidence = d.raw_confidence if calibration is None else calibration.apply(d.raw_confidence)
+    raw = d.raw_confidence
+    if cond.probe_contradicts(d.vibration_class, d.amplitude_um, probe_um, limit_1):
+        raw = max((t for t in RAW_TIERS if t < raw - 1e-9), default=raw)
+        notes.append(f"the probes ({probe_um:.2f} um) contradict the diagnosis: raw confidence one agreement "
+                     f"tier lower ({d.raw_confidence:.3g} -> {raw:.3g})")
+    confidence = raw if calibration is None else calibration.apply(raw)
     runouts = raw_runouts if removed else d.runouts_um   # with run-outs removed: as the marks show them
     return Diagnosis(d.vibration_class, d.per_rev, d.amplitude_um, d.pca, runouts, d.runouts_from_widths_um,
                      float(round(confidence, 3)), d.network_class, tuple(notes), final,
-                     raw_confidence=d.raw_confidence, surface_amplitude_um=surface_um, removed_offset_um=removed)
+                     raw_confidence=float(raw), surface_amplitude_um=surface_um, removed_offset_um=removed,
+                     detection_limit_um=d.detection_limit_um)
 
 
-def _significant(fit, count: int) -> bool:
-    """Amplitude >= the detection threshold and >= 4 standard errors (rms sqrt(2 / n))."""
+def detection_limit_um(fit, count: int, gauge_um: float = 0.0, scatter_rms_um: float | None = None) -> float:
+    """Smallest amplitude [um] of a sinusoid fit called a vibration: the detection threshold, or what the
+    run-outs' errors can leave (``gauge_um``) plus 4 standard errors of the fit (rms sqrt(2 / n): the
+    lowest points' scatter, the camera's height noise and roughness), whichever is larger.
+
+    ``scatter_rms_um`` replaces the fit's residual rms: with the run-outs' errors bounded by ``gauge_um``,
+    an integer rate's residual between the knives' levels is theirs, and the scatter of each knife's
+    lowest points about its own level (``within_knife_rms_um``) is the camera's."""
+    _, rms, _ = fit
+    rms = rms if scatter_rms_um is None else scatter_rms_um
+    scatter = 4.0 * rms * math.sqrt(2.0 / max(count, 1)) if math.isfinite(rms) else 0.0
+    return max(DETECTION_THRESHOLD_UM, float(gauge_um) + scatter)
+
+
+def within_knife_rms_um(marks: Marks) -> float:
+    """Rms [um] of the lowest points about their slot's mean (degrees of freedom: marks - slots); NaN if none."""
+    if marks.count == 0:
+        return math.nan
+    slots, inverse = np.unique(marks.slot, return_inverse=True)
+    dof = marks.count - slots.size
+    if dof < 1:
+        return math.nan
+    means = np.bincount(inverse, marks.bottom_um) / np.bincount(inverse)
+    left = marks.bottom_um - means[inverse]
+    return float(math.sqrt(left @ left / dof))
+
+
+def _limit(fits, marks: Marks, rate: float, gauge: dict) -> float:
+    """``detection_limit_um`` of one rate given the run-outs' error amplitudes ``gauge`` (rate -> um)."""
+    g = gauge.get(rate, 0.0)
+    scatter = within_knife_rms_um(marks) if g > 0 and abs(rate - round(rate)) < 1e-9 else None
+    return detection_limit_um(fits[rate], marks.count, g, scatter)
+
+
+def _significant(fit, count: int, limit_um: float) -> bool:
+    """Amplitude >= the detection limit (with too few marks for a residual: >= 4 marks as well)."""
     amplitude, rms, _ = fit
-    if amplitude < DETECTION_THRESHOLD_UM:
+    if not math.isfinite(rms) and count < 4:
         return False
-    if not math.isfinite(rms):
-        return count >= 4
-    return amplitude >= 4.0 * rms * math.sqrt(2.0 / max(count, 1))
+    return amplitude >= limit_um
 
 
-def decide(a: Analysis, bank: NetworkBank, runouts_known: bool = False) -> Diagnosis:
-    """Three votes -- network (PCA), EMD rate, mark-minima fit; the fit breaks ties (uncalibrated)."""
+def decide(a: Analysis, bank: NetworkBank, runouts_known: bool = False, gauge_um: dict | None = None) -> Diagnosis:
+    """Three votes -- network (PCA), EMD rate, mark-minima fit; the fit breaks ties (uncalibrated).
+
+    ``gauge_um``: per rate, what the removed run-outs' errors can leave on the fit (raises its detection limit).
+    """
+    gauge = gauge_um or {}
     notes: list[str] = []
     n = a.knives
     fits = a.fits_um
@@ -473,7 +542,7 @@ def decide(a: Analysis, bank: NetworkBank, runouts_known: bool = False) -> Diagn
     emd_class = classify_per_rev(a.per_rev)
     visible = {c: fits[PER_REV[c]] for c in PER_REV if fits[PER_REV[c]][0] > 0}
     fit_class = min(visible, key=lambda c: visible[c][1]) if visible else None
-    detected = [c for c in visible if _significant(visible[c], a.marks.count)]
+    detected = [c for c in visible if _significant(visible[c], a.marks.count, _limit(fits, a.marks, PER_REV[c], gauge))]
     # A vibration much larger than the marks cuts most of them away (section 5.3): too few
     # lowest points remain for the fit, but the EMD still sees it (IMF 1 or 2 slower than the
     # marks).  Then the EMD amplitude stands in.
@@ -483,7 +552,8 @@ def decide(a: Analysis, bank: NetworkBank, runouts_known: bool = False) -> Diagn
     big = max(slow, key=lambda i: a.imf_rates[i][2]) if slow else None
     from_imf = (not detected and big is not None
                 and classify_per_rev(a.imf_rates[big][0]) is not None
-                and a.imf_rates[big][2] >= max(DETECTION_THRESHOLD_UM, _EMD_NOISE_FACTOR * a.noise_um)
+                and a.imf_rates[big][2] >= max(DETECTION_THRESHOLD_UM, _EMD_NOISE_FACTOR * a.noise_um,
+                                               gauge.get(PER_REV[classify_per_rev(a.imf_rates[big][0])], 0.0))
                 and a.marks.visible_knives() < n)
     if from_imf:  # the PCA of a profile without its marks says nothing either: EMD decides
         emd_class = classify_per_rev(a.imf_rates[big][0])
@@ -497,8 +567,14 @@ def decide(a: Analysis, bank: NetworkBank, runouts_known: bool = False) -> Diagn
         vib_class = "none"
         best = max((f[0] for f in fits.values()), default=0.0)
         confidence = 0.9 if best < 0.5 * DETECTION_THRESHOLD_UM else 0.6
-        notes.append(f"no significant vibration in the mark minima (largest fitted amplitude "
-                     f"{best:.2g} um; threshold {DETECTION_THRESHOLD_UM:g} um and 4 standard errors)")
+        limit = _limit(fits, a.marks, 1.0, gauge)
+        if gauge.get(1.0, 0.0) > 0:
+            notes.append(f"no significant vibration in the mark minima (largest fitted amplitude {best:.2g} um; "
+                         f"detection limit {limit:.2f} um once per revolution: {gauge[1.0]:.2f} um the run-outs' "
+                         f"errors can leave, plus 4 standard errors of the fit)")
+        else:
+            notes.append(f"no significant vibration in the mark minima (largest fitted amplitude "
+                         f"{best:.2g} um; threshold {DETECTION_THRESHOLD_UM:g} um and 4 standard errors)")
     else:
         votes = [c for c in (net_class_vote, emd_class, fit_class) if c is not None]
         counts = {c: votes.count(c) for c in set(votes)}
@@ -560,8 +636,14 @@ def decide(a: Analysis, bank: NetworkBank, runouts_known: bool = False) -> Diagn
     notes.extend(_limitations(a, vib_class, runouts_known))
     pca = [] if a.pca3 is None else a.pca3.tolist()
     raw = float(round(min(confidence, 1.0), 3))
+    rate = PER_REV.get(vib_class, 1.0)
+    if from_imf and vib_class != "none":
+        limit = max(DETECTION_THRESHOLD_UM, _EMD_NOISE_FACTOR * a.noise_um, gauge.get(rate, 0.0))
+    else:
+        limit = _limit(fits, a.marks, rate, gauge)
     return Diagnosis(vib_class, float(per_rev), float(amplitude), pca, runouts, widths,
-                     raw, net_class, tuple(notes), a, raw_confidence=raw, surface_amplitude_um=float(surface_um))
+                     raw, net_class, tuple(notes), a, raw_confidence=raw, surface_amplitude_um=float(surface_um),
+                     detection_limit_um=float(limit))
 
 
 def _limitations(a: Analysis, vib_class: str, runouts_known: bool = False) -> list[str]:

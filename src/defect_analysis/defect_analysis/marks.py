@@ -30,7 +30,7 @@ from planer_tools.surface_stats import has_own_trough
 
 from .emd import alternating_extrema
 
-__all__ = ["Marks", "find_marks", "fit_vibration", "runouts_from_minima_um",
+__all__ = ["Marks", "find_marks", "fit_vibration", "mark_phase", "runouts_from_minima_um",
            "runouts_from_widths_um"]
 
 
@@ -79,7 +79,7 @@ def find_marks(x_mm, height_um, knives: int, pitch_mm: float, min_prominence_um:
                  int(knives), float(pitch_mm), np.asarray(lefts), np.asarray(rights))
 
 
-def _phase(marks: Marks, per_rev: float, feed_mm_s: float, rpm: float) -> np.ndarray:
+def mark_phase(marks: Marks, per_rev: float, feed_mm_s: float, rpm: float) -> np.ndarray:
     """Vibration phase at each lowest point, from its mark index (knives cut at whole pitches).
 
     The index round((x - x_first) / p) is used rather than x itself: a lowest point on a flat,
@@ -112,7 +112,7 @@ def fit_vibration(marks: Marks, per_rev: float, feed_mm_s: float, rpm: float,
     folded = abs(per_rev - marks.knives * round(per_rev / marks.knives))
     if folded < 1e-9:
         return 0.0, float(np.std(marks.bottom_um)), None
-    phase = _phase(marks, per_rev, feed_mm_s, rpm)
+    phase = mark_phase(marks, per_rev, feed_mm_s, rpm)
     columns = [np.cos(phase), np.sin(phase)]
     joint = knife_offsets and not _is_integer(per_rev) and marks.visible_knives() > 1
     if joint:

@@ -104,3 +104,88 @@ def test_table_8_7_runouts_at_one_mm_pitch(psi, visible):
         assert d.vibration_class == "once_per_rev" and d.amplitude_um == pytest.approx(5.0, rel=0.1)
     else:
         assert any("only 2 knives leave marks" in n and "probes" in n for n in d.notes)
+
+
+# --- what the run-outs' stated error allows: the detection limit, the probes' word, a measurement apart ----------
+TABLE_8_7_UM = np.array([0.0, -12.0, -2.0, 1.0])
+
+
+def _even_marks(knives=4, revs=6, pitch_mm=2.0):
+    n = knives * revs
+    z = np.zeros(n)
+    return D.Marks(pitch_mm * np.arange(n), z, np.full(n, pitch_mm), np.ones(n), np.arange(n) % knives, knives,
+                   pitch_mm, z + 1, z + 1)
+
+
+def test_the_gauge_bound_maps_through_the_fit_to_a_worst_case_amplitude():
+    """Four evenly spaced knives, each with as many marks: the once-per-rev fit is (2/N) sum_k e_k exp(i theta_k),
+    so |e_k| <= E fakes at most (2/4) E sqrt(5) with the reference knife exact (knives at 90, 180, 270 deg:
+    max over phi of 2|sin phi| + |cos phi|), (2/4) E 2 sqrt(2) if every knife errs; twice per rev at the
+    Nyquist rate: the cosine alone, (1/4) |sum_k (-1)^k e_k| <= (1/4) 3 E."""
+    marks = _even_marks()
+    order, rpm = np.arange(4), 1500.0
+    feed = marks.pitch_mm * 4 * rpm / 60.0
+    amp = lambda m, ref: K.runout_error_amplitude_um(marks, order, m, feed, rpm, 2.5, ref)  # noqa: E731
+    assert amp(1.0, 0) == pytest.approx(0.5 * 2.5 * math.sqrt(5), rel=1e-5)
+    assert amp(1.0, None) == pytest.approx(0.5 * 2.5 * 2 * math.sqrt(2), rel=1e-5)
+    assert amp(2.0, 0) == pytest.approx(0.25 * 3 * 2.5, rel=1e-5)
+    assert K.runout_error_amplitude_um(marks, order, 1.0, feed, rpm, 0.0, 0) == 0.0   # exact run-outs
+    assert K.runout_error_amplitude_um(marks, order, 4.0, feed, rpm, 2.5, 0) == 0.0   # invisible rate
+
+
+def _gauge_case(err_um, vib_um, error_bound_um=2.5, probe_um=math.nan):
+    """The cutting-imbalance cutterhead (Table 8.7 run-outs, 2 mm pitch at 1500 rpm) after removing a gauge
+    reading that is off by ``err_um`` per knife (knife 0 the reference: 0)."""
+    params = ecat.CuttingParams(tuple(60.0 + TABLE_8_7_UM * 1e-3), 200.0, 1500.0, vib_um, 1.0, 0.3)
+    s = ecat.simulate_surface(params, revs=6)
+    x, z = ecat.resample_uniform(s, 0.01, exact=False)
+    z = z + np.random.default_rng(1).normal(0, 0.1, z.size)
+    t = s.mark_table
+    return D.diagnose(x, z, 4, 1500.0, 200.0, 60.0, knife_runouts_um=TABLE_8_7_UM + np.asarray(err_um),
+                      runout_error_um=error_bound_um, runout_reference_knife=0, probe_amplitude_um=probe_um,
+                      knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife - 1))
+
+
+def test_a_residual_just_below_the_detection_limit_is_none_just_above_once_per_rev():
+    worst = [0.0, 2.5, 2.5, -2.5]         # a vertex of the +-2.5 um box near the once-per-rev worst case
+    below = _gauge_case(worst, 0.0)
+    assert 2.7 < below.surface_amplitude_um < below.detection_limit_um < 3.0     # 2.8 um of gauge error alone
+    assert below.vibration_class == "none"
+    assert any("detection limit" in n and "the run-outs' errors can leave" in n for n in below.notes)
+    above = _gauge_case([0.0] * 4, 3.0)   # an exact reading, a 3 um imbalance: above the same 2.8 um limit
+    assert above.detection_limit_um == pytest.approx(below.detection_limit_um, abs=0.05)
+    assert above.vibration_class == "once_per_rev" and above.amplitude_um == pytest.approx(3.0, rel=0.05)
+    # the same worst-case reading without a stated error: the 2.8 um pattern is called a vibration
+    assert _gauge_case(worst, 0.0, error_bound_um=0.0).vibration_class != "none"
+    assert D.Diagnosis.__dataclass_fields__["detection_limit_um"] and "detection_limit_um" in below.to_json_dict()
+
+
+def test_the_probes_disagreeing_is_a_finding_and_lowers_a_contradicted_confidence():
+    # below the limit, probes quiet: "none" agrees with them; the surface's pattern is named as run-out
+    none = _gauge_case([0.0, 2.5, 2.5, -2.5], 0.0, probe_um=0.06)
+    assert none.vibration_class == "none"
+    assert any("the probes 0.06 um: below the detection limit" in n and "knife run-out" in n for n in none.notes)
+    assert not any("contradict" in n for n in none.notes)
+    # a 5 um once-per-rev surface: probes that agree leave the score, probes that see nothing drop it a tier
+    agree = _gauge_case([0.0] * 4, 5.0, probe_um=4.0)
+    quiet = _gauge_case([0.0] * 4, 5.0, probe_um=0.06)
+    assert agree.vibration_class == quiet.vibration_class == "once_per_rev"
+    assert not any("contradict" in n for n in agree.notes)
+    assert quiet.raw_confidence < agree.raw_confidence and quiet.raw_confidence in D.RAW_TIERS
+    assert quiet.confidence <= agree.confidence
+    assert any("contradict the diagnosis" in n for n in quiet.notes)
+    assert any("worn or moved knife" in n for n in quiet.notes)
+    assert K.probe_contradicts("none", 0.0, 3.5, limit_um=2.8) and not K.probe_contradicts("none", 0.0, 2.0, 2.8)
+    assert not K.probe_contradicts("twice_per_rev", 3.0, 0.0)
+
+
+def test_a_measurement_given_apart_from_the_reference_is_removed_even_without_compensation():
+    r = [0.0, -12.0, -2.0, 1.0]
+    zero = [0.0] * 4
+    # a zero reference tracked (imbalance cancellation only): the knives' measured run-outs are all left
+    assert list(K.effective_runouts_um(zero, True, [0.0] * 4, measured_um=r)) == r
+    assert list(K.effective_runouts_um(zero, False, measured_um=r)) == r
+    # the measurement as the reference, 1 um clipped off knife 1: only that is left
+    assert list(K.effective_runouts_um(r, True, [0.0, -1.0, 0.0, 0.0], measured_um=r)) == [0.0, -1.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match="3 values for 4 knives"):
+        K.effective_runouts_um(zero, False, measured_um=r[:3])
