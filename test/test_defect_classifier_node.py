@@ -1,4 +1,6 @@
 """defect_classifier over DDS: a defective profile is diagnosed; an unusable one is skipped and counted."""
+import math
+
 import numpy as np
 from rclpy.node import Node
 
@@ -154,3 +156,59 @@ def test_with_probe_samples_the_node_demodulates_the_probes_itself(ros_context, 
     assert abs(d.probe_amplitude_um - 3.0) < 0.05
     assert d.vibration_class == "once_per_rev" and abs(d.surface_amplitude_um - 13.0) < 0.2 * 13.0
     assert any("the probes 3.00 um" in n and "worn" in n for n in d.notes)
+
+
+def test_measured_runouts_apart_from_a_zero_reference_are_removed_and_bound_the_detection_limit(
+        ros_context, spin_nodes, wait_for):
+    """The demo's vibration step: the controller tracks a zero run-out reference (imbalance cancellation only) and
+    the dial gauge's readings reach the classifier as a parameter; it removes them although nothing compensates
+    the knives, names where they came from, and their +-2.5 um error sets the detection limit (2.8 um once per
+    revolution on four knives): a 4 um imbalance is found, the reference's zeros would have hidden it."""
+    from rclpy.parameter import Parameter
+
+    from planer_msgs.msg import ControllerStatus, RunoutReference, SurfaceQuality
+
+    runout_um = [0.0, 3.0, 1.0, 5.0]
+    gauge_um = [0.0, 4.0, 0.0, 6.0]                   # read to 1 um, within +-2.5 um of the truth
+    params = ecat.CuttingParams(tuple(75.0 + r * 1e-3 for r in runout_um), 600.0, 3000.0, vib_um=4.0,
+                                vib_per_rev=1.0, psi_rad=0.3)
+    surface = ecat.simulate_surface(params, revs=5)
+    table = surface.mark_table
+    classifier = DefectClassifierNode(context=ros_context, parameter_overrides=[
+        Parameter("measured_runouts_um", value=gauge_um),
+        Parameter("measured_runouts_source", value="dial gauge, seed 0"),
+        Parameter("runout_error_um", value=2.5)])
+    node = Node("profile_source", context=ros_context)
+    pub = node.create_publisher(SurfaceProfile, contract.MEASURED_PROFILE, contract.RESULTS)
+    qpub = node.create_publisher(SurfaceQuality, contract.SURFACE_QUALITY, contract.RESULTS)
+    rpub = node.create_publisher(RunoutReference, contract.RUNOUT_REFERENCE, contract.LATCHED)
+    spub = node.create_publisher(ControllerStatus, contract.CONTROLLER_STATUS, contract.RESULTS)
+    got = []
+    node.create_subscription(DefectDiagnosis, contract.DEFECT_DIAGNOSIS, got.append, contract.RESULTS)
+    spin_nodes(classifier, node)
+    wait_for(lambda: pub.get_subscription_count() > 0 and qpub.get_subscription_count() > 0
+             and spub.get_subscription_count() > 0, what="classifier subscriptions")
+    rpub.publish(RunoutReference(revision=3, source=RunoutReference.SOURCE_STATIC, runout_um=[0.0] * 4,
+                                 knife_position_counts=[0, 500, 1000, 1500], reference_knife=0,
+                                 pulse_width_fraction=1.0))
+    status = ControllerStatus(mode=ControllerStatus.MODE_TRACKING, reference_revision=3, vibration_amplitude_um=math.nan,
+                              reference_clipped_um=[0.0] * 4)
+    status.stamp.sec = 1
+    wait_for(lambda: classifier.latest_reference is not None, what="the latched reference")
+    spub.publish(status)
+    wait_for(lambda: classifier.statuses, what="the controller status")
+    msg = _profile_msg(surface)
+    msg.header.stamp.sec = 2
+    msg.header.frame_id = "workpiece"
+    pub.publish(msg)
+    qpub.publish(SurfaceQuality(header=msg.header, source=SurfaceProfile.SOURCE_MEASURED,
+                                mark_x_mm=table.x_mm.tolist(), mark_knife=[int(k) - 1 for k in table.knife]))
+    wait_for(lambda: got, timeout_s=20, what="a diagnosis")
+    d = got[0]
+    assert d.compensation_active and d.runout_reference_revision == 3
+    assert d.runout_source == "measured run-outs (dial gauge, seed 0)" and d.runout_error_um == 2.5
+    assert sorted(d.removed_offset_um) == [0.0, 0.0, 4.0, 6.0]          # the gauge's, not the reference's zeros
+    assert 2.7 < d.detection_limit_um < 3.0
+    assert d.vibration_class == "once_per_rev", list(d.notes)
+    assert 0.75 * 4.0 < d.amplitude_um < 1.25 * 4.0
+    assert any("effective = measured - reference" in n for n in d.notes)

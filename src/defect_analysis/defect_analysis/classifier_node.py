@@ -5,12 +5,15 @@ simulation studies) with `diagnosis.diagnose`. A profile that cannot be diagnose
 NaN, inconsistent parameters) is skipped, counted, and its reason logged; nothing is published from it.
 Without its knowledge base (``model_path``, "" = the packaged network bank) it runs and skips every profile.
 
-Conditioning (the model: ``conditioning.py``): the latched RunoutReference gives the knives' run-outs;
-the ControllerStatus nearest before the profile's stamp says whether a controller tracked that revision
-(compensated: the effective run-out is its reference_clipped_um) and carries the probes' once-per-rev
-estimate (vibration_amplitude_um); with ``probe_samples`` true the node also demodulates SpindleSample's
-probes itself.  The knife of each mark comes from the SurfaceQuality published with the profile (same
-header), waited for up to ``quality_wait_s``.  The DefectDiagnosis says what it was conditioned on.
+Conditioning (the model: ``conditioning.py``): the knives' run-outs are the ``measured_runouts_um``
+parameter (a measurement, named by ``measured_runouts_source``, e.g. the dial gauge's readings) or else
+the latched RunoutReference's; the ControllerStatus nearest before the profile's stamp says whether a
+controller tracked a reference revision (compensated: the effective run-out is measured - reference +
+reference_clipped_um, i.e. the clipped part when the reference is the measurement) and carries the probes'
+once-per-rev estimate (vibration_amplitude_um); with ``probe_samples`` true the node also demodulates
+SpindleSample's probes itself.  ``runout_error_um`` (the instrument's bound per knife) sets the detection
+limit.  The knife of each mark comes from the SurfaceQuality published with the profile (same header),
+waited for up to ``quality_wait_s``.  The DefectDiagnosis says what it was conditioned on.
 
 Diagnostics: "defect_classifier: classification" (hardware_id "active-spindle", whose vibration it
 diagnoses) at 1 Hz and at once on ERROR: profiles classified against profiles received per second,
@@ -22,10 +25,12 @@ import sys
 import time
 from collections import deque
 
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 import numpy as np
-from rclpy.node import Node
 
 from planer_msgs.msg import (ControllerStatus, DefectDiagnosis, RunoutReference, SpindleSample, SurfaceProfile,
                              SurfaceQuality)
@@ -88,6 +93,25 @@ class DefectClassifierNode(Node):
                                       "(the knife of each mark) [s]", float_range=(0.0, 10.0), read_only=True)
         probe_samples = declare(self, "probe_samples", False, "demodulate the probes of /spindle/sample (1 kHz) for "
                                 "the once-per-rev amplitude", read_only=True)
+        # read once: a measurement of the knives, apart from the reference the controller is given
+        self.measured_runouts_um = self.declare_parameter(
+            "measured_runouts_um", Parameter.Type.DOUBLE_ARRAY,
+            ParameterDescriptor(description="the knives' measured run-outs [um] relative to measured_reference_knife, "
+                                "+ = proud (e.g. the dial gauge's readings); unset = the RunoutReference's",
+                                read_only=True)).value
+        if self.measured_runouts_um is not None:
+            self.measured_runouts_um = [float(v) for v in self.measured_runouts_um]
+            if not self.measured_runouts_um or not all(math.isfinite(v) for v in self.measured_runouts_um):
+                raise ValueError(f"parameter measured_runouts_um = {self.measured_runouts_um}: expected one finite "
+                                 "run-out per knife [um]")
+        self.measured_source = declare(self, "measured_runouts_source", "", "what measured measured_runouts_um "
+                                       "(instrument, when), named in the diagnosis", read_only=True)
+        self.measured_reference_knife = declare(self, "measured_reference_knife", 0, "0-based knife the measured "
+                                                "run-outs are relative to (it reads 0: no error)",
+                                                int_range=(0, 63), read_only=True)
+        self.runout_error_um = declare(self, "runout_error_um", 0.0, "bound of each knife's error in the run-outs "
+                                       "removed [um] (dial gauge: setting error + half a graduation); 0 = exact",
+                                       float_range=(0.0, 100.0), read_only=True)
         self.references = {}             # revision -> RunoutReference
         self.latest_reference = None
         self.statuses = deque(maxlen=STATUS_HISTORY)
@@ -161,21 +185,39 @@ class DefectClassifierNode(Node):
         """Keyword arguments of ``diagnose`` and the message fields saying what they were."""
         status = self._status_of(msg)
         fields = {"runout_reference_revision": -1, "compensation_active": False, "probe_source": "",
-                  "probe_amplitude_um": math.nan}
+                  "probe_amplitude_um": math.nan, "runout_source": "", "runout_error_um": 0.0}
         kwargs = {}
         tracking = status is not None and status.mode == ControllerStatus.MODE_TRACKING
-        ref = self.references.get(int(status.reference_revision)) if tracking else None
-        compensated = ref is not None
-        ref = ref or self.latest_reference
+        tracked = self.references.get(int(status.reference_revision)) if tracking else None
+        compensated = tracked is not None
+        ref = tracked or self.latest_reference
         knives = int(msg.params.knife_count)
-        if ref is not None and len(ref.runout_um) == knives:
-            eff = cond.effective_runouts_um(ref.runout_um, compensated,
-                                            list(status.reference_clipped_um) if compensated else None)
-            kwargs["knife_runouts_um"] = eff
-            kwargs["conditioned_on"] = (f"RunoutReference revision {ref.revision}, "
-                                        + ("compensated: effective = what the reach clipped off" if compensated
-                                           else "uncompensated"))
-            fields.update(runout_reference_revision=int(ref.revision), compensation_active=compensated)
+        measured = self.measured_runouts_um if self.measured_runouts_um and \
+            len(self.measured_runouts_um) == knives else None
+        ref_ok = ref is not None and len(ref.runout_um) == knives
+        if measured is not None or ref_ok:
+            clipped = list(status.reference_clipped_um) if compensated else None
+            if measured is not None:
+                eff = cond.effective_runouts_um(tracked.runout_um if compensated else measured, compensated, clipped,
+                                                measured_um=measured)
+                source = f"measured run-outs ({self.measured_source or 'measured_runouts_um'})"
+                ref_knife = self.measured_reference_knife
+            else:
+                eff = cond.effective_runouts_um(ref.runout_um, compensated, clipped)
+                source = f"RunoutReference revision {ref.revision}"
+                ref_knife = int(ref.reference_knife)
+            if compensated:
+                how = (f"compensated by revision {tracked.revision}: effective = measured - reference + what the "
+                       "reach clipped off" if measured is not None else
+                       "compensated: effective = what the reach clipped off")
+            else:
+                how = "uncompensated"
+            kwargs.update(knife_runouts_um=eff, conditioned_on=f"{source}, {how}", runout_error_um=self.runout_error_um,
+                          runout_reference_knife=ref_knife)
+            fields.update(runout_reference_revision=int(tracked.revision) if compensated else
+                          (-1 if measured is not None else int(ref.revision)),
+                          compensation_active=compensated, runout_source=source,
+                          runout_error_um=float(self.runout_error_um))
         if quality is not None:
             kwargs["quality"] = quality
         if status is not None and math.isfinite(status.vibration_amplitude_um) and status.mode in (
@@ -221,7 +263,8 @@ class DefectClassifierNode(Node):
                               confidence=float(d.confidence), notes=list(d.notes),
                               removed_offset_um=[float(v) for v in d.removed_offset_um],
                               surface_amplitude_um=float(d.surface_amplitude_um),
-                              raw_confidence=float(d.raw_confidence), **fields)
+                              raw_confidence=float(d.raw_confidence),
+                              detection_limit_um=float(d.detection_limit_um), **fields)
         if len(d.pca) == 3:
             out.pca_coefficients = [float(v) for row in d.pca for v in row]
         else:
