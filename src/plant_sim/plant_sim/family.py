@@ -16,6 +16,13 @@ noise ``seed``), one value per range in the order listed. Choices that matter:
 * The power-up angle of the encoder is drawn too, so the knives fall anywhere relative to the
   sample grid; probe noise and drift are the rig's ``SensorConfig``.
 
+``hold_floor_reduction_pct``: the best imbalance reduction any controller can reach on a drawn plant
+with a given set-point hold (from the plant's truth, noise-free): the rotation-periodic command that
+minimises the peak of imbalance vibration plus the response to the held command (a linear program).
+At N = 60 / (rpm Ts) samples a revolution, the command's first harmonic, which cancels the
+imbalance, also drives harmonics kN +- 1 through the hold's images, G_hold(h w) = (1 - e^{-i h w Ts}) /
+(i h w Ts) for a zero-order hold and its square for the linear one.
+
 Why each range: ``docs/plant-model.md`` ("The plant family").
 """
 from __future__ import annotations
@@ -28,7 +35,8 @@ import numpy as np
 from .piezo import PiezoConfig
 from .spindle_dynamics import PlantConfigError, RigParameters
 
-__all__ = ["FamilyPlant", "draw_family_plant", "FAMILY_RANGES", "FAMILY_TAG", "DEAD_TIME_STEP_S"]
+__all__ = ["FamilyPlant", "draw_family_plant", "hold_floor_reduction_pct", "FAMILY_RANGES", "FAMILY_TAG",
+           "DEAD_TIME_STEP_S"]
 
 FAMILY_TAG = 0x66616D696C79        # "family" in ASCII: keeps this stream apart from any other use of the seed
 DEAD_TIME_STEP_S = 1e-4            # the 0.1 ms integration step the dead time is rounded to
@@ -123,3 +131,30 @@ def draw_family_plant(plant_seed: int) -> FamilyPlant:
     v["dead_time_s"] = _round_dead_time_s(v["dead_time_s"])
     return FamilyPlant(plant_seed=int(plant_seed), **v)
 
+
+def hold_floor_reduction_pct(plant: FamilyPlant, rpm: float, hold: str = "zoh", sample_period_s: float = 1e-3,
+                             harmonics: int = 240, points: int = 600) -> float:
+    """Best reduction [%] of a once-per-revolution vibration over all rotation-periodic held commands:
+    100 (1 - min_u max_t |cos(w t) + y_u(t)| ), y_u from the plant's truth (amplifier, modes, dead
+    time) and the hold (``"zoh"`` or ``"linear"``); see the module docstring."""
+    from scipy.optimize import linprog
+    from .spindle_dynamics import RigDynamics
+    n = int(round(60.0 / rpm / sample_period_s))
+    if hold not in ("zoh", "linear") or n < 2 or abs(n * sample_period_s - 60.0 / rpm) > 1e-9:
+        raise PlantConfigError("hold_floor_reduction_pct", "rpm/hold", (rpm, hold),
+                               "'zoh' or 'linear' and a whole number (>= 2) of samples a revolution")
+    dyn = RigDynamics(plant.rig_parameters(), sample_period_s, DEAD_TIME_STEP_S, plant.amplifier_time_constant_s)
+    w = TWO_PI * rpm / 60.0
+    om = np.arange(1, harmonics + 1) * w
+    g = dyn.frequency_response_um_per_v(om / TWO_PI) * np.exp(-1j * om * plant.dead_time_s)
+    g = g * ((1.0 - np.exp(-1j * om * sample_period_s)) / (1j * om * sample_period_s)) ** (1 if hold == "zoh" else 2)
+    t = np.arange(points) * (n * sample_period_s) / points
+    # response to a unit command at sample j of every revolution: U_m = e^{-2 pi i m j / N} / N
+    j = np.arange(n)
+    u_m = np.exp(-2j * math.pi * np.outer(np.arange(1, harmonics + 1), j) / n) / n        # (harmonics, N)
+    r = 2.0 * (np.exp(1j * np.outer(t, om)) @ (g[:, None] * u_m)).real + plant.static_gain_um_per_v / n
+    d = np.cos(w * t)
+    a_ub = np.block([[r, -np.ones((points, 1))], [-r, -np.ones((points, 1))]])
+    res = linprog(np.r_[np.zeros(n), 1.0], A_ub=a_ub, b_ub=np.r_[-d, d], bounds=[(None, None)] * n + [(0, None)],
+                  method="highs")
+    return float(100.0 * (1.0 - res.x[-1]))

@@ -8,7 +8,12 @@ Composition per control period (``step``):
     +  feed table (section 6.4), all on one time base: sample n is at time n * control_period_s.
 
 Lock-step use: ``last_reading`` is sample 0 right after construction; each ``step(V_B, V_D)``
-applies the voltages (zero-order hold) over one control period and returns the next sample.
+applies the voltages over one control period and returns the next sample.  How the driver holds
+a set-point over the period (``SpindleConfig.hold``, ``HOLDS``): ``zoh`` (default) holds it;
+``linear`` ramps from the previous set-point to the new one at the 10 kHz integration step, reaching
+it at the period's end (a causal first-order hold, one period of interpolation delay, as a motion
+controller interpolates buffered set-points): the hold's images above the Nyquist frequency fall
+as sinc^2 instead of sinc.  Physical presets only (Appendix B's model is identified with its hold).
 Push-pull: the controller's single voltage u maps to V_D = +u, V_B = -u (see ``piezo.py``).
 Ground-truth fields (front bearing / cutterhead displacement, true angle) are for simulation
 and tests, not for the controller.  Same config + same seed => bit-identical readings (one
@@ -39,10 +44,11 @@ from .sensors import EddyCurrentSensors, SensorConfig, SpindleEncoder
 from .spindle_dynamics import AppendixBDynamics, PlantConfigError, RigDynamics, RigParameters
 
 __all__ = ["SpindleConfig", "SpindleConfigError", "SimulatedSpindle", "SpindleReading", "PRESETS",
-           "PHYSICAL_PRESETS", "MIN_RPM", "MAX_RPM"]
+           "PHYSICAL_PRESETS", "HOLDS", "MIN_RPM", "MAX_RPM"]
 
 PRESETS = ("rig", "appendix-b", "family")
 PHYSICAL_PRESETS = ("rig", "family")   # RigDynamics, integrated exactly at >= 10 kHz
+HOLDS = ("zoh", "linear")              # the driver's set-point hold over the control period
 MIN_RPM, MAX_RPM = 600.0, 6000.0  # Table 6.2 starts at 600 rpm; 6000 rpm maximum (section 6.5.3)
 TWO_PI = 2.0 * math.pi
 
@@ -97,9 +103,14 @@ class SpindleConfig:
     cutterhead_ratio: float = 1.26       # Table 6.1 mean DTI / sensor ratio
     innovation_std_um: float = 0.0       # appendix-b: e of eq. 6.4 (not given in the thesis)
     plant_seed: int = 0                  # family: which machine (family.draw_family_plant)
+    hold: str = "zoh"                    # the driver's set-point hold (HOLDS, module docstring)
 
     def __post_init__(self):
         _check(self.preset in PRESETS, "preset", self.preset, f"one of {PRESETS}")
+        _check(self.hold in HOLDS, "hold", self.hold, f"one of {HOLDS}")
+        _check(self.hold == "zoh" or self.preset in PHYSICAL_PRESETS, "hold", self.hold,
+               f"'zoh' with preset {self.preset!r} (its identified model includes its hold; 'linear' needs "
+               f"one of {PHYSICAL_PRESETS})")
         ps = self.plant_seed
         _check(isinstance(ps, (int, np.integer)) and not isinstance(ps, bool) and ps >= 0, "plant_seed", ps,
                "an integer >= 0 (draws the machine of preset 'family')")
@@ -238,6 +249,7 @@ class SimulatedSpindle:
         # (rig, family); None = period ends only (appendix-b)
         n_sub = self._dyn.force_substeps if isinstance(self._dyn, RigDynamics) else 0
         self._sub_um = np.zeros((n_sub, 2)) if n_sub else None
+        self._linear = cfg.hold == "linear" and n_sub > 1      # one sub-step: the ramp is the hold itself
         self._sub_frac = np.arange(1, n_sub + 1) / n_sub if n_sub else None
         self._sub_th = np.zeros(n_sub)
         self._sub_cs = np.zeros((n_sub, 2))                  # cos, sin of the sub-step angles
@@ -350,11 +362,17 @@ class SimulatedSpindle:
             if arr is not None and (getattr(arr, "shape", None) != (n_rows, 2) or arr.dtype.kind != "f"):
                 raise SpindleConfigError("SimulatedSpindle.step", name, getattr(arr, "shape", type(arr).__name__),
                                          f"a float array of shape ({n_rows}, 2) (truth_substeps rows)")
-        d1, d2 = self._piezo.command(voltage_b_v, voltage_d_v)
+        if self._linear:
+            d1 = d2 = 0.0
+            drives = self._piezo.command_ramp(voltage_b_v, voltage_d_v)
+        else:
+            d1, d2 = self._piezo.command(voltage_b_v, voltage_d_v)
         th0 = self._frac
         dyn = self._dyn
         sub = self._sub_um if (truth is not None or probes is not None) and self._sub_um is not None else None
         kw = {} if sub is None else {"substeps_um": sub}
+        if self._linear:
+            kw["drives_v"] = drives
         if self._cutting_on:
             fv, fh = self._cutting.forces(th0, self._omega)
             dyn.step(d1, d2, math.cos(th0), math.sin(th0), fv, fh, **kw)

@@ -7,6 +7,10 @@ Signal chain per control period (Hammerstein structure, a common piezo model):
         --[push-pull combination u = (H(V_D) - H(V_B)) / 2]--
         --[dead time, default 1 ms]--> drive [V] --> amplifier lag + mechanics (spindle_dynamics)
 
+``command`` holds each period's command (zero-order hold); ``command_ramp`` interpolates from the
+last command to the new one at every integration sub-step (a driver's linear set-point hold,
+``machine.HOLDS``) and applies the chain above per sub-step.
+
 Choices that matter:
 * Push-pull (sections 6.2, 7.5.3): D pushes up, B down; u = (V_D - V_B) / 2, so V_D = +u, V_B = -u
   gives the single-voltage gain of Table 6.1 and the input of Appendix B.
@@ -157,6 +161,9 @@ class PiezoActuators:
         _require(abs(delay_sub * integration_step_s - config.input_delay_s) < 1e-9, "PiezoConfig", "input_delay_s",
                  config.input_delay_s, f"a multiple of the integration step {integration_step_s} s")
         self.delay_periods, self.input_switch_substep = divmod(delay_sub, n_sub)
+        self.substeps = n_sub
+        self._ramp = np.arange(1, n_sub + 1) / n_sub          # ``command_ramp``: fraction reached per sub-step
+        self._sub_fifo = np.zeros(delay_sub + n_sub)          # drives per sub-step, the dead time at their front
         self._fifo = [0.0] * (self.delay_periods + 2)
         self._hyst = PrandtlIshlinskii(config.hysteresis_pct, config.voltage_limit_v, config.hysteresis_operators)
         self._limit = config.voltage_limit_v
@@ -193,3 +200,17 @@ class PiezoActuators:
         del fifo[0]
         q = self.delay_periods
         return fifo[-2 - q], fifo[-1 - q]
+
+    def command_ramp(self, voltage_b_v, voltage_d_v) -> np.ndarray:
+        """Accept one control period's commands, interpolated linearly from the last accepted ones
+        (the new ones reached at the period's last sub-step); hysteresis and push-pull at every
+        sub-step, then the dead time.  Returns the drive held over each sub-step, shape (substeps,)."""
+        pb, pd = self.applied_b_v, self.applied_d_v
+        vb = self.applied_b_v = self._accept(voltage_b_v, pb)
+        vd = self.applied_d_v = self._accept(voltage_d_v, pd)
+        n, hyst, fifo = self.substeps, self._hyst, self._sub_fifo
+        fifo[:-n] = fifo[n:]
+        for j, f in enumerate(self._ramp.tolist()):
+            hb, hd = hyst.apply((pb + f * (vb - pb), pd + f * (vd - pd)))
+            fifo[fifo.size - n + j] = 0.5 * (hd - hb)            # push-pull, section 6.2
+        return fifo[:n].copy()

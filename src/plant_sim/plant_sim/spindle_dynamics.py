@@ -10,7 +10,8 @@ Both are state-space objects advanced one control period per ``step`` call:
   as printed (Ts = 1 ms, eq. 6.4), push-pull voltage [V] in, front-bearing displacement [um] out.
 
 The drive is piecewise constant within a period (``drive_first_v`` then ``drive_second_v``), which is
-how a fractional dead time enters. Rotating forces (imbalance, eq. 6.3, 3.16/3.18) are a phasor P with
+how a fractional dead time enters; a driver that interpolates its set-points gives one drive per
+sub-step instead (``step(..., drives_v)``). Rotating forces (imbalance, eq. 6.3, 3.16/3.18) are a phasor P with
 F_v = Re(P e^{i theta}), F_h = -Im(P e^{i theta}), integrated exactly through an augmented harmonic
 oscillator. SI units inside the rig model, micrometres at the interface (``PlantDynamics``).
 
@@ -288,6 +289,14 @@ class RigDynamics:
                 g_ij = phi_h_pows[j - 1 - i] @ gam_f
                 self._sub_gv[j - 1, :, i] = g_ij[:, 0]
                 self._sub_gh[j - 1, :, i] = g_ij[:, 1]
+        # per-sub-step drives (a driver that interpolates its set-points, ``machine.HOLDS``): the state
+        # after sub-step i from drive v_j held over sub-step j <= i is Phi(h)^(i - j) Gamma(h) v_j
+        self._sub_in = np.zeros((n_sub, n, n_sub))
+        for i in range(n_sub):
+            for j in range(i + 1):
+                self._sub_in[i, :, j] = (phi_h_pows[i - j] @ gam_h)[:, 0]
+        self._m_in = np.ascontiguousarray(self._sub_in[-1])
+        self._sub_in_flat = self._sub_in.reshape(n_sub * n, n_sub)
         self._g_force_v = np.ascontiguousarray(self._sub_gv[-1])
         self._g_force_h = np.ascontiguousarray(self._sub_gh[-1])
         self._sub_flat = self._sub_m.reshape(n_sub * n, n + 4)
@@ -363,16 +372,21 @@ class RigDynamics:
         self._sub_m[:, :, n + 2:n + 4] = self._phasor.real * s1 + self._phasor.imag * s2
 
     def step(self, drive_first_v, drive_second_v, cos0, sin0, force_v_n=None, force_h_n=None,
-             substeps_um=None) -> None:
+             substeps_um=None, drives_v=None) -> None:
         """One control period.  ``substeps_um``: an (n_sub, 2) array to receive the front-bearing
-        (vertical, horizontal) displacement [um] at the end of every integration sub-step."""
+        (vertical, horizontal) displacement [um] at the end of every integration sub-step.
+        ``drives_v``: an (n_sub,) array of the drive held over each sub-step, in place of the two
+        pieces ``drive_first_v`` / ``drive_second_v`` (which are then ignored)."""
         buf, out, n = self._buf, self._out, self.n_states
-        buf[n] = drive_first_v
-        buf[n + 1] = drive_second_v
+        per_sub = drives_v is not None
+        buf[n] = 0.0 if per_sub else drive_first_v
+        buf[n + 1] = 0.0 if per_sub else drive_second_v
         buf[n + 2] = cos0
         buf[n + 3] = sin0
         if substeps_um is not None:
             z = (self._sub_flat @ buf).reshape(-1, n)
+            if per_sub:
+                z += (self._sub_in_flat @ drives_v).reshape(-1, n)
             if force_v_n is not None:
                 z += self._sub_gv @ np.asarray(force_v_n, dtype=float)
             if force_h_n is not None:
@@ -385,6 +399,8 @@ class RigDynamics:
                 substeps_um[:, 0] = z[:, 1] * 1e6
                 substeps_um[:, 1] = z[:, 3] * 1e6
         np.dot(self._m, buf, out=out)
+        if per_sub:
+            out += self._m_in @ drives_v
         if force_v_n is not None:
             out += self._g_force_v @ force_v_n
         if force_h_n is not None:

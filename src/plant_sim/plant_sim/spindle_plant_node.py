@@ -318,6 +318,9 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                                     "eddy_a_sub_um/eddy_b_sub_um; 0 = one per integration sub-step (10 for rig "
                                     "and family at 1 kHz, none at 10 kHz and for appendix-b); 1 = none (empty "
                                     "arrays)"),
+            "hold": d("hold", "zoh", "the driver's set-point hold over the period: 'zoh' (held) or 'linear' "
+                      "(ramped from the previous set-point to the new one at the integration step, reached "
+                      "at the period's end; rig and family); the controller learns it from its sweep"),
             "mode": d("mode", "lockstep", "'lockstep' (simulated time) or 'realtime' (wall clock); read-only, "
                       "controllers read it to know whether wall time between samples is a fault"),
             "control_rate_hz": d("control_rate_hz", 1000.0, "control rate [Hz], 1000..10000 (rig, family)"),
@@ -430,7 +433,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                 knife_count=len(p["knife_radii_mm"]), knife_radii_mm=tuple(p["knife_radii_mm"]),
                 knife_angles_counts=tuple(p["knife_positions_counts"]), added_imbalance=added,
                 cutting_enabled=p["cutting_forces"], feed=FeedTableConfig(max_speed_mm_s=p["feed_max_mm_s"]),
-                plant_seed=p["plant_seed"], **kwargs)
+                plant_seed=p["plant_seed"], hold=p["hold"], **kwargs)
         except PlantConfigError as exc:
             raise PlantParameterError(f"bad plant parameters: {exc}") from None
 
