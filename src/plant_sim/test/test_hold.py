@@ -76,9 +76,10 @@ def test_images_of_a_held_sinusoid_fall_as_sinc_or_sinc_squared(hold):
     y = np.concatenate(y)                        # 120 points a revolution, whole revolutions
     spec = np.fft.rfft(y) / y.size
     per_rev = y.size // (revs - settle)
-    amp = lambda h: abs(spec[h * (revs - settle)])
-    f = lambda h: abs(m.plant.frequency_response_um_per_v(h * rpm / 60.0)[()])
-    ratio = {h: (amp(h) / f(h)) / (amp(1) / f(1)) for h in (11, 13)}
+    amp = np.abs(spec[np.array([1, 11, 13]) * (revs - settle)])
+    plant = np.abs(m.plant.frequency_response_um_per_v(np.array([1, 11, 13]) * rpm / 60.0))
+    held = amp / plant
+    ratio = {11: held[1] / held[0], 13: held[2] / held[0]}
     power = 1 if hold == "zoh" else 2
     for h, r in ratio.items():
         assert r == pytest.approx((1.0 / h) ** power, rel=0.08), (h, r)
