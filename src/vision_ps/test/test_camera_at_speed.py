@@ -10,7 +10,7 @@ from vision_ps import sample_frames
 from vision_ps.ps_cli import main as planer_ps
 
 FAST = ["--speed-mm-s", "1670", "--fps", "110", "--rows", "128", "--exposure-us", "100", "--strobe-us", "20",
-        "--strobe-overdrive", "5"]
+        "--strobe-overdrive", "10"]
 
 
 def _flat_sim(camera):
@@ -59,7 +59,8 @@ def test_motion_blur_integrates_the_footprint_over_v_t():
 
 
 def test_sample_frames_at_1670_mm_s_reconstructs_with_planer_ps(tmp_path, capsys):
-    """The Guppy PRO F-125 at 128 rows, 110 fps, a 20 us strobe: marks within 0.05 mm, correlation >= 0.98."""
+    """The Guppy PRO F-125 at 128 rows, 110 fps, a 20 us strobe (10x overdrive): marks within 0.05 mm of the
+    2 mm pitch, profile correlation with the truth >= 0.98 (as the 50 mm/s default set-up)."""
     assert sample_frames.main([str(tmp_path)] + FAST) == 0
     printed = capsys.readouterr().out.splitlines()
     assert "overlap 71 %" in printed[3] and "blur 33.4 um" in printed[3]
@@ -83,3 +84,53 @@ def test_sample_frames_refuses_the_30_fps_camera_at_speed_with_the_numbers(tmp_p
     assert "above the 144.7 fps" in capsys.readouterr().err
     assert sample_frames.main([str(tmp_path), "--speed-mm-s", "6000"]) == 2
     assert "expected 0 < v <= 5000" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("speed_mm_s,fps,rows,overdrive,gain_db", [(1670.0, 110.0, 128, 10.0, 14.0),
+                                                              (3300.0, 140.0, 72, 20.0, 8.0)])
+def test_sim_source_and_pair_pipeline_hold_at_speed(speed_mm_s, fps, rows, overdrive, gain_db):
+    """dps_camera's sim source triggered by the feed encoder at speed (Guppy PRO F-125 rates at that many rows,
+    a 20 us strobe), into the pair pipeline: every frame pairs, the stitched profile's marks are the 2 mm of
+    the cut, and every 25 mm of it (half a field of view) correlates with the truth >= 0.98."""
+    from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface
+    from vision_ps import frame_sources as fs
+    from vision_ps.integration import detrend
+    from vision_ps.pair_pipeline import Frame, PairPipeline, PipelineConfig
+    from vision_ps.photometric import correlation
+    surf = simulate_surface(CuttingParams((60.0,), 100.0, 3000.0), revs=120)      # 2 mm marks, 240 mm
+    x, h = resample_uniform(surf, 0.005)
+    params = dict(source="sim", device="0", folder="", encoder_csv="encoders.csv", fps=fps, species="oak",
+                  exposure_s=100e-6, strobe_us=20.0, strobe_overdrive=overdrive, gain_db=gain_db, bits=8, seed=2,
+                  lights=2, zenith_deg=80.0, azimuths_deg=[0.0, 180.0, 150.0], cutterhead_offset_mm=100.0,
+                  width_px=1292, height_px=rows, fov_mm=52.0, trigger_step_counts=0, max_frames=8,
+                  feed_speed_mm_s=speed_mm_s)
+    src = fs.make_frame_source(params)
+    mm_per_count = 0.2425 / (1292 / 52.0)
+    list(src.add_ground_truth(float(x[0]), float(x[1] - x[0]), h))
+    pipe = PairPipeline(PipelineConfig(mm_per_count=mm_per_count, width_px=1292, height_px=rows, bits=8,
+                                       knife_radius_mm=60.0, rpm=3000.0, feed_mm_s=100.0,
+                                       knife_positions_counts=(60,), profile_every_pairs=7))
+    dt = 1e-3                                                # feed samples at 1 kHz
+    frames, profiles = [], []
+    for k in range(400):
+        pos_mm = 105.0 + speed_mm_s * dt * k                 # first view just inside the cut
+        count = int(round(pos_mm / mm_per_count))
+        pipe.on_feed(k, count * mm_per_count, speed_mm_s, mm_per_count)
+        for f in src.on_feed(count, speed_mm_s, mm_per_count):
+            frames.append(f)
+            profiles += pipe.add_frame(Frame(f.image, len(frames) - 1, f.light_index, f.encoder_count,
+                                             f.px_per_mm, f.exposure_s))
+        if src.finished:
+            break
+    assert len(frames) == 8 and src.setup_check.ok and src.counters()["blur_px"] == pytest.approx(
+        speed_mm_s * 20e-6 * 1292 / 52.0, rel=1e-3)
+    assert pipe.pairs == 7 and pipe.skipped["missing_partner"] == 1 and sum(pipe.skipped.values()) == 1
+    assert len(profiles) == 1
+    p = profiles[0]
+    widths = np.asarray(p.measurement.marks.width_mm)
+    assert len(widths) >= 45
+    np.testing.assert_allclose(widths, 2.0, atol=0.05)
+    xs, z = p.x_mm, p.measurement.height
+    corr = [correlation(detrend(z[m]), detrend(np.interp(xs[m], x, h)))
+            for a in np.arange(xs[0], xs[-1] - 25.0, 12.5) if (m := (xs >= a) & (xs < a + 25.0)).any()]
+    assert len(corr) >= 6 and min(corr) >= 0.98

@@ -46,7 +46,7 @@ def test_refuses_the_thesis_camera_at_1670_with_numbers_and_remedies():
     assert "motion blur 1670 um = 41.5 px" in text
     need = 1670.0 * PX_PER_MM / (1292 - 16)
     assert any(f">= {need:.0f} fps" in h for h in c.suggestions)
-    assert any(f"<= {2.0 / PX_PER_MM / 1670.0 * 1e6:.0f} us" in h for h in c.suggestions)   # 48 us
+    assert any("<= 120 us" in h for h in c.suggestions)     # 10 % of 2 mm at 1670 mm/s: 0.2 / 1670 s
     with pytest.raises(cset.SetupError, match="try >= 33 fps"):
         c.raise_if_unworkable()
 
@@ -76,9 +76,13 @@ def test_refuses_exposure_and_strobe_the_camera_cannot_do():
         cset.check_setup(math.nan, cset.CameraSetup())
 
 
-def test_blur_limit_is_where_stated():
-    limit_us = cset.BLUR_LIMIT_PX / PX_PER_MM / 1670.0 * 1e6
-    below = cset.CameraSetup(fps=110.0, exposure_us=100.0, rows=128, strobe_us=0.98 * limit_us)
-    above = cset.CameraSetup(fps=110.0, exposure_us=100.0, rows=128, strobe_us=1.02 * limit_us)
+def test_blur_limit_is_a_tenth_of_the_mark_pitch():
+    limit_us = 0.1 * 2.0 / 1670.0 * 1e6                      # 119.8 us
+    below = cset.CameraSetup(fps=110.0, exposure_us=0.98 * limit_us, rows=128)
+    above = cset.CameraSetup(fps=110.0, exposure_us=1.02 * limit_us, rows=128)
     assert cset.check_setup(1670.0, below).ok
-    assert not cset.check_setup(1670.0, above).ok
+    c = cset.check_setup(1670.0, above)
+    assert not c.ok and "expected <= 200 um (10 % of the 2 mm mark pitch)" in c.problems[0]
+    assert cset.check_setup(1670.0, above, pitch_mm=3.0).ok  # coarser marks tolerate more
+    with pytest.raises(cset.SetupError, match="mark pitch"):
+        cset.check_setup(1670.0, below, pitch_mm=0.0)

@@ -22,6 +22,12 @@ activate without a gap, triggering afresh at the current feed position.  ``autos
 true) configures and activates in the constructor, where a bad parameter is still a ValueError (one line,
 exit 2).
 
+Camera set-up (sim): ``fps``, ``height_px`` (rows read out), ``exposure_s``, ``strobe_us``/``strobe_overdrive``,
+``fov_mm`` and the sensor's frame-time model ``sensor_timing_us`` are checked at configure
+(``camera_setup``: a rate the sensor cannot reach at that many rows is refused, naming its maximum; with
+``feed_speed_mm_s`` > 0 a set-up that cannot take pairs at that speed is refused with the numbers) and at
+each feed speed seen (WARN on /diagnostics with the frame spacing, common columns and blur).
+
 Diagnostics: "dps_camera: camera" on /diagnostics at 1 Hz: the counters, the lifecycle state and the frames
 per second over the report window against ``fps``, WARN beyond ``diagnostics.RATE_TOLERANCE`` for the polled
 sources (device, folder); sim frames follow the feed encoder, so their rate is reported, not judged.
@@ -50,7 +56,7 @@ from planer_tools.ros_params import declare
 from . import camera_sim as cs
 from .albedo import SPECIES
 from .camera_info import OPTICAL_FRAME, camera_info_fields
-from .frame_sources import SOURCES, make_frame_source
+from .frame_sources import GUPPY_TIMING_US, SOURCES, make_frame_source
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG, ps_azimuths_problem
 
 
@@ -187,6 +193,17 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
             "species": d("species", "beech", f"sim: wood species ({', '.join(SPECIES)})"),
             "exposure_s": d("exposure_s", 1e-3, "exposure time [s], 35e-6..1 (Appendix E: 35 us and up)",
                             float_range=(35e-6, 1.0)),
+            "strobe_us": d("strobe_us", 0.0, "sim: light pulse inside the exposure [us] (0: light on through the "
+                           "exposure); blur and signal follow the pulse", float_range=(0.0, 1e6)),
+            "strobe_overdrive": d("strobe_overdrive", 1.0, "sim: strobe peak light over the continuous light, 1..100",
+                                  float_range=(1.0, 100.0)),
+            "feed_speed_mm_s": d("feed_speed_mm_s", 0.0, "sim: feed speed the set-up must take pairs at, checked at "
+                                 "configure (0: checked at each feed speed seen, warning only)"),
+            "mark_pitch_mm": d("mark_pitch_mm", 2.0, "sim: mark pitch the motion blur is judged against (blur <= "
+                               "10 % of it)", float_range=(0.05, 100.0)),
+            "sensor_timing_us": d("sensor_timing_us", list(GUPPY_TIMING_US), "sim: frame time model T = overhead + "
+                                  "rows x line + (lines - rows) x dump, as [overhead_us, line_us, dump_line_us, "
+                                  "lines clocked] (default: the Guppy PRO F-125's)"),
             "gain_db": d("gain_db", 0.0, "sim: camera gain [dB], 0..24.4 (Appendix E)", float_range=(0.0, 24.4)),
             "bits": d("bits", 8, "ADC bits: 8 (mono8) or 12 (12-bit data in mono16)"),
             "seed": d("seed", 0, "sim: noise and wood texture seed, >= 0"),
@@ -226,6 +243,9 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
         for name, most in (("fps", 1000.0), ("fov_mm", 2000.0), ("cutterhead_offset_mm", 5000.0)):
             if not (math.isfinite(p[name]) and 0 < p[name] <= most):
                 raise ValueError(f"parameter {name} = {p[name]}: expected 0 < value <= {most:g}")
+        if not (math.isfinite(p["feed_speed_mm_s"]) and 0 <= p["feed_speed_mm_s"] <= 10000):
+            raise ValueError(f"parameter feed_speed_mm_s = {p['feed_speed_mm_s']}: expected 0..10000 (0: not checked "
+                             "at configure)")
         for name in ("max_frames", "trigger_step_counts", "seed"):
             if p[name] < 0:
                 raise ValueError(f"parameter {name} = {p[name]}: expected >= 0")
@@ -327,7 +347,11 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
         if not self._armed:
             self._send_status(diag.OK, f"inactive (lifecycle): no frames; {message}", values)
             return
-        level = diag.worst(diag.WARN if c["unreadable"] else diag.OK, diag.rate_level(rate_hz, expected_hz, judged))
+        check = getattr(self.frame_source, "setup_check", None)
+        level = diag.worst(diag.WARN if c["unreadable"] or (check is not None and not check.ok) else diag.OK,
+                           diag.rate_level(rate_hz, expected_hz, judged))
+        if check is not None and not check.ok:
+            message = f"camera set-up cannot take pairs at {check.speed_mm_s:g} mm/s ({check.problems[0]}); " + message
         if judged and diag.rate_problem(rate_hz, expected_hz) is not None:
             message = f"frame rate {rate_hz:.1f} fps, expected {expected_hz:g} fps; " + message
         self._send_status(level, message, values)

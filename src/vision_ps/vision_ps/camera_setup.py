@@ -10,8 +10,11 @@ along the feed F over W columns, S_R = W / F px/mm):
   of k = 1 or c frames) overlap by W - (k + 1) d columns; below 8 columns the workpiece is covered with gaps
   (reported, not refused: a single pair still measures its marks);
 * motion blur: b = v t (t = strobe duration if strobed, else the exposure), in mm and S_R b px (section
-  4.6.2); refused above ``BLUR_LIMIT_PX`` = 2 px: blur is a box of b px along the feed, and beyond 2 px it is
-  wider than the 0.05 mm (1.2 px at 24.85 px/mm) to which mark widths are to be measured;
+  4.6.2); refused above ``BLUR_LIMIT_PITCH`` = 10 % of the mark pitch P (``pitch_mm``, default 2 mm, the
+  pitch of the Table 8.7 runs).  Blur is a box of width b along the feed: on a train of circular-arc marks
+  it leaves the widths (cusp to cusp, symmetric) but lowers the cusps by about b / P of the mark height
+  (10 %: the tolerance the mark heights are held to) while the profile still correlates >= 0.999 with the
+  sharp one (0.99 at b = P / 4);
 * light: the signal scales with the light's duration (times the strobe's overdrive, the peak over the
   continuous light an LED driver allows for short pulses); reported relative to the 1 ms continuous default,
   with the gain that would restore the level (the shot/read noise model of ``camera_sim`` then sets the
@@ -30,9 +33,10 @@ import math
 from dataclasses import dataclass, field
 
 __all__ = ["SensorTiming", "GUPPY_PRO_F125", "CameraSetup", "SetupCheck", "SetupError", "check_setup",
-           "BLUR_LIMIT_PX", "MIN_COMMON_PX", "MIN_STITCH_PX", "REFERENCE_LIGHT_S"]
+           "BLUR_LIMIT_PITCH", "DEFAULT_PITCH_MM", "MIN_COMMON_PX", "MIN_STITCH_PX", "REFERENCE_LIGHT_S"]
 
-BLUR_LIMIT_PX = 2.0       # motion blur v t above this is refused (module docstring)
+BLUR_LIMIT_PITCH = 0.1   # motion blur v t above this fraction of the mark pitch is refused (module docstring)
+DEFAULT_PITCH_MM = 2.0   # mark pitch the blur is judged against unless told
 MIN_COMMON_PX = 16        # common columns a pair needs (validation.validate_frame's min_overlap_px)
 MIN_STITCH_PX = 8         # common columns successive pairs need to be stitched (pair_pipeline's 8 samples)
 REFERENCE_LIGHT_S = 1e-3  # the default continuous 1 ms exposure the light level is compared with
@@ -141,6 +145,7 @@ class SetupCheck:
     stitch_px: float           # columns successive pairs share (W - (k + 1) d, module docstring)
     blur_mm: float             # v t
     blur_px: float
+    blur_limit_mm: float       # BLUR_LIMIT_PITCH x pitch
     light_ratio: float         # light per frame over the 1 ms continuous reference
     gain_db_needed: float      # gain restoring the reference level (may exceed MAX_GAIN_DB)
     problems: tuple[str, ...]
@@ -154,11 +159,13 @@ class SetupCheck:
         s = self.setup
         light = f"strobe {s.strobe_us:g} us x{s.strobe_overdrive:g}" if s.strobe_us else f"exposure {s.exposure_us:g} us"
         gain = f"{self.gain_db_needed:.1f} dB gain for the 1 ms level" if self.gain_db_needed > 0 else "no gain needed"
+        if self.gain_db_needed > MAX_GAIN_DB:
+            gain += f" (beyond the camera's {MAX_GAIN_DB:g} dB: a brighter or overdriven light, or a darker image)"
         return (f"camera set-up at {self.speed_mm_s:g} mm/s: {s.fps:g} fps, {s.rows} rows (max "
                 f"{s.timing.max_fps(s.rows):.1f} fps), {light}; frames {self.spacing_mm:.2f} mm apart (D = "
                 f"{self.shift_px:.1f} px), overlap {100 * self.frame_overlap:.0f} % ({self.common_px} columns), "
                 f"{self._stitch_words()}; blur {1e3 * self.blur_mm:.1f} um = "
-                f"{self.blur_px:.2f} px (limit {BLUR_LIMIT_PX:g}); light x{self.light_ratio:.3g} of 1 ms, {gain}")
+                f"{self.blur_px:.2f} px (limit {1e3 * self.blur_limit_mm:.0f} um); light x{self.light_ratio:.3g} of 1 ms, {gain}")
 
     def _stitch_words(self) -> str:
         if self.stitch_px >= MIN_STITCH_PX:
@@ -173,8 +180,11 @@ class SetupCheck:
         return self
 
 
-def check_setup(speed_mm_s: float, setup: CameraSetup, blur_limit_px: float = BLUR_LIMIT_PX) -> SetupCheck:
-    """Frame spacing, overlap and blur of ``setup`` at ``speed_mm_s``; problems and what would work."""
+def check_setup(speed_mm_s: float, setup: CameraSetup, pitch_mm: float = DEFAULT_PITCH_MM) -> SetupCheck:
+    """Frame spacing, overlap and blur of ``setup`` at ``speed_mm_s`` (blur judged against marks of
+    ``pitch_mm``); problems and what would work."""
+    if not (isinstance(pitch_mm, (int, float)) and math.isfinite(pitch_mm) and pitch_mm > 0):
+        raise SetupError(f"mark pitch {pitch_mm!r} mm: expected a finite value > 0")
     if not (isinstance(speed_mm_s, (int, float)) and math.isfinite(speed_mm_s) and speed_mm_s >= 0):
         raise SetupError(f"feed speed {speed_mm_s!r} mm/s: expected a finite value >= 0")
     own = setup.problems()
@@ -195,16 +205,18 @@ def check_setup(speed_mm_s: float, setup: CameraSetup, blur_limit_px: float = BL
     if common < MIN_COMMON_PX:
         problems.append(f"frames {spacing:.1f} mm apart at {v:g} mm/s and {s.fps:g} fps: the {s.fov_mm:g} mm field "
                         f"leaves {common} common columns; expected >= {MIN_COMMON_PX} for a pair")
-    if blur_px > blur_limit_px:
+    blur_limit_mm = BLUR_LIMIT_PITCH * pitch_mm
+    if blur_mm > blur_limit_mm:
         problems.append(f"motion blur {1e3 * blur_mm:.0f} um = {blur_px:.1f} px ({s.light_us:g} us at {v:g} mm/s); "
-                        f"expected <= {blur_limit_px:g} px")
+                        f"expected <= {1e3 * blur_limit_mm:.0f} um ({100 * BLUR_LIMIT_PITCH:g} % of the "
+                        f"{pitch_mm:g} mm mark pitch)")
     if v > 0 and common < MIN_COMMON_PX:
         need_fps = v * ppm / (width - MIN_COMMON_PX)
         rows = t.rows_for_fps(need_fps)
         hints.append(f">= {need_fps:.0f} fps (half-field overlap at {2 * v / s.fov_mm:.0f} fps)"
                      + (f", possible with <= {rows} rows" if rows else f", beyond the {t.name} at any ROI"))
-    if v > 0 and blur_px > blur_limit_px:
-        longest_us = blur_limit_px / ppm / v * 1e6
+    if v > 0 and blur_mm > blur_limit_mm:
+        longest_us = blur_limit_mm / v * 1e6
         hints.append(f"a strobe or exposure <= {longest_us:.0f} us")
-    return SetupCheck(v, s, spacing, shift, 1.0 - spacing / s.fov_mm, common, stitch, blur_mm, blur_px, light,
-                      gain_needed, tuple(problems), tuple(hints))
+    return SetupCheck(v, s, spacing, shift, 1.0 - spacing / s.fov_mm, common, stitch, blur_mm, blur_px,
+                      blur_limit_mm, light, gain_needed, tuple(problems), tuple(hints))

@@ -1,7 +1,10 @@
 """Where the ``dps_camera`` node's frames come from: one interface, three sources (thesis 4.6.1).
 
 - ``SimFrameSource``: the camera simulation looking at the ground truth, stitched into a growing scene
-  (``SceneTrack``).  Hardware triggering: one trigger every ``trigger_step_counts`` counts (0: the fewest
+  (``SceneTrack``).  Its set-up (frame rate, rows, exposure, strobe, sensor timing) is checked when it is
+  made (``camera_setup``: refused if the sensor cannot do it, or cannot take pairs at the parameter
+  ``feed_speed_mm_s`` when given) and again at every feed speed seen (a warning, and the numbers in the
+  counters).  Hardware triggering: one trigger every ``trigger_step_counts`` counts (0: the fewest
   that keep frames a frame period apart, ``camera_sim.trigger_step_counts``); a frame carries the exact
   count it was triggered at, so lost feed samples delay frames but never misplace them.  A trigger whose
   view (mid-exposure table ``count * mm/count + v (latency + exposure / 2)``, widened by the blur) is not
@@ -23,6 +26,7 @@ frames) and the ground truth as before; ``resume`` restarts triggering.  No ROS.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import logging
 import math
 import os
@@ -32,13 +36,16 @@ from collections.abc import Iterable, Iterator
 import cv2
 import numpy as np
 
+from . import camera_setup as setup_mod
 from . import camera_sim as cs
 
-__all__ = ["SOURCES", "CSV_COLUMNS", "FrameSource", "SimFrameSource", "DeviceFrameSource", "FolderFrameSource",
+__all__ = ["SOURCES", "CSV_COLUMNS", "GUPPY_TIMING_US", "FrameSource", "SimFrameSource", "DeviceFrameSource", "FolderFrameSource",
            "make_frame_source"]
 
 SOURCES = ("sim", "device", "folder")
 CSV_COLUMNS = ("file", "encoder_count", "light_index")
+_G = setup_mod.GUPPY_PRO_F125
+GUPPY_TIMING_US = (_G.overhead_us, _G.line_us, _G.dump_line_us, float(_G.rows_total))   # sensor_timing_us default
 
 
 class FrameSource:
@@ -115,7 +122,9 @@ class SimFrameSource(FrameSource):
     stamp_by = "trigger"
 
     def __init__(self, camera=None, lights=None, *, species="beech", gain_db: float = 0.0, seed: int = 0,
-                 view_offset_mm: float = 100.0, fps: float = 30.0, trigger_step_counts: int = 0, **common):
+                 view_offset_mm: float = 100.0, fps: float = 30.0, trigger_step_counts: int = 0,
+                 timing: setup_mod.SensorTiming | None = None,
+                 mark_pitch_mm: float = setup_mod.DEFAULT_PITCH_MM, **common):
         super().__init__(camera, lights, **common)
         self.gain_db = gain_db
         self.seed = int(seed)
@@ -127,12 +136,24 @@ class SimFrameSource(FrameSource):
                                        gain_db=gain_db, seed=self.seed)
         except cs.CameraSimError as exc:
             raise ValueError(f"camera simulation: {exc}") from None
+        self.setup = setup_mod.CameraSetup(fps=float(fps), exposure_us=self.exposure_s * 1e6,
+                                           rows=self.camera.height_px, strobe_us=self.camera.strobe_us,
+                                           strobe_overdrive=self.camera.strobe_overdrive,
+                                           width_px=self.camera.width_px, fov_mm=self.camera.fov_mm, lights=self.cycle,
+                                           timing=timing or setup_mod.GUPPY_PRO_F125)
+        self.mark_pitch_mm = float(mark_pitch_mm)   # the blur is judged against marks this far apart
+        self.setup_check = None         # check_setup at the latest feed speed (``_check_speed``)
         self.sim = None                 # made with the feed encoder's calibration (``_ensure_sim``)
         self.next_trigger = None
         self._feed = None               # (position_counts, speed_mm_s) of the latest feed sample
 
     def counters(self) -> dict:
-        return {**super().counters(), "ground_truth_gaps": self.track.resets}
+        out = {**super().counters(), "ground_truth_gaps": self.track.resets}
+        c = self.setup_check
+        if c is not None:
+            out.update(setup_ok=c.ok, frame_spacing_mm=round(c.spacing_mm, 3), pair_common_px=c.common_px,
+                       blur_px=round(c.blur_px, 3))
+        return out
 
     def add_ground_truth(self, start_mm, spacing_mm, heights_um):
         try:
@@ -167,6 +188,17 @@ class SimFrameSource(FrameSource):
     def resume(self):
         self.next_trigger = None
 
+    def _check_speed(self, speed_mm_s: float) -> None:
+        """The set-up check (``camera_setup``) at this feed speed, redone after a 10 % change of speed and
+        logged when it turns unworkable; the latest result is ``setup_check`` (reported on /diagnostics)."""
+        last = self.setup_check
+        if last is not None and abs(speed_mm_s - last.speed_mm_s) <= 0.1 * max(last.speed_mm_s, 1e-9):
+            return
+        self.setup_check = setup_mod.check_setup(speed_mm_s, self.setup, self.mark_pitch_mm)
+        if not self.setup_check.ok and (last is None or last.ok):
+            self.log.warning(f"camera set-up cannot take pairs at {speed_mm_s:g} mm/s: "
+                             f"{'; '.join(self.setup_check.problems)}; try {'; '.join(self.setup_check.suggestions)}")
+
     def _ensure_sim(self, mm_per_count: float):
         """The camera sim with the feed encoder's calibration (frames carry its counts)."""
         if not (math.isfinite(mm_per_count) and mm_per_count > 0):
@@ -175,8 +207,7 @@ class SimFrameSource(FrameSource):
         px_per_count = mm_per_count * cam.px_per_mm
         if self.sim is not None and math.isclose(self.sim.camera.px_per_count, px_per_count, rel_tol=1e-12):
             return
-        self.camera = cs.CameraConfig(width_px=cam.width_px, height_px=cam.height_px, fov_mm=cam.fov_mm,
-                                      bits=cam.bits, px_per_count=px_per_count)
+        self.camera = dataclasses.replace(cam, px_per_count=px_per_count)
         self.sim = cs.CameraSim(None, self.camera, self.lights, view_offset_mm=self.view_offset_mm,
                                 seed=self.seed + 1)
 
@@ -188,13 +219,17 @@ class SimFrameSource(FrameSource):
         if not speed > 0:
             return  # the trigger counts forward feed only (stopped or reversing: no frames)
         exposure = self.exposure_s
+        cam = self.camera
+        lit_s = cam.strobe_us * 1e-6 if cam.strobe_us else exposure        # what the image integrates
+        lit_mid_s = cam.strobe_delay_us * 1e-6 + lit_s / 2.0 if cam.strobe_us else exposure / 2.0
+        self._check_speed(speed)
         step = self.trigger_step or cs.trigger_step_counts(speed, self.camera, 1.0 / self.fps)
         if self.next_trigger is None:
             self.next_trigger = int(position)
         while self.next_trigger <= position and not self.finished:
             count = self.next_trigger
-            mid = count * self.camera.mm_per_count + speed * (self.camera.trigger_latency_s + exposure / 2.0)
-            lo, hi = self.sim.view_range_mm(mid, speed * exposure)
+            mid = count * cam.mm_per_count + speed * (cam.trigger_latency_s + lit_mid_s)
+            lo, hi = self.sim.view_range_mm(mid, speed * lit_s)
             first, last = self.track.coverage_mm
             if lo < first:
                 self.triggers_out_of_view += 1
@@ -312,13 +347,37 @@ class FolderFrameSource(FrameSource):
 
 def make_frame_source(p, logger=None) -> FrameSource:
     """The source named by ``p["source"]``, set up from ``p``, the dps_camera parameters by name."""
-    camera = cs.CameraConfig(width_px=p["width_px"], height_px=p["height_px"], fov_mm=p["fov_mm"], bits=p["bits"])
+    camera = cs.CameraConfig(width_px=p["width_px"], height_px=p["height_px"], fov_mm=p["fov_mm"], bits=p["bits"],
+                             fps=p["fps"], exposure_us=p["exposure_s"] * 1e6, strobe_us=p.get("strobe_us", 0.0),
+                             strobe_overdrive=p.get("strobe_overdrive", 1.0))
     lights = cs.LightConfig(zenith_deg=p["zenith_deg"], azimuths_deg=tuple(p["azimuths_deg"]))
     common = dict(cycle=p["lights"], exposure_s=p["exposure_s"], max_frames=p["max_frames"], logger=logger)
     if p["source"] == "sim":
-        return SimFrameSource(camera, lights, species=p["species"], gain_db=p["gain_db"], seed=p["seed"],
-                              view_offset_mm=p["cutterhead_offset_mm"], fps=p["fps"],
-                              trigger_step_counts=p["trigger_step_counts"], **common)
+        try:
+            camera.validate()
+        except cs.CameraSimError as exc:
+            raise ValueError(f"camera: {exc}") from None
+        timing = setup_mod.GUPPY_PRO_F125
+        t = [float(v) for v in p.get("sensor_timing_us", GUPPY_TIMING_US)]
+        if t != list(GUPPY_TIMING_US):
+            if len(t) != 4 or not all(math.isfinite(v) and v >= 0 for v in t) or t[3] < p["height_px"]:
+                raise ValueError(f"parameter sensor_timing_us = {t}: expected [overhead, line, dump line, lines "
+                                 f"clocked] in us (>= 0; lines >= height_px {p['height_px']})")
+            timing = setup_mod.SensorTiming(name="the sensor_timing_us model", overhead_us=t[0], line_us=t[1],
+                                            dump_line_us=t[2], rows_total=int(t[3]), rows_max=int(t[3]))
+        src = SimFrameSource(camera, lights, species=p["species"], gain_db=p["gain_db"], seed=p["seed"],
+                             view_offset_mm=p["cutterhead_offset_mm"], fps=p["fps"],
+                             trigger_step_counts=p["trigger_step_counts"], timing=timing,
+                             mark_pitch_mm=p.get("mark_pitch_mm", setup_mod.DEFAULT_PITCH_MM), **common)
+        if problems := src.setup.problems():
+            raise ValueError("camera set-up: " + "; ".join(problems))
+        if p.get("feed_speed_mm_s", 0.0) > 0:
+            try:
+                src.setup_check = setup_mod.check_setup(p["feed_speed_mm_s"], src.setup,
+                                                        src.mark_pitch_mm).raise_if_unworkable()
+            except setup_mod.SetupError as exc:
+                raise ValueError(f"camera set-up at feed_speed_mm_s {p['feed_speed_mm_s']:g}: {exc}") from None
+        return src
     if p["source"] == "device":
         return DeviceFrameSource(p["device"], camera, lights, **common)
     if p["source"] == "folder":

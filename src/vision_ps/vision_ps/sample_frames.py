@@ -60,7 +60,7 @@ def write_frames(out: pathlib.Path, species: str = "oak", frames: int = 3, speed
     from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface
     setup = setup_mod.CameraSetup(fps=fps, exposure_us=exposure_us, rows=rows, strobe_us=strobe_us,
                                   strobe_overdrive=strobe_overdrive, lights=min(frames, 3))
-    check = setup_mod.check_setup(speed_mm_s, setup).raise_if_unworkable()
+    check = setup_mod.check_setup(speed_mm_s, setup, pitch_mm).raise_if_unworkable()
     if gain_db is None:
         gain_db = min(check.gain_db_needed, setup_mod.MAX_GAIN_DB)
     cam = camera_for(setup)
