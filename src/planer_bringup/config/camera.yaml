@@ -3,7 +3,9 @@
 #   --params-file .../table_8_7_machine.yaml --params-file .../camera.yaml
 /**:
   ros__parameters:
-    height_px: 256                 # image rows: the camera renders them, the pipeline expects them
+    height_px: 256                 # image rows: the camera renders them, the pipeline expects them; the Guppy
+                                   # PRO F-125 reads 256 rows at up to 81.2 fps (128: 114.8), which dps_camera
+                                   # checks against its fps (vision_ps.camera_setup)
     cutterhead_offset_mm: 150.0    # camera axis downstream of the cutterhead axis (registration)
 dps_camera:
   ros__parameters:
