@@ -28,7 +28,7 @@ run-out (``observable_vibration``). The limits, and the pipeline step by step:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -446,6 +446,8 @@ def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
         elif error_um == 0:
             pre_notes.append("the run-outs' error is not stated: the detection limit takes them as exact")
     d = decide(final, bank, runouts_known=bool(removed), gauge_um=gauge)
+    if removed and analysis.radius_mm is not None and final.marks.visible_knives() < 3:
+        d = _envelope_decision(d, analysis, final, np.asarray(removed), gauge, pre_notes, float(probe_amplitude_um))
     if removed and final.marks.visible_knives() < 3 and d.vibration_class in ("once_per_rev", "twice_per_rev"):
         pre_notes.append(f"only {final.marks.visible_knives()} knives leave marks: their levels (one per knife) do "
                          "not fix an integer-per-revolution vibration's amplitude and phase (three unknowns); "
@@ -472,6 +474,49 @@ def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
                      float(round(confidence, 3)), d.network_class, tuple(notes), final,
                      raw_confidence=float(raw), surface_amplitude_um=surface_um, removed_offset_um=removed,
                      detection_limit_um=d.detection_limit_um)
+
+
+def _envelope_decision(d: Diagnosis, analysis: Analysis, final: Analysis, offsets_um, gauge: dict,
+                       notes: list, probe_um: float = math.nan) -> Diagnosis:
+    """With known run-outs but fewer than three knives leaving marks: the class and amplitude from the
+    lower-envelope fit (``envelope_fit.py``) of the measured profile with every pass at its knife's known
+    run-out, so the passes cut away count too (they must stay above the envelope).  The rate whose fit
+    leaves at most half the rms residual of every other fitted rate is taken, if its amplitude reaches the
+    detection limit; otherwise ``d`` stands.  At the Nyquist rate the fitted amplitude is the visible part
+    A |cos(phase)| only (``fit_envelope(nyquist=True)``).
+
+    Confidence: the fit is one witness, and with two knives' marks the rates overlap (on four knives a
+    once-per-rev sinusoid also places two levels and the hidden passes' bounds), so its raw score is the
+    lowest tier unless the probes see the same once-per-rev amplitude (within ``DISAGREEMENT_RATIO``): then
+    two witnesses agree, the "two of three" tier."""
+    guess = max(d.amplitude_um, d.surface_amplitude_um if math.isfinite(d.surface_amplitude_um) else 0.0, 1.0)
+    fits = {}
+    for c in VIBRATION_CLASSES:
+        amp, rms = fit_envelope(analysis.x_mm, analysis.height_um, analysis.marks, PER_REV[c], analysis.feed_mm_s,
+                                analysis.rpm, analysis.radius_mm, guess, offsets_um=offsets_um, nyquist=True)
+        if math.isfinite(amp) and math.isfinite(rms):
+            fits[c] = (amp, rms)
+    if len(fits) < 2:
+        return d
+    ranked = sorted(fits, key=lambda c: fits[c][1])
+    best, second = ranked[0], ranked[1]
+    amp, rms = fits[best]
+    limit = _limit(final.fits_um, final.marks, PER_REV[best], gauge)
+    text = ", ".join(f"{c} {fits[c][0]:.2f} um (rms {fits[c][1]:.2f})" for c in ranked)
+    if rms > 0.5 * fits[second][1] or amp < limit:
+        notes.append(f"lower-envelope fits with the known run-outs ({text}) do not single out a rate above the "
+                     f"detection limit ({limit:.2f} um): the marks' diagnosis stands")
+        return d
+    nyq = abs(PER_REV[best] - 0.5 * analysis.knives) < 1e-9
+    notes.append(f"class and amplitude from the lower-envelope fit of the profile with the known run-outs ({text}): "
+                 "it uses the passes cut away as well; the passes cut away only bound the amplitude from below"
+                 + ("; at the Nyquist rate the amplitude is the visible A|cos(phase)|" if nyq else ""))
+    agree = (best == "once_per_rev" and math.isfinite(probe_um) and probe_um >= cond.PROBE_DETECTION_UM
+             and cond.compare_amplitudes(amp, probe_um) is None)
+    raw = RAW_TIERS[2] if agree else RAW_TIERS[0]
+    return replace(d, vibration_class=best, per_rev=PER_REV[best], amplitude_um=float(amp),
+                   surface_amplitude_um=float(amp) if best == "once_per_rev" else d.surface_amplitude_um,
+                   raw_confidence=raw, confidence=raw, detection_limit_um=float(limit))
 
 
 def detection_limit_um(fit, count: int, gauge_um: float = 0.0, scatter_rms_um: float | None = None) -> float:
@@ -550,7 +595,10 @@ def decide(a: Analysis, bank: NetworkBank, runouts_known: bool = False, gauge_um
     slow = [i for i, (rate, n_p, _) in enumerate(a.imf_rates)
             if math.isfinite(rate) and rate < _WAVINESS_RATE_FRACTION * n and n_p >= 0.5]
     big = max(slow, key=lambda i: a.imf_rates[i][2]) if slow else None
-    from_imf = (not detected and big is not None
+    # Not after known run-outs are removed: the rebuilt profile lacks the passes cut away, so its cusps carry
+    # their gaps (a once-per-rev pattern of the knife order); the lower-envelope fit with the run-outs models
+    # them instead (``diagnose``).
+    from_imf = (not runouts_known and not detected and big is not None
                 and classify_per_rev(a.imf_rates[big][0]) is not None
                 and a.imf_rates[big][2] >= max(DETECTION_THRESHOLD_UM, _EMD_NOISE_FACTOR * a.noise_um,
                                                gauge.get(PER_REV[classify_per_rev(a.imf_rates[big][0])], 0.0))

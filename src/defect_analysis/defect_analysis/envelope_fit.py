@@ -32,7 +32,8 @@ _RIDGE = 0.01  # [um per sample^0.5] ridge on (a, b): sqrt(n) * 0.01 um of rms p
 
 
 def fit_envelope(x_mm, height_um, marks: Marks, per_rev: float, feed_mm_s: float, rpm: float,
-                 radius_mm: float, amplitude_guess_um: float, offsets_um=None) -> tuple[float, float]:
+                 radius_mm: float, amplitude_guess_um: float, offsets_um=None,
+                 nyquist: bool = False) -> tuple[float, float]:
     """(amplitude_um, rms residual_um) of the lower-envelope model of the module docstring.
 
     Parameters
@@ -49,6 +50,9 @@ def fit_envelope(x_mm, height_um, marks: Marks, per_rev: float, feed_mm_s: float
         Start of the fit (the IMF's amplitude).
     offsets_um : sequence of float, optional
         Per slot, how much deeper the slot's knife cuts (known effective run-out).
+    nyquist : bool
+        Fit at the Nyquist rate too: there the passes alternate by +-A cos(phase), so the amplitude is that
+        visible part only (a lower bound), but the residual still says how well the rate explains the profile.
 
     Returns
     -------
@@ -59,7 +63,7 @@ def fit_envelope(x_mm, height_um, marks: Marks, per_rev: float, feed_mm_s: float
     z = np.asarray(height_um, float)
     n, p = marks.knives, marks.pitch_mm
     folded = abs(per_rev - n * round(per_rev / n))
-    if marks.count == 0 or x.size < 8 or folded < 1e-9 or abs(folded - 0.5 * n) < 1e-9:
+    if marks.count == 0 or x.size < 8 or folded < 1e-9 or (abs(folded - 0.5 * n) < 1e-9 and not nyquist):
         return math.nan, math.nan
     omega = 2 * math.pi * rpm / 60.0
     r_eff_mm = radius_mm * (1 + feed_mm_s / (radius_mm * omega)) ** 2

@@ -189,3 +189,27 @@ def test_a_measurement_given_apart_from_the_reference_is_removed_even_without_co
     assert list(K.effective_runouts_um(r, True, [0.0, -1.0, 0.0, 0.0], measured_um=r)) == [0.0, -1.0, 0.0, 0.0]
     with pytest.raises(ValueError, match="3 values for 4 knives"):
         K.effective_runouts_um(zero, False, measured_um=r[:3])
+
+
+def test_two_knives_leaving_marks_the_envelope_with_the_known_runouts_decides_and_the_probes_vouch():
+    """The demo's uncancelled step geometry (Table 8.7 knives at 1 mm pitch, 6.25 um once per revolution): two
+    knives leave marks, so their levels cannot fix the imbalance; the lower envelope of every pass, each at its
+    knife's gauge reading (off by up to 2 um here), uses the hidden passes too.  One witness: the lowest tier,
+    raised when the probes see the same amplitude."""
+    gauge_um = np.array([0.0, -11.0, 0.0, 0.0])         # the dial gauge's reading of seed 0
+    params = ecat.CuttingParams(tuple(60.0 + TABLE_8_7_UM * 1e-3), 200.0, 3000.0, 6.25, 1.0, 1.0)
+    s = ecat.simulate_surface(params, revs=6)
+    x, z = ecat.resample_uniform(s, 0.01, exact=False)
+    z = z + np.random.default_rng(0).normal(0, 0.2, z.size)
+    t = s.mark_table
+    assert len(s.visible_knives) == 2
+
+    def run(probe_um):
+        return D.diagnose(x, z, 4, 3000.0, 200.0, 60.0, knife_runouts_um=gauge_um, runout_error_um=2.5,
+                          runout_reference_knife=0, probe_amplitude_um=probe_um,
+                          knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife - 1))
+    alone, vouched = run(math.nan), run(5.5)
+    for d in (alone, vouched):
+        assert d.vibration_class == "once_per_rev" and d.amplitude_um == pytest.approx(6.25, rel=0.25)
+        assert any("lower-envelope fit of the profile with the known run-outs" in n for n in d.notes)
+    assert alone.raw_confidence == D.RAW_TIERS[0] < vouched.raw_confidence == D.RAW_TIERS[2]
