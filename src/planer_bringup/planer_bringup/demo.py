@@ -11,7 +11,8 @@
    until converged, then the exact run-outs for comparison.
 4. Vibration through the graph (``machine_graph.run_graph_vibration``): 735 g mm imbalance at 3000 rpm,
    zero_controller against lqg_controller with a zero run-out reference (imbalance vibration only):
-   defect_classifier's diagnosis of the camera's profile beside the cutterhead's true vibration (plant).
+   defect_classifier's diagnosis of the camera's profile (the dial gauge's run-outs removed from its marks) beside
+   the cutterhead's true vibration (plant).
 Writes out/demo.json, out/report.md and its PNG figures; prints a summary table.
 """
 import json
@@ -62,7 +63,7 @@ def vibration():
         label = "controlled" if controlled else "uncontrolled"
         print(f" {label}: " + ("runout_reference (zero run-outs: imbalance only) + lqg_controller" if controlled
                                else "zero_controller")
-              + " with the plant, camera, pipeline and classifier, lock-step over DDS")
+              + " with the plant, camera, pipeline and classifier (given the dial gauge's readings), lock-step over DDS")
         r = run_graph_vibration(controlled, rpm, 200.0, imbalance_g_mm, progress=True)
         curves[label] = r.pop("_curve")
         results[label] = r

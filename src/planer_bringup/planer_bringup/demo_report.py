@@ -127,12 +127,16 @@ def diagnosis_text(d) -> str:
     parts.append(f"{d['amplitude_um']} um")
     if d.get("confidence") is not None:
         parts.append(f"confidence {d['confidence']}")
+    if d.get("detection_limit_um") is not None:
+        parts.append(f"detection limit {d['detection_limit_um']} um")
     return ", ".join(parts)
 
 
 def _caveats(d) -> list:
-    """The classifier's own notes on what it could not separate in this profile."""
-    return [n for n in (d or {}).get("notes", []) if "cannot" in n or "only" in n]
+    """The classifier's own notes on what it could not separate in this profile, its detection limit's and the
+    probes' findings."""
+    return [n for n in (d or {}).get("notes", []) if any(w in n for w in ("cannot", "only", "detection limit",
+                                                                         "contradict"))]
 
 
 def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
@@ -214,8 +218,12 @@ def write_report(s: dict, out: pathlib.Path) -> pathlib.Path:
         f"knives' run-outs (Table 8.7: {vib['controlled']['true_runout_um']} um) uncompensated and the table "
         "compares the imbalance cancellation alone; the compensated surface is the cutting section's.",
         "The camera sees the run-outs and the imbalance in one surface (with cancellation, the run-outs alone). An",
-        "integer number of oscillations per revolution gives every knife a fixed offset, so the classifier cannot",
-        "tell the two apart: its class describes the combined pattern, not the imbalance alone. Its notes:",
+        "integer number of oscillations per revolution gives every knife a fixed offset, so on the surface alone the",
+        "two look alike; the classifier is given the dial gauge's readings "
+        f"({vib['controlled'].get('static_measurement', {}).get('measured_runout_um', '-')} um) apart from the",
+        "controller's reference and removes them from the marks before diagnosing. What the gauge's error (+-"
+        f"{vib['controlled'].get('static_measurement', {}).get('max_error_um', '-')} um per knife) can leave on the",
+        "marks is its detection limit: a pattern below it is diagnosed none (docs/diagnosis.md). Its notes:",
         *[f"- {n}" for n in sorted(set(_caveats(vib["uncontrolled"]["diagnosis"])
                                        + _caveats(vib["controlled"]["diagnosis"])))],
         "",

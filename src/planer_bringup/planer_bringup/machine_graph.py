@@ -38,7 +38,7 @@ from .graph_runner import GraphError, NodeSpec, _Graph
 from .quality import mean_width_per_knife, surface_quality
 
 __all__ = ["NodeSpec", "graph_nodes", "cutting_graph_nodes", "run_graph_cutting", "run_graph_cutting_imbalance",
-           "run_graph_secondary_loop", "run_graph_vibration", "GraphError", "diagnosis_fields", "stretch_diagnosis",
+           "run_graph_secondary_loop", "run_graph_vibration", "GraphError", "classifier_parameters", "diagnosis_fields", "stretch_diagnosis",
            "stretch_samples", "once_per_rev_um", "true_vibration"]
 
 TWO_PI = 2.0 * math.pi
@@ -56,7 +56,7 @@ DIAGNOSIS_WAIT_S = 300.0          # wall time for defect_classifier to diagnose 
 def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, corrector: bool = False,
                 max_speed: float = 0.0, imbalance_g_mm: float = 0.0, controller: str = "lqg",
                 machine: str = machine_config.TABLE_8_7_MACHINE, imbalance_angle_rad: float = 0.0,
-                truth_log_path: str = "") -> list:
+                truth_log_path: str = "", classifier_params: dict | None = None) -> list:
     """The node set of the cutting graph: the machine's parameter files, the camera set up for the feed.
 
     Every node gets ``--params-file`` ``machine`` (the cutterhead: ``config/table_8_7_machine.yaml`` by
@@ -67,7 +67,8 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
     ``imbalance_g_mm``: added imbalance at 35 mm (0 = none) at spindle angle ``imbalance_angle_rad``;
     ``controller``: ``"lqg"`` (runout_reference + lqg_controller) or ``"zero"`` (zero_controller, 0 V: the
     machine without cancellation).  ``truth_log_path``: the plant writes its ground truth there when cleaned up
-    (``TRUTH_LOG_S`` of it; '' = none).
+    (``TRUTH_LOG_S`` of it; '' = none).  ``classifier_params``: defect_classifier's own (``classifier_parameters``: the
+    static measurement given as the knives' measured run-outs, apart from the reference the controller gets).
 
     ``max_speed``: the lock-step plant at most this many x real time (0 = unlimited).  In one process the
     executor takes turns, so the camera keeps up by itself; as separate processes the plant would race
@@ -92,7 +93,7 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
             "fps": float(feed_mm_s) / FRAME_TRAVEL_MM}),
         node("vision_ps", "dps_pipeline", "vision_ps.pipeline_node:DpsPipelineNode"),
         node("defect_analysis", "defect_classifier", "defect_analysis.classifier_node:DefectClassifierNode",
-             {"source": "measured"}),
+             {"source": "measured", **(classifier_params or {})}),
     ]
     if controller == "lqg":
         specs[1:1] = [
@@ -108,6 +109,19 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
         specs.append(node("vision_ps", "runout_corrector", "vision_ps.runout_corrector_node:RunoutCorrectorNode", {
             "settle_revolutions": float(SETTLE_REVS), "sample_revolutions": 2.0 * SAMPLE_REVS}))
     return specs
+
+
+def classifier_parameters(static: dict, reference_knife: int = 0) -> dict:
+    """defect_classifier's parameters for a static run-out measurement (``cutting.static_measurement``'s dict):
+    the readings, what read them (instrument, graduation, setting error, seed), the knife they are relative to
+    and the bound of their error per knife (``dial_gauge.DialGauge.max_error_um``); and the probes of
+    /spindle/sample demodulated by the classifier itself (``probe_samples``), so that a graph without a
+    controller status (zero_controller, or before identification) still has the probes' estimate."""
+    source = (f"{static['instrument']}, {static['resolution_um']:g} um graduation, +-{static['error_um']:g} um setting "
+              f"error, seed {static['seed']}")
+    return {"measured_runouts_um": [float(v) for v in static["measured_runout_um"]],
+            "measured_runouts_source": source, "measured_reference_knife": int(reference_knife),
+            "runout_error_um": float(static["max_error_um"]), "probe_samples": True}
 
 
 # ----------------------------------------------------------------------------------- evaluation
@@ -400,7 +414,8 @@ def cutting_graph_nodes(rpm: float = 1000.0, seed: int = 0, processes: bool = Tr
     head = TABLE_8_7_CUTTERHEAD
     static = static_measurement(head, seed)
     return graph_nodes(rpm, _feed_for_pitch(rpm, head.knives), static["measured_runout_um"], seed, corrector=corrector,
-                       max_speed=PROCESS_SPEED if processes else 0.0, controller=controller)
+                       max_speed=PROCESS_SPEED if processes else 0.0, controller=controller,
+                       classifier_params=classifier_parameters(static, head.reference_knife))
 
 
 def run_graph_cutting(rpm: float = 1000.0, seed: int = 0, processes: bool = False, progress: bool = False) -> dict:
@@ -467,7 +482,9 @@ def run_graph_cutting_imbalance(rpm: float = 1500.0, seed: int = 0, processes: b
         truth_path = os.path.join(tmp, "truth.npz")
         g = _Graph(graph_nodes(rpm, feed, static["measured_runout_um"], seed,
                                max_speed=PROCESS_SPEED if processes else 0.0, imbalance_g_mm=moment,
-                               imbalance_angle_rad=mass.angle_rad, truth_log_path=truth_path), processes, progress)
+                               imbalance_angle_rad=mass.angle_rad, truth_log_path=truth_path,
+                               classifier_params=classifier_parameters(static, head.reference_knife)),
+                   processes, progress)
         try:
             obs = g.observer
             out = {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "knives": head.knives,
@@ -608,20 +625,26 @@ def run_graph_vibration(controlled: bool, rpm: float = 3000.0, feed_mm_s: float 
     the imbalance and tracks no pulses, and both sides compare the same quantity (the probes' position, nothing
     subtracted).  The plant's knives keep the Table 8.7 run-outs, uncompensated on both sides: the surface shows
     them with the imbalance (the compensated surface is ``run_graph_cutting``'s, with the dial gauge's run-outs).
-    No exact run-out (an oracle) enters.
+    defect_classifier is given the dial gauge's readings (``cutting.static_measurement``, seeded by ``seed``) as the
+    knives' measured run-outs (``classifier_parameters``), so it removes them from the marks although the
+    controller compensates none.  No exact run-out (an oracle) enters.
     """
     head = TABLE_8_7_CUTTERHEAD
     pitch = feed_mm_s / (head.knives * rpm / 60.0)
     zero = [0.0] * head.knives            # imbalance vibration only: no run-out compensation
+    static = static_measurement(head, seed)   # the dial gauge's readings: the classifier's, not the controller's
     with tempfile.TemporaryDirectory(prefix="planer-graph-") as tmp:
         truth_path = os.path.join(tmp, "truth.npz")
         g = _Graph(graph_nodes(rpm, feed_mm_s, zero, seed, max_speed=PROCESS_SPEED if processes else 0.0,
                                imbalance_g_mm=imbalance_g_mm, controller="lqg" if controlled else "zero",
-                               truth_log_path=truth_path), processes, progress)
+                               truth_log_path=truth_path,
+                               classifier_params=classifier_parameters(static, head.reference_knife)),
+                   processes, progress)
         try:
             obs = g.observer
             out = {"nodes": [s.executable for s in g.specs],
                    "runout_reference_um": zero if controlled else None, "true_runout_um": list(head.runout_um),
+                   "static_measurement": static,
                    "reference": ("zero run-out reference: imbalance vibration only, as the lock-step imbalance "
                                  "scenario; the knives' run-outs left uncompensated" if controlled
                                  else "none (zero_controller, 0 V); the knives' run-outs uncompensated")}

@@ -6,8 +6,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from planer_bringup.machine_graph import (diagnosis_fields, once_per_rev_um, stretch_diagnosis, stretch_samples,
-                                          true_vibration)
+from planer_bringup.machine_graph import (classifier_parameters, diagnosis_fields, graph_nodes, once_per_rev_um,
+                                          stretch_diagnosis, stretch_samples, true_vibration)
 
 
 class _Msg(SimpleNamespace):
@@ -75,3 +75,23 @@ def test_the_true_vibration_is_taken_from_the_samples_of_the_stretch():
     assert early["true_vibration_um"] == pytest.approx(5.0, rel=1e-3)
     assert late["true_vibration_um"] == pytest.approx(0.5, rel=1e-3)
     assert early["true_vibration_samples"] == [100, 900] and early["true_vibration_revolutions"] >= 1
+
+
+def test_the_classifier_gets_the_gauge_readings_apart_from_the_controllers_reference():
+    """The demo's vibration step gives runout_reference zeros (imbalance only); defect_classifier still gets the
+    dial gauge's readings, what read them and their error bound (setting error + half a graduation)."""
+    from planer_bringup.cutting import TABLE_8_7_CUTTERHEAD, static_measurement
+    from planer_bringup.dial_gauge import DialGauge
+    head = TABLE_8_7_CUTTERHEAD
+    static = static_measurement(head, 3)
+    p = classifier_parameters(static, head.reference_knife)
+    assert p["measured_runouts_um"] == list(static["measured_runout_um"])
+    assert p["runout_error_um"] == DialGauge().max_error_um == 2.5
+    assert p["measured_reference_knife"] == head.reference_knife
+    assert "dial gauge" in p["measured_runouts_source"] and "seed 3" in p["measured_runouts_source"]
+    specs = {s.executable: s for s in graph_nodes(3000.0, 200.0, [0.0] * 4, 3, controller="lqg",
+                                                  classifier_params=p)}
+    assert specs["runout_reference"].parameters["runouts_um"] == [0.0] * 4
+    assert specs["defect_classifier"].parameters["measured_runouts_um"] == p["measured_runouts_um"]
+    assert "-p" in specs["defect_classifier"].ros_args()
+    assert "measured_runouts_um" not in graph_nodes(3000.0, 200.0, [0.0] * 4, 3)[-1].parameters
