@@ -26,6 +26,7 @@ import time
 from collections import deque
 
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -94,11 +95,15 @@ class DefectClassifierNode(Node):
         probe_samples = declare(self, "probe_samples", False, "demodulate the probes of /spindle/sample (1 kHz) for "
                                 "the once-per-rev amplitude", read_only=True)
         # read once: a measurement of the knives, apart from the reference the controller is given
-        self.measured_runouts_um = self.declare_parameter(
-            "measured_runouts_um", Parameter.Type.DOUBLE_ARRAY,
-            ParameterDescriptor(description="the knives' measured run-outs [um] relative to measured_reference_knife, "
-                                "+ = proud (e.g. the dial gauge's readings); unset = the RunoutReference's",
-                                read_only=True)).value
+        try:
+            self.measured_runouts_um = self.declare_parameter(
+                "measured_runouts_um", Parameter.Type.DOUBLE_ARRAY,
+                ParameterDescriptor(description="the knives' measured run-outs [um] relative to "
+                                    "measured_reference_knife, + = proud (e.g. the dial gauge's readings); unset = "
+                                    "the RunoutReference's", read_only=True)).value
+        except InvalidParameterTypeException:
+            raise ValueError("parameter measured_runouts_um: expected a list of numbers with a decimal point, e.g. "
+                             "[0.0, -12.0, -2.0, 1.0] (um, one per knife)") from None
         if self.measured_runouts_um is not None:
             self.measured_runouts_um = [float(v) for v in self.measured_runouts_um]
             if not self.measured_runouts_um or not all(math.isfinite(v) for v in self.measured_runouts_um):
