@@ -134,3 +134,21 @@ def test_sim_source_and_pair_pipeline_hold_at_speed(speed_mm_s, fps, rows, overd
     corr = [correlation(detrend(z[m]), detrend(np.interp(xs[m], x, h)))
             for a in np.arange(xs[0], xs[-1] - 25.0, 12.5) if (m := (xs >= a) & (xs < a + 25.0)).any()]
     assert len(corr) >= 6 and min(corr) >= 0.98
+
+
+def test_sample_frames_lengthens_the_workpiece_for_many_fast_frames(tmp_path, capsys):
+    assert sample_frames.main([str(tmp_path), "--frames", "16", "--rows", "16"] + FAST[:4] + FAST[6:]) == 0
+    truth = np.loadtxt(tmp_path / "truth.csv", delimiter=",", skiprows=1)
+    step_mm = json.loads((tmp_path / "setup.json").read_text())["trigger_step_counts"] * 0.2425 / (1292 / 52.0)
+    assert truth[-1, 0] - truth[0, 0] >= 15 * step_mm + 52.0 > 150.0    # the frames' travel and a field
+    assert (tmp_path / "frame15.png").is_file()
+
+
+def test_folder_frames_report_the_strobe_as_their_lit_time(tmp_path):
+    import cv2
+    from vision_ps import frame_sources as fs
+    assert cv2.imwrite(str(tmp_path / "a.png"), np.arange(64 * 32, dtype=np.uint16).reshape(32, 64) % 256)
+    (tmp_path / "encoders.csv").write_text("file,encoder_count,light_index\na.png,5,0\n")
+    camera = cs.CameraConfig(width_px=64, height_px=32, exposure_us=100.0, strobe_us=20.0)
+    src = fs.FolderFrameSource(str(tmp_path), camera=camera, exposure_s=100e-6)
+    assert src.poll()[0].exposure_s == pytest.approx(20e-6)

@@ -110,9 +110,11 @@ class FrameSource:
         return frame
 
     def _image_frame(self, image, light: int, count: int) -> cs.SimFrame:
-        """A device/folder image described like a simulated frame (no simulation truth)."""
+        """A device/folder image described like a simulated frame (no simulation truth); its exposure is the
+        lit time (the strobe pulse if ``strobe_us``), so the pipeline places it at mid-light."""
+        lit_s = self.camera.strobe_us * 1e-6 if self.camera.strobe_us else self.exposure_s   # as a sim frame's
         return cs.SimFrame(image, int(light), float(self.lights.azimuths_deg[light]), float(self.lights.zenith_deg),
-                           int(count), float(self.exposure_s), float(self.camera.px_per_mm), float("nan"), 0.0)
+                           int(count), float(lit_s), float(self.camera.px_per_mm), float("nan"), 0.0)
 
 
 class SimFrameSource(FrameSource):
