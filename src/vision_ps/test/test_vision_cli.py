@@ -113,7 +113,7 @@ def test_human_output(capsys, frames):
     (lambda a, fr: a.extend(["--image3", fr["paths"][2], "--azimuths-deg", "0,180"]), "three azimuths"),
     (lambda a, fr: [a.pop(0), a.pop(0)], "--image1"),
     (lambda a, fr: a.__setitem__(3, str(fr["dir"] / "black.png")), "every pixel is 0"),
-    (lambda a, fr: a.__setitem__(3, str(fr["dir"] / "burnt.png")), "saturated at 255"),
+    (lambda a, fr: a.__setitem__(3, str(fr["dir"] / "burnt.png")), "of the columns keep fewer than 25 %"),
     (lambda a, fr: a.__setitem__(3, a[1]), "the same pixels as --image1"),
     (lambda a, fr: a.extend(["--png", str(fr["dir"] / "plot.jpg")]), "ending in .png"),
     (lambda a, fr: a.extend(["--shift3-px", "80"]), "without --image3"),

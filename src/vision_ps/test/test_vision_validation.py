@@ -44,11 +44,39 @@ def test_invalid_frames_are_named(image, light, count, partner, kw, reason):
     assert "\n" not in check.detail and "expected" in check.detail
 
 
-def test_saturation_threshold_is_a_fraction():
+def _spots(fraction, size=4, shape=SHAPE, seed=0):
+    """A uint8 frame with clipped size x size spots on a size-spaced grid covering ``fraction``."""
+    img = _img(shape=shape)
+    rng = np.random.default_rng(seed)
+    cells = [(r, c) for r in range(0, shape[0] - size, 2 * size) for c in range(0, shape[1] - size, 2 * size)]
+    for k in rng.choice(len(cells), int(round(fraction * img.size / size ** 2)), replace=False):
+        r, c = cells[k]
+        img[r:r + size, c:c + size] = 255
+    return img
+
+
+def test_scattered_highlights_are_tolerated_up_to_the_coverage_limit():
+    img = _spots(0.05)                                   # 5 % clipped, dilated: ~20 % of the frame
+    check = validate_frame(img, 1, 1171, _partner())
+    assert check.valid and check.saturated_fraction == pytest.approx(0.05, abs=0.002)
+    burnt = _spots(0.2)                                  # dilated: > 50 % of the frame
+    check = validate_frame(burnt, 1, 1171, _partner())
+    assert check.reason == "saturated" and "highlights cover" in check.detail and "at most 50 %" in check.detail
+    assert validate_frame(burnt, 1, 1171, _partner(), max_highlight_fraction=0.9,
+                          max_untrusted_column_fraction=1.0).valid      # the limits are parameters
+
+
+@pytest.mark.parametrize("columns,valid", [(12, True), (40, False)])
+def test_saturated_columns_refused_above_two_percent(columns, valid):
+    """Fully clipped columns (a streak across the rows) widen by the 2-px dilation: 12 -> 16 columns
+    (1.2 % of 1292) pass, 40 -> 44 (3.4 %) are refused."""
     img = _img()
-    img.flat[: int(0.005 * img.size)] = 255  # 0.5 % clipped: tolerated at the 1 % default
-    assert validate_frame(img, 1, 1171, _partner()).valid
-    assert validate_frame(img, 1, 1171, _partner(), saturation_fraction=0.001).reason == "saturated"
+    img[:, 600:600 + columns] = 255
+    check = validate_frame(img, 1, 1171, _partner())
+    assert check.valid is valid
+    if not valid:
+        assert check.reason == "saturated" and "of the columns keep fewer than 25 %" in check.detail
+        assert "columns 598-641" in check.detail and "expected at most 2 %" in check.detail
 
 
 def test_static_pair_and_unpaired_first_frame():

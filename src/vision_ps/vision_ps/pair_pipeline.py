@@ -7,6 +7,10 @@ in-process cutting scenarios (``planer_bringup.cutting.camera_measurement``) cal
 * Pairing: a frame pairs with the frame before it (frame_index - 1) when their lights differ; frames
   failing ``validation.validate_frame`` are skipped and counted per reason, and are nobody's partner.
 * Registration: image 2 is shifted by the feed-encoder counts between the triggers (eq. 4.14-4.15).
+* Highlights: clipped pixels are masked out of the reconstruction (``photometric``); a frame or pair
+  with too much of it in highlights is skipped as ``saturated``; the saturated fraction of every frame
+  is kept (``saturated_fraction``, the window's largest ``saturated_fraction_max``) and carried into
+  ``PairMeasurement`` and ``StitchedProfile``.
 * Placement: workpiece x = table position at mid-exposure minus ``cutterhead_offset_mm`` minus the image
   x from the optical axis (``registration.image_to_workpiece_mm``); image x runs along -x.
 * Stitching (stream): every ``profile_every_pairs`` pairs the pairs' profiles are joined
@@ -41,6 +45,10 @@ __all__ = ["Frame", "PipelineConfig", "Machining", "StitchedProfile", "PairMeasu
 SKIP_REASONS = tuple(r for r in REASONS if r != "ok") + ("corrupt_data", "no_encoder_scale",
                                                          "reconstruction_failed")
 TWO_PI = 2.0 * math.pi
+# Diagnostics WARN above 5 % of a frame's pixels saturated: the highlights tested to reconstruct with
+# correlation >= 0.97 and the marks right (vision_ps/test/test_highlights.py) reach 5 %; beyond, the
+# refusal (photometric.MAX_MASKED_FRACTION, ~10 % clipped) comes near.
+SATURATED_WARN_FRACTION = 0.05
 
 
 @dataclass
@@ -81,7 +89,9 @@ class PipelineConfig:
     width_px: int = 1292
     height_px: int = 964
     bits: int = 12
-    saturation_fraction: float = 0.01
+    max_untrusted_column_fraction: float = ph.MAX_UNTRUSTED_COLUMN_FRACTION
+    max_highlight_fraction: float = ph.MAX_MASKED_FRACTION
+    saturated_warn_fraction: float = SATURATED_WARN_FRACTION
     trigger_latency_s: float = 10e-6
     history_samples: int = 200000
 
@@ -113,6 +123,8 @@ class StitchedProfile:
     feed_mm_s: float | None
     pitch_mm: float | None
     stamp: object = None
+    saturated_fraction: float = 0.0  # the largest of its frames' pixels at full scale
+    filled_fraction: float = 0.0     # the largest of its pairs' profile samples filled along x
 
 
 @dataclass
@@ -125,6 +137,11 @@ class PairMeasurement:
     marks: object                   # secondary_loop.AttributedMarks (workpiece frame)
     knife: np.ndarray
     revolution: np.ndarray
+
+    @property
+    def saturated_fraction(self) -> float:
+        """The larger of the two frames' fractions of pixels at full scale."""
+        return max(self.result.saturated_fraction)
 
 
 class PairPipeline:
@@ -143,6 +160,10 @@ class PairPipeline:
         self.pairs = 0
         self.albedo_sd = float("nan")
         self.albedo_triplets = 0
+        self.saturated_fraction = 0.0      # of the last frame checked
+        self.saturated_fraction_max = 0.0  # largest since reset_saturation() (the node: per window)
+        self.saturated_frames = 0          # frames with pixels at full scale
+        self._group_sat = (0.0, 0.0)       # the stitch group's largest saturated and filled fractions
         self.process_s = 0.0       # time spent handling frames (decode, checks, pairs, profiles)
         self._recs = {}
         self._last = None          # last frame that passed its own checks: the next frame's partner
@@ -211,7 +232,9 @@ class PairPipeline:
             c = self.config
             cfg = ph.PSConfig(px_per_mm=px_per_mm, zenith_deg=c.zenith_deg, azimuths_deg=tuple(c.azimuths_deg),
                               dist_coeffs=(c.k1,), **cutting)
-            rec = ph.Reconstructor(cfg, (c.height_px, c.width_px))
+            rec = ph.Reconstructor(cfg, (c.height_px, c.width_px),
+                                   max_untrusted_column_fraction=c.max_untrusted_column_fraction,
+                                   max_masked_fraction=c.max_highlight_fraction)
             self._recs = {key: rec}
         return rec
 
@@ -244,6 +267,13 @@ class PairPipeline:
         rev = np.where(att.knife >= 0, np.maximum(att.revolution + offset, 0), 0)
         return att.knife.astype(int), rev.astype(int)
 
+    def full_dn(self, image) -> int:
+        """Full scale of a frame: 255 for mono8, 2^bits - 1 for mono16."""
+        return 255 if image.dtype == np.uint8 else (1 << self.config.bits) - 1
+
+    def reset_saturation(self) -> None:
+        self.saturated_fraction_max = 0.0
+
     @staticmethod
     def _ordered(a: Frame, b: Frame):
         return (a, b) if a.light == 0 else (b, a)  # image 1 is lit by light 0 (eq. 4.7)
@@ -255,7 +285,8 @@ class PairPipeline:
         f1, f2 = self._ordered(a, b)
         rec = self.reconstructor(f1.px_per_mm, radius_mm=radius_mm, cut_feed_mm_s=feed_mm_s, rpm=rpm,
                                  pitch_mm=pitch_mm)
-        res = rec.pair(f1.image, f2.image, shift_from_counts(f2.count - f1.count, px_per_count))
+        res = rec.pair(f1.image, f2.image, shift_from_counts(f2.count - f1.count, px_per_count),
+                       full_dn=self.full_dn(f1.image))
         table_mm = self.table_mm(f1, px_per_count, speed_mm_s)
 
         def to_workpiece(xi):
@@ -296,9 +327,11 @@ class PairPipeline:
         partner = last if last is not None and frame.index == last.index + 1 else None
         check_args = dict(expected_shape=(c.height_px, c.width_px), bits=8 if img.dtype == np.uint8 else c.bits,
                           n_lights=len(c.azimuths_deg), px_per_count=ppc,
-                          saturation_fraction=c.saturation_fraction, moving=self.moving())
+                          max_untrusted_column_fraction=c.max_untrusted_column_fraction,
+                          max_highlight_fraction=c.max_highlight_fraction, moving=self.moving())
         if partner is None:
             check = validate_frame(img, frame.light, frame.count, None, require_partner=False, **check_args)
+            self._saturation(check)
             if check:
                 self.skip("missing_partner", f"no frame_index {frame.index - 1} to pair with (first frame, or "
                                              "the one before was lost or skipped)", frame.index)
@@ -308,6 +341,7 @@ class PairPipeline:
                 self._last = None
             return out
         check = validate_frame(img, frame.light, frame.count, partner.info, **check_args)
+        self._saturation(check)
         if not check:
             self.skip(check.reason, check.detail, frame.index)
             self._last = None
@@ -321,13 +355,23 @@ class PairPipeline:
             self._albedo((before, partner, frame), ppc)
         return out
 
+    def _saturation(self, check) -> None:
+        if check.reason in ("ok", "saturated"):   # checked that far
+            f = check.saturated_fraction
+            self.saturated_fraction = f
+            self.saturated_fraction_max = max(self.saturated_fraction_max, f)
+            self.saturated_frames += f > 0
+
     def _stream_pair(self, a: Frame, b: Frame, px_per_count: float, out: list) -> None:
         f1, f2 = self._ordered(a, b)
         ppm = f1.px_per_mm
         shift = shift_from_counts(f2.count - f1.count, px_per_count)
         try:
             rec = self.reconstructor(ppm)
-            res = rec.pair(f1.image, f2.image, shift, find_marks=False)
+            res = rec.pair(f1.image, f2.image, shift, find_marks=False, full_dn=self.full_dn(f1.image))
+        except ph.HighlightError as exc:
+            self.skip("saturated", str(exc), b.index)
+            return
         except ph.PSError as exc:
             self.skip("reconstruction_failed", f"pair with frame_index {a.index}: {exc}", b.index)
             return
@@ -344,6 +388,8 @@ class PairPipeline:
             self._group = ph.ProfileStitcher(spacing, self.config.stitch_taper_mm)
             self._group_ppm = ppm
         self._group.add(start, heights)
+        self._group_sat = (max(self._group_sat[0], *res.saturated_fraction),
+                           max(self._group_sat[1], res.filled_fraction))
         self._group_pairs += 1
         self._group_stamp = b.stamp
         if self._group_pairs >= self.config.profile_every_pairs:
@@ -369,8 +415,8 @@ class PairPipeline:
 
     def flush(self) -> StitchedProfile | None:
         """The pairs since the last profile, stitched and measured (None: too short or none)."""
-        group, stamp, ppm = self._group, self._group_stamp, self._group_ppm
-        self._group, self._group_pairs = None, 0
+        group, stamp, ppm, sat = self._group, self._group_stamp, self._group_ppm, self._group_sat
+        self._group, self._group_pairs, self._group_sat = None, 0, (0.0, 0.0)
         if group is None:
             return None
         x, z = group.profile()
@@ -400,9 +446,10 @@ class PairPipeline:
                & has_own_trough(mk.left_height, mk.right_height, mk.bottom_height, MIN_MARK_DEPTH_UM if um else 0.0))
         visible = sorted({int(k) for k, o in zip(knife, own) if k >= 0 and o})
         return StitchedProfile(x, group.spacing_mm, m, knife, rev, own, visible, count, radii, rpm, feed, pitch,
-                               stamp)
+                               stamp, sat[0], sat[1])
 
     def counters(self) -> dict:
         return {"frames": self.frames, "pairs": self.pairs, "skipped": sum(self.skipped.values()),
                 **{f"skipped_{r}": n for r, n in self.skipped.items()}, "albedo_triplets": self.albedo_triplets,
+                "saturated_frames": self.saturated_frames,
                 "process_ms_mean": round(1e3 * self.process_s / self.frames, 2) if self.frames else 0.0}

@@ -8,8 +8,12 @@ SurfaceProfile and its marks as a SurfaceQuality.  Skipped frames are counted pe
 
 Diagnostics: "dps_pipeline: pipeline" (hardware_id "dps-camera") at 1 Hz and at once on ERROR: the frames
 used per second against the rate the camera sends them (arrived + lost, from frame_index gaps), pairs,
-skips per reason, busy fraction.  Levels: ``planer_tools.diagnostics.pipeline_level`` (ERROR every frame
-skipped, STALE no frame for 3 s, WARN frames lost, skipped or falling behind).
+skips per reason, busy fraction, ``saturated_fraction`` (the last frame's pixels at full scale) and
+``saturated_fraction_max`` (the window's largest).  Levels: ``planer_tools.diagnostics.pipeline_level``
+(ERROR every frame skipped, STALE no frame for 3 s, WARN frames lost, skipped or falling behind), and WARN
+when a frame of the window had more than ``saturated_warn_fraction`` of its pixels saturated (highlights are
+masked out of the reconstruction; frames or pairs beyond ``max_untrusted_column_fraction`` /
+``max_highlight_fraction`` are skipped as ``saturated``).
 """
 from __future__ import annotations
 
@@ -30,7 +34,8 @@ from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
 
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG, ps_azimuths_problem
-from .pair_pipeline import SKIP_REASONS, Frame, Machining, PairPipeline, PipelineConfig
+from . import photometric as ph
+from .pair_pipeline import SATURATED_WARN_FRACTION, SKIP_REASONS, Frame, Machining, PairPipeline, PipelineConfig
 
 __all__ = ["DpsPipelineNode", "image_from_msg", "SKIP_REASONS", "main"]
 
@@ -117,7 +122,16 @@ class DpsPipelineNode(Node):
             "height_px": d("height_px", 964, "expected frame height [px], 16..8192", int_range=(16, 8192)),
             "bits": d("bits", 12, "significant bits of mono16 frames (12-bit camera data), 9..16",
                       int_range=(9, 16)),
-            "saturation_fraction": d("saturation_fraction", 0.01, "largest tolerated fraction of full-scale pixels"),
+            "max_untrusted_column_fraction": d(
+                "max_untrusted_column_fraction", ph.MAX_UNTRUSTED_COLUMN_FRACTION,
+                "skip a frame or pair when more than this fraction of its columns keep fewer than a quarter of their "
+                "rows out of the (dilated) highlights, 0..1", float_range=(0.0, 1.0)),
+            "max_highlight_fraction": d("max_highlight_fraction", ph.MAX_MASKED_FRACTION,
+                                        "skip a frame or pair when its masked highlights cover more than this "
+                                        "fraction of it, 0..1", float_range=(0.0, 1.0)),
+            "saturated_warn_fraction": d("saturated_warn_fraction", SATURATED_WARN_FRACTION,
+                                         "diagnostics WARN when a frame has more than this fraction of its pixels "
+                                         "at full scale, 0..1", float_range=(0.0, 1.0)),
             "trigger_latency_s": d("trigger_latency_s", 10e-6, "camera trigger latency [s] (deterministic), 0..0.1",
                                    float_range=(0.0, 0.1)),
             "history_samples": d("history_samples", 200000, "spindle/feed samples kept for knife attribution, "
@@ -134,8 +148,6 @@ class DpsPipelineNode(Node):
                 raise ValueError(f"parameter {name} = {p[name]}: expected >= 0 (0 = unknown/automatic)")
         if p["profile_every_pairs"] < 1:
             raise ValueError(f"parameter profile_every_pairs = {p['profile_every_pairs']}: expected >= 1")
-        if not 0 <= p["saturation_fraction"] < 1:
-            raise ValueError(f"parameter saturation_fraction = {p['saturation_fraction']}: expected 0..1")
         return p
 
     # --- encoder and machine state ---
@@ -229,14 +241,21 @@ class DpsPipelineNode(Node):
         now = time.monotonic()
         c = self.counters()
         t0, frames0, lost0, skipped0, pairs0, busy0 = self._diag_base
+        sat_max = self.core.saturated_fraction_max
         if advance:
             self._diag_base = (now, c["frames"], self.frames_lost, c["skipped"], c["pairs"], self.core.process_s)
+            self.core.reset_saturation()
         w = diag.PipelineWindow(window_s=max(now - t0, 1e-6), frames=c["frames"] - frames0,
                                 lost=self.frames_lost - lost0, skipped=c["skipped"] - skipped0,
                                 pairs=c["pairs"] - pairs0, busy_s=self.core.process_s - busy0,
                                 since_frame_s=None if self._last_frame_s is None else now - self._last_frame_s,
                                 last_skip=self.last_skip)
         level, message = diag.pipeline_level(w)
+        warn_sat = self.p["saturated_warn_fraction"]
+        if sat_max > warn_sat:
+            level = max(level, diag.WARN)   # ERROR and STALE stay
+            message += (f"; highlights: {100 * sat_max:.1f} % of a frame's pixels saturated (above "
+                        f"{100 * warn_sat:g} %; masked out, shorter exposure or less gain advised)")
         if math.isfinite(self.albedo_sd):
             message += f"; albedo SD {self.albedo_sd:.4f}"
         values = dict(c)
@@ -246,7 +265,9 @@ class DpsPipelineNode(Node):
                        "expected_rate_hz": w.arrival_rate_hz, "pair_rate_hz": w.pairs / w.window_s,
                        "busy_fraction": w.busy_s / w.window_s,
                        "since_last_frame_s": "never" if w.since_frame_s is None else w.since_frame_s,
-                       "albedo_sd": f"{self.albedo_sd:.5f}", "last_skip": self.last_skip or "none"})
+                       "albedo_sd": f"{self.albedo_sd:.5f}", "last_skip": self.last_skip or "none",
+                       "saturated_fraction": round(self.core.saturated_fraction, 5),
+                       "saturated_fraction_max": round(sat_max, 5)})
         return level, message, values
 
 

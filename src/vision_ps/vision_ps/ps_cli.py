@@ -3,6 +3,7 @@
     planer-ps --image1 F --image2 F [--image3 F] --px-per-mm S
               (--shift-px D | --shift-counts N [--px-per-count 0.2425])
               [--zenith-deg 80] [--azimuths-deg 0,180[,150]] [--k1 K] [--radius-mm R]
+              [--max-untrusted-column-fraction 0.02] [--max-highlight-fraction 0.5]
               [--json] [--csv FILE] [--png FILE]
 
 Image columns run along the feed; the workpiece moves towards higher column index between
@@ -10,7 +11,12 @@ image 1 and image 2, so column j of image 1 is column j + D of image 2 (D from t
 eq. 4.14-4.15).  With ``--radius-mm`` (knife radius; ``--cut-feed-mm-s`` and ``--rpm`` refine
 the mark curvature) heights are in um, otherwise normalised to [-1, 1] as the thesis' were.
 ``--csv`` writes ``x_mm,height_um`` (``x_mm,height_normalised`` without a radius) for the
-columns seen in both images, x from image 1's column 0.  Bad input: one line on stderr, exit 2.
+columns seen in both images, x from image 1's column 0.  Highlights (pixels at full scale, 255, or
+4095 for 12-bit data in 16-bit files) are masked out of the reconstruction (``photometric``); the JSON
+reports each image's ``saturated_fraction`` and the profile's ``filled_fraction``.  An image or pair is
+refused only when more than ``--max-untrusted-column-fraction`` of its columns keep fewer than a quarter
+of their rows out of the highlights, or the highlights cover more than ``--max-highlight-fraction`` of
+it.  Bad input: one line on stderr, exit 2.
 """
 from __future__ import annotations
 
@@ -27,7 +33,6 @@ __all__ = ["main"]
 
 PROG = "planer-ps"
 DEFAULT_MISMATCH_PX = (1.0, 2.0, 4.0, 8.0, 15.0)
-SATURATION_FRACTION = 0.01   # as the pipeline's frame validation (vision_ps.validation)
 
 
 class UsageError(Exception):
@@ -76,6 +81,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--cut-feed-mm-s", type=float, help="cutting feed (with --rpm: ECAT mark curvature)")
     p.add_argument("--rpm", type=float, help="spindle speed while cutting")
     p.add_argument("--pitch-mm", type=float, help="desired pitch S of eq. 8.2 (default: mean width)")
+    p.add_argument("--max-untrusted-column-fraction", type=float, default=None,
+                   help="refuse when more of the columns keep < 1/4 of their rows out of highlights (default 0.02)")
+    p.add_argument("--max-highlight-fraction", type=float, default=None,
+                   help="refuse when highlights cover more of an image or pair (default 0.5)")
     p.add_argument("--mismatch-px", default=",".join(f"{m:g}" for m in DEFAULT_MISMATCH_PX),
                    help="mismatches for the robustness curve (Figures 4.14-4.15)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -84,8 +93,10 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _read(path: str, flag: str) -> np.ndarray:
+def _read(path: str, flag: str, limits: dict) -> tuple[np.ndarray, int, float]:
+    """(image, full-scale value, fraction of pixels at it); refused when too saturated."""
     import cv2
+    from .photometric import saturation_report
     try:  # OpenCV's own warnings would add lines to stderr
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
     except AttributeError:
@@ -104,12 +115,10 @@ def _read(path: str, flag: str) -> np.ndarray:
         raise UsageError(f"{flag} {path}: every pixel is {lo} (no image of the surface); expected a lit, "
                          "exposed frame")
     full = np.iinfo(img.dtype).max if not (img.dtype == np.uint16 and hi <= 4095) else 4095   # 12-bit data
-    clipped = float(np.mean(img == full)) if hi == full else 0.0
-    if clipped > SATURATION_FRACTION:
-        raise UsageError(f"{flag} {path}: {100 * clipped:.1f} % of the pixels saturated at {full}; expected at most "
-                         f"{100 * SATURATION_FRACTION:g} % (shorter exposure or less gain): eq. 4.7 needs the "
-                         "true intensities")
-    return img
+    rep = saturation_report(img, full, **limits)
+    if not rep.usable:
+        raise UsageError(rep.problem(f"{flag} {path}"))
+    return img, full, rep.saturated_fraction
 
 
 def _positive(value, flag):
@@ -146,10 +155,19 @@ def _run(args) -> dict:
     if not math.isfinite(args.k1):
         raise UsageError(f"--k1 {args.k1}: expected a finite number")
     mism = _floats(args.mismatch_px, "--mismatch-px")
+    limits = {}
+    for flag, key in (("max_untrusted_column_fraction", "max_untrusted_column_fraction"),
+                      ("max_highlight_fraction", "max_masked_fraction")):
+        v = getattr(args, flag)
+        if v is not None:
+            if not (math.isfinite(v) and 0 <= v <= 1):
+                raise UsageError(f"--{flag.replace('_', '-')} {v:g}: expected a fraction 0..1")
+            limits[key] = v
 
-    img1 = _read(args.image1, "--image1")
-    img2 = _read(args.image2, "--image2")
-    img3 = _read(args.image3, "--image3") if args.image3 else None
+    img1, full, sat1 = _read(args.image1, "--image1", limits)
+    img2, full2, sat2 = _read(args.image2, "--image2", limits)
+    img3, _, sat3 = _read(args.image3, "--image3", limits) if args.image3 else (None, None, None)
+    full = max(full, full2)   # 12-bit detection per image: the larger scale if they disagree
     if img1.shape == img2.shape and np.array_equal(img1, img2):
         raise UsageError(f"--image2 {args.image2}: the same pixels as --image1; expected a frame under the "
                          "other light")
@@ -183,9 +201,9 @@ def _run(args) -> dict:
                       radius_mm=args.radius_mm, cut_feed_mm_s=args.cut_feed_mm_s, rpm=args.rpm,
                       pitch_mm=args.pitch_mm)
     try:
-        rec = ph.Reconstructor(cfg, img1.shape)
-        res = rec.pair(img1, img2, shift)
-        full1, full2 = rec.column_profile(img1), rec.column_profile(img2)
+        rec = ph.Reconstructor(cfg, img1.shape, **{k: v for k, v in limits.items()})
+        res = rec.pair(img1, img2, shift, full_dn=full)
+        full1, full2 = rec.mismatch_profiles(img1, img2, shift, full)
         curve = ph.mismatch_curve(full1, full2, shift, mism, cfg)
         albedo = None
         if img3 is not None:
@@ -209,6 +227,8 @@ def _run(args) -> dict:
             round(float(np.mean(res.marks.width_mm)), 5) if len(res.marks) else None),
         "rmax_um": None if res.rmax_um is None else round(res.rmax_um, 4),
         "rmax": round(res.rmax, 4),
+        "saturated_fraction": [round(f, 5) for f in (sat1, sat2, sat3) if f is not None],
+        "filled_fraction": round(res.filled_fraction, 5),
         "mismatch_corr": [{"mismatch_px": m, "corr": None if not math.isfinite(c) else round(c, 5)}
                           for m, c in curve],
     }
@@ -288,6 +308,10 @@ def main(argv=None) -> int:
               f"heights {units}, D = {out['shift_px']:g} px")
         print(f"marks: {out['mark_count']}, width SD (eq. 8.2) {out['width_sd_mm']} mm, "
               f"Rmax {out['rmax']} {'um' if units == 'um' else '(normalised)'}")
+        if any(out["saturated_fraction"]):
+            print("highlights: " + ", ".join(f"{100 * f:.2f} %" for f in out["saturated_fraction"])
+                  + f" of the pixels saturated (masked out), {100 * out['filled_fraction']:.1f} % of the profile "
+                  "filled along x")
         if "albedo_sd" in out:
             print(f"scaled composite albedo SD (sec. 4.5): {out['albedo_sd']}")
         print("mismatch px -> corr: " + ", ".join(f"{d['mismatch_px']:g}: {d['corr']}"

@@ -2,15 +2,21 @@
 
 A photometric pair needs two frames of the same size and type, lit by different lights, the
 second triggered further along the workpiece (the encoder moving forward, eq. 4.14) but not so
-far that the frames no longer overlap (eq. 4.15), and not saturated (Lambert's law, eq. 4.1,
-does not hold for clipped pixels).  The node skips, counts and reports invalid frames by
-``FrameCheck.reason``.  Pure numpy, no ROS.
+far that the frames no longer overlap (eq. 4.15), and not so saturated that no profile can be
+trusted: clipped highlights are masked out of the reconstruction (``photometric``), so a frame is
+refused only when its dilated full-scale pixels leave more than ``max_untrusted_column_fraction``
+of its columns with fewer than a quarter of their rows, or cover more than
+``max_highlight_fraction`` of it (``photometric.saturation_report``; the pair's own check adds the
+unclipped highlights).  The node skips, counts and reports invalid frames by ``FrameCheck.reason``.
+No ROS.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+
+from .photometric import MAX_MASKED_FRACTION, MAX_UNTRUSTED_COLUMN_FRACTION, saturation_report
 
 __all__ = ["FrameInfo", "FrameCheck", "validate_frame", "REASONS"]
 
@@ -38,6 +44,7 @@ class FrameCheck:
     valid: bool
     reason: str  # one of REASONS
     detail: str  # one line: what, where, expected
+    saturated_fraction: float = 0.0  # pixels at full scale (0 when not checked that far)
 
     def __bool__(self) -> bool:
         return self.valid
@@ -50,12 +57,15 @@ def _fail(reason: str, detail: str) -> FrameCheck:
 def validate_frame(image, light_index: int, encoder_count: int, partner: FrameInfo | None = None,
                    *, expected_shape=(964, 1292), allowed_dtypes=("uint8", "uint16"),
                    bits: int | None = None, n_lights: int = 3, px_per_count: float = 0.2425,
-                   min_overlap_px: int = 16, saturation_fraction: float = 0.01,
+                   min_overlap_px: int = 16,
+                   max_untrusted_column_fraction: float = MAX_UNTRUSTED_COLUMN_FRACTION,
+                   max_highlight_fraction: float = MAX_MASKED_FRACTION,
                    require_partner: bool = True, moving: bool = False) -> FrameCheck:
     """Check a frame against the camera's format and against its partner (the frame before it).
 
     ``bits``: significant bits (12 for Mono16 frames holding 12-bit data); default the dtype's.
-    ``saturation_fraction``: the largest tolerated fraction of pixels at full scale.
+    ``max_untrusted_column_fraction``, ``max_highlight_fraction``: the saturation limits (module
+    docstring).
     ``partner`` None with ``require_partner``: the frame cannot be paired (``missing_partner``).
     ``moving``: the feed is running, so an unchanged count is a fault (a static pair is fine).
     """
@@ -102,9 +112,8 @@ def validate_frame(image, light_index: int, encoder_count: int, partner: FrameIn
                                             f"{img.shape[1] - min_overlap_px} px (>= {min_overlap_px} "
                                             "common columns)")
     full = (1 << (bits or img.dtype.itemsize * 8)) - 1
-    if img.size:
-        frac = float(np.count_nonzero(img >= full)) / img.size
-        if frac > saturation_fraction:
-            return _fail("saturated", f"frame {encoder_count}: {100 * frac:.2f} % of pixels at full "
-                                      f"scale {full}; expected at most {100 * saturation_fraction:g} %")
-    return FrameCheck(True, "ok", "")
+    sat = saturation_report(img, full, max_untrusted_column_fraction=max_untrusted_column_fraction,
+                            max_masked_fraction=max_highlight_fraction)
+    if not sat.usable:
+        return FrameCheck(False, "saturated", sat.problem(f"frame {encoder_count}"), sat.saturated_fraction)
+    return FrameCheck(True, "ok", "", sat.saturated_fraction)
