@@ -25,12 +25,14 @@ T(R) = T_0 + R t_line + (N - R) t_dump.  The default is the Guppy PRO F-125's fo
 Guppy PRO technical manual ("AOI frame rates": T_0 = 189.28 us, t_line = 33.19 us, t_dump = 5.03 us,
 N = 978): 31.0 fps at 964 rows, 117.8 at 120, at most 193.6 (2 rows).  A set-up asking more than 1 / T(R) is
 refused, naming the maximum, and the rows that would allow the rate.  Shortest exposure 35 us (Appendix
-E); a strobe may be shorter, the shutter then stays open at least 35 us around it.  Pure Python, no ROS.
+E); a strobe may be shorter, the shutter then stays open at least 35 us around it.  No ROS.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+
+from .registration import overlap
 
 __all__ = ["SensorTiming", "GUPPY_PRO_F125", "CameraSetup", "SetupCheck", "SetupError", "check_setup",
            "BLUR_LIMIT_PITCH", "DEFAULT_PITCH_MM", "MIN_COMMON_PX", "MIN_STITCH_PX", "REFERENCE_LIGHT_S"]
@@ -194,7 +196,7 @@ def check_setup(speed_mm_s: float, setup: CameraSetup, pitch_mm: float = DEFAULT
     ppm, width = s.px_per_mm, s.width_px
     spacing = v / s.fps                                   # eq. 4.14 between consecutive triggers
     shift = ppm * spacing                                 # eq. 4.15
-    common = max(0, width - int(math.ceil(shift - 1e-9)))  # registration.overlap's count
+    common = overlap(width, shift)[1]                     # columns j with j + d inside image 2
     stride = 1 if s.lights <= 2 else s.lights             # frames between successive (0, 1) pairs
     stitch = width - (stride + 1) * shift
     blur_mm = v * s.light_us * 1e-6
