@@ -148,6 +148,7 @@ class SetupCheck:
     blur_mm: float             # v t
     blur_px: float
     blur_limit_mm: float       # BLUR_LIMIT_PITCH x pitch
+    pitch_mm: float            # the mark pitch the blur was judged against
     light_ratio: float         # light per frame over the 1 ms continuous reference
     gain_db_needed: float      # gain restoring the reference level (may exceed MAX_GAIN_DB)
     problems: tuple[str, ...]
@@ -165,7 +166,8 @@ class SetupCheck:
             gain += f" (beyond the camera's {MAX_GAIN_DB:g} dB: a brighter or overdriven light, or a darker image)"
         return (f"camera set-up at {self.speed_mm_s:g} mm/s: {s.fps:g} fps, {s.rows} rows (max "
                 f"{s.timing.max_fps(s.rows):.1f} fps), {light}; frames {self.spacing_mm:.2f} mm apart (D = "
-                f"{self.shift_px:.1f} px), overlap {100 * self.frame_overlap:.0f} % ({self.common_px} columns), "
+                f"{self.shift_px:.1f} px), overlap {100 * self.frame_overlap:.0f} % ({self.common_px} columns, "
+                f"{self.common_px / s.px_per_mm / self.pitch_mm:.1f} marks of {self.pitch_mm:g} mm), "
                 f"{self._stitch_words()}; blur {1e3 * self.blur_mm:.1f} um = "
                 f"{self.blur_px:.2f} px (limit {1e3 * self.blur_limit_mm:.0f} um); light x{self.light_ratio:.3g} of 1 ms, {gain}")
 
@@ -221,4 +223,4 @@ def check_setup(speed_mm_s: float, setup: CameraSetup, pitch_mm: float = DEFAULT
         longest_us = blur_limit_mm / v * 1e6
         hints.append(f"a strobe or exposure <= {longest_us:.0f} us")
     return SetupCheck(v, s, spacing, shift, 1.0 - spacing / s.fov_mm, common, stitch, blur_mm, blur_px,
-                      blur_limit_mm, light, gain_needed, tuple(problems), tuple(hints))
+                      blur_limit_mm, float(pitch_mm), light, gain_needed, tuple(problems), tuple(hints))
