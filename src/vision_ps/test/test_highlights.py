@@ -206,3 +206,28 @@ def test_pipeline_reports_saturation_and_skips_refused_pairs(rig):
         pipe2.add_frame(Frame(f.image, k, f.light_index, f.encoder_count, f.px_per_mm, f.exposure_s))
     assert pipe2.pairs == 0 and pipe2.skipped["saturated"] == 1
     assert "saturated: pair with D" in pipe2.last_skip and "highlights cover" in pipe2.last_skip
+
+
+def test_12_bit_frames_clip_at_4095_in_the_pipeline(sims):
+    """Mono16 frames holding 12-bit data: full scale is 2^bits - 1 (PipelineConfig.bits), not 65535."""
+    cam, scene, surf, x, h = sims.rig("beech", (60.0,), 100.0, 3000.0, 128, bits=12, seed=5)
+    sim = cs.CameraSim(scene, cam, seed=5)
+    step = cs.trigger_step_counts(SPEED, cam)
+    e1 = int(35 / cam.mm_per_count)
+    shots = [sim.frame(e1 + k * step, k, speed_mm_s=SPEED) for k in range(2)]
+    facets = hl.glossy_facets(scene.x_range_mm, (cam.height_px / 2 + 8) / cam.px_per_mm, 80.0, (0.0, 180.0),
+                              density_per_mm2=20.0, seed=3)
+    frames, _ = hl.highlight_frames(sim, shots, facets, 0.03)
+    assert frames[0].image.dtype == np.uint16 and frames[0].image.max() == 4095
+    pipe = PairPipeline(PipelineConfig(width_px=cam.width_px, height_px=cam.height_px, bits=12))
+    pm = pipe.measure_pair(*(Frame(f.image, k, f.light_index, f.encoder_count, f.px_per_mm, f.exposure_s)
+                             for k, f in enumerate(frames)), cam.px_per_count, SPEED, radius_mm=60.0)
+    assert pm.saturated_fraction == pytest.approx(0.03, abs=0.005)
+    true_h = np.interp(sim.workpiece_x_mm(pm.result.x_mm, frames[0].table_mm), x, h)
+    assert ph.correlation(detrend(pm.result.height), detrend(true_h)) >= 0.97
+    assert np.mean(pm.result.marks.width_mm) == pytest.approx(2.0, abs=0.02)
+    rec = pipe.reconstructor(cam.px_per_mm)
+    dtype_scale = rec.pair(frames[0].image, frames[1].image, step * cam.px_per_count, full_dn="dtype")
+    assert dtype_scale.saturated_fraction == (0.0, 0.0)          # 65535 never reached: nothing masked
+    unmasked_h = np.interp(sim.workpiece_x_mm(dtype_scale.x_mm, frames[0].table_mm), x, h)
+    assert ph.correlation(detrend(dtype_scale.height_ps_um), detrend(unmasked_h)) < 0.8
