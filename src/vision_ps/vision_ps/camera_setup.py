@@ -224,3 +224,17 @@ def check_setup(speed_mm_s: float, setup: CameraSetup, pitch_mm: float = DEFAULT
         hints.append(f"a strobe or exposure <= {longest_us:.0f} us")
     return SetupCheck(v, s, spacing, shift, 1.0 - spacing / s.fov_mm, common, stitch, blur_mm, blur_px,
                       blur_limit_mm, float(pitch_mm), light, gain_needed, tuple(problems), tuple(hints))
+
+
+# Named set-ups of the Guppy PRO F-125 (rates within its T(R) above), for the camera-choosing study
+# (``speed_study``) and the benchmark.  A strobe is an LED pulse with the overdrive its driver allows.
+NAMED_SETUPS: dict[str, CameraSetup] = {
+    # the thesis' camera as delivered: full frame at its 30 fps, 1 ms continuous light
+    "thesis-30fps": CameraSetup(),
+    # full frame, 20 us strobe at 10x overdrive inside a 100 us exposure: blur frozen, frame rate unchanged
+    "30fps-strobe20": CameraSetup(exposure_us=100.0, strobe_us=20.0, strobe_overdrive=10.0),
+    # 128 rows read out (5.2 mm across the feed) for 110 fps, the same strobe
+    "roi128-110fps": CameraSetup(fps=110.0, exposure_us=100.0, rows=128, strobe_us=20.0, strobe_overdrive=10.0),
+    # 72 rows (2.9 mm) for 140 fps, 20x overdrive: pairs still stitch at 3.3 m/s with two lights
+    "roi72-140fps": CameraSetup(fps=140.0, exposure_us=100.0, rows=72, strobe_us=20.0, strobe_overdrive=20.0),
+}
