@@ -183,9 +183,8 @@ class SaturationReport:
 def mask_report(mask, full_dn: int | None, saturated_fraction: float,
                 min_valid_rows_fraction: float = MIN_VALID_ROWS_FRACTION, **limits) -> SaturationReport:
     """``SaturationReport`` of a highlight mask (True = left out); ``limits``: the thresholds."""
-    if mask is None:
-        cols = 0
-        return SaturationReport(full_dn, saturated_fraction, 0.0, 0, cols, (0, 0), **limits)
+    if mask is None:   # nothing left out
+        return SaturationReport(full_dn, saturated_fraction, 0.0, 0, 0, (0, 0), **limits)
     rows, cols = mask.shape
     bad = (rows - np.count_nonzero(mask, axis=0)) < min_valid_rows_fraction * rows
     run = (0, 0)
