@@ -152,3 +152,30 @@ def test_folder_frames_report_the_strobe_as_their_lit_time(tmp_path):
     camera = cs.CameraConfig(width_px=64, height_px=32, exposure_us=100.0, strobe_us=20.0)
     src = fs.FolderFrameSource(str(tmp_path), camera=camera, exposure_s=100e-6)
     assert src.poll()[0].exposure_s == pytest.approx(20e-6)
+
+
+def test_line_scan_with_alternating_lights_reconstructs_at_1670_mm_s():
+    """A line per 2 encoder counts (85.6 kHz at 1.67 m/s), lights alternating line by line, 10 us lines: the
+    two lights' lines are a pair half a column apart; marks within 0.05 mm, correlation >= 0.98."""
+    from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface
+    from vision_ps import photometric as ph
+    from vision_ps.integration import detrend
+    surf = simulate_surface(CuttingParams((60.0,), 100.0, 3000.0), revs=60)
+    x, h = resample_uniform(surf, 0.005)
+    cam = cs.CameraConfig(height_px=64)
+    sim = cs.CameraSim(cs.make_scene(x, h, camera=cam, species="oak", seed=1), cam, seed=2)
+    first = int((x[0] + 10.0) / cam.mm_per_count)
+    ls = sim.line_scan(first, 2400, 2, speed_mm_s=1670.0, exposure_s=10e-6, light_gain=20.0, gain_db=14.0)
+    assert ls.image1.shape == ls.image2.shape == (64, 1200) and ls.shift_px == 0.5
+    assert ls.px_per_mm == pytest.approx(1.0 / (4 * cam.mm_per_count))
+    cfg = ph.PSConfig(px_per_mm=ls.px_per_mm, dist_coeffs=(0.0,), radius_mm=60.0, cut_feed_mm_s=100.0, rpm=3000.0)
+    res = ph.Reconstructor(cfg, ls.image1.shape).pair(ls.image1, ls.image2, ls.shift_px)
+    widths = np.asarray(res.marks.width_mm)
+    assert len(widths) >= 20
+    np.testing.assert_allclose(widths, 2.0, atol=0.05)
+    n = ls.image1.shape[1]
+    x_cols = ls.table_mm[0::2][::-1] - sim.view_offset_mm          # image 1's column j: line 2 (n - 1 - j)
+    truth = np.interp(np.interp(res.x_mm, np.arange(n) / ls.px_per_mm, x_cols), x, h)
+    assert ph.correlation(detrend(res.height), detrend(truth)) >= 0.98
+    with pytest.raises(cs.CameraSimError, match="line period"):
+        sim.line_scan(first, 64, 2, speed_mm_s=1670.0, exposure_s=20e-6)

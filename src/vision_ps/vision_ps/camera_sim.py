@@ -19,7 +19,10 @@ shutter, 30 fps, Appendix E) would deliver them when hardware-triggered at feed-
   set-up can work at a feed speed: ``camera_setup``;
 * triggering: frames at encoder counts; the table has moved count * mm_per_count (0.2425 px per
   count, section 4.6.1, by default), plus trigger latency and jitter; optional conveyor slip
-  (section 4.7) makes the workpiece lag the encoder.
+  (section 4.7) makes the workpiece lag the encoder;
+* line scan (``CameraSim.line_scan``): the centre column as a line sensor, one line per encoder
+  trigger, the lights alternating line by line: the two lights' lines form a pair half a column
+  apart (eq. 4.15 with the line pitch).
 
 Geometry.  Machine coordinate m along the feed, from the cutterhead axis; the camera axis at
 m = ``view_offset_mm``.  A workpiece point with workpiece x (the project's frame: the table
@@ -39,7 +42,7 @@ import numpy as np
 from . import albedo as albedo_mod
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG, light_matrix
 
-__all__ = ["CameraConfig", "LightConfig", "MotionConfig", "Scene", "SimFrame", "CameraSim",
+__all__ = ["CameraConfig", "LightConfig", "MotionConfig", "Scene", "SimFrame", "CameraSim", "LineScan",
            "make_scene", "trigger_step_counts", "CameraSimError"]  # SceneTrack: scene_track (also as cs.SceneTrack)
 
 APPENDIX_A_FOCAL_PX = (4602.48067, 4606.12577)
@@ -340,14 +343,19 @@ class CameraSim:
     def radiance(self, table_mm: float, light_index: int, blur_mm: float = 0.0) -> np.ndarray:
         """Noise-free image radiance (I_o rho shading, eq. 4.1) with the table at ``table_mm``
         at mid-exposure and motion blur ``blur_mm`` (distance travelled during the exposure)."""
+        # Workpiece x of every pixel: x = P - m_cam - obj_x.
+        return self._radiance_at((table_mm - self.view_offset_mm) - self._obj_x_mm, self._obj_y_mm,
+                                 light_index, blur_mm)
+
+    def _radiance_at(self, xw, yw, light_index: int, blur_mm: float) -> np.ndarray:
+        """Radiance of the pixels looking at workpiece x ``xw`` and across-feed ``yw`` (mm, same shape),
+        each integrating one pixel along x and the blur ``blur_mm``."""
         sc, cam, lights = self.scene, self.camera, self.lights
         if not 0 <= light_index < len(lights.azimuths_deg):
             raise CameraSimError(f"light_index: got {light_index}; "
                                  f"expected 0..{len(lights.azimuths_deg) - 1}")
         alb = sc.albedo
         os_ = cam.oversample
-        # Workpiece x of every pixel: x = P - m_cam - obj_x.
-        xw = (table_mm - self.view_offset_mm) - self._obj_x_mm
         pad = abs(blur_mm) + 4.0 / cam.px_per_mm
         lo, hi = float(xw.min()) - pad, float(xw.max()) + pad
         k0 = int(math.floor((lo - alb.u0_mm) / alb.du_mm))
@@ -391,7 +399,7 @@ class CameraSim:
             rad = cv2.sepFilter2D(rad, cv2.CV_32F, kern.astype(np.float32).reshape(1, -1),
                                   np.ones((1, 1), np.float32), borderType=cv2.BORDER_REPLICATE)
         map_x = ((xw - xf0) / dxf).astype(np.float32)
-        map_y = ((self._obj_y_mm - alb.w0_mm) / alb.dw_mm).astype(np.float32)
+        map_y = ((yw - alb.w0_mm) / alb.dw_mm).astype(np.float32)
         return cv2.remap(rad, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                          borderValue=float(belt))
 
@@ -430,17 +438,81 @@ class CameraSim:
             lit_s, mid_s, light = float(exposure_s), shutter_s + exposure_s / 2.0, 1.0
         p_mid = p_trig + speed_mm_s * mid_s
         rad = self.radiance(p_mid, light_index, speed_mm_s * lit_s)
+        dn = self._expose(rad, light * lit_s, self._prnu, gain_db)
+        return SimFrame(dn, int(light_index),
+                        float(self.lights.azimuths_deg[light_index]), float(self.lights.zenith_deg),
+                        int(encoder_count), float(lit_s), cam.px_per_mm, p_mid, float(speed_mm_s))
+
+
+    def _expose(self, rad, light_s: float, prnu, gain_db=None) -> np.ndarray:
+        """Digital numbers of radiance ``rad`` collected for ``light_s`` seconds of the continuous light:
+        electrons (with the fixed pattern ``prnu``), shot and read noise, full well, gain, ADC."""
+        cam = self.camera
         cos_s = math.cos(math.radians(self.lights.zenith_deg))
-        electrons = rad * np.float32(cam.signal_e_per_s * light * lit_s / cos_s) * self._prnu
+        electrons = rad * np.float32(cam.signal_e_per_s * light_s / cos_s) * prnu
         # Shot and read noise (Gaussian approximation of Poisson; quantisation comes from rint).
         noise = np.sqrt(np.maximum(electrons, 0.0) + np.float32(cam.read_noise_e ** 2))
         electrons = electrons + noise * self.rng.standard_normal(electrons.shape, np.float32)
         np.clip(electrons, 0.0, cam.full_well_e, out=electrons)
         dn = np.rint(electrons * np.float32(_dn_per_e(cam, gain_db)))
         np.clip(dn, 0, cam.max_dn, out=dn)
-        return SimFrame(dn.astype(cam.dtype), int(light_index),
-                        float(self.lights.azimuths_deg[light_index]), float(self.lights.zenith_deg),
-                        int(encoder_count), float(lit_s), cam.px_per_mm, p_mid, float(speed_mm_s))
+        return dn.astype(cam.dtype)
+
+    def line_scan(self, first_count: int, lines: int, step_counts: int, *, speed_mm_s: float,
+                  exposure_s: float, light_gain: float = 1.0, gain_db: float | None = None) -> LineScan:
+        """A line-scan camera with the lights alternating line by line, the set-up industrial scanners use.
+
+        The sensor line is the centre column of this camera (``height_px`` pixels across the feed, one
+        pixel along it); line k is triggered at encoder count ``first_count + k step_counts`` under light
+        k mod 2, exposed ``exposure_s`` after the trigger latency (+ jitter) while the workpiece moves
+        (blur v t).  Later lines see larger workpiece x, so the lines are stored last first: image x
+        runs along -x as in a frame, column j of image 1 holding line 2 (n - 1 - j) (n columns).  ``light_gain``: the line light's irradiance over the area light's (a line a few mm
+        wide concentrates the same LEDs).  Returns the two images (columns = that light's lines, along
+        the feed as a frame's): a photometric pair whose image 2 sits ``shift_px`` columns from image 1
+        (eq. 4.15 with the line pitch), spatial resolution ``px_per_mm`` along the feed.
+        """
+        cam = self.camera
+        if not (isinstance(lines, int) and lines >= 32 and lines % 2 == 0):
+            raise CameraSimError(f"lines: got {lines!r}; expected an even integer >= 32")
+        if not (isinstance(step_counts, int) and step_counts >= 1):
+            raise CameraSimError(f"step_counts: got {step_counts!r}; expected an integer >= 1")
+        if not (0 < exposure_s <= 1.0 and light_gain > 0):
+            raise CameraSimError(f"exposure_s {exposure_s!r}, light_gain {light_gain!r}: expected 0 < t <= 1 s "
+                                 "and a gain > 0")
+        period_s = step_counts * cam.mm_per_count / speed_mm_s if speed_mm_s > 0 else math.inf
+        if exposure_s > period_s:
+            raise CameraSimError(f"exposure_s {exposure_s * 1e6:g} us: longer than the {period_s * 1e6:.1f} us line "
+                                 f"period ({step_counts} counts at {speed_mm_s:g} mm/s); expected a shorter exposure "
+                                 "or more counts per line")
+        counts = int(first_count) + step_counts * np.arange(lines)
+        trig = np.array([self.table_mm_for_count(int(c)) for c in counts])
+        delay = cam.trigger_latency_s + cam.trigger_jitter_s * self.rng.standard_normal(lines)
+        mid = trig + speed_mm_s * (delay + exposure_s / 2.0)
+        centre = int(round(cam.principal[0]))
+        yw = self._obj_y_mm[:, centre:centre + 1]
+        x_line = mid - self.view_offset_mm - float(self._obj_x_mm[int(round(cam.principal[1])), centre])
+        images = []
+        for light in (0, 1):
+            xw = np.broadcast_to(x_line[light::2][None, :], (cam.height_px, lines // 2))
+            rad = self._radiance_at(np.ascontiguousarray(xw), np.broadcast_to(yw, xw.shape).copy(), light,
+                                    speed_mm_s * exposure_s)
+            prnu = np.broadcast_to(self._prnu[:, centre:centre + 1], rad.shape)   # one sensor line
+            # later lines see larger workpiece x: reversed, image x runs along -x as in a frame
+            images.append(self._expose(rad, light_gain * exposure_s, prnu, gain_db)[:, ::-1].copy())
+        pitch_mm = step_counts * cam.mm_per_count
+        return LineScan(images[0], images[1], 1.0 / (2.0 * pitch_mm), 0.5, counts, mid)
+
+
+@dataclass(frozen=True)
+class LineScan:
+    """Two line-scan images under alternating lights (``CameraSim.line_scan``)."""
+
+    image1: np.ndarray       # light 0's lines (last line first)
+    image2: np.ndarray       # light 1's lines (last line first)
+    px_per_mm: float         # along the feed: one column per two lines
+    shift_px: float          # a point at column j of image 1 is at column j + shift_px of image 2
+    counts: np.ndarray       # trigger count of every line
+    table_mm: np.ndarray     # true table position of every line at mid-exposure [simulation truth]
 
 
 def _box_kernel(width_samples: float) -> np.ndarray:
