@@ -74,6 +74,7 @@ HIGHLIGHT_OUTLIER_SD = 3.0
 # A quarter of the rows: the column mean's noise is then at most twice the full column's (64 rows of
 # a 256-row frame still average the albedo texture along the knife axis).
 MIN_VALID_ROWS_FRACTION = 0.25
+RATIO_MEDIAN_ROWS = 64
 # 2 % of the columns (26 of 1292, half a 2 mm mark at 24.85 px/mm): the gradient filled over a run of
 # untrusted columns is exact inside a mark, but a run over a cusp moves it by up to half the run and
 # leaves a height step (the integral over the run is unknown), so beyond about half a mark of filled
@@ -136,8 +137,10 @@ def ratio_outliers(image1, image2, shift_px: float, outlier_sd: float = HIGHLIGH
         return out
     i2 = shift_image(np.asarray(image2, np.float32), shift_px, first, count)
     lr = np.log(i1[:, first:first + count] + 1.0) - np.log(i2 + 1.0)
-    e = lr - np.median(lr, axis=0)
-    sd = 1.4826 * float(np.median(np.abs(e)))
+    # Medians from at most ~64 evenly spaced rows: within 0.2 robust SDs, a tenth of the time.
+    sub = slice(None, None, max(1, rows // RATIO_MEDIAN_ROWS))
+    e = lr - np.median(lr[sub], axis=0)
+    sd = 1.4826 * float(np.median(np.abs(e[sub])))
     out[:, first:first + count] = np.abs(e) > outlier_sd * max(sd, 1e-6)
     return out
 
