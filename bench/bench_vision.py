@@ -12,6 +12,11 @@ from initUndistortRectifyMap) of one frame, and a plain copy of one frame.  The 
 is real time and the aim is 300 pairs/s (10x).  One core: OpenCV and BLAS limited to 1 thread.
 No timing assertions anywhere.
 
+``fast_setups``: the same pair (with marks) at the frame size of the set-ups that take pairs at feed
+speed (``camera_setup.NAMED_SETUPS``: rows x 1292 read out at a few times the thesis' rate, a 20 us
+strobe), on frames simulated at that speed; every new frame makes a pair with the one before (lights
+alternating), so real time is fps pairs/s and ``x_real_time_with_marks`` is pairs/s over fps.
+
 Usage: python bench/bench_vision.py [--out FILE] [--quick]
 """
 from __future__ import annotations
@@ -34,8 +39,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "src" / "vision_ps"), str(ROOT / "src" / "plant_sim")]
 
 from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface  # noqa: E402
+from vision_ps import camera_setup as cset  # noqa: E402
 from vision_ps import camera_sim as cs  # noqa: E402
 from vision_ps import photometric as ph  # noqa: E402
+from vision_ps.sample_frames import camera_for  # noqa: E402
 
 from benchlib import emit, rate  # noqa: E402
 
@@ -44,14 +51,51 @@ AIM_X_REAL_TIME = 10.0
 SPEED_MM_S = 500.0
 EXPOSURE_S = 1e-4
 GAIN_DB = 20.0
+FAST_SETUPS = (("roi128-110fps", 1670.0), ("roi72-140fps", 3300.0))   # set-up, feed speed it is for
 
 
+def _surface():
+    return resample_uniform(simulate_surface(CuttingParams((60.0, 60.003), 200.0, 3000.0), revs=60), 0.005)
+
+
+def _fast_frames(setup: cset.CameraSetup, speed_mm_s: float):
+    """A pair at the set-up's frame size, strobe and gain (the 1 ms light level restored), at its speed."""
+    check = cset.check_setup(speed_mm_s, setup).raise_if_unworkable()
+    gain_db = min(check.gain_db_needed, cset.MAX_GAIN_DB)
+    cam = camera_for(setup)
+    x, h = _surface()
+    scene = cs.make_scene(x, h, camera=cam, species="oak", exposure_s=setup.exposure_us * 1e-6,
+                          gain_db=gain_db, seed=1)
+    sim = cs.CameraSim(scene, cam, seed=2)
+    step = cs.trigger_step_counts(speed_mm_s, cam)
+    e1 = int(30.0 / cam.mm_per_count)
+    f1 = sim.frame(e1, 0, speed_mm_s=speed_mm_s, gain_db=gain_db)
+    f2 = sim.frame(e1 + step, 1, speed_mm_s=speed_mm_s, gain_db=gain_db)
+    return cam, f1.image, f2.image, step * cam.px_per_count, check
+
+
+def _fast_setups(min_time: float) -> list[dict]:
+    out = []
+    for name, speed in FAST_SETUPS:
+        setup = cset.NAMED_SETUPS[name]
+        cam, img1, img2, shift, check = _fast_frames(setup, speed)
+        rec = ph.Reconstructor(ph.PSConfig(px_per_mm=cam.px_per_mm, radius_mm=60.0, cut_feed_mm_s=200.0,
+                                           rpm=3000.0, pitch_mm=2.0), img1.shape)
+        pairs = rate(lambda: rec.pair(img1, img2, shift, find_marks=False), min_time)
+        pairs_marks = rate(lambda: rec.pair(img1, img2, shift), min_time)
+        res = rec.pair(img1, img2, shift)
+        out.append({"setup": name, "frame_px": [cam.width_px, cam.height_px], "speed_mm_s": speed,
+                    "fps": setup.fps, "strobe_us": setup.strobe_us, "shift_px": round(shift, 3),
+                    "blur_px": round(check.blur_px, 3), "marks_found": len(res.marks),
+                    "pairs_needed_per_s": setup.fps,
+                    "pairs_per_s": round(pairs, 1), "pairs_per_s_with_marks": round(pairs_marks, 1),
+                    "x_real_time": round(pairs / setup.fps, 1),
+                    "x_real_time_with_marks": round(pairs_marks / setup.fps, 1)})
+    return out
 
 
 def _frames():
-    params = CuttingParams((60.0, 60.003), 200.0, 3000.0)
-    surf = simulate_surface(params, revs=60)
-    x, h = resample_uniform(surf, 0.005)
+    x, h = _surface()
     cam = cs.CameraConfig()
     scene = cs.make_scene(x, h, camera=cam, species="oak", exposure_s=EXPOSURE_S,
                           gain_db=GAIN_DB, seed=1)
@@ -87,6 +131,7 @@ def main(argv=None) -> int:
     copy = rate(lambda: img1.copy(), min_time)
     res = rec.pair(img1, img2, shift)
     check = full.pair(img1, img2, shift, find_marks=False)
+    fast = _fast_setups(min_time)
     result = {
         "case": {"frame_px": [cam.width_px, cam.height_px], "bits": cam.bits,
                  "species": "oak", "speed_mm_s": SPEED_MM_S, "exposure_s": EXPOSURE_S,
@@ -108,6 +153,7 @@ def main(argv=None) -> int:
         },
         "fast_vs_full_remap_profile_corr": round(ph.correlation(res.height_ps_um,
                                                                 check.height_ps_um), 6),
+        "fast_setups": fast,
         "simulation_s": round(sim_s, 2),
         "machine": {"python": platform.python_version(), "numpy": np.__version__,
                     "opencv": cv2.__version__, "cpu": platform.processor() or platform.machine(),
