@@ -142,6 +142,8 @@ def study(setups: dict[str, setup_mod.CameraSetup], speeds_mm_s, seeds=(1, 2, 3)
                     bar.postfix(f"{name} at {v:g} mm/s")
                     points.append(run_point(name, s, float(v), root / f"{name}_{v:g}mm_s", tuple(seeds)))
                     bar.update(1)
+            counts = {k: sum(p["status"] == k for p in points) for k in ("measured", "refused", "failed")}
+            bar.postfix(", ".join(f"{n} {k}" for k, n in counts.items()))
     best = {}
     for name in setups:
         ok = [p["speed_mm_s"] for p in points if p["setup"] == name and p.get("meets_aim")]
