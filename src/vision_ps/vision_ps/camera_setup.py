@@ -160,7 +160,8 @@ class SetupCheck:
 
     def summary(self) -> str:
         s = self.setup
-        light = f"strobe {s.strobe_us:g} us x{s.strobe_overdrive:g}" if s.strobe_us else f"exposure {s.exposure_us:g} us"
+        light = (f"strobe {s.strobe_us:g} us x{s.strobe_overdrive:g}" if s.strobe_us
+                 else f"exposure {s.exposure_us:g} us")
         gain = f"{self.gain_db_needed:.1f} dB gain for the 1 ms level" if self.gain_db_needed > 0 else "no gain needed"
         if self.gain_db_needed > MAX_GAIN_DB:
             gain += f" (beyond the camera's {MAX_GAIN_DB:g} dB: a brighter or overdriven light, or a darker image)"
@@ -169,7 +170,8 @@ class SetupCheck:
                 f"{self.shift_px:.1f} px), overlap {100 * self.frame_overlap:.0f} % ({self.common_px} columns, "
                 f"{self.common_px / s.px_per_mm / self.pitch_mm:.1f} marks of {self.pitch_mm:g} mm), "
                 f"{self._stitch_words()}; blur {1e3 * self.blur_mm:.1f} um = "
-                f"{self.blur_px:.2f} px (limit {1e3 * self.blur_limit_mm:.0f} um); light x{self.light_ratio:.3g} of 1 ms, {gain}")
+                f"{self.blur_px:.2f} px (limit {1e3 * self.blur_limit_mm:.0f} um); "
+                f"light x{self.light_ratio:.3g} of 1 ms, {gain}")
 
     def _stitch_words(self) -> str:
         if self.stitch_px >= MIN_STITCH_PX:

@@ -466,8 +466,9 @@ class CameraSim:
         pixel along it); line k is triggered at encoder count ``first_count + k step_counts`` under light
         k mod 2, exposed ``exposure_s`` after the trigger latency (+ jitter) while the workpiece moves
         (blur v t).  Later lines see larger workpiece x, so the lines are stored last first: image x
-        runs along -x as in a frame, column j of image 1 holding line 2 (n - 1 - j) (n columns).  ``light_gain``: the line light's irradiance over the area light's (a line a few mm
-        wide concentrates the same LEDs).  Returns the two images (columns = that light's lines, along
+        runs along -x as in a frame, column j of image 1 holding line 2 (n - 1 - j) (n columns).
+        ``light_gain``: the line light's irradiance over the area light's (a line a few mm wide
+        concentrates the same LEDs).  Returns the two images (columns = that light's lines, along
         the feed as a frame's): a photometric pair whose image 2 sits ``shift_px`` columns from image 1
         (eq. 4.15 with the line pitch), spatial resolution ``px_per_mm`` along the feed.
         """

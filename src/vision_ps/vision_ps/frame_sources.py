@@ -39,8 +39,8 @@ import numpy as np
 from . import camera_setup as setup_mod
 from . import camera_sim as cs
 
-__all__ = ["SOURCES", "CSV_COLUMNS", "GUPPY_TIMING_US", "FrameSource", "SimFrameSource", "DeviceFrameSource", "FolderFrameSource",
-           "make_frame_source"]
+__all__ = ["SOURCES", "CSV_COLUMNS", "GUPPY_TIMING_US", "FrameSource", "SimFrameSource", "DeviceFrameSource",
+           "FolderFrameSource", "make_frame_source"]
 
 SOURCES = ("sim", "device", "folder")
 CSV_COLUMNS = ("file", "encoder_count", "light_index")
