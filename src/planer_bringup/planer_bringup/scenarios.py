@@ -1,12 +1,13 @@
 """Scenarios of chapter 7/8 run in-process: ``SimulatedSpindle`` and ``SpindleController`` in lock-step.
 
 Lock-step: every control period the controller answers the sample with (V_B, V_D) and the plant
-applies them (zero-order hold) for the next period.  For the ``rig`` preset the plant is stepped
-at 10 kHz (its own internal rate) with the controller's voltage held over 10 sub-steps; the
-controller still sees one sample per 1 ms.  This is the same physics as a 1 kHz plant step (the
-rig model integrates at 10 kHz internally either way) but gives the ground truth between the
-control samples, so the error is taken where the knife actually is lowest, not at the nearest
-1 kHz sample.  ``appendix-b`` is a 1 kHz discrete model, stepped at 1 kHz.
+applies them for the next period (held, or ramped with ``hold='linear'``: ``plant_sim.machine.HOLDS``).
+For the ``rig`` preset the plant is stepped at 10 kHz (its own internal rate) with the controller's
+voltage held (or ramped) over 10 sub-steps; the controller still sees one sample per 1 ms.  This
+is the same physics as a 1 kHz plant step (the rig model integrates at 10 kHz internally either
+way) but gives the ground truth between the control samples, so the error is taken where the
+knife actually is lowest, not at the nearest 1 kHz sample.  ``appendix-b`` is a 1 kHz discrete
+model, stepped at 1 kHz.
 
 Measurement (honest, from ground truth): the cutterhead vertical displacement of the plant
 (1.26 x front bearing, Table 6.1; ``SpindleReading.cutterhead_vertical_um``) against the
@@ -92,7 +93,7 @@ class Harness:
     def __init__(self, preset: str = "rig", rpm: float = 3000.0, seed: int = 0,
                  controller: SpindleController | None = None, knife_counts=(60, 560, 1060, 1560),
                  knife_radii_mm=None, oversample: int | None = None, progress: bool = False,
-                 plant_overrides: dict | None = None, plant_seed: int = 0):
+                 plant_overrides: dict | None = None, plant_seed: int = 0, hold: str = "zoh"):
         SimulatedSpindle, SpindleConfig, _ = _plant()
         stepped = preset != "appendix-b"          # rig and family: integrated at 10 kHz, probes read there too
         self.oversample = oversample if oversample is not None else (10 if stepped else 1)
@@ -106,6 +107,8 @@ class Harness:
             kw.update(control_period_s=cp, integration_step_s=min(1e-4, cp))
         if preset == "family":
             kw["plant_seed"] = plant_seed
+        if hold != "zoh":
+            kw["hold"] = hold
         kw.update(plant_overrides or {})
         self.machine = SimulatedSpindle(SpindleConfig(**kw), seed=seed)
         # stepped once per period (oversample 1, as spindle_plant does): record the sub-step ground truth
@@ -172,12 +175,13 @@ class Harness:
 
 
 def identify_on_machine(preset: str = "rig", seed: int = 0, rpm: float = 600.0, config: ControllerConfig | None = None,
-                        progress: bool = False, plant_seed: int = 0):
+                        progress: bool = False, plant_seed: int = 0, hold: str = "zoh"):
     """Section 6.5 on the simulated machine: sweep at ``rpm`` (600 = slowest; the thesis' spindle stood
     still), N4SID + PEM, order choice, and the inter-sample model from the probes read at 10 kHz (rig,
-    family).  Returns the IdentificationResult."""
+    family); ``hold``: the driver's set-point hold (``plant_sim.machine.HOLDS``), learned from the
+    data like the rest.  Returns the IdentificationResult."""
     ctl = SpindleController(config or preset_controller_config(preset))
-    h = Harness(preset, rpm, seed, ctl, progress=progress, plant_seed=plant_seed)
+    h = Harness(preset, rpm, seed, ctl, progress=progress, plant_seed=plant_seed, hold=hold)
     ctl.start_identification(SweepConfig())
     h.run(SweepConfig().samples + 5, label="identification")
     return ctl.finish_identification()
@@ -279,7 +283,8 @@ def _settle_and_measure(h: Harness, settle_s: float, measure_revs: int, label: s
 def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model: StateSpaceModel | None = None,
                  config: ControllerConfig | None = None, imbalance=None, reference: RunoutReference | None = None,
                  settle_s: float = 1.5, measure_revs: int = 20, progress: bool = False, keep_record: bool = False,
-                 oversample: int | None = None, plant_seed: int = 0, label: str | None = None):
+                 oversample: int | None = None, plant_seed: int = 0, label: str | None = None,
+                 hold: str = "zoh"):
     """Table 8.1 pulse trains (6, 8, 5, 0 um at knives 60/560/1060/1560 counts) tracked at ``rpm``.
 
     ``oversample`` 1: the machine stepped once per period with its sub-step ground truth, the plant
@@ -287,12 +292,12 @@ def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model:
     ref = reference if reference is not None else table_8_1_reference(rpm)
     cfg = config if config is not None else preset_controller_config(preset)
     if model is None:
-        model = identify_on_machine(preset, seed, progress=progress, plant_seed=plant_seed)
+        model = identify_on_machine(preset, seed, progress=progress, plant_seed=plant_seed, hold=hold)
     model, grey = _split(model)
     radii = tuple(60.0 + e * 1e-3 for e in ref.runout_um)
     ctl = SpindleController(cfg, model, grey)
     h = Harness(preset, rpm, seed, ctl, ref.knife_position_counts, radii, oversample=oversample, progress=progress,
-                plant_seed=plant_seed)
+                plant_seed=plant_seed, hold=hold)
     if imbalance:
         h.machine.set_added_imbalance(imbalance)
     h.run(5)
@@ -317,18 +322,18 @@ def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model:
 def run_imbalance(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model: StateSpaceModel | None = None,
                   config: ControllerConfig | None = None, imbalance=None, settle_s: float = 1.5,
                   measure_revs: int = 20, progress: bool = False, keep_record: bool = False,
-                  thesis_config: ControllerConfig | None = None, plant_seed: int = 0):
+                  thesis_config: ControllerConfig | None = None, plant_seed: int = 0, hold: str = "zoh"):
     """Table 8.3: 735 g mm, zero reference: uncontrolled vs feedback only vs hybrid (thesis) vs ours."""
     cfg = config if config is not None else preset_controller_config(preset)
     tcfg = thesis_config if thesis_config is not None else preset_controller_config(preset, thesis=True)
     if model is None:
-        model = identify_on_machine(preset, seed, progress=progress, plant_seed=plant_seed)
+        model = identify_on_machine(preset, seed, progress=progress, plant_seed=plant_seed, hold=hold)
     model, grey = _split(model)
     masses = imbalance if imbalance is not None else IMBALANCE_735()
     out = {"rpm": rpm, "preset": preset, "seed": seed, "imbalance_g_mm": sum(m.moment_g_mm for m in masses),
            "model_order": model.order, "model_fit_pct": model.fit_pct}
     # 1) uncontrolled, also the thesis' predetermination of X and theta_a (section 7.4, probes + encoder)
-    h = Harness(preset, rpm, seed, None, progress=progress, plant_seed=plant_seed)
+    h = Harness(preset, rpm, seed, None, progress=progress, plant_seed=plant_seed, hold=hold)
     h.machine.set_added_imbalance(masses)
     h.run_seconds(0.3)
     n = int(math.ceil(20 * h.periods_per_rev()))
@@ -383,10 +388,12 @@ def run_imbalance(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model
 
 def run_tracking_imbalance(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, model=None, config=None,
                            settle_s: float = 1.5, measure_revs: int = 20, progress: bool = False,
-                           keep_record: bool = False, plant_seed: int = 0, label: str | None = None):
+                           keep_record: bool = False, plant_seed: int = 0, label: str | None = None,
+                           hold: str = "zoh"):
     """Table 8.5: the Table 8.1 pulse train with the 735 g mm imbalance attached."""
     out = run_tracking(rpm, preset, seed, model, config, IMBALANCE_735(), None, settle_s, measure_revs, progress,
-                       keep_record, plant_seed=plant_seed, label=label or f"tracking-imbalance {rpm:g} rpm")
+                       keep_record, plant_seed=plant_seed, label=label or f"tracking-imbalance {rpm:g} rpm",
+                       hold=hold)
     out["imbalance_g_mm"] = 735.0
     return out
 

@@ -6,16 +6,20 @@ import numpy as np
 import pytest
 
 from planer_bringup import family_runs, scenarios
-from plant_sim.family import draw_family_plant
+from planer_bringup.lockstep import LockStep
+from plant_sim.family import draw_family_plant, hold_floor_reduction_pct
 from plant_sim.machine import SimulatedSpindle, SpindleConfig
 from spindle_control.reference import CUTTERHEAD_RATIO
 
-PLANTS = (2, 11)      # a slow plant (1.3 ms dead time, 0.4 ms lag) and one with its second mode at 1.08 kHz
+# a slow plant (1.3 ms dead time, 0.4 ms lag) and one with its second mode at 1.08 kHz, the latter also
+# with the driver's linear set-point hold (identified through the 10 kHz lock-step, checked against the
+# machine stepped once per period: the two implementations of the hold)
+PLANTS = ((2, "zoh"), (11, "zoh"), (11, "linear"))
 
 
 @pytest.fixture(scope="module")
 def identified():
-    return {ps: scenarios.identify_on_machine("family", 0, plant_seed=ps) for ps in PLANTS}
+    return {(ps, hold): scenarios.identify_on_machine("family", 0, plant_seed=ps, hold=hold) for ps, hold in PLANTS}
 
 
 def _harmonics(angle, count=4):
@@ -25,15 +29,15 @@ def _harmonics(angle, count=4):
     return np.column_stack(cols)
 
 
-@pytest.mark.parametrize("plant_seed", PLANTS)
-def test_the_response_between_the_samples_matches_the_plants_truth(identified, plant_seed):
+@pytest.mark.parametrize("plant_seed, hold", PLANTS)
+def test_the_response_between_the_samples_matches_the_plants_truth(identified, plant_seed, hold):
     draw = draw_family_plant(plant_seed)
     assert draw.first_mode_hz != 500.0 and draw.dead_time_s != 1e-3      # not the rig's constants
-    model = identified[plant_seed].inter_sample
+    model = identified[(plant_seed, hold)].inter_sample
     assert model is not None and model.phases == 10
     # the identified dead time: the drawn one plus the rise through the lag and the modes
     assert draw.dead_time_s <= model.delay_s(0.05) <= draw.dead_time_s + 1e-3
-    machine = SimulatedSpindle(SpindleConfig(preset="family", plant_seed=plant_seed, rpm=1500.0), seed=5)
+    machine = SimulatedSpindle(SpindleConfig(preset="family", plant_seed=plant_seed, rpm=1500.0, hold=hold), seed=5)
     rng = np.random.default_rng(1)
     u = np.repeat(rng.uniform(-40.0, 40.0, 300), 4)              # held random steps, 4 ms each
     rows = machine.truth_substeps
@@ -71,6 +75,34 @@ def test_tracking_on_family_plants_meets_the_bar_beside_the_thesis_structure():
     summary = family_runs.summarise("tracking", [out])
     assert summary["controller"]["meets_bar"] and summary["controller"]["worst_plant_seed"] == 7
     assert math.isclose(summary["controller"]["median"], run["average_error_pct"])
+
+
+def test_lockstep_ramps_the_set_points_with_the_linear_hold():
+    machine = SimulatedSpindle(SpindleConfig(preset="rig", control_period_s=1e-4, integration_step_s=1e-4,
+                                             hold="linear"), seed=0)
+    applied = []
+    step = machine.step
+    machine.step = lambda vb, vd, *a: (applied.append((vb, vd)), step(vb, vd, *a))[1]
+
+    class Constant:
+        def update(self, sample):
+            return type("Cmd", (), {"voltage_b_v": -20.0, "voltage_d_v": 20.0})()
+
+    LockStep(machine, 10).run(2, Constant())
+    assert np.allclose([d for _, d in applied], np.r_[np.arange(1, 11) * 2.0, np.full(10, 20.0)])
+    assert np.allclose([b for b, _ in applied], [-d for _, d in applied])
+
+
+def test_imbalance_on_plant_11_at_5000_rpm_with_the_linear_hold():
+    """Plant 11 cannot reach the 95 % bar with a zero-order hold at 1 kHz (its floor,
+    ``hold_floor_reduction_pct``, is 94.7 %); with the linear hold the same controller does, and no
+    better than that hold's floor."""
+    out = family_runs.run_plant("imbalance", 11, speeds=(5000.0,), hold="linear")
+    reduction = out["runs"][0]["reduction_pct"]
+    floor = hold_floor_reduction_pct(draw_family_plant(11), 5000.0, "linear")
+    assert family_runs.BARS["imbalance"]["bar"] <= reduction <= floor
+    assert hold_floor_reduction_pct(draw_family_plant(11), 5000.0, "zoh") < family_runs.BARS["imbalance"]["bar"]
+    assert out["hold"] == "linear"
 
 
 @pytest.mark.parametrize("text, expected", [("1-3", [1, 2, 3]), ("4", [4]), ("1,5-6,5", [1, 5, 6])])
