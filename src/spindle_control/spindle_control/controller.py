@@ -517,6 +517,9 @@ class SpindleController:
             if not np.all(np.isfinite(y_sub)):
                 y_sub = None
         u, sat = self.law.step(y, theta, self.schedule.profile, self.limiter.limit, y_sub)
+        trim = self.schedule.trim
+        if trim is not None and self.law.speed is not None:
+            trim.observe(theta, self.law.speed.omega_rad_s, self._ts, y_sub if theta == theta else None)
         if not math.isfinite(u):          # never NaN out
             return self._fault("internal error: non-finite voltage", rearmable=False)
         self._last = (-u, u, sat)

@@ -64,6 +64,7 @@ class ControllerConfig:
     learning_leak: float = 1e-5
     learning_nyquist_fraction: float = 0.95
     inter_sample_correction: bool = True
+    knife_trim_gain: float = 1.0         # knife-point trim per significant batch (reference_schedule); 0 = off
     max_harmonics: int = 60
     voltage_limit_v: float = 150.0
     slew_limit_v_per_s: float = 1.0e5
@@ -105,6 +106,9 @@ class ControllerConfig:
                                         "0 < value <= 2 (fraction of the periodic error removed per revolution)")
         if not (finite_number(self.learning_leak) and 0 <= self.learning_leak < 0.1):
             raise ControllerConfigError("learning_leak", self.learning_leak, "0 <= value < 0.1")
+        if not (finite_number(self.knife_trim_gain) and 0 <= self.knife_trim_gain <= 1):
+            raise ControllerConfigError("knife_trim_gain", self.knife_trim_gain,
+                                        "0 <= value <= 1 (fraction of a significant knife-point error trimmed)")
         if not (finite_number(self.learning_nyquist_fraction) and 0 < self.learning_nyquist_fraction <= 1):
             raise ControllerConfigError("learning_nyquist_fraction", self.learning_nyquist_fraction, "0 < value <= 1")
         if not (isinstance(self.max_harmonics, int) and 0 <= self.max_harmonics <= 200):

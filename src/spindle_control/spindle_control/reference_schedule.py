@@ -10,6 +10,19 @@
   is re-placed so that the continuous output passes through each knife's target at the knife's
   real instant between the samples (inter-sample kernel), including the imbalance's smooth
   vibration, which the hold does not shape.  See docs/controller/inter-sample.md.
+* Knife-point trim (``KnifePointTrim``), with probe readings within the period: what the linear
+  models do not predict at the knife instants (hysteresis harmonics above the learned ones, model
+  error of the inter-sample kernel) is measured where it matters.  Every revolution the probe value
+  at each knife's lowest point is interpolated between the readings that bracket it; its error
+  against the knife's target, less its mean over the knives (the common level is the integrator's),
+  is collected over batches of ``TRIM_BATCH_REVS`` revolutions, from 3 / ``learning_gain``
+  revolutions after the target was built or last trimmed (the learning's settling: 4 % left).
+  When a batch is steady (its mean agrees with the previous batch's on every knife within
+  ``TRIM_SIGNIFICANCE`` combined standard errors: no transient still settling), each knife whose
+  mean differs from zero by more than ``TRIM_SIGNIFICANCE`` standard errors (from the batch's own
+  scatter: probe noise and quantisation) has ``knife_trim_gain`` of it added to its constraint in
+  the target; the others are left alone, so a plant the models describe keeps its target and noise
+  is not chased.  The constraint-to-knife gain is about 1 (the learning follows the target).
 * Without the index (section 7.5.3) there is no reference: it waits until the index is acquired.
 
 The schedule returns targets (harmonic phasors); the control law uses them.
@@ -24,9 +37,78 @@ from .controller_config import ControllerConfig
 from .design import SpeedDesign
 from .reference import BandLimitedTarget, ReachPlacement, ReferenceError, ReferenceProfile, RunoutReference
 
-__all__ = ["ReferenceSchedule"]
+__all__ = ["ReferenceSchedule", "KnifePointTrim"]
 
 TWO_PI = 2.0 * math.pi
+TRIM_BATCH_REVS = 10        # revolutions per knife-point trim step
+TRIM_SIGNIFICANCE = 3.0     # batch mean / its standard error needed for a step
+
+
+class KnifePointTrim:
+    """Knife-constraint trims from the probe values at the knives' lowest points (module docstring)."""
+
+    def __init__(self, knife_angles_rad, targets_um, gain: float, settle_revs: int = 0):
+        self.angles_rad = np.mod(np.asarray(knife_angles_rad, dtype=float), TWO_PI)
+        self.targets_um = np.asarray(targets_um, dtype=float)
+        self.gain = float(gain)
+        self.trim_um = np.zeros(self.angles_rad.size)
+        self._sum = np.zeros(self.angles_rad.size)
+        self._count = np.zeros(self.angles_rad.size)
+        self._prev = None                    # the last reading of the last period (one period before)
+        self._batch = []                     # per revolution: knife errors less their mean
+        self._last = None                    # (mean, standard error) of the last batch since a step
+        self.settle_revs = int(settle_revs)  # revolutions left out after the start and after each step
+        self._wait = self.settle_revs
+
+    def observe(self, theta_rad: float, omega_rad_s: float, period_s: float, y_sub: np.ndarray | None) -> None:
+        """The readings y_sub at M equal steps of the period that ends at angle ``theta_rad`` (None:
+        not read, the bracket is broken)."""
+        if y_sub is None or not omega_rad_s > 0:
+            self._prev = None
+            return
+        m = y_sub.size
+        ang = theta_rad - omega_rad_s * period_s * (m - 1 - np.arange(m)) / m
+        if self._prev is not None:          # at theta - omega Ts (unwrapped across the index)
+            ang, vals = np.r_[theta_rad - omega_rad_s * period_s, ang], np.r_[self._prev, y_sub]
+        else:
+            vals = y_sub
+        self._prev = float(y_sub[-1])
+        rel = np.mod(self.angles_rad - ang[0], TWO_PI)
+        inside = rel <= ang[-1] - ang[0]
+        if np.any(inside):
+            self._sum[inside] += self.targets_um[inside] - np.interp(rel[inside], ang - ang[0], vals)
+            self._count[inside] += 1
+
+    def update(self) -> bool:
+        """At a boundary: close this revolution (every knife seen, else it is dropped); after
+        ``TRIM_BATCH_REVS`` of them, a step on the knives whose error is significant.  True if the
+        trim moved."""
+        seen = bool(np.all(self._count > 0))
+        if seen and self._wait > 0:
+            self._wait -= 1
+        elif seen:
+            e = self._sum / self._count
+            self._batch.append(e - e.mean())
+        self._sum[:] = 0.0
+        self._count[:] = 0.0
+        if len(self._batch) < TRIM_BATCH_REVS:
+            return False
+        b = np.array(self._batch)
+        self._batch = []
+        mean = b.mean(axis=0)
+        se = b.std(axis=0, ddof=1) / math.sqrt(b.shape[0])
+        last, self._last = self._last, (mean, se)
+        # steady: this batch agrees with the one before on every knife (a transient still settling,
+        # the learning's after a new target or trim, moves the mean from batch to batch)
+        if last is None or np.any(np.abs(mean - last[0]) > TRIM_SIGNIFICANCE * np.hypot(se, last[1])):
+            return False
+        step = np.where(np.abs(mean) > TRIM_SIGNIFICANCE * se, self.gain * mean, 0.0)
+        if not np.any(step):
+            return False
+        self._last = None                      # the step starts a new transient: let it settle
+        self._wait = self.settle_revs
+        self.trim_um += step - step.mean()
+        return True
 
 
 class ReferenceSchedule:
@@ -41,6 +123,7 @@ class ReferenceSchedule:
         self._solver: BandLimitedTarget | None = None
         self._knife_taus = None
         self._target_d1 = 0j
+        self.trim: KnifePointTrim | None = None
         self.rejected = 0
         self.last_rejection = ""
 
@@ -96,6 +179,7 @@ class ReferenceSchedule:
         """Profile and target of the reference in use at this speed: phasors [mean, h = 1..H]."""
         self._solver = None
         self._knife_taus = None
+        self.trim = None
         if self.reference is None or speed is None:
             self.profile = None
             return np.zeros(harmonics + 1, dtype=complex)
@@ -105,6 +189,9 @@ class ReferenceSchedule:
         if harmonics > 0:
             self._solver = BandLimitedTarget(self.profile, harmonics)
             self._knife_phasor1 = np.exp(1j * self.profile.knife_angles_rad)
+            if cfg.learning and cfg.knife_trim_gain > 0:
+                self.trim = KnifePointTrim(self.profile.knife_angles_rad, self.profile.front_bearing_um,
+                                           cfg.knife_trim_gain, math.ceil(3.0 / cfg.learning_gain))
             return self._solver.solve()
         return np.array([np.mean(self.profile.table_um)], dtype=complex)
 
@@ -118,7 +205,8 @@ class ReferenceSchedule:
         dt = np.mod(self.profile.knife_angles_rad - theta, TWO_PI) / speed.omega_rad_s
         taus = dt - np.floor(dt / ts) * ts
         moved = self._knife_taus is None or np.max(np.abs(taus - self._knife_taus)) >= 2e-6
-        if not moved and abs(d1 - self._target_d1) <= 0.01 * abs(d1) + 0.002:
+        trimmed = self.trim is not None and self.trim.update()
+        if not moved and not trimmed and abs(d1 - self._target_d1) <= 0.01 * abs(d1) + 0.002:
             return None                              # nothing moved: keep the target (cheap path)
         if moved:                                    # the knives moved relative to the samples: refactor
             self._knife_taus = taus
@@ -128,4 +216,6 @@ class ReferenceSchedule:
         kern = self._kernel_now
         # the imbalance's smooth vibration D is not shaped by the hold: y(C) = sum Re(S K) + Re(D e^{i th}(1 - K_1))
         shift = np.real(d1 * self._knife_phasor1 * (kern[:, 0] - 1.0))
+        if self.trim is not None:
+            shift = shift + self.trim.trim_um
         return solver.solve(rhs_shift_um=shift, prepared=self._prepared)
