@@ -293,10 +293,21 @@ def _b_surface(d, b):
 
 def _b_vision(d, b):
     base = d.get("baseline", obj=b, kind=dict)
-    return [f"{d.num('pairs_per_s', obj=b)} pairs/s ({d.num('x_real_time', obj=b)}x real time; with marks "
-            f"{d.num('pairs_per_s_with_marks', obj=b)}/s, {d.num('x_real_time_with_marks', obj=b)}x; aim "
-            f"{d.num('aim_x_real_time', obj=b)}x); full remap {d.num('pairs_per_s_full_remap', obj=b)} pairs/s; "
-            f"one undistortion {d.num('undistort_frames_per_s', obj=base)} frames/s."]
+    out = [f"{d.num('pairs_per_s', obj=b)} pairs/s ({d.num('x_real_time', obj=b)}x real time; with marks "
+           f"{d.num('pairs_per_s_with_marks', obj=b)}/s, {d.num('x_real_time_with_marks', obj=b)}x; aim "
+           f"{d.num('aim_x_real_time', obj=b)}x); full remap {d.num('pairs_per_s_full_remap', obj=b)} pairs/s; "
+           f"one undistortion {d.num('undistort_frames_per_s', obj=base)} frames/s."]
+    fast = b.get("fast_setups")
+    if isinstance(fast, list) and fast:
+        rows = [[d.get("setup", obj=f, kind=str), " x ".join(str(v) for v in f.get("frame_px", [])),
+                 d.num("speed_mm_s", obj=f), d.num("fps", obj=f), d.num("pairs_per_s", obj=f),
+                 d.num("pairs_per_s_with_marks", obj=f), d.num("x_real_time", obj=f),
+                 d.num("x_real_time_with_marks", obj=f)] for f in fast]
+        out += ["", "Fast set-ups (`vision_ps.camera_setup.NAMED_SETUPS`) at their region of interest, against their frame "
+                "rate (each frame pairs with the one before: a pair per frame).", ""]
+        out += _table(["set-up", "frame [px]", "feed [mm/s]", "fps", "pairs/s", "with marks", "x fps",
+                       "with marks, x fps"], rows)
+    return out
 
 
 def _b_realtime(d, b):
