@@ -38,3 +38,23 @@ def test_the_diagnosis_of_the_stretch_is_given_beside_the_cutterheads_true_vibra
     assert 0.0 <= d["confidence"] <= 1.0
     # the plant's ground truth over the diagnosed stretch: the cancelled imbalance, far below the 5 um
     assert controlled["true_vibration_revolutions"] >= 1 and controlled["true_vibration_um"] < 0.3
+    # the gauge's readings removed, what their errors leave is below the limit they set: no vibration
+    assert d["class"] == "none" and d["surface_amplitude_um"] < d["detection_limit_um"], d["notes"]
+
+
+@pytest.fixture(scope="module")
+def uncontrolled():
+    return run_graph_vibration(False, 3000.0, 200.0, 735.0)
+
+
+def test_without_cancellation_the_gauge_readings_are_removed_and_the_imbalance_diagnosed(uncontrolled):
+    """zero_controller compensates nothing, yet defect_classifier knows the dial gauge's readings (given apart
+    from any reference) and removes them from the marks: the imbalance is diagnosed once per revolution, its
+    amplitude beside the cutterhead's true vibration."""
+    d = uncontrolled["diagnosis"]
+    gauge = uncontrolled["static_measurement"]["measured_runout_um"]
+    assert "dial gauge" in d["runout_source"] and not d["compensation_active"]
+    assert sorted(d["removed_offset_um"]) == pytest.approx(sorted(v - min(gauge) for v in gauge))
+    assert d["class"] == "once_per_rev", d["notes"]
+    assert d["probe_source"] == "spindle_sample" and d["probe_amplitude_um"] > 2.0
+    assert uncontrolled["true_vibration_um"] > 4.0 and d["amplitude_um"] > 0.5 * uncontrolled["true_vibration_um"]

@@ -36,7 +36,9 @@ def test_each_cut_has_the_diagnosis_of_its_stretch_and_the_true_vibration(graph_
         d = cut["diagnosis"]
         assert isinstance(d, dict) and DIAGNOSIS_FIELDS <= set(d), (key, d)
         assert isinstance(d["class"], str) and d["class"]
-        assert math.isfinite(d["oscillations_per_rev"]) and math.isfinite(d["amplitude_um"]) and d["amplitude_um"] >= 0
+        # "none" has no rate (NaN, null in the JSON) and amplitude 0
+        assert (d["oscillations_per_rev"] is None) == (d["class"] == "none"), d
+        assert math.isfinite(d["amplitude_um"]) and d["amplitude_um"] >= 0
         assert 0.0 <= d["confidence"] <= 1.0 and isinstance(d["notes"], list)
         lo, hi = cut["window_mm"]
         p0, p1 = d["profile_window_mm"]
@@ -56,3 +58,19 @@ def test_the_true_vibration_is_the_plants(graph_run):
     assert unc == pytest.approx(inproc["uncompensated"]["vibration_um"], rel=0.05)
     assert unc > 2.0
     assert comp < unc / 10.0
+
+
+def test_the_classifier_removes_the_gauge_readings_and_diagnoses_within_its_detection_limit(graph_run):
+    """The dial gauge's readings reach defect_classifier with their +-2.5 um bound (setting error + half a
+    graduation): uncompensated, the once-per-revolution imbalance within 25 % of the true vibration;
+    compensated, what the gauge's errors leave on the surface is below the detection limit they set."""
+    unc, comp = graph_run["uncompensated"], graph_run["compensated"]
+    for cut in (unc, comp):
+        d = cut["diagnosis"]
+        assert d["runout_error_um"] == 2.5 and "dial gauge" in d["runout_source"], d["runout_source"]
+        assert 2.0 < d["detection_limit_um"] < 6.0
+    assert unc["diagnosis"]["class"] == "once_per_rev", unc["diagnosis"]["notes"]
+    assert unc["diagnosis"]["amplitude_um"] == pytest.approx(unc["true_vibration_um"], rel=0.25)
+    assert comp["diagnosis"]["compensation_active"]
+    assert comp["diagnosis"]["class"] == "none", comp["diagnosis"]["notes"]
+    assert comp["diagnosis"]["surface_amplitude_um"] < comp["diagnosis"]["detection_limit_um"]
