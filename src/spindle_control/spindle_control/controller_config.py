@@ -64,7 +64,7 @@ class ControllerConfig:
     learning_leak: float = 1e-5
     learning_nyquist_fraction: float = 0.95
     inter_sample_correction: bool = True
-    knife_trim_gain: float = 1.0         # knife-point trim per significant batch (reference_schedule); 0 = off
+    knife_trim_gain: float = 1.0         # knife-point trim, confirmed batches (reference_schedule); 0 = off
     max_harmonics: int = 60
     voltage_limit_v: float = 150.0
     slew_limit_v_per_s: float = 1.0e5

@@ -20,9 +20,10 @@
   When a batch is steady (its mean agrees with the previous batch's on every knife within
   ``TRIM_SIGNIFICANCE`` combined standard errors: no transient still settling), each knife whose
   mean differs from zero by more than ``TRIM_SIGNIFICANCE`` standard errors (from the batch's own
-  scatter: probe noise and quantisation) has ``knife_trim_gain`` of it added to its constraint in
-  the target; the others are left alone, so a plant the models describe keeps its target and noise
-  is not chased.  The constraint-to-knife gain is about 1 (the learning follows the target).
+  scatter: probe noise and quantisation) with the same sign in both batches has ``knife_trim_gain``
+  of their mean added to its constraint in the target; the others are left alone, so a plant the
+  models describe keeps its target and noise is not chased.  The constraint-to-knife gain is about 1
+  (the learning follows the target).
 * Without the index (section 7.5.3) there is no reference: it waits until the index is acquired.
 
 The schedule returns targets (harmonic phasors); the control law uses them.
@@ -102,7 +103,10 @@ class KnifePointTrim:
         # the learning's after a new target or trim, moves the mean from batch to batch)
         if last is None or np.any(np.abs(mean - last[0]) > TRIM_SIGNIFICANCE * np.hypot(se, last[1])):
             return False
-        step = np.where(np.abs(mean) > TRIM_SIGNIFICANCE * se, self.gain * mean, 0.0)
+        # confirmed: beyond TRIM_SIGNIFICANCE standard errors, with the same sign, in both batches
+        both = (np.abs(mean) > TRIM_SIGNIFICANCE * se) & (np.abs(last[0]) > TRIM_SIGNIFICANCE * last[1]) \
+            & (np.sign(mean) == np.sign(last[0]))
+        step = np.where(both, self.gain * 0.5 * (mean + last[0]), 0.0)
         if not np.any(step):
             return False
         self._last = None                      # the step starts a new transient: let it settle
