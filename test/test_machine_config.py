@@ -112,6 +112,23 @@ def test_every_spec_of_the_graphs_keeps_its_settings_apart_from_the_files():
             assert spec.ros_args()[:2] == ["--ros-args", "--params-file"]
 
 
+def test_fast_feeds_take_the_fast_camera_file_and_keep_their_settings_apart():
+    from planer_bringup.machine_graph import FRAME_TRAVEL_MM, camera_file, graph_nodes
+    from vision_ps.camera_setup import GUPPY_PRO_F125
+    rows = mc.node_parameters(_files(mc.CAMERA), "dps_camera")["height_px"]
+    edge = FRAME_TRAVEL_MM * GUPPY_PRO_F125.max_fps(rows)        # 974 mm/s at 256 rows
+    assert camera_file(0.99 * edge) == mc.CAMERA and camera_file(1.01 * edge) == mc.CAMERA_FAST
+    fast_rows = mc.node_parameters(_files(mc.CAMERA_FAST), "dps_camera")["height_px"]
+    for feed in (133.0, 1000.0, 1670.0):
+        specs = graph_nodes(5000.0, feed, [0.0, 0.0, 0.0, 0.0])
+        cam = next(s for s in specs if s.executable == "dps_camera")
+        given = mc.node_parameters(cam.params_files, "dps_camera")
+        assert not set(cam.parameters) & set(given)
+        # never above what the sensor reaches at the file's rows (the camera refuses that at configure)
+        assert cam.parameters["fps"] <= GUPPY_PRO_F125.max_fps(given["height_px"])
+        assert (given["height_px"] == fast_rows) == (feed >= 1000.0)
+
+
 def test_lqg_controller_takes_the_knife_count_from_the_shared_positions(ros_context):
     n = _node(ros_context, NODES["lqg_controller"], _files(mc.TABLE_8_6_TWO_KNIFE))
     try:

@@ -95,6 +95,18 @@ def test_secondary_loop_node_converges_through_the_graph(ros_env):
     assert out["final_width_sd_mm"] <= exact + max(0.1 * exact, 0.001)
 
 
+def test_secondary_loop_converges_at_1_m_s_with_the_fast_camera(ros_env):
+    """1 m/s (5000 rpm, a 3 mm pitch): the 128-row strobed camera; the loop converges as at 133 mm/s."""
+    out = _run(ros_env, "secondary-loop", "--graph", "--rpm", "5000", "--feed-mm-s", "1000")
+    assert out["feed_mm_s"] == 1000.0 and out["pitch_mm"] == pytest.approx(3.0)
+    assert out["camera_file"] == "camera_fast.yaml"
+    passes = out["passes"]
+    assert passes[0]["residual_runout_um"] > 1.0
+    assert out["converged"] and len(passes) <= 5 and out["final_residual_runout_um"] <= 1.0
+    exact = out["exact_reference"]["width_sd_mm"]
+    assert out["final_width_sd_mm"] <= exact + max(0.1 * exact, 0.001)
+
+
 def test_secondary_loop_finds_the_runouts_with_no_static_measurement(ros_env):
     """Section 8.4's other case: static run-outs missing entirely; the 5 um step limit sets the pace."""
     out = _run(ros_env, "secondary-loop", "--graph", "--static-missing")

@@ -109,6 +109,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--static-missing", action="store_true",
                    help="secondary-loop with --graph/--processes: no static run-out measurement (the loop "
                         "starts from 0 um)")
+    p.add_argument("--feed-mm-s", type=float, default=None, metavar="V",
+                   help="secondary-loop with --graph/--processes: the feed [mm/s] (default: a 2 mm pitch); the pitch "
+                        "follows, above about 1 m/s the camera is config/camera_fast.yaml (128 rows, strobe)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--graph", action="store_true",
                       help="cutting / cutting-imbalance / secondary-loop through the ROS graph, every node in this "
@@ -199,6 +202,8 @@ def _run_one(args, rpm, model, progress, keep):
                "cutting-imbalance": machine_graph.run_graph_cutting_imbalance,
                "secondary-loop": machine_graph.run_graph_secondary_loop}[args.scenario]
         extra = {"static_missing": True} if args.static_missing else {}
+        if args.feed_mm_s is not None:
+            extra["feed_mm_s"] = args.feed_mm_s
         out = run(rpm, args.seed, processes=args.processes, progress=progress, **extra)
         out["identification"] = out.pop("identify")
         return out
@@ -570,6 +575,12 @@ def main(argv=None) -> int:
     graph = (args.graph or args.processes) and not args.realtime
     if args.static_missing and not (graph and args.scenario == "secondary-loop"):
         print("planer-machine: --static-missing is for secondary-loop --graph/--processes", file=sys.stderr)
+        return 2
+    if args.feed_mm_s is not None and not (graph and args.scenario == "secondary-loop"):
+        print("planer-machine: --feed-mm-s is for secondary-loop --graph/--processes", file=sys.stderr)
+        return 2
+    if args.feed_mm_s is not None and not (math.isfinite(args.feed_mm_s) and 10 <= args.feed_mm_s <= 3300):
+        print(f"planer-machine: --feed-mm-s {args.feed_mm_s:g}: expected 10..3300 mm/s", file=sys.stderr)
         return 2
     if graph and args.scenario not in GRAPH_SCENARIOS:
         print(f"planer-machine: --graph/--processes run {', '.join(GRAPH_SCENARIOS)}; {args.scenario} runs "

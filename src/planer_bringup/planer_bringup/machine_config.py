@@ -2,7 +2,8 @@
 
 Each machine fact has one place: the cutterhead (knife positions, nominal radius) under ``/**`` so that
 every node that needs it reads the same list, the simulated knives under ``spindle_plant``, the camera
-set-up (rows, axis offset from the cutterhead) in ``camera.yaml``.  The files are installed to
+set-up (rows, axis offset from the cutterhead) in ``camera.yaml``, or ``camera_fast.yaml`` for feeds the
+full-height set-up cannot take (a 128-row region of interest and a strobe).  The files are installed to
 ``share/planer_bringup/config``; :func:`config_file` finds them there through the ament index (what a ROS
 user's ``$(find-pkg-share planer_bringup)`` gives), or in the source tree beside this package.
 
@@ -16,14 +17,15 @@ import os
 
 import yaml
 
-__all__ = ["CONFIG_FILES", "TABLE_8_7_MACHINE", "TABLE_8_6_TWO_KNIFE", "CAMERA", "config_dir", "config_file",
-           "node_parameters"]
+__all__ = ["CONFIG_FILES", "TABLE_8_7_MACHINE", "TABLE_8_6_TWO_KNIFE", "CAMERA", "CAMERA_FAST", "config_dir",
+           "config_file", "node_parameters"]
 
 PACKAGE = "planer_bringup"
 TABLE_8_7_MACHINE = "table_8_7_machine.yaml"
 TABLE_8_6_TWO_KNIFE = "table_8_6_two_knife.yaml"
 CAMERA = "camera.yaml"
-CONFIG_FILES = (TABLE_8_7_MACHINE, TABLE_8_6_TWO_KNIFE, CAMERA)
+CAMERA_FAST = "camera_fast.yaml"        # 128 rows and a strobe: feeds of about 1 m/s and more
+CONFIG_FILES = (TABLE_8_7_MACHINE, TABLE_8_6_TWO_KNIFE, CAMERA, CAMERA_FAST)
 
 
 def config_dir() -> str:

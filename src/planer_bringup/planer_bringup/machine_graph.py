@@ -28,6 +28,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from plant_sim.feed_table import ABSOLUTE_MAX_FEED_MM_S
 from vision_ps.correction_cycle import same_mark
 
 from .cutting import (CAMERA_VIEW_OFFSET_MM, EXACT_NOTE, ORACLE, SAMPLE_REVS, SECONDARY_LOOP_GAUGE, SECTION_8_4,
@@ -37,9 +38,10 @@ from . import machine_config
 from .graph_runner import GraphError, NodeSpec, _Graph
 from .quality import mean_width_per_knife, surface_quality
 
-__all__ = ["NodeSpec", "graph_nodes", "cutting_graph_nodes", "run_graph_cutting", "run_graph_cutting_imbalance",
-           "run_graph_secondary_loop", "run_graph_vibration", "GraphError", "classifier_parameters", "diagnosis_fields", "stretch_diagnosis",
-           "stretch_samples", "once_per_rev_um", "true_vibration"]
+__all__ = ["NodeSpec", "graph_nodes", "camera_file", "cutting_graph_nodes", "run_graph_cutting",
+           "run_graph_cutting_imbalance", "run_graph_secondary_loop", "run_graph_vibration", "GraphError",
+           "classifier_parameters", "diagnosis_fields", "stretch_diagnosis", "stretch_samples", "once_per_rev_um",
+           "true_vibration"]
 
 TWO_PI = 2.0 * math.pi
 IMBALANCE_RADIUS_MM = 35.0        # where an added imbalance mass sits (as cutting.imbalance_at_knife)
@@ -50,7 +52,22 @@ PROCESS_SPEED = 0.4               # x real time for --processes: the camera proc
 MANAGED = ("spindle_plant", "lqg_controller", "dps_camera")   # lifecycle nodes: graph_runner.bring_up arms them
 MISSED_VIEW_MM = 400.0            # the table this far past a stretch and the camera has not shown it: give up
 TRUTH_LOG_S = 120.0               # the plant's ground-truth ring buffer: longer than any graph run here [s]
+MIN_PITCH_MM, MAX_PITCH_MM = 0.5, 6.0  # secondary-loop: the mark pitch a feed gives (the corrector needs marks)
 DIAGNOSIS_WAIT_S = 300.0          # wall time for defect_classifier to diagnose a stretch's profile
+
+
+def camera_file(feed_mm_s: float) -> str:
+    """``config/camera.yaml`` while its rows read out fast enough for a frame every ``FRAME_TRAVEL_MM`` at
+    this feed (the sensor's frame time, ``vision_ps.camera_setup``), else ``config/camera_fast.yaml``."""
+    fast = float(feed_mm_s) / FRAME_TRAVEL_MM > _max_fps(machine_config.CAMERA)
+    return machine_config.CAMERA_FAST if fast else machine_config.CAMERA
+
+
+def _max_fps(camera: str) -> float:
+    """The frame rate the Guppy PRO F-125 reaches at the rows ``camera``'s file reads out."""
+    from vision_ps.camera_setup import GUPPY_PRO_F125
+    rows = int(machine_config.node_parameters([machine_config.config_file(camera)], "dps_camera")["height_px"])
+    return GUPPY_PRO_F125.max_fps(rows)
 
 
 def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, corrector: bool = False,
@@ -60,7 +77,8 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
     """The node set of the cutting graph: the machine's parameter files, the camera set up for the feed.
 
     Every node gets ``--params-file`` ``machine`` (the cutterhead: ``config/table_8_7_machine.yaml`` by
-    default) and ``config/camera.yaml``; the parameters below are the run's own (speed, feed, seed,
+    default) and the camera's file (``camera_file``: ``config/camera.yaml``, or ``camera_fast.yaml`` at feeds
+    of about 1 m/s and more); the parameters below are the run's own (speed, feed, seed,
     exposure), given after the files as a user would on the command line.  ``launch/machine.launch.py``
     starts this same list on a ROS install.
 
@@ -74,14 +92,22 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
     executor takes turns, so the camera keeps up by itself; as separate processes the plant would race
     ahead of the camera's rendering and the camera would miss the wood it should image.
     """
-    files = (machine_config.config_file(machine), machine_config.config_file(machine_config.CAMERA))
-    _, exposure_s, gain_db = _camera_setup(feed_mm_s)
+    camera = camera_file(feed_mm_s)
+    files = (machine_config.config_file(machine), machine_config.config_file(camera))
+    # a frame every FRAME_TRAVEL_MM, or as often as the sensor can where that is further apart (fast feeds)
+    fps = min(float(feed_mm_s) / FRAME_TRAVEL_MM, _max_fps(camera))
+    if camera == machine_config.CAMERA:         # continuous light: the exposure (blur) and gain follow the feed
+        _, exposure_s, gain_db = _camera_setup(feed_mm_s)
+        light = {"exposure_s": float(exposure_s), "gain_db": float(gain_db)}
+    else:                                       # the strobe, shutter and gain are the file's
+        light = {}
 
     def node(package, executable, factory, parameters=None):
         return NodeSpec(package, executable, factory, parameters or {}, files, managed=executable in MANAGED)
     specs = [
         node("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode", {
-            "rpm": float(rpm), "feed_speed_mm_s": float(feed_mm_s), "feed_max_mm_s": max(500.0, 1.25 * feed_mm_s),
+            "rpm": float(rpm), "feed_speed_mm_s": float(feed_mm_s),
+            "feed_max_mm_s": min(ABSOLUTE_MAX_FEED_MM_S, max(500.0, 1.25 * feed_mm_s)),
             "seed": int(seed), "surface_revs": SAMPLE_REVS,
             "lockstep_timeout_s": 2.0, "lockstep_max_speed": float(max_speed),
             "imbalance_mass_g": float(imbalance_g_mm) / IMBALANCE_RADIUS_MM,
@@ -89,8 +115,7 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
             **({"imbalance_angle_rad": float(imbalance_angle_rad)} if imbalance_angle_rad else {}),
             **({"truth_log_path": truth_log_path, "truth_log_s": TRUTH_LOG_S} if truth_log_path else {})}),
         node("vision_ps", "dps_camera", "vision_ps.camera_node:DpsCameraNode", {
-            "seed": int(seed) + 1, "exposure_s": float(exposure_s), "gain_db": float(gain_db),
-            "fps": float(feed_mm_s) / FRAME_TRAVEL_MM}),
+            "seed": int(seed) + 1, **light, "fps": fps, "feed_speed_mm_s": float(feed_mm_s)}),
         node("vision_ps", "dps_pipeline", "vision_ps.pipeline_node:DpsPipelineNode"),
         node("defect_analysis", "defect_classifier", "defect_analysis.classifier_node:DefectClassifierNode",
              {"source": "measured", **(classifier_params or {})}),
@@ -529,8 +554,11 @@ def run_graph_cutting_imbalance(rpm: float = 1500.0, seed: int = 0, processes: b
 
 def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool = False, progress: bool = False,
                              max_passes: int = 5, static_error_um: float = SECONDARY_LOOP_GAUGE.error_um,
-                             static_missing: bool = False) -> dict:
+                             static_missing: bool = False, feed_mm_s: float | None = None) -> dict:
     """``secondary-loop`` through the graph: runout_corrector closes the loop on the camera's marks.
+
+    ``feed_mm_s``: the feed (None: a 2 mm pitch, 133 mm/s at 1000 rpm); the pitch follows (eq. 3.1), and above
+    about 1 m/s the camera is the 128-row strobed set-up (``camera_file``).
 
     Static run-outs measured with the dial gauge at a +-``static_error_um`` setting error (the same seeded
     draw as the in-process scenario); a pass = one estimate of the corrector (its /diagnostics report); afterwards the
@@ -541,8 +569,11 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
 
     from planer_tools.surface_stats import width_sd_mm
     head = TABLE_8_7_CUTTERHEAD
-    feed = _feed_for_pitch(rpm, head.knives)
+    feed = _feed_for_pitch(rpm, head.knives) if feed_mm_s is None else float(feed_mm_s)
     pitch = feed / (head.knives * rpm / 60.0)
+    if not (math.isfinite(pitch) and MIN_PITCH_MM <= pitch <= MAX_PITCH_MM):
+        raise ValueError(f"secondary-loop: feed {feed:g} mm/s at {rpm:g} rpm with {head.knives} knives is a "
+                         f"{pitch:g} mm pitch; expected {MIN_PITCH_MM:g}..{MAX_PITCH_MM:g} mm")
     if static_missing:      # section 8.4's other case: no static measurement at all, the loop starts from 0
         measured_static, static_error_um = [0.0] * head.knives, math.nan
         static = {"instrument": "none", "measured_runout_um": measured_static, "true_runout_um": list(head.runout_um)}
@@ -553,7 +584,8 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
                            max_speed=PROCESS_SPEED if processes else 0.0), processes, progress)
     try:
         obs = g.observer
-        out = {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "static_error_um": static_error_um,
+        out = {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "camera_file": camera_file(feed),
+               "static_error_um": static_error_um,
                "true_runout_um": list(head.runout_um), "measured_static_runout_um": measured_static,
                "static_measurement": static, "graph": "processes" if processes else "in-process",
                "nodes": [s.executable for s in g.specs]}

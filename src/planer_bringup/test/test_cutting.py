@@ -274,7 +274,10 @@ def test_cli_two_knife_png(fast_identification, tmp_path, capsys):
 
 @pytest.mark.parametrize("argv", [["two-knife", "--rpm", "1500"], ["cutting", "--rpm", "7000"],
                                   ["secondary-loop", "--all-speeds", "--rpm", "1000"],
-                                  ["cutting", "--all-speeds", "--png", "x.png"]])
+                                  ["cutting", "--all-speeds", "--png", "x.png"],
+                                  ["secondary-loop", "--feed-mm-s", "1000"],            # in-process: no feed flag
+                                  ["secondary-loop", "--graph", "--feed-mm-s", "5000"],
+                                  ["secondary-loop", "--graph", "--feed-mm-s", "nan"]])
 def test_cli_bad_flags_one_line_exit_2(argv, capsys):
     assert machine_cli.main(argv) == 2
     err = capsys.readouterr().err

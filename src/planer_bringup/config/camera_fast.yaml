@@ -1,0 +1,17 @@
+# The DPS camera set up for feeds of about 1 m/s and more (vision_ps.camera_setup's "roi128-110fps"): the
+# same Guppy PRO F-125 reading a 128-row region of interest (up to 114.8 fps; 256 rows stop at 81.2 fps,
+# 83.3 fps are needed at 1 m/s with a frame every 12 mm), the light a 20 us LED strobe at 10x overdrive
+# inside a 100 us shutter (blur 20 um at 1 m/s, 33 um at 1.67 m/s), 14 dB gain for the light of 0.2 ms
+# continuous. Use it instead of camera.yaml:
+#   --params-file .../table_8_7_machine.yaml --params-file .../camera_fast.yaml
+/**:
+  ros__parameters:
+    height_px: 128                 # image rows: the camera renders them, the pipeline expects them
+    cutterhead_offset_mm: 150.0    # camera axis downstream of the cutterhead axis (registration)
+dps_camera:
+  ros__parameters:
+    bits: 12
+    exposure_s: 0.0001             # shutter window around the strobe
+    strobe_us: 20.0
+    strobe_overdrive: 10.0
+    gain_db: 14.0                  # 20 log10(1 ms / (20 us x 10))
