@@ -191,8 +191,8 @@ def test_measured_runouts_apart_from_a_zero_reference_are_removed_and_bound_the_
     rpub.publish(RunoutReference(revision=3, source=RunoutReference.SOURCE_STATIC, runout_um=[0.0] * 4,
                                  knife_position_counts=[0, 500, 1000, 1500], reference_knife=0,
                                  pulse_width_fraction=1.0))
-    status = ControllerStatus(mode=ControllerStatus.MODE_TRACKING, reference_revision=3, vibration_amplitude_um=math.nan,
-                              reference_clipped_um=[0.0] * 4)
+    status = ControllerStatus(mode=ControllerStatus.MODE_TRACKING, reference_revision=3,
+                              vibration_amplitude_um=math.nan, reference_clipped_um=[0.0] * 4)
     status.stamp.sec = 1
     wait_for(lambda: classifier.latest_reference is not None, what="the latched reference")
     spub.publish(status)

@@ -63,7 +63,8 @@ def vibration():
         label = "controlled" if controlled else "uncontrolled"
         print(f" {label}: " + ("runout_reference (zero run-outs: imbalance only) + lqg_controller" if controlled
                                else "zero_controller")
-              + " with the plant, camera, pipeline and classifier (given the dial gauge's readings), lock-step over DDS")
+              + " with the plant, camera, pipeline and classifier (given the dial gauge's readings), lock-step "
+                "over DDS")
         r = run_graph_vibration(controlled, rpm, 200.0, imbalance_g_mm, progress=True)
         curves[label] = r.pop("_curve")
         results[label] = r

@@ -303,8 +303,8 @@ def _b_vision(d, b):
                  d.num("speed_mm_s", obj=f), d.num("fps", obj=f), d.num("pairs_per_s", obj=f),
                  d.num("pairs_per_s_with_marks", obj=f), d.num("x_real_time", obj=f),
                  d.num("x_real_time_with_marks", obj=f)] for f in fast]
-        out += ["", "Fast set-ups (`vision_ps.camera_setup.NAMED_SETUPS`) at their region of interest, against their frame "
-                "rate (each frame pairs with the one before: a pair per frame).", ""]
+        out += ["", "Fast set-ups (`vision_ps.camera_setup.NAMED_SETUPS`) at their region of interest, against "
+                "their frame rate (each frame pairs with the one before: a pair per frame).", ""]
         out += _table(["set-up", "frame [px]", "feed [mm/s]", "fps", "pairs/s", "with marks", "x fps",
                        "with marks, x fps"], rows)
     return out
