@@ -1,7 +1,7 @@
 """``planer-machine``: run a chapter 7/8 scenario on the simulated machine, in-process and lock-step.
 
     planer-machine SCENARIO [--rpm N] [--preset rig|appendix-b|family] [--seed N] [--json] [--png FILE]
-                            [--plant-seed N | --plant-seeds SEEDS [--jobs N]]
+                            [--hold zoh|linear] [--plant-seed N | --plant-seeds SEEDS [--jobs N]]
                             [--all-speeds] [--kb FILE] [--cutterhead-mass-g G] [--quiet] [--graph | --processes]
                             [--realtime [--horizon H] [--load N]]
 
@@ -35,6 +35,7 @@ import sys
 
 from planer_tools import thesis_reference
 from planer_tools.cli import png_path_problem, quiet_on_closed_pipe
+from plant_sim.machine import HOLDS
 
 from spindle_control.knowledge_base import KnowledgeBaseError
 
@@ -65,6 +66,7 @@ SCENARIO_HELP = """scenarios (default speed in brackets; --all-speeds runs the t
 """
 CUTTING = ("cutting", "cutting-imbalance", "two-knife", "secondary-loop")
 GRAPH_SCENARIOS = ("cutting", "cutting-imbalance", "secondary-loop")
+HOLD_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance")
 REALTIME_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance", "cutting")   # realtime.REALTIME_SCENARIOS
 FAMILY_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance")                # family_runs.BARS
 DEFAULT_HORIZON_SAMPLES = 50      # lqg_controller's horizon_samples default
@@ -112,6 +114,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--feed-mm-s", type=float, default=None, metavar="V",
                    help="secondary-loop with --graph/--processes: the feed [mm/s] (default: a 2 mm pitch); the pitch "
                         "follows, above about 1 m/s the camera is config/camera_fast.yaml (128 rows, strobe)")
+    p.add_argument("--hold", choices=HOLDS, default="zoh",
+                   help="tracking, imbalance, tracking-imbalance in-process: the driver's set-point hold over a period "
+                        "(zoh: held, as hardware without interpolation; linear: ramped to the new set-point, one "
+                        "period late, as a motion controller interpolates; default zoh)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--graph", action="store_true",
                       help="cutting / cutting-imbalance / secondary-loop through the ROS graph, every node in this "
@@ -159,7 +165,8 @@ def _identification(args, progress):
                                        [f"loaded from {args.kb}"], {}, entry.inter_sample)
             return res, {"source": f"knowledge base {args.kb}", "order": entry.model.order,
                          "fit_pct": entry.fit_pct}
-    res = scenarios.identify_on_machine(args.preset, args.seed, progress=progress, plant_seed=_plant_seed(args))
+    res = scenarios.identify_on_machine(args.preset, args.seed, progress=progress, plant_seed=_plant_seed(args),
+                                        hold=args.hold)
     info = {"source": "sweep identification (section 6.5)", **res.to_dict()}
     if kb is not None:
         cfg = scenarios.preset_controller_config(args.preset)
@@ -181,7 +188,7 @@ def _thesis_structure(args, rpm, model, progress) -> dict:
     cfg = replace(scenarios.preset_controller_config(args.preset, thesis=True), learning=False, feedforward=False)
     run = scenarios.run_tracking if args.scenario == "tracking" else scenarios.run_tracking_imbalance
     out = run(rpm, args.preset, args.seed, model, cfg, progress=progress, plant_seed=_plant_seed(args),
-              label=f"{args.scenario} {rpm:g} rpm, thesis-structure LQG")
+              label=f"{args.scenario} {rpm:g} rpm, thesis-structure LQG", hold=args.hold)
     return {"controller": "thesis-structure LQG (no learning, no feedforward)",
             "average_error_pct": out["average_error_pct"], "efficiency_pct": out["efficiency_pct"],
             "pulses": [{"knife": p["knife"], "reference_um": p["reference_um"], "error_pct": p["error_pct"]}
@@ -209,17 +216,17 @@ def _run_one(args, rpm, model, progress, keep):
         return out
     if args.scenario == "tracking":
         out = scenarios.run_tracking(rpm, args.preset, args.seed, model, progress=progress, keep_record=keep,
-                                     plant_seed=ps)
+                                     plant_seed=ps, hold=args.hold)
         thesis = THESIS["tracking"].get(int(rpm))
         out["thesis"] = {"table": "8.2", "average_error_pct": thesis}
         out["thesis_structure"] = _thesis_structure(args, rpm, model, progress)
     elif args.scenario == "imbalance":
         out = scenarios.run_imbalance(rpm, args.preset, args.seed, model, progress=progress, keep_record=keep,
-                                      plant_seed=ps)
+                                      plant_seed=ps, hold=args.hold)
         out["thesis"] = {"table": "8.3", "reduction_pct": THESIS["imbalance"].get(int(rpm))}
     elif args.scenario == "tracking-imbalance":
         out = scenarios.run_tracking_imbalance(rpm, args.preset, args.seed, model, progress=progress,
-                                               keep_record=keep, plant_seed=ps)
+                                               keep_record=keep, plant_seed=ps, hold=args.hold)
         out["thesis"] = {"table": "8.5", "efficiency_pct": THESIS["tracking-imbalance"].get(int(rpm))}
         out["thesis_structure"] = _thesis_structure(args, rpm, model, progress)
     elif args.scenario in CUTTING:
@@ -509,7 +516,8 @@ def _family_problem(args, graph: bool):
 def _run_family(args, progress: bool) -> int:
     from .family_runs import run_family
     try:
-        doc = run_family(args.scenario, args.plant_seed_list, _speeds(args), args.seed, args.jobs, progress)
+        doc = run_family(args.scenario, args.plant_seed_list, _speeds(args), args.seed, args.jobs, progress,
+                         hold=args.hold)
     except KeyboardInterrupt:
         print("planer-machine: interrupted", file=sys.stderr)
         return 130
@@ -581,6 +589,10 @@ def main(argv=None) -> int:
         return 2
     if args.feed_mm_s is not None and not (math.isfinite(args.feed_mm_s) and 10 <= args.feed_mm_s <= 3300):
         print(f"planer-machine: --feed-mm-s {args.feed_mm_s:g}: expected 10..3300 mm/s", file=sys.stderr)
+        return 2
+    if args.hold != "zoh" and (args.scenario not in HOLD_SCENARIOS or graph or args.realtime or args.kb):
+        print(f"planer-machine: --hold {args.hold} is for {', '.join(HOLD_SCENARIOS)} in-process (no --graph, "
+              "--processes, --realtime or --kb)", file=sys.stderr)
         return 2
     if graph and args.scenario not in GRAPH_SCENARIOS:
         print(f"planer-machine: --graph/--processes run {', '.join(GRAPH_SCENARIOS)}; {args.scenario} runs "

@@ -277,7 +277,9 @@ def test_cli_two_knife_png(fast_identification, tmp_path, capsys):
                                   ["cutting", "--all-speeds", "--png", "x.png"],
                                   ["secondary-loop", "--feed-mm-s", "1000"],            # in-process: no feed flag
                                   ["secondary-loop", "--graph", "--feed-mm-s", "5000"],
-                                  ["secondary-loop", "--graph", "--feed-mm-s", "nan"]])
+                                  ["secondary-loop", "--graph", "--feed-mm-s", "nan"],
+                                  ["cutting", "--hold", "linear"], ["tracking", "--hold", "cubic"],
+                                  ["tracking", "--hold", "linear", "--realtime", "--processes"]])
 def test_cli_bad_flags_one_line_exit_2(argv, capsys):
     assert machine_cli.main(argv) == 2
     err = capsys.readouterr().err
