@@ -3,7 +3,7 @@
     planer-machine SCENARIO [--rpm N] [--preset rig|appendix-b|family] [--seed N] [--json] [--png FILE]
                             [--hold zoh|linear] [--plant-seed N | --plant-seeds SEEDS [--jobs N]]
                             [--all-speeds] [--kb FILE] [--cutterhead-mass-g G] [--quiet] [--graph | --processes]
-                            [--realtime [--horizon H] [--load N]]
+                            [--realtime [--horizon H] [--load N] [--rt-priority P]]
 
 Scenarios: tracking (Table 8.1/8.2), imbalance (Table 8.3), tracking-imbalance (Table 8.5),
 chapter7 (section 7.5.1 on the Appendix B model); cutting scenarios (``cutting`` module):
@@ -134,6 +134,9 @@ def _parser() -> argparse.ArgumentParser:
                         f"command is late (0 = none: hold, then 0 V; default {DEFAULT_HORIZON_SAMPLES})")
     p.add_argument("--load", type=int, default=None, metavar="N",
                    help="with --realtime: N CPU-bound busy processes beside the graph for the run (default 0)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="P",
+                   help="with --realtime: start the plant and the controller as `chrt -f P` (SCHED_FIFO, 1..99) as "
+                        "a machine runs its real-time loop; the load keeps the default policy (default: none)")
     return p
 
 
@@ -202,7 +205,8 @@ def _run_one(args, rpm, model, progress, keep):
     if args.realtime:
         from .realtime import run_realtime
         horizon = DEFAULT_HORIZON_SAMPLES if args.horizon is None else args.horizon
-        return run_realtime(args.scenario, rpm, args.seed, horizon, args.load or 0, progress, args.preset, args.kb)
+        return run_realtime(args.scenario, rpm, args.seed, horizon, args.load or 0, progress, args.preset, args.kb,
+                            rt_priority=args.rt_priority or 0)
     if args.graph or args.processes:
         from . import machine_graph
         run = {"cutting": machine_graph.run_graph_cutting,
@@ -458,7 +462,7 @@ def _plot(args, out, path):
 def _realtime_problem(args) -> str | None:
     """Why the --realtime/--horizon/--load combination is refused (None = fine)."""
     if not args.realtime:
-        for flag, value in (("--horizon", args.horizon), ("--load", args.load)):
+        for flag, value in (("--horizon", args.horizon), ("--load", args.load), ("--rt-priority", args.rt_priority)):
             if value is not None:
                 return f"{flag} is for --realtime runs"
         return None
@@ -470,6 +474,8 @@ def _realtime_problem(args) -> str | None:
         return f"--horizon {args.horizon}: expected an integer >= 0 samples"
     if args.load is not None and args.load < 0:
         return f"--load {args.load}: expected an integer >= 0 processes"
+    if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
+        return f"--rt-priority {args.rt_priority}: expected 1..99 (SCHED_FIFO)"
     if args.scenario == "cutting" and args.preset != "rig":
         return "--realtime cutting runs the rig preset (Table 8.7 cutterhead); drop --preset"
     if args.png:

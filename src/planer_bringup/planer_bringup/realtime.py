@@ -42,7 +42,7 @@ import time
 
 import numpy as np
 
-from .graph_runner import GraphError, NodeSpec, _Graph
+from .graph_runner import GraphError, NodeSpec, _Graph, fifo_prefix
 
 __all__ = ["REALTIME_SCENARIOS", "cpu_load", "run_realtime", "load_truth", "truth_window", "evaluate",
            "deadline_block", "save_gains", "plant_counters"]
@@ -310,8 +310,12 @@ def _gt_block_after(g: _Graph, x_mm: float, what: str):
 
 def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, load: int = 0, progress: bool = False,
                  preset: str = "rig", kb_path: str | None = None, settle_s: float = 1.5,
-                 measure_revs: int = 20, stalls: int = 0, stall_controller_ms: float = 0.0) -> dict:
+                 measure_revs: int = 20, stalls: int = 0, stall_controller_ms: float = 0.0,
+                 rt_priority: int = 0) -> dict:
     """One scenario in real time, plant and controller in their own processes, ``load`` busy processes beside.
+
+    ``rt_priority`` P > 0: the plant and the controller started as ``chrt -f P`` (SCHED_FIFO), as a machine's
+    real-time loop is run; the load processes keep the default policy.
 
     ``horizon``: lqg_controller's ``horizon_samples`` (0 = none); ``kb_path``: None = identify in real
     time through Identify, a path = lqg_controller loads its gains from that knowledge base.  ``stalls``
@@ -335,6 +339,10 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, lo
     with tempfile.TemporaryDirectory(prefix="planer-realtime-") as tmp:
         truth_path = os.path.join(tmp, "truth.npz")
         specs, ref = node_specs(scenario, rpm, seed, horizon, preset, truth_path, kb_path)
+        if rt_priority:
+            fifo_prefix(rt_priority)                        # refused here, before any process starts
+            specs = [dataclasses.replace(s, rt_priority=rt_priority)
+                     if s.executable in ("spindle_plant", "lqg_controller") else s for s in specs]
         baseline = scenario in ("imbalance", "cutting")
         deferred = [s for s in specs if s.executable == "lqg_controller"] if (baseline and kb_path) else []
         with cpu_load(load):
@@ -388,6 +396,7 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, lo
     plant = out.pop("_plant_counters")
     doc = {"scenario": scenario, "rpm": float(rpm), "preset": preset, "seed": int(seed), "realtime": True,
            "processes": True, "horizon_samples": int(horizon), "load_processes": int(load),
+           "rt_priority": int(rt_priority),
            "nodes": [s.executable for s in specs]}
     doc.update(run)
     doc.update(out)

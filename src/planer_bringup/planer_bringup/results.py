@@ -314,7 +314,9 @@ def _b_realtime(d, b):
     """bench/bench_realtime.py: each scenario's real-time runs against its lock-step figure."""
     def row(label, figure, lockstep, r):
         dl = d.get("deadline", obj=r, kind=dict)
-        return [label, d.num("horizon_samples", obj=r), d.num("load_processes", obj=r), figure,
+        prio = r.get("rt_priority") if isinstance(r, dict) else None
+        return [label, d.num("horizon_samples", obj=r), d.num("load_processes", obj=r),
+                f"FIFO {prio}" if prio else "default", figure,
                 d.opt(figure, obj=r), lockstep, d.opt("predicted_fraction", obj=dl),
                 f"{d.opt('driver_watchdog_trips', obj=dl)} + {d.opt('controller_watchdog_trips', obj=dl)}"]
     rows = []
@@ -330,7 +332,8 @@ def _b_realtime(d, b):
     return [f"Real time across processes at {d.opt('rpm', obj=b)} rpm ({b.get('preset', '-')} preset), against "
             "the lock-step figure (medians over the plant seeds; lock-step on the same seeds); predicted fraction "
             "and trips (driver + controller watchdog) over the settle and measure windows.", ""] + _table(
-        ["scenario", "horizon", "load", "figure", "real time", "lock-step", "predicted fraction", "trips"], rows)
+        ["scenario", "horizon", "load", "scheduling", "figure", "real time", "lock-step", "predicted fraction",
+         "trips"], rows)
 
 
 _BENCH = {"controller": _b_controller, "controller_node": _b_controller_node, "diagnosis": _b_diagnosis,

@@ -3,13 +3,13 @@
 No real-time run here (that takes tens of seconds of wall time): the truth log is synthetic, written in the
 plant's .npz format.
 """
+import dataclasses
 import json
 import math
 import os
 import time
 
 import numpy as np
-
 import pytest
 
 from planer_bringup import machine_cli, realtime
@@ -30,6 +30,8 @@ from planer_bringup.machine_config import node_parameters
     (["tracking", "--processes", "--realtime", "--load", "two"], "argument --load: invalid int value"),
     (["cutting", "--processes", "--realtime", "--preset", "appendix-b"], "cutting runs the rig preset"),
     (["tracking", "--processes", "--realtime", "--png", "t.png"], "--png draws lock-step runs"),
+    (["tracking", "--processes", "--realtime", "--rt-priority", "0"], "--rt-priority 0: expected 1..99"),
+    (["tracking", "--processes", "--rt-priority", "20"], "--rt-priority is for --realtime runs"),
 ])
 def test_bad_realtime_flags_are_one_line_and_exit_2(capsys, argv, expected):
     assert machine_cli.main(argv) == 2
@@ -44,6 +46,25 @@ def test_help_describes_the_realtime_flags(capsys):
     for text in ("--realtime", "wall clock", "--horizon H", "command horizon [samples]", "--load N",
                  "CPU-bound busy processes"):
         assert text in out
+
+
+def test_a_real_time_priority_starts_the_process_as_chrt_would(monkeypatch):
+    from planer_bringup import graph_runner
+    spec = graph_runner.NodeSpec("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode",
+                                 {"mode": "realtime"})
+    plain = spec.command()
+    monkeypatch.setattr(graph_runner, "fifo_prefix", lambda p: ["/usr/bin/chrt", "-f", str(p)])
+    fifo = dataclasses.replace(spec, rt_priority=20).command()
+    assert fifo == ["/usr/bin/chrt", "-f", "20", *plain]
+
+
+def test_a_priority_this_machine_refuses_is_a_clear_error(monkeypatch):
+    from planer_bringup import graph_runner
+    with pytest.raises(GraphError, match="rt_priority = 0: expected 1..99"):
+        graph_runner.fifo_prefix(0)
+    monkeypatch.setattr("shutil.which", lambda name: None)
+    with pytest.raises(GraphError, match="no chrt"):
+        graph_runner.fifo_prefix(20)
 
 
 # ----------------------------------------------------------------------------------- load processes
