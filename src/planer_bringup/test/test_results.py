@@ -198,7 +198,9 @@ def _rt(figure_value, horizon, load, predicted_fraction, driver, controller):
 REALTIME = {"rpm": 3000.0, "preset": "rig", "seed": 0, "lockstep_identification": {"fit_pct": 97.5, "order": 4},
             "scenarios": {"tracking": {"figure": "average_error_pct", "lockstep": {"average_error_pct": 0.2468},
                                        "realtime": {"horizon_50_load_0": _rt(0.3969, 50, 0, 0.0421, 0, 0),
-                                                    "horizon_0_load_2": _rt(11.25, 0, 2, 0.0, 17, 3)}}},
+                                                    "horizon_0_load_2": _rt(11.25, 0, 2, 0.0, 17, 3),
+                                                    "horizon_50_load_2_fifo_20": dict(_rt(0.1451, 50, 2, 0.0221,
+                                                                                          0, 0), rt_priority=20)}}},
             "realtime_identify_load_2": dict(_rt(0.5123, 50, 2, 0.0777, 1, 0), lockstep_fit_pct=97.5,
                                              realtime_fit_pct=96.25)}
 
@@ -234,8 +236,9 @@ def test_the_realtime_bench_renders_a_row_per_run_beside_the_lockstep_figure(inp
                                                 "missed_deadlines": 0, "samples": 10500}]}}))
     text, _ = results.render(inputs, now=NOW)
     assert "### realtime" in text and "at 3000 rpm (rig preset)" in text
-    assert "| tracking | 50 | 0 | average_error_pct | 0.3969 | 0.2468 | 0.0421 | 0 + 0 |" in text
-    assert "| tracking | 0 | 2 | average_error_pct | 11.25 | 0.2468 | 0 | 17 + 3 |" in text
-    assert ("| tracking, Identify in real time (fit 96.25 %, lock-step 97.5 %) | 50 | 2 | average_error_pct | "
-            "0.5123 | - | 0.0777 | 1 + 0 |") in text
+    assert "| tracking | 50 | 0 | default | average_error_pct | 0.3969 | 0.2468 | 0.0421 | 0 + 0 |" in text
+    assert "| tracking | 0 | 2 | default | average_error_pct | 11.25 | 0.2468 | 0 | 17 + 3 |" in text
+    assert "| tracking | 50 | 2 | FIFO 20 | average_error_pct | 0.1451 | 0.2468 | 0.0221 | 0 + 0 |" in text
+    assert ("| tracking, Identify in real time (fit 96.25 %, lock-step 97.5 %) | 50 | 2 | default | "
+            "average_error_pct | 0.5123 | - | 0.0777 | 1 + 0 |") in text
     assert "| 1 | - | - | - | 0 of 10500 |" in text
