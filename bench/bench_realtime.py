@@ -3,7 +3,8 @@
 tracking and imbalance at 3000 rpm, spindle_plant (mode realtime) and lqg_controller each in its own
 process, for the command horizon {default 50, 0} x {0, 2} CPU-bound load processes, and under load 2 also with
 the plant and controller at SCHED_FIFO priority 20 (``chrt -f 20``, as a machine runs its real-time loop;
-skipped where this user may not); beside them the
+skipped where this user may not; horizon 0 under FIFO is not run: its graph saw no sample in 120 s, twice);
+beside them the
 lock-step figure of the same scenario, preset and seed (in-process, ``scenarios.run_tracking`` /
 ``run_imbalance``). Choices:
 * Plant seeds 0, 1, 2 (``--seeds``): the figure depends on the noise and power-up angle by more than real
@@ -111,7 +112,7 @@ def main(argv=None):
             s = {"figure": figure, "lockstep": {figure: _median(lock.values()), "by_seed": lock}, "realtime": {}}
             runs_to_do = [(h, load, 0) for h in HORIZONS for load in LOADS]
             if fifo:
-                runs_to_do += [(HORIZONS[0], LOADS[-1], RT_PRIORITY), (0, LOADS[-1], RT_PRIORITY)]
+                runs_to_do.append((HORIZONS[0], LOADS[-1], RT_PRIORITY))
             for horizon, load, prio in runs_to_do:
                 name = f"horizon_{horizon}_load_{load}" + (f"_fifo_{prio}" if prio else "")
                 by_seed = {}
