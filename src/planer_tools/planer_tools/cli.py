@@ -40,6 +40,20 @@ def output_path_problem(flag: str, path: str, expected: str = "a file name") -> 
     return None
 
 
+def output_dir_problem(label: str, path: str) -> str | None:
+    """Why directory ``path`` cannot be made or written into (its nearest existing ancestor is a file or is
+    read-only), or None; checked before any work and without creating anything."""
+    import os
+    there = os.path.abspath(path)
+    while not os.path.exists(there):
+        there = os.path.dirname(there)
+    if not os.path.isdir(there):
+        return f"{label} {path}: {there} is a file; expected a directory (created if missing)"
+    if not os.access(there, os.W_OK):
+        return f"{label} {path}: directory {there} is not writable"
+    return None
+
+
 def finite_seconds_problem(flag: str, value: float, most_s: float = 86400.0) -> str | None:
     """Why a duration flag is unusable (NaN, infinite, <= 0 or absurdly long would hang), or None."""
     if not (0.0 < value <= most_s):       # also false for NaN

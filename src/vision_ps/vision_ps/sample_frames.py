@@ -24,14 +24,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import pathlib
 import sys
 
 import cv2
 import numpy as np
 
-from planer_tools.cli import OneLineArgumentParser
+from planer_tools.cli import OneLineArgumentParser, output_dir_problem
 
 from . import camera_setup as setup_mod
 from . import camera_sim as cs
@@ -135,14 +134,7 @@ def compare_with_truth(out: pathlib.Path, ps_json: dict | None = None) -> dict:
 
 def _out_dir_problem(out: str) -> str | None:
     """Why OUT_DIR cannot be made or written (checked before the simulation), or None."""
-    there = pathlib.Path(out).absolute()
-    while not there.exists():
-        there = there.parent
-    if not there.is_dir():
-        return f"OUT_DIR {out}: {there} is a file; expected a directory (created if missing)"
-    if not os.access(there, os.W_OK):
-        return f"OUT_DIR {out}: directory {there} is not writable"
-    return None
+    return output_dir_problem("OUT_DIR", out)
 
 
 def _compare(out: str) -> int:

@@ -26,14 +26,13 @@ import contextlib
 import dataclasses
 import io
 import json
-import os
 import pathlib
 import shlex
 import sys
 import tempfile
 import time
 
-from planer_tools.cli import OneLineArgumentParser, png_path_problem
+from planer_tools.cli import OneLineArgumentParser, output_dir_problem, png_path_problem
 
 from . import camera_setup as setup_mod
 from . import sample_frames as sf
@@ -247,14 +246,7 @@ def _parse_setups(text: str | None) -> dict[str, setup_mod.CameraSetup]:
 
 
 def _dir_problem(path: str) -> str | None:
-    there = pathlib.Path(path).absolute()
-    while not there.exists():
-        there = there.parent
-    if not there.is_dir():
-        return f"--keep-frames {path}: {there} is a file; expected a directory (created if missing)"
-    if not os.access(there, os.W_OK):
-        return f"--keep-frames {path}: directory {there} is not writable"
-    return None
+    return output_dir_problem("--keep-frames", path)
 
 
 def main(argv=None) -> int:
