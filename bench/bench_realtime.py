@@ -1,7 +1,9 @@
 """Quality in real time across processes against the lock-step reference (``planer_bringup.realtime``).
 
 tracking and imbalance at 3000 rpm, spindle_plant (mode realtime) and lqg_controller each in its own
-process, for the command horizon {default 50, 0} x {0, 2} CPU-bound load processes; beside them the
+process, for the command horizon {default 50, 0} x {0, 2} CPU-bound load processes, and under load 2 also with
+the plant and the controller at SCHED_RR priority 20 (``chrt -r 20``, as a machine runs its real-time loop;
+skipped where this user may not); beside them the
 lock-step figure of the same scenario, preset and seed (in-process, ``scenarios.run_tracking`` /
 ``run_imbalance``). Choices:
 * Plant seeds 0, 1, 2 (``--seeds``): the figure depends on the noise and power-up angle by more than real
@@ -23,6 +25,7 @@ import sys
 import tempfile
 
 from planer_bringup import realtime, scenarios
+from planer_bringup.graph_runner import GraphError, rt_prefix
 
 from benchlib import emit
 
@@ -30,6 +33,7 @@ RPM = 3000.0
 PRESET = "rig"
 HORIZONS = (50, 0)
 LOADS = (0, 2)
+RT_PRIORITY = 20        # beside the default policy: the plant and the controller under SCHED_RR (chrt -r 20)
 FIGURE = {"tracking": "average_error_pct", "imbalance": "reduction_pct"}
 MEASURE_REVS = 100      # 2 s at 3000 rpm: five times the scenarios' 20, the figure's noise shrinks with it
 DEADLINE_KEYS = ("samples", "fresh", "predicted", "held", "zero", "watchdog_trips", "driver_watchdog_trips",
@@ -80,6 +84,11 @@ def main(argv=None):
     p.add_argument("--out")
     args = p.parse_args(argv)
     seeds = [int(v) for v in args.seeds.split(",")]
+    try:
+        rr = bool(rt_prefix(RT_PRIORITY))
+    except GraphError as err:             # this user may not use SCHED_RR: the default policy only
+        print(f"bench_realtime: no SCHED_RR runs: {err}", file=sys.stderr, flush=True)
+        rr = False
     print("bench_realtime: lock-step identification", file=sys.stderr, flush=True)
     ident = scenarios.identify_on_machine(PRESET, seeds[0])
     lockstep_fit = float(ident.fit_pct_by_order[ident.order])
@@ -101,8 +110,10 @@ def main(argv=None):
                 lock[seed] = run_lock(RPM, PRESET, seed, ident)[figure]
             s = {"figure": figure, "lockstep": {figure: _median(lock.values()), "by_seed": lock}, "realtime": {}}
             runs_to_do = [(h, load, 0) for h in HORIZONS for load in LOADS]
+            if rr:
+                runs_to_do += [(h, LOADS[-1], RT_PRIORITY) for h in HORIZONS]
             for horizon, load, prio in runs_to_do:
-                name = f"horizon_{horizon}_load_{load}" + (f"_fifo_{prio}" if prio else "")
+                name = f"horizon_{horizon}_load_{load}" + (f"_rr_{prio}" if prio else "")
                 by_seed = {}
                 for seed in seeds:
                     print(f"bench_realtime: {scenario} real time, {name}, seed {seed}", file=sys.stderr,

@@ -42,7 +42,7 @@ class NodeSpec:
     parameters: dict = field(default_factory=dict)   # the run's own settings, over the files
     params_files: tuple = ()      # --params-file paths (machine_config), in order
     managed: bool = False         # a lifecycle node: started with autostart:=false, brought up by the graph
-    rt_priority: int = 0          # as a process: SCHED_FIFO at this priority (``chrt -f``; 0 = the default policy)
+    rt_priority: int = 0          # as a process: SCHED_RR at this priority (``chrt -r``; 0 = the default policy)
 
     def ros_args(self) -> list:
         """``--ros-args --params-file F ... -p k:=v ...``.  rcl applies the files over the ``-p`` assignments
@@ -62,28 +62,29 @@ class NodeSpec:
 
     def command(self) -> list:
         """argv as ``ros2 run package executable --ros-args --params-file F -p k:=v ...`` would start it;
-        with ``rt_priority`` P as ``chrt -f P ros2 run ...`` would (the process and the threads it starts,
-        DDS's among them, under SCHED_FIFO: a real-time loop that a busy machine's other processes do not
-        delay)."""
+        with ``rt_priority`` P as ``chrt -r P ros2 run ...`` would (the process and the threads it starts,
+        DDS's among them, under SCHED_RR: a real-time loop that a busy machine's other processes do not
+        delay; round-robin, not FIFO, so that the process's own threads of one priority share the CPU:
+        under SCHED_FIFO a start could leave the plant publishing nothing, README "Quality in real time")."""
         argv = [find_executable(self.package, self.executable), *self.ros_args()]
         if self.rt_priority:
-            return [*fifo_prefix(self.rt_priority), *argv]
+            return [*rt_prefix(self.rt_priority), *argv]
         return argv
 
 
-def fifo_prefix(priority: int) -> list:
-    """``chrt -f priority``, checked: GraphError naming what is missing when this machine refuses it."""
+def rt_prefix(priority: int) -> list:
+    """``chrt -r priority``, checked: GraphError naming what is missing when this machine refuses it."""
     import shutil
     if not (isinstance(priority, int) and 1 <= priority <= 99):
-        raise GraphError(f"rt_priority = {priority!r}: expected 1..99 (SCHED_FIFO)")
+        raise GraphError(f"rt_priority = {priority!r}: expected 1..99 (SCHED_RR)")
     chrt = shutil.which("chrt")
     if chrt is None:
         raise GraphError("rt_priority: no chrt (util-linux) on PATH")
-    probe = subprocess.run([chrt, "-f", str(priority), "true"], capture_output=True, text=True)
+    probe = subprocess.run([chrt, "-r", str(priority), "true"], capture_output=True, text=True)
     if probe.returncode != 0:
-        raise GraphError(f"rt_priority {priority}: this user may not use SCHED_FIFO ({probe.stderr.strip()}); "
+        raise GraphError(f"rt_priority {priority}: this user may not use SCHED_RR ({probe.stderr.strip()}); "
                          "expected root, CAP_SYS_NICE or an rtprio limit (ulimit -r) of at least the priority")
-    return [chrt, "-f", str(priority)]
+    return [chrt, "-r", str(priority)]
 
 
 def _yaml(v) -> str:

@@ -135,7 +135,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--load", type=int, default=None, metavar="N",
                    help="with --realtime: N CPU-bound busy processes beside the graph for the run (default 0)")
     p.add_argument("--rt-priority", type=int, default=None, metavar="P",
-                   help="with --realtime: start the plant and the controller as `chrt -f P` (SCHED_FIFO, 1..99) as "
+                   help="with --realtime: start the plant and the controller as `chrt -r P` (SCHED_RR, 1..99) as "
                         "a machine runs its real-time loop; the load keeps the default policy (default: none)")
     return p
 
@@ -475,7 +475,7 @@ def _realtime_problem(args) -> str | None:
     if args.load is not None and args.load < 0:
         return f"--load {args.load}: expected an integer >= 0 processes"
     if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
-        return f"--rt-priority {args.rt_priority}: expected 1..99 (SCHED_FIFO)"
+        return f"--rt-priority {args.rt_priority}: expected 1..99 (SCHED_RR)"
     if args.scenario == "cutting" and args.preset != "rig":
         return "--realtime cutting runs the rig preset (Table 8.7 cutterhead); drop --preset"
     if args.png:

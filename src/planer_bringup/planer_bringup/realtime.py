@@ -42,7 +42,7 @@ import time
 
 import numpy as np
 
-from .graph_runner import GraphError, NodeSpec, _Graph, fifo_prefix
+from .graph_runner import GraphError, NodeSpec, _Graph, rt_prefix
 
 __all__ = ["REALTIME_SCENARIOS", "cpu_load", "run_realtime", "load_truth", "truth_window", "evaluate",
            "deadline_block", "save_gains", "plant_counters"]
@@ -314,7 +314,7 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, lo
                  rt_priority: int = 0) -> dict:
     """One scenario in real time, plant and controller in their own processes, ``load`` busy processes beside.
 
-    ``rt_priority`` P > 0: the plant and the controller started as ``chrt -f P`` (SCHED_FIFO), as a machine's
+    ``rt_priority`` P > 0: the plant and the controller started as ``chrt -r P`` (SCHED_RR), as a machine's
     real-time loop is run; the load processes keep the default policy.
 
     ``horizon``: lqg_controller's ``horizon_samples`` (0 = none); ``kb_path``: None = identify in real
@@ -340,7 +340,7 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, lo
         truth_path = os.path.join(tmp, "truth.npz")
         specs, ref = node_specs(scenario, rpm, seed, horizon, preset, truth_path, kb_path)
         if rt_priority:
-            fifo_prefix(rt_priority)                        # refused here, before any process starts
+            rt_prefix(rt_priority)                        # refused here, before any process starts
             specs = [dataclasses.replace(s, rt_priority=rt_priority)
                      if s.executable in ("spindle_plant", "lqg_controller") else s for s in specs]
         baseline = scenario in ("imbalance", "cutting")

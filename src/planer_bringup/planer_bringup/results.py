@@ -316,7 +316,7 @@ def _b_realtime(d, b):
         dl = d.get("deadline", obj=r, kind=dict)
         prio = r.get("rt_priority") if isinstance(r, dict) else None
         return [label, d.num("horizon_samples", obj=r), d.num("load_processes", obj=r),
-                f"FIFO {prio}" if prio else "default", figure,
+                f"RR {prio}" if prio else "default", figure,
                 d.opt(figure, obj=r), lockstep, d.opt("predicted_fraction", obj=dl),
                 f"{d.opt('driver_watchdog_trips', obj=dl)} + {d.opt('controller_watchdog_trips', obj=dl)}"]
     rows = []

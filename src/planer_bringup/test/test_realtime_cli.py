@@ -53,18 +53,18 @@ def test_a_real_time_priority_starts_the_process_as_chrt_would(monkeypatch):
     spec = graph_runner.NodeSpec("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode",
                                  {"mode": "realtime"})
     plain = spec.command()
-    monkeypatch.setattr(graph_runner, "fifo_prefix", lambda p: ["/usr/bin/chrt", "-f", str(p)])
-    fifo = dataclasses.replace(spec, rt_priority=20).command()
-    assert fifo == ["/usr/bin/chrt", "-f", "20", *plain]
+    monkeypatch.setattr(graph_runner, "rt_prefix", lambda p: ["/usr/bin/chrt", "-r", str(p)])
+    rr = dataclasses.replace(spec, rt_priority=20).command()
+    assert rr == ["/usr/bin/chrt", "-r", "20", *plain]
 
 
 def test_a_priority_this_machine_refuses_is_a_clear_error(monkeypatch):
     from planer_bringup import graph_runner
     with pytest.raises(GraphError, match="rt_priority = 0: expected 1..99"):
-        graph_runner.fifo_prefix(0)
+        graph_runner.rt_prefix(0)
     monkeypatch.setattr("shutil.which", lambda name: None)
     with pytest.raises(GraphError, match="no chrt"):
-        graph_runner.fifo_prefix(20)
+        graph_runner.rt_prefix(20)
 
 
 # ----------------------------------------------------------------------------------- load processes

@@ -199,7 +199,7 @@ REALTIME = {"rpm": 3000.0, "preset": "rig", "seed": 0, "lockstep_identification"
             "scenarios": {"tracking": {"figure": "average_error_pct", "lockstep": {"average_error_pct": 0.2468},
                                        "realtime": {"horizon_50_load_0": _rt(0.3969, 50, 0, 0.0421, 0, 0),
                                                     "horizon_0_load_2": _rt(11.25, 0, 2, 0.0, 17, 3),
-                                                    "horizon_50_load_2_fifo_20": dict(_rt(0.1451, 50, 2, 0.0221,
+                                                    "horizon_50_load_2_rr_20": dict(_rt(0.1451, 50, 2, 0.0221,
                                                                                           0, 0), rt_priority=20)}}},
             "realtime_identify_load_2": dict(_rt(0.5123, 50, 2, 0.0777, 1, 0), lockstep_fit_pct=97.5,
                                              realtime_fit_pct=96.25)}
@@ -238,7 +238,7 @@ def test_the_realtime_bench_renders_a_row_per_run_beside_the_lockstep_figure(inp
     assert "### realtime" in text and "at 3000 rpm (rig preset)" in text
     assert "| tracking | 50 | 0 | default | average_error_pct | 0.3969 | 0.2468 | 0.0421 | 0 + 0 |" in text
     assert "| tracking | 0 | 2 | default | average_error_pct | 11.25 | 0.2468 | 0 | 17 + 3 |" in text
-    assert "| tracking | 50 | 2 | FIFO 20 | average_error_pct | 0.1451 | 0.2468 | 0.0221 | 0 + 0 |" in text
+    assert "| tracking | 50 | 2 | RR 20 | average_error_pct | 0.1451 | 0.2468 | 0.0221 | 0 + 0 |" in text
     assert ("| tracking, Identify in real time (fit 96.25 %, lock-step 97.5 %) | 50 | 2 | default | "
             "average_error_pct | 0.5123 | - | 0.0777 | 1 + 0 |") in text
     assert "| 1 | - | - | - | 0 of 10500 |" in text
