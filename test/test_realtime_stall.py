@@ -3,16 +3,30 @@ within the noise and trips no watchdog when the command horizon covers it (issue
 
 Slow system test (~40 s): tracking at 3000 rpm in real time, spindle_plant and lqg_controller each in its own
 process (``realtime.run_realtime``), load 0, gains from a knowledge base (lock-step identification, as
-bench/bench_realtime.py does); 5 stalls of 30 ms spread over a 150-revolution (3 s) measure window.
+bench/bench_realtime.py does); 5 stalls of 30 ms spread over a 150-revolution (3 s) measure window.  The
+plant and the controller run at SCHED_RR 20 where this user may (``--rt-priority``), so that what the test
+sees is the stalls', not the rest of the machine's scheduling; otherwise at the default policy.
 """
 import pytest
 
 from planer_bringup import realtime, scenarios
+from planer_bringup.graph_runner import GraphError, rt_prefix
 
 RPM = 3000.0
 MEASURE_REVS = 150          # 3 s at 3000 rpm: holds 5 stalls after the plant report that opens the window
 STALLS, STALL_MS = 5, 30.0
 COVERED = 25                # predicted periods a 30 ms stall gives at least (some of it passes before a miss)
+
+
+def _rt_priority() -> int:
+    try:
+        rt_prefix(20)
+        return 20
+    except GraphError:
+        return 0
+
+
+RT_PRIORITY = _rt_priority()
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +37,8 @@ def kb_path(tmp_path_factory):
 
 def _track(kb_path, horizon, stalls):
     out = realtime.run_realtime("tracking", RPM, 0, horizon, 0, kb_path=kb_path, measure_revs=MEASURE_REVS,
-                                stalls=stalls, stall_controller_ms=STALL_MS if stalls else 0.0)
+                                stalls=stalls, stall_controller_ms=STALL_MS if stalls else 0.0,
+                                rt_priority=RT_PRIORITY)
     print(f"horizon {horizon}, {stalls} stalls: {out['average_error_pct']:.3f} %, settle+measure "
           f"{out['deadline_settle_and_measure']}, stalls {out.get('stalls')}")     # seen with pytest -s
     return out

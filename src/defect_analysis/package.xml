@@ -7,6 +7,7 @@
   <maintainer email="planer-dev@example.com">Planer developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>planer_tools</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>planer_msgs</exec_depend>

@@ -54,8 +54,9 @@ def parameter_help(node) -> str:
         if name in _BUILT_IN:
             continue
         desc = node.describe_parameter(name)
-        value = node.get_parameter(name).value
-        lines.append(f"  -p {name}:={value!r}".ljust(44) + f" {desc.description}")
+        param = node._parameters[name]
+        shown = "(not set)" if param.type_ == param.Type.NOT_SET else repr(param.value)
+        lines.append(f"  -p {name}:={shown}".ljust(44) + f" {desc.description}")
     return "\n".join(lines)
 
 
