@@ -33,7 +33,7 @@ import numpy as np
 from .controller_config import ControllerConfig
 from .design import SpeedDesign, measured_lag_s
 from .disturbance import HarmonicLearning, ImbalanceFeedforward, SynchronousEstimator, harmonic_count
-from .horizon import HorizonPredictor
+from .horizon import HorizonPredictor, InnovationModel
 from .inter_sample import ALIAS_TAPS, InterSampleModel
 from .lqg import LqgCompensator, LqgGains
 from .reference import ReferenceProfile
@@ -69,6 +69,7 @@ class ControlLaw:
         self._err_i = 0
         self._err_n = 0
         self.horizon: HorizonPredictor | None = None
+        self.innovation: InnovationModel | None = None     # expected innovation, for the horizon
         self._sub_m = 0
         self._sub_back = np.zeros(0)
         self._theta = float("nan")       # the last step's angle, learning state and reference (for predict)
@@ -95,7 +96,10 @@ class ControlLaw:
         self._b_ol = np.ascontiguousarray(m.b.ravel())
         self._c_ol = np.ascontiguousarray(m.c.ravel())
         h = self.config.horizon_samples
-        self.horizon = HorizonPredictor(m.a, m.b, gains.kx, h) if h > 0 else None
+        cur = gains.current_estimator
+        self.horizon = HorizonPredictor(m.a, m.b, m.c, gains.kx, h, ki=gains.ki, m_gain=gains.m_gain if cur else None,
+                                        l_gain=None if cur else gains.l_gain) if h > 0 else None
+        self.innovation = None
         self.speed = None
         self.learning = None
 
@@ -129,6 +133,7 @@ class ControlLaw:
         self.residual = SynchronousEstimator(1, tau)
         if self.horizon is not None:
             self.horizon.set_speed(sp.omega_rad_s * self._ts, self.learning.harmonics)
+            self.innovation = InnovationModel(self.learning.harmonics, tau)
 
     def learning_design(self, config: ControllerConfig) -> SpeedDesign | None:
         """The learning step re-designed for ``config`` at the current speed (kernel unchanged)."""
@@ -196,6 +201,8 @@ class ControlLaw:
         else:
             r_int = r_ff = 0.0
         u = comp.control_v(y, r_ff)                                        # eq. 7.22b
+        if self.innovation is not None and have_angle and y == y:
+            self.innovation.update(theta, comp.last_innovation_um)
         s_now = r_int
         if learning:
             u += lr.output_v(theta)
@@ -266,20 +273,28 @@ class ControlLaw:
         if hz is None or comp is None or sp is None or hz.dtheta_rad is None:
             return None
         g = comp.gains
-        w = np.full(hz.samples, -g.ki * comp.integral_um)
+        w = np.zeros(hz.samples)
+        r: np.ndarray | float = 0.0                      # the integrator's reference (eq. 7.8)
         theta = self._theta
         if self._learning_on:
-            w += g.kr * float(self._target[0].real)
+            r = float(self._target[0].real)
+            w += g.kr * r
             w += hz.periodic_v(*self.learning.phasors_now())                # u_L at theta_k + j dtheta
         elif self._profile is not None:
-            w += g.kr * self._profile.values_um(hz.future_angles_rad(theta), sp.advance_rad)
+            r = self._profile.values_um(hz.future_angles_rad(theta), sp.advance_rad)
+            w += g.kr * r
         if self.ff is not None and theta == theta:
             ff = self.ff
             d = ff.amplitude_um / ff.static_gain_um_per_v * complex(
                 math.cos(theta + sp.omega_rad_s * ff.advance_s - ff.angle_rad),
                 math.sin(theta + sp.omega_rad_s * ff.advance_s - ff.angle_rad))
             w -= hz.first_harmonic_v(d)                                     # eq. 7.23-7.25 ahead
-        return hz.predict(comp.predicted_state, w)
+        nu = self.innovation
+        v = None
+        if nu is not None and nu.samples:
+            v = hz.periodic_v(*nu.phasors_at(theta)) if theta == theta else np.zeros(hz.samples)
+            v += nu.mean_um                                                 # the expected innovation
+        return hz.predict(comp.predicted_state, comp.integral_um, w, v, r)
 
     # ------------------------------------------------------------------ estimates
     def imbalance_phasor(self) -> complex:

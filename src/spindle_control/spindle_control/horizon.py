@@ -1,27 +1,90 @@
 """The command horizon: the voltages the controller would command for the next H samples if no
 measurement arrived, in closed form.
 
-Without measurements the current estimator's update is skipped (x_e(k|k) = x_e(k)), the
-integrator holds (eq. 7.8 needs y) and the learning holds its coefficients, so eq. 7.22b and the
-estimator's time update (eq. 7.19) run forward as
+Without a measurement the loop cannot know y, but it can expect it: the estimator's own output
+C x_j plus the innovation it has been seeing at that angle, v_j = nu(theta_j), where nu(theta) is
+the innovation's encoder-synchronised mean (``InnovationModel``: the periodic disturbance the
+model does not contain, mostly the imbalance).  With y_j = C x_j + v_j the current estimator
+(x_f = x + M v), eq. 7.22b, the time update (eq. 7.19) and the integrator (eq. 7.8) run forward
+as one linear system in z = [x; i] (the learning holds its coefficients):
 
-    u_j     = -K_x x_j + w_j                     j = 1..H   (sample k + j)
-    x_{j+1} = A x_j + B u_j = F x_j + B w_j      F = A - B K_x
+    u_j     = -K_a z_j + w_j - K_x M v_j                      j = 1..H   (sample k + j)
+    z_{j+1} = F_a z_j + g_w w_j + g_v v_j + g_r r_j
+    F_a = [[A - B K_x, -B K_i], [-C, 1]],  g_w = [B; 0],  g_v = [(A - B K_x) M; -1],  g_r = [0; 1]
 
-where w_j is everything the controller knows ahead from the encoder angle and speed:
--K_i i + K_r r_ff(theta_j) + u_L(theta_j) - u_d(theta_j), theta_j = theta_k + j omega T_s.
-Stacked, u = Phi x_1 + Gamma w with Phi[j] = -K_x F^(j-1) and the lower-triangular Toeplitz
-Gamma[j, m] = -K_x F^(j-m-1) B (m < j), Gamma[j, j] = 1: both precomputed per gain design, so a
-sample costs two small matrix-vector products.  The periodic terms at the H future angles come
-from precomputed e^(i h j omega T_s) (per speed): one complex product per harmonic set.  Choice:
-the prediction is linear; the controller clamps it to the rated range afterwards and the driver
+(the predictor-form estimator: g_v = [L; -1], no M term in u).  w_j is what is known ahead from
+the encoder angle and speed, K_r r_ff(theta_j) + u_L(theta_j) - u_d(theta_j), and r_j the
+integrator's reference.  Stacked, u = Phi z_1 + Gamma_w w + Gamma_v v + Gamma_r r with
+Phi[j] = -K_a F_a^(j-1) and lower-triangular Toeplitz Gamma_c (diagonal d_c, below it
+-K_a F_a^(d-1) g_c), all precomputed per gain design: a sample costs two matrix-vector products.
+Expecting y matters: holding the integrator (y unknown) while the tracked pulses pass makes a
+prediction two samples ahead 0.24 V wrong instead of 0.015 V (rig, 3000 rpm), and a driver that
+alternates between predictions of different ages turns that into tracking error.  The periodic
+terms at the H future angles come from precomputed e^(i h j omega T_s) (per speed).  Choice: the
+prediction is linear; the controller clamps it to the rated range afterwards and the driver
 slew-limits it as it applies it (docs/controller/horizon.md).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["HorizonPredictor"]
+__all__ = ["HorizonPredictor", "InnovationModel"]
+
+
+class InnovationModel:
+    """The innovation's mean against the encoder angle, nu(theta) = nu_0 + sum_h Re(N_h e^(i h theta)),
+    with exponential forgetting (the ``SynchronousEstimator`` average plus a mean, on buffers).
+
+    Parameters
+    ----------
+    harmonics : int
+        Number of spindle harmonics h = 1..harmonics (below the Nyquist frequency).
+    time_samples : float
+        Forgetting time constant in samples (>= 1).
+    """
+
+    def __init__(self, harmonics: int, time_samples: float):
+        if not (math.isfinite(time_samples) and time_samples >= 1):
+            raise ValueError(f"InnovationModel: time_samples = {time_samples!r}: expected >= 1")
+        n = max(int(harmonics), 0)
+        self._h = np.arange(1, n + 1, dtype=float)
+        self._g = 1.0 / float(time_samples)
+        self.mean_um = 0.0
+        self.re = np.zeros(n)            # Re N_h
+        self.im = np.zeros(n)            # Im N_h
+        self._c = np.zeros(n)
+        self._s = np.zeros(n)
+        self._theta = math.nan           # the angle of the last update (its cos/sin are cached)
+        self.samples = 0
+
+    def update(self, theta_rad: float, innovation_um: float) -> None:
+        """One innovation at the encoder angle ``theta_rad``: N_h += g (2 nu e^(-i h theta) - N_h)."""
+        g = max(self._g, 1.0 / (self.samples + 1))
+        np.multiply(self._h, theta_rad, out=self._c)
+        np.sin(self._c, out=self._s)
+        np.cos(self._c, out=self._c)
+        v = 2.0 * innovation_um
+        self.re += g * (v * self._c - self.re)
+        self.im += g * (-v * self._s - self.im)
+        self.mean_um += g * (innovation_um - self.mean_um)
+        self._theta = theta_rad
+        self.samples += 1
+
+    def value_um(self, theta_rad: float) -> float:
+        """nu(theta)."""
+        ph = self._h * theta_rad
+        return float(self.mean_um + self.re @ np.cos(ph) - self.im @ np.sin(ph))
+
+    def phasors_at(self, theta_rad: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Re, Im) of N_h e^(i h theta): the phasors ``HorizonPredictor.periodic_v`` advances."""
+        if theta_rad == self._theta:
+            c, s = self._c, self._s
+        else:
+            ph = self._h * theta_rad
+            c, s = np.cos(ph), np.sin(ph)
+        return self.re * c - self.im * s, self.re * s + self.im * c
 
 
 class HorizonPredictor:
@@ -29,37 +92,62 @@ class HorizonPredictor:
 
     Parameters
     ----------
-    a, b : ndarray
-        The model's state matrix (n, n) and input vector (n,) or (n, 1).
+    a, b, c : ndarray
+        The model's state matrix (n, n), input vector (n,) or (n, 1) and output vector (n,) or (1, n).
     kx : ndarray
         State-feedback gain (n,).
     samples : int
         H, the number of future samples predicted (>= 1).
+    ki : float
+        Integrator gain (eq. 7.22b; 0 = no integral action).
+    m_gain : ndarray, optional
+        Current-estimator gain M (x_e(k|k) = x_e(k) + M nu); None with ``l_gain`` for the predictor form.
+    l_gain : ndarray, optional
+        Predictor-form estimator gain L (x_e(k+1) = A x_e + B u + L nu); used when ``m_gain`` is None.
     """
 
-    def __init__(self, a, b, kx, samples: int):
+    def __init__(self, a, b, c, kx, samples: int, ki: float = 0.0, m_gain=None, l_gain=None):
         a = np.atleast_2d(np.asarray(a, dtype=float))
         b = np.asarray(b, dtype=float).reshape(-1)
+        c = np.asarray(c, dtype=float).reshape(-1)
         kx = np.asarray(kx, dtype=float).reshape(-1)
         h = int(samples)
         if h < 1:
             raise ValueError(f"HorizonPredictor: samples = {samples!r}: expected >= 1")
         n = a.shape[0]
         f = a - np.outer(b, kx)
-        phi = np.empty((h, n))
-        row = -kx.copy()                  # -K_x F^(j-1), j = 1
-        markov = np.empty(h)              # -K_x F^(j-1) B, j = 1..H
+        fa = np.zeros((n + 1, n + 1))
+        fa[:n, :n] = f
+        fa[:n, n] = -b * float(ki)
+        fa[n, :n] = -c
+        fa[n, n] = 1.0
+        ka = np.append(kx, float(ki))
+        if m_gain is not None:
+            m = np.asarray(m_gain, dtype=float).reshape(-1)
+            g_v, d_v = np.append(f @ m, -1.0), -float(kx @ m)
+        else:
+            lg = np.zeros(n) if l_gain is None else np.asarray(l_gain, dtype=float).reshape(-1)
+            g_v, d_v = np.append(lg, -1.0), 0.0
+        inputs = ((np.append(b, 0.0), 1.0), (g_v, d_v), (np.append(np.zeros(n), 1.0), 0.0))   # w, v, r
+        phi = np.empty((h, n + 1))
+        markov = np.empty((h, 3))             # -K_a F_a^(j-1) g_c, j = 1..H
+        row = -ka
         for j in range(h):
             phi[j] = row
-            markov[j] = row @ b
-            row = row @ f
-        gamma = np.eye(h)
-        for d in range(1, h):             # Gamma[j, j-d] = -K_x F^(d-1) B
-            idx = np.arange(d, h)
-            gamma[idx, idx - d] = markov[d - 1]
+            markov[j] = [row @ g for g, _ in inputs]
+            row = row @ fa
+        gamma = np.zeros((h, 3 * h))
+        for col, (_, diag) in enumerate(inputs):
+            blk = gamma[:, col * h:(col + 1) * h]
+            blk[np.arange(h), np.arange(h)] = diag
+            for d in range(1, h):             # Gamma_c[j, j-d] = -K_a F_a^(d-1) g_c
+                idx = np.arange(d, h)
+                blk[idx, idx - d] = markov[d - 1, col]
         self.samples = h
         self.phi = phi
         self.gamma = gamma
+        self._q = np.zeros(3 * h)
+        self._z = np.zeros(n + 1)
         self._steps = np.arange(1, h + 1, dtype=float)
         self._dtheta = None
         self._cos = self._sin = None          # (H, harmonics) cos/sin of h j dtheta
@@ -90,6 +178,16 @@ class HorizonPredictor:
         """Re(D e^(i j dtheta)), j = 1..H (the thesis feedforward, eq. 7.23-7.24, at sample k + j)."""
         return d.real * self._c1 - d.imag * self._s1
 
-    def predict(self, x1: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """u_1..u_H = Phi x_1 + Gamma w."""
-        return self.phi @ x1 + self.gamma @ w
+    def predict(self, x1: np.ndarray, integral_um: float, w: np.ndarray, v: np.ndarray | None = None,
+                r: np.ndarray | float = 0.0) -> np.ndarray:
+        """u_1..u_H = Phi [x_1; i_1] + Gamma_w w + Gamma_v v + Gamma_r r (module docstring).
+
+        ``x1``: x_e(k+1|k); ``integral_um``: i(k+1); ``w``, ``v``: (H,) or None (zero); ``r``: (H,) or
+        a constant."""
+        h, q, z = self.samples, self._q, self._z
+        z[:-1] = x1
+        z[-1] = integral_um
+        q[:h] = w
+        q[h:2 * h] = 0.0 if v is None else v
+        q[2 * h:] = r
+        return self.phi @ z + self.gamma @ q

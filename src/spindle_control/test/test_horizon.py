@@ -8,7 +8,7 @@ import pytest
 
 from planer_tools import thesis_reference
 from spindle_control.controller import ControllerConfig, Mode, Sample, SpindleController
-from spindle_control.horizon import HorizonPredictor
+from spindle_control.horizon import HorizonPredictor, InnovationModel
 from spindle_control.plant_model import StateSpaceModel
 from spindle_control.reference import RunoutReference
 from spindle_control.sweep import SweepConfig
@@ -45,14 +45,20 @@ def _tracking_controller(**cfg):
 
 
 def _step_by_step(ctl, h):
-    """The law run forward h samples without measurements (y = NaN), on a copy, no output limits."""
+    """The law run forward h samples on a copy, no output limits, measuring what it expects: its
+    estimator's output plus the innovation model at that angle; learning and innovation model held."""
     law = copy.deepcopy(ctl.law)
+    law.learning.set_gain(0.0)
+    law.learning.leak = 0.0
+    nu = law.innovation
+    law.innovation = None
     theta = law._theta
     dtheta = law.speed.omega_rad_s * ctl.config.control_period_s
     prof = ctl.schedule.profile
     out = []
     for j in range(1, h + 1):
-        u, _ = law.step(math.nan, theta + j * dtheta, prof, lambda v: (v, False))
+        y = law.comp.predicted_output_um() + nu.value_um(theta + j * dtheta)
+        u, _ = law.step(y, theta + j * dtheta, prof, lambda v: (v, False))
         out.append(u)
     return np.array(out)
 
@@ -77,19 +83,36 @@ def test_horizon_equals_step_by_step_simulation(cfg):
     assert np.max(np.abs(expected)) > 0.1          # a horizon that says something
 
 
-def test_predictor_closed_form_is_the_recursion():
+@pytest.mark.parametrize("form", ["current", "predictor"])
+def test_predictor_closed_form_is_the_recursion(form):
     rng = np.random.default_rng(4)
     a = 0.5 * rng.standard_normal((4, 4))
-    b, kx = rng.standard_normal(4), rng.standard_normal(4)
-    hp = HorizonPredictor(a, b, kx, 15)
-    x1, w = rng.standard_normal(4), rng.standard_normal(15)
-    x, u = x1.copy(), []
-    for j in range(15):
-        u.append(-kx @ x + w[j])
-        x = a @ x + b * u[-1]
-    np.testing.assert_allclose(hp.predict(x1, w), u, rtol=1e-10, atol=1e-12)
+    b, c, kx, gain = (rng.standard_normal(4) for _ in range(4))
+    ki = -0.3
+    current = form == "current"
+    hp = HorizonPredictor(a, b, c, kx, 15, ki=ki, m_gain=gain if current else None,
+                          l_gain=None if current else gain)
+    x1, i1 = rng.standard_normal(4), 0.7
+    w, v, r = (rng.standard_normal(15) for _ in range(3))
+    x, i, u = x1.copy(), i1, []
+    for j in range(15):                   # eq. 7.22b, 7.19, 7.8 with y = C x + v
+        xf = x + gain * v[j] if current else x
+        u.append(-kx @ xf - ki * i + w[j])
+        y = c @ x + v[j]
+        x = a @ xf + b * u[-1] + (0.0 if current else gain * v[j])
+        i += r[j] - y
+    np.testing.assert_allclose(hp.predict(x1, i1, w, v, r), u, rtol=1e-10, atol=1e-10)
     with pytest.raises(ValueError, match="samples"):
-        HorizonPredictor(a, b, kx, 0)
+        HorizonPredictor(a, b, c, kx, 0)
+
+
+def test_innovation_model_learns_a_periodic_innovation():
+    nu = InnovationModel(3, 200.0)
+    th = np.arange(4000) * TWO_PI / 20 + 0.01
+    for t in th:
+        nu.update(t, 0.3 + 1.5 * math.cos(t - 0.4) - 0.5 * math.sin(2 * t))
+    for t in (0.2, 1.7, 4.0):
+        assert nu.value_um(t) == pytest.approx(0.3 + 1.5 * math.cos(t - 0.4) - 0.5 * math.sin(2 * t), abs=0.05)
 
 
 def test_horizon_zero_means_no_horizon_and_bit_identical_answers():
