@@ -70,6 +70,7 @@ class ControlLaw:
         self._err_n = 0
         self.horizon: HorizonPredictor | None = None
         self.innovation: InnovationModel | None = None     # expected innovation, for the horizon
+        self._zero_h = np.zeros(0)
         self._sub_m = 0
         self._sub_back = np.zeros(0)
         self._theta = float("nan")       # the last step's angle, learning state and reference (for predict)
@@ -134,6 +135,7 @@ class ControlLaw:
         if self.horizon is not None:
             self.horizon.set_speed(sp.omega_rad_s * self._ts, self.learning.harmonics)
             self.innovation = InnovationModel(self.learning.harmonics, tau)
+            self._zero_h = np.zeros(self.learning.harmonics)
 
     def learning_design(self, config: ControllerConfig) -> SpeedDesign | None:
         """The learning step re-designed for ``config`` at the current speed (kernel unchanged)."""
@@ -201,12 +203,15 @@ class ControlLaw:
         else:
             r_int = r_ff = 0.0
         u = comp.control_v(y, r_ff)                                        # eq. 7.22b
-        if self.innovation is not None and have_angle and y == y:
-            self.innovation.update(theta, comp.last_innovation_um)
         s_now = r_int
         if learning:
             u += lr.output_v(theta)
             s_now = r_int + float(self._target_a @ lr._cos - self._target_b @ lr._sin)
+        if self.innovation is not None and have_angle and y == y:
+            if learning:
+                self.innovation.update(theta, comp.last_innovation_um, lr._cos, lr._sin)
+            else:
+                self.innovation.update(theta, comp.last_innovation_um)
         if self.ff is not None and have_angle:
             u -= self.ff.disturbance_input_v(theta, sp.omega_rad_s)       # eq. 7.25
         u_cmd, sat = limit(u)
@@ -272,28 +277,32 @@ class ControlLaw:
         hz, comp, sp = self.horizon, self.comp, self.speed
         if hz is None or comp is None or sp is None or hz.dtheta_rad is None:
             return None
-        g = comp.gains
-        w = np.zeros(hz.samples)
-        r: np.ndarray | float = 0.0                      # the integrator's reference (eq. 7.8)
-        theta = self._theta
-        if self._learning_on:
-            r = float(self._target[0].real)
-            w += g.kr * r
-            w += hz.periodic_v(*self.learning.phasors_now())                # u_L at theta_k + j dtheta
-        elif self._profile is not None:
-            r = self._profile.values_um(hz.future_angles_rad(theta), sp.advance_rad)
-            w += g.kr * r
+        g, theta, nu = comp.gains, self._theta, self.innovation
+        d = None
         if self.ff is not None and theta == theta:
             ff = self.ff
             d = ff.amplitude_um / ff.static_gain_um_per_v * complex(
                 math.cos(theta + sp.omega_rad_s * ff.advance_s - ff.angle_rad),
-                math.sin(theta + sp.omega_rad_s * ff.advance_s - ff.angle_rad))
-            w -= hz.first_harmonic_v(d)                                     # eq. 7.23-7.25 ahead
-        nu = self.innovation
+                math.sin(theta + sp.omega_rad_s * ff.advance_s - ff.angle_rad))   # eq. 7.23-7.25 ahead
+        have_nu = nu is not None and nu.samples > 0
+        v0 = nu.mean_um if have_nu else 0.0
+        if self._learning_on:
+            r0 = float(self._target[0].real)      # the integrator's reference (eq. 7.8) and K_r's
+            lr = self.learning                    # its cos, sin of h theta_k are cached
+            innov = nu.phasors_at(theta, lr._cos, lr._sin) if have_nu else (self._zero_h, self._zero_h)
+            return hz.predict_periodic(comp.predicted_state, comp.integral_um, lr.phasors_now(), innov,
+                                       g.kr * r0, v0, r0, d)
+        r: np.ndarray | float = 0.0
+        w = np.zeros(hz.samples)
+        if self._profile is not None:
+            r = self._profile.values_um(hz.future_angles_rad(theta), sp.advance_rad)
+            w += g.kr * r
+        if d is not None:
+            w -= hz.first_harmonic_v(d)
         v = None
-        if nu is not None and nu.samples:
+        if have_nu:
             v = hz.periodic_v(*nu.phasors_at(theta)) if theta == theta else np.zeros(hz.samples)
-            v += nu.mean_um                                                 # the expected innovation
+            v += v0                                                         # the expected innovation
         return hz.predict(comp.predicted_state, comp.integral_um, w, v, r)
 
     # ------------------------------------------------------------------ estimates

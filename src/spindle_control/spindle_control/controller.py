@@ -464,7 +464,8 @@ class SpindleController:
         if self._last_source == "law":
             u = self.law.predict()
             if u is not None:
-                return np.clip(u, -lim, lim, out=u)
+                np.minimum(u, lim, out=u)                # np.clip costs 3x as much on 50 values
+                return np.maximum(u, -lim, out=u)
         elif self._last_source == "sweep":
             return np.clip(self.sweep.upcoming_v(self._zero_horizon.size), -lim, lim)
         return self._zero_horizon

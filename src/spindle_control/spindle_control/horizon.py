@@ -56,20 +56,29 @@ class InnovationModel:
         self.im = np.zeros(n)            # Im N_h
         self._c = np.zeros(n)
         self._s = np.zeros(n)
-        self._theta = math.nan           # the angle of the last update (its cos/sin are cached)
+        self._t = np.zeros(n)
         self.samples = 0
 
-    def update(self, theta_rad: float, innovation_um: float) -> None:
-        """One innovation at the encoder angle ``theta_rad``: N_h += g (2 nu e^(-i h theta) - N_h)."""
+    def update(self, theta_rad: float, innovation_um: float, cos_h=None, sin_h=None) -> None:
+        """One innovation at the encoder angle ``theta_rad``: N_h += g (2 nu e^(-i h theta) - N_h).
+        ``cos_h``, ``sin_h``: cos(h theta), sin(h theta) if the caller has them (the learning's)."""
         g = max(self._g, 1.0 / (self.samples + 1))
-        np.multiply(self._h, theta_rad, out=self._c)
-        np.sin(self._c, out=self._s)
-        np.cos(self._c, out=self._c)
-        v = 2.0 * innovation_um
-        self.re += g * (v * self._c - self.re)
-        self.im += g * (-v * self._s - self.im)
+        if cos_h is None:
+            c, s = self._c, self._s
+            np.multiply(self._h, theta_rad, out=c)
+            np.sin(c, out=s)
+            np.cos(c, out=c)
+        else:
+            c, s = cos_h, sin_h
+        gv = 2.0 * g * innovation_um
+        t = self._t
+        self.re *= 1.0 - g
+        np.multiply(c, gv, out=t)
+        self.re += t
+        self.im *= 1.0 - g
+        np.multiply(s, gv, out=t)
+        self.im -= t
         self.mean_um += g * (innovation_um - self.mean_um)
-        self._theta = theta_rad
         self.samples += 1
 
     def value_um(self, theta_rad: float) -> float:
@@ -77,14 +86,13 @@ class InnovationModel:
         ph = self._h * theta_rad
         return float(self.mean_um + self.re @ np.cos(ph) - self.im @ np.sin(ph))
 
-    def phasors_at(self, theta_rad: float) -> tuple[np.ndarray, np.ndarray]:
-        """(Re, Im) of N_h e^(i h theta): the phasors ``HorizonPredictor.periodic_v`` advances."""
-        if theta_rad == self._theta:
-            c, s = self._c, self._s
-        else:
+    def phasors_at(self, theta_rad: float, cos_h=None, sin_h=None) -> tuple[np.ndarray, np.ndarray]:
+        """(Re, Im) of N_h e^(i h theta): the phasors ``HorizonPredictor.periodic_v`` advances;
+        ``cos_h``, ``sin_h`` as in ``update``."""
+        if cos_h is None:
             ph = self._h * theta_rad
-            c, s = np.cos(ph), np.sin(ph)
-        return self.re * c - self.im * s, self.re * s + self.im * c
+            cos_h, sin_h = np.cos(ph), np.sin(ph)
+        return self.re * cos_h - self.im * sin_h, self.re * sin_h + self.im * cos_h
 
 
 class HorizonPredictor:
@@ -152,6 +160,7 @@ class HorizonPredictor:
         self._dtheta = None
         self._cos = self._sin = None          # (H, harmonics) cos/sin of h j dtheta
         self._c1 = self._s1 = None            # (H,) cos/sin of j dtheta
+        self._periodic = None                 # Gamma_w, Gamma_v times the periodic terms (per speed)
 
     def set_speed(self, dtheta_rad: float, harmonics: int) -> None:
         """Angle step per sample (omega T_s) and the number of learned harmonics."""
@@ -160,6 +169,14 @@ class HorizonPredictor:
         self._cos, self._sin = np.cos(ph), np.sin(ph)
         self._c1, self._s1 = np.cos(self._steps * dtheta_rad), np.sin(self._steps * dtheta_rad)
         self._dtheta = float(dtheta_rad)
+        h = self.samples
+        gw, gv, gr = self.gamma[:, :h], self.gamma[:, h:2 * h], self.gamma[:, 2 * h:]
+        # [Phi | Gamma_w cos | -Gamma_w sin | Gamma_v cos | -Gamma_v sin | Gamma_w 1 | Gamma_v 1 | Gamma_r 1
+        #  | -Gamma_w c1 | Gamma_w s1]: ``predict_periodic`` is one product with [z; phasors; constants; D]
+        self._periodic = np.ascontiguousarray(np.hstack([
+            self.phi, gw @ self._cos, -(gw @ self._sin), gv @ self._cos, -(gv @ self._sin),
+            np.column_stack([gw.sum(axis=1), gv.sum(axis=1), gr.sum(axis=1), -(gw @ self._c1), gw @ self._s1])]))
+        self._qp = np.zeros(self._periodic.shape[1])
 
     @property
     def dtheta_rad(self) -> float | None:
@@ -191,3 +208,22 @@ class HorizonPredictor:
         q[h:2 * h] = 0.0 if v is None else v
         q[2 * h:] = r
         return self.phi @ z + self.gamma @ q
+
+    def predict_periodic(self, x1: np.ndarray, integral_um: float, learned: tuple, innovation: tuple,
+                         w0: float, v0: float, r0: float, first_harmonic: complex | None = None) -> np.ndarray:
+        """``predict`` for w, v and r made of constants and the periodic terms only (the learning's
+        case), on the Gamma products precomputed per speed: two matrix-vector products a sample.
+
+        ``learned``, ``innovation``: (Re, Im) phasors at sample k (``periodic_v``'s arguments) of
+        u_L and of the expected innovation; w = w0 + u_L - Re(D e^(i j dtheta)) with D =
+        ``first_harmonic``, v = v0 + the innovation's periodic part, r = r0."""
+        q, n, nh = self._qp, self.phi.shape[1], self._cos.shape[1]
+        q[:n - 1] = x1
+        q[n - 1] = integral_um
+        q[n:n + nh] = learned[0]
+        q[n + nh:n + 2 * nh] = learned[1]
+        q[n + 2 * nh:n + 3 * nh] = innovation[0]
+        q[n + 3 * nh:n + 4 * nh] = innovation[1]
+        d = first_harmonic if first_harmonic is not None else 0j
+        q[-5:] = (w0, v0, r0, d.real, d.imag)
+        return self._periodic @ q

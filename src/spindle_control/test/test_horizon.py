@@ -106,6 +106,21 @@ def test_predictor_closed_form_is_the_recursion(form):
         HorizonPredictor(a, b, c, kx, 0)
 
 
+def test_the_periodic_fast_path_is_the_general_prediction():
+    rng = np.random.default_rng(5)
+    a = 0.5 * rng.standard_normal((4, 4))
+    b, c, kx, m = (rng.standard_normal(4) for _ in range(4))
+    hp = HorizonPredictor(a, b, c, kx, 30, ki=-0.2, m_gain=m)
+    hp.set_speed(0.31, 4)
+    x1 = rng.standard_normal(4)
+    lr, li, nr, ni = (rng.standard_normal(4) for _ in range(4))
+    d = complex(0.4, -1.1)
+    w = 2.0 + hp.periodic_v(lr, li) - hp.first_harmonic_v(d)
+    v = -0.3 + hp.periodic_v(nr, ni)
+    np.testing.assert_allclose(hp.predict_periodic(x1, 0.5, (lr, li), (nr, ni), 2.0, -0.3, 1.5, d),
+                               hp.predict(x1, 0.5, w, v, 1.5), rtol=1e-10, atol=1e-10)
+
+
 def test_innovation_model_learns_a_periodic_innovation():
     nu = InnovationModel(3, 200.0)
     th = np.arange(4000) * TWO_PI / 20 + 0.01
