@@ -6,7 +6,7 @@ the plant and the controller at SCHED_RR priority 20 (``chrt -r 20``, as a machi
 skipped where this user may not); beside them the
 lock-step figure of the same scenario, preset and seed (in-process, ``scenarios.run_tracking`` /
 ``run_imbalance``). Choices:
-* Plant seeds 0, 1, 2 (``--seeds``): the figure depends on the noise and power-up angle by more than real
+* Plant seeds 0-4 (``--seeds``): the figure depends on the noise and power-up angle by more than real
   time changes it, so one seed says little; medians are reported and the ratio is taken seed by seed.
 * 100 revolutions measured (the scenarios' 20 leave the figure noisier).
 * The lock-step reference is the plant as spindle_plant runs it: integrated at 10 kHz, each sample
@@ -79,7 +79,7 @@ def _controlled_phase(runs: list) -> dict:
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--seeds", default="0,1,2", help="plant seeds (noise and power-up angle), comma-separated")
+    p.add_argument("--seeds", default="0,1,2,3,4", help="plant seeds (noise and power-up angle), comma-separated")
     p.add_argument("--scenarios", default="tracking,imbalance")
     p.add_argument("--out")
     args = p.parse_args(argv)

@@ -41,12 +41,14 @@ at once when the controller enters a fault: mode, samples, the sample rate over 
 The level rules are ``planer_tools.diagnostics.controller_level`` (ERROR in fault, STALE without a
 sample for 1 s, WARN while saturating or off rate).
 """
+import array
 import math
 import os
 import sys
 import threading
 import time
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType, SetParametersResult
@@ -348,10 +350,10 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         if answer:
             msg = ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=cmd.voltage_b_v,
                                   voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated, commander=self.name)
-            if cmd.horizon_u_v is not None:
-                u = cmd.horizon_u_v.tolist()
-                msg.horizon_voltage_d_v = u
-                msg.horizon_voltage_b_v = [-v for v in u]
+            if cmd.horizon_u_v is not None:           # array.array: taken as is, not checked value by value
+                u = cmd.horizon_u_v
+                msg.horizon_voltage_d_v = array.array("d", u.tobytes())
+                msg.horizon_voltage_b_v = array.array("d", np.negative(u).tobytes())
             self.cmd_pub.publish(msg)
             self.commands += 1
         self._last_stamp = s.stamp
