@@ -124,6 +124,7 @@ class _Observer:
         self.status = None
         self.samples = 0
         self.last_index = -1              # sample_index of the newest sample received
+        self.applied_source = -1          # its applied_source (SpindleSample.APPLIED_*): what the driver used
         self.plant = {}                   # the plant's latest /diagnostics KeyValues ("spindle_plant: driver")
         self.plant_reports = 0            # how many of those reports arrived
         # (sample_index, revolution, angle, eddy a, eddy b, index seen) of the latest turns
@@ -165,10 +166,12 @@ class _Observer:
     def _count_sample(self, msg):
         self.samples += 1
         self.last_index = msg.sample_index
+        self.applied_source = msg.applied_source
 
     def _on_sample(self, msg):
         self.samples += 1
         self.last_index = msg.sample_index
+        self.applied_source = msg.applied_source
         self.last_samples.append((msg.sample_index, msg.revolution, msg.angle_rad, msg.eddy_a_um, msg.eddy_b_um,
                                   msg.index_seen))
 

@@ -285,12 +285,16 @@ def _wait_index(g: _Graph, index: int, what: str, timeout_s: float = 120.0):
 
 
 def _wait_tracking(g: _Graph, need_reference: bool, what: str):
+    """Until the controller tracks and the driver applies its commands (a controller that has just joined
+    the graph says it tracks before the plant has discovered it and obeys it)."""
+    from planer_msgs.msg import SpindleSample
     obs = g.observer
+    obeyed = (SpindleSample.APPLIED_FRESH, SpindleSample.APPLIED_PREDICTED, SpindleSample.APPLIED_HELD)
 
     def ok():
         st = obs.status
         return (st is not None and st.mode == st.MODE_TRACKING and st.model_revision >= 1
-                and (st.reference_revision >= 1 or not need_reference))
+                and (st.reference_revision >= 1 or not need_reference) and obs.applied_source in obeyed)
     g.spin_until(ok, what, 300)
 
 
