@@ -8,7 +8,10 @@ lock-step figure of the same scenario, preset and seed (in-process, ``scenarios.
 ``run_imbalance``). Choices:
 * Plant seeds 0-4 (``--seeds``): the figure depends on the noise and power-up angle by more than real
   time changes it, so one seed says little; medians are reported and the ratio is taken seed by seed.
-* 100 revolutions measured (the scenarios' 20 leave the figure noisier).
+* 100 revolutions measured (the scenarios' 20 leave the figure noisier), after 3 s of settling in both
+  loops: the real-time start is not the lock-step one (the controller may have tracked the reference
+  for a while or not at all when the window opens, and early periods run under start-up load), and
+  1.5 s left some real-time runs in the learning's transient (2 % falling to 0.15 % over 1.4 s).
 * The lock-step reference is the plant as spindle_plant runs it: integrated at 10 kHz, each sample
   carrying the probe readings within its period (the node's default ``probe_oversampling``), so the
   controller uses its inter-sample model in both.
@@ -36,6 +39,7 @@ LOADS = (0, 2)
 RT_PRIORITY = 20        # beside the default policy: the plant and the controller under SCHED_RR (chrt -r 20)
 FIGURE = {"tracking": "average_error_pct", "imbalance": "reduction_pct"}
 MEASURE_REVS = 100      # 2 s at 3000 rpm: five times the scenarios' 20, the figure's noise shrinks with it
+SETTLE_S = 3.0          # both loops: the scenarios' 1.5 s leave some real-time runs in the learning's transient
 DEADLINE_KEYS = ("samples", "fresh", "predicted", "held", "zero", "watchdog_trips", "driver_watchdog_trips",
                  "controller_watchdog_trips", "rearms", "late", "skipped", "latency_p50_us", "latency_p99_us",
                  "predicted_fraction", "zero_fraction")
@@ -99,10 +103,10 @@ def main(argv=None):
         for scenario in args.scenarios.split(","):
             if scenario == "tracking":
                 def run_lock(*a):
-                    return scenarios.run_tracking(*a, measure_revs=MEASURE_REVS)
+                    return scenarios.run_tracking(*a, measure_revs=MEASURE_REVS, settle_s=SETTLE_S)
             else:
                 def run_lock(*a):
-                    return scenarios.run_imbalance(*a, measure_revs=MEASURE_REVS)
+                    return scenarios.run_imbalance(*a, measure_revs=MEASURE_REVS, settle_s=SETTLE_S)
             figure = FIGURE[scenario]
             lock = {}
             for seed in seeds:
@@ -119,7 +123,8 @@ def main(argv=None):
                     print(f"bench_realtime: {scenario} real time, {name}, seed {seed}", file=sys.stderr,
                           flush=True)
                     out = realtime.run_realtime(scenario, RPM, seed, horizon, load, preset=PRESET,
-                                                kb_path=kb_path, measure_revs=MEASURE_REVS, rt_priority=prio)
+                                                kb_path=kb_path, measure_revs=MEASURE_REVS, rt_priority=prio,
+                                                settle_s=SETTLE_S)
                     by_seed[seed] = r = _brief(out, scenario)
                     r["realtime_over_lockstep"] = _ratio(r[figure], lock[seed])
                 runs = list(by_seed.values())
