@@ -143,7 +143,8 @@ def main(argv=None):
                         "controller_watchdog_trips"])}
             result["scenarios"][scenario] = s
         print("bench_realtime: tracking, real-time Identify under load 2", file=sys.stderr, flush=True)
-        out = realtime.run_realtime("tracking", RPM, seeds[0], HORIZONS[0], 2, preset=PRESET, kb_path=None)
+        out = realtime.run_realtime("tracking", RPM, seeds[0], HORIZONS[0], 2, preset=PRESET, kb_path=None,
+                                    measure_revs=MEASURE_REVS, settle_s=SETTLE_S)
         brief = _brief(out, "tracking")
         result["realtime_identify_load_2"] = dict(brief, deadline=_controlled_phase([brief]),
                                                   lockstep_fit_pct=lockstep_fit,

@@ -43,6 +43,7 @@ __all__ = ["ReferenceSchedule", "KnifePointTrim"]
 TWO_PI = 2.0 * math.pi
 TRIM_BATCH_REVS = 10        # revolutions per knife-point trim step
 TRIM_SIGNIFICANCE = 3.0     # batch mean / its standard error needed for a step
+TRIM_AGREEMENT = 0.25       # steady: two batch means may differ by this fraction of their size (and noise)
 
 
 class KnifePointTrim:
@@ -100,8 +101,16 @@ class KnifePointTrim:
         se = b.std(axis=0, ddof=1) / math.sqrt(b.shape[0])
         last, self._last = self._last, (mean, se)
         # steady: this batch agrees with the one before on every knife (a transient still settling,
-        # the learning's after a new target or trim, moves the mean from batch to batch)
-        if last is None or np.any(np.abs(mean - last[0]) > TRIM_SIGNIFICANCE * np.hypot(se, last[1])):
+        # the learning's after a new target or trim, moves the mean from batch to batch): within
+        # TRIM_SIGNIFICANCE standard errors of the quieter batch, plus TRIM_AGREEMENT of the error's
+        # size.  The quieter batch's: a large error scattering from revolution to revolution while it
+        # settles (a start-up under load) has a large standard error, and agreeing within it says nothing.
+        if last is None:
+            return False
+        drift = np.abs(mean - last[0])
+        allowed = TRIM_SIGNIFICANCE * math.sqrt(2.0) * np.minimum(se, last[1]) \
+            + TRIM_AGREEMENT * 0.5 * np.abs(mean + last[0])
+        if np.any(drift > allowed):
             return False
         # confirmed: beyond TRIM_SIGNIFICANCE standard errors, with the same sign, in both batches
         both = (np.abs(mean) > TRIM_SIGNIFICANCE * se) & (np.abs(last[0]) > TRIM_SIGNIFICANCE * last[1]) \

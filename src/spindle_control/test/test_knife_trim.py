@@ -65,6 +65,21 @@ def test_a_transient_is_not_trimmed():
     assert not np.any(trims[:3 * TRIM_BATCH_REVS])
 
 
+@pytest.mark.parametrize("seed", (0, 2, 4, 5, 6, 7))     # the seeds where the plain agreement test stepped
+def test_a_large_scattered_transient_is_not_trimmed(seed):
+    """An error of micrometres that scatters from revolution to revolution and halves from one batch
+    to the next (a real-time start-up under load): both batches are significant and agree within the
+    first one's large standard error, but it is no steady error, and no step is taken."""
+    rng = np.random.default_rng(seed)
+    trim = KnifePointTrim(KNIVES, TARGETS, 1.0, settle_revs=0)
+    bias = np.array([0.0, 3.0, -2.0, 4.0])
+    f, g = _at_knives(TARGETS + bias), _at_knives(TARGETS)
+    n = TRIM_BATCH_REVS
+    size = np.r_[2.0 + 1.5 * rng.standard_normal(n), 1.0 + 0.05 * rng.standard_normal(n), np.zeros(n)]
+    trims = _run(trim, 2 * n + 1, lambda a, r: g(a) + (f(a) - g(a)) * size[r], rng)
+    assert not np.any(trims)
+
+
 def test_the_gain_is_validated():
     assert ControllerConfig().knife_trim_gain == 1.0
     ControllerConfig(knife_trim_gain=0.0)                  # off
