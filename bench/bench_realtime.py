@@ -1,7 +1,7 @@
 """Quality in real time across processes against the lock-step reference (``planer_bringup.realtime``).
 
 tracking and imbalance at 3000 rpm, spindle_plant (mode realtime) and lqg_controller each in its own
-process, for the command horizon {default 50, 0} x {0, 2} CPU-bound load processes, and under load 2 also with
+process, for the command horizon {default 100, 0} x {0, 2} CPU-bound load processes, and under load 2 also with
 the plant and the controller at SCHED_RR priority 20 (``chrt -r 20``, as a machine runs its real-time loop;
 skipped where this user may not); beside them the
 lock-step figure of the same scenario, preset and seed (in-process, ``scenarios.run_tracking`` /
@@ -34,7 +34,7 @@ from benchlib import emit
 
 RPM = 3000.0
 PRESET = "rig"
-HORIZONS = (50, 0)
+HORIZONS = (100, 0)
 LOADS = (0, 2)
 RT_PRIORITY = 20        # beside the default policy: the plant and the controller under SCHED_RR (chrt -r 20)
 FIGURE = {"tracking": "average_error_pct", "imbalance": "reduction_pct"}

@@ -69,7 +69,7 @@ GRAPH_SCENARIOS = ("cutting", "cutting-imbalance", "secondary-loop")
 HOLD_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance")
 REALTIME_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance", "cutting")   # realtime.REALTIME_SCENARIOS
 FAMILY_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance")                # family_runs.BARS
-DEFAULT_HORIZON_SAMPLES = 50      # lqg_controller's horizon_samples default
+DEFAULT_HORIZON_SAMPLES = 100     # lqg_controller's horizon_samples default
 
 
 class _UsageError(Exception):

@@ -312,7 +312,7 @@ def _gt_block_after(g: _Graph, x_mm: float, what: str):
     return _blocks_after(obs.gt_quality, x_mm)[0]
 
 
-def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 50, load: int = 0, progress: bool = False,
+def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 100, load: int = 0, progress: bool = False,
                  preset: str = "rig", kb_path: str | None = None, settle_s: float = 1.5,
                  measure_revs: int = 20, stalls: int = 0, stall_controller_ms: float = 0.0,
                  rt_priority: int = 0) -> dict:

@@ -1,6 +1,6 @@
 # Voltages for the vertical piezo actuator pair, answering exactly one SpindleSample.
 # With a command horizon the controller also sends what it would command for the next H samples if no
-# newer command arrived (its own prediction, without measurement updates): a driver whose next command
+# newer command arrived (its own prediction, expecting the measurements): a driver whose next command
 # is late applies the prediction for that sample instead of holding a stale voltage, so a missed deadline
 # costs almost nothing. Empty arrays = no horizon (the driver holds, then falls to 0 V).
 uint64 sample_index              # [-] SpindleSample.sample_index this command answers (lock-step key)

@@ -21,7 +21,7 @@ then the output limits, and the compensator's time update with the voltage actua
   the model says the applied voltage did) for the imbalance, the residual vibration, and the rms
   tracking error over the last revolution (cutterhead, x 1.26).
 * Without the angle (no index yet) only the LQG acts, regulating to 0 um.
-* ``predict``: the command horizon, the next H voltages without measurements (horizon.py);
+* ``predict``: the command horizon, the next H voltages if no measurement arrives (horizon.py);
   ``correct_applied``: the voltage the driver reports it applied replaces the one meant.
 """
 from __future__ import annotations
@@ -272,8 +272,9 @@ class ControlLaw:
             self._u_hist[p + nt] += delta_v
 
     def predict(self) -> np.ndarray | None:
-        """u for the H samples after the last ``step`` without measurements (horizon.py); None
-        without a horizon or before the speed design."""
+        """u for the H samples after the last ``step`` if no measurement arrives, each expected as the
+        estimator's output plus the innovation model at its angle (horizon.py); None without a horizon
+        or before the speed design."""
         hz, comp, sp = self.horizon, self.comp, self.speed
         if hz is None or comp is None or sp is None or hz.dtheta_rad is None:
             return None

@@ -24,7 +24,7 @@ through the slew limit and the index must be re-acquired.  The safety choices an
 docs/controller/safety.md.
 
 Real time (docs/controller/horizon.md): each command carries the next ``horizon_samples``
-voltages predicted without measurements (``Command.horizon_u_v``; the sweep itself while
+voltages predicted as if no measurement arrived (``Command.horizon_u_v``; the sweep itself while
 identifying, 0 V in the modes without control), so a driver whose next command is late applies
 the prediction.  The voltage the driver reports it applied (``Sample.applied_u_v``) replaces the
 one meant in the estimator, the online estimates and the sweep record.  ``update(s,
@@ -459,7 +459,7 @@ class SpindleController:
         self.limiter.u_prev = applied_v
 
     def _horizon(self) -> np.ndarray:
-        """The next H voltages without measurements: the law's prediction, the sweep, or 0 V; clamped."""
+        """The next H voltages if no measurement arrives: the law's prediction, the sweep, or 0 V; clamped."""
         lim = self.limiter.limit_v
         if self._last_source == "law":
             u = self.law.predict()

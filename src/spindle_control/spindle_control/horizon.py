@@ -16,9 +16,10 @@ as one linear system in z = [x; i] (the learning holds its coefficients):
 the encoder angle and speed, K_r r_ff(theta_j) + u_L(theta_j) - u_d(theta_j), and r_j the
 integrator's reference.  Stacked, u = Phi z_1 + Gamma_w w + Gamma_v v + Gamma_r r with
 Phi[j] = -K_a F_a^(j-1) and lower-triangular Toeplitz Gamma_c (diagonal d_c, below it
--K_a F_a^(d-1) g_c), all precomputed per gain design: a sample costs two matrix-vector products.
+-K_a F_a^(d-1) g_c), all precomputed per gain design; with the learning on, w, v and r are constants
+and periodic terms, and ``predict_periodic`` makes it one product with a matrix built per speed.
 Expecting y matters: holding the integrator (y unknown) while the tracked pulses pass makes a
-prediction two samples ahead 0.24 V wrong instead of 0.015 V (rig, 3000 rpm), and a driver that
+prediction two samples ahead 0.24 V wrong instead of 0.013 V (rig, 3000 rpm), and a driver that
 alternates between predictions of different ages turns that into tracking error.  The periodic
 terms at the H future angles come from precomputed e^(i h j omega T_s) (per speed).  Choice: the
 prediction is linear; the controller clamps it to the rated range afterwards and the driver

@@ -23,7 +23,7 @@ so no sample waits for it); out-of-range values and every other parameter are re
 reason, and the running loop keeps its configuration.
 
 Real time: every command carries the command horizon (``horizon_samples``, read-only; the next H
-voltages without measurements, see controller.py), and the voltage the driver reports it applied
+voltages if no measurement arrives, see controller.py), and the voltage the driver reports it applied
 (SpindleSample.applied_voltage_*) replaces the one meant.  When samples queue up (this process was
 late), the callback takes every waiting one: the estimator is updated with each in order and only
 the newest is answered, so no stale sample gets a command.  rclpy has no public "take"; the
@@ -231,7 +231,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         with self._live_lock:
             self._live_limits, self._live_change = {}, None
         self.controller = controller
-        # the watchdog looks 5 times per stall window: every period without a horizon, every 10 with H = 50
+        # the watchdog looks 5 times per stall window: every period without a horizon, every 20 with H = 100
         self._config_timers = [self.create_timer(self._period_s * max(1, controller.config.stall_periods // 5),
                                                  self._on_watchdog)]
         if watchdog_clock == "plant":
