@@ -10,7 +10,8 @@ predicted fraction, and the resident memory of the plant and controller processe
 Then a ``--baseline-minutes`` run (default 2) with horizon 0 beside it: the ratio of watchdog trips and
 zero periods per minute shows what the horizon saves.
 
-Run: `make soak` or `tools/with-env python bench/soak.py --minutes 10`.
+Run: `make soak` or `tools/with-env python bench/soak.py --minutes 10`; `--rt-priority 20` runs the plant and the
+controller under SCHED_RR (`chrt -r 20`), as a machine runs its real-time loop.
 """
 import argparse
 import math
@@ -20,7 +21,8 @@ import time
 
 from bench_controller_node import identified_knowledge_base
 from planer_bringup import realtime
-from planer_bringup.graph_runner import GraphError, NodeSpec, _Graph
+from planer_msgs.msg import SpindleSample
+from planer_bringup.graph_runner import GraphError, NodeSpec, _Graph, rt_prefix
 from planer_tools.progress import phase
 
 from benchlib import emit
@@ -47,9 +49,11 @@ def _specs(args, horizon: int, kb_path: str, truth_path: str) -> list:
            "horizon_samples": int(horizon), "watchdog_periods": args.watchdog_periods}
     if args.rearm_after_samples is not None:
         ctl["rearm_after_samples"] = args.rearm_after_samples
-    return [NodeSpec("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode", plant),
+    prio = int(args.rt_priority)
+    return [NodeSpec("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode", plant,
+                     rt_priority=prio),
             NodeSpec("spindle_control", "lqg_controller", "spindle_control.lqg_controller_node:LqgControllerNode",
-                     ctl)]
+                     ctl, rt_priority=prio)]
 
 
 def _counters(plant: dict) -> dict:
@@ -89,8 +93,10 @@ def soak(args, horizon: int, minutes: float, kb_path: str, label: str) -> dict:
         windows = []
         try:
             obs = g.observer
+            obeyed = (SpindleSample.APPLIED_FRESH, SpindleSample.APPLIED_PREDICTED, SpindleSample.APPLIED_HELD)
             g.spin_until(lambda: obs.status is not None and obs.status.mode == obs.status.MODE_TRACKING
-                         and obs.plant_reports > 0, f"{label}: waiting for the loop to close", 120)
+                         and obs.plant_reports > 0 and obs.applied_source in obeyed,
+                         f"{label}: waiting for the loop to close (the driver applying the controller's voltages)", 120)
             pids = {name: g.child(name).pid for name in ("spindle_plant", "lqg_controller")}
             total_s = 60.0 * minutes
             start = time.monotonic()
@@ -124,7 +130,8 @@ def soak(args, horizon: int, minutes: float, kb_path: str, label: str) -> dict:
         values = [w[key] for w in windows if w.get(key) is not None]
         return sum(values) if values else None
     samples = total("samples")
-    return {"minutes": minutes, "horizon_samples": horizon, "load_processes": args.load, "windows": windows,
+    return {"minutes": minutes, "horizon_samples": horizon, "load_processes": args.load,
+            "rt_priority": args.rt_priority, "windows": windows,
             "missed_deadlines_total": total("missed_deadlines"), "watchdog_trips_total": total("watchdog_trips"),
             "driver_watchdog_trips_total": total("driver_watchdog_trips"), "zero_total": total("zero"),
             "predicted_total": total("predicted"), "rearms_total": total("rearms"), "samples_total": samples,
@@ -160,14 +167,21 @@ def main(argv=None):
     p.add_argument("--rearm-after-samples", type=int, default=None,
                    help="controller re-arm policy (default: ControllerConfig's)")
     p.add_argument("--surface-revs", type=int, default=3, help="ground-truth cut every N revs (0 = off)")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="P",
+                   help="start the plant and the controller as chrt -r P (SCHED_RR; 0 = the default policy)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--out")
     args = p.parse_args(argv)
     for name in ("minutes", "window_s"):
         if not getattr(args, name) > 0:
             p.error(f"--{name.replace('_', '-')} must be > 0")
-    if args.load < 0 or args.horizon < 0 or args.baseline_minutes < 0:
-        p.error("--load, --horizon and --baseline-minutes must be >= 0")
+    if args.load < 0 or args.horizon < 0 or args.baseline_minutes < 0 or args.rt_priority < 0:
+        p.error("--load, --horizon, --baseline-minutes and --rt-priority must be >= 0")
+    if args.rt_priority:
+        try:
+            rt_prefix(args.rt_priority)
+        except GraphError as err:
+            p.error(f"--rt-priority {args.rt_priority}: {err}")
     kb_path = identified_knowledge_base(f"/tmp/planer-soak-kb-{os.getpid()}.yaml", rpm=RPM)
     try:
         result = soak(args, args.horizon, args.minutes, kb_path, f"horizon {args.horizon}")
