@@ -10,8 +10,13 @@ predicted fraction, and the resident memory of the plant and controller processe
 Then a ``--baseline-minutes`` run (default 2) with horizon 0 beside it: the ratio of watchdog trips and
 zero periods per minute shows what the horizon saves.
 
-Run: `make soak` or `tools/with-env python bench/soak.py --minutes 10`; `--rt-priority 20` runs the plant and the
-controller under SCHED_RR (`chrt -r 20`), as a machine runs its real-time loop.
+The controller runs at the default policy, as a user's ``ros2 run`` starts it; ``--rt-priority P`` starts it as
+``chrt -r P``. The simulated plant stands for hardware, which keeps its clock whatever the host's scheduler does:
+it runs under SCHED_RR 20 where this user may (``--plant-rt-priority``, 0 = the default policy, where a starved
+plant publishes late and its own lateness eats the horizon). After the loop has closed, the soak's observer stops
+taking the 1 kHz samples: its figures are the nodes' own counters, and a third 1 kHz process is not the machine's.
+
+Run: `make soak` or `tools/with-env python bench/soak.py --minutes 10`.
 """
 import argparse
 import math
@@ -28,6 +33,15 @@ from planer_tools.progress import phase
 from benchlib import emit
 
 RPM = 3000.0
+PLANT_RT_PRIORITY = 20      # the simulated plant stands for hardware, whose clock no Linux process delays
+
+
+def _may_use_rr(priority: int) -> bool:
+    try:
+        rt_prefix(priority)
+        return True
+    except GraphError:
+        return False
 
 
 def rss_mb(pid: int) -> float:
@@ -49,11 +63,10 @@ def _specs(args, horizon: int, kb_path: str, truth_path: str) -> list:
            "horizon_samples": int(horizon), "watchdog_periods": args.watchdog_periods}
     if args.rearm_after_samples is not None:
         ctl["rearm_after_samples"] = args.rearm_after_samples
-    prio = int(args.rt_priority)
     return [NodeSpec("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode", plant,
-                     rt_priority=prio),
+                     rt_priority=int(args.plant_rt_priority)),
             NodeSpec("spindle_control", "lqg_controller", "spindle_control.lqg_controller_node:LqgControllerNode",
-                     ctl, rt_priority=prio)]
+                     ctl, rt_priority=int(args.rt_priority))]
 
 
 def _counters(plant: dict) -> dict:
@@ -97,6 +110,7 @@ def soak(args, horizon: int, minutes: float, kb_path: str, label: str) -> dict:
             g.spin_until(lambda: obs.status is not None and obs.status.mode == obs.status.MODE_TRACKING
                          and obs.plant_reports > 0 and obs.applied_source in obeyed,
                          f"{label}: waiting for the loop to close (the driver applying the controller's voltages)", 120)
+            obs.stop_samples()      # from here on the figures are the nodes' own counters
             pids = {name: g.child(name).pid for name in ("spindle_plant", "lqg_controller")}
             total_s = 60.0 * minutes
             start = time.monotonic()
@@ -131,7 +145,7 @@ def soak(args, horizon: int, minutes: float, kb_path: str, label: str) -> dict:
         return sum(values) if values else None
     samples = total("samples")
     return {"minutes": minutes, "horizon_samples": horizon, "load_processes": args.load,
-            "rt_priority": args.rt_priority, "windows": windows,
+            "rt_priority": args.rt_priority, "plant_rt_priority": args.plant_rt_priority, "windows": windows,
             "missed_deadlines_total": total("missed_deadlines"), "watchdog_trips_total": total("watchdog_trips"),
             "driver_watchdog_trips_total": total("driver_watchdog_trips"), "zero_total": total("zero"),
             "predicted_total": total("predicted"), "rearms_total": total("rearms"), "samples_total": samples,
@@ -168,20 +182,26 @@ def main(argv=None):
                    help="controller re-arm policy (default: ControllerConfig's)")
     p.add_argument("--surface-revs", type=int, default=3, help="ground-truth cut every N revs (0 = off)")
     p.add_argument("--rt-priority", type=int, default=0, metavar="P",
-                   help="start the plant and the controller as chrt -r P (SCHED_RR; 0 = the default policy)")
+                   help="start the controller as chrt -r P (SCHED_RR; 0 = the default policy, the default)")
+    p.add_argument("--plant-rt-priority", type=int, default=None, metavar="P",
+                   help="start the simulated plant as chrt -r P (default: 20 where this user may use SCHED_RR, "
+                        "else 0 = the default policy)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--out")
     args = p.parse_args(argv)
     for name in ("minutes", "window_s"):
         if not getattr(args, name) > 0:
             p.error(f"--{name.replace('_', '-')} must be > 0")
-    if args.load < 0 or args.horizon < 0 or args.baseline_minutes < 0 or args.rt_priority < 0:
-        p.error("--load, --horizon, --baseline-minutes and --rt-priority must be >= 0")
-    if args.rt_priority:
-        try:
-            rt_prefix(args.rt_priority)
-        except GraphError as err:
-            p.error(f"--rt-priority {args.rt_priority}: {err}")
+    if args.plant_rt_priority is None:
+        args.plant_rt_priority = PLANT_RT_PRIORITY if _may_use_rr(PLANT_RT_PRIORITY) else 0
+    if min(args.load, args.horizon, args.baseline_minutes, args.rt_priority, args.plant_rt_priority) < 0:
+        p.error("--load, --horizon, --baseline-minutes, --rt-priority and --plant-rt-priority must be >= 0")
+    for flag, prio in (("--rt-priority", args.rt_priority), ("--plant-rt-priority", args.plant_rt_priority)):
+        if prio:
+            try:
+                rt_prefix(prio)
+            except GraphError as err:
+                p.error(f"{flag} {prio}: {err}")
     kb_path = identified_knowledge_base(f"/tmp/planer-soak-kb-{os.getpid()}.yaml", rpm=RPM)
     try:
         result = soak(args, args.horizon, args.minutes, kb_path, f"horizon {args.horizon}")

@@ -137,16 +137,24 @@ class _Observer:
         sub(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self.gt_profiles.append, contract.GROUND_TRUTH_STREAM)
         sub(SurfaceProfile, contract.MEASURED_PROFILE, self._on_measured_profile, contract.RESULTS)
         sub(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
+        self._node = node
         if light:
             from rclpy.qos import QoSProfile, ReliabilityPolicy
-            sub(SpindleSample, contract.SPINDLE_SAMPLE, self._count_sample,
-                QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+            self._sample_sub = sub(SpindleSample, contract.SPINDLE_SAMPLE, self._count_sample,
+                                   QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
         else:
-            sub(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
+            self._sample_sub = sub(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
         sub(ControllerStatus, contract.CONTROLLER_STATUS, self._on_status, contract.RESULTS)
         sub(RunoutReference, contract.RUNOUT_REFERENCE, self.references.append, contract.LATCHED)
         sub(DefectDiagnosis, contract.DEFECT_DIAGNOSIS, self.diagnoses.append, contract.RESULTS)
         sub(DiagnosticArray, contract.DIAGNOSTICS, self._on_diagnostics, 10)
+
+    def stop_samples(self):
+        """Stop taking the 1 kHz samples (``samples``, ``last_index``, ``applied_source`` stay as they were):
+        a long real-time run whose figures come from the nodes' own counters keeps this process off the cores."""
+        if self._sample_sub is not None:
+            self._node.destroy_subscription(self._sample_sub)
+            self._sample_sub = None
 
     def _on_quality(self, msg):
         if msg.source == self._SurfaceProfile.SOURCE_MEASURED and not msg.heights_normalised:
