@@ -10,17 +10,19 @@ predicted fraction, and the resident memory of the plant and controller processe
 Then a ``--baseline-minutes`` run (default 2) with horizon 0 beside it: the ratio of watchdog trips and
 zero periods per minute shows what the horizon saves.
 
-The controller runs at the default policy, as a user's ``ros2 run`` starts it; ``--rt-priority P`` starts it as
-``chrt -r P``. The simulated plant stands for hardware, which keeps its clock whatever the host's scheduler does:
-it runs under SCHED_RR 20 where this user may (``--plant-rt-priority``, 0 = the default policy, where a starved
-plant publishes late and its own lateness eats the horizon). After the loop has closed, the soak's observer stops
-taking the 1 kHz samples: its figures are the nodes' own counters, and a third 1 kHz process is not the machine's.
+The plant and the controller run under SCHED_RR 20 (``chrt -r 20``) where this user may, as a machine runs its
+real-time loop (ros2_control's controller manager asks for SCHED_FIFO 50); the load processes keep the default
+policy. ``--rt-priority 0`` runs the loop at the default policy; after the main run and the baseline, a
+``--default-policy-minutes`` run (default 2) at the default policy with the main run's horizon stands beside
+them. After the loop has closed, the soak's observer stops taking the 1 kHz samples: its figures are the
+nodes' own counters, and a third 1 kHz process is not the machine's.
 
 Run: `make soak` or `tools/with-env python bench/soak.py --minutes 10`.
 """
 import argparse
 import math
 import os
+import sys
 import tempfile
 import time
 
@@ -33,7 +35,7 @@ from planer_tools.progress import phase
 from benchlib import emit
 
 RPM = 3000.0
-PLANT_RT_PRIORITY = 20      # the simulated plant stands for hardware, whose clock no Linux process delays
+RT_PRIORITY = 20            # SCHED_RR, as a machine runs its real-time loop (ros2_control: SCHED_FIFO 50)
 
 
 def _may_use_rr(priority: int) -> bool:
@@ -56,7 +58,7 @@ def rss_mb(pid: int) -> float:
     return math.nan
 
 
-def _specs(args, horizon: int, kb_path: str, truth_path: str) -> list:
+def _specs(args, horizon: int, kb_path: str, truth_path: str, prio: int) -> list:
     plant = {"mode": "realtime", "surface_revs": args.surface_revs, "rpm": RPM, "imbalance_mass_g": 21.0,
              "truth_log_path": truth_path, "truth_log_s": 1.0}      # the log only for its deadline counters
     ctl = {"knowledge_base_path": kb_path, "cutterhead_mass_g": realtime.KB_MASS_G, "rpm": RPM,
@@ -64,9 +66,9 @@ def _specs(args, horizon: int, kb_path: str, truth_path: str) -> list:
     if args.rearm_after_samples is not None:
         ctl["rearm_after_samples"] = args.rearm_after_samples
     return [NodeSpec("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode", plant,
-                     rt_priority=int(args.plant_rt_priority)),
+                     rt_priority=int(prio)),
             NodeSpec("spindle_control", "lqg_controller", "spindle_control.lqg_controller_node:LqgControllerNode",
-                     ctl, rt_priority=int(args.rt_priority))]
+                     ctl, rt_priority=int(prio))]
 
 
 def _counters(plant: dict) -> dict:
@@ -96,12 +98,13 @@ def _window(t_end_s, c0, c1, st0, st1, pids) -> dict:
     return w
 
 
-def soak(args, horizon: int, minutes: float, kb_path: str, label: str) -> dict:
-    """One soak run; per-window deltas and the totals."""
+def soak(args, horizon: int, minutes: float, kb_path: str, label: str, prio: int) -> dict:
+    """One soak run (plant and controller under SCHED_RR ``prio``, 0 = the default policy); per-window deltas
+    and the totals."""
     with tempfile.TemporaryDirectory(prefix="planer-soak-") as tmp, \
             realtime.cpu_load(args.load, max_s=60.0 * minutes + 600.0):
         truth_path = os.path.join(tmp, "truth.npz")
-        g = _Graph(_specs(args, horizon, kb_path, truth_path), processes=True, progress=False, light=True,
+        g = _Graph(_specs(args, horizon, kb_path, truth_path, prio), processes=True, progress=False, light=True,
                    log_dir=tmp)
         windows = []
         try:
@@ -145,7 +148,7 @@ def soak(args, horizon: int, minutes: float, kb_path: str, label: str) -> dict:
         return sum(values) if values else None
     samples = total("samples")
     return {"minutes": minutes, "horizon_samples": horizon, "load_processes": args.load,
-            "rt_priority": args.rt_priority, "plant_rt_priority": args.plant_rt_priority, "windows": windows,
+            "rt_priority": prio, "windows": windows,
             "missed_deadlines_total": total("missed_deadlines"), "watchdog_trips_total": total("watchdog_trips"),
             "driver_watchdog_trips_total": total("driver_watchdog_trips"), "zero_total": total("zero"),
             "predicted_total": total("predicted"), "rearms_total": total("rearms"), "samples_total": samples,
@@ -181,37 +184,44 @@ def main(argv=None):
     p.add_argument("--rearm-after-samples", type=int, default=None,
                    help="controller re-arm policy (default: ControllerConfig's)")
     p.add_argument("--surface-revs", type=int, default=3, help="ground-truth cut every N revs (0 = off)")
-    p.add_argument("--rt-priority", type=int, default=0, metavar="P",
-                   help="start the controller as chrt -r P (SCHED_RR; 0 = the default policy, the default)")
-    p.add_argument("--plant-rt-priority", type=int, default=None, metavar="P",
-                   help="start the simulated plant as chrt -r P (default: 20 where this user may use SCHED_RR, "
-                        "else 0 = the default policy)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="P",
+                   help="start the plant and the controller as chrt -r P (SCHED_RR; default: 20 where this user "
+                        "may, else 0 = the default policy)")
+    p.add_argument("--default-policy-minutes", type=float, default=2.0,
+                   help="length of the comparison run at the default policy, horizon as the main run [min] "
+                        "(0 = none; none when the main run is at the default policy)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--out")
     args = p.parse_args(argv)
     for name in ("minutes", "window_s"):
         if not getattr(args, name) > 0:
             p.error(f"--{name.replace('_', '-')} must be > 0")
-    if args.plant_rt_priority is None:
-        args.plant_rt_priority = PLANT_RT_PRIORITY if _may_use_rr(PLANT_RT_PRIORITY) else 0
-    if min(args.load, args.horizon, args.baseline_minutes, args.rt_priority, args.plant_rt_priority) < 0:
-        p.error("--load, --horizon, --baseline-minutes, --rt-priority and --plant-rt-priority must be >= 0")
-    for flag, prio in (("--rt-priority", args.rt_priority), ("--plant-rt-priority", args.plant_rt_priority)):
-        if prio:
-            try:
-                rt_prefix(prio)
-            except GraphError as err:
-                p.error(f"{flag} {prio}: {err}")
+    if args.rt_priority is None:
+        args.rt_priority = RT_PRIORITY if _may_use_rr(RT_PRIORITY) else 0
+        if not args.rt_priority:
+            print(f"soak: this user may not use SCHED_RR {RT_PRIORITY}: the loop runs at the default policy",
+                  file=sys.stderr)
+    if min(args.load, args.horizon, args.baseline_minutes, args.rt_priority, args.default_policy_minutes) < 0:
+        p.error("--load, --horizon, --baseline-minutes, --default-policy-minutes and --rt-priority must be >= 0")
+    if args.rt_priority:
+        try:
+            rt_prefix(args.rt_priority)
+        except GraphError as err:
+            p.error(f"--rt-priority {args.rt_priority}: {err}")
     kb_path = identified_knowledge_base(f"/tmp/planer-soak-kb-{os.getpid()}.yaml", rpm=RPM)
     try:
-        result = soak(args, args.horizon, args.minutes, kb_path, f"horizon {args.horizon}")
+        prio = args.rt_priority
+        result = soak(args, args.horizon, args.minutes, kb_path, f"horizon {args.horizon}", prio)
         if args.baseline_minutes > 0:
-            base = soak(args, 0, args.baseline_minutes, kb_path, "horizon 0 (baseline)")
+            base = soak(args, 0, args.baseline_minutes, kb_path, "horizon 0 (baseline)", prio)
             result["baseline_horizon_0"] = base
             result["ratio_to_baseline_per_minute"] = {
                 "watchdog_trips": _per_minute_ratio(result, base, "watchdog_trips_total"),
                 "driver_watchdog_trips": _per_minute_ratio(result, base, "driver_watchdog_trips_total"),
                 "zero_periods": _per_minute_ratio(result, base, "zero_total")}
+        if prio and args.default_policy_minutes > 0:
+            result["default_policy"] = soak(args, args.horizon, args.default_policy_minutes, kb_path,
+                                            f"horizon {args.horizon}, default policy", 0)
     finally:
         os.unlink(kb_path)
     emit({"soak": result}, args.out, indent=2)

@@ -355,7 +355,15 @@ def _soak(d: _Doc) -> list[str]:
                  for k in ("watchdog_trips", "driver_watchdog_trips", "zero_periods")}
             out += ["", f"Per minute against the baseline: controller watchdog trips {x['watchdog_trips']}, driver "
                         f"watchdog trips {x['driver_watchdog_trips']}, zero periods {x['zero_periods']}."]
+    if isinstance(s.get("default_policy"), dict):
+        out += [""] + _soak_run(d, d.get("default_policy", obj=s, kind=dict), "default policy")
     return out
+
+
+def _policy(priority) -> str:
+    if not isinstance(priority, int) or isinstance(priority, bool):
+        return "-"
+    return f"SCHED_RR {priority}" if priority else "the default policy"
 
 
 def _soak_run(d: _Doc, s, label: str) -> list[str]:
@@ -366,7 +374,8 @@ def _soak_run(d: _Doc, s, label: str) -> list[str]:
              d.opt("rss_mb_plant", obj=w), d.opt("rss_mb_controller", obj=w)]
             for w in d.get("windows", obj=s, kind=list)]
     return [f"{label.capitalize()}: {d.num('minutes', obj=s)} min at 1 kHz real time, horizon "
-            f"{d.opt('horizon_samples', obj=s)} samples, {d.opt('load_processes', obj=s)} load processes: "
+            f"{d.opt('horizon_samples', obj=s)} samples, {d.opt('load_processes', obj=s)} load processes, plant "
+            f"and controller at {_policy(s.get('rt_priority'))}: "
             f"{d.opt('samples_total', obj=s)} periods, predicted fraction {d.opt('predicted_fraction', obj=s)}, "
             f"{d.opt('zero_total', obj=s)} zero; watchdog trips {d.opt('driver_watchdog_trips_total', obj=s)} "
             f"driver + {d.opt('watchdog_trips_total', obj=s)} controller, {d.opt('rearms_total', obj=s)} re-arms; "

@@ -172,7 +172,7 @@ def _window(t_end_s, **over):
 
 
 SOAK = {"soak": {
-    "minutes": 2.0, "horizon_samples": 50, "load_processes": 2,
+    "minutes": 2.0, "horizon_samples": 50, "load_processes": 2, "rt_priority": 20,
     "windows": [_window(60.0), _window(120.0, p50_us=None, p99_us=None, predicted_fraction=None, zero=None,
                                        rss_mb_controller=88.75)],
     "missed_deadlines_total": 2000, "watchdog_trips_total": 4, "driver_watchdog_trips_total": 2, "zero_total": 10,
@@ -186,7 +186,9 @@ SOAK = {"soak": {
                            "tracking_fraction_min": None, "rss_growth_mb_plant": None,
                            "rss_growth_mb_controller": None},
     "ratio_to_baseline_per_minute": {"watchdog_trips": 0.1667, "driver_watchdog_trips": 0.03226,
-                                     "zero_periods": None}}}
+                                     "zero_periods": None},
+    "default_policy": {"minutes": 1.0, "horizon_samples": 50, "load_processes": 2, "rt_priority": 0,
+                       "windows": [_window(60.0, zero=444, driver_watchdog_trips=7)], "samples_total": 60000}}}
 
 
 def _rt(figure_value, horizon, load, predicted_fraction, driver, controller):
@@ -210,11 +212,15 @@ def test_the_soak_renders_its_windows_and_the_baseline_with_missing_figures_as_d
     text, notes = results.render(inputs, now=NOW)
     soak = text[text.index("## Soak"):]
     assert notes == []
-    assert "Closed loop: 2 min at 1 kHz real time, horizon 50 samples, 2 load processes: 120000 periods" in soak
+    assert ("Closed loop: 2 min at 1 kHz real time, horizon 50 samples, 2 load processes, plant and controller at "
+            "SCHED_RR 20: 120000 periods") in soak
     assert "watchdog trips 2 driver + 4 controller, 4 re-arms" in soak
     assert "| 60 | 60000 | 59000 | 990 | 0 | 10 | 1 | 2 | 2 | 410 | 2890 | 101.5 | 88.25 |" in soak
     assert "| 120 | 60000 | 59000 | 990 | 0 | - | 1 | 2 | 2 | - | - | 101.5 | 88.75 |" in soak
-    assert "Baseline: 1 min at 1 kHz real time, horizon 0 samples" in soak and "| 777 | 31 |" in soak
+    assert "Baseline: 1 min at 1 kHz real time, horizon 0 samples, 2 load processes, plant and controller at -" in soak
+    assert ("Default policy: 1 min at 1 kHz real time, horizon 50 samples, 2 load processes, plant and controller "
+            "at the default policy: 60000 periods") in soak and "| 444 | 7 |" in soak
+    assert "| 777 | 31 |" in soak
     assert "tracking at least - of each window; RSS growth - MB plant" in soak
     assert "controller watchdog trips 0.1667x, driver watchdog trips 0.03226x, zero periods -." in soak
 
