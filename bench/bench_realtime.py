@@ -29,12 +29,13 @@ import tempfile
 
 from planer_bringup import realtime, scenarios
 from planer_bringup.graph_runner import GraphError, rt_prefix
+from spindle_control.controller_config import ControllerConfig
 
 from benchlib import emit
 
 RPM = 3000.0
 PRESET = "rig"
-HORIZONS = (100, 0)
+HORIZONS = (ControllerConfig.horizon_samples, 0)
 LOADS = (0, 2)
 RT_PRIORITY = 20        # beside the default policy: the plant and the controller under SCHED_RR (chrt -r 20)
 FIGURE = {"tracking": "average_error_pct", "imbalance": "reduction_pct"}

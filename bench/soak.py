@@ -1,7 +1,7 @@
 """Soak (not a unit test): the two-process real-time loop for 10 minutes on a loaded machine.
 
 spindle_plant (mode realtime, 3000 rpm, 735 g mm imbalance) and lqg_controller (gains from identification on
-the simulated rig, loaded from a knowledge base; command horizon default 100 samples), each in its own
+the simulated rig, loaded from a knowledge base; command horizon default 300 samples), each in its own
 process as ``ros2 run`` starts them (``planer_bringup.graph_runner``), beside ``--load N`` CPU-bound
 processes (default 2). Per window (default 1 minute), as deltas: the plant driver's deadline counters from
 its /diagnostics (fresh, predicted, held, zero periods, driver watchdog trips, late, skipped), the
@@ -31,6 +31,7 @@ from planer_bringup import realtime
 from planer_msgs.msg import SpindleSample
 from planer_bringup.graph_runner import GraphError, NodeSpec, _Graph, rt_prefix
 from planer_tools.progress import phase
+from spindle_control.controller_config import ControllerConfig
 
 from benchlib import emit
 
@@ -177,7 +178,8 @@ def main(argv=None):
     p.add_argument("--minutes", type=float, default=10.0, help="length of the main run [min]")
     p.add_argument("--window-s", type=float, default=60.0, help="window length [s]")
     p.add_argument("--load", type=int, default=2, help="CPU-bound busy processes beside the loop (default 2)")
-    p.add_argument("--horizon", type=int, default=100, help="lqg_controller horizon_samples of the main run")
+    p.add_argument("--horizon", type=int, default=ControllerConfig.horizon_samples,
+                   help="lqg_controller horizon_samples of the main run")
     p.add_argument("--baseline-minutes", type=float, default=2.0,
                    help="length of the horizon-0 comparison run [min] (0 = none)")
     p.add_argument("--watchdog-periods", type=int, default=5)

@@ -37,6 +37,7 @@ from planer_tools import thesis_reference
 from planer_tools.cli import png_path_problem, quiet_on_closed_pipe
 from plant_sim.machine import HOLDS
 
+from spindle_control.controller_config import ControllerConfig
 from spindle_control.knowledge_base import KnowledgeBaseError
 
 __all__ = ["main"]
@@ -69,7 +70,7 @@ GRAPH_SCENARIOS = ("cutting", "cutting-imbalance", "secondary-loop")
 HOLD_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance")
 REALTIME_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance", "cutting")   # realtime.REALTIME_SCENARIOS
 FAMILY_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance")                # family_runs.BARS
-DEFAULT_HORIZON_SAMPLES = 100     # lqg_controller's horizon_samples default
+DEFAULT_HORIZON_SAMPLES = ControllerConfig.horizon_samples     # lqg_controller's horizon_samples default
 
 
 class _UsageError(Exception):

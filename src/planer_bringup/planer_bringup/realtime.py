@@ -42,7 +42,11 @@ import time
 
 import numpy as np
 
+from spindle_control.controller_config import ControllerConfig
+
 from .graph_runner import GraphError, NodeSpec, _Graph, rt_prefix
+
+DEFAULT_HORIZON = ControllerConfig.horizon_samples   # lqg_controller's horizon_samples default
 
 __all__ = ["REALTIME_SCENARIOS", "cpu_load", "run_realtime", "load_truth", "truth_window", "evaluate",
            "deadline_block", "save_gains", "plant_counters"]
@@ -312,8 +316,8 @@ def _gt_block_after(g: _Graph, x_mm: float, what: str):
     return _blocks_after(obs.gt_quality, x_mm)[0]
 
 
-def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = 100, load: int = 0, progress: bool = False,
-                 preset: str = "rig", kb_path: str | None = None, settle_s: float = 1.5,
+def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = DEFAULT_HORIZON, load: int = 0,
+                 progress: bool = False, preset: str = "rig", kb_path: str | None = None, settle_s: float = 1.5,
                  measure_revs: int = 20, stalls: int = 0, stall_controller_ms: float = 0.0,
                  rt_priority: int = 0) -> dict:
     """One scenario in real time, plant and controller in their own processes, ``load`` busy processes beside.

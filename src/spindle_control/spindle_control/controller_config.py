@@ -79,7 +79,7 @@ class ControllerConfig:
     max_clipped_fraction: float = MAX_CLIPPED_FRACTION
     rpm_tolerance_pct: float = 0.5
     estimator_time_revs: float = 10.0
-    horizon_samples: int = 100
+    horizon_samples: int = 300
 
     @property
     def stall_periods(self) -> int:

@@ -231,7 +231,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         with self._live_lock:
             self._live_limits, self._live_change = {}, None
         self.controller = controller
-        # the watchdog looks 5 times per stall window: every period without a horizon, every 20 with H = 100
+        # the watchdog looks 5 times per stall window: every period without a horizon, every 60 with H = 300
         self._config_timers = [self.create_timer(self._period_s * max(1, controller.config.stall_periods // 5),
                                                  self._on_watchdog)]
         if watchdog_clock == "plant":
