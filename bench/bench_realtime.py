@@ -1,9 +1,9 @@
 """Quality in real time across processes against the lock-step reference (``planer_bringup.realtime``).
 
 tracking and imbalance at 3000 rpm, spindle_plant (mode realtime) and lqg_controller each in its own
-process, for the command horizon {default 100, 0} x {0, 2} CPU-bound load processes, and under load 2 also with
-the plant and the controller at SCHED_RR priority 20 (``chrt -r 20``, as a machine runs its real-time loop;
-skipped where this user may not); beside them the
+process, for the command horizon {default (ControllerConfig, 300), 0} x {0, 2} CPU-bound load processes, and
+under load 2 also with the plant and the controller at SCHED_RR priority 20 (``chrt -r 20``, as a machine runs
+its real-time loop; skipped where this user may not); beside them the
 lock-step figure of the same scenario, preset and seed (in-process, ``scenarios.run_tracking`` /
 ``run_imbalance``). Choices:
 * Plant seeds 0-4 (``--seeds``): the figure depends on the noise and power-up angle by more than real

@@ -115,6 +115,10 @@ def soak(args, horizon: int, minutes: float, kb_path: str, label: str, prio: int
                          and obs.plant_reports > 0 and obs.applied_source in obeyed,
                          f"{label}: waiting for the loop to close (the driver applying the controller's voltages)", 120)
             obs.stop_samples()      # from here on the figures are the nodes' own counters
+            # the plant reports at 1 Hz: the window opens with a report counted after the loop closed (the
+            # one in flight may have been counted before it, with the start-up's zero periods and trips)
+            reports = obs.plant_reports
+            g.spin_until(lambda: obs.plant_reports >= reports + 2, f"{label}: waiting for the plant's report", 30)
             pids = {name: g.child(name).pid for name in ("spindle_plant", "lqg_controller")}
             total_s = 60.0 * minutes
             start = time.monotonic()
