@@ -29,7 +29,7 @@ import time
 from bench_controller_node import identified_knowledge_base
 from planer_bringup import realtime
 from planer_msgs.msg import SpindleSample
-from planer_bringup.graph_runner import GraphError, NodeSpec, _Graph, rt_prefix
+from planer_bringup.graph_runner import GraphError, NodeSpec, _Graph, rt_prefix, usable_rt_priority
 from planer_tools.progress import phase
 from spindle_control.controller_config import ControllerConfig
 
@@ -37,14 +37,6 @@ from benchlib import emit
 
 RPM = 3000.0
 RT_PRIORITY = 20            # SCHED_RR, as a machine runs its real-time loop (ros2_control: SCHED_FIFO 50)
-
-
-def _may_use_rr(priority: int) -> bool:
-    try:
-        rt_prefix(priority)
-        return True
-    except GraphError:
-        return False
 
 
 def rss_mb(pid: int) -> float:
@@ -203,17 +195,17 @@ def main(argv=None):
         if not getattr(args, name) > 0:
             p.error(f"--{name.replace('_', '-')} must be > 0")
     if args.rt_priority is None:
-        args.rt_priority = RT_PRIORITY if _may_use_rr(RT_PRIORITY) else 0
+        args.rt_priority = usable_rt_priority(RT_PRIORITY)
         if not args.rt_priority:
             print(f"soak: this user may not use SCHED_RR {RT_PRIORITY}: the loop runs at the default policy",
                   file=sys.stderr)
-    if min(args.load, args.horizon, args.baseline_minutes, args.rt_priority, args.default_policy_minutes) < 0:
-        p.error("--load, --horizon, --baseline-minutes, --default-policy-minutes and --rt-priority must be >= 0")
-    if args.rt_priority:
+    elif args.rt_priority > 0:
         try:
             rt_prefix(args.rt_priority)
         except GraphError as err:
             p.error(f"--rt-priority {args.rt_priority}: {err}")
+    if min(args.load, args.horizon, args.baseline_minutes, args.rt_priority, args.default_policy_minutes) < 0:
+        p.error("--load, --horizon, --baseline-minutes, --default-policy-minutes and --rt-priority must be >= 0")
     kb_path = identified_knowledge_base(f"/tmp/planer-soak-kb-{os.getpid()}.yaml", rpm=RPM)
     try:
         prio = args.rt_priority

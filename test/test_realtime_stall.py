@@ -10,23 +10,13 @@ sees is the stalls', not the rest of the machine's scheduling; otherwise at the 
 import pytest
 
 from planer_bringup import realtime, scenarios
-from planer_bringup.graph_runner import GraphError, rt_prefix
+from planer_bringup.graph_runner import usable_rt_priority
 
 RPM = 3000.0
 MEASURE_REVS = 150          # 3 s at 3000 rpm: holds 5 stalls after the plant report that opens the window
 STALLS, STALL_MS = 5, 30.0
 COVERED = 25                # predicted periods a 30 ms stall gives at least (some of it passes before a miss)
-
-
-def _rt_priority() -> int:
-    try:
-        rt_prefix(20)
-        return 20
-    except GraphError:
-        return 0
-
-
-RT_PRIORITY = _rt_priority()
+RT_PRIORITY = usable_rt_priority(20)
 
 
 @pytest.fixture(scope="module")

@@ -87,6 +87,15 @@ def rt_prefix(priority: int) -> list:
     return [chrt, "-r", str(priority)]
 
 
+def usable_rt_priority(priority: int) -> int:
+    """``priority`` where this user may start a process under SCHED_RR at it (``rt_prefix``), else 0."""
+    try:
+        rt_prefix(priority)
+        return priority
+    except GraphError:
+        return 0
+
+
 def _yaml(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"

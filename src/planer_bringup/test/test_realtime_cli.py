@@ -65,6 +65,7 @@ def test_a_priority_this_machine_refuses_is_a_clear_error(monkeypatch):
     monkeypatch.setattr("shutil.which", lambda name: None)
     with pytest.raises(GraphError, match="no chrt"):
         graph_runner.rt_prefix(20)
+    assert graph_runner.usable_rt_priority(20) == 0       # refused: the default policy
 
 
 # ----------------------------------------------------------------------------------- load processes
