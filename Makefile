@@ -6,14 +6,13 @@ VENV_STAMP := .venv/.planer-bootstrap
 BUILD_STAMP := install/.planer-built
 SOURCES := colcon.meta $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' -not -path '*/.pytest_cache/*' -not -path '*/.hypothesis/*' 2>/dev/null)
 WITH_ENV := tools/with-env
-PYTEST_ARGS ?=
-# The edit-test loop's tier: every package's core tests and the pure (ROS-free) cross-package tests, no graphs.
-FAST_TESTS := src/*/test test/test_package_dependencies.py test/test_thesis_reference.py
+# Test tiers by marker (pytest.ini; tools/run-tests runs them, PLANER_TEST_JOBS workers, PYTEST_ARGS extra).
+RUN_TESTS := tools/run-tests
 
-.PHONY: test test-fast lint demo bench soak results build bootstrap clean help
+.PHONY: test test-fast test-scenario test-graph test-realtime lint demo bench soak results build bootstrap clean help
 
 help:
-	@echo "make test | test-fast | lint | demo | bench | soak | results | build | clean"
+	@echo "make test | test-fast | test-scenario | test-graph | test-realtime | lint | demo | bench | soak | results | build | clean"
 
 bootstrap:
 	@tools/bootstrap.sh
@@ -35,11 +34,22 @@ $(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
 lint: bootstrap
 	@.venv/bin/ruff check --quiet .
 
+# Every tier: unit and scenario in parallel, then graph in parallel, then realtime alone; the 25 slowest at the end.
 test: lint build
-	@$(WITH_ENV) python -m pytest -q --import-mode=importlib -p no:cacheprovider $(PYTEST_ARGS) src/*/test test
+	@$(RUN_TESTS) all
 
+# The edit-test loop: the unit tier only (no DDS, no closed-loop runs).
 test-fast: lint build
-	@$(WITH_ENV) python -m pytest -q --import-mode=importlib -p no:cacheprovider $(PYTEST_ARGS) $(FAST_TESTS)
+	@$(RUN_TESTS) unit
+
+test-scenario: lint build
+	@$(RUN_TESTS) scenario
+
+test-graph: lint build
+	@$(RUN_TESTS) graph
+
+test-realtime: lint build
+	@$(RUN_TESTS) realtime
 
 demo: build
 	@$(WITH_ENV) planer-demo
@@ -55,7 +65,7 @@ soak: build
 
 # docs/results.md from whichever of out/demo.json, out/bench.json, out/soak.json exist (plain Python, no build).
 results:
-	@PYTHONPATH=src/planer_bringup python3 -m planer_bringup.results \
+	@PYTHONPATH=src/planer_bringup python3 -m planer_bringup.results $(if $(STALE_OK),--stale-ok) \
 	  --demo out/demo.json --bench out/bench.json --soak out/soak.json --out docs/results.md
 
 clean:
@@ -63,4 +73,4 @@ clean:
 
 # Any other target: one line, exit 2.
 .DEFAULT:
-	$(error unknown target '$@' (known: test test-fast lint demo bench soak results build clean))
+	$(error unknown target '$@' (known: test test-fast test-scenario test-graph test-realtime lint demo bench soak results build clean))

@@ -6,6 +6,8 @@ import subprocess
 import sys
 import time
 
+from planer_tools.provenance import provenance
+
 HERE = pathlib.Path(__file__).resolve().parent
 
 
@@ -34,6 +36,7 @@ def main():
             continue
         results[name] = json.loads(proc.stdout)
         print(f"bench: {name} done in {time.monotonic() - start:.0f} s", file=sys.stderr)
+    results["provenance"] = provenance("make bench" if not args.only else None)
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")

@@ -31,6 +31,7 @@ from planer_bringup import realtime
 from planer_msgs.msg import SpindleSample
 from planer_bringup.graph_runner import GraphError, NodeSpec, _Graph, rt_prefix, usable_rt_priority
 from planer_tools.progress import phase
+from planer_tools.provenance import provenance
 from spindle_control.controller_config import ControllerConfig
 
 from benchlib import emit
@@ -222,7 +223,7 @@ def main(argv=None):
                                             f"horizon {args.horizon}, default policy", 0)
     finally:
         os.unlink(kb_path)
-    emit({"soak": result}, args.out, indent=2)
+    emit({"soak": result, "provenance": provenance()}, args.out, indent=2)
 
 
 if __name__ == "__main__":

@@ -16,10 +16,8 @@ import rclpy
 from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 
-# One domain per test session, derived from the pid so parallel runs on one machine do not see each other.
-DOMAIN_ID = int(os.environ.get("PLANER_TEST_DOMAIN_ID", 10 + os.getpid() % 90))
-os.environ["ROS_DOMAIN_ID"] = str(DOMAIN_ID)
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+# This test process's own domain (the project's conftest.py chose it: one per xdist worker and run).
+DOMAIN_ID = int(os.environ["ROS_DOMAIN_ID"])
 
 
 @pytest.fixture

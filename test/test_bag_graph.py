@@ -16,6 +16,9 @@ from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from plant_sim.zero_controller_node import ZeroControllerNode
 from vision_ps.camera_node import DpsCameraNode
+import pytest
+
+pytestmark = pytest.mark.graph
 
 SAMPLES = 10_000                          # 10 s of plant time at 1 kHz, paced at real time
 

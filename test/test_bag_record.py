@@ -22,6 +22,8 @@ from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from plant_sim.zero_controller_node import ZeroControllerNode
 
+pytestmark = pytest.mark.graph
+
 RECORD = [sys.executable, "-m", "planer_tools.record_cli"]     # the planer-record console script's module
 RECORDER_NODE = "planer_record"
 

@@ -24,6 +24,8 @@ from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.runout_reference_node import RunoutReferenceNode
 
+pytestmark = pytest.mark.graph
+
 SAMPLE, FEED, COMMAND, REFERENCE = (contract.SPINDLE_SAMPLE, contract.FEED_SAMPLE, contract.ACTUATOR_COMMAND,
                                     contract.RUNOUT_REFERENCE)
 TYPES = {SAMPLE: "planer_msgs/msg/SpindleSample", FEED: "planer_msgs/msg/FeedSample",
@@ -249,6 +251,7 @@ def _replayed_answers_match(bag, live_answers, samples, ros_context, spin_nodes,
     assert len(answered) >= 0.95 * samples
 
 
+@pytest.mark.realtime
 def test_a_replayed_run_gets_the_live_runs_answers(ros_context, spin_nodes, wait_for, tmp_path, rig_model,
                                                    ros_env):
     live = Tap(ros_context)
@@ -262,6 +265,7 @@ def test_a_replayed_run_gets_the_live_runs_answers(ros_context, spin_nodes, wait
     _replayed_answers_match(bag, live_answers, LIVE_SAMPLES, ros_context, spin_nodes, wait_for, rig_model, ros_env)
 
 
+@pytest.mark.realtime
 def test_a_run_recorded_by_planer_record_replays_with_the_same_answers(ros_context, spin_nodes, wait_for, tmp_path,
                                                                        rig_model, ros_env):
     samples, out = 2000, tmp_path / "recorded"

@@ -25,6 +25,8 @@ from planer_tools import bridge, bridge_cli, contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from plant_sim.zero_controller_node import ZeroControllerNode
 
+pytestmark = pytest.mark.graph
+
 SUBPROTOCOL = "foxglove.sdk.v1"
 SEPARATOR = "=" * 80
 MESSAGE_DATA = 0x01   # server binary opcode: subscription id u32 LE, log time u64 LE, payload

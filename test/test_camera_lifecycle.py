@@ -18,6 +18,8 @@ from planer_tools import contract
 from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface
 from vision_ps.camera_node import DpsCameraNode
 
+pytestmark = pytest.mark.graph
+
 FEED_MM_S, RPM = 133.0, 1000.0
 MM_PER_COUNT = 0.01
 FEED_PERIOD_S = 0.01

@@ -16,6 +16,9 @@ from vision_ps import camera_sim as cs
 from vision_ps.camera_info import camera_info_fields, distortion_vector
 from vision_ps.camera_node import DpsCameraNode
 from vision_ps.pipeline_node import DpsPipelineNode, image_from_msg
+import pytest
+
+pytestmark = pytest.mark.graph
 
 FEED_MM_S = 133.0
 MM_PER_COUNT = 0.01

@@ -4,6 +4,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.graph
+
 
 def _run(argv, env, timeout_s=60):
     return subprocess.run(argv, env=env, capture_output=True, text=True, timeout=timeout_s)

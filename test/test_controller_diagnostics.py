@@ -11,6 +11,9 @@ from planer_msgs.msg import SpindleSample
 from planer_tools import contract
 from planer_tools import diagnostics as diag
 from spindle_control.lqg_controller_node import LqgControllerNode
+import pytest
+
+pytestmark = pytest.mark.graph
 
 NAME = "lqg_controller: control"
 

@@ -21,6 +21,8 @@ from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.runout_reference_node import RunoutReferenceNode
 from planer_bringup.scenarios import identify_on_machine
 
+pytestmark = pytest.mark.graph
+
 RAW = "/plant/raw_sample"
 
 

@@ -8,6 +8,9 @@ from defect_analysis.classifier_node import DefectClassifierNode
 from planer_msgs.msg import DefectDiagnosis, MachiningParameters, SurfaceProfile
 from planer_tools import contract
 from plant_sim import ecat
+import pytest
+
+pytestmark = pytest.mark.graph
 
 
 def _profile_msg(surface, spacing_mm=0.01, rpm=3000.0, feed=600.0, radius=75.0, knives=4):

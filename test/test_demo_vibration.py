@@ -13,6 +13,8 @@ import pytest
 from planer_bringup.cutting import TABLE_8_7_CUTTERHEAD
 from planer_bringup.machine_graph import run_graph_vibration
 
+pytestmark = pytest.mark.graph
+
 
 @pytest.fixture(scope="module")
 def controlled():

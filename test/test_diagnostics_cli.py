@@ -12,6 +12,8 @@ from planer_tools.diagnostics import Latest, table_lines
 from planer_tools.diagnostics_cli import main
 from spindle_control.lqg_controller_node import LqgControllerNode
 
+pytestmark = pytest.mark.graph
+
 CLI = [sys.executable, "-m", "planer_tools.diagnostics_cli"]
 
 
@@ -49,6 +51,7 @@ def test_once_prints_one_line_per_status_latest_wins(ros_context, spin_nodes, ro
     assert by_name["lqg_controller: control"][2:] == ["STALE", "idle:", "no", "sample", "yet"]
 
 
+@pytest.mark.realtime
 def test_watching_prints_the_table_every_second_until_the_timeout(ros_context, spin_nodes, ros_env):
     spin_nodes(_fake_reporter(ros_context))
     out = _run(["--timeout", "4.5"], ros_env)

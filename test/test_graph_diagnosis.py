@@ -13,6 +13,8 @@ import subprocess
 
 import pytest
 
+pytestmark = pytest.mark.graph
+
 DIAGNOSIS_FIELDS = {"class", "oscillations_per_rev", "amplitude_um", "confidence", "notes", "runout_um",
                     "profile_window_mm", "stretch_covered"}
 

@@ -6,6 +6,8 @@ import planer_msgs.msg
 import planer_msgs.srv
 from planer_tools.msg_format import import_type
 
+pytestmark = pytest.mark.graph
+
 MESSAGE_NAMES = ["SpindleSample", "ActuatorCommand", "FeedSample", "RunoutReference", "ControllerStatus",
                  "MachiningParameters", "PhotometricFrame", "SurfaceProfile", "SurfaceQuality", "DefectDiagnosis"]
 

@@ -13,6 +13,9 @@ from planer_tools import contract
 from planer_tools import lifecycle_cli
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.lqg_controller_node import LqgControllerNode
+import pytest
+
+pytestmark = pytest.mark.graph
 
 
 def _run(env, *argv):

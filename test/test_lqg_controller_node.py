@@ -14,6 +14,8 @@ from spindle_control.controller_io import Mode
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.runout_reference_node import RunoutReferenceNode
 
+pytestmark = pytest.mark.graph
+
 
 def _params(**kw):
     return [Parameter(k, value=v) for k, v in kw.items()]
@@ -67,6 +69,7 @@ def _answered(probe, index: int) -> bool:
     return bool(probe.commands) and probe.commands[-1].sample_index == index
 
 
+@pytest.mark.realtime
 def test_watchdog_zero_volts_and_fault_when_samples_stop(ros_context, spin_nodes, wait_for):
     from planer_bringup.scenarios import appendix_b_model
     ctl = LqgControllerNode(context=ros_context)
@@ -218,6 +221,7 @@ def test_the_watchdog_follows_a_lockstep_plant_that_waits(clock, trips, ros_cont
     assert clock == "wall" or status.mode is Mode.TRACKING
 
 
+@pytest.mark.realtime
 def test_a_realtime_plant_that_stops_sending_trips_the_default_watchdog(ros_context, spin_nodes, wait_for):
     from planer_bringup.scenarios import appendix_b_model
     plant = SpindlePlantNode(context=ros_context, parameter_overrides=_params(surface_revs=0, mode="realtime",
@@ -232,6 +236,7 @@ def test_a_realtime_plant_that_stops_sending_trips_the_default_watchdog(ros_cont
     assert time.monotonic() - stopped < 0.5 and "watchdog" in ctl.controller.status().fault_reason
 
 
+@pytest.mark.realtime
 def test_an_aborted_sweep_answers_at_once_with_the_reason(ros_context, spin_nodes, wait_for):
     ctl = LqgControllerNode(context=ros_context)       # the probe has no 'mode': a real-time source
     probe = Probe(ros_context)
@@ -261,6 +266,7 @@ def test_an_aborted_sweep_answers_at_once_with_the_reason(ros_context, spin_node
         message.count("identification") == 1, message
 
 
+@pytest.mark.realtime
 def test_sigterm_stops_the_controller_at_once_with_an_identify_call_in_flight(ros_env):
     import signal
     import subprocess

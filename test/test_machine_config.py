@@ -12,6 +12,8 @@ from planer_bringup import machine_config as mc
 from planer_bringup.cut_machine import TABLE_8_6_CUTTERHEAD, TABLE_8_7_CUTTERHEAD
 from planer_bringup.machine_graph import cutting_graph_nodes
 
+pytestmark = pytest.mark.graph
+
 SHARED = ("knife_positions_counts", "knife_radius_mm")
 
 

@@ -10,6 +10,8 @@ import subprocess
 
 import pytest
 
+pytestmark = pytest.mark.graph
+
 ALL_KNIVES = [1, 2, 3, 4]
 ORACLE = "compensated_exact_runouts_oracle"
 

@@ -8,6 +8,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile
 
 from planer_msgs.msg import RunoutReference, SpindleSample
 
+pytestmark = pytest.mark.graph
+
 
 def _run(args, env, timeout_s=30):
     return subprocess.run(args, env=env, capture_output=True, text=True, timeout=timeout_s)
@@ -57,6 +59,7 @@ def test_echo_bad_flag_is_one_line_exit_2(ros_env):
     assert len(out.stderr.strip().splitlines()) == 1 and "--count" in out.stderr
 
 
+@pytest.mark.realtime
 def test_topics_lists_type_and_measured_rate(ros_context, spin_nodes, ros_env):
     node = rclpy.create_node("topics_source", context=ros_context)
     pub = node.create_publisher(SpindleSample, "/test/rate_sample", 10)
@@ -78,7 +81,7 @@ def test_unknown_make_target_is_one_line_exit_2():
                          capture_output=True, text=True, timeout=30)
     assert out.returncode == 2
     lines = out.stderr.strip().splitlines()
-    known = "(known: test test-fast lint demo bench soak results build clean)"
+    known = "(known: test test-fast test-scenario test-graph test-realtime lint demo bench soak results build clean)"
     assert len(lines) == 1 and f"unknown target 'frobnicate' {known}" in lines[0]
 
 
@@ -107,7 +110,7 @@ def test_node_executables_list_their_parameters_on_help(exe, parameter):
 
 def test_a_misspelt_parameter_is_named_not_silently_ignored():
     proc = subprocess.Popen(["zero_controller", "--ros-args", "-p", "rpmm:=3000.0"], stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ, ROS_DOMAIN_ID=str(50 + os.getpid() % 40)))
+                            env=dict(os.environ))   # this worker's own domain
     try:
         line = proc.stderr.readline()
     finally:

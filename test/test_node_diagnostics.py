@@ -16,6 +16,9 @@ from spindle_control.runout_reference_node import RunoutReferenceNode
 from vision_ps.camera_node import image_to_msg
 from vision_ps.pipeline_node import DpsPipelineNode
 from vision_ps.runout_corrector_node import RunoutCorrectorNode
+import pytest
+
+pytestmark = pytest.mark.graph
 
 
 class DiagProbe(Node):

@@ -21,6 +21,9 @@ from rclpy.parameter import Parameter
 from spindle_control.controller_io import Mode
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.runout_reference_node import RunoutReferenceNode
+import pytest
+
+pytestmark = pytest.mark.graph
 
 
 class Recorder(Node):
@@ -60,6 +63,7 @@ def _sd_after(qualities, sample_after: int, plant_period_s: float):
             if q.header.stamp.sec + 1e-9 * q.header.stamp.nanosec > sample_after * plant_period_s]
 
 
+@pytest.mark.realtime
 def test_a_rogue_controller_is_never_obeyed_reported_and_the_cut_unchanged(ros_context, spin_nodes, wait_for,
                                                                              ros_env):
     plant = SpindlePlantNode(context=ros_context, parameter_overrides=[

@@ -16,6 +16,9 @@ from planer_tools import contract
 from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface
 from vision_ps import camera_sim as cs
 from vision_ps.camera_node import frame_message
+import pytest
+
+pytestmark = pytest.mark.graph
 
 ROWS = 64
 

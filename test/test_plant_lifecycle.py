@@ -15,6 +15,8 @@ from planer_msgs.msg import ActuatorCommand, SpindleSample
 from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
 
+pytestmark = pytest.mark.graph
+
 STATUS = "spindle_plant: driver"
 
 

@@ -8,6 +8,8 @@ from plant_sim.family import draw_family_plant
 from plant_sim.machine import SimulatedSpindle, SpindleConfig
 from plant_sim.spindle_plant_node import PlantParameterError, SpindlePlantNode
 
+pytestmark = pytest.mark.graph
+
 class _Published:
     def __init__(self):
         self.messages = []

@@ -12,6 +12,10 @@ import sys
 import termios
 import tty
 
+import pytest
+
+pytestmark = pytest.mark.scenario
+
 CMD = [sys.executable, "-m", "planer_bringup.machine_cli", "tracking", "--rpm", "3000"]
 PHASES = ["identification", "tracking 3000 rpm settle", "tracking 3000 rpm measure",
           "tracking 3000 rpm, thesis-structure LQG settle", "tracking 3000 rpm, thesis-structure LQG measure"]

@@ -16,6 +16,8 @@ from rclpy.parameter_client import AsyncParameterClient
 from planer_msgs.msg import RunoutReference
 from planer_tools import contract
 
+pytestmark = pytest.mark.graph
+
 BUILT_IN = {"use_sim_time", "start_type_description_service"}   # rclpy's own, not the node's
 
 

@@ -10,6 +10,9 @@ import shlex
 import signal
 import subprocess
 import time
+import pytest
+
+pytestmark = pytest.mark.graph
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MARKER = "Closed loop with every parameter at its default"

@@ -11,6 +11,8 @@ import pytest
 from planer_bringup import realtime, scenarios
 from planer_bringup.cutting import ORACLE, TABLE_8_7_CUTTERHEAD, static_measurement
 
+pytestmark = pytest.mark.realtime
+
 RPM = 1000.0
 
 

@@ -12,6 +12,8 @@ import pytest
 from planer_bringup import realtime, scenarios
 from planer_bringup.graph_runner import usable_rt_priority
 
+pytestmark = pytest.mark.realtime
+
 RPM = 3000.0
 MEASURE_REVS = 150          # 3 s at 3000 rpm: holds 5 stalls after the plant report that opens the window
 STALLS, STALL_MS = 5, 30.0

@@ -12,6 +12,9 @@ from plant_sim.replay import write_log
 from plant_sim.replay_node import ReplayNode
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from plant_sim.zero_controller_node import ZeroControllerNode
+import pytest
+
+pytestmark = pytest.mark.graph
 
 
 class Listener(Node):

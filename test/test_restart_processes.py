@@ -13,6 +13,9 @@ from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from spindle_control.runout_reference_node import RunoutReferenceNode
 from planer_bringup.scenarios import identify_on_machine
+import pytest
+
+pytestmark = pytest.mark.graph
 
 
 def test_killed_controller_restarts_into_tracking(ros_context, spin_nodes, wait_for, ros_env, tmp_path):

@@ -12,6 +12,8 @@ from planer_tools import contract
 from plant_sim.spindle_plant_node import PlantParameterError, SpindlePlantNode
 from plant_sim.zero_controller_node import ZeroControllerNode
 
+pytestmark = pytest.mark.graph
+
 WALL_EPOCH_S = 1.0e9     # wall-clock stamps are beyond this (2001 on); plant time is seconds since 0
 EVERY = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000, reliability=ReliabilityPolicy.RELIABLE)
 

@@ -18,6 +18,8 @@ from plant_sim.replay import write_log
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from plant_sim.zero_controller_node import ZeroControllerNode
 
+pytestmark = pytest.mark.graph
+
 
 class Recorder(Node):
     """Collects samples, profiles and diagnostics from the plant's topics."""
@@ -150,6 +152,7 @@ def test_a_delivered_command_is_applied_even_when_the_timeout_timer_runs_first(r
     plant.destroy_node()
 
 
+@pytest.mark.realtime
 def test_realtime_mode_counts_missed_deadlines_without_a_controller(ros_context, spin_nodes, wait_for):
     plant = _plant(ros_context, mode="realtime", max_samples=200, surface_revs=0)
     spin_nodes(plant)
@@ -276,7 +279,7 @@ class StoppingCommander(Node):
                                              commander=self.get_fully_qualified_name()))
 
 
-@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize("mode", ["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])
 def test_actuators_fall_to_0_v_within_5_periods_when_commands_stop(mode, ros_context, spin_nodes, wait_for):
     plant = _plant(ros_context, mode=mode, surface_revs=0, lockstep_timeout_s=0.01)
     applied = []
@@ -301,6 +304,7 @@ def test_actuators_fall_to_0_v_within_5_periods_when_commands_stop(mode, ros_con
     assert len([v for v in applied[last_live + 1:] if v != (0.0, 0.0)]) <= 4
 
 
+@pytest.mark.realtime
 def test_realtime_mode_cuts_the_surface_off_the_control_loop(ros_context, spin_nodes, wait_for):
     plant = _plant(ros_context, mode="realtime", max_samples=1500, surface_revs=3)
     rec = Recorder(ros_context)

@@ -11,6 +11,8 @@ import pytest
 
 from planer_tools import thesis_reference
 
+pytestmark = pytest.mark.unit
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -19,6 +19,8 @@ from vision_ps import camera_sim as cs
 from vision_ps.camera_node import DpsCameraNode, frame_message, image_to_msg
 from vision_ps.pipeline_node import DpsPipelineNode, image_from_msg
 
+pytestmark = pytest.mark.graph
+
 RADII = (60.0,) * 4
 COUNTS = [60, 560, 1060, 1560]
 RPM, FEED = 1000.0, 133.0          # 4 knives: pitch v / (N n) = 1.995 mm

@@ -11,6 +11,8 @@ from plant_sim import ecat
 
 from defect_analysis.diagnose_cli import main
 
+pytestmark = pytest.mark.unit
+
 ARGS = ["--knives", "4", "--rpm", "3000", "--feed-mm-s", "600"]
 
 
@@ -79,6 +81,7 @@ def test_bad_input_one_line_exit_2(tmp_path, capsys, case):
     assert lines[0].startswith("planer-diagnose: ") and where in lines[0] and "Traceback" not in err
 
 
+@pytest.mark.scenario
 def test_module_entry_point_no_traceback(tmp_path):
     env = dict(os.environ)
     src = Path(__file__).resolve().parents[2]

@@ -9,6 +9,8 @@ from defect_analysis import calibration as C
 from defect_analysis import conditioning as K
 from defect_analysis import diagnosis as D
 
+pytestmark = pytest.mark.unit
+
 RUNOUT_UM = np.array([0.0, 3.0, 1.0, 5.0])  # knife 0..3, + = proud
 
 
@@ -86,6 +88,7 @@ def test_the_packaged_calibration_loads_and_maps_agreement_upwards():
     assert cal.apply(0.45) < cal.apply(0.95) <= 1.0
 
 
+@pytest.mark.scenario
 @pytest.mark.parametrize("psi, visible", [(-0.7, 3), (1.0, 2)])
 def test_table_8_7_runouts_at_one_mm_pitch(psi, visible):
     """The demo's vibration step geometry (Table 8.7 run-outs, knife 2 recessed 12 um, 1 mm pitch, 5 um once
@@ -191,6 +194,7 @@ def test_a_measurement_given_apart_from_the_reference_is_removed_even_without_co
         K.effective_runouts_um(zero, False, measured_um=r[:3])
 
 
+@pytest.mark.scenario
 def test_two_knives_leaving_marks_the_envelope_with_the_known_runouts_decides_and_the_probes_vouch():
     """The demo's uncancelled step geometry (Table 8.7 knives at 1 mm pitch, 6.25 um once per revolution): two
     knives leave marks, so their levels cannot fix the imbalance; the lower envelope of every pass, each at its

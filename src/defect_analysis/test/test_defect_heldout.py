@@ -4,6 +4,8 @@ import pytest
 
 from defect_analysis import heldout as H
 
+pytestmark = pytest.mark.scenario
+
 
 @pytest.fixture(scope="module")
 def results():

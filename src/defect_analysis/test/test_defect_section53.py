@@ -9,6 +9,8 @@ from defect_analysis import diagnosis as D
 from defect_analysis import emd as E
 from defect_analysis.gaussian_filter import gaussian_filter
 
+pytestmark = pytest.mark.unit
+
 T51 = dict(knives=4, rpm=3000.0, feed_mm_s=600.0, radius_mm=75.0)  # Table 5.1
 
 

@@ -13,6 +13,8 @@ from defect_analysis import gaussian_filter as G
 from defect_analysis import pca as P
 from defect_analysis import training as T
 
+pytestmark = pytest.mark.unit
+
 
 def test_filter_kernel_and_transmission():
     assert abs(G.ALPHA - 0.4697) < 1e-4  # eq. 5.13
@@ -113,6 +115,7 @@ def test_competitive_rule_and_persistence(tmp_path):
         C.NetworkBank.load(tmp_path / "bad.json")
 
 
+@pytest.mark.scenario
 def test_training_is_reproducible_from_the_seed():
     a = T.generate_records(5, 40)
     assert a == T.generate_records(5, 40)

@@ -26,6 +26,7 @@ import traceback
 
 from planer_bringup import demo_report
 from planer_tools.cli import OneLineArgumentParser
+from planer_tools.provenance import provenance
 
 OUT = pathlib.Path(os.environ.get("PLANER_DEMO_OUT", "out")).resolve()   # make demo: out/ of the clone
 LOG = OUT / "demo.log"  # the nodes' log lines (rcutils writes them to stderr)
@@ -187,7 +188,8 @@ def _run():
     demo_report.secondary_loop_figure(loop, OUT / "secondary_loop.png")
     report = demo_report.write_report(summary, OUT)
     summary["demo_wall_s"] = round(time.monotonic() - started, 1)
-    (OUT / "demo.json").write_text(json.dumps(_public(summary), indent=2) + "\n")
+    (OUT / "demo.json").write_text(json.dumps({**_public(summary), "provenance": provenance("make demo")}, indent=2)
+                                   + "\n")
     step("summary")
     u, c, o = cut["uncompensated"], cut["compensated"], cut[demo_report.ORACLE]
     first, last = loop["passes"][0], loop["passes"][-1]

@@ -5,10 +5,14 @@
 
 Plain Python (no rclpy, no numpy), so it runs before anything is built. Each input renders one section
 (``## Demo``, ``## Benchmarks``, ``## Soak``) headed by the file it came from and when that file was
-written. An input that is missing is named on stderr and its section is kept from the previous
-``--out`` file, if it has one; the section ``## Measured by hand`` (figures no JSON carries, each with
-the command that reproduces it) is always carried over as it is. A malformed input is one line on
-stderr and exit 2, and nothing is written.
+written, with its provenance (commit, date, host cores, command: ``planer_tools.provenance``). An input that
+is missing is named on stderr and its section is kept from the previous ``--out`` file, if it has one; the
+section ``## Measured by hand`` (figures no JSON carries, each with its commit, date, cores and command) is
+always carried over as it is. A malformed input is one line on stderr and exit 2, and nothing is written.
+
+Stale figures: a JSON whose commit is older than the last commit that changed the files it measures (the
+code under ``src`` but its tests, and ``bench``) is refused in one line, exit 2, unless ``--stale-ok``; then
+its section says it is stale and why. A kept section whose commit is older is marked stale the same way.
 """
 from __future__ import annotations
 
@@ -16,12 +20,19 @@ import argparse
 import datetime as dt
 import json
 import pathlib
+import re
+import subprocess
 import sys
 
 HAND_HEADING = "## Measured by hand"
 SECTIONS = ("demo", "bench", "soak")
 HEADINGS = {"demo": "## Demo", "bench": "## Benchmarks", "soak": "## Soak"}
 MAKE = {"demo": "make demo", "bench": "make bench", "soak": "make soak"}
+# What each JSON measures, as git pathspecs (planer_tools.provenance.MEASURED_PATHS, which this module, plain
+# Python on no PYTHONPATH but its own package, cannot import).
+MEASURED_PATHS = ("src", "bench", ":(exclude)src/*/test/*")
+STALE_MARK = "**Stale:**"
+_COMMIT_IN_SECTION = re.compile(r"^From `[^`]*` \(commit ([0-9a-f]{7,40})")
 
 
 class ResultsError(ValueError):
@@ -115,9 +126,41 @@ def _table(header: list[str], rows: list[list]) -> list[str]:
     return lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
 
 
-def _stamp(path: pathlib.Path) -> str:
-    mtime = dt.datetime.fromtimestamp(path.stat().st_mtime, dt.timezone.utc)
-    return mtime.strftime("%Y-%m-%d %H:%M UTC")
+def _git(repo: pathlib.Path, *args: str) -> subprocess.CompletedProcess | None:
+    try:
+        return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+
+
+def staleness(commit: str | None, repo: pathlib.Path) -> str | None:
+    """Why figures measured at ``commit`` are stale in the checkout ``repo``, or None when they are current.
+
+    Current means: the last commit that changed the measured files (``MEASURED_PATHS``) is ``commit`` or one
+    of its ancestors.
+    """
+    if not commit:
+        return "it records no commit"
+    last = _git(repo, "log", "-1", "--format=%H", "--", *MEASURED_PATHS)
+    if last is None or last.returncode != 0 or not last.stdout.strip():
+        return f"the history of {repo} cannot be read (not a git checkout?)"
+    last_commit = last.stdout.strip()
+    known = _git(repo, "cat-file", "-e", f"{commit}^{{commit}}")
+    if known is None or known.returncode != 0:
+        return f"its commit {commit[:10]} is not in this checkout"
+    ancestor = _git(repo, "merge-base", "--is-ancestor", last_commit, commit)
+    if ancestor is not None and ancestor.returncode == 0:
+        return None
+    return f"its commit {commit[:10]} is older than {last_commit[:10]}, the last change to the code it measures"
+
+
+def _provenance_line(path: pathlib.Path, prov) -> str:
+    if not isinstance(prov, dict):
+        return f"From `{path}` (no provenance recorded)."
+    commit = prov.get("commit") or "unknown"
+    dirty = " with uncommitted changes" if prov.get("dirty") else ""
+    return (f"From `{path}` (commit {commit[:10]}{dirty}, {prov.get('date_utc', 'date unknown')}, "
+            f"{prov.get('host_cores', '?')} cores, `{prov.get('command', '?')}`).")
 
 
 # --- demo (out/demo.json, planer_bringup.demo) -------------------------------------------------------
@@ -406,9 +449,24 @@ def split_sections(text: str) -> dict[str, str]:
     return sections
 
 
-def render(inputs: dict[str, pathlib.Path | None], previous: str = "", now: dt.datetime | None = None
-           ) -> tuple[str, list[str]]:
-    """The document and the notes to print (missing inputs). Raises ``ResultsError`` on a malformed input."""
+def _mark_kept(section: str, repo: pathlib.Path) -> str:
+    """A kept section, marked stale when its recorded commit is older than the code (once)."""
+    lines = section.splitlines()
+    if len(lines) < 3 or any(line.startswith(STALE_MARK) for line in lines):
+        return section
+    match = _COMMIT_IN_SECTION.match(lines[2])
+    why = staleness(match.group(1) if match else None, repo)
+    if why is None:
+        return section
+    return "\n".join(lines[:3] + ["", f"{STALE_MARK} {why}."] + lines[3:]) + "\n"
+
+
+def render(inputs: dict[str, pathlib.Path | None], previous: str = "", now: dt.datetime | None = None,
+           repo: pathlib.Path = pathlib.Path("."), stale_ok: bool = False) -> tuple[str, list[str]]:
+    """The document and the notes to print (missing inputs).
+
+    Raises ``ResultsError`` on a malformed input, and on a stale one (see the module) unless ``stale_ok``.
+    """
     now = now or dt.datetime.now(dt.timezone.utc)
     old = split_sections(previous)
     parts, used, kept, notes = [], [], [], []
@@ -417,13 +475,20 @@ def render(inputs: dict[str, pathlib.Path | None], previous: str = "", now: dt.d
         heading = HEADINGS[key]
         if path is not None and path.is_file():
             # demo.json is rounded once by the demo (as out/report.md prints it); bench timings are not
-            body = RENDER[key](_Doc(path, str if key == "demo" else fmt))
-            parts.append("\n".join([heading, "", f"From `{path}` (written {_stamp(path)} by `{MAKE[key]}`).", ""]
-                                   + body).rstrip() + "\n")
+            doc = _Doc(path, str if key == "demo" else fmt)
+            prov = doc.data.get("provenance")
+            why = staleness(prov.get("commit") if isinstance(prov, dict) else None, repo)
+            if why is not None and not stale_ok:
+                raise ResultsError(f"{path} is stale: {why}; run `{MAKE[key]}` again, or render it marked stale "
+                                   f"with --stale-ok (make results STALE_OK=1)")
+            head = [heading, "", _provenance_line(path, prov), ""]
+            if why is not None:
+                head += [f"{STALE_MARK} {why}.", ""]
+            parts.append("\n".join(head + RENDER[key](doc)).rstrip() + "\n")
             used.append(f"`{path}`")
         else:
             if heading in old:
-                parts.append(old[heading])
+                parts.append(_mark_kept(old[heading], repo))
                 kept.append(heading[3:])
             if path is not None:
                 what = f"kept the previous {heading[3:]} section" if heading in old else f"no {heading[3:]} section"
@@ -445,10 +510,13 @@ def main(argv=None) -> int:
     ap.add_argument("--bench", type=pathlib.Path, help="out/bench.json (make bench)")
     ap.add_argument("--soak", type=pathlib.Path, help="out/soak.json (make soak)")
     ap.add_argument("--out", type=pathlib.Path, default=pathlib.Path("docs/results.md"))
+    ap.add_argument("--stale-ok", action="store_true",
+                    help="render a JSON older than the code it measures, its section marked stale")
     args = ap.parse_args(argv)
     previous = args.out.read_text() if args.out.is_file() else ""
     try:
-        text, notes = render({"demo": args.demo, "bench": args.bench, "soak": args.soak}, previous)
+        text, notes = render({"demo": args.demo, "bench": args.bench, "soak": args.soak}, previous,
+                             stale_ok=args.stale_ok)
     except ResultsError as exc:
         print(f"results: {exc}", file=sys.stderr)
         return 2

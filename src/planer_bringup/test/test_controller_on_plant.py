@@ -14,6 +14,8 @@ from spindle_control.plant_model import IdentificationError
 from spindle_control.sweep import SweepConfig
 from spindle_control.reference import CUTTERHEAD_RATIO, table_8_1_reference
 
+pytestmark = pytest.mark.scenario
+
 R = CUTTERHEAD_RATIO
 
 

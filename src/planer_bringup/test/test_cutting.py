@@ -16,6 +16,8 @@ from planer_bringup import cutting, machine_cli, scenarios
 from planer_bringup.cutting import ORACLE
 from planer_bringup.dial_gauge import DialGauge
 
+pytestmark = pytest.mark.scenario
+
 
 @pytest.fixture(scope="module")
 def cut_1000(rig_identification):

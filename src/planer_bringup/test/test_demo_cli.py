@@ -3,6 +3,8 @@ import pytest
 
 from planer_bringup import demo
 
+pytestmark = pytest.mark.unit
+
 
 def test_help_describes_without_running(capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

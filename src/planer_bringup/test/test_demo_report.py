@@ -4,6 +4,9 @@ import json
 import re
 
 from planer_bringup import demo, demo_report
+import pytest
+
+pytestmark = pytest.mark.unit
 
 ORACLE = demo_report.ORACLE
 

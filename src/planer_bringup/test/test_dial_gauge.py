@@ -8,6 +8,8 @@ from planer_bringup.cut_machine import TABLE_8_6_CUTTERHEAD, TABLE_8_7_CUTTERHEA
 from planer_bringup.cutting import SECONDARY_LOOP_GAUGE, static_measurement
 from planer_bringup.dial_gauge import DialGauge
 
+pytestmark = pytest.mark.unit
+
 TRUE = (0.0, -12.0, -2.0, 1.0)          # Table 8.7
 
 

@@ -11,6 +11,8 @@ from plant_sim.family import draw_family_plant, hold_floor_reduction_pct
 from plant_sim.machine import SimulatedSpindle, SpindleConfig
 from spindle_control.reference import CUTTERHEAD_RATIO
 
+pytestmark = pytest.mark.scenario
+
 # a slow plant (1.3 ms dead time, 0.4 ms lag) and one with its second mode at 1.08 kHz, the latter also
 # with the driver's linear set-point hold (identified through the 10 kHz lock-step, checked against the
 # machine stepped once per period: the two implementations of the hold)

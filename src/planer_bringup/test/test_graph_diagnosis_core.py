@@ -9,6 +9,8 @@ import pytest
 from planer_bringup.machine_graph import (classifier_parameters, diagnosis_fields, graph_nodes, once_per_rev_um,
                                           stretch_diagnosis, stretch_samples, true_vibration)
 
+pytestmark = pytest.mark.unit
+
 
 class _Msg(SimpleNamespace):
     """A message as rclpy generates it: fields listed by get_fields_and_field_types."""

@@ -16,6 +16,8 @@ from plant_sim.command_buffer import PREDICTED, CommandBuffer
 from spindle_control.controller import SpindleController
 from spindle_control.controller_io import Command
 
+pytestmark = pytest.mark.scenario
+
 RPM = 3000.0
 
 

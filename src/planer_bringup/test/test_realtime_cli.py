@@ -16,6 +16,8 @@ from planer_bringup import machine_cli, realtime
 from planer_bringup.graph_runner import GraphError
 from planer_bringup.machine_config import node_parameters
 
+pytestmark = pytest.mark.unit
+
 
 # ----------------------------------------------------------------------------------- flags
 @pytest.mark.parametrize("argv, expected", [

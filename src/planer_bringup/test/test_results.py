@@ -6,6 +6,14 @@ import pytest
 
 from planer_bringup import results
 
+# These tests are about rendering: every JSON counts as current (test_results_provenance.py tests staleness).
+pytestmark = [pytest.mark.unit, pytest.mark.usefixtures("current_figures")]
+
+
+@pytest.fixture
+def current_figures(monkeypatch):
+    monkeypatch.setattr(results, "staleness", lambda commit, repo: None)
+
 ORACLE = "compensated_exact_runouts_oracle"
 
 DEMO = {

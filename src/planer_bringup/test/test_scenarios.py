@@ -14,6 +14,8 @@ from planer_bringup import machine_cli
 from planer_bringup.scenarios import (preset_controller_config, run_chapter7, run_imbalance, run_tracking,
                                        run_tracking_imbalance)
 
+pytestmark = pytest.mark.scenario
+
 _TABLES = load_tables()
 
 

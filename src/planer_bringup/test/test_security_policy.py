@@ -8,6 +8,9 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from planer_tools import contract
+import pytest
+
+pytestmark = pytest.mark.unit
 
 POLICY = Path(__file__).resolve().parents[1] / "security" / "planer_policy.xml"
 

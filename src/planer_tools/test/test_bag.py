@@ -8,6 +8,8 @@ from rosbags.interfaces import QosDurability, QosReliability
 
 from planer_tools import bag, msg_types
 
+pytestmark = pytest.mark.unit
+
 INF_NS = 2**63 - 1
 
 

@@ -1,5 +1,8 @@
 """Level rules of dps_pipeline, defect_classifier, runout_corrector and runout_reference (no ROS)."""
 from planer_tools import diagnostics as diag
+import pytest
+
+pytestmark = pytest.mark.unit
 
 
 def _pipe(**kw):

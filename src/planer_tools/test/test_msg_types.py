@@ -6,6 +6,8 @@ import pytest
 
 from planer_tools import msg_types
 
+pytestmark = pytest.mark.unit
+
 
 def _msg_names():
     paths = glob.glob(os.path.join(msg_types.msg_dir(), "*.msg"))

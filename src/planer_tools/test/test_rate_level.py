@@ -2,6 +2,9 @@
 import math
 
 from planer_tools import diagnostics as diag
+import pytest
+
+pytestmark = pytest.mark.unit
 
 
 def test_a_rate_off_by_more_than_the_tolerance_warns_only_when_judged():

@@ -3,6 +3,8 @@ import pytest
 
 from plant_sim.command_buffer import FRESH, HELD, PREDICTED, ZERO, CommandBuffer
 
+pytestmark = pytest.mark.unit
+
 
 def _buffer(**kw):
     return CommandBuffer(**{"voltage_limit_v": 150.0, "slew_v_per_period": 100.0, "hold_periods": 5, **kw})

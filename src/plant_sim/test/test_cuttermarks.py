@@ -12,6 +12,8 @@ import pytest
 from plant_sim.dense_reference import dense_marks, dense_surface, thesis_paths
 from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface
 
+pytestmark = pytest.mark.unit
+
 CASES = [
     # radii, feed, rpm, vib_um, per_rev, psi: plain, proud knives, vibration, hidden knives.
     ((75.0,) * 4, 600, 3000, 3, 1, -math.pi / 2),

@@ -13,6 +13,8 @@ import pytest
 from planer_tools.thesis_reference import load_tables
 from plant_sim.ecat import CuttingParams, ideal_height_um, pitch_mm, simulate_surface
 
+pytestmark = pytest.mark.unit
+
 WIDTH_TOL_MM = 0.01
 HEIGHT_TOL_UM = 0.15
 

@@ -10,6 +10,8 @@ from plant_sim.ecat import (CuttingParams, CuttingParamsError, Vibration, defaul
                             knife_paths, pitch_mm, resample_uniform, simulate_surface,
                             simulate_trajectory, validate_params)
 
+pytestmark = pytest.mark.unit
+
 TABLES = load_tables()
 
 

@@ -8,6 +8,9 @@ from hypothesis import strategies as st
 from planer_tools.surface_stats import MIN_MARK_DEPTH_UM
 from plant_sim.dense_reference import dense_surface, thesis_paths
 from plant_sim.ecat import CuttingParams, simulate_surface
+import pytest
+
+pytestmark = pytest.mark.unit
 
 
 @st.composite
@@ -27,6 +30,7 @@ def conditions(draw, max_knives=8, max_pitch=6.0, max_revs=4):
     return params, revs, model
 
 
+@pytest.mark.scenario
 @settings(max_examples=300, deadline=None)
 @given(conditions())
 def test_marks_tile_the_covered_length_without_overlap(case):
@@ -50,6 +54,7 @@ def test_marks_tile_the_covered_length_without_overlap(case):
     assert all(1 <= m.knife <= params.knives and 1 <= m.rev <= revs for m in marks)
 
 
+@pytest.mark.scenario
 @settings(max_examples=150, deadline=None)
 @given(conditions(), st.floats(0.2, 1.0))
 def test_depth_of_cut_caps_heights_and_leaves_flat_lands(case, fraction):
@@ -73,6 +78,7 @@ def test_depth_of_cut_caps_heights_and_leaves_flat_lands(case, fraction):
     assert set(cut.visible_knives) <= set(free.visible_knives)
 
 
+@pytest.mark.scenario
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(conditions(max_knives=4, max_pitch=3.0, max_revs=3))
 def test_exact_surface_is_the_lowest_of_all_knife_paths(case):

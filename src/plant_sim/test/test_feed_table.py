@@ -6,6 +6,8 @@ import pytest
 from plant_sim.feed_table import FeedSpeedError, FeedTable, FeedTableConfig
 from plant_sim.machine import SimulatedSpindle, SpindleConfig
 
+pytestmark = pytest.mark.unit
+
 
 def _time_to_speed(table: FeedTable, dt: float = 1e-3) -> float:
     t = 0.0

@@ -10,6 +10,8 @@ from plant_sim.machine import HOLDS, SimulatedSpindle, SpindleConfig, SpindleCon
 from plant_sim.piezo import PiezoActuators, PiezoConfig
 from plant_sim.sensors import SensorConfig
 
+pytestmark = pytest.mark.unit
+
 QUIET = SensorConfig(noise_std_um=0, resolution_um=0, drift_um_per_sqrt_s=0)
 
 

@@ -17,6 +17,8 @@ from plant_sim.machine import SimulatedSpindle, SpindleConfig, SpindleConfigErro
 from plant_sim.sensors import SensorConfig, sensor_to_actuator_um
 from plant_sim.spindle_dynamics import PlantConfigError, RigParameters
 
+pytestmark = pytest.mark.unit
+
 QUIET = SensorConfig(noise_std_um=0, resolution_um=0, drift_um_per_sqrt_s=0)
 K_N_PER_UM = 16.0
 

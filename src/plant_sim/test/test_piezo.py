@@ -11,6 +11,8 @@ from plant_sim.piezo import PiezoActuators, PiezoConfig, PrandtlIshlinskii
 from plant_sim.sensors import SensorConfig
 from plant_sim.spindle_dynamics import PlantConfigError
 
+pytestmark = pytest.mark.unit
+
 QUIET = SensorConfig(noise_std_um=0, resolution_um=0, drift_um_per_sqrt_s=0)
 
 

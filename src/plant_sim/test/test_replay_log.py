@@ -3,6 +3,8 @@ import pytest
 
 from plant_sim.replay import ReplayLogError, read_log
 
+pytestmark = pytest.mark.unit
+
 HEADER = "time_s,encoder_count,index_seen,eddy_a_um,eddy_b_um,spindle_speed_rpm\n"
 GOOD = "0.000,5,0,0.1,0.2,3000\n0.001,105,1,0.1,0.2,3000\n"
 

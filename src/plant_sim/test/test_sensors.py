@@ -9,6 +9,8 @@ from plant_sim.machine import SimulatedSpindle, SpindleConfig, SpindleConfigErro
 from plant_sim.sensors import (EddyCurrentSensors, SensorConfig, SpindleEncoder, actuator_to_sensor_um,
                                sensor_to_actuator_um)
 
+pytestmark = pytest.mark.unit
+
 QUIET = SensorConfig(noise_std_um=0, resolution_um=0, drift_um_per_sqrt_s=0)
 
 

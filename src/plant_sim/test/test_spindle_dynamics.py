@@ -11,6 +11,8 @@ from plant_sim.sensors import SensorConfig, sensor_to_actuator_um
 from plant_sim.spindle_dynamics import (APPENDIX_B_A, APPENDIX_B_B, APPENDIX_B_C, APPENDIX_B_F,
                                         AppendixBDynamics, PlantConfigError, RigDynamics, RigParameters)
 
+pytestmark = pytest.mark.unit
+
 
 def test_appendix_b_matrices_exactly_as_printed():
     ab = load_tables()["appendix_b_model"]

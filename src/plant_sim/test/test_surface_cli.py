@@ -10,6 +10,8 @@ import pytest
 
 from plant_sim.surface_cli import main
 
+pytestmark = pytest.mark.unit
+
 TABLE_3_4 = ["--knives", "4", "--radii-mm", "60", "--feed-mm-s", "300", "--rpm", "3000",
              "--vib-um", "4", "--vib-per-rev", "1"]
 

@@ -7,6 +7,8 @@ import pytest
 from plant_sim import ecat
 from plant_sim.surface_recorder import SurfaceRecorder
 
+pytestmark = pytest.mark.unit
+
 RADII = (60.0, 59.988, 59.998, 60.001)
 COUNTS = (60, 560, 1060, 1560)
 

@@ -7,6 +7,8 @@ from planer_msgs.msg import ControllerStatus as ControllerStatusMsg
 from spindle_control.controller import Command, Mode, Sample
 from spindle_control.ros_conversions import MODE_CODES
 
+pytestmark = pytest.mark.unit
+
 
 def test_mode_values_are_the_status_message_codes():
     for mode in Mode:

@@ -10,6 +10,8 @@ from spindle_control.plant_model import StateSpaceModel
 from spindle_control.lqg import NotControllableError, NotObservableError
 from spindle_control.reference import ReferenceError, RunoutReference, table_8_1_reference
 
+pytestmark = pytest.mark.unit
+
 
 def appendix_b_model():
     """The thesis' identified Appendix B model: a published plant model the tests know."""

@@ -13,6 +13,8 @@ from spindle_control.lqg import design_lqg
 from planer_tools import thesis_reference
 from spindle_control.plant_model import StateSpaceModel
 
+pytestmark = pytest.mark.unit
+
 
 def appendix_b_model():
     """The thesis' identified Appendix B model: a published plant model the tests know."""

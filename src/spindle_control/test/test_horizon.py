@@ -13,6 +13,8 @@ from spindle_control.plant_model import StateSpaceModel
 from spindle_control.reference import RunoutReference
 from spindle_control.sweep import SweepConfig
 
+pytestmark = pytest.mark.unit
+
 TWO_PI = 2 * math.pi
 
 

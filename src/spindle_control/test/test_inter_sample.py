@@ -11,6 +11,8 @@ from spindle_control.plant_model import IdentificationError
 from spindle_control.sweep import SweepConfig, sweep_voltage_v
 from spindle_control.sweep_recorder import SweepRecorder
 
+pytestmark = pytest.mark.scenario
+
 TS, M = 1e-3, 10
 
 

@@ -9,6 +9,8 @@ import pytest
 from spindle_control.controller_config import ControllerConfig, ControllerConfigError
 from spindle_control.reference_schedule import TRIM_BATCH_REVS, KnifePointTrim
 
+pytestmark = pytest.mark.unit
+
 TS, M, RPM = 1e-3, 10, 5000.0
 OMEGA = 2 * math.pi * RPM / 60.0
 KNIVES = np.array([0.05, 0.05 + math.pi / 2, 0.05 + math.pi, 0.05 + 1.5 * math.pi])   # the first just after the index

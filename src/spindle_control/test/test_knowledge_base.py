@@ -10,6 +10,8 @@ from spindle_control.inter_sample import InterSampleModel
 from spindle_control.plant_model import StateSpaceModel
 from spindle_control.knowledge_base import KnowledgeBase, KnowledgeBaseEntry, KnowledgeBaseError
 
+pytestmark = pytest.mark.unit
+
 
 def appendix_b_model():
     """The thesis' identified Appendix B model: a published plant model the tests know."""

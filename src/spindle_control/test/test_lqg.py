@@ -11,6 +11,8 @@ from spindle_control.lqg import (LqgCompensator, LqgDesignError, NotControllable
 
 from planer_tools import thesis_reference
 
+pytestmark = pytest.mark.unit
+
 
 def appendix_b_model():
     """The thesis' identified Appendix B model: a published plant model the tests know."""

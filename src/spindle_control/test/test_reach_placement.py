@@ -14,6 +14,8 @@ from spindle_control.reference import (CUTTERHEAD_RATIO, ReferenceError, Referen
 from planer_tools import thesis_reference
 from spindle_control.plant_model import StateSpaceModel
 
+pytestmark = pytest.mark.unit
+
 
 def appendix_b_model():
     """The thesis' identified Appendix B model: a published plant model the tests know."""

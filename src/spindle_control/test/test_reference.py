@@ -7,6 +7,8 @@ import pytest
 from spindle_control.reference import (CUTTERHEAD_RATIO, BandLimitedTarget, ReferenceError, ReferenceProfile,
                                        RunoutReference, sensor_to_actuator_um, table_8_1_reference)
 
+pytestmark = pytest.mark.unit
+
 TWO_PI = 2 * math.pi
 
 

@@ -9,6 +9,8 @@ from vision_ps import camera_sim as cs
 from vision_ps import sample_frames
 from vision_ps.ps_cli import main as planer_ps
 
+pytestmark = pytest.mark.unit
+
 FAST = ["--speed-mm-s", "1670", "--fps", "110", "--rows", "128", "--exposure-us", "100", "--strobe-us", "20",
         "--strobe-overdrive", "10"]
 
@@ -86,6 +88,7 @@ def test_sample_frames_refuses_the_30_fps_camera_at_speed_with_the_numbers(tmp_p
     assert "expected 0 < v <= 5000" in capsys.readouterr().err
 
 
+@pytest.mark.scenario
 @pytest.mark.parametrize("speed_mm_s,fps,rows,overdrive,gain_db", [(1670.0, 110.0, 128, 10.0, 14.0),
                                                               (3300.0, 140.0, 72, 20.0, 8.0)])
 def test_sim_source_and_pair_pipeline_hold_at_speed(speed_mm_s, fps, rows, overdrive, gain_db):

@@ -5,6 +5,8 @@ import pytest
 
 from vision_ps import camera_setup as cset
 
+pytestmark = pytest.mark.unit
+
 PX_PER_MM = 1292 / 52.0
 
 

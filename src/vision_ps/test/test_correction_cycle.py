@@ -9,6 +9,8 @@ from vision_ps.correction_cycle import CorrectionCycle, CycleConfig
 from vision_ps.encoder_log import EncoderLog
 from vision_ps.secondary_loop import LoopConfig, marks_from_surface
 
+pytestmark = pytest.mark.unit
+
 COUNTS = (60, 560, 1060, 1560)            # Table 8.7
 BOTTOMS = tuple(2 * np.pi * np.array(COUNTS) / 2000)
 RPM, FEED = 1000.0, 400.0 / 3.0           # 2 mm pitch

@@ -5,6 +5,8 @@ import pytest
 
 from vision_ps import frame_sources as fs
 
+pytestmark = pytest.mark.unit
+
 PARAMS = dict(source="folder", device="0", folder="", encoder_csv="encoders.csv", fps=30.0, species="beech",
               exposure_s=1e-3, gain_db=0.0, bits=8, seed=0, lights=2, zenith_deg=80.0,
               azimuths_deg=[0.0, 180.0, 150.0], cutterhead_offset_mm=100.0, width_px=64, height_px=32, fov_mm=52.0,

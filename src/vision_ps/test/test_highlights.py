@@ -12,6 +12,8 @@ from vision_ps.integration import detrend
 from vision_ps.pair_pipeline import Frame, PairPipeline, PipelineConfig
 from vision_ps.ps_cli import main
 
+pytestmark = pytest.mark.unit
+
 SPEED = 50.0
 TRUE_WIDTH_MM = 2.0       # 200 mm/s, 3000 rpm, 2 knives (the oak sample of test_vision_cli)
 

@@ -13,6 +13,8 @@ from vision_ps.registration import exposure_offset_mm, image_to_workpiece_mm
 from vision_ps.secondary_loop import (AttributedMarks, LoopConfig, estimate_dynamic_runout, marks_from_measurement,
                                       marks_from_surface, pass_schedule, update_reference)
 
+pytestmark = pytest.mark.unit
+
 COUNTS = (60, 560, 1060, 1560)            # Table 8.7
 BOTTOMS = 2 * np.pi * np.array(COUNTS) / 2000
 RPM, FEED = 1000.0, 400.0 / 3.0           # 2 mm pitch (section 8.4)

@@ -9,6 +9,8 @@ import pytest
 
 from vision_ps import speed_study
 
+pytestmark = pytest.mark.unit
+
 
 def _linear_residual(z):
     t = np.arange(z.size, dtype=float)
@@ -29,6 +31,7 @@ def small_study(tmp_path_factory):
     return json.loads(buf.getvalue()), png, frames
 
 
+@pytest.mark.scenario
 def test_the_grid_is_every_setup_at_every_speed(small_study):
     doc, _, _ = small_study
     assert doc["speeds_mm_s"] == [50.0, 1670.0] and list(doc["setups"]) == ["thesis-30fps", "roi72-140fps"]

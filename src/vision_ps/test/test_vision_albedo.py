@@ -7,6 +7,8 @@ from vision_ps import albedo
 from vision_ps import camera_sim as cs
 from vision_ps import photometric as ph
 
+pytestmark = pytest.mark.unit
+
 P_VIEW = 40.0  # table position of the static sample [mm]
 
 
@@ -23,6 +25,7 @@ def _static_triplet(sims, species, width_mm, sd, seed=1, rows=256):
     return rec, frames
 
 
+@pytest.mark.scenario
 def test_scaled_albedo_spread_matches_table_4_1(sims, thesis):
     """Three static images (lights at 80 deg, azimuths 0/180/150), eq. 4.4, section 4.5 scaling:
     the measured spread equals the sample's Table 4.1 value (the texture is calibrated to it;
@@ -65,6 +68,7 @@ def test_albedo_field_is_deterministic_and_seeded():
     assert albedo.scaled_sd(a.values) == pytest.approx(albedo.SPECIES["oak"].default_sd, rel=1e-3)
 
 
+@pytest.mark.scenario
 def test_ps_sfs_correlation_falls_as_albedo_spread_rises(sims, thesis):
     """Table 4.1's finding: SFS assumes a uniform albedo, so its profile departs from the PS
     profile more as the albedo spread grows.  (1) One texture at rising contrast: strictly

@@ -9,6 +9,8 @@ from vision_ps import camera_sim as cs
 from vision_ps import photometric as ph
 from vision_ps.integration import detrend
 
+pytestmark = pytest.mark.unit
+
 
 def _flat_scene(cam, rho=0.6, length_mm=120.0):
     """A flat, uniform surface (no marks, no texture, no roughness)."""
@@ -103,6 +105,7 @@ def test_slip_and_encoder_error_make_the_encoder_lie():
     assert np.std(jumps) == pytest.approx(0.05 * 1000 * cam.mm_per_count, rel=0.5)
 
 
+@pytest.mark.scenario
 def test_undistortion_matters_for_a_strong_lens(sims):
     """With a strongly distorting lens (k1 = -0.6) the moving pair only matches after the
     eq. 4.11 correction; Appendix A's k1 moves a corner by only ~2.3 px."""
@@ -127,6 +130,7 @@ def test_undistortion_matters_for_a_strong_lens(sims):
     assert 1.5 < math.hypot(*(corner[0, 0] - 0.0)) < 4.0
 
 
+@pytest.mark.scenario
 def test_band_fast_path_equals_full_remap(sims):
     """The column-sum fast path (default for Appendix A's lens) gives the same column profile
     as cv2.remap of the whole frame followed by eq. 4.8."""

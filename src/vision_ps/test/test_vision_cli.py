@@ -10,6 +10,8 @@ from vision_ps import photometric as ph
 from vision_ps.integration import detrend
 from vision_ps.ps_cli import main
 
+pytestmark = pytest.mark.unit
+
 SPEED = 50.0
 
 

@@ -8,6 +8,8 @@ from vision_ps import photometric as ph
 from vision_ps.integration import detrend
 from vision_ps.registration import exposure_offset_mm
 
+pytestmark = pytest.mark.unit
+
 # Table 4.2 samples: species -> (knife radii, cutting feed, rpm).  Beech: single-knife finish;
 # oak: two-knife finish with one proud knife (section 4.7); widths as in Table 4.2 (spruce 1.5).
 SAMPLES = {
@@ -88,6 +90,7 @@ def test_mismatch_robustness_follows_figures_4_14_4_15(sims, thesis):
     assert old[8.0] < 0.7  # the chapter-4 sampling: far below the thesis' 87 %
 
 
+@pytest.mark.scenario
 def test_full_frame_dynamic_pair_and_albedo(sims):
     """One full 1292 x 964 run: 12-bit frames at 500 mm/s, profile against the ground truth,
     marks, and the three-image albedo spread of moving frames (registered by the encoder)."""

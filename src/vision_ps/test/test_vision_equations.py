@@ -13,6 +13,8 @@ from vision_ps.integration import detrend, frankot_chellappa, frankot_chellappa_
 from vision_ps.registration import (displacement_mm, displacement_px, overlap, shift_from_counts,
                                     shift_profile)
 
+pytestmark = pytest.mark.unit
+
 slopes = st.floats(-0.05, 0.05)
 
 

@@ -8,6 +8,8 @@ from vision_ps import camera_sim as cs
 from vision_ps import marks as mk
 from vision_ps import photometric as ph
 
+pytestmark = pytest.mark.unit
+
 PX_MM = 1292 / 52.0  # new camera, Appendix A field of view
 
 # (radii, feed, rpm, vib_um, per_rev): a plain finish, a proud knife, Table 3.2 (six knives,

@@ -4,6 +4,8 @@ import pytest
 
 from vision_ps.validation import REASONS, FrameInfo, validate_frame
 
+pytestmark = pytest.mark.unit
+
 SHAPE = (964, 1292)
 
 
