@@ -17,6 +17,11 @@ policy. ``--rt-priority 0`` runs the loop at the default policy; after the main 
 them. After the loop has closed, the soak's observer stops taking the 1 kHz samples: its figures are the
 nodes' own counters, and a third 1 kHz process is not the machine's.
 
+Last, ``--graph-minutes`` (default 10) of the whole machine graph, one process per node as the launch file
+starts them (``machine_graph.cutting_graph_nodes`` with the corrector: plant, controller identified through
+Identify, reference, camera, pipeline, corrector, classifier): each node's resident memory per window, its
+peak, and its growth after the first minute (the bar: at most 5 %; no node above 500 MB).
+
 Run: `make soak` or `tools/with-env python bench/soak.py --minutes 10`.
 """
 import argparse
@@ -30,6 +35,7 @@ from bench_controller_node import identified_knowledge_base
 from planer_bringup import realtime
 from planer_msgs.msg import SpindleSample
 from planer_bringup.graph_runner import GraphError, NodeSpec, _Graph, rt_prefix, usable_rt_priority
+from planer_bringup.machine_graph import cutting_graph_nodes
 from planer_tools.progress import phase
 from planer_tools.provenance import provenance
 from spindle_control.controller_config import ControllerConfig
@@ -38,6 +44,8 @@ from benchlib import emit
 
 RPM = 3000.0
 RT_PRIORITY = 20            # SCHED_RR, as a machine runs its real-time loop (ros2_control: SCHED_FIFO 50)
+MAX_NODE_RSS_MB = 500.0     # the memory bars of the launched graph: per node, and growth after the first minute
+MAX_GROWTH_PCT = 5.0
 
 
 def rss_mb(pid: int) -> float:
@@ -162,6 +170,44 @@ def soak(args, horizon: int, minutes: float, kb_path: str, label: str, prio: int
             "deadline": deadline}
 
 
+def graph_memory(minutes: float, window_s: float, quiet: bool) -> dict:
+    """The launched machine graph for ``minutes``: each node's resident memory per window [MB], its peak, and
+    its growth from the first minute's end to the last window [%]."""
+    specs = cutting_graph_nodes(1000.0, 0, processes=True, corrector=True)
+    with tempfile.TemporaryDirectory(prefix="planer-soak-graph-") as tmp:
+        g = _Graph(specs, processes=True, progress=False, light=True, log_dir=tmp)
+        try:
+            identified = g.identify()
+            pids = {spec.executable: child.pid for spec, child in zip(g.specs, g.children)}
+            windows, total_s, start = [], 60.0 * minutes, time.monotonic()
+            with phase("soak graph memory", int(round(total_s)), not quiet, "s") as bar:
+                while time.monotonic() - start < total_s - 1e-6:
+                    w_end = min(start + total_s, time.monotonic() + window_s)
+                    while time.monotonic() < w_end:
+                        step_end = min(w_end, time.monotonic() + 1.0)
+                        g.spin_until(lambda: time.monotonic() >= step_end, "graph memory: running", window_s + 60)
+                        bar.set(int(time.monotonic() - start))
+                    windows.append({"t_end_s": round(time.monotonic() - start, 1),
+                                    "rss_mb": {name: round(rss_mb(pid), 1) for name, pid in pids.items()}})
+                    bar.postfix(f"RSS {round(sum(windows[-1]['rss_mb'].values()), 1)} MB")
+            table_mm = g.observer.table_mm
+        finally:
+            g.close()
+    first = next((w for w in windows if w["t_end_s"] >= 60.0 - 1e-6), windows[0])
+    nodes = {}
+    for name in pids:
+        series = [w["rss_mb"][name] for w in windows]
+        base = first["rss_mb"][name]
+        growth = round(100.0 * (series[-1] - base) / base, 2) if base and math.isfinite(base) else None
+        nodes[name] = {"rss_mb_first_minute": base, "rss_mb_peak": max(series), "rss_mb_last": series[-1],
+                       "growth_pct_after_first_minute": growth,
+                       "within_bars": bool(max(series) <= MAX_NODE_RSS_MB and growth is not None
+                                           and growth <= MAX_GROWTH_PCT)}
+    return {"minutes": minutes, "nodes": nodes, "windows": windows, "identify": identified,
+            "table_mm_at_end": round(table_mm, 1), "bars": {"max_node_rss_mb": MAX_NODE_RSS_MB,
+                                                            "max_growth_pct_after_first_minute": MAX_GROWTH_PCT}}
+
+
 def _per_minute_ratio(run: dict, base: dict, key: str):
     a, b = run.get(key), base.get(key)
     if a is None or b is None or not run["minutes"] or not base["minutes"]:
@@ -189,6 +235,8 @@ def main(argv=None):
     p.add_argument("--default-policy-minutes", type=float, default=2.0,
                    help="length of the comparison run at the default policy, horizon as the main run [min] "
                         "(0 = none; none when the main run is at the default policy)")
+    p.add_argument("--graph-minutes", type=float, default=10.0,
+                   help="length of the launched-graph memory run [min] (0 = none)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--out")
     args = p.parse_args(argv)
@@ -205,8 +253,10 @@ def main(argv=None):
             rt_prefix(args.rt_priority)
         except GraphError as err:
             p.error(f"--rt-priority {args.rt_priority}: {err}")
-    if min(args.load, args.horizon, args.baseline_minutes, args.rt_priority, args.default_policy_minutes) < 0:
-        p.error("--load, --horizon, --baseline-minutes, --default-policy-minutes and --rt-priority must be >= 0")
+    if min(args.load, args.horizon, args.baseline_minutes, args.rt_priority, args.default_policy_minutes,
+           args.graph_minutes) < 0:
+        p.error("--load, --horizon, --baseline-minutes, --default-policy-minutes, --graph-minutes and --rt-priority "
+                "must be >= 0")
     kb_path = identified_knowledge_base(f"/tmp/planer-soak-kb-{os.getpid()}.yaml", rpm=RPM)
     try:
         prio = args.rt_priority
@@ -223,6 +273,8 @@ def main(argv=None):
                                             f"horizon {args.horizon}, default policy", 0)
     finally:
         os.unlink(kb_path)
+    if args.graph_minutes > 0:
+        result["graph_memory"] = graph_memory(args.graph_minutes, args.window_s, args.quiet)
     emit({"soak": result, "provenance": provenance()}, args.out, indent=2)
 
 

@@ -400,7 +400,23 @@ def _soak(d: _Doc) -> list[str]:
                         f"watchdog trips {x['driver_watchdog_trips']}, zero periods {x['zero_periods']}."]
     if isinstance(s.get("default_policy"), dict):
         out += [""] + _soak_run(d, d.get("default_policy", obj=s, kind=dict), "default policy")
+    if isinstance(s.get("graph_memory"), dict):
+        out += [""] + _graph_memory(d, d.get("graph_memory", obj=s, kind=dict))
     return out
+
+
+def _graph_memory(d: _Doc, m) -> list[str]:
+    bars = d.get("bars", obj=m, kind=dict)
+    rows = []
+    for name, n in d.get("nodes", obj=m, kind=dict).items():
+        rows.append([f"`{name}`", d.opt("rss_mb_first_minute", obj=n), d.opt("rss_mb_peak", obj=n),
+                     d.opt("rss_mb_last", obj=n), d.opt("growth_pct_after_first_minute", obj=n),
+                     "yes" if d.get("within_bars", obj=n) else "**no**"])
+    return ([f"Resident memory of each node of the launched machine graph over {d.num('minutes', obj=m)} min "
+             f"(one process per node; bars: at most {d.num('max_node_rss_mb', obj=bars)} MB, growth after the "
+             f"first minute at most {d.num('max_growth_pct_after_first_minute', obj=bars)} %):", ""]
+            + _table(["node", "RSS after 1 min [MB]", "peak [MB]", "last [MB]", "growth after 1 min [%]",
+                      "within the bars"], rows))
 
 
 def _policy(priority) -> str:

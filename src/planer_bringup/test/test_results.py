@@ -256,3 +256,16 @@ def test_the_realtime_bench_renders_a_row_per_run_beside_the_lockstep_figure(inp
     assert ("| tracking, Identify in real time (fit 96.25 %, lock-step 97.5 %) | 50 | 2 | default | "
             "average_error_pct | 0.5123 | - | 0.0777 | 1 + 0 |") in text
     assert "| 1 | - | - | - | 0 of 10500 |" in text
+
+
+def test_the_soak_renders_each_nodes_memory_in_the_launched_graph(inputs):
+    memory = {"minutes": 10.0, "bars": {"max_node_rss_mb": 500.0, "max_growth_pct_after_first_minute": 5.0},
+              "nodes": {"dps_camera": {"rss_mb_first_minute": 310.5, "rss_mb_peak": 333.3, "rss_mb_last": 333.3,
+                                       "growth_pct_after_first_minute": 7.35, "within_bars": False},
+                        "lqg_controller": {"rss_mb_first_minute": 101.0, "rss_mb_peak": 101.2, "rss_mb_last": 101.1,
+                                           "growth_pct_after_first_minute": 0.1, "within_bars": True}}}
+    inputs["soak"].write_text(json.dumps({"soak": {**SOAK["soak"], "graph_memory": memory}}))
+    text, _ = results.render(inputs, now=NOW)
+    assert "launched machine graph over 10 min" in text and "at most 500 MB" in text
+    assert "| `dps_camera` | 310.5 | 333.3 | 333.3 | 7.35 | **no** |" in text
+    assert "| `lqg_controller` | 101 | 101.2 | 101.1 | 0.1 | yes |" in text
