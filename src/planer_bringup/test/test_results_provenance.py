@@ -102,3 +102,19 @@ def test_provenance_records_the_checkout_it_runs_in(repo):
     assert p["date_utc"].endswith("Z") and p["date_utc"][:2] == "20"
     (repo / "src/pkg/pkg/code.py").write_text("X = 9\n")
     assert provenance(cwd=str(repo))["dirty"] is True
+
+
+def test_every_figure_measured_by_hand_names_its_commit_date_and_cores():
+    """docs/results.md's hand section is kept as it is by `make results`: each subsection carries its own
+    provenance line (commit, date, cores) and at least one command in backticks."""
+    import pathlib
+    import re
+    text = (pathlib.Path(__file__).resolve().parents[3] / "docs" / "results.md").read_text()
+    hand = text[text.index(results.HAND_HEADING):]
+    subsections = re.split(r"^### ", hand, flags=re.M)[1:]
+    assert subsections, "no subsection under Measured by hand"
+    line = re.compile(r"^Provenance: recorded with commit `[0-9a-f]{7,40}` \(\d{4}-\d{2}-\d{2}\), \d+-core host", re.M)
+    for sub in subsections:
+        title = sub.splitlines()[0]
+        assert line.search(sub), f"'{title}' carries no provenance line"
+        assert re.search(r"`[^`]*(planer-|python|make |pytest|bench/)[^`]*`", sub), f"'{title}' names no command"
