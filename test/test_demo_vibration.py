@@ -24,6 +24,7 @@ def controlled():
 
 
 def test_the_controller_gets_a_zero_runout_reference_and_cancels_the_imbalance(controlled):
+    """Slow (the module's ``controlled`` run: the demo's vibration graph, identified and cut, about 40 s)."""
     assert controlled["runout_reference_um"] == [0.0] * TABLE_8_7_CUTTERHEAD.knives
     assert controlled["true_runout_um"] == list(TABLE_8_7_CUTTERHEAD.runout_um)
     assert "zero run-out reference" in controlled["reference"]
@@ -52,7 +53,8 @@ def uncontrolled():
 def test_without_cancellation_the_gauge_readings_are_removed_and_the_imbalance_diagnosed(uncontrolled):
     """zero_controller compensates nothing, yet defect_classifier knows the dial gauge's readings (given apart
     from any reference) and removes them from the marks: the imbalance is diagnosed once per revolution, its
-    amplitude beside the cutterhead's true vibration."""
+    amplitude beside the cutterhead's true vibration.
+    Slow: the module's ``uncontrolled`` run of the whole graph with the classifier, about a minute."""
     d = uncontrolled["diagnosis"]
     gauge = uncontrolled["static_measurement"]["measured_runout_um"]
     assert "dial gauge" in d["runout_source"] and not d["compensation_active"]

@@ -28,6 +28,8 @@ def graph_run():
 
 
 def test_each_cut_has_the_diagnosis_of_its_stretch_and_the_true_vibration(graph_run):
+    """Slow (the module's ``graph_run``: cutting-imbalance through the graph, two cuts with the camera and
+    the classifier, about a minute)."""
     from planer_bringup.cutting import SECTION_8_4
     out = graph_run
     assert out["scenario"] == "cutting-imbalance" and out["graph"] == "in-process"

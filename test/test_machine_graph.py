@@ -40,7 +40,8 @@ def cutting_runs():
 
 def test_cutting_through_the_graph_meets_table_8_8(cutting_runs):
     """runout_reference gets the dial gauge's run-outs (``compensated``: Table 8.8's bar), then the exact ones
-    (the oracle: the 0.03 mm goal)."""
+    (the oracle: the 0.03 mm goal). Slow: the module's ``cutting_runs`` runs the cutting graph in one process,
+    then one process per node paced at 0.4x real time for the camera, about a minute each."""
     from planer_bringup.cut_machine import TABLE_8_7_CUTTERHEAD
     from planer_bringup.dial_gauge import DialGauge
     measured = list(DialGauge().measure(TABLE_8_7_CUTTERHEAD, 0))
@@ -67,6 +68,7 @@ def test_cutting_through_the_graph_meets_table_8_8(cutting_runs):
 
 
 def test_in_process_and_multi_process_graphs_agree(cutting_runs):
+    """Both cutting graphs of ``cutting_runs`` (slow: see above) give the same widths within the camera's scatter."""
     inproc, multi = cutting_runs
     assert inproc["graph"] == "in-process" and multi["graph"] == "processes"
     for key in ("uncompensated", "compensated", ORACLE):
@@ -81,6 +83,8 @@ def test_in_process_and_multi_process_graphs_agree(cutting_runs):
 
 
 def test_secondary_loop_node_converges_through_the_graph(ros_env):
+    """Slow (passes of the whole graph until the corrector converges, about 40 s): the secondary loop closes
+    through runout_corrector."""
     out = _run(ros_env, "secondary-loop", "--graph")
     assert "runout_corrector" in out["nodes"]
     passes = out["passes"]
@@ -98,7 +102,8 @@ def test_secondary_loop_node_converges_through_the_graph(ros_env):
 
 
 def test_secondary_loop_converges_at_1_m_s_with_the_fast_camera(ros_env):
-    """1 m/s (5000 rpm, a 3 mm pitch): the 128-row strobed camera; the loop converges as at 133 mm/s."""
+    """1 m/s (5000 rpm, a 3 mm pitch): the 128-row strobed camera; the loop converges as at 133 mm/s.
+    Slow: five passes of the graph with the camera rendering 128-row frames (about 50 s)."""
     out = _run(ros_env, "secondary-loop", "--graph", "--rpm", "5000", "--feed-mm-s", "1000")
     assert out["feed_mm_s"] == 1000.0 and out["pitch_mm"] == pytest.approx(3.0)
     assert out["camera_file"] == "camera_fast.yaml"
@@ -110,7 +115,8 @@ def test_secondary_loop_converges_at_1_m_s_with_the_fast_camera(ros_env):
 
 
 def test_secondary_loop_finds_the_runouts_with_no_static_measurement(ros_env):
-    """Section 8.4's other case: static run-outs missing entirely; the 5 um step limit sets the pace."""
+    """Section 8.4's other case: static run-outs missing entirely; the 5 um step limit sets the pace. Slow: four passes
+    of the whole graph (about 30 s)."""
     out = _run(ros_env, "secondary-loop", "--graph", "--static-missing")
     passes = out["passes"]
     assert passes[0]["reference_um"] == [0.0, 0.0, 0.0, 0.0] and passes[0]["residual_runout_um"] == 12.0

@@ -26,6 +26,8 @@ def cut(tmp_path_factory):
 
 
 def test_realtime_cutting_compensates_with_the_dial_gauge(cut):
+    """Slow (the module's ``cut``: identification and three cuts in real time across processes, about
+    40 s of wall clock by its nature)."""
     static = static_measurement(TABLE_8_7_CUTTERHEAD, 0)
     assert cut["static_measurement"] == static and static["instrument"] == "dial gauge"
     assert cut["reference_um"] == static["measured_runout_um"] != list(TABLE_8_7_CUTTERHEAD.runout_um)

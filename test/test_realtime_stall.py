@@ -37,6 +37,8 @@ def _track(kb_path, horizon, stalls):
 
 
 def test_stalled_controller_is_covered_by_the_horizon(kb_path):
+    """Slow (two real-time runs across processes, 150 revolutions each after settling: wall clock by its
+    nature)."""
     plain = _track(kb_path, 50, 0)
     stalled = _track(kb_path, 50, STALLS)
     s, phase = stalled["stalls"], stalled["deadline_settle_and_measure"]

@@ -19,6 +19,7 @@ pytestmark = pytest.mark.graph
 
 
 def test_killed_controller_restarts_into_tracking(ros_context, spin_nodes, wait_for, ros_env, tmp_path):
+    """Slow (a graph of processes, a controller killed and restarted, identification reloaded, about 25 s)."""
     ident = identify_on_machine("rig", seed=0)
     kb_path = tmp_path / "gains.yaml"
     kb = KnowledgeBase()

@@ -13,6 +13,7 @@ def results():
 
 
 def test_class_accuracy_and_confusion_per_knife_count(results):
+    """Slow (the held-out set: 224 records simulated and classified, about 30 s)."""
     report = results.table()
     print(report)
     assert results.knife_counts() == list(range(2, 9))
