@@ -1,7 +1,7 @@
 """Camera simulation for dynamic photometric stereo (thesis chapter 4, Appendices A and E).
 
-Frames of the planed surface moving under the camera, lit by one collimated light at a time
-(Lambert, eq. 4.1), as the new camera (Guppy PRO F-125, Sony ICX445 CCD, 1292 x 964, global
+Frames of the planed surface moving under the camera, lit by one light at a time (Lambert, eq. 4.1;
+collimated, or at a position: direction per pixel, 1/r^2 and an LED's fall-off, ``near_light``), as the new camera (Guppy PRO F-125, Sony ICX445 CCD, 1292 x 964, global
 shutter, 30 fps, Appendix E) would deliver them when hardware-triggered at feed-encoder counts
 (section 4.6.1):
 
@@ -41,6 +41,7 @@ import numpy as np
 
 from . import albedo as albedo_mod
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG, light_matrix
+from .near_light import LightGeometry
 
 __all__ = ["CameraConfig", "LightConfig", "MotionConfig", "Scene", "SimFrame", "CameraSim", "LineScan",
            "make_scene", "trigger_step_counts", "CameraSimError"]  # SceneTrack: scene_track (also as cs.SceneTrack)
@@ -148,11 +149,18 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class LightConfig:
-    """Collimated lights at one zenith angle (sections 4.4-4.5)."""
+    """Lights at one zenith angle (sections 4.4-4.5): collimated, or at ``positions_mm`` (``near_light``'s
+    camera frame) with their irradiance 1/r^2 (1 at the field centre) and an LED fall-off cos^m."""
 
     zenith_deg: float = ZENITH_DEG
     azimuths_deg: tuple[float, ...] = AZIMUTHS_DEG
     intensities: tuple[float, ...] = (1.0, 1.0, 1.0)  # "approximately equal" (section 4.2.2)
+    positions_mm: tuple | None = None
+    falloff_exponent: float = 0.0  # m of cos^m(angle off the LED's axis, aimed at the field centre)
+
+    @property
+    def geometry(self) -> LightGeometry:
+        return LightGeometry(self.zenith_deg, tuple(self.azimuths_deg), self.positions_mm)
 
     def intensity(self, index: int) -> float:
         return float(self.intensities[index]) if index < len(self.intensities) else 1.0
@@ -345,11 +353,13 @@ class CameraSim:
         at mid-exposure and motion blur ``blur_mm`` (distance travelled during the exposure)."""
         # Workpiece x of every pixel: x = P - m_cam - obj_x.
         return self._radiance_at((table_mm - self.view_offset_mm) - self._obj_x_mm, self._obj_y_mm,
-                                 light_index, blur_mm)
+                                 light_index, blur_mm, self._obj_x_mm)
 
-    def _radiance_at(self, xw, yw, light_index: int, blur_mm: float) -> np.ndarray:
-        """Radiance of the pixels looking at workpiece x ``xw`` and across-feed ``yw`` (mm, same shape),
-        each integrating one pixel along x and the blur ``blur_mm``."""
+    def _radiance_at(self, xw, yw, light_index: int, blur_mm: float, image_x_mm) -> np.ndarray:
+        """Radiance of the pixels looking at workpiece x ``xw`` and across-feed ``yw`` (mm, same shape; image x
+        ``image_x_mm`` from the axis), each integrating one pixel along x and the blur ``blur_mm``.  Near lights:
+        the shading's three terms rho (-p, -q, 1) / N are blurred and resampled, then weighed by each pixel's
+        light vector and irradiance (eq. 4.1)."""
         sc, cam, lights = self.scene, self.camera, self.lights
         if not 0 <= light_index < len(lights.azimuths_deg):
             raise CameraSimError(f"light_index: got {light_index}; "
@@ -362,9 +372,13 @@ class CameraSim:
         k1 = int(math.ceil((hi - alb.u0_mm) / alb.du_mm)) + 1
         nw, nu = alb.values.shape
         ka, kb = max(k0, 0), min(k1, nu)
+        near = lights.positions_mm is not None
         belt = sc.belt_albedo * lights.intensity(light_index) * math.cos(math.radians(lights.zenith_deg))
-        if kb - ka < 2:  # the workpiece is out of view
+        if kb - ka < 2 and not near:  # the workpiece is out of view
             return np.full(xw.shape, belt, np.float32)
+        if kb - ka < 2:
+            return self._near_pixels(np.zeros(xw.shape + (3,), np.float32) + np.float32([0, 0, sc.belt_albedo]),
+                                     light_index, image_x_mm, yw)
         # Fine grid along x (cv2.resize linear: fine sample m sits at src (m + 0.5)/os - 0.5).
         src = alb.values[:, ka:kb]
         nf = (kb - ka) * os_
@@ -382,15 +396,23 @@ class CameraSim:
             q = up(np.ascontiguousarray(sc._rough_q[:, ka:kb]))
         else:
             q = np.float32(0.0)
-        s = light_matrix(lights.zenith_deg, [lights.azimuths_deg[light_index]])[0]
-        shade = (-p * np.float32(s[0]) - q * np.float32(s[1]) + np.float32(s[2]))
-        shade /= np.sqrt(p * p + q * q + np.float32(1.0))  # eq. 4.1
-        np.maximum(shade, 0.0, out=shade)
-        if sc.diffuse_fraction:
-            shade = (1.0 - sc.diffuse_fraction) * shade + np.float32(sc.diffuse_fraction * s[2])
-        rad = rho * shade * np.float32(lights.intensity(light_index))
-        if not inside.all():
-            rad[:, ~inside] = belt
+        if near:      # rho (-p, -q, 1) / N (+ rho for kappa): weighed per pixel after the resampling
+            inv_n = rho / np.sqrt(p * p + q * q + np.float32(1.0))
+            terms = [-p * inv_n, -q * inv_n, np.broadcast_to(inv_n, rho.shape)] + ([rho] if sc.diffuse_fraction else [])
+            rad = np.ascontiguousarray(np.dstack(terms), np.float32)
+            belt_v = [0.0, 0.0, sc.belt_albedo] + ([sc.belt_albedo] if sc.diffuse_fraction else [])
+            if not inside.all():
+                rad[:, ~inside] = belt_v
+        else:
+            s = light_matrix(lights.zenith_deg, [lights.azimuths_deg[light_index]])[0]
+            shade = (-p * np.float32(s[0]) - q * np.float32(s[1]) + np.float32(s[2]))
+            shade /= np.sqrt(p * p + q * q + np.float32(1.0))  # eq. 4.1
+            np.maximum(shade, 0.0, out=shade)
+            if sc.diffuse_fraction:
+                shade = (1.0 - sc.diffuse_fraction) * shade + np.float32(sc.diffuse_fraction * s[2])
+            rad = rho * shade * np.float32(lights.intensity(light_index))
+            if not inside.all():
+                rad[:, ~inside] = belt
         # Pixel footprint (one pixel along x) and motion blur: one box each, convolved.
         kern = _box_kernel(os_) if os_ > 1 else np.ones(1)
         if blur_mm:
@@ -400,8 +422,23 @@ class CameraSim:
                                   np.ones((1, 1), np.float32), borderType=cv2.BORDER_REPLICATE)
         map_x = ((xw - xf0) / dxf).astype(np.float32)
         map_y = ((yw - alb.w0_mm) / alb.dw_mm).astype(np.float32)
-        return cv2.remap(rad, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                         borderValue=float(belt))
+        if not near:
+            return cv2.remap(rad, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                             borderValue=float(belt))
+        out = cv2.remap(rad, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                        borderValue=tuple(belt_v))
+        return self._near_pixels(out.reshape(xw.shape + (len(belt_v),)), light_index, image_x_mm, yw)
+
+    def _near_pixels(self, terms, light_index: int, image_x_mm, yw) -> np.ndarray:
+        """Radiance from the resampled shading terms under a light at a position (eq. 4.1 per pixel)."""
+        lights, kappa = self.lights, self.scene.diffuse_fraction if self.scene is not None else 0.0
+        g = lights.geometry
+        sx, sy, sz, e = g.vectors(light_index, image_x_mm, yw)
+        shade = np.maximum(terms[..., 0] * sx + terms[..., 1] * sy + terms[..., 2] * sz, 0.0)
+        if kappa:
+            shade = (1.0 - kappa) * shade + kappa * terms[..., 3] * sz
+        e = e * g.falloff(light_index, image_x_mm, yw, lights.falloff_exponent)
+        return (shade * e * np.float32(lights.intensity(light_index))).astype(np.float32)
 
     def frame(self, encoder_count: int, light_index: int, *, speed_mm_s: float = 0.0,
               exposure_s: float | None = None, gain_db: float | None = None,
@@ -496,7 +533,8 @@ class CameraSim:
         for light in (0, 1):
             xw = np.broadcast_to(x_line[light::2][None, :], (cam.height_px, lines // 2))
             rad = self._radiance_at(np.ascontiguousarray(xw), np.broadcast_to(yw, xw.shape).copy(), light,
-                                    speed_mm_s * exposure_s)
+                                    speed_mm_s * exposure_s, np.broadcast_to(
+                                        self._obj_x_mm[:, centre:centre + 1], xw.shape))
             prnu = np.broadcast_to(self._prnu[:, centre:centre + 1], rad.shape)   # one sensor line
             # later lines see larger workpiece x: reversed, image x runs along -x as in a frame
             images.append(self._expose(rad, light_gain * exposure_s, prnu, gain_db)[:, ::-1].copy())

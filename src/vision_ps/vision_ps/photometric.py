@@ -553,7 +553,7 @@ class Reconstructor:
         """Register profile 2 by D (eq. 4.14-4.15) and apply eq. 4.7 on the overlap; NaN
         (untrusted) columns are filled along x."""
         first, i1, i2 = self._register(prof1, prof2, shift_px)
-        return (first,) + self._gradient(i1, i2)[:3]
+        return (first,) + self._gradient(i1, i2, first, shift_px)[:3]
 
     def _register(self, prof1, prof2, shift_px: float):
         self._check_shift(shift_px)
@@ -561,9 +561,11 @@ class Reconstructor:
         return first, np.asarray(prof1, np.float64)[first:first + count], shift_profile(prof2, shift_px, first,
                                                                                          count)
 
-    def _gradient(self, i1, i2):
-        """(I1, I2, p, filled fraction): eq. 4.7 on registered profiles, NaN columns filled."""
-        cfg = self.config
+    def eq_4_7(self, i1, i2, first: int, shift_px: float):  # near lights: near_light.NearLightReconstructor
+        return ps_gradient(i1, i2, self.config.zenith_deg, self.config.azimuths_deg[0], self.config.azimuths_deg[1])
+
+    def _gradient(self, i1, i2, first: int = 0, shift_px: float = 0.0):
+        """(I1, I2, p, filled fraction): eq. 4.7 on profiles registered from image 1's column ``first``."""
         i1, i2 = np.asarray(i1, np.float64), np.asarray(i2, np.float64)
         bad = ~(np.isfinite(i1) & np.isfinite(i2))  # untrusted columns (NaN from the mask)
         if bad.any():
@@ -572,7 +574,7 @@ class Reconstructor:
                               f"{100 * self.min_valid_rows_fraction:g} % of their rows below full scale; "
                               "expected at least 16 (shorter exposure or less gain)")
             i1, i2 = fill_along_x(i1, bad), fill_along_x(i2, bad)
-        p = ps_gradient(i1, i2, cfg.zenith_deg, cfg.azimuths_deg[0], cfg.azimuths_deg[1])
+        p = self.eq_4_7(i1, i2, first, shift_px)
         if bad.any():
             p = fill_along_x(p, bad)  # linear in x inside a mark (module docstring)
         return i1, i2, p, float(bad.mean())
@@ -626,7 +628,7 @@ class Reconstructor:
 
     def _pair_registered(self, first: int, i1, i2, shift_px: float, find_marks: bool) -> PairResult:
         cfg = self.config
-        i1, i2, p, filled = self._gradient(i1, i2)
+        i1, i2, p, filled = self._gradient(i1, i2, first, shift_px)
         dx = 1.0 / cfg.px_per_mm
         x = (first + np.arange(p.size)) * dx
         z = profile_from_gradient(p, dx, cfg.detrend_order)
