@@ -18,6 +18,7 @@ setup(
     license="Apache-2.0",
     entry_points={"console_scripts": [
         "planer-ps = vision_ps.ps_cli:main",
+        "planer-flat = vision_ps.flat_field:main",
         "planer-ps-study = vision_ps.speed_study:main",
         "dps_camera = vision_ps.camera_node:main",
         "dps_pipeline = vision_ps.pipeline_node:main",

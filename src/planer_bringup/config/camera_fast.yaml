@@ -8,6 +8,13 @@
   ros__parameters:
     height_px: 128                 # image rows: the camera renders them, the pipeline expects them
     cutterhead_offset_mm: 150.0    # camera axis downstream of the cutterhead axis (registration)
+    # light_positions_mm: collimated (the nodes' default; a run setting may give it, a file setting wins over
+    # those). A rig gives each light's x,y,z [mm] in the camera frame on the surface (origin where the optical
+    # axis meets the surface, x along the columns, z towards the camera), ';' between lights 0, 1(, 2), e.g. 0.3 m
+    # at zenith 80 deg, azimuths 0, 180, 150:
+    #   light_positions_mm: "295.4423,0,52.0945;-295.4423,0,52.0945;-255.8606,147.7212,52.0945"
+    # and dps_pipeline's flat1/flat2 (planer-flat) correct the irradiance; a moved light needs new positions and
+    # new flats (docs/vision/flats.md).
 dps_camera:
   ros__parameters:
     bits: 12

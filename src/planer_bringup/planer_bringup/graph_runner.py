@@ -129,6 +129,7 @@ class _Observer:
         from planer_tools import contract
         self.gt_quality, self.measured, self.gt_profiles, self.measured_profiles = [], [], [], []
         self.references, self.diagnoses, self.corrector = [], [], {}
+        self.pipeline_status = None       # (level, message) of dps_pipeline's latest report
         self.feed = None
         self.status = None
         self.samples = 0
@@ -197,6 +198,9 @@ class _Observer:
             if st.name == "runout_corrector: correction":
                 self.corrector = {kv.key: kv.value for kv in st.values}
                 self.corrector["message"] = st.message
+            elif st.name == "dps_pipeline: pipeline":
+                self.pipeline_status = (int.from_bytes(st.level, "little") if isinstance(st.level, bytes)
+                                        else int(st.level), st.message)
             elif st.name == "spindle_plant: driver":
                 self.plant = {kv.key: kv.value for kv in st.values}
                 self.plant_reports += 1

@@ -115,6 +115,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--feed-mm-s", type=float, default=None, metavar="V",
                    help="secondary-loop with --graph/--processes: the feed [mm/s] (default: a 2 mm pitch); the pitch "
                         "follows, above about 1 m/s the camera is config/camera_fast.yaml (128 rows, strobe)")
+    p.add_argument("--light-distance-mm", type=float, default=None, metavar="D",
+                   help="secondary-loop with --graph/--processes: the camera's lights are point lights D mm from the "
+                        "field centre (LEDs, cos fall-off) instead of collimated (vision_ps.near_light)")
+    p.add_argument("--flats", action="store_true",
+                   help="with --light-distance-mm: flats of a white target taken with the simulated camera first and "
+                        "given to dps_pipeline (flat1/flat2); without, dps_pipeline warns on /diagnostics")
     p.add_argument("--hold", choices=HOLDS, default="zoh",
                    help="tracking, imbalance, tracking-imbalance in-process: the driver's set-point hold over a period "
                         "(zoh: held, as hardware without interpolation; linear: ramped to the new set-point, one "
@@ -216,6 +222,8 @@ def _run_one(args, rpm, model, progress, keep):
         extra = {"static_missing": True} if args.static_missing else {}
         if args.feed_mm_s is not None:
             extra["feed_mm_s"] = args.feed_mm_s
+        if args.light_distance_mm is not None:
+            extra.update(light_distance_mm=args.light_distance_mm, flats=args.flats)
         out = run(rpm, args.seed, processes=args.processes, progress=progress, **extra)
         out["identification"] = out.pop("identify")
         return out
@@ -593,6 +601,16 @@ def main(argv=None) -> int:
         return 2
     if args.feed_mm_s is not None and not (graph and args.scenario == "secondary-loop"):
         print("planer-machine: --feed-mm-s is for secondary-loop --graph/--processes", file=sys.stderr)
+        return 2
+    if args.light_distance_mm is not None and not (graph and args.scenario == "secondary-loop"):
+        print("planer-machine: --light-distance-mm is for secondary-loop --graph/--processes", file=sys.stderr)
+        return 2
+    if args.light_distance_mm is not None and not (100 <= args.light_distance_mm <= 1e5):
+        print(f"planer-machine: --light-distance-mm {args.light_distance_mm:g}: expected 100..100000 mm",
+              file=sys.stderr)
+        return 2
+    if args.flats and args.light_distance_mm is None:
+        print("planer-machine: --flats is for --light-distance-mm (collimated lights need none)", file=sys.stderr)
         return 2
     if args.feed_mm_s is not None and not (math.isfinite(args.feed_mm_s) and 10 <= args.feed_mm_s <= 3300):
         print(f"planer-machine: --feed-mm-s {args.feed_mm_s:g}: expected 10..3300 mm/s", file=sys.stderr)

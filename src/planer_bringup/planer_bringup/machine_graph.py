@@ -54,6 +54,7 @@ MISSED_VIEW_MM = 400.0            # the table this far past a stretch and the ca
 TRUTH_LOG_S = 120.0               # the plant's ground-truth ring buffer: longer than any graph run here [s]
 MIN_PITCH_MM, MAX_PITCH_MM = 0.5, 6.0  # secondary-loop: the mark pitch a feed gives (the corrector needs marks)
 DIAGNOSIS_WAIT_S = 300.0          # wall time for defect_classifier to diagnose a stretch's profile
+LED_FALLOFF = 1.0                 # near lights: a bare LED die radiates about cos^1 (Lambertian emitter)
 
 
 def camera_file(feed_mm_s: float) -> str:
@@ -73,7 +74,7 @@ def _max_fps(camera: str) -> float:
 def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, corrector: bool = False,
                 max_speed: float = 0.0, imbalance_g_mm: float = 0.0, controller: str = "lqg",
                 machine: str = machine_config.TABLE_8_7_MACHINE, imbalance_angle_rad: float = 0.0,
-                truth_log_path: str = "", classifier_params: dict | None = None) -> list:
+                truth_log_path: str = "", classifier_params: dict | None = None, lights: dict | None = None) -> list:
     """The node set of the cutting graph: the machine's parameter files, the camera set up for the feed.
 
     Every node gets ``--params-file`` ``machine`` (the cutterhead: ``config/table_8_7_machine.yaml`` by
@@ -87,6 +88,8 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
     machine without cancellation).  ``truth_log_path``: the plant writes its ground truth there when cleaned up
     (``TRUTH_LOG_S`` of it; '' = none).  ``classifier_params``: defect_classifier's own (``classifier_parameters``: the
     static measurement given as the knives' measured run-outs, apart from the reference the controller gets).
+
+    ``lights``: ``near_lights``' run settings of dps_camera and dps_pipeline (None: collimated, the nodes' default).
 
     ``max_speed``: the lock-step plant at most this many x real time (0 = unlimited).  In one process the
     executor takes turns, so the camera keeps up by itself; as separate processes the plant would race
@@ -115,8 +118,10 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
             **({"imbalance_angle_rad": float(imbalance_angle_rad)} if imbalance_angle_rad else {}),
             **({"truth_log_path": truth_log_path, "truth_log_s": TRUTH_LOG_S} if truth_log_path else {})}),
         node("vision_ps", "dps_camera", "vision_ps.camera_node:DpsCameraNode", {
-            "seed": int(seed) + 1, **light, "fps": fps, "feed_speed_mm_s": float(feed_mm_s)}),
-        node("vision_ps", "dps_pipeline", "vision_ps.pipeline_node:DpsPipelineNode"),
+            "seed": int(seed) + 1, **light, "fps": fps, "feed_speed_mm_s": float(feed_mm_s),
+            **(lights or {}).get("dps_camera", {})}),
+        node("vision_ps", "dps_pipeline", "vision_ps.pipeline_node:DpsPipelineNode",
+             dict((lights or {}).get("dps_pipeline", {}))),
         node("defect_analysis", "defect_classifier", "defect_analysis.classifier_node:DefectClassifierNode",
              {"source": "measured", **(classifier_params or {})}),
     ]
@@ -134,6 +139,42 @@ def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, correct
         specs.append(node("vision_ps", "runout_corrector", "vision_ps.runout_corrector_node:RunoutCorrectorNode", {
             "settle_revolutions": float(SETTLE_REVS), "sample_revolutions": 2.0 * SAMPLE_REVS}))
     return specs
+
+
+def near_lights(distance_mm: float, feed_mm_s: float, seed: int, flats_dir: str | None,
+                falloff: float = LED_FALLOFF) -> dict:
+    """Run settings for point lights ``distance_mm`` from the field centre (at the nodes' zenith and azimuths): the
+    camera renders them (LEDs with a cos^``falloff`` fall-off), the pipeline solves with their positions; with
+    ``flats_dir`` the flats of the simulated camera are taken first (``vision_ps.flat_sim``: a white target, the
+    pairs' exposure and gain, the camera's sensor) and written there for the pipeline."""
+    from vision_ps import camera_sim as cs
+    from vision_ps.flat_field import save_flat
+    from vision_ps.flat_sim import simulated_flats
+    from vision_ps.frame_sources import sim_camera_seed
+    from vision_ps.near_light import format_positions, positions_at_distance
+    positions = positions_at_distance(distance_mm, cs.ZENITH_DEG, cs.AZIMUTHS_DEG)
+    text = format_positions(positions)
+    out = {"dps_camera": {"light_positions_mm": text, "led_falloff_exponent": float(falloff)},
+           "dps_pipeline": {"light_positions_mm": text}}
+    if flats_dir is None:
+        return out
+    camera = camera_file(feed_mm_s)
+    given = machine_config.node_parameters([machine_config.config_file(camera)], "dps_camera")
+    if camera == machine_config.CAMERA:
+        _, exposure_s, gain_db = _camera_setup(feed_mm_s)
+        strobe = {}
+    else:
+        exposure_s, gain_db = given["exposure_s"], given["gain_db"]
+        strobe = {"strobe_us": given["strobe_us"], "strobe_overdrive": given["strobe_overdrive"]}
+    cam = cs.CameraConfig(height_px=int(given["height_px"]), bits=int(given["bits"]), exposure_us=exposure_s * 1e6,
+                          **strobe)
+    lights = cs.LightConfig(positions_mm=positions, falloff_exponent=float(falloff))
+    for k, flat in enumerate(simulated_flats(cam, lights, exposure_s=exposure_s, gain_db=gain_db,
+                                             camera_seed=sim_camera_seed(int(seed) + 1), noise_seed=int(seed))):
+        path = os.path.join(flats_dir, f"flat{k + 1}.npz")
+        save_flat(path, flat)
+        out["dps_pipeline"][f"flat{k + 1}"] = path
+    return out
 
 
 def classifier_parameters(static: dict, reference_knife: int = 0) -> dict:
@@ -554,7 +595,8 @@ def run_graph_cutting_imbalance(rpm: float = 1500.0, seed: int = 0, processes: b
 
 def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool = False, progress: bool = False,
                              max_passes: int = 5, static_error_um: float = SECONDARY_LOOP_GAUGE.error_um,
-                             static_missing: bool = False, feed_mm_s: float | None = None) -> dict:
+                             static_missing: bool = False, feed_mm_s: float | None = None,
+                             light_distance_mm: float | None = None, flats: bool = False) -> dict:
     """``secondary-loop`` through the graph: runout_corrector closes the loop on the camera's marks.
 
     ``feed_mm_s``: the feed (None: a 2 mm pitch, 133 mm/s at 1000 rpm); the pitch follows (eq. 3.1), and above
@@ -564,6 +606,7 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
     draw as the in-process scenario); a pass = one estimate of the corrector (its /diagnostics report); afterwards the
     operator's exact run-outs (a ``runout_reference`` parameter change) for comparison.
     ``static_missing``: no static measurement (all 0); the step limit then sets how many passes it takes.
+    ``light_distance_mm``: point lights that far from the field centre (``near_lights``), ``flats``: with flats.
     """
     import json
 
@@ -580,12 +623,17 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
     else:                   # as the in-process scenario
         static = static_measurement(head, seed, replace(SECONDARY_LOOP_GAUGE, error_um=static_error_um))
         measured_static = list(static["measured_runout_um"])
+    flats_dir = tempfile.TemporaryDirectory(prefix="planer-flats-") if light_distance_mm and flats else None
+    lights = None if light_distance_mm is None else near_lights(light_distance_mm, feed, seed,
+                                                                flats_dir.name if flats_dir else None)
     g = _Graph(graph_nodes(rpm, feed, measured_static, seed, corrector=True,
-                           max_speed=PROCESS_SPEED if processes else 0.0), processes, progress)
+                           max_speed=PROCESS_SPEED if processes else 0.0, lights=lights), processes, progress)
     try:
         obs = g.observer
         out = {"rpm": rpm, "feed_mm_s": feed, "pitch_mm": pitch, "camera_file": camera_file(feed),
                "static_error_um": static_error_um,
+               "lights": "collimated" if lights is None else lights["dps_pipeline"]["light_positions_mm"],
+               "light_distance_mm": light_distance_mm, "flats": bool(flats_dir),
                "true_runout_um": list(head.runout_um), "measured_static_runout_um": measured_static,
                "static_measurement": static, "graph": "processes" if processes else "in-process",
                "nodes": [s.executable for s in g.specs]}
@@ -640,9 +688,13 @@ def run_graph_secondary_loop(rpm: float = 1000.0, seed: int = 0, processes: bool
                                         "note": EXACT_NOTE}})
         out["simulated_s"] = obs.samples / 1000.0
         out["wall_s"] = time.monotonic() - g.started
+        if obs.pipeline_status is not None:
+            out["pipeline_diagnostic"] = {"level": obs.pipeline_status[0], "message": obs.pipeline_status[1]}
         return out
     finally:
         g.close()
+        if flats_dir is not None:
+            flats_dir.cleanup()
 
 
 def run_graph_vibration(controlled: bool, rpm: float = 3000.0, feed_mm_s: float = 200.0, imbalance_g_mm: float = 735.0,

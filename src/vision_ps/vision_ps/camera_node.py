@@ -58,6 +58,7 @@ from .albedo import SPECIES
 from .camera_info import OPTICAL_FRAME, camera_info_fields
 from .frame_sources import GUPPY_TIMING_US, SOURCES, make_frame_source
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG, ps_azimuths_problem
+from .near_light import LightGeometry, parse_light_positions
 
 
 DIAGNOSTICS_PERIOD_S = 1.0   # /diagnostics report period
@@ -211,6 +212,11 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
                         int_range=(2, 3)),
             "zenith_deg": d("zenith_deg", ZENITH_DEG, "light zenith angle [deg]"),
             "azimuths_deg": d("azimuths_deg", list(AZIMUTHS_DEG), "light azimuths from image +x [deg], per light"),
+            "light_positions_mm": d("light_positions_mm", "collimated", "sim: 'collimated' or each light's x,y,z [mm] "
+                                    "in the camera frame on the surface, ';' between (near_light)"),
+            "led_falloff_exponent": d("led_falloff_exponent", 0.0, "sim, with light_positions_mm: the LEDs' fall-off "
+                                      "m of cos^m about their axis (aimed at the field centre), 0..50",
+                                      float_range=(0.0, 50.0)),
             "cutterhead_offset_mm": d("cutterhead_offset_mm", 100.0,
                                       "sim: table travel from the cutterhead axis to the camera axis "
                                       "(downstream) [mm], as dps_pipeline's"),
@@ -240,6 +246,10 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
             raise ValueError(f"parameter zenith_deg = {p['zenith_deg']}: expected 0 < zenith < 90 deg")
         if problem := ps_azimuths_problem(p["azimuths_deg"]):
             raise ValueError(f"parameter azimuths_deg = {problem}")
+        positions = parse_light_positions(p["light_positions_mm"], p["lights"], "parameter light_positions_mm")
+        if problem := LightGeometry(p["zenith_deg"], tuple(p["azimuths_deg"]), positions).problem():
+            raise ValueError(f"parameter light_positions_mm: {problem}")
+        p["light_positions"] = positions
         for name, most in (("fps", 1000.0), ("fov_mm", 2000.0), ("cutterhead_offset_mm", 5000.0)):
             if not (math.isfinite(p[name]) and 0 < p[name] <= most):
                 raise ValueError(f"parameter {name} = {p[name]}: expected 0 < value <= {most:g}")

@@ -1,7 +1,8 @@
 """Camera simulation for dynamic photometric stereo (thesis chapter 4, Appendices A and E).
 
 Frames of the planed surface moving under the camera, lit by one light at a time (Lambert, eq. 4.1;
-collimated, or at a position: direction per pixel, 1/r^2 and an LED's fall-off, ``near_light``), as the new camera (Guppy PRO F-125, Sony ICX445 CCD, 1292 x 964, global
+collimated, or at a position: direction per pixel, 1/r^2 and an LED's fall-off, ``near_light``), as
+the new camera (Guppy PRO F-125, Sony ICX445 CCD, 1292 x 964, global
 shutter, 30 fps, Appendix E) would deliver them when hardware-triggered at feed-encoder counts
 (section 4.6.1):
 

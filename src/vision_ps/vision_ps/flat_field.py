@@ -24,6 +24,7 @@ import numpy as np
 from planer_tools.cli import OneLineArgumentParser, output_path_problem
 
 __all__ = ["Flat", "FlatError", "calibrate", "save_flat", "load_flat", "check_flat", "frame_bits", "main",
+           "configured_lights", "frame_problem",
            "EXPOSURE_TOLERANCE", "POSITION_TOLERANCE_MM", "MIN_FRAMES"]
 
 EXPOSURE_TOLERANCE = 0.01     # relative: the signal scales with the exposure, 1 % is a 1 % ratio error
@@ -160,8 +161,47 @@ def check_flat(flat: Flat, where: str, *, shape, bits: int, light_index: int, ex
     if mine is not None:
         a, b = np.asarray(mine[light_index]), np.asarray(light_positions[light_index])
         if float(np.linalg.norm(a - b)) > POSITION_TOLERANCE_MM:
-            raise FlatError(f"{where}: taken with light {light_index} at {tuple(round(v, 1) for v in a)} mm; the camera "
-                            f"file puts it at {tuple(round(float(v), 1) for v in b)} mm: a light moved, retake the flats")
+            raise FlatError(f"{where}: taken with light {light_index} at {tuple(round(float(v), 1) for v in a)} mm; "
+                            f"the camera file puts it at {tuple(round(float(v), 1) for v in b)} mm: a light moved, "
+                            "retake the flats")
+
+
+def configured_lights(light_positions_mm: str, zenith_deg: float, azimuths_deg, flat1: str, flat2: str, shape,
+                      bits: int):
+    """(``near_light.LightGeometry``, (flat 1, flat 2) or None) of a node's parameters ``light_positions_mm``,
+    ``flat1``, ``flat2``; ValueError (one line) for bad positions, one flat alone, or a flat of another size,
+    bit depth (8 or ``bits``), light or light positions."""
+    from .near_light import LightGeometry, parse_light_positions
+    positions = parse_light_positions(light_positions_mm, 2, "parameter light_positions_mm")
+    geometry = LightGeometry(zenith_deg, tuple(azimuths_deg), positions)
+    if problem := geometry.problem():
+        raise ValueError(f"parameter light_positions_mm: {problem}")
+    if not flat1 and not flat2:
+        return geometry, None
+    if not (flat1 and flat2):
+        raise ValueError("parameters flat1/flat2: one given without the other; expected both (one flat per light) "
+                         "or neither")
+    flats = []
+    for k, path in enumerate((flat1, flat2)):
+        flat = load_flat(path, f"parameter flat{k + 1} =")
+        check_flat(flat, f"parameter flat{k + 1} = {path}", shape=shape, bits=flat.bits if flat.bits in (8, bits)
+                   else bits, light_index=k, light_positions=positions)
+        flats.append(flat)
+    return geometry, tuple(flats)
+
+
+def frame_problem(flats, image, bits: int, exposure_s: float, geometry) -> str:
+    """Why ``flats`` do not belong to a frame (its bit depth: 8 for mono8, else ``bits``; its exposure), or ""."""
+    if flats is None:
+        return ""
+    depth = 8 if np.asarray(image).dtype == np.uint8 else bits
+    for k, flat in enumerate(flats):
+        try:
+            check_flat(flat, f"flat{k + 1}", shape=flat.shape, bits=depth, light_index=k, exposure_s=exposure_s,
+                       light_positions=geometry.positions_mm)
+        except FlatError as exc:
+            return str(exc)
+    return ""
 
 
 def main(argv=None) -> int:

@@ -40,12 +40,18 @@ from . import camera_setup as setup_mod
 from . import camera_sim as cs
 
 __all__ = ["SOURCES", "CSV_COLUMNS", "GUPPY_TIMING_US", "FrameSource", "SimFrameSource", "DeviceFrameSource",
-           "FolderFrameSource", "make_frame_source"]
+           "FolderFrameSource", "make_frame_source", "sim_camera_seed"]
 
 SOURCES = ("sim", "device", "folder")
 CSV_COLUMNS = ("file", "encoder_count", "light_index")
 _G = setup_mod.GUPPY_PRO_F125
 GUPPY_TIMING_US = (_G.overhead_us, _G.line_us, _G.dump_line_us, float(_G.rows_total))   # sensor_timing_us default
+
+
+def sim_camera_seed(seed: int) -> int:
+    """The seed of the sim source's ``CameraSim`` (its sensor's PRNU) for the node's ``seed``: flats of the same
+    simulated camera are taken with it (``flat_sim``)."""
+    return int(seed) + 1
 
 
 class FrameSource:
@@ -211,7 +217,7 @@ class SimFrameSource(FrameSource):
             return
         self.camera = dataclasses.replace(cam, px_per_count=px_per_count)
         self.sim = cs.CameraSim(None, self.camera, self.lights, view_offset_mm=self.view_offset_mm,
-                                seed=self.seed + 1)
+                                seed=sim_camera_seed(self.seed))
 
     def _trigger(self) -> Iterator[cs.SimFrame]:
         """Fire every trigger the encoder has passed whose view is on the cut ground truth (lazily)."""
@@ -352,7 +358,8 @@ def make_frame_source(p, logger=None) -> FrameSource:
     camera = cs.CameraConfig(width_px=p["width_px"], height_px=p["height_px"], fov_mm=p["fov_mm"], bits=p["bits"],
                              fps=p["fps"], exposure_us=p["exposure_s"] * 1e6, strobe_us=p.get("strobe_us", 0.0),
                              strobe_overdrive=p.get("strobe_overdrive", 1.0))
-    lights = cs.LightConfig(zenith_deg=p["zenith_deg"], azimuths_deg=tuple(p["azimuths_deg"]))
+    lights = cs.LightConfig(zenith_deg=p["zenith_deg"], azimuths_deg=tuple(p["azimuths_deg"]),
+                            positions_mm=p.get("light_positions"), falloff_exponent=p.get("led_falloff_exponent", 0.0))
     common = dict(cycle=p["lights"], exposure_s=p["exposure_s"], max_frames=p["max_frames"], logger=logger)
     if p["source"] == "sim":
         try:

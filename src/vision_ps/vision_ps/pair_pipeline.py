@@ -7,6 +7,10 @@ in-process cutting scenarios (``planer_bringup.cutting.camera_measurement``) cal
 * Pairing: a frame pairs with the frame before it (frame_index - 1) when their lights differ; frames
   failing ``validation.validate_frame`` are skipped and counted per reason, and are nobody's partner.
 * Registration: image 2 is shifted by the feed-encoder counts between the triggers (eq. 4.14-4.15).
+* Real lights: ``light_positions_mm`` (``near_light``) solves eq. 4.7 with each pixel's light direction;
+  ``flat1``/``flat2`` (``flat_field``) divide each frame by its light's flat first.  Flats of another size, bit
+  depth or set of lights are refused when the pipeline is made; a pair whose exposure is not the flats' is
+  skipped as ``flat_mismatch``; near lights without flats: ``no_flats_warning``.
 * Highlights: clipped pixels are masked out of the reconstruction (``photometric``); a frame or pair
   with too much of it in highlights is skipped as ``saturated``; the saturated fraction of every frame
   is kept (``saturated_fraction``, the window's largest ``saturated_fraction_max``) and carried into
@@ -30,7 +34,9 @@ import numpy as np
 
 from planer_tools.surface_stats import MIN_MARK_DEPTH_UM, has_own_trough
 
+from . import flat_field
 from . import marks as marks_mod
+from . import near_light
 from . import photometric as ph
 from .encoder_log import EncoderLog
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG
@@ -43,7 +49,7 @@ __all__ = ["Frame", "PipelineConfig", "Machining", "StitchedProfile", "PairMeasu
 
 # validate_frame's reasons, plus what only the pipeline can see.
 SKIP_REASONS = tuple(r for r in REASONS if r != "ok") + ("corrupt_data", "no_encoder_scale",
-                                                         "reconstruction_failed")
+                                                         "reconstruction_failed", "flat_mismatch")
 TWO_PI = 2.0 * math.pi
 # Diagnostics WARN above 5 % of a frame's pixels saturated: the highlights tested to reconstruct with
 # correlation >= 0.97 and the marks right (vision_ps/test/test_highlights.py) reach 5 %; beyond, the
@@ -94,6 +100,9 @@ class PipelineConfig:
     saturated_warn_fraction: float = SATURATED_WARN_FRACTION
     trigger_latency_s: float = 10e-6
     history_samples: int = 200000
+    light_positions_mm: str = near_light.COLLIMATED
+    flat1: str = ""                # flat files (flat_field) of lights 0 and 1; "" = none
+    flat2: str = ""
 
 
 @dataclass(frozen=True)
@@ -176,6 +185,9 @@ class PairPipeline:
         self._spindle_rpm = None
         self.machining: Machining | None = None
         self.encoders = EncoderLog(c.history_samples)
+        self.geometry, self.flats = flat_field.configured_lights(c.light_positions_mm, c.zenith_deg, c.azimuths_deg,
+                                                                 c.flat1, c.flat2, (c.height_px, c.width_px), c.bits)
+        self.lights_warning = near_light.no_flats_warning(self.geometry, self.flats is not None)
 
     # --- encoder and machine state ---
     def on_feed(self, sample_index: int, position_mm: float, speed_mm_s: float, mm_per_count: float) -> None:
@@ -232,9 +244,10 @@ class PairPipeline:
             c = self.config
             cfg = ph.PSConfig(px_per_mm=px_per_mm, zenith_deg=c.zenith_deg, azimuths_deg=tuple(c.azimuths_deg),
                               dist_coeffs=(c.k1,), **cutting)
-            rec = ph.Reconstructor(cfg, (c.height_px, c.width_px),
-                                   max_untrusted_column_fraction=c.max_untrusted_column_fraction,
-                                   max_masked_fraction=c.max_highlight_fraction)
+            flats = None if self.flats is None else [f.mean_dn for f in self.flats]
+            rec = near_light.make_reconstructor(cfg, (c.height_px, c.width_px), self.geometry, flats,
+                                                max_untrusted_column_fraction=c.max_untrusted_column_fraction,
+                                                max_masked_fraction=c.max_highlight_fraction)
             self._recs = {key: rec}
         return rec
 
@@ -366,6 +379,9 @@ class PairPipeline:
         f1, f2 = self._ordered(a, b)
         ppm = f1.px_per_mm
         shift = shift_from_counts(f2.count - f1.count, px_per_count)
+        if problem := flat_field.frame_problem(self.flats, b.image, self.config.bits, b.exposure_s, self.geometry):
+            self.skip("flat_mismatch", f"pair with frame_index {a.index}: {problem}", b.index)
+            return
         try:
             rec = self.reconstructor(ppm)
             res = rec.pair(f1.image, f2.image, shift, find_marks=False, full_dn=self.full_dn(f1.image))

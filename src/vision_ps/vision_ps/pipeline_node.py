@@ -13,7 +13,8 @@ skips per reason, busy fraction, ``saturated_fraction`` (the last frame's pixels
 (ERROR every frame skipped, STALE no frame for 3 s, WARN frames lost, skipped or falling behind), and WARN
 when a frame of the window had more than ``saturated_warn_fraction`` of its pixels saturated (highlights are
 masked out of the reconstruction; frames or pairs beyond ``max_untrusted_column_fraction`` /
-``max_highlight_fraction`` are skipped as ``saturated``).
+``max_highlight_fraction`` are skipped as ``saturated``); and WARN while near lights (``light_positions_mm``)
+have no flats (``flat1``/``flat2``: ``near_light.no_flats_warning`` says what it costs).
 """
 from __future__ import annotations
 
@@ -136,6 +137,10 @@ class DpsPipelineNode(Node):
                                    float_range=(0.0, 0.1)),
             "history_samples": d("history_samples", 200000, "spindle/feed samples kept for knife attribution, "
                                  "2..10000000 (200000 = 200 s at 1 kHz)", int_range=(2, 10_000_000)),
+            "light_positions_mm": d("light_positions_mm", "collimated", "'collimated' or each light's x,y,z [mm] in "
+                                    "the camera frame on the surface, ';' between (near_light)"),
+            "flat1": d("flat1", "", "flat of light 0 (planer-flat; same camera, exposure and gain); '' = none"),
+            "flat2": d("flat2", "", "flat of light 1; '' = none"),
         }
         if not 0 < p["zenith_deg"] < 90:
             raise ValueError(f"parameter zenith_deg = {p['zenith_deg']}: expected 0 < zenith < 90 deg")
@@ -256,6 +261,9 @@ class DpsPipelineNode(Node):
             level = max(level, diag.WARN)   # ERROR and STALE stay
             message += (f"; highlights: {100 * sat_max:.1f} % of a frame's pixels saturated (above "
                         f"{100 * warn_sat:g} %; masked out, shorter exposure or less gain advised)")
+        if self.core.lights_warning:
+            level = max(level, diag.WARN)
+            message += "; " + self.core.lights_warning
         if math.isfinite(self.albedo_sd):
             message += f"; albedo SD {self.albedo_sd:.4f}"
         values = dict(c)
@@ -267,7 +275,8 @@ class DpsPipelineNode(Node):
                        "since_last_frame_s": "never" if w.since_frame_s is None else w.since_frame_s,
                        "albedo_sd": f"{self.albedo_sd:.5f}", "last_skip": self.last_skip or "none",
                        "saturated_fraction": round(self.core.saturated_fraction, 5),
-                       "saturated_fraction_max": round(sat_max, 5)})
+                       "saturated_fraction_max": round(sat_max, 5),
+                       "light_positions_mm": self.p["light_positions_mm"], "flats": self.core.flats is not None})
         return level, message, values
 
 

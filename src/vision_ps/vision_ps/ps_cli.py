@@ -4,6 +4,7 @@
               (--shift-px D | --shift-counts N [--px-per-count 0.2425])
               [--zenith-deg 80] [--azimuths-deg 0,180[,150]] [--k1 K] [--radius-mm R]
               [--max-untrusted-column-fraction 0.02] [--max-highlight-fraction 0.5]
+              [--light-positions-mm collimated|x,y,z;x,y,z] [--flat1 F --flat2 F --exposure-us T [--gain-db G]]
               [--json] [--csv FILE] [--png FILE]
 
 Image columns run along the feed; the workpiece moves towards higher column index between
@@ -16,7 +17,10 @@ columns seen in both images, x from image 1's column 0.  Highlights (pixels at f
 reports each image's ``saturated_fraction`` and the profile's ``filled_fraction``.  An image or pair is
 refused only when more than ``--max-untrusted-column-fraction`` of its columns keep fewer than a quarter
 of their rows out of the highlights, or the highlights cover more than ``--max-highlight-fraction`` of
-it.  Bad input: one line on stderr, exit 2.
+it.  Lights at a finite distance (``--light-positions-mm``, the camera file's ``light_positions_mm``): eq. 4.7
+with the light direction at each pixel; ``--flat1``/``--flat2`` (``planer-flat``: image 1's light for FLAT1,
+the same camera, exposure and gain) divide each frame by its flat first (``near_light``).  Near lights without
+flats: the JSON's ``warnings`` say what that costs.  Bad input: one line on stderr, exit 2.
 """
 from __future__ import annotations
 
@@ -87,6 +91,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="refuse when highlights cover more of an image or pair (default 0.5)")
     p.add_argument("--mismatch-px", default=",".join(f"{m:g}" for m in DEFAULT_MISMATCH_PX),
                    help="mismatches for the robustness curve (Figures 4.14-4.15)")
+    p.add_argument("--light-positions-mm", default="collimated",
+                   help="'collimated' or each light's x,y,z [mm] in the camera frame on the surface, ';' between")
+    p.add_argument("--flat1", help="flat of image 1's light (planer-flat), with --flat2")
+    p.add_argument("--flat2", help="flat of image 2's light")
+    p.add_argument("--exposure-us", type=float, help="the frames' exposure [us]: checked against the flats")
+    p.add_argument("--gain-db", type=float, help="the frames' gain [dB]: checked against the flats when given")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--csv", help="write x_mm,height_um of the common region")
     p.add_argument("--png", help="plot of the profile, its marks and the mismatch curve")
@@ -130,6 +140,7 @@ def _positive(value, flag):
 
 
 def _run(args) -> dict:
+    from . import near_light
     from . import photometric as ph
 
     s_r = _positive(args.px_per_mm, "--px-per-mm")
@@ -200,8 +211,9 @@ def _run(args) -> dict:
                       focal_px=focal, principal_px=principal, dist_coeffs=dist,
                       radius_mm=args.radius_mm, cut_feed_mm_s=args.cut_feed_mm_s, rpm=args.rpm,
                       pitch_mm=args.pitch_mm)
+    geometry, flats = _lights_and_flats(args, az, img1, full)
     try:
-        rec = ph.Reconstructor(cfg, img1.shape, **{k: v for k, v in limits.items()})
+        rec = near_light.make_reconstructor(cfg, img1.shape, geometry, flats, **limits)
         res = rec.pair(img1, img2, shift, full_dn=full)
         full1, full2 = rec.mismatch_profiles(img1, img2, shift, full)
         curve = ph.mismatch_curve(full1, full2, shift, mism, cfg)
@@ -234,9 +246,49 @@ def _run(args) -> dict:
     }
     if albedo is not None:
         out["albedo_sd"] = round(albedo, 5)
+    out["lights"] = near_light.format_positions(geometry.positions_mm)
+    out["flats"] = flats is not None
+    warning = near_light.no_flats_warning(geometry, flats is not None)
+    out["warnings"] = [warning] if warning else []
     out["_result"] = res
     out["_curve"] = curve
     return out
+
+
+def _lights_and_flats(args, azimuths, img1, full: int):
+    """(``near_light.LightGeometry``, (flat 1, flat 2) or None) from the flags; the flats checked against image 1
+    (size, bit depth, light, exposure, gain, light positions)."""
+    from . import flat_field, near_light
+    try:
+        positions = near_light.parse_light_positions(args.light_positions_mm, 2, "--light-positions-mm")
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    geometry = near_light.LightGeometry(args.zenith_deg, tuple(azimuths), positions)
+    if problem := geometry.problem():
+        raise UsageError(f"--light-positions-mm: {problem} (--zenith-deg/--azimuths-deg)")
+    if (args.flat1 is None) != (args.flat2 is None):
+        raise UsageError("--flat1/--flat2: one given without the other; expected both (one flat per light) or neither")
+    if args.flat1 is None:
+        if args.exposure_us is not None or args.gain_db is not None:
+            raise UsageError("--exposure-us/--gain-db: given without --flat1/--flat2; expected them only to check "
+                             "flats")
+        return geometry, None
+    if args.exposure_us is None:
+        raise UsageError("--flat1/--flat2: given without --exposure-us; expected the frames' exposure to check the "
+                         "flats against")
+    _positive(args.exposure_us, "--exposure-us")
+    bits = {255: 8, 4095: 12}.get(full, 16)
+    flats = []
+    for k, flag in enumerate(("--flat1", "--flat2")):
+        path = getattr(args, flag[2:])
+        try:
+            flat = flat_field.load_flat(path, flag)
+            flat_field.check_flat(flat, f"{flag} {path}", shape=img1.shape, bits=bits, light_index=k,
+                                  exposure_s=args.exposure_us * 1e-6, gain_db=args.gain_db, light_positions=positions)
+        except flat_field.FlatError as exc:
+            raise UsageError(str(exc)) from None
+        flats.append(flat.mean_dn)
+    return geometry, tuple(flats)
 
 
 def _write_csv(path: str, res) -> None:

@@ -14,11 +14,19 @@ format), ``truth.csv`` (``x_mm,height_um`` of the cut surface) and ``setup.json`
 frame 0 really looked), then prints the ``planer-ps`` command line that reconstructs the first pair (its
 profile to ``profile.csv``), the ``dps_camera`` parameters that play the folder and the set-up check.
 ``--compare`` compares that ``profile.csv`` with the truth: profile correlation (eq. 4.13, both detrended)
-and the largest mark-width error (from planer-ps's JSON on stdin, optional).
+and the largest mark-width error (from planer-ps's JSON on stdin, optional); with ``--knives`` > 1 also the
+trough heights and the per-knife run-out estimate (``near_light_study.score``).
+
+Real lights: ``--light-distance-mm D`` puts the lights D from the field centre (point lights, LEDs with a cos^m
+fall-off, ``--falloff``) and writes ``flat1.npz``, ``flat2.npz`` (and ``flat3.npz``): the flats of a white target
+under each light, mean of ``--flat-frames`` frames (``flat_sim``); the printed planer-ps line then passes the
+light positions and the flats.  ``--knives 4`` cuts with four knives whose run-outs are drawn from ``--seed``
+(sd 3 um), as the near-light study's surfaces.
 
 Command: ``python -m vision_ps.sample_frames OUT_DIR [--species oak] [--frames 3] [--speed-mm-s 50]
 [--fps 30] [--exposure-us 1000] [--strobe-us 0] [--strobe-overdrive 1] [--gain-db G] [--rows 256]
-[--pitch-mm 2.0] [--radius-mm 60] [--seed 1] [--compare]``.
+[--pitch-mm 2.0] [--radius-mm 60] [--knives 1] [--light-distance-mm D [--falloff 1] [--flat-frames 16]]
+[--seed 1] [--compare]``.
 """
 from __future__ import annotations
 
@@ -40,6 +48,7 @@ RPM = 3000.0
 MIN_LENGTH_MM = 150.0
 MAX_SPEED_MM_S = 5000.0
 PROFILE_CSV = "profile.csv"
+TRUTH_MARKS_CSV = "truth_marks.csv"
 SETUP_JSON = "setup.json"
 
 
@@ -53,10 +62,15 @@ def camera_for(setup: setup_mod.CameraSetup) -> cs.CameraConfig:
 def write_frames(out: pathlib.Path, species: str = "oak", frames: int = 3, speed_mm_s: float = 50.0,
                  rows: int = 256, pitch_mm: float = 2.0, radius_mm: float = 60.0, seed: int = 1, *,
                  fps: float = 30.0, exposure_us: float = 1000.0, strobe_us: float = 0.0,
-                 strobe_overdrive: float = 1.0, gain_db: float | None = None) -> tuple[str, setup_mod.SetupCheck]:
+                 strobe_overdrive: float = 1.0, gain_db: float | None = None, knives: int = 1,
+                 light_distance_mm: float | None = None, falloff: float = 1.0,
+                 flat_frames: int = 16) -> tuple[str, setup_mod.SetupCheck]:
     """Write the frames, CSVs and setup.json into ``out``; return the planer-ps command line and the set-up
     check.  Raises ``camera_setup.SetupError`` for a set-up that cannot work at ``speed_mm_s``."""
     from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface
+    from .flat_field import save_flat
+    from .flat_sim import simulated_flats
+    from .near_light import format_positions, positions_at_distance
     setup = setup_mod.CameraSetup(fps=fps, exposure_us=exposure_us, rows=rows, strobe_us=strobe_us,
                                   strobe_overdrive=strobe_overdrive, lights=min(frames, 3))
     check = setup_mod.check_setup(speed_mm_s, setup, pitch_mm).raise_if_unworkable()
@@ -64,14 +78,22 @@ def write_frames(out: pathlib.Path, species: str = "oak", frames: int = 3, speed
         gain_db = min(check.gain_db_needed, setup_mod.MAX_GAIN_DB)
     cam = camera_for(setup)
     step = cs.trigger_step_counts(speed_mm_s, cam)
-    feed = pitch_mm * RPM / 60.0            # one knife: pitch = v / n (eq. 3.1)
+    feed = pitch_mm * knives * RPM / 60.0   # pitch = v / (z n) (eq. 3.1)
     # first view 5 mm inside the cut, the frames' travel, the field (+10 % for distortion) and a margin
     length_mm = max(MIN_LENGTH_MM, 5.0 + (frames - 1) * step * cam.mm_per_count + 1.1 * cam.fov_mm + 20.0)
-    surface = simulate_surface(CuttingParams((radius_mm,), feed, RPM), revs=int(math.ceil(length_mm / pitch_mm)))
+    runouts_um = np.zeros(knives)
+    if knives > 1:
+        runouts_um = np.random.default_rng([seed, 31]).normal(0.0, 3.0, knives)
+        runouts_um -= runouts_um[0]
+    surface = simulate_surface(CuttingParams(tuple(radius_mm + r * 1e-3 for r in runouts_um), feed, RPM),
+                               revs=int(math.ceil(length_mm / (pitch_mm * knives))))
     x, h = resample_uniform(surface, 0.005)
-    scene = cs.make_scene(x, h, camera=cam, species=species, exposure_s=exposure_us * 1e-6, gain_db=gain_db,
-                          seed=seed)
-    sim = cs.CameraSim(scene, cam, seed=seed + 1)
+    az = cs.AZIMUTHS_DEG
+    positions = None if light_distance_mm is None else positions_at_distance(light_distance_mm, cs.ZENITH_DEG, az)
+    lights = cs.LightConfig(positions_mm=positions, falloff_exponent=falloff)
+    scene = cs.make_scene(x, h, camera=cam, species=species, lights=lights, exposure_s=exposure_us * 1e-6,
+                          gain_db=gain_db, seed=seed)
+    sim = cs.CameraSim(scene, cam, lights, seed=seed + 1)
     blur_mm = check.blur_mm
     table0_mm = x[0] + 5.0 - sim.view_range_mm(0.0, blur_mm)[0]       # first view 5 mm inside the cut
     first = int(np.ceil(table0_mm / cam.mm_per_count))
@@ -92,18 +114,36 @@ def write_frames(out: pathlib.Path, species: str = "oak", frames: int = 3, speed
                       "table_mm": f.table_mm, "exposure_s": f.exposure_s})
     (out / "encoders.csv").write_text("\n".join(rows_csv) + "\n")
     (out / "truth.csv").write_text("x_mm,height_um\n" + "\n".join(f"{a:.4f},{b:.5f}" for a, b in zip(x, h)) + "\n")
+    t = surface.mark_table
+    own = ~(np.isclose(t.x_mm, t.left_mm, atol=1e-9) | np.isclose(t.x_mm, t.right_mm, atol=1e-9))
+    (out / TRUTH_MARKS_CSV).write_text("x_mm,knife\n" + "\n".join(
+        f"{a:.5f},{int(k)}" for a, k in zip(np.asarray(t.x_mm)[own], np.asarray(t.knife)[own])) + "\n")
+    flags = ""
+    if positions is not None:
+        flags = f" --light-positions-mm '{format_positions(positions)}'"
+        if flat_frames:
+            flats = simulated_flats(cam, lights, exposure_s=exposure_us * 1e-6, gain_db=gain_db, camera_seed=seed + 1,
+                                    frames=flat_frames, noise_seed=seed, light_indices=range(min(frames, 3)))
+            for k, flat in enumerate(flats):
+                save_flat(str(out / f"flat{k + 1}.npz"), flat)
+            flags += (f" --flat1 {out / 'flat1.npz'} --flat2 {out / 'flat2.npz'} --exposure-us "
+                      f"{flats[0].exposure_s * 1e6:g} --gain-db {gain_db:g}")
     meta = {"speed_mm_s": speed_mm_s, "fps": fps, "exposure_us": exposure_us, "strobe_us": strobe_us,
             "strobe_overdrive": strobe_overdrive, "rows": rows, "gain_db": gain_db, "pitch_mm": pitch_mm,
             "radius_mm": radius_mm, "px_per_mm": cam.px_per_mm, "mm_per_count": cam.mm_per_count,
             "trigger_step_counts": step, "view_offset_mm": sim.view_offset_mm,
-            "principal_x_px": cam.principal[0], "frames": shots}
+            "principal_x_px": cam.principal[0], "frames": shots, "knives": knives,
+            "runouts_um": [round(float(r), 4) for r in runouts_um], "light_positions_mm": format_positions(positions),
+            "falloff_exponent": falloff if positions is not None else None,
+            "flat_frames": flat_frames if positions is not None else 0}
     (out / SETUP_JSON).write_text(json.dumps(meta, indent=1) + "\n")
     # the third frame (albedo spread, section 4.5) only when it still overlaps frame 0 (shift 2 D)
     fits3 = 2 * step * cam.px_per_count <= cam.width_px - setup_mod.MIN_COMMON_PX
     third = f" --image3 {out / 'frame2.png'}" if frames >= 3 and fits3 else ""
     command = (f"planer-ps --image1 {out / 'frame0.png'} --image2 {out / 'frame1.png'}{third} "
                f"--px-per-mm {cam.px_per_mm:.6g} --shift-counts {step} --px-per-count {cam.px_per_count:g} "
-               f"--radius-mm {radius_mm:g} --cut-feed-mm-s {feed:g} --rpm {RPM:g} --csv {out / PROFILE_CSV} --json")
+               f"--radius-mm {radius_mm:g} --cut-feed-mm-s {feed:g} --rpm {RPM:g}{flags} --csv {out / PROFILE_CSV} "
+               "--json")
     return command, check
 
 
@@ -124,6 +164,12 @@ def compare_with_truth(out: pathlib.Path, ps_json: dict | None = None) -> dict:
     xw = f0["table_mm"] - meta["view_offset_mm"] - (prof[:, 0] - meta["principal_x_px"] / meta["px_per_mm"])
     true_h = np.interp(xw, truth[:, 0], truth[:, 1])
     result = {"profile_corr": round(correlation(detrend(prof[:, 1]), detrend(true_h)), 5), "samples": len(prof)}
+    if meta.get("knives", 1) > 1 and (out / TRUTH_MARKS_CSV).exists():
+        from .near_light_study import score
+        marks = np.loadtxt(out / TRUTH_MARKS_CSV, delimiter=",", skiprows=1, ndmin=2)
+        order = np.argsort(xw)
+        sc = score(xw[order], prof[order, 1], true_h[order], marks[:, 0], marks[:, 1].astype(int))
+        result.update({k: round(sc[k], 5) for k in ("corr_highpass", "trough_rms_um", "runout_worst_um")})
     if ps_json is not None:
         widths = np.array([m["width_mm"] for m in ps_json.get("marks", [])])
         result["marks"] = int(widths.size)
@@ -167,6 +213,12 @@ def main(argv=None) -> int:
     p.add_argument("--rows", type=int, default=256, help="sensor rows read out (1..964; 1292 columns always)")
     p.add_argument("--pitch-mm", type=float, default=2.0, help="cuttermark pitch of the one-knife surface")
     p.add_argument("--radius-mm", type=float, default=60.0, help="knife radius")
+    p.add_argument("--knives", type=int, default=1, help="knives (> 1: run-outs drawn from --seed, sd 3 um)")
+    p.add_argument("--light-distance-mm", type=float, help="point lights this far from the field centre (default: "
+                                                            "collimated); writes flats")
+    p.add_argument("--falloff", type=float, default=1.0, help="with --light-distance-mm: LED fall-off m of cos^m")
+    p.add_argument("--flat-frames", type=int, default=16, help="with --light-distance-mm: target frames per flat "
+                                                                "(0: no flats)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--compare", action="store_true", help="compare OUT_DIR/profile.csv (and planer-ps JSON on "
                                                           "stdin) with the truth instead of writing frames")
@@ -185,6 +237,12 @@ def main(argv=None) -> int:
                  f"--gain-db {args.gain_db}: expected 0..{setup_mod.MAX_GAIN_DB:g} dB (Appendix E)"),
                 (0.2 <= args.pitch_mm <= 10, f"--pitch-mm {args.pitch_mm:g}: expected 0.2..10 mm"),
                 (20 <= args.radius_mm <= 200, f"--radius-mm {args.radius_mm:g}: expected 20..200 mm"),
+                (1 <= args.knives <= 8, f"--knives {args.knives}: expected 1..8"),
+                (args.light_distance_mm is None or 100 <= args.light_distance_mm <= 1e5,
+                 f"--light-distance-mm {args.light_distance_mm}: expected 100..100000 mm"),
+                (0 <= args.falloff <= 50, f"--falloff {args.falloff:g}: expected 0..50"),
+                (args.flat_frames == 0 or 2 <= args.flat_frames <= 1000,
+                 f"--flat-frames {args.flat_frames}: expected 0 (none) or 2..1000"),
                 (not (problem := _out_dir_problem(args.out)), problem)]
     for ok, message in problems:
         if not ok:                       # also false for NaN
@@ -194,7 +252,9 @@ def main(argv=None) -> int:
         command, check = write_frames(pathlib.Path(args.out), args.species, args.frames, args.speed_mm_s, args.rows,
                                       args.pitch_mm, args.radius_mm, args.seed, fps=args.fps,
                                       exposure_us=args.exposure_us, strobe_us=args.strobe_us,
-                                      strobe_overdrive=args.strobe_overdrive, gain_db=args.gain_db)
+                                      strobe_overdrive=args.strobe_overdrive, gain_db=args.gain_db, knives=args.knives,
+                                      light_distance_mm=args.light_distance_mm, falloff=args.falloff,
+                                      flat_frames=args.flat_frames)
     except (OSError, ValueError) as exc:      # CameraSimError and SetupError are ValueErrors
         print(f"sample_frames: {exc}", file=sys.stderr)
         return 2
