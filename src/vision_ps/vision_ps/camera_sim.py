@@ -41,112 +41,15 @@ import cv2
 import numpy as np
 
 from . import albedo as albedo_mod
+from .camera_config import (APPENDIX_A_FOCAL_PX, APPENDIX_A_FOV_MM, APPENDIX_A_K1, THESIS_PX_PER_COUNT,  # noqa: F401
+                            CameraConfig, CameraSimError)
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG, light_matrix
+from .line_scan import LineScan
+from .line_scan import line_scan as _line_scan
 from .near_light import LightGeometry
 
 __all__ = ["CameraConfig", "LightConfig", "MotionConfig", "Scene", "SimFrame", "CameraSim", "LineScan",
            "make_scene", "trigger_step_counts", "CameraSimError"]  # SceneTrack: scene_track (also as cs.SceneTrack)
-
-APPENDIX_A_FOCAL_PX = (4602.48067, 4606.12577)
-APPENDIX_A_K1 = -0.11749
-APPENDIX_A_FOV_MM = 52.0  # the 52 mm x 40 mm field of view, along the columns
-THESIS_PX_PER_COUNT = 0.2425  # section 4.6.1
-
-
-class CameraSimError(ValueError):
-    """Invalid simulation input: message says what, where and what was expected."""
-
-
-@dataclass(frozen=True)
-class CameraConfig:
-    """Camera, lens and trigger.  Defaults: the new camera with Appendix A's lens."""
-
-    width_px: int = 1292
-    height_px: int = 964
-    focal_px: tuple[float, float] = APPENDIX_A_FOCAL_PX
-    principal_px: tuple[float, float] | None = None  # None: sensor centre ((W-1)/2, (H-1)/2)
-    dist_coeffs: tuple[float, ...] = (APPENDIX_A_K1, 0.0, 0.0, 0.0, 0.0)  # OpenCV k1 k2 p1 p2 k3
-    fov_mm: float = APPENDIX_A_FOV_MM
-    px_per_mm_override: float | None = None  # None: width_px / fov_mm
-    bits: int = 8  # 8 or 12 (12-bit data in uint16, as the camera's Mono16 mode)
-    full_well_e: float = 10000.0
-    read_noise_e: float = 10.0
-    prnu: float = 0.005  # pixel response non-uniformity (fixed pattern), relative sd
-    gain_db: float = 0.0  # manual gain 0-24.4 dB (Appendix E)
-    signal_e_per_s: float = 6.0e6  # electrons/s from a flat surface of albedo 1 under one light
-    fps: float = 30.0  # Appendix E (full frame; fewer rows read faster: ``camera_setup``)
-    exposure_us: float = 1000.0  # shutter open (``frame``'s default exposure)
-    strobe_us: float = 0.0  # > 0: the light is a pulse this long inside the exposure; 0: on throughout
-    strobe_delay_us: float = 0.0  # pulse start after the shutter opens (the camera's strobe output)
-    strobe_overdrive: float = 1.0  # pulse peak light over the continuous light (LED driver overdrive)
-    strobe_jitter_s: float = 0.1e-6  # pulse start jitter of the LED driver
-    px_per_count: float = THESIS_PX_PER_COUNT
-    trigger_latency_s: float = 10e-6  # deterministic hardware trigger (section 4.6.1)
-    trigger_jitter_s: float = 1e-6
-    oversample: int = 4  # render samples per pixel along the feed
-
-    @property
-    def px_per_mm(self) -> float:
-        return float(self.px_per_mm_override or self.width_px / self.fov_mm)
-
-    @property
-    def mm_per_count(self) -> float:
-        return self.px_per_count / self.px_per_mm
-
-    @property
-    def principal(self) -> tuple[float, float]:
-        if self.principal_px is not None:
-            return tuple(map(float, self.principal_px))
-        return ((self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0)
-
-    @property
-    def camera_matrix(self) -> np.ndarray:
-        cx, cy = self.principal
-        return np.array([[self.focal_px[0], 0.0, cx], [0.0, self.focal_px[1], cy], [0.0, 0.0, 1.0]])
-
-    def light_s(self, exposure_s: float | None = None) -> float:
-        """Light collected per frame in seconds of the continuous light (the signal scales with it):
-        the strobe pulse times its overdrive, else the exposure."""
-        if self.strobe_us:
-            return self.strobe_us * 1e-6 * self.strobe_overdrive
-        return self.exposure_us * 1e-6 if exposure_s is None else float(exposure_s)
-
-    @property
-    def max_dn(self) -> int:
-        return (1 << self.bits) - 1
-
-    @property
-    def dtype(self):
-        return np.uint8 if self.bits <= 8 else np.uint16
-
-    def validate(self) -> "CameraConfig":
-        def bad(name, value, expected):
-            raise CameraSimError(f"CameraConfig.{name}: got {value!r}; expected {expected}")
-        for name in ("width_px", "height_px"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 16):
-                bad(name, v, "an integer >= 16")
-        if self.bits not in (8, 12, 16):
-            bad("bits", self.bits, "8, 12 or 16")
-        for name in ("fov_mm", "full_well_e", "signal_e_per_s", "fps", "px_per_count"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                bad(name, v, "a finite value > 0")
-        for name in ("strobe_us", "strobe_delay_us"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                bad(name, v, "a finite value >= 0")
-        if not (math.isfinite(self.strobe_overdrive) and self.strobe_overdrive >= 1.0):
-            bad("strobe_overdrive", self.strobe_overdrive, "a finite value >= 1")
-        if not (math.isfinite(self.exposure_us) and 0 < self.exposure_us <= 1e6):
-            bad("exposure_us", self.exposure_us, "0 < t <= 1e6 us")
-        if self.strobe_us and self.strobe_delay_us + self.strobe_us > self.exposure_us:
-            bad("strobe_us", self.strobe_us, f"a pulse inside the {self.exposure_us:g} us exposure (delay "
-                f"{self.strobe_delay_us:g} us + pulse <= exposure)")
-        if not (isinstance(self.oversample, int) and 1 <= self.oversample <= 16):
-            bad("oversample", self.oversample, "an integer in 1..16")
-        return self
-
 
 @dataclass(frozen=True)
 class LightConfig:
@@ -498,61 +401,9 @@ class CameraSim:
 
     def line_scan(self, first_count: int, lines: int, step_counts: int, *, speed_mm_s: float,
                   exposure_s: float, light_gain: float = 1.0, gain_db: float | None = None) -> LineScan:
-        """A line-scan camera with the lights alternating line by line, the set-up industrial scanners use.
-
-        The sensor line is the centre column of this camera (``height_px`` pixels across the feed, one
-        pixel along it); line k is triggered at encoder count ``first_count + k step_counts`` under light
-        k mod 2, exposed ``exposure_s`` after the trigger latency (+ jitter) while the workpiece moves
-        (blur v t).  Later lines see larger workpiece x, so the lines are stored last first: image x
-        runs along -x as in a frame, column j of image 1 holding line 2 (n - 1 - j) (n columns).
-        ``light_gain``: the line light's irradiance over the area light's (a line a few mm wide
-        concentrates the same LEDs).  Returns the two images (columns = that light's lines, along
-        the feed as a frame's): a photometric pair whose image 2 sits ``shift_px`` columns from image 1
-        (eq. 4.15 with the line pitch), spatial resolution ``px_per_mm`` along the feed.
-        """
-        cam = self.camera
-        if not (isinstance(lines, int) and lines >= 32 and lines % 2 == 0):
-            raise CameraSimError(f"lines: got {lines!r}; expected an even integer >= 32")
-        if not (isinstance(step_counts, int) and step_counts >= 1):
-            raise CameraSimError(f"step_counts: got {step_counts!r}; expected an integer >= 1")
-        if not (0 < exposure_s <= 1.0 and light_gain > 0):
-            raise CameraSimError(f"exposure_s {exposure_s!r}, light_gain {light_gain!r}: expected 0 < t <= 1 s "
-                                 "and a gain > 0")
-        period_s = step_counts * cam.mm_per_count / speed_mm_s if speed_mm_s > 0 else math.inf
-        if exposure_s > period_s:
-            raise CameraSimError(f"exposure_s {exposure_s * 1e6:g} us: longer than the {period_s * 1e6:.1f} us line "
-                                 f"period ({step_counts} counts at {speed_mm_s:g} mm/s); expected a shorter exposure "
-                                 "or more counts per line")
-        counts = int(first_count) + step_counts * np.arange(lines)
-        trig = np.array([self.table_mm_for_count(int(c)) for c in counts])
-        delay = cam.trigger_latency_s + cam.trigger_jitter_s * self.rng.standard_normal(lines)
-        mid = trig + speed_mm_s * (delay + exposure_s / 2.0)
-        centre = int(round(cam.principal[0]))
-        yw = self._obj_y_mm[:, centre:centre + 1]
-        x_line = mid - self.view_offset_mm - float(self._obj_x_mm[int(round(cam.principal[1])), centre])
-        images = []
-        for light in (0, 1):
-            xw = np.broadcast_to(x_line[light::2][None, :], (cam.height_px, lines // 2))
-            rad = self._radiance_at(np.ascontiguousarray(xw), np.broadcast_to(yw, xw.shape).copy(), light,
-                                    speed_mm_s * exposure_s, np.broadcast_to(
-                                        self._obj_x_mm[:, centre:centre + 1], xw.shape))
-            prnu = np.broadcast_to(self._prnu[:, centre:centre + 1], rad.shape)   # one sensor line
-            # later lines see larger workpiece x: reversed, image x runs along -x as in a frame
-            images.append(self._expose(rad, light_gain * exposure_s, prnu, gain_db)[:, ::-1].copy())
-        pitch_mm = step_counts * cam.mm_per_count
-        return LineScan(images[0], images[1], 1.0 / (2.0 * pitch_mm), 0.5, counts, mid)
-
-
-@dataclass(frozen=True)
-class LineScan:
-    """Two line-scan images under alternating lights (``CameraSim.line_scan``)."""
-
-    image1: np.ndarray       # light 0's lines (last line first)
-    image2: np.ndarray       # light 1's lines (last line first)
-    px_per_mm: float         # along the feed: one column per two lines
-    shift_px: float          # a point at column j of image 1 is at column j + shift_px of image 2
-    counts: np.ndarray       # trigger count of every line
-    table_mm: np.ndarray     # true table position of every line at mid-exposure [simulation truth]
+        """A line-scan camera with the lights alternating line by line (``line_scan.line_scan``)."""
+        return _line_scan(self, first_count, lines, step_counts, speed_mm_s=speed_mm_s, exposure_s=exposure_s,
+                          light_gain=light_gain, gain_db=gain_db)
 
 
 def _box_kernel(width_samples: float) -> np.ndarray:
