@@ -16,7 +16,10 @@ never the surface; the surface is used only to score it:
   mean; worst error over the knives against the same figure of the true profile [um].
 
     python -m vision_ps.near_light_study [--distances-mm 300,500,1000] [--falloff 1] [--surfaces 3]
-                                         [--pairs 2] [--flat-frames 16] [--seed 0] [--json]
+                                         [--pairs 2] [--flat-frames 16] [--moved-mm 0] [--seed 0] [--json]
+
+``--moved-mm d``: light 0 was moved d mm further from the field centre after the flats were taken and the
+camera file was not updated (the estimator keeps the old positions and flats): what a moved light costs.
 
 prints one line per case, or one JSON object.  Pure numpy, no ROS.
 """
@@ -100,12 +103,17 @@ def _surface(seed: int):
 
 
 def run_case(distance_mm: float | None, *, falloff: float = 1.0, surfaces: int = 3, pairs: int = 2,
-             flat_frames: int = 16, seed: int = 0) -> dict:
-    """All three methods on the same frames of ``surfaces`` x ``pairs`` pairs; ``distance_mm`` None: collimated."""
+             flat_frames: int = 16, seed: int = 0, moved_mm: float = 0.0) -> dict:
+    """All three methods on the same frames of ``surfaces`` x ``pairs`` pairs; ``distance_mm`` None: collimated;
+    ``moved_mm``: light 0 renders that much further out than the positions and flats say."""
     cam = cs.CameraConfig(height_px=ROWS, bits=12).validate()
     geometry = LightGeometry(80.0, (0.0, 180.0, 150.0),
                              None if distance_mm is None else positions_at_distance(distance_mm, 80.0, (0.0, 180.0)))
     lights = cs.LightConfig(80.0, (0.0, 180.0), (1.0, 1.0), geometry.positions_mm, falloff)
+    rig = lights                          # what renders the pairs: the lights as they are now
+    if moved_mm and distance_mm is not None:
+        moved = positions_at_distance(distance_mm + moved_mm, 80.0, (0.0,)) + geometry.positions_mm[1:]
+        rig = cs.LightConfig(80.0, (0.0, 180.0), (1.0, 1.0), moved, falloff)
     step = int(round(FRAME_TRAVEL_MM / cam.mm_per_count))
     shift_px = step * cam.px_per_count
     cfg = ph.PSConfig(px_per_mm=cam.px_per_mm, zenith_deg=80.0, azimuths_deg=(0.0, 180.0))
@@ -117,7 +125,7 @@ def run_case(distance_mm: float | None, *, falloff: float = 1.0, surfaces: int =
         x, h, bx, bk = _surface(seed + s)
         cam_seed = 1000 + seed + s
         scene = cs.make_scene(x, h, camera=cam, species="oak", lights=lights, exposure_s=EXPOSURE_S, seed=seed + s)
-        sim = cs.CameraSim(scene, cam, lights, seed=cam_seed)
+        sim = cs.CameraSim(scene, cam, rig, seed=cam_seed)
         flats = simulated_flats(cam, lights, exposure_s=EXPOSURE_S, gain_db=None, camera_seed=cam_seed,
                                 frames=flat_frames, noise_seed=seed + s)
         recs["positions_flats"] = make_reconstructor(cfg, shape, geometry, [f.mean_dn for f in flats])
@@ -137,6 +145,7 @@ def run_case(distance_mm: float | None, *, falloff: float = 1.0, surfaces: int =
                 scores[m].append(score(xw_s, res.height_ps_um[order], true_h, bx, bk))
     out = {"lights": "collimated" if distance_mm is None else f"point lights at {distance_mm:g} mm",
            "distance_mm": distance_mm, "falloff_exponent": falloff if distance_mm is not None else None,
+           "light0_moved_mm": moved_mm if distance_mm is not None else 0.0,
            "pairs": surfaces * pairs, "flat_frames": flat_frames,
            "flat_noise_rel_of_mean": flats[0].report()["noise_rel_of_mean"]}
     for m in METHODS:
@@ -160,7 +169,8 @@ def _line(case: dict) -> str:
         v = case[m]
         return (f"corr {v['corr_min']:.3f}-{v['corr_max']:.3f}, high-pass >= {v['corr_highpass_min']:.3f}, troughs "
                 f"{v['trough_rms_um_max']:.3f} um, run-out {v['runout_worst_um_max']:.3f} um")
-    return (f"{case['lights']}: as collimated: {f('collimated_model')}; positions, no flats: "
+    moved = f" (light 0 moved {case['light0_moved_mm']:g} mm since the flats)" if case.get("light0_moved_mm") else ""
+    return (f"{case['lights']}{moved}: as collimated: {f('collimated_model')}; positions, no flats: "
             f"{f('positions_no_flats')}; positions + flats: {f('positions_flats')}")
 
 
@@ -171,6 +181,7 @@ def main(argv=None) -> int:
     p.add_argument("--surfaces", type=int, default=3, help="surfaces (run-out draws) per case")
     p.add_argument("--pairs", type=int, default=2, help="pairs per surface")
     p.add_argument("--flat-frames", type=int, default=16, help="target frames per flat")
+    p.add_argument("--moved-mm", type=float, default=0.0, help="light 0 moved this far out after the flats")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
@@ -183,13 +194,18 @@ def main(argv=None) -> int:
                 (0.0 <= args.falloff <= 50.0, f"--falloff {args.falloff:g}: expected 0..50"),
                 (1 <= args.surfaces <= 50, f"--surfaces {args.surfaces}: expected 1..50"),
                 (1 <= args.pairs <= 3, f"--pairs {args.pairs}: expected 1..3"),
-                (2 <= args.flat_frames <= 1000, f"--flat-frames {args.flat_frames}: expected 2..1000")]
+                (2 <= args.flat_frames <= 1000, f"--flat-frames {args.flat_frames}: expected 2..1000"),
+                (-50.0 <= args.moved_mm <= 50.0, f"--moved-mm {args.moved_mm:g}: expected -50..50 mm")]
     for ok, message in problems:
         if not ok:
             print(f"near_light_study: {message}", file=sys.stderr)
             return 2
-    out = run_study(dists, falloff=args.falloff, surfaces=args.surfaces, pairs=args.pairs,
-                    flat_frames=args.flat_frames, seed=args.seed)
+    kwargs = dict(falloff=args.falloff, surfaces=args.surfaces, pairs=args.pairs, flat_frames=args.flat_frames,
+                  seed=args.seed)
+    if args.moved_mm:                     # the moved light only: no collimated case beside
+        out = {"study": "near_light", "cases": [run_case(d, moved_mm=args.moved_mm, **kwargs) for d in dists]}
+    else:
+        out = run_study(dists, **kwargs)
     if args.json:
         print(json.dumps(out))
     else:
