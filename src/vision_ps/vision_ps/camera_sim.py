@@ -280,8 +280,9 @@ class CameraSim:
         belt = sc.belt_albedo * lights.intensity(light_index) * math.cos(math.radians(lights.zenith_deg))
         if kb - ka < 2 and not near:  # the workpiece is out of view
             return np.full(xw.shape, belt, np.float32)
+        belt_v = [0.0, 0.0, sc.belt_albedo] + ([sc.belt_albedo] if sc.diffuse_fraction else [])  # near: flat belt
         if kb - ka < 2:
-            return self._near_pixels(np.zeros(xw.shape + (3,), np.float32) + np.float32([0, 0, sc.belt_albedo]),
+            return self._near_pixels(np.zeros(xw.shape + (len(belt_v),), np.float32) + np.float32(belt_v),
                                      light_index, image_x_mm, yw)
         # Fine grid along x (cv2.resize linear: fine sample m sits at src (m + 0.5)/os - 0.5).
         src = alb.values[:, ka:kb]
@@ -304,7 +305,6 @@ class CameraSim:
             inv_n = rho / np.sqrt(p * p + q * q + np.float32(1.0))
             terms = [-p * inv_n, -q * inv_n, np.broadcast_to(inv_n, rho.shape)] + ([rho] if sc.diffuse_fraction else [])
             rad = np.ascontiguousarray(np.dstack(terms), np.float32)
-            belt_v = [0.0, 0.0, sc.belt_albedo] + ([sc.belt_albedo] if sc.diffuse_fraction else [])
             if not inside.all():
                 rad[:, ~inside] = belt_v
         else:
