@@ -70,3 +70,15 @@ def test_the_graph_takes_flats_of_its_simulated_camera_for_the_pipeline(tmp_path
     for spec in (cam, ps):
         assert not set(spec.parameters) & set(mc.node_parameters(spec.params_files, spec.executable))
     assert "flat1" not in near_lights(300.0, 133.0, 0, None)["dps_pipeline"]
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["secondary-loop", "--graph", "--flats"], "--flats is for --light-distance-mm"),
+    (["cutting", "--graph", "--light-distance-mm", "300"], "--light-distance-mm is for secondary-loop"),
+    (["secondary-loop", "--graph", "--light-distance-mm", "50"], "expected 100..100000 mm"),
+])
+def test_planer_machine_refuses_lights_where_they_do_not_apply(argv, words, capsys):
+    from planer_bringup.machine_cli import main
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert words in err and err.count("\n") == 1
