@@ -27,7 +27,10 @@ __all__ = ["Flat", "FlatError", "calibrate", "save_flat", "load_flat", "check_fl
            "configured_lights", "frame_problem",
            "EXPOSURE_TOLERANCE", "POSITION_TOLERANCE_MM", "MIN_FRAMES"]
 
-EXPOSURE_TOLERANCE = 0.01     # relative: the signal scales with the exposure, 1 % is a 1 % ratio error
+# Relative: a set-up change (another exposure, pulse or gain step) is 10 % or more, while a strobe driver's
+# jitter moves a 20 us pulse's lit time by 1-2 %; a ratio error constant along the field only tilts the
+# profile (removed with the form), so the check is for the set-up, not for the pulse-to-pulse light.
+EXPOSURE_TOLERANCE = 0.05
 POSITION_TOLERANCE_MM = 1.0   # a light moved by more since the flats: retake them
 MIN_FRAMES = 2                # the temporal noise needs two frames
 FORMAT = "planer-flat-1"
