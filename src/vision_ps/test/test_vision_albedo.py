@@ -96,3 +96,25 @@ def test_ps_sfs_correlation_falls_as_albedo_spread_rises(sims, thesis):
     assert low > 0.85 and low - high > 0.1, pairs
     rho, _ = spearmanr([p[0] for p in pairs], [p[1] for p in pairs])
     assert rho < 0, pairs
+
+
+def test_calibrating_the_contrast_keeps_no_copy_of_the_field_until_a_collection():
+    """The solver's function sits in a reference cycle (scipy's brentq wraps it in a closure that refers to
+    itself): the model's frame-sized copies must not live on with it until the cyclic collector runs, or a
+    camera node that calibrates every new stretch of wood grows by hundreds of MB between collections."""
+    import gc
+    import tracemalloc
+    from vision_ps.albedo import calibrate_contrast
+    dark = np.random.default_rng(0).random((256, 4000)).astype(np.float32)      # 4 MB of darkness map
+    gc.collect()
+    gc.disable()
+    try:
+        tracemalloc.start()
+        before = tracemalloc.get_traced_memory()[0]
+        c = calibrate_contrast([dark[:, :2000], dark[:, 2000:]], 0.1, noise_rel=0.05, seed=1)
+        kept = tracemalloc.get_traced_memory()[0] - before
+        tracemalloc.stop()
+    finally:
+        gc.enable()
+    assert c > 0
+    assert kept < 0.1 * dark.nbytes, f"{kept / 1e6:.1f} MB kept after calibrate_contrast"

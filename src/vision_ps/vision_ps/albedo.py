@@ -244,6 +244,10 @@ class _SdModel:
                         if noise_rel else None for w in self.windows]
         self.d = np.concatenate(self.windows)
 
+    def release(self) -> None:
+        """Drop the frame-sized copies (the model lives on in the solver's function until collected)."""
+        self.windows, self.factors, self.d = [], [], np.zeros(0, np.float32)
+
     def __call__(self, contrast: float) -> float:
         out = []
         for w, f in zip(self.windows, self.factors):
@@ -278,7 +282,13 @@ def calibrate_contrast(dark, target_sd: float, noise_rel: float = 0.0, seed: int
                           f"{sds[best]:.4f} (expected a smaller value or another texture)")
     below = np.flatnonzero(sds[:best + 1] < target_sd)
     lo = grid[below[-1]]
-    return float(brentq(lambda c: model(c) - target_sd, lo, grid[best], xtol=1e-7))
+    try:
+        return float(brentq(lambda c: model(c) - target_sd, lo, grid[best], xtol=1e-7))
+    finally:
+        # scipy's brentq wraps the function in a closure that refers to itself: the lambda, and with it the
+        # model's copies of the field, would live until the cyclic collector ran (a long-running camera
+        # node calibrates every new stretch of wood: its memory grew by hundreds of MB between collections)
+        model.release()
 
 
 def _frame_windows(dark: np.ndarray, shape, max_pixels: int = 2_500_000):
