@@ -11,3 +11,4 @@ bool saturated                   # true if the controller clamped its demand to 
 string commander                 # [-] fully qualified name of the sending node; the driver obeys one commander
 float64[] horizon_voltage_b_v     # [V] actuator B for samples sample_index+1 .. sample_index+H (empty = none)
 float64[] horizon_voltage_d_v     # [V] actuator D, the same samples (same length as horizon_voltage_b_v)
+float64 speed_rpm                # [rpm] the spindle speed the command and its horizon were computed for; 0 = unknown

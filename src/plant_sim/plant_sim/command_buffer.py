@@ -124,17 +124,19 @@ class CommandBuffer:
         self._last_source = ZERO          # no trip before the first command
 
     def offer(self, index: int, voltage_b_v: float, voltage_d_v: float, horizon_b_v=(), horizon_d_v=(),
-              speed_rpm: float = 0.0) -> bool:
-        """A command answering sample ``index``, computed for ``speed_rpm`` (0 = unknown: the caller passes
-        the speed of the answered sample instead); kept if newer than the one held (returns whether).
-        A refused command or horizon still replaces the older one (module docstring)."""
+              speed_rpm: float = 0.0, answered_speed_rpm: float = 0.0) -> bool:
+        """A command answering sample ``index``, computed for ``speed_rpm`` (0 = unknown: then the speed
+        ``answered_speed_rpm`` the answered sample reported; both unknown: no speed rule for it); kept if
+        newer than the one held (returns whether). A refused command or horizon still replaces the older
+        one (module docstring)."""
         if index <= self.index:
             return False
         self.index = int(index)
         self._hold_from = self.index
         self._hb = self._hd = np.zeros(0)
         self._predicting = False
-        self._speed_rpm = float(speed_rpm) if math.isfinite(speed_rpm) and speed_rpm > 0 else 0.0
+        speed = speed_rpm if math.isfinite(speed_rpm) and speed_rpm > 0 else answered_speed_rpm
+        self._speed_rpm = float(speed) if math.isfinite(speed) and speed > 0 else 0.0
         if not (math.isfinite(voltage_b_v) and math.isfinite(voltage_d_v)):
             self._v = None
             self._hold_from = self.index - 1
@@ -158,20 +160,18 @@ class CommandBuffer:
         self._predicting = n > 0
         return True
 
-    def voltages_for(self, n: int, speed_rpm: float | None = None, probe_um: float | None = None,
-                     answered_speed_rpm: float = 0.0) -> tuple:
+    def voltages_for(self, n: int, speed_rpm: float | None = None, probe_um: float | None = None) -> tuple:
         """(V_B, V_D, source, command index) to apply over period n -> n+1; counts the source.
 
         ``speed_rpm``, ``probe_um``: the speed and the largest probe magnitude the driver measured at
         sample n (None: not measured, the rule is not checked; NaN: measured but invalid, predictions
-        end); ``answered_speed_rpm``: the speed reported in the sample the newest command answers,
-        used when the command did not say its own speed."""
+        end)."""
         m = self.index
         if self._predicting and 0 <= m < n:
             if n - m > self._hb.size:
                 self._predicting, self._hold_from = False, _NEVER    # used up: 0 V, as the driver watchdog
             else:
-                self._check_envelope(n, speed_rpm, probe_um, answered_speed_rpm)
+                self._check_envelope(n, speed_rpm, probe_um)
         if m == n and self._v is not None:
             vb, vd = self._v
             src = FRESH
@@ -191,11 +191,11 @@ class CommandBuffer:
         self.applied = (vb, vd)
         return vb, vd, src, m
 
-    def _check_envelope(self, n: int, speed_rpm, probe_um, answered_speed_rpm: float) -> None:
+    def _check_envelope(self, n: int, speed_rpm, probe_um) -> None:
         """End the predictions of the newest command when the measured speed or a probe leaves the envelope."""
         reason = None
         if speed_rpm is not None and self.speed_tol is not None:
-            ref = self._speed_rpm or (answered_speed_rpm if answered_speed_rpm > 0 else 0.0)
+            ref = self._speed_rpm
             if ref > 0 and not abs(speed_rpm - ref) <= self.speed_tol * ref:     # NaN: ends too
                 reason = "predictions_ended_speed"
         if reason is None and probe_um is not None and self.probe_limit_um is not None \

@@ -83,7 +83,8 @@ from planer_tools.managed_node import ManagedCallbacks
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
 
-from .command_buffer import FRESH, SOURCES, CommandBuffer
+from .command_buffer import (FRESH, MAX_HORIZON_PERIODS, MAX_SPEED_DEVIATION_PCT, PROBE_LIMIT_UM,
+                             SOURCES, CommandBuffer)
 from .commander import CommanderLock
 from .feed_table import FeedTableConfig
 from .imbalance import ImbalanceMass
@@ -214,8 +215,11 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         self._t0 = None                 # real time: wall time at which sample 0 was due
         self._pace_start = None         # (wall, simulated) time when pacing began
         self._publish_wall = np.zeros(1024)
+        self._sample_rpm = np.zeros(1024)   # the speed each recent sample reported (a command's fallback speed)
         self._latency_hist = np.zeros(LATENCY_BINS + 1, dtype=np.int64)
         self._intrusion_s = -math.inf     # wall time of the latest refused command
+        self._refusal_s = self._refusal_reported_s = -math.inf   # latest non-finite command / horizon refused
+        self._refusals_logged = 0
         self._intruders_reported = set()
         self._last_publish_wall = 0.0
         self._watchdog_wall = math.inf      # lock-step: wall time of the latest timeout check
@@ -258,7 +262,9 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         self.machining = MachiningParameters(knife_count=len(p["knife_radii_mm"]),
                                              knife_radii_mm=list(p["knife_radii_mm"]),
                                              spindle_speed_rpm=p["rpm"], feed_speed_mm_s=p["feed_speed_mm_s"])
-        self.buffer = CommandBuffer(150.0, p["slew_limit_v_per_s"] * self.period_s, p["command_timeout_periods"])
+        self.buffer = CommandBuffer(150.0, p["slew_limit_v_per_s"] * self.period_s, p["command_timeout_periods"],
+                                    p["max_horizon_periods"], p["max_prediction_speed_deviation_pct"],
+                                    p["probe_limit_um"])
         self.lock = CommanderLock(p["commander"])   # the one sender whose commands are applied
         self._reset_counters()
         self.finished = False
@@ -352,6 +358,15 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                            "'' = lock onto the sender of the first valid command"),
             "command_timeout_periods": d("command_timeout_periods", 5,
                                          "periods without a command before the actuators go to 0 V"),
+            "max_horizon_periods": d("max_horizon_periods", MAX_HORIZON_PERIODS,
+                                     "predicted periods per command at most: a longer horizon is cut there "
+                                     "(0 = predictions never applied)", int_range=(0, 1_000_000)),
+            "max_prediction_speed_deviation_pct": d(
+                "max_prediction_speed_deviation_pct", MAX_SPEED_DEVIATION_PCT,
+                "predictions end when the measured speed leaves the command's speed_rpm by more [%]",
+                float_range=(0.01, 100.0)),
+            "probe_limit_um": d("probe_limit_um", PROBE_LIMIT_UM, "predictions end when a probe reading's "
+                                "magnitude passes this [um]", float_range=(0.1, 10_000.0)),
             "max_samples": d("max_samples", 0, "stop after this many samples (0 = run until shut down)"),
             "feed_every_samples": d("feed_every_samples", 10, "publish FeedSample every N samples"),
             "publish_clock": d("publish_clock", True, "publish the plant time on /clock (for nodes with "
@@ -461,6 +476,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                 stamp=stamp, sample_index=n, position_counts=r.feed_position_count,
                 position_mm=r.feed_position_mm, speed_mm_s=r.feed_speed_mm_s,
                 mm_per_count=self.machine.config.feed.mm_per_count))
+        self._sample_rpm[n % self._sample_rpm.size] = r.rpm
         self.samples_published += 1
         self.late_samples += late
         self.answered = False
@@ -471,7 +487,11 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         steps; record the truth log and the cut surface."""
         n = self.sample_index
         if self._armed:
-            vb, vd, src, m = self.buffer.voltages_for(n)
+            r0 = self.machine.last_reading        # sample n: what the envelope checks predictions against
+            probe = max(abs(r0.eddy_a_um), abs(r0.eddy_b_um))
+            if self._probe_rows is not None:
+                probe = max(probe, float(np.abs(self._probe_rows).max()))
+            vb, vd, src, m = self.buffer.voltages_for(n, r0.rpm, probe)
             if src != FRESH and self.samples_published:
                 self.missed += 1
         else:
@@ -549,7 +569,17 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                     self._publish_sample()
             return
         # The plant core clamps NaN / beyond +-150 V and counts them (never integrated).
-        self.buffer.offer(k, msg.voltage_b_v, msg.voltage_d_v, msg.horizon_voltage_b_v, msg.horizon_voltage_d_v)
+        refused = self.buffer.envelope["horizons_refused"] + self.buffer.envelope["commands_refused"]
+        self.buffer.offer(k, msg.voltage_b_v, msg.voltage_d_v, msg.horizon_voltage_b_v, msg.horizon_voltage_d_v,
+                          msg.speed_rpm, self._sample_rpm[k % self._sample_rpm.size])
+        if self.buffer.envelope["horizons_refused"] + self.buffer.envelope["commands_refused"] != refused:
+            self._refusal_s = time.monotonic()
+            if self._refusals_logged < 10:
+                self._refusals_logged += 1
+                self.get_logger().warning(f"from {msg.commander}: {self.buffer.last_refusal}")
+            if time.monotonic() - self._refusal_reported_s > DIAGNOSTICS_PERIOD_S:
+                self._refusal_reported_s = time.monotonic()
+                self._publish_diagnostics(advance=False)   # at once (at most once a report period)
         if k < self.sample_index:
             self.late_commands += 1    # its period has closed; its horizon still covers the next ones
             return
@@ -694,6 +724,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
     def deadline_counters(self) -> dict:
         """What each period got and how the clock was kept (the ``deadline`` of the real-time scenarios)."""
         return {"mode": self.mode, "samples": self.samples_published, **self.buffer.counters(),
+                **self.buffer.envelope_counters(),
                 "late": self.late_samples, "skipped": self.skipped_samples, "stale_commands": self.stale_commands,
                 "late_commands": self.late_commands, "missed": self.missed,
                 "latency_p50_us": self.latency_percentile_us(50), "latency_p99_us": self.latency_percentile_us(99)}
@@ -703,11 +734,12 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         c = self.deadline_counters()
         return {"samples_published": self.samples_published, "missed": self.missed,
                 "stale_commands": self.stale_commands, "clamped_commands": r.clamped_count,
-                "nonfinite_commands": r.nonfinite_count, "profiles_published": self.profiles_published,
+                "nonfinite_commands": r.nonfinite_count + self.buffer.envelope["commands_refused"],
+                "profiles_published": self.profiles_published,
                 "safe_stops": self.buffer.watchdog_trips, "commander": self.lock.locked or "none",
                 "refused_commands": self.lock.refused_total, "commander_handovers": self.lock.handovers,
                 **{k: c[k] for k in (*SOURCES, "driver_watchdog_trips", "late", "skipped", "late_commands",
-                                     "latency_p50_us", "latency_p99_us")}}
+                                     "latency_p50_us", "latency_p99_us")}, **self.buffer.envelope_counters()}
 
     def _publish_diagnostics(self, advance: bool = True):
         """The driver's status on /diagnostics; ``advance``: the 1 Hz report, which starts a new rate window."""
@@ -737,9 +769,12 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
             return
         # a missed deadline the horizon covered costs nothing: only held/zero periods and skips warn
         unsafe = c["held"] + c["driver_watchdog_trips"] + c["skipped"]
-        bad = c["clamped_commands"] + c["nonfinite_commands"]
+        bad = c["clamped_commands"] + c["nonfinite_commands"] + c["horizons_refused"]
         level = diag.worst(diag.WARN if bad or unsafe else diag.OK,
                            diag.rate_level(rate_hz, expected_hz, judged))
+        if now - self._refusal_s < INTRUSION_HOLD_S:
+            message = (f"refused from {c['commander']}: {self.buffer.last_refusal} ({c['horizons_refused']} horizons, "
+                       f"{c['commands_refused']} commands refused); " + message)
         if level == diag.WARN and (problem := judged and diag.rate_problem(rate_hz, expected_hz)):
             message = f"{problem}; " + message
         if now - self._intrusion_s < INTRUSION_HOLD_S:

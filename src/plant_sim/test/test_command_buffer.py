@@ -147,10 +147,13 @@ def test_predictions_end_when_the_measured_speed_leaves_the_commands_speed():
 
 def test_without_the_commands_speed_the_speed_of_the_answered_sample_is_the_reference():
     b = _buffer(max_speed_deviation_pct=0.5)
-    b.offer(0, -10.0, 10.0, [-10.0] * 100, [10.0] * 100)          # speed_rpm 0 = unknown
-    b.voltages_for(0, 3000.0, answered_speed_rpm=3000.0)
-    assert b.voltages_for(1, 3010.0, answered_speed_rpm=3000.0)[2] == PREDICTED
-    assert b.voltages_for(2, 3030.0, answered_speed_rpm=3000.0)[2] == HELD
+    b.offer(0, -10.0, 10.0, [-10.0] * 100, [10.0] * 100, 0.0, 3000.0)     # speed_rpm 0 = unknown
+    b.voltages_for(0, 3000.0)
+    assert b.voltages_for(1, 3010.0)[2] == PREDICTED
+    assert b.voltages_for(2, 3030.0)[2] == HELD
+    b = _buffer()
+    b.offer(0, -10.0, 10.0, [-10.0] * 100, [10.0] * 100)                  # no speed at all: no speed rule
+    assert [b.voltages_for(n, 2000.0 + n)[2] for n in range(3)] == [FRESH, PREDICTED, PREDICTED]
     b = _buffer()
     b.offer(0, -10.0, 10.0, [-10.0] * 100, [10.0] * 100, speed_rpm=3000.0)
     b.voltages_for(0)

@@ -25,11 +25,13 @@ docs/controller/safety.md.
 
 Real time (docs/controller/horizon.md): each command carries the next ``horizon_samples``
 voltages predicted as if no measurement arrived (``Command.horizon_u_v``; the sweep itself while
-identifying, 0 V in the modes without control), so a driver whose next command is late applies
-the prediction.  The voltage the driver reports it applied (``Sample.applied_u_v``) replaces the
-one meant in the estimator, the online estimates and the sweep record.  ``update(s,
-answer=False)`` is the catch-up path: the same estimator update, no horizon.  A watchdog call that
-comes late (this process was not running) restarts the input's window instead of tripping.
+identifying, 0 V in the modes without control) and the speed they were computed for
+(``Command.speed_rpm``), so a driver whose next command is late applies the prediction.  A
+non-finite horizon is never sent: it is an internal error, 0 V and a latched fault.  The voltage
+the driver reports it applied (``Sample.applied_u_v``) replaces the one meant in the estimator,
+the online estimates and the sweep record.  ``update(s, answer=False)`` is the catch-up path: the
+same estimator update, no horizon.  A watchdog call that comes late (this process was not
+running) restarts the input's window instead of tripping.
 """
 from __future__ import annotations
 
@@ -443,7 +445,9 @@ class SpindleController:
         self._last_source = None
         out = self._sample(sample, k)
         horizon = self._horizon() if answer and self._zero_horizon.size else None
-        return Command(index, *out, horizon)
+        if horizon is not None and not np.isfinite(horizon.sum()):      # never a non-finite value out
+            out, horizon = self._fault("internal error: non-finite horizon", rearmable=False), zeros
+        return Command(index, *out, horizon, self._rpm)
 
     def _take_applied(self, applied_v: float) -> None:
         """The driver's report of the voltage applied over the period that closed (the answer to the
@@ -464,6 +468,8 @@ class SpindleController:
         if self._last_source == "law":
             u = self.law.predict()
             if u is not None:
+                if not np.isfinite(u.sum()):
+                    return u                             # checked by the caller, never clamped into range
                 np.minimum(u, lim, out=u)                # np.clip costs 3x as much on 50 values
                 return np.maximum(u, -lim, out=u)
         elif self._last_source == "sweep":

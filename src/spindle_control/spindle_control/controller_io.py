@@ -54,7 +54,8 @@ class Command:
     """The answer to one sample: push-pull voltages (V_B = -V_D) and whether a limit acted.
 
     ``horizon_u_v``: u = V_D = -V_B for samples sample_index + 1 .. + H if no newer command
-    arrives (the command horizon, ``horizon.py``); None = no horizon.
+    arrives (the command horizon, ``horizon.py``); None = no horizon.  ``speed_rpm``: the spindle
+    speed the command and its horizon were computed for (0 = unknown; ActuatorCommand.speed_rpm).
     """
 
     sample_index: int
@@ -62,6 +63,7 @@ class Command:
     voltage_d_v: float
     saturated: bool
     horizon_u_v: np.ndarray | None = None
+    speed_rpm: float = 0.0
 
 
 @dataclass(frozen=True)

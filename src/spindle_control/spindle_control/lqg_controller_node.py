@@ -288,7 +288,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             horizon.append(v)
         msg = ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=-u, voltage_d_v=u,
                               saturated=False, commander=self.name, horizon_voltage_d_v=horizon,
-                              horizon_voltage_b_v=[-h for h in horizon])
+                              horizon_voltage_b_v=[-h for h in horizon], speed_rpm=s.spindle_speed_rpm)
         self.cmd_pub.publish(msg)
         self.commands += 1
 
@@ -349,7 +349,8 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
                                 0.5 * (s.applied_voltage_d_v - s.applied_voltage_b_v), sub_a, sub_b), answer)
         if answer:
             msg = ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=cmd.voltage_b_v,
-                                  voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated, commander=self.name)
+                                  voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated, commander=self.name,
+                                  speed_rpm=cmd.speed_rpm)
             if cmd.horizon_u_v is not None:           # array.array: taken as is, not checked value by value
                 u = cmd.horizon_u_v
                 msg.horizon_voltage_d_v = array.array("d", u.tobytes())

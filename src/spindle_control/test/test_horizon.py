@@ -208,3 +208,19 @@ def test_a_late_watchdog_call_restarts_the_window_instead_of_tripping():
     tripped = [ctl.watchdog(0.631 + 1e-3 * j) for j in range(1, 8)]
     assert tripped == [False] * 5 + [True] * 2
     assert ctl.status().watchdog_trips == 1
+
+
+def test_every_command_says_the_speed_it_was_computed_for():
+    ctl = _tracking_controller()
+    cmd = ctl.update(next(_samples(3000.0, 1, start=600)))
+    assert cmd.speed_rpm == 3000.0 and cmd.horizon_u_v is not None
+
+
+def test_a_non_finite_prediction_is_never_sent(monkeypatch):
+    ctl = _tracking_controller()
+    broken = lambda: np.full(ctl.config.horizon_samples, np.inf)  # noqa: E731
+    monkeypatch.setattr(ctl.law, "predict", broken)
+    cmd = ctl.update(next(_samples(3000.0, 1, start=600)))
+    assert np.isfinite(cmd.horizon_u_v).all() and not cmd.horizon_u_v.any()
+    assert (cmd.voltage_b_v, cmd.voltage_d_v) == (0.0, 0.0)
+    assert ctl.mode is Mode.FAULT and "non-finite horizon" in ctl.status().fault_reason
