@@ -41,6 +41,11 @@ from .reference import ReferenceProfile
 __all__ = ["ControlLaw"]
 
 TWO_PI = 2.0 * math.pi
+# A period whose applied voltage departs from the law's by more than this was not this law's (held or
+# 0 V by the driver, a refused command): its predictions stay within 0.44 V of the fresh answer 200
+# samples ahead (docs/controller/horizon.md).  The learning then waits a revolution after the last such
+# period: its error was caused by voltages it did not choose, and learning from it winds it up.
+APPLIED_DEPARTURE_V = 1.0
 
 
 class ControlLaw:
@@ -76,6 +81,7 @@ class ControlLaw:
         self._theta = float("nan")       # the last step's angle, learning state and reference (for predict)
         self._learning_on = False
         self._profile: ReferenceProfile | None = None
+        self._learn_hold = 0             # samples the learning still waits (voltages it did not choose)
 
     # ------------------------------------------------------------------ design
     def install(self, gains: LqgGains, inter_sample: InterSampleModel | None) -> None:
@@ -182,6 +188,7 @@ class ControlLaw:
             self.comp.reset()
         if self.learning is not None:
             self.learning.reset()
+        self._learn_hold = 0
         self._x_ol[:] = 0.0
 
     # ------------------------------------------------------------------ the sample
@@ -228,7 +235,9 @@ class ControlLaw:
         else:
             alias = 0.0
         if y == y:
-            if learning and not sat:
+            if self._learn_hold:
+                self._learn_hold -= 1
+            elif learning and not sat:
                 if y_sub is not None and self.inter_sample is not None and y_sub.size >= 2:
                     self._learn_within_period(y_sub, theta, sp.omega_rad_s)
                 else:
@@ -266,6 +275,8 @@ class ControlLaw:
         u (compensator, open-loop model, alias history) take the voltage actually applied."""
         self.comp.correct_applied(delta_v)
         self._x_ol += self._b_ol * delta_v
+        if abs(delta_v) > APPLIED_DEPARTURE_V and self.speed is not None:
+            self._learn_hold = int(math.ceil(TWO_PI / (self.speed.omega_rad_s * self._ts)))
         if self._alias_rev.size:
             nt, p = self._alias_rev.size, self._u_pos
             self._u_hist[p] += delta_v

@@ -1,6 +1,7 @@
 """The command horizon against a step-by-step simulation of the compensator without measurements,
 and the controller's use of the voltages the driver reports it applied."""
 import copy
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -224,3 +225,22 @@ def test_a_non_finite_prediction_is_never_sent(monkeypatch):
     assert np.isfinite(cmd.horizon_u_v).all() and not cmd.horizon_u_v.any()
     assert (cmd.voltage_b_v, cmd.voltage_d_v) == (0.0, 0.0)
     assert ctl.mode is Mode.FAULT and "non-finite horizon" in ctl.status().fault_reason
+
+
+def test_the_learning_waits_a_revolution_after_voltages_it_did_not_choose():
+    ctl = _tracking_controller()
+    lr = ctl.law.learning
+    samples = _samples(3000.0, 60, start=600)
+    s = next(samples)
+    ctl.update(replace(s, applied_u_v=ctl._last_u + 30.0))       # the driver held or zeroed: 30 V off
+    frozen = (lr.a.copy(), lr.b.copy())
+    for _ in range(19):                                          # 20 samples a revolution at 3000 rpm
+        ctl.update(replace(next(samples), applied_u_v=ctl._last_u))
+        np.testing.assert_array_equal(lr.a, frozen[0])
+    for _ in range(3):
+        ctl.update(replace(next(samples), applied_u_v=ctl._last_u))
+    assert not np.array_equal(lr.a, frozen[0])                    # learning again
+    ctl.law.correct_applied(0.3)                                  # a prediction's size: no wait
+    assert ctl.law._learn_hold == 0
+    ctl.law.correct_applied(-1.5)
+    assert ctl.law._learn_hold == 20
