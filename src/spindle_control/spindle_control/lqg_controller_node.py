@@ -65,6 +65,8 @@ from planer_tools.node_main import run_node
 from planer_tools.graph import fully_qualified, publisher_names
 from planer_tools.ros_params import declare
 
+from .applied_reports import FIELDS as APPLIED_FIELDS
+from .applied_reports import AppliedReportMonitor
 from .controller import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, Mode, Sample, SpindleController
 from .plant_model import IdentificationError
 from .sweep import SweepConfig
@@ -136,6 +138,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.create_timer(GRAPH_POLL_S, self._poll_graph)
         self._last_stamp = None
+        self._applied, self._answered = AppliedReportMonitor(), (None, None)   # reset at configure
         self._service_node = rclpy.create_node("lqg_controller_identify", context=self.context,
                                                start_parameter_services=False)
         self._service_node.create_service(Identify, contract.IDENTIFY_SERVICE, self._on_identify)
@@ -228,6 +231,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         self._period_s = cfg["control_period_s"]
         self._wall_watchdog = watchdog_clock != "none"   # 'plant': on until the plant says lockstep
         self.knowledge = knowledge
+        self._applied, self._answered = AppliedReportMonitor(), (None, None)
         with self._live_lock:
             self._live_limits, self._live_change = {}, None
         self.controller = controller
@@ -344,9 +348,14 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         if s.commander and s.commander != self.name:
             ctl.hold_fault(f"not in charge: the driver obeys {s.commander}")
         sub_a, sub_b = (s.eddy_a_sub_um, s.eddy_b_sub_um) if len(s.eddy_a_sub_um) else (None, None)
+        applied = 0.5 * (s.applied_voltage_d_v - s.applied_voltage_b_v)
+        trusted = self._applied.trusted
+        if self._applied.judge(s.sample_index, s.applied_command_index, s.applied_source, applied,
+                               *self._answered) != trusted:
+            self._applied_reports_changed()
         cmd = ctl.update(Sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
-                                s.spindle_speed_rpm, self._clock_s(),
-                                0.5 * (s.applied_voltage_d_v - s.applied_voltage_b_v), sub_a, sub_b), answer)
+                                s.spindle_speed_rpm, self._clock_s(), applied if self._applied.trusted else None,
+                                sub_a, sub_b), answer)
         if answer:
             msg = ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=cmd.voltage_b_v,
                                   voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated, commander=self.name,
@@ -357,6 +366,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
                 msg.horizon_voltage_b_v = array.array("d", np.negative(u).tobytes())
             self.cmd_pub.publish(msg)
             self.commands += 1
+            self._answered = (s.sample_index, cmd.voltage_d_v)
         self._last_stamp = s.stamp
         self._last_sample_s = time.monotonic()
         self._report_fault_at_once()
@@ -364,6 +374,19 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             self._finish_identification(s.spindle_speed_rpm)
         elif self._sweeping and ctl.mode is not Mode.IDENTIFYING:
             self._sweep_ended()
+
+    def _applied_reports_changed(self):
+        """The driver's applied-voltage reports stopped (or started again) following the answered samples."""
+        if self._applied.trusted:
+            self.get_logger().info("the driver reports the applied voltages again: the estimator and the "
+                                   "identification take them")
+        else:
+            self.get_logger().error(f"{self._applied_problem()}; using the commanded voltages")
+        self._publish_diagnostics(advance=False)
+
+    def _applied_problem(self) -> str:
+        return (f"the driver does not report the applied voltages ({', '.join(APPLIED_FIELDS)} do not follow the "
+                f"answered samples: {self._applied.problem})")
 
     def _clock_s(self) -> float:
         return time.monotonic()
@@ -702,6 +725,8 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             expected_rate_hz=1.0 / self._period_s, rate_checked=self._wall_watchdog,
             saturations=st.saturation_count - sat0, dropouts=st.dropouts - drop0, rivals=tuple(self.rivals))
         level, message = diag.controller_level(window)
+        if not self._applied.trusted:
+            level, message = diag.ERROR, f"{self._applied_problem()}: using the commanded voltages; " + message
         values = diag.key_values({
             "mode": str(st.mode), "fault_reason": st.fault_reason or "none",
             "last_fault_reason": st.last_fault_reason or "none",
@@ -720,6 +745,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             "rms_tracking_error_um": st.rms_tracking_error_um, "index_seen": st.index_seen, "rpm": st.rpm,
             "commands": self.commands, "caught_up": self.caught_up,
             "rival_commanders": tuple(self.rivals), "driver_commander": self.driver_commander or "none",
+            "applied_reports": "followed" if self._applied.trusted else "not followed: commanded voltages used",
         })
         status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, hardware_id=HARDWARE_ID,
                                   message=message, values=[KeyValue(key=k, value=v) for k, v in values])
