@@ -38,6 +38,7 @@ from planer_msgs.msg import (ControllerStatus, DefectDiagnosis, RunoutReference,
 from planer_tools import contract
 from planer_tools import diagnostics as diag
 from planer_tools.diagnostic_reporter import DiagnosticReporter
+from planer_tools.graph import first_source_subscription
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
 
@@ -129,7 +130,7 @@ class DefectClassifierNode(Node):
             else contract.SURFACE_QUALITY
         self.create_subscription(SurfaceQuality, quality_topic, self._on_quality, contract.RESULTS)
         if probe_samples:
-            self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, SAMPLES_QOS)
+            first_source_subscription(self, SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, SAMPLES_QOS)
         self.create_subscription(SurfaceProfile, topic, self._on_profile, contract.RESULTS)
         self.create_timer(0.05, self._flush_pending)
 

@@ -127,6 +127,7 @@ class _Observer:
         from planer_msgs.msg import (ControllerStatus, DefectDiagnosis, FeedSample, RunoutReference, SpindleSample,
                                      SurfaceProfile, SurfaceQuality)
         from planer_tools import contract
+        from planer_tools.graph import first_source_subscription
         self.gt_quality, self.measured, self.gt_profiles, self.measured_profiles = [], [], [], []
         self.references, self.diagnoses, self.corrector = [], [], {}
         self.pipeline_status = None       # (level, message) of dps_pipeline's latest report
@@ -146,14 +147,15 @@ class _Observer:
         sub(SurfaceQuality, contract.SURFACE_QUALITY, self._on_quality, contract.RESULTS)
         sub(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self.gt_profiles.append, contract.GROUND_TRUTH_STREAM)
         sub(SurfaceProfile, contract.MEASURED_PROFILE, self._on_measured_profile, contract.RESULTS)
-        sub(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
+        first = lambda t, topic, cb, qos: first_source_subscription(node, t, topic, cb, qos)[0]  # noqa: E731
+        first(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
         self._node = node
         if light:
             from rclpy.qos import QoSProfile, ReliabilityPolicy
-            self._sample_sub = sub(SpindleSample, contract.SPINDLE_SAMPLE, self._count_sample,
-                                   QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+            self._sample_sub = first(SpindleSample, contract.SPINDLE_SAMPLE, self._count_sample,
+                                     QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
         else:
-            self._sample_sub = sub(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
+            self._sample_sub = first(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
         sub(ControllerStatus, contract.CONTROLLER_STATUS, self._on_status, contract.RESULTS)
         sub(RunoutReference, contract.RUNOUT_REFERENCE, self.references.append, contract.LATCHED)
         sub(DefectDiagnosis, contract.DEFECT_DIAGNOSIS, self.diagnoses.append, contract.RESULTS)

@@ -71,3 +71,57 @@ def tool_node(name: str):
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+class FirstSourceFilter:
+    """The ROS side of ``planer_tools.first_source`` for one subscription: each sample is taken or refused
+    by its stream; a refusal looks up the topic's publishers (at most once a second) and logs them at ERROR
+    when they change; ``problem`` is the text for the node's /diagnostics ('' = none)."""
+
+    COUNT_EVERY_S = 0.01         # how often the publisher count is looked up (only for a sample that does
+                                 # not continue the stream taken; cached in between)
+    REPORT_EVERY_S = 1.0
+
+    def __init__(self, node, topic: str, on_problem=None):
+        from .first_source import FirstSource     # noqa: PLC0415 (kept next to its only user)
+        self.node, self.topic, self.on_problem = node, topic, on_problem
+        self.source = FirstSource(topic)
+        self._count, self._counted_s, self._reported_s = 0, -1.0, -1.0
+
+    def accept(self, msg, info=None) -> bool:
+        now = time.monotonic()
+        seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
+        if self.source.continues(msg.sample_index, seq):
+            return self.source.take(msg.sample_index, seq, now, 1)
+        if now - self._counted_s > self.COUNT_EVERY_S:
+            self._count, self._counted_s = self.node.count_publishers(self.topic), now
+        if self.source.take(msg.sample_index, seq, now, self._count):
+            return True
+        if now - self._reported_s > self.REPORT_EVERY_S:
+            self._reported_s = now
+            infos = self.node.get_publishers_info_by_topic(self.topic)
+            names = tuple(sorted(f"{fully_qualified(i.node_namespace, i.node_name)} "
+                                 f"[gid {bytes(i.endpoint_gid[:8]).hex()}]" for i in infos))
+            if names != self.source.publishers:
+                self.source.publishers = names
+                self.node.get_logger().error(self.source.problem)
+                if self.on_problem is not None:
+                    self.on_problem()
+        return False
+
+    @property
+    def problem(self) -> str:
+        return self.source.problem
+
+
+def first_source_subscription(node, msg_type, topic: str, callback, qos, on_problem=None):
+    """A subscription whose ``callback(msg)`` gets only the samples of the stream taken first
+    (``FirstSourceFilter``); returns (subscription, filter).  Messages taken from the subscription's handle
+    (``take_message``: message and info) go through ``filter.accept(msg, info)``, which also uses the
+    publisher's sequence number."""
+    f = FirstSourceFilter(node, topic, on_problem)
+
+    def take(msg):        # no message-info argument: rclpy 7.1's EventsExecutor raises SystemError on one
+        if f.accept(msg):
+            callback(msg)
+    return node.create_subscription(msg_type, topic, take, qos), f

@@ -14,7 +14,7 @@ from types import SimpleNamespace
 from planer_msgs.msg import SpindleSample
 from planer_tools import contract
 from planer_tools.cli import OneLineArgumentParser, fail, finite_seconds_problem, output_path_problem
-from planer_tools.graph import tool_node
+from planer_tools.graph import first_source_subscription, tool_node
 
 from .replay import write_log
 
@@ -51,8 +51,8 @@ def main(argv=None) -> int:
                                     eddy_a_um=s.eddy_a_um, eddy_b_um=s.eddy_b_um, rpm=s.spindle_speed_rpm))
 
     with tool_node("planer_record_csv") as (node, executor):
-        node.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, on_sample,
-                                 contract.with_depth(contract.CONTROL_STREAM, 1000))
+        first_source_subscription(node, SpindleSample, contract.SPINDLE_SAMPLE, on_sample,
+                                  contract.with_depth(contract.CONTROL_STREAM, 1000))
         waited = 0.0
         while len(rows) < args.count:
             before = len(rows)

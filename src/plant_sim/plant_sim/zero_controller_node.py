@@ -15,6 +15,7 @@ from planer_msgs.msg import ActuatorCommand, SpindleSample
 from planer_tools import contract
 from planer_tools import diagnostics as diag
 from planer_tools.diagnostic_reporter import DiagnosticReporter
+from planer_tools.graph import first_source_subscription
 from planer_tools.node_main import run_node
 
 
@@ -25,7 +26,8 @@ class ZeroControllerNode(Node):
         self._window = (time.monotonic(), 0, 0)     # start of the report window: received, answered then
         self._name = self.get_fully_qualified_name()
         self.pub = self.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
-        self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM)
+        first_source_subscription(self, SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample,
+                                  contract.CONTROL_STREAM)
         self.diagnostics = DiagnosticReporter(self, "answers", "none: 0 V", self._judge)
 
     def _judge(self, advance: bool):

@@ -62,7 +62,7 @@ from planer_tools import contract
 from planer_tools import diagnostics as diag
 from planer_tools.managed_node import ManagedCallbacks
 from planer_tools.node_main import run_node
-from planer_tools.graph import fully_qualified, publisher_names
+from planer_tools.graph import first_source_subscription, fully_qualified, publisher_names
 from planer_tools.ros_params import declare
 
 from .applied_reports import FIELDS as APPLIED_FIELDS
@@ -126,8 +126,9 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
 
         self.cmd_pub = self.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
         self.status_pub = self.create_publisher(ControllerStatus, contract.CONTROLLER_STATUS, contract.RESULTS)
-        self._sample_sub = self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample,
-                                                    contract.CONTROL_STREAM)
+        self._sample_sub, self._samples_from = first_source_subscription(      # one driver (first_source.py)
+            self, SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM,
+            on_problem=lambda: self._publish_diagnostics(advance=False))
         self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         self.create_timer(0.1, self._publish_status)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
@@ -325,7 +326,8 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
                 taken = sub.handle.take_message(sub.msg_type, sub.raw)
             if taken is None:
                 break
-            out.append(taken[0])
+            if self._samples_from.accept(*taken):
+                out.append(taken[0])
         return out
 
     def _process(self, s: SpindleSample, answer: bool):
@@ -727,6 +729,8 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         level, message = diag.controller_level(window)
         if not self._applied.trusted:
             level, message = diag.ERROR, f"{self._applied_problem()}: using the commanded voltages; " + message
+        if self._samples_from.problem:
+            level, message = diag.ERROR, f"{self._samples_from.problem}; " + message
         values = diag.key_values({
             "mode": str(st.mode), "fault_reason": st.fault_reason or "none",
             "last_fault_reason": st.last_fault_reason or "none",

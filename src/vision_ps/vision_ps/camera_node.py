@@ -49,6 +49,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from planer_msgs.msg import FeedSample, PhotometricFrame, SurfaceProfile
 from planer_tools import contract
 from planer_tools import diagnostics as diag
+from planer_tools.graph import first_source_subscription
 from planer_tools.managed_node import ManagedCallbacks
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
@@ -132,7 +133,7 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         self._diag_name = diag.status_name(self.get_name(), DIAGNOSTIC_TASK)
         self._diag_base = (time.monotonic(), 0)   # report window start: time, frames published
-        self.create_subscription(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
+        first_source_subscription(self, FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self._autostart()
 

@@ -31,6 +31,7 @@ from planer_msgs.msg import (FeedSample, MachiningParameters, PhotometricFrame, 
 from planer_tools import contract
 from planer_tools import diagnostics as diag
 from planer_tools.diagnostic_reporter import DiagnosticReporter
+from planer_tools.graph import first_source_subscription
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
 
@@ -79,8 +80,11 @@ class DpsPipelineNode(Node):
         self._diag_base = (time.monotonic(), 0, 0, 0, 0, 0.0)   # t, frames, lost, skipped, pairs, process_s
         self.diagnostics = DiagnosticReporter(self, DIAGNOSTIC_TASK, HARDWARE_ID, self._judge)
         self.create_subscription(PhotometricFrame, contract.PHOTOMETRIC_FRAME, self._on_frame, contract.SENSOR_FRAMES)
-        self.create_subscription(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
-        self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_spindle, contract.CONTROL_STREAM)
+        # one driver: a second one's samples are refused (planer_tools.first_source)
+        streams = ((FeedSample, contract.FEED_SAMPLE, self._on_feed),
+                   (SpindleSample, contract.SPINDLE_SAMPLE, self._on_spindle))
+        self._sources = [first_source_subscription(self, t, topic, cb, contract.CONTROL_STREAM)[1]
+                         for t, topic, cb in streams]
         self.create_subscription(SurfaceProfile, contract.GROUND_TRUTH_PROFILE, self._on_ground_truth,
                                  contract.LATCHED)
 
@@ -266,6 +270,8 @@ class DpsPipelineNode(Node):
             message += "; " + self.core.lights_warning
         if math.isfinite(self.albedo_sd):
             message += f"; albedo SD {self.albedo_sd:.4f}"
+        for problem in filter(None, (s.problem for s in self._sources)):
+            level, message = diag.ERROR, f"{problem}; " + message
         values = dict(c)
         values.update({"frames_lost": self.frames_lost, "window_s": w.window_s, "frames_in_window": w.frames,
                        "frames_lost_in_window": w.lost, "skipped_in_window": w.skipped, "pairs_in_window": w.pairs,

@@ -29,6 +29,7 @@ from planer_msgs.msg import ControllerStatus, FeedSample, RunoutReference, Spind
 from planer_tools import contract
 from planer_tools import diagnostics as diag
 from planer_tools.diagnostic_reporter import DiagnosticReporter
+from planer_tools.graph import first_source_subscription
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
 
@@ -90,8 +91,9 @@ class RunoutCorrectorNode(Node):
         self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         self.create_subscription(ControllerStatus, contract.CONTROLLER_STATUS, self._on_status, contract.RESULTS)
         self.create_subscription(SurfaceQuality, contract.SURFACE_QUALITY, self._on_quality, contract.RESULTS)
-        self.create_subscription(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
-        self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_spindle, contract.CONTROL_STREAM)
+        first_source_subscription(self, FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
+        first_source_subscription(self, SpindleSample, contract.SPINDLE_SAMPLE, self._on_spindle,
+                                  contract.CONTROL_STREAM)
 
     # --- inputs ---
     def _on_feed(self, msg: FeedSample):
