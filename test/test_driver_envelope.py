@@ -54,7 +54,7 @@ def test_an_infinite_horizon_entry_is_refused_and_only_the_finite_voltages_appli
     assert max(applied) <= 5.0 and applied[ANSWERED] == 5.0     # the commander's finite voltages, never more
     c = plant.counters()
     assert c["horizons_refused"] == ANSWERED and c["predicted"] == 0 and c["zero"] > 100
-    wait_for(lambda: any(s.level == s.WARN and "horizon_voltage_d_v[10] = inf" in s.message
+    wait_for(lambda: any(s.level == s.WARN and "horizon_voltage_b_v[10] = -inf" in s.message
                          for d in cmd.diagnostics for s in d.status if s.name.startswith("spindle_plant")),
              timeout_s=5, what="the refusal on /diagnostics at WARN")
 
