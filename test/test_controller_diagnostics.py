@@ -83,8 +83,10 @@ class DiagProbe(Node):
 
 
 def _sample(k, a=0.0, b=0.0):
+    # this publisher applies no command, and says so (the driver contract): 0 V from no command
     return SpindleSample(sample_index=k, period_s=1e-3, encoder_count=(k * 33) % 2000, index_seen=True,
-                         angle_rad=0.0, eddy_a_um=a, eddy_b_um=b, spindle_speed_rpm=1000.0)
+                         angle_rad=0.0, eddy_a_um=a, eddy_b_um=b, spindle_speed_rpm=1000.0,
+                         applied_source=SpindleSample.APPLIED_ZERO, applied_command_index=-1)
 
 
 def _values(status):

@@ -41,6 +41,7 @@ class AppliedReportMonitor:
         self.trusted = True
         self.changes = 0                   # times the verdict flipped (lost or back)
         self.problem = ""                  # why the latest judged report did not follow ('' = it did)
+        self.last_problem = ""             # the latest report that did not follow
         self._run = 0                      # judged samples in a row against the current verdict
 
     def judge(self, sample_index: int, applied_command_index: int, applied_source: int, applied_u_v: float,
@@ -62,6 +63,8 @@ class AppliedReportMonitor:
         elif applied_source in (PREDICTED, HELD) and m < 0:
             problem = f"applied_source {applied_source} at sample {k} names no command"
         self.problem = problem
+        if problem:
+            self.last_problem = problem
         if bool(problem) == self.trusted:  # a judgement against the current verdict
             self._run += 1
             if self._run >= self.window:
@@ -72,6 +75,14 @@ class AppliedReportMonitor:
             self._run = 0
         return self.trusted
 
+    @property
+    def report(self) -> str:
+        """The ERROR to report while the reports are not trusted ('' when they are)."""
+        if self.trusted:
+            return ""
+        return (f"the driver does not report the applied voltages ({', '.join(FIELDS)} do not follow the answered "
+                f"samples: {self.last_problem}): using the commanded voltages")
+
     def reset(self) -> None:
         """A new driver or a restarted stream: trusted until judged otherwise."""
-        self.trusted, self.problem, self._run = True, "", 0
+        self.trusted, self.problem, self.last_problem, self._run = True, "", "", 0

@@ -65,7 +65,6 @@ from planer_tools.node_main import run_node
 from planer_tools.graph import first_source_subscription, fully_qualified, publisher_names
 from planer_tools.ros_params import declare
 
-from .applied_reports import FIELDS as APPLIED_FIELDS
 from .applied_reports import AppliedReportMonitor
 from .controller import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, Mode, Sample, SpindleController
 from .plant_model import IdentificationError
@@ -139,7 +138,6 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.create_timer(GRAPH_POLL_S, self._poll_graph)
         self._last_stamp = None
-        self._applied, self._answered = AppliedReportMonitor(), (None, None)   # reset at configure
         self._service_node = rclpy.create_node("lqg_controller_identify", context=self.context,
                                                start_parameter_services=False)
         self._service_node.create_service(Identify, contract.IDENTIFY_SERVICE, self._on_identify)
@@ -232,7 +230,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         self._period_s = cfg["control_period_s"]
         self._wall_watchdog = watchdog_clock != "none"   # 'plant': on until the plant says lockstep
         self.knowledge = knowledge
-        self._applied, self._answered = AppliedReportMonitor(), (None, None)
+        self._applied, self._answered = AppliedReportMonitor(), (None, None)   # the driver's applied reports
         with self._live_lock:
             self._live_limits, self._live_change = {}, None
         self.controller = controller
@@ -379,16 +377,11 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
 
     def _applied_reports_changed(self):
         """The driver's applied-voltage reports stopped (or started again) following the answered samples."""
-        if self._applied.trusted:
-            self.get_logger().info("the driver reports the applied voltages again: the estimator and the "
-                                   "identification take them")
+        if self._applied.report:
+            self.get_logger().error(self._applied.report)
         else:
-            self.get_logger().error(f"{self._applied_problem()}; using the commanded voltages")
+            self.get_logger().info("the driver reports the applied voltages again: the estimator takes them")
         self._publish_diagnostics(advance=False)
-
-    def _applied_problem(self) -> str:
-        return (f"the driver does not report the applied voltages ({', '.join(APPLIED_FIELDS)} do not follow the "
-                f"answered samples: {self._applied.problem})")
 
     def _clock_s(self) -> float:
         return time.monotonic()
@@ -727,10 +720,8 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             expected_rate_hz=1.0 / self._period_s, rate_checked=self._wall_watchdog,
             saturations=st.saturation_count - sat0, dropouts=st.dropouts - drop0, rivals=tuple(self.rivals))
         level, message = diag.controller_level(window)
-        if not self._applied.trusted:
-            level, message = diag.ERROR, f"{self._applied_problem()}: using the commanded voltages; " + message
-        if self._samples_from.problem:
-            level, message = diag.ERROR, f"{self._samples_from.problem}; " + message
+        for problem in filter(None, (self._applied.report, self._samples_from.problem)):
+            level, message = diag.ERROR, f"{problem}; " + message
         values = diag.key_values({
             "mode": str(st.mode), "fault_reason": st.fault_reason or "none",
             "last_fault_reason": st.last_fault_reason or "none",

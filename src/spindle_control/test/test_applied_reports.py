@@ -23,7 +23,7 @@ def test_fields_left_at_their_defaults_are_noticed_within_10_samples_and_reports
     mon = AppliedReportMonitor(window=10)
     verdicts = [mon.judge(k, 0, FRESH, 0.0, k - 1, 12.0) for k in range(1, 30)]
     assert verdicts.index(False) <= 10 and not verdicts[-1]
-    assert "applied" in mon.problem
+    assert "applied" in mon.problem and "applied_command_index" in mon.report and "commanded" in mon.report
     back = [_honest(mon, k) for k in range(30, 45)]
     assert back.index(True) == 9 and back[-1] and mon.changes == 2
 
