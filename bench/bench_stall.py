@@ -6,25 +6,15 @@ level, with the driver's envelope (``rules``) and without it (the rule before it
 The result names the commit, the date and the host's cores (docs/envelope.md shows a run).
 """
 import argparse
-import datetime
 import os
-import subprocess
 import sys
 import time
 
 from planer_bringup import scenarios
 from planer_bringup.stall_envelope import run_stall
+from planer_tools.provenance import provenance
 
 from benchlib import emit
-
-
-def _commit() -> str:
-    here = os.path.dirname(os.path.abspath(__file__))
-    try:
-        return subprocess.run(["git", "-C", here, "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def _numbers(text: str, kind, what: str) -> list:
@@ -51,10 +41,9 @@ def main(argv=None) -> int:
     model = scenarios.identify_on_machine("rig", 0)
     rows = [run_stall(rpm, model, rules, seed, a.stall_periods, a.step_pct)
             for rpm in speeds for seed in seeds for rules in (True, False)]
-    doc = {"command": "tools/with-env python bench/bench_stall.py " + " ".join(argv if argv is not None
-                                                                            else sys.argv[1:]),
-           "commit": _commit(), "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-           "host_cores": os.cpu_count(), "seconds": round(time.perf_counter() - start, 1), "runs": rows}
+    command = "tools/with-env python bench/bench_stall.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    doc = {"provenance": provenance(command.strip(), cwd=os.path.dirname(os.path.abspath(__file__))),
+           "seconds": round(time.perf_counter() - start, 1), "runs": rows}
     emit(doc, a.out)
     return 0
 
