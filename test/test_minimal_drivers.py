@@ -117,6 +117,7 @@ def _identify_and_track(driver, ctl, watcher, wait_for):
 
 def test_a_driver_without_mode_or_commander_closes_the_loop_with_every_default(ros_context, spin_nodes,
                                                                                wait_for):
+    """About 30 s: a whole Identify (the default 10 s sweep, lock-step over DDS) and 4 s of tracking."""
     driver = BareDriver(ros_context, report_applied=True, name_commander=False)
     ctl = LqgControllerNode(context=ros_context)
     watcher = Watcher(ros_context)
@@ -131,6 +132,7 @@ def test_a_driver_without_mode_or_commander_closes_the_loop_with_every_default(r
 
 def test_a_driver_that_does_not_report_applied_voltages_is_noticed_and_identify_still_works(ros_context, spin_nodes,
                                                                                           wait_for):
+    """About 35 s: a whole Identify (the default 10 s sweep, lock-step over DDS) and 5 s of tracking."""
     driver = BareDriver(ros_context, report_applied=False)
     ctl = LqgControllerNode(context=ros_context)
     watcher = Watcher(ros_context)
