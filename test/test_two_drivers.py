@@ -41,8 +41,9 @@ def test_a_second_driver_is_refused_and_reported_by_every_consumer(ros_context, 
     src = ctl._samples_from.source
     assert src.handovers == 0 and abs(src.index - first.sample_index) <= 2
     assert len(src.publishers) == 2 and all("/spindle_plant" in p for p in src.publishers)
-    for s in pipeline._sources:
-        wait_for(lambda s=s: len(s.source.publishers) == 2, timeout_s=5, what=f"dps_pipeline naming both ({s.topic})")
+    for s in [*pipeline._sources, *corrector._sources, camera._feed_from]:
+        wait_for(lambda s=s: len(s.source.publishers) == 2, timeout_s=5,
+                 what=f"{s.node.get_name()} naming both ({s.topic})")
         assert s.source.refused > 0 and s.source.handovers == 0, (s.topic, vars(s.source))
     wait_for(lambda: any(s.level == s.ERROR and s.name.startswith("lqg_controller") and "2 publishers on "
                          "/spindle/sample" in s.message for d in diagnostics for s in d.status),

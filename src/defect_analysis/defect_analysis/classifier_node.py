@@ -129,8 +129,10 @@ class DefectClassifierNode(Node):
         quality_topic = contract.GROUND_TRUTH_QUALITY if self.source == SurfaceProfile.SOURCE_GROUND_TRUTH \
             else contract.SURFACE_QUALITY
         self.create_subscription(SurfaceQuality, quality_topic, self._on_quality, contract.RESULTS)
+        self._sources = []
         if probe_samples:
-            first_source_subscription(self, SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, SAMPLES_QOS)
+            self._sources.append(first_source_subscription(self, SpindleSample, contract.SPINDLE_SAMPLE,
+                                                           self._on_sample, SAMPLES_QOS)[1])   # one driver
         self.create_subscription(SurfaceProfile, topic, self._on_profile, contract.RESULTS)
         self.create_timer(0.05, self._flush_pending)
 
@@ -291,6 +293,8 @@ class DefectClassifierNode(Node):
                                   duty=diag.duty([t for t, _ in recent], [b for _, b in recent]),
                                   model_problem=self.model_problem, last_skip=self.last_skip_reason)
         level, message = diag.classifier_level(w)
+        for problem in filter(None, (s.problem for s in self._sources)):
+            level, message = diag.ERROR, f"{problem}; " + message
         values = {"received": self.received, "diagnosed": self.diagnosed, "skipped": self.skipped,
                   "window_s": w.window_s, "received_in_window": w.received, "classified_in_window": w.classified,
                   "skipped_in_window": w.skipped, "classified_rate_hz": w.classified / w.window_s,

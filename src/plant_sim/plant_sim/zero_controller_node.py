@@ -26,8 +26,8 @@ class ZeroControllerNode(Node):
         self._window = (time.monotonic(), 0, 0)     # start of the report window: received, answered then
         self._name = self.get_fully_qualified_name()
         self.pub = self.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
-        first_source_subscription(self, SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample,
-                                  contract.CONTROL_STREAM)
+        self._source = first_source_subscription(self, SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample,
+                                                 contract.CONTROL_STREAM)[1]        # one driver
         self.diagnostics = DiagnosticReporter(self, "answers", "none: 0 V", self._judge)
 
     def _judge(self, advance: bool):
@@ -38,7 +38,8 @@ class ZeroControllerNode(Node):
         if advance:
             self._window = (now, self.received, self.answered)
         problem = diag.throughput_problem(answered, received, "samples answered")
-        return (diag.WARN if problem else diag.OK), (problem or "answering with 0 V"), {
+        level = diag.ERROR if self._source.problem else (diag.WARN if problem else diag.OK)
+        return level, "; ".join(filter(None, (self._source.problem, problem))) or "answering with 0 V", {
             "sample_rate_hz": received / window_s, "answer_rate_hz": answered / window_s,
             "answered": self.answered}
 

@@ -133,7 +133,8 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         self._diag_name = diag.status_name(self.get_name(), DIAGNOSTIC_TASK)
         self._diag_base = (time.monotonic(), 0)   # report window start: time, frames published
-        first_source_subscription(self, FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
+        self._feed_from = first_source_subscription(self, FeedSample, contract.FEED_SAMPLE, self._on_feed,
+                                                    contract.CONTROL_STREAM)[1]          # one driver
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self._autostart()
 
@@ -365,6 +366,8 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
             message = f"camera set-up cannot take pairs at {check.speed_mm_s:g} mm/s ({check.problems[0]}); " + message
         if judged and diag.rate_problem(rate_hz, expected_hz) is not None:
             message = f"frame rate {rate_hz:.1f} fps, expected {expected_hz:g} fps; " + message
+        if self._feed_from.problem:
+            level, message = diag.ERROR, f"{self._feed_from.problem}; " + message
         self._send_status(level, message, values)
 
     def _send_status(self, level: int, message: str, values: list):

@@ -91,9 +91,9 @@ class RunoutCorrectorNode(Node):
         self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         self.create_subscription(ControllerStatus, contract.CONTROLLER_STATUS, self._on_status, contract.RESULTS)
         self.create_subscription(SurfaceQuality, contract.SURFACE_QUALITY, self._on_quality, contract.RESULTS)
-        first_source_subscription(self, FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
-        first_source_subscription(self, SpindleSample, contract.SPINDLE_SAMPLE, self._on_spindle,
-                                  contract.CONTROL_STREAM)
+        self._sources = [first_source_subscription(self, t, topic, cb, contract.CONTROL_STREAM)[1] for t, topic, cb in
+                         ((FeedSample, contract.FEED_SAMPLE, self._on_feed),
+                          (SpindleSample, contract.SPINDLE_SAMPLE, self._on_spindle))]   # one driver
 
     # --- inputs ---
     def _on_feed(self, msg: FeedSample):
@@ -202,6 +202,8 @@ class RunoutCorrectorNode(Node):
         level, message = diag.corrector_level(w)
         if level == diag.OK and self.last_reason:
             message = self.last_reason
+        for problem in filter(None, (s.problem for s in self._sources)):
+            level, message = diag.ERROR, f"{problem}; " + message
         revs_per_pass = self.cycle.config.settle_revs + self.cycle.config.sample_revs
         values = dict(self.counters())
         values.update({"qualities": self.qualities, "qualities_ignored": self.qualities_ignored,
