@@ -568,7 +568,8 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                     self._pace()
                     self._publish_sample()
             return
-        # The plant core clamps NaN / beyond +-150 V and counts them (never integrated).
+        # Non-finite voltages or horizons: refused by the buffer (the envelope); beyond +-150 V the plant core
+        # clamps and counts them.
         refused = self.buffer.envelope["horizons_refused"] + self.buffer.envelope["commands_refused"]
         self.buffer.offer(k, msg.voltage_b_v, msg.voltage_d_v, msg.horizon_voltage_b_v, msg.horizon_voltage_d_v,
                           msg.speed_rpm, self._sample_rpm[k % self._sample_rpm.size])
