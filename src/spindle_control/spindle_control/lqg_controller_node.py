@@ -62,9 +62,10 @@ from planer_tools import contract
 from planer_tools import diagnostics as diag
 from planer_tools.managed_node import ManagedCallbacks
 from planer_tools.node_main import run_node
-from planer_tools.graph import fully_qualified, publisher_names
+from planer_tools.graph import first_source_subscription, fully_qualified, publisher_names
 from planer_tools.ros_params import declare
 
+from .applied_reports import AppliedReportMonitor
 from .controller import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, Mode, Sample, SpindleController
 from .plant_model import IdentificationError
 from .sweep import SweepConfig
@@ -124,8 +125,9 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
 
         self.cmd_pub = self.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
         self.status_pub = self.create_publisher(ControllerStatus, contract.CONTROLLER_STATUS, contract.RESULTS)
-        self._sample_sub = self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample,
-                                                    contract.CONTROL_STREAM)
+        self._sample_sub, self._samples_from = first_source_subscription(      # one driver (first_source.py)
+            self, SpindleSample, contract.SPINDLE_SAMPLE, self._on_sample, contract.CONTROL_STREAM,
+            on_problem=lambda: self._publish_diagnostics(advance=False))
         self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         self.create_timer(0.1, self._publish_status)
         self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
@@ -228,6 +230,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         self._period_s = cfg["control_period_s"]
         self._wall_watchdog = watchdog_clock != "none"   # 'plant': on until the plant says lockstep
         self.knowledge = knowledge
+        self._applied, self._answered = AppliedReportMonitor(), (None, None)   # the driver's applied reports
         with self._live_lock:
             self._live_limits, self._live_change = {}, None
         self.controller = controller
@@ -288,7 +291,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             horizon.append(v)
         msg = ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=-u, voltage_d_v=u,
                               saturated=False, commander=self.name, horizon_voltage_d_v=horizon,
-                              horizon_voltage_b_v=[-h for h in horizon])
+                              horizon_voltage_b_v=[-h for h in horizon], speed_rpm=s.spindle_speed_rpm)
         self.cmd_pub.publish(msg)
         self.commands += 1
 
@@ -321,7 +324,8 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
                 taken = sub.handle.take_message(sub.msg_type, sub.raw)
             if taken is None:
                 break
-            out.append(taken[0])
+            if self._samples_from.accept(*taken):
+                out.append(taken[0])
         return out
 
     def _process(self, s: SpindleSample, answer: bool):
@@ -344,18 +348,25 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         if s.commander and s.commander != self.name:
             ctl.hold_fault(f"not in charge: the driver obeys {s.commander}")
         sub_a, sub_b = (s.eddy_a_sub_um, s.eddy_b_sub_um) if len(s.eddy_a_sub_um) else (None, None)
+        applied = 0.5 * (s.applied_voltage_d_v - s.applied_voltage_b_v)
+        trusted = self._applied.trusted
+        if self._applied.judge(s.sample_index, s.applied_command_index, s.applied_source, applied,
+                               *self._answered) != trusted:
+            self._applied_reports_changed()
         cmd = ctl.update(Sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
-                                s.spindle_speed_rpm, self._clock_s(),
-                                0.5 * (s.applied_voltage_d_v - s.applied_voltage_b_v), sub_a, sub_b), answer)
+                                s.spindle_speed_rpm, self._clock_s(), applied if self._applied.trusted else None,
+                                sub_a, sub_b), answer)
         if answer:
             msg = ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=cmd.voltage_b_v,
-                                  voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated, commander=self.name)
+                                  voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated, commander=self.name,
+                                  speed_rpm=cmd.speed_rpm)
             if cmd.horizon_u_v is not None:           # array.array: taken as is, not checked value by value
                 u = cmd.horizon_u_v
                 msg.horizon_voltage_d_v = array.array("d", u.tobytes())
                 msg.horizon_voltage_b_v = array.array("d", np.negative(u).tobytes())
             self.cmd_pub.publish(msg)
             self.commands += 1
+            self._answered = (s.sample_index, cmd.voltage_d_v)
         self._last_stamp = s.stamp
         self._last_sample_s = time.monotonic()
         self._report_fault_at_once()
@@ -363,6 +374,14 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             self._finish_identification(s.spindle_speed_rpm)
         elif self._sweeping and ctl.mode is not Mode.IDENTIFYING:
             self._sweep_ended()
+
+    def _applied_reports_changed(self):
+        """The driver's applied-voltage reports stopped (or started again) following the answered samples."""
+        if self._applied.report:
+            self.get_logger().error(self._applied.report)
+        else:
+            self.get_logger().info("the driver reports the applied voltages again: the estimator takes them")
+        self._publish_diagnostics(advance=False)
 
     def _clock_s(self) -> float:
         return time.monotonic()
@@ -701,6 +720,8 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             expected_rate_hz=1.0 / self._period_s, rate_checked=self._wall_watchdog,
             saturations=st.saturation_count - sat0, dropouts=st.dropouts - drop0, rivals=tuple(self.rivals))
         level, message = diag.controller_level(window)
+        for problem in filter(None, (self._applied.report, self._samples_from.problem)):
+            level, message = diag.ERROR, f"{problem}; " + message
         values = diag.key_values({
             "mode": str(st.mode), "fault_reason": st.fault_reason or "none",
             "last_fault_reason": st.last_fault_reason or "none",
@@ -719,6 +740,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             "rms_tracking_error_um": st.rms_tracking_error_um, "index_seen": st.index_seen, "rpm": st.rpm,
             "commands": self.commands, "caught_up": self.caught_up,
             "rival_commanders": tuple(self.rivals), "driver_commander": self.driver_commander or "none",
+            "applied_reports": "followed" if self._applied.trusted else "not followed: commanded voltages used",
         })
         status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, hardware_id=HARDWARE_ID,
                                   message=message, values=[KeyValue(key=k, value=v) for k, v in values])

@@ -1,6 +1,7 @@
 """The command horizon against a step-by-step simulation of the compensator without measurements,
 and the controller's use of the voltages the driver reports it applied."""
 import copy
+from dataclasses import replace
 import math
 
 import numpy as np
@@ -208,3 +209,38 @@ def test_a_late_watchdog_call_restarts_the_window_instead_of_tripping():
     tripped = [ctl.watchdog(0.631 + 1e-3 * j) for j in range(1, 8)]
     assert tripped == [False] * 5 + [True] * 2
     assert ctl.status().watchdog_trips == 1
+
+
+def test_every_command_says_the_speed_it_was_computed_for():
+    ctl = _tracking_controller()
+    cmd = ctl.update(next(_samples(3000.0, 1, start=600)))
+    assert cmd.speed_rpm == 3000.0 and cmd.horizon_u_v is not None
+
+
+def test_a_non_finite_prediction_is_never_sent(monkeypatch):
+    ctl = _tracking_controller()
+    broken = lambda: np.full(ctl.config.horizon_samples, np.inf)  # noqa: E731
+    monkeypatch.setattr(ctl.law, "predict", broken)
+    cmd = ctl.update(next(_samples(3000.0, 1, start=600)))
+    assert np.isfinite(cmd.horizon_u_v).all() and not cmd.horizon_u_v.any()
+    assert (cmd.voltage_b_v, cmd.voltage_d_v) == (0.0, 0.0)
+    assert ctl.mode is Mode.FAULT and "non-finite horizon" in ctl.status().fault_reason
+
+
+def test_the_learning_waits_a_revolution_after_voltages_it_did_not_choose():
+    ctl = _tracking_controller()
+    lr = ctl.law.learning
+    samples = _samples(3000.0, 60, start=600)
+    s = next(samples)
+    ctl.update(replace(s, applied_u_v=ctl._last_u + 30.0))       # the driver held or zeroed: 30 V off
+    frozen = (lr.a.copy(), lr.b.copy())
+    for _ in range(19):                                          # 20 samples a revolution at 3000 rpm
+        ctl.update(replace(next(samples), applied_u_v=ctl._last_u))
+        np.testing.assert_array_equal(lr.a, frozen[0])
+    for _ in range(3):
+        ctl.update(replace(next(samples), applied_u_v=ctl._last_u))
+    assert not np.array_equal(lr.a, frozen[0])                    # learning again
+    ctl.law.correct_applied(0.3)                                  # a prediction's size: no wait
+    assert ctl.law._learn_hold == 0
+    ctl.law.correct_applied(-1.5)
+    assert ctl.law._learn_hold == 20
