@@ -13,8 +13,10 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from builtin_interfaces.msg import Time
+from std_msgs.msg import Header
 from planer_msgs.msg import ActuatorCommand, FeedSample, RunoutReference, SpindleSample
 from planer_tools import contract
 from planer_tools.msg_types import typestore
@@ -56,7 +58,8 @@ def _stamp(t_s: float) -> Time:
 
 
 def _sample(k: int, t0_s=7.0) -> SpindleSample:
-    return SpindleSample(sample_index=k, stamp=_stamp(t0_s + 1e-3 * k), period_s=1e-3, encoder_count=(7 * k) % 2000,
+    return SpindleSample(header=Header(stamp=_stamp(t0_s + 1e-3 * k)), sample_index=k,
+                         period_s=1e-3, encoder_count=(7 * k) % 2000,
                          eddy_a_um=0.01 * k, eddy_b_um=-0.02 * k, spindle_speed_rpm=3000.0, commander="")
 
 
@@ -66,7 +69,8 @@ def _rows(n=100, log_step_ns=100_000):
     for k in range(n):
         rows.append((SAMPLE, t, serialize_message(_sample(k))))
         if k % 10 == 0:
-            rows.append((FEED, t + 1, serialize_message(FeedSample(sample_index=k, stamp=_stamp(7.0 + 1e-3 * k)))))
+            feed = FeedSample(header=Header(stamp=_stamp(7.0 + 1e-3 * k)), sample_index=k)
+            rows.append((FEED, t + 1, serialize_message(feed)))
         rows.append((COMMAND, t + 2, serialize_message(ActuatorCommand(sample_index=k, voltage_d_v=0.5 * k))))
         t += log_step_ns
     return rows
@@ -129,6 +133,27 @@ def test_broken_bags_and_unknown_topics_are_refused_with_one_line(tmp_path, ros_
     garbage = tmp_path / "garbage.mcap"
     garbage.write_bytes(os.urandom(4096))
     assert "cut off or corrupt" in _refusal(ros_env, garbage)
+
+
+V1_SAMPLE = """uint64 sample_index
+builtin_interfaces/Time stamp
+float64 period_s
+"""
+
+
+def test_a_bag_of_the_v1_message_layout_is_refused_naming_the_layout(tmp_path, ros_env):
+    v1 = get_typestore(Stores.ROS2_JAZZY)
+    v1.register(get_types_from_msg(V1_SAMPLE, TYPES[SAMPLE]))
+    text, _ = v1.generate_msgdef(TYPES[SAMPLE], ros_version=2)
+    old = tmp_path / "v1"
+    with Writer(old, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection(SAMPLE, TYPES[SAMPLE], msgdef=text, rihs01=v1.hash_rihs01(TYPES[SAMPLE]),
+                                offered_qos_profiles=[_offered()])
+        w.write(conn, 10**9, bytes(4) + (7).to_bytes(8, "little") + bytes(16))
+    with pytest.raises(BagError, match="planer_msgs v1 .*; expected planer_msgs v2"):
+        _read(old)
+    line = _refusal(ros_env, old)
+    assert "/spindle/sample (planer_msgs/msg/SpindleSample) was recorded in the message layout planer_msgs v1" in line
 
 
 class Listener(Node):

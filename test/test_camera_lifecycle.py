@@ -54,7 +54,7 @@ class Machine(Node):
         pos = FEED_MM_S * t
         msg = FeedSample(sample_index=k, position_counts=int(pos / MM_PER_COUNT), position_mm=pos,
                          speed_mm_s=FEED_MM_S, mm_per_count=MM_PER_COUNT)
-        msg.stamp.sec, msg.stamp.nanosec = int(t), int(round((t - int(t)) * 1e9)) % 1_000_000_000
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), int(round((t - int(t)) * 1e9)) % 1_000_000_000
         self.feed_pub.publish(msg)
 
 

@@ -6,6 +6,7 @@ import math
 import cv2
 import numpy as np
 from builtin_interfaces.msg import Time
+from std_msgs.msg import Header
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image
@@ -68,7 +69,7 @@ def test_image_raw_and_camera_info_match_the_frames_and_the_pipeline(ros_context
     while camera.frames_published < FRAMES and k < 60:      # table 110 .. 190 mm, plant time 0 .. 0.6 s
         t_s = 0.01 * k
         pos_mm = 110.0 + FEED_MM_S * t_s
-        listen.feed_pub.publish(FeedSample(stamp=_stamp(t_s), sample_index=10 * k,
+        listen.feed_pub.publish(FeedSample(header=Header(stamp=_stamp(t_s)), sample_index=10 * k,
                                            position_counts=int(round(pos_mm / MM_PER_COUNT)), position_mm=pos_mm,
                                            speed_mm_s=FEED_MM_S, mm_per_count=MM_PER_COUNT))
         wait_for(lambda: camera._feed is not None and camera._feed.sample_index == 10 * k, timeout_s=30,

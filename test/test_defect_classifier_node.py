@@ -111,7 +111,7 @@ def test_known_runouts_let_the_node_diagnose_an_imbalance_and_say_what_it_knew(r
     wait_for(lambda: spub.get_subscription_count() > 0, what="status subscription")
     status = ControllerStatus(mode=ControllerStatus.MODE_TRACKING, reference_revision=7, vibration_amplitude_um=0.05,
                               reference_clipped_um=[0.0] * 4)
-    status.stamp.sec = 2
+    status.header.stamp.sec = 2
     spub.publish(status)
     wait_for(lambda: classifier.statuses, what="the controller status")
     publish_profile(pub, qpub, 3)
@@ -193,7 +193,7 @@ def test_measured_runouts_apart_from_a_zero_reference_are_removed_and_bound_the_
                                  pulse_width_fraction=1.0))
     status = ControllerStatus(mode=ControllerStatus.MODE_TRACKING, reference_revision=3,
                               vibration_amplitude_um=math.nan, reference_clipped_um=[0.0] * 4)
-    status.stamp.sec = 1
+    status.header.stamp.sec = 1
     wait_for(lambda: classifier.latest_reference is not None, what="the latched reference")
     spub.publish(status)
     wait_for(lambda: classifier.statuses, what="the controller status")

@@ -25,7 +25,7 @@ def test_echo_prints_in_ros2_topic_echo_shape(ros_context, spin_nodes, ros_env):
     assert len(blocks) == 2
     lines = blocks[0].splitlines()
     assert "sample_index: 7" in lines
-    assert "stamp:" in lines and "  sec: 0" in lines  # nested message indented two spaces
+    assert "header:" in lines and "  stamp:" in lines and "    sec: 0" in lines  # nested messages indented two spaces
     assert "encoder_count: 1234" in lines
     assert "index_seen: true" in lines
     assert "eddy_a_um: -1.25" in lines

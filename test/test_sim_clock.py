@@ -28,7 +28,7 @@ class Listener(Node):
         self.clocks, self.stamps, self.statuses = [], {}, []
         self.create_subscription(Clock, contract.CLOCK, lambda m: self.clocks.append(_s(m.clock)), EVERY)
         self.create_subscription(SpindleSample, contract.SPINDLE_SAMPLE,
-                                 lambda m: self.stamps.__setitem__(m.sample_index, _s(m.stamp)), EVERY)
+                                 lambda m: self.stamps.__setitem__(m.sample_index, _s(m.header.stamp)), EVERY)
         self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS,
                                  lambda m: self.statuses.extend((s.name, _s(m.header.stamp)) for s in m.status), 100)
 

@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from std_msgs.msg import Header
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -68,12 +69,14 @@ class Machine(Node):
         wrapped = angle % (2 * math.pi)
         stamp = cs_stamp(t)
         self.spindle_pub.publish(SpindleSample(
-            sample_index=k, stamp=stamp, period_s=PERIOD_S, encoder_count=int(wrapped / (2 * math.pi) * 2000) % 2000,
+            header=Header(stamp=stamp), sample_index=k, period_s=PERIOD_S,
+            encoder_count=int(wrapped / (2 * math.pi) * 2000) % 2000,
             revolution=int(angle // (2 * math.pi)) + 1 if seen else 0, index_seen=seen,
             angle_rad=wrapped if seen else math.nan, spindle_speed_rpm=RPM))
         if k % 10 == 0:
             pos = FEED * t
-            self.feed_pub.publish(FeedSample(stamp=stamp, sample_index=k, position_counts=int(pos / MM_PER_COUNT),
+            self.feed_pub.publish(FeedSample(header=Header(stamp=stamp), sample_index=k,
+                                             position_counts=int(pos / MM_PER_COUNT),
                                              position_mm=pos, speed_mm_s=FEED, mm_per_count=MM_PER_COUNT))
 
 

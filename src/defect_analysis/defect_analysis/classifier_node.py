@@ -183,7 +183,7 @@ class DefectClassifierNode(Node):
     def _status_of(self, msg: SurfaceProfile):
         """The latest ControllerStatus stamped no later than the profile (any, for an unstamped profile)."""
         t = _stamp_s(msg.header.stamp)
-        before = [s for s in self.statuses if t == 0 or _stamp_s(s.stamp) <= t]
+        before = [s for s in self.statuses if t == 0 or _stamp_s(s.header.stamp) <= t]
         return before[-1] if before else None
 
     def _conditioning(self, msg: SurfaceProfile, quality):

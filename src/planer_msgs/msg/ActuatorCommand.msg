@@ -3,8 +3,8 @@
 # newer command arrived (its own prediction, expecting the measurements): a driver whose next command
 # is late applies the prediction for that sample instead of holding a stale voltage, so a missed deadline
 # costs almost nothing. Empty arrays = no horizon (the driver holds, then falls to 0 V).
+std_msgs/Header header           # stamp = the answered sample's (copied from it); frame_id "actuator"
 uint64 sample_index              # [-] SpindleSample.sample_index this command answers (lock-step key)
-builtin_interfaces/Time stamp    # [s] plant time of the answered sample (copied from it)
 float64 voltage_b_v              # [V] actuator B, -150..150 (rated range); actuator frame, + = extends
 float64 voltage_d_v              # [V] actuator D, -150..150 (rated range); actuator frame, + = extends
 bool saturated                   # true if the controller clamped its demand to the rated range or slew limit

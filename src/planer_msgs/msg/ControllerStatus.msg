@@ -3,7 +3,7 @@ uint8 MODE_IDLE=0
 uint8 MODE_IDENTIFYING=1
 uint8 MODE_TRACKING=2
 uint8 MODE_FAULT=3
-builtin_interfaces/Time stamp    # [s] plant time of the last sample processed
+std_msgs/Header header           # stamp = the last sample processed's; frame_id "cutterhead"
 uint8 mode                       # MODE_* constant
 float64 rms_tracking_error_um    # [um] rms of reference minus estimated cutterhead position over the last revolution
 float64 vibration_amplitude_um   # [um] estimated once-per-revolution vibration amplitude, cutterhead

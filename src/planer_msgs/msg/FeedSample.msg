@@ -1,5 +1,5 @@
 # Feed table state from its own linear encoder. Frame: "workpiece" x axis, + = feed direction.
-builtin_interfaces/Time stamp    # [s] plant clock at the sample
+std_msgs/Header header           # stamp = acquisition time (plant time in lock-step); frame_id "workpiece"
 uint64 sample_index              # [-] SpindleSample.sample_index taken at the same instant
 int64 position_counts            # [counts] table encoder count since start
 float64 position_mm              # [mm] table position since start, feed direction

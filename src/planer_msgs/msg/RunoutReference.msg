@@ -4,7 +4,7 @@ uint8 SOURCE_STATIC=0            # measured statically (dial gauge / probe)
 uint8 SOURCE_VISION=1            # corrected by the vision secondary loop
 uint8 SHAPE_RECTANGULAR=0
 uint8 SHAPE_TRAPEZOIDAL=1
-builtin_interfaces/Time stamp    # [s] when the reference was issued
+std_msgs/Header header           # stamp = when the reference was issued (its node's clock); frame_id "cutterhead"
 uint32 revision                  # [-] +1 for every new reference from the same source chain
 uint8 source                     # SOURCE_* constant
 float64[] runout_um              # [um] per knife, radial, relative to the reference knife (+ = knife proud)

@@ -6,8 +6,8 @@ uint8 APPLIED_FRESH=0            # the command answering the previous sample, in
 uint8 APPLIED_PREDICTED=1        # that command was late: the newest command's horizon entry for that sample
 uint8 APPLIED_HELD=2             # late and no horizon covers it: the last voltage held (at most a few periods)
 uint8 APPLIED_ZERO=3             # no usable command: 0 V, reached through the slew limit (a driver watchdog trip)
+std_msgs/Header header           # stamp = acquisition time (plant time in lock-step); frame_id "sensor"
 uint64 sample_index              # [-] control-period index, 0 at start, +1 every sample (the plant's time base)
-builtin_interfaces/Time stamp    # [s] plant clock at the sample (simulated time in lock-step mode)
 float64 period_s                 # [s] control period this sample closes (1e-3 at 1 kHz)
 uint16 encoder_count             # [counts] 0..1999 within the revolution, 2000 counts/rev; from index once index_seen
 uint32 revolution                # [rev] index pulses seen so far (0 before the first index)

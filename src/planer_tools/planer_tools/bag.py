@@ -5,16 +5,20 @@ re-serialise), incrementally: rosbags' MCAP writer flushes a chunk every MiB, so
 Each topic's connection carries the QoS its publishers offered (``offered_qos_profiles`` in
 ``metadata.yaml`` and in the MCAP channel, as rosbag2 writes them, so ``ros2 bag play`` offers the same)
 and the ``ros2msg`` definition from :mod:`planer_tools.msg_types`.  On close rosbags writes
-``metadata.yaml``.  Loss is told by ``sample_index``: the recorder reads that one field of each
-``/spindle/sample`` straight from the CDR bytes (it is the message's first field, a uint64) and counts
-the gaps.
+``metadata.yaml``.  Loss is told by ``sample_index``: the recorder decodes that one field of each
+``/spindle/sample`` from the CDR bytes, walking the message's definition up to it (the header before it
+has a string of any length), and counts the gaps.
+
+Message layouts: planer_msgs v2 puts ``std_msgs/Header header`` first in every stamped message, where v1
+had a bare ``builtin_interfaces/Time stamp``.  :func:`layout_problem` tells a v1 recording from its
+embedded definition; readers refuse it (one line naming the layout) rather than misread its bytes.
 """
 import os
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.interfaces import Nodetype, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from planer_tools import msg_types
@@ -23,6 +27,13 @@ ROSBAG2_VERSION = 9                   # Jazzy's metadata version
 INDEXED_TOPIC = "/spindle/sample"
 INDEXED_TYPE = "planer_msgs/msg/SpindleSample"
 _CDR_HEADER_BYTES = 4                 # encapsulation: 0x00 0x01 = CDR little endian, 0x00 0x00 = big endian
+# The planer_msgs messages that carry a std_msgs/Header first since layout v2 (a bare stamp in v1).
+STAMPED_TYPES = ("planer_msgs/msg/SpindleSample", "planer_msgs/msg/FeedSample", "planer_msgs/msg/ActuatorCommand",
+                 "planer_msgs/msg/ControllerStatus", "planer_msgs/msg/RunoutReference")
+LAYOUT = "planer_msgs v2 (std_msgs/Header header first)"
+OLD_LAYOUT = "planer_msgs v1 (a bare builtin_interfaces/Time stamp, no header)"
+_PRIMITIVES = {"bool": "?", "byte": "B", "char": "B", "int8": "b", "uint8": "B", "int16": "h", "uint16": "H",
+               "int32": "i", "uint32": "I", "int64": "q", "uint64": "Q", "float32": "f", "float64": "d"}
 
 
 def out_dir_problem(path: str) -> str | None:
@@ -87,11 +98,57 @@ def msgtype_of(graph_type: str) -> str:
     return msg_types.normalized(graph_type)
 
 
+def _walk(data, endian: str, pos: int, msgtype: str, target: str | None, store):
+    """Decode ``msgtype``'s fields from ``pos`` (offset in the CDR body) until ``target`` (``a.b`` inside a
+    nested message); returns (value or None, position after).  Primitives, strings and nested messages; a
+    sequence or array before the target is a ValueError (none precedes the fields read here)."""
+    body = _CDR_HEADER_BYTES
+    for name, (kind, detail) in store.fielddefs[msgtype][1]:
+        if kind == Nodetype.NAME and target and target.startswith(name + "."):
+            return _walk(data, endian, pos, detail, target[len(name) + 1:], store)
+        if kind == Nodetype.NAME:
+            value, pos = _walk(data, endian, pos, detail, None, store)
+        elif kind == Nodetype.BASE and detail[0] == "string":
+            pos += -pos % 4
+            size = struct.unpack_from(endian + "I", data, body + pos)[0]
+            value, pos = bytes(data[body + pos + 4:body + pos + 4 + size - 1]).decode(), pos + 4 + size
+        elif kind == Nodetype.BASE and detail[0] in _PRIMITIVES:
+            code = _PRIMITIVES[detail[0]]
+            size = struct.calcsize(code)
+            pos += -pos % size
+            value, pos = struct.unpack_from(endian + code, data, body + pos)[0], pos + size
+        else:
+            raise ValueError(f"{msgtype}.{name}: cannot decode a {kind.name.lower()} field before {target}")
+        if name == target:
+            return value, pos
+    if target is not None:
+        raise ValueError(f"{msgtype} has no field {target}")
+    return None, pos
+
+
+def field_of(data, msgtype: str, name: str):
+    """One field (``header.frame_id`` for a nested one) of a serialized (CDR) ``msgtype`` message, decoded
+    from its definition (the fields before it walked in order, as the deserializer does), not the rest."""
+    endian = ">" if data[1] == 0 else "<"
+    return _walk(data, endian, 0, msgtype, name, msg_types.typestore())[0]
+
+
 def sample_index_of(data) -> int:
-    """``sample_index`` of a serialized SpindleSample: the first field, a uint64 right after the header
-    (offset 0 of the CDR body is 8-aligned)."""
-    big_endian = data[1] == 0
-    return struct.unpack_from(">Q" if big_endian else "<Q", data, _CDR_HEADER_BYTES)[0]
+    """``sample_index`` of a serialized SpindleSample."""
+    return field_of(data, INDEXED_TYPE, "sample_index")
+
+
+def layout_problem(path, topic: str, msgtype: str, msgdef: str) -> str | None:
+    """Why a recorded ``topic`` cannot be read with this layout (a stamped planer_msgs type recorded in the v1
+    layout, told by its embedded definition's first field), or None.  No definition: taken as current."""
+    if msgtype not in STAMPED_TYPES or not msgdef:
+        return None
+    own = msgdef.split("\n=====", 1)[0]
+    fields = [line.split("#", 1)[0].split() for line in own.splitlines()]
+    fields = [f for f in fields if len(f) >= 2 and "=" not in f[1] and "=" not in f[0]]
+    if fields and fields[0][:2] in (["std_msgs/Header", "header"], ["std_msgs/msg/Header", "header"]):
+        return None
+    return f"{path}: {topic} ({msgtype}) was recorded in the message layout {OLD_LAYOUT}; expected {LAYOUT}"
 
 
 @dataclass

@@ -19,6 +19,9 @@ import math
 from dataclasses import dataclass, field
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
+# The spindle the driver drives and the controller commands: both report under this one hardware id, so an
+# aggregator (config/diagnostics.yaml) and an operator see the device's driver and controller together.
+SPINDLE_HARDWARE_ID = "active-spindle"
 LEVEL_WORDS = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
 STALE_AFTER_S = 1.0      # no sample for this long: the controller's diagnostic is STALE
 RATE_TOLERANCE = 0.10    # a real-time sample rate off the expected one by more than this fraction warns

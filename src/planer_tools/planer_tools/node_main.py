@@ -2,15 +2,17 @@
 
 Bad parameters (a ValueError from the node's constructor) are one line on stderr and exit 2,
 never a traceback.  ``--help`` lists the node's parameters (name, default, description) and exits 0.
-Parameters given on the command line that the node does not declare are named in a warning (a
-typo would otherwise be silently ignored by rclpy).  Start-up objects are frozen out of the garbage
-collector before spinning.  SIGINT/SIGTERM end the node quietly with exit 0: the signal only asks
-the spin loop to stop (within its 0.1 s wait, or when the running callback returns), and the
+Parameters given to the node that it does not declare are named in a warning (a typo would otherwise be
+silently ignored by rclpy), except those that only a shared block of a parameter file gives (a node pattern
+ending in a wildcard, ``/**``: facts several nodes read, which this one may not need).  Start-up objects
+are frozen out of the garbage collector before spinning.  SIGINT/SIGTERM end the node quietly with exit 0:
+the signal only asks the spin loop to stop (within its 0.1 s wait, or when the running callback returns), and the
 context is shut down after the executor, so no callback ever publishes on a dead context.
 """
 import contextlib
 import gc
 import os
+import re
 import signal
 import sys
 import tempfile
@@ -75,8 +77,60 @@ def _print_help(node_cls, exe: str) -> None:
     node.destroy_node()
 
 
-def _warn_unknown_overrides(node) -> None:
-    unknown = sorted(set(getattr(node, "_parameter_overrides", {})) - set(node._parameters))
+def _flat(params: dict, prefix: str = "") -> set:
+    """Parameter names of a ``ros__parameters`` mapping (nested mappings as dotted names)."""
+    names = set()
+    for key, value in params.items():
+        name = f"{prefix}{key}"
+        names |= _flat(value, name + ".") if isinstance(value, dict) else {name}
+    return names
+
+
+def _node_pattern_matches(pattern: str, fqn: str) -> bool:
+    """rcl's node-name wildcards: ``*`` one token, ``**`` any number of them (``/**`` every node)."""
+    tokens = [t for t in pattern.strip("/").split("/") if t]
+    regex = "".join("(/[^/]+)*" if t == "**" else "/" + "[^/]*".join(map(re.escape, t.split("*")))
+                    for t in tokens)
+    return re.fullmatch(regex or "/", fqn) is not None
+
+
+def _param_blocks(tree, path=()):
+    """(node pattern, parameter names) of every ``ros__parameters`` block of a parameter file's mapping."""
+    if not isinstance(tree, dict):
+        return
+    for key, value in tree.items():
+        if key == "ros__parameters" and isinstance(value, dict):
+            yield "/" + "/".join(p.strip("/") for p in path), _flat(value)
+        elif isinstance(value, dict):
+            yield from _param_blocks(value, path + (str(key),))
+
+
+def override_sources(args, fqn: str) -> tuple[set, set]:
+    """(named, shared): the parameter names ``args`` give the node ``fqn`` by name (``-p``, or a parameter
+    file block naming the node) and those a shared file block gives (its pattern ends in a wildcard)."""
+    import yaml
+    named, shared, ros = set(), set(), False
+    for i, arg in enumerate(args):
+        if arg in ("--ros-args", "--"):
+            ros = arg == "--ros-args"
+        elif ros and arg in ("-p", "--param") and i + 1 < len(args) and ":=" in args[i + 1]:
+            named.add(args[i + 1].split(":=", 1)[0].rsplit(":", 1)[-1])
+        elif ros and arg == "--params-file" and i + 1 < len(args):
+            try:
+                with open(args[i + 1], encoding="utf-8") as f:
+                    tree = yaml.safe_load(f)
+            except (OSError, yaml.YAMLError):
+                continue              # rcl has refused such a file already
+            for pattern, names in _param_blocks(tree):
+                if _node_pattern_matches(pattern, fqn):
+                    (shared if "*" in pattern.rsplit("/", 1)[-1] else named).update(names)
+    return named, shared
+
+
+def _warn_unknown_overrides(node, args=()) -> None:
+    undeclared = set(getattr(node, "_parameter_overrides", {})) - set(node._parameters)
+    named, shared = override_sources(args, node.get_fully_qualified_name())
+    unknown = sorted(n for n in undeclared if n in named or n not in shared)
     if unknown:
         node.get_logger().warning(f"unknown parameter(s) {', '.join(unknown)} ignored (known: "
                                   f"{', '.join(sorted(set(node._parameters) - _BUILT_IN)) or 'none'})")
@@ -129,7 +183,7 @@ def run_node(node_cls, argv=None) -> int:
         except Exception as exc:          # a refusal the node did not phrase itself: still one line
             print(f"{node_cls.__name__}: cannot start: {type(exc).__name__}: {_one_line(exc)}", file=sys.stderr)
             return 2
-        _warn_unknown_overrides(node)
+        _warn_unknown_overrides(node, args)
         executor = EventsExecutor()
         executor.add_node(node)
         freeze_start_up_objects()

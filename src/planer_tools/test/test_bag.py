@@ -19,7 +19,9 @@ def _sample(index, **fields):
     store = msg_types.typestore()
     cls = store.types["planer_msgs/msg/SpindleSample"]
     time_cls = store.types["builtin_interfaces/msg/Time"]
-    defaults = dict(sample_index=index, stamp=time_cls(sec=1, nanosec=2), period_s=1e-3, encoder_count=7,
+    header = store.types["std_msgs/msg/Header"](stamp=time_cls(sec=1, nanosec=2),
+                                                 frame_id=fields.pop("frame_id", "sensor"))
+    defaults = dict(header=header, sample_index=index, period_s=1e-3, encoder_count=7,
                     revolution=0, index_seen=False, angle_rad=float("nan"), eddy_a_um=0.5, eddy_b_um=-0.5,
                     eddy_a_sub_um=np.array([0.1, 0.2]), eddy_b_sub_um=np.array([], float), spindle_speed_rpm=3000.0,
                     applied_voltage_b_v=0.0,
@@ -28,15 +30,42 @@ def _sample(index, **fields):
     return store.serialize_cdr(cls(**defaults), "planer_msgs/msg/SpindleSample")
 
 
-def test_sample_index_is_read_from_the_cdr_bytes():
+def test_sample_index_is_decoded_from_the_cdr_bytes_whatever_the_frame_id():
     fields = msg_types.typestore().fielddefs["planer_msgs/msg/SpindleSample"][1]
-    assert fields[0][0] == "sample_index"       # the byte offset read relies on it being the first field
+    assert [f[0] for f in fields[:2]] == ["header", "sample_index"]     # layout v2: the header first
     for index in (0, 1, 2**40 + 3, 2**64 - 1):
-        assert bag.sample_index_of(_sample(index)) == index
+        for frame_id in ("", "s", "sensor", "a_frame_of_seventeen"):   # every string length's padding
+            assert bag.sample_index_of(_sample(index, frame_id=frame_id)) == index
+    assert bag.field_of(_sample(5, frame_id="sensor"), bag.INDEXED_TYPE, "header.frame_id") == "sensor"
+    assert bag.field_of(_sample(5), bag.INDEXED_TYPE, "header.stamp.nanosec") == 2
+    assert bag.field_of(_sample(5), bag.INDEXED_TYPE, "encoder_count") == 7
+    with pytest.raises(ValueError, match="cannot decode a sequence field before commander"):
+        bag.field_of(_sample(5), bag.INDEXED_TYPE, "commander")
     big = msg_types.typestore().serialize_cdr(
         msg_types.typestore().deserialize_cdr(_sample(12345), "planer_msgs/msg/SpindleSample"),
         "planer_msgs/msg/SpindleSample", little_endian=False)
     assert big[1] == 0 and bag.sample_index_of(big) == 12345
+
+
+V1_SAMPLE_DEF = """uint8 APPLIED_FRESH=0
+uint64 sample_index
+builtin_interfaces/Time stamp
+float64 period_s
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+"""
+
+
+def test_a_v1_layout_recording_is_named_and_the_current_one_is_not():
+    problem = bag.layout_problem("old_bag", "/spindle/sample", bag.INDEXED_TYPE, V1_SAMPLE_DEF)
+    assert problem == ("old_bag: /spindle/sample (planer_msgs/msg/SpindleSample) was recorded in the message "
+                       f"layout {bag.OLD_LAYOUT}; expected {bag.LAYOUT}")
+    for msgtype in bag.STAMPED_TYPES:
+        text, _ = msg_types.msgdef(msgtype)
+        assert bag.layout_problem("new_bag", "/t", msgtype, text) is None, msgtype
+    assert bag.layout_problem("b", "/x", "std_msgs/msg/String", "string data") is None    # not a planer type
 
 
 def test_index_track_counts_gaps_missing_and_out_of_order():

@@ -32,8 +32,8 @@ def test_msgdef_is_the_ros2msg_text_with_its_dependencies():
     assert "sensor_msgs/Image" in deps and "std_msgs/Header" in deps and "builtin_interfaces/Time" in deps
     assert len(deps) == len(set(deps))
     own, _ = msg_types.msgdef("planer_msgs/msg/SpindleSample")
-    assert own.splitlines()[:5] == ["uint8 APPLIED_FRESH=0", "uint8 APPLIED_PREDICTED=1", "uint8 APPLIED_HELD=2",
-                                    "uint8 APPLIED_ZERO=3", "uint64 sample_index"]
+    assert own.splitlines()[:6] == ["uint8 APPLIED_FRESH=0", "uint8 APPLIED_PREDICTED=1", "uint8 APPLIED_HELD=2",
+                                    "uint8 APPLIED_ZERO=3", "std_msgs/Header header", "uint64 sample_index"]
 
 
 def test_rclpy_serialized_bytes_decode_with_the_store():
@@ -43,12 +43,14 @@ def test_rclpy_serialized_bytes_decode_with_the_store():
     sample = msg_mod.SpindleSample(sample_index=123456789, encoder_count=1999, index_seen=True, angle_rad=0.5,
                                    eddy_a_sub_um=[1.0, 2.0, 3.0], commander="/lqg_controller",
                                    applied_source=msg_mod.SpindleSample.APPLIED_PREDICTED)
-    sample.stamp.sec, sample.stamp.nanosec = 17, 42
+    sample.header.stamp.sec, sample.header.stamp.nanosec = 17, 42
+    sample.header.frame_id = "sensor"
     decoded = msg_types.typestore().deserialize_cdr(serialization.serialize_message(sample),
                                                     "planer_msgs/msg/SpindleSample")
     assert decoded.sample_index == 123456789 and decoded.encoder_count == 1999 and decoded.index_seen
     assert list(decoded.eddy_a_sub_um) == [1.0, 2.0, 3.0] and decoded.commander == "/lqg_controller"
-    assert (decoded.stamp.sec, decoded.stamp.nanosec) == (17, 42) and decoded.applied_source == 1
+    assert (decoded.header.stamp.sec, decoded.header.stamp.nanosec) == (17, 42) and decoded.applied_source == 1
+    assert decoded.header.frame_id == "sensor"
 
 
 def test_the_source_tree_has_the_same_messages():

@@ -7,7 +7,8 @@ newest sample logged before it (in log order; before the first, with the first);
 Each topic keeps its recorded offered QoS (several publishers: reliable / transient local only if all
 offered it); history and depth, which rosbag2 does not learn from the graph, are left to the caller.
 A bag that cannot be read (cut off, no metadata, not a bag) or an unknown topic is a BagError naming the
-path and what is wrong.
+path and what is wrong; so is a bag recorded in planer_msgs' v1 layout (a bare stamp where v2 has a
+std_msgs/Header: ``planer_tools.bag.layout_problem``), which is refused, not read.
 """
 from __future__ import annotations
 
@@ -17,7 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rosbags.highlevel import AnyReader
-from rosbags.interfaces import QosDurability, QosHistory, QosReliability
+from rosbags.interfaces import MessageDefinitionFormat, QosDurability, QosHistory, QosReliability
+
+from planer_tools.bag import layout_problem
 
 MCAP_MAGIC = b"\x89MCAP"
 STORAGE_SUFFIXES = (".mcap", ".db3")
@@ -142,6 +145,10 @@ def read_bag(path, topics=None, *, default_topics: tuple[str, ...], clock_topic:
                                f"{', '.join(sorted(msgtypes[mixed[0]]))}; expected one")
             clock_conns = [c for c in reader.connections if c.topic == clock_topic]
             wanted = [c for cs in conns.values() for c in cs] + [c for c in clock_conns if c.topic not in conns]
+            for c in wanted:
+                text = c.msgdef.data if c.msgdef.format == MessageDefinitionFormat.MSG else ""
+                if problem := layout_problem(path, c.topic, c.msgtype, text):
+                    raise BagError(problem)
             rows, clock_s = [], None
             for conn, log_ns, data in reader.messages(connections=wanted):
                 if clock_conns and conn.topic == clock_topic:

@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     rows, state = [], {"gaps": 0, "dropped": 0, "last_index": None}
 
     def on_sample(s: SpindleSample):
-        t = s.stamp.sec + 1e-9 * s.stamp.nanosec
+        t = s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec
         if rows and t <= rows[-1].time_s:
             state["dropped"] += 1
             return

@@ -27,10 +27,12 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from std_msgs.msg import Header
 
 from planer_msgs.msg import ActuatorCommand, SpindleSample
 from planer_tools import contract
 from planer_tools import diagnostics as diag
+from planer_tools import frames
 from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.node_main import run_node
 from planer_tools.msg_types import typestore
@@ -88,7 +90,7 @@ def wanted_topics(value):
 
 def sample_stamp_s(data: bytes) -> float:
     """The stamp [s] of a serialized SpindleSample."""
-    stamp = deserialize_message(data, SpindleSample).stamp
+    stamp = deserialize_message(data, SpindleSample).header.stamp
     return stamp.sec + 1e-9 * stamp.nanosec
 
 
@@ -174,8 +176,8 @@ class ReplayNode(Node):
         period = (s.time_s - self.samples[self.next - 1].time_s) if self.next else (
             self._period_s if self.loops else 0.0)
         self.pub.publish(SpindleSample(
-            sample_index=self.loops * len(self.samples) + self.next,
-            stamp=_stamp(s.time_s + self.loops * self._span_s), period_s=period, encoder_count=s.encoder_count,
+            header=Header(stamp=_stamp(s.time_s + self.loops * self._span_s), frame_id=frames.SENSOR),
+            sample_index=self.loops * len(self.samples) + self.next, period_s=period, encoder_count=s.encoder_count,
             revolution=s.revolution + (self.loops * self._span_revs if s.index_seen else 0),
             index_seen=s.index_seen,
             angle_rad=2 * math.pi * s.encoder_count / 2000 if s.index_seen else math.nan,

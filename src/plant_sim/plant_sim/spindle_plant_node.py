@@ -67,9 +67,9 @@ import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.lifecycle import LifecycleNode
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Header
 
 import numpy as np
 
@@ -77,6 +77,8 @@ from planer_msgs.msg import (ActuatorCommand, FeedSample, MachiningParameters, S
                              SurfaceQuality)
 from planer_tools import contract
 from planer_tools import diagnostics as diag
+from planer_tools import frames
+from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.surface_stats import has_own_trough, rmax, width_sd_mm
 from planer_tools.graph import publishers_on
 from planer_tools.managed_node import ManagedCallbacks
@@ -98,9 +100,7 @@ INTRUSION_HOLD_S = 2.0    # /diagnostics stays at ERROR this long after a refuse
 MAX_BEHIND_PERIODS = 1000  # real time: further behind than this, overdue samples are skipped, not published
 LATENCY_BIN_US = 10.0     # histogram of sample -> fresh command latency (bounded memory for soaks)
 LATENCY_BINS = 10_000     # up to 100 ms
-DIAGNOSTICS_PERIOD_S = 1.0  # /diagnostics report period (and at once on a refused command)
 DIAGNOSTIC_TASK = "driver"  # status name "spindle_plant: driver"
-HARDWARE_ID = "simulated-spindle"
 
 
 class _TruthLog:
@@ -187,15 +187,14 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         self.surface_pub = self.create_publisher(SurfaceProfile, contract.GROUND_TRUTH_PROFILE,
                                                  contract.GROUND_TRUTH_STREAM)
         self.quality_pub = self.create_publisher(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, contract.RESULTS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
         self.publish_clock = self.get_parameter("publish_clock").value
         self.clock_pub = self.create_publisher(Clock, contract.CLOCK, contract.CLOCK_STREAM) \
             if self.publish_clock else None
-        self._diag_name = diag.status_name(self.get_name(), DIAGNOSTIC_TASK)
         self._diag_base = (time.monotonic(), 0)   # report window start: time, samples published
         self._command_sub = self.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND,
                                                      self._on_command, contract.CONTROL_STREAM)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self.diagnostics = DiagnosticReporter(self, DIAGNOSTIC_TASK, diag.SPINDLE_HARDWARE_ID, self._judge,
+                                              stamp=self._report_stamp)
         self.create_timer(GRAPH_POLL_S, self._poll_commanders)
         self._autostart(PlantParameterError)
 
@@ -449,7 +448,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
             self._clock_stamp = stamp
             self.clock_pub.publish(Clock(clock=stamp))     # before the sample: its stamp is already "now"
         self.sample_pub.publish(SpindleSample(
-            sample_index=n, stamp=stamp, period_s=self.period_s,
+            header=Header(stamp=stamp, frame_id=frames.SENSOR), sample_index=n, period_s=self.period_s,
             encoder_count=r.encoder_count, revolution=r.revolution, index_seen=r.index_seen,
             angle_rad=r.angle_rad, eddy_a_um=r.eddy_a_um, eddy_b_um=r.eddy_b_um, eddy_a_sub_um=self._sub_a,
             eddy_b_sub_um=self._sub_b, spindle_speed_rpm=r.rpm,
@@ -458,7 +457,8 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
             commander=self.lock.locked))
         if n % self.feed_every == 0:
             self.feed_pub.publish(FeedSample(
-                stamp=stamp, sample_index=n, position_counts=r.feed_position_count,
+                header=Header(stamp=stamp, frame_id=frames.WORKPIECE), sample_index=n,
+                position_counts=r.feed_position_count,
                 position_mm=r.feed_position_mm, speed_mm_s=r.feed_speed_mm_s,
                 mm_per_count=self.machine.config.feed.mm_per_count))
         self.samples_published += 1
@@ -526,7 +526,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         if name not in self._intruders_reported:
             self._intruders_reported.add(name)
             self.get_logger().error(f"command from {name} refused: {verdict.reason}")
-            self._publish_diagnostics(advance=False)   # at once, not at the next 1 Hz report
+            self.diagnostics.publish(advance=False)   # at once, not at the next 1 Hz report
         return False
 
     def _on_command(self, msg: ActuatorCommand):
@@ -645,7 +645,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                              start_position_mm=profile.start_position_mm,
                              heights=profile.heights_um.tolist(), normalised=False, params=self.machining)
         msg.header.stamp = _stamp(time_s)
-        msg.header.frame_id = "workpiece"
+        msg.header.frame_id = frames.WORKPIECE
         self.surface_pub.publish(msg)
         self.quality_pub.publish(self._ground_truth_quality(profile, msg.header))
         self.profiles_published += 1
@@ -709,7 +709,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                 **{k: c[k] for k in (*SOURCES, "driver_watchdog_trips", "late", "skipped", "late_commands",
                                      "latency_p50_us", "latency_p99_us")}}
 
-    def _publish_diagnostics(self, advance: bool = True):
+    def _judge(self, advance: bool):
         """The driver's status on /diagnostics; ``advance``: the 1 Hz report, which starts a new rate window."""
         now = time.monotonic()
         t0, samples0 = self._diag_base
@@ -717,9 +717,8 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
             self._diag_base = (now, self.samples_published)
         state = self._state_label()
         if self.machine is None:
-            self._send_status(diag.OK, "unconfigured (lifecycle): no machine, no samples", diag.key_values(
-                {"lifecycle_state": state, "ignored_commands": self.ignored_commands}))
-            return
+            return diag.OK, "unconfigured (lifecycle): no machine, no samples", {
+                "lifecycle_state": state, "ignored_commands": self.ignored_commands}
         c = self.counters()
         counted = [(k, str(v)) for k, v in c.items()]
         rate_hz = (self.samples_published - samples0) / max(now - t0, 1e-6)
@@ -732,9 +731,8 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                    f"{c['held']} held, {c['zero']} zero, {c['driver_watchdog_trips']} watchdog trips; "
                    f"samples {c['late']} late, {c['skipped']} skipped; {rate_hz:.0f} samples/s")
         if not self._armed:
-            self._send_status(diag.OK, f"inactive (lifecycle): 0 V whatever the commands "
-                              f"({self.ignored_commands} ignored); " + message, diag.key_values(rate) + counted)
-            return
+            return diag.OK, (f"inactive (lifecycle): 0 V whatever the commands ({self.ignored_commands} "
+                             f"ignored); " + message), diag.key_values(rate) + counted
         # a missed deadline the horizon covered costs nothing: only held/zero periods and skips warn
         unsafe = c["held"] + c["driver_watchdog_trips"] + c["skipped"]
         bad = c["clamped_commands"] + c["nonfinite_commands"]
@@ -747,14 +745,11 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
             others = ", ".join(f"{n} ({k})" for n, k in sorted(self.lock.refused.items()))
             message = f"commands from other senders refused: {others}; obeying {c['commander']}; " + message
         refused = [(f"refused_from {n}", str(k)) for n, k in sorted(self.lock.refused.items())]
-        self._send_status(level, message, counted + diag.key_values(rate) + refused)
+        return level, message, counted + diag.key_values(rate) + refused
 
-    def _send_status(self, level: int, message: str, values: list):
-        status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, hardware_id=HARDWARE_ID,
-                                  message=message, values=[KeyValue(key=k, value=v) for k, v in values])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self._clock_stamp if self.publish_clock else self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+    def _report_stamp(self):
+        """Reports in plant time while the plant publishes /clock (its last value), else the node's clock."""
+        return self._clock_stamp if self.publish_clock else self.get_clock().now().to_msg()
 
 
 def main(argv=None) -> int:

@@ -10,10 +10,12 @@ import sys
 import time
 
 from rclpy.node import Node
+from std_msgs.msg import Header
 
 from planer_msgs.msg import ActuatorCommand, SpindleSample
 from planer_tools import contract
 from planer_tools import diagnostics as diag
+from planer_tools import frames
 from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.node_main import run_node
 
@@ -42,8 +44,8 @@ class ZeroControllerNode(Node):
 
     def _on_sample(self, sample: SpindleSample):
         self.received += 1
-        self.pub.publish(ActuatorCommand(sample_index=sample.sample_index, stamp=sample.stamp,
-                                         commander=self._name))
+        self.pub.publish(ActuatorCommand(header=Header(stamp=sample.header.stamp, frame_id=frames.ACTUATOR),
+                                         sample_index=sample.sample_index, commander=self._name))
         self.answered += 1
 
 

@@ -50,16 +50,18 @@ import time
 
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rcl_interfaces.srv import GetParameters
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode
+from std_msgs.msg import Header
 
 from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, SpindleSample
 from planer_msgs.srv import Identify
 from planer_tools import contract
 from planer_tools import diagnostics as diag
+from planer_tools import frames
+from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.managed_node import ManagedCallbacks
 from planer_tools.node_main import run_node
 from planer_tools.graph import fully_qualified, publisher_names
@@ -80,9 +82,7 @@ PLANT_CLOCK_POLL_S = 0.1     # how often the sample publishers are looked up (wa
 PLANT_MODE_WAIT_S = 1.0      # a new sample publisher has this long to say its mode before it counts as real time
 IDENTIFY_STALL_S = 5.0       # an Identify call that sees no sample for this long is answered as failed
 MAX_CATCH_UP = 1000          # samples taken at once when the controller is behind
-DIAGNOSTICS_PERIOD_S = 1.0   # /diagnostics report period (and at once on a fault)
 DIAGNOSTIC_TASK = "control"  # status name "lqg_controller: control"
-HARDWARE_ID = "active-spindle"   # the device this controller drives
 
 
 class LqgControllerNode(ManagedCallbacks, LifecycleNode):
@@ -128,12 +128,10 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
                                                     contract.CONTROL_STREAM)
         self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         self.create_timer(0.1, self._publish_status)
-        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
-        self._diag_name = diag.status_name(self.get_name(), DIAGNOSTIC_TASK)
         self._last_sample_s = None       # monotonic time of the newest sample
         self._diag_base = (time.monotonic(), 0, 0, 0)   # window start: time, samples handled, saturations, dropouts
         self._diag_fault_sent = False    # the fault was reported at once (again at the next fault)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self.diagnostics = DiagnosticReporter(self, DIAGNOSTIC_TASK, diag.SPINDLE_HARDWARE_ID, self._judge)
         self.create_timer(GRAPH_POLL_S, self._poll_graph)
         self._last_stamp = None
         self._service_node = rclpy.create_node("lqg_controller_identify", context=self.context,
@@ -286,8 +284,9 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         for _ in range(self._param("horizon_samples")):
             v = toward(v)
             horizon.append(v)
-        msg = ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=-u, voltage_d_v=u,
-                              saturated=False, commander=self.name, horizon_voltage_d_v=horizon,
+        msg = ActuatorCommand(header=Header(stamp=s.header.stamp, frame_id=frames.ACTUATOR),
+                              sample_index=s.sample_index, voltage_b_v=-u, voltage_d_v=u, saturated=False,
+                              commander=self.name, horizon_voltage_d_v=horizon,
                               horizon_voltage_b_v=[-h for h in horizon])
         self.cmd_pub.publish(msg)
         self.commands += 1
@@ -305,7 +304,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             if self._identified is not None and self.controller is not None:
                 self._install_identification()      # dropped by the core (not identifying): the call is answered
             self._answer_zero(newest)
-            self._last_stamp = newest.stamp
+            self._last_stamp = newest.header.stamp
             self._last_sample_s = time.monotonic()
             return
         for older in batch[:-1]:
@@ -348,7 +347,8 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
                                 s.spindle_speed_rpm, self._clock_s(),
                                 0.5 * (s.applied_voltage_d_v - s.applied_voltage_b_v), sub_a, sub_b), answer)
         if answer:
-            msg = ActuatorCommand(sample_index=s.sample_index, stamp=s.stamp, voltage_b_v=cmd.voltage_b_v,
+            msg = ActuatorCommand(header=Header(stamp=s.header.stamp, frame_id=frames.ACTUATOR),
+                                  sample_index=s.sample_index, voltage_b_v=cmd.voltage_b_v,
                                   voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated, commander=self.name)
             if cmd.horizon_u_v is not None:           # array.array: taken as is, not checked value by value
                 u = cmd.horizon_u_v
@@ -356,7 +356,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
                 msg.horizon_voltage_b_v = array.array("d", np.negative(u).tobytes())
             self.cmd_pub.publish(msg)
             self.commands += 1
-        self._last_stamp = s.stamp
+        self._last_stamp = s.header.stamp
         self._last_sample_s = time.monotonic()
         self._report_fault_at_once()
         if ctl.identification_pending and not self._finishing:
@@ -671,7 +671,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         if self.controller.mode is Mode.FAULT:
             if not self._diag_fault_sent:
                 self._diag_fault_sent = True
-                self._publish_diagnostics(advance=False)
+                self.diagnostics.publish(advance=False)
         else:
             self._diag_fault_sent = False
 
@@ -684,12 +684,13 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             return "fitting"
         return "none"
 
-    def _publish_diagnostics(self, advance: bool = True):
+    def _judge(self, advance: bool = True):
         """The controller's status on /diagnostics; ``advance``: the 1 Hz report, which starts a new window."""
         now = time.monotonic()
-        if not self._armed:
-            self._publish_inactive_diagnostics()
-            return
+        if not self._armed:     # not active (lifecycle): OK, nothing is commanded
+            return diag.OK, f"{self._state_label()} (lifecycle): answering every sample with 0 V", {
+                "lifecycle_state": self._state_label(), "last_voltage_v": self._idle_u, "commands": self.commands,
+                "driver_commander": self.driver_commander or "none"}
         st = self.controller.status()
         handled = self.commands + self.caught_up
         t0, handled0, sat0, drop0 = self._diag_base
@@ -701,7 +702,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             expected_rate_hz=1.0 / self._period_s, rate_checked=self._wall_watchdog,
             saturations=st.saturation_count - sat0, dropouts=st.dropouts - drop0, rivals=tuple(self.rivals))
         level, message = diag.controller_level(window)
-        values = diag.key_values({
+        return level, message, {
             "mode": str(st.mode), "fault_reason": st.fault_reason or "none",
             "last_fault_reason": st.last_fault_reason or "none",
             "samples_processed": st.samples_processed, "samples_in_window": window.samples,
@@ -719,23 +720,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             "rms_tracking_error_um": st.rms_tracking_error_um, "index_seen": st.index_seen, "rpm": st.rpm,
             "commands": self.commands, "caught_up": self.caught_up,
             "rival_commanders": tuple(self.rivals), "driver_commander": self.driver_commander or "none",
-        })
-        status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, hardware_id=HARDWARE_ID,
-                                  message=message, values=[KeyValue(key=k, value=v) for k, v in values])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
-
-    def _publish_inactive_diagnostics(self):
-        """Not active (lifecycle): OK, nothing is commanded; the state and the voltage being answered."""
-        message = f"{self._state_label()} (lifecycle): answering every sample with 0 V"
-        values = diag.key_values({"lifecycle_state": self._state_label(), "last_voltage_v": self._idle_u,
-                                  "commands": self.commands, "driver_commander": self.driver_commander or "none"})
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=self._diag_name, hardware_id=HARDWARE_ID,
-                                  message=message, values=[KeyValue(key=k, value=v) for k, v in values])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        }
 
     def destroy_node(self):
         self._service_stop.set()

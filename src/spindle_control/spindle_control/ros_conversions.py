@@ -1,8 +1,11 @@
 """planer_msgs <-> spindle_control core types (the only place that knows both)."""
 import math
 
+from std_msgs.msg import Header
+
 from planer_msgs.msg import ControllerStatus as ControllerStatusMsg
 from planer_msgs.msg import RunoutReference as RunoutReferenceMsg
+from planer_tools import frames
 
 from .controller_io import Mode
 from .reference import RunoutReference
@@ -24,10 +27,12 @@ def reference_from_msg(msg: RunoutReferenceMsg) -> RunoutReference:
 
 
 def reference_to_msg(ref: RunoutReference, source: int = RunoutReferenceMsg.SOURCE_STATIC,
-                     publisher: str = "") -> RunoutReferenceMsg:
-    """``publisher``: the issuing node's fully qualified name (controllers take references from known ones)."""
+                     publisher: str = "", stamp=None) -> RunoutReferenceMsg:
+    """``publisher``: the issuing node's fully qualified name (controllers take references from known ones);
+    ``stamp``: when it is issued (builtin_interfaces/Time; None = 0)."""
     shape = next(code for code, name in SHAPES.items() if name == ref.pulse_shape)
-    return RunoutReferenceMsg(revision=int(ref.revision), source=source, runout_um=list(ref.runout_um),
+    header = Header(frame_id=frames.CUTTERHEAD) if stamp is None else Header(stamp=stamp, frame_id=frames.CUTTERHEAD)
+    return RunoutReferenceMsg(header=header, revision=int(ref.revision), source=source, runout_um=list(ref.runout_um),
                               knife_position_counts=list(ref.knife_position_counts),
                               reference_knife=int(ref.reference_knife), pulse_shape=shape,
                               pulse_width_fraction=float(ref.pulse_width_fraction),
@@ -39,7 +44,8 @@ def status_to_msg(status, stamp) -> ControllerStatusMsg:
     def finite(v):
         return float(v) if math.isfinite(v) else 0.0
     return ControllerStatusMsg(
-        stamp=stamp, mode=MODE_CODES[status.mode], rms_tracking_error_um=finite(status.rms_tracking_error_um),
+        header=Header(stamp=stamp, frame_id=frames.CUTTERHEAD), mode=MODE_CODES[status.mode],
+        rms_tracking_error_um=finite(status.rms_tracking_error_um),
         vibration_amplitude_um=finite(status.vibration_amplitude_um), model_revision=status.model_revision,
         gain_revision=status.gain_revision, reference_revision=status.reference_revision,
         samples_processed=status.samples_processed, saturation_count=status.saturation_count,

@@ -62,7 +62,8 @@ class RunoutReferenceNode(Node):
         self.add_on_set_parameters_callback(self._on_set)
 
     def _publish(self, reference: RunoutReference):
-        self.pub.publish(reference_to_msg(reference, publisher=self.get_fully_qualified_name()))
+        self.pub.publish(reference_to_msg(reference, publisher=self.get_fully_qualified_name(),
+                                          stamp=self.get_clock().now().to_msg()))
         self.published += 1
 
     def _reference(self, changes: dict) -> RunoutReference:

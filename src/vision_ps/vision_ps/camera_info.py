@@ -17,11 +17,13 @@ from dataclasses import replace
 
 import numpy as np
 
+from planer_tools import frames
+
 from .camera_sim import CameraConfig
 
 __all__ = ["OPTICAL_FRAME", "DISTORTION_MODEL", "camera_info_fields", "distortion_vector"]
 
-OPTICAL_FRAME = "camera_optical"
+OPTICAL_FRAME = frames.CAMERA_OPTICAL
 DISTORTION_MODEL = "plumb_bob"
 
 

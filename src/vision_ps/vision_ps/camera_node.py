@@ -42,13 +42,13 @@ import time
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.lifecycle import LifecycleNode
 from sensor_msgs.msg import CameraInfo, Image
 
 from planer_msgs.msg import FeedSample, PhotometricFrame, SurfaceProfile
 from planer_tools import contract
 from planer_tools import diagnostics as diag
+from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.managed_node import ManagedCallbacks
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
@@ -60,7 +60,6 @@ from .frame_sources import GUPPY_TIMING_US, SOURCES, make_frame_source
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG, ps_azimuths_problem
 
 
-DIAGNOSTICS_PERIOD_S = 1.0   # /diagnostics report period
 DIAGNOSTIC_TASK = "camera"   # status name "dps_camera: camera"
 
 
@@ -128,11 +127,9 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
         self.pub = self.create_publisher(PhotometricFrame, contract.PHOTOMETRIC_FRAME, contract.SENSOR_FRAMES)
         self.image_pub = self.create_publisher(Image, contract.CAMERA_IMAGE, contract.SENSOR_FRAMES)
         self.info_pub = self.create_publisher(CameraInfo, contract.CAMERA_INFO, contract.SENSOR_FRAMES)
-        self.diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, 10)
-        self._diag_name = diag.status_name(self.get_name(), DIAGNOSTIC_TASK)
         self._diag_base = (time.monotonic(), 0)   # report window start: time, frames published
         self.create_subscription(FeedSample, contract.FEED_SAMPLE, self._on_feed, contract.CONTROL_STREAM)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self.diagnostics = DiagnosticReporter(self, DIAGNOSTIC_TASK, self._hardware_id(), self._judge)
         self._autostart()
 
     # the source's state, read by tests and diagnostics (0 / False while unconfigured)
@@ -149,6 +146,7 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
         p = self._read_parameters()
         source = make_frame_source(p, logger=self.get_logger())
         self.p, self.source, self.frame_source = p, p["source"], source
+        self.diagnostics.hardware_id = self._hardware_id()
         self.frames_published = 0
         self._first_frame_wall = self._last_frame_wall = None
         if source.wants_ground_truth:
@@ -276,14 +274,14 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
         if rule == "trigger":
             return self._trigger_stamp(frame.encoder_count)
         if rule == "feed" and self._feed is not None:
-            return self._feed.stamp
+            return self._feed.header.stamp
         return self.get_clock().now().to_msg()
 
     def _trigger_stamp(self, count: int) -> Time:
         a, b = self._prev_feed, self._feed
         if a is None or b.position_counts == a.position_counts:
-            return b.stamp
-        ta, tb = _seconds(a.stamp), _seconds(b.stamp)
+            return b.header.stamp
+        ta, tb = _seconds(a.header.stamp), _seconds(b.header.stamp)
         f = (count - a.position_counts) / (b.position_counts - a.position_counts)
         return _stamp(ta + min(max(f, 0.0), 1.0) * (tb - ta))
 
@@ -324,18 +322,20 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
                 "render_ms_mean": round(1e3 * src.render_s / self.frames_published, 2)
                 if self.frames_published and self.source == "sim" else 0.0}
 
-    def _publish_diagnostics(self):
+    def _hardware_id(self) -> str:
+        return f"dps-camera-{self.source}"
+
+    def _judge(self, advance: bool = True):
         """The camera's status on /diagnostics: counters, lifecycle state, frames per second over the report
         window against ``fps`` (judged for polled sources only: sim frames follow the feed encoder)."""
         now = time.monotonic()
         t0, frames0 = self._diag_base
-        self._diag_base = (now, self.frames_published)
+        if advance:
+            self._diag_base = (now, self.frames_published)
         c = self.counters()
         state = self._state_label()
         if self.frame_source is None:
-            self._send_status(diag.OK, "unconfigured (lifecycle): no frame source, no frames",
-                              diag.key_values({"lifecycle_state": state, **c}))
-            return
+            return diag.OK, "unconfigured (lifecycle): no frame source, no frames", {"lifecycle_state": state, **c}
         rate_hz = (self.frames_published - frames0) / max(now - t0, 1e-6)
         expected_hz = float(self.p["fps"])
         judged = self._armed and self.frame_source.polled and not self.finished
@@ -345,8 +345,7 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
         message = (f"{c['frames_published']} frames ({self.source}), {c['frame_rate_hz']} fps, "
                    f"{c['triggers_out_of_view']} triggers out of view, {c['unreadable']} unreadable")
         if not self._armed:
-            self._send_status(diag.OK, f"inactive (lifecycle): no frames; {message}", values)
-            return
+            return diag.OK, f"inactive (lifecycle): no frames; {message}", values
         check = getattr(self.frame_source, "setup_check", None)
         level = diag.worst(diag.WARN if c["unreadable"] or (check is not None and not check.ok) else diag.OK,
                            diag.rate_level(rate_hz, expected_hz, judged))
@@ -354,14 +353,7 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
             message = f"camera set-up cannot take pairs at {check.speed_mm_s:g} mm/s ({check.problems[0]}); " + message
         if judged and diag.rate_problem(rate_hz, expected_hz) is not None:
             message = f"frame rate {rate_hz:.1f} fps, expected {expected_hz:g} fps; " + message
-        self._send_status(level, message, values)
-
-    def _send_status(self, level: int, message: str, values: list):
-        status = DiagnosticStatus(level=bytes([level]), name=self._diag_name, hardware_id=f"dps-camera-{self.source}",
-                                  message=message, values=[KeyValue(key=k, value=v) for k, v in values])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(msg)
+        return level, message, values
 
     def destroy_node(self):
         self._armed = False

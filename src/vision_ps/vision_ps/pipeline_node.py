@@ -29,6 +29,7 @@ from planer_msgs.msg import (FeedSample, MachiningParameters, PhotometricFrame, 
                              SurfaceQuality)
 from planer_tools import contract
 from planer_tools import diagnostics as diag
+from planer_tools import frames
 from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
@@ -211,7 +212,7 @@ class DpsPipelineNode(Node):
                                  start_position_mm=float(x[0]), heights=m.height.tolist(), normalised=not um,
                                  params=params)
         profile.header.stamp = sp.stamp
-        profile.header.frame_id = "workpiece"
+        profile.header.frame_id = frames.WORKPIECE
         mk = m.marks
         quality = SurfaceQuality(header=profile.header, source=SurfaceProfile.SOURCE_MEASURED,
                                  mark_x_mm=mk.x_mm.tolist(), mark_width_mm=mk.width_mm.tolist(),

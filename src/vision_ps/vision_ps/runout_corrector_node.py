@@ -24,10 +24,12 @@ import sys
 import time
 
 from rclpy.node import Node
+from std_msgs.msg import Header
 
 from planer_msgs.msg import ControllerStatus, FeedSample, RunoutReference, SpindleSample, SurfaceProfile, SurfaceQuality
 from planer_tools import contract
 from planer_tools import diagnostics as diag
+from planer_tools import frames
 from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
@@ -155,7 +157,8 @@ class RunoutCorrectorNode(Node):
                      f"{[round(v, 2) for v in result.estimate.runout_um]} um from {result.marks} marks")
         if upd.applied and not upd.converged and self._base is not None:
             out = RunoutReference(
-                stamp=self.get_clock().now().to_msg(), revision=upd.revision, source=RunoutReference.SOURCE_VISION,
+                header=Header(stamp=self.get_clock().now().to_msg(), frame_id=frames.CUTTERHEAD),
+                revision=upd.revision, source=RunoutReference.SOURCE_VISION,
                 runout_um=list(upd.runout_um), knife_position_counts=list(self._base.knife_position_counts),
                 reference_knife=self._base.reference_knife, pulse_shape=self._base.pulse_shape,
                 pulse_width_fraction=self._base.pulse_width_fraction, rise_time_s=self._base.rise_time_s,
