@@ -4,11 +4,13 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 
 VENV_STAMP := .venv/.planer-bootstrap
 BUILD_STAMP := install/.planer-built
-SOURCES := colcon.meta $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' -not -path '*/.pytest_cache/*' -not -path '*/.hypothesis/*' 2>/dev/null)
+SOURCES := colcon.meta $(shell find src vendor -type f -not -path '*/__pycache__/*' -not -name '*.pyc' -not -path '*/.pytest_cache/*' -not -path '*/.hypothesis/*' 2>/dev/null)
 WITH_ENV := tools/with-env
 PYTEST_ARGS ?=
 # The edit-test loop's tier: every package's core tests and the pure (ROS-free) cross-package tests, no graphs.
 FAST_TESTS := src/*/test test/test_package_dependencies.py test/test_thesis_reference.py
+# vendor/tf2_msgs stands in for the tf2_msgs wheel PyPI lacks; a ROS install has its own.
+COLCON_SKIP := $(if $(filter jazzy,$(ROS_DISTRO)),--packages-skip tf2_msgs)
 
 .PHONY: test test-fast lint demo bench soak results build bootstrap clean help
 
@@ -25,7 +27,7 @@ build: bootstrap
 $(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
 	@mkdir -p log
 	@echo "build: colcon build (output in log/colcon-build.log)" >&2
-	@$(WITH_ENV) colcon --log-base log build --metas colcon.meta --event-handlers console_cohesion- summary+ \
+	@$(WITH_ENV) colcon --log-base log build --metas colcon.meta $(COLCON_SKIP) --event-handlers console_cohesion- summary+ \
 	  --cmake-args -DPython3_EXECUTABLE="$(CURDIR)/.venv/bin/python" >log/colcon-build.log 2>&1 \
 	  || { tail -n 40 log/colcon-build.log >&2; \
 	       echo "build: colcon build failed; full output in log/colcon-build.log" >&2; exit 1; }

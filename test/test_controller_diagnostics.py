@@ -98,7 +98,7 @@ def test_a_dead_probe_is_error_with_the_reason_within_1_s(ros_context, spin_node
     wait_for(lambda: probe.seen, what="a diagnostic from lqg_controller")
     first = probe.seen[0][1]
     assert first.level == DiagnosticStatus.STALE and "no sample yet" in first.message
-    assert first.hardware_id
+    assert first.hardware_id == diag.SPINDLE_HARDWARE_ID      # the driver's too
     wait_for(lambda: probe.sample_pub.get_subscription_count() > 0, what="controller subscription")
     k = 0
     healthy_from = time.monotonic()

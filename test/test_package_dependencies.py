@@ -42,8 +42,8 @@ THIRD_PARTY = {
     "websockets": "python3-websockets",
 }
 # ROS 2 packages the code may import (each its own key); workspace packages are found in src/.
-ROS_PACKAGES = {"ament_index_python", "builtin_interfaces", "diagnostic_msgs", "launch", "launch_ros", "lifecycle_msgs",
-                "rcl_interfaces", "rclpy", "rosgraph_msgs", "sensor_msgs", "std_msgs"}
+ROS_PACKAGES = {"ament_index_python", "builtin_interfaces", "diagnostic_msgs", "geometry_msgs", "launch", "launch_ros",
+                "lifecycle_msgs", "rcl_interfaces", "rclpy", "rosgraph_msgs", "sensor_msgs", "std_msgs", "tf2_msgs"}
 RUNTIME_TAGS = ("depend", "exec_depend")
 TEST_TAGS = RUNTIME_TAGS + ("test_depend",)
 

@@ -13,6 +13,7 @@ from rclpy.parameter import Parameter
 
 from planer_msgs.msg import ActuatorCommand, SpindleSample
 from planer_tools import contract
+from planer_tools import diagnostics as diag
 from plant_sim.spindle_plant_node import SpindlePlantNode
 
 STATUS = "spindle_plant: driver"
@@ -92,7 +93,7 @@ def test_inactive_applies_0_v_active_applies_the_commands_and_deactivate_ramps_t
     plant, op = _graph(ros_context, spin_nodes, 30.0)
     assert _state(op, wait_for) == "unconfigured" and plant.machine is None
     status = _reported(op, wait_for, "unconfigured")
-    assert status.level == status.OK and status.hardware_id == "simulated-spindle"
+    assert status.level == status.OK and status.hardware_id == diag.SPINDLE_HARDWARE_ID   # the controller's too
     assert plant.samples_published == 0
     assert not _transition(op, wait_for, "activate")           # not from unconfigured
 

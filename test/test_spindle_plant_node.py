@@ -218,6 +218,7 @@ def test_replay_loop_is_one_continuing_stream(ros_context, spin_nodes, wait_for,
     s = rec.samples[:250]
     assert [m.sample_index for m in s] == list(range(250))
     t = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in s]
+    assert {m.header.frame_id for m in s} == {"sensor"}      # planer_tools.frames.SENSOR
     assert all(b > a for a, b in zip(t, t[1:])) and all(m.period_s > 0 for m in s[1:])
     seen = [m.revolution for m in s if m.index_seen]
     assert all(b >= a for a, b in zip(seen, seen[1:])) and seen[-1] > max(r.revolution for r in readings)

@@ -24,5 +24,6 @@ setup(
     entry_points={"console_scripts": [
         "planer-machine = planer_bringup.machine_cli:main",
         "planer-demo = planer_bringup.demo:main",
+        "machine_frames = planer_bringup.machine_frames_node:main",
     ]},
 )

@@ -23,6 +23,7 @@
             <service>~list_parameters</service>
             <service>~set_parameters</service>
             <service>~set_parameters_atomically</service>
+            <service>~get_type_description</service>
           </services>
           <!-- managed node (lifecycle): its state services and transition events -->
           <services reply="ALLOW">
@@ -66,6 +67,7 @@
             <service>~list_parameters</service>
             <service>~set_parameters</service>
             <service>~set_parameters_atomically</service>
+            <service>~get_type_description</service>
           </services>
           <!-- managed node (lifecycle): its state services and transition events -->
           <services reply="ALLOW">
@@ -90,6 +92,10 @@
           <services request="ALLOW">
             <service>/spindle_plant/get_parameters</service>
           </services>
+          <!-- Identify: a long job with feedback and cancel -->
+          <actions execute="ALLOW">
+            <action>spindle/identify</action>
+          </actions>
           <!-- use_sim_time: the plant's time on /clock -->
           <topics subscribe="ALLOW">
             <topic>clock</topic>
@@ -99,9 +105,11 @@
         <profile ns="/" node="lqg_controller_identify">
           <topics publish="ALLOW">
             <topic>rosout</topic>
+            <topic>parameter_events</topic>
           </topics>
           <services reply="ALLOW">
             <service>spindle/identify</service>
+            <service>~get_type_description</service>
           </services>
           <!-- use_sim_time: the plant's time on /clock -->
           <topics subscribe="ALLOW">
@@ -127,8 +135,14 @@
             <service>~list_parameters</service>
             <service>~set_parameters</service>
             <service>~set_parameters_atomically</service>
+            <service>~get_type_description</service>
           </services>
           <topics publish="ALLOW">
+            <topic>spindle/runout_reference</topic>
+            <topic>diagnostics</topic>
+          </topics>
+          <!-- the newest revision on the topic: a parameter change publishes one newer than any -->
+          <topics subscribe="ALLOW">
             <topic>spindle/runout_reference</topic>
           </topics>
           <!-- use_sim_time: the plant's time on /clock -->
@@ -155,6 +169,7 @@
             <service>~list_parameters</service>
             <service>~set_parameters</service>
             <service>~set_parameters_atomically</service>
+            <service>~get_type_description</service>
           </services>
           <topics publish="ALLOW">
             <topic>spindle/runout_reference</topic>
@@ -164,6 +179,8 @@
             <topic>spindle/runout_reference</topic>
             <topic>surface/quality</topic>
             <topic>spindle/controller_status</topic>
+            <topic>spindle/sample</topic>
+            <topic>feed/sample</topic>
           </topics>
           <!-- use_sim_time: the plant's time on /clock -->
           <topics subscribe="ALLOW">
@@ -189,6 +206,7 @@
             <service>~list_parameters</service>
             <service>~set_parameters</service>
             <service>~set_parameters_atomically</service>
+            <service>~get_type_description</service>
           </services>
           <!-- managed node (lifecycle): its state services and transition events -->
           <services reply="ALLOW">
@@ -235,6 +253,7 @@
             <service>~list_parameters</service>
             <service>~set_parameters</service>
             <service>~set_parameters_atomically</service>
+            <service>~get_type_description</service>
           </services>
           <topics publish="ALLOW">
             <topic>surface/measured</topic>
@@ -245,6 +264,7 @@
             <topic>camera/frame</topic>
             <topic>feed/sample</topic>
             <topic>spindle/sample</topic>
+            <topic>surface/ground_truth</topic>
           </topics>
           <!-- use_sim_time: the plant's time on /clock -->
           <topics subscribe="ALLOW">
@@ -270,6 +290,7 @@
             <service>~list_parameters</service>
             <service>~set_parameters</service>
             <service>~set_parameters_atomically</service>
+            <service>~get_type_description</service>
           </services>
           <topics publish="ALLOW">
             <topic>surface/diagnosis</topic>
@@ -278,11 +299,38 @@
           <topics subscribe="ALLOW">
             <topic>surface/measured</topic>
             <topic>surface/ground_truth</topic>
+            <topic>surface/quality</topic>
+            <topic>spindle/sample</topic>
+            <topic>spindle/controller_status</topic>
+            <topic>spindle/runout_reference</topic>
           </topics>
           <!-- use_sim_time: the plant's time on /clock -->
           <topics subscribe="ALLOW">
             <topic>clock</topic>
           </topics>
+        </profile>
+      </profiles>
+    </enclave>
+    <!-- machine_frames: the machine's fixed frames on /tf_static (tf2's topic, absolute) -->
+    <enclave path="/planer/machine_frames">
+      <profiles>
+        <profile ns="/" node="machine_frames">
+          <topics publish="ALLOW" subscribe="ALLOW">
+            <topic>parameter_events</topic>
+          </topics>
+          <topics publish="ALLOW">
+            <topic>rosout</topic>
+            <topic>/tf_static</topic>
+          </topics>
+          <services reply="ALLOW">
+            <service>~describe_parameters</service>
+            <service>~get_parameter_types</service>
+            <service>~get_parameters</service>
+            <service>~list_parameters</service>
+            <service>~set_parameters</service>
+            <service>~set_parameters_atomically</service>
+            <service>~get_type_description</service>
+          </services>
         </profile>
       </profiles>
     </enclave>

@@ -35,3 +35,37 @@ def actuator_to_sensor_um(x_a_um: float, y_a_um: float, angle_rad: float = SENSO
     """Inverse of eq. 6.1: what the probes read for a displacement (x_a, y_a)."""
     c, s = math.cos(angle_rad), math.sin(angle_rad)
     return c * x_a_um + s * y_a_um, -s * x_a_um + c * y_a_um
+
+
+def _quaternion(axis: str, angle_rad: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation by ``angle_rad`` about the parent's ``axis``."""
+    s, c = math.sin(angle_rad / 2), math.cos(angle_rad / 2)
+    return {"x": (s, 0.0, 0.0, c), "y": (0.0, s, 0.0, c), "z": (0.0, 0.0, s, c)}[axis]
+
+
+def static_transforms(knife_radius_mm: float, cutterhead_offset_mm: float, camera_distance_mm: float,
+                      front_bearing_mm: float = 0.0) -> list[tuple[str, str, tuple, tuple]]:
+    """(parent, child, translation [m], rotation quaternion (x, y, z, w)) of every fixed frame, as /tf_static
+    carries them (child in parent: p_parent = R p_child + t).
+
+    ``knife_radius_mm``: the cut surface below the spindle axis; ``cutterhead_offset_mm``: the camera axis
+    downstream (+x) of the cutterhead's; ``camera_distance_mm``: the lens above the surface;
+    ``front_bearing_mm``: the actuator and probe plane along the spindle axis (+y) from the cutterhead.
+    A bad value is a ValueError naming it."""
+    for name, value in (("knife_radius_mm", knife_radius_mm), ("camera_distance_mm", camera_distance_mm)):
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"{name} = {value}: expected a positive length in mm")
+    for name, value in (("cutterhead_offset_mm", cutterhead_offset_mm), ("front_bearing_mm", front_bearing_mm)):
+        if not math.isfinite(value):
+            raise ValueError(f"{name} = {value}: expected a finite length in mm")
+    mm = 1e-3
+    return [
+        # actuator: x_a along the feed, y_a up: the cutterhead frame rolled +90 deg about x
+        (CUTTERHEAD, ACTUATOR, (0.0, front_bearing_mm * mm, 0.0), _quaternion("x", math.pi / 2)),
+        # sensor: eq. 6.1, (x_a, y_a) = Rz(45 deg) (a, b)
+        (ACTUATOR, SENSOR, (0.0, 0.0, 0.0), _quaternion("z", SENSOR_ANGLE_RAD)),
+        (CUTTERHEAD, WORKPIECE, (0.0, 0.0, -knife_radius_mm * mm), (0.0, 0.0, 0.0, 1.0)),
+        # optical: z down into the surface, x along the feed, y across it: rolled 180 deg about x
+        (WORKPIECE, CAMERA_OPTICAL, (cutterhead_offset_mm * mm, 0.0, camera_distance_mm * mm),
+         _quaternion("x", math.pi)),
+    ]
