@@ -28,13 +28,11 @@ THIRD_PARTY = {
     "setuptools": "python3-setuptools",
     "tqdm": "python3-tqdm",
     "yaml": "python3-yaml",
-    # Not in rosdep for Python 3 (python.yaml has only the Python 2 era python-control-pip, and nothing for
-    # EMD-signal): keys after that file's "<name>-pip" convention; the venv installs both from
-    # tools/requirements-sci*.lock.
+    # Not in rosdistro (python.yaml has only the Python 2 era python-control-pip, nothing for the others):
+    # keys after its "<name>-pip" convention, defined in the shipped rosdep/planer.yaml (pip); the venv
+    # installs the pinned versions of tools/requirements-sci*.lock.
     "control": "python3-control-pip",
     "PyEMD": "python3-emd-signal-pip",
-    # Not in rosdep at all (pure-Python libraries from PyPI, pinned in tools/requirements-sci*.lock):
-    # keys by the same convention.
     "rosbags": "python3-rosbags-pip",
     "mcap": "python3-mcap-pip",
     "mcap_ros2": "python3-mcap-ros2-support-pip",
@@ -207,3 +205,24 @@ def test_the_layering_check_sees_an_upward_import(tmp_path):
     found = layering_problems("spindle_control", pkg, {"planer_bringup": pkg, "spindle_control": pkg})
     assert len(found) == 1 and found[0].startswith("spindle_control/spindle_control/x.py:2: spindle_control imports "
                                                    "planer_bringup")
+
+
+def _pinned(lock: Path) -> dict:
+    lines = [line.split("#", 1)[0].strip() for line in lock.read_text().splitlines()]
+    return {line.split("==")[0].lower(): line for line in lines if "==" in line}
+
+
+def test_every_pip_key_resolves_through_the_shipped_rosdep_yaml_to_a_pinned_package():
+    """``rosdep install --from-paths src --ignore-src`` needs a definition for each key; rosdistro has none for
+    the ``-pip`` ones, rosdep/planer.yaml does (README, "rosdep")."""
+    import yaml
+    rules = yaml.safe_load((ROOT / "rosdep" / "planer.yaml").read_text())
+    used = {k for pkg in workspace_packages().values() for k in declared(pkg / "package.xml", TEST_TAGS)
+            if k.endswith("-pip")}
+    assert used and used <= set(rules), f"not in rosdep/planer.yaml: {sorted(used - set(rules))}"
+    for lock in ("requirements-sci.lock", "requirements-sci-rosinstall.lock"):
+        pins = _pinned(ROOT / "tools" / lock)
+        for key in used:
+            for os_name in ("ubuntu", "debian"):
+                (package,) = rules[key][os_name]["pip"]["packages"]
+                assert package.lower() in pins, f"{key}: pip package {package} not pinned in tools/{lock}"
