@@ -34,7 +34,7 @@ def _recorded(out_dir: str) -> dict:
         for conn, _t, raw in reader.messages():
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
             if conn.topic == "/spindle/sample":
-                indices.append(sample_index_of(raw))      # the CDR field itself: no decoding
+                indices.append(sample_index_of(raw))      # that field alone, decoded by the definition
     gaps = int(np.count_nonzero(np.diff(np.sort(indices)) > 1)) if len(indices) > 1 else 0
     return {"messages": counts, "samples_recorded": len(indices), "sample_index_gaps": gaps}
 

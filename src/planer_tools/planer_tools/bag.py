@@ -13,6 +13,7 @@ Message layouts: planer_msgs v2 puts ``std_msgs/Header header`` first in every s
 had a bare ``builtin_interfaces/Time stamp``.  :func:`layout_problem` tells a v1 recording from its
 embedded definition; readers refuse it (one line naming the layout) rather than misread its bytes.
 """
+import functools
 import os
 import struct
 from dataclasses import dataclass, field
@@ -98,39 +99,51 @@ def msgtype_of(graph_type: str) -> str:
     return msg_types.normalized(graph_type)
 
 
-def _walk(data, endian: str, pos: int, msgtype: str, target: str | None, store):
-    """Decode ``msgtype``'s fields from ``pos`` (offset in the CDR body) until ``target`` (``a.b`` inside a
-    nested message); returns (value or None, position after).  Primitives, strings and nested messages; a
-    sequence or array before the target is a ValueError (none precedes the fields read here)."""
-    body = _CDR_HEADER_BYTES
+def _plan(msgtype: str, target: str | None, store) -> list:
+    """The reads that reach ``target`` (``a.b`` inside a nested message; None = the whole message) in
+    ``msgtype``'s CDR: ("s",) for a string, (struct code, size) for a primitive, the target's read last.
+    Primitives, strings and nested messages; a sequence or array before the target is a ValueError."""
+    plan = []
     for name, (kind, detail) in store.fielddefs[msgtype][1]:
         if kind == Nodetype.NAME and target and target.startswith(name + "."):
-            return _walk(data, endian, pos, detail, target[len(name) + 1:], store)
+            return plan + _plan(detail, target[len(name) + 1:], store)
         if kind == Nodetype.NAME:
-            value, pos = _walk(data, endian, pos, detail, None, store)
+            plan += _plan(detail, None, store)
         elif kind == Nodetype.BASE and detail[0] == "string":
-            pos += -pos % 4
-            size = struct.unpack_from(endian + "I", data, body + pos)[0]
-            value, pos = bytes(data[body + pos + 4:body + pos + 4 + size - 1]).decode(), pos + 4 + size
+            plan.append(("s",))
         elif kind == Nodetype.BASE and detail[0] in _PRIMITIVES:
             code = _PRIMITIVES[detail[0]]
-            size = struct.calcsize(code)
-            pos += -pos % size
-            value, pos = struct.unpack_from(endian + code, data, body + pos)[0], pos + size
+            plan.append((code, struct.calcsize(code)))
         else:
             raise ValueError(f"{msgtype}.{name}: cannot decode a {kind.name.lower()} field before {target}")
         if name == target:
-            return value, pos
+            return plan
     if target is not None:
         raise ValueError(f"{msgtype} has no field {target}")
-    return None, pos
+    return plan
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_plan(msgtype: str, name: str) -> tuple:
+    return tuple(_plan(msgtype, name, msg_types.typestore()))
 
 
 def field_of(data, msgtype: str, name: str):
     """One field (``header.frame_id`` for a nested one) of a serialized (CDR) ``msgtype`` message, decoded
-    from its definition (the fields before it walked in order, as the deserializer does), not the rest."""
+    from its definition (the fields before it read in order, as the deserializer does), not the rest."""
     endian = ">" if data[1] == 0 else "<"
-    return _walk(data, endian, 0, msgtype, name, msg_types.typestore())[0]
+    pos, value = 0, None
+    for step in _cached_plan(msgtype, name):
+        if step[0] == "s":
+            pos += -pos % 4
+            size = struct.unpack_from(endian + "I", data, _CDR_HEADER_BYTES + pos)[0]
+            at = _CDR_HEADER_BYTES + pos + 4
+            value, pos = bytes(data[at:at + size - 1]).decode(), pos + 4 + size
+        else:
+            code, size = step
+            pos += -pos % size
+            value, pos = struct.unpack_from(endian + code, data, _CDR_HEADER_BYTES + pos)[0], pos + size
+    return value
 
 
 def sample_index_of(data) -> int:
