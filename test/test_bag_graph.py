@@ -17,6 +17,8 @@ from plant_sim.spindle_plant_node import SpindlePlantNode
 from plant_sim.zero_controller_node import ZeroControllerNode
 from vision_ps.camera_node import DpsCameraNode
 
+TOPIC = contract.absolute_names()   # as the graph and the bag name them
+
 SAMPLES = 10_000                          # 10 s of plant time at 1 kHz, paced at real time
 
 
@@ -26,7 +28,7 @@ class FrameTap(Node):
     def __init__(self, context):
         super().__init__("frame_tap", context=context)
         self.frames = []
-        self.create_subscription(PhotometricFrame, contract.PHOTOMETRIC_FRAME, self.frames.append,
+        self.create_subscription(PhotometricFrame, TOPIC.PHOTOMETRIC_FRAME, self.frames.append,
                                  contract.with_depth(contract.SENSOR_FRAMES, 500))
 
 
@@ -43,16 +45,16 @@ def test_ten_seconds_of_the_graph_are_in_the_bag_as_they_were_published(ros_cont
                                                              rpm=1000.0, feed_speed_mm_s=133.0))
     camera = DpsCameraNode(context=ros_context, **_machine(height_px=48, width_px=320, fps=11.0, bits=12))
     tap = FrameTap(ros_context)
-    topics = [contract.SPINDLE_SAMPLE, contract.ACTUATOR_COMMAND, contract.FEED_SAMPLE, contract.CLOCK,
-              contract.GROUND_TRUTH_PROFILE, contract.PHOTOMETRIC_FRAME, contract.CAMERA_IMAGE, contract.CAMERA_INFO,
-              contract.DIAGNOSTICS, "/rosout"]
+    topics = [TOPIC.SPINDLE_SAMPLE, TOPIC.ACTUATOR_COMMAND, TOPIC.FEED_SAMPLE, TOPIC.CLOCK,
+              TOPIC.GROUND_TRUTH_PROFILE, TOPIC.PHOTOMETRIC_FRAME, TOPIC.CAMERA_IMAGE, TOPIC.CAMERA_INFO,
+              TOPIC.DIAGNOSTICS, "/rosout"]
     recorder = subprocess.Popen([sys.executable, "-m", "planer_tools.record_cli", str(out), "--all", "--count",
                                  str(SAMPLES), "--duration", "240"], env=ros_env, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
     try:
         def subscribed():
             return all(any(i.node_name == "planer_record" for i in tap.get_subscriptions_info_by_topic(t))
-                       for t in topics if t not in (contract.ACTUATOR_COMMAND,))
+                       for t in topics if t not in (TOPIC.ACTUATOR_COMMAND,))
         wait_for(subscribed, timeout_s=90, what="planer-record subscribed to the graph's topics")
         spin_nodes(plant, ZeroControllerNode(context=ros_context), camera, tap)
         stdout, stderr = recorder.communicate(timeout=300)
@@ -69,13 +71,13 @@ def test_ten_seconds_of_the_graph_are_in_the_bag_as_they_were_published(ros_cont
         for _, channel, _, msg in reader.iter_decoded_messages(log_time_order=False):
             recorded.setdefault(channel.topic, []).append(msg)
     assert set(topics) <= set(recorded), sorted(set(topics) - set(recorded))
-    assert [m.sample_index for m in recorded[contract.SPINDLE_SAMPLE]] == list(range(SAMPLES))
-    clock = [m.clock.sec + 1e-9 * m.clock.nanosec for m in recorded[contract.CLOCK]]
+    assert [m.sample_index for m in recorded[TOPIC.SPINDLE_SAMPLE]] == list(range(SAMPLES))
+    clock = [m.clock.sec + 1e-9 * m.clock.nanosec for m in recorded[TOPIC.CLOCK]]
     assert clock == sorted(clock) and abs(clock[-1] - (SAMPLES - 1) * 1e-3) < 1e-9        # plant time
 
     sent = {(f.image.header.stamp.sec, f.image.header.stamp.nanosec): f for f in tap.frames}
-    images = recorded[contract.CAMERA_IMAGE]
-    assert len(images) >= 50 and len(recorded[contract.CAMERA_INFO]) == len(images)
+    images = recorded[TOPIC.CAMERA_IMAGE]
+    assert len(images) >= 50 and len(recorded[TOPIC.CAMERA_INFO]) == len(images)
     for image in images:                  # decodable to the frame the camera sent at the same instant
         frame = sent[(image.header.stamp.sec, image.header.stamp.nanosec)]
         assert (image.width, image.height, image.encoding) == (frame.image.width, frame.image.height, "mono16")

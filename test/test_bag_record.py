@@ -22,6 +22,8 @@ from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from plant_sim.zero_controller_node import ZeroControllerNode
 
+TOPIC = contract.absolute_names()   # as the graph and the bag name them
+
 RECORD = [sys.executable, "-m", "planer_tools.record_cli"]     # the planer-record console script's module
 RECORDER_NODE = "planer_record"
 
@@ -54,8 +56,8 @@ def test_a_simulated_run_is_recorded_whole_with_every_topic(ros_context, spin_no
     out = tmp_path / "run"
     plant = _plant(ros_context, max_samples=samples, lockstep_max_speed=1.0, rpm=3000.0)
     controller = ZeroControllerNode(context=ros_context)
-    expected = [contract.SPINDLE_SAMPLE, contract.ACTUATOR_COMMAND, contract.FEED_SAMPLE, contract.DIAGNOSTICS,
-                contract.GROUND_TRUTH_PROFILE, contract.GROUND_TRUTH_QUALITY, "/rosout"]
+    expected = [TOPIC.SPINDLE_SAMPLE, TOPIC.ACTUATOR_COMMAND, TOPIC.FEED_SAMPLE, TOPIC.DIAGNOSTICS,
+                TOPIC.GROUND_TRUTH_PROFILE, TOPIC.GROUND_TRUTH_QUALITY, "/rosout"]
     # --duration only ends a run that lost samples (it never reaches --count), with the summary to show it
     recorder = _start([str(out), "--all", "--count", str(samples), "--duration", "120"], ros_env)
     try:
@@ -73,18 +75,18 @@ def test_a_simulated_run_is_recorded_whole_with_every_topic(ros_context, spin_no
 
     summary = stdout.strip().splitlines()
     assert len(summary) == 1, stdout
-    assert re.search(rf"{contract.SPINDLE_SAMPLE} {samples}\b", summary[0]), summary[0]
+    assert re.search(rf"{TOPIC.SPINDLE_SAMPLE} {samples}\b", summary[0]), summary[0]
     assert re.search(rf"sample_index 0\.\.{samples - 1}: 0 gaps, 0 missing", summary[0]), summary[0]
 
     channels, messages, info = _read_bag(out)
     assert set(expected) <= set(channels), sorted(channels)
-    index = [m.sample_index for topic, _, m in messages if topic == contract.SPINDLE_SAMPLE]
+    index = [m.sample_index for topic, _, m in messages if topic == TOPIC.SPINDLE_SAMPLE]
     assert index == list(range(plant.samples_published))
     counts = collections.Counter(topic for topic, _, _ in messages)
-    for topic in (contract.ACTUATOR_COMMAND, contract.FEED_SAMPLE, contract.DIAGNOSTICS, contract.GROUND_TRUTH_PROFILE):
+    for topic in (TOPIC.ACTUATOR_COMMAND, TOPIC.FEED_SAMPLE, TOPIC.DIAGNOSTICS, TOPIC.GROUND_TRUTH_PROFILE):
         assert counts[topic] > 0, topic
     assert [m.data for topic, _, m in messages if topic == "/late/note"] == ["appeared later"]
-    stamps = [t for topic, t, _ in messages if topic == contract.SPINDLE_SAMPLE]
+    stamps = [t for topic, t, _ in messages if topic == TOPIC.SPINDLE_SAMPLE]
     assert all(b >= a for a, b in zip(stamps, stamps[1:]))    # receive times, in arrival order
 
     assert info["version"] == 9 and info["storage_identifier"] == "mcap"
@@ -97,12 +99,12 @@ def test_a_simulated_run_is_recorded_whole_with_every_topic(ros_context, spin_no
         assert meta["offered_qos_profiles"] and meta["serialization_format"] == "cdr", name
         assert meta["type_description_hash"].startswith("RIHS01_"), name
         assert yaml.safe_load(channels[name].metadata["offered_qos_profiles"]) == meta["offered_qos_profiles"]
-    sample_qos = listed[contract.SPINDLE_SAMPLE]["topic_metadata"]["offered_qos_profiles"]
+    sample_qos = listed[TOPIC.SPINDLE_SAMPLE]["topic_metadata"]["offered_qos_profiles"]
     assert [(q["reliability"], q["durability"]) for q in sample_qos] == [("reliable", "volatile")]
-    profile_qos = listed[contract.GROUND_TRUTH_PROFILE]["topic_metadata"]["offered_qos_profiles"]
+    profile_qos = listed[TOPIC.GROUND_TRUTH_PROFILE]["topic_metadata"]["offered_qos_profiles"]
     assert {q["durability"] for q in profile_qos} == {"transient_local"}
     assert listed["/late/note"]["topic_metadata"]["type"] == "std_msgs/msg/String"
-    assert listed[contract.SPINDLE_SAMPLE]["topic_metadata"]["type"] == "planer_msgs/msg/SpindleSample"
+    assert listed[TOPIC.SPINDLE_SAMPLE]["topic_metadata"]["type"] == "planer_msgs/msg/SpindleSample"
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -112,7 +114,7 @@ def test_a_signal_closes_the_bag_with_only_the_named_topics(sig, ros_context, sp
     out.mkdir()                                                  # an empty folder is written into
     plant = _plant(ros_context, lockstep_max_speed=1.0, surface_revs=0)
     controller = ZeroControllerNode(context=ros_context)
-    topics = [contract.SPINDLE_SAMPLE, contract.DIAGNOSTICS]
+    topics = [TOPIC.SPINDLE_SAMPLE, TOPIC.DIAGNOSTICS]
     recorder = _start([str(out), "--topics", *topics, "--duration", "600"], ros_env)
     try:
         wait_for(lambda: _subscribed(plant, topics), timeout_s=60, what="planer-record subscribed")
@@ -126,11 +128,11 @@ def test_a_signal_closes_the_bag_with_only_the_named_topics(sig, ros_context, sp
     channels, messages, info = _read_bag(out)
     assert set(channels) == set(topics)
     assert info["message_count"] == len(messages) > 0
-    index = [m.sample_index for topic, _, m in messages if topic == contract.SPINDLE_SAMPLE]
+    index = [m.sample_index for topic, _, m in messages if topic == TOPIC.SPINDLE_SAMPLE]
     gaps = sum(b != a + 1 for a, b in zip(index, index[1:]))
     match = re.search(r"sample_index (\d+)\.\.(\d+): (\d+) gaps", stdout)
     assert match and (int(match[1]), int(match[2]), int(match[3])) == (index[0], index[-1], gaps), stdout
-    assert f"{contract.SPINDLE_SAMPLE} {len(index)}" in stdout
+    assert f"{TOPIC.SPINDLE_SAMPLE} {len(index)}" in stdout
 
 
 @pytest.mark.parametrize("argv, words", [

@@ -24,8 +24,8 @@ from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.runout_reference_node import RunoutReferenceNode
 
-SAMPLE, FEED, COMMAND, REFERENCE = (contract.SPINDLE_SAMPLE, contract.FEED_SAMPLE, contract.ACTUATOR_COMMAND,
-                                    contract.RUNOUT_REFERENCE)
+SAMPLE, FEED, COMMAND, REFERENCE = (contract.absolute(t) for t in (contract.SPINDLE_SAMPLE, contract.FEED_SAMPLE,
+                                                                  contract.ACTUATOR_COMMAND, contract.RUNOUT_REFERENCE))
 TYPES = {SAMPLE: "planer_msgs/msg/SpindleSample", FEED: "planer_msgs/msg/FeedSample",
          COMMAND: "planer_msgs/msg/ActuatorCommand", REFERENCE: "planer_msgs/msg/RunoutReference"}
 _INF = QosTime(2147483647, 4294967295)

@@ -147,7 +147,7 @@ def test_a_websocket_client_gets_live_spindle_samples_as_cdr(ros_context, spin_n
 
 async def _watch(port, recorder):
     async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], max_size=None) as ws:
-        channel = await _advertised(ws, contract.SPINDLE_SAMPLE)
+        channel = await _advertised(ws, contract.absolute(contract.SPINDLE_SAMPLE))
         assert channel["encoding"] == "cdr" and channel["schemaEncoding"] == "ros2msg"
         assert channel["schemaName"] == "planer_msgs/msg/SpindleSample"
         schema = channel["schema"]

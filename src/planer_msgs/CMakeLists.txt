@@ -6,6 +6,7 @@ find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(sensor_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SpindleSample.msg"
@@ -18,8 +19,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SurfaceProfile.msg"
   "msg/SurfaceQuality.msg"
   "msg/DefectDiagnosis.msg"
-  "srv/Identify.srv"
-  DEPENDENCIES builtin_interfaces std_msgs sensor_msgs
+  "action/Identify.action"
+  DEPENDENCIES builtin_interfaces std_msgs sensor_msgs action_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

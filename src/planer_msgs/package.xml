@@ -3,7 +3,7 @@
 <package format="3">
   <name>planer_msgs</name>
   <version>0.1.0</version>
-  <description>Messages and services of the active planing machine (spindle, actuators, feed, vision, diagnosis).</description>
+  <description>Messages and actions of the active planing machine (spindle, actuators, feed, vision, diagnosis).</description>
   <maintainer email="planer-dev@example.com">Planer developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -13,6 +13,7 @@
   <depend>builtin_interfaces</depend>
   <depend>std_msgs</depend>
   <depend>sensor_msgs</depend>
+  <depend>action_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
   <member_of_group>rosidl_interface_packages</member_of_group>

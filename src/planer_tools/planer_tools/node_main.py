@@ -5,8 +5,9 @@ never a traceback.  ``--help`` lists the node's parameters (name, default, descr
 Parameters given on the command line that the node does not declare are named in a warning (a
 typo would otherwise be silently ignored by rclpy).  Start-up objects are frozen out of the garbage
 collector before spinning.  SIGINT/SIGTERM end the node quietly with exit 0: the signal only asks
-the spin loop to stop (within its 0.1 s wait, or when the running callback returns), and the
-context is shut down after the executor, so no callback ever publishes on a dead context.
+the spin loop to stop (within its 0.1 s wait, or when the running callback returns), a node's
+``on_stop(spin_once)`` then sends its last answers, and the context is shut down after the executor,
+so no callback ever publishes on a dead context.
 """
 import contextlib
 import gc
@@ -135,6 +136,8 @@ def run_node(node_cls, argv=None) -> int:
         freeze_start_up_objects()
         try:
             spin_until_finished(executor, [node], lambda: bool(stop))
+            if hasattr(node, "on_stop") and rclpy.ok():       # a node's last answers (an action's result)
+                node.on_stop(lambda t: executor.spin_once(timeout_sec=t))
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except Exception:

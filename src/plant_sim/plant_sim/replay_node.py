@@ -41,7 +41,7 @@ from .replay import read_log
 from .spindle_plant_node import _stamp
 
 MATCH_SETTLE_S = 0.3
-DRIVER_TOPICS = (contract.SPINDLE_SAMPLE, contract.FEED_SAMPLE)
+DRIVER_TOPICS = (contract.absolute(contract.SPINDLE_SAMPLE), contract.absolute(contract.FEED_SAMPLE))  # bag names
 # The topic map's profiles: what a bag's topic falls back to where its recording does not say.
 CONTRACT_QOS = {
     contract.SPINDLE_SAMPLE: contract.CONTROL_STREAM, contract.ACTUATOR_COMMAND: contract.CONTROL_STREAM,
@@ -112,7 +112,7 @@ class ReplayNode(Node):
         self.bag = None
         if is_bag(path):
             self.bag = read_bag(path, wanted_topics(topics), default_topics=DRIVER_TOPICS,
-                                clock_topic=contract.SPINDLE_SAMPLE, stamp_s=sample_stamp_s, typestore=typestore())
+                                clock_topic=DRIVER_TOPICS[0], stamp_s=sample_stamp_s, typestore=typestore())
             self.samples = self.bag.messages          # .time_s on the bag's clock
             self._bag_pubs = {}
             for topic, info in self.bag.topics.items():
@@ -122,7 +122,7 @@ class ReplayNode(Node):
                     raise ValueError(f"{path}: topic {topic} has type {info.msgtype}, which is not installed "
                                      f"here ({exc})") from None
                 self._bag_pubs[topic] = self.create_publisher(cls, topic, bag_qos(topic, info.qos))
-            first = contract.SPINDLE_SAMPLE if contract.SPINDLE_SAMPLE in self._bag_pubs else next(iter(self._bag_pubs))
+            first = DRIVER_TOPICS[0] if DRIVER_TOPICS[0] in self._bag_pubs else next(iter(self._bag_pubs))
             self.pub = self._bag_pubs[first]          # the one wait_for_subscribers counts on
             dt = self.bag.period_s
             self._emit = self._emit_bag

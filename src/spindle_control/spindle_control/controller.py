@@ -330,11 +330,14 @@ class SpindleController:
                 self._mode = Mode.IDLE
         self.sweep.message = f"identification failed: {err}"
 
-    def abort_identification(self, reason: str = "aborted") -> None:
+    def abort_identification(self, reason: str = "aborted", hold_zero: bool = False) -> None:
+        """``hold_zero``: 0 V held (idle) afterwards, until a new identification or ``reset_fault``."""
         if self._mode is Mode.IDENTIFYING:
             prev = self._mode_before_sweep
             self._mode = prev if (prev is not Mode.IDENTIFYING and self.gains is not None) else \
                 (Mode.TRACKING if self.gains is not None else Mode.IDLE)
+            if hold_zero:
+                self._mode = Mode.IDLE
             self.sweep.stop(f"identification aborted: {reason}")
             self.limiter.u_prev = 0.0
 

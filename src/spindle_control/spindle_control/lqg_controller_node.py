@@ -2,8 +2,9 @@
 
 Subscribes SpindleSample and RunoutReference (transient local: a restarted controller gets the
 last one), answers every sample with an ActuatorCommand, publishes ControllerStatus at about
-10 Hz and serves Identify (sine sweep, N4SID + PEM, order choice, re-design, stored in the
-knowledge base). All science is in ``controller.SpindleController`` and its parts.
+10 Hz and serves the Identify action ``spindle/identify`` (sine sweep, N4SID + PEM, order choice,
+re-design, stored in the knowledge base; feedback: phase and progress; cancel: sweep aborted, 0 V held).
+All science is in ``controller.SpindleController`` and its parts.
 
 Lifecycle (a managed node, rclpy.lifecycle): unconfigured -> configure (parameters read, controller core,
 knowledge base and its gains) -> inactive -> activate -> active (the controller commands) -> deactivate ->
@@ -29,11 +30,11 @@ late), the callback takes every waiting one: the estimator is updated with each 
 the newest is answered, so no stale sample gets a command.  rclpy has no public "take"; the
 subscription handle's ``take_message`` is what rclpy's own executors call.
 
-The Identify service lives on a companion node spun by its own thread: the sweep needs the
-sample stream to keep flowing through the main executor while the service call waits, and
-rclpy's EventsExecutor has no coroutine callbacks. With a real-time plant, N4SID + PEM (a second or
-more) run in a worker thread on the recorded sweep while the samples are answered with 0 V, and the
-model is installed between two samples; with a lock-step plant (which waits) they run in the callback.
+Identify is an action served by this node: the goal's coroutine waits on the node's own executor while the
+samples keep flowing; ``identification_job.IdentificationJob`` does the work around each sample.  With a
+real-time plant, N4SID + PEM (a second or more) run in a worker thread on the recorded sweep while the samples
+are answered with 0 V, and the model is installed between two samples; with a lock-step plant (which waits)
+they run in the callback.
 
 Diagnostics: "lqg_controller: control" on /diagnostics at 1 Hz (diagnostic_updater's conventions), and
 at once when the controller enters a fault: mode, samples, the sample rate over the last window against
@@ -49,15 +50,15 @@ import threading
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rcl_interfaces.srv import GetParameters
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.action import ActionServer, CancelResponse
 from rclpy.lifecycle import LifecycleNode
+from rclpy.task import Future
 
 from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, SpindleSample
-from planer_msgs.srv import Identify
+from planer_msgs.action import Identify
 from planer_tools import contract
 from planer_tools import diagnostics as diag
 from planer_tools.managed_node import ManagedCallbacks
@@ -66,9 +67,8 @@ from planer_tools.graph import fully_qualified, publisher_names
 from planer_tools.ros_params import declare
 
 from .controller import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, Mode, Sample, SpindleController
-from .plant_model import IdentificationError
-from .sweep import SweepConfig
-from .knowledge_base import KnowledgeBase, KnowledgeBaseEntry
+from .identification_job import IdentificationJob, Phase
+from .knowledge_base import KnowledgeBase
 from .ros_conversions import reference_from_msg, status_to_msg
 from .reference import TABLE_8_7_COUNTS
 
@@ -78,7 +78,6 @@ GRAPH_POLL_S = 0.1           # how often rivals on the command topic and waiting
 REFERENCE_GRAPH_WAIT_S = 1.0  # a reference whose publisher is not on the graph yet waits this long
 PLANT_CLOCK_POLL_S = 0.1     # how often the sample publishers are looked up (watchdog_clock 'plant')
 PLANT_MODE_WAIT_S = 1.0      # a new sample publisher has this long to say its mode before it counts as real time
-IDENTIFY_STALL_S = 5.0       # an Identify call that sees no sample for this long is answered as failed
 MAX_CATCH_UP = 1000          # samples taken at once when the controller is behind
 DIAGNOSTICS_PERIOD_S = 1.0   # /diagnostics report period (and at once on a fault)
 DIAGNOSTIC_TASK = "control"  # status name "lqg_controller: control"
@@ -100,13 +99,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         self.commands = 0
         self.caught_up = 0              # samples taken while behind: estimator update, no answer
         self.finished = False
-        self._identify_request = None     # set by the service thread, taken by the sample callback
-        self._identify_done = threading.Event()
-        self._identify_result = None
-        self._sweeping = False          # a sweep started for an Identify call is running
-        self._finishing = False         # N4SID + PEM running in a worker thread (the samples get 0 V meanwhile)
-        self._identified = None         # (result, error, rpm) from the worker, installed at the next sample
-        self._abort_reason = None       # set by the service thread, taken by the sample callback
+        self.job = IdentificationJob(self._store_identification, cutterhead_mass_g=0.0)
         self._wall_watchdog = False
         self._plant_modes = {}          # (namespace, name) of each sample publisher -> its 'mode' or None
         self._plant_seen_s = {}         # the same keys -> when the publisher was first seen (monotonic)
@@ -136,14 +129,8 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self.create_timer(GRAPH_POLL_S, self._poll_graph)
         self._last_stamp = None
-        self._service_node = rclpy.create_node("lqg_controller_identify", context=self.context,
-                                               start_parameter_services=False)
-        self._service_node.create_service(Identify, contract.IDENTIFY_SERVICE, self._on_identify)
-        self._service_executor = SingleThreadedExecutor(context=self.context)
-        self._service_executor.add_node(self._service_node)
-        self._service_stop = threading.Event()
-        self._service_thread = threading.Thread(target=self._spin_service, name="identify-service", daemon=True)
-        self._service_thread.start()
+        self._identify_server = ActionServer(self, Identify, contract.IDENTIFY_ACTION, self._execute_identify,
+                                             cancel_callback=self._cancel_identify)
         self._autostart()
 
     def _declare_parameters(self):
@@ -223,7 +210,8 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         if entry is not None:
             controller.set_model(entry.model, entry.inter_sample, **entry.gains())
             controller.prepare_speed(rpm)   # the speed design (ms) must not land in sample 1
-        self.kb_path, self.cutterhead_mass_g, self.rpm_hint = kb_path, mass, rpm
+        self.kb_path, self.rpm_hint = kb_path, rpm
+        self.job.mass_g = mass
         self.watchdog_clock = watchdog_clock
         self._period_s = cfg["control_period_s"]
         self._wall_watchdog = watchdog_clock != "none"   # 'plant': on until the plant says lockstep
@@ -262,14 +250,11 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         self._armed = False
         if ctl is None:
             return
-        if self._identify_request is not None:
-            self._identify_request = None
-            self._identify_result = (False, f"identification refused: lqg_controller {why}", None)
-            self._identify_done.set()
+        if self.job.phase is Phase.WAITING:
+            self.job.end(f"identification refused: lqg_controller {why}")
         if ctl.mode is not Mode.FAULT:
             ctl.hold_fault(f"lqg_controller {why}")
-        if self._sweeping:
-            self._sweep_ended()
+        self.job.sweep_stopped(ctl)
 
     def _arm(self):
         """Activate: any fault, latched or held by deactivate, cleared: loop from 0 V, index re-acquired."""
@@ -302,8 +287,8 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             self.caught_up += len(batch) - 1
             newest = batch[-1]
             self.driver_commander = newest.commander
-            if self._identified is not None and self.controller is not None:
-                self._install_identification()      # dropped by the core (not identifying): the call is answered
+            if self.controller is not None:
+                self.job.install_fitted(self.controller)   # dropped by the core (not identifying): answered
             self._answer_zero(newest)
             self._last_stamp = newest.stamp
             self._last_sample_s = time.monotonic()
@@ -331,13 +316,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
                 changes, self._live_change, self._live_limits = self._live_change, None, {}
             for change in changes:
                 ctl.apply_live_change(change)
-        if self._identified is not None:
-            self._install_identification()
-        if self._identify_request is not None:
-            self._start_identification()
-        if self._abort_reason is not None:
-            ctl.abort_identification(self._abort_reason)
-            self._abort_reason = None
+        self.job.before_sample(ctl, self._period_s)
         if not self._plant_modes and self.watchdog_clock == "plant":
             self._follow_plant_clock()    # the first sample: look the publisher up now, not at the next poll
         self.driver_commander = s.commander
@@ -359,10 +338,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         self._last_stamp = s.stamp
         self._last_sample_s = time.monotonic()
         self._report_fault_at_once()
-        if ctl.identification_pending and not self._finishing:
-            self._finish_identification(s.spindle_speed_rpm)
-        elif self._sweeping and ctl.mode is not Mode.IDENTIFYING:
-            self._sweep_ended()
+        self.job.after_sample(ctl, s.spindle_speed_rpm, threaded=self._wall_watchdog)
 
     def _clock_s(self) -> float:
         return time.monotonic()
@@ -375,8 +351,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         if self._armed and self._wall_watchdog and self.controller.watchdog(self._clock_s()):
             # fault: every answer carries 0 V until the core re-arms (or for good with rearm 0)
             self._report_fault_at_once()
-            if self._sweeping:
-                self._sweep_ended()
+            self.job.sweep_stopped(self.controller)
 
     def _follow_plant_clock(self):
         """watchdog_clock 'plant': ask each publisher of the samples for its 'mode' parameter. The
@@ -466,6 +441,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         if rivals != self.rivals and rivals:
             self.get_logger().error(f"rival commander(s) on {contract.ACTUATOR_COMMAND}: {', '.join(rivals)}")
         self.rivals = rivals
+        self.job.watch(self.commands + self.caught_up)
         if self._pending_refs:
             waiting, self._pending_refs = self._pending_refs, []
             for msg, since in waiting:
@@ -515,137 +491,44 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         self.controller.refuse_reference(reason)
         self.get_logger().warning(reason)
 
-    # --- identification (service thread waits, sample thread does the work) ---
-    def _spin_service(self):
-        try:
-            while not self._service_stop.is_set() and rclpy.ok(context=self.context):
-                self._service_executor.spin_once(timeout_sec=0.05)
-        except ExternalShutdownException:
-            pass   # the context was shut down between the check and the wait: the node is going away
-        except Exception:
-            if rclpy.ok(context=self.context) and not self._service_stop.is_set():
-                raise
-            # SIGTERM/SIGINT shut the context down while an answer was being sent: a clean stop
+    # --- the Identify action (a thin adapter over self.job) ---
+    async def _execute_identify(self, goal_handle):
+        g, done = goal_handle.request, Future()
 
-    def _on_identify(self, request, response):
-        if not self._armed:
-            response.success = False
-            response.message = (f"identification refused: lqg_controller is {self._state_label()}, not active "
-                                "(lifecycle: configure and activate it first)")
-            return response
-        self._identify_done.clear()
-        self._identify_result = None
-        sweep = {}
-        if request.sweep_amplitude_v > 0:
-            sweep["amplitude_v"] = request.sweep_amplitude_v
-        if request.sweep_duration_s > 0:
-            sweep["duration_s"] = request.sweep_duration_s
-        if request.sweep_max_hz > 0:
-            sweep["max_hz"] = request.sweep_max_hz
-        self._identify_request = sweep
-        if (failure := self._wait_for_identification()) is not None:
-            response.success, response.message = False, failure
-            return response
-        ok, message, result = self._identify_result
-        response.success, response.message = ok, message
-        status = self.controller.status()
-        response.gain_revision = status.gain_revision
-        if result is not None:
-            response.fit_pct = float(result.fit_pct_by_order[result.order])
-            response.model_order = int(result.order)
-        return response
-
-    def _wait_for_identification(self) -> str | None:
-        """Wait for the sample thread's answer; the reason when there will be none (no samples, shut down)."""
-        handled = lambda: self.commands + self.caught_up  # noqa: E731
-        seen, progress = handled(), time.monotonic()
-        while not self._identify_done.wait(timeout=0.05):
-            if self._service_stop.is_set() or not rclpy.ok(context=self.context):
-                self._identify_request = None
-                return "identification not finished: lqg_controller is shutting down"
-            if handled() != seen or self._finishing:
-                seen, progress = handled(), time.monotonic()
-            elif time.monotonic() - progress > IDENTIFY_STALL_S:
-                where = f"no sample on {contract.SPINDLE_SAMPLE} for {IDENTIFY_STALL_S:g} s"
-                if self._identify_request is not None:
-                    self._identify_request = None
-                    return f"identification not started: {where} (is the plant running?)"
-                self._abort_reason = where        # the next sample, if any, ends the sweep
-                return f"identification aborted: {where}"
-        return None
-
-    def _start_identification(self):
-        sweep, self._identify_request = self._identify_request, None
-        try:
-            self.controller.start_identification(SweepConfig(sample_period_s=self._period_s, **sweep))
-        except IdentificationError as exc:
-            self._identify_result = (False, str(exc), None)
-            self._identify_done.set()
-        except (TypeError, ValueError) as exc:
-            self._identify_result = (False, f"identification refused: bad sweep: {exc}", None)
-            self._identify_done.set()
+        def feedback(phase, progress, samples):
+            goal_handle.publish_feedback(Identify.Feedback(phase=int(phase), phase_name=phase.label,
+                                                           progress=progress, samples=samples))
+        refusal = None if self._armed else (f"identification refused: lqg_controller is {self._state_label()}, "
+                                            "not active (lifecycle: configure and activate it first)")
+        self.job.request(done.set_result, feedback, refusal, g.sweep_amplitude_v, g.sweep_duration_s,
+                         g.sweep_max_hz, handled=self.commands + self.caught_up)
+        outcome = await done
+        result = Identify.Result(success=outcome.success, message=outcome.message, fit_pct=outcome.fit_pct,
+                                 model_order=outcome.model_order,
+                                 gain_revision=self.controller.status().gain_revision if self.controller else 0)
+        if outcome.canceled and goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        elif outcome.success:
+            goal_handle.succeed()
         else:
-            self._sweeping = True
+            goal_handle.abort()
+        return result
 
-    def _sweep_ended(self):
-        """The sweep stopped without a result (fault, sensor dropout, abort): answer the call now."""
-        self._sweeping = False
-        self._identify_result = (False, self.controller.identification_message or "identification aborted", None)
-        self._identify_done.set()
+    def _cancel_identify(self, goal_handle):
+        self.job.cancel(self.controller)
+        return CancelResponse.ACCEPT
 
-    def _finish_identification(self, rpm: float):
-        """N4SID + PEM (a second or more).  Real time (wall-clock watchdog on): in a worker thread, the
-        samples keep being answered with 0 V meanwhile so the stream never backs up, and the result is
-        installed between two samples.  Lock-step: here, since the plant waits (deterministic runs)."""
-        self._sweeping, self._finishing = False, True
-        if not self._wall_watchdog:
-            try:
-                result = self.controller.finish_identification()
-            except (IdentificationError, ValueError) as exc:
-                self._identification_ended(None, exc, rpm)
-            else:
-                self._identification_ended(result, None, rpm)
-            return
+    def _store_identification(self, entry):
+        self.knowledge.store(entry)
+        if self.kb_path:
+            self.knowledge.save(self.kb_path)
 
-        def work():
-            try:
-                self._identified = (self.controller.identify_recorded(), None, rpm)
-            except (IdentificationError, ValueError) as exc:
-                self._identified = (None, exc, rpm)
-            self._finishing = False
-        threading.Thread(target=work, name="identification", daemon=True).start()
-
-    def _install_identification(self):
-        """In the sample thread: install the worker's model (or its failure)."""
-        result, error, rpm = self._identified
-        self._identified = None
-        if error is None:
-            try:
-                self.controller.install_identification(result)
-            except (IdentificationError, ValueError) as exc:
-                error = exc
-        else:
-            self.controller.fail_identification(error)
-        self._identification_ended(result if error is None else None, error, rpm)
-
-    def _identification_ended(self, result, error, rpm: float):
-        """Speed design, knowledge base, and the answer to the Identify call."""
-        try:
-            if error is not None:
-                self._identify_result = (False, str(error), None)
-                return
-            self.controller.prepare_speed(rpm)
-            entry = KnowledgeBaseEntry(cutterhead_mass_g=self.cutterhead_mass_g, rpm=rpm, model=result.model,
-                                       **self._gains(), inter_sample=result.inter_sample, model_order=result.order,
-                                       fit_pct=result.fit_pct_by_order[result.order])
-            self.knowledge.store(entry)
-            if self.kb_path:
-                self.knowledge.save(self.kb_path)
-            fit = result.fit_pct_by_order[result.order]
-            self._identify_result = (True, f"order {result.order}, fit {fit:.1f} % (half-split validation)", result)
-        finally:
-            self._finishing = False
-            self._identify_done.set()
+    def on_stop(self, spin_once):
+        """Before the executor stops (SIGINT/SIGTERM): a running identification is answered."""
+        if self.job.busy:
+            self.job.end("identification not finished: lqg_controller is shutting down")
+            for _ in range(10):
+                spin_once(0.02)
 
     def _gains(self) -> dict:
         c = self.controller.config
@@ -676,13 +559,10 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             self._diag_fault_sent = False
 
     def _identification_state(self) -> str:
-        if self._identify_request is not None:
-            return "requested"
-        if self._sweeping or self.controller.mode is Mode.IDENTIFYING:
-            return "sweeping"
-        if self._finishing or self._identified is not None or self.controller.identification_pending:
-            return "fitting"
-        return "none"
+        state = self.job.state()
+        if state == "none" and self.controller.mode is Mode.IDENTIFYING:
+            return "fitting" if self.controller.identification_pending else "sweeping"
+        return state
 
     def _publish_diagnostics(self, advance: bool = True):
         """The controller's status on /diagnostics; ``advance``: the 1 Hz report, which starts a new window."""
@@ -738,10 +618,8 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         self.diag_pub.publish(msg)
 
     def destroy_node(self):
-        self._service_stop.set()
-        self._service_thread.join(timeout=1.0)
-        self._service_executor.shutdown()
-        self._service_node.destroy_node()
+        self.job.end("identification not finished: lqg_controller is shutting down")
+        self._identify_server.destroy()
         return super().destroy_node()
 
 

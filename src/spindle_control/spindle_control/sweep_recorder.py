@@ -47,6 +47,16 @@ class SweepRecorder:
         self.message = ""
 
     @property
+    def recorded(self) -> int:
+        """Samples of the sweep recorded so far."""
+        return self._k
+
+    @property
+    def length(self) -> int:
+        """Samples of the running (or last) sweep; 0 before the first."""
+        return 0 if self.config is None else self.config.samples
+
+    @property
     def playing(self) -> bool:
         return not self.pending and self._sweep is not None
 
