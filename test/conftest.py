@@ -102,3 +102,48 @@ def wait_for():
                 pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
             time.sleep(0.002)
     return wait
+
+
+class IdentifyCall:
+    """One goal of lqg_controller's Identify action from ``node`` (spun elsewhere): ``done()``, ``result()``
+    (Identify.Result), ``status`` (action_msgs GoalStatus), ``feedback`` (every Identify.Feedback), ``cancel()``."""
+
+    def __init__(self, node, name=None, **goal):
+        from rclpy.action import ActionClient
+        from planer_msgs.action import Identify
+        from planer_tools import contract
+        self.feedback, self.status, self._result, self._handle = [], None, None, None
+        self._done = threading.Event()
+        self.client = ActionClient(node, Identify, name or contract.IDENTIFY_ACTION)
+        self._goal = Identify.Goal(**goal)
+
+    def ready(self) -> bool:
+        return self.client.server_is_ready()
+
+    def send(self):
+        future = self.client.send_goal_async(self._goal, feedback_callback=lambda m: self.feedback.append(m.feedback))
+        future.add_done_callback(self._accepted)
+        return self
+
+    def _accepted(self, future):
+        self._handle = future.result()
+        self._handle.get_result_async().add_done_callback(self._finished)
+
+    def _finished(self, future):
+        self.status, self._result = future.result().status, future.result().result
+        self._done.set()
+
+    def done(self) -> bool:
+        return self._done.is_set()
+
+    def result(self):
+        return self._result
+
+    def cancel(self):
+        return self._handle.cancel_goal_async()
+
+
+@pytest.fixture
+def identify_call():
+    """``identify_call(node, **goal)``: an IdentifyCall, not yet sent (``.send()``); ``node`` must be spinning."""
+    return IdentifyCall

@@ -1,9 +1,9 @@
-"""Every planer_msgs message and service round-trips through real DDS with non-default field values."""
+"""Every planer_msgs message and action round-trips through real DDS with non-default field values."""
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 import planer_msgs.msg
-import planer_msgs.srv
+import planer_msgs.action
 from planer_tools.msg_format import import_type
 
 MESSAGE_NAMES = ["SpindleSample", "ActuatorCommand", "FeedSample", "RunoutReference", "ControllerStatus",
@@ -61,25 +61,31 @@ def test_message_round_trips_through_dds(name, ros_context, spin_nodes, wait_for
     assert received[0] == sent
 
 
-def test_identify_service_round_trips(ros_context, spin_nodes, wait_for):
+def test_identify_action_round_trips(ros_context, spin_nodes, wait_for):
     import rclpy
-    srv_type = planer_msgs.srv.Identify
+    from rclpy.action import ActionClient, ActionServer
+    action_type = planer_msgs.action.Identify
     node = rclpy.create_node("identify_roundtrip", context=ros_context)
-    request = _filled(srv_type.Request)
-    seen = []
+    goal = _filled(action_type.Goal)
+    seen, feedback = [], []
 
-    def handle(req, resp):
-        seen.append(req)
-        filled = _filled(srv_type.Response, seed=7)
-        for field in resp.get_fields_and_field_types():
-            setattr(resp, field, getattr(filled, field))
-        return resp
+    def execute(goal_handle):
+        seen.append(goal_handle.request)
+        goal_handle.publish_feedback(_filled(action_type.Feedback, seed=3))
+        goal_handle.succeed()
+        return _filled(action_type.Result, seed=7)
 
-    node.create_service(srv_type, "/test/identify", handle)
-    client = node.create_client(srv_type, "/test/identify")
+    server = ActionServer(node, action_type, "/test/identify", execute)
+    client = ActionClient(node, action_type, "/test/identify")
     spin_nodes(node)
-    wait_for(client.service_is_ready, what="Identify service")
-    future = client.call_async(request)
-    wait_for(future.done, what="Identify response")
-    assert seen[0] == request
-    assert future.result() == _filled(srv_type.Response, seed=7)
+    wait_for(client.server_is_ready, what="Identify action server")
+    sent = client.send_goal_async(goal, feedback_callback=lambda m: feedback.append(m.feedback))
+    wait_for(sent.done, what="Identify goal accepted")
+    result = sent.result().get_result_async()
+    wait_for(result.done, what="Identify result")
+    assert seen[0] == goal
+    assert result.result().result == _filled(action_type.Result, seed=7)
+    wait_for(lambda: feedback, what="Identify feedback")
+    assert feedback[0] == _filled(action_type.Feedback, seed=3)
+    client.destroy()
+    server.destroy()

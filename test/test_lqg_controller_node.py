@@ -3,11 +3,11 @@ import math
 import time
 
 import pytest
+from action_msgs.msg import GoalStatus
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, SpindleSample
-from planer_msgs.srv import Identify
 from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.controller_io import Mode
@@ -30,20 +30,26 @@ class Probe(Node):
         self.create_subscription(ControllerStatus, contract.CONTROLLER_STATUS, self.statuses.append, contract.RESULTS)
         self.sample_pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
         self.ref_pub = self.create_publisher(RunoutReference, contract.RUNOUT_REFERENCE, contract.LATCHED)
-        self.identify = self.create_client(Identify, contract.IDENTIFY_SERVICE)
 
 
-def test_identify_then_track_the_static_reference_in_the_loop(ros_context, spin_nodes, wait_for):
+def test_identify_then_track_the_static_reference_in_the_loop(ros_context, spin_nodes, wait_for, identify_call):
     plant = SpindlePlantNode(context=ros_context, parameter_overrides=_params(rpm=1000.0, surface_revs=0))
     ctl = LqgControllerNode(context=ros_context, parameter_overrides=_params(rpm=1000.0, watchdog_clock="none"))
     ref = RunoutReferenceNode(context=ros_context)
     probe = Probe(ros_context)
     spin_nodes(plant, ctl, ref, probe)
-    wait_for(probe.identify.service_is_ready, what="Identify service")
-    future = probe.identify.call_async(Identify.Request())
-    wait_for(future.done, timeout_s=120, what="identification")
-    res = future.result()
+    call = identify_call(probe)
+    wait_for(call.ready, what="Identify action")
+    call.send()
+    wait_for(call.done, timeout_s=120, what="identification")
+    res = call.result()
     assert res.success, res.message
+    assert call.status == GoalStatus.STATUS_SUCCEEDED
+    phases = [f.phase_name for f in call.feedback]
+    assert phases[0] == "waiting" and [p for i, p in enumerate(phases) if i == 0 or phases[i - 1] != p] == \
+        ["waiting", "sweep", "fit", "re-tune"], phases
+    sweep = [f.progress for f in call.feedback if f.phase_name == "sweep"]
+    assert len(sweep) >= 50 and sweep == sorted(sweep) and sweep[-1] > 0.95
     assert res.model_order in (2, 4, 6) and res.fit_pct > 90.0 and res.gain_revision >= 1
     start = plant.samples_published
     wait_for(lambda: plant.samples_published > start + 8000, timeout_s=120, what="8 s of tracking")
@@ -232,13 +238,14 @@ def test_a_realtime_plant_that_stops_sending_trips_the_default_watchdog(ros_cont
     assert time.monotonic() - stopped < 0.5 and "watchdog" in ctl.controller.status().fault_reason
 
 
-def test_an_aborted_sweep_answers_at_once_with_the_reason(ros_context, spin_nodes, wait_for):
+def test_an_aborted_sweep_answers_at_once_with_the_reason(ros_context, spin_nodes, wait_for, identify_call):
     ctl = LqgControllerNode(context=ros_context)       # the probe has no 'mode': a real-time source
     probe = Probe(ros_context)
     spin_nodes(ctl, probe)
-    wait_for(lambda: probe.sample_pub.get_subscription_count() > 0 and probe.identify.service_is_ready(),
-             what="controller subscription and service")
-    future = probe.identify.call_async(Identify.Request())
+    call = identify_call(probe)
+    wait_for(lambda: probe.sample_pub.get_subscription_count() > 0 and call.ready(),
+             what="controller subscription and action")
+    future = call.send()
     k = 0
     while ctl.controller.mode is not Mode.IDENTIFYING and k < 2000:   # samples until the sweep has started
         probe.sample_pub.publish(_sample(k))
@@ -250,7 +257,9 @@ def test_an_aborted_sweep_answers_at_once_with_the_reason(ros_context, spin_node
     assert time.monotonic() - stopped < 1.0
     res = future.result()
     assert not res.success and res.message.startswith("identification aborted: watchdog: no sample"), res.message
-    again = probe.identify.call_async(Identify.Request())
+    again = identify_call(probe)
+    wait_for(again.ready, what="Identify action for a second client")
+    again.send()
     while not again.done() and k < 5000:        # the request is taken at the next sample
         k += 1
         probe.sample_pub.publish(_sample(k))

@@ -13,7 +13,6 @@ from rclpy.node import Node
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from planer_msgs.msg import ActuatorCommand, ControllerStatus, SpindleSample, SurfaceQuality
-from planer_msgs.srv import Identify
 from planer_tools import contract
 from plant_sim.commander import CommanderLock
 from plant_sim.spindle_plant_node import SpindlePlantNode
@@ -39,7 +38,6 @@ class Recorder(Node):
         self.create_subscription(SurfaceQuality, contract.GROUND_TRUTH_QUALITY, self.qualities.append,
                                  contract.RESULTS)
         self.create_subscription(ControllerStatus, contract.CONTROLLER_STATUS, self.statuses.append, contract.RESULTS)
-        self.identify = self.create_client(Identify, contract.IDENTIFY_SERVICE)
 
     def _on_sample(self, s):
         self.applied[s.sample_index] = (s.applied_voltage_b_v, s.applied_voltage_d_v)
@@ -61,17 +59,18 @@ def _sd_after(qualities, sample_after: int, plant_period_s: float):
 
 
 def test_a_rogue_controller_is_never_obeyed_reported_and_the_cut_unchanged(ros_context, spin_nodes, wait_for,
-                                                                             ros_env):
+                                                                             ros_env, identify_call):
     plant = SpindlePlantNode(context=ros_context, parameter_overrides=[
         Parameter("rpm", value=1000.0), Parameter("feed_speed_mm_s", value=133.3)])
     ctl = LqgControllerNode(context=ros_context, parameter_overrides=[Parameter("rpm", value=1000.0)])
     ref = RunoutReferenceNode(context=ros_context)
     rec = Recorder(ros_context)
     spin_nodes(plant, ctl, ref, rec)
-    wait_for(rec.identify.service_is_ready, what="Identify service")
-    future = rec.identify.call_async(Identify.Request())
-    wait_for(future.done, timeout_s=120, what="identification")
-    assert future.result().success, future.result().message
+    call = identify_call(rec)
+    wait_for(call.ready, what="Identify action")
+    call.send()
+    wait_for(call.done, timeout_s=120, what="identification")
+    assert call.result().success, call.result().message
     settled = plant.samples_published + 3000
     wait_for(lambda: plant.samples_published > settled + 3000, timeout_s=120, what="6 s of tracking")
     before = _sd_after(rec.qualities, settled, 1e-3)

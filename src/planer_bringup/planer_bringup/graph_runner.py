@@ -43,6 +43,7 @@ class NodeSpec:
     params_files: tuple = ()      # --params-file paths (machine_config), in order
     managed: bool = False         # a lifecycle node: started with autostart:=false, brought up by the graph
     rt_priority: int = 0          # as a process: SCHED_RR at this priority (``chrt -r``; 0 = the default policy)
+    namespace: str = "/"          # the node's namespace (``-r __ns:=``): one head of several under /top, /bottom
 
     def ros_args(self) -> list:
         """``--ros-args --params-file F ... -p k:=v ...``.  rcl applies the files over the ``-p`` assignments
@@ -53,7 +54,7 @@ class NodeSpec:
                 if clash := sorted(set(self.parameters) & set(node_parameters([path], self.executable))):
                     raise GraphError(f"{self.executable}: {', '.join(clash)} set both by {path} and on the command "
                                      "line (the file would win): set it in one place")
-        args = ["--ros-args"]
+        args = ["--ros-args"] + (["-r", f"__ns:={self.namespace}"] if self.namespace != "/" else [])
         for path in self.params_files:
             args += ["--params-file", path]
         for k, v in ({**self.parameters, "autostart": False} if self.managed else self.parameters).items():
@@ -210,7 +211,8 @@ class _Observer:
 class _Graph:
     """The nodes (in this process or as child processes) plus the observer, and a spin loop."""
 
-    def __init__(self, specs, processes: bool, progress: bool, light: bool = False, log_dir: str | None = None):
+    def __init__(self, specs, processes: bool, progress: bool, light: bool = False, log_dir: str | None = None,
+                 namespace: str = "/"):
         import rclpy
         from rclpy.experimental import EventsExecutor
         self.rclpy, self.processes, self.progress = rclpy, processes, progress
@@ -227,7 +229,7 @@ class _Graph:
         self._up = False
         for spec in specs:
             self.add(spec)
-        self.obs_node = rclpy.create_node("machine_observer", context=self.context)
+        self.obs_node = rclpy.create_node("machine_observer", context=self.context, namespace=namespace)
         self.observer = _Observer(self.obs_node, light)
         self.executor.add_node(self.obs_node)
         self._clients = {}
@@ -332,8 +334,9 @@ class _Graph:
 
     def bring_up(self):
         """Configure, then activate, every managed node (started with ``autostart:=false``) through its
-        lifecycle services as ``planer-lifecycle`` would, from the list's end: the node list starts at the
-        driver, so the consumers (camera, controller) are up before the driver's clock starts."""
+        lifecycle services (relative: in the observer's namespace) as ``planer-lifecycle`` would, from the
+        list's end: the node list starts at the driver, so the consumers (camera, controller) are up before
+        the driver's clock starts."""
         for spec in reversed(self.specs):
             if spec.managed:
                 for verb in ("configure", "activate"):
@@ -341,7 +344,7 @@ class _Graph:
 
     def transition(self, executable: str, verb: str, timeout_s: float = 120.0):
         """One lifecycle transition (``configure``, ``activate``, ``deactivate``, ``cleanup``) of a managed
-        node, through ``/<node>/change_state``; GraphError when refused.
+        node, through ``<node>/change_state``; GraphError when refused.
 
         DDS may drop the answer to a request sent the moment a service is discovered (the reply writer not
         yet matched), so an unanswered request is followed by ``get_state``: the transition is sent again
@@ -352,8 +355,8 @@ class _Graph:
                "deactivate": Transition.TRANSITION_DEACTIVATE, "cleanup": Transition.TRANSITION_CLEANUP}
         goal = {"configure": State.PRIMARY_STATE_INACTIVE, "activate": State.PRIMARY_STATE_ACTIVE,
                 "deactivate": State.PRIMARY_STATE_INACTIVE, "cleanup": State.PRIMARY_STATE_UNCONFIGURED}[verb]
-        change = self._client(ChangeState, f"/{executable}/change_state")
-        get = self._client(GetState, f"/{executable}/get_state")
+        change = self._client(ChangeState, f"{executable}/change_state")
+        get = self._client(GetState, f"{executable}/get_state")
         self.spin_until(lambda: change.service_is_ready() and get.service_is_ready(),
                         f"waiting for {executable}'s lifecycle services", 60, quiet=True)
         deadline = time.monotonic() + timeout_s
@@ -383,23 +386,36 @@ class _Graph:
         return future.done()
 
     def identify(self):
-        from planer_msgs.srv import Identify
-        from planer_tools import contract
-        client = self.obs_node.create_client(Identify, contract.IDENTIFY_SERVICE)
-        self.spin_until(client.service_is_ready, "waiting for the controller's Identify service", 120)
-        self.say("  Identify: sine sweep, N4SID + PEM, LQG design")
-        future = client.call_async(Identify.Request())
-        self.spin_until(future.done, "identifying", 600)
-        res = future.result()
+        """The controller's Identify action, as ``planer-identify`` sends it; GraphError unless it succeeds."""
+        res = self.identify_result(self.send_identify())
         if not res.success:
             raise GraphError(f"identification failed: {res.message}")
         return {"message": res.message, "fit_pct": float(res.fit_pct), "order": int(res.model_order)}
+
+    def send_identify(self):
+        """Send the Identify goal (accepted); ``identify_result`` waits for its result."""
+        from rclpy.action import ActionClient
+        from planer_msgs.action import Identify
+        from planer_tools import contract
+        client = self._clients.get("identify") or ActionClient(self.obs_node, Identify, contract.IDENTIFY_ACTION)
+        self._clients["identify"] = client
+        self.spin_until(client.server_is_ready, "waiting for the controller's Identify action", 120)
+        self.say("  Identify: sine sweep, N4SID + PEM, LQG design")
+        goal = client.send_goal_async(Identify.Goal())
+        self.spin_until(goal.done, "sending the Identify goal", 60, quiet=True)
+        if not goal.result().accepted:
+            raise GraphError("the controller did not accept the Identify goal")
+        return goal.result().get_result_async()
+
+    def identify_result(self, future):
+        self.spin_until(future.done, "identifying", 600)
+        return future.result().result
 
     def set_parameters(self, executable: str, **values):
         """As ``ros2 param set``: through the node's parameter service."""
         from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter
-        client = self.obs_node.create_client(SetParameters, f"/{executable}/set_parameters")
+        client = self.obs_node.create_client(SetParameters, f"{executable}/set_parameters")
         self.spin_until(client.service_is_ready, f"waiting for {executable}'s parameter service", 60)
         req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
         future = client.call_async(req)

@@ -606,7 +606,7 @@ def main(argv=None) -> int:
               "in-process only", file=sys.stderr)
         return 2
     if graph and (args.kb or args.preset != "rig"):
-        print("planer-machine: --graph/--processes identify through the controller's Identify service on the rig "
+        print("planer-machine: --graph/--processes identify through the controller's Identify action on the rig "
               "preset; drop --kb/--preset", file=sys.stderr)
         return 2
     if (problem := _family_problem(args, graph)) is not None:
@@ -617,9 +617,9 @@ def main(argv=None) -> int:
         return _run_family(args, progress)
     try:
         if args.realtime:
-            model, ident = None, {"source": "Identify service of lqg_controller, in real time (section 6.5 sweep)"}
+            model, ident = None, {"source": "Identify action of lqg_controller, in real time (section 6.5 sweep)"}
         elif graph:
-            model, ident = None, {"source": "Identify service of lqg_controller (section 6.5 sweep)"}
+            model, ident = None, {"source": "Identify action of lqg_controller (section 6.5 sweep)"}
         else:
             model, ident = _identification(args, progress)
         speeds = _speeds(args)

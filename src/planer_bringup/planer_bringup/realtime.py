@@ -457,7 +457,7 @@ def _stall_controller(g: _Graph, count: int, ms: float, end_index: int) -> list:
 
 
 def _identify(g: _Graph) -> dict:
-    """Identify through the service, up to IDENTIFY_ATTEMPTS times; the aborted attempts' reasons are kept."""
+    """Identify through the action, up to IDENTIFY_ATTEMPTS times; the aborted attempts' reasons are kept."""
     failures = []
     while True:
         g.say("  identifying in real time (Identify)" + (f", attempt {len(failures) + 1}" if failures else ""))

@@ -90,19 +90,10 @@
           <services request="ALLOW">
             <service>/spindle_plant/get_parameters</service>
           </services>
-          <!-- use_sim_time: the plant's time on /clock -->
-          <topics subscribe="ALLOW">
-            <topic>clock</topic>
-          </topics>
-        </profile>
-        <!-- the controller process's second node: the Identify service -->
-        <profile ns="/" node="lqg_controller_identify">
-          <topics publish="ALLOW">
-            <topic>rosout</topic>
-          </topics>
-          <services reply="ALLOW">
-            <service>spindle/identify</service>
-          </services>
+          <!-- the Identify action, served by the controller node itself -->
+          <actions execute="ALLOW">
+            <action>spindle/identify</action>
+          </actions>
           <!-- use_sim_time: the plant's time on /clock -->
           <topics subscribe="ALLOW">
             <topic>clock</topic>

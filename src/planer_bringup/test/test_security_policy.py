@@ -19,9 +19,9 @@ def _grants():
     assert root.tag == "policy" and root.get("version") == "0.2.0"
     for enclave in root.iter("enclave"):
         for profile in enclave.iter("profile"):
-            kinds = ("publish", "subscribe", "reply", "request")
+            kinds = ("publish", "subscribe", "reply", "request", "execute", "call")
             g = out.setdefault((enclave.get("path"), profile.get("node")), {k: set() for k in kinds})
-            for group in list(profile.iter("topics")) + list(profile.iter("services")):
+            for group in list(profile.iter("topics")) + list(profile.iter("services")) + list(profile.iter("actions")):
                 for kind in g:
                     if group.get(kind) == "ALLOW":
                         g[kind] |= {"/" + e.text.strip().lstrip("/") for e in group}
@@ -29,6 +29,7 @@ def _grants():
 
 
 def _who(kind, name):
+    name = "/" + name.lstrip("/")      # the contract's relative names, as the policy's are read
     return {node for (_, node), g in _grants().items() if name in g[kind]}
 
 
@@ -37,12 +38,11 @@ def test_only_the_controller_may_command_and_only_the_two_reference_nodes_may_se
     assert _who("subscribe", contract.ACTUATOR_COMMAND) == {"spindle_plant"}
     assert _who("publish", contract.RUNOUT_REFERENCE) == {"runout_reference", "runout_corrector"}
     assert _who("publish", contract.SPINDLE_SAMPLE) == {"spindle_plant"}
-    assert _who("reply", contract.IDENTIFY_SERVICE) == {"lqg_controller_identify"}
+    assert _who("execute", contract.IDENTIFY_ACTION) == {"lqg_controller"}
 
 
 def test_every_contract_topic_has_a_publisher_and_a_subscriber_in_the_policy():
-    topics = [v for k, v in vars(contract).items() if k.isupper() and isinstance(v, str) and v.startswith("/")
-              and k != "IDENTIFY_SERVICE"]
+    topics = [v for k, v in vars(contract).items() if k.isupper() and isinstance(v, str) and k != "IDENTIFY_ACTION"]
     assert len(topics) >= 12
     for topic in topics:
         assert _who("publish", topic), f"{topic}: no enclave may publish it"

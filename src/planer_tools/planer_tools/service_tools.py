@@ -1,8 +1,9 @@
 """Operator commands for the graph's services where the ros2 CLI is missing (its wheels do not exist here).
 
-``planer-identify [--amplitude-v V] [--duration-s S] [--max-hz F] [--timeout-s T]``: ask lqg_controller
-to identify the spindle and re-tune (the ``Identify`` service; the spindle must be turning and its
-samples flowing), print the answer.  Same as ``ros2 service call /spindle/identify planer_msgs/srv/Identify``.
+``planer-identify [--amplitude-v V] [--duration-s S] [--max-hz F] [--timeout-s T] [--namespace NS]``: ask lqg_controller
+to identify the spindle and re-tune (the ``Identify`` action; the spindle must be turning and its
+samples flowing), the phases on stderr, then the result.  Same as ``ros2 action send_goal /spindle/identify
+planer_msgs/action/Identify {} --feedback``; ``--namespace /top`` for a head under ``/top``.
 
 ``planer-param get|set NODE NAME [VALUE]``: read or change a node's parameter through its parameter
 services, as ``ros2 param get|set``; a refusal prints the node's reason and exits 2.
@@ -26,11 +27,13 @@ def spin_until(executor, done, timeout_s: float, step_s: float = 0.1) -> bool:
 
 def identify_main(argv=None) -> int:
     prog = "planer-identify"
-    p = OneLineArgumentParser(prog=prog, description="Identify the spindle and re-tune lqg_controller (Identify).")
+    p = OneLineArgumentParser(prog=prog, description="Identify the spindle and re-tune lqg_controller (the Identify "
+                              "action; Ctrl-C cancels it: the sweep stops, 0 V held).")
     p.add_argument("--amplitude-v", type=float, default=0.0, help="sweep amplitude [V] (0: the 25 V default)")
     p.add_argument("--duration-s", type=float, default=0.0, help="sweep duration [s] (0: the 6 s default)")
     p.add_argument("--max-hz", type=float, default=0.0, help="sweep end frequency [Hz] (0: the 1 kHz default)")
-    p.add_argument("--timeout-s", type=float, default=600.0, help="give up after T seconds (default 600)")
+    p.add_argument("--timeout-s", type=float, default=600.0, help="give up (and cancel) after T seconds (default 600)")
+    p.add_argument("--namespace", default="/", help="the head's namespace, e.g. /top (default: /)")
     args = p.parse_args(argv)
     for name in ("amplitude_v", "duration_s", "max_hz"):
         value = getattr(args, name)
@@ -38,16 +41,39 @@ def identify_main(argv=None) -> int:
             return fail(prog, f"--{name.replace('_', '-')} {value}: expected >= 0 (0 = default)")
     if problem := finite_seconds_problem("--timeout-s", args.timeout_s):
         return fail(prog, problem)
-    from planer_msgs.srv import Identify
+    if not args.namespace.startswith("/"):
+        return fail(prog, f"--namespace {args.namespace!r}: expected an absolute namespace such as /top")
+    from rclpy.action import ActionClient
+    from planer_msgs.action import Identify
+    name = contract.absolute(contract.IDENTIFY_ACTION, args.namespace)
     with tool_node("planer_identify") as (node, executor):
-        client = node.create_client(Identify, contract.IDENTIFY_SERVICE)
-        if not spin_until(executor, client.service_is_ready, 10.0):
-            return fail(prog, f"no {contract.IDENTIFY_SERVICE} service within 10 s (is lqg_controller running?)")
-        future = client.call_async(Identify.Request(sweep_amplitude_v=args.amplitude_v,
-                                                    sweep_duration_s=args.duration_s, sweep_max_hz=args.max_hz))
-        if not spin_until(executor, future.done, args.timeout_s):
-            return fail(prog, f"no answer within {args.timeout_s:g} s (are spindle samples flowing?)")
-        r = future.result()
+        client = ActionClient(node, Identify, name)
+        if not spin_until(executor, client.server_is_ready, 10.0):
+            return fail(prog, f"no {name} action server within 10 s (is lqg_controller running?)")
+        shown = []
+
+        def feedback(msg):
+            f = msg.feedback
+            line = f"{prog}: {f.phase_name} {100.0 * f.progress:.0f} % ({f.samples} sweep samples)"
+            if not shown or shown[-1] != line:
+                shown.append(line)
+                print(line, file=sys.stderr, flush=True)
+        goal = client.send_goal_async(Identify.Goal(sweep_amplitude_v=args.amplitude_v,
+                                                    sweep_duration_s=args.duration_s, sweep_max_hz=args.max_hz),
+                                      feedback_callback=feedback)
+        if not spin_until(executor, goal.done, 10.0) or not goal.result().accepted:
+            return fail(prog, f"the goal was not accepted by {name}")
+        result = goal.result().get_result_async()
+        try:
+            finished = spin_until(executor, result.done, args.timeout_s)
+        except KeyboardInterrupt:
+            finished = False
+        if not finished:
+            goal.result().cancel_goal_async()
+            spin_until(executor, result.done, 2.0)
+            if not result.done():
+                return fail(prog, f"no answer within {args.timeout_s:g} s (are spindle samples flowing?)")
+        r = result.result().result
         print(f"success: {r.success}\nmessage: {r.message}\nfit_pct: {r.fit_pct:.2f}\n"
               f"model_order: {r.model_order}\ngain_revision: {r.gain_revision}")
         return 0 if r.success else 1

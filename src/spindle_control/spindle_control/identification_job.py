@@ -148,13 +148,16 @@ class IdentificationJob:
         if self._sweep is not None:
             sweep, self._sweep = self._sweep, None
             try:
-                ctl.start_identification(SweepConfig(sample_period_s=period_s, **sweep))
+                config = SweepConfig(sample_period_s=period_s, **sweep)
+            except (IdentificationError, TypeError, ValueError) as exc:
+                self._end(Outcome(False, f"identification refused: bad sweep: {exc}"))
+                config = None
+            try:
+                if config is not None:
+                    ctl.start_identification(config)
+                    self._enter(Phase.SWEEP, 0.0, 0)
             except IdentificationError as exc:
                 self._end(Outcome(False, str(exc)))
-            except (TypeError, ValueError) as exc:
-                self._end(Outcome(False, f"identification refused: bad sweep: {exc}"))
-            else:
-                self._enter(Phase.SWEEP, 0.0, 0)
         if self._abort_reason is not None:
             ctl.abort_identification(self._abort_reason)
             self._abort_reason = None

@@ -619,7 +619,9 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
 
     def destroy_node(self):
         self.job.end("identification not finished: lqg_controller is shutting down")
-        self._identify_server.destroy()
+        if self._identify_server is not None:
+            self._identify_server.destroy()
+            self._identify_server = None
         return super().destroy_node()
 
 
