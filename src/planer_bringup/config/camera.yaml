@@ -7,6 +7,6 @@
                                    # PRO F-125 reads 256 rows at up to 81.2 fps (128: 114.8), which dps_camera
                                    # checks against its fps (vision_ps.camera_setup)
     cutterhead_offset_mm: 150.0    # camera axis downstream of the cutterhead axis (registration)
-dps_camera:
+/**/dps_camera:   # in any namespace
   ros__parameters:
     bits: 12

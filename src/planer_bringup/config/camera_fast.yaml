@@ -8,7 +8,7 @@
   ros__parameters:
     height_px: 128                 # image rows: the camera renders them, the pipeline expects them
     cutterhead_offset_mm: 150.0    # camera axis downstream of the cutterhead axis (registration)
-dps_camera:
+/**/dps_camera:   # in any namespace
   ros__parameters:
     bits: 12
     exposure_s: 0.0001             # shutter window around the strobe

@@ -4,6 +4,6 @@
   ros__parameters:
     knife_positions_counts: [83, 1084]   # encoder count (of 2000) at which each knife is lowest
     knife_radius_mm: 60.0
-spindle_plant:
+/**/spindle_plant:   # in any namespace (one head of several under /top)
   ros__parameters:
     knife_radii_mm: [60.0, 60.07]        # the simulated knives: 60 mm + run-outs 0, +70 um

@@ -7,7 +7,7 @@
     # runout_reference, runout_corrector and lqg_controller (the knife count) read this one list
     knife_positions_counts: [60, 560, 1060, 1560]
     knife_radius_mm: 60.0            # nominal cutting radius: camera heights, mark curvature (eq. 3.25)
-spindle_plant:
+/**/spindle_plant:   # in any namespace (one head of several under /top)
   ros__parameters:
     # the simulated knives' true radii: 60 mm + Table 8.7's static run-outs 0, -12, -2, +1 um
     # (a real driver has no such parameter; the run-outs are what the dial gauge measures)

@@ -392,8 +392,8 @@ class _Graph:
             raise GraphError(f"identification failed: {res.message}")
         return {"message": res.message, "fit_pct": float(res.fit_pct), "order": int(res.model_order)}
 
-    def send_identify(self):
-        """Send the Identify goal (accepted); ``identify_result`` waits for its result."""
+    def send_identify(self, **goal):
+        """Send the Identify goal (its fields, e.g. ``sweep_duration_s``), accepted; ``identify_result`` waits."""
         from rclpy.action import ActionClient
         from planer_msgs.action import Identify
         from planer_tools import contract
@@ -401,7 +401,7 @@ class _Graph:
         self._clients["identify"] = client
         self.spin_until(client.server_is_ready, "waiting for the controller's Identify action", 120)
         self.say("  Identify: sine sweep, N4SID + PEM, LQG design")
-        goal = client.send_goal_async(Identify.Goal())
+        goal = client.send_goal_async(Identify.Goal(**goal))
         self.spin_until(goal.done, "sending the Identify goal", 60, quiet=True)
         if not goal.result().accepted:
             raise GraphError("the controller did not accept the Identify goal")

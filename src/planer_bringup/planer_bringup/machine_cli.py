@@ -126,6 +126,9 @@ def _parser() -> argparse.ArgumentParser:
     mode.add_argument("--processes", action="store_true",
                       help="cutting / cutting-imbalance / secondary-loop through the ROS graph, one process per node "
                            "(as ros2 run)")
+    p.add_argument("--heads", default=None, metavar="A,B",
+                   help="cutting with --processes/--graph: several heads on one domain, each its plant, reference and "
+                        "controller under /A, /B, ... (identified, then tracking; planer_bringup.heads)")
     p.add_argument("--realtime", action="store_true",
                    help="with --processes: tracking, imbalance, tracking-imbalance or cutting with the plant on the "
                         "wall clock (mode realtime) and the controller in its own process; figures from the plant's "
@@ -588,6 +591,9 @@ def main(argv=None) -> int:
         print(f"planer-machine: {problem}", file=sys.stderr)
         return 2
     graph = (args.graph or args.processes) and not args.realtime
+    if args.heads is not None:
+        from .heads import main_heads
+        return main_heads(args, graph)
     if args.static_missing and not (graph and args.scenario == "secondary-loop"):
         print("planer-machine: --static-missing is for secondary-loop --graph/--processes", file=sys.stderr)
         return 2

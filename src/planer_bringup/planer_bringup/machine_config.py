@@ -57,9 +57,11 @@ def _sections(path: str) -> dict:
         if not isinstance(body, dict) or set(body) != {"ros__parameters"} or \
                 not isinstance(body["ros__parameters"], dict):
             raise ValueError(f"{path}: section {key!r}: expected exactly one mapping 'ros__parameters'")
-        name = key if key == "/**" else str(key).lstrip("/")
+        # '/**/name': the node of that name in any namespace (one head under /top), as rcl matches it
+        name = key if key == "/**" else str(key).removeprefix("/**/").lstrip("/")
         if name != "/**" and ("/" in name or "*" in name):
-            raise ValueError(f"{path}: section {key!r}: expected '/**' or a node name without namespace")
+            raise ValueError(f"{path}: section {key!r}: expected '/**', '/**/<node name>' or a node name "
+                             "without namespace")
         out[name] = body["ros__parameters"]
     return out
 
