@@ -1,36 +1,71 @@
-"""The machine's cutting graph on a ROS install, one process per node, with the parameter files.
+"""One planing machine (or one head of several) on a ROS install: the driver, the controller and the vision chain.
 
-    ros2 launch planer_bringup machine.launch.py [rpm:=1000] [seed:=0] [controller:=lqg|zero]
-                                                 [corrector:=false]
+    ros2 launch planer_bringup machine.launch.py [driver:=sim|external] [namespace:=/top] [use_sim_time:=false]
+        [params_file:=<machine.yaml>] [camera_params_file:=<camera.yaml>] [extra_params_file:=<yours.yaml>]
+        [vision:=true]
 
-The node list is ``planer_bringup.machine_graph.cutting_graph_nodes``: the one ``planer-machine cutting
---processes`` and the tests start, so this file cannot drift from them.  Each node gets the same
-``--params-file`` files (``share/planer_bringup/config``: the Table 8.7 cutterhead and the camera) and then
-the run's own parameters (speed, feed, seed, the dial gauge's run-outs), as ``ros2 run`` would.  The
-controller is not identified at start: call Identify (``planer-identify``) as the cutting scenario does.
+``driver:=sim``: the simulated machine (spindle_plant) as the driver; ``external``: no driver node, the rig's
+driver runs elsewhere and publishes the contract's topics; any other value (a hardware interface) is refused:
+no driver node of this project takes one yet.  ``namespace:=/top`` puts every node, topic, service and action
+under /top (PushRosNamespace), so several heads share a domain.  The node list and the parameters are
+``planer_bringup.machine_launch.machine_nodes``; the managed nodes (driver, controller, camera) start unconfigured
+and are configured, then activated, through launch_ros lifecycle events.  The controller is not identified at
+start: send the Identify action (``ros2 action send_goal <ns>/spindle/identify planer_msgs/action/Identify {}``,
+or ``planer-identify --namespace <ns>``).  The simulated experiment with its dial gauge is ``sim.launch.py``.
 """
+import os
+
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, EmitEvent, GroupAction, OpaqueFunction, RegisterEventHandler
+from launch.events import matches_action
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
-
-ARGUMENTS = (("rpm", "1000.0", "spindle speed [rpm]; the feed gives a 2 mm pitch"),
-             ("seed", "0", "simulation seed (plant, camera, dial gauge)"),
-             ("controller", "lqg", "'lqg' (runout_reference + lqg_controller) or 'zero' (0 V)"),
-             ("corrector", "false", "add runout_corrector (the secondary loop)"))
+from launch_ros.actions import LifecycleNode, Node, PushRosNamespace
+from launch_ros.event_handlers import OnStateTransition
+from launch_ros.events.lifecycle import ChangeState
+from lifecycle_msgs.msg import Transition
 
 
-def _nodes(context):
-    from planer_bringup.machine_graph import cutting_graph_nodes
+def _config(name: str) -> str:
+    from ament_index_python.packages import get_package_share_directory
+    return os.path.join(get_package_share_directory("planer_bringup"), "config", name)
+
+
+ARGUMENTS = (("driver", "sim", "sim (spindle_plant), external (the rig's driver runs elsewhere)"),
+             ("namespace", "", "namespace of every node, e.g. /top ('' = none)"),
+             ("use_sim_time", "false", "nodes follow /clock (the simulated driver publishes it)"),
+             ("params_file", _config("table_8_7_machine.yaml"), "the machine's parameter file"),
+             ("camera_params_file", _config("camera.yaml"), "the camera's parameter file ('' = none)"),
+             ("extra_params_file", "", "your own parameter file, applied last ('' = none)"),
+             ("vision", "true", "start dps_camera, dps_pipeline and defect_classifier"))
+
+
+def _lifecycle(node) -> list:
+    """configure now, activate once it is inactive after configuring (not after a later deactivate)."""
+    def change(transition):
+        return EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node), transition_id=transition))
+    return [RegisterEventHandler(OnStateTransition(target_lifecycle_node=node, start_state="configuring",
+                                                   goal_state="inactive",
+                                                   entities=[change(Transition.TRANSITION_ACTIVATE)])),
+            node, change(Transition.TRANSITION_CONFIGURE)]
+
+
+def _machine(context):
+    from planer_bringup.machine_launch import machine_nodes
     arg = {name: LaunchConfiguration(name).perform(context) for name, _, _ in ARGUMENTS}
-    specs = cutting_graph_nodes(float(arg["rpm"]), int(arg["seed"]), processes=True,
-                                corrector=arg["corrector"].lower() in ("true", "1", "yes"),
-                                controller=arg["controller"])
-    return [Node(package=s.package, executable=s.executable, output="screen",
-                 parameters=[*s.params_files, dict(s.parameters)]) for s in specs]
+    files = [arg["params_file"], arg["camera_params_file"], arg["extra_params_file"]]
+    entities = []
+    for spec in machine_nodes(arg["driver"], arg["namespace"], arg["use_sim_time"], files, arg["vision"]):
+        common = dict(package=spec.package, executable=spec.executable, name=spec.executable, output="screen",
+                      parameters=spec.parameters)
+        if spec.managed:
+            entities += _lifecycle(LifecycleNode(namespace="", **common))
+        else:
+            entities.append(Node(**common))
+    ns = arg["namespace"]
+    return [GroupAction([PushRosNamespace(ns), *entities])] if ns not in ("", "/") else entities
 
 
 def generate_launch_description():
     return LaunchDescription([*(DeclareLaunchArgument(name, default_value=default, description=text)
                                 for name, default, text in ARGUMENTS),
-                              OpaqueFunction(function=_nodes)])
+                              OpaqueFunction(function=_machine)])
