@@ -58,6 +58,7 @@ def test_the_files_are_installed_to_the_package_share():
     for name in mc.CONFIG_FILES:
         assert os.path.isfile(os.path.join(share, "config", name)), name
     assert os.path.isfile(os.path.join(share, "launch", "machine.launch.py"))
+    assert os.path.isfile(os.path.join(share, "launch", "sim.launch.py"))
 
 
 def _node(ctx, factory, files, **params):
@@ -175,8 +176,8 @@ def _fake_launch(monkeypatch, arguments):
                          "launch_ros": launch_ros, "launch_ros.actions": ros_actions}.items():
         monkeypatch.setitem(sys.modules, name, module)
     from ament_index_python.packages import get_package_share_directory
-    path = os.path.join(get_package_share_directory("planer_bringup"), "launch", "machine.launch.py")
-    spec = importlib.util.spec_from_file_location("machine_launch", path)
+    path = os.path.join(get_package_share_directory("planer_bringup"), "launch", "sim.launch.py")
+    spec = importlib.util.spec_from_file_location("sim_launch", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     entities = module.generate_launch_description()
@@ -189,7 +190,7 @@ def _fake_launch(monkeypatch, arguments):
 
 @pytest.mark.parametrize("arguments, kwargs", [({}, {}), ({"rpm": "2000", "seed": "3", "corrector": "true"},
                                                         {"rpm": 2000.0, "seed": 3, "corrector": True})])
-def test_the_launch_file_starts_the_graph_runners_node_list(monkeypatch, arguments, kwargs):
+def test_the_sim_launch_file_starts_the_graph_runners_node_list(monkeypatch, arguments, kwargs):
     declared, nodes = _fake_launch(monkeypatch, arguments)
     assert declared == {"rpm": "1000.0", "seed": "0", "controller": "lqg", "corrector": "false"}
     specs = cutting_graph_nodes(**kwargs, processes=True)
