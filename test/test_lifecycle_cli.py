@@ -34,16 +34,16 @@ def _cli(*argv):
 
 
 def _graph(ros_context, spin_nodes, wait_for, namespace, **ctl_params):
-    """Plant and controller; the controller under its own namespace per test: a discovering process can lose
-    a managed node's services to an earlier node of the same name in this test process."""
-    plant = SpindlePlantNode(context=ros_context, parameter_overrides=[
+    """Plant and controller under their own namespace per test: a discovering process can lose a managed
+    node's services to an earlier node of the same name in this test process."""
+    plant = SpindlePlantNode(context=ros_context, namespace=namespace, parameter_overrides=[
         Parameter("rpm", value=1000.0), Parameter("surface_revs", value=0), Parameter("lockstep_timeout_s", value=1.0),
         Parameter("lockstep_max_speed", value=1.0)])    # real time: the calls' processes get the CPU they need
     ctl = LqgControllerNode(context=ros_context, namespace=namespace, parameter_overrides=[
         Parameter(k, value=v) for k, v in ({"rpm": 1000.0, "watchdog_clock": "none", "autostart": False}
                                               | ctl_params).items()])
     commands = []
-    watcher = rclpy.create_node("lifecycle_cli_watcher", context=ros_context)
+    watcher = rclpy.create_node("lifecycle_cli_watcher", context=ros_context, namespace=namespace)
     watcher.create_subscription(ActuatorCommand, contract.ACTUATOR_COMMAND, commands.append, contract.CONTROL_STREAM)
     spin_nodes(plant, ctl, watcher)
     wait_for(lambda: plant.samples_published > 100, what="samples flowing")

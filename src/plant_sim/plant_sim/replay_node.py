@@ -43,7 +43,7 @@ from .spindle_plant_node import _stamp
 MATCH_SETTLE_S = 0.3
 DRIVER_TOPICS = (contract.absolute(contract.SPINDLE_SAMPLE), contract.absolute(contract.FEED_SAMPLE))  # bag names
 # The topic map's profiles: what a bag's topic falls back to where its recording does not say.
-CONTRACT_QOS = {
+CONTRACT_QOS = {contract.absolute(name): qos for name, qos in {
     contract.SPINDLE_SAMPLE: contract.CONTROL_STREAM, contract.ACTUATOR_COMMAND: contract.CONTROL_STREAM,
     contract.FEED_SAMPLE: contract.CONTROL_STREAM, contract.GROUND_TRUTH_PROFILE: contract.GROUND_TRUTH_STREAM,
     contract.GROUND_TRUTH_QUALITY: contract.RESULTS, contract.RUNOUT_REFERENCE: contract.LATCHED,
@@ -51,7 +51,7 @@ CONTRACT_QOS = {
     contract.MEASURED_PROFILE: contract.RESULTS, contract.SURFACE_QUALITY: contract.RESULTS,
     contract.DEFECT_DIAGNOSIS: contract.RESULTS, contract.CAMERA_IMAGE: contract.SENSOR_FRAMES,
     contract.CAMERA_INFO: contract.SENSOR_FRAMES, contract.CLOCK: contract.CLOCK_STREAM,
-}
+}.items()}   # as bags name the topics
 DEFAULT_QOS = QoSProfile(depth=10)     # /diagnostics, any other topic: reliable, keep last 10, volatile
 
 
