@@ -142,3 +142,11 @@ def test_a_configured_commander_is_the_only_one_obeyed():
     pubs = {"/lqg_controller", "/zero_controller"}
     assert not lock.check("/zero_controller", pubs).apply and lock.locked == ""
     assert lock.check("/lqg_controller", pubs).apply
+
+
+def test_a_relative_configured_commander_is_in_the_drivers_namespace():
+    lock = CommanderLock("lqg_controller", namespace="/top")
+    pubs = {"/top/lqg_controller", "/lqg_controller"}
+    assert lock.configured == "/top/lqg_controller"
+    assert not lock.check("/lqg_controller", pubs).apply and lock.check("/top/lqg_controller", pubs).apply
+    assert CommanderLock("/bottom/lqg_controller", namespace="/top").configured == "/bottom/lqg_controller"

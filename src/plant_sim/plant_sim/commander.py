@@ -29,17 +29,19 @@ class Verdict:
 
 @dataclass
 class CommanderLock:
-    """Which sender the driver obeys. ``configured``: obey only this fully qualified name ('' = the first)."""
+    """Which sender the driver obeys. ``configured``: obey only this name ('' = the first); a relative one is
+    in the driver's ``namespace``, as ROS resolves names."""
 
     configured: str = ""
     locked: str = ""
     handovers: int = 0
     refused: dict = field(default_factory=dict)     # claimed name -> commands refused
     refused_total: int = 0
+    namespace: str = "/"
 
     def __post_init__(self):
         if self.configured and not self.configured.startswith("/"):
-            self.configured = "/" + self.configured
+            self.configured = f"{self.namespace.rstrip('/')}/{self.configured}"
 
     def check(self, claimed: str, publishers, undiscovered: int = 0) -> Verdict:
         """Judge one command whose sender says it is ``claimed``; ``publishers``: the fully qualified names of

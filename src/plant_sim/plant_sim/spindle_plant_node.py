@@ -259,7 +259,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                                              knife_radii_mm=list(p["knife_radii_mm"]),
                                              spindle_speed_rpm=p["rpm"], feed_speed_mm_s=p["feed_speed_mm_s"])
         self.buffer = CommandBuffer(150.0, p["slew_limit_v_per_s"] * self.period_s, p["command_timeout_periods"])
-        self.lock = CommanderLock(p["commander"])   # the one sender whose commands are applied
+        self.lock = CommanderLock(p["commander"], namespace=self.get_namespace())   # the one sender obeyed
         self._reset_counters()
         self.finished = False
         self.machine = machine
@@ -348,8 +348,8 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                                 "counters as .npz here at shutdown ('' = off)"),
             "truth_log_s": d("truth_log_s", 60.0, "seconds of ground truth the truth log keeps",
                              float_range=(0.01, 600.0)),
-            "commander": d("commander", "", "obey only this node's commands (fully qualified, e.g. /lqg_controller); "
-                           "'' = lock onto the sender of the first valid command"),
+            "commander": d("commander", "", "obey only this node's commands (e.g. /top/lqg_controller; a relative "
+                           "name is in this node's namespace); '' = lock onto the sender of the first valid command"),
             "command_timeout_periods": d("command_timeout_periods", 5,
                                          "periods without a command before the actuators go to 0 V"),
             "max_samples": d("max_samples", 0, "stop after this many samples (0 = run until shut down)"),
