@@ -65,3 +65,14 @@ def test_a_rogue_in_top_is_refused_by_tops_driver_and_unseen_by_bottoms(ros_cont
     assert bottom_ctl.rivals == [] and bottom_ctl.driver_commander == "/bottom/lqg_controller"
     assert top_ctl.driver_commander == "/top/lqg_controller"
     assert top_ctl.controller.status().mode is Mode.TRACKING and bottom_ctl.controller.status().mode is Mode.TRACKING
+
+
+def test_heads_needs_cutting_through_the_graph(capsys):
+    from planer_bringup import machine_cli
+    for argv, what in ((["cutting", "--heads", "top,bottom"], "--heads runs cutting through the graph"),
+                       (["tracking", "--processes", "--heads", "top"], "--heads runs cutting through the graph"),
+                       (["cutting", "--processes", "--heads", "top,top"], "each head once"),
+                       (["cutting", "--processes", "--rpm", "4000", "--heads", "top"], "--heads runs at 1000 rpm")):
+        assert machine_cli.main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith("planer-machine: ") and what in err and len(err.splitlines()) == 1, err
