@@ -16,6 +16,9 @@ from planer_tools import contract
 from plant_sim.spindle_plant_node import SpindlePlantNode
 from plant_sim.zero_controller_node import ZeroControllerNode
 from vision_ps.camera_node import DpsCameraNode
+import pytest
+
+pytestmark = pytest.mark.graph
 
 TOPIC = contract.absolute_names()   # as the graph and the bag name them
 

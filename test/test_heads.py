@@ -27,6 +27,7 @@ def test_two_heads_as_processes_identify_and_track_each_their_own_loop():
         assert h["sample_commanders"] == [me] and h["command_senders"] == [me]
 
 
+@pytest.mark.unit
 def test_parse_heads_names_the_bad_head():
     assert heads.parse_heads("top,bottom") == ["top", "bottom"]
     for text, what in (("top,2nd", "'2nd' is not a ROS name"), ("top,top", "each head once"),
@@ -67,6 +68,7 @@ def test_a_rogue_in_top_is_refused_by_tops_driver_and_unseen_by_bottoms(ros_cont
     assert top_ctl.controller.status().mode is Mode.TRACKING and bottom_ctl.controller.status().mode is Mode.TRACKING
 
 
+@pytest.mark.unit
 def test_heads_needs_cutting_through_the_graph(capsys):
     from planer_bringup import machine_cli
     for argv, what in ((["cutting", "--heads", "top,bottom"], "--heads runs cutting through the graph"),

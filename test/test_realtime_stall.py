@@ -12,6 +12,8 @@ import pytest
 from planer_bringup import realtime, scenarios
 from planer_bringup.graph_runner import usable_rt_priority
 
+pytestmark = pytest.mark.realtime
+
 RPM = 3000.0
 MEASURE_REVS = 150          # 3 s at 3000 rpm: holds 5 stalls after the plant report that opens the window
 STALLS, STALL_MS = 5, 30.0
@@ -35,6 +37,8 @@ def _track(kb_path, horizon, stalls):
 
 
 def test_stalled_controller_is_covered_by_the_horizon(kb_path):
+    """Slow (two real-time runs across processes, 150 revolutions each after settling: wall clock by its
+    nature)."""
     plain = _track(kb_path, 50, 0)
     stalled = _track(kb_path, 50, STALLS)
     s, phase = stalled["stalls"], stalled["deadline_settle_and_measure"]

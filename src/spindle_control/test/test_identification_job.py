@@ -10,7 +10,7 @@ from spindle_control.controller import ControllerConfig, Mode, Sample, SpindleCo
 from spindle_control.identification_job import STALL_S, IdentificationJob, Phase
 from spindle_control.plant_model import StateSpaceModel
 
-pytestmark = pytest.mark.unit
+pytestmark = pytest.mark.scenario   # closed-loop identifications, no DDS
 
 TS = 1e-3
 RPM = 1000.0

@@ -7,6 +7,10 @@ in-process cutting scenarios (``planer_bringup.cutting.camera_measurement``) cal
 * Pairing: a frame pairs with the frame before it (frame_index - 1) when their lights differ; frames
   failing ``validation.validate_frame`` are skipped and counted per reason, and are nobody's partner.
 * Registration: image 2 is shifted by the feed-encoder counts between the triggers (eq. 4.14-4.15).
+* Real lights: ``light_positions_mm`` (``near_light``) solves eq. 4.7 with each pixel's light direction;
+  ``flat1``/``flat2`` (``flat_field``) divide each frame by its light's flat first.  Flats of another size, bit
+  depth or set of lights are refused when the pipeline is made; a pair whose exposure is not the flats' is
+  skipped as ``flat_mismatch``; near lights without flats: ``no_flats_warning``.
 * Highlights: clipped pixels are masked out of the reconstruction (``photometric``); a frame or pair
   with too much of it in highlights is skipped as ``saturated``; the saturated fraction of every frame
   is kept (``saturated_fraction``, the window's largest ``saturated_fraction_max``) and carried into
@@ -24,126 +28,29 @@ in-process cutting scenarios (``planer_bringup.cutting.camera_measurement``) cal
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from planer_tools.surface_stats import MIN_MARK_DEPTH_UM, has_own_trough
 
+from . import flat_field
 from . import marks as marks_mod
+from . import near_light
 from . import photometric as ph
 from .encoder_log import EncoderLog
-from .lighting import AZIMUTHS_DEG, ZENITH_DEG
+from .pipeline_types import (SATURATED_WARN_FRACTION, Frame, Machining, PairMeasurement,  # noqa: F401
+                             PipelineConfig, StitchedProfile)
 from .registration import exposure_offset_mm, image_to_workpiece_mm, shift_from_counts
 from .secondary_loop import marks_from_measurement
-from .validation import REASONS, FrameInfo, validate_frame
+from .validation import REASONS, validate_frame
 
 __all__ = ["Frame", "PipelineConfig", "Machining", "StitchedProfile", "PairMeasurement", "PairPipeline",
            "SKIP_REASONS"]
 
 # validate_frame's reasons, plus what only the pipeline can see.
 SKIP_REASONS = tuple(r for r in REASONS if r != "ok") + ("corrupt_data", "no_encoder_scale",
-                                                         "reconstruction_failed")
+                                                         "reconstruction_failed", "flat_mismatch")
 TWO_PI = 2.0 * math.pi
-# Diagnostics WARN above 5 % of a frame's pixels saturated: the highlights tested to reconstruct with
-# correlation >= 0.97 and the marks right (vision_ps/test/test_highlights.py) reach 5 %; beyond, the
-# refusal (photometric.MAX_MASKED_FRACTION, ~10 % clipped) comes near.
-SATURATED_WARN_FRACTION = 0.05
-
-
-@dataclass
-class Frame:
-    """One camera frame: image, frame_index, light, the feed-encoder count latched at the trigger."""
-
-    image: np.ndarray
-    index: int
-    light: int
-    count: int
-    px_per_mm: float
-    exposure_s: float
-    stamp: object = None          # passed through to the profile (the node's header stamp)
-    info: FrameInfo | None = field(default=None, repr=False)
-
-    def __post_init__(self):
-        if self.info is None:
-            self.info = FrameInfo.of(self.image, self.light, self.count)
-
-
-@dataclass(frozen=True)
-class PipelineConfig:
-    """The ``dps_pipeline`` parameters (0 = unknown/automatic where noted there)."""
-
-    px_per_count: float = 0.0
-    mm_per_count: float = 0.0
-    zenith_deg: float = ZENITH_DEG
-    azimuths_deg: tuple = tuple(AZIMUTHS_DEG)
-    k1: float = -0.11749
-    knife_radius_mm: float = 0.0
-    radius_from_ground_truth: bool = False
-    rpm: float = 0.0
-    feed_mm_s: float = 0.0
-    knife_positions_counts: tuple = (60, 560, 1060, 1560)
-    cutterhead_offset_mm: float = 100.0
-    profile_every_pairs: int = 4
-    stitch_taper_mm: float = 2.0
-    width_px: int = 1292
-    height_px: int = 964
-    bits: int = 12
-    max_untrusted_column_fraction: float = ph.MAX_UNTRUSTED_COLUMN_FRACTION
-    max_highlight_fraction: float = ph.MAX_MASKED_FRACTION
-    saturated_warn_fraction: float = SATURATED_WARN_FRACTION
-    trigger_latency_s: float = 10e-6
-    history_samples: int = 200000
-
-
-@dataclass(frozen=True)
-class Machining:
-    """What the machine cuts with (a ground-truth profile's MachiningParameters)."""
-
-    knife_count: int = 0
-    knife_radii_mm: tuple = ()
-    spindle_speed_rpm: float = 0.0
-    feed_speed_mm_s: float = 0.0
-
-
-@dataclass
-class StitchedProfile:
-    """A stitched profile on the workpiece and its measured, attributed marks."""
-
-    x_mm: np.ndarray
-    spacing_mm: float
-    measurement: ph.ProfileMeasurement
-    knife: np.ndarray               # 0-based per mark, -1 unknown
-    revolution: np.ndarray
-    own: np.ndarray                 # per mark: a trough of its own (surface_stats.has_own_trough)
-    visible_knives: list            # 0-based
-    knife_count: int
-    radii_mm: list | None
-    rpm: float | None
-    feed_mm_s: float | None
-    pitch_mm: float | None
-    stamp: object = None
-    saturated_fraction: float = 0.0  # the largest of its frames' pixels at full scale
-    filled_fraction: float = 0.0     # the largest of its pairs' profile samples filled along x
-
-
-@dataclass
-class PairMeasurement:
-    """One pair reconstructed with its marks, placed on the workpiece."""
-
-    result: ph.PairResult
-    table_mm: float                 # encoder's table position at image 1's mid-exposure
-    x_mm: np.ndarray                # workpiece x of result.x_mm
-    marks: object                   # secondary_loop.AttributedMarks (workpiece frame)
-    knife: np.ndarray
-    revolution: np.ndarray
-
-    @property
-    def saturated_fraction(self) -> float:
-        """The larger of the two frames' fractions of pixels at full scale."""
-        return max(self.result.saturated_fraction)
-
-
 class PairPipeline:
     """Frames and encoder samples in (``add_frame``, ``on_feed``, ``on_spindle``), ``StitchedProfile`` out.
 
@@ -176,6 +83,9 @@ class PairPipeline:
         self._spindle_rpm = None
         self.machining: Machining | None = None
         self.encoders = EncoderLog(c.history_samples)
+        self.geometry, self.flats = flat_field.configured_lights(c.light_positions_mm, c.zenith_deg, c.azimuths_deg,
+                                                                 c.flat1, c.flat2, (c.height_px, c.width_px), c.bits)
+        self.lights_warning = near_light.no_flats_warning(self.geometry, self.flats is not None)
 
     # --- encoder and machine state ---
     def on_feed(self, sample_index: int, position_mm: float, speed_mm_s: float, mm_per_count: float) -> None:
@@ -232,9 +142,10 @@ class PairPipeline:
             c = self.config
             cfg = ph.PSConfig(px_per_mm=px_per_mm, zenith_deg=c.zenith_deg, azimuths_deg=tuple(c.azimuths_deg),
                               dist_coeffs=(c.k1,), **cutting)
-            rec = ph.Reconstructor(cfg, (c.height_px, c.width_px),
-                                   max_untrusted_column_fraction=c.max_untrusted_column_fraction,
-                                   max_masked_fraction=c.max_highlight_fraction)
+            flats = None if self.flats is None else [f.mean_dn for f in self.flats]
+            rec = near_light.make_reconstructor(cfg, (c.height_px, c.width_px), self.geometry, flats,
+                                                max_untrusted_column_fraction=c.max_untrusted_column_fraction,
+                                                max_masked_fraction=c.max_highlight_fraction)
             self._recs = {key: rec}
         return rec
 
@@ -366,6 +277,9 @@ class PairPipeline:
         f1, f2 = self._ordered(a, b)
         ppm = f1.px_per_mm
         shift = shift_from_counts(f2.count - f1.count, px_per_count)
+        if problem := flat_field.frame_problem(self.flats, b.image, self.config.bits, b.exposure_s, self.geometry):
+            self.skip("flat_mismatch", f"pair with frame_index {a.index}: {problem}", b.index)
+            return
         try:
             rec = self.reconstructor(ppm)
             res = rec.pair(f1.image, f2.image, shift, find_marks=False, full_dn=self.full_dn(f1.image))
