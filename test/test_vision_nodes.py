@@ -96,7 +96,7 @@ def test_camera_and_pipeline_measure_the_ground_truth_marks(ros_context, spin_no
         height_px=ROWS, cutterhead_offset_mm=VIEW_MM, bits=12, seed=3, exposure_s=1e-3))
     pipe_common = dict(height_px=ROWS, cutterhead_offset_mm=VIEW_MM, profile_every_pairs=4)
     pipe = DpsPipelineNode(context=ros_context, parameter_overrides=_params(knife_radius_mm=60.0, **pipe_common))
-    pipe_norm = DpsPipelineNode(context=ros_context, namespace="normalised",
+    pipe_norm = DpsPipelineNode(context=ros_context, cli_args=["--ros-args", "-r", "__node:=dps_pipeline_normalised"],
                                 parameter_overrides=_params(knife_radius_mm=0.0, **pipe_common))
     machine = Machine(ros_context)
     spin_nodes(camera)
