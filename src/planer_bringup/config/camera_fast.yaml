@@ -15,7 +15,7 @@
     #   light_positions_mm: "295.4423,0,52.0945;-295.4423,0,52.0945;-255.8606,147.7212,52.0945"
     # and dps_pipeline's flat1/flat2 (planer-flat) correct the irradiance; a moved light needs new positions and
     # new flats (docs/vision/flats.md).
-dps_camera:
+/**/dps_camera:   # in any namespace
   ros__parameters:
     bits: 12
     exposure_s: 0.0001             # shutter window around the strobe

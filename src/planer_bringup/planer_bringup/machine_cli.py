@@ -132,6 +132,9 @@ def _parser() -> argparse.ArgumentParser:
     mode.add_argument("--processes", action="store_true",
                       help="cutting / cutting-imbalance / secondary-loop through the ROS graph, one process per node "
                            "(as ros2 run)")
+    p.add_argument("--heads", default=None, metavar="A,B",
+                   help="cutting with --processes/--graph: several heads on one domain, each its plant, reference and "
+                        "controller under /A, /B, ... (identified, then tracking; planer_bringup.heads)")
     p.add_argument("--realtime", action="store_true",
                    help="with --processes: tracking, imbalance, tracking-imbalance or cutting with the plant on the "
                         "wall clock (mode realtime) and the controller in its own process; figures from the plant's "
@@ -596,6 +599,9 @@ def main(argv=None) -> int:
         print(f"planer-machine: {problem}", file=sys.stderr)
         return 2
     graph = (args.graph or args.processes) and not args.realtime
+    if args.heads is not None:
+        from .heads import main_heads
+        return main_heads(args, graph)
     if args.static_missing and not (graph and args.scenario == "secondary-loop"):
         print("planer-machine: --static-missing is for secondary-loop --graph/--processes", file=sys.stderr)
         return 2
@@ -624,7 +630,7 @@ def main(argv=None) -> int:
               "in-process only", file=sys.stderr)
         return 2
     if graph and (args.kb or args.preset != "rig"):
-        print("planer-machine: --graph/--processes identify through the controller's Identify service on the rig "
+        print("planer-machine: --graph/--processes identify through the controller's Identify action on the rig "
               "preset; drop --kb/--preset", file=sys.stderr)
         return 2
     if (problem := _family_problem(args, graph)) is not None:
@@ -635,9 +641,9 @@ def main(argv=None) -> int:
         return _run_family(args, progress)
     try:
         if args.realtime:
-            model, ident = None, {"source": "Identify service of lqg_controller, in real time (section 6.5 sweep)"}
+            model, ident = None, {"source": "Identify action of lqg_controller, in real time (section 6.5 sweep)"}
         elif graph:
-            model, ident = None, {"source": "Identify service of lqg_controller (section 6.5 sweep)"}
+            model, ident = None, {"source": "Identify action of lqg_controller (section 6.5 sweep)"}
         else:
             model, ident = _identification(args, progress)
         speeds = _speeds(args)
