@@ -13,7 +13,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from planer_msgs.msg import ActuatorCommand, SpindleSample
-from planer_msgs.srv import Identify
 from planer_tools import contract
 from plant_sim.command_buffer import ZERO, CommandBuffer
 from plant_sim.machine import SimulatedSpindle, SpindleConfig
@@ -92,19 +91,19 @@ class Watcher(Node):
         super().__init__("watcher", context=context)
         self.diagnostics = []
         self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS, self.diagnostics.append, 10)
-        self.identify = self.create_client(Identify, contract.IDENTIFY_SERVICE)
 
     def controller_errors(self):
         return [s for d in self.diagnostics for s in d.status
                 if s.name.startswith("lqg_controller") and s.level == s.ERROR]
 
 
-def _identify_and_track(driver, ctl, watcher, wait_for):
-    wait_for(watcher.identify.service_is_ready, what="Identify service")
+def _identify_and_track(driver, ctl, watcher, wait_for, identify_call):
+    call = identify_call(watcher)
+    wait_for(call.ready, what="the Identify action")
     wait_for(lambda: driver.k > 100, timeout_s=30, what="the loop closing")
-    future = watcher.identify.call_async(Identify.Request())
-    wait_for(future.done, timeout_s=180, what="identification")
-    res = future.result()
+    call.send()
+    wait_for(call.done, timeout_s=180, what="identification")
+    res = call.result()
     assert res.success, res.message
     assert res.fit_pct > 90.0
     start = driver.k
@@ -116,7 +115,7 @@ def _identify_and_track(driver, ctl, watcher, wait_for):
 
 
 def test_a_driver_without_mode_or_commander_closes_the_loop_with_every_default(ros_context, spin_nodes,
-                                                                               wait_for):
+                                                                               wait_for, identify_call):
     """About 30 s: a whole Identify (the default 10 s sweep, lock-step over DDS) and 4 s of tracking."""
     driver = BareDriver(ros_context, report_applied=True, name_commander=False)
     ctl = LqgControllerNode(context=ros_context)
@@ -125,13 +124,13 @@ def test_a_driver_without_mode_or_commander_closes_the_loop_with_every_default(r
     wait_for(lambda: ctl._plant_modes and all(m is not None for m in ctl._plant_modes.values()),
              what="the driver's mode looked up")
     assert list(ctl._plant_modes.values()) == ["unknown"] and ctl._wall_watchdog    # taken for real time
-    _identify_and_track(driver, ctl, watcher, wait_for)
+    _identify_and_track(driver, ctl, watcher, wait_for, identify_call)
     assert ctl._applied.trusted and not watcher.controller_errors()
     assert ctl.controller.status().watchdog_trips == 0
 
 
 def test_a_driver_that_does_not_report_applied_voltages_is_noticed_and_identify_still_works(ros_context, spin_nodes,
-                                                                                          wait_for):
+                                                                                          wait_for, identify_call):
     """About 35 s: a whole Identify (the default 10 s sweep, lock-step over DDS) and 5 s of tracking."""
     driver = BareDriver(ros_context, report_applied=False)
     ctl = LqgControllerNode(context=ros_context)
@@ -142,7 +141,7 @@ def test_a_driver_that_does_not_report_applied_voltages_is_noticed_and_identify_
     wait_for(watcher.controller_errors, timeout_s=5, what="ERROR on /diagnostics")
     message = watcher.controller_errors()[-1].message
     assert all(f in message for f in ("applied_voltage_b_v", "applied_voltage_d_v", "applied_command_index")), message
-    _identify_and_track(driver, ctl, watcher, wait_for)
+    _identify_and_track(driver, ctl, watcher, wait_for, identify_call)
     driver.report_applied = True                    # the reports appear: taken again
     wait_for(lambda: ctl._applied.trusted, timeout_s=10, what="the reports taken back")
     start = driver.k

@@ -65,7 +65,7 @@ def test_topics_lists_type_and_measured_rate(ros_context, spin_nodes, ros_env):
     pub = node.create_publisher(SpindleSample, "/test/rate_sample", 10)
     node.create_timer(0.01, lambda: pub.publish(SpindleSample()))  # 100 Hz
     spin_nodes(node)
-    out = _run(["planer-topics", "--discover-s", "1.0", "--measure-s", "2.0"], ros_env)
+    out = _run(["planer-topics", "--discover-s", "3.0", "--measure-s", "2.0"], ros_env)   # discovery: not the test
     assert out.returncode == 0, out.stderr
     row = next(line for line in out.stdout.splitlines() if line.startswith("/test/rate_sample"))
     fields = row.split()
@@ -150,21 +150,36 @@ def test_parameters_typed_as_users_type_them_are_taken(ros_context):
         node.destroy_node()
 
 
-def test_sigterm_stops_a_busy_graph_cleanly(ros_env):
+def test_sigterm_stops_a_busy_graph_cleanly(ros_env, ros_context):
     """Plant, controller, camera and pipeline at work (the camera renders and publishes megabyte frames):
     SIGTERM lands mid-publish, yet each process ends with exit 0 and no traceback (no RCLError from a
-    publish into a context that is shutting down)."""
+    publish into a context that is shutting down). The signal goes once every node is on the graph and the
+    camera publishes (a process still importing would die of the default handler, which is not the test)."""
     import signal
     import time
+    from planer_msgs.msg import PhotometricFrame
+    from planer_tools import contract
     procs = [subprocess.Popen(argv, env=ros_env, stderr=subprocess.PIPE, text=True)
              for argv in (["spindle_plant", "--ros-args", "-p", "rpm:=1000.0", "-p", "lockstep_max_speed:=1.0"],
                           ["zero_controller"], ["dps_camera", "--ros-args", "-p", "height_px:=256"],
                           ["dps_pipeline", "--ros-args", "-p", "height_px:=256"])]
+    from rclpy.executors import SingleThreadedExecutor
+    watcher = rclpy.create_node("sigterm_watcher", context=ros_context)
+    frames = []
+    watcher.create_subscription(PhotometricFrame, contract.PHOTOMETRIC_FRAME, frames.append, contract.SENSOR_FRAMES)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(watcher)
     try:
-        time.sleep(8.0)
+        deadline = time.monotonic() + 120.0
+        while len(frames) < 2 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        assert len(frames) >= 2, "the camera published no frames within 120 s"
+        time.sleep(2.0)          # busy: frames, samples and commands in flight
     finally:
         for p in procs:
             p.send_signal(signal.SIGTERM)
         results = [(p.wait(timeout=20), p.stderr.read()) for p in procs]
+        executor.shutdown()
+        watcher.destroy_node()
     for code, err in results:
         assert code == 0 and "Traceback" not in err, err

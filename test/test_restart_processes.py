@@ -52,7 +52,9 @@ def test_killed_controller_restarts_into_tracking(ros_context, spin_nodes, wait_
         first.send_signal(signal.SIGKILL)          # killed mid-pass, no clean shutdown
         first.wait(timeout=10)
         missed_at_kill = plant.missed
-        wait_for(lambda: plant.safe_stops >= 1, timeout_s=10, what="plant safe stop")
+        # the plant first applies the dead controller's horizon (300 periods, each after a 0.02 s lock-step
+        # timeout), then holds and falls to 0 V: a safe stop some 6 s of plant waiting later
+        wait_for(lambda: plant.safe_stops >= 1, timeout_s=60, what="plant safe stop")
         assert plant.machine.last_reading.applied_voltage_d_v == 0.0
         statuses.clear()
         commands.clear()

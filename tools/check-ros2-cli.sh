@@ -2,8 +2,8 @@
 # The project as a ROS user drives it, with the real ROS 2 CLI: launch one machine under /top, then node list,
 # the Identify action with feedback, lifecycle, a read-only parameter, a sample's header, SIGINT.
 # Not part of `make test` (no ros2 CLI or launch among the wheels). Needs `ros2` on PATH: on a ROS install,
-# source /opt/ros/jazzy/setup.bash and install/setup.bash; here, the CLI built over this build (see
-# ../shared/tools/ros2-cli/README.md) and its env.sh. Exit 0: every step as expected; 1: a step failed
+# source /opt/ros/jazzy/setup.bash and install/setup.bash; elsewhere, ros2cli and launch_ros built from the
+# Jazzy sources over this build, then their environment sourced. Exit 0: every step as expected; 1: a step failed
 # (each failure is named); 77: no ros2 on PATH. Uses $ROS_DOMAIN_ID (default: one from this script's pid);
 # CHECK_ROS2_CLI_LOGS=DIR keeps every step's output there.
 set -u -m      # -m: the launch runs as a job of its own, which (unlike a plain background job) takes SIGINT

@@ -34,7 +34,7 @@ import math
 import sys
 
 from planer_tools import thesis_reference
-from planer_tools.cli import png_path_problem, quiet_on_closed_pipe
+from planer_tools.cli import png_path_problem, python_only_stdout, quiet_on_closed_pipe
 from plant_sim.machine import HOLDS
 
 from spindle_control.controller_config import ControllerConfig
@@ -561,6 +561,7 @@ def _run_family(args, progress: bool) -> int:
 
 def main(argv=None) -> int:
     quiet_on_closed_pipe()
+    python_only_stdout()       # the JSON on stdout, the DDS libraries' own lines on stderr
     try:
         args = _parser().parse_args(argv)
     except _UsageError as err:

@@ -67,3 +67,17 @@ def quiet_on_closed_pipe() -> None:
     import signal
     if hasattr(signal, "SIGPIPE"):
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+
+
+def python_only_stdout() -> None:
+    """Keep this process's stdout for what Python prints (a command's JSON) and send what C libraries write on
+    file descriptor 1 to stderr: Fast DDS logs its errors on stdout, and one such line in the middle of
+    ``--json`` output breaks every reader of it. For the rest of the process; nothing when stdout is not the
+    process's own (a caller captures it) or this was done already."""
+    import os
+    if sys.stdout is not sys.__stdout__ or sys.__stdout__ is None:
+        return
+    sys.stdout.flush()
+    real = os.dup(1)
+    os.dup2(2, 1)
+    sys.stdout = open(real, "w", buffering=1, closefd=True)     # (no longer sys.__stdout__: done once)

@@ -119,7 +119,7 @@ def first_source_subscription(node, msg_type, topic: str, callback, qos, on_prob
     (``FirstSourceFilter``); returns (subscription, filter).  Messages taken from the subscription's handle
     (``take_message``: message and info) go through ``filter.accept(msg, info)``, which also uses the
     publisher's sequence number."""
-    f = FirstSourceFilter(node, topic, on_problem)
+    f = FirstSourceFilter(node, node.resolve_topic_name(topic), on_problem)    # reports name the whole name
 
     def take(msg):        # no message-info argument: rclpy 7.1's EventsExecutor raises SystemError on one
         if f.accept(msg):

@@ -89,3 +89,15 @@ def test_say_writes_a_line_above_a_live_bar_and_nothing_when_quiet():
     s = io.StringIO()
     progress.say("pass 1: residual 0.2 um", stream=s)
     assert s.getvalue() == "pass 1: residual 0.2 um\n"
+
+
+def test_json_stays_alone_on_stdout_while_c_libraries_write_on_descriptor_1():
+    """Fast DDS logs its errors on fd 1: after python_only_stdout they land on stderr, Python's prints on
+    stdout, so ``planer-machine ... --json | jq`` reads one JSON document."""
+    import subprocess
+    import sys
+    code = ("import os; from planer_tools.cli import python_only_stdout; python_only_stdout(); "
+            "python_only_stdout(); os.write(1, b'C-LEVEL NOISE\\n'); print('{\"a\": 1}')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == '{"a": 1}\n' and out.stderr == "C-LEVEL NOISE\n"
