@@ -13,7 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from planer_msgs.msg import ActuatorCommand, SpindleSample
-from planer_tools import contract
+from planer_tools import contract, frames
 from plant_sim.command_buffer import ZERO, CommandBuffer
 from plant_sim.machine import SimulatedSpindle, SpindleConfig
 from spindle_control.controller_io import Mode
@@ -48,7 +48,8 @@ class BareDriver(Node):
         msg = SpindleSample(sample_index=self.k, period_s=1e-3, encoder_count=r.encoder_count,
                             revolution=r.revolution, index_seen=r.index_seen, angle_rad=r.angle_rad,
                             eddy_a_um=r.eddy_a_um, eddy_b_um=r.eddy_b_um, spindle_speed_rpm=r.rpm)
-        msg.stamp.sec, msg.stamp.nanosec = sec, int((r.time_s - sec) * 1e9)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, int((r.time_s - sec) * 1e9)
+        msg.header.frame_id = frames.SENSOR
         if self.report_applied:
             vb, vd, src, m = self.applied
             msg.applied_voltage_b_v, msg.applied_voltage_d_v, msg.applied_source = vb, vd, src
