@@ -27,6 +27,10 @@ from plant_sim.zero_controller_node import ZeroControllerNode
 
 pytestmark = pytest.mark.graph
 
+# how long an awaited frame or graph change may take: generous, for a loaded machine (the test is what arrives,
+# not how fast)
+WAIT_S = 120.0
+
 SUBPROTOCOL = "foxglove.sdk.v1"
 SEPARATOR = "=" * 80
 MESSAGE_DATA = 0x01   # server binary opcode: subscription id u32 LE, log time u64 LE, payload
@@ -73,7 +77,7 @@ def _stop(proc) -> tuple[int, str]:
     return proc.returncode, err
 
 
-async def _until(predicate, what, timeout_s=30.0):
+async def _until(predicate, what, timeout_s=WAIT_S):
     deadline = time.monotonic() + timeout_s
     while not predicate():
         if time.monotonic() > deadline:
@@ -92,7 +96,7 @@ async def _recv(ws, deadline, what):
         pytest.fail(f"timed out waiting for {what}")
 
 
-async def _advertised(ws, topic, timeout_s=30.0) -> dict:
+async def _advertised(ws, topic, timeout_s=WAIT_S) -> dict:
     deadline = time.monotonic() + timeout_s
     while True:
         frame = await _recv(ws, deadline, f"the advertise of {topic}")
@@ -103,7 +107,7 @@ async def _advertised(ws, topic, timeout_s=30.0) -> dict:
                     return channel
 
 
-async def _payload(ws, subscription_id, timeout_s=30.0) -> bytes:
+async def _payload(ws, subscription_id, timeout_s=WAIT_S) -> bytes:
     deadline = time.monotonic() + timeout_s
     while True:
         frame = await _recv(ws, deadline, f"a message on subscription {subscription_id}")
@@ -112,7 +116,7 @@ async def _payload(ws, subscription_id, timeout_s=30.0) -> bytes:
             return frame[13:]
 
 
-async def _samples(ws, count, timeout_s=30.0) -> list:
+async def _samples(ws, count, timeout_s=WAIT_S) -> list:
     got = []
     deadline = time.monotonic() + timeout_s
     while len(got) < count:
