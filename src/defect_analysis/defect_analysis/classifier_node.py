@@ -162,19 +162,22 @@ class DefectClassifierNode(Node):
         return None
 
     def _flush_pending(self):
-        now = time.monotonic()
-        while self.pending:
-            arrived, msg = self.pending[0]
-            quality = self._quality_of(msg)
-            if quality is None and now - arrived < self.quality_wait_s:
-                return
-            self.pending.popleft()
-            t0 = time.monotonic()
-            try:
-                self._classify(msg, quality)
-            finally:
-                self._recent.append((t0, time.monotonic() - t0))
-            self.diagnostics.check()
+        """Classify the oldest pending profile once its quality has come (or waited long enough): one per call
+        (the 50 ms timer takes the rest), so that between two diagnoses, which take seconds each, the executor
+        gets its turn, and with it a stop signal; a node behind its profiles still stops at once."""
+        if not self.pending:
+            return
+        arrived, msg = self.pending[0]
+        quality = self._quality_of(msg)
+        if quality is None and time.monotonic() - arrived < self.quality_wait_s:
+            return
+        self.pending.popleft()
+        t0 = time.monotonic()
+        try:
+            self._classify(msg, quality)
+        finally:
+            self._recent.append((t0, time.monotonic() - t0))
+        self.diagnostics.check()
 
     def _on_profile(self, msg: SurfaceProfile):
         if msg.source != self.source:
