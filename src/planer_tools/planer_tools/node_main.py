@@ -8,7 +8,9 @@ ending in a wildcard, ``/**``: facts several nodes read, which this one may not 
 are frozen out of the garbage collector before spinning.  SIGINT/SIGTERM end the node quietly with exit 0:
 the signal only asks the spin loop to stop (within its 0.1 s wait, or when the running callback returns), a
 node's ``on_stop(spin_once)`` then sends its last answers, and the context is shut down after the executor, so
-no callback ever publishes on a dead context.
+no callback ever publishes on a dead context. A second signal while a callback still runs (launch's SIGTERM five
+seconds after its SIGINT, during a diagnosis that takes longer) abandons that callback and ends the process at once
+(exit 0, without the executor's and the context's shutdown).
 """
 import contextlib
 import gc
@@ -170,8 +172,15 @@ def run_node(node_cls, argv=None) -> int:
         return 2
     sys.stderr.write(held.text)
     stop = []
+
+    def on_signal(*_):
+        if stop:       # a second signal while a callback still runs (a long computation): give that one up
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(0)    # an exception raised here would unwind through the executor, which prints it
+        stop.append(True)
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.append(True))
+        signal.signal(sig, on_signal)
     try:
         if _wants_help(args):
             _print_help(node_cls, exe)
