@@ -115,6 +115,7 @@ def _identify_and_track(driver, ctl, watcher, wait_for, identify_call):
     return res
 
 
+@pytest.mark.realtime       # the test's own driver paces itself on the wall clock: its tracking depends on scheduling
 def test_a_driver_without_mode_or_commander_closes_the_loop_with_every_default(ros_context, spin_nodes,
                                                                                wait_for, identify_call):
     """About 30 s: a whole Identify (the default 10 s sweep, lock-step over DDS) and 4 s of tracking."""
@@ -130,6 +131,7 @@ def test_a_driver_without_mode_or_commander_closes_the_loop_with_every_default(r
     assert ctl.controller.status().watchdog_trips == 0
 
 
+@pytest.mark.realtime       # the test's own driver paces itself on the wall clock: its tracking depends on scheduling
 def test_a_driver_that_does_not_report_applied_voltages_is_noticed_and_identify_still_works(ros_context, spin_nodes,
                                                                                           wait_for, identify_call):
     """About 35 s: a whole Identify (the default 10 s sweep, lock-step over DDS) and 5 s of tracking."""

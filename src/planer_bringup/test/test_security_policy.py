@@ -134,7 +134,7 @@ def test_the_identify_action_is_granted_to_the_controller_to_serve():
     assert "/spindle/identify" in _profiles()[("/", "lqg_controller")]["execute"]
 
 
-@pytest.mark.graph
+@pytest.mark.realtime   # it must see the controller's short-lived parameter client to the plant: timing-dependent
 def test_every_node_of_the_launched_graph_does_only_what_its_enclave_grants():
     """The cutting graph (with the corrector and machine_frames) as launched, one process per node, each
     node's publishers, subscriptions, services and clients (rclpy's graph introspection) against its
