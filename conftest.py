@@ -1,4 +1,4 @@
-"""The test tiers: every collected test carries exactly one tier marker (pytest.ini lists them).
+"""The test tiers: every collected test has a tier, its closest tier marker (pytest.ini lists them).
 
 A test module sets ``pytestmark = pytest.mark.<tier>``; a test that belongs to another tier than its module
 carries its own marker, which wins. A test with no tier fails the collection naming it, so a tier can never
@@ -44,8 +44,10 @@ def pytest_collection_modifyitems(config, items):
         unknown = [t for t in tiers if t not in TIERS]
         if unknown:
             raise pytest.UsageError(f"--tier {wanted}: unknown tier {unknown[0]!r}; expected {', '.join(TIERS)}")
-        keep = [item for item in items if tier_of(item) in tiers]
-        config.hook.pytest_deselected(items=[item for item in items if tier_of(item) not in tiers])
+        keep, drop = [], []
+        for item in items:
+            (keep if tier_of(item) in tiers else drop).append(item)
+        config.hook.pytest_deselected(items=drop)
         items[:] = keep
 
 
