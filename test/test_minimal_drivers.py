@@ -158,7 +158,8 @@ def test_a_driver_that_does_not_report_applied_voltages_is_noticed_and_identify_
     watcher = Watcher(ros_context)
     spin_nodes(driver, ctl, RunoutReferenceNode(context=ros_context), watcher)
     wait_for(lambda: not ctl._applied.trusted, timeout_s=30, what="the missing reports noticed")
-    assert ctl.commands <= 12                       # within 10 judged samples of the first answer
+    # `window` (10) judged samples that do not follow; the first answers command 0 V, which the defaults match
+    assert ctl._applied.changed_after <= 12, ctl._applied.changed_after
     wait_for(watcher.controller_errors, timeout_s=5, what="ERROR on /diagnostics")
     message = watcher.controller_errors()[-1].message
     assert all(f in message for f in ("applied_voltage_b_v", "applied_voltage_d_v", "applied_command_index")), message

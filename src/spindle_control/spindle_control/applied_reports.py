@@ -43,6 +43,8 @@ class AppliedReportMonitor:
         self.problem = ""                  # why the latest judged report did not follow ('' = it did)
         self.last_problem = ""             # the latest report that did not follow
         self._run = 0                      # judged samples in a row against the current verdict
+        self.judged = 0                    # samples judged so far
+        self.changed_after = None          # ``judged`` when the verdict last flipped (None: never)
 
     def judge(self, sample_index: int, applied_command_index: int, applied_source: int, applied_u_v: float,
               answered_index: int | None, commanded_u_v: float | None) -> bool:
@@ -52,6 +54,7 @@ class AppliedReportMonitor:
         if answered_index is None or answered_index != k - 1:
             return self.trusted            # no command was due from this controller for that period
         problem = ""
+        self.judged += 1
         if m > k - 1:
             problem = f"applied_command_index {m} at sample {k}: a command not sent yet"
         elif applied_source == FRESH and m != k - 1:
@@ -70,6 +73,7 @@ class AppliedReportMonitor:
             if self._run >= self.window:
                 self.trusted = not self.trusted
                 self.changes += 1
+                self.changed_after = self.judged
                 self._run = 0
         else:
             self._run = 0
@@ -86,3 +90,4 @@ class AppliedReportMonitor:
     def reset(self) -> None:
         """A new driver or a restarted stream: trusted until judged otherwise."""
         self.trusted, self.problem, self.last_problem, self._run = True, "", "", 0
+        self.judged, self.changed_after = 0, None

@@ -22,10 +22,10 @@ def test_an_honest_driver_is_trusted_fresh_predicted_held_or_zero():
 def test_fields_left_at_their_defaults_are_noticed_within_10_samples_and_reports_taken_back_after_10():
     mon = AppliedReportMonitor(window=10)
     verdicts = [mon.judge(k, 0, FRESH, 0.0, k - 1, 12.0) for k in range(1, 30)]
-    assert verdicts.index(False) <= 10 and not verdicts[-1]
+    assert verdicts.index(False) == 9 and mon.changed_after == 10 and not verdicts[-1]
     assert "applied" in mon.problem and "applied_command_index" in mon.report and "commanded" in mon.report
     back = [_honest(mon, k) for k in range(30, 45)]
-    assert back.index(True) == 9 and back[-1] and mon.changes == 2
+    assert back.index(True) == 9 and back[-1] and mon.changes == 2 and mon.changed_after == 39
 
 
 def test_a_fresh_report_with_another_voltage_or_a_command_from_the_future_does_not_follow():
