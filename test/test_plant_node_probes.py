@@ -87,7 +87,7 @@ def test_the_default_reads_the_probes_at_every_integration_sub_step(ros_context)
                          (dict(control_rate_hz=10000.0), 1), (dict(control_rate_hz=2000.0), 5)):
         node = _node(ros_context, surface_revs=0, **params)
         try:
-            assert node.probe_oversampling == rows, params
+            assert node.hardware.probe_oversampling == rows, params
         finally:
             node.destroy_node()
 

@@ -40,7 +40,7 @@ from planer_tools.ros_params import declare
 
 from .bag_replay import ALL, is_bag, read_bag
 from .replay import read_log
-from .spindle_plant_node import _stamp
+from .ground_truth import stamp as _stamp
 
 MATCH_SETTLE_S = 0.3
 DRIVER_TOPICS = (contract.absolute(contract.SPINDLE_SAMPLE), contract.absolute(contract.FEED_SAMPLE))  # bag names
