@@ -28,9 +28,9 @@ class ManagedCallbacks:
         self._starting = self.autostart          # a configure refusal is raised here, not logged
         if self.autostart:
             if self.trigger_configure() is not SUCCESS:
-                error = self._configure_error
+                error = self._configure_error or error_type(f"{self.get_name()}: configure failed")
                 self.destroy_node()
-                raise error if error is not None else error_type(f"{self.get_name()}: configure failed")
+                raise error
             self.trigger_activate()
         self._starting = False
 

@@ -60,6 +60,8 @@ class PlantParameterError(ValueError):
 class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
     def __init__(self, node_name: str = "spindle_plant", **kwargs):
         super().__init__(node_name, **kwargs)
+        self.core = self.hardware = None     # built by configure, dropped by cleanup
+        self._loop_timers = []
         ro = lambda name, spec: declare(self, name, spec[0], spec[1], read_only=True, **(spec[2] if len(spec) > 2 else {}))  # noqa: E731,E501
         self.autostart = ro("autostart", (True, "configure and activate at start (false: start unconfigured: no "
                                           "interface, no samples, until configured and activated)"))
@@ -74,8 +76,6 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         for name, spec in own.items():
             ro(name, spec)
         self._parameter_names, self._interface_names = tuple(own), tuple(self.interface_class.parameters)
-        self.core = self.hardware = None     # built by configure, dropped by cleanup
-        self._loop_timers = []
         self._ignored = 0                    # commands that arrived while unconfigured or inactive (node lifetime)
         self.profiles_published = 0
         self._clock_stamp = stamp(0.0)       # the last plant time published on /clock
@@ -123,8 +123,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                                   p["max_samples"], p["command_timeout_periods"], p["slew_limit_v_per_s"],
                                   p["max_horizon_periods"], p["max_prediction_speed_deviation_pct"],
                                   p["probe_limit_um"], p["commander"], self.get_namespace())
-            hw = self.interface_class.from_parameters({k: p[k] for k in self._interface_names},
-                                                      period_s=config.period_s, realtime=config.mode == "realtime")
+            hw = self._build_interface({k: p[k] for k in self._interface_names}, config)
             try:
                 core = DriverCore(hw, config, self._emit)
             except ValueError:
@@ -149,6 +148,16 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         else:   # starts the loop once a controller listens; afterwards only catches missed answers
             period = min(config.lockstep_timeout_s / 2, 0.05)
             self._loop_timers = [self.create_timer(period, self._on_lockstep_watchdog)]
+
+    def _build_interface(self, values: dict, config: DriverConfig):
+        cls = self.interface_class
+        try:
+            return cls.from_parameters(values, period_s=config.period_s, realtime=config.mode == "realtime")
+        except ValueError:
+            raise
+        except Exception as exc:          # the interface's own failure: one line naming it, not a traceback
+            raise ValueError(f"hardware interface {cls.__module__}:{cls.__name__} not built: "
+                             f"{type(exc).__name__}: {exc}") from None
 
     def _release_configuration(self):
         """Back to unconfigured: no loop, no interface (closed with the driver's counters)."""
