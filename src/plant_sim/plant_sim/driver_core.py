@@ -32,7 +32,8 @@ from .command_buffer import (FRESH, MAX_HORIZON_PERIODS, MAX_SPEED_DEVIATION_PCT
 from .commander import CommanderLock
 from .hardware_interface import HardwareInterface, InterfaceError, SensorReading, check_interface
 
-__all__ = ["DRIVER_PARAMETERS", "DriverConfig", "DriverCore", "DriverParameterError", "DriverSample", "MODES"]
+__all__ = ["DRIVER_PARAMETERS", "MODES", "DriverConfig", "DriverCore", "DriverParameterError", "DriverSample",
+           "check_mode"]
 
 MODES = ("lockstep", "realtime")
 MAX_BEHIND_PERIODS = 1000  # real time: further behind than this, overdue samples are skipped, not published
@@ -108,6 +109,14 @@ class DriverConfig:
             raise bad(f"parameter max_samples = {self.max_samples}: expected >= 0")
 
 
+def check_mode(mode: str, interface_class: type) -> None:
+    """Lock-step needs a simulated interface (a rig cannot wait for its controller)."""
+    if mode == "lockstep" and not interface_class.simulated:
+        raise DriverParameterError(f"parameter mode = 'lockstep' with {interface_class.__name__}: a rig cannot "
+                                   "wait for its controller; expected mode 'realtime' (lock-step needs a "
+                                   "simulated interface)")
+
+
 @dataclass(frozen=True, slots=True)
 class DriverSample:
     """What the transport publishes for sample ``index``: the readings, what was applied over the period
@@ -126,10 +135,7 @@ class DriverCore:
 
     def __init__(self, hardware: HardwareInterface, config: DriverConfig,
                  emit: Callable[[DriverSample, bool], None]):
-        if config.mode == "lockstep" and not hardware.simulated:
-            raise DriverParameterError(f"parameter mode = 'lockstep' with {type(hardware).__name__}: a rig cannot "
-                                       "wait for its controller; expected mode 'realtime' (lock-step needs a "
-                                       "simulated interface)")
+        check_mode(config.mode, type(hardware))
         try:
             check_interface(hardware, config.period_s)
         except InterfaceError as exc:

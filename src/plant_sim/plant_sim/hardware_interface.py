@@ -26,7 +26,8 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar, Sequence
 
-__all__ = ["FeedReading", "HardwareInterface", "InterfaceError", "SensorReading", "load_interface"]
+__all__ = ["FeedReading", "HardwareInterface", "InterfaceError", "SensorReading", "build_interface", "check_interface",
+           "load_interface"]
 
 
 class InterfaceError(ValueError):
@@ -128,6 +129,17 @@ def load_interface(entry_point: str) -> type[HardwareInterface]:
         raise InterfaceError(f"{where}: {class_name!r} in {module_name} is not a plant_sim.hardware_interface."
                              "HardwareInterface subclass")
     return cls
+
+
+def build_interface(cls: type[HardwareInterface], values: dict, period_s: float, realtime: bool) -> HardwareInterface:
+    """``cls.from_parameters``; its own failures other than a ValueError become one InterfaceError naming it."""
+    try:
+        return cls.from_parameters(values, period_s=period_s, realtime=realtime)
+    except ValueError:
+        raise
+    except Exception as exc:          # a traceback from the interface's own code: one line naming it instead
+        raise InterfaceError(f"hardware interface {cls.__module__}:{cls.__name__} not built: "
+                             f"{type(exc).__name__}: {exc}") from None
 
 
 def check_interface(hw: HardwareInterface, period_s: float) -> None:

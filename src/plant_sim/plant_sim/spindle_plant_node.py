@@ -1,26 +1,18 @@
-"""spindle_plant: the driver node.  Hosts one hardware interface (the simulated machine by default) behind
-the driver contract's topics; the loop, clocks, command buffer, commander and counters are ``driver_core``.
+"""spindle_plant: the driver node, hosting one hardware interface (the simulated machine by default) behind
+the driver contract's topics; loop, clocks, command buffer, commander and counters are ``driver_core``.
 
-``hardware_interface`` (read-only) names the interface as ``package.module:Class`` (a
-``plant_sim.hardware_interface.HardwareInterface``); its parameters are declared beside the driver's, all
-read-only (read at configure: a set at run time is refused, never accepted and ignored).  The default,
-``plant_sim.simulator_interface:SimulatorInterface``, also publishes the feed table (FeedSample) and the
-ground-truth cut surface (SurfaceProfile, source GROUND_TRUTH, on its own topic) with its exact
-cuttermarks (SurfaceQuality, eq. 8.2, on GROUND_TRUTH_QUALITY); any interface whose readings carry a feed
-reading gets FeedSample too.  Writing a driver for a rig: ``docs/driver.md``.
+``hardware_interface`` (read-only, ``package.module:Class``) names the interface; its parameters are declared
+beside the driver's, all read-only (read at configure: a set at run time is refused, not ignored).  Readings
+with a feed encoder also give FeedSample; an interface with ``on_profile`` (the simulator) gives the
+ground-truth surface (SurfaceProfile, source GROUND_TRUTH) and its cuttermarks (SurfaceQuality, eq. 8.2) on
+their own topics.  Writing a driver for a rig: ``docs/driver.md``.
 
-Lifecycle (rclpy.lifecycle, as ros2_control's hardware interface): unconfigured (no interface, no samples)
--> configure (parameters read, interface and core built, the loop's timers) -> inactive -> activate ->
-active (commands applied) -> deactivate -> inactive -> cleanup.  Inactive, the loop runs (state is read)
-but the actuators get 0 V through the slew limit whatever the commands, counted (``ignored_commands``); in
-lock-step an answer still closes its period.  Activate arms from a clean buffer and clears the
-refused-sender ERROR.  ``autostart`` (read-only, default true) configures and activates in the constructor,
-where a bad parameter is a ValueError (one line, exit 2).
-
-Diagnostics: "spindle_plant: driver" at 1 Hz and at once on a refused command (``driver_status``).
-Time: with ``publish_clock`` (read-only, default true) the plant time (the samples' stamps) goes on /clock
-before every ``clock_every_samples``-th sample, so nodes with ``use_sim_time`` follow it; the driver
-cannot follow the clock it publishes, so ``use_sim_time`` true with ``publish_clock`` is refused.
+Lifecycle, as ros2_control's hardware interface: configure builds interface and core; inactive, the loop
+runs but the actuators get 0 V through the slew limit whatever arrives (``ignored_commands``; in lock-step an
+answer still closes its period); activate arms from a clean buffer and clears the refused-sender ERROR.
+``autostart`` (default true) configures and activates in the constructor (a bad parameter: one line, exit 2).
+Diagnostics: "spindle_plant: driver" (``driver_status``).  With ``publish_clock`` the plant time goes on
+/clock before every ``clock_every_samples``-th sample; ``use_sim_time`` true with it is refused.
 """
 from __future__ import annotations
 
@@ -38,17 +30,16 @@ from planer_tools import contract
 from planer_tools import diagnostics as diag
 from planer_tools import frames
 from planer_tools.diagnostic_reporter import PERIOD_S as DIAGNOSTICS_PERIOD_S, DiagnosticReporter
-from planer_tools.graph import publishers_on
 from planer_tools.managed_node import ManagedCallbacks
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
 
-from .driver_core import DRIVER_PARAMETERS, MODES, DriverConfig, DriverCore
+from .commander_gate import CommanderGate
+from .driver_core import DRIVER_PARAMETERS, DriverConfig, DriverCore, check_mode
 from .driver_status import judge_driver
 from .ground_truth import profile_message, quality_message, stamp
-from .hardware_interface import load_interface
+from .hardware_interface import build_interface, load_interface
 
-GRAPH_POLL_S = 0.1        # how often the command topic's publishers are looked up [s]
 DIAGNOSTIC_TASK = "driver"  # status name "spindle_plant: driver"
 DEFAULT_INTERFACE = "plant_sim.simulator_interface:SimulatorInterface"
 
@@ -79,9 +70,8 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         self._ignored = 0                    # commands that arrived while unconfigured or inactive (node lifetime)
         self.profiles_published = 0
         self._clock_stamp = stamp(0.0)       # the last plant time published on /clock
-        self._intrusion_s = self._refusal_s = self._refusal_reported_s = -math.inf
-        self._refusals_logged, self._intruders_reported = 0, set()
-        self._command_publishers, self._undiscovered, self._graph_checked_s = set(), 0, -1.0
+        self._refusal_s = self._refusal_reported_s = -math.inf
+        self._refusals_logged = 0
 
         self.sample_pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
         self.feed_pub = self.create_publisher(FeedSample, contract.FEED_SAMPLE, contract.CONTROL_STREAM)
@@ -96,7 +86,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                                                      self._on_command, contract.CONTROL_STREAM)
         self.diagnostics = DiagnosticReporter(self, DIAGNOSTIC_TASK, diag.SPINDLE_HARDWARE_ID, self._judge,
                                               stamp=self._report_stamp)
-        self.create_timer(GRAPH_POLL_S, self._poll_commanders)
+        self.gate = CommanderGate(self, lambda: self.lock, lambda: self.diagnostics.publish(advance=False))
         self._autostart(PlantParameterError)
 
     # --- lifecycle ---
@@ -105,8 +95,6 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         p = {name: self.get_parameter(name).value for name in self._parameter_names}
         rate = p["control_rate_hz"]
         try:
-            if p["mode"] not in MODES:
-                raise ValueError(f"parameter mode = {p['mode']!r}: expected one of {MODES}")
             if p["publish_clock"] and self.get_parameter("use_sim_time").value:
                 raise ValueError("parameter use_sim_time = true with publish_clock = true: the plant publishes "
                                  "/clock and cannot follow it; expected use_sim_time false (or publish_clock "
@@ -115,15 +103,13 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                 raise ValueError(f"parameter control_rate_hz = {rate}: expected > 0 Hz")
             if p["feed_every_samples"] < 1:
                 raise ValueError(f"parameter feed_every_samples = {p['feed_every_samples']}: expected >= 1")
-            if p["mode"] == "lockstep" and not self.interface_class.simulated:
-                raise ValueError(f"parameter mode = 'lockstep' with {self.interface_class.__name__}: a rig cannot "
-                                 "wait for its controller; expected mode 'realtime' (lock-step needs a simulated "
-                                 "interface)")
             config = DriverConfig(p["mode"], 1.0 / rate, p["lockstep_timeout_s"], p["lockstep_max_speed"],
                                   p["max_samples"], p["command_timeout_periods"], p["slew_limit_v_per_s"],
                                   p["max_horizon_periods"], p["max_prediction_speed_deviation_pct"],
                                   p["probe_limit_um"], p["commander"], self.get_namespace())
-            hw = self._build_interface({k: p[k] for k in self._interface_names}, config)
+            check_mode(config.mode, self.interface_class)
+            hw = build_interface(self.interface_class, {k: p[k] for k in self._interface_names}, config.period_s,
+                                 config.mode == "realtime")
             try:
                 core = DriverCore(hw, config, self._emit)
             except ValueError:
@@ -149,16 +135,6 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
             period = min(config.lockstep_timeout_s / 2, 0.05)
             self._loop_timers = [self.create_timer(period, self._on_lockstep_watchdog)]
 
-    def _build_interface(self, values: dict, config: DriverConfig):
-        cls = self.interface_class
-        try:
-            return cls.from_parameters(values, period_s=config.period_s, realtime=config.mode == "realtime")
-        except ValueError:
-            raise
-        except Exception as exc:          # the interface's own failure: one line naming it, not a traceback
-            raise ValueError(f"hardware interface {cls.__module__}:{cls.__name__} not built: "
-                             f"{type(exc).__name__}: {exc}") from None
-
     def _release_configuration(self):
         """Back to unconfigured: no loop, no interface (closed with the driver's counters)."""
         for timer in self._loop_timers:
@@ -176,7 +152,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
     def _arm(self):
         """Activate: the core arms from a clean buffer; the refused-sender state is cleared."""
         self.core.arm()
-        self._intrusion_s, self._intruders_reported = -math.inf, set()
+        self.gate.clear()
 
     @property
     def _armed(self) -> bool:
@@ -217,38 +193,11 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                                                  self.hardware.recorder.revs_per_profile))
         self.profiles_published += 1
 
-    # --- one commander ---
-    def _poll_commanders(self):
-        """Refresh who publishes commands; release the lock when the locked commander has gone."""
-        self._command_publishers, self._undiscovered = publishers_on(self, contract.ACTUATOR_COMMAND)
-        self._graph_checked_s = time.monotonic()
-        if self.core is not None and (gone := self.lock.release_if_gone(self._command_publishers, self._undiscovered)):
-            self.get_logger().warning(f"commander {gone} left the graph: the next valid sender takes over")
-
-    def _obeys(self, msg: ActuatorCommand) -> bool:
-        expected = self.lock.configured or self.lock.locked
-        could_lead = msg.commander and (not expected or msg.commander == expected)
-        if could_lead and msg.commander not in self._command_publishers \
-                and time.monotonic() - self._graph_checked_s > 0.02:
-            self._poll_commanders()   # a commander just discovered: look again before refusing (at most 50 Hz)
-        verdict = self.lock.check(msg.commander, self._command_publishers, self._undiscovered)
-        if verdict.reason and verdict.apply:
-            self.get_logger().info(f"commands: {verdict.reason}")
-        if verdict.apply:
-            return True
-        self._intrusion_s = time.monotonic()
-        name = msg.commander or "<unnamed>"
-        if name not in self._intruders_reported:
-            self._intruders_reported.add(name)
-            self.get_logger().error(f"command from {name} refused: {verdict.reason}")
-            self.diagnostics.publish(advance=False)   # at once, not at the next 1 Hz report
-        return False
-
     def _on_command(self, msg: ActuatorCommand):
         if self.core is None:
             self._ignored += 1             # unconfigured: no interface
             return
-        if not self._obeys(msg):
+        if not self.gate.obeys(msg):
             return                         # never applied, counted per claimed sender
         # Non-finite voltages or horizons: refused by the buffer (the envelope); beyond the rated range the
         # core clamps and counts them.
@@ -336,7 +285,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         rate_hz = (self.samples_published - samples0) / max(now - t0, 1e-6)
         return judge_driver(self.core, state=self._state_label(), ignored_commands=self.ignored_commands,
                             rate_hz=rate_hz, finished=self.finished, now_s=now, refusal_s=self._refusal_s,
-                            intrusion_s=self._intrusion_s)
+                            intrusion_s=self.gate.intrusion_s)
 
     def _report_stamp(self):
         """Reports in plant time while the plant publishes /clock (its last value), else the node's clock."""
