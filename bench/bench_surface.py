@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     exact = _simulate(points=5)
     grid = np.arange(exact.x_mm[0], exact.x_mm[-1], CHECK_SPACING_MM)
     truth = exact.geometry.heights_um(grid)
-    truth_marks = exact.mark_table
+    truth_marks = exact.marks
 
     def profile_error(surface) -> float:
         return float(np.abs(np.interp(grid, surface.x_mm, surface.height_um) - truth).max())
@@ -66,9 +66,9 @@ def main(argv=None) -> int:
     for points in (3, 5, 9, 17, 33, 49, 65, 129, 257):
         surface = _simulate(points=points)
         curve.append({"points_per_path": points, "height_error_um": profile_error(surface),
-                      "mark_height_error_um": float(np.abs(surface.mark_table.height_um
+                      "mark_height_error_um": float(np.abs(surface.marks.height_um
                                                            - truth_marks.height_um).max()),
-                      "mark_width_error_mm": float(np.abs(surface.mark_table.width_mm
+                      "mark_width_error_mm": float(np.abs(surface.marks.width_mm
                                                           - truth_marks.width_mm).max()),
                       "profiles_per_s": rate(lambda p=points: _simulate(points=p), min_time)})
     reaching = next(row for row in curve if row["height_error_um"] <= TARGET_UM)

@@ -62,7 +62,7 @@ def test_known_runouts_let_the_node_diagnose_an_imbalance_and_say_what_it_knew(r
     params = ecat.CuttingParams(tuple(75.0 + r * 1e-3 for r in runout_um), 600.0, 3000.0, vib_um=4.0,
                                 vib_per_rev=1.0, psi_rad=0.3)
     surface = ecat.simulate_surface(params, revs=5)
-    table = surface.mark_table
+    table = surface.marks
 
     def publish_profile(pub, qpub, stamp_s):
         msg = _profile_msg(surface)
@@ -70,7 +70,7 @@ def test_known_runouts_let_the_node_diagnose_an_imbalance_and_say_what_it_knew(r
         msg.header.frame_id = "workpiece"
         pub.publish(msg)
         qpub.publish(SurfaceQuality(header=msg.header, source=SurfaceProfile.SOURCE_MEASURED,
-                                    mark_x_mm=table.x_mm.tolist(), mark_knife=[int(k) - 1 for k in table.knife]))
+                                    mark_x_mm=table.x_mm.tolist(), mark_knife=table.knife.tolist()))
 
     classifier = DefectClassifierNode(context=ros_context)
     node = Node("profile_source", context=ros_context)
@@ -176,7 +176,7 @@ def test_measured_runouts_apart_from_a_zero_reference_are_removed_and_bound_the_
     params = ecat.CuttingParams(tuple(75.0 + r * 1e-3 for r in runout_um), 600.0, 3000.0, vib_um=4.0,
                                 vib_per_rev=1.0, psi_rad=0.3)
     surface = ecat.simulate_surface(params, revs=5)
-    table = surface.mark_table
+    table = surface.marks
     classifier = DefectClassifierNode(context=ros_context, parameter_overrides=[
         Parameter("measured_runouts_um", value=gauge_um),
         Parameter("measured_runouts_source", value="dial gauge, seed 0"),
@@ -205,7 +205,7 @@ def test_measured_runouts_apart_from_a_zero_reference_are_removed_and_bound_the_
     msg.header.frame_id = "workpiece"
     pub.publish(msg)
     qpub.publish(SurfaceQuality(header=msg.header, source=SurfaceProfile.SOURCE_MEASURED,
-                                mark_x_mm=table.x_mm.tolist(), mark_knife=[int(k) - 1 for k in table.knife]))
+                                mark_x_mm=table.x_mm.tolist(), mark_knife=table.knife.tolist()))
     wait_for(lambda: got, timeout_s=20, what="a diagnosis")
     d = got[0]
     assert d.compensation_active and d.runout_reference_revision == 3

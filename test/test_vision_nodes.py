@@ -134,7 +134,7 @@ def test_camera_and_pipeline_measure_the_ground_truth_marks(ros_context, spin_no
 
     measured = [p for p in machine.profiles if not p.normalised]
     qualities = [q for q in machine.qualities if not q.heights_normalised]
-    true = surf.mark_table
+    true = surf.marks
     for prof, q in zip(measured, qualities):
         assert prof.source == SurfaceProfile.SOURCE_MEASURED and prof.header.frame_id == "workpiece"
         assert prof.sample_spacing_mm == pytest.approx(52.0 / 1292)
@@ -149,8 +149,8 @@ def test_camera_and_pipeline_measure_the_ground_truth_marks(ros_context, spin_no
         height_err = np.asarray(q.mark_height_um) / true.height_um[idx] - 1.0
         assert np.max(np.abs(width_err)) < 0.05, width_err
         assert np.max(np.abs(height_err)) < 0.10, height_err
-        assert list(q.mark_knife) == list(true.knife[idx] - 1)  # plant's knives are 1-based
-        assert list(q.mark_revolution) == list(true.rev[idx] - 1)  # ECAT's rev 0 is the lead-in
+        assert list(q.mark_knife) == list(true.knife[idx])
+        assert list(q.mark_revolution) == list(true.revolution[idx])
         assert list(q.visible_knives) == [0, 1, 2, 3]
         assert q.desired_pitch_mm == pytest.approx(FEED / (4 * RPM / 60))
         assert 0 <= q.width_sd_mm < 0.05 and math.isfinite(q.width_sd_mm)

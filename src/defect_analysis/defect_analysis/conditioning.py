@@ -46,7 +46,7 @@ import math
 
 import numpy as np
 
-from .marks import Marks, mark_phase
+from .marks import CutterMarks, mark_phase
 
 __all__ = ["DISAGREEMENT_RATIO", "PROBE_DETECTION_UM", "best_cyclic_knives", "compare_amplitudes",
            "effective_runouts_um", "knife_of_slot", "probe_contradicts", "probe_once_per_rev_um", "raise_marks_um",
@@ -88,12 +88,12 @@ def effective_runouts_um(runout_um, compensated: bool, clipped_um=None, measured
     return r - q + np.where(np.isfinite(clipped), clipped, 0.0)
 
 
-def knife_of_slot(marks: Marks, mark_x_mm, mark_knife) -> np.ndarray | None:
+def knife_of_slot(marks: CutterMarks, mark_x_mm, mark_knife) -> np.ndarray | None:
     """Knife (0-based) of each mark slot, from the nearest measured mark's knife (SurfaceQuality).
 
     Parameters
     ----------
-    marks : Marks
+    marks : CutterMarks
         The diagnosis' marks (slot 0 = the first complete mark).
     mark_x_mm, mark_knife : sequence
         SurfaceQuality.mark_x_mm and .mark_knife (-1 = unknown).
@@ -105,9 +105,9 @@ def knife_of_slot(marks: Marks, mark_x_mm, mark_knife) -> np.ndarray | None:
     """
     qx = np.asarray(mark_x_mm, float)
     qk = np.asarray(mark_knife, int)
-    if qx.size == 0 or qx.size != qk.size or marks.count == 0:
+    if qx.size == 0 or qx.size != qk.size or len(marks) == 0:
         return None
-    n = marks.knives
+    n = marks.knife_count
     votes = np.zeros((n, n), int)
     for x, s in zip(marks.x_mm, marks.slot):
         i = int(np.argmin(np.abs(qx - x)))
@@ -124,7 +124,7 @@ def knife_of_slot(marks: Marks, mark_x_mm, mark_knife) -> np.ndarray | None:
     return (np.arange(n) + shifts.pop()) % n
 
 
-def best_cyclic_knives(marks: Marks, effective_um) -> tuple[np.ndarray, float]:
+def best_cyclic_knives(marks: CutterMarks, effective_um) -> tuple[np.ndarray, float]:
     """Knife of each slot, the cyclic order for which the known run-outs best flatten the marks' levels.
 
     Returns
@@ -132,7 +132,7 @@ def best_cyclic_knives(marks: Marks, effective_um) -> tuple[np.ndarray, float]:
     (numpy.ndarray, float)
         Knife per slot and the rms [um] of the slots' mean lowest points raised by their knives' run-outs.
     """
-    n = marks.knives
+    n = marks.knife_count
     eff = np.asarray(effective_um, float)
     level = np.array([marks.bottom_um[marks.slot == s].mean() if (marks.slot == s).any() else np.nan
                       for s in range(n)])
@@ -147,7 +147,7 @@ def best_cyclic_knives(marks: Marks, effective_um) -> tuple[np.ndarray, float]:
     return best
 
 
-def raise_marks_um(x_mm, height_um, marks: Marks, offsets_um) -> np.ndarray:
+def raise_marks_um(x_mm, height_um, marks: CutterMarks, offsets_um) -> np.ndarray:
     """The profile with each mark region (cusp to cusp) raised by its slot's offset [um].
 
     Points before the first and after the last complete mark take the slot of the pass that would
@@ -156,9 +156,9 @@ def raise_marks_um(x_mm, height_um, marks: Marks, offsets_um) -> np.ndarray:
     x = np.asarray(x_mm, float)
     z = np.asarray(height_um, float)
     off = np.nan_to_num(np.asarray(offsets_um, float))
-    if marks.count == 0:
+    if len(marks) == 0:
         return z.copy()
-    n, p = marks.knives, marks.pitch_mm
+    n, p = marks.knife_count, marks.pitch_mm
     slot = np.rint((x - marks.x_mm[0]) / p).astype(int) % n
     idx = np.searchsorted(x, marks.x_mm).clip(0, x.size - 1)
     w = max(int(0.75 * p / (x[1] - x[0])), 1)
@@ -171,14 +171,15 @@ def raise_marks_um(x_mm, height_um, marks: Marks, offsets_um) -> np.ndarray:
     return z + off[slot]
 
 
-def rebuild_marks_um(x_mm, marks: Marks, offsets_um, radius_mm: float, feed_mm_s: float, rpm: float) -> np.ndarray:
+def rebuild_marks_um(x_mm, marks: CutterMarks, offsets_um, radius_mm: float, feed_mm_s: float,
+                     rpm: float) -> np.ndarray:
     """The lower envelope of the marks' parabolas, each raised by its slot's offset (module docstring).
 
     Parameters
     ----------
     x_mm : numpy.ndarray
         Where to evaluate [mm].
-    marks : Marks
+    marks : CutterMarks
         The profile's complete marks.
     offsets_um : sequence of float
         Per slot [um], + = the slot's knife cuts deeper (raised by it).
@@ -236,14 +237,14 @@ def probe_once_per_rev_um(angle_rad, a_um, b_um) -> float:
     return float(math.sqrt(0.5 * (amp[0] ** 2 + amp[1] ** 2)))
 
 
-def runout_error_amplitude_um(marks: Marks, knife_of_slot, per_rev: float, feed_mm_s: float, rpm: float,
+def runout_error_amplitude_um(marks: CutterMarks, knife_of_slot, per_rev: float, feed_mm_s: float, rpm: float,
                               error_um: float, reference_knife: int | None = None) -> float:
     """Largest amplitude [um] of rate ``per_rev`` the run-outs' errors (|e_k| <= ``error_um``) can leave on the
     marks' sinusoid fit (``marks.fit_vibration``, constant + cos + sin): the module docstring's support function.
 
     Parameters
     ----------
-    marks : Marks
+    marks : CutterMarks
         The conditioned profile's marks.
     knife_of_slot : sequence of int
         The knife of each mark slot.
@@ -254,18 +255,18 @@ def runout_error_amplitude_um(marks: Marks, knife_of_slot, per_rev: float, feed_
     reference_knife : int, optional
         The knife the measurement is relative to (its error is 0 by definition); None: every knife errs.
     """
-    if not (math.isfinite(error_um) and error_um > 0) or marks.count < 4:
+    if not (math.isfinite(error_um) and error_um > 0) or len(marks) < 4:
         return 0.0
-    folded = abs(per_rev - marks.knives * round(per_rev / marks.knives))
+    folded = abs(per_rev - marks.knife_count * round(per_rev / marks.knife_count))
     if folded < 1e-9:
         return 0.0      # invisible rate: fitted amplitude 0 (marks.fit_vibration)
     phase = mark_phase(marks, per_rev, feed_mm_s, rpm)
-    design = np.column_stack((np.cos(phase), np.sin(phase), np.ones(marks.count)))
+    design = np.column_stack((np.cos(phase), np.sin(phase), np.ones(len(marks))))
     rows = np.linalg.pinv(design, rcond=1e-9)[:2]                       # (a, b) per lowest point
     knife = np.asarray(knife_of_slot, int)[marks.slot]
-    per_knife = np.zeros((2, marks.knives))
+    per_knife = np.zeros((2, marks.knife_count))
     np.add.at(per_knife.T, knife, rows.T)                               # L: (a, b) per unit offset of a knife
-    if reference_knife is not None and 0 <= int(reference_knife) < marks.knives:
+    if reference_knife is not None and 0 <= int(reference_knife) < marks.knife_count:
         per_knife[:, int(reference_knife)] = 0.0
     phi = np.linspace(0.0, math.pi, _SUPPORT_ANGLES, endpoint=False)
     support = np.abs(np.cos(phi)[:, None] * per_knife[0] + np.sin(phi)[:, None] * per_knife[1]).sum(axis=1)

@@ -40,7 +40,8 @@ from . import emd as emd_mod
 from .competitive import NetworkBank
 from .envelope_fit import fit_envelope
 from .gaussian_filter import DEFAULT_CUTOFF_MM, gaussian_filter, gaussian_weights
-from .marks import Marks, find_marks, fit_vibration, runouts_from_minima_um, runouts_from_widths_um
+from .marks import (CutterMarks, find_marks, fit_vibration, runouts_from_minima_um, runouts_from_widths_um,
+                    visible_slots)
 from .pca import Envelopes, PcaError, envelopes, features, pca_2x2, pca_3x3
 
 __all__ = ["CLASSES", "PER_REV", "DEFAULT_MODEL_PATH", "Analysis", "Diagnosis", "decide",
@@ -98,7 +99,7 @@ class Analysis:
     envelopes: Envelopes | None
     pca2: np.ndarray | None
     pca3: np.ndarray | None
-    marks: Marks
+    marks: CutterMarks
     fits_um: dict  # per-rev -> (amplitude, rms residual, offsets)
     imf_rates: tuple  # per IMF: (eq. 5.8 rate, N_p, half peak-to-peak um)
     slow_sum_rate: float  # eq. 5.8 on the sum of the vibration IMF and the slower ones
@@ -140,7 +141,7 @@ class Diagnosis:
                 "removed_offset_um": [round(float(v), 4) for v in self.removed_offset_um],
                 "detection_limit_um": round(self.detection_limit_um, 4),
                 "network_class": self.network_class,
-                "knives_leaving_marks": self.analysis.marks.visible_knives(),
+                "knives_leaving_marks": visible_slots(self.analysis.marks),
                 "notes": list(self.notes)}
 
 
@@ -383,7 +384,7 @@ def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
         Per knife (0-based), the known effective run-out (``conditioning.effective_runouts_um``,
         + = the knife's marks deeper); None: not known, the diagnosis says so.
     knife_of_slot : sequence of int or callable, optional
-        The knife of each mark slot, or a function of the profile's ``Marks`` giving it (or None)
+        The knife of each mark slot, or a function of the profile's ``CutterMarks`` giving it (or None)
         (``conditioning.knife_of_slot``); None: the cyclic order the run-outs fit best.
     conditioned_on : str
         What the run-outs are (for the note), e.g. "RunoutReference revision 3, uncompensated".
@@ -411,7 +412,7 @@ def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
     if knife_runouts_um is None:
         pre_notes.append("knife run-outs not known (no RunoutReference): a knife's run-out and an "
                          "integer-per-revolution vibration look alike")
-    elif analysis.marks.count:
+    elif len(analysis.marks):
         eff = np.asarray(knife_runouts_um, float)
         if eff.size != analysis.knives:
             raise DiagnosisInputError("knife_runouts_um", f"{eff.size} run-outs for {analysis.knives} knives",
@@ -437,7 +438,7 @@ def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
         if not (math.isfinite(error_um) and error_um >= 0):
             raise DiagnosisInputError("runout_error_um", f"got {runout_error_um!r}", "a bound >= 0 um")
         final_order = cond.knife_of_slot(final.marks, analysis.marks.x_mm, order[analysis.marks.slot]) \
-            if final.marks.count else None
+            if len(final.marks) else None
         if error_um > 0 and final_order is not None:
             gauge = {m: cond.runout_error_amplitude_um(final.marks, final_order, m, final.feed_mm_s, final.rpm,
                                                        error_um, runout_reference_knife) for m in PER_REV.values()}
@@ -446,10 +447,10 @@ def diagnose(x_mm, height_um, knives, rpm, feed_mm_s, radius_mm=None, *,
         elif error_um == 0:
             pre_notes.append("the run-outs' error is not stated: the detection limit takes them as exact")
     d = decide(final, bank, runouts_known=bool(removed), gauge_um=gauge)
-    if removed and analysis.radius_mm is not None and final.marks.visible_knives() < 3:
+    if removed and analysis.radius_mm is not None and visible_slots(final.marks) < 3:
         d = _envelope_decision(d, analysis, final, np.asarray(removed), gauge, pre_notes, float(probe_amplitude_um))
-    if removed and final.marks.visible_knives() < 3 and d.vibration_class in ("once_per_rev", "twice_per_rev"):
-        pre_notes.append(f"only {final.marks.visible_knives()} knives leave marks: their levels (one per knife) do "
+    if removed and visible_slots(final.marks) < 3 and d.vibration_class in ("once_per_rev", "twice_per_rev"):
+        pre_notes.append(f"only {visible_slots(final.marks)} knives leave marks: their levels (one per knife) do "
                          "not fix an integer-per-revolution vibration's amplitude and phase (three unknowns); "
                          "the probes' estimate is the better one")
     surface_um = d.surface_amplitude_um
@@ -533,12 +534,12 @@ def detection_limit_um(fit, count: int, gauge_um: float = 0.0, scatter_rms_um: f
     return max(DETECTION_THRESHOLD_UM, float(gauge_um) + scatter)
 
 
-def within_knife_rms_um(marks: Marks) -> float:
+def within_knife_rms_um(marks: CutterMarks) -> float:
     """Rms [um] of the lowest points about their slot's mean (degrees of freedom: marks - slots); NaN if none."""
-    if marks.count == 0:
+    if len(marks) == 0:
         return math.nan
     slots, inverse = np.unique(marks.slot, return_inverse=True)
-    dof = marks.count - slots.size
+    dof = len(marks) - slots.size
     if dof < 1:
         return math.nan
     means = np.bincount(inverse, marks.bottom_um) / np.bincount(inverse)
@@ -546,11 +547,11 @@ def within_knife_rms_um(marks: Marks) -> float:
     return float(math.sqrt(left @ left / dof))
 
 
-def _limit(fits, marks: Marks, rate: float, gauge: dict) -> float:
+def _limit(fits, marks: CutterMarks, rate: float, gauge: dict) -> float:
     """``detection_limit_um`` of one rate given the run-outs' error amplitudes ``gauge`` (rate -> um)."""
     g = gauge.get(rate, 0.0)
     scatter = within_knife_rms_um(marks) if g > 0 and abs(rate - round(rate)) < 1e-9 else None
-    return detection_limit_um(fits[rate], marks.count, g, scatter)
+    return detection_limit_um(fits[rate], len(marks), g, scatter)
 
 
 def _significant(fit, count: int, limit_um: float) -> bool:
@@ -587,7 +588,7 @@ def decide(a: Analysis, bank: NetworkBank, runouts_known: bool = False, gauge_um
     emd_class = classify_per_rev(a.per_rev)
     visible = {c: fits[PER_REV[c]] for c in PER_REV if fits[PER_REV[c]][0] > 0}
     fit_class = min(visible, key=lambda c: visible[c][1]) if visible else None
-    detected = [c for c in visible if _significant(visible[c], a.marks.count, _limit(fits, a.marks, PER_REV[c], gauge))]
+    detected = [c for c in visible if _significant(visible[c], len(a.marks), _limit(fits, a.marks, PER_REV[c], gauge))]
     # A vibration much larger than the marks cuts most of them away (section 5.3): too few
     # lowest points remain for the fit, but the EMD still sees it (IMF 1 or 2 slower than the
     # marks).  Then the EMD amplitude stands in.
@@ -602,7 +603,7 @@ def decide(a: Analysis, bank: NetworkBank, runouts_known: bool = False, gauge_um
                 and classify_per_rev(a.imf_rates[big][0]) is not None
                 and a.imf_rates[big][2] >= max(DETECTION_THRESHOLD_UM, _EMD_NOISE_FACTOR * a.noise_um,
                                                gauge.get(PER_REV[classify_per_rev(a.imf_rates[big][0])], 0.0))
-                and a.marks.visible_knives() < n)
+                and visible_slots(a.marks) < n)
     if from_imf:  # the PCA of a profile without its marks says nothing either: EMD decides
         emd_class = classify_per_rev(a.imf_rates[big][0])
         detected = [emd_class]
@@ -718,7 +719,7 @@ def _limitations(a: Analysis, vib_class: str, runouts_known: bool = False) -> li
         else:
             notes.append("an integer-per-revolution vibration gives every knife a fixed offset: it "
                          "cannot be told from knife run-out; runouts_um include it")
-    visible = a.marks.visible_knives()
+    visible = visible_slots(a.marks)
     if visible < n:
         notes.append(f"only {visible} of {n} knives leave marks (the others' are cut away or left as slivers)")
     if a.revs < 4 and vib_class in ("once_per_two_revs", "none"):

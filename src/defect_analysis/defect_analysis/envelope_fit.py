@@ -23,7 +23,7 @@ import math
 import numpy as np
 from scipy.optimize import least_squares
 
-from .marks import Marks
+from .marks import CutterMarks
 
 __all__ = ["fit_envelope"]
 
@@ -31,7 +31,7 @@ _START_PHASES = 8
 _RIDGE = 0.01  # [um per sample^0.5] ridge on (a, b): sqrt(n) * 0.01 um of rms per start amplitude
 
 
-def fit_envelope(x_mm, height_um, marks: Marks, per_rev: float, feed_mm_s: float, rpm: float,
+def fit_envelope(x_mm, height_um, marks: CutterMarks, per_rev: float, feed_mm_s: float, rpm: float,
                  radius_mm: float, amplitude_guess_um: float, offsets_um=None,
                  nyquist: bool = False) -> tuple[float, float]:
     """(amplitude_um, rms residual_um) of the lower-envelope model of the module docstring.
@@ -40,7 +40,7 @@ def fit_envelope(x_mm, height_um, marks: Marks, per_rev: float, feed_mm_s: float
     ----------
     x_mm, height_um : numpy.ndarray
         Uniform, filtered profile.
-    marks : Marks
+    marks : CutterMarks
         Its complete marks (slot 0 fixes x_0's start and the knife slots).
     per_rev : float
         Vibration rate [1/rev].
@@ -61,9 +61,9 @@ def fit_envelope(x_mm, height_um, marks: Marks, per_rev: float, feed_mm_s: float
     """
     x = np.asarray(x_mm, float)
     z = np.asarray(height_um, float)
-    n, p = marks.knives, marks.pitch_mm
+    n, p = marks.knife_count, marks.pitch_mm
     folded = abs(per_rev - n * round(per_rev / n))
-    if marks.count == 0 or x.size < 8 or folded < 1e-9 or (abs(folded - 0.5 * n) < 1e-9 and not nyquist):
+    if len(marks) == 0 or x.size < 8 or folded < 1e-9 or (abs(folded - 0.5 * n) < 1e-9 and not nyquist):
         return math.nan, math.nan
     omega = 2 * math.pi * rpm / 60.0
     r_eff_mm = radius_mm * (1 + feed_mm_s / (radius_mm * omega)) ** 2

@@ -3,7 +3,8 @@
 Beyond the thesis (section 5.1 only says "the difference between the minima of the
 cuttermarks will reveal the knife run outs"):
 
-* Marks: the profile's mark-scale minima (lowest points) and the maxima (cusps) between them.
+* Marks (a ``CutterMarks`` with its ``slot`` column filled): the profile's mark-scale minima (lowest
+  points) and the maxima (cusps) between them.
   A mark's knife is its slot along the workpiece, round((x - x_first) / pitch) mod N, counted
   from the first complete mark of the profile (a profile cannot say which knife is "knife 1").
 * Run-out from minima: a knife standing proud by delta cuts delta deeper, so its marks' lowest
@@ -23,44 +24,31 @@ cuttermarks will reveal the knife run outs"):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import numpy as np
+from planer_tools.cuttermark_table import CutterMarks
 from planer_tools.surface_stats import has_own_trough
 
 from .emd import alternating_extrema
 
-__all__ = ["Marks", "find_marks", "fit_vibration", "mark_phase", "runouts_from_minima_um",
+__all__ = ["CutterMarks", "find_marks", "visible_slots", "fit_vibration", "mark_phase", "runouts_from_minima_um",
            "runouts_from_widths_um"]
 
 
-@dataclass(frozen=True)
-class Marks:
-    x_mm: np.ndarray  # lowest point of each complete mark
-    bottom_um: np.ndarray  # its height
-    width_mm: np.ndarray  # cusp to cusp
-    height_um: np.ndarray  # mean of the two cusps above the lowest point
-    slot: np.ndarray  # knife slot 0..N-1 (0 = the knife of the first mark)
-    knives: int
-    pitch_mm: float
-    left_um: np.ndarray  # the bounding cusps' heights
-    right_um: np.ndarray
-
-    @property
-    def count(self) -> int:
-        return int(self.x_mm.size)
-
-    def visible_knives(self) -> int:
-        """Knife slots with a mark of their own, as ``planer_tools.surface_stats.has_own_trough`` counts them."""
-        return int(np.unique(self.slot[has_own_trough(self.left_um, self.right_um, self.bottom_um)]).size)
+def visible_slots(marks: CutterMarks) -> int:
+    """Knife slots with a mark of their own, as ``planer_tools.surface_stats.has_own_trough`` counts them."""
+    return int(np.unique(marks.slot[has_own_trough(marks.left_um, marks.right_um, marks.bottom_um)]).size)
 
 
-def find_marks(x_mm, height_um, knives: int, pitch_mm: float, min_prominence_um: float) -> Marks:
-    """Complete marks (a cusp on each side of a lowest point) of a uniformly sampled profile."""
+def find_marks(x_mm, height_um, knives: int, pitch_mm: float, min_prominence_um: float) -> CutterMarks:
+    """Complete marks (a cusp on each side of a lowest point) of a uniformly sampled profile.
+
+    Fills the ``slot`` column (module docstring); ``knife`` stays -1: a profile alone cannot say which
+    knife is which (``conditioning.knife_of_slot`` maps slots to knives).
+    """
     x = np.asarray(x_mm, float)
     z = np.asarray(height_um, float)
     maxima, minima = alternating_extrema(z, min_prominence_um)
-    xs, bottoms, widths, heights, lefts, rights = [], [], [], [], [], []
+    xs, bottoms, widths, heights, lefts, rights, left_x, right_x = [], [], [], [], [], [], [], []
     for i in minima.tolist():
         left = maxima[maxima < i]
         right = maxima[maxima > i]
@@ -73,20 +61,22 @@ def find_marks(x_mm, height_um, knives: int, pitch_mm: float, min_prominence_um:
         heights.append(0.5 * (z[lo] + z[hi]) - z[i])
         lefts.append(z[lo])
         rights.append(z[hi])
-    xs = np.asarray(xs)
+        left_x.append(x[lo])
+        right_x.append(x[hi])
+    xs = np.asarray(xs, float)
     slot = (np.rint((xs - xs[0]) / pitch_mm).astype(int) % knives) if xs.size else np.zeros(0, int)
-    return Marks(xs, np.asarray(bottoms), np.asarray(widths), np.asarray(heights), slot,
-                 int(knives), float(pitch_mm), np.asarray(lefts), np.asarray(rights))
+    return CutterMarks.build(xs, widths, heights, left_x, right_x, lefts, rights, bottoms, slot=slot,
+                             knife_count=int(knives), pitch_mm=float(pitch_mm))
 
 
-def mark_phase(marks: Marks, per_rev: float, feed_mm_s: float, rpm: float) -> np.ndarray:
+def mark_phase(marks: CutterMarks, per_rev: float, feed_mm_s: float, rpm: float) -> np.ndarray:
     """Vibration phase at each lowest point, from its mark index (knives cut at whole pitches).
 
     The index round((x - x_first) / p) is used rather than x itself: a lowest point on a flat,
     rough bottom is located to a fraction of the pitch only, and at the Nyquist rate that
     jitter would make the cos/sin columns ill-conditioned.
     """
-    if marks.count == 0:
+    if len(marks) == 0:
         return np.zeros(0)
     index = np.rint((marks.x_mm - marks.x_mm[0]) / marks.pitch_mm)
     x_nominal = marks.x_mm[0] + index * marks.pitch_mm
@@ -98,7 +88,7 @@ def _is_integer(per_rev: float) -> bool:
     return abs(per_rev - round(per_rev)) < 1e-9
 
 
-def fit_vibration(marks: Marks, per_rev: float, feed_mm_s: float, rpm: float,
+def fit_vibration(marks: CutterMarks, per_rev: float, feed_mm_s: float, rpm: float,
                   knife_offsets: bool = False):
     """(amplitude_um, rms residual_um, knife offsets_um or None) of the sinusoid fit.
 
@@ -106,15 +96,15 @@ def fit_vibration(marks: Marks, per_rev: float, feed_mm_s: float, rpm: float,
     non-integer ``per_rev``) one offset per knife replaces the constant.  A rate that folds to
     zero at N samples per revolution is invisible: amplitude 0.
     """
-    n = marks.count
+    n = len(marks)
     if n < 4:
         return 0.0, float("nan"), None
-    folded = abs(per_rev - marks.knives * round(per_rev / marks.knives))
+    folded = abs(per_rev - marks.knife_count * round(per_rev / marks.knife_count))
     if folded < 1e-9:
         return 0.0, float(np.std(marks.bottom_um)), None
     phase = mark_phase(marks, per_rev, feed_mm_s, rpm)
     columns = [np.cos(phase), np.sin(phase)]
-    joint = knife_offsets and not _is_integer(per_rev) and marks.visible_knives() > 1
+    joint = knife_offsets and not _is_integer(per_rev) and visible_slots(marks) > 1
     if joint:
         slots = np.unique(marks.slot)
         columns += [(marks.slot == s).astype(float) for s in slots]
@@ -127,32 +117,32 @@ def fit_vibration(marks: Marks, per_rev: float, feed_mm_s: float, rpm: float,
     amplitude = float(math.hypot(coef[0], coef[1]))
     offsets = None
     if joint:
-        offsets = np.full(marks.knives, np.nan)
+        offsets = np.full(marks.knife_count, np.nan)
         offsets[slots] = coef[2:]
     return amplitude, float(math.sqrt(residual @ residual / dof)), offsets
 
 
-def runouts_from_minima_um(marks: Marks, offsets_um=None) -> list[float | None]:
+def runouts_from_minima_um(marks: CutterMarks, offsets_um=None) -> list[float | None]:
     """Per-knife run-out (see the module docstring); ``offsets_um`` replaces the mean minima."""
     if offsets_um is None:
-        level = np.full(marks.knives, np.nan)
-        for s in range(marks.knives):
+        level = np.full(marks.knife_count, np.nan)
+        for s in range(marks.knife_count):
             sel = marks.slot == s
             if sel.any():
                 level[s] = marks.bottom_um[sel].mean()
     else:
         level = np.asarray(offsets_um, float)
     if not np.isfinite(level).any():
-        return [None] * marks.knives
+        return [None] * marks.knife_count
     top = np.nanmax(level)
     return [None if not math.isfinite(v) else round(float(top - v), 4) for v in level]
 
 
-def runouts_from_widths_um(marks: Marks, radius_mm: float, feed_mm_s: float,
+def runouts_from_widths_um(marks: CutterMarks, radius_mm: float, feed_mm_s: float,
                            rpm: float) -> list[float] | None:
     """Per-knife run-out from the mark widths; None unless every knife leaves marks."""
-    n = marks.knives
-    if marks.visible_knives() < n or n < 2:
+    n = marks.knife_count
+    if visible_slots(marks) < n or n < 2:
         return None
     width = np.array([marks.width_mm[marks.slot == s].mean() for s in range(n)])
     omega = 2 * math.pi * rpm / 60.0

@@ -85,8 +85,8 @@ def observable_class(rec: Record, surface=None, threshold_um: float = 0.5) -> tu
         return "none", 0.0, 0.0
     rate, amp = observable_vibration(rec.knives, rec.per_rev, rec.amplitude_um, rec.psi_rad)
     if rate > 0 and surface is not None:
-        table = surface.mark_table
-        j = (table.rev - 1) * rec.knives + (table.knife - 1)
+        table = surface.marks
+        j = table.revolution * rec.knives + table.knife
         phase = 2 * math.pi * rec.per_rev * j / rec.knives
         design = np.column_stack((np.cos(phase), np.sin(phase), np.ones_like(phase)))
         if j.size >= 4:

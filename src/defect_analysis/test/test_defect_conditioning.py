@@ -26,9 +26,9 @@ def test_known_runouts_turn_a_run_out_look_alike_back_into_once_per_rev():
     blind = D.diagnose(x, z, 4, 3000, 600, 75.0)
     assert blind.vibration_class == "twice_per_rev"      # the surface alone: run-outs plus imbalance
     assert any("run-outs not known" in n for n in blind.notes)
-    t = surface.mark_table
+    t = surface.marks
     known = D.diagnose(x, z, 4, 3000, 600, 75.0, knife_runouts_um=RUNOUT_UM,
-                       knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife - 1), conditioned_on="test")
+                       knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife), conditioned_on="test")
     assert known.vibration_class == "once_per_rev"
     assert known.amplitude_um == pytest.approx(5.0, rel=0.1)
     assert known.surface_amplitude_um == pytest.approx(5.0, rel=0.1)
@@ -40,9 +40,9 @@ def test_known_runouts_turn_a_run_out_look_alike_back_into_once_per_rev():
 def test_the_knife_map_follows_the_measured_marks():
     surface, x, z = _imbalance_with_runouts()
     a = D.analyse_profile(x, z, 4, 3000, 600, 75.0)
-    t = surface.mark_table
-    order = K.knife_of_slot(a.marks, t.x_mm, t.knife - 1)
-    first = int(t.knife[np.argmin(np.abs(t.x_mm - a.marks.x_mm[0]))]) - 1
+    t = surface.marks
+    order = K.knife_of_slot(a.marks, t.x_mm, t.knife)
+    first = int(t.knife[np.argmin(np.abs(t.x_mm - a.marks.x_mm[0]))])
     assert list(order) == [(first + s) % 4 for s in range(4)]
     assert K.knife_of_slot(a.marks, [], []) is None
 
@@ -64,9 +64,9 @@ def test_probe_demodulation_and_the_disagreement_note():
     assert "worn" in K.compare_amplitudes(5.0, 0.1)
     assert "do not record" in K.compare_amplitudes(0.2, 5.0)
     surface, x, z = _imbalance_with_runouts()
-    t = surface.mark_table
+    t = surface.marks
     d = D.diagnose(x, z, 4, 3000, 600, 75.0, knife_runouts_um=RUNOUT_UM, probe_amplitude_um=0.05,
-                   knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife - 1))
+                   knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife))
     assert any(n.startswith("probes: 0.05 um") for n in d.notes)
     assert any("the probes 0.05 um" in n for n in d.notes)
 
@@ -99,9 +99,9 @@ def test_table_8_7_runouts_at_one_mm_pitch(psi, visible):
     x, z = ecat.resample_uniform(surface, 0.01, exact=False)
     z = z + np.random.default_rng(1).normal(0, 0.1, z.size)
     assert len(surface.visible_knives) == visible
-    t = surface.mark_table
+    t = surface.marks
     d = D.diagnose(x, z, 4, 3000, 200, 60.0, knife_runouts_um=r,
-                   knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife - 1))
+                   knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife))
     if visible == 3:
         assert D.diagnose(x, z, 4, 3000, 200, 60.0).vibration_class == "twice_per_rev"
         assert d.vibration_class == "once_per_rev" and d.amplitude_um == pytest.approx(5.0, rel=0.1)
@@ -116,8 +116,9 @@ TABLE_8_7_UM = np.array([0.0, -12.0, -2.0, 1.0])
 def _even_marks(knives=4, revs=6, pitch_mm=2.0):
     n = knives * revs
     z = np.zeros(n)
-    return D.Marks(pitch_mm * np.arange(n), z, np.full(n, pitch_mm), np.ones(n), np.arange(n) % knives, knives,
-                   pitch_mm, z + 1, z + 1)
+    x = pitch_mm * np.arange(n)
+    return D.CutterMarks.build(x, np.full(n, pitch_mm), np.ones(n), x - 0.5 * pitch_mm, x + 0.5 * pitch_mm,
+                               z + 1, z + 1, z, slot=np.arange(n) % knives, knife_count=knives, pitch_mm=pitch_mm)
 
 
 def test_the_gauge_bound_maps_through_the_fit_to_a_worst_case_amplitude():
@@ -143,10 +144,10 @@ def _gauge_case(err_um, vib_um, error_bound_um=2.5, probe_um=math.nan):
     s = ecat.simulate_surface(params, revs=6)
     x, z = ecat.resample_uniform(s, 0.01, exact=False)
     z = z + np.random.default_rng(1).normal(0, 0.1, z.size)
-    t = s.mark_table
+    t = s.marks
     return D.diagnose(x, z, 4, 1500.0, 200.0, 60.0, knife_runouts_um=TABLE_8_7_UM + np.asarray(err_um),
                       runout_error_um=error_bound_um, runout_reference_knife=0, probe_amplitude_um=probe_um,
-                      knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife - 1))
+                      knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife))
 
 
 def test_a_residual_just_below_the_detection_limit_is_none_just_above_once_per_rev():
@@ -205,13 +206,13 @@ def test_two_knives_leaving_marks_the_envelope_with_the_known_runouts_decides_an
     s = ecat.simulate_surface(params, revs=6)
     x, z = ecat.resample_uniform(s, 0.01, exact=False)
     z = z + np.random.default_rng(0).normal(0, 0.2, z.size)
-    t = s.mark_table
+    t = s.marks
     assert len(s.visible_knives) == 2
 
     def run(probe_um):
         return D.diagnose(x, z, 4, 3000.0, 200.0, 60.0, knife_runouts_um=gauge_um, runout_error_um=2.5,
                           runout_reference_knife=0, probe_amplitude_um=probe_um,
-                          knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife - 1))
+                          knife_of_slot=lambda m: K.knife_of_slot(m, t.x_mm, t.knife))
     alone, vouched = run(math.nan), run(5.5)
     for d in (alone, vouched):
         assert d.vibration_class == "once_per_rev" and d.amplitude_um == pytest.approx(6.25, rel=0.25)

@@ -102,8 +102,8 @@ def test_section_5_3_geometry_what_vanishes(thesis_tables):
     at600, *_ = _profile(4, 75, 600, 3000, 13.0, 1.0, -math.pi / 2, 5)
     at200, *_ = _profile(4, 75, 200, 3000, 13.0, 1.0, -math.pi / 2, 5)
     assert len(at600.visible_knives) == 4
-    assert {m.knife for m in at200.marks} == {2, 3, 4}
-    assert at200.visible_knives == (3,)
+    assert {m.knife for m in at200.marks} == {1, 2, 3}  # 0-based: thesis knives 2, 3, 4
+    assert at200.visible_knives == (2,)  # 0-based: thesis knife 3
     assert "three-knife" in s["note"]
 
 
@@ -154,7 +154,7 @@ def test_runouts_table_3_2(thesis_tables):
     d = D.diagnose(x, z, 6, t["rpm"], t["feed_mm_s"], 70.0)
     # slot 0 = the knife of the first mark diagnose found
     x0 = d.analysis.marks.x_mm[0]
-    first = int(surface.mark_table.knife[np.argmin(np.abs(surface.mark_table.x_mm - x0))]) - 1
+    first = int(surface.marks.knife[np.argmin(np.abs(surface.marks.x_mm - x0))])
     expected = np.roll([0, 0, 3, 0, 2, 0], -first)
     assert np.allclose(d.runouts_um, expected, atol=0.15)
     assert np.allclose(d.runouts_from_widths_um, expected, atol=0.4)

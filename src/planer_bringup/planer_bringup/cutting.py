@@ -142,7 +142,7 @@ def camera_measurement(record: CutRecord, window, seed: int = 0, species: str = 
 
     One pair, through the camera pipeline's own core (``vision_ps.pair_pipeline.PairPipeline.measure_pair``).
     Returns the reconstructed profile in the workpiece frame, the attributed marks
-    (``secondary_loop.AttributedMarks``) and the pass schedule; everything measured, nothing
+    (``CutterMarks``, workpiece frame) and the pass schedule; everything measured, nothing
     taken from the ground truth except the scene the camera looks at.
     """
     from vision_ps import camera_sim as cs

@@ -19,51 +19,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planer_tools.cuttermark_table import CutterMarks
+
 from .envelope import Envelope
 from .knife_paths import KnifePasses
 
 _LOWEST_POINT_STEPS = 4
 _LEVEL_STEPS = 40
 _RESAMPLE_STEPS = 3
-
-@dataclass(frozen=True)
-class Mark:
-    """One cuttermark.  Heights are above the deepest point of the profile."""
-
-    knife: int  # 1-based knife that cut it
-    rev: int  # 1-based revolution
-    x_mm: float  # position of the mark's lowest point
-    width_mm: float  # distance between its bounding cusps (or cut edges, with depth of cut)
-    height_um: float  # mean height of the two bounds above the lowest point
-    left_mm: float  # left bound: cusp x (or where the cut starts, with depth of cut)
-    right_mm: float
-    left_um: float  # height of the left bound above the deepest point
-    right_um: float
-    bottom_um: float  # height of the lowest point above the deepest point
-
-
-@dataclass(frozen=True)
-class MarkArrays:
-    """Struct-of-arrays form of the marks (fast path for bulk consumers)."""
-
-    knife: np.ndarray
-    rev: np.ndarray
-    x_mm: np.ndarray
-    width_mm: np.ndarray
-    height_um: np.ndarray
-    left_mm: np.ndarray
-    right_mm: np.ndarray
-    left_um: np.ndarray
-    right_um: np.ndarray
-    bottom_um: np.ndarray
-
-    def as_marks(self) -> tuple[Mark, ...]:
-        cols = (self.knife.tolist(), self.rev.tolist(), self.x_mm.tolist(),
-                self.width_mm.tolist(), self.height_um.tolist(), self.left_mm.tolist(),
-                self.right_mm.tolist(), self.left_um.tolist(), self.right_um.tolist(),
-                self.bottom_um.tolist())
-        return tuple(Mark(*row) for row in zip(*cols))
-
 
 def _lowest_points(passes: KnifePasses, idx, s_lo, s_hi):
     """Lowest point of each pass within [s_lo, s_hi] (Newton on dy/ds = 0): s and curvature.
@@ -157,7 +120,7 @@ def points_for_tolerance(widths_mm, curvature_per_mm, tolerance_um: float) -> in
 
 def extract(passes: KnifePasses, env: Envelope, points_per_mark: int | None,
             tolerance_um: float, depth_of_cut_um: float | None = None):
-    """Marks (MarkArrays), profile (x_mm, height_um) and its ProfileGeometry from an envelope."""
+    """Marks (``CutterMarks``, knives and turns 0-based), profile (x_mm, height_um) and its ProfileGeometry."""
     vis = env.visible
     cx, cy = env.cusp_x_mm, env.cusp_y_mm
     # Complete marks: visible passes of the requested revolutions with a finite cusp on both
@@ -170,7 +133,7 @@ def extract(passes: KnifePasses, env: Envelope, points_per_mark: int | None,
     if inner.size == 0:
         empty = np.empty(0)
         geometry = ProfileGeometry(passes, np.empty(0, int), empty, empty, empty, empty, 0.0, None)
-        return MarkArrays(*(np.empty(0, int),) * 2, *(empty,) * 8), empty, empty, geometry
+        return CutterMarks.empty(), empty, empty, geometry
     idx = vis[inner]
     s_lo = env.s_on_right[inner - 1]
     s_hi = env.s_on_left[inner]
@@ -251,9 +214,7 @@ def extract(passes: KnifePasses, env: Envelope, points_per_mark: int | None,
             distinct[-2:] = (False, True)
         x_prof, y_prof = x_prof[distinct], y_prof[distinct]
     to_um = 1e3
-    marks = MarkArrays(
-        knife=passes.knife[idx] + 1,
-        rev=passes.rev[idx] + 1,
+    marks = CutterMarks.build(
         x_mm=x_low,
         width_mm=right_x - left_x,
         height_um=(0.5 * (left_y + right_y) - y_low) * to_um,
@@ -262,6 +223,8 @@ def extract(passes: KnifePasses, env: Envelope, points_per_mark: int | None,
         left_um=(left_y - deepest) * to_um,
         right_um=(right_y - deepest) * to_um,
         bottom_um=(y_low - deepest) * to_um,
+        knife=passes.knife[idx],
+        revolution=passes.rev[idx],
     )
     geometry = ProfileGeometry(passes, idx, left_x, right_x, s_lo, s_hi, deepest, level)
     # Samples can undercut the refined lowest point by rounding only: clamp that away.

@@ -15,20 +15,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from fractions import Fraction
-from functools import cached_property
 from math import pi
 
 import numpy as np
 
+from planer_tools.cuttermark_table import CutterMarks
 from planer_tools.surface_stats import knives_leaving_marks
 
 from . import cuttermarks
-from .cuttermarks import Mark, MarkArrays, ProfileGeometry
+from .cuttermarks import ProfileGeometry
 from .envelope import lower_envelope
 from .knife_paths import CentreMotion, KnifePasses, Trajectory, Vibration
 
 __all__ = [
-    "CuttingParams", "CuttingParamsError", "Mark", "MarkArrays", "Surface", "Trajectory",
+    "CuttingParams", "CuttingParamsError", "CutterMarks", "Surface", "Trajectory",
     "Vibration", "default_revs", "ideal_height_um", "knife_paths", "pitch_mm",
     "resample_uniform", "simulate_surface", "simulate_trajectory", "validate_params",
 ]
@@ -232,7 +232,7 @@ class Surface:
 
     x_mm: np.ndarray  # along the workpiece
     height_um: np.ndarray  # above the deepest point
-    mark_table: MarkArrays
+    marks: CutterMarks  # 0-based knives and revolutions (knife 0 is the thesis's knife 1)
     model: str
     revs: int
     pitch_mm: float
@@ -240,16 +240,11 @@ class Surface:
     knives: int
     geometry: ProfileGeometry = field(repr=False, compare=False)
 
-    @cached_property
-    def marks(self) -> tuple[Mark, ...]:
-        """Complete marks in order along the workpiece."""
-        return self.mark_table.as_marks()
-
     @property
     def visible_knives(self) -> tuple[int, ...]:
-        """Sorted 1-based knives that leave at least one mark of their own (``surface_stats.has_own_trough``:
+        """Sorted 0-based knives that leave at least one mark of their own (``surface_stats.has_own_trough``:
         a pass that only leaves a sliver on a neighbour's flank is in ``marks`` but not visible)."""
-        t = self.mark_table
+        t = self.marks
         return knives_leaving_marks(t.knife, t.left_um, t.right_um, t.bottom_um)
 
 
@@ -274,6 +269,7 @@ def _run(params, model, revs, points_per_mark, tolerance_um, vibrations, traject
     env = lower_envelope(passes)
     table, x, h, geometry = cuttermarks.extract(passes, env, points_per_mark, tolerance_um,
                                                 params.depth_of_cut_um)
+    table = table.with_columns(knife_count=params.knives, pitch_mm=pitch_mm(params))
     return Surface(x, h, table, model, int(revs), pitch_mm(params), ideal_height_um(params),
                    params.knives, geometry)
 
@@ -338,7 +334,7 @@ def knife_paths(params: CuttingParams, *, model: str = "ecat", revs: int | None 
                 points: int = 721, half_width_mm: float | None = None,
                 vibrations: tuple[Vibration, ...] = (), trajectory: Trajectory | None = None,
                 t0_s: float = 0.0):
-    """Sampled knife-tip paths: x_mm, y_um (rows = passes), knife and rev (1-based) per row.
+    """Sampled knife-tip paths: x_mm, y_um (rows = passes), knife and revolution (0-based) per row.
 
     y is measured from the bottom of the largest knife circle at rest.  Without
     ``half_width_mm`` each row covers the whole lower half-turn (theta from pi to 2*pi).
@@ -350,7 +346,7 @@ def knife_paths(params: CuttingParams, *, model: str = "ecat", revs: int | None 
     passes = KnifePasses(params.radii_mm, params.feed_mm_s, params.rpm, int(revs), model, motion,
                          t0_s)
     x, y = passes.sample(points, half_width_mm)
-    return x, y * 1e3, passes.knife + 1, passes.rev + 1
+    return x, y * 1e3, passes.knife.copy(), passes.rev.copy()
 
 
 def resample_uniform(surface: Surface, spacing_mm: float, exact: bool = True):

@@ -684,24 +684,20 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
     def _ground_truth_quality(self, profile, header) -> SurfaceQuality:
         """The profile's cuttermarks exactly as ECAT cut them (section 3.5), with the knife and turn of
         each, eq. 8.2 over the profile's revolutions (vanished marks count as width 0)."""
-        t = profile.surface.mark_table
+        t = profile.surface.marks
         offset = profile.start_position_mm - float(profile.surface.x_mm[0])   # ECAT x -> workpiece x
-        x = np.asarray(t.x_mm, np.float64)
         own = has_own_trough(t.left_um, t.right_um, t.bottom_um)   # slivers' lowest points are cusps
         p = self.machining
         pitch = p.feed_speed_mm_s / (p.knife_count * p.spindle_speed_rpm / 60.0)   # eq. 3.1
         expected = p.knife_count * self.recorder.revs_per_profile
         return SurfaceQuality(
-            header=header, source=SurfaceProfile.SOURCE_GROUND_TRUTH, mark_x_mm=(x + offset).tolist(),
-            mark_width_mm=np.asarray(t.width_mm, np.float64).tolist(),
-            mark_height_um=np.asarray(t.height_um, np.float64).tolist(), heights_normalised=False,
-            mark_knife=[int(k) - 1 for k in t.knife],
-            mark_revolution=[int(profile.first_revolution + r - 1) for r in t.rev],
+            header=header, source=SurfaceProfile.SOURCE_GROUND_TRUTH, mark_x_mm=(t.x_mm + offset).tolist(),
+            mark_width_mm=t.width_mm.tolist(), mark_height_um=t.height_um.tolist(), heights_normalised=False,
+            mark_knife=t.knife.tolist(), mark_revolution=(profile.first_revolution + t.revolution).tolist(),
             desired_pitch_mm=float(pitch), width_sd_mm=width_sd_mm(t.width_mm, pitch, expected),
-            rmax_um=rmax(profile.heights_um), visible_knives=[k - 1 for k in profile.surface.visible_knives],
-            mark_left_mm=(np.asarray(t.left_mm, np.float64) + offset).tolist(),
-            mark_right_mm=(np.asarray(t.right_mm, np.float64) + offset).tolist(),
-            mark_bottom_um=np.where(own, np.asarray(t.bottom_um, np.float64), np.nan).tolist())
+            rmax_um=rmax(profile.heights_um), visible_knives=list(profile.surface.visible_knives),
+            mark_left_mm=(t.left_mm + offset).tolist(), mark_right_mm=(t.right_mm + offset).tolist(),
+            mark_bottom_um=np.where(own, t.bottom_um, np.nan).tolist())
 
     def destroy_node(self):
         self._armed = False

@@ -1,5 +1,8 @@
 """``planer-surface``: simulate a planed surface and print its cuttermarks.
 
+Knives and revolutions are printed (and written to JSON) 1-based, as the thesis numbers them; this is
+the one place the 0-based ``CutterMarks`` numbering is converted.
+
 Exit status: 0 done; 2 bad input (one line on stderr naming what, where and what was
 expected); 1 an output file could not be written or --png lacks matplotlib.
 """
@@ -133,9 +136,9 @@ def _report(surface) -> dict:
         "revs": surface.revs,
         "pitch_mm": surface.pitch_mm,
         "ideal_height_um": surface.ideal_height_um,
-        "marks": [{"knife": m.knife, "rev": m.rev, "x_mm": m.x_mm, "width_mm": m.width_mm,
-                   "height_um": m.height_um} for m in surface.marks],
-        "visible_knives": list(surface.visible_knives),
+        "marks": [{"knife": int(m.knife) + 1, "rev": int(m.revolution) + 1, "x_mm": float(m.x_mm),
+                   "width_mm": float(m.width_mm), "height_um": float(m.height_um)} for m in surface.marks],
+        "visible_knives": [k + 1 for k in surface.visible_knives],
     }
 
 
@@ -147,10 +150,10 @@ def _print_table(surface, params, out) -> None:
     if not marks:
         print("no complete cuttermark: simulate more revolutions (--revs)", file=out)
         return
-    print("visible knives: " + " ".join(map(str, surface.visible_knives)), file=out)
+    print("visible knives: " + " ".join(str(k + 1) for k in surface.visible_knives), file=out)
     print(f"{'knife':>5} {'rev':>4} {'x_mm':>10} {'width_mm':>9} {'height_um':>10}", file=out)
     for m in marks:
-        print(f"{m.knife:>5} {m.rev:>4} {m.x_mm:>10.4f} {m.width_mm:>9.4f} {m.height_um:>10.3f}",
+        print(f"{m.knife + 1:>5} {m.revolution + 1:>4} {m.x_mm:>10.4f} {m.width_mm:>9.4f} {m.height_um:>10.3f}",
               file=out)
     print("per knife, mean over its complete marks:", file=out)
     print(f"{'knife':>5} {'marks':>5} {'width_mm':>9} {'height_um':>10}", file=out)
@@ -158,7 +161,7 @@ def _print_table(surface, params, out) -> None:
         own = [m for m in marks if m.knife == knife]
         width = sum(m.width_mm for m in own) / len(own)
         height = sum(m.height_um for m in own) / len(own)
-        print(f"{knife:>5} {len(own):>5} {width:>9.4f} {height:>10.3f}", file=out)
+        print(f"{knife + 1:>5} {len(own):>5} {width:>9.4f} {height:>10.3f}", file=out)
 
 
 def _write_csv(surface, path: str) -> None:
@@ -191,10 +194,10 @@ def profile_figure(surface, params):
     for mark in surface.marks:
         inside = (x >= mark.left_mm) & (x <= mark.right_mm)
         label = None if mark.knife in labelled else (
-            f"knife {mark.knife}" + ("" if mark.knife in surface.visible_knives else " (slivers only)"))
+            f"knife {mark.knife + 1}" + ("" if mark.knife in surface.visible_knives else " (slivers only)"))
         labelled.add(mark.knife)
-        ax.plot(x[inside], h[inside], color=colours((mark.knife - 1) % 10), lw=1.8, label=label)
-        ax.annotate(f"K{mark.knife}", (mark.x_mm, mark.bottom_um), textcoords="offset points",
+        ax.plot(x[inside], h[inside], color=colours(int(mark.knife) % 10), lw=1.8, label=label)
+        ax.annotate(f"K{mark.knife + 1}", (mark.x_mm, mark.bottom_um), textcoords="offset points",
                     xytext=(0, -12), ha="center", fontsize=7)
     if surface.marks:
         cusp_x = [surface.marks[0].left_mm] + [m.right_mm for m in surface.marks]

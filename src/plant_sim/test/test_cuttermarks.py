@@ -49,7 +49,7 @@ def test_marks_match_dense_brute_force(case, model):
     for mark in surface.marks:
         pass_index, left, right, low_x, _, height = rows[int(np.argmin(abs(lefts - mark.left_mm)))]
         k = pass_index - n  # the oracle's rows start with the lead-in revolution
-        assert (mark.knife, mark.rev) == (k % n + 1, k // n + 1)
+        assert (mark.knife, mark.revolution) == (k % n, k // n)
         assert mark.left_mm == pytest.approx(left, abs=2e-4)
         assert mark.right_mm == pytest.approx(right, abs=2e-4)
         assert mark.height_um == pytest.approx(height, abs=2e-3)
@@ -67,9 +67,9 @@ def test_hidden_knife_cusp_is_the_intersection_of_its_neighbours():
     radius = 75.0
     surface = simulate_surface(CuttingParams((radius, radius, radius - 0.02, radius), 200, 3000),
                                model="cat", revs=3)
-    assert surface.visible_knives == (1, 2, 4)
-    knife2 = next(m for m in surface.marks if m.knife == 2)
-    knife4 = next(m for m in surface.marks if m.knife == 4 and m.rev == knife2.rev)
+    assert surface.visible_knives == (0, 1, 3)  # 0-based: thesis knives 1, 2 and 4
+    knife2 = next(m for m in surface.marks if m.knife == 1)
+    knife4 = next(m for m in surface.marks if m.knife == 3 and m.revolution == knife2.revolution)
     assert knife2.right_mm == knife4.left_mm
     # Equal arcs 2 mm apart meet half-way, R - sqrt(R^2 - 1) above their bottoms.
     assert knife2.right_mm - knife2.x_mm == pytest.approx(1.0, abs=1e-9)

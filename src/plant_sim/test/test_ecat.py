@@ -29,10 +29,10 @@ def _params(entry, **override):
 
 
 def _per_knife(surface, knives):
-    """Every mark's (width, height) grouped by knife (1-based)."""
-    out = {k: [] for k in range(1, knives + 1)}
+    """Every mark's (width, height) grouped by knife (0-based)."""
+    out = {k: [] for k in range(knives)}
     for m in surface.marks:
-        out[m.knife].append((m.width_mm, m.height_um))
+        out[int(m.knife)].append((m.width_mm, m.height_um))
     return out
 
 
@@ -105,8 +105,8 @@ def test_cat_height_equals_eq_3_2(radius, knives, feed, rpm):
     CuttingParams((60.0,) * 4, 300, 3000),  # Table 3.4 without vibration
 ])
 def test_ecat_heights_are_2_to_5_percent_below_cat(params):
-    cat = simulate_surface(params, model="cat", revs=3).mark_table.height_um
-    ecat = simulate_surface(params, model="ecat", revs=3).mark_table.height_um
+    cat = simulate_surface(params, model="cat", revs=3).marks.height_um
+    ecat = simulate_surface(params, model="ecat", revs=3).marks.height_um
     drop = 1 - ecat / cat
     assert np.all((drop > 0.02) & (drop < 0.05)), drop  # section 3.2 (Hynek 2004)
     # Why: the trochoid's curvature radius at the bottom is R (1 + v_f / (omega R))^2.
@@ -118,8 +118,8 @@ def test_ecat_heights_are_2_to_5_percent_below_cat(params):
 def test_ecat_heights_below_cat_on_average_with_proud_knives():
     """Table 3.2: per mark the drop spreads (3-6 %, the thesis too: 6.3->6.1, 3.5->3.3 um)."""
     params = CuttingParams((70, 70, 70.003, 70, 70.002, 70), 768, 4800)
-    cat = simulate_surface(params, model="cat", revs=3).mark_table.height_um
-    ecat = simulate_surface(params, model="ecat", revs=3).mark_table.height_um
+    cat = simulate_surface(params, model="cat", revs=3).marks.height_um
+    ecat = simulate_surface(params, model="ecat", revs=3).marks.height_um
     assert np.all(ecat < cat)
     assert 0.02 < 1 - ecat.mean() / cat.mean() < 0.05
 
@@ -138,8 +138,8 @@ def test_thesis_tables_reproduce(table, model):
     for knife, rows in marks.items():
         assert rows, f"knife {knife} left no complete mark"
         for width, height in rows:
-            assert width == pytest.approx(expected_w[knife - 1], abs=WIDTH_TOL_MM), knife
-            assert height == pytest.approx(expected_h[knife - 1], abs=HEIGHT_TOL_UM), knife
+            assert width == pytest.approx(expected_w[knife], abs=WIDTH_TOL_MM), knife
+            assert height == pytest.approx(expected_h[knife], abs=HEIGHT_TOL_UM), knife
 
 
 def test_table_3_3_exact_geometry_not_the_printed_figures():
@@ -154,15 +154,15 @@ def test_table_3_3_exact_geometry_not_the_printed_figures():
     params = _params(entry)
     cat = _per_knife(simulate_surface(params, model="cat", revs=3), 2)
     ecat = _per_knife(simulate_surface(params, model="ecat", revs=3), 2)
-    assert [round(cat[k][0][0], 3) for k in (1, 2)] == [0.900, 2.100]
-    assert [round(cat[k][0][1], 2) for k in (1, 2)] == [1.35, 7.35]
-    assert [w for w, _ in ecat[1]] == pytest.approx([0.892] * len(ecat[1]), abs=0.001)
-    assert [w for w, _ in ecat[2]] == pytest.approx([2.108] * len(ecat[2]), abs=0.001)
-    assert [h for _, h in ecat[1]] == pytest.approx([1.31] * len(ecat[1]), abs=0.01)
-    assert [h for _, h in ecat[2]] == pytest.approx([7.31] * len(ecat[2]), abs=0.01)
+    assert [round(cat[k][0][0], 3) for k in (0, 1)] == [0.900, 2.100]
+    assert [round(cat[k][0][1], 2) for k in (0, 1)] == [1.35, 7.35]
+    assert [w for w, _ in ecat[0]] == pytest.approx([0.892] * len(ecat[0]), abs=0.001)
+    assert [w for w, _ in ecat[1]] == pytest.approx([2.108] * len(ecat[1]), abs=0.001)
+    assert [h for _, h in ecat[0]] == pytest.approx([1.31] * len(ecat[0]), abs=0.01)
+    assert [h for _, h in ecat[1]] == pytest.approx([7.31] * len(ecat[1]), abs=0.01)
     # ... and that is not the printed table (so this test notices if the model drifts to it).
     printed = entry["ecat"]["width_mm"]
-    assert abs(ecat[1][0][0] - printed[0]) > 0.03
+    assert abs(ecat[0][0][0] - printed[0]) > 0.03
 
 
 def test_table_3_3_cat_matches_independent_circle_oracle():
@@ -186,10 +186,10 @@ def test_table_3_5_stated_parameters_give_other_marks():
     widths, heights = _cat_oracle(params, 3)
     assert [m.width_mm for m in surface.marks] == pytest.approx(widths, abs=1e-9)
     assert [m.height_um for m in surface.marks] == pytest.approx(heights, abs=1e-6)
-    first_rev = {m.knife: m.width_mm for m in surface.marks if m.rev == 2}
-    assert [round(first_rev[k], 2) for k in range(1, 7)] == [1.25, 1.79, 0.71, 1.60, 1.54, 0.91]
+    first_rev = {int(m.knife): m.width_mm for m in surface.marks if m.revolution == 1}
+    assert [round(first_rev[k], 2) for k in range(6)] == [1.25, 1.79, 0.71, 1.60, 1.54, 0.91]
     printed = entry["cat"]["width_mm"]
-    assert max(abs(first_rev[k] - printed[k - 1]) for k in range(1, 7)) > 0.4
+    assert max(abs(first_rev[k] - printed[k]) for k in range(6)) > 0.4
 
 
 @pytest.mark.parametrize("model", ["cat", "ecat"])
@@ -204,8 +204,8 @@ def test_table_3_5_figures_follow_from_once_per_revolution(model):
     for knife, rows in _per_knife(surface, 6).items():
         assert rows
         for width, height in rows:
-            assert width == pytest.approx(entry[model]["width_mm"][knife - 1], abs=WIDTH_TOL_MM)
-            assert height == pytest.approx(entry[model]["height_um"][knife - 1], abs=HEIGHT_TOL_UM)
+            assert width == pytest.approx(entry[model]["width_mm"][knife], abs=WIDTH_TOL_MM)
+            assert height == pytest.approx(entry[model]["height_um"][knife], abs=HEIGHT_TOL_UM)
 
 
 # --- hidden knives: section 5.3 and section 8.3 -----------------------------------------------
@@ -217,10 +217,10 @@ def test_13um_once_per_rev_wipes_one_knife_at_1mm_pitch(model):
                            e["vib_per_rev"])
     assert pitch_mm(params) == pytest.approx(1.0)
     surface = simulate_surface(params, model=model, revs=5)
-    assert {m.knife for m in surface.marks} == {2, 3, 4}  # knife 1 cuts at the cutterhead's highest
-    assert surface.visible_knives == (3,)  # knives 2 and 4 leave slivers on knife 3's flanks
+    assert {m.knife for m in surface.marks} == {1, 2, 3}  # 0-based; thesis knife 1 cuts at the cutterhead's highest
+    assert surface.visible_knives == (2,)  # thesis knives 2 and 4 leave slivers on knife 3's flanks
     # Three marks per revolution that still tile one revolution's travel (4 mm).
-    per_rev = [m.width_mm for m in surface.marks if m.rev == 3]
+    per_rev = [m.width_mm for m in surface.marks if m.revolution == 2]
     assert len(per_rev) == 3 and sum(per_rev) == pytest.approx(4.0, abs=0.05)
 
 
@@ -233,7 +233,7 @@ def test_13um_keeps_all_four_knives_at_table_5_1_pitch(model):
                            vib["vib_um"], vib["vib_per_rev"])
     assert pitch_mm(params) == pytest.approx(3.0)
     surface = simulate_surface(params, model=model, revs=5)
-    assert surface.visible_knives == (1, 2, 3, 4)
+    assert surface.visible_knives == (0, 1, 2, 3)
     assert len(surface.marks) == 4 * 5  # "5 x 4 = 20 cuttermarks" (section 5.2.1)
 
 
@@ -252,8 +252,8 @@ def test_70um_runout_leaves_practically_single_knife_finish(model):
     assert params.radii_mm == pytest.approx((60.000, 60.070))
     assert pitch_mm(params) == pytest.approx(3.0)
     surface = simulate_surface(params, model=model, revs=4)
-    short = [m for m in surface.marks if m.knife == 1]
-    proud = [m for m in surface.marks if m.knife == 2]
+    short = [m for m in surface.marks if m.knife == 0]
+    proud = [m for m in surface.marks if m.knife == 1]
     assert short and proud
     assert all(m.width_mm < 0.2 and m.height_um < 0.1 for m in short)
     assert all(m.width_mm > 5.8 for m in proud)
@@ -264,5 +264,5 @@ def test_70um_runout_leaves_practically_single_knife_finish(model):
 def test_70um_runout_at_5mm_pitch_still_two_knives():
     """Section 8.3, experiment 1: the 5 mm pitch was chosen so both knives still mark."""
     surface = simulate_surface(_two_knife_params(1200, 200), revs=4)
-    assert surface.visible_knives == (1, 2)
+    assert surface.visible_knives == (0, 1)
     assert min(m.width_mm for m in surface.marks) > 3.0

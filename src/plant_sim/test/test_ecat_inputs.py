@@ -51,11 +51,11 @@ def test_shallow_depth_of_cut_flattens_cusps_to_the_uncut_level():
 def test_depth_of_cut_removes_a_knife_that_never_reaches_the_wood():
     params = _params(TABLES["table_3_4"])
     free = simulate_surface(params, model="cat", revs=3)
-    knife1_bottom = min(m.bottom_um for m in free.marks if m.knife == 1)
+    knife1_bottom = min(m.bottom_um for m in free.marks if m.knife == 0)
     assert knife1_bottom == pytest.approx(8.0, abs=1e-6)  # 2 x 4 um above knife 3
     cut = simulate_surface(CuttingParams(**{**params.__dict__, "depth_of_cut_um": 6.0}),
                            model="cat", revs=3)
-    assert cut.visible_knives == (2, 3, 4)
+    assert cut.visible_knives == (1, 2, 3)  # 0-based: thesis knives 2, 3, 4
     assert cut.height_um.max() == pytest.approx(6.0, abs=1e-9)
 
 
@@ -65,9 +65,9 @@ def test_once_per_two_revolutions_pattern_repeats_every_two_revolutions():
     params = CuttingParams((75.0,) * 4, 600, 3000, vib_um=5, vib_per_rev=0.5)
     assert default_revs(params) == 2  # K = 2 (eq. 3.19-3.23)
     surface = simulate_surface(params, revs=5)
-    by = {(m.knife, m.rev): m.width_mm for m in surface.marks}
+    by = {(int(m.knife), int(m.revolution)): m.width_mm for m in surface.marks}
+    assert by[(1, 0)] == pytest.approx(by[(1, 2)], abs=1e-9)
     assert by[(2, 1)] == pytest.approx(by[(2, 3)], abs=1e-9)
-    assert by[(3, 2)] == pytest.approx(by[(3, 4)], abs=1e-9)
     assert abs(by[(2, 1)] - by[(2, 2)]) > 0.1
 
 
@@ -75,8 +75,8 @@ def test_two_components_in_phase_add_like_one():
     params = CuttingParams((60.0,) * 4, 300, 3000, vib_um=1.5, vib_per_rev=1)
     split = simulate_surface(params, vibrations=(Vibration(2.5, 1),), revs=3)
     whole = simulate_surface(CuttingParams((60.0,) * 4, 300, 3000, 4, 1), revs=3)
-    assert split.mark_table.width_mm == pytest.approx(whole.mark_table.width_mm, abs=1e-9)
-    assert split.mark_table.height_um == pytest.approx(whole.mark_table.height_um, abs=1e-9)
+    assert split.marks.width_mm == pytest.approx(whole.marks.width_mm, abs=1e-9)
+    assert split.marks.height_um == pytest.approx(whole.marks.height_um, abs=1e-9)
 
 
 @pytest.mark.parametrize("model", ["cat", "ecat"])
@@ -91,8 +91,8 @@ def test_sampled_trajectory_reproduces_sinusoidal_vibration(model):
     traj = simulate_trajectory(still, t, params.vib_um * np.cos(phase),
                                params.vib_um * np.cos(phase + math.pi / 2), model=model, revs=3,
                                t0_s=0.0)
-    assert traj.mark_table.width_mm == pytest.approx(reference.mark_table.width_mm, abs=2e-5)
-    assert traj.mark_table.height_um == pytest.approx(reference.mark_table.height_um, abs=2e-4)
+    assert traj.marks.width_mm == pytest.approx(reference.marks.width_mm, abs=2e-5)
+    assert traj.marks.height_um == pytest.approx(reference.marks.height_um, abs=2e-4)
 
 
 def test_trajectory_horizontal_motion_matters_only_in_ecat():
@@ -103,7 +103,7 @@ def test_trajectory_horizontal_motion_matters_only_in_ecat():
     for model, should_change in (("cat", False), ("ecat", True)):
         base = simulate_trajectory(still, t, zero, zero, model=model, revs=3)
         moved = simulate_trajectory(still, t, zero, push, model=model, revs=3)
-        change = np.abs(moved.mark_table.width_mm - base.mark_table.width_mm).max()
+        change = np.abs(moved.marks.width_mm - base.marks.width_mm).max()
         assert (change > 1e-3) == should_change, (model, change)
 
 
@@ -112,8 +112,8 @@ def test_constant_offset_trajectory_only_shifts_heights_reference():
     t = np.array([0.0, 1.0])
     lifted = simulate_trajectory(still, t, [25.0, 25.0], [0.0, 0.0], revs=3)
     plain = simulate_surface(still, revs=3)
-    assert lifted.mark_table.height_um == pytest.approx(plain.mark_table.height_um, abs=1e-9)
-    assert lifted.mark_table.width_mm == pytest.approx(plain.mark_table.width_mm, abs=1e-9)
+    assert lifted.marks.height_um == pytest.approx(plain.marks.height_um, abs=1e-9)
+    assert lifted.marks.width_mm == pytest.approx(plain.marks.width_mm, abs=1e-9)
 
 
 def test_trajectory_defaults_fit_lead_in_revs_and_lead_out_into_the_samples():
@@ -121,9 +121,9 @@ def test_trajectory_defaults_fit_lead_in_revs_and_lead_out_into_the_samples():
     t = np.linspace(0.3, 0.4, 11)  # 5 revolutions at 3000 rpm
     surface = simulate_trajectory(still, t, np.zeros_like(t))
     assert surface.revs == 3
-    assert {m.rev for m in surface.marks} == {1, 2, 3}
+    assert {m.revolution for m in surface.marks} == {0, 1, 2}
     # Knife 1 starts its first cut one revolution (0.02 s) after the first sample.
-    first = next(m for m in surface.marks if m.knife == 1 and m.rev == 1)
+    first = next(m for m in surface.marks if m.knife == 0 and m.revolution == 0)
     assert first.x_mm == pytest.approx(600 * (0.32 + 0.02 / 4), abs=1e-9)
 
 
@@ -139,7 +139,7 @@ def test_uneven_knife_angles_move_the_cusps_not_the_widths():
     for m in surface.marks:
         # Equal arcs meet half-way between centres: width stays p, the cusps shift.
         assert m.width_mm == pytest.approx(p, abs=1e-9)
-        left = (p + lag_mm) / 2 if m.knife == 2 else (p - lag_mm) / 2
+        left = (p + lag_mm) / 2 if m.knife == 1 else (p - lag_mm) / 2
         assert m.x_mm - m.left_mm == pytest.approx(left, abs=1e-9)
 
 
@@ -151,10 +151,10 @@ def test_knife_angles_in_any_order_are_cut_in_time_order():
     renumbered = CuttingParams((radii[0], radii[3], radii[2], radii[1]), 600, 3000, 3, 1)
     angles = (0.0, 1.5 * math.pi, math.pi, 0.5 * math.pi)
     odd = simulate_surface(renumbered, revs=2, knife_angles_rad=angles)
-    relabel = {1: 1, 2: 4, 3: 3, 4: 2}
-    assert [relabel[k] for k in odd.mark_table.knife] == list(even.mark_table.knife)
-    assert odd.mark_table.width_mm == pytest.approx(even.mark_table.width_mm, abs=1e-9)
-    assert odd.mark_table.height_um == pytest.approx(even.mark_table.height_um, abs=1e-9)
+    relabel = {0: 0, 1: 3, 2: 2, 3: 1}
+    assert [relabel[k] for k in odd.marks.knife] == list(even.marks.knife)
+    assert odd.marks.width_mm == pytest.approx(even.marks.width_mm, abs=1e-9)
+    assert odd.marks.height_um == pytest.approx(even.marks.height_um, abs=1e-9)
     with pytest.raises(CuttingParamsError, match=r"knife_angles_rad\[1\]"):
         simulate_surface(renumbered, knife_angles_rad=(0.0, 7.0, 1.0, 2.0))
 
@@ -177,7 +177,7 @@ def test_knife_paths_cover_the_lower_half_turn():
     params = CuttingParams((70.0, 70.003), 100, 3000)
     x, y, knife, rev = knife_paths(params, revs=2, points=181)
     assert x.shape == y.shape == (4, 181)
-    assert list(knife) == [1, 2, 1, 2] and list(rev) == [1, 1, 2, 2]
+    assert list(knife) == [0, 1, 0, 1] and list(rev) == [0, 0, 1, 1]
     # theta = pi .. 2 pi: starts and ends level with the centre (y = R above the bottom).
     assert y[0, 0] == pytest.approx(70.003e3, abs=1e-6) and y[1, 90] == pytest.approx(0, abs=1e-6)
     assert np.all(np.diff(x, axis=1) > 0)
@@ -246,8 +246,8 @@ def test_components_of_different_rates_equal_their_sampled_sum(model):
     horizontal = sum(v.amplitude_um * np.cos(omega * v.per_rev * t + v.psi_rad + math.pi / 2) for v in parts)
     traj = simulate_trajectory(still, t, vertical, horizontal, model=model, revs=4, t0_s=0.0)
     assert len(traj.marks) == len(reference.marks) >= 12
-    assert traj.mark_table.width_mm == pytest.approx(reference.mark_table.width_mm, abs=2e-5)
-    assert traj.mark_table.height_um == pytest.approx(reference.mark_table.height_um, abs=2e-4)
+    assert traj.marks.width_mm == pytest.approx(reference.marks.width_mm, abs=2e-5)
+    assert traj.marks.height_um == pytest.approx(reference.marks.height_um, abs=2e-4)
     assert [m.knife for m in traj.marks] == [m.knife for m in reference.marks]
 
 

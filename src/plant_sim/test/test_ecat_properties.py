@@ -51,7 +51,7 @@ def test_marks_tile_the_covered_length_without_overlap(case):
     assert np.all(surface.height_um >= 0) and np.all(np.diff(surface.x_mm) > 0)
     own = {m.knife for m in marks if min(m.left_um, m.right_um) - m.bottom_um >= MIN_MARK_DEPTH_UM}
     assert list(surface.visible_knives) == sorted(own)  # slivers and shallow troughs are not marks
-    assert all(1 <= m.knife <= params.knives and 1 <= m.rev <= revs for m in marks)
+    assert all(0 <= m.knife < params.knives and 0 <= m.revolution < revs for m in marks)
 
 
 @pytest.mark.scenario

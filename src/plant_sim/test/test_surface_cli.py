@@ -91,7 +91,7 @@ def test_png_figure_has_units_legend_and_knife_labels():
     assert legend[:3] == ["knife 2 (slivers only)", "knife 3", "knife 4 (slivers only)"]
     assert not any(t.startswith("knife 1") for t in legend)
     labels = [t.get_text() for t in ax.texts]
-    assert labels == [f"K{m.knife}" for m in surface.marks]
+    assert labels == [f"K{m.knife + 1}" for m in surface.marks]  # thesis numbering
     plt.close(fig)
 
 

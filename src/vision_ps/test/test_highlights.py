@@ -80,7 +80,7 @@ def test_pair_with_highlights_reconstructs(rig, highlighted, fraction):
     assert len(res.marks) == len(clean.marks)
     assert np.mean(res.marks.width_mm) == pytest.approx(TRUE_WIDTH_MM, abs=0.02)
     np.testing.assert_allclose(res.marks.width_mm, clean.marks.width_mm, atol=0.05)
-    assert res.width_sd_mm == pytest.approx(np.std(rig["surf"].mark_table.width_mm), abs=0.03)
+    assert res.width_sd_mm == pytest.approx(np.std(rig["surf"].marks.width_mm), abs=0.03)
     unmasked = rec.pair(f1.image, f2.image, rig["shift"], full_dn=None)
     assert _correlation(rig, unmasked, f1.table_mm) < 0.9
 

@@ -10,7 +10,7 @@ from vision_ps import camera_sim as cs
 from vision_ps import marks as mk
 from vision_ps import photometric as ph
 from vision_ps.registration import exposure_offset_mm, image_to_workpiece_mm
-from vision_ps.secondary_loop import (AttributedMarks, LoopConfig, estimate_dynamic_runout, marks_from_measurement,
+from vision_ps.secondary_loop import (LoopConfig, estimate_dynamic_runout, marks_from_measurement,
                                       marks_from_surface, pass_schedule, update_reference)
 
 pytestmark = pytest.mark.unit
@@ -52,7 +52,7 @@ def test_cat_width_relation():
     """Widths follow S_i = p + (R_c / p)(2 d_i - d_(i-1) - d_(i+1)) (the cusp equation differenced)."""
     d = np.array([0.0, -12.0, -2.0, 1.0])
     surf, *_ = _cut(tuple(d))
-    w = np.array([np.mean(surf.mark_table.width_mm[surf.mark_table.knife == k + 1]) for k in range(4)])
+    w = np.array([np.mean(surf.marks.width_mm[surf.marks.knife == k]) for k in range(4)])
     p = 2.0
     cat = p + RC / p * 1e-3 * (2 * d - np.roll(d, 1) - np.roll(d, -1))
     np.testing.assert_allclose(w, cat, atol=0.003)
@@ -84,7 +84,7 @@ def test_hidden_knife_is_bounded_and_pushed_down_by_the_step_limit():
     measured across the gap, and the update lowers knife 2 by the step limit."""
     runout = (0.0, -45.0, -2.0, 1.0)
     surf, passes, *_ = _cut(runout)
-    assert 2 not in surf.visible_knives
+    assert 1 not in surf.visible_knives  # 0-based
     est = estimate_dynamic_runout(marks_from_surface(surf), passes, 4, 0, RC)
     assert est.hidden_knives == (1,) and est.confident, est.reasons
     assert math.isnan(est.runout_um[1])
@@ -99,7 +99,7 @@ def test_hidden_knife_is_bounded_and_pushed_down_by_the_step_limit():
 def test_hidden_reference_knife_makes_the_others_at_least_proud():
     runout = (0.0, 45.0, 47.0, 44.0)                  # knife 1 (the reference) recessed by ~45 um
     surf, passes, *_ = _cut(runout)
-    assert 1 not in surf.visible_knives
+    assert 0 not in surf.visible_knives  # 0-based
     est = estimate_dynamic_runout(marks_from_surface(surf), passes, 4, 0, RC)
     assert est.hidden_knives == (0,) and est.runout_um[0] == 0.0
     assert all(25.0 < est.runout_um[k] <= runout[k] + 0.02 for k in (1, 2, 3))
@@ -121,14 +121,14 @@ def test_gate_too_few_marks_keeps_the_reference():
 def test_gate_inconsistent_cusps_and_heights_keeps_the_reference():
     surf, passes, *_ = _cut((0.0, -3.0, -2.0, 1.0))
     m = marks_from_surface(surf)
-    bad = AttributedMarks(m.knife, m.left_mm, m.right_mm, m.bottom_um + np.where(m.knife == 2, 3.0, 0.0))
+    bad = m.with_columns(bottom_um=m.bottom_um + np.where(m.knife == 2, 3.0, 0.0))
     est = estimate_dynamic_runout(bad, passes, 4, 0, RC)
     assert not est.confident and any("differ" in r for r in est.reasons)
     assert not update_reference((0.0, -3.0, -2.0, 1.0), 0, 4, est).applied
     # cusps that do not follow the knife geometry (marks jittered by 0.05 mm)
     rng = np.random.default_rng(0)
     jit = rng.normal(0, 0.05, m.left_mm.size + 1)
-    noisy = AttributedMarks(m.knife, m.left_mm + jit[:-1], m.right_mm + jit[1:], m.bottom_um)
+    noisy = m.with_columns(left_mm=m.left_mm + jit[:-1], right_mm=m.right_mm + jit[1:])
     est = estimate_dynamic_runout(noisy, passes, 4, 0, RC, LoopConfig(cusp_join_tolerance_mm=1.0,
                                                                        use_heights=False))
     assert not est.confident and any("residual" in r for r in est.reasons)
@@ -160,7 +160,7 @@ def test_camera_measured_marks_give_the_runouts():
     def to_w(xi):
         return image_to_workpiece_mm(xi, e1 * cam.mm_per_count + off, view, cx, cam.px_per_mm)
 
-    knives = mk.attribute_marks(to_w(res.marks.vertex_mm), table, angle, BOTTOMS).knife
+    knives, *_ = mk.attribute_marks(to_w(res.marks.vertex_mm), table, angle, BOTTOMS)
     m = marks_from_measurement(res.marks, knives, to_w)
     assert len(m) >= 18 and set(m.knife.tolist()) == {0, 1, 2, 3}
     sel = passes.select(float(m.left_mm.min()), float(m.right_mm.max()))

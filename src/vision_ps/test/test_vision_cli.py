@@ -56,7 +56,7 @@ def test_json_fields_and_csv_content(capsys, frames, tmp_path):
     assert d["shift_px"] == pytest.approx(frames["step"] * 0.2425, abs=1e-3)
     marks = d["marks"]
     assert len(marks) >= 15 and {"x_mm", "width_mm", "height_um"} <= set(marks[0])
-    truth = frames["surf"].mark_table
+    truth = frames["surf"].marks
     assert np.mean([m["width_mm"] for m in marks]) == pytest.approx(2.0, abs=0.02)
     assert max(m["height_um"] for m in marks) == pytest.approx(truth.height_um.max(), rel=0.1)
     assert min(m["height_um"] for m in marks) == pytest.approx(truth.height_um.min(), rel=0.1)

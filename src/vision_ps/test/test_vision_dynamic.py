@@ -112,11 +112,11 @@ def test_full_frame_dynamic_pair_and_albedo(sims):
     truth = np.interp(xw, x, h)
     assert ph.correlation(detrend(res.height), detrend(truth)) > 0.99
     assert res.height_units == "um" and len(res.marks) >= 15
-    t = surf.mark_table
+    t = surf.marks
     idx, ok = sims.match_marks(sim.workpiece_x_mm(res.marks.x_mm, frames[0].table_mm), t.x_mm)
     assert ok.all()   # every mark measured on the moving workpiece is one the knives cut ...
     np.testing.assert_allclose(res.marks.width_mm, t.width_mm[idx], atol=0.05)   # ... its width within 0.05 mm
-    np.testing.assert_allclose(res.marks.height, t.height_um[idx], rtol=0.10)     # ... its height within 10 %
+    np.testing.assert_allclose(res.marks.height_um, t.height_um[idx], rtol=0.10)     # ... its height within 10 %
     sd, _ = rec.albedo_sd(frames[0].image, frames[1].image, frames[2].image, shift, 2 * shift)
     assert sd == pytest.approx(scene.albedo.target_sd, rel=0.06)
 

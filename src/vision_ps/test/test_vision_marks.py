@@ -33,12 +33,12 @@ def test_marks_of_exact_profiles_follow_the_ecat_convention(sims, case):
     surf, x, h = sims.ecat_profile(radii, feed, rpm, 60.0, vib, per_rev)
     xs = np.arange(x[0], x[-1], 1.0 / PX_MM)
     m = mk.extract_marks(xs, surf.geometry.heights_um(xs))
-    t = surf.mark_table
+    t = surf.marks
     idx, ok = sims.match_marks(m.x_mm, t.x_mm)
     assert ok.all()
     assert len(m) >= t.knife.size - 2  # only the partial marks at the ends are missing
     np.testing.assert_allclose(m.width_mm, t.width_mm[idx], atol=0.02)
-    np.testing.assert_allclose(m.height, t.height_um[idx], rtol=0.03, atol=0.05)
+    np.testing.assert_allclose(m.height_um, t.height_um[idx], rtol=0.03, atol=0.05)
 
 
 @pytest.mark.parametrize("case", ["plain", "proud", "table_3_4", "section_5_3"])
@@ -58,11 +58,11 @@ def test_camera_marks_with_absolute_scale(sims, case):
     assert res.height_units == "um"
     assert res.scale == pytest.approx(1 / 0.8, rel=0.02)
     xw = sim.workpiece_x_mm(res.marks.x_mm, 40.0)
-    t = surf.mark_table
+    t = surf.marks
     idx, ok = sims.match_marks(xw, t.x_mm)
     assert ok.all() and len(res.marks) >= 10
     np.testing.assert_allclose(res.marks.width_mm, t.width_mm[idx], atol=0.05)
-    np.testing.assert_allclose(res.marks.height, t.height_um[idx], rtol=0.10)
+    np.testing.assert_allclose(res.marks.height_um, t.height_um[idx], rtol=0.10)
     # Without the radius the same pair is only normalised, as in the thesis.
     plain = ph.Reconstructor(ph.PSConfig(px_per_mm=cam.px_per_mm), f1.image.shape)
     norm = plain.pair(f1.image, f2.image, 0.0)
@@ -79,8 +79,8 @@ def test_mark_curvature_is_the_ecat_radius():
     m = mk.extract_marks(xs, surf.geometry.heights_um(xs), fit_fraction=0.2)
     rc = mk.curvature_radius_mm(50.0, 100.0, 600.0)
     assert rc == pytest.approx(50.0 * (1 + 100.0 / (2 * math.pi * 10 * 50.0)) ** 2)
-    np.testing.assert_allclose(1e3 / m.curvature, rc, rtol=0.005)
-    assert abs(1e3 / np.median(m.curvature) - 50.0) > 2.0
+    np.testing.assert_allclose(1e3 / m.curvature_um_per_mm2, rc, rtol=0.005)
+    assert abs(1e3 / np.median(m.curvature_um_per_mm2) - 50.0) > 2.0
     assert mk.curvature_radius_mm(50.0) == 50.0
 
 
@@ -132,20 +132,20 @@ def test_attribution_from_encoder_never_assumes_order():
     angles = tuple(float(a) for a in np.mod(bottoms - bottoms[0], 2 * math.pi))
     params = CuttingParams((75.0,) * 4, 200.0, 3000.0, 13.0, 1.0)
     surf = simulate_surface(params, revs=6, knife_angles_rad=angles)
-    t = surf.mark_table
+    t = surf.marks
     assert len(set(t.knife.tolist())) == 3
     table, angle = _ecat_log(params, 0.2, bottoms[0])
     # The lowest point of a mark on a flank is its cusp, not where its knife bottomed out:
     # attribute by the path vertex (for an ECAT mark: v * t_bottom, from the passes).
-    by_lowest = mk.attribute_marks(t.x_mm, table, angle, bottoms)
+    *_, by_lowest_error_rad = mk.attribute_marks(t.x_mm, table, angle, bottoms)
     vert = _vertices(surf)
-    res = mk.attribute_marks(vert, table, angle, bottoms)
-    np.testing.assert_array_equal(res.knife, t.knife - 1)
-    np.testing.assert_array_equal(res.revolution, t.rev - 1)  # 0-based turns since the log start
+    knife, revolution, error_rad = mk.attribute_marks(vert, table, angle, bottoms)
+    np.testing.assert_array_equal(knife, t.knife)
+    np.testing.assert_array_equal(revolution, t.revolution)  # 0-based turns since the log start
     # Why the vertex: the flank marks' lowest points sit a quarter mark off their knife's bottom.
-    assert np.nanmax(np.abs(by_lowest.error_rad)) > 10 * np.nanmax(np.abs(res.error_rad))
+    assert np.nanmax(np.abs(by_lowest_error_rad)) > 10 * np.nanmax(np.abs(error_rad))
     # Sequential numbering would be wrong here.
-    assert not np.array_equal(t.knife - 1, np.arange(t.knife.size) % 4)
+    assert not np.array_equal(t.knife, np.arange(t.knife.size) % 4)
 
 
 def _vertices(surf):
@@ -166,10 +166,10 @@ def test_attribution_through_the_camera(sims):
     params = CuttingParams(radii, feed, rpm, vib, per_rev)
     table, angle = _ecat_log(params, x[-1] / feed + 0.05, 0.0)
     bottoms = np.arange(4) * math.pi / 2
-    got = mk.attribute_marks(sim.workpiece_x_mm(res.marks.vertex_mm, 40.0), table, angle, bottoms)
-    idx, ok = sims.match_marks(sim.workpiece_x_mm(res.marks.x_mm, 40.0), surf.mark_table.x_mm)
+    got_knife, *_ = mk.attribute_marks(sim.workpiece_x_mm(res.marks.vertex_mm, 40.0), table, angle, bottoms)
+    idx, ok = sims.match_marks(sim.workpiece_x_mm(res.marks.x_mm, 40.0), surf.marks.x_mm)
     assert ok.all() and len(res.marks) > 30
-    np.testing.assert_array_equal(got.knife, surf.mark_table.knife[idx] - 1)
+    np.testing.assert_array_equal(got_knife, surf.marks.knife[idx])
 
 
 def test_attribution_rejects_bad_logs_and_flags_unknown_marks():
@@ -179,7 +179,7 @@ def test_attribution_rejects_bad_logs_and_flags_unknown_marks():
         mk.attribute_marks([1.0], table[::-1], ang, [0.0])
     with pytest.raises(ValueError, match="same number"):
         mk.attribute_marks([1.0], table, ang[:50], [0.0])
-    res = mk.attribute_marks([5.0, 50.0], table, ang, [0.0, math.pi])
-    assert res.knife[1] == -1 and res.revolution[1] == -1  # outside the log
-    tight = mk.attribute_marks([5.0], table, ang, [0.0, math.pi], tolerance_rad=1e-6)
-    assert tight.knife[0] == -1  # nowhere near a knife's lowest point
+    knife, revolution, _ = mk.attribute_marks([5.0, 50.0], table, ang, [0.0, math.pi])
+    assert knife[1] == -1 and revolution[1] == -1  # outside the log
+    tight_knife, *_ = mk.attribute_marks([5.0], table, ang, [0.0, math.pi], tolerance_rad=1e-6)
+    assert tight_knife[0] == -1  # nowhere near a knife's lowest point

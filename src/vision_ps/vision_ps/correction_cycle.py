@@ -25,9 +25,10 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from planer_tools.cuttermark_table import CutterMarks
 
 from .marks import curvature_radius_mm
-from .secondary_loop import (AttributedMarks, LoopConfig, ReferenceUpdate, RunoutEstimate, estimate_dynamic_runout,
+from .secondary_loop import (LoopConfig, ReferenceUpdate, RunoutEstimate, estimate_dynamic_runout,
                              pass_schedule, update_reference)
 
 __all__ = ["CycleConfig", "CorrectionCycle", "PassResult", "PHASES", "same_mark"]
@@ -150,8 +151,10 @@ class CorrectionCycle:
         """Estimate from the collected marks and update the reference (see the module docstring)."""
         cfg = self.config
         marks = sorted(self._marks, key=lambda m: m[1])
-        am = AttributedMarks(np.array([m[0] for m in marks], int), np.array([m[1] for m in marks]),
-                             np.array([m[2] for m in marks]), np.array([m[3] for m in marks]))
+        left, right = np.array([m[1] for m in marks]), np.array([m[2] for m in marks])
+        unknown = np.full(len(marks), np.nan)   # lowest point and cusp heights: not in SurfaceQuality's subset
+        am = CutterMarks.build(unknown, right - left, unknown, left, right, unknown, unknown,
+                               np.array([m[3] for m in marks]), knife=np.array([m[0] for m in marks], int))
         lo, hi = self._span()
         # the encoder log of this stretch only: pass_schedule fits one line (constant feed and speed)
         rev_mm = feed_mm_s * 60.0 / rpm

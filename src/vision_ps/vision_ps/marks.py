@@ -19,54 +19,15 @@ Pure numpy/scipy, no ROS.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.signal import find_peaks
 
+from planer_tools.cuttermark_table import CutterMarks
 from planer_tools.surface_stats import rmax, width_sd_mm  # eq. 8.2, R_max (shared with the plant)
 
-__all__ = ["MeasuredMarks", "extract_marks", "curvature_radius_mm", "height_scale",
-           "width_sd_mm", "rmax", "attribute_marks", "find_cusps", "MarkKnives",
+__all__ = ["CutterMarks", "extract_marks", "curvature_radius_mm", "height_scale",
+           "width_sd_mm", "rmax", "attribute_marks", "find_cusps", "marks_as_dicts",
            "knife_bottom_angles_from_counts", "dominant_period_mm"]
-
-
-@dataclass(frozen=True)
-class MeasuredMarks:
-    """Marks in order along x.  Heights in the units of the profile they came from."""
-
-    x_mm: np.ndarray  # lowest point
-    width_mm: np.ndarray
-    height: np.ndarray  # mean bounding-cusp height above the lowest point
-    left_mm: np.ndarray
-    right_mm: np.ndarray
-    left_height: np.ndarray  # cusp heights (profile units, same origin as the profile)
-    right_height: np.ndarray
-    bottom_height: np.ndarray
-    curvature: np.ndarray  # d2h/dx2 of the fitted arc [profile units / mm^2]
-    vertex_mm: np.ndarray  # lowest point of the fitted knife path (may lie under a neighbour)
-
-    def __len__(self) -> int:
-        return int(self.x_mm.size)
-
-    def scaled(self, factor: float, origin: float = 0.0, new_origin: float = 0.0) -> "MeasuredMarks":
-        """Heights in new units: level h becomes new_origin + (h - origin) * factor (widths and
-        positions unchanged; mark heights and curvatures scale by ``factor``)."""
-        f = float(factor)
-        lvl = lambda h: new_origin + (h - origin) * f  # noqa: E731
-        return MeasuredMarks(self.x_mm, self.width_mm, self.height * f, self.left_mm,
-                             self.right_mm, lvl(self.left_height), lvl(self.right_height),
-                             lvl(self.bottom_height), self.curvature * f, self.vertex_mm)
-
-    def as_dicts(self, units: str = "um") -> list[dict]:
-        key = "height_um" if units == "um" else "height"
-        return [{"x_mm": round(float(x), 4), "width_mm": round(float(w), 4),
-                 key: round(float(h), 4)} for x, w, h in zip(self.x_mm, self.width_mm, self.height)]
-
-
-def _empty() -> MeasuredMarks:
-    e = np.empty(0)
-    return MeasuredMarks(e, e, e, e, e, e, e, e, e, e)
 
 
 def dominant_period_mm(x_mm, heights, lo_mm: float = 0.3) -> float:
@@ -179,21 +140,23 @@ def find_cusps(x_mm, heights, *, min_spacing_mm: float | None = None,
 
 def extract_marks(x_mm, heights, *, pitch_mm: float | None = None,
                   min_jump: float | None = None, fit_fraction: float = 0.6,
-                  refine: bool = True) -> MeasuredMarks:
+                  refine: bool = True) -> CutterMarks:
     """Complete cuttermarks of a uniformly sampled profile (module docstring).
 
     ``pitch_mm`` (e.g. v / (N n)) only bounds the closest cusp spacing (a fifth of it);
-    ``min_jump`` is passed to ``find_cusps``.
+    ``min_jump`` is passed to ``find_cusps``.  Heights (the ``_um`` columns, ``curvature_um_per_mm2``)
+    are in the units of ``heights``: um for a scaled profile, else rescaled by the caller
+    (``CutterMarks.rescaled_heights``).  Knives are unknown (-1) until ``attribute_marks``.
     """
     x = np.asarray(x_mm, np.float64)
     h = np.asarray(heights, np.float64)
     if x.size < 16 or h.shape != x.shape:
-        return _empty()
+        return CutterMarks.empty()
     dx = float(x[1] - x[0])
     peaks = find_cusps(x, h, min_spacing_mm=0.2 * pitch_mm if pitch_mm else None,
                        min_jump=min_jump)
     if peaks.size < 2:
-        return _empty()
+        return CutterMarks.empty()
     # Arcs: between consecutive cusps (marks) plus partial arcs before the first and after
     # the last cusp (only to refine those cusps).
     f0 = (1.0 - fit_fraction) / 2.0
@@ -259,8 +222,8 @@ def extract_marks(x_mm, heights, *, pitch_mm: float | None = None,
         out["k"].append(curv)
         out["v"].append(vert)
     a = {k: np.asarray(v, np.float64) for k, v in out.items()}
-    return MeasuredMarks(a["x"], a["w"], a["h"], a["l"], a["r"], a["lh"], a["rh"], a["b"], a["k"],
-                         a["v"])
+    return CutterMarks.build(a["x"], a["w"], a["h"], a["l"], a["r"], a["lh"], a["rh"], a["b"],
+                             vertex_mm=a["v"], curvature_um_per_mm2=a["k"])
 
 
 def curvature_radius_mm(radius_mm: float, feed_mm_s: float | None = None,
@@ -279,7 +242,7 @@ def curvature_radius_mm(radius_mm: float, feed_mm_s: float | None = None,
     return r * (1.0 + float(feed_mm_s) / (omega * r)) ** 2
 
 
-def height_scale(marks: MeasuredMarks, radius_mm, feed_mm_s=None, rpm=None,
+def height_scale(marks: CutterMarks, radius_mm, feed_mm_s=None, rpm=None,
                  knife=None) -> tuple[float, float]:
     """Factor that turns the profile's heights into um, from the marks' curvature.
 
@@ -287,7 +250,7 @@ def height_scale(marks: MeasuredMarks, radius_mm, feed_mm_s=None, rpm=None,
     (scale, relative spread of the per-mark estimates: median absolute deviation / median);
     NaN if no mark has a usable curvature.
     """
-    curv = np.asarray(marks.curvature, np.float64)
+    curv = np.asarray(marks.curvature_um_per_mm2, np.float64)
     if np.ndim(radius_mm) == 0:
         radii = np.full(curv.size, float(radius_mm))
     else:
@@ -304,25 +267,22 @@ def height_scale(marks: MeasuredMarks, radius_mm, feed_mm_s=None, rpm=None,
     return med, float(np.median(np.abs(est - med)) / med)
 
 
-@dataclass(frozen=True)
-class MarkKnives:
-    knife: np.ndarray  # 0-based knife per mark, -1 if unknown
-    revolution: np.ndarray  # 0-based turn (knife 0 opens it) from knife 0's first lowest point
-    # in the log; -1 if unknown or cut before it
-    error_rad: np.ndarray  # spindle angle at the mark minus the knife's lowest-point angle
-
-
 def knife_bottom_angles_from_counts(counts, counts_per_rev: int = 2000) -> np.ndarray:
     """Spindle angles [rad] at which each knife is lowest, from encoder counts (Tables 8.6-8.7)."""
     return 2 * math.pi * (np.asarray(counts, np.float64) % counts_per_rev) / counts_per_rev
 
 
 def attribute_marks(mark_x_mm, table_mm, spindle_angle_rad, knife_bottom_angles_rad,
-                    tolerance_rad: float | None = None) -> MarkKnives:
+                    tolerance_rad: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Which knife cut each mark, from synchronised feed and spindle encoder samples.
 
+    Returns per mark (knife, revolution, error_rad), the columns ``CutterMarks.with_knives`` fills:
+    the 0-based knife (-1 unknown), the 0-based turn (knife 0 opens it) counted from knife 0's first
+    lowest point in the log (-1 if unknown or cut before it) and the spindle angle at the mark minus
+    the knife's lowest-point angle (NaN if unknown).
+
     A knife path bottoms out when the knife is at its lowest while that workpiece point is
-    under the cutterhead axis; pass each mark's path vertex (``MeasuredMarks.vertex_mm``: a
+    under the cutterhead axis; pass each mark's path vertex (``CutterMarks.vertex_mm``: a
     short mark on the flank of a long one has its lowest point at a cusp, not at the vertex).
     In the project's workpiece frame a point's x is the table position at that instant, so
     the spindle angle at the mark is the logged angle interpolated at table position = mark
@@ -362,5 +322,11 @@ def attribute_marks(mark_x_mm, table_mm, spindle_angle_rad, knife_bottom_angles_
     start = theta - best_err - behind[best]  # knife 0's lowest point opening that turn
     rev = np.round((start - first0) / two_pi).astype(int)
     ok_rev = ok & (rev >= 0)
-    return MarkKnives(np.where(ok, best, -1), np.where(ok_rev, rev, -1),
-                      np.where(ok, best_err, np.nan))
+    return np.where(ok, best, -1), np.where(ok_rev, rev, -1), np.where(ok, best_err, np.nan)
+
+
+def marks_as_dicts(marks: CutterMarks, units: str = "um") -> list[dict]:
+    """Position, width and height of each mark, rounded, for JSON (``height`` if not in um)."""
+    key = "height_um" if units == "um" else "height"
+    return [{"x_mm": round(float(x), 4), "width_mm": round(float(w), 4), key: round(float(h), 4)}
+            for x, w, h in zip(marks.x_mm, marks.width_mm, marks.height_um)]

@@ -97,7 +97,7 @@ def _surface(seed: int):
     surface = simulate_surface(CuttingParams(tuple(RADIUS_MM + r * 1e-3 for r in runouts_um), feed, RPM),
                                revs=int(math.ceil(200.0 / (feed * 60.0 / RPM))))
     x, h = resample_uniform(surface, 0.005)
-    t = surface.mark_table
+    t = surface.marks
     own = ~(np.isclose(t.x_mm, t.left_mm, atol=1e-9) | np.isclose(t.x_mm, t.right_mm, atol=1e-9))
     return x, h, np.asarray(t.x_mm)[own], np.asarray(t.knife)[own]
 

@@ -27,6 +27,7 @@ in-process cutting scenarios (``planer_bringup.cutting.camera_measurement``) cal
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -171,12 +172,12 @@ class PairPipeline:
             table, angle = log
         elif not n:
             return unknown
-        att = marks_mod.attribute_marks(vertex_mm, table, angle, self.bottoms)
+        knife, revolution, _ = marks_mod.attribute_marks(vertex_mm, table, angle, self.bottoms)
         # attribute_marks counts turns from knife 0's first lowest point in the log; the log's
         # angles count from the index pulse, so the turn number is absolute.
         offset = math.ceil((angle[0] - self.bottoms[0]) / TWO_PI - 1e-12)
-        rev = np.where(att.knife >= 0, np.maximum(att.revolution + offset, 0), 0)
-        return att.knife.astype(int), rev.astype(int)
+        rev = np.where(knife >= 0, np.maximum(revolution + offset, 0), 0)
+        return knife.astype(int), rev.astype(int)
 
     def full_dn(self, image) -> int:
         """Full scale of a frame: 255 for mono8, 2^bits - 1 for mono16."""
@@ -204,8 +205,8 @@ class PairPipeline:
             return self.to_workpiece(xi, table_mm, rec, f1.px_per_mm)
 
         knife, rev = self.attribute(to_workpiece(res.marks.vertex_mm), table, angle)
-        return PairMeasurement(res, table_mm, to_workpiece(res.x_mm), marks_from_measurement(res.marks, knife,
-                                                                                              to_workpiece), knife, rev)
+        return PairMeasurement(res, table_mm, to_workpiece(res.x_mm),
+                               marks_from_measurement(res.marks, knife, to_workpiece, rev))
 
     # --- the stream of frames ---
     def skip(self, reason: str, detail: str, index=None) -> None:
@@ -352,14 +353,15 @@ class PairPipeline:
             n = len(marks0)
             knife, rev = np.full(n, -1, int), np.zeros(n, int)
         m = ph.measure_profile(x, z, cfg, knife=knife if isinstance(radius, tuple) else None, marks=marks0)
+        m = dataclasses.replace(m, marks=m.marks.with_knives(knife, rev))
         um = m.height_units == "um"
         mk = m.marks
         # a mark of its own: the fitted lowest point is the mark's, and a trough as deep as
         # surface_stats.has_own_trough asks (on a normalised profile, any depth)
         own = (np.isclose(np.asarray(mk.x_mm), np.asarray(mk.vertex_mm), rtol=0, atol=1e-9)
-               & has_own_trough(mk.left_height, mk.right_height, mk.bottom_height, MIN_MARK_DEPTH_UM if um else 0.0))
+               & has_own_trough(mk.left_um, mk.right_um, mk.bottom_um, MIN_MARK_DEPTH_UM if um else 0.0))
         visible = sorted({int(k) for k, o in zip(knife, own) if k >= 0 and o})
-        return StitchedProfile(x, group.spacing_mm, m, knife, rev, own, visible, count, radii, rpm, feed, pitch,
+        return StitchedProfile(x, group.spacing_mm, m, own, visible, count, radii, rpm, feed, pitch,
                                stamp, sat[0], sat[1])
 
     def counters(self) -> dict:

@@ -335,7 +335,7 @@ class PairResult:
     height_units: str  # "um" or "normalised"
     height_ps_um: np.ndarray  # eq. 4.7 + FC heights at the nominal (ideal Lambertian) scale
     gradient: np.ndarray
-    marks: marks_mod.MeasuredMarks  # heights in height_units
+    marks: marks_mod.CutterMarks  # heights in height_units (heights_normalised if not um)
     scale: float | None  # um per nominal-PS um (curvature fit), None if normalised
     scale_spread: float | None
     shift_px: float
@@ -642,12 +642,12 @@ class Reconstructor:
         if scale is not None:
             height = (z - z.min()) * scale
             units = "um"
-            mk = mk.scaled(scale, float(z.min()))
+            mk = mk.rescaled_heights(scale, float(z.min()), normalised=False)
         else:
             height = normalise(z)
             units = "normalised"
             rng = float(z.max() - z.min())
-            mk = mk.scaled(2.0 / rng if rng > 0 else 0.0, float(z.min()), -1.0)
+            mk = mk.rescaled_heights(2.0 / rng if rng > 0 else 0.0, float(z.min()), -1.0, normalised=True)
         sd = marks_mod.width_sd_mm(mk.width_mm, cfg.pitch_mm) if len(mk) else float("nan")
         return PairResult(x, height, units, z, p, mk, scale, spread, float(shift_px), first, sd,
                           marks_mod.rmax(height), i1, i2, filled_fraction=filled)

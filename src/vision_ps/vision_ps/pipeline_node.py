@@ -212,7 +212,7 @@ class DpsPipelineNode(Node):
 
     # --- profiles ---
     def _publish(self, sp):
-        m, knife, rev, own = sp.measurement, sp.knife, sp.revolution, sp.own
+        m, own = sp.measurement, sp.own
         x, pitch = sp.x_mm, sp.pitch_mm
         um = m.height_units == "um"
         params = MachiningParameters(knife_count=sp.knife_count, knife_radii_mm=list(sp.radii_mm or []),
@@ -225,13 +225,13 @@ class DpsPipelineNode(Node):
         mk = m.marks
         quality = SurfaceQuality(header=profile.header, source=SurfaceProfile.SOURCE_MEASURED,
                                  mark_x_mm=mk.x_mm.tolist(), mark_width_mm=mk.width_mm.tolist(),
-                                 mark_height_um=mk.height.tolist(), heights_normalised=not um,
-                                 mark_knife=[int(k) for k in knife], mark_revolution=[int(r) for r in rev],
+                                 mark_height_um=mk.height_um.tolist(), heights_normalised=not um,
+                                 mark_knife=mk.knife.tolist(), mark_revolution=mk.revolution.tolist(),
                                  desired_pitch_mm=float(pitch) if pitch else math.nan,
                                  width_sd_mm=float(m.width_sd_mm), rmax_um=float(m.rmax) if um else math.nan,
                                  visible_knives=sp.visible_knives, mark_left_mm=mk.left_mm.tolist(),
                                  mark_right_mm=mk.right_mm.tolist(),
-                                 mark_bottom_um=np.where(own, np.asarray(mk.bottom_height, np.float64),
+                                 mark_bottom_um=np.where(own, mk.bottom_um,
                                                          np.nan).tolist())
         self.profile_pub.publish(profile)
         self.profiles_published += 1

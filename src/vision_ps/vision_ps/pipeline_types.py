@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from planer_tools.cuttermark_table import CutterMarks
 
 from . import near_light
 from . import photometric as ph
@@ -84,9 +85,7 @@ class StitchedProfile:
 
     x_mm: np.ndarray
     spacing_mm: float
-    measurement: ph.ProfileMeasurement
-    knife: np.ndarray               # 0-based per mark, -1 unknown
-    revolution: np.ndarray
+    measurement: ph.ProfileMeasurement  # its marks with knife and revolution attributed
     own: np.ndarray                 # per mark: a trough of its own (surface_stats.has_own_trough)
     visible_knives: list            # 0-based
     knife_count: int
@@ -106,9 +105,7 @@ class PairMeasurement:
     result: ph.PairResult
     table_mm: float                 # encoder's table position at image 1's mid-exposure
     x_mm: np.ndarray                # workpiece x of result.x_mm
-    marks: object                   # secondary_loop.AttributedMarks (workpiece frame)
-    knife: np.ndarray
-    revolution: np.ndarray
+    marks: CutterMarks              # workpiece frame, knives attributed (secondary_loop.marks_from_measurement)
 
     @property
     def saturated_fraction(self) -> float:

@@ -31,7 +31,7 @@ class ProfileMeasurement:
 
     height: np.ndarray
     height_units: str  # "um" or "normalised"
-    marks: marks_mod.MeasuredMarks  # heights in height_units
+    marks: marks_mod.CutterMarks  # heights in height_units (heights_normalised if not um)
     scale: float | None
     scale_spread: float | None
     width_sd_mm: float
@@ -39,7 +39,7 @@ class ProfileMeasurement:
 
 
 def measure_profile(x_mm, height_ps_um, config: PSConfig, knife=None,
-                    marks: marks_mod.MeasuredMarks | None = None) -> ProfileMeasurement:
+                    marks: marks_mod.CutterMarks | None = None) -> ProfileMeasurement:
     """``pair_from_profiles``' second half for any profile at the nominal PS scale (e.g. the
     ``ProfileStitcher`` output of successive pairs): form removal, marks, absolute scale from
     the knife radius (per knife with ``knife``, 0-based per mark, -1 unknown), eq. 8.2, R_max.
@@ -55,16 +55,16 @@ def measure_profile(x_mm, height_ps_um, config: PSConfig, knife=None,
             scale, spread = s, sp
     if scale is not None:
         height, units = (z - z.min()) * scale, "um"
-        mk = mk.scaled(scale, float(z.min()))
+        mk = mk.rescaled_heights(scale, float(z.min()), normalised=False)
     else:
         height, units = normalise(z), "normalised"
         rng = float(z.max() - z.min())
-        mk = mk.scaled(2.0 / rng if rng > 0 else 0.0, float(z.min()), -1.0)
+        mk = mk.rescaled_heights(2.0 / rng if rng > 0 else 0.0, float(z.min()), -1.0, normalised=True)
     sd = marks_mod.width_sd_mm(mk.width_mm, cfg.pitch_mm) if len(mk) else float("nan")
     return ProfileMeasurement(height, units, mk, scale, spread, sd, marks_mod.rmax(height))
 
 
-def detrended_marks(x_mm, height_ps_um, config: PSConfig) -> marks_mod.MeasuredMarks:
+def detrended_marks(x_mm, height_ps_um, config: PSConfig) -> marks_mod.CutterMarks:
     """The marks ``measure_profile`` finds (before scaling), e.g. to attribute knives first."""
     z = detrend(np.asarray(height_ps_um, np.float64), config.detrend_order)
     return marks_mod.extract_marks(np.asarray(x_mm, np.float64), z, pitch_mm=config.pitch_mm)

@@ -141,6 +141,7 @@ def _positive(value, flag):
 
 def _run(args) -> dict:
     from . import near_light
+    from . import marks as marks_mod
     from . import photometric as ph
 
     s_r = _positive(args.px_per_mm, "--px-per-mm")
@@ -232,7 +233,7 @@ def _run(args) -> dict:
         "x_mm": [float(res.x_mm[0]), float(res.x_mm[-1])],
         "scale_um_per_ps_um": res.scale,
         "scale_spread": res.scale_spread,
-        "marks": res.marks.as_dicts(units),
+        "marks": marks_mod.marks_as_dicts(res.marks, units),
         "mark_count": len(res.marks),
         "width_sd_mm": None if not math.isfinite(res.width_sd_mm) else round(res.width_sd_mm, 5),
         "pitch_ref_mm": args.pitch_mm if args.pitch_mm else (
@@ -309,9 +310,9 @@ def _write_png(path: str, res, curve) -> None:
     a1.plot(res.x_mm, res.height, lw=0.8, color="tab:blue")
     mk = res.marks
     if len(mk):
-        a1.plot(mk.x_mm, mk.bottom_height, "v", ms=4, color="tab:red", label="mark bottoms")
+        a1.plot(mk.x_mm, mk.bottom_um, "v", ms=4, color="tab:red", label="mark bottoms")
         cx = np.concatenate((mk.left_mm, mk.right_mm[-1:]))
-        ch = np.concatenate((mk.left_height, mk.right_height[-1:]))
+        ch = np.concatenate((mk.left_um, mk.right_um[-1:]))
         a1.plot(cx, ch, "^", ms=4, color="tab:green", label="cusps")
         a1.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)   # off the data
     a1.set_xlabel("x from image 1 column 0 [mm]")

@@ -114,10 +114,10 @@ def write_frames(out: pathlib.Path, species: str = "oak", frames: int = 3, speed
                       "table_mm": f.table_mm, "exposure_s": f.exposure_s})
     (out / "encoders.csv").write_text("\n".join(rows_csv) + "\n")
     (out / "truth.csv").write_text("x_mm,height_um\n" + "\n".join(f"{a:.4f},{b:.5f}" for a, b in zip(x, h)) + "\n")
-    t = surface.mark_table
+    t = surface.marks
     own = ~(np.isclose(t.x_mm, t.left_mm, atol=1e-9) | np.isclose(t.x_mm, t.right_mm, atol=1e-9))
     (out / TRUTH_MARKS_CSV).write_text("x_mm,knife\n" + "\n".join(
-        f"{a:.5f},{int(k)}" for a, k in zip(np.asarray(t.x_mm)[own], np.asarray(t.knife)[own])) + "\n")
+        f"{a:.5f},{int(k) + 1}" for a, k in zip(t.x_mm[own], t.knife[own])) + "\n")   # the thesis's 1-based knives
     flags = ""
     if positions is not None:
         flags = f" --light-positions-mm '{format_positions(positions)}'"

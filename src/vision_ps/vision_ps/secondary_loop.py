@@ -23,8 +23,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from planer_tools.cuttermark_table import CutterMarks
 
-__all__ = ["LoopConfig", "PassSchedule", "AttributedMarks", "RunoutEstimate", "ReferenceUpdate",
+__all__ = ["LoopConfig", "PassSchedule", "CutterMarks", "RunoutEstimate", "ReferenceUpdate",
            "pass_schedule", "marks_from_measurement", "marks_from_surface", "match_passes",
            "estimate_dynamic_runout", "update_reference"]
 
@@ -124,56 +125,41 @@ def pass_schedule(table_mm, spindle_angle_rad, knife_bottom_angles_rad) -> PassS
     return PassSchedule(icpt + slope * th[order], np.asarray(kn, int)[order], np.asarray(rv, int)[order])
 
 
-@dataclass(frozen=True)
-class AttributedMarks:
-    """Measured marks on the workpiece (x in the workpiece frame, left < right)."""
+def marks_from_measurement(measured: CutterMarks, knife, image_to_workpiece, revolution=None) -> CutterMarks:
+    """Camera marks (image x) -> the workpiece frame, with each mark's 0-based knife filled in.
 
-    knife: np.ndarray      # 0-based knife that cut the mark (-1: unknown)
-    left_mm: np.ndarray    # bounding cusps
-    right_mm: np.ndarray
-    bottom_um: np.ndarray  # height of the knife's own lowest point; NaN where hidden (lowest point at a cusp)
-
-    def __len__(self) -> int:
-        return int(self.knife.size)
-
-    @property
-    def width_mm(self) -> np.ndarray:
-        return self.right_mm - self.left_mm
-
-    @property
-    def centre_mm(self) -> np.ndarray:
-        return 0.5 * (self.left_mm + self.right_mm)
-
-
-def marks_from_measurement(measured, knife, image_to_workpiece) -> AttributedMarks:
-    """``marks.MeasuredMarks`` (image x) -> workpiece frame.
-
-    ``knife`` 0-based per mark (``MarkKnives.knife``); ``image_to_workpiece`` maps image x [mm] to
-    workpiece x (e.g. ``registration.image_to_workpiece_mm`` with the encoder's table position);
-    it may reverse the direction (image x runs along -x), so the cusps are re-ordered.  The mark's
-    lowest point is the knife's own only when the fitted arc's vertex lies inside the mark.
+    ``knife`` (and ``revolution``) per mark as ``marks.attribute_marks`` gives them;
+    ``image_to_workpiece`` maps image x [mm] to workpiece x (e.g. ``registration.image_to_workpiece_mm``
+    with the encoder's table position); it may reverse the direction (image x runs along -x), so
+    the cusps are swapped and the marks re-ordered.  The mark's lowest point is the knife's own only
+    when the fitted arc's vertex lies inside the mark: elsewhere ``bottom_um`` is NaN.
     """
-    a = np.asarray(image_to_workpiece(np.asarray(measured.left_mm, np.float64)), np.float64)
-    b = np.asarray(image_to_workpiece(np.asarray(measured.right_mm, np.float64)), np.float64)
+    def to_w(v):
+        return np.asarray(image_to_workpiece(np.asarray(v, np.float64)), np.float64)
+    a, b = to_w(measured.left_mm), to_w(measured.right_mm)
     own = np.isclose(np.asarray(measured.x_mm), np.asarray(measured.vertex_mm), rtol=0, atol=1e-9)
-    bottom = np.where(own, np.asarray(measured.bottom_height, np.float64), np.nan)
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    order = np.argsort(lo)
-    return AttributedMarks(np.asarray(knife, int)[order], lo[order], hi[order], bottom[order])
+    swap = a > b
+    moved = measured.with_columns(
+        x_mm=to_w(measured.x_mm), vertex_mm=to_w(measured.vertex_mm),
+        left_mm=np.minimum(a, b), right_mm=np.maximum(a, b), width_mm=np.maximum(a, b) - np.minimum(a, b),
+        left_um=np.where(swap, measured.right_um, measured.left_um),
+        right_um=np.where(swap, measured.left_um, measured.right_um),
+        bottom_um=np.where(own, measured.bottom_um, np.nan))
+    moved = moved.with_knives(knife, revolution)
+    return moved[np.argsort(moved.left_mm)]
 
 
-def marks_from_surface(surface, x_offset_mm: float = 0.0) -> AttributedMarks:
-    """Ground-truth marks of a ``plant_sim.ecat.Surface`` (knife 1-based there), moved by
-    ``x_offset_mm`` into the workpiece frame (``CutProfile.start_position_mm - surface.x_mm[0]``)."""
-    t = surface.mark_table
-    x = np.asarray(t.x_mm, np.float64)
-    own = ~(np.isclose(x, t.left_mm, rtol=0, atol=1e-9) | np.isclose(x, t.right_mm, rtol=0, atol=1e-9))
-    return AttributedMarks(np.asarray(t.knife, int) - 1, np.asarray(t.left_mm, np.float64) + x_offset_mm,
-                           np.asarray(t.right_mm, np.float64) + x_offset_mm,
-                           np.where(own, np.asarray(t.bottom_um, np.float64), np.nan))
+def marks_from_surface(surface, x_offset_mm: float = 0.0) -> CutterMarks:
+    """Ground-truth marks of a ``plant_sim.ecat.Surface`` moved by ``x_offset_mm`` into the workpiece
+    frame (``CutProfile.start_position_mm - surface.x_mm[0]``); ``bottom_um`` NaN where the lowest
+    point is a cusp (as ``marks_from_measurement``)."""
+    t = surface.marks
+    own = ~(np.isclose(t.x_mm, t.left_mm, rtol=0, atol=1e-9) | np.isclose(t.x_mm, t.right_mm, rtol=0, atol=1e-9))
+    return t.with_columns(x_mm=t.x_mm + x_offset_mm, left_mm=t.left_mm + x_offset_mm,
+                          right_mm=t.right_mm + x_offset_mm, bottom_um=np.where(own, t.bottom_um, np.nan))
 
 
-def match_passes(marks: AttributedMarks, passes: PassSchedule) -> np.ndarray:
+def match_passes(marks: CutterMarks, passes: PassSchedule) -> np.ndarray:
     """Index into ``passes`` of the pass that cut each mark (-1: none).
 
     The pass of the mark's knife nearest to the mark's centre (passes of one knife are a whole
@@ -241,7 +227,7 @@ def _lstsq(rows, rhs, sd):
     return sol, b - a @ sol
 
 
-def estimate_dynamic_runout(marks: AttributedMarks, passes: PassSchedule, knife_count: int,
+def estimate_dynamic_runout(marks: CutterMarks, passes: PassSchedule, knife_count: int,
                             reference_knife: int, curvature_radius_mm: float,
                             config: LoopConfig | None = None) -> RunoutEstimate:
     """Run-out of each knife from one profile's marks (module docstring: cusp and bound equations).
