@@ -17,12 +17,12 @@ from planer_tools.progress import phase, say
 
 from spindle_control.controller import SpindleController
 from spindle_control.reference import RunoutReference
+from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV, TWO_PI
 from .scenarios import Harness, _split, preset_controller_config
 
 __all__ = ["Cutterhead", "TABLE_8_7_CUTTERHEAD", "TABLE_8_6_CUTTERHEAD", "CuttingMachine", "CutRecord",
            "imbalance_at_knife", "FEED_MM_PER_COUNT", "SETTLE_S", "SETTLE_REVS"]
 
-TWO_PI = 2.0 * math.pi
 FEED_MM_PER_COUNT = 0.01          # plant_sim.feed_table: the feed-table encoder
 SETTLE_S, SETTLE_REVS = 1.5, 50   # as scenarios: the learning's time constant is 10 revolutions
 
@@ -47,7 +47,7 @@ class Cutterhead:
 
     @property
     def bottom_angles_rad(self) -> np.ndarray:
-        return TWO_PI * np.asarray(self.knife_counts, np.float64) / 2000.0
+        return TWO_PI * np.asarray(self.knife_counts, np.float64) / ENCODER_COUNTS_PER_REV
 
 
 def _thesis_cutterhead(name: str, key: str) -> Cutterhead:
@@ -172,7 +172,7 @@ class CuttingMachine:
                 bar.set(ran)
             if log is not None and r.index_seen:
                 log.append((r.feed_position_count * FEED_MM_PER_COUNT,
-                            r.revolution * TWO_PI + (r.encoder_count + 0.5) * TWO_PI / 2000.0))
+                            r.revolution * TWO_PI + (r.encoder_count + 0.5) * TWO_PI / ENCODER_COUNTS_PER_REV))
             return profile is not None
         self.harness.loop.run(periods, ctl, on_step, on_period)
         if bar is not None:

@@ -42,6 +42,7 @@ from planer_tools import thesis_reference
 from planer_tools.progress import phase
 
 from spindle_control.reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
+from planer_tools.machine_facts import TWO_PI
 
 from . import machine_config
 from .cut_machine import (FEED_MM_PER_COUNT, SETTLE_REVS, SETTLE_S, TABLE_8_6_CUTTERHEAD, TABLE_8_7_CUTTERHEAD,
@@ -56,7 +57,6 @@ __all__ = ["Cutterhead", "TABLE_8_7_CUTTERHEAD", "TABLE_8_6_CUTTERHEAD", "Cuttin
            "ground_truth_quality", "camera_measurement", "camera_quality", "sample_window", "imbalance_at_knife",
            "TABLE_8_8", "SECTION_8_4", "TWO_KNIFE_RUNS", "SETTLE_S", "SETTLE_REVS"]
 
-TWO_PI = 2.0 * math.pi
 CUTTING_SCENARIOS = ("cutting", "cutting-imbalance", "two-knife", "secondary-loop")
 SAMPLE_REVS = 3                   # section 8.4: "three cutterhead revolution"
 PITCH_MM = 2.0                    # section 8.4: 2 mm waviness pitch

@@ -39,6 +39,7 @@ from spindle_control.controller import ControllerConfig, SpindleController
 from spindle_control.disturbance import estimate_vibration
 from spindle_control.identification import IdentificationResult, StateSpaceModel, SweepConfig
 from spindle_control.reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
+from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV, TABLE_8_7_KNIFE_COUNTS, TWO_PI
 
 from .lockstep import LockStep
 
@@ -46,7 +47,6 @@ __all__ = ["Harness", "identify_on_machine", "run_tracking", "run_imbalance", "r
            "run_chapter7", "SCENARIOS", "preset_controller_config", "appendix_b_model",
            "TABLE_7_1_REFERENCE", "IMBALANCE_735"]
 
-TWO_PI = 2.0 * math.pi
 SCENARIOS = ("tracking", "imbalance", "tracking-imbalance", "chapter7")
 IMBALANCE_ANGLE_RAD = 1.354      # section 7.4: the only imbalance angle the thesis gives
 
@@ -91,7 +91,7 @@ class Harness:
     """Plant + controller in lock-step; records ground truth at the plant's rate."""
 
     def __init__(self, preset: str = "rig", rpm: float = 3000.0, seed: int = 0,
-                 controller: SpindleController | None = None, knife_counts=(60, 560, 1060, 1560),
+                 controller: SpindleController | None = None, knife_counts=TABLE_8_7_KNIFE_COUNTS,
                  knife_radii_mm=None, oversample: int | None = None, progress: bool = False,
                  plant_overrides: dict | None = None, plant_seed: int = 0, hold: str = "zoh"):
         SimulatedSpindle, SpindleConfig, _ = _plant()
@@ -212,7 +212,7 @@ def vibration_amplitudes(rec) -> dict:
             "raw_amplitude_um": float(0.5 * (y.max() - y.min()))}
 
 
-def pulse_errors(rec, reference: RunoutReference, counts_per_rev: int = 2000) -> dict:
+def pulse_errors(rec, reference: RunoutReference, counts_per_rev: int = ENCODER_COUNTS_PER_REV) -> dict:
     """Eq. 8.2 at each pulse midpoint C (see module docstring), from the ground-truth record.
 
     ``y_actual`` of knife i = cutterhead position when knife i is lowest minus the reference knife's
@@ -342,7 +342,7 @@ def run_imbalance(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model
         h.run(1)
         r = h._reading
         probe[k] = math.sin(math.pi / 4) * r.eddy_a_um + math.cos(math.pi / 4) * r.eddy_b_um
-        ang[k] = (r.encoder_count + 0.5) * TWO_PI / 2000 if r.index_seen else math.nan
+        ang[k] = (r.encoder_count + 0.5) * TWO_PI / ENCODER_COUNTS_PER_REV if r.index_seen else math.nan
     x_um, theta_a, _ = estimate_vibration(ang, probe)
     rec_unc = h.run(int(math.ceil(measure_revs * h.periods_per_rev())) + 2, record=True, label="uncontrolled")
     unc = vibration_amplitudes(rec_unc)
@@ -486,7 +486,7 @@ def _plateau_errors(rec, ref: RunoutReference, rpm: float) -> dict:
     width = ref.pulse_width_fraction * TWO_PI / len(ref.runout_um)
     res = []
     for i, (e, c) in enumerate(zip(ref.runout_um, ref.knife_position_counts)):
-        d = np.mod(ang - TWO_PI * c / 2000 + math.pi, TWO_PI) - math.pi
+        d = np.mod(ang - TWO_PI * c / ENCODER_COUNTS_PER_REV + math.pi, TWO_PI) - math.pi
         sel = (d > 0.1 * width) & (d < 0.5 * width)
         if e == 0 or not np.any(sel):
             continue

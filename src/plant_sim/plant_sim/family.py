@@ -31,6 +31,7 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from planer_tools.machine_facts import TWO_PI
 
 from .piezo import PiezoConfig
 from .spindle_dynamics import PlantConfigError, RigParameters
@@ -40,7 +41,6 @@ __all__ = ["FamilyPlant", "draw_family_plant", "hold_floor_reduction_pct", "FAMI
 
 FAMILY_TAG = 0x66616D696C79        # "family" in ASCII: keeps this stream apart from any other use of the seed
 DEAD_TIME_STEP_S = 1e-4            # the 0.1 ms integration step the dead time is rounded to
-TWO_PI = 2.0 * math.pi
 
 # (low, high) of each drawn value, in the order drawn (FamilyPlant's fields after plant_seed)
 FAMILY_RANGES = {

@@ -34,6 +34,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV, TABLE_8_7_KNIFE_COUNTS, TWO_PI
 
 from .family import FamilyPlant, draw_family_plant
 from .feed_table import FeedTable, FeedTableConfig
@@ -50,7 +51,6 @@ PRESETS = ("rig", "appendix-b", "family")
 PHYSICAL_PRESETS = ("rig", "family")   # RigDynamics, integrated exactly at >= 10 kHz
 HOLDS = ("zoh", "linear")              # the driver's set-point hold over the control period
 MIN_RPM, MAX_RPM = 600.0, 6000.0  # Table 6.2 starts at 600 rpm; 6000 rpm maximum (section 6.5.3)
-TWO_PI = 2.0 * math.pi
 
 
 class SpindleConfigError(PlantConfigError):
@@ -91,7 +91,7 @@ class SpindleConfig:
     integration_step_s: float = 1e-4
     knife_count: int = 4
     knife_radii_mm: tuple = (60.0, 59.988, 59.998, 60.001)
-    knife_angles_counts: tuple = (60, 560, 1060, 1560)
+    knife_angles_counts: tuple = TABLE_8_7_KNIFE_COUNTS
     added_imbalance: tuple = ()
     residual: ResidualImbalance | None = field(default_factory=ResidualImbalance)
     cutting: CuttingForceConfig = field(default_factory=CuttingForceConfig)
@@ -145,7 +145,7 @@ class SpindleConfig:
                "finite radii > 0 mm")
         _check(len(self.knife_angles_counts) == kc, "knife_angles_counts", self.knife_angles_counts,
                f"{kc} angles (one per knife, knife_count = {kc})")
-        cpr = self.sensors.encoder_counts_per_rev if isinstance(self.sensors, SensorConfig) else 2000
+        cpr = self.sensors.encoder_counts_per_rev if isinstance(self.sensors, SensorConfig) else ENCODER_COUNTS_PER_REV
         _check(all(_num(a) and 0 <= a < cpr for a in self.knife_angles_counts), "knife_angles_counts",
                self.knife_angles_counts, f"encoder counts in 0..{cpr - 1} (Tables 8.6/8.7)")
         _check(all(isinstance(m, ImbalanceMass) for m in self.added_imbalance), "added_imbalance",

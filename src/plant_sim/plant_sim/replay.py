@@ -10,9 +10,10 @@ from __future__ import annotations
 import csv
 import math
 from dataclasses import dataclass
+from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV
 
 REQUIRED = ("time_s", "encoder_count", "index_seen", "eddy_a_um", "eddy_b_um", "spindle_speed_rpm")
-COUNTS_PER_REV = 2000
+COUNTS_PER_REV = ENCODER_COUNTS_PER_REV
 MAX_RPM = 6000.0          # the rig's range (sections 6.2, 6.5.3)
 MAX_PROBE_UM = 1000.0     # eddy-current probes read micrometres about their stand-off, far below a millimetre
 _FLAGS = {"0": False, "1": True, "false": False, "true": True, "False": False, "True": True}

@@ -37,6 +37,7 @@ from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.node_main import run_node
 from planer_tools.msg_types import typestore
 from planer_tools.ros_params import declare
+from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV, TWO_PI
 
 from .bag_replay import ALL, is_bag, read_bag
 from .replay import read_log
@@ -180,7 +181,7 @@ class ReplayNode(Node):
             sample_index=self.loops * len(self.samples) + self.next, period_s=period, encoder_count=s.encoder_count,
             revolution=s.revolution + (self.loops * self._span_revs if s.index_seen else 0),
             index_seen=s.index_seen,
-            angle_rad=2 * math.pi * s.encoder_count / 2000 if s.index_seen else math.nan,
+            angle_rad=TWO_PI * s.encoder_count / ENCODER_COUNTS_PER_REV if s.index_seen else math.nan,
             eddy_a_um=s.eddy_a_um, eddy_b_um=s.eddy_b_um, spindle_speed_rpm=s.spindle_speed_rpm))
         self.published += 1
 

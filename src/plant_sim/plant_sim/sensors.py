@@ -28,13 +28,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from planer_tools.frames import actuator_to_sensor_um, sensor_to_actuator_um  # noqa: F401
+from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV, TWO_PI
 
 from .spindle_dynamics import _require
 
 __all__ = ["SensorConfig", "EddyCurrentSensors", "SpindleEncoder", "actuator_to_sensor_um",
            "sensor_to_actuator_um"]
 
-TWO_PI = 2.0 * math.pi
 
 
 # eq. 6.1 lives with the topic contract (planer_tools.frames); re-exported here for the plant.
@@ -51,7 +51,7 @@ class SensorConfig:
     noise_std_um: float = 0.05                 # assumption
     drift_bound_um: float = 2.0                # section 8.4
     drift_um_per_sqrt_s: float = 1.0 / math.sqrt(60.0)  # assumption: 1 um (1 sigma) per minute
-    encoder_counts_per_rev: int = 2000         # section 7.5.3
+    encoder_counts_per_rev: int = ENCODER_COUNTS_PER_REV   # section 7.5.3
 
     def __post_init__(self):
         w = "SensorConfig"

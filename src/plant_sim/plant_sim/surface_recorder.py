@@ -23,10 +23,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV, TWO_PI
 
 from . import ecat
 
-TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
@@ -67,7 +67,7 @@ class SurfaceRecorder:
     """Accumulates (t, angle, vertical, horizontal, feed position) and yields cut profiles."""
 
     def __init__(self, radii_mm, knife_positions_counts, rpm: float, feed_mm_s: float, *,
-                 counts_per_rev: int = 2000, revs_per_profile: int = 3, spacing_mm: float = 0.01,
+                 counts_per_rev: int = ENCODER_COUNTS_PER_REV, revs_per_profile: int = 3, spacing_mm: float = 0.01,
                  model: str = "ecat"):
         if revs_per_profile < 1:
             raise ValueError(f"revs_per_profile = {revs_per_profile}: expected >= 1")

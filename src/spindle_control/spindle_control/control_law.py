@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from planer_tools.machine_facts import TWO_PI
 
 from .controller_config import ControllerConfig
 from .design import SpeedDesign, measured_lag_s
@@ -40,7 +41,6 @@ from .reference import ReferenceProfile
 
 __all__ = ["ControlLaw"]
 
-TWO_PI = 2.0 * math.pi
 # A period whose applied voltage departs from the law's by more than this was not this law's (held or
 # 0 V by the driver, a refused command): its predictions stay within 0.44 V of the fresh answer 200
 # samples ahead (docs/controller/horizon.md).  The learning then waits a revolution after the last such

@@ -40,6 +40,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
+from planer_tools.machine_facts import TWO_PI
 
 from .control_law import ControlLaw
 from .controller_config import (LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, LiveChange,
@@ -59,7 +60,6 @@ from .sweep_recorder import NO_SWEEP, SweepRecorder
 __all__ = ["SpindleController", "ControllerConfig", "ControllerConfigError", "ControllerStatus", "Command",
            "LiveChange", "LIVE_PARAMETERS", "Mode", "ReferenceError", "Sample"]
 
-TWO_PI = 2.0 * math.pi
 _ZERO = (0.0, 0.0, False)          # (V_B, V_D, saturated)
 
 

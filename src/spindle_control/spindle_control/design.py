@@ -12,9 +12,8 @@ One function (or class) per design step, like python-control's ``statefbk``:
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
+from planer_tools.machine_facts import TWO_PI
 
 from .controller_config import ControllerConfig
 from .disturbance import harmonic_count
@@ -24,7 +23,6 @@ from .plant_model import StateSpaceModel
 
 __all__ = ["SpeedDesign", "learning_spectral_radius", "measured_lag_s"]
 
-TWO_PI = 2.0 * math.pi
 
 
 class SpeedDesign:

@@ -34,11 +34,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from planer_tools.machine_facts import TWO_PI
 
 __all__ = ["estimate_vibration", "ImbalanceFeedforward", "SynchronousEstimator", "HarmonicLearning",
            "harmonic_count"]
 
-TWO_PI = 2.0 * math.pi
 
 
 def harmonic_count(rpm: float, sample_period_s: float, max_harmonics: int, nyquist_fraction: float) -> int:

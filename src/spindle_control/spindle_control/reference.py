@@ -36,13 +36,13 @@ import numpy as np
 
 from planer_tools import thesis_reference
 from planer_tools.frames import sensor_to_actuator_um  # noqa: F401  (eq. 6.1, re-exported)
+from planer_tools.machine_facts import TWO_PI
 
 __all__ = ["ReferenceError", "RunoutReference", "ReferenceProfile", "sensor_to_actuator_um",
            "CUTTERHEAD_RATIO", "table_8_1_reference", "TABLE_8_1", "constrained_band_limited_target",
            "BandLimitedTarget", "ReachPlacement", "place_within_reach", "MAX_CLIPPED_FRACTION"]
 
 CUTTERHEAD_RATIO = 1.26        # Table 6.1: DTI at the cutterhead / probe at the front bearing
-TWO_PI = 2.0 * math.pi
 SHAPES = ("rectangular", "trapezoidal")
 
 # Table 8.1: rpm -> (knife-passing period s, rise s, fall s, mean pulse width s), its pulse amplitudes;

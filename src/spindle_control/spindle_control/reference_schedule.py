@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from planer_tools.machine_facts import TWO_PI
 
 from .controller_config import ControllerConfig
 from .design import SpeedDesign
@@ -40,7 +41,6 @@ from .reference import BandLimitedTarget, ReachPlacement, ReferenceError, Refere
 
 __all__ = ["ReferenceSchedule", "KnifePointTrim"]
 
-TWO_PI = 2.0 * math.pi
 TRIM_BATCH_REVS = 10        # revolutions per knife-point trim step
 TRIM_SIGNIFICANCE = 3.0     # batch mean / its standard error needed for a step
 TRIM_AGREEMENT = 0.25       # steady: two batch means may differ by this fraction of their size (and noise)

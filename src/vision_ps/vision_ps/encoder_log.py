@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import math
 import numpy as np
+from planer_tools.machine_facts import TWO_PI
 
-TWO_PI = 2.0 * math.pi
 
 
 class _Ring:

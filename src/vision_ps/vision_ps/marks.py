@@ -24,6 +24,7 @@ from scipy.signal import find_peaks
 
 from planer_tools.cuttermark_table import CutterMarks
 from planer_tools.surface_stats import rmax, width_sd_mm  # eq. 8.2, R_max (shared with the plant)
+from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV, TWO_PI
 
 __all__ = ["CutterMarks", "extract_marks", "curvature_radius_mm", "height_scale",
            "width_sd_mm", "rmax", "attribute_marks", "find_cusps", "marks_as_dicts",
@@ -267,9 +268,9 @@ def height_scale(marks: CutterMarks, radius_mm, feed_mm_s=None, rpm=None,
     return med, float(np.median(np.abs(est - med)) / med)
 
 
-def knife_bottom_angles_from_counts(counts, counts_per_rev: int = 2000) -> np.ndarray:
+def knife_bottom_angles_from_counts(counts, counts_per_rev: int = ENCODER_COUNTS_PER_REV) -> np.ndarray:
     """Spindle angles [rad] at which each knife is lowest, from encoder counts (Tables 8.6-8.7)."""
-    return 2 * math.pi * (np.asarray(counts, np.float64) % counts_per_rev) / counts_per_rev
+    return TWO_PI * (np.asarray(counts, np.float64) % counts_per_rev) / counts_per_rev
 
 
 def attribute_marks(mark_x_mm, table_mm, spindle_angle_rad, knife_bottom_angles_rad,
@@ -316,11 +317,10 @@ def attribute_marks(mark_x_mm, table_mm, spindle_angle_rad, knife_bottom_angles_
     ok = inside & (np.abs(best_err) <= tolerance_rad)
     # Revolution: a turn starts with knife 0 and holds the others in angular order behind it;
     # counted from knife 0's first lowest point in the log.
-    two_pi = 2 * math.pi
-    behind = np.mod(bottoms - bottoms[0], two_pi)
-    first0 = bottoms[0] + two_pi * math.ceil((ang[0] - bottoms[0]) / two_pi - 1e-12)
+    behind = np.mod(bottoms - bottoms[0], TWO_PI)
+    first0 = bottoms[0] + TWO_PI * math.ceil((ang[0] - bottoms[0]) / TWO_PI - 1e-12)
     start = theta - best_err - behind[best]  # knife 0's lowest point opening that turn
-    rev = np.round((start - first0) / two_pi).astype(int)
+    rev = np.round((start - first0) / TWO_PI).astype(int)
     ok_rev = ok & (rev >= 0)
     return np.where(ok, best, -1), np.where(ok_rev, rev, -1), np.where(ok, best_err, np.nan)
 

@@ -33,6 +33,7 @@ import math
 import numpy as np
 
 from planer_tools.surface_stats import MIN_MARK_DEPTH_UM, has_own_trough
+from planer_tools.machine_facts import TWO_PI
 
 from . import flat_field
 from . import marks as marks_mod
@@ -51,7 +52,6 @@ __all__ = ["Frame", "PipelineConfig", "Machining", "StitchedProfile", "PairMeasu
 # validate_frame's reasons, plus what only the pipeline can see.
 SKIP_REASONS = tuple(r for r in REASONS if r != "ok") + ("corrupt_data", "no_encoder_scale",
                                                          "reconstruction_failed", "flat_mismatch")
-TWO_PI = 2.0 * math.pi
 class PairPipeline:
     """Frames and encoder samples in (``add_frame``, ``on_feed``, ``on_spindle``), ``StitchedProfile`` out.
 

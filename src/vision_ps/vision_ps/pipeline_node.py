@@ -35,6 +35,7 @@ from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.graph import first_source_subscription
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
+from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS
 
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG, ps_azimuths_problem
 from . import photometric as ph
@@ -116,7 +117,7 @@ class DpsPipelineNode(Node):
             "rpm": d("rpm", 0.0, "spindle speed while cutting [rpm] (0 = ground truth, else SpindleSample), "
                      "at most 6000", float_range=(0.0, 6000.0)),
             "feed_mm_s": d("feed_mm_s", 0.0, "cutting feed [mm/s] (0 = ground truth, else FeedSample)"),
-            "knife_positions_counts": d("knife_positions_counts", [60, 560, 1060, 1560],
+            "knife_positions_counts": d("knife_positions_counts", list(TABLE_8_7_KNIFE_COUNTS),
                                         "spindle encoder count at which each knife is lowest (0..1999)"),
             "cutterhead_offset_mm": d("cutterhead_offset_mm", 100.0,
                                       "table travel from the cut (cutterhead axis) to the camera axis [mm], 0..5000",

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from planer_tools.cuttermark_table import CutterMarks
+from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS
 
 from . import near_light
 from . import photometric as ph
@@ -52,7 +53,7 @@ class PipelineConfig:
     radius_from_ground_truth: bool = False
     rpm: float = 0.0
     feed_mm_s: float = 0.0
-    knife_positions_counts: tuple = (60, 560, 1060, 1560)
+    knife_positions_counts: tuple = TABLE_8_7_KNIFE_COUNTS
     cutterhead_offset_mm: float = 100.0
     profile_every_pairs: int = 4
     stitch_taper_mm: float = 2.0

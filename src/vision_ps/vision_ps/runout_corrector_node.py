@@ -34,6 +34,7 @@ from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.graph import first_source_subscription
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
+from planer_tools.machine_facts import CUTTERHEAD_RADIUS_MM, TABLE_8_7_KNIFE_COUNTS
 
 from .correction_cycle import CorrectionCycle, CycleConfig
 from .encoder_log import EncoderLog
@@ -55,7 +56,8 @@ class RunoutCorrectorNode(Node):
         # refused ("read-only") rather than accepted and ignored.
         d = lambda *a, **k: declare(self, *a, read_only=True, **k)  # noqa: E731
         defaults = LoopConfig()
-        counts = d("knife_positions_counts", [60, 560, 1060, 1560], "encoder count at which each knife is lowest")
+        counts = d("knife_positions_counts", list(TABLE_8_7_KNIFE_COUNTS),
+                   "encoder count at which each knife is lowest")
         loop = LoopConfig(gain=d("gain", defaults.gain, "integral gain g of r <- r + g d", float_range=(0.01, 1.5)),
                           step_limit_um=d("step_limit_um", defaults.step_limit_um, "largest change per update [um]",
                                           float_range=(0.01, 50.0)),
@@ -70,7 +72,8 @@ class RunoutCorrectorNode(Node):
             raise ValueError(problem)
         self.cycle = CorrectionCycle(CycleConfig(
             knife_count=len(counts), knife_bottom_angles_rad=tuple(knife_bottom_angles_from_counts(counts)),
-            radius_mm=d("knife_radius_mm", 60.0, "knife cutting radius [mm] (mark curvature, eq. 3.25)"),
+            radius_mm=d("knife_radius_mm", CUTTERHEAD_RADIUS_MM,
+                        "knife cutting radius [mm] (mark curvature, eq. 3.25)"),
             settle_revs=d("settle_revolutions", 50.0, "revolutions after a reference switch before marks count"),
             sample_revs=d("sample_revolutions", 6.0, "revolutions of marks per estimate"),
             max_abs_runout_um=max_runout if max_runout > 0 else None, loop=loop))

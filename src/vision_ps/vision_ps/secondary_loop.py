@@ -24,12 +24,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from planer_tools.cuttermark_table import CutterMarks
+from planer_tools.machine_facts import TWO_PI
 
 __all__ = ["LoopConfig", "PassSchedule", "CutterMarks", "RunoutEstimate", "ReferenceUpdate",
            "pass_schedule", "marks_from_measurement", "marks_from_surface", "match_passes",
            "estimate_dynamic_runout", "update_reference"]
 
-TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
