@@ -19,6 +19,7 @@ from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface
 from vision_ps import camera_sim as cs
 from vision_ps.camera_node import DpsCameraNode, frame_message, image_to_msg
 from vision_ps.pipeline_node import DpsPipelineNode, image_from_msg
+from vision_ps.scene_track import SceneTrack
 
 pytestmark = pytest.mark.graph
 
@@ -323,7 +324,7 @@ def test_scene_track_keeps_the_wood_when_the_scene_is_rebuilt():
     """Both frames of a pair must see the same albedo: chunks are fixed on the workpiece."""
     _, x, h = _ground_truth(revs=16)
     cam = cs.CameraConfig(height_px=32)
-    track = cs.SceneTrack(cam, seed=2, chunk_mm=40.0)
+    track = SceneTrack(cam, seed=2, chunk_mm=40.0)
     half = len(x) // 2
     track.add_profile(x[0], 0.005, h[:half + 1])
     track.add_profile(x[half], 0.005, h[half:] + 5.0)  # another block, its own height origin

@@ -30,6 +30,7 @@ import numpy as np
 
 from plant_sim.feed_table import ABSOLUTE_MAX_FEED_MM_S
 from vision_ps.correction_cycle import same_mark
+from planer_tools.machine_facts import TWO_PI
 
 from .cutting import (CAMERA_VIEW_OFFSET_MM, EXACT_NOTE, ORACLE, SAMPLE_REVS, SECONDARY_LOOP_GAUGE, SECTION_8_4,
                       SETTLE_REVS, SETTLE_S, TABLE_8_7_CUTTERHEAD, TABLE_8_8, _camera_setup, _feed_for_pitch,
@@ -37,13 +38,13 @@ from .cutting import (CAMERA_VIEW_OFFSET_MM, EXACT_NOTE, ORACLE, SAMPLE_REVS, SE
 from . import machine_config
 from .graph_runner import GraphError, NodeSpec, _Graph
 from .quality import mean_width_per_knife, surface_quality
+from .truth_log import load_truth
 
 __all__ = ["NodeSpec", "graph_nodes", "camera_file", "cutting_graph_nodes", "run_graph_cutting",
            "run_graph_cutting_imbalance", "run_graph_secondary_loop", "run_graph_vibration", "GraphError",
            "classifier_parameters", "diagnosis_fields", "stretch_diagnosis", "stretch_samples", "once_per_rev_um",
            "true_vibration"]
 
-TWO_PI = 2.0 * math.pi
 IMBALANCE_RADIUS_MM = 35.0        # where an added imbalance mass sits (as cutting.imbalance_at_knife)
 FRAME_TRAVEL_MM = 12.0           # table travel between frames: pairs overlap by 40 of the 52 mm view, and the
                                   # camera renders 11 frames per simulated second at 133 mm/s instead of 30
@@ -424,7 +425,7 @@ def once_per_rev_um(angle_rad, y_um) -> tuple:
 
 def true_vibration(rec: dict, first: int, last: int, reference_msg, rpm: float) -> dict:
     """The cutterhead's once-per-revolution vibration [um] over plant samples ``first``..``last`` from the plant's
-    ground truth (``realtime.load_truth``): its height minus the run-out reference it tracks there (the pulses are
+    ground truth (``truth_log.load_truth``): its height minus the run-out reference it tracks there (the pulses are
     wanted motion; none before identification)."""
     from spindle_control.reference import CUTTERHEAD_RATIO, ReferenceProfile
     from spindle_control.ros_conversions import reference_from_msg
@@ -448,7 +449,6 @@ def _tracked_reference(obs):
 
 def _write_truth(g: _Graph, path: str) -> dict:
     """Deactivate and clean up the plant (it writes its truth log), then read the log."""
-    from .realtime import load_truth
     for verb in ("deactivate", "cleanup"):
         g.transition("spindle_plant", verb)
     if not os.path.exists(path):

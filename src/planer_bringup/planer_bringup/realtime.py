@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import math
 import os
 import signal
@@ -42,9 +41,11 @@ import time
 
 import numpy as np
 
+from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS
 from spindle_control.controller_config import ControllerConfig
 
 from .graph_runner import GraphError, NodeSpec, _Graph, rt_prefix
+from .truth_log import load_truth
 
 DEFAULT_HORIZON = ControllerConfig.horizon_samples   # lqg_controller's horizon_samples default
 
@@ -96,18 +97,6 @@ def cpu_load(n: int, max_s: float = LOAD_MAX_S):
 
 
 # ----------------------------------------------------------------------------------- the truth log
-def load_truth(path: str) -> tuple[dict, dict]:
-    """(record arrays with ``sample_index``, the plant's deadline counters) from the plant's .npz."""
-    with np.load(path, allow_pickle=False) as z:
-        rec = {"sample_index": np.asarray(z["sample_index"], np.int64), "time_s": np.asarray(z["time_s"], float),
-               "angle_rad": np.asarray(z["true_angle_rad"], float),
-               "revolution": np.asarray(z["revolution"], np.int64),
-               "cutterhead_um": np.asarray(z["cutterhead_um"], float),
-               "voltage_v": np.asarray(z["voltage_v"], float)}
-        deadline = json.loads(str(z["deadline_json"][()]))
-    return rec, deadline
-
-
 def truth_window(rec: dict, first_index: int, periods: int, what: str) -> dict:
     """The rows of control periods ``first_index`` .. ``first_index + periods - 1`` (the evaluators' record)."""
     idx = rec["sample_index"]
@@ -177,7 +166,7 @@ def evaluate(scenario: str, truth_path: str, windows: dict, reference=None) -> d
 def _reference(scenario: str, rpm: float):
     from spindle_control.reference import RunoutReference, table_8_1_reference
     if scenario == "imbalance":          # run_imbalance: no reference (zero run-outs)
-        return RunoutReference((0.0, 0.0, 0.0, 0.0), (60, 560, 1060, 1560), 0, "trapezoidal", 0.5, 0.0, 0.0)
+        return RunoutReference((0.0, 0.0, 0.0, 0.0), TABLE_8_7_KNIFE_COUNTS, 0, "trapezoidal", 0.5, 0.0, 0.0)
     return table_8_1_reference(rpm)
 
 

@@ -8,6 +8,7 @@ from vision_ps import albedo as albedo_mod
 from vision_ps import camera_sim as cs
 from vision_ps import photometric as ph
 from vision_ps.integration import detrend
+from vision_ps.scene_track import SceneTrack
 
 pytestmark = pytest.mark.unit
 
@@ -162,7 +163,7 @@ def test_scene_track_joins_blocks_whose_grid_drifts_by_a_hair_and_resets_on_a_re
     # The plant's blocks: 2400 samples at 0.01 mm, each starting 0.01 mm after the last one ended,
     # minus 6e-5 mm of clock drift (as recorded from the running plant).  Flooring the end used to
     # drop a sample, so every second block looked like a gap.
-    track = cs.SceneTrack(cs.CameraConfig(height_px=32))
+    track = SceneTrack(cs.CameraConfig(height_px=32))
     start = 14.8494
     for _ in range(6):
         track.add_profile(start, 0.01, np.linspace(0.0, 1.0, 2400))

@@ -49,7 +49,7 @@ from .line_scan import line_scan as _line_scan
 from .near_light import LightGeometry
 
 __all__ = ["CameraConfig", "LightConfig", "MotionConfig", "Scene", "SimFrame", "CameraSim", "LineScan",
-           "make_scene", "trigger_step_counts", "CameraSimError"]  # SceneTrack: scene_track (also as cs.SceneTrack)
+           "make_scene", "trigger_step_counts", "CameraSimError"]  # SceneTrack (built on this module): scene_track
 
 @dataclass(frozen=True)
 class LightConfig:
@@ -417,9 +417,3 @@ def _box_kernel(width_samples: float) -> np.ndarray:
     weights = np.clip(hi - lo, 0.0, None)
     return weights / weights.sum()
 
-
-def __getattr__(name):
-    if name == "SceneTrack":       # in its own module (it builds on this one)
-        from .scene_track import SceneTrack
-        return SceneTrack
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

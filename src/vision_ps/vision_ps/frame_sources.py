@@ -38,6 +38,7 @@ import numpy as np
 
 from . import camera_setup as setup_mod
 from . import camera_sim as cs
+from .scene_track import SceneTrack
 
 __all__ = ["SOURCES", "CSV_COLUMNS", "GUPPY_TIMING_US", "FrameSource", "SimFrameSource", "DeviceFrameSource",
            "FolderFrameSource", "make_frame_source", "sim_camera_seed"]
@@ -140,7 +141,7 @@ class SimFrameSource(FrameSource):
         self.fps = fps
         self.trigger_step = trigger_step_counts
         try:
-            self.track = cs.SceneTrack(self.camera, lights=self.lights, species=species, exposure_s=self.exposure_s,
+            self.track = SceneTrack(self.camera, lights=self.lights, species=species, exposure_s=self.exposure_s,
                                        gain_db=gain_db, seed=self.seed)
         except cs.CameraSimError as exc:
             raise ValueError(f"camera simulation: {exc}") from None
