@@ -19,6 +19,7 @@ from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface
 from vision_ps import camera_sim as cs
 from vision_ps.camera_node import DpsCameraNode, frame_message, image_to_msg
 from vision_ps.pipeline_node import DpsPipelineNode, image_from_msg
+from vision_ps.scene_track import SceneTrack
 
 pytestmark = pytest.mark.graph
 
@@ -134,7 +135,7 @@ def test_camera_and_pipeline_measure_the_ground_truth_marks(ros_context, spin_no
 
     measured = [p for p in machine.profiles if not p.normalised]
     qualities = [q for q in machine.qualities if not q.heights_normalised]
-    true = surf.mark_table
+    true = surf.marks
     for prof, q in zip(measured, qualities):
         assert prof.source == SurfaceProfile.SOURCE_MEASURED and prof.header.frame_id == "workpiece"
         assert prof.sample_spacing_mm == pytest.approx(52.0 / 1292)
@@ -149,8 +150,8 @@ def test_camera_and_pipeline_measure_the_ground_truth_marks(ros_context, spin_no
         height_err = np.asarray(q.mark_height_um) / true.height_um[idx] - 1.0
         assert np.max(np.abs(width_err)) < 0.05, width_err
         assert np.max(np.abs(height_err)) < 0.10, height_err
-        assert list(q.mark_knife) == list(true.knife[idx] - 1)  # plant's knives are 1-based
-        assert list(q.mark_revolution) == list(true.rev[idx] - 1)  # ECAT's rev 0 is the lead-in
+        assert list(q.mark_knife) == list(true.knife[idx])
+        assert list(q.mark_revolution) == list(true.revolution[idx])
         assert list(q.visible_knives) == [0, 1, 2, 3]
         assert q.desired_pitch_mm == pytest.approx(FEED / (4 * RPM / 60))
         assert 0 <= q.width_sd_mm < 0.05 and math.isfinite(q.width_sd_mm)
@@ -323,7 +324,7 @@ def test_scene_track_keeps_the_wood_when_the_scene_is_rebuilt():
     """Both frames of a pair must see the same albedo: chunks are fixed on the workpiece."""
     _, x, h = _ground_truth(revs=16)
     cam = cs.CameraConfig(height_px=32)
-    track = cs.SceneTrack(cam, seed=2, chunk_mm=40.0)
+    track = SceneTrack(cam, seed=2, chunk_mm=40.0)
     half = len(x) // 2
     track.add_profile(x[0], 0.005, h[:half + 1])
     track.add_profile(x[half], 0.005, h[half:] + 5.0)  # another block, its own height origin

@@ -42,6 +42,7 @@ from planer_tools import thesis_reference
 from planer_tools.progress import phase
 
 from spindle_control.reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
+from planer_tools.machine_facts import TWO_PI
 
 from . import machine_config
 from .cut_machine import (FEED_MM_PER_COUNT, SETTLE_REVS, SETTLE_S, TABLE_8_6_CUTTERHEAD, TABLE_8_7_CUTTERHEAD,
@@ -56,7 +57,6 @@ __all__ = ["Cutterhead", "TABLE_8_7_CUTTERHEAD", "TABLE_8_6_CUTTERHEAD", "Cuttin
            "ground_truth_quality", "camera_measurement", "camera_quality", "sample_window", "imbalance_at_knife",
            "TABLE_8_8", "SECTION_8_4", "TWO_KNIFE_RUNS", "SETTLE_S", "SETTLE_REVS"]
 
-TWO_PI = 2.0 * math.pi
 CUTTING_SCENARIOS = ("cutting", "cutting-imbalance", "two-knife", "secondary-loop")
 SAMPLE_REVS = 3                   # section 8.4: "three cutterhead revolution"
 PITCH_MM = 2.0                    # section 8.4: 2 mm waviness pitch
@@ -142,7 +142,7 @@ def camera_measurement(record: CutRecord, window, seed: int = 0, species: str = 
 
     One pair, through the camera pipeline's own core (``vision_ps.pair_pipeline.PairPipeline.measure_pair``).
     Returns the reconstructed profile in the workpiece frame, the attributed marks
-    (``secondary_loop.AttributedMarks``) and the pass schedule; everything measured, nothing
+    (``CutterMarks``, workpiece frame) and the pass schedule; everything measured, nothing
     taken from the ground truth except the scene the camera looks at.
     """
     from vision_ps import camera_sim as cs

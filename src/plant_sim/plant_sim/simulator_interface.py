@@ -29,6 +29,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS, TWO_PI
+
 from .feed_table import FeedTableConfig
 from .hardware_interface import FeedReading, HardwareInterface, SensorReading
 from .imbalance import ImbalanceMass
@@ -38,7 +40,6 @@ from .surface_recorder import SurfaceRecorder
 
 __all__ = ["SimulatorInterface"]
 
-TWO_PI = 2.0 * math.pi
 
 
 class SimulatorParameterError(ValueError):
@@ -115,7 +116,8 @@ class SimulatorInterface(HardwareInterface):
                    "rig and family); the controller learns it from its sweep"),
         "rpm": _f(3000.0, "spindle speed [rpm], 600..6000"),
         "knife_radii_mm": _f([60.0, 59.988, 59.998, 60.001], "cutting radius per knife [mm]"),
-        "knife_positions_counts": _f([60, 560, 1060, 1560], "encoder count at which each knife is lowest (0..1999)"),
+        "knife_positions_counts": _f(list(TABLE_8_7_KNIFE_COUNTS),
+                                     "encoder count at which each knife is lowest (0..1999)"),
         "imbalance_mass_g": _f(0.0, "added imbalance mass [g] (0 = none), at most 500", float_range=(0.0, 500.0)),
         "imbalance_radius_mm": _f(35.0, "radius of the added mass [mm], > 0"),
         "imbalance_angle_rad": _f(0.0, "spindle angle of the added mass [rad]"),

@@ -35,6 +35,7 @@ from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.graph import first_source_subscription
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare, knife_positions_problem
+from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS
 
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG, ps_azimuths_problem
 from . import photometric as ph
@@ -116,7 +117,7 @@ class DpsPipelineNode(Node):
             "rpm": d("rpm", 0.0, "spindle speed while cutting [rpm] (0 = ground truth, else SpindleSample), "
                      "at most 6000", float_range=(0.0, 6000.0)),
             "feed_mm_s": d("feed_mm_s", 0.0, "cutting feed [mm/s] (0 = ground truth, else FeedSample)"),
-            "knife_positions_counts": d("knife_positions_counts", [60, 560, 1060, 1560],
+            "knife_positions_counts": d("knife_positions_counts", list(TABLE_8_7_KNIFE_COUNTS),
                                         "spindle encoder count at which each knife is lowest (0..1999)"),
             "cutterhead_offset_mm": d("cutterhead_offset_mm", 100.0,
                                       "table travel from the cut (cutterhead axis) to the camera axis [mm], 0..5000",
@@ -212,7 +213,7 @@ class DpsPipelineNode(Node):
 
     # --- profiles ---
     def _publish(self, sp):
-        m, knife, rev, own = sp.measurement, sp.knife, sp.revolution, sp.own
+        m, own = sp.measurement, sp.own
         x, pitch = sp.x_mm, sp.pitch_mm
         um = m.height_units == "um"
         params = MachiningParameters(knife_count=sp.knife_count, knife_radii_mm=list(sp.radii_mm or []),
@@ -225,13 +226,13 @@ class DpsPipelineNode(Node):
         mk = m.marks
         quality = SurfaceQuality(header=profile.header, source=SurfaceProfile.SOURCE_MEASURED,
                                  mark_x_mm=mk.x_mm.tolist(), mark_width_mm=mk.width_mm.tolist(),
-                                 mark_height_um=mk.height.tolist(), heights_normalised=not um,
-                                 mark_knife=[int(k) for k in knife], mark_revolution=[int(r) for r in rev],
+                                 mark_height_um=mk.height_um.tolist(), heights_normalised=not um,
+                                 mark_knife=mk.knife.tolist(), mark_revolution=mk.revolution.tolist(),
                                  desired_pitch_mm=float(pitch) if pitch else math.nan,
                                  width_sd_mm=float(m.width_sd_mm), rmax_um=float(m.rmax) if um else math.nan,
                                  visible_knives=sp.visible_knives, mark_left_mm=mk.left_mm.tolist(),
                                  mark_right_mm=mk.right_mm.tolist(),
-                                 mark_bottom_um=np.where(own, np.asarray(mk.bottom_height, np.float64),
+                                 mark_bottom_um=np.where(own, mk.bottom_um,
                                                          np.nan).tolist())
         self.profile_pub.publish(profile)
         self.profiles_published += 1

@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from planer_tools.cuttermark_table import CutterMarks
+from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS
 
 from . import near_light
 from . import photometric as ph
@@ -51,7 +53,7 @@ class PipelineConfig:
     radius_from_ground_truth: bool = False
     rpm: float = 0.0
     feed_mm_s: float = 0.0
-    knife_positions_counts: tuple = (60, 560, 1060, 1560)
+    knife_positions_counts: tuple = TABLE_8_7_KNIFE_COUNTS
     cutterhead_offset_mm: float = 100.0
     profile_every_pairs: int = 4
     stitch_taper_mm: float = 2.0
@@ -84,9 +86,7 @@ class StitchedProfile:
 
     x_mm: np.ndarray
     spacing_mm: float
-    measurement: ph.ProfileMeasurement
-    knife: np.ndarray               # 0-based per mark, -1 unknown
-    revolution: np.ndarray
+    measurement: ph.ProfileMeasurement  # its marks with knife and revolution attributed
     own: np.ndarray                 # per mark: a trough of its own (surface_stats.has_own_trough)
     visible_knives: list            # 0-based
     knife_count: int
@@ -106,9 +106,7 @@ class PairMeasurement:
     result: ph.PairResult
     table_mm: float                 # encoder's table position at image 1's mid-exposure
     x_mm: np.ndarray                # workpiece x of result.x_mm
-    marks: object                   # secondary_loop.AttributedMarks (workpiece frame)
-    knife: np.ndarray
-    revolution: np.ndarray
+    marks: CutterMarks              # workpiece frame, knives attributed (secondary_loop.marks_from_measurement)
 
     @property
     def saturated_fraction(self) -> float:
