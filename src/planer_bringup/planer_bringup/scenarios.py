@@ -39,7 +39,7 @@ from spindle_control.controller import ControllerConfig, SpindleController
 from spindle_control.disturbance import estimate_vibration
 from spindle_control.identification import IdentificationResult, StateSpaceModel, SweepConfig
 from spindle_control.reference import CUTTERHEAD_RATIO, RunoutReference, table_8_1_reference
-from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV, TABLE_8_7_KNIFE_COUNTS, TWO_PI
+from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV, SENSOR_ANGLE_RAD, TABLE_8_7_KNIFE_COUNTS, TWO_PI
 
 from .lockstep import LockStep
 
@@ -341,7 +341,7 @@ def run_imbalance(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model
     for k in range(n):
         h.run(1)
         r = h._reading
-        probe[k] = math.sin(math.pi / 4) * r.eddy_a_um + math.cos(math.pi / 4) * r.eddy_b_um
+        probe[k] = math.sin(SENSOR_ANGLE_RAD) * r.eddy_a_um + math.cos(SENSOR_ANGLE_RAD) * r.eddy_b_um   # eq. 6.1
         ang[k] = (r.encoder_count + 0.5) * TWO_PI / ENCODER_COUNTS_PER_REV if r.index_seen else math.nan
     x_um, theta_a, _ = estimate_vibration(ang, probe)
     rec_unc = h.run(int(math.ceil(measure_revs * h.periods_per_rev())) + 2, record=True, label="uncontrolled")

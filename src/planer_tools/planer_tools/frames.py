@@ -15,6 +15,8 @@ Pure Python, no ROS.
 """
 import math
 
+from .machine_facts import SENSOR_ANGLE_RAD  # probes from the actuator axes (eq. 6.1)
+
 CUTTERHEAD = "cutterhead"
 ACTUATOR = "actuator"
 SENSOR = "sensor"
@@ -22,7 +24,6 @@ WORKPIECE = "workpiece"
 CAMERA_OPTICAL = "camera_optical"
 ENCODER = "encoder"            # rotating with the spindle, from the index pulse: no static transform
 FIXED_FRAMES = (CUTTERHEAD, ACTUATOR, SENSOR, WORKPIECE, CAMERA_OPTICAL)
-SENSOR_ANGLE_RAD = math.pi / 4  # probes from the actuator axes
 
 
 def sensor_to_actuator_um(x_s_um: float, y_s_um: float, angle_rad: float = SENSOR_ANGLE_RAD):

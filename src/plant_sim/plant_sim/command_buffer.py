@@ -34,6 +34,8 @@ import math
 
 import numpy as np
 
+from planer_tools.machine_facts import ACTUATOR_LIMIT_V
+
 __all__ = ["CommandBuffer", "FRESH", "PREDICTED", "HELD", "ZERO", "SOURCES", "ENVELOPE_COUNTERS",
            "MAX_HORIZON_PERIODS", "MAX_SPEED_DEVIATION_PCT", "PROBE_LIMIT_UM"]
 
@@ -86,7 +88,8 @@ class CommandBuffer:
         Predictions end when a probe reading's magnitude passes this (> 0 um); None = off.
     """
 
-    def __init__(self, voltage_limit_v: float = 150.0, slew_v_per_period: float = 100.0, hold_periods: int = 5,
+    def __init__(self, voltage_limit_v: float = ACTUATOR_LIMIT_V, slew_v_per_period: float = 100.0,
+                 hold_periods: int = 5,
                  max_horizon_periods: int | None = MAX_HORIZON_PERIODS,
                  max_speed_deviation_pct: float | None = MAX_SPEED_DEVIATION_PCT,
                  probe_limit_um: float | None = PROBE_LIMIT_UM):

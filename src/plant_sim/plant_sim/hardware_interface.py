@@ -26,6 +26,8 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar, Sequence
 
+from planer_tools.machine_facts import ACTUATOR_LIMIT_V
+
 __all__ = ["FeedReading", "HardwareInterface", "InterfaceError", "SensorReading", "build_interface", "check_interface",
            "load_interface"]
 
@@ -87,7 +89,7 @@ class HardwareInterface:
     simulated: ClassVar[bool] = False
     parameters: ClassVar[dict[str, tuple]] = {}
     period_s: float = 1e-3
-    voltage_limit_v: float = 150.0
+    voltage_limit_v: float = ACTUATOR_LIMIT_V
 
     @classmethod
     def from_parameters(cls, values: dict, *, period_s: float, realtime: bool) -> "HardwareInterface":

@@ -34,7 +34,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV, TABLE_8_7_KNIFE_COUNTS, TWO_PI
+from planer_tools.machine_facts import CUTTERHEAD_RATIO, ENCODER_COUNTS_PER_REV, TABLE_8_7_KNIFE_COUNTS, TWO_PI
 
 from .family import FamilyPlant, draw_family_plant
 from .feed_table import FeedTable, FeedTableConfig
@@ -100,7 +100,7 @@ class SpindleConfig:
     piezo: PiezoConfig | None = None
     sensors: SensorConfig = field(default_factory=SensorConfig)
     feed: FeedTableConfig = field(default_factory=FeedTableConfig)
-    cutterhead_ratio: float = 1.26       # Table 6.1 mean DTI / sensor ratio
+    cutterhead_ratio: float = CUTTERHEAD_RATIO   # Table 6.1 mean DTI / sensor ratio
     innovation_std_um: float = 0.0       # appendix-b: e of eq. 6.4 (not given in the thesis)
     plant_seed: int = 0                  # family: which machine (family.draw_family_plant)
     hold: str = "zoh"                    # the driver's set-point hold (HOLDS, module docstring)

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planer_tools.machine_facts import ACTUATOR_LIMIT_V
+
 from .spindle_dynamics import _require
 
 __all__ = ["PiezoConfig", "PrandtlIshlinskii", "PiezoActuators", "TABLE_6_1_VOLTAGES_V"]
@@ -39,7 +41,7 @@ TABLE_6_1_VOLTAGES_V = (40.0, 75.0, 76.0, 107.0, 124.0, 80.0, 83.0, 116.0, 117.0
 
 @dataclass(frozen=True)
 class PiezoConfig:
-    voltage_limit_v: float = 150.0        # section 6.3: 0-150 V per actuator; +-150 V signed here
+    voltage_limit_v: float = ACTUATOR_LIMIT_V   # section 6.3: 0-150 V per actuator; +-150 V signed here
     hysteresis_pct: float = 11.0          # section 6.3: 10-12 %
     hysteresis_operators: int = 8
     input_delay_s: float = 1e-3           # section 6.3: ~2 ms total lag minus ~1 ms response

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planer_tools.frames import actuator_to_sensor_um, sensor_to_actuator_um  # noqa: F401
-from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV, TWO_PI
+from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV, SENSOR_ANGLE_RAD, TWO_PI
 
 from .spindle_dynamics import _require
 
@@ -46,7 +46,7 @@ def _num(x) -> bool:
 
 @dataclass(frozen=True)
 class SensorConfig:
-    angle_rad: float = math.pi / 4             # section 6.1: probes 45 deg from the actuators
+    angle_rad: float = SENSOR_ANGLE_RAD        # section 6.1: probes 45 deg from the actuators
     resolution_um: float = 0.1                 # section 6.1
     noise_std_um: float = 0.05                 # assumption
     drift_bound_um: float = 2.0                # section 8.4
