@@ -18,7 +18,7 @@ them. After the loop has closed, the soak's observer stops taking the 1 kHz samp
 nodes' own counters, and a third 1 kHz process is not the machine's.
 
 Last, ``--graph-minutes`` (default 10) of the whole machine graph, one process per node as the launch file
-starts them (``machine_graph.cutting_graph_nodes`` with the corrector: plant, controller identified through
+starts them (``graph_specs.cutting_graph_nodes`` with the corrector: plant, controller identified through
 Identify, reference, camera, pipeline, corrector, classifier): each node's resident memory per window, its
 peak, and its growth after the first minute (the bar: at most 5 %; no node above 500 MB).
 
@@ -35,7 +35,7 @@ from bench_controller_node import identified_knowledge_base
 from planer_bringup import realtime
 from planer_msgs.msg import SpindleSample
 from planer_bringup.graph_runner import GraphError, NodeSpec, _Graph, rt_prefix, usable_rt_priority
-from planer_bringup.machine_graph import cutting_graph_nodes
+from planer_bringup.graph_specs import cutting_graph_nodes
 from planer_tools.progress import phase
 from planer_tools.provenance import provenance
 from spindle_control.controller_config import ControllerConfig

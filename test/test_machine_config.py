@@ -10,7 +10,7 @@ import pytest
 
 from planer_bringup import machine_config as mc
 from planer_bringup.cut_machine import TABLE_8_6_CUTTERHEAD, TABLE_8_7_CUTTERHEAD
-from planer_bringup.machine_graph import cutting_graph_nodes
+from planer_bringup.graph_specs import cutting_graph_nodes
 
 pytestmark = pytest.mark.graph
 
@@ -116,7 +116,7 @@ def test_every_spec_of_the_graphs_keeps_its_settings_apart_from_the_files():
 
 
 def test_fast_feeds_take_the_fast_camera_file_and_keep_their_settings_apart():
-    from planer_bringup.machine_graph import FRAME_TRAVEL_MM, camera_file, graph_nodes
+    from planer_bringup.graph_specs import FRAME_TRAVEL_MM, camera_file, graph_nodes
     from vision_ps.camera_setup import GUPPY_PRO_F125
     rows = mc.node_parameters(_files(mc.CAMERA), "dps_camera")["height_px"]
     edge = FRAME_TRAVEL_MM * GUPPY_PRO_F125.max_fps(rows)        # 974 mm/s at 256 rows

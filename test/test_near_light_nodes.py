@@ -55,7 +55,7 @@ def test_the_camera_refuses_light_positions_it_cannot_render(ros_context):
 
 def test_the_graph_takes_flats_of_its_simulated_camera_for_the_pipeline(tmp_path):
     from planer_bringup import machine_config as mc
-    from planer_bringup.machine_graph import graph_nodes, near_lights
+    from planer_bringup.graph_specs import graph_nodes, near_lights
     lights = near_lights(300.0, 133.0, 0, str(tmp_path))
     pipe = lights["dps_pipeline"]
     rows = mc.node_parameters([mc.config_file(mc.CAMERA)], "dps_camera")["height_px"]

@@ -4,7 +4,7 @@
 
 (``machine.launch.py`` launches a machine against a real or simulated driver; this file is the experiment.)
 
-The node list is ``planer_bringup.machine_graph.cutting_graph_nodes``: the one ``planer-machine cutting
+The node list is ``planer_bringup.graph_specs.cutting_graph_nodes``: the one ``planer-machine cutting
 --processes`` and the tests start, so this file cannot drift from them.  Each node gets the same
 ``--params-file`` files (``share/planer_bringup/config``: the Table 8.7 cutterhead and the camera) and then
 the run's own parameters (speed, feed, seed, the dial gauge's run-outs), as ``ros2 run`` would.  The
@@ -22,7 +22,7 @@ ARGUMENTS = (("rpm", "1000.0", "spindle speed [rpm]; the feed gives a 2 mm pitch
 
 
 def _nodes(context):
-    from planer_bringup.machine_graph import cutting_graph_nodes
+    from planer_bringup.graph_specs import cutting_graph_nodes
     arg = {name: LaunchConfiguration(name).perform(context) for name, _, _ in ARGUMENTS}
     specs = cutting_graph_nodes(float(arg["rpm"]), int(arg["seed"]), processes=True,
                                 corrector=arg["corrector"].lower() in ("true", "1", "yes"),

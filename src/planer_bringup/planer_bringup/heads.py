@@ -40,7 +40,7 @@ def parse_heads(text: str) -> list:
 def head_nodes(namespace: str, rpm: float, seed: int, processes: bool) -> list:
     """One head's plant, reference and controller under ``namespace``, with the machine's parameter file."""
     from .cutting import TABLE_8_7_CUTTERHEAD, _feed_for_pitch, static_measurement
-    from .machine_graph import MANAGED
+    from .graph_specs import MANAGED
     head = TABLE_8_7_CUTTERHEAD
     files = (machine_config.config_file(machine_config.TABLE_8_7_MACHINE),)
     runouts = [float(v) for v in static_measurement(head, seed)["measured_runout_um"]]

@@ -28,232 +28,26 @@ from dataclasses import replace
 
 import numpy as np
 
-from plant_sim.feed_table import ABSOLUTE_MAX_FEED_MM_S
-from vision_ps.correction_cycle import same_mark
-from planer_tools.machine_facts import TWO_PI
 
 from .cutting import (CAMERA_VIEW_OFFSET_MM, EXACT_NOTE, ORACLE, SAMPLE_REVS, SECONDARY_LOOP_GAUGE, SECTION_8_4,
-                      SETTLE_REVS, SETTLE_S, TABLE_8_7_CUTTERHEAD, TABLE_8_8, _camera_setup, _feed_for_pitch,
+                      SETTLE_REVS, SETTLE_S, TABLE_8_7_CUTTERHEAD, TABLE_8_8, _feed_for_pitch,
                       imbalance_at_knife, static_measurement)
-from . import machine_config
-from .graph_runner import GraphError, NodeSpec, _Graph
-from .quality import mean_width_per_knife, surface_quality
+from .graph_runner import GraphError, _Graph
 from .truth_log import load_truth
+from .graph_evaluation import (_blocks_after, _controller, _coverage_mm, _covered, _diagnoses, _evaluate,
+                               _front_bearing, _measured_marks, _one_revolution, _stamp_key, _tracked_reference,
+                               stretch_diagnosis, stretch_samples, true_vibration)
+from .graph_specs import (IMBALANCE_RADIUS_MM, PROCESS_SPEED, camera_file, classifier_parameters, cutting_graph_nodes,
+                          graph_nodes, near_lights)
 
-__all__ = ["NodeSpec", "graph_nodes", "camera_file", "cutting_graph_nodes", "run_graph_cutting",
-           "run_graph_cutting_imbalance", "run_graph_secondary_loop", "run_graph_vibration", "GraphError",
-           "classifier_parameters", "diagnosis_fields", "stretch_diagnosis", "stretch_samples", "once_per_rev_um",
-           "true_vibration"]
+__all__ = ["run_graph_cutting", "run_graph_cutting_imbalance", "run_graph_secondary_loop", "run_graph_vibration"]
 
-IMBALANCE_RADIUS_MM = 35.0        # where an added imbalance mass sits (as cutting.imbalance_at_knife)
-FRAME_TRAVEL_MM = 12.0           # table travel between frames: pairs overlap by 40 of the 52 mm view, and the
-                                  # camera renders 11 frames per simulated second at 133 mm/s instead of 30
-PROCESS_SPEED = 0.4               # x real time for --processes: the camera process renders 30-110 ms per frame
-                                  # and needs 11 frames per simulated second
-MANAGED = ("spindle_plant", "lqg_controller", "dps_camera")   # lifecycle nodes: graph_runner.bring_up arms them
 MISSED_VIEW_MM = 400.0            # the table this far past a stretch and the camera has not shown it: give up
-TRUTH_LOG_S = 120.0               # the plant's ground-truth ring buffer: longer than any graph run here [s]
 MIN_PITCH_MM, MAX_PITCH_MM = 0.5, 6.0  # secondary-loop: the mark pitch a feed gives (the corrector needs marks)
 DIAGNOSIS_WAIT_S = 300.0          # wall time for defect_classifier to diagnose a stretch's profile
-LED_FALLOFF = 1.0                 # near lights: a bare LED die radiates about cos^1 (Lambertian emitter)
-
-
-def camera_file(feed_mm_s: float) -> str:
-    """``config/camera.yaml`` while its rows read out fast enough for a frame every ``FRAME_TRAVEL_MM`` at
-    this feed (the sensor's frame time, ``vision_ps.camera_setup``), else ``config/camera_fast.yaml``."""
-    fast = float(feed_mm_s) / FRAME_TRAVEL_MM > _max_fps(machine_config.CAMERA)
-    return machine_config.CAMERA_FAST if fast else machine_config.CAMERA
-
-
-def _max_fps(camera: str) -> float:
-    """The frame rate the Guppy PRO F-125 reaches at the rows ``camera``'s file reads out."""
-    from vision_ps.camera_setup import GUPPY_PRO_F125
-    rows = int(machine_config.node_parameters([machine_config.config_file(camera)], "dps_camera")["height_px"])
-    return GUPPY_PRO_F125.max_fps(rows)
-
-
-def graph_nodes(rpm: float, feed_mm_s: float, runouts_um, seed: int = 0, corrector: bool = False,
-                max_speed: float = 0.0, imbalance_g_mm: float = 0.0, controller: str = "lqg",
-                machine: str = machine_config.TABLE_8_7_MACHINE, imbalance_angle_rad: float = 0.0,
-                truth_log_path: str = "", classifier_params: dict | None = None, lights: dict | None = None) -> list:
-    """The node set of the cutting graph: the machine's parameter files, the camera set up for the feed.
-
-    Every node gets ``--params-file`` ``machine`` (the cutterhead: ``config/table_8_7_machine.yaml`` by
-    default) and the camera's file (``camera_file``: ``config/camera.yaml``, or ``camera_fast.yaml`` at feeds
-    of about 1 m/s and more); the parameters below are the run's own (speed, feed, seed,
-    exposure), given after the files as a user would on the command line.  ``launch/machine.launch.py``
-    starts this same list on a ROS install.
-
-    ``imbalance_g_mm``: added imbalance at 35 mm (0 = none) at spindle angle ``imbalance_angle_rad``;
-    ``controller``: ``"lqg"`` (runout_reference + lqg_controller) or ``"zero"`` (zero_controller, 0 V: the
-    machine without cancellation).  ``truth_log_path``: the plant writes its ground truth there when cleaned up
-    (``TRUTH_LOG_S`` of it; '' = none).  ``classifier_params``: defect_classifier's own (``classifier_parameters``: the
-    static measurement given as the knives' measured run-outs, apart from the reference the controller gets).
-
-    ``lights``: ``near_lights``' run settings of dps_camera and dps_pipeline (None: collimated, the nodes' default).
-
-    ``max_speed``: the lock-step plant at most this many x real time (0 = unlimited).  In one process the
-    executor takes turns, so the camera keeps up by itself; as separate processes the plant would race
-    ahead of the camera's rendering and the camera would miss the wood it should image.
-    """
-    camera = camera_file(feed_mm_s)
-    files = (machine_config.config_file(machine), machine_config.config_file(camera))
-    # a frame every FRAME_TRAVEL_MM, or as often as the sensor can where that is further apart (fast feeds)
-    fps = min(float(feed_mm_s) / FRAME_TRAVEL_MM, _max_fps(camera))
-    if camera == machine_config.CAMERA:         # continuous light: the exposure (blur) and gain follow the feed
-        _, exposure_s, gain_db = _camera_setup(feed_mm_s)
-        light = {"exposure_s": float(exposure_s), "gain_db": float(gain_db)}
-    else:                                       # the strobe, shutter and gain are the file's
-        light = {}
-
-    def node(package, executable, factory, parameters=None):
-        return NodeSpec(package, executable, factory, parameters or {}, files, managed=executable in MANAGED)
-    specs = [
-        node("plant_sim", "spindle_plant", "plant_sim.spindle_plant_node:SpindlePlantNode", {
-            "rpm": float(rpm), "feed_speed_mm_s": float(feed_mm_s),
-            "feed_max_mm_s": min(ABSOLUTE_MAX_FEED_MM_S, max(500.0, 1.25 * feed_mm_s)),
-            "seed": int(seed), "surface_revs": SAMPLE_REVS,
-            "lockstep_timeout_s": 2.0, "lockstep_max_speed": float(max_speed),
-            "imbalance_mass_g": float(imbalance_g_mm) / IMBALANCE_RADIUS_MM,
-            "imbalance_radius_mm": IMBALANCE_RADIUS_MM,
-            **({"imbalance_angle_rad": float(imbalance_angle_rad)} if imbalance_angle_rad else {}),
-            **({"truth_log_path": truth_log_path, "truth_log_s": TRUTH_LOG_S} if truth_log_path else {})}),
-        node("vision_ps", "dps_camera", "vision_ps.camera_node:DpsCameraNode", {
-            "seed": int(seed) + 1, **light, "fps": fps, "feed_speed_mm_s": float(feed_mm_s),
-            **(lights or {}).get("dps_camera", {})}),
-        node("vision_ps", "dps_pipeline", "vision_ps.pipeline_node:DpsPipelineNode",
-             dict((lights or {}).get("dps_pipeline", {}))),
-        node("defect_analysis", "defect_classifier", "defect_analysis.classifier_node:DefectClassifierNode",
-             {"source": "measured", **(classifier_params or {})}),
-    ]
-    if controller == "lqg":
-        specs[1:1] = [
-            node("spindle_control", "runout_reference", "spindle_control.runout_reference_node:RunoutReferenceNode",
-                 {"runouts_um": [float(v) for v in runouts_um]}),
-            node("spindle_control", "lqg_controller", "spindle_control.lqg_controller_node:LqgControllerNode",
-                 {"rpm": float(rpm), "watchdog_clock": "none"})]
-    elif controller == "zero":
-        specs.insert(1, node("plant_sim", "zero_controller", "plant_sim.zero_controller_node:ZeroControllerNode"))
-    else:
-        raise ValueError(f"controller = {controller!r}: expected 'lqg' or 'zero'")
-    if corrector:
-        specs.append(node("vision_ps", "runout_corrector", "vision_ps.runout_corrector_node:RunoutCorrectorNode", {
-            "settle_revolutions": float(SETTLE_REVS), "sample_revolutions": 2.0 * SAMPLE_REVS}))
-    return specs
-
-
-def near_lights(distance_mm: float, feed_mm_s: float, seed: int, flats_dir: str | None,
-                falloff: float = LED_FALLOFF) -> dict:
-    """Run settings for point lights ``distance_mm`` from the field centre (at the nodes' zenith and azimuths): the
-    camera renders them (LEDs with a cos^``falloff`` fall-off), the pipeline solves with their positions; with
-    ``flats_dir`` the flats of the simulated camera are taken first (``vision_ps.flat_sim``: a white target, the
-    pairs' exposure and gain, the camera's sensor) and written there for the pipeline."""
-    from vision_ps import camera_sim as cs
-    from vision_ps.flat_field import save_flat
-    from vision_ps.flat_sim import simulated_flats
-    from vision_ps.frame_sources import sim_camera_seed
-    from vision_ps.near_light import format_positions, positions_at_distance
-    positions = positions_at_distance(distance_mm, cs.ZENITH_DEG, cs.AZIMUTHS_DEG)
-    text = format_positions(positions)
-    out = {"dps_camera": {"light_positions_mm": text, "led_falloff_exponent": float(falloff)},
-           "dps_pipeline": {"light_positions_mm": text}}
-    if flats_dir is None:
-        return out
-    camera = camera_file(feed_mm_s)
-    given = machine_config.node_parameters([machine_config.config_file(camera)], "dps_camera")
-    if camera == machine_config.CAMERA:
-        _, exposure_s, gain_db = _camera_setup(feed_mm_s)
-        strobe = {}
-    else:
-        exposure_s, gain_db = given["exposure_s"], given["gain_db"]
-        strobe = {"strobe_us": given["strobe_us"], "strobe_overdrive": given["strobe_overdrive"]}
-    cam = cs.CameraConfig(height_px=int(given["height_px"]), bits=int(given["bits"]), exposure_us=exposure_s * 1e6,
-                          **strobe)
-    lights = cs.LightConfig(positions_mm=positions, falloff_exponent=float(falloff))
-    for k, flat in enumerate(simulated_flats(cam, lights, exposure_s=exposure_s, gain_db=gain_db,
-                                             camera_seed=sim_camera_seed(int(seed) + 1), noise_seed=int(seed))):
-        path = os.path.join(flats_dir, f"flat{k + 1}.npz")
-        save_flat(path, flat)
-        out["dps_pipeline"][f"flat{k + 1}"] = path
-    return out
-
-
-def classifier_parameters(static: dict, reference_knife: int = 0) -> dict:
-    """defect_classifier's parameters for a static run-out measurement (``cutting.static_measurement``'s dict):
-    the readings, what read them (instrument, graduation, setting error, seed), the knife they are relative to
-    and the bound of their error per knife (``dial_gauge.DialGauge.max_error_um``); and the probes of
-    /spindle/sample demodulated by the classifier itself (``probe_samples``), so that a graph without a
-    controller status (zero_controller, or before identification) still has the probes' estimate."""
-    source = (f"{static['instrument']}, {static['resolution_um']:g} um graduation, +-{static['error_um']:g} um setting "
-              f"error, seed {static['seed']}")
-    return {"measured_runouts_um": [float(v) for v in static["measured_runout_um"]],
-            "measured_runouts_source": source, "measured_reference_knife": int(reference_knife),
-            "runout_error_um": float(static["max_error_um"]), "probe_samples": True}
 
 
 # ----------------------------------------------------------------------------------- evaluation
-def _measured_marks(measured, lo: float, hi: float, tol_mm: float):
-    """Attributed camera marks inside [lo, hi] from every measured quality, each mark once:
-    (knife, left, right, width, x, bottom; bottom NaN unless the mark is a trough of its own)."""
-    out = []
-    for q in measured:
-        bottoms = q.mark_bottom_um if len(q.mark_bottom_um) == len(q.mark_knife) else [math.nan] * len(q.mark_knife)
-        for k, a, b, w, x, z in zip(q.mark_knife, q.mark_left_mm, q.mark_right_mm, q.mark_width_mm, q.mark_x_mm,
-                                    bottoms):
-            if k < 0 or a < lo - tol_mm or b > hi + tol_mm:
-                continue
-            if any(same_mark(a, b, m[1], m[2]) for m in out):
-                continue
-            out.append((int(k), float(a), float(b), float(w), float(x), float(z)))
-    return sorted(out, key=lambda m: m[1])
-
-
-def _covered(measured, block, pitch_mm) -> bool:
-    """The camera has measured every mark of the ground-truth block (a stitch seam may lose one)."""
-    lo, hi = min(block.mark_left_mm), max(block.mark_right_mm)
-    marks = _measured_marks(measured, lo, hi, 0.5 * pitch_mm)
-    return all(any(same_mark(a, b, m[1], m[2]) for m in marks)
-               for a, b in zip(block.mark_left_mm, block.mark_right_mm))
-
-
-def truth_summary(block, knives: int) -> dict:
-    """The plant's exact figures of one ground-truth block (SurfaceQuality, eq. 8.2)."""
-    lo, hi = float(min(block.mark_left_mm)), float(max(block.mark_right_mm))
-    return {"width_sd_mm": float(block.width_sd_mm), "rmax_um": float(block.rmax_um),
-            "visible_knives": [int(k) + 1 for k in block.visible_knives], "marks": len(block.mark_width_mm),
-            "expected_marks": knives * SAMPLE_REVS,
-            "mean_width_mm_per_knife": mean_width_per_knife(block.mark_knife, block.mark_width_mm),
-            "window_mm": [round(lo, 3), round(hi, 3)]}
-
-
-def _evaluate(block, observer, knives: int, pitch_mm: float) -> dict:
-    """Eq. 8.2 over one ground-truth block (the plant's figures) and over the camera's marks of the same stretch
-    (``quality.surface_quality``: a knife is visible where one of its marks is a trough of its own)."""
-    lo, hi = float(min(block.mark_left_mm)), float(max(block.mark_right_mm))
-    expected = knives * SAMPLE_REVS
-    truth = truth_summary(block, knives)
-    marks = _measured_marks(observer.measured, lo, hi, 0.5 * pitch_mm)
-    truth["_profile"] = _profile_xy(observer.gt_profiles, lo, hi)
-    xm, heights = _profile_xy(observer.measured_profiles, lo, hi)   # the camera's, over the same stretch
-    q = surface_quality([m[3] for m in marks], [m[0] for m in marks], expected, pitch_mm, heights,
-                        own=[math.isfinite(m[5]) for m in marks])
-    truth["measured"] = {"_profile": (xm, heights), **{k: v for k, v in q.items() if k != "expected_marks"}}
-    return truth
-
-
-def _profile_xy(profiles, lo, hi):
-    """Heights over [lo, hi] (above their lowest) from the profile holding most of them."""
-    best_x, best_h = np.zeros(0), np.zeros(0)
-    for p in profiles:
-        x = p.start_position_mm + p.sample_spacing_mm * np.arange(len(p.heights))
-        sel = (x >= lo) & (x <= hi)
-        if sel.sum() > best_x.size:
-            best_x, best_h = x[sel], np.asarray(p.heights)[sel]
-    return best_x, (best_h - best_h.min()) if best_h.size else best_h
-
-
-def _blocks_after(qualities, x_mm: float) -> list:
-    return [q for q in qualities if len(q.mark_left_mm) and min(q.mark_left_mm) >= x_mm]
 
 
 def _wait_block(g: _Graph, x_from_mm: float, what: str, pitch_mm: float, max_blocks: int = 12):
@@ -294,91 +88,6 @@ def _wait_reference_active(g: _Graph, revision_ok, what: str):
                  and revision_ok(obs.status.reference_revision), what, 300)
 
 
-def _front_bearing(rows, reference_msg, rpm: float):
-    """(angle rad, vertical position um, reference um) at the front bearing from SpindleSample rows
-    (probes, eq. 6.1; the reference the controller tracks there, 0 without one)."""
-    from planer_tools.frames import sensor_to_actuator_um
-    from spindle_control.reference import ReferenceProfile
-    from spindle_control.ros_conversions import reference_from_msg
-    ang = np.array([s[2] for s in rows])
-    _, y = sensor_to_actuator_um(np.array([s[3] for s in rows]), np.array([s[4] for s in rows]))
-    ref = ReferenceProfile(reference_from_msg(reference_msg), rpm).evaluate_um(ang) if reference_msg else 0 * ang
-    return ang, np.asarray(y), np.asarray(ref)
-
-
-def _one_revolution(obs, reference_msg, rpm: float) -> dict:
-    """Front-bearing vertical position against the reference over the last full turn."""
-    from spindle_control.reference import CUTTERHEAD_RATIO
-    rows = [s for s in obs.last_samples if s[5]]
-    if not rows:
-        return {}
-    last_rev = rows[-1][1] - 1
-    ang, y, ref = _front_bearing([s for s in rows if s[1] == last_rev], reference_msg, rpm)
-    return {"angle_deg": np.degrees(ang).round(3).tolist(), "position_um": y.round(4).tolist(),
-            "reference_um": ref.round(4).tolist(), "cutterhead_ratio": CUTTERHEAD_RATIO}
-
-
-def _controller(obs) -> dict:
-    st = obs.status
-    return {} if st is None else {
-        "reference_revision": int(st.reference_revision), "saturation_count": int(st.saturation_count),
-        "rms_tracking_error_um": float(st.rms_tracking_error_um), "vibration_amplitude_um":
-        float(st.vibration_amplitude_um), "rejected_references": int(st.rejected_references),
-        "watchdog_trips": int(st.watchdog_trips)}
-
-
-def _plain(v):
-    """A message field as JSON-able Python (numbers, strings, lists, nested messages as dicts)."""
-    if isinstance(v, (bool, str)):
-        return v
-    if isinstance(v, float):
-        return float(v)
-    if hasattr(v, "get_fields_and_field_types"):
-        return {k: _plain(getattr(v, k)) for k in v.get_fields_and_field_types()}
-    if hasattr(v, "item") and getattr(v, "ndim", 1) == 0:
-        return v.item()
-    if isinstance(v, int):
-        return int(v)
-    try:
-        return [_plain(x) for x in v]
-    except TypeError:
-        return str(v)
-
-
-def diagnosis_fields(msg) -> dict:
-    """Every field of a DefectDiagnosis but its header, read from the message itself (so a message with more
-    fields gives them too); ``vibration_class`` as ``class``."""
-    return {("class" if k == "vibration_class" else k): _plain(getattr(msg, k))
-            for k in msg.get_fields_and_field_types() if k != "header"}
-
-
-def _stamp_key(msg) -> tuple:
-    return msg.header.stamp.sec, msg.header.stamp.nanosec
-
-
-def _extent_mm(p) -> tuple:
-    x0 = float(p.start_position_mm)
-    return x0, x0 + float(p.sample_spacing_mm) * (len(p.heights) - 1)
-
-
-def _coverage_mm(p, lo: float, hi: float) -> float:
-    x0, x1 = _extent_mm(p)
-    return max(0.0, min(x1, hi) - max(x0, lo))
-
-
-def stretch_diagnosis(profiles, diagnoses, lo: float, hi: float) -> dict | None:
-    """The diagnosis of the diagnosed profile covering most of [lo, hi] (matched by header stamp), with that
-    profile's extent and the part of [lo, hi] it covers; None if no profile over the stretch is diagnosed."""
-    by_stamp = {_stamp_key(d): d for d in diagnoses}
-    best = max((p for p in profiles if _stamp_key(p) in by_stamp and _coverage_mm(p, lo, hi) > 0),
-               key=lambda p: _coverage_mm(p, lo, hi), default=None)
-    if best is None:
-        return None
-    x0, x1 = _extent_mm(best)
-    return {**diagnosis_fields(by_stamp[_stamp_key(best)]), "profile_window_mm": [round(x0, 3), round(x1, 3)],
-            "stretch_covered": _coverage_mm(best, lo, hi) / (hi - lo) if hi > lo else math.nan}
-
-
 def _wait_diagnosis(g: _Graph, lo: float, hi: float, what: str) -> dict | None:
     """defect_classifier's diagnosis of the camera's profile of [lo, hi]: the profile covering most of it so far,
     once the classifier (which diagnoses profiles in order) has answered it or a later one."""
@@ -392,59 +101,7 @@ def _wait_diagnosis(g: _Graph, lo: float, hi: float, what: str) -> dict | None:
     return stretch_diagnosis(obs.measured_profiles, obs.diagnoses, lo, hi)
 
 
-def _diagnoses(obs, lo: float, hi: float) -> list:
-    """defect_classifier's diagnoses of the camera profiles overlapping [lo, hi] (matched by header stamp)."""
-    stamps = {_stamp_key(p) for p in obs.measured_profiles if _extent_mm(p)[1] >= lo and _extent_mm(p)[0] <= hi}
-    return [diagnosis_fields(d) for d in obs.diagnoses if _stamp_key(d) in stamps]
-
-
 # ----------------------------------------------------------------------------------- true vibration
-def stretch_samples(feed_log, lo_mm: float, hi_mm: float) -> tuple:
-    """(first, last) plant sample index while the table moved from ``lo_mm`` to ``hi_mm`` (workpiece x = table
-    position when the point is under the cutterhead), interpolated between FeedSamples."""
-    log = np.asarray(list(feed_log), dtype=float).reshape(-1, 2)
-    idx, pos = log[:, 0], log[:, 1]
-    moving = np.r_[np.diff(pos) > 0, True]              # at rest: the last sample before it moves on
-    idx, pos = idx[moving], pos[moving]
-    if pos.size < 2 or lo_mm < pos[0] or hi_mm > pos[-1]:
-        raise GraphError(f"table log: {lo_mm:.1f}-{hi_mm:.1f} mm outside the logged "
-                         f"{pos[0] if pos.size else math.nan:.1f}-{pos[-1] if pos.size else math.nan:.1f} mm")
-    return int(math.floor(np.interp(lo_mm, pos, idx))), int(math.ceil(np.interp(hi_mm, pos, idx)))
-
-
-def once_per_rev_um(angle_rad, y_um) -> tuple:
-    """(once-per-revolution amplitude of ``y_um`` [um], revolutions used) over the whole revolutions from the
-    start of an unwrapped angle; NaN without a whole revolution."""
-    th, y = np.asarray(angle_rad, dtype=float), np.asarray(y_um, dtype=float)
-    revs = int(math.floor((th[-1] - th[0]) / TWO_PI)) if th.size >= 2 else 0
-    if revs < 1:
-        return math.nan, 0
-    sel = th < th[0] + revs * TWO_PI
-    return float(abs(2.0 * np.mean(y[sel] * np.exp(-1j * th[sel])))), revs
-
-
-def true_vibration(rec: dict, first: int, last: int, reference_msg, rpm: float) -> dict:
-    """The cutterhead's once-per-revolution vibration [um] over plant samples ``first``..``last`` from the plant's
-    ground truth (``truth_log.load_truth``): its height minus the run-out reference it tracks there (the pulses are
-    wanted motion; none before identification)."""
-    from spindle_control.reference import CUTTERHEAD_RATIO, ReferenceProfile
-    from spindle_control.ros_conversions import reference_from_msg
-    sel = (rec["sample_index"] >= first) & (rec["sample_index"] <= last)
-    th = rec["revolution"][sel] * TWO_PI + rec["angle_rad"][sel]
-    y = rec["cutterhead_um"][sel]
-    if reference_msg is not None:
-        y = y - ReferenceProfile(reference_from_msg(reference_msg), rpm).evaluate_um(np.mod(th, TWO_PI)) \
-            * CUTTERHEAD_RATIO
-    amp, revs = once_per_rev_um(th, y)
-    return {"true_vibration_um": amp, "true_vibration_revolutions": revs, "true_vibration_samples": [first, last]}
-
-
-def _tracked_reference(obs):
-    """The RunoutReference message the controller tracks now (its status' revision), None before tracking."""
-    st = obs.status
-    if st is None or st.mode != st.MODE_TRACKING:
-        return None
-    return next((r for r in reversed(obs.references) if r.revision == st.reference_revision), None)
 
 
 def _write_truth(g: _Graph, path: str) -> dict:
@@ -469,19 +126,6 @@ def _enter_exact_runouts(g: _Graph, head) -> int:
                    and np.allclose(r.runout_um, exact) for r in obs.references)
     g.spin_until(published, "exact run-outs: waiting for the new reference", 60)
     return max(r.revision for r in obs.references if r.source == r.SOURCE_STATIC)
-
-
-def cutting_graph_nodes(rpm: float = 1000.0, seed: int = 0, processes: bool = True, corrector: bool = False,
-                        controller: str = "lqg") -> list:
-    """The nodes of ``cutting`` (Table 8.7 cutterhead, 2 mm pitch): what ``run_graph_cutting`` starts and
-    ``launch/machine.launch.py`` launches.  runout_reference gets the dial gauge's reading (the seeded
-    draw of ``cutting.static_measurement``); ``processes``: one process per node (the plant paced for the
-    camera's rendering, ``PROCESS_SPEED``)."""
-    head = TABLE_8_7_CUTTERHEAD
-    static = static_measurement(head, seed)
-    return graph_nodes(rpm, _feed_for_pitch(rpm, head.knives), static["measured_runout_um"], seed, corrector=corrector,
-                       max_speed=PROCESS_SPEED if processes else 0.0, controller=controller,
-                       classifier_params=classifier_parameters(static, head.reference_knife))
 
 
 def run_graph_cutting(rpm: float = 1000.0, seed: int = 0, processes: bool = False, progress: bool = False) -> dict:

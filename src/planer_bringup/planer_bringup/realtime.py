@@ -185,7 +185,7 @@ def node_specs(scenario: str, rpm: float, seed: int, horizon: int, preset: str, 
         ctl_extra.update(knowledge_base_path=kb_path, cutterhead_mass_g=KB_MASS_G)
     if scenario == "cutting":
         from .cutting import TABLE_8_7_CUTTERHEAD, _feed_for_pitch, static_measurement
-        from .machine_graph import graph_nodes
+        from .graph_specs import graph_nodes
         head = TABLE_8_7_CUTTERHEAD
         keep = {"spindle_plant", "runout_reference", "lqg_controller"}
         measured = static_measurement(head, seed)["measured_runout_um"]     # the dial gauge's, not the plant's
@@ -299,7 +299,7 @@ def _plant_report(g: _Graph, what: str) -> dict:
 
 
 def _gt_block_after(g: _Graph, x_mm: float, what: str):
-    from .machine_graph import _blocks_after
+    from .graph_evaluation import _blocks_after
     obs = g.observer
     g.spin_until(lambda: len(_blocks_after(obs.gt_quality, x_mm)) > 0, what, 300)
     return _blocks_after(obs.gt_quality, x_mm)[0]
@@ -466,7 +466,8 @@ def _run_cutting(g: _Graph, rpm: float, seed: int, deferred: list, ident) -> dic
     """Uncompensated (controller not identified: 0 V), compensated (dial-gauge run-outs) and the oracle (the
     plant's exact run-outs entered afterwards) ground-truth blocks, as machine_graph.run_graph_cutting."""
     from .cutting import EXACT_NOTE, ORACLE, TABLE_8_7_CUTTERHEAD, TABLE_8_8, _feed_for_pitch, static_measurement
-    from .machine_graph import _enter_exact_runouts, _settle_distance_mm, _wait_reference_active, truth_summary
+    from .graph_evaluation import truth_summary
+    from .machine_graph import _enter_exact_runouts, _settle_distance_mm, _wait_reference_active
     head = TABLE_8_7_CUTTERHEAD
     feed = _feed_for_pitch(rpm, head.knives)
     static = static_measurement(head, seed)        # what node_specs gave runout_reference

@@ -6,8 +6,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from planer_bringup.machine_graph import (classifier_parameters, diagnosis_fields, graph_nodes, once_per_rev_um,
-                                          stretch_diagnosis, stretch_samples, true_vibration)
+from planer_bringup.graph_evaluation import (diagnosis_fields, once_per_rev_um, stretch_diagnosis, stretch_samples,
+                                             true_vibration)
+from planer_bringup.graph_specs import classifier_parameters, graph_nodes
 
 pytestmark = pytest.mark.unit
 

@@ -142,7 +142,7 @@ def test_every_node_of_the_launched_graph_does_only_what_its_enclave_grants():
     from dataclasses import replace
 
     from planer_bringup.graph_runner import NodeSpec, _Graph
-    from planer_bringup.machine_graph import cutting_graph_nodes
+    from planer_bringup.graph_specs import cutting_graph_nodes
 
     specs = [replace(s, parameters={k: v for k, v in s.parameters.items() if k != "watchdog_clock"})
              for s in cutting_graph_nodes(corrector=True)]       # the controller's default: the plant's clock
