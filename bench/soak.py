@@ -32,7 +32,7 @@ import tempfile
 import time
 
 from bench_controller_node import identified_knowledge_base
-from planer_bringup import realtime
+from planer_bringup import realtime, realtime_evaluation
 from planer_msgs.msg import SpindleSample
 from planer_bringup.graph_runner import GraphError, NodeSpec, _Graph, rt_prefix, usable_rt_priority
 from planer_bringup.graph_specs import cutting_graph_nodes
@@ -74,7 +74,7 @@ def _specs(args, horizon: int, kb_path: str, truth_path: str, prio: int) -> list
 
 
 def _counters(plant: dict) -> dict:
-    out = realtime.plant_counters(plant)
+    out = realtime_evaluation.plant_counters(plant)
     for k in ("latency_p50_us", "latency_p99_us"):
         if k in plant:
             out[k] = float(plant[k])
@@ -82,7 +82,7 @@ def _counters(plant: dict) -> dict:
 
 
 def _window(t_end_s, c0, c1, st0, st1, pids) -> dict:
-    d = {k: c1[k] - c0[k] for k in realtime.PLANT_STATUS_KEYS if k in c0 and k in c1}
+    d = {k: c1[k] - c0[k] for k in realtime_evaluation.PLANT_STATUS_KEYS if k in c0 and k in c1}
     samples = d.get("samples_published", 0)
     answered = st1.samples_processed - st0.samples_processed
     rss = {name: round(rss_mb(pid), 1) for name, pid in pids.items()}
@@ -145,7 +145,7 @@ def soak(args, horizon: int, minutes: float, kb_path: str, label: str, prio: int
         deadline = None
         if os.path.exists(truth_path):
             _, plant = realtime.load_truth(truth_path)
-            deadline = realtime.deadline_block(plant, {"watchdog_trips": final.watchdog_trips,
+            deadline = realtime_evaluation.deadline_block(plant, {"watchdog_trips": final.watchdog_trips,
                                                        "rearms": final.rearms})
     rss = [w["rss_mb"] for w in windows]
 

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from planer_bringup import machine_cli, realtime
+from planer_bringup import machine_cli, realtime, realtime_evaluation
 from planer_bringup.graph_runner import GraphError
 from planer_bringup.machine_config import node_parameters
 
@@ -180,14 +180,14 @@ def test_tracking_json_from_a_truth_log(tmp_path):
     path = tmp_path / "truth.npz"
     _write_truth(path, 1000, 6000, lambda a, i: prof.evaluate_um(a) * CUTTERHEAD_RATIO
                  * np.where((i >= measure[0]) & (i < sum(measure)), 1.0, 0.9))
-    out = realtime.evaluate("tracking", str(path), {"measure": measure}, ref)
+    out = realtime_evaluation.evaluate("tracking", str(path), {"measure": measure}, ref)
     assert out["average_error_pct"] < 1.0 and out["efficiency_pct"] > 99.0
     assert out["revolutions_measured"] >= 18
     assert out["windows"] == {"measure": {"first_sample": 5000, "periods": 402}}
-    shifted = realtime.evaluate("tracking", str(path), {"measure": (2000, 402)}, ref)
+    shifted = realtime_evaluation.evaluate("tracking", str(path), {"measure": (2000, 402)}, ref)
     assert shifted["average_error_pct"] == pytest.approx(10.0, abs=1.0)
     plant = out.pop("_plant_counters")
-    d = realtime.deadline_block(plant, {"watchdog_trips": 3, "rearms": 3})
+    d = realtime_evaluation.deadline_block(plant, {"watchdog_trips": 3, "rearms": 3})
     assert d["watchdog_trips"] == 5 and d["driver_watchdog_trips"] == 2 and d["controller_watchdog_trips"] == 3
     assert d["predicted_fraction"] == pytest.approx(0.04) and d["zero_fraction"] == pytest.approx(0.0025)
     assert (d["late"], d["skipped"], d["rearms"], d["latency_p99_us"]) == (900, 3, 3, 2400.0)
@@ -202,7 +202,7 @@ def test_tracking_json_from_a_truth_log(tmp_path):
 def test_imbalance_reduction_from_the_two_windows(tmp_path):
     path = tmp_path / "truth.npz"
     _write_truth(path, 0, 4000, lambda a, i: np.where(i < 2000, 4.0, 1.0) * np.sin(a))
-    out = realtime.evaluate("imbalance", str(path), {"uncontrolled": (500, 402), "controlled": (2500, 402)})
+    out = realtime_evaluation.evaluate("imbalance", str(path), {"uncontrolled": (500, 402), "controlled": (2500, 402)})
     assert out["uncontrolled_amplitude_um"] == pytest.approx(4.0, rel=0.02)
     assert out["controlled_amplitude_um"] == pytest.approx(1.0, rel=0.02)
     assert out["reduction_pct"] == pytest.approx(75.0, abs=1.0)
@@ -212,6 +212,6 @@ def test_a_window_the_log_no_longer_holds_is_named(tmp_path):
     path = tmp_path / "truth.npz"
     _write_truth(path, 1000, 500, lambda a, i: 0 * a)
     with pytest.raises(GraphError, match="holds 100 of the 402 periods from sample 1400"):
-        realtime.evaluate("tracking-imbalance", str(path), {"measure": (1400, 402)},
+        realtime_evaluation.evaluate("tracking-imbalance", str(path), {"measure": (1400, 402)},
                           realtime._reference("tracking", RPM))
     assert os.path.exists(path)
