@@ -1,6 +1,6 @@
 """docs/driver.md's example hardware interface, copied from the document into a file and run under the driver
 node (spindle_plant, every driver parameter at its default) with lqg_controller and runout_reference at
-theirs: Identify succeeds and the knives' tracking error (eq. 8.2, ``scenarios.pulse_errors``) is below
+theirs: Identify succeeds and the knives' tracking error (eq. 8.2, ``evaluation.pulse_errors``) is below
 1.5 %, judged on the example plant's own noise-free state at its sub-steps (what the knives cut), not on
 its probes.  Also: the interface's parameters are declared
 read-only on the node, and a rig interface is refused lock-step with a message saying so.
@@ -15,7 +15,7 @@ import pytest
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from planer_bringup.scenarios import pulse_errors
+from planer_bringup.evaluation import pulse_errors
 from plant_sim.spindle_plant_node import PlantParameterError, SpindlePlantNode
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.reference import CUTTERHEAD_RATIO, RunoutReference

@@ -1,7 +1,7 @@
 """The real-time scenarios' figures, from the plant's truth log and its counters (plain functions).
 
 ``evaluate`` cuts the plant's ground-truth log (``truth_log``: 10 kHz rows, rig) into the scenario's windows
-by ``sample_index`` and applies the lock-step scenarios' evaluators (``scenarios.pulse_errors``, eq. 8.2;
+by ``sample_index`` and applies the lock-step scenarios' evaluators (``evaluation.pulse_errors``, eq. 8.2;
 ``vibration_amplitudes``); ``deadline_block`` is what each period got (fresh, predicted, held, zero) and the
 watchdog trips of driver and controller.
 """
@@ -60,7 +60,7 @@ def evaluate(scenario: str, truth_path: str, windows: dict, reference=None) -> d
     ``uncontrolled`` and ``controlled`` (imbalance); none for cutting (its figures are the ground-truth
     qualities).  ``reference``: the RunoutReference tracked (tracking scenarios).
     """
-    from .scenarios import pulse_errors, vibration_amplitudes
+    from .evaluation import pulse_errors, vibration_amplitudes
     rec, plant = load_truth(truth_path)
     out = {}
     if scenario in ("tracking", "tracking-imbalance"):

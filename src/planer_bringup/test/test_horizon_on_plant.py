@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from planer_bringup import scenarios
+from planer_bringup import evaluation, scenarios
 from plant_sim.command_buffer import PREDICTED, CommandBuffer
 from spindle_control.controller import SpindleController
 from spindle_control.controller_io import Command
@@ -60,7 +60,7 @@ def _tracking(model, delay, seed=0):
     h.run(5)
     ctl.set_reference(ref)
     rec = scenarios._settle_and_measure(h, 1.5, 60, "tracking, late commands")
-    return scenarios.pulse_errors(rec, ref)["average_error_pct"], ctl.buffer
+    return evaluation.pulse_errors(rec, ref)["average_error_pct"], ctl.buffer
 
 
 @pytest.fixture(scope="module")
