@@ -42,11 +42,11 @@ from dataclasses import replace
 import numpy as np
 
 from .control_law import ControlLaw
-from .controller_config import (LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, LiveChange,
-                                finite_number)
+from .controller_config import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, finite_number
 from .controller_io import Command, ControllerStatus, Mode, Sample
 from .identification import IdentificationResult, identify
 from .inter_sample import InterSampleModel
+from .live_change import LiveChange
 from .lqg import LqgDesignError, LqgGains, design_lqg
 from .output_limit import OutputLimiter
 from .plant_model import IdentificationError, StateSpaceModel

@@ -10,14 +10,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from .reference import CUTTERHEAD_RATIO, MAX_CLIPPED_FRACTION
 
-if TYPE_CHECKING:
-    from .design import SpeedDesign
-
-__all__ = ["ControllerConfig", "ControllerConfigError", "LiveChange", "LIVE_PARAMETERS", "finite_number"]
+__all__ = ["ControllerConfig", "ControllerConfigError", "LIVE_PARAMETERS", "finite_number"]
 
 # Changeable while the loop runs (prepare_live_change / apply_live_change); everything else needs a restart.
 LIVE_PARAMETERS = ("voltage_limit_v", "slew_limit_v_per_s", "learning_gain")
@@ -148,12 +144,3 @@ class ControllerConfig:
         if not (finite_number(self.estimator_time_revs) and 1 <= self.estimator_time_revs <= 1000):
             raise ControllerConfigError("estimator_time_revs", self.estimator_time_revs, "1..1000 revolutions")
 
-
-@dataclass(frozen=True)
-class LiveChange:
-    """A validated run-time change of ``LIVE_PARAMETERS`` (``SpindleController.prepare_live_change``)."""
-
-    changes: dict
-    config: ControllerConfig
-    speed: SpeedDesign | None     # re-designed learning step (learning_gain changed), computed off the loop
-    gain_revision: int               # the design ``speed`` was computed for
