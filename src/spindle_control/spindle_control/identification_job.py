@@ -11,6 +11,10 @@ and records), fit (N4SID + PEM on the record: in a worker thread in real time, t
 meanwhile; in the sample callback in lock-step, where the plant waits), re-tune (the model installed, the
 speed design, the knowledge-base entry stored).  ``cancel`` aborts the sweep at once: the controller answers
 0 V from the next sample and holds it (idle) until a new identification or deactivate + activate.
+
+Knowledge base (section 7.6): ``configure`` loads it (the node's ``knowledge_base_path``), installs the gains
+stored for the cutterhead and speed, and a successful identification's entry is stored and the file
+rewritten; a ``store`` given to the constructor takes the entries instead (scenarios, tests).
 """
 from __future__ import annotations
 
@@ -21,7 +25,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from .controller import Mode, SpindleController
-from .knowledge_base import KnowledgeBaseEntry
+from .knowledge_base import KnowledgeBase, KnowledgeBaseEntry
 from .plant_model import IdentificationError
 from .sweep import SweepConfig
 
@@ -56,11 +60,20 @@ class Outcome:
 class IdentificationJob:
     """At most one identification at a time, driven by the sample stream of one ``SpindleController``.
 
-    ``store(entry)``: keeps a successful identification's ``KnowledgeBaseEntry`` (the knowledge base)."""
+    Parameters
+    ----------
+    store : callable or None
+        ``store(entry)`` keeps a successful identification's ``KnowledgeBaseEntry``; None: the knowledge base
+        given to ``configure`` keeps it (and its file is rewritten).
+    cutterhead_mass_g : float
+        The knowledge-base key [g] (``configure`` sets it again).
+    """
 
-    def __init__(self, store: Callable[[KnowledgeBaseEntry], None], cutterhead_mass_g: float):
+    def __init__(self, store: Callable[[KnowledgeBaseEntry], None] | None = None, cutterhead_mass_g: float = 0.0):
         self._store = store
-        self.mass_g = float(cutterhead_mass_g)   # the knowledge-base key (set at configure)
+        self.mass_g = float(cutterhead_mass_g)
+        self.knowledge: KnowledgeBase | None = None
+        self.path = ""
         self._on_done = None           # the running job's callbacks (None: no job)
         self._on_feedback = None
         self._sweep: dict | None = None   # requested sweep settings, taken at the next sample
@@ -69,6 +82,51 @@ class IdentificationJob:
         self._fitted = None            # (result, error, rpm) from the worker, installed at the next sample
         self._abort_reason = None      # ends the sweep at the next sample (no samples: stalled)
         self._seen = (0, 0.0)          # (samples handled, when that count last changed) for ``watch``
+
+    def configure(self, ctl: SpindleController, path: str, mass_g: float, rpm: float) -> KnowledgeBaseEntry | None:
+        """Load the knowledge base and install the gains stored for this cutterhead near ``rpm``.
+
+        Parameters
+        ----------
+        ctl : SpindleController
+            The controller core just built (its model and gains are set from the entry found).
+        path : str
+            The YAML file ('' = none: an empty base, nothing written); a missing file is an empty base.
+        mass_g, rpm : float
+            The cutterhead mass [g] (the key of every entry stored from now on) and the expected speed [rpm].
+
+        Returns
+        -------
+        KnowledgeBaseEntry or None
+            The entry installed, None without one.
+
+        Raises
+        ------
+        ValueError
+            A malformed file (``KnowledgeBaseError``, naming the entry and field) or an entry that does not fit
+            the controller (e.g. another control period).
+        """
+        knowledge = KnowledgeBase.load(path) if path else KnowledgeBase()
+        entry = knowledge.lookup(mass_g, rpm)
+        if entry is not None:
+            ctl.set_model(entry.model, entry.inter_sample, **entry.gains())
+            ctl.prepare_speed(rpm)   # the speed design (ms) must not land in sample 1
+        self.knowledge, self.path, self.mass_g = knowledge, path, float(mass_g)
+        return entry
+
+    def release(self) -> None:
+        """Back to unconfigured: no knowledge base (a running job is ended first with ``end``)."""
+        self.knowledge, self.path = None, ""
+
+    def _keep(self, entry: KnowledgeBaseEntry) -> None:
+        if self._store is not None:
+            self._store(entry)
+            return
+        if self.knowledge is None:
+            raise ValueError("no knowledge base to store the entry in (configure the job first)")
+        self.knowledge.store(entry)
+        if self.path:
+            self.knowledge.save(self.path)
 
     @property
     def busy(self) -> bool:
@@ -79,13 +137,18 @@ class IdentificationJob:
         """The worker is fitting, or its result waits for the next sample."""
         return self._fitting or self._fitted is not None
 
-    def state(self) -> str:
-        """For diagnostics: 'requested', 'sweeping', 'fitting' or 'none'."""
+    def state(self, ctl: SpindleController | None = None) -> str:
+        """For diagnostics: 'requested', 'sweeping', 'fitting' or 'none'; with ``ctl``, also an identification
+        the controller runs without a job (started on the core directly)."""
         if self.phase is Phase.WAITING:
             return "requested"
         if self.phase is Phase.SWEEP:
             return "sweeping"
-        return "fitting" if self.phase is not None or self.fitting else "none"
+        if self.phase is not None or self.fitting:
+            return "fitting"
+        if ctl is not None and ctl.mode is Mode.IDENTIFYING:
+            return "fitting" if ctl.identification_pending else "sweeping"
+        return "none"
 
     # --- the goal
     def request(self, on_done: Callable[[Outcome], None], on_feedback: Callable[[Phase, float, int], None],
@@ -225,7 +288,7 @@ class IdentificationJob:
             ctl.prepare_speed(rpm)
             c = ctl.config
             fit = float(result.fit_pct_by_order[result.order])
-            self._store(KnowledgeBaseEntry(cutterhead_mass_g=self.mass_g, rpm=rpm, model=result.model,
+            self._keep(KnowledgeBaseEntry(cutterhead_mass_g=self.mass_g, rpm=rpm, model=result.model,
                                            alpha=c.alpha, beta=c.beta, rho=c.rho, gamma=c.gamma, kr=c.kr,
                                            inter_sample=result.inter_sample, model_order=result.order,
                                            fit_pct=fit))

@@ -8,6 +8,7 @@ import pytest
 from planer_tools import thesis_reference
 from spindle_control.controller import ControllerConfig, Mode, Sample, SpindleController
 from spindle_control.identification_job import STALL_S, IdentificationJob, Phase
+from spindle_control.knowledge_base import KnowledgeBase
 from spindle_control.plant_model import StateSpaceModel
 
 pytestmark = pytest.mark.scenario   # closed-loop identifications, no DDS
@@ -136,3 +137,66 @@ def test_no_samples_end_the_job_naming_the_stall(monkeypatch):
     assert loop.outcomes[1].message == f"identification aborted: no sample for {STALL_S:g} s"
     loop.step()                                  # the next sample ends the sweep
     assert loop.ctl.mode is not Mode.IDENTIFYING
+
+
+def test_a_sensor_dropout_mid_sweep_ends_the_job_with_the_reason_and_stores_nothing():
+    loop = Loop()
+    loop.request()
+    loop.run_until(lambda: loop.job.phase is Phase.SWEEP and loop.ctl.sweep.recorded > 200)
+    s = Sample(loop.k, 0, True, math.nan, math.nan, RPM, loop.k * TS)      # both probes lost
+    loop.job.before_sample(loop.ctl, TS)
+    loop.ctl.update(s)
+    loop.job.after_sample(loop.ctl, RPM, threaded=False)
+    assert len(loop.outcomes) == 1 and not loop.outcomes[0].success
+    assert loop.outcomes[0].message == "identification aborted: sensor dropout during the sweep"
+    assert loop.ctl.mode is not Mode.IDENTIFYING and not loop.job.busy and loop.stored == []
+
+
+def test_a_failing_fit_in_the_worker_is_reported_and_the_samples_are_answered_with_0_v_meanwhile():
+    loop = Loop(threaded=True)
+    loop.c = np.zeros_like(loop.c)            # the probes see nothing: no response recorded
+    loop.request(duration_s=1.0)
+    loop.run_until(lambda: loop.job.phase is Phase.FIT)
+    n = len(loop.volts)
+    loop.run_until(lambda: loop.outcomes)
+    out = loop.outcomes[0]
+    assert not out.success and out.model_order == 0
+    assert out.message == "identify: no excitation or no response recorded (is the actuator connected?)"
+    assert loop.volts[n:] == [0.0] * (len(loop.volts) - n)          # the fit ran while 0 V was answered
+    assert loop.ctl.mode is Mode.IDLE and loop.stored == [] and not loop.job.fitting
+    assert loop.ctl.identification_message == f"identification failed: {out.message}"
+
+
+def test_configure_installs_the_stored_gains_and_a_new_identification_rewrites_the_file(tmp_path):
+    path = str(tmp_path / "gains.yaml")
+    first = Loop()
+    first.job = IdentificationJob()
+    assert first.job.configure(first.ctl, path, 190.0, RPM) is None and first.ctl.gains is None
+    first.request(duration_s=2.0)
+    first.run_until(lambda: first.outcomes)
+    assert first.outcomes[0].success, first.outcomes[0]
+    stored = KnowledgeBase.load(path).lookup(190.0, RPM)
+    assert stored is not None and stored.model_order == first.outcomes[0].model_order
+    again = SpindleController(ControllerConfig())
+    job = IdentificationJob()
+    entry = job.configure(again, path, 190.0, RPM)
+    assert entry is not None and again.mode is Mode.TRACKING and again.gains is not None
+    assert job.configure(SpindleController(ControllerConfig()), path, 106.0, RPM) is None   # another cutterhead
+
+
+def test_a_knowledge_base_that_cannot_be_written_fails_the_re_tune_with_the_reason(tmp_path):
+    loop = Loop()
+    loop.job = IdentificationJob()
+    (tmp_path / "not_a_dir").write_text("a file where the base's directory should be")
+    loop.job.configure(loop.ctl, str(tmp_path / "not_a_dir" / "gains.yaml"), 190.0, RPM)
+    loop.request(duration_s=2.0)
+    loop.run_until(lambda: loop.outcomes)
+    out = loop.outcomes[0]
+    assert not out.success and out.message.startswith("identification re-tune failed: "), out
+    assert "not_a_dir" in out.message and loop.ctl.mode is Mode.TRACKING    # the model is in use, unsaved
+    unconfigured = Loop()
+    unconfigured.job = IdentificationJob()
+    unconfigured.request(duration_s=2.0)
+    unconfigured.run_until(lambda: unconfigured.outcomes)
+    assert unconfigured.outcomes[0].message == ("identification re-tune failed: no knowledge base to store the "
+                                                "entry in (configure the job first)")
