@@ -1,13 +1,17 @@
 """planer_msgs <-> spindle_control core types (the only place that knows both)."""
+import array
 import math
 
+import numpy as np
 from std_msgs.msg import Header
 
+from planer_msgs.msg import ActuatorCommand, SpindleSample
 from planer_msgs.msg import ControllerStatus as ControllerStatusMsg
 from planer_msgs.msg import RunoutReference as RunoutReferenceMsg
 from planer_tools import frames
 
-from .controller_io import Mode
+from .control_loop import Incoming
+from .controller_io import Command, Mode
 from .reference import RunoutReference
 
 SHAPES = {RunoutReferenceMsg.SHAPE_RECTANGULAR: "rectangular", RunoutReferenceMsg.SHAPE_TRAPEZOIDAL: "trapezoidal"}
@@ -55,3 +59,25 @@ def status_to_msg(status, stamp) -> ControllerStatusMsg:
         reference_residual_tir_um=finite(status.reference_residual_tir_um), rearms=status.rearms,
         last_fault_reason=status.last_fault_reason, index_acquired_sample=status.index_acquired_sample,
         tracking_samples=status.tracking_samples)
+
+
+def incoming_from_msg(s: SpindleSample) -> Incoming:
+    """A SpindleSample for ``ControlLoop.handle``; empty sub-sample arrays are None (not read)."""
+    sub_a, sub_b = (s.eddy_a_sub_um, s.eddy_b_sub_um) if len(s.eddy_a_sub_um) else (None, None)
+    return Incoming(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um, s.spindle_speed_rpm,
+                    0.5 * (s.applied_voltage_d_v - s.applied_voltage_b_v), s.applied_command_index,
+                    s.applied_source, s.commander, sub_a, sub_b)
+
+
+def command_to_msg(cmd: Command, sample: SpindleSample, commander: str) -> ActuatorCommand:
+    """The ActuatorCommand answering ``sample`` (its index and stamp) with a core ``Command``; the horizon
+    (u = V_D = -V_B) goes as array.array, taken by the message as is rather than checked value by value."""
+    msg = ActuatorCommand(header=Header(stamp=sample.header.stamp, frame_id=frames.ACTUATOR),
+                          sample_index=sample.sample_index,
+                          voltage_b_v=cmd.voltage_b_v, voltage_d_v=cmd.voltage_d_v, saturated=cmd.saturated,
+                          commander=commander, speed_rpm=cmd.speed_rpm)
+    if cmd.horizon_u_v is not None:
+        u = cmd.horizon_u_v
+        msg.horizon_voltage_d_v = array.array("d", u.tobytes())
+        msg.horizon_voltage_b_v = array.array("d", np.negative(u).tobytes())
+    return msg
