@@ -3,8 +3,8 @@
 The ROS node (``lqg_controller_node.py``) and the in-process scenarios (planer_bringup) wrap this
 object; nothing here imports rclpy.  The parts and what is done to them between samples (model, LQG
 design, speed design, live changes, reference, feedforward) are ``ControllerDesign``
-(controller_design.py); here: the sample path, the modes, identification, safety and the status.  One call per control period, like ros2_control's
-``update(time, period)``::
+(controller_design.py); here: the sample path, the modes, identification, safety and the status.
+One call per control period, like ros2_control's ``update(time, period)``::
 
     command = controller.update(Sample(sample_index, encoder_count, index_seen, eddy_a_um, eddy_b_um,
                                        speed_rpm, stamp_s))

@@ -3,55 +3,45 @@
 Subscribes SpindleSample and RunoutReference (transient local: a restarted controller gets the last one),
 answers every sample with an ActuatorCommand, publishes ControllerStatus at about 10 Hz, serves the Identify
 action ``spindle/identify`` and reports "lqg_controller: control" on /diagnostics.  The work is in ROS-free
-cores: ``controller.SpindleController`` (the loop), ``identification_job.IdentificationJob`` (Identify and the
-knowledge base), ``live_change.LiveChangeQueue`` (``ros2 param set`` of voltage_limit_v, slew_limit_v_per_s,
-learning_gain; every other parameter is refused while configured), ``plant_clock.PlantClock`` (watchdog_clock),
-``output_limit.ramp_to_zero``, ``reference_sources``, ``applied_reports`` and ``controller_report``.
+cores: ``control_loop.ControlLoop`` (around each sample: armed or the 0 V ramp, catch-up, live changes,
+applied reports, the core ``SpindleController``), ``identification_job.IdentificationJob`` (Identify, the
+knowledge base), ``plant_clock.PlantClock`` (watchdog_clock), ``reference_sources`` and ``controller_report``;
+the parameters are declared in ``node_parameters``.  Run-time changes (``ros2 param set``): voltage_limit_v,
+slew_limit_v_per_s and learning_gain, applied at the next sample; every other one is refused while configured.
 
-Lifecycle (rclpy.lifecycle): configure reads the parameters and builds the core, activate arms it.  Whenever it
-is not active it still answers every sample, with 0 V reached from the last voltage through the slew limit (the
-ramp's rest, then 0 V, in the horizon).  Deactivate holds the core in a fault, so activate restarts the loop as a
-re-arm does (from 0 V, index re-acquired).  ``autostart`` (default true) configures and activates in the
-constructor, where a bad parameter is a ValueError (one line, exit 2).  Identify is refused unless active.
-
-Real time: when samples queue up (this process was late), the callback takes every waiting one: the
-estimator takes each in order, only the newest is answered.  rclpy has no public "take"; the subscription
-handle's ``take_message`` is what rclpy's own executors call.  With a real-time plant the identification's
-fit runs in a worker thread (0 V answered meanwhile); with a lock-step plant (which waits) in the callback.
+Lifecycle (rclpy.lifecycle): configure reads the parameters and builds the core, activate arms it; not active,
+every sample is still answered (0 V through the slew limit).  ``autostart`` (default true) configures and
+activates in the constructor, where a bad parameter is a ValueError (one line, exit 2).  Identify is refused
+unless active.  When samples queue up (this process was late), the callback takes every waiting one (the
+estimator takes each, only the newest is answered); rclpy has no public "take", so the subscription handle's
+``take_message`` is used, as rclpy's own executors do.
 """
-import array
 import os
 import sys
 import time
 
-import numpy as np
 from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rcl_interfaces.srv import GetParameters
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.lifecycle import LifecycleNode
 from rclpy.task import Future
-from std_msgs.msg import Header
 
 from planer_msgs.action import Identify
 from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, SpindleSample
 from planer_tools import contract
 from planer_tools import diagnostics as diag
-from planer_tools import frames
 from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.graph import first_source_subscription, fully_qualified, publisher_names
 from planer_tools.managed_node import ManagedCallbacks
 from planer_tools.node_main import run_node
 
-from .applied_reports import AppliedReportMonitor
-from .controller import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, Mode, Sample, SpindleController
-from .controller_report import ControllerReport, NodeView
-from .identification_job import IdentificationJob, Phase
-from .live_change import LiveChangeQueue
+from .control_loop import ControlLoop
+from .controller import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, SpindleController
+from .identification_job import IdentificationJob
 from .node_parameters import config_fields, declare_parameters
-from .output_limit import ramp_to_zero
 from .plant_clock import PlantClock
 from .reference_sources import WAIT, ReferenceSources
-from .ros_conversions import reference_from_msg, status_to_msg
+from .ros_conversions import command_to_msg, incoming_from_msg, reference_from_msg, status_to_msg
 
 GRAPH_POLL_S = 0.1           # how often rivals on the command topic and waiting references are looked at
 PLANT_CLOCK_POLL_S = 0.1     # how often the sample publishers are looked up (watchdog_clock 'plant')
@@ -64,21 +54,16 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__("lqg_controller", **kwargs)
         self.autostart, allowed = declare_parameters(self)
-        self.controller = None           # built by configure, dropped by cleanup
-        self._idle_u = 0.0               # the last voltage answered while not active (ramped to 0 V)
+        self.name = self.get_fully_qualified_name()
+        self.job = IdentificationJob()
+        self.loop = ControlLoop(self.name, self.job, self._on_loop_event)
         self._config_timers = []         # timers that need the configuration (watchdog, plant clock)
         self._latest_reference = None    # newest reference message, offered to the controller at configure
-        self.commands, self.caught_up = 0, 0   # samples answered; taken while behind (no answer)
-        self.job = IdentificationJob()
-        self._plant_clock = None         # PlantClock, from configure
         self._mode_clients, self._mode_asked = {}, set()   # per sample publisher: GetParameters client, asked
-        self.name = self.get_fully_qualified_name()
         self.rivals = []                 # other publishers on the command topic
-        self.driver_commander = ""       # whom the driver obeys, from the latest sample
         self._sources = ReferenceSources(allowed, contract.RUNOUT_REFERENCE)
         self._pending_refs = []          # (reference, first seen) waiting for its publisher on the graph
-        self._live = None                # LiveChangeQueue, from configure
-        self._applied, self._answered = AppliedReportMonitor(), (None, None)
+        self._last_stamp = None          # of the newest sample (the status's stamp)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.cmd_pub = self.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
         self.status_pub = self.create_publisher(ControllerStatus, contract.CONTROLLER_STATUS, contract.RESULTS)
@@ -87,26 +72,29 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             on_problem=lambda: self.diagnostics.publish(advance=False))
         self.create_subscription(RunoutReference, contract.RUNOUT_REFERENCE, self._on_reference, contract.LATCHED)
         self.create_timer(0.1, self._publish_status)
-        self._last_sample_s = None       # monotonic time of the newest sample
-        self._last_stamp = None
-        self._report = ControllerReport()
         self.diagnostics = DiagnosticReporter(self, DIAGNOSTIC_TASK, diag.SPINDLE_HARDWARE_ID, self._judge)
         self.create_timer(GRAPH_POLL_S, self._poll_graph)
         self._identify_server = ActionServer(self, Identify, contract.IDENTIFY_ACTION, self._execute_identify,
                                              cancel_callback=self._cancel_identify)
         self._autostart()
 
-    @property
-    def refused_reference_sources(self) -> dict:
-        return self._sources.refused
+    controller = property(lambda self: self.loop.controller)
+    commands = property(lambda self: self.loop.commands)
+    caught_up = property(lambda self: self.loop.caught_up)
+    driver_commander = property(lambda self: self.loop.driver_commander)
+    refused_reference_sources = property(lambda self: self._sources.refused)
+    _applied = property(lambda self: self.loop.applied)
+    _last_sample_s = property(lambda self: self.loop.last_sample_s)
+    _wall_watchdog = property(lambda self: self.loop.clock is not None and self.loop.clock.wall_watchdog)
+    _plant_modes = property(lambda self: self.loop.clock.modes if self.loop.clock is not None else {})
 
     @property
-    def _wall_watchdog(self) -> bool:
-        return self._plant_clock is not None and self._plant_clock.wall_watchdog
+    def _armed(self) -> bool:
+        return self.loop.armed
 
-    @property
-    def _plant_modes(self) -> dict:
-        return self._plant_clock.modes if self._plant_clock is not None else {}
+    @_armed.setter
+    def _armed(self, armed: bool) -> None:      # ManagedCallbacks arms and disarms through this
+        self.loop.armed = armed
 
     def _param(self, name: str):
         return self.get_parameter(name).value
@@ -123,12 +111,10 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         if kb_path and not os.path.exists(kb_path):
             self.get_logger().info(f"no knowledge base at {kb_path} yet: it is written after the first "
                                    "identification (Identify)")
-        self._plant_clock, self._period_s = clock, cfg.control_period_s
-        self._applied, self._answered = AppliedReportMonitor(), (None, None)   # the driver's applied reports
-        self._live = LiveChangeQueue(controller)
-        self.controller = controller
+        self.loop.configure(controller, clock)
         # the watchdog looks 5 times per stall window: every period without a horizon, every 60 with H = 300
-        self._config_timers = [self.create_timer(self._period_s * max(1, cfg.stall_periods // 5), self._on_watchdog)]
+        period_s = cfg.control_period_s * max(1, cfg.stall_periods // 5)
+        self._config_timers = [self.create_timer(period_s, self._on_watchdog)]
         if clock.follows_plant:
             self._config_timers.append(self.create_timer(PLANT_CLOCK_POLL_S, self._follow_plant_clock))
         if self._latest_reference is not None:
@@ -141,65 +127,27 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         for client in self._mode_clients.values():
             self.destroy_client(client)
         self._config_timers, self._mode_clients, self._mode_asked = [], {}, set()
-        self._plant_clock = self._live = self.controller = None
         self._pending_refs = []
+        self.loop.release()
         self.job.release()
 
     def _disarm(self, why: str):
-        """Stop commanding (0 V through the slew limit from the last voltage); a waiting identification is
-        refused.  The core is held in a fault, so the next activation restarts it as a re-arm does."""
-        ctl = self.controller
-        if self._armed and ctl is not None:
-            self._idle_u = float(ctl.status().last_voltage_v)
-        self._armed = False
-        if ctl is None:
-            return
-        if self.job.phase is Phase.WAITING:
-            self.job.end(f"identification refused: lqg_controller {why}")
-        if ctl.mode is not Mode.FAULT:
-            ctl.hold_fault(f"lqg_controller {why}")
-        self.job.sweep_stopped(ctl)
+        self.loop.disarm(why)     # 0 V from now on; the core held in a fault until activate
 
     def _arm(self):
-        """Activate: any fault, latched or held by deactivate, cleared: loop from 0 V, index re-acquired."""
-        self.controller.reset_fault()
-        self._report.rearm()
+        self.loop.arm()
 
     # --- samples ---
     def _on_sample(self, s: SpindleSample):
         self._handle([s] + self._take_waiting())
 
     def _handle(self, batch: list):
-        """Samples in arrival order: the estimator takes each, only the newest is answered."""
-        if self._armed:
-            for older in batch[:-1]:
-                self._process(older, answer=False)
-                self.caught_up += 1
-            self._process(batch[-1], answer=True)
-            return
-        self.caught_up += len(batch) - 1
-        s = batch[-1]
-        self.driver_commander = s.commander
-        if self.controller is not None:
-            self.job.install_fitted(self.controller)   # dropped by the core (not identifying): answered
-        step_v = self._param("slew_limit_v_per_s") / self._param("control_rate_hz")
-        self._idle_u, horizon = ramp_to_zero(self._idle_u, step_v, self._param("horizon_samples"))
-        self._publish_command(s, -self._idle_u, self._idle_u, False, s.spindle_speed_rpm, horizon)
-        self._last_stamp, self._last_sample_s = s.header.stamp, time.monotonic()
-
-    def _publish_command(self, s: SpindleSample, b_v: float, d_v: float, saturated: bool, speed_rpm: float,
-                         horizon=None):
-        """The command answering ``s``; the horizon (of u = V_D = -V_B: an array or a list), if any."""
-        msg = ActuatorCommand(header=Header(stamp=s.header.stamp, frame_id=frames.ACTUATOR),
-                              sample_index=s.sample_index, voltage_b_v=b_v, voltage_d_v=d_v,
-                              saturated=saturated, commander=self.name, speed_rpm=speed_rpm)
-        if isinstance(horizon, np.ndarray):          # array.array: taken as is, not checked value by value
-            msg.horizon_voltage_d_v = array.array("d", horizon.tobytes())
-            msg.horizon_voltage_b_v = array.array("d", np.negative(horizon).tobytes())
-        elif horizon is not None:
-            msg.horizon_voltage_d_v, msg.horizon_voltage_b_v = horizon, [-h for h in horizon]
-        self.cmd_pub.publish(msg)
-        self.commands += 1
+        """Samples in arrival order: the loop takes each, only the newest is answered."""
+        p = self._param       # the 0 V ramp's step and horizon, read only when not active
+        idle = (1.0, 0) if self._armed else (p("slew_limit_v_per_s") / p("control_rate_hz"), p("horizon_samples"))
+        cmd = self.loop.handle([incoming_from_msg(s) for s in batch], *idle)
+        self.cmd_pub.publish(command_to_msg(cmd, batch[-1], self.name))
+        self._last_stamp = batch[-1].header.stamp
 
     def _take_waiting(self) -> list:
         """Samples already queued behind the one being handled (empty when the controller keeps up)."""
@@ -213,57 +161,32 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
                 out.append(taken[0])
         return out
 
-    def _process(self, s: SpindleSample, answer: bool):
-        ctl = self.controller
-        self._live.apply_pending()
-        self.job.before_sample(ctl, self._period_s)
-        if not self._plant_clock.modes and self._plant_clock.follows_plant:
+    def _on_loop_event(self, event: str):
+        if event == "publishers":
             self._follow_plant_clock()    # the first sample: look the publisher up now, not at the next poll
-        self.driver_commander = s.commander
-        if s.commander and s.commander != self.name:
-            ctl.hold_fault(f"not in charge: the driver obeys {s.commander}")
-        sub_a, sub_b = (s.eddy_a_sub_um, s.eddy_b_sub_um) if len(s.eddy_a_sub_um) else (None, None)
-        applied = 0.5 * (s.applied_voltage_d_v - s.applied_voltage_b_v)
-        trusted = self._applied.trusted
-        if self._applied.judge(s.sample_index, s.applied_command_index, s.applied_source, applied,
-                               *self._answered) != trusted:
-            self._applied_reports_changed()
-        cmd = ctl.update(Sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
-                                s.spindle_speed_rpm, time.monotonic(), applied if self._applied.trusted else None,
-                                sub_a, sub_b), answer)
-        if answer:
-            self._publish_command(s, cmd.voltage_b_v, cmd.voltage_d_v, cmd.saturated, cmd.speed_rpm, cmd.horizon_u_v)
-            self._answered = (s.sample_index, cmd.voltage_d_v)
-        self._last_stamp, self._last_sample_s = s.header.stamp, time.monotonic()
-        self._report_fault_at_once()
-        self.job.after_sample(ctl, s.spindle_speed_rpm, threaded=self._wall_watchdog)
-
-    def _applied_reports_changed(self):
-        """The driver's applied-voltage reports stopped (or started again) following the answered samples."""
-        if self._applied.report:
-            self.get_logger().error(self._applied.report)
-        else:
-            self.get_logger().info("the driver reports the applied voltages again: the estimator takes them")
+            return
+        if event == "applied":            # the driver's applied-voltage reports stopped (or started) following
+            if self._applied.report:
+                self.get_logger().error(self._applied.report)
+            else:
+                self.get_logger().info("the driver reports the applied voltages again: the estimator takes them")
         self.diagnostics.publish(advance=False)
 
     def _on_watchdog(self):
-        if self._armed and self._wall_watchdog and (waiting := self._take_waiting()):
+        if self.loop.watching and (waiting := self._take_waiting()):
             # samples that queued while this process did not run (the executor may call this timer first):
             # the stream is alive, so they are handled before the gap is judged
             self._handle(waiting)
-        if self._armed and self._wall_watchdog and self.controller.watchdog(time.monotonic()):
-            # fault: every answer carries 0 V until the core re-arms (or for good with rearm 0)
-            self._report_fault_at_once()
-            self.job.sweep_stopped(self.controller)
+        self.loop.watchdog(time.monotonic())   # a fault: every answer carries 0 V until the core re-arms
 
     def _follow_plant_clock(self):
         """watchdog_clock 'plant': ask each sample publisher for its 'mode' parameter (``PlantClock`` decides)."""
         pubs = {(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(contract.SPINDLE_SAMPLE)}
-        for key in self._plant_clock.publishers(pubs, time.monotonic()):
+        for key in self.loop.clock.publishers(pubs, time.monotonic()):
             if key in self._mode_clients:
                 self.destroy_client(self._mode_clients.pop(key))
             self._mode_asked.discard(key)
-        for key in self._plant_clock.unanswered():
+        for key in self.loop.clock.unanswered():
             client = self._mode_clients.get(key)
             if client is None:
                 client = self._mode_clients[key] = self.create_client(
@@ -274,11 +197,11 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
                 future.add_done_callback(lambda f, key=key: self._on_plant_mode(key, f))
 
     def _on_plant_mode(self, key, future):
-        if self._plant_clock is None or future.cancelled() or future.exception() is not None:
+        if self.loop.clock is None or future.cancelled() or future.exception() is not None:
             return
         values = future.result().values
         mode = values[0].string_value if values and values[0].type == ParameterType.PARAMETER_STRING else ""
-        self._plant_clock.answered(key, mode, time.monotonic())
+        self.loop.clock.answered(key, mode, time.monotonic())
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Run-time parameter changes: only LIVE_PARAMETERS, validated by the core, applied at the next sample.
@@ -292,7 +215,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
                 f"lqg_controller: {', '.join(fixed)} read at start only (restart the node); "
                 f"changeable while running: {', '.join(LIVE_PARAMETERS)}"))
         try:
-            self._live.submit(**changes)
+            self.loop.live.submit(**changes)
         except ControllerConfigError as exc:
             return SetParametersResult(successful=False, reason=f"lqg_controller: refused, {exc}")
         return SetParametersResult(successful=True)
@@ -386,21 +309,9 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         msg.rival_commanders, msg.driver_commander = list(self.rivals), self.driver_commander
         self.status_pub.publish(msg)
 
-    def _report_fault_at_once(self):
-        """A fault is on /diagnostics at once, not at the next 1 Hz report (once per fault)."""
-        if self._report.fault_news(self.controller.mode):
-            self.diagnostics.publish(advance=False)
-
     def _judge(self, advance: bool = True):
         """The controller's status on /diagnostics (``ControllerReport``); ``advance``: the 1 Hz report."""
-        since = None if self._last_sample_s is None else time.monotonic() - self._last_sample_s
-        view = NodeView(self.commands, self.caught_up, since, self._wall_watchdog,
-                        1.0 / self._period_s if self.controller is not None else 0.0, tuple(self.rivals),
-                        self.driver_commander, (self._applied.report, self._samples_from.problem),
-                        self._applied.trusted, self.job.state(self.controller))
-        if not self._armed:
-            return self._report.inactive(self._state_label(), self._idle_u, view)
-        return self._report.judge(self.controller.status(), view, self.controller.identification_message, advance)
+        return self.loop.judge(self.rivals, self._samples_from.problem, self._state_label(), advance)
 
     def destroy_node(self):
         self.job.end(SHUTDOWN)
