@@ -5,9 +5,10 @@ answers every sample with an ActuatorCommand, publishes ControllerStatus at abou
 action ``spindle/identify`` and reports "lqg_controller: control" on /diagnostics.  The work is in ROS-free
 cores: ``control_loop.ControlLoop`` (around each sample: armed or the 0 V ramp, catch-up, live changes,
 applied reports, the core ``SpindleController``), ``identification_job.IdentificationJob`` (Identify, the
-knowledge base), ``plant_clock.PlantClock`` (watchdog_clock), ``reference_sources`` and ``controller_report``;
-the parameters are declared in ``node_parameters``.  Run-time changes (``ros2 param set``): voltage_limit_v,
-slew_limit_v_per_s and learning_gain, applied at the next sample; every other one is refused while configured.
+knowledge base), ``plant_clock.PlantClock`` (watchdog_clock; ``mode_probe`` asks the plant), ``reference_sources``
+and ``controller_report``; the parameters are declared in ``node_parameters``.  Run-time changes (``ros2 param
+set``): voltage_limit_v, slew_limit_v_per_s and learning_gain, applied at the next sample; every other one is
+refused while configured.
 
 Lifecycle (rclpy.lifecycle): configure reads the parameters and builds the core, activate arms it; not active,
 every sample is still answered (0 V through the slew limit).  ``autostart`` (default true) configures and
@@ -20,8 +21,7 @@ import os
 import sys
 import time
 
-from rcl_interfaces.msg import ParameterType, SetParametersResult
-from rcl_interfaces.srv import GetParameters
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.lifecycle import LifecycleNode
 from rclpy.task import Future
@@ -31,17 +31,19 @@ from planer_msgs.msg import ActuatorCommand, ControllerStatus, RunoutReference, 
 from planer_tools import contract
 from planer_tools import diagnostics as diag
 from planer_tools.diagnostic_reporter import DiagnosticReporter
-from planer_tools.graph import first_source_subscription, fully_qualified, publisher_names
+from planer_tools.graph import first_source_subscription, publisher_names
 from planer_tools.managed_node import ManagedCallbacks
 from planer_tools.node_main import run_node
 
 from .control_loop import ControlLoop
 from .controller import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, SpindleController
 from .identification_job import IdentificationJob
+from .mode_probe import ModeProbe
 from .node_parameters import config_fields, declare_parameters
 from .plant_clock import PlantClock
 from .reference_sources import WAIT, ReferenceSources
-from .ros_conversions import command_to_msg, incoming_from_msg, reference_from_msg, status_to_msg
+from .ros_conversions import (command_to_msg, identify_feedback, identify_result, incoming_from_msg,
+                              reference_from_msg, status_to_msg)
 
 GRAPH_POLL_S = 0.1           # how often rivals on the command topic and waiting references are looked at
 PLANT_CLOCK_POLL_S = 0.1     # how often the sample publishers are looked up (watchdog_clock 'plant')
@@ -59,7 +61,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         self.loop = ControlLoop(self.name, self.job, self._on_loop_event)
         self._config_timers = []         # timers that need the configuration (watchdog, plant clock)
         self._latest_reference = None    # newest reference message, offered to the controller at configure
-        self._mode_clients, self._mode_asked = {}, set()   # per sample publisher: GetParameters client, asked
+        self._probe = None               # ModeProbe (watchdog_clock 'plant'), from configure
         self.rivals = []                 # other publishers on the command topic
         self._sources = ReferenceSources(allowed, contract.RUNOUT_REFERENCE)
         self._pending_refs = []          # (reference, first seen) waiting for its publisher on the graph
@@ -104,8 +106,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         """Parameters, controller core, knowledge base and its gains; raises ValueError on a bad value."""
         fields = config_fields(self._param)
         clock = PlantClock(self._param("watchdog_clock"))
-        cfg = ControllerConfig(**fields)      # ControllerConfigError is a ValueError
-        controller = SpindleController(cfg)
+        controller = SpindleController(cfg := ControllerConfig(**fields))   # ControllerConfigError: a ValueError
         kb_path = self._param("knowledge_base_path")
         self.job.configure(controller, kb_path, self._param("cutterhead_mass_g"), self._param("rpm"))
         if kb_path and not os.path.exists(kb_path):
@@ -116,7 +117,8 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         period_s = cfg.control_period_s * max(1, cfg.stall_periods // 5)
         self._config_timers = [self.create_timer(period_s, self._on_watchdog)]
         if clock.follows_plant:
-            self._config_timers.append(self.create_timer(PLANT_CLOCK_POLL_S, self._follow_plant_clock))
+            self._probe = ModeProbe(self, contract.SPINDLE_SAMPLE, clock)
+            self._config_timers.append(self.create_timer(PLANT_CLOCK_POLL_S, self._probe.poll))
         if self._latest_reference is not None:
             self._on_reference(self._latest_reference)
 
@@ -124,10 +126,9 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
         """Back to unconfigured: no controller, no configuration timers, no plant-clock clients."""
         for timer in self._config_timers:
             self.destroy_timer(timer)
-        for client in self._mode_clients.values():
-            self.destroy_client(client)
-        self._config_timers, self._mode_clients, self._mode_asked = [], {}, set()
-        self._pending_refs = []
+        if self._probe is not None:
+            self._probe.destroy()
+        self._config_timers, self._probe, self._pending_refs = [], None, []
         self.loop.release()
         self.job.release()
 
@@ -163,7 +164,7 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
 
     def _on_loop_event(self, event: str):
         if event == "publishers":
-            self._follow_plant_clock()    # the first sample: look the publisher up now, not at the next poll
+            self._probe.poll()            # the first sample: look the publisher up now, not at the next poll
             return
         if event == "applied":            # the driver's applied-voltage reports stopped (or started) following
             if self._applied.report:
@@ -178,30 +179,6 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
             # the stream is alive, so they are handled before the gap is judged
             self._handle(waiting)
         self.loop.watchdog(time.monotonic())   # a fault: every answer carries 0 V until the core re-arms
-
-    def _follow_plant_clock(self):
-        """watchdog_clock 'plant': ask each sample publisher for its 'mode' parameter (``PlantClock`` decides)."""
-        pubs = {(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(contract.SPINDLE_SAMPLE)}
-        for key in self.loop.clock.publishers(pubs, time.monotonic()):
-            if key in self._mode_clients:
-                self.destroy_client(self._mode_clients.pop(key))
-            self._mode_asked.discard(key)
-        for key in self.loop.clock.unanswered():
-            client = self._mode_clients.get(key)
-            if client is None:
-                client = self._mode_clients[key] = self.create_client(
-                    GetParameters, f"{fully_qualified(*key)}/get_parameters")
-            if key not in self._mode_asked and client.service_is_ready():
-                self._mode_asked.add(key)
-                future = client.call_async(GetParameters.Request(names=["mode"]))
-                future.add_done_callback(lambda f, key=key: self._on_plant_mode(key, f))
-
-    def _on_plant_mode(self, key, future):
-        if self.loop.clock is None or future.cancelled() or future.exception() is not None:
-            return
-        values = future.result().values
-        mode = values[0].string_value if values and values[0].type == ParameterType.PARAMETER_STRING else ""
-        self.loop.clock.answered(key, mode, time.monotonic())
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Run-time parameter changes: only LIVE_PARAMETERS, validated by the core, applied at the next sample.
@@ -264,25 +241,19 @@ class LqgControllerNode(ManagedCallbacks, LifecycleNode):
     # --- the Identify action (forwarded to self.job) ---
     async def _execute_identify(self, goal_handle):
         g, done = goal_handle.request, Future()
-
-        def feedback(phase, progress, samples):
-            goal_handle.publish_feedback(Identify.Feedback(phase=int(phase), phase_name=phase.label,
-                                                           progress=progress, samples=samples))
         refusal = None if self._armed else (f"identification refused: lqg_controller is {self._state_label()}, "
                                             "not active (lifecycle: configure and activate it first)")
+        feedback = lambda *f: goal_handle.publish_feedback(identify_feedback(*f))  # noqa: E731
         self.job.request(done.set_result, feedback, refusal, g.sweep_amplitude_v, g.sweep_duration_s,
                          g.sweep_max_hz, handled=self.commands + self.caught_up)
         outcome = await done
-        result = Identify.Result(success=outcome.success, message=outcome.message, fit_pct=outcome.fit_pct,
-                                 model_order=outcome.model_order,
-                                 gain_revision=self.controller.status().gain_revision if self.controller else 0)
         if outcome.canceled and goal_handle.is_cancel_requested:
             goal_handle.canceled()
         elif outcome.success:
             goal_handle.succeed()
         else:
             goal_handle.abort()
-        return result
+        return identify_result(outcome, self.controller.status().gain_revision if self.controller else 0)
 
     def _cancel_identify(self, goal_handle):
         self.job.cancel(self.controller)

@@ -5,6 +5,7 @@ import math
 import numpy as np
 from std_msgs.msg import Header
 
+from planer_msgs.action import Identify
 from planer_msgs.msg import ActuatorCommand, SpindleSample
 from planer_msgs.msg import ControllerStatus as ControllerStatusMsg
 from planer_msgs.msg import RunoutReference as RunoutReferenceMsg
@@ -12,6 +13,7 @@ from planer_tools import frames
 
 from .control_loop import Incoming
 from .controller_io import Command, Mode
+from .identification_job import Outcome, Phase
 from .reference import RunoutReference
 
 SHAPES = {RunoutReferenceMsg.SHAPE_RECTANGULAR: "rectangular", RunoutReferenceMsg.SHAPE_TRAPEZOIDAL: "trapezoidal"}
@@ -81,3 +83,14 @@ def command_to_msg(cmd: Command, sample: SpindleSample, commander: str) -> Actua
         msg.horizon_voltage_d_v = array.array("d", u.tobytes())
         msg.horizon_voltage_b_v = array.array("d", np.negative(u).tobytes())
     return msg
+
+
+def identify_feedback(phase: Phase, progress: float, samples: int) -> Identify.Feedback:
+    """The Identify action's feedback for one ``IdentificationJob`` report."""
+    return Identify.Feedback(phase=int(phase), phase_name=phase.label, progress=progress, samples=samples)
+
+
+def identify_result(outcome: Outcome, gain_revision: int) -> Identify.Result:
+    """The Identify action's result for how the job ended; ``gain_revision``: the controller's now."""
+    return Identify.Result(success=outcome.success, message=outcome.message, fit_pct=outcome.fit_pct,
+                           model_order=outcome.model_order, gain_revision=gain_revision)
