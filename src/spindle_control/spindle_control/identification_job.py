@@ -1,10 +1,10 @@
 """One identification on demand (the Identify action's work), without ROS: request, sweep, fit, re-tune.
 
 The controller node's action server is a thin adapter over ``IdentificationJob``: a goal is a ``request``, the
-node calls ``before_sample``/``after_sample`` around each ``SpindleController.update`` and ``watch`` from a
-timer, and the job reports its phase through ``on_feedback`` and ends exactly once through ``on_done`` with an
-``Outcome``.  Every method is called from the node's one executor thread, except the fit's worker thread, which
-only computes and hands its result over (installed at the next sample).
+node's ``ControlLoop`` calls ``before_sample``/``after_sample`` around each ``SpindleController.update``, the
+node calls ``watch`` from a timer, and the job reports its phase through ``on_feedback`` and ends exactly once
+through ``on_done`` with an ``Outcome``.  Every method is called from the node's one executor thread, except the
+fit's worker thread, which only computes and hands its result over (installed at the next sample).
 
 Phases: waiting (accepted; the sweep starts at the next sample), sweep (the controller drives the actuators
 and records), fit (N4SID + PEM on the record: in a worker thread in real time, the samples answered with 0 V
