@@ -15,10 +15,7 @@ pytestmark = pytest.mark.unit
 SRC = Path(__file__).resolve().parents[1] / "src"
 
 # Circles being broken elsewhere, each with why it may stand for now.
-KNOWN = {
-    # spindle_control's configuration and design steps: another session is splitting them (issue 27).
-    frozenset({"spindle_control.controller_config", "spindle_control.design"}),
-}
+KNOWN: set = set()        # circles allowed for now, each with its reason (none)
 
 
 def project_modules() -> dict:

@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from planer_tools.machine_facts import ACTUATOR_LIMIT_V, ENCODER_COUNTS_PER_REV, SENSOR_ANGLE_RAD
+
 from .reference import CUTTERHEAD_RATIO, MAX_CLIPPED_FRACTION
 
 __all__ = ["ControllerConfig", "ControllerConfigError", "LIVE_PARAMETERS", "finite_number"]
@@ -62,15 +64,15 @@ class ControllerConfig:
     inter_sample_correction: bool = True
     knife_trim_gain: float = 1.0         # knife-point trim, confirmed batches (reference_schedule); 0 = off
     max_harmonics: int = 60
-    voltage_limit_v: float = 150.0
+    voltage_limit_v: float = ACTUATOR_LIMIT_V
     slew_limit_v_per_s: float = 1.0e5
     watchdog_periods: int = 5
     rearm_after_samples: int = 300
     control_period_s: float = 1e-3
     cutterhead_ratio: float = CUTTERHEAD_RATIO
-    sensor_angle_rad: float = math.pi / 4
+    sensor_angle_rad: float = SENSOR_ANGLE_RAD
     knife_count: int = 4
-    counts_per_rev: int = 2000
+    counts_per_rev: int = ENCODER_COUNTS_PER_REV
     reach_fraction: float = 0.9
     max_clipped_fraction: float = MAX_CLIPPED_FRACTION
     rpm_tolerance_pct: float = 0.5

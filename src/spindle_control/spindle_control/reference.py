@@ -36,13 +36,12 @@ import numpy as np
 
 from planer_tools import thesis_reference
 from planer_tools.frames import sensor_to_actuator_um  # noqa: F401  (eq. 6.1, re-exported)
-from planer_tools.machine_facts import TWO_PI
+from planer_tools.machine_facts import CUTTERHEAD_RATIO, TABLE_8_7_KNIFE_COUNTS, TWO_PI
 
 __all__ = ["ReferenceError", "RunoutReference", "ReferenceProfile", "sensor_to_actuator_um",
            "CUTTERHEAD_RATIO", "table_8_1_reference", "TABLE_8_1", "constrained_band_limited_target",
            "BandLimitedTarget", "ReachPlacement", "place_within_reach", "MAX_CLIPPED_FRACTION"]
 
-CUTTERHEAD_RATIO = 1.26        # Table 6.1: DTI at the cutterhead / probe at the front bearing
 SHAPES = ("rectangular", "trapezoidal")
 
 # Table 8.1: rpm -> (knife-passing period s, rise s, fall s, mean pulse width s), its pulse amplitudes;
@@ -50,7 +49,7 @@ SHAPES = ("rectangular", "trapezoidal")
 _T81 = thesis_reference.table("table_8_1_reference")
 TABLE_8_1 = {int(rpm): tuple(float(v) for v in rest) for rpm, *rest in _T81["rows"]}
 TABLE_8_1_PULSES_UM = tuple(float(e) for e in _T81["pulses_um"])
-TABLE_8_7_COUNTS = tuple(int(c) for c in thesis_reference.table("table_8_7_four_knife")["knife_counts"])
+TABLE_8_7_COUNTS = TABLE_8_7_KNIFE_COUNTS
 # refuse a reference of which more than half the TIR would stay uncorrected (choice, see module docstring;
 # the thesis' Table 8.6 head leaves 24 of 70 um, 34 %)
 MAX_CLIPPED_FRACTION = 0.5

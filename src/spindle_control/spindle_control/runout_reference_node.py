@@ -22,6 +22,7 @@ from planer_tools import contract
 from planer_tools import diagnostics as diag
 from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.node_main import run_node
+from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS
 from planer_tools.ros_params import declare
 
 from .reference import ReferenceError, RunoutReference
@@ -41,7 +42,7 @@ class RunoutReferenceNode(Node):
           "run-out per knife [um] relative to the reference knife; the default is the exact run-outs of the "
           "Table 8.7 example cutterhead (the simulated plant's, which no measurement gives): enter your "
           "machine's own dial-gauge readings here")
-        d("knife_positions_counts", [60, 560, 1060, 1560], "encoder count at which each knife is lowest")
+        d("knife_positions_counts", list(TABLE_8_7_KNIFE_COUNTS), "encoder count at which each knife is lowest")
         d("reference_knife", 0, "0-based reference knife (its run-out is 0)")
         d("pulse_shape", "trapezoidal", "'trapezoidal' or 'rectangular'")
         d("pulse_width_fraction", 0.5, "pulse width as a fraction of the knife-passing period")
