@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark of the spindle controller core: cost of one ``SpindleController.on_sample`` call.
+"""Benchmark of the spindle controller core: cost of one ``SpindleController.update`` call.
 
 Cases (rig preset, model identified from the simulated sweep, Table 8.1 reference set):
 * ``full_1000rpm``: this controller at 1000 rpm (28 learning harmonics, the most work per sample),
@@ -8,7 +8,7 @@ Cases (rig preset, model identified from the simulated sweep, Table 8.1 referenc
 and two baselines measured in the same run: one ``SimulatedSpindle.step`` of the 1 kHz rig plant
 and one bare ``LqgCompensator.step`` (the precomputed eq. 7.22 matrices).  The controller is fed
 the plant's own samples in lock-step (so revolution boundaries and reference re-targeting are
-included); only the ``on_sample`` call is timed, with ``time.perf_counter_ns``.  One core, no
+included); only the ``update`` call is timed, with ``time.perf_counter_ns``.  One core, no
 timing assertions anywhere; results are p50/p99/max in microseconds and ratios to the plant step.
 
 Usage: python bench/bench_controller.py [--out FILE] [--samples N]
@@ -119,7 +119,7 @@ def main(argv=None) -> int:
         if gc_was:
             gc.enable()
     doc = {
-        "benchmark": "spindle_control.SpindleController.on_sample",
+        "benchmark": "spindle_control.SpindleController.update",
         "unit": "microseconds per control period (1 kHz: budget 1000 us; target well under 100 us)",
         "cases": {"full_1000rpm": full_1000, "full_5000rpm": full_5000, "thesis_lqg_3000rpm": thesis},
         "baselines": {"plant_step_1khz_rig": plant, "lqg_compensator_step": lqg},

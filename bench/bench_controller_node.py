@@ -5,7 +5,7 @@ it; latency = command arrival - sample arrival, so it covers the controller node
 core step and both DDS hops. Controller in the same process (EventsExecutor) and in its own
 process (its command then crosses processes; the probe sits with the plant). The model comes from
 identification on the simulated rig (core, before the run). Baseline in the same run: the core
-step alone (SpindleController.on_sample).
+step alone (SpindleController.update).
 """
 import argparse
 import os
