@@ -7,12 +7,10 @@ with a feed encoder also give FeedSample; an interface with ``on_profile`` (the 
 ground-truth surface (SurfaceProfile, source GROUND_TRUTH) and its cuttermarks (SurfaceQuality, eq. 8.2) on
 their own topics.  Writing a driver for a rig: ``docs/driver.md``.
 
-Lifecycle, as ros2_control's hardware interface: configure builds interface and core; inactive, the loop
-runs but the actuators get 0 V through the slew limit whatever arrives (``ignored_commands``; in lock-step an
-answer still closes its period); activate arms from a clean buffer and clears the refused-sender ERROR.
-``autostart`` (default true) configures and activates in the constructor (a bad parameter: one line, exit 2).
-Diagnostics: "spindle_plant: driver" (``driver_status``).  With ``publish_clock`` the plant time goes on
-/clock before every ``clock_every_samples``-th sample; ``use_sim_time`` true with it is refused.
+Lifecycle as ros2_control's hardware interface: inactive, the loop runs but the actuators get 0 V through the
+slew limit (``ignored_commands``); activate arms from a clean buffer and clears the refused-sender ERROR;
+``autostart`` configures and activates in the constructor.  Diagnostics: ``driver_status``.  With
+``publish_clock`` the plant time goes on /clock (``use_sim_time`` true with it is refused).
 """
 from __future__ import annotations
 
@@ -224,13 +222,16 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
 
     # --- the clocks ---
     def _on_lockstep_watchdog(self):
-        self.core.lockstep_tick(lambda: self.sample_pub.get_subscription_count() > 0 and
-                                self.count_publishers(contract.ACTUATOR_COMMAND) > 0, self._take_waiting_commands)
+        if (core := self.core) is not None:        # a tick already dispatched when cleanup destroyed the timer
+            core.lockstep_tick(lambda: self.sample_pub.get_subscription_count() > 0 and
+                               self.count_publishers(contract.ACTUATOR_COMMAND) > 0, self._take_waiting_commands)
 
     def _on_realtime_tick(self):
-        started = self.core.started
-        behind = self.core.realtime_tick()
-        if not started and self.core.started:
+        if (core := self.core) is None:
+            return
+        started = core.started
+        behind = core.realtime_tick()
+        if not started and core.started:
             self._diag_base = (time.monotonic(), self.samples_published - 1)   # the window starts with sample 0
         if behind > 1:
             self.get_logger().debug(f"{behind} periods behind the clock at sample {self.sample_index}")
