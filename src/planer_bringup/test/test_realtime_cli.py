@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from planer_bringup import machine_cli, realtime
+from planer_bringup import machine_args, machine_cli, machine_output, realtime
 from planer_bringup.graph_runner import GraphError
 from planer_bringup.machine_config import node_parameters
 
@@ -193,10 +193,10 @@ def test_tracking_json_from_a_truth_log(tmp_path):
     assert (d["late"], d["skipped"], d["rearms"], d["latency_p99_us"]) == (900, 3, 3, 2400.0)
     doc = {"scenario": "tracking", "rpm": RPM, "preset": "rig", "horizon_samples": 50, "load_processes": 2,
            **out, "deadline": d}
-    line = machine_cli._realtime_summary(machine_cli._parser().parse_args(
+    line = machine_output.realtime_summary(machine_args.parser().parse_args(
         ["tracking", "--processes", "--realtime"]), doc)
     assert "real time" in line and "predicted 800" in line and "watchdog trips 5 (driver 2, controller 3)" in line
-    json.dumps(machine_cli._clean(doc))
+    json.dumps(machine_output.clean(doc))
 
 
 def test_imbalance_reduction_from_the_two_windows(tmp_path):

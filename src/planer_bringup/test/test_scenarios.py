@@ -10,7 +10,7 @@ from dataclasses import replace
 import pytest
 
 from planer_tools.thesis_reference import load_tables
-from planer_bringup import machine_cli
+from planer_bringup import machine_cli, machine_output
 from planer_bringup.scenarios import (preset_controller_config, run_chapter7, run_imbalance, run_tracking,
                                        run_tracking_imbalance)
 
@@ -93,7 +93,7 @@ def test_cli_json(capsys):
     assert doc["identification"]["order"] in (2, 4, 6) and doc["thesis"]["table"] == "8.2"
     assert doc["thesis"]["average_error_pct"] == TABLE_8_2[5000]
     # the --png title names the JSON's two errors with their values; eq. 8.2 is the width SD elsewhere
-    title = machine_cli.tracking_title("tracking", doc)
+    title = machine_output.tracking_title("tracking", doc)
     assert f"average error {doc['average_error_pct']:.2f} % (Table 8.2" in title
     assert f"absolute error {doc['average_error_absolute_pct']:.2f} %" in title and "eq. 8.2" not in title
 
