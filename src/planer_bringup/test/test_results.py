@@ -163,10 +163,10 @@ def test_an_older_demo_json_still_renders_and_its_exact_runout_figure_is_named_t
 
 
 def test_the_cut_keys_and_labels_are_the_demo_reports():
-    from planer_bringup import cutting, demo_report
-    assert results.ORACLE == cutting.ORACLE == demo_report.ORACLE
-    assert results.COMPENSATED_LABEL == demo_report.COMPENSATED
-    assert results.ORACLE_LABEL == demo_report.ORACLE_LABEL
+    from planer_bringup import cutting, demo_report, results_sections
+    assert results_sections.ORACLE == cutting.ORACLE == demo_report.ORACLE
+    assert results_sections.COMPENSATED_LABEL == demo_report.COMPENSATED
+    assert results_sections.ORACLE_LABEL == demo_report.ORACLE_LABEL
 
 
 def _window(t_end_s, **over):
