@@ -138,7 +138,7 @@ def hold_floor_reduction_pct(plant: FamilyPlant, rpm: float, hold: str = "zoh", 
     100 (1 - min_u max_t |cos(w t) + y_u(t)| ), y_u from the plant's truth (amplifier, modes, dead
     time) and the hold (``"zoh"`` or ``"linear"``); see the module docstring."""
     from scipy.optimize import linprog
-    from .spindle_dynamics import RigDynamics
+    from .rig_dynamics import RigDynamics
     n = int(round(60.0 / rpm / sample_period_s))
     if hold not in ("zoh", "linear") or n < 2 or abs(n * sample_period_s - 60.0 / rpm) > 1e-9:
         raise PlantConfigError("hold_floor_reduction_pct", "rpm/hold", (rpm, hold),

@@ -41,7 +41,9 @@ from .imbalance import (CuttingForce, CuttingForceConfig, ImbalanceMass, Residua
                         omega_rad_s, rotating_force_phasor_n)
 from .piezo import PiezoActuators, PiezoConfig
 from .sensors import EddyCurrentSensors, SensorConfig, SpindleEncoder
-from .spindle_dynamics import AppendixBDynamics, PlantConfigError, RigDynamics, RigParameters
+from .appendix_b_dynamics import AppendixBDynamics
+from .rig_dynamics import RigDynamics
+from .spindle_dynamics import PlantConfigError, RigParameters
 
 __all__ = ["SpindleConfig", "SpindleConfigError", "SimulatedSpindle", "SpindleReading", "PRESETS",
            "PHYSICAL_PRESETS", "HOLDS", "MIN_RPM", "MAX_RPM"]

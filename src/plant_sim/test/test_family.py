@@ -10,8 +10,9 @@ from scipy.signal import find_peaks
 from plant_sim.family import DEAD_TIME_STEP_S, FAMILY_RANGES, FamilyPlant, draw_family_plant
 from plant_sim.machine import PRESETS, SimulatedSpindle, SpindleConfig, SpindleConfigError
 from plant_sim.piezo import PiezoConfig, PrandtlIshlinskii
+from plant_sim.rig_dynamics import RigDynamics
 from plant_sim.sensors import SensorConfig
-from plant_sim.spindle_dynamics import PlantConfigError, RigDynamics, RigParameters
+from plant_sim.spindle_dynamics import PlantConfigError, RigParameters
 
 pytestmark = pytest.mark.unit
 

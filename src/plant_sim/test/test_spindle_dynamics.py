@@ -8,8 +8,10 @@ from scipy.linalg import expm
 from planer_tools.thesis_reference import load_tables
 from plant_sim.machine import SimulatedSpindle, SpindleConfig
 from plant_sim.sensors import SensorConfig, sensor_to_actuator_um
-from plant_sim.spindle_dynamics import (APPENDIX_B_A, APPENDIX_B_B, APPENDIX_B_C, APPENDIX_B_F,
-                                        AppendixBDynamics, PlantConfigError, RigDynamics, RigParameters)
+from plant_sim.appendix_b_dynamics import AppendixBDynamics
+from plant_sim.rig_dynamics import RigDynamics
+from plant_sim.spindle_dynamics import (APPENDIX_B_A, APPENDIX_B_B, APPENDIX_B_C, APPENDIX_B_F, PlantConfigError,
+                                        RigParameters)
 
 pytestmark = pytest.mark.unit
 
