@@ -42,6 +42,7 @@ from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface  # 
 from vision_ps import camera_setup as cset  # noqa: E402
 from vision_ps import camera_sim as cs  # noqa: E402
 from vision_ps import photometric as ph  # noqa: E402
+from vision_ps import ps_equations as pse  # noqa: E402
 from vision_ps.sample_frames import camera_for  # noqa: E402
 
 from benchlib import emit, rate  # noqa: E402
@@ -151,7 +152,7 @@ def main(argv=None) -> int:
             "pair_vs_one_copy": round(pairs / copy, 4),
             "fast_path_speedup_vs_full_remap": round(pairs / pairs_remap, 2),
         },
-        "fast_vs_full_remap_profile_corr": round(ph.correlation(res.height_ps_um,
+        "fast_vs_full_remap_profile_corr": round(pse.correlation(res.height_ps_um,
                                                                 check.height_ps_um), 6),
         "fast_setups": fast,
         "simulation_s": round(sim_s, 2),

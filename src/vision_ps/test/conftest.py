@@ -9,6 +9,7 @@ from planer_tools.thesis_reference import load_tables
 from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface
 from vision_ps import camera_sim as cs
 from vision_ps import photometric as ph
+from vision_ps import ps_equations as pse
 from vision_ps.registration import exposure_offset_mm
 
 
@@ -79,7 +80,7 @@ def dynamic_vs_static(species, radii, feed, rpm, speed_mm_s, exposure_s, gain_db
     b = dyn.height_ps_um[keep]
     from vision_ps.integration import detrend
     true_shift = (d2.table_mm - d1.table_mm) * cam.px_per_mm
-    return ph.correlation(detrend(a), detrend(b)), shift, true_shift
+    return pse.correlation(detrend(a), detrend(b)), shift, true_shift
 
 
 def match_marks(measured_x, truth_x, tol=0.3):

@@ -99,7 +99,7 @@ def test_sim_source_and_pair_pipeline_hold_at_speed(speed_mm_s, fps, rows, overd
     from vision_ps import frame_sources as fs
     from vision_ps.integration import detrend
     from vision_ps.pair_pipeline import Frame, PairPipeline, PipelineConfig
-    from vision_ps.photometric import correlation
+    from vision_ps.ps_equations import correlation
     surf = simulate_surface(CuttingParams((60.0,), 100.0, 3000.0), revs=120)      # 2 mm marks, 240 mm
     x, h = resample_uniform(surf, 0.005)
     params = dict(source="sim", device="0", folder="", encoder_csv="encoders.csv", fps=fps, species="oak",
@@ -162,6 +162,7 @@ def test_line_scan_with_alternating_lights_reconstructs_at_1670_mm_s():
     two lights' lines are a pair half a column apart; marks within 0.05 mm, correlation >= 0.98."""
     from plant_sim.ecat import CuttingParams, resample_uniform, simulate_surface
     from vision_ps import photometric as ph
+    from vision_ps import ps_equations as pse
     from vision_ps.integration import detrend
     surf = simulate_surface(CuttingParams((60.0,), 100.0, 3000.0), revs=60)
     x, h = resample_uniform(surf, 0.005)
@@ -179,6 +180,6 @@ def test_line_scan_with_alternating_lights_reconstructs_at_1670_mm_s():
     n = ls.image1.shape[1]
     x_cols = ls.table_mm[0::2][::-1] - sim.view_offset_mm          # image 1's column j: line 2 (n - 1 - j)
     truth = np.interp(np.interp(res.x_mm, np.arange(n) / ls.px_per_mm, x_cols), x, h)
-    assert ph.correlation(detrend(res.height), detrend(truth)) >= 0.98
+    assert pse.correlation(detrend(res.height), detrend(truth)) >= 0.98
     with pytest.raises(cs.CameraSimError, match="line period"):
         sim.line_scan(first, 64, 2, speed_mm_s=1670.0, exposure_s=20e-6)

@@ -8,6 +8,8 @@ import pytest
 from vision_ps import camera_sim as cs
 from vision_ps import highlights as hl
 from vision_ps import photometric as ph
+from vision_ps import ps_equations as pse
+from vision_ps import saturation as sat
 from vision_ps.integration import detrend
 from vision_ps.pair_pipeline import Frame, PairPipeline, PipelineConfig
 from vision_ps.ps_cli import main
@@ -49,7 +51,7 @@ def highlighted(rig):
 def _correlation(rig, res, table_mm):
     """Correlation (eq. 4.13) of the reconstructed profile with the truth it saw, as test_vision_cli."""
     true_h = np.interp(rig["sim"].workpiece_x_mm(res.x_mm, table_mm), rig["x"], rig["h"])
-    return ph.correlation(detrend(res.height), detrend(true_h))
+    return pse.correlation(detrend(res.height), detrend(true_h))
 
 
 def test_highlight_model_clips_the_chosen_fraction_under_one_light_only(rig, highlighted):
@@ -91,21 +93,21 @@ def test_refusal_threshold_on_the_highlight_coverage(rig, highlighted):
     rec = ph.Reconstructor(rig["cfg"], rig["shots"][0].image.shape)
     f1, f2 = highlighted(0.12)
     rep = rec.highlight_report(f1.image, f2.image, rig["shift"])
-    assert rep.masked_fraction > ph.MAX_MASKED_FRACTION and not rep.usable
-    with pytest.raises(ph.HighlightError) as err:
+    assert rep.masked_fraction > sat.MAX_MASKED_FRACTION and not rep.usable
+    with pytest.raises(sat.HighlightError) as err:
         rec.pair(f1.image, f2.image, rig["shift"])
     msg = str(err.value)
     assert "highlights cover" in msg and "expected at most 50 %" in msg and "pair with D" in msg
     assert "\n" not in msg
     g1, g2 = highlighted(0.08)
     m = rec.highlight_report(g1.image, g2.image, rig["shift"]).masked_fraction
-    assert 0.4 < m < ph.MAX_MASKED_FRACTION
+    assert 0.4 < m < sat.MAX_MASKED_FRACTION
     res = rec.pair(g1.image, g2.image, rig["shift"])
     assert _correlation(rig, res, g1.table_mm) >= 0.97
     assert np.mean(res.marks.width_mm) == pytest.approx(TRUE_WIDTH_MM, abs=0.02)
     # the same pair against a limit just below / just above its coverage
     tight = ph.Reconstructor(rig["cfg"], g1.image.shape, max_masked_fraction=m - 0.005)
-    with pytest.raises(ph.HighlightError):
+    with pytest.raises(sat.HighlightError):
         tight.pair(g1.image, g2.image, rig["shift"])
     ph.Reconstructor(rig["cfg"], g1.image.shape, max_masked_fraction=m + 0.005).pair(g1.image, g2.image, rig["shift"])
 
@@ -122,7 +124,7 @@ def test_refusal_threshold_on_untrusted_columns(rig):
     of 1292) exceed MAX_UNTRUSTED_COLUMN_FRACTION and are refused."""
     img1 = _clipped_streak(rig, 700, 40)
     rec = ph.Reconstructor(rig["cfg"], img1.shape)
-    with pytest.raises(ph.HighlightError, match=r"of the columns keep fewer than 25 %.*expected at most 2 %"):
+    with pytest.raises(sat.HighlightError, match=r"of the columns keep fewer than 25 %.*expected at most 2 %"):
         rec.pair(img1, rig["shots"][1].image, rig["shift"])
 
 
@@ -167,7 +169,7 @@ def test_planer_ps_masks_reports_and_refuses(rig, highlighted, tmp_path, capsys)
     assert 0.0 <= d["filled_fraction"] < 0.02
     data = np.loadtxt(csv, delimiter=",", skiprows=1)
     true_h = np.interp(rig["sim"].workpiece_x_mm(data[:, 0], f1.table_mm), rig["x"], rig["h"])
-    assert ph.correlation(detrend(data[:, 1]), detrend(true_h)) >= 0.97
+    assert pse.correlation(detrend(data[:, 1]), detrend(true_h)) >= 0.97
     assert np.mean([m["width_mm"] for m in d["marks"]]) == pytest.approx(TRUE_WIDTH_MM, abs=0.02)
     code = main(base)
     out, err = capsys.readouterr()
@@ -226,10 +228,10 @@ def test_12_bit_frames_clip_at_4095_in_the_pipeline(sims):
                              for k, f in enumerate(frames)), cam.px_per_count, SPEED, radius_mm=60.0)
     assert pm.saturated_fraction == pytest.approx(0.03, abs=0.005)
     true_h = np.interp(sim.workpiece_x_mm(pm.result.x_mm, frames[0].table_mm), x, h)
-    assert ph.correlation(detrend(pm.result.height), detrend(true_h)) >= 0.97
+    assert pse.correlation(detrend(pm.result.height), detrend(true_h)) >= 0.97
     assert np.mean(pm.result.marks.width_mm) == pytest.approx(2.0, abs=0.02)
     rec = pipe.reconstructor(cam.px_per_mm)
     dtype_scale = rec.pair(frames[0].image, frames[1].image, step * cam.px_per_count, full_dn="dtype")
     assert dtype_scale.saturated_fraction == (0.0, 0.0)          # 65535 never reached: nothing masked
     unmasked_h = np.interp(sim.workpiece_x_mm(dtype_scale.x_mm, frames[0].table_mm), x, h)
-    assert ph.correlation(detrend(dtype_scale.height_ps_um), detrend(unmasked_h)) < 0.8
+    assert pse.correlation(detrend(dtype_scale.height_ps_um), detrend(unmasked_h)) < 0.8

@@ -7,6 +7,7 @@ import pytest
 
 from vision_ps import camera_sim as cs
 from vision_ps import photometric as ph
+from vision_ps import ps_equations as pse
 from vision_ps.flat_sim import simulated_flats, target_frames
 from vision_ps.lighting import light_direction
 from vision_ps.near_light import (LightGeometry, format_positions, make_reconstructor, model_flat, near_gradient,
@@ -22,7 +23,7 @@ def test_eq_4_7_per_pixel_is_eq_4_7_for_collimated_lights():
     rng = np.random.default_rng(0)
     i1, i2 = rng.uniform(50, 200, 64), rng.uniform(50, 200, 64)
     t = [light_direction(80.0, a)[0] / light_direction(80.0, a)[2] for a in (0.0, 180.0)]
-    np.testing.assert_allclose(near_gradient(i1, i2, t[0], t[1]), ph.ps_gradient(i1, i2, 80.0, 0.0, 180.0),
+    np.testing.assert_allclose(near_gradient(i1, i2, t[0], t[1]), pse.ps_gradient(i1, i2, 80.0, 0.0, 180.0),
                                rtol=1e-12)
 
 
@@ -92,7 +93,7 @@ def test_highpass_removes_long_waves_and_keeps_cuttermarks():
     x = np.arange(0, 40, 0.04)
     marks, wave = np.sin(2 * np.pi * x / 2.0), 5 * np.sin(2 * np.pi * x / 80.0)
     hp = highpass(marks + wave, 0.04)
-    assert ph.correlation(hp[100:-100], marks[100:-100]) > 0.999
+    assert pse.correlation(hp[100:-100], marks[100:-100]) > 0.999
 
 
 def test_no_flats_warning_only_for_near_lights_without_flats():

@@ -7,6 +7,7 @@ import pytest
 from vision_ps import albedo as albedo_mod
 from vision_ps import camera_sim as cs
 from vision_ps import photometric as ph
+from vision_ps import ps_equations as pse
 from vision_ps.integration import detrend
 from vision_ps.scene_track import SceneTrack
 
@@ -123,7 +124,7 @@ def test_undistortion_matters_for_a_strong_lens(sims):
         rec = ph.Reconstructor(ph.PSConfig(px_per_mm=cam.px_per_mm, dist_coeffs=(k1,)), f1.image.shape)
         r = rec.pair(f1.image, f2.image, step * cam.px_per_count, find_marks=False)
         t = np.interp(sim.workpiece_x_mm(r.x_mm, f1.table_mm), x, h)
-        got[k1] = ph.correlation(detrend(r.height_ps_um), detrend(t))
+        got[k1] = pse.correlation(detrend(r.height_ps_um), detrend(t))
     assert got[-0.6] > 0.99 and got[0.0] < got[-0.6] - 0.02, got
     k = cs.CameraConfig().camera_matrix
     import cv2
@@ -142,7 +143,7 @@ def test_band_fast_path_equals_full_remap(sims):
     assert fast.mode == "bands" and full.mode == "remap"
     a, b = fast.column_profile(img), full.column_profile(img)
     np.testing.assert_allclose(a, b, rtol=2e-3)
-    ref = ph.column_average(ph.undistort(img, full.camera_matrix, [-0.11749]).astype(np.float32))
+    ref = pse.column_average(pse.undistort(img, full.camera_matrix, [-0.11749]).astype(np.float32))
     np.testing.assert_allclose(b[5:-5], ref[5:-5], rtol=2e-3)  # cv2.undistort, eq. 4.12
 
 

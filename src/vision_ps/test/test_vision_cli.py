@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vision_ps import camera_sim as cs
-from vision_ps import photometric as ph
+from vision_ps import ps_equations as pse
 from vision_ps.integration import detrend
 from vision_ps.ps_cli import main
 
@@ -74,7 +74,7 @@ def test_json_fields_and_csv_content(capsys, frames, tmp_path):
     np.testing.assert_allclose(data[:, 0], np.arange(data.shape[0]) / cam.px_per_mm, atol=1e-5)
     sim, first = frames["sim"], frames["shots"][0]
     true_h = np.interp(sim.workpiece_x_mm(data[:, 0], first.table_mm), frames["x"], frames["h"])
-    assert ph.correlation(detrend(data[:, 1]), detrend(true_h)) > 0.99
+    assert pse.correlation(detrend(data[:, 1]), detrend(true_h)) > 0.99
     assert data[:, 1].min() == pytest.approx(0.0, abs=1e-9)
     assert np.ptp(data[:, 1]) == pytest.approx(np.ptp(true_h), rel=0.1)
     assert png.stat().st_size > 10000

@@ -5,6 +5,7 @@ import pytest
 
 from vision_ps import camera_sim as cs
 from vision_ps import photometric as ph
+from vision_ps import ps_equations as pse
 from vision_ps.integration import detrend
 from vision_ps.registration import exposure_offset_mm
 
@@ -110,7 +111,7 @@ def test_full_frame_dynamic_pair_and_albedo(sims):
     res = rec.pair(frames[0].image, frames[1].image, shift)
     xw = sim.workpiece_x_mm(res.x_mm, frames[0].table_mm)
     truth = np.interp(xw, x, h)
-    assert ph.correlation(detrend(res.height), detrend(truth)) > 0.99
+    assert pse.correlation(detrend(res.height), detrend(truth)) > 0.99
     assert res.height_units == "um" and len(res.marks) >= 15
     t = surf.marks
     idx, ok = sims.match_marks(sim.workpiece_x_mm(res.marks.x_mm, frames[0].table_mm), t.x_mm)
@@ -144,5 +145,5 @@ def test_stitched_profile_follows_the_workpiece(sims):
     gx, gz = stitch.profile()
     assert gx[-1] - gx[0] > 52.0 + 5 * step * cam.mm_per_count - 1.0
     xw = sim.workpiece_x_mm(gx, 0.0)  # g = image x - table: table 0 maps g to workpiece x
-    assert ph.correlation(detrend(gz), detrend(np.interp(xw, x, h))) > 0.99
+    assert pse.correlation(detrend(gz), detrend(np.interp(xw, x, h))) > 0.99
     assert stitch.gaps == 0

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vision_ps import lighting, photometric as ph
+from vision_ps import ps_equations as pse
 from vision_ps.albedo import scaled_sd
 from vision_ps.integration import detrend, frankot_chellappa, frankot_chellappa_1d
 from vision_ps.registration import (displacement_mm, displacement_px, overlap, shift_from_counts,
@@ -27,12 +28,12 @@ def test_two_image_gradient_inverts_lambert(p, zen, albedo, tau1, tau2):
     p = np.array(p)
     i1 = lighting.lambert(p, 0.0, zen, tau1, albedo)
     i2 = lighting.lambert(p, 0.0, zen, tau2, albedo)
-    np.testing.assert_allclose(ph.ps_gradient(i1, i2, zen, tau1, tau2), p, atol=1e-12)
+    np.testing.assert_allclose(pse.ps_gradient(i1, i2, zen, tau1, tau2), p, atol=1e-12)
 
 
 def test_two_image_gradient_rejects_same_cosine():
     with pytest.raises(ph.PSError, match="cos"):
-        ph.ps_gradient([1.0], [1.0], 80, 90, 270)
+        pse.ps_gradient([1.0], [1.0], 80, 90, 270)
 
 
 def test_diffuse_fraction_scales_the_ps_gradient():
@@ -41,7 +42,7 @@ def test_diffuse_fraction_scales_the_ps_gradient():
     i1 = lighting.lambert(p, 0.0, 80, 0, 0.7, diffuse_fraction=0.25)
     i2 = lighting.lambert(p, 0.0, 80, 180, 0.7, diffuse_fraction=0.25)
     # (1 - kappa) p / (1 - kappa + kappa sqrt(1 + p^2)): 0.75 p to 1e-4 at these slopes
-    np.testing.assert_allclose(ph.ps_gradient(i1, i2), 0.75 * p, rtol=1e-4)
+    np.testing.assert_allclose(pse.ps_gradient(i1, i2), 0.75 * p, rtol=1e-4)
 
 
 def test_sfs_gradient_exact_for_uniform_albedo_and_small_slopes():
@@ -49,9 +50,9 @@ def test_sfs_gradient_exact_for_uniform_albedo_and_small_slopes():
     x = np.linspace(0, 1, 200)
     p = 0.01 * np.sin(2 * np.pi * 5 * x)
     i = lighting.lambert(p, 0.0, 80, 0) * np.sqrt(1 + p * p)  # eq. 4.9 (no normalisation)
-    np.testing.assert_allclose(ph.sfs_gradient(i, 80, 0, normalise_mean=False), p, atol=1e-12)
+    np.testing.assert_allclose(pse.sfs_gradient(i, 80, 0, normalise_mean=False), p, atol=1e-12)
     # With an unknown constant albedo the mean normalisation restores it (mean slope ~ 0).
-    np.testing.assert_allclose(ph.sfs_gradient(0.6 * i, 80, 0), p, atol=2e-4)
+    np.testing.assert_allclose(pse.sfs_gradient(0.6 * i, 80, 0), p, atol=2e-4)
 
 
 @settings(max_examples=40, deadline=None)
@@ -60,15 +61,15 @@ def test_composite_albedo_recovers_rho(p, q, rho, zen):
     """Eq. 4.4: |[s]^-1 I| = rho I_o for any normal (three non-coplanar lights)."""
     az = (0.0, 150.0, 180.0)
     imgs = [np.full((2, 2), lighting.lambert(p, q, zen, a, rho), np.float32) for a in az]
-    eta = ph.composite_albedo(imgs, zen, az)
+    eta = pse.composite_albedo(imgs, zen, az)
     np.testing.assert_allclose(eta, rho, rtol=2e-5)
 
 
 def test_composite_albedo_needs_three_non_coplanar_lights():
     with pytest.raises(ph.PSError, match="3"):
-        ph.composite_albedo([np.ones((2, 2))] * 2)
+        pse.composite_albedo([np.ones((2, 2))] * 2)
     with pytest.raises(ph.PSError, match="singular"):
-        ph.composite_albedo([np.ones((2, 2))] * 3, 80, (0, 180, 0))
+        pse.composite_albedo([np.ones((2, 2))] * 3, 80, (0, 180, 0))
 
 
 @settings(max_examples=50, deadline=None)
@@ -120,8 +121,8 @@ def test_correlation_is_corr2(a, k, c):
     b = np.sin(a) + 0.1 * a
     if np.ptp(b) < 1e-6:
         return
-    assert ph.correlation(a, b) == pytest.approx(np.corrcoef(a, b)[0, 1], abs=1e-9)
-    assert ph.correlation(a, k * a + c) == pytest.approx(1.0, abs=1e-9)
+    assert pse.correlation(a, b) == pytest.approx(np.corrcoef(a, b)[0, 1], abs=1e-9)
+    assert pse.correlation(a, k * a + c) == pytest.approx(1.0, abs=1e-9)
 
 
 def test_encoder_registration_equations():
@@ -145,18 +146,18 @@ def test_undistortion_k1_equals_brown_with_zero_higher_terms():
     """eq. 4.12 is eq. 4.11 with k2 = k3 = p1 = p2 = 0, both through cv2.undistort."""
     rng = np.random.default_rng(0)
     img = rng.integers(0, 255, (120, 160), dtype=np.uint8)
-    k = ph.default_camera_matrix(160, 120, (300.0, 300.0))
-    a = ph.undistort(img, k, [-0.1])
-    b = ph.undistort(img, k, [-0.1, 0, 0, 0, 0])
+    k = pse.default_camera_matrix(160, 120, (300.0, 300.0))
+    a = pse.undistort(img, k, [-0.1])
+    b = pse.undistort(img, k, [-0.1, 0, 0, 0, 0])
     assert np.array_equal(a, b)
-    c = ph.undistort(img, k, [-0.1, 0.05, 0.001, 0.0, 0.0])  # full Brown model differs
+    c = pse.undistort(img, k, [-0.1, 0.05, 0.001, 0.0, 0.0])  # full Brown model differs
     assert not np.array_equal(a, c)
 
 
 def test_undistortion_straightens_a_distorted_line():
     """A vertical line imaged through k1 bends; undistortion makes it straight again."""
     w, h = 400, 300
-    k = ph.default_camera_matrix(w, h, (450.0, 450.0))
+    k = pse.default_camera_matrix(w, h, (450.0, 450.0))
     d = np.array([-0.3, 0, 0, 0, 0])
     # Project the undistorted line x = 350 into the distorted image.
     ys = np.arange(0, h, 1.0)
@@ -169,7 +170,7 @@ def test_undistortion_straightens_a_distorted_line():
         if 0 <= py < h:
             img[int(round(py)), int(round(px))] = 255
     bent = np.ptp(np.argmax(img, axis=1)[img.max(axis=1) > 0])
-    fixed = ph.undistort(img, k, d)
+    fixed = pse.undistort(img, k, d)
     cols = np.argmax(fixed, axis=1)[fixed.max(axis=1) > 50]
     assert bent >= 5
     # Straight at x = 370 again (up to the rounding of the drawn pixels).
@@ -177,10 +178,10 @@ def test_undistortion_straightens_a_distorted_line():
 
 
 def test_full_brown_model_undoes_eq_4_11_written_out():
-    """Eq. 4.11 by hand (radial k1 k2 k3, tangential p1 p2) moves a grid of dots; ph.undistort with the
+    """Eq. 4.11 by hand (radial k1 k2 k3, tangential p1 p2) moves a grid of dots; pse.undistort with the
     same coefficients puts every dot back where the ideal pinhole camera sees it (< 0.1 px)."""
     w, h = 480, 360
-    k = ph.default_camera_matrix(w, h, (500.0, 500.0))
+    k = pse.default_camera_matrix(w, h, (500.0, 500.0))
     k1, k2, p1, p2, k3 = -0.25, 0.08, 0.002, -0.0015, -0.01
     ideal = np.array([(x, y) for x in np.arange(60.0, w - 50, 60) for y in np.arange(50.0, h - 40, 50)])
     x, y = ((ideal - k[:2, 2]) / [k[0, 0], k[1, 1]]).T
@@ -193,7 +194,7 @@ def test_full_brown_model_undoes_eq_4_11_written_out():
     img = np.zeros((h, w), np.float64)
     for cx, cy in seen:                                               # soft dots, sub-pixel centres
         img += np.exp(-((cols - cx) ** 2 + (rows - cy) ** 2) / (2 * 1.5 ** 2))
-    fixed = ph.undistort(img.astype(np.float32), k, [k1, k2, p1, p2, k3])
+    fixed = pse.undistort(img.astype(np.float32), k, [k1, k2, p1, p2, k3])
     for ux, uy in ideal:
         r0, c0 = int(round(uy)), int(round(ux))
         win = fixed[r0 - 6:r0 + 7, c0 - 6:c0 + 7].astype(np.float64)

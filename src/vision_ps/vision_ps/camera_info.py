@@ -5,7 +5,7 @@ normalised image coordinates ((u - c) / f, Appendix A's Caltech-toolbox conventi
 ``plumb_bob``: D = [k1, k2, p1, p2, k3], K = [fx 0 cx; 0 fy cy; 0 0 1], R = I (a monocular camera), P = [K | 0].
 fx and fy are Appendix A's focal lengths in pixels (4602.48, 4606.13: not equal, kept as calibrated); the
 principal point is the sensor centre ((W - 1) / 2, (H - 1) / 2), as the camera simulation and ``dps_pipeline``
-(``photometric.default_camera_matrix``) both use.  The frame is ``OPTICAL_FRAME`` (REP-103 optical: z forward
+(``ps_equations.default_camera_matrix``) both use.  The frame is ``OPTICAL_FRAME`` (REP-103 optical: z forward
 out of the lens, x right = increasing column = the feed direction, y down = increasing row).
 
 Image data: mono8 for 8-bit frames; 12-bit frames are mono16, the 12 bits in the low bits of each

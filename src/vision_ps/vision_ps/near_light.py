@@ -31,6 +31,7 @@ import numpy as np
 from . import photometric as ph
 from .lighting import light_direction
 from .registration import overlap
+from .saturation import HighlightError, full_scale_dn
 
 __all__ = ["COLLIMATED", "LightGeometry", "parse_light_positions", "positions_at_distance",
            "format_positions", "near_gradient", "model_flat", "pixel_positions_mm", "NearLightReconstructor",
@@ -213,11 +214,11 @@ class NearLightReconstructor(ph.Reconstructor):
         img2 = self.check_frame(image2, "image2")
         self._check_shift(shift_px)
         if isinstance(full_dn, str):
-            full_dn = ph.full_scale_dn(img1)
+            full_dn = full_scale_dn(img1)
         mask, rep, sat = self._highlights(img1, img2, shift_px, full_dn)
         if not rep.usable:
             first, count = overlap(self.shape[1], shift_px)
-            raise ph.HighlightError(rep.problem(f"pair with D = {shift_px:.2f} px, columns {first}-"
+            raise HighlightError(rep.problem(f"pair with D = {shift_px:.2f} px, columns {first}-"
                                                 f"{first + count - 1} of image 1"))
         j1, j2 = self.flat_fielded(img1, 0), self.flat_fielded(img2, 1)
         if mask is None:

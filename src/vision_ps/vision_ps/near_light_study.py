@@ -39,6 +39,7 @@ from . import photometric as ph
 from .flat_sim import simulated_flats
 from .integration import detrend
 from .near_light import LightGeometry, make_reconstructor, positions_at_distance
+from .ps_equations import correlation
 
 __all__ = ["run_case", "run_study", "highpass", "score", "main", "HIGHPASS_MM", "LOCAL_MEAN_MM"]
 
@@ -82,7 +83,7 @@ def score(x_mm, ps_um, true_um, bottoms_x, bottoms_knife) -> dict:
     est = np.array([-rel_ps[bk == k].mean() for k in knives])
     tru = np.array([-rel_tr[bk == k].mean() for k in knives])
     err = (est - est.mean()) - (tru - tru.mean())
-    return {"corr": ph.correlation(ps, tr), "corr_highpass": ph.correlation(hp_ps, hp_tr),
+    return {"corr": correlation(ps, tr), "corr_highpass": correlation(hp_ps, hp_tr),
             "trough_rms_um": float(np.sqrt(np.mean((rel_ps - rel_tr) ** 2))), "troughs": int(bx.size),
             "runout_worst_um": float(np.max(np.abs(err))), "knives": len(knives),
             "true_runout_range_um": float(np.ptp(tru))}

@@ -43,6 +43,7 @@ from .encoder_log import EncoderLog
 from .pipeline_types import (SATURATED_WARN_FRACTION, Frame, Machining, PairMeasurement,  # noqa: F401
                              PipelineConfig, StitchedProfile)
 from .registration import exposure_offset_mm, image_to_workpiece_mm, shift_from_counts
+from .saturation import HighlightError
 from .secondary_loop import marks_from_measurement
 from .validation import REASONS, validate_frame
 
@@ -284,7 +285,7 @@ class PairPipeline:
         try:
             rec = self.reconstructor(ppm)
             res = rec.pair(f1.image, f2.image, shift, find_marks=False, full_dn=self.full_dn(f1.image))
-        except ph.HighlightError as exc:
+        except HighlightError as exc:
             self.skip("saturated", str(exc), b.index)
             return
         except ph.PSError as exc:

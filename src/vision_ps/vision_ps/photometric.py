@@ -1,329 +1,46 @@
-"""Dynamic photometric stereo reconstruction core (thesis chapter 4).
+"""Dynamic photometric stereo reconstruction of one pair (thesis chapter 4).
 
 Pipeline for one photometric pair (frames lit from azimuths tau_1, tau_2 at zenith sigma):
-undistort both frames (OpenCV; k1 only, eq. 4.12, or the full Brown model, eq. 4.11) ->
-column-wise averages (eq. 4.8) -> register frame 2 by the encoder displacement (eq. 4.14-4.15)
--> gradient p(x) (eq. 4.7) -> height by Frankot-Chellappa integration (section 4.2.4) -> form
-removal -> cuttermarks, absolute scale from the knife radius (``marks``), eq. 8.2, R_max.
-Also: shape-from-shading gradient (eq. 4.10), three-image composite albedo (eq. 4.4) and its
-scaled spread (section 4.5), correlation (eq. 4.13), correlation against mismatch
-(Figures 4.14-4.15); stitching and measuring whole profiles are in ``profiles``, the configuration
-in ``ps_config`` (both re-exported here).
+undistort both frames and average their columns (eq. 4.11-4.12, 4.8; ``column_profiles``) ->
+register frame 2 by the encoder displacement (eq. 4.14-4.15) -> gradient p(x) (eq. 4.7) -> height
+by Frankot-Chellappa integration (section 4.2.4) -> form removal -> cuttermarks, absolute scale from
+the knife radius (``marks``), eq. 8.2, R_max.  Also: the three-image composite albedo's scaled
+spread (eq. 4.4, section 4.5), the PS-SFS correlation (eq. 4.10, 4.13, Table 4.1) and correlation
+against mismatch (Figures 4.14-4.15).  The equations themselves are in ``ps_equations``; the
+highlights left out of the column averages and when a pair is refused in ``saturation``; stitching
+and measuring whole profiles in ``profiles``, the configuration in ``ps_config`` (these two
+re-exported here).
 
-Highlights: Lambert's law (eq. 4.1) does not hold where a specular highlight added light, so when
-a pair has pixels at full scale its highlights are left out of the column averages (eq. 4.8): the
-full-scale pixels of both frames (each shifted by D onto image 1), dilated by
-``HIGHLIGHT_DILATE_PX``, and the pixels whose light ratio I1/I2 is off their column's median
-(``ratio_outliers``: the unclipped part).  The planed surface is a cylinder along the knife axis
-(section 4.2.2, q = 0): every row of a column sees the same p(x), so the kept rows of the same
-column measure it; both frames are averaged over the same rows (``registered_masked``) so that the
-albedo still cancels in eq. 4.7.  A column keeping fewer than ``MIN_VALID_ROWS_FRACTION`` of its rows
-is untrusted: its gradient is interpolated linearly along x from its neighbours, which is exact
-inside one mark (a circular arc has p linear in x) and only moves a cusp that falls in the gap.
-A pair is refused (``HighlightError``) when more than ``MAX_UNTRUSTED_COLUMN_FRACTION`` of its
-columns are untrusted or the highlights cover more than ``MAX_MASKED_FRACTION`` of it; a frame
-alone by the same limits on its own full-scale pixels (``saturation_report``).
+Highlights: with pixels at full scale, both frames are averaged over the same rows
+(``registered_masked``) so that the albedo still cancels in eq. 4.7; untrusted columns' gradients
+are filled along x (``saturation``).
 
 Conventions: image columns run along the feed direction x, rows across it; azimuth from +x
 (towards higher column index); the workpiece moves towards higher column index, so column j of
 image 1 is column j + D of image 2.  Profile x is measured from image 1's column 0.
-
-Distortion: Appendix A's k1 = -0.11749 comes from the Caltech toolbox, i.e. it applies to
-normalised image coordinates ((u - c) / f), as OpenCV's does; eq. 4.12 written in pixels would
-displace a corner pixel by ~10^4 px.  Pure numpy/OpenCV, no ROS.
+Pure numpy/OpenCV, no ROS.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
 from . import marks as marks_mod
-from .albedo import scaled_sd
-from .integration import detrend, frankot_chellappa_1d
-from .lighting import light_matrix
+from .column_profiles import ColumnProfiler
 from .profiles import ProfileMeasurement, ProfileStitcher, detrended_marks, measure_profile, normalise
 from .ps_config import APPENDIX_A_FOCAL_PX, APPENDIX_A_K1, PSConfig, PSError
+from .ps_equations import composite_albedo, correlation, profile_from_gradient, ps_gradient, scaled_albedo_sd, \
+    sfs_gradient
 from .registration import overlap, shift_image, shift_profile
+from .saturation import (HIGHLIGHT_DILATE_PX, HIGHLIGHT_OUTLIER_SD, MAX_MASKED_FRACTION, MAX_UNTRUSTED_COLUMN_FRACTION,
+                         MIN_VALID_ROWS_FRACTION, HighlightError, SaturationReport, dilate_mask, fill_along_x,
+                         full_scale_dn, mask_report, ratio_outliers, shift_mask)
 
-__all__ = ["PSConfig", "PairResult", "Reconstructor", "reconstruct_pair", "undistort",
-           "column_average", "ps_gradient", "sfs_gradient", "composite_albedo",
-           "scaled_albedo_sd", "correlation", "profile_from_gradient", "mismatch_curve",
-           "ProfileStitcher", "normalise", "default_camera_matrix", "PSError",
-           "ProfileMeasurement", "measure_profile", "detrended_marks", "APPENDIX_A_FOCAL_PX", "APPENDIX_A_K1",
-           "SaturationReport", "saturation_report", "mask_report", "HighlightError", "saturation_mask",
-           "ratio_outliers", "full_scale_dn", "fill_along_x", "HIGHLIGHT_DILATE_PX", "HIGHLIGHT_OUTLIER_SD",
-           "MIN_VALID_ROWS_FRACTION", "MAX_UNTRUSTED_COLUMN_FRACTION", "MAX_MASKED_FRACTION"]
-
-class HighlightError(PSError):
-    """A pair or frame with too much of it in highlights to measure (``SaturationReport``)."""
-
-
-BANDS_MAX_ROW_SHIFT_PX = 4.0  # "auto": beyond this the band approximation loses accuracy
-BAND_TOLERANCE_PX = 0.05
-# Highlights (module docstring).  2 px: the rim of the clipped core (point spread, motion blur,
-# the unclipped edge of the highlight) and the ~1 px the join moves the mask between the frames
-# under distortion (it shifts by D in raw pixels; eq. 4.12 changes D by < 0.01 D px at the corners).
-HIGHLIGHT_DILATE_PX = 2
-# 3 robust SDs of the pixel light ratio: noise alone leaves out ~0.3 % of the pixels (harmless: both
-# frames lose the same points), a highlight adding a tenth of the Lambertian level is caught.
-HIGHLIGHT_OUTLIER_SD = 3.0
-# A quarter of the rows: the column mean's noise is then at most twice the full column's (64 rows of
-# a 256-row frame still average the albedo texture along the knife axis).
-MIN_VALID_ROWS_FRACTION = 0.25
-RATIO_MEDIAN_ROWS = 64
-# 2 % of the columns (26 of 1292, half a 2 mm mark at 24.85 px/mm): the gradient filled over a run of
-# untrusted columns is exact inside a mark, but a run over a cusp moves it by up to half the run and
-# leaves a height step (the integral over the run is unknown), so beyond about half a mark of filled
-# columns the profile and the mark widths (eq. 8.2) are interpolated rather than measured.
-MAX_UNTRUSTED_COLUMN_FRACTION = 0.02
-# Half the pair's pixels: the ratio test misses the highlights' light below 3 SDs, and once the
-# highlights cover most of every column that light is no longer small against the Lambertian
-# signal (simulated glossy facets, ``highlights``: correlation >= 0.98 up to 45 % masked (8 %
-# clipped), 0.96 at 51 % (10 %), < 0.9 at 57 % (12 %)).
-MAX_MASKED_FRACTION = 0.5
-
-
-def default_camera_matrix(width_px: int, height_px: int, focal_px=APPENDIX_A_FOCAL_PX,
-                          principal_px=None) -> np.ndarray:
-    """Appendix A's focal length, principal point at the sensor centre (as Appendix A's)."""
-    cx, cy = principal_px if principal_px is not None else ((width_px - 1) / 2.0, (height_px - 1) / 2.0)
-    return np.array([[focal_px[0], 0.0, cx], [0.0, focal_px[1], cy], [0.0, 0.0, 1.0]])
-
-
-def full_scale_dn(image, bits: int | None = None) -> int | None:
-    """The value a clipped pixel holds: 2^bits - 1 (default the dtype's), None for float images."""
-    dt = np.asarray(image).dtype
-    if dt == np.uint8:
-        return 255
-    if dt == np.uint16:
-        return (1 << int(bits)) - 1 if bits else 65535
-    return None
-
-
-def _dilate(mask, dilate_px: int):
-    if dilate_px <= 0:
-        return mask
-    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * dilate_px + 1, 2 * dilate_px + 1))
-    return cv2.dilate(mask.view(np.uint8), k).astype(bool)
-
-
-def saturation_mask(image, full_dn: int | None, dilate_px: int = HIGHLIGHT_DILATE_PX):
-    """Pixels at full scale dilated by ``dilate_px`` (a disc); None when nothing is clipped."""
-    if full_dn is None:
-        return None
-    sat = np.asarray(image) >= full_dn
-    if not sat.any():
-        return None
-    return _dilate(sat, dilate_px)
-
-
-def ratio_outliers(image1, image2, shift_px: float, outlier_sd: float = HIGHLIGHT_OUTLIER_SD) -> np.ndarray:
-    """Pixels of image 1 whose ratio to the registered image 2 departs from their column's median
-    ratio by more than ``outlier_sd`` robust SDs (True = a highlight in either frame).
-
-    Lambert (eq. 4.1) on a cylinder along the knife axis (q = 0): I1/I2 = s1(p)/s2(p) is the same
-    for every row of a column and the albedo cancels, so a pixel off its column's ratio carries
-    light that one of the lights put there alone: a highlight, clipped or not.  Image 2 is shifted
-    by D in raw pixels (eq. 4.14-4.15; distortion changes D by < 0.01 D px)."""
-    i1 = np.asarray(image1, np.float32)
-    rows, cols = i1.shape
-    first, count = overlap(cols, shift_px)
-    out = np.zeros((rows, cols), bool)
-    if count < 1:
-        return out
-    i2 = shift_image(np.asarray(image2, np.float32), shift_px, first, count)
-    lr = np.log(i1[:, first:first + count] + 1.0) - np.log(i2 + 1.0)
-    # Medians from at most ~64 evenly spaced rows: within 0.2 robust SDs, a tenth of the time.
-    sub = slice(None, None, max(1, rows // RATIO_MEDIAN_ROWS))
-    e = lr - np.median(lr[sub], axis=0)
-    sd = 1.4826 * float(np.median(np.abs(e[sub])))
-    out[:, first:first + count] = np.abs(e) > outlier_sd * max(sd, 1e-6)
-    return out
-
-
-@dataclass(frozen=True)
-class SaturationReport:
-    """How much of a frame (or a pair's joint mask) is clipped, left out and untrusted (eq. 4.8)."""
-
-    full_dn: int | None
-    saturated_fraction: float      # pixels at full scale
-    masked_fraction: float         # left out: dilated full-scale pixels (a pair: and ratio outliers)
-    untrusted_columns: int         # fewer than MIN_VALID_ROWS_FRACTION of their rows kept
-    columns: int
-    longest_run: tuple[int, int]   # (first column, count) of the longest run of untrusted columns
-    max_untrusted_column_fraction: float = MAX_UNTRUSTED_COLUMN_FRACTION
-    max_masked_fraction: float = MAX_MASKED_FRACTION
-
-    @property
-    def untrusted_column_fraction(self) -> float:
-        return self.untrusted_columns / self.columns if self.columns else 0.0
-
-    @property
-    def usable(self) -> bool:
-        return (self.untrusted_column_fraction <= self.max_untrusted_column_fraction
-                and self.masked_fraction <= self.max_masked_fraction)
-
-    def problem(self, where: str) -> str:
-        """One line (what, where, expected) when not usable, else ""."""
-        if self.usable:
-            return ""
-        fix = "(shorter exposure, less gain or a polariser: eq. 4.7 needs Lambertian intensities)"
-        sat = f"{100 * self.saturated_fraction:.1f} % of the pixels at full scale {self.full_dn}"
-        if self.masked_fraction > self.max_masked_fraction:
-            return (f"{where}: highlights cover {100 * self.masked_fraction:.1f} % of the pixels ({sat}); "
-                    f"expected at most {100 * self.max_masked_fraction:g} % {fix}")
-        first, n = self.longest_run
-        return (f"{where}: {100 * self.untrusted_column_fraction:.1f} % of the columns keep fewer than "
-                f"{100 * MIN_VALID_ROWS_FRACTION:g} % of their rows out of the highlights (longest run columns "
-                f"{first}-{first + n - 1}; {sat}); expected at most "
-                f"{100 * self.max_untrusted_column_fraction:g} % {fix}")
-
-
-def mask_report(mask, full_dn: int | None, saturated_fraction: float,
-                min_valid_rows_fraction: float = MIN_VALID_ROWS_FRACTION, **limits) -> SaturationReport:
-    """``SaturationReport`` of a highlight mask (True = left out); ``limits``: the thresholds."""
-    if mask is None:   # nothing left out
-        return SaturationReport(full_dn, saturated_fraction, 0.0, 0, 0, (0, 0), **limits)
-    rows, cols = mask.shape
-    bad = (rows - np.count_nonzero(mask, axis=0)) < min_valid_rows_fraction * rows
-    run = (0, 0)
-    if bad.any():
-        edges = np.flatnonzero(np.diff(np.concatenate(([0], bad.view(np.int8), [0]))))
-        starts, ends = edges[::2], edges[1::2]
-        k = int(np.argmax(ends - starts))
-        run = (int(starts[k]), int(ends[k] - starts[k]))
-    return SaturationReport(full_dn, saturated_fraction, float(mask.mean()), int(bad.sum()), cols, run, **limits)
-
-
-def saturation_report(image, full_dn: int | None, dilate_px: int = HIGHLIGHT_DILATE_PX,
-                      min_valid_rows_fraction: float = MIN_VALID_ROWS_FRACTION, **limits) -> SaturationReport:
-    """A frame on its own: its full-scale pixels, dilated, and the columns they leave untrusted
-    (a pair adds the ratio outliers of the two frames, ``Reconstructor.pair``)."""
-    img = np.asarray(image)
-    if full_dn is None or not img.size:
-        return SaturationReport(full_dn, 0.0, 0.0, 0, img.shape[-1] if img.ndim else 0, (0, 0), **limits)
-    sat_frac = float(np.count_nonzero(img >= full_dn)) / img.size
-    mask = saturation_mask(img, full_dn, dilate_px) if sat_frac else None
-    rep = mask_report(mask, full_dn, sat_frac, min_valid_rows_fraction, **limits)
-    return rep if mask is not None else dataclasses.replace(rep, columns=img.shape[-1])
-
-
-def _shift_mask(mask, shift_px: float) -> np.ndarray:
-    """out[:, j] = mask[:, j - D] for both integer neighbours of a fractional D (OR)."""
-    out = np.zeros_like(mask)
-    cols = mask.shape[1]
-    for s in {int(math.floor(shift_px)), int(math.ceil(shift_px))}:
-        if abs(s) >= cols:
-            continue
-        if s >= 0:
-            out[:, s:] |= mask[:, :cols - s]
-        else:
-            out[:, :cols + s] |= mask[:, -s:]
-    return out
-
-
-def fill_along_x(values, bad) -> np.ndarray:
-    """``values`` with the ``bad`` samples interpolated linearly from their good neighbours
-    (held at the ends)."""
-    v = np.asarray(values, np.float64).copy()
-    bad = np.asarray(bad, bool)
-    if bad.any():
-        idx = np.arange(v.size)
-        v[bad] = np.interp(idx[bad], idx[~bad], v[~bad])
-    return v
-
-
-def undistort(image, camera_matrix, dist_coeffs) -> np.ndarray:
-    """Correct lens distortion with OpenCV (cv2.undistort).
-
-    ``dist_coeffs`` a single k1 (eq. 4.12) or OpenCV's (k1, k2, p1, p2, k3) (eq. 4.11).
-    """
-    d = np.atleast_1d(np.asarray(dist_coeffs, np.float64))
-    if d.size == 1:
-        d = np.array([d[0], 0.0, 0.0, 0.0, 0.0])  # eq. 4.12: k1 only
-    return cv2.undistort(np.asarray(image), np.asarray(camera_matrix, np.float64), d)
-
-
-def column_average(image, weights=None) -> np.ndarray:
-    """I(j) = sum_i I(i, j) / m (eq. 4.8); with ``weights`` the weighted mean per column."""
-    img = np.asarray(image)
-    if weights is None:
-        return cv2.reduce(img, 0, cv2.REDUCE_AVG, dtype=cv2.CV_64F).ravel()
-    s = cv2.reduce(img.astype(np.float32), 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
-    return s / weights
-
-
-def ps_gradient(i1, i2, zenith_deg: float = 80.0, azimuth1_deg: float = 0.0,
-                azimuth2_deg: float = 180.0) -> np.ndarray:
-    """p = (I2 - I1) / (I2 cos t1 - I1 cos t2) / tan s (eq. 4.7)."""
-    i1 = np.asarray(i1, np.float64)
-    i2 = np.asarray(i2, np.float64)
-    c1, c2 = math.cos(math.radians(azimuth1_deg)), math.cos(math.radians(azimuth2_deg))
-    if abs(c1 - c2) < 1e-6:
-        raise PSError(f"azimuths: got {azimuth1_deg:g} and {azimuth2_deg:g} deg; eq. 4.7 needs "
-                      "cos(t1) != cos(t2) (lights on opposite sides across the marks)")
-    den = i2 * c1 - i1 * c2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        p = (i2 - i1) / den / math.tan(math.radians(zenith_deg))  # eq. 4.7
-    return np.where(np.isfinite(p), p, 0.0)
-
-
-def sfs_gradient(intensity, zenith_deg: float = 80.0, azimuth_deg: float = 0.0,
-                 normalise_mean: bool = True) -> np.ndarray:
-    """p = (cos s - I) / (cos t sin s) (eq. 4.10), one image.
-
-    Eq. 4.9 assumes I_o rho = 1; with ``normalise_mean`` the profile is divided by its mean
-    over cos s first (the mean slope of a planed surface is ~0), which is that assumption.
-    """
-    i = np.asarray(intensity, np.float64)
-    s, t = math.radians(zenith_deg), math.radians(azimuth_deg)
-    if abs(math.cos(t)) < 1e-6:
-        raise PSError(f"azimuth: got {azimuth_deg:g} deg; eq. 4.10 needs cos(tau) != 0")
-    if normalise_mean:
-        i = i * (math.cos(s) / i.mean())
-    return (math.cos(s) - i) / (math.cos(t) * math.sin(s))  # eq. 4.10
-
-
-def composite_albedo(images, zenith_deg: float = 80.0, azimuths_deg=(0.0, 150.0, 180.0)) -> np.ndarray:
-    """eta = rho I_o = |[s]^-1 I| per pixel (eq. 4.4) from three registered images."""
-    if len(images) != 3:
-        raise PSError(f"composite albedo: got {len(images)} images; expected 3 (eq. 4.4)")
-    s = light_matrix(zenith_deg, azimuths_deg)
-    if abs(np.linalg.det(s)) < 1e-9:
-        raise PSError(f"azimuths {tuple(azimuths_deg)}: the light matrix is singular "
-                      "(the three lights must not be coplanar with the surface point)")
-    m = np.linalg.inv(s).astype(np.float32)
-    stack = [np.asarray(im, np.float32) for im in images]
-    acc = np.zeros_like(stack[0])
-    for r in range(3):
-        comp = m[r, 0] * stack[0] + m[r, 1] * stack[1] + m[r, 2] * stack[2]
-        acc += comp * comp
-    return np.sqrt(acc)  # eq. 4.4
-
-
-def scaled_albedo_sd(eta) -> float:
-    """Section 4.5: SD of the composite albedo divided by its maximum (MATLAB std2)."""
-    return scaled_sd(eta)
-
-
-def correlation(a, b) -> float:
-    """corr2 (eq. 4.13): sum (A - mean A)(B - mean B) / sqrt(sum (A - mean A)^2 sum (B - mean B)^2)."""
-    a = np.asarray(a, np.float64).ravel()
-    b = np.asarray(b, np.float64).ravel()
-    if a.shape != b.shape:
-        raise PSError(f"correlation: got {a.size} and {b.size} values; expected equal lengths")
-    da, db = a - a.mean(), b - b.mean()
-    den = math.sqrt(float(np.dot(da, da)) * float(np.dot(db, db)))
-    return float(np.dot(da, db) / den) if den > 0 else float("nan")
-
-
-def profile_from_gradient(p, dx_mm: float, detrend_order: int = 1) -> np.ndarray:
-    """Height [um] from the gradient: Frankot-Chellappa (section 4.2.4) and form removal."""
-    return detrend(frankot_chellappa_1d(p, dx_mm) * 1e3, detrend_order)
+__all__ = ["PSConfig", "PairResult", "Reconstructor", "reconstruct_pair", "mismatch_curve",
+           "ProfileStitcher", "normalise", "PSError", "ProfileMeasurement", "measure_profile", "detrended_marks",
+           "APPENDIX_A_FOCAL_PX", "APPENDIX_A_K1"]
 
 
 @dataclass
@@ -352,19 +69,18 @@ class PairResult:
         return self.rmax if self.height_units == "um" else None
 
 
-class Reconstructor:
+class Reconstructor(ColumnProfiler):
     """Pair reconstruction with the undistortion maps prepared once for a frame size.
 
     ``dilate_px``, ``min_valid_rows_fraction``, ``outlier_sd``: the highlight mask, and
-    ``max_untrusted_column_fraction``, ``max_masked_fraction``: when a pair is refused (module
-    docstring and the constants)."""
+    ``max_untrusted_column_fraction``, ``max_masked_fraction``: when a pair is refused (``saturation``)."""
 
     def __init__(self, config: PSConfig, shape: tuple[int, int], *, dilate_px: int = HIGHLIGHT_DILATE_PX,
                  min_valid_rows_fraction: float = MIN_VALID_ROWS_FRACTION,
                  outlier_sd: float = HIGHLIGHT_OUTLIER_SD,
                  max_untrusted_column_fraction: float = MAX_UNTRUSTED_COLUMN_FRACTION,
                  max_masked_fraction: float = MAX_MASKED_FRACTION):
-        self.config = config.validate()
+        config = config.validate()
         if not (isinstance(dilate_px, (int, np.integer)) and 0 <= dilate_px <= 32):
             raise PSError(f"dilate_px: got {dilate_px!r}; expected an integer 0..32")
         if not 0 < min_valid_rows_fraction <= 1:
@@ -379,120 +95,7 @@ class Reconstructor:
         self.max_masked_fraction = float(max_masked_fraction)
         self.dilate_px = int(dilate_px)
         self.outlier_sd = float(outlier_sd)
-        self.min_valid_rows_fraction = float(min_valid_rows_fraction)
-        rows, cols = int(shape[0]), int(shape[1])
-        if rows < 2 or cols < 16:
-            raise PSError(f"frame shape: got {shape}; expected at least 2 x 16 pixels")
-        self.shape = (rows, cols)
-        self._weights = np.full(cols, float(rows))
-        self.camera_matrix = default_camera_matrix(cols, rows, config.focal_px, config.principal_px)
-        d = config.dist_vector()
-        self._identity = not np.any(d)
-        self.mode = "none"
-        if self._identity:
-            return
-        # OpenCV's undistortion maps (eq. 4.11/4.12): source pixel of every corrected pixel.
-        m1, m2 = cv2.initUndistortRectifyMap(self.camera_matrix, d, None, self.camera_matrix,
-                                             (cols, rows), cv2.CV_32FC1)
-        self._map1, self._map2 = cv2.convertMaps(m1, m2, cv2.CV_16SC2)  # fixed point: fast remap
-        ones = np.ones((rows, cols), np.float32)
-        valid = cv2.remap(ones, self._map1, self._map2, cv2.INTER_LINEAR,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        self._weights = cv2.reduce(valid, 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
-        if np.any(self._weights <= 0.5):
-            raise PSError("undistortion leaves a column without valid pixels; "
-                          "check focal_px and dist_coeffs")
-        # Fast path: only column averages (eq. 4.8) are needed, and averaging is linear.  Sum
-        # the raw frame over bands of rows, then resample each band's sums along x with the
-        # band's mean source-x map; rows keep their band (the y map moves them < 3 px).
-        row_shift = float(np.max(np.abs(m2 - np.arange(rows, dtype=np.float32)[:, None])))
-        self.mode = config.undistort_mode
-        if self.mode == "auto":
-            self.mode = "bands" if row_shift <= BANDS_MAX_ROW_SHIFT_PX else "remap"
-        hb = config.band_rows
-        while True:
-            self._bands = [(r0, min(r0 + hb, rows)) for r0 in range(0, rows, hb)]
-            bx = np.stack([m1[r0:r1].mean(axis=0) for r0, r1 in self._bands]).astype(np.float32)
-            dev = max(float(np.max(np.abs(m1[r0:r1] - bx[b])))
-                      for b, (r0, r1) in enumerate(self._bands))
-            if dev <= BAND_TOLERANCE_PX or hb == 1:
-                break
-            hb = max(1, hb // 2)
-        self._band_mapx = bx
-        self._band_mapy = np.repeat(np.arange(len(self._bands), dtype=np.float32)[:, None],
-                                    cols, axis=1)
-        bw = np.stack([valid[r0:r1].sum(axis=0) / (r1 - r0) for r0, r1 in self._bands])
-        self._band_valid = bw.astype(np.float32)  # fraction of valid rows per band and column
-
-    # ---- per frame --------------------------------------------------------------------------
-    def check_frame(self, image, name: str = "image") -> np.ndarray:
-        img = np.asarray(image)
-        if img.ndim != 2:
-            raise PSError(f"{name}: got shape {img.shape}; expected a single-channel 2-D image")
-        if img.shape != self.shape:
-            raise PSError(f"{name}: got {img.shape[1]} x {img.shape[0]} px; expected "
-                          f"{self.shape[1]} x {self.shape[0]} px (same size as image 1)")
-        if img.dtype not in (np.uint8, np.uint16, np.float32, np.float64):
-            raise PSError(f"{name}: got dtype {img.dtype}; expected uint8, uint16 or float")
-        return img
-
-    def undistorted(self, image) -> np.ndarray:
-        img = self.check_frame(image)
-        if self._identity:
-            return img
-        return cv2.remap(img, self._map1, self._map2, cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-
-    def column_profile(self, image, mask=None) -> np.ndarray:
-        """Undistorted (eq. 4.11/4.12), then column-averaged (eq. 4.8) intensity profile.
-
-        ``mask`` (True = left out, raw pixel coordinates): the mean of the other pixels of each
-        column; NaN where fewer than ``min_valid_rows_fraction`` of the rows remain."""
-        img = self.check_frame(image)
-        if mask is not None:
-            return self._masked_column_profile(img, mask)
-        if self._identity:
-            return column_average(img)
-        if self.mode == "remap":
-            und = cv2.remap(img, self._map1, self._map2, cv2.INTER_LINEAR,
-                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            s = cv2.reduce(und, 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
-            return s / self._weights
-        acc = cv2.CV_64F if img.dtype == np.float64 else cv2.CV_32F  # exact for 8/16-bit sums
-        sums = np.vstack([cv2.reduce(img[r0:r1], 0, cv2.REDUCE_SUM, dtype=acc)
-                          for r0, r1 in self._bands]).astype(np.float32)
-        moved = cv2.remap(sums, self._band_mapx, self._band_mapy, cv2.INTER_LINEAR,
-                          borderMode=cv2.BORDER_REPLICATE)
-        s = (moved * self._band_valid).sum(axis=0, dtype=np.float64)
-        return s / self._weights
-
-    def _masked_column_profile(self, img, mask) -> np.ndarray:
-        mask = np.asarray(mask, bool)
-        if mask.shape != self.shape:
-            raise PSError(f"mask: got shape {mask.shape}; expected {self.shape} like the frame")
-        keep = (~mask).astype(np.float32)
-        kept = img.astype(np.float32) * keep  # exact for 8- to 16-bit data
-        if self._identity:
-            s = cv2.reduce(kept, 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
-            w = cv2.reduce(keep, 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
-        elif self.mode == "remap":
-            rm = lambda a: cv2.remap(a, self._map1, self._map2, cv2.INTER_LINEAR,  # noqa: E731
-                                     borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            s = cv2.reduce(rm(kept), 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
-            w = cv2.reduce(rm(keep), 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F).ravel()
-        else:  # the bands of column_profile, on the kept sums and the kept-pixel counts
-            sums = np.vstack([cv2.reduce(kept[r0:r1], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32F)
-                              for r0, r1 in self._bands])
-            cnts = np.vstack([cv2.reduce(keep[r0:r1], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32F)
-                              for r0, r1 in self._bands])
-            mv = lambda a: cv2.remap(a, self._band_mapx, self._band_mapy, cv2.INTER_LINEAR,  # noqa: E731
-                                     borderMode=cv2.BORDER_REPLICATE)
-            s = (mv(sums) * self._band_valid).sum(axis=0, dtype=np.float64)
-            w = (mv(cnts) * self._band_valid).sum(axis=0, dtype=np.float64)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            prof = s / w
-        prof[w < self.min_valid_rows_fraction * self._weights - 1e-6] = np.nan
-        return prof
+        super().__init__(config, shape, min_valid_rows_fraction=min_valid_rows_fraction)
 
     def highlight_mask(self, image1, image2, shift_px: float, full_dn: int | None):
         """The pair's highlights in image 1's raw pixels (True = left out), None when neither
@@ -504,7 +107,7 @@ class Reconstructor:
         s1, s2 = np.asarray(image1) >= full_dn, np.asarray(image2) >= full_dn
         if not (s1.any() or s2.any()):
             return None
-        joint = _dilate(s1 | _shift_mask(s2, -shift_px), self.dilate_px)
+        joint = dilate_mask(s1 | shift_mask(s2, -shift_px), self.dilate_px)
         return joint | ratio_outliers(image1, image2, shift_px, self.outlier_sd)
 
     def registered_masked(self, image1, image2, shift_px: float, mask):
@@ -522,10 +125,10 @@ class Reconstructor:
         t = float(shift_px) - f
         j = np.arange(first, first + count)
         i1 = self.column_profile(image1, mask)[first:first + count]
-        a = self.column_profile(image2, _shift_mask(mask, f))[np.clip(j + f, 0, cols - 1)]
+        a = self.column_profile(image2, shift_mask(mask, f))[np.clip(j + f, 0, cols - 1)]
         if t == 0.0:
             return first, i1, a
-        b = self.column_profile(image2, _shift_mask(mask, f + 1))[np.clip(j + f + 1, 0, cols - 1)]
+        b = self.column_profile(image2, shift_mask(mask, f + 1))[np.clip(j + f + 1, 0, cols - 1)]
         return first, i1, (1.0 - t) * a + t * b
 
     def mismatch_profiles(self, image1, image2, shift_px: float, full_dn: int | None):
@@ -536,7 +139,7 @@ class Reconstructor:
         if mask is None:
             return self.column_profile(image1), self.column_profile(image2)
         out = []
-        for img, m in ((image1, mask), (image2, _shift_mask(mask, shift_px))):
+        for img, m in ((image1, mask), (image2, shift_mask(mask, shift_px))):
             prof = self.column_profile(img, m)
             bad = ~np.isfinite(prof)
             out.append(fill_along_x(prof, bad) if bad.any() and not bad.all() else prof)

@@ -38,8 +38,8 @@ from planer_tools.ros_params import declare, knife_positions_problem
 from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS
 
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG, ps_azimuths_problem
-from . import photometric as ph
 from .pair_pipeline import SATURATED_WARN_FRACTION, SKIP_REASONS, Frame, Machining, PairPipeline, PipelineConfig
+from .saturation import MAX_MASKED_FRACTION, MAX_UNTRUSTED_COLUMN_FRACTION
 
 __all__ = ["DpsPipelineNode", "image_from_msg", "SKIP_REASONS", "main"]
 
@@ -130,10 +130,10 @@ class DpsPipelineNode(Node):
             "bits": d("bits", 12, "significant bits of mono16 frames (12-bit camera data), 9..16",
                       int_range=(9, 16)),
             "max_untrusted_column_fraction": d(
-                "max_untrusted_column_fraction", ph.MAX_UNTRUSTED_COLUMN_FRACTION,
+                "max_untrusted_column_fraction", MAX_UNTRUSTED_COLUMN_FRACTION,
                 "skip a frame or pair when more than this fraction of its columns keep fewer than a quarter of their "
                 "rows out of the (dilated) highlights, 0..1", float_range=(0.0, 1.0)),
-            "max_highlight_fraction": d("max_highlight_fraction", ph.MAX_MASKED_FRACTION,
+            "max_highlight_fraction": d("max_highlight_fraction", MAX_MASKED_FRACTION,
                                         "skip a frame or pair when its masked highlights cover more than this "
                                         "fraction of it, 0..1", float_range=(0.0, 1.0)),
             "saturated_warn_fraction": d("saturated_warn_fraction", SATURATED_WARN_FRACTION,

@@ -12,13 +12,14 @@ from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS
 from . import near_light
 from . import photometric as ph
 from .lighting import AZIMUTHS_DEG, ZENITH_DEG
+from .saturation import MAX_MASKED_FRACTION, MAX_UNTRUSTED_COLUMN_FRACTION
 from .validation import FrameInfo
 
 __all__ = ["Frame", "PipelineConfig", "Machining", "StitchedProfile", "PairMeasurement", "SATURATED_WARN_FRACTION"]
 
 # Diagnostics WARN above 5 % of a frame's pixels saturated: the highlights tested to reconstruct with
 # correlation >= 0.97 and the marks right (vision_ps/test/test_highlights.py) reach 5 %; beyond, the
-# refusal (photometric.MAX_MASKED_FRACTION, ~10 % clipped) comes near.
+# refusal (saturation.MAX_MASKED_FRACTION, ~10 % clipped) comes near.
 SATURATED_WARN_FRACTION = 0.05
 
 
@@ -60,8 +61,8 @@ class PipelineConfig:
     width_px: int = 1292
     height_px: int = 964
     bits: int = 12
-    max_untrusted_column_fraction: float = ph.MAX_UNTRUSTED_COLUMN_FRACTION
-    max_highlight_fraction: float = ph.MAX_MASKED_FRACTION
+    max_untrusted_column_fraction: float = MAX_UNTRUSTED_COLUMN_FRACTION
+    max_highlight_fraction: float = MAX_MASKED_FRACTION
     saturated_warn_fraction: float = SATURATED_WARN_FRACTION
     trigger_latency_s: float = 10e-6
     history_samples: int = 200000

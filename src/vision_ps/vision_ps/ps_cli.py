@@ -106,7 +106,7 @@ def _parser() -> argparse.ArgumentParser:
 def _read(path: str, flag: str, limits: dict) -> tuple[np.ndarray, int, float]:
     """(image, full-scale value, fraction of pixels at it); refused when too saturated."""
     import cv2
-    from .photometric import saturation_report
+    from .saturation import saturation_report
     try:  # OpenCV's own warnings would add lines to stderr
         cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
     except AttributeError:

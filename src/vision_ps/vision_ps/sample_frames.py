@@ -151,7 +151,7 @@ def compare_with_truth(out: pathlib.Path, ps_json: dict | None = None) -> dict:
     """Profile correlation (eq. 4.13, both detrended) of ``profile.csv`` against ``truth.csv`` where frame 0
     looked, and, with planer-ps's JSON, the mark widths against the pitch.  Raises ValueError."""
     from .integration import detrend
-    from .photometric import correlation
+    from .ps_equations import correlation
     try:
         meta = json.loads((out / SETUP_JSON).read_text())
         truth = np.loadtxt(out / "truth.csv", delimiter=",", skiprows=1, ndmin=2)

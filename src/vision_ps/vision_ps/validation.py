@@ -6,7 +6,7 @@ far that the frames no longer overlap (eq. 4.15), and not so saturated that no p
 trusted: clipped highlights are masked out of the reconstruction (``photometric``), so a frame is
 refused only when its dilated full-scale pixels leave more than ``max_untrusted_column_fraction``
 of its columns with fewer than a quarter of their rows, or cover more than
-``max_highlight_fraction`` of it (``photometric.saturation_report``; the pair's own check adds the
+``max_highlight_fraction`` of it (``saturation.saturation_report``; the pair's own check adds the
 unclipped highlights).  The node skips, counts and reports invalid frames by ``FrameCheck.reason``.
 No ROS.
 """
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .photometric import MAX_MASKED_FRACTION, MAX_UNTRUSTED_COLUMN_FRACTION, saturation_report
+from .saturation import MAX_MASKED_FRACTION, MAX_UNTRUSTED_COLUMN_FRACTION, saturation_report
 
 __all__ = ["FrameInfo", "FrameCheck", "validate_frame", "REASONS"]
 
