@@ -1,13 +1,13 @@
 """dps_camera: PhotometricFrame on /camera/frame, triggered at feed-encoder positions (thesis 4.6.1).
 
 A thin shell over ``frame_sources`` (parameter ``source``: ``sim`` (default), ``device`` or ``folder``):
-it declares and checks the parameters, passes FeedSamples (and, for ``sim``, the latched ground-truth
-SurfaceProfiles) to the source, polls ``device``/``folder`` sources at ``fps``, stamps and publishes the
-frames the source gives and reports its counters on /diagnostics.  A ``sim`` frame is stamped by
-interpolating the FeedSample stamps at its trigger count, a ``device`` frame with the latest FeedSample's,
-a ``folder`` frame with the node's clock.  The node stops (``finished``) after ``max_frames`` frames or at
-the end of a file source.  ``cutterhead_offset_mm``: the camera axis downstream of the cutterhead axis
-(dps_pipeline's parameter of the same name).
+it declares the parameters and checks them (``camera_params``), passes FeedSamples (and, for ``sim``, the
+latched ground-truth SurfaceProfiles) to the source, polls ``device``/``folder`` sources at ``fps``, stamps
+and publishes the frames the source gives and reports its counters on /diagnostics.  A ``sim`` frame is
+stamped by interpolating the FeedSample stamps at its trigger count, a ``device`` frame with the latest
+FeedSample's, a ``folder`` frame with the node's clock.  The node stops (``finished``) after ``max_frames``
+frames or at the end of a file source.  ``cutterhead_offset_mm``: the camera axis downstream of the
+cutterhead axis (dps_pipeline's parameter of the same name).
 
 Standard topics: each frame's image, the same sensor_msgs/Image as in its PhotometricFrame (mono8, or mono16
 with 12-bit data in the low bits; header.stamp = the frame's plant time, frame_id ``camera_optical``), also on
@@ -31,7 +31,7 @@ each feed speed seen (WARN on /diagnostics with the frame spacing, common column
 Diagnostics: "dps_camera: camera" on /diagnostics at 1 Hz: the counters, the lifecycle state and the frames
 per second over the report window against ``fps``, WARN beyond ``diagnostics.RATE_TOLERANCE`` for the polled
 sources (device, folder); sim frames follow the feed encoder, so their rate is reported, not judged.
-Inactive or unconfigured is OK, saying so.
+Inactive or unconfigured is OK, saying so (``camera_status.judge_camera``).
 """
 from __future__ import annotations
 
@@ -47,7 +47,6 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from planer_msgs.msg import FeedSample, PhotometricFrame, SurfaceProfile
 from planer_tools import contract
-from planer_tools import diagnostics as diag
 from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.graph import first_source_subscription
 from planer_tools.managed_node import ManagedCallbacks
@@ -55,11 +54,10 @@ from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
 
 from . import camera_sim as cs
-from .albedo import SPECIES
 from .camera_info import OPTICAL_FRAME, camera_info_fields
-from .frame_sources import GUPPY_TIMING_US, SOURCES, make_frame_source
-from .lighting import AZIMUTHS_DEG, ZENITH_DEG, ps_azimuths_problem
-from .near_light import LightGeometry, parse_light_positions
+from .camera_params import CAMERA_PARAMETERS, check_camera_parameters
+from .camera_status import judge_camera, trigger_time_s
+from .frame_sources import make_frame_source
 
 
 DIAGNOSTIC_TASK = "camera"   # status name "dps_camera: camera"
@@ -181,90 +179,13 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
 
     # --- parameters ---
     def _declare_parameters(self) -> None:
-        # Every parameter is read at configure, when the frame source is made: read-only, so that a set at run
-        # time is refused ("read-only") rather than accepted and ignored.
-        d = lambda *a, **k: declare(self, *a, read_only=True, **k)  # noqa: E731
-        p = {
-            "source": d("source", "sim", "'sim' (camera simulation), 'device' (OpenCV VideoCapture) or 'folder'"),
-            "device": d("device", "0", "device mode: VideoCapture index, URL or video file"),
-            "folder": d("folder", "", "folder mode: directory of the images"),
-            "encoder_csv": d("encoder_csv", "encoders.csv",
-                             "folder mode: CSV file,encoder_count,light_index (relative to folder)"),
-            "fps": d("fps", 30.0, "device/folder mode: frame rate [Hz]; sim: camera frame rate for triggering"),
-            "species": d("species", "beech", f"sim: wood species ({', '.join(SPECIES)})"),
-            "exposure_s": d("exposure_s", 1e-3, "exposure time [s], 35e-6..1 (Appendix E: 35 us and up)",
-                            float_range=(35e-6, 1.0)),
-            "strobe_us": d("strobe_us", 0.0, "sim: light pulse inside the exposure [us] (0: light on through the "
-                           "exposure); blur and signal follow the pulse", float_range=(0.0, 1e6)),
-            "strobe_overdrive": d("strobe_overdrive", 1.0, "sim: strobe peak light over the continuous light, 1..100",
-                                  float_range=(1.0, 100.0)),
-            "feed_speed_mm_s": d("feed_speed_mm_s", 0.0, "sim: feed speed the set-up must take pairs at, checked at "
-                                 "configure (0: checked at each feed speed seen, warning only)"),
-            "mark_pitch_mm": d("mark_pitch_mm", 2.0, "sim: mark pitch the motion blur is judged against (blur <= "
-                               "10 % of it)", float_range=(0.05, 100.0)),
-            "sensor_timing_us": d("sensor_timing_us", list(GUPPY_TIMING_US), "sim: frame time model T = overhead + "
-                                  "rows x line + (lines - rows) x dump, as [overhead_us, line_us, dump_line_us, "
-                                  "lines clocked] (default: the Guppy PRO F-125's)"),
-            "gain_db": d("gain_db", 0.0, "sim: camera gain [dB], 0..24.4 (Appendix E)", float_range=(0.0, 24.4)),
-            "bits": d("bits", 8, "ADC bits: 8 (mono8) or 12 (12-bit data in mono16)"),
-            "seed": d("seed", 0, "sim: noise and wood texture seed, >= 0"),
-            "lights": d("lights", 2, "lights cycled per trigger: 2 (PS pair) or 3 (third light for albedo)",
-                        int_range=(2, 3)),
-            "zenith_deg": d("zenith_deg", ZENITH_DEG, "light zenith angle [deg]"),
-            "azimuths_deg": d("azimuths_deg", list(AZIMUTHS_DEG), "light azimuths from image +x [deg], per light"),
-            "light_positions_mm": d("light_positions_mm", "collimated", "sim: 'collimated' or each light's x,y,z [mm] "
-                                    "in the camera frame on the surface, ';' between (near_light)"),
-            "led_falloff_exponent": d("led_falloff_exponent", 0.0, "sim, with light_positions_mm: the LEDs' fall-off "
-                                      "m of cos^m about their axis (aimed at the field centre), 0..50",
-                                      float_range=(0.0, 50.0)),
-            "cutterhead_offset_mm": d("cutterhead_offset_mm", 100.0,
-                                      "sim: table travel from the cutterhead axis to the camera axis "
-                                      "(downstream) [mm], as dps_pipeline's"),
-            "width_px": d("width_px", 1292, "image width [px] (columns along the feed), 16..8192",
-                          int_range=(16, 8192)),
-            "height_px": d("height_px", 964, "image height [px], 16..8192", int_range=(16, 8192)),
-            "fov_mm": d("fov_mm", cs.APPENDIX_A_FOV_MM, "field of view along the columns [mm] (px/mm = width/fov)"),
-            "trigger_step_counts": d("trigger_step_counts", 0,
-                                     "sim: encoder counts between triggers (0 = fewest for the frame rate)"),
-            "max_frames": d("max_frames", 0, "stop after this many frames (0 = unlimited)"),
-        }
-        self._parameter_names = tuple(p)
+        for name, (default, description, limits) in CAMERA_PARAMETERS.items():
+            declare(self, name, default, description, read_only=True, **limits)   # read at configure
+        self._parameter_names = tuple(CAMERA_PARAMETERS)
 
     def _read_parameters(self) -> dict:
-        """The parameters' values, checked; raises ValueError on a bad one."""
-        p = {name: self.get_parameter(name).value for name in self._parameter_names}
-        if p["source"] not in SOURCES:
-            raise ValueError(f"parameter source = {p['source']!r}: expected one of {SOURCES}")
-        if p["species"].lower() not in SPECIES:
-            raise ValueError(f"parameter species = {p['species']!r}: expected one of {tuple(SPECIES)}")
-        if p["bits"] not in (8, 12):
-            raise ValueError(f"parameter bits = {p['bits']}: expected 8 or 12")
-        if len(p["azimuths_deg"]) < p["lights"]:
-            raise ValueError(f"parameter azimuths_deg has {len(p['azimuths_deg'])} entries: expected one per "
-                             f"light ({p['lights']})")
-        if not 0 < p["zenith_deg"] < 90:
-            raise ValueError(f"parameter zenith_deg = {p['zenith_deg']}: expected 0 < zenith < 90 deg")
-        if problem := ps_azimuths_problem(p["azimuths_deg"]):
-            raise ValueError(f"parameter azimuths_deg = {problem}")
-        positions = parse_light_positions(p["light_positions_mm"], p["lights"], "parameter light_positions_mm")
-        if problem := LightGeometry(p["zenith_deg"], tuple(p["azimuths_deg"]), positions).problem():
-            raise ValueError(f"parameter light_positions_mm: {problem}")
-        p["light_positions"] = positions
-        for name, most in (("fps", 1000.0), ("fov_mm", 2000.0), ("cutterhead_offset_mm", 5000.0)):
-            if not (math.isfinite(p[name]) and 0 < p[name] <= most):
-                raise ValueError(f"parameter {name} = {p[name]}: expected 0 < value <= {most:g}")
-        if not (math.isfinite(p["feed_speed_mm_s"]) and 0 <= p["feed_speed_mm_s"] <= 10000):
-            raise ValueError(f"parameter feed_speed_mm_s = {p['feed_speed_mm_s']}: expected 0..10000 (0: not checked "
-                             "at configure)")
-        for name in ("max_frames", "trigger_step_counts", "seed"):
-            if p[name] < 0:
-                raise ValueError(f"parameter {name} = {p[name]}: expected >= 0")
-        half_view = p["fov_mm"] / 2.0
-        if p["source"] == "sim" and not p["cutterhead_offset_mm"] > half_view:
-            raise ValueError(f"parameter cutterhead_offset_mm = {p['cutterhead_offset_mm']}: expected > "
-                             f"{half_view:g} mm "
-                             "(half the field of view: the camera must look at cut surface only)")
-        return p
+        """The parameters' values, checked (``camera_params``); raises ValueError on a bad one."""
+        return check_camera_parameters({name: self.get_parameter(name).value for name in self._parameter_names})
 
     # --- publishing ---
     def _publish_all(self, frames):
@@ -293,9 +214,8 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
         a, b = self._prev_feed, self._feed
         if a is None or b.position_counts == a.position_counts:
             return b.header.stamp
-        ta, tb = _seconds(a.header.stamp), _seconds(b.header.stamp)
-        f = (count - a.position_counts) / (b.position_counts - a.position_counts)
-        return _stamp(ta + min(max(f, 0.0), 1.0) * (tb - ta))
+        return _stamp(trigger_time_s(count, a.position_counts, _seconds(a.header.stamp), b.position_counts,
+                                     _seconds(b.header.stamp)))
 
     def frame_rate_hz(self) -> float:
         """Mean rate of the frames published so far (wall clock)."""
@@ -338,36 +258,15 @@ class DpsCameraNode(ManagedCallbacks, LifecycleNode):
         return f"dps-camera-{self.source}"
 
     def _judge(self, advance: bool = True):
-        """The camera's status on /diagnostics: counters, lifecycle state, frames per second over the report
-        window against ``fps`` (judged for polled sources only: sim frames follow the feed encoder)."""
+        """The camera's status on /diagnostics (``camera_status.judge_camera``) over the report window."""
         now = time.monotonic()
         t0, frames0 = self._diag_base
         if advance:
             self._diag_base = (now, self.frames_published)
-        c = self.counters()
-        state = self._state_label()
-        if self.frame_source is None:
-            return diag.OK, "unconfigured (lifecycle): no frame source, no frames", {"lifecycle_state": state, **c}
         rate_hz = (self.frames_published - frames0) / max(now - t0, 1e-6)
-        expected_hz = float(self.p["fps"])
-        judged = self._armed and self.frame_source.polled and not self.finished
-        rate = {"lifecycle_state": state, "window_frame_rate_hz": rate_hz, "expected_rate_hz": expected_hz,
-                "rate_checked": judged}
-        values = [(k, str(v)) for k, v in c.items()] + diag.key_values(rate)
-        message = (f"{c['frames_published']} frames ({self.source}), {c['frame_rate_hz']} fps, "
-                   f"{c['triggers_out_of_view']} triggers out of view, {c['unreadable']} unreadable")
-        if not self._armed:
-            return diag.OK, f"inactive (lifecycle): no frames; {message}", values
-        check = getattr(self.frame_source, "setup_check", None)
-        level = diag.worst(diag.WARN if c["unreadable"] or (check is not None and not check.ok) else diag.OK,
-                           diag.rate_level(rate_hz, expected_hz, judged))
-        if check is not None and not check.ok:
-            message = f"camera set-up cannot take pairs at {check.speed_mm_s:g} mm/s ({check.problems[0]}); " + message
-        if judged and diag.rate_problem(rate_hz, expected_hz) is not None:
-            message = f"frame rate {rate_hz:.1f} fps, expected {expected_hz:g} fps; " + message
-        if self._feed_from.problem:
-            level, message = diag.ERROR, f"{self._feed_from.problem}; " + message
-        return level, message, values
+        return judge_camera(self.frame_source, self.counters(), state=self._state_label(), armed=self._armed,
+                            source_name=self.source, expected_hz=float(self.p["fps"]) if self.p else float("nan"),
+                            rate_hz=rate_hz, feed_problem=self._feed_from.problem)
 
     def destroy_node(self):
         self._armed = False
