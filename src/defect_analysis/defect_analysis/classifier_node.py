@@ -17,7 +17,7 @@ waited for up to ``quality_wait_s``.  The DefectDiagnosis says what it was condi
 
 Diagnostics: "defect_classifier: classification" (hardware_id "active-spindle", whose vibration it
 diagnoses) at 1 Hz and at once on ERROR: profiles classified against profiles received per second,
-skips and the last reason, the busy fraction over the last profiles.  Levels:
+skips and the last reason, the busy fraction over the last profiles (``classifier_status``).  Levels:
 ``planer_tools.diagnostics.classifier_level`` (ERROR without a knowledge base, WARN skipped or falling behind).
 """
 import math
@@ -36,13 +36,13 @@ import numpy as np
 from planer_msgs.msg import (ControllerStatus, DefectDiagnosis, RunoutReference, SpindleSample, SurfaceProfile,
                              SurfaceQuality)
 from planer_tools import contract
-from planer_tools import diagnostics as diag
 from planer_tools.diagnostic_reporter import DiagnosticReporter
 from planer_tools.graph import first_source_subscription
 from planer_tools.node_main import run_node
 from planer_tools.ros_params import declare
 
 from . import conditioning as cond
+from .classifier_status import judge_classifier
 from .diagnosis import DiagnosisInputError, diagnose, load_model
 
 DIAGNOSTIC_TASK = "classification"   # status name "defect_classifier: classification"
@@ -195,40 +195,13 @@ class DefectClassifierNode(Node):
     def _conditioning(self, msg: SurfaceProfile, quality):
         """Keyword arguments of ``diagnose`` and the message fields saying what they were."""
         status = self._status_of(msg)
-        fields = {"runout_reference_revision": -1, "compensation_active": False, "probe_source": "",
-                  "probe_amplitude_um": math.nan, "runout_source": "", "runout_error_um": 0.0}
-        kwargs = {}
         tracking = status is not None and status.mode == ControllerStatus.MODE_TRACKING
         tracked = self.references.get(int(status.reference_revision)) if tracking else None
-        compensated = tracked is not None
-        ref = tracked or self.latest_reference
-        knives = int(msg.params.knife_count)
-        measured = self.measured_runouts_um if self.measured_runouts_um and \
-            len(self.measured_runouts_um) == knives else None
-        ref_ok = ref is not None and len(ref.runout_um) == knives
-        if measured is not None or ref_ok:
-            clipped = list(status.reference_clipped_um) if compensated else None
-            if measured is not None:
-                eff = cond.effective_runouts_um(tracked.runout_um if compensated else measured, compensated, clipped,
-                                                measured_um=measured)
-                source = f"measured run-outs ({self.measured_source or 'measured_runouts_um'})"
-                ref_knife = self.measured_reference_knife
-            else:
-                eff = cond.effective_runouts_um(ref.runout_um, compensated, clipped)
-                source = f"RunoutReference revision {ref.revision}"
-                ref_knife = int(ref.reference_knife)
-            if compensated:
-                how = (f"compensated by revision {tracked.revision}: effective = measured - reference + what the "
-                       "reach clipped off" if measured is not None else
-                       "compensated: effective = what the reach clipped off")
-            else:
-                how = "uncompensated"
-            kwargs.update(knife_runouts_um=eff, conditioned_on=f"{source}, {how}", runout_error_um=self.runout_error_um,
-                          runout_reference_knife=ref_knife)
-            fields.update(runout_reference_revision=int(tracked.revision) if compensated else
-                          (-1 if measured is not None else int(ref.revision)),
-                          compensation_active=compensated, runout_source=source,
-                          runout_error_um=float(self.runout_error_um))
+        kwargs, runout = cond.runout_conditioning(
+            int(msg.params.knife_count), tracked, self.latest_reference,
+            status.reference_clipped_um if tracked is not None else None, self.measured_runouts_um,
+            self.measured_source, self.measured_reference_knife, self.runout_error_um)
+        fields = {"probe_source": "", "probe_amplitude_um": math.nan, **runout}
         if quality is not None:
             kwargs["quality"] = quality
         if status is not None and math.isfinite(status.vibration_amplitude_um) and status.mode in (
@@ -290,22 +263,12 @@ class DefectClassifierNode(Node):
         t0, received0, diagnosed0, skipped0 = self._diag_base
         if advance:
             self._diag_base = (now, self.received, self.diagnosed, self.skipped)
-        recent = list(self._recent)
-        w = diag.ClassifierWindow(window_s=max(now - t0, 1e-6), received=self.received - received0,
-                                  classified=self.diagnosed - diagnosed0, skipped=self.skipped - skipped0,
-                                  duty=diag.duty([t for t, _ in recent], [b for _, b in recent]),
-                                  model_problem=self.model_problem, last_skip=self.last_skip_reason)
-        level, message = diag.classifier_level(w)
-        for problem in filter(None, (s.problem for s in self._sources)):
-            level, message = diag.ERROR, f"{problem}; " + message
-        values = {"received": self.received, "diagnosed": self.diagnosed, "skipped": self.skipped,
-                  "window_s": w.window_s, "received_in_window": w.received, "classified_in_window": w.classified,
-                  "skipped_in_window": w.skipped, "classified_rate_hz": w.classified / w.window_s,
-                  "expected_rate_hz": w.received / w.window_s, "busy_fraction": w.duty,
-                  "last_profile_s": recent[-1][1] if recent else "none",
-                  "knowledge_base": "loaded" if self.model is not None else self.model_problem,
-                  "last_skip_reason": self.last_skip_reason or "none"}
-        return level, message, values
+        return judge_classifier(window_s=max(now - t0, 1e-6), totals=(self.received, self.diagnosed, self.skipped),
+                                window=(self.received - received0, self.diagnosed - diagnosed0,
+                                        self.skipped - skipped0), recent=self._recent,
+                                model_loaded=self.model is not None, model_problem=self.model_problem,
+                                last_skip_reason=self.last_skip_reason,
+                                source_problems=[s.problem for s in self._sources])
 
 
 def main(argv=None) -> int:

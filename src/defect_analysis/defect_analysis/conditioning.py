@@ -36,6 +36,8 @@ reveal the knife run outs"):
   the cutterhead, so only a gross disagreement (one sees a vibration the other does not, or a ratio
   beyond ``DISAGREEMENT_RATIO``) is a finding.
 
+Which run-outs condition a profile (``runout_conditioning``): the measured ones when given for every knife,
+else the reference a controller tracks, else the latest reference; compensated when a controller tracks one.
 The knife that cut each mark comes from SurfaceQuality.mark_knife when the profile has one (the
 vision pipeline knows it from the encoder); otherwise the cyclic order of the reference that best
 explains the marks' levels is taken (a profile cannot say which knife is "knife 1") and noted.
@@ -50,7 +52,7 @@ from .marks import CutterMarks, mark_phase
 
 __all__ = ["DISAGREEMENT_RATIO", "PROBE_DETECTION_UM", "best_cyclic_knives", "compare_amplitudes",
            "effective_runouts_um", "knife_of_slot", "probe_contradicts", "probe_once_per_rev_um", "raise_marks_um",
-           "rebuild_marks_um", "runout_error_amplitude_um"]
+           "rebuild_marks_um", "runout_conditioning", "runout_error_amplitude_um"]
 
 DISAGREEMENT_RATIO = 2.0  # bearing and cutterhead amplitudes differ by the overhang: only a factor 2 is news
 PROBE_DETECTION_UM = 0.5  # the probes' once-per-rev amplitude called a vibration (as the surface's threshold)
@@ -86,6 +88,44 @@ def effective_runouts_um(runout_um, compensated: bool, clipped_um=None, measured
         return r.copy()
     clipped = np.zeros_like(q) if clipped_um is None or len(clipped_um) != q.size else np.asarray(clipped_um, float)
     return r - q + np.where(np.isfinite(clipped), clipped, 0.0)
+
+
+def runout_conditioning(knives: int, tracked, latest, clipped_um=None, measured_um=None, measured_source: str = "",
+                        measured_reference_knife: int = 0, runout_error_um: float = 0.0) -> tuple[dict, dict]:
+    """(``diagnosis.diagnose`` keyword arguments, DefectDiagnosis fields saying what they were) for the run-outs
+    of a profile cut by ``knives``; both say nothing when neither run-out list has one per knife.
+
+    ``tracked``: the RunoutReference a controller tracks (None: no compensation), ``latest``: the latest one,
+    ``clipped_um``: the tracking controller's reference_clipped_um, ``measured_um``: the knives' measured
+    run-outs relative to ``measured_reference_knife`` (None: the reference's are the best known)."""
+    fields = {"runout_reference_revision": -1, "compensation_active": False, "runout_source": "",
+              "runout_error_um": 0.0}
+    compensated = tracked is not None
+    ref = tracked or latest
+    measured = measured_um if measured_um and len(measured_um) == knives else None
+    if measured is None and not (ref is not None and len(ref.runout_um) == knives):
+        return {}, fields
+    clipped = list(clipped_um) if compensated and clipped_um is not None else None
+    if measured is not None:
+        eff = effective_runouts_um(tracked.runout_um if compensated else measured, compensated, clipped,
+                                   measured_um=measured)
+        source = f"measured run-outs ({measured_source or 'measured_runouts_um'})"
+        ref_knife = measured_reference_knife
+    else:
+        eff = effective_runouts_um(ref.runout_um, compensated, clipped)
+        source = f"RunoutReference revision {ref.revision}"
+        ref_knife = int(ref.reference_knife)
+    if compensated:
+        how = (f"compensated by revision {tracked.revision}: effective = measured - reference + what the reach "
+               "clipped off" if measured is not None else "compensated: effective = what the reach clipped off")
+    else:
+        how = "uncompensated"
+    kwargs = dict(knife_runouts_um=eff, conditioned_on=f"{source}, {how}", runout_error_um=runout_error_um,
+                  runout_reference_knife=ref_knife)
+    fields.update(runout_reference_revision=int(tracked.revision) if compensated else
+                  (-1 if measured is not None else int(ref.revision)),
+                  compensation_active=compensated, runout_source=source, runout_error_um=float(runout_error_um))
+    return kwargs, fields
 
 
 def knife_of_slot(marks: CutterMarks, mark_x_mm, mark_knife) -> np.ndarray | None:
