@@ -1,6 +1,6 @@
 """Confidence calibration: the vote agreement mapped to the fraction of diagnoses that are right.
 
-The raw confidence (``diagnosis.decide``: 0.9 + up to 0.1 network margin when the network, the EMD
+The raw confidence (``decision.decide``: 0.9 + up to 0.1 network margin when the network, the EMD
 rate and the minima fit agree, 0.7 for two of three, 0.45 otherwise, 0.9 / 0.6 for "none") is a
 ranking, not a probability.  Isotonic regression (pool-adjacent-violators) of "class right" on the
 raw score over held-out records gives a non-decreasing step map: every raw score within a pooled

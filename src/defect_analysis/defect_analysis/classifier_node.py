@@ -43,7 +43,8 @@ from planer_tools.ros_params import declare
 
 from . import conditioning as cond
 from .classifier_status import judge_classifier
-from .diagnosis import DiagnosisInputError, diagnose, load_model
+from .diagnosis import diagnose, load_model
+from .profile_analysis import DiagnosisInputError
 
 DIAGNOSTIC_TASK = "classification"   # status name "defect_classifier: classification"
 HARDWARE_ID = "active-spindle"       # the spindle whose vibration it diagnoses

@@ -20,7 +20,7 @@ reveal the knife run outs"):
   mapped by L: E max_phi sum_k |cos(phi) L_ak + sin(phi) L_bk| (``runout_error_amplitude_um``; 2.8 um for
   four evenly spaced knives at E = 2.5 um).  A worst case, not a quantile: the thesis states the
   gauge's error as a bound (section 8.4: within 1-3 um).  The camera's height noise adds 4 standard
-  errors of the fit (``diagnosis._significant``).
+  errors of the fit (``decision.detection_limit_um``).
 * What is left.  With the radius, the profile is rebuilt from its marks without the run-outs: mark i
   is the parabola b_i + r_k(i) + (x - x_i)^2 / (2 R_e) about its lowest point (R_e as in ``marks.py``)
   and the surface their lower envelope (chapter 3), so the cusps move where the knives would put them;

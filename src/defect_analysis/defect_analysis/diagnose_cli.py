@@ -19,7 +19,9 @@ import numpy as np
 from planer_tools.cli import png_path_problem, quiet_on_closed_pipe
 
 from .competitive import ModelFileError
-from .diagnosis import Diagnosis, DiagnosisInputError, diagnose
+from .decision import Diagnosis
+from .diagnosis import diagnose
+from .profile_analysis import DiagnosisInputError
 
 EXIT_USAGE = 2
 COLUMNS = ("x_mm", "height_um")

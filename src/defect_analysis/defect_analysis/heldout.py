@@ -28,6 +28,7 @@ from planer_tools.cli import OneLineArgumentParser, fail
 
 from . import calibration as C
 from . import diagnosis as D
+from .decision import Diagnosis
 from . import training as T
 
 __all__ = ["CLASSES", "CALIBRATION_SEED", "HeldOutResult", "heldout_records", "evaluate", "fit_calibration",
@@ -49,7 +50,7 @@ class Row:
     truth: str
     true_per_rev: float
     true_amplitude_um: float
-    diagnosis: D.Diagnosis
+    diagnosis: Diagnosis
 
     @property
     def correct(self) -> bool:

@@ -24,8 +24,8 @@ import numpy as np
 from planer_tools.cli import OneLineArgumentParser, fail
 
 from .competitive import FORMAT_VERSION, NetworkBank
-from .diagnosis import (DEFAULT_MODEL_PATH, PER_REV, Analysis, DiagnosisInputError,
-                        analyse_profile, observable_vibration)
+from .diagnosis import DEFAULT_MODEL_PATH
+from .profile_analysis import PER_REV, Analysis, DiagnosisInputError, analyse_profile, observable_vibration
 
 __all__ = ["KNIVES", "Record", "RANGES", "generate_records", "main", "observable_class",
            "record_profile", "train"]

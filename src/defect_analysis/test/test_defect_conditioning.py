@@ -7,7 +7,10 @@ from plant_sim import ecat
 
 from defect_analysis import calibration as C
 from defect_analysis import conditioning as K
+from defect_analysis import decision as V
 from defect_analysis import diagnosis as D
+from defect_analysis import marks as M
+from defect_analysis import profile_analysis as A
 
 pytestmark = pytest.mark.unit
 
@@ -39,7 +42,7 @@ def test_known_runouts_turn_a_run_out_look_alike_back_into_once_per_rev():
 
 def test_the_knife_map_follows_the_measured_marks():
     surface, x, z = _imbalance_with_runouts()
-    a = D.analyse_profile(x, z, 4, 3000, 600, 75.0)
+    a = A.analyse_profile(x, z, 4, 3000, 600, 75.0)
     t = surface.marks
     order = K.knife_of_slot(a.marks, t.x_mm, t.knife)
     first = int(t.knife[np.argmin(np.abs(t.x_mm - a.marks.x_mm[0]))])
@@ -117,7 +120,7 @@ def _even_marks(knives=4, revs=6, pitch_mm=2.0):
     n = knives * revs
     z = np.zeros(n)
     x = pitch_mm * np.arange(n)
-    return D.CutterMarks.build(x, np.full(n, pitch_mm), np.ones(n), x - 0.5 * pitch_mm, x + 0.5 * pitch_mm,
+    return M.CutterMarks.build(x, np.full(n, pitch_mm), np.ones(n), x - 0.5 * pitch_mm, x + 0.5 * pitch_mm,
                                z + 1, z + 1, z, slot=np.arange(n) % knives, knife_count=knives, pitch_mm=pitch_mm)
 
 
@@ -161,7 +164,7 @@ def test_a_residual_just_below_the_detection_limit_is_none_just_above_once_per_r
     assert above.vibration_class == "once_per_rev" and above.amplitude_um == pytest.approx(3.0, rel=0.05)
     # the same worst-case reading without a stated error: the 2.8 um pattern is called a vibration
     assert _gauge_case(worst, 0.0, error_bound_um=0.0).vibration_class != "none"
-    assert D.Diagnosis.__dataclass_fields__["detection_limit_um"] and "detection_limit_um" in below.to_json_dict()
+    assert V.Diagnosis.__dataclass_fields__["detection_limit_um"] and "detection_limit_um" in below.to_json_dict()
 
 
 def test_the_probes_disagreeing_is_a_finding_and_lowers_a_contradicted_confidence():
@@ -175,7 +178,7 @@ def test_the_probes_disagreeing_is_a_finding_and_lowers_a_contradicted_confidenc
     quiet = _gauge_case([0.0] * 4, 5.0, probe_um=0.06)
     assert agree.vibration_class == quiet.vibration_class == "once_per_rev"
     assert not any("contradict" in n for n in agree.notes)
-    assert quiet.raw_confidence < agree.raw_confidence and quiet.raw_confidence in D.RAW_TIERS
+    assert quiet.raw_confidence < agree.raw_confidence and quiet.raw_confidence in V.RAW_TIERS
     assert quiet.confidence <= agree.confidence
     assert any("contradict the diagnosis" in n for n in quiet.notes)
     assert any("worn or moved knife" in n for n in quiet.notes)
@@ -217,4 +220,4 @@ def test_two_knives_leaving_marks_the_envelope_with_the_known_runouts_decides_an
     for d in (alone, vouched):
         assert d.vibration_class == "once_per_rev" and d.amplitude_um == pytest.approx(6.25, rel=0.25)
         assert any("lower-envelope fit of the profile with the known run-outs" in n for n in d.notes)
-    assert alone.raw_confidence == D.RAW_TIERS[0] < vouched.raw_confidence == D.RAW_TIERS[2]
+    assert alone.raw_confidence == V.RAW_TIERS[0] < vouched.raw_confidence == V.RAW_TIERS[2]

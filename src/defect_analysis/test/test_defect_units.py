@@ -7,6 +7,7 @@ import pytest
 from plant_sim import ecat
 
 from defect_analysis import competitive as C
+from defect_analysis import profile_analysis as A
 from defect_analysis import diagnosis as D
 from defect_analysis import emd as E
 from defect_analysis import gaussian_filter as G
@@ -136,12 +137,12 @@ def test_packaged_model():
 
 
 def test_observable_vibration_sampling_theorem():
-    assert D.observable_vibration(2, 2.0, 3.0, 0.3) == (0.0, 0.0)
-    rate, amp = D.observable_vibration(3, 2.0, 3.0, 0.3)
+    assert A.observable_vibration(2, 2.0, 3.0, 0.3) == (0.0, 0.0)
+    rate, amp = A.observable_vibration(3, 2.0, 3.0, 0.3)
     assert rate == 1.0 and abs(amp - 3.0) < 1e-9
-    rate, amp = D.observable_vibration(4, 2.0, 3.0, -math.pi / 2)  # Nyquist at its zero
+    rate, amp = A.observable_vibration(4, 2.0, 3.0, -math.pi / 2)  # Nyquist at its zero
     assert rate == 2.0 and amp < 1e-9
-    assert abs(D.observable_vibration(6, 1.0, 3.0, 1.0)[1] - 3.0) < 1e-9
+    assert abs(A.observable_vibration(6, 1.0, 3.0, 1.0)[1] - 3.0) < 1e-9
 
 
 @pytest.mark.parametrize("kwargs,field", [
@@ -159,7 +160,7 @@ def test_diagnose_input_errors(kwargs, field):
     if kwargs.pop("height_um", None) == "nan":
         z[5] = np.nan
     args = dict(knives=4, rpm=3000, feed_mm_s=600, radius_mm=75.0) | kwargs
-    with pytest.raises(D.DiagnosisInputError) as info:
+    with pytest.raises(A.DiagnosisInputError) as info:
         D.diagnose(x, z, args["knives"], args["rpm"], args["feed_mm_s"], args["radius_mm"])
     assert info.value.field == field and "expected" in str(info.value)
     assert isinstance(info.value, ValueError)
@@ -169,5 +170,5 @@ def test_a_hole_in_the_profile_is_refused_not_bridged():
     """A 1000 mm hole would be interpolated into a slow 'vibration' (0.03 oscillations per revolution)."""
     x = np.r_[np.arange(0.0, 30.0, 0.01), np.arange(1030.0, 1060.0, 0.01)]
     z = np.cos(2 * np.pi * x / 1.0)
-    with pytest.raises(D.DiagnosisInputError, match=r"x_mm\[3000\].*no gap wider than half a cuttermark"):
+    with pytest.raises(A.DiagnosisInputError, match=r"x_mm\[3000\].*no gap wider than half a cuttermark"):
         D.diagnose(x, z, 4, 3000.0, 200.0, 75.0)
