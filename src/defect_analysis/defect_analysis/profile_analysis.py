@@ -12,7 +12,7 @@ and tests.  ``observable_vibration``: what N knives record of a vibration (alias
 Choices: the extremum floor (``prominence_um``) is 5 sigma of the roughness the filter left (2 sigma for
 IMF 2, sifted from the envelope mean), at least ``_MIN_PROMINENCE_UM``; the profile must span
 ``MIN_REVS`` revolutions and carry ``MIN_SAMPLES_PER_MARK`` samples per mark, with no gap wider than
-half a mark.  Pure numpy.
+half a mark (and ten samples).  Pure numpy.
 """
 from __future__ import annotations
 
