@@ -12,8 +12,8 @@ import os
 
 from plant_sim.feed_table import ABSOLUTE_MAX_FEED_MM_S
 
-from .cutting import (SAMPLE_REVS, SETTLE_REVS, TABLE_8_7_CUTTERHEAD, _camera_setup, _feed_for_pitch,
-                      static_measurement)
+from .cut_quality import SAMPLE_REVS, _camera_setup
+from .cutting import (SETTLE_REVS, TABLE_8_7_CUTTERHEAD, _feed_for_pitch, static_measurement)
 from . import machine_config
 from .graph_runner import NodeSpec
 

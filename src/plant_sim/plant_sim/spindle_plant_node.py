@@ -113,8 +113,6 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
             except ValueError:
                 hw.close({})
                 raise
-        except PlantParameterError:
-            raise
         except ValueError as exc:
             raise PlantParameterError(str(exc)) from None
         self.feed_every, self.clock_every = p["feed_every_samples"], p["clock_every_samples"]
