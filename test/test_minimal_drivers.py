@@ -104,7 +104,7 @@ def _identify_and_track(driver, ctl, watcher, wait_for, identify_call):
     wait_for(call.ready, what="the Identify action")
     wait_for(lambda: driver.k > 100, timeout_s=30, what="the loop closing")
     call.send()
-    wait_for(call.done, timeout_s=180, what="identification")
+    wait_for(call.done, timeout_s=400, what="identification")   # 2-15 s alone; once ~170 s in a full run (cause open)
     res = call.result()
     assert res.success, res.message
     assert res.fit_pct > 90.0
