@@ -64,6 +64,10 @@ def test_a_5000_entry_horizon_is_cut_at_max_horizon_periods(ros_context, spin_no
     cap = plant.get_parameter("max_horizon_periods").value
     c = plant.counters()
     assert cap == 300 and c["horizons_cut"] == ANSWERED
-    assert c["predicted"] == cap and c["zero"] >= 600 - ANSWERED - cap - 1
+    # the last command's horizon covers exactly `cap` periods (an answer later than the 2 ms lock-step timeout
+    # makes one more period predicted from an earlier command: counted apart)
+    last = [s for s in cmd.samples if s.applied_source == SpindleSample.APPLIED_PREDICTED
+            and s.applied_command_index == ANSWERED - 1]
+    assert len(last) == cap and c["predicted"] >= cap and c["zero"] >= 600 - c["predicted"] - ANSWERED - 1
     assert max(applied) <= 5.0
     assert all(s.applied_source == SpindleSample.APPLIED_ZERO for s in cmd.samples[ANSWERED + cap + 2:])
