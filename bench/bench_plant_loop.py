@@ -54,14 +54,14 @@ def lockstep(rate_hz: float, samples: int, processes: int) -> dict:
         first = plant.samples_published
         _spin_until(executor, lambda: plant.finished, 300)
         elapsed = time.perf_counter() - start
-        trips = plant.samples_published - first
+        trips, missed = plant.samples_published - first, plant.missed   # before destroy_node drops the driver core
         executor.shutdown()
         for node in nodes:
             node.destroy_node()
         per_s = trips / elapsed
         return {"control_rate_hz": rate_hz, "processes": processes, "round_trips": trips,
                 "round_trips_per_s": round(per_s, 1), "x_real_time": round(per_s / rate_hz, 2),
-                "round_trip_us": round(1e6 / per_s, 1), "missed": plant.missed}
+                "round_trip_us": round(1e6 / per_s, 1), "missed": missed}
     finally:
         if child is not None:
             child.terminate()
