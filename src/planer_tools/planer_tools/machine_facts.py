@@ -11,7 +11,8 @@ compare with the thesis read the tables (``thesis_reference``), not this module.
 import math
 
 __all__ = ["TWO_PI", "ENCODER_COUNTS_PER_REV", "CUTTERHEAD_RADIUS_MM", "TABLE_8_7_KNIFE_COUNTS",
-           "TABLE_8_6_KNIFE_COUNTS", "ACTUATOR_LIMIT_V", "CUTTERHEAD_RATIO", "SENSOR_ANGLE_RAD"]
+           "TABLE_8_6_KNIFE_COUNTS", "ACTUATOR_LIMIT_V", "CUTTERHEAD_RATIO", "SENSOR_ANGLE_RAD",
+           "knife_positions_problem"]
 
 TWO_PI = 2.0 * math.pi
 ENCODER_COUNTS_PER_REV = 2000                       # section 7.5.3
@@ -21,3 +22,13 @@ TABLE_8_6_KNIFE_COUNTS = (83, 1084)
 ACTUATOR_LIMIT_V = 150.0                            # section 6.3: 0-150 V per actuator, +-150 V signed
 CUTTERHEAD_RATIO = 1.26                             # Table 6.1: DTI at the cutterhead / probe at the front bearing
 SENSOR_ANGLE_RAD = math.pi / 4                      # section 6.1: probes 45 deg from the actuator axes (eq. 6.1)
+
+
+def knife_positions_problem(counts, counts_per_rev: int = ENCODER_COUNTS_PER_REV) -> str | None:
+    """Why ``knife_positions_counts`` cannot place the knives, or None (one check for every node that
+    takes the parameter): distinct encoder counts within a revolution, at least one."""
+    counts = list(counts)
+    if not counts or len(set(counts)) != len(counts) or any(not 0 <= c < counts_per_rev for c in counts):
+        return (f"parameter knife_positions_counts = {counts}: expected distinct encoder counts "
+                f"0..{counts_per_rev - 1}, one per knife")
+    return None

@@ -9,6 +9,8 @@ NaN and infinity are refused for every parameter declared with a range.
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
+from .machine_facts import knife_positions_problem  # noqa: F401  (the nodes' one check, re-exported)
+
 
 def _expected(default) -> str:
     if isinstance(default, bool):
@@ -89,13 +91,3 @@ def declare(node, name: str, default, description: str, *, float_range=None, int
         bounds = (f"{float_range[0]:g}..{float_range[1]:g}" if float_range is not None
                   else f"{int_range[0]}..{int_range[1]}" if int_range is not None else "a valid value")
         raise ValueError(f"parameter {name} = {given!r}: expected {bounds}") from None
-
-
-def knife_positions_problem(counts, counts_per_rev: int = 2000) -> str | None:
-    """Why ``knife_positions_counts`` cannot place the knives, or None (one check for every node that
-    takes the parameter): distinct encoder counts within a revolution, at least one."""
-    counts = list(counts)
-    if not counts or len(set(counts)) != len(counts) or any(not 0 <= c < counts_per_rev for c in counts):
-        return (f"parameter knife_positions_counts = {counts}: expected distinct encoder counts "
-                f"0..{counts_per_rev - 1}, one per knife")
-    return None

@@ -29,7 +29,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS, TWO_PI
+from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS, TWO_PI, knife_positions_problem
 
 from .feed_table import FeedTableConfig
 from .hardware_interface import FeedReading, HardwareInterface, SensorReading
@@ -200,7 +200,6 @@ class SimulatorInterface(HardwareInterface):
         if bad_radii:
             raise SimulatorParameterError(f"parameter knife_radii_mm has {bad_radii[0]!r}: expected radii of "
                                           "10..500 mm")
-        from planer_tools.ros_params import knife_positions_problem
         if problem := knife_positions_problem(p["knife_positions_counts"]):
             raise SimulatorParameterError(problem)
         if len(p["knife_positions_counts"]) != len(p["knife_radii_mm"]):
