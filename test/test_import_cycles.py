@@ -14,9 +14,6 @@ pytestmark = pytest.mark.unit
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
-# Circles being broken elsewhere, each with why it may stand for now.
-KNOWN: set = set()        # circles allowed for now, each with its reason (none)
-
 
 def project_modules() -> dict:
     """dotted module name -> file, for every module of every src/<pkg>/<pkg>/ package."""
@@ -114,11 +111,6 @@ def test_the_checker_finds_a_circle_and_reads_relative_imports():
 
 
 def test_no_module_imports_itself_round_a_circle():
-    circles = [c for c in strongly_connected(import_graph()) if len(c) > 1 and frozenset(c) not in KNOWN]
+    circles = [c for c in strongly_connected(import_graph()) if len(c) > 1]
     assert not circles, "import circles: " + "; ".join(" <-> ".join(sorted(c)) for c in circles)
 
-
-def test_known_circles_still_exist():
-    """A known circle that is gone must leave the list (so the list never hides a new one)."""
-    found = {frozenset(c) for c in strongly_connected(import_graph()) if len(c) > 1}
-    assert KNOWN <= found, f"no longer circles (remove from KNOWN): {sorted(map(sorted, KNOWN - found))}"

@@ -25,10 +25,10 @@ def _node(context, **params):
 def _samples(node, periods):
     """Publish sample 0, then close ``periods`` periods as the lock-step loop does (no command: 0 V)."""
     node.sample_pub = _Published()
-    node._publish_sample()
+    node.core.publish_sample()
     for _ in range(periods):
-        node._advance()
-        node._publish_sample()
+        node.core.close_period()
+        node.core.publish_sample()
     return node.sample_pub.messages
 
 

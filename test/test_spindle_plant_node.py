@@ -56,7 +56,9 @@ def test_lockstep_runs_are_bit_identical_with_the_same_seed(ros_context, spin_no
         plant, rec, spinner = _run_lockstep(ros_context, spin_nodes, wait_for, 600, seed=11, surface_revs=0)
         runs.append(_eddy(rec.samples))
         assert plant.missed == 0 and plant.stale_commands == 0
-        spinner.stop()
+        spinner.stop()                       # destroys the nodes: the driver's counters outlive it
+        assert plant.core is None and plant.counters()["samples_published"] == 600
+        assert plant.deadline_counters()["samples"] == 600
     assert runs[0] == runs[1]
     assert [s[0] for s in runs[0]] == list(range(600))
     plant, rec, _ = _run_lockstep(ros_context, spin_nodes, wait_for, 600, seed=12, surface_revs=0)
@@ -135,7 +137,7 @@ def test_a_delivered_command_is_applied_even_when_the_timeout_timer_runs_first(r
     node = Node("stalled", context=ros_context)
     pub = node.create_publisher(ActuatorCommand, contract.ACTUATOR_COMMAND, contract.CONTROL_STREAM)
     wait_for(lambda: plant.count_publishers(contract.ACTUATOR_COMMAND) == 1, what="command publisher discovered")
-    plant._publish_sample()
+    plant.core.publish_sample()
     pub.publish(ActuatorCommand(sample_index=0, voltage_d_v=7.0, commander="/stalled"))
     time.sleep(0.2)                          # delivered, not dispatched; the timeout has long passed
     plant._on_lockstep_watchdog()

@@ -70,6 +70,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         self._clock_stamp = stamp(0.0)       # the last plant time published on /clock
         self._refusal_s = self._refusal_reported_s = -math.inf
         self._refusals_logged = 0
+        self._closed_counters = self._closed_deadline = None   # the last configuration's, kept after cleanup
 
         self.sample_pub = self.create_publisher(SpindleSample, contract.SPINDLE_SAMPLE, contract.CONTROL_STREAM)
         self.feed_pub = self.create_publisher(FeedSample, contract.FEED_SAMPLE, contract.CONTROL_STREAM)
@@ -139,6 +140,8 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         core, self.core = self.core, None
         if core is not None:
             self._ignored += core.ignored_commands
+            self._closed_counters = {**core.counters(), "profiles_published": self.profiles_published}
+            self._closed_deadline = core.deadline_counters()
             try:
                 core.hw.close(core.deadline_counters())
             except OSError as exc:
@@ -234,15 +237,8 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         if behind > 1:
             self.get_logger().debug(f"{behind} periods behind the clock at sample {self.sample_index}")
 
-    def _publish_sample(self, late: bool = False):
-        self.core.publish_sample(late)
-
-    def _advance(self):
-        self.core.close_period()
-
     # --- what the core knows, as the node's attributes ---
     machine = property(lambda self: getattr(self.hardware, "machine", None))
-    recorder = property(lambda self: getattr(self.hardware, "recorder", None))
     _cutter = property(lambda self: getattr(self.hardware, "_cutter", None))
     buffer = property(lambda self: self.core.buffer)
     lock = property(lambda self: self.core.lock if self.core is not None else None)
@@ -253,20 +249,19 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
     samples_published = property(lambda self: self.core.samples_published if self.core is not None else 0)
     missed = property(lambda self: self.core.missed)
     stale_commands = property(lambda self: self.core.stale_commands)
-    late_commands = property(lambda self: self.core.late_commands)
-    late_samples = property(lambda self: self.core.late_samples)
     skipped_samples = property(lambda self: self.core.skipped_samples)
     ignored_commands = property(lambda self: self._ignored + (self.core.ignored_commands if self.core else 0))
     safe_stops = property(lambda self: self.core.buffer.watchdog_trips,
                           doc="Times the actuators fell to 0 V for lack of a usable command (driver watchdog trips).")
 
-    def latency_percentile_us(self, q: float) -> float:
-        return self.core.latency_percentile_us(q)
-
     def deadline_counters(self) -> dict:
-        return self.core.deadline_counters()
+        """The running configuration's deadline counters; after cleanup or destroy_node, the last one's."""
+        return self.core.deadline_counters() if self.core is not None else dict(self._closed_deadline or {})
 
     def counters(self) -> dict:
+        """Every driver counter (as on /diagnostics); after cleanup or destroy_node, the last configuration's."""
+        if self.core is None:
+            return dict(self._closed_counters or {})
         return {**self.core.counters(), "profiles_published": self.profiles_published}
 
     def destroy_node(self):
