@@ -44,7 +44,7 @@ import numpy as np
 from planer_tools.machine_facts import TWO_PI
 
 from .controller_config import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError
-from .controller_design import ControllerDesign
+from .controller_design import ControllerDesign, PreparedModel
 from .controller_io import Command, ControllerStatus, Mode, Sample
 from .identification import IdentificationResult, identify
 from .inter_sample import InterSampleModel
@@ -125,13 +125,17 @@ class SpindleController(ControllerDesign):
         u, y, y_sub, cfg, spindle_hz = self.sweep.take()
         return identify(u, y, cfg, spindle_hz=spindle_hz, y_sub_um=y_sub)
 
-    def install_identification(self, res: IdentificationResult) -> None:
-        """Re-design on an identified model and track (call between samples)."""
+    def install_identification(self, res: IdentificationResult, prepared: PreparedModel | None = None) -> None:
+        """Re-design on an identified model and track (call between samples); ``prepared``: that design
+        already made off the loop (``prepare_model``), so that this call is cheap."""
         if self._mode is not Mode.IDENTIFYING:
             raise IdentificationError(f"identification result dropped: the controller left identification "
                                       f"({self.sweep.message or self._mode})")
         try:
-            self.set_model(res.model, res.inter_sample)
+            if prepared is not None:
+                self.install_prepared(prepared)
+            else:
+                self.set_model(res.model, res.inter_sample)
         except (IdentificationError, LqgDesignError) as err:
             self.fail_identification(err)
             raise

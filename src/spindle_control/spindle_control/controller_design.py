@@ -10,7 +10,7 @@ mode change made here is IDLE -> TRACKING when gains are first installed.
 """
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 from .control_law import ControlLaw
 from .controller_config import LIVE_PARAMETERS, ControllerConfig, ControllerConfigError, finite_number
@@ -25,7 +25,18 @@ from .reference_schedule import ReferenceSchedule
 from .supervision import StreamSupervisor
 from .sweep_recorder import SweepRecorder
 
-__all__ = ["ControllerDesign"]
+__all__ = ["ControllerDesign", "PreparedModel"]
+
+
+@dataclass(frozen=True)
+class PreparedModel:
+    """A model's design made off the loop (``ControllerDesign.prepare_model``)."""
+
+    model: StateSpaceModel
+    inter_sample: InterSampleModel | None
+    law: ControlLaw
+    config: ControllerConfig
+    rpm: float
 
 
 class ControllerDesign:
@@ -88,10 +99,7 @@ class ControllerDesign:
 
         ``inter_sample``: optional grey-box model of the response between samples (identification).
         """
-        if not isinstance(model, StateSpaceModel):
-            raise LqgDesignError(f"set_model: expected a StateSpaceModel, got {type(model).__name__}")
-        if abs(model.sample_period_s - self._ts) > 1e-12:
-            raise LqgDesignError(f"model sampled at {model.sample_period_s} s, controller runs at {self._ts} s")
+        self._check_model(model)
         cfg = replace(self.config, **gain_overrides) if gain_overrides else self.config
         gains = self._design(model, cfg)       # raises before anything changes
         self.config = cfg
@@ -99,6 +107,58 @@ class ControllerDesign:
         self.inter_sample = inter_sample if isinstance(inter_sample, InterSampleModel) else None
         self.model_revision += 1
         self._install(gains)
+
+    def prepare_model(self, model: StateSpaceModel, inter_sample: InterSampleModel | None = None,
+                      rpm: float | None = None) -> PreparedModel:
+        """The design ``set_model`` does (LQG gains, a law with them and the speed design at ``rpm``), done
+        on a new law without touching the running one: may run in another thread while samples are answered.
+
+        Parameters
+        ----------
+        model : StateSpaceModel
+            The identified model.
+        inter_sample : InterSampleModel or None
+            Its grey-box response between the samples, if any.
+        rpm : float or None
+            The speed to design for (None: the controller's current one).
+
+        Returns
+        -------
+        PreparedModel
+            For ``install_prepared`` (cheap: the reference target is rebuilt there).
+        """
+        self._check_model(model)
+        cfg, rpm_f = self.config, float(self._rpm if rpm is None else rpm)
+        grey = inter_sample if isinstance(inter_sample, InterSampleModel) else None
+        gains = self._design(model, cfg)
+        law = ControlLaw(cfg)
+        law.install(gains, grey)
+        if rpm_f > 0:
+            law.set_speed(rpm_f)
+        return PreparedModel(model, grey, law, cfg, rpm_f)
+
+    def install_prepared(self, prep: PreparedModel) -> None:
+        """Install a ``prepare_model`` design (call between samples); re-designed here as ``set_model`` does
+        if the configuration changed since it was prepared."""
+        if prep.config is not self.config:
+            self.set_model(prep.model, prep.inter_sample)
+            return
+        old, law = self.law, prep.law
+        law._ff_manual = old._ff_manual           # the predetermined vibration (eq. 7.23) stays
+        self.law, self.model, self.inter_sample, self._rpm = law, prep.model, prep.inter_sample, prep.rpm
+        self.model_revision += 1
+        self.gain_revision += 1
+        if law.speed is not None:
+            self._rebuild_target()
+        law.rebuild_ff()
+        if self._mode is Mode.IDLE:
+            self._mode = Mode.TRACKING
+
+    def _check_model(self, model) -> None:
+        if not isinstance(model, StateSpaceModel):
+            raise LqgDesignError(f"set_model: expected a StateSpaceModel, got {type(model).__name__}")
+        if abs(model.sample_period_s - self._ts) > 1e-12:
+            raise LqgDesignError(f"model sampled at {model.sample_period_s} s, controller runs at {self._ts} s")
 
     def set_gains(self, **overrides) -> None:
         """Re-design with new tuning (alpha, beta, rho, gamma, kr, ...) on the current model."""

@@ -244,16 +244,16 @@ class IdentificationJob:
         """Between two samples: the worker's model (or its failure), if it is ready, goes into the controller."""
         if self._fitted is None:
             return
-        result, error, rpm = self._fitted
+        result, error, rpm, prepared = self._fitted
         self._fitted = None
         if error is None:
             try:
-                ctl.install_identification(result)
+                ctl.install_identification(result, prepared)
             except (IdentificationError, ValueError) as exc:
                 error = exc
         else:
             ctl.fail_identification(error)
-        self._ended(ctl, result if error is None else None, error, rpm)
+        self._ended(ctl, result if error is None else None, error, rpm, retuned=prepared is not None)
 
     def _fit(self, ctl: SpindleController, rpm: float, threaded: bool) -> None:
         n = ctl.sweep.recorded
@@ -269,23 +269,27 @@ class IdentificationJob:
         self._fitting = True
 
         def work():
+            # the fit and the gains' design (~0.1-0.2 s of CPU) here, so that the samples keep being answered
             try:
-                fitted = (ctl.identify_recorded(), None, rpm)
+                result = ctl.identify_recorded()
+                fitted = (result, None, rpm, ctl.prepare_model(result.model, result.inter_sample, rpm))
             except (IdentificationError, ValueError) as exc:
-                fitted = (None, exc, rpm)
+                fitted = (None, exc, rpm, None)
             self._fitted, self._fitting = fitted, False
         threading.Thread(target=work, name="identification", daemon=True).start()
 
-    def _ended(self, ctl: SpindleController, result, error, rpm: float) -> None:
+    def _ended(self, ctl: SpindleController, result, error, rpm: float, retuned: bool = False) -> None:
         """Re-tune (speed design, knowledge base) and the outcome; a job already ended (canceled) is not
-        answered twice, but a model that made it into the controller is still stored."""
+        answered twice, but a model that made it into the controller is still stored.  ``retuned``: the
+        installed design was prepared off the loop at ``rpm`` (no speed design here)."""
         if error is not None:
             if self.busy:
                 self._end(Outcome(False, str(error)))
             return
         self._enter(Phase.RETUNE, 1.0, result.samples)
         try:
-            ctl.prepare_speed(rpm)
+            if not (retuned and ctl.law.speed is not None and ctl.law.speed.rpm == rpm):
+                ctl.prepare_speed(rpm)
             c = ctl.config
             fit = float(result.fit_pct_by_order[result.order])
             self._keep(KnowledgeBaseEntry(cutterhead_mass_g=self.mass_g, rpm=rpm, model=result.model,

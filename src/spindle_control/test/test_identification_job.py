@@ -200,3 +200,51 @@ def test_a_knowledge_base_that_cannot_be_written_fails_the_re_tune_with_the_reas
     unconfigured.run_until(lambda: unconfigured.outcomes)
     assert unconfigured.outcomes[0].message == ("identification re-tune failed: no knowledge base to store the "
                                                 "entry in (configure the job first)")
+
+
+def _answers(ctl, n=400):
+    """The controller's answers to ``n`` samples of a fixed probe signal (no plant: a deterministic input)."""
+    out = []
+    for k in range(n):
+        y = 2.0 * math.sin(0.3 * k)
+        count = int(k * 2000 * RPM / 60 * TS) % 2000
+        out.append(ctl.update(Sample(k, count, True, y / math.sqrt(2), y / math.sqrt(2), RPM, k * TS)).voltage_d_v)
+    return np.array(out)
+
+
+def test_a_design_prepared_off_the_loop_answers_as_the_one_made_between_samples():
+    m = appendix_b_model()
+    in_loop = SpindleController(ControllerConfig(horizon_samples=50))
+    in_loop.set_model(m)
+    in_loop.prepare_speed(RPM)
+    prepared = SpindleController(ControllerConfig(horizon_samples=50))
+    law, revision = prepared.law, prepared.model_revision
+    prep = prepared.prepare_model(m, None, RPM)
+    assert prepared.law is law and prepared.model_revision == revision and prepared.gains is None  # untouched
+    prepared.install_prepared(prep)
+    assert prepared.law is prep.law and prepared.model_revision == revision + 1 and prepared.mode is Mode.TRACKING
+    np.testing.assert_allclose(_answers(prepared), _answers(in_loop), rtol=1e-9, atol=1e-12)
+
+
+def test_a_prepared_design_is_redone_if_the_configuration_changed_meanwhile():
+    ctl = SpindleController(ControllerConfig())
+    prep = ctl.prepare_model(appendix_b_model(), None, RPM)
+    ctl.apply_live_change(ctl.prepare_live_change(learning_gain=0.1))
+    ctl.install_prepared(prep)
+    assert ctl.law is not prep.law and ctl.law.config.learning_gain == 0.1 and ctl.mode is Mode.TRACKING
+
+
+def test_the_worker_designs_the_gains_so_that_installing_them_is_cheap(monkeypatch):
+    loop = Loop(threaded=True)
+    in_loop = []
+    real = SpindleController.set_model
+    monkeypatch.setattr(SpindleController, "set_model", lambda self, *a, **k: (in_loop.append(1), real(self, *a, **k)))
+    speeds = []
+    real_speed = SpindleController.prepare_speed
+    monkeypatch.setattr(SpindleController, "prepare_speed", lambda self, rpm: (speeds.append(rpm),
+                                                                               real_speed(self, rpm)))
+    assert loop.request(duration_s=2.0)
+    loop.run_until(lambda: loop.outcomes)
+    assert loop.outcomes[0].success and loop.ctl.mode is Mode.TRACKING
+    assert in_loop == [] and speeds == []          # neither the LQG design nor the speed design between samples
+    assert loop.ctl.law.speed.rpm == RPM and len(loop.stored) == 1
