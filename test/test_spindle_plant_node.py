@@ -2,6 +2,7 @@
 import math
 import re
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -163,6 +164,16 @@ def test_realtime_mode_counts_missed_deadlines_without_a_controller(ros_context,
     # node skipped publishing because a stall of the loaded machine left it too far behind
     assert plant.samples_published == 200
     assert plant.missed == 199 + plant.skipped_samples
+
+
+def test_a_realtime_plant_gives_the_switch_interval_back_when_it_is_destroyed(ros_context):
+    """The loop's 0.2 ms thread switch interval is process-wide: an in-process graph or test must not leave
+    every later thread hand-off of the process at 0.2 ms."""
+    before = sys.getswitchinterval()
+    plant = _plant(ros_context, mode="realtime", max_samples=10, surface_revs=0)
+    assert sys.getswitchinterval() == pytest.approx(2e-4, abs=2e-6)        # period / 5 at 1 kHz
+    plant.destroy_node()
+    assert sys.getswitchinterval() == pytest.approx(before, abs=2e-6)
 
 
 @pytest.mark.parametrize("args, expected", [

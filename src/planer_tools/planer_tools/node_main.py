@@ -44,6 +44,30 @@ def freeze_start_up_objects() -> None:
     gc.freeze()
 
 
+class SwitchInterval:
+    """The interpreter's thread switch interval shortened while a real-time loop runs in this process, and
+    given back when the last such loop stops (it is process-wide: an in-process graph or a test that ran a
+    real-time node must not leave every later thread hand-off at 0.2 ms)."""
+
+    _holders = 0
+    _saved_s = None
+
+    @classmethod
+    def hold(cls, seconds: float) -> None:
+        if cls._holders == 0:
+            cls._saved_s = sys.getswitchinterval()
+        cls._holders += 1
+        sys.setswitchinterval(min(sys.getswitchinterval(), seconds))
+
+    @classmethod
+    def release(cls) -> None:
+        if cls._holders == 0:
+            return
+        cls._holders -= 1
+        if cls._holders == 0:
+            sys.setswitchinterval(cls._saved_s)
+
+
 _BUILT_IN = {"use_sim_time", "start_type_description_service"}   # every rclpy node has these
 
 

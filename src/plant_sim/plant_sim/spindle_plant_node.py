@@ -29,7 +29,7 @@ from planer_tools import diagnostics as diag
 from planer_tools import frames
 from planer_tools.diagnostic_reporter import PERIOD_S as DIAGNOSTICS_PERIOD_S, DiagnosticReporter
 from planer_tools.managed_node import ManagedCallbacks
-from planer_tools.node_main import run_node
+from planer_tools.node_main import SwitchInterval, run_node
 from planer_tools.ros_params import declare
 
 from .commander_gate import CommanderGate
@@ -50,6 +50,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
     def __init__(self, node_name: str = "spindle_plant", **kwargs):
         super().__init__(node_name, **kwargs)
         self.core = self.hardware = None     # built by configure, dropped by cleanup
+        self._holds_switch_interval = False
         self._loop_timers = []
         ro = lambda name, spec: declare(self, name, spec[0], spec[1], read_only=True, **(spec[2] if len(spec) > 2 else {}))  # noqa: E731,E501
         self.autostart = ro("autostart", (True, "configure and activate at start (false: start unconfigured: no "
@@ -126,7 +127,8 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         self._diag_base = (time.monotonic(), 0)
         if config.mode == "realtime":
             # A worker holding the GIL would delay the loop by up to the 5 ms default switch interval.
-            sys.setswitchinterval(min(sys.getswitchinterval(), config.period_s / 5))
+            SwitchInterval.hold(config.period_s / 5)
+            self._holds_switch_interval = True
             self._loop_timers = [self.create_timer(config.period_s, self._on_realtime_tick)]
         else:   # starts the loop once a controller listens; afterwards only catches missed answers
             period = min(config.lockstep_timeout_s / 2, 0.05)
@@ -137,6 +139,9 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         for timer in self._loop_timers:
             self.destroy_timer(timer)
         self._loop_timers = []
+        if self._holds_switch_interval:
+            SwitchInterval.release()
+            self._holds_switch_interval = False
         core, self.core = self.core, None
         if core is not None:
             self._ignored += core.ignored_commands
