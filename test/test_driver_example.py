@@ -16,7 +16,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from planer_bringup.evaluation import pulse_errors
-from plant_sim.spindle_plant_node import PlantParameterError, SpindlePlantNode
+from plant_sim.driver_core import DriverParameterError
+from plant_sim.spindle_plant_node import SpindlePlantNode
 from spindle_control.lqg_controller_node import LqgControllerNode
 from spindle_control.reference import CUTTERHEAD_RATIO, RunoutReference
 from spindle_control.runout_reference_node import RunoutReferenceNode
@@ -114,12 +115,12 @@ class RigOnly(HardwareInterface):
 def test_a_rig_interface_is_refused_lock_step_and_a_bad_entry_point_is_named(ros_context, tmp_path, monkeypatch):
     (tmp_path / "rig_only.py").write_text(RIG_ONLY)
     monkeypatch.syspath_prepend(str(tmp_path))
-    with pytest.raises(PlantParameterError, match="lock-step needs a simulated interface"):
+    with pytest.raises(DriverParameterError, match="lock-step needs a simulated interface"):
         SpindlePlantNode(context=ros_context,
                          parameter_overrides=[Parameter("hardware_interface", value="rig_only:RigOnly")])
-    with pytest.raises(PlantParameterError, match="expected 'package.module:Class'"):
+    with pytest.raises(DriverParameterError, match="expected 'package.module:Class'"):
         SpindlePlantNode(context=ros_context, parameter_overrides=[Parameter("hardware_interface", value="nonsense")])
-    with pytest.raises(PlantParameterError, match="is not a plant_sim.hardware_interface.HardwareInterface"):
+    with pytest.raises(DriverParameterError, match="is not a plant_sim.hardware_interface.HardwareInterface"):
         SpindlePlantNode(context=ros_context, parameter_overrides=[
             Parameter("hardware_interface", value="plant_sim.machine:SimulatedSpindle")])
     sys.modules.pop("rig_only", None)

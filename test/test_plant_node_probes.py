@@ -6,7 +6,8 @@ from rclpy.parameter import Parameter
 
 from plant_sim.family import draw_family_plant
 from plant_sim.machine import SimulatedSpindle, SpindleConfig
-from plant_sim.spindle_plant_node import PlantParameterError, SpindlePlantNode
+from plant_sim.driver_core import DriverParameterError
+from plant_sim.spindle_plant_node import SpindlePlantNode
 
 pytestmark = pytest.mark.graph
 
@@ -103,6 +104,6 @@ def test_the_default_reads_the_probes_at_every_integration_sub_step(ros_context)
     (dict(preset="family", plant_seed=-1), "SpindleConfig.plant_seed = -1: expected an integer >= 0"),
 ])
 def test_parameters_the_plant_cannot_honour_are_refused(ros_context, params, expected):
-    with pytest.raises(PlantParameterError) as err:
+    with pytest.raises(DriverParameterError) as err:
         _node(ros_context, surface_revs=0, **params)
     assert expected in str(err.value) and "\n" not in str(err.value)

@@ -9,7 +9,8 @@ from rosgraph_msgs.msg import Clock
 
 from planer_msgs.msg import SpindleSample
 from planer_tools import contract
-from plant_sim.spindle_plant_node import PlantParameterError, SpindlePlantNode
+from plant_sim.driver_core import DriverParameterError
+from plant_sim.spindle_plant_node import SpindlePlantNode
 from plant_sim.zero_controller_node import ZeroControllerNode
 
 pytestmark = pytest.mark.graph
@@ -89,7 +90,7 @@ def test_realtime_clock_every_n_samples(ros_context, spin_nodes, wait_for):
 
 
 def test_plant_cannot_follow_the_clock_it_publishes(ros_context):
-    with pytest.raises(PlantParameterError, match="use_sim_time"):
+    with pytest.raises(DriverParameterError, match="use_sim_time"):
         _plant(ros_context, use_sim_time=True)
     plant = _plant(ros_context, publish_clock=False)
     try:

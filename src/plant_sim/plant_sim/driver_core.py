@@ -30,7 +30,7 @@ import numpy as np
 from .command_buffer import (FRESH, MAX_HORIZON_PERIODS, MAX_SPEED_DEVIATION_PCT, PROBE_LIMIT_UM, SOURCES,
                              CommandBuffer)
 from .commander import CommanderLock
-from .hardware_interface import HardwareInterface, InterfaceError, SensorReading, check_interface
+from .hardware_interface import DriverParameterError, HardwareInterface, SensorReading, check_interface
 
 __all__ = ["DRIVER_PARAMETERS", "MODES", "DriverConfig", "DriverCore", "DriverParameterError", "DriverSample",
            "check_mode"]
@@ -68,10 +68,6 @@ DRIVER_PARAMETERS = {
                       "node's use_sim_time must stay false", {}),
     "clock_every_samples": (1, "publish /clock before every N-th sample, >= 1", {"int_range": (1, 1_000_000)}),
 }
-
-
-class DriverParameterError(ValueError):
-    """A driver parameter that cannot configure the driver; the message says which and why."""
 
 
 @dataclass(frozen=True)
@@ -136,10 +132,7 @@ class DriverCore:
     def __init__(self, hardware: HardwareInterface, config: DriverConfig,
                  emit: Callable[[DriverSample, bool], None]):
         check_mode(config.mode, type(hardware))
-        try:
-            check_interface(hardware, config.period_s)
-        except InterfaceError as exc:
-            raise DriverParameterError(str(exc)) from None
+        check_interface(hardware, config.period_s)
         self.hw, self.config, self.emit = hardware, config, emit
         self.mode, self.period_s = config.mode, config.period_s
         self.buffer = CommandBuffer(hardware.voltage_limit_v, config.slew_limit_v_per_s * config.period_s,

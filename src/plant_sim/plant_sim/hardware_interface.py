@@ -28,12 +28,13 @@ from typing import ClassVar, Sequence
 
 from planer_tools.machine_facts import ACTUATOR_LIMIT_V
 
-__all__ = ["FeedReading", "HardwareInterface", "InterfaceError", "SensorReading", "build_interface", "check_interface",
-           "load_interface"]
+__all__ = ["DriverParameterError", "FeedReading", "HardwareInterface", "SensorReading", "build_interface",
+           "check_interface", "load_interface"]
 
 
-class InterfaceError(ValueError):
-    """A hardware interface that cannot be loaded or built; the message says which and why."""
+class DriverParameterError(ValueError):
+    """A parameter of the driver or of its hardware interface, or an interface, that cannot configure the
+    driver: the one error of a refused configuration; the message says which and why."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,37 +118,37 @@ class HardwareInterface:
 
 
 def load_interface(entry_point: str) -> type[HardwareInterface]:
-    """The HardwareInterface subclass named ``"package.module:Class"``; InterfaceError if it is not one."""
+    """The HardwareInterface subclass named ``"package.module:Class"``; DriverParameterError if it is not one."""
     module_name, sep, class_name = str(entry_point).partition(":")
     where = f"parameter hardware_interface = {entry_point!r}"
     if not sep or not module_name or not class_name.isidentifier():
-        raise InterfaceError(f"{where}: expected 'package.module:Class'")
+        raise DriverParameterError(f"{where}: expected 'package.module:Class'")
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:
-        raise InterfaceError(f"{where}: module {module_name!r} cannot be imported ({exc})") from None
+        raise DriverParameterError(f"{where}: module {module_name!r} cannot be imported ({exc})") from None
     cls = getattr(module, class_name, None)
     if not (isinstance(cls, type) and issubclass(cls, HardwareInterface)):
-        raise InterfaceError(f"{where}: {class_name!r} in {module_name} is not a plant_sim.hardware_interface."
+        raise DriverParameterError(f"{where}: {class_name!r} in {module_name} is not a plant_sim.hardware_interface."
                              "HardwareInterface subclass")
     return cls
 
 
 def build_interface(cls: type[HardwareInterface], values: dict, period_s: float, realtime: bool) -> HardwareInterface:
-    """``cls.from_parameters``; its own failures other than a ValueError become one InterfaceError naming it."""
+    """``cls.from_parameters``; its own failures other than a ValueError become one DriverParameterError naming it."""
     try:
         return cls.from_parameters(values, period_s=period_s, realtime=realtime)
     except ValueError:
         raise
     except Exception as exc:          # a traceback from the interface's own code: one line naming it instead
-        raise InterfaceError(f"hardware interface {cls.__module__}:{cls.__name__} not built: "
+        raise DriverParameterError(f"hardware interface {cls.__module__}:{cls.__name__} not built: "
                              f"{type(exc).__name__}: {exc}") from None
 
 
 def check_interface(hw: HardwareInterface, period_s: float) -> None:
-    """The built interface's declared period and range are usable; InterfaceError otherwise."""
+    """The built interface's declared period and range are usable; DriverParameterError otherwise."""
     name = type(hw).__name__
     if not (math.isfinite(hw.period_s) and abs(hw.period_s - period_s) <= 1e-9 * period_s):
-        raise InterfaceError(f"{name}.period_s = {hw.period_s!r}: expected the driver's period {period_s} s")
+        raise DriverParameterError(f"{name}.period_s = {hw.period_s!r}: expected the driver's period {period_s} s")
     if not (math.isfinite(hw.voltage_limit_v) and hw.voltage_limit_v > 0):
-        raise InterfaceError(f"{name}.voltage_limit_v = {hw.voltage_limit_v!r}: expected a rated range > 0 V")
+        raise DriverParameterError(f"{name}.voltage_limit_v = {hw.voltage_limit_v!r}: expected a rated range > 0 V")

@@ -33,17 +33,13 @@ from planer_tools.node_main import SwitchInterval, run_node
 from planer_tools.ros_params import declare
 
 from .commander_gate import CommanderGate
-from .driver_core import DRIVER_PARAMETERS, DriverConfig, DriverCore, check_mode
+from .driver_core import DRIVER_PARAMETERS, DriverConfig, DriverCore, DriverParameterError, check_mode
 from .driver_status import judge_driver
 from .ground_truth import profile_message, quality_message, stamp
 from .hardware_interface import build_interface, load_interface
 
 DIAGNOSTIC_TASK = "driver"  # status name "spindle_plant: driver"
 DEFAULT_INTERFACE = "plant_sim.simulator_interface:SimulatorInterface"
-
-
-class PlantParameterError(ValueError):
-    """A node parameter that cannot configure the driver or its interface; the message says which and why."""
 
 
 class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
@@ -61,7 +57,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
             self.interface_class = load_interface(entry)
         except ValueError as exc:
             self.destroy_node()
-            raise PlantParameterError(str(exc)) from None
+            raise DriverParameterError(str(exc)) from None
         own = {**DRIVER_PARAMETERS, **self.interface_class.parameters}
         for name, spec in own.items():
             ro(name, spec)
@@ -87,11 +83,11 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
         self.diagnostics = DiagnosticReporter(self, DIAGNOSTIC_TASK, diag.SPINDLE_HARDWARE_ID, self._judge,
                                               stamp=self._report_stamp)
         self.gate = CommanderGate(self, lambda: self.lock, lambda: self.diagnostics.publish(advance=False))
-        self._autostart(PlantParameterError)
+        self._autostart(DriverParameterError)
 
     # --- lifecycle ---
     def _configure(self):
-        """Parameters, interface, core and the loop's timers; raises PlantParameterError on a bad value."""
+        """Parameters, interface, core and the loop's timers; raises DriverParameterError on a bad value."""
         p = {name: self.get_parameter(name).value for name in self._parameter_names}
         rate = p["control_rate_hz"]
         try:
@@ -116,7 +112,7 @@ class SpindlePlantNode(ManagedCallbacks, LifecycleNode):
                 hw.close({})
                 raise
         except ValueError as exc:
-            raise PlantParameterError(str(exc)) from None
+            raise DriverParameterError(str(exc)) from None
         self.feed_every, self.clock_every = p["feed_every_samples"], p["clock_every_samples"]
         self.hardware, self.core = hw, core
         self.machining = MachiningParameters(
