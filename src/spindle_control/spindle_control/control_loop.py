@@ -17,7 +17,7 @@ in a worker thread while the plant clock's wall watchdog is on (real time), in t
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -33,22 +33,15 @@ from .plant_clock import PlantClock
 __all__ = ["ControlLoop", "Incoming"]
 
 
-@dataclass(slots=True)
+@dataclass(frozen=True, slots=True)
 class Incoming:
-    """One SpindleSample as the loop needs it: the core's fields and the driver's report on the last period."""
+    """One SpindleSample as the loop needs it: the core's ``Sample`` (its ``applied_u_v`` as the driver
+    reports it, (V_D - V_B) / 2) and the rest of the driver's report on the period it closes."""
 
-    sample_index: int
-    encoder_count: int
-    index_seen: bool
-    eddy_a_um: float
-    eddy_b_um: float
-    speed_rpm: float
-    applied_u_v: float               # (V_D - V_B) / 2 as the driver reports it applied
+    sample: Sample
     applied_command_index: int
     applied_source: int
     commander: str                   # whom the driver obeys ('' : not said)
-    eddy_sub_a_um: object = None
-    eddy_sub_b_um: object = None
 
 
 class ControlLoop:
@@ -133,8 +126,8 @@ class ControlLoop:
         self.idle_u_v, horizon = ramp_to_zero(self.idle_u_v, idle_step_v, idle_horizon)
         self.commands += 1
         self.last_sample_s = time.monotonic()
-        return Command(newest.sample_index, -self.idle_u_v, self.idle_u_v, False, np.asarray(horizon, dtype=float),
-                       newest.speed_rpm)
+        return Command(newest.sample.sample_index, -self.idle_u_v, self.idle_u_v, False,
+                       np.asarray(horizon, dtype=float), newest.sample.speed_rpm)
 
     def _process(self, s: Incoming, answer: bool) -> Command:
         ctl = self.controller
@@ -146,18 +139,18 @@ class ControlLoop:
         if s.commander and s.commander != self.name:
             ctl.hold_fault(f"not in charge: the driver obeys {s.commander}")
         trusted = self.applied.trusted
-        if self.applied.judge(s.sample_index, s.applied_command_index, s.applied_source, s.applied_u_v,
+        smp = s.sample
+        if self.applied.judge(smp.sample_index, s.applied_command_index, s.applied_source, smp.applied_u_v,
                               *self._answered) != trusted:
             self._on_event("applied")
-        cmd = ctl.update(Sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um, s.speed_rpm,
-                                time.monotonic(), s.applied_u_v if self.applied.trusted else None,
-                                s.eddy_sub_a_um, s.eddy_sub_b_um), answer)
+        cmd = ctl.update(replace(smp, stamp_s=time.monotonic(),
+                                 applied_u_v=smp.applied_u_v if self.applied.trusted else None), answer)
         if answer:
             self.commands += 1
-            self._answered = (s.sample_index, cmd.voltage_d_v)
+            self._answered = (smp.sample_index, cmd.voltage_d_v)
         self.last_sample_s = time.monotonic()
         self._fault_news()
-        self.job.after_sample(ctl, s.speed_rpm, threaded=self.clock.wall_watchdog)
+        self.job.after_sample(ctl, smp.speed_rpm, threaded=self.clock.wall_watchdog)
         return cmd
 
     @property

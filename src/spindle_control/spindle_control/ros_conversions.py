@@ -12,7 +12,7 @@ from planer_msgs.msg import RunoutReference as RunoutReferenceMsg
 from planer_tools import frames
 
 from .control_loop import Incoming
-from .controller_io import Command, Mode
+from .controller_io import Command, Mode, Sample
 from .identification_job import Outcome, Phase
 from .reference import RunoutReference
 
@@ -66,9 +66,9 @@ def status_to_msg(status, stamp) -> ControllerStatusMsg:
 def incoming_from_msg(s: SpindleSample) -> Incoming:
     """A SpindleSample for ``ControlLoop.handle``; empty sub-sample arrays are None (not read)."""
     sub_a, sub_b = (s.eddy_a_sub_um, s.eddy_b_sub_um) if len(s.eddy_a_sub_um) else (None, None)
-    return Incoming(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um, s.spindle_speed_rpm,
-                    0.5 * (s.applied_voltage_d_v - s.applied_voltage_b_v), s.applied_command_index,
-                    s.applied_source, s.commander, sub_a, sub_b)
+    return Incoming(Sample(s.sample_index, s.encoder_count, s.index_seen, s.eddy_a_um, s.eddy_b_um,
+                           s.spindle_speed_rpm, None, 0.5 * (s.applied_voltage_d_v - s.applied_voltage_b_v),
+                           sub_a, sub_b), s.applied_command_index, s.applied_source, s.commander)
 
 
 def command_to_msg(cmd: Command, sample: SpindleSample, commander: str) -> ActuatorCommand:

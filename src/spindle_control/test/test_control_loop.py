@@ -7,7 +7,7 @@ import pytest
 from planer_tools import thesis_reference
 from spindle_control.applied_reports import FRESH
 from spindle_control.control_loop import ControlLoop, Incoming
-from spindle_control.controller import ControllerConfig, Mode, SpindleController
+from spindle_control.controller import ControllerConfig, Mode, Sample, SpindleController
 from spindle_control.identification_job import IdentificationJob
 from spindle_control.plant_clock import PlantClock
 from spindle_control.plant_model import StateSpaceModel
@@ -31,7 +31,7 @@ def make_loop(clock="none", **cfg):
 
 
 def sample(k, applied_u_v=0.0, command=None, commander=NAME):
-    return Incoming(k, (k * 33) % 2000, True, 1.0, 1.0, 1000.0, applied_u_v,
+    return Incoming(Sample(k, (k * 33) % 2000, True, 1.0, 1.0, 1000.0, None, applied_u_v),
                     k - 1 if command is None else command, FRESH, commander)
 
 
