@@ -1,9 +1,11 @@
 """The planer of the cutting scenarios: spindle, controller and feed table in lock-step, cutting workpieces.
 
-``CuttingMachine`` runs the simulated machine (``plant_sim.machine``, rig preset: plant at 10 kHz,
-controller at 1 kHz) through ``lockstep.LockStep``; a cut records the ground-truth surface the knives
-leave (``SurfaceRecorder``, ECAT, chapter 3), the encoder log the camera's knife attribution uses and
-the true cutterhead trajectory (``CutRecord``).  The cutterheads are Tables 8.6 and 8.7's.
+``CuttingMachine`` steps the simulated machine (``plant_sim.machine``, rig preset) at its 10 kHz integration
+rate, ten steps per 1 kHz control period with the controller's answer held over them; a cut records the
+ground-truth surface the knives leave (``SurfaceRecorder``, ECAT, chapter 3) from the cutterhead's vertical and
+horizontal motion and the table's position at every one of those steps, the encoder log the camera's knife
+attribution uses and the true cutterhead trajectory (``CutRecord``).  This is the one in-process run that does
+not go through ``DriverCore`` (docs/architecture.md says why).  The cutterheads are Tables 8.6 and 8.7's.
 """
 from __future__ import annotations
 
@@ -16,15 +18,17 @@ from planer_tools import thesis_reference
 from planer_tools.progress import phase, say
 
 from spindle_control.controller import SpindleController
+from spindle_control.controller_io import Sample
 from spindle_control.reference import RunoutReference
 from planer_tools.machine_facts import ENCODER_COUNTS_PER_REV, TWO_PI
-from .scenarios import Harness, _split, preset_controller_config
+from .scenarios import _split, preset_controller_config
 
 __all__ = ["Cutterhead", "TABLE_8_7_CUTTERHEAD", "TABLE_8_6_CUTTERHEAD", "CuttingMachine", "CutRecord",
            "imbalance_at_knife", "FEED_MM_PER_COUNT", "SETTLE_S", "SETTLE_REVS"]
 
 FEED_MM_PER_COUNT = 0.01          # plant_sim.feed_table: the feed-table encoder
 SETTLE_S, SETTLE_REVS = 1.5, 50   # as scenarios: the learning's time constant is 10 revolutions
+STEPS = 10                        # machine steps per 1 ms control period: the rig's 10 kHz integration rate
 
 
 @dataclass(frozen=True)
@@ -130,11 +134,16 @@ class CuttingMachine:
     def __init__(self, head: Cutterhead, rpm: float, feed_mm_s: float, seed: int = 0, model=None,
                  preset: str = "rig", imbalance=None, progress: bool = False, config=None):
         from plant_sim.feed_table import FeedTableConfig
+        from plant_sim.machine import PHYSICAL_PRESETS, SimulatedSpindle, SpindleConfig
         self.head, self.rpm, self.feed_mm_s, self.seed = head, float(rpm), float(feed_mm_s), int(seed)
         self.preset, self.progress = preset, progress
-        over = {"feed": FeedTableConfig(max_speed_mm_s=max(500.0, min(1670.0, 1.25 * feed_mm_s)))}
-        self.harness = Harness(preset, rpm, seed, None, head.knife_counts, head.radii_mm, plant_overrides=over)
-        self.machine = self.harness.machine
+        self.steps = STEPS if preset in PHYSICAL_PRESETS else 1     # appendix-b: a 1 kHz discrete model
+        kw = {"control_period_s": 1e-3 / STEPS, "integration_step_s": 1e-3 / STEPS} if self.steps > 1 else {}
+        self.machine = SimulatedSpindle(SpindleConfig(
+            preset=preset, rpm=rpm, knife_count=head.knives, knife_angles_counts=tuple(head.knife_counts),
+            knife_radii_mm=tuple(head.radii_mm), feed=FeedTableConfig(max_speed_mm_s=max(500.0, min(
+                1670.0, 1.25 * feed_mm_s))), **kw), seed=seed)
+        self._reading, self._sub = self.machine.last_reading, (None, None)
         if imbalance:
             self.machine.set_added_imbalance(imbalance)
         self.controller = None
@@ -146,14 +155,26 @@ class CuttingMachine:
         self.compensating = False
         self.reference: RunoutReference | None = None
 
-    # --- lock-step (``lockstep.LockStep``, shared with ``scenarios.Harness``) ---------------
+    # --- lock-step: the controller answers each sample, the machine steps STEPS times at that voltage ----
     def _periods(self, periods: int, recorder=None, log=None, truth=None, bar=None):
+        """``periods`` control periods; with ``recorder`` until it returns a profile (returned)."""
         ctl = self.controller if self.compensating else None
-        profile = None
-        on_step = None
-        if recorder is not None or truth is not None:
-            def on_step(r):
-                nonlocal profile
+        step, steps, profile, ran = self.machine.step, self.steps, None, 0
+        every = max(1, periods // 200) if bar is not None and bar.live else 0
+        r, (sub_a, sub_b) = self._reading, self._sub
+        for k in range(periods):
+            if ctl is not None:          # the probes of the sub-steps of the period r closes (oversampling)
+                cmd = ctl.update(Sample(r.sample_index // steps, r.encoder_count, r.index_seen, r.eddy_a_um,
+                                        r.eddy_b_um, r.rpm, r.time_s, None, sub_a, sub_b))
+                vb, vd = cmd.voltage_b_v, cmd.voltage_d_v
+            else:
+                vb = vd = 0.0
+            if steps > 1:
+                sub_a, sub_b = [0.0] * steps, [0.0] * steps
+            for i in range(steps):
+                r = step(vb, vd)
+                if steps > 1:
+                    sub_a[i], sub_b[i] = r.eddy_a_um, r.eddy_b_um
                 if truth is not None:
                     truth.append((r.time_s, r.revolution * TWO_PI + r.true_angle_rad, r.cutterhead_vertical_um))
                 if recorder is not None:
@@ -161,20 +182,15 @@ class CuttingMachine:
                                      r.cutterhead_horizontal_um, r.feed_position_mm, r.feed_speed_mm_s)
                     if p is not None and profile is None:
                         profile = p
-
-        ran = 0
-        every = max(1, periods // 200) if bar is not None and bar.live else 0
-
-        def on_period(k, r):
-            nonlocal ran
             ran = k + 1
             if every and ran % every == 0:
                 bar.set(ran)
             if log is not None and r.index_seen:
                 log.append((r.feed_position_count * FEED_MM_PER_COUNT,
                             r.revolution * TWO_PI + (r.encoder_count + 0.5) * TWO_PI / ENCODER_COUNTS_PER_REV))
-            return profile is not None
-        self.harness.loop.run(periods, ctl, on_step, on_period)
+            if profile is not None:
+                break
+        self._reading, self._sub = r, (sub_a, sub_b)
         if bar is not None:
             bar.set(ran)
         return profile

@@ -200,8 +200,8 @@ def once_per_rev_um(angle_rad, y_um) -> tuple:
 
 def true_vibration(rec: dict, first: int, last: int, reference_msg, rpm: float) -> dict:
     """The cutterhead's once-per-revolution vibration [um] over plant samples ``first``..``last`` from the plant's
-    ground truth (``truth_log.load_truth``): its height minus the run-out reference it tracks there (the pulses are
-    wanted motion; none before identification)."""
+    ground truth (``plant_sim.truth_log.load_truth``): its height minus the run-out reference it tracks there (the
+    pulses are wanted motion; none before identification)."""
     from spindle_control.reference import CUTTERHEAD_RATIO, ReferenceProfile
     from spindle_control.ros_conversions import reference_from_msg
     sel = (rec["sample_index"] >= first) & (rec["sample_index"] <= last)

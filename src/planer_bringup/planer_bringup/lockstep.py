@@ -1,80 +1,62 @@
-"""The one lock-step loop of the in-process machine: plant and controller, one control period at a time.
+"""The in-process transport of the driver core: ``DriverCore`` in lock-step, the controller called directly.
 
-Every control period the controller answers the latest sample with (V_B, V_D) (none: 0 V, the
-passive spindle) and the plant applies them over ``oversample`` sub-steps of its own (10 for
-the rig preset: 10 kHz ground truth between the 1 kHz control samples), as the driver contract's
-``hold`` says (``plant_sim.machine.HOLDS``): ``zoh`` holds the set-point over the period, ``linear``
-ramps from the previous set-point to the new one in ``oversample`` steps (the new one reached at the
-period's end; a one-period interpolation delay, as a motion controller's set-point interpolation).
-``scenarios.Harness`` and ``cutting.CuttingMachine`` both advance their machine through
-``LockStep.run``; what each records is a callback, so the loop itself exists once.
+On the graph ``spindle_plant`` publishes each sample and closes the period when the controller's answer
+arrives (``DriverCore.offer``).  Here the same core, around the same hardware interface
+(``plant_sim.simulator_interface.SimulatorInterface``), hands each sample to ``controller.update`` and
+offers the answer back, horizon included: the command buffer and its envelope, the bounds, the applied
+voltages and the counters are the driver's, the set-point hold the machine's (``plant_sim.machine.HOLDS``).
+The controller's sample is the one ``lqg_controller`` builds from a SpindleSample
+(``spindle_control.ros_conversions.incoming_from_msg``): the probes within the period and the push-pull
+voltage applied over it.  No controller: the passive spindle, 0 V answered (the graph's controller before
+identification).
 """
 from __future__ import annotations
 
 import numpy as np
 
+from plant_sim.driver_core import DriverConfig, DriverCore
 from spindle_control.controller_io import Sample
 
 __all__ = ["LockStep"]
 
+_NONE = np.zeros(0)
+
 
 class LockStep:
-    """Advances ``machine`` (``plant_sim.machine.SimulatedSpindle``) in control periods."""
+    """``DriverCore`` in lock-step around ``hardware`` (module docstring); armed, sample 0 published."""
 
-    def __init__(self, machine, oversample: int, truth: bool = False):
-        """``truth``: fill ``self.truth`` with the machine's sub-step ground truth every step
-        (``SimulatedSpindle.step(..., truth)``), for a machine stepped once per period.  The hold
-        is the machine's (``machine.config.hold``): stepped once per period the machine applies it
-        itself, stepped ``oversample`` times this loop does (see module docstring)."""
-        hold = machine.config.hold
-        self.machine = machine
-        self.oversample = int(oversample)
-        self.hold = hold
-        self._ramp = np.arange(1, self.oversample + 1) / self.oversample   # fraction of the step reached
-        self._prev = (0.0, 0.0)           # the previous period's set-points (V_B, V_D), for ``linear``
-        self.reading = machine.last_reading
-        self.truth = np.zeros((machine.truth_substeps, 2)) if truth else None
-        self._sub = (None, None)          # the probe readings within the period that ``reading`` closed
+    def __init__(self, hardware, config: DriverConfig | None = None):
+        self.hardware = hardware
+        self._sample = None
+        self.core = DriverCore(hardware, config or DriverConfig(period_s=hardware.period_s), self._emit)
+        self.core.arm()
+        self.core.publish_sample()
 
-    def run(self, periods: int, controller=None, on_step=None, on_period=None) -> None:
-        """``periods`` control periods with ``controller`` (None: 0 V).
+    def _emit(self, sample, late: bool) -> None:
+        self._sample = sample
 
-        ``on_step(reading)`` after every plant sub-step; ``on_period(k, reading)`` after every
-        control period, returning True stops the loop there.  With ``oversample`` > 1 each sample
-        carries the probe readings of the sub-steps of the period it closes (probe oversampling).
-        """
-        m, os_ = self.machine, self.oversample
-        step = m.step if self.truth is None else (lambda vb, vd, _s=m.step, _t=self.truth: _s(vb, vd, _t))
-        r = self.reading
-        sub_a, sub_b = self._sub
-        linear = self.hold == "linear"
+    @property
+    def reading(self):
+        """The current sample's ``SensorReading``."""
+        return self.core.reading
+
+    def run(self, periods: int, controller=None, on_period=None) -> None:
+        """``periods`` control periods with ``controller`` (``update(Sample) -> Command``; None: 0 V).
+
+        ``on_period(k, reading)`` after every period; returning True stops the loop there."""
+        core = self.core
         for k in range(periods):
-            if controller is not None:
-                cmd = controller.update(Sample(r.sample_index // os_, r.encoder_count, r.index_seen, r.eddy_a_um,
-                                               r.eddy_b_um, r.rpm, r.time_s, None, sub_a, sub_b))
-                vb, vd = cmd.voltage_b_v, cmd.voltage_d_v
+            s = self._sample
+            n, r = s.index, s.reading
+            if controller is None:
+                core.offer(n, 0.0, 0.0)
             else:
-                vb = vd = 0.0
-            if os_ > 1:
-                sub_a, sub_b = [0.0] * os_, [0.0] * os_
-                if linear:
-                    pb, pd = self._prev
-                    vbs = (pb + (vb - pb) * self._ramp).tolist() if vb == vb else [vb] * os_
-                    vds = (pd + (vd - pd) * self._ramp).tolist() if vd == vd else [vd] * os_
-                    self._prev = (vb if vb == vb else pb, vd if vd == vd else pd)
-                else:
-                    vbs, vds = (vb,) * os_, (vd,) * os_
-                for i in range(os_):
-                    r = step(vbs[i], vds[i])
-                    sub_a[i], sub_b[i] = r.eddy_a_um, r.eddy_b_um
-                    if on_step is not None:
-                        on_step(r)
-            elif on_step is None:
-                r = step(vb, vd)
-            else:
-                r = step(vb, vd)
-                on_step(r)
-            if on_period is not None and on_period(k, r):
+                sub = bool(len(r.eddy_a_sub_um))
+                cmd = controller.update(Sample(n, r.encoder_count, r.index_seen, r.eddy_a_um, r.eddy_b_um,
+                                               r.spindle_speed_rpm, r.time_s,
+                                               0.5 * (r.applied_voltage_d_v - r.applied_voltage_b_v),
+                                               r.eddy_a_sub_um if sub else None, r.eddy_b_sub_um if sub else None))
+                hz = cmd.horizon_u_v if cmd.horizon_u_v is not None else _NONE
+                core.offer(n, cmd.voltage_b_v, cmd.voltage_d_v, -hz, hz, cmd.speed_rpm)
+            if on_period is not None and on_period(k, core.reading):
                 break
-        self.reading = r
-        self._sub = (sub_a, sub_b)

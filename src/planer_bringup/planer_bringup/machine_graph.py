@@ -33,7 +33,7 @@ from .cut_quality import CAMERA_VIEW_OFFSET_MM, SAMPLE_REVS
 from .cutting import (EXACT_NOTE, ORACLE, SECONDARY_LOOP_GAUGE, SECTION_8_4, SETTLE_REVS, SETTLE_S,
                       TABLE_8_7_CUTTERHEAD, TABLE_8_8, _feed_for_pitch, imbalance_at_knife, static_measurement)
 from .graph_runner import GraphError, _Graph
-from .truth_log import load_truth
+from plant_sim.truth_log import load_truth
 from .graph_evaluation import (_blocks_after, _controller, _coverage_mm, _covered, _diagnoses, _evaluate,
                                _front_bearing, _measured_marks, _one_revolution, _stamp_key, _tracked_reference,
                                stretch_diagnosis, stretch_samples, true_vibration)

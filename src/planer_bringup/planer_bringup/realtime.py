@@ -46,7 +46,7 @@ from spindle_control.controller_config import ControllerConfig
 from .graph_runner import GraphError, NodeSpec, _Graph, rt_prefix
 from .realtime_evaluation import (REALTIME_SCENARIOS, _status, deadline_block, evaluate,
                                   plant_counters)
-from .truth_log import load_truth
+from plant_sim.truth_log import load_truth
 
 DEFAULT_HORIZON = ControllerConfig.horizon_samples   # lqg_controller's horizon_samples default
 

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from .graph_runner import GraphError
-from .truth_log import load_truth
+from plant_sim.truth_log import load_truth
 
 __all__ = ["PLANT_STATUS_KEYS", "deadline_block", "evaluate", "plant_counters", "truth_window"]
 

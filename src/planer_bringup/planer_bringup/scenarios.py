@@ -1,15 +1,14 @@
-"""Scenarios of chapter 7/8 run in-process: ``SimulatedSpindle`` and ``SpindleController`` in lock-step.
+"""Scenarios of chapter 7/8 run in-process: the simulated machine and ``SpindleController`` in lock-step.
 
-Lock-step: every control period the controller answers the sample with (V_B, V_D) and the plant
-applies them for the next period (held, or ramped with ``hold='linear'``: ``plant_sim.machine.HOLDS``).
-For the ``rig`` preset the plant is stepped at 10 kHz (its own internal rate) with the controller's
-voltage held (or ramped) over 10 sub-steps; the controller still sees one sample per 1 ms.  This
-is the same physics as a 1 kHz plant step (the rig model integrates at 10 kHz internally either
-way) but gives the ground truth between the control samples, so the error is taken where the
-knife actually is lowest, not at the nearest 1 kHz sample.  ``appendix-b`` is a 1 kHz discrete
-model, stepped at 1 kHz.
+The machine is the graph's: ``plant_sim.simulator_interface.SimulatorInterface`` (a 1 kHz control period,
+the rig integrated at 10 kHz, probes read at every integration sub-step) driven by ``DriverCore`` in
+lock-step, the controller called directly in place of DDS (``lockstep.LockStep``).  The set-point hold is the
+machine's (held, or ramped with ``hold='linear'``: ``plant_sim.machine.HOLDS``).  ``appendix-b`` is a 1 kHz
+discrete model, stepped once per period.
 
-Measurement: from the ground truth, ``evaluation`` (eq. 8.2 per pulse, vibration amplitudes).
+Measurement: from the machine's ground truth at its integration sub-steps (``plant_sim.truth_log``), so the
+error is taken where the knife actually is lowest, not at the nearest 1 kHz sample; ``evaluation`` (eq. 8.2
+per pulse, vibration amplitudes).
 """
 from __future__ import annotations
 
@@ -73,32 +72,26 @@ def preset_controller_config(preset: str, thesis: bool = False, **overrides) -> 
 
 
 class Harness:
-    """Plant + controller in lock-step; records ground truth at the plant's rate."""
+    """The machine (``SimulatorInterface``) and a controller through the driver core in lock-step
+    (``lockstep.LockStep``); records the machine's ground truth at its integration sub-steps."""
 
     def __init__(self, preset: str = "rig", rpm: float = 3000.0, seed: int = 0,
                  controller: SpindleController | None = None, knife_counts=TABLE_8_7_KNIFE_COUNTS,
-                 knife_radii_mm=None, oversample: int | None = None, progress: bool = False,
-                 plant_overrides: dict | None = None, plant_seed: int = 0, hold: str = "zoh"):
+                 knife_radii_mm=None, progress: bool = False, plant_overrides: dict | None = None,
+                 plant_seed: int = 0, hold: str = "zoh"):
         SimulatedSpindle, SpindleConfig, _ = _plant()
-        stepped = preset != "appendix-b"          # rig and family: integrated at 10 kHz, probes read there too
-        self.oversample = oversample if oversample is not None else (10 if stepped else 1)
-        cp = 1e-3 / self.oversample
-        kw = dict(preset=preset, rpm=rpm, knife_count=len(knife_counts), knife_angles_counts=tuple(knife_counts))
-        if knife_radii_mm is not None:
-            kw["knife_radii_mm"] = tuple(knife_radii_mm)
-        else:
-            kw["knife_radii_mm"] = (60.0,) * len(knife_counts)
-        if stepped:
-            kw.update(control_period_s=cp, integration_step_s=min(1e-4, cp))
+        from plant_sim.simulator_interface import SimulatorInterface
+        kw = dict(preset=preset, rpm=rpm, knife_count=len(knife_counts), knife_angles_counts=tuple(knife_counts),
+                  knife_radii_mm=tuple(knife_radii_mm) if knife_radii_mm is not None else (60.0,) * len(knife_counts))
         if preset == "family":
             kw["plant_seed"] = plant_seed
         if hold != "zoh":
             kw["hold"] = hold
         kw.update(plant_overrides or {})
         self.machine = SimulatedSpindle(SpindleConfig(**kw), seed=seed)
-        # stepped once per period (oversample 1, as spindle_plant does): record the sub-step ground truth
-        self._rows = self.machine.truth_substeps if self.oversample == 1 else 1
-        self.loop = LockStep(self.machine, self.oversample, truth=self._rows > 1)
+        # as spindle_plant's default probe_oversampling: a probe reading at every integration sub-step
+        self.hardware = SimulatorInterface(self.machine, probe_oversampling=self.machine.truth_substeps)
+        self.loop = LockStep(self.hardware)
         self.controller = controller
         self.progress = progress
 
@@ -110,35 +103,11 @@ class Harness:
         self.controller = controller
 
     def run(self, periods: int, record: bool = False, label: str = ""):
-        """Advance ``periods`` control periods; with ``record`` returns arrays at the plant rate."""
-        on_step = on_period = None
-        if record:
-            rows = self._rows
-            n = periods * self.oversample * rows
-            t, ang, ych, volt = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-            rev = np.empty(n, dtype=np.int64)
-            j = 0
-            prev = [self.loop.reading]
-
-            def on_step(r):
-                nonlocal j
-                if rows > 1:                   # the sub-steps of the period that r closes
-                    tr, p = self.loop.truth, prev[0]
-                    wraps = tr[:, 0] >= TWO_PI
-                    t[j:j + rows] = p.time_s + (r.time_s - p.time_s) * np.arange(1, rows + 1) / rows
-                    ang[j:j + rows] = tr[:, 0] - TWO_PI * wraps
-                    ych[j:j + rows] = tr[:, 1]
-                    rev[j:j + rows] = p.revolution + wraps
-                    volt[j:j + rows] = 0.5 * (r.applied_voltage_d_v - r.applied_voltage_b_v)
-                    prev[0] = r
-                    j += rows
-                    return
-                t[j] = r.time_s
-                ang[j] = r.true_angle_rad
-                ych[j] = r.cutterhead_vertical_um
-                volt[j] = 0.5 * (r.applied_voltage_d_v - r.applied_voltage_b_v)
-                rev[j] = r.revolution
-                j += 1
+        """Advance ``periods`` control periods; with ``record`` returns their ground truth
+        (``plant_sim.truth_log.TruthLog.records``)."""
+        hw = self.hardware
+        log = hw.keep_truth(periods * hw.period_s) if record else None
+        on_period = None
         with phase(label, periods, enabled=self.progress and bool(label)) as bar:
             if bar.live:                       # a terminal: the bar moves every 0.5 % of the phase
                 every = max(1, periods // 200)
@@ -146,10 +115,11 @@ class Harness:
                 def on_period(k, _r):
                     if (k + 1) % every == 0:
                         bar.set(k + 1)
-            self.loop.run(periods, self.controller, on_step, on_period)
+            self.loop.run(periods, self.controller, on_period)
             bar.set(periods)
         if record:
-            return {"time_s": t, "angle_rad": ang, "cutterhead_um": ych, "voltage_v": volt, "revolution": rev}
+            hw.keep_truth(None)
+            return log.records()
         return None
 
     def run_seconds(self, seconds: float, record: bool = False, label: str = ""):
@@ -196,12 +166,8 @@ def _settle_and_measure(h: Harness, settle_s: float, measure_revs: int, label: s
 def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model: StateSpaceModel | None = None,
                  config: ControllerConfig | None = None, imbalance=None, reference: RunoutReference | None = None,
                  settle_s: float = 1.5, measure_revs: int = 20, progress: bool = False, keep_record: bool = False,
-                 oversample: int | None = None, plant_seed: int = 0, label: str | None = None,
-                 hold: str = "zoh"):
-    """Table 8.1 pulse trains (6, 8, 5, 0 um at knives 60/560/1060/1560 counts) tracked at ``rpm``.
-
-    ``oversample`` 1: the machine stepped once per period with its sub-step ground truth, the plant
-    ``spindle_plant`` runs (its sensors read once per period); None: 10 steps per period (rig)."""
+                 plant_seed: int = 0, label: str | None = None, hold: str = "zoh"):
+    """Table 8.1 pulse trains (6, 8, 5, 0 um at knives 60/560/1060/1560 counts) tracked at ``rpm``."""
     ref = reference if reference is not None else table_8_1_reference(rpm)
     cfg = config if config is not None else preset_controller_config(preset)
     if model is None:
@@ -209,8 +175,8 @@ def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model:
     model, grey = _split(model)
     radii = tuple(60.0 + e * 1e-3 for e in ref.runout_um)
     ctl = SpindleController(cfg, model, grey)
-    h = Harness(preset, rpm, seed, ctl, ref.knife_position_counts, radii, oversample=oversample, progress=progress,
-                plant_seed=plant_seed, hold=hold)
+    h = Harness(preset, rpm, seed, ctl, ref.knife_position_counts, radii, progress=progress, plant_seed=plant_seed,
+                hold=hold)
     if imbalance:
         h.machine.set_added_imbalance(imbalance)
     h.run(5)

@@ -7,6 +7,8 @@ import pytest
 
 from planer_bringup import family_runs, scenarios
 from planer_bringup.lockstep import LockStep
+from plant_sim.simulator_interface import SimulatorInterface
+from spindle_control.controller_io import Command
 from plant_sim.family import draw_family_plant, hold_floor_reduction_pct
 from plant_sim.machine import SimulatedSpindle, SpindleConfig
 from spindle_control.reference import CUTTERHEAD_RATIO
@@ -14,8 +16,8 @@ from spindle_control.reference import CUTTERHEAD_RATIO
 pytestmark = pytest.mark.scenario
 
 # a slow plant (1.3 ms dead time, 0.4 ms lag) and one with its second mode at 1.08 kHz, the latter also
-# with the driver's linear set-point hold (identified through the 10 kHz lock-step, checked against the
-# machine stepped once per period: the two implementations of the hold)
+# with the driver's linear set-point hold (identified through the in-process driver core, checked against
+# the machine stepped directly: the hold is the machine's either way)
 PLANTS = ((2, "zoh"), (11, "zoh"), (11, "linear"))
 
 
@@ -80,17 +82,18 @@ def test_tracking_on_family_plants_meets_the_bar_beside_the_thesis_structure():
 
 
 def test_lockstep_ramps_the_set_points_with_the_linear_hold():
-    machine = SimulatedSpindle(SpindleConfig(preset="rig", control_period_s=1e-4, integration_step_s=1e-4,
-                                             hold="linear"), seed=0)
+    """In-process the driver core writes each answer once a period and the machine's own hold ramps it."""
+    machine = SimulatedSpindle(SpindleConfig(preset="rig", hold="linear"), seed=0)
     applied = []
-    step = machine.step
-    machine.step = lambda vb, vd, *a: (applied.append((vb, vd)), step(vb, vd, *a))[1]
+    hyst = machine.piezo._hyst
+    apply = hyst.apply
+    hyst.apply = lambda v: (applied.append(tuple(v)), apply(v))[1]   # the set-points at every sub-step
 
     class Constant:
         def update(self, sample):
-            return type("Cmd", (), {"voltage_b_v": -20.0, "voltage_d_v": 20.0})()
+            return Command(sample.sample_index, -20.0, 20.0, False)
 
-    LockStep(machine, 10).run(2, Constant())
+    LockStep(SimulatorInterface(machine, probe_oversampling=10)).run(2, Constant())
     assert np.allclose([d for _, d in applied], np.r_[np.arange(1, 11) * 2.0, np.full(10, 20.0)])
     assert np.allclose([b for b, _ in applied], [-d for _, d in applied])
 

@@ -8,7 +8,8 @@ gives it keeps ground truth the way no rig can:
   from the machine's integration sub-steps (``eddy_*_sub_um``); the envelope sees every sub-step
   (``probe_peak_um``);
 * ``truth_log_path``: the last ``truth_log_s`` of cutterhead position, true angle and applied voltage at
-  the integration sub-steps, written as .npz at ``close`` with the driver's counters;
+  the integration sub-steps (``truth_log.TruthLog``), written as .npz at ``close`` with the driver's
+  counters; in-process runs take the same rows over a window (``keep_truth``);
 * ``surface_revs`` > 0: the workpiece cut by ECAT (section 3.5) every ``surface_revs`` revolutions,
   handed to ``on_profile(profile, time_s)``; in real time the cut runs in a worker process (a cut takes
   ~6 ms of numpy/Python, which in a thread starves the loop of the GIL).
@@ -20,16 +21,13 @@ position on one time base.
 from __future__ import annotations
 
 import array
-import json
 import math
 import multiprocessing
-import os
-import tempfile
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS, TWO_PI, knife_positions_problem
+from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS, knife_positions_problem
 
 from .feed_table import FeedTableConfig
 from .hardware_interface import FeedReading, HardwareInterface, SensorReading
@@ -37,6 +35,7 @@ from .imbalance import ImbalanceMass
 from .machine import SimulatedSpindle, SpindleConfig
 from .spindle_dynamics import PlantConfigError
 from .surface_recorder import SurfaceRecorder
+from .truth_log import TruthLog
 
 __all__ = ["SimulatorInterface"]
 
@@ -44,50 +43,6 @@ __all__ = ["SimulatorInterface"]
 
 class SimulatorParameterError(ValueError):
     """A simulator parameter that cannot build the machine; the message says which and why."""
-
-
-class TruthLog:
-    """Ring buffer of the last ``seconds`` of ground truth at the machine's step."""
-
-    FIELDS = ("sample_index", "time_s", "true_angle_rad", "revolution", "cutterhead_um", "voltage_v")
-
-    def __init__(self, seconds: float, step_s: float):
-        n = max(1, int(round(seconds / step_s)))
-        self.arrays = {f: np.zeros(n, dtype=np.int64 if f in ("sample_index", "revolution") else np.float64)
-                       for f in self.FIELDS}
-        self._cols = [self.arrays[f] for f in self.FIELDS]
-        self.size, self.i, self.full = n, 0, False
-
-    def add(self, sample_index: int, t0_s: float, step_s: float, revolution: int, truth: np.ndarray,
-            voltage_v: float) -> None:
-        """One period's rows: ``truth`` (n, 2) = (angle from the period's start revolution, cutterhead um)."""
-        n = truth.shape[0]
-        i = self.i
-        if i + n > self.size:                 # wrap: write row by row (rare)
-            for j in range(n):
-                self.add(sample_index, t0_s + j * step_s, step_s, revolution, truth[j:j + 1], voltage_v)
-            return
-        si, t, ang, rev, y, v = self._cols
-        wraps = truth[:, 0] >= TWO_PI
-        si[i:i + n] = sample_index
-        t[i:i + n] = t0_s + step_s * np.arange(1, n + 1)
-        ang[i:i + n] = truth[:, 0] - TWO_PI * wraps
-        rev[i:i + n] = revolution + wraps
-        y[i:i + n] = truth[:, 1]
-        v[i:i + n] = voltage_v
-        self.i = i + n
-        if self.i == self.size:
-            self.i, self.full = 0, True
-
-    def write(self, path: str, deadline: dict) -> None:
-        order = np.r_[self.i:self.size, 0:self.i] if self.full else np.arange(self.i)
-        out = {f: a[order] for f, a in self.arrays.items()}
-        out["deadline_json"] = np.array(json.dumps(deadline))
-        folder = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(suffix=".npz", dir=folder)
-        os.close(fd)
-        np.savez(tmp, **out)
-        os.replace(tmp, path)
 
 
 def _cut_block(block):
@@ -147,10 +102,10 @@ class SimulatorInterface(HardwareInterface):
             every = rows // probe_oversampling
             self._probe_pick = slice(every - 1, None, every)   # ..., the period end last
         self.truth_log_path = truth_log_path
-        self.truth = self._truth_rows = None
-        if truth_log_path:               # rows at the integration sub-steps (rig: 0.1 ms) between the samples
-            self.truth = TruthLog(truth_log_s, self.period_s / rows)
-            self._truth_rows = np.zeros((rows, 2))
+        self.truth = None                # rows at the integration sub-steps (rig: 0.1 ms) between the samples
+        self._truth_rows = np.zeros((rows, 2))
+        if truth_log_path:
+            self.keep_truth(truth_log_s)
         self.recorder = recorder
         self.on_profile = None           # on_profile(profile, time_s): each cut profile
         self.on_cut_failed = None        # on_cut_failed(message): a cut that failed in the worker
@@ -267,6 +222,12 @@ class SimulatorInterface(HardwareInterface):
             self.truth = None
 
     # --- ground truth ---
+    def keep_truth(self, seconds: float | None) -> TruthLog | None:
+        """From the next period on, keep the last ``seconds`` of ground truth in a new ``TruthLog`` (None:
+        keep none); returns it."""
+        self.truth = TruthLog(seconds, self.period_s / self.machine.truth_substeps) if seconds else None
+        return self.truth
+
     def _deliver(self, profile, time_s: float) -> None:
         if self.on_profile is not None:
             self.on_profile(profile, time_s)
