@@ -55,6 +55,7 @@ __all__ = ["REALTIME_SCENARIOS", "cpu_load", "run_realtime", "load_truth", "save
 PRESETS = ("rig", "appendix-b")
 PERIOD_S = 1e-3                   # control period of the plant's default 1 kHz
 TRUTH_LOG_S = 120.0               # the plant's ground-truth ring buffer: longer than any run here [s]
+LOCKSTEP_TIMEOUT_S = 2.0          # lock-step runs (``mode``): as graph_specs, a controller process may be slow
 UNCONTROLLED_SETTLE_S = 0.3       # as run_imbalance: run-up before its 20-revolution predetermination
 PREDETERMINATION_REVS = 20        # ... whose revolutions pass before the uncontrolled record
 LOAD_MAX_S = 1800.0               # a load process exits by itself after this long, whatever happens [s]
@@ -111,9 +112,11 @@ def _controller_gains(preset: str) -> dict:
 
 
 def node_specs(scenario: str, rpm: float, seed: int, horizon: int, preset: str, truth_path: str,
-               kb_path: str | None) -> tuple[list, object]:
-    """(plant, [runout_reference,] lqg_controller) NodeSpecs and the reference tracked (None for cutting)."""
-    truth = {"mode": "realtime", "truth_log_path": truth_path, "truth_log_s": TRUTH_LOG_S}
+               kb_path: str | None, mode: str = "realtime") -> tuple[list, object]:
+    """(plant, [runout_reference,] lqg_controller) NodeSpecs and the reference tracked (None for cutting);
+    ``mode``: the plant's clock ('lockstep': simulated time, a late answer waited for ``LOCKSTEP_TIMEOUT_S``)."""
+    truth = {"mode": mode, "truth_log_path": truth_path, "truth_log_s": TRUTH_LOG_S,
+             **({"lockstep_timeout_s": LOCKSTEP_TIMEOUT_S} if mode == "lockstep" else {})}
     ctl_extra = {"horizon_samples": int(horizon)}
     if kb_path:
         ctl_extra.update(knowledge_base_path=kb_path, cutterhead_mass_g=KB_MASS_G)
@@ -224,8 +227,11 @@ def _gt_block_after(g: _Graph, x_mm: float, what: str):
 def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = DEFAULT_HORIZON, load: int = 0,
                  progress: bool = False, preset: str = "rig", kb_path: str | None = None, settle_s: float = 1.5,
                  measure_revs: int = 20, stalls: int = 0, stall_controller_ms: float = 0.0,
-                 rt_priority: int = 0) -> dict:
+                 rt_priority: int = 0, mode: str = "realtime", processes: bool = True) -> dict:
     """One scenario in real time, plant and controller in their own processes, ``load`` busy processes beside.
+
+    The same scenario on the other graph back-ends: ``mode`` 'lockstep' (simulated time) and ``processes``
+    False (every node in this process, one executor).
 
     ``rt_priority`` P > 0: the plant and the controller started as ``chrt -r P`` (SCHED_RR), as a machine's
     real-time loop is run; the load processes keep the default policy.
@@ -247,11 +253,14 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = DEFAUL
         raise ValueError(f"stalls = {stalls!r} of {stall_controller_ms!r} ms: expected both > 0 or both 0")
     if stalls and scenario == "cutting":
         raise ValueError("stalls: cutting has no measure window")
+    if mode not in ("realtime", "lockstep") or (scenario == "cutting" and (mode, processes) != ("realtime", True)):
+        raise ValueError(f"mode {mode!r}, processes {processes!r}: expected 'realtime' or 'lockstep' (cutting: "
+                         "real time, processes)")
     ident = _kb_identification(kb_path, rpm) if kb_path else None
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="planer-realtime-") as tmp:
         truth_path = os.path.join(tmp, "truth.npz")
-        specs, ref = node_specs(scenario, rpm, seed, horizon, preset, truth_path, kb_path)
+        specs, ref = node_specs(scenario, rpm, seed, horizon, preset, truth_path, kb_path, mode)
         if rt_priority:
             rt_prefix(rt_priority)                        # refused here, before any process starts
             specs = [dataclasses.replace(s, rt_priority=rt_priority)
@@ -259,11 +268,12 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = DEFAUL
         baseline = scenario in ("imbalance", "cutting")
         deferred = [s for s in specs if s.executable == "lqg_controller"] if (baseline and kb_path) else []
         with cpu_load(load):
-            g = _Graph([s for s in specs if s not in deferred], processes=True, progress=progress, light=True,
-                       log_dir=tmp)
+            g = _Graph([s for s in specs if s not in deferred], processes=processes, progress=progress,
+                       light=True, log_dir=tmp)
             try:
                 obs = g.observer
-                g.say(f"{scenario} {rpm:g} rpm in real time, one process per node, horizon {horizon} samples, "
+                g.say(f"{scenario} {rpm:g} rpm {'in real time' if mode == 'realtime' else 'lock-step'}, "
+                      f"{'one process per node' if processes else 'one process'}, horizon {horizon} samples, "
                       f"{load} load processes")
                 g.spin_until(lambda: obs.samples > 0, "waiting for the plant's samples", 120)
                 windows, phases, run = {}, {}, {}
@@ -297,9 +307,14 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = DEFAUL
                     windows["controlled" if scenario == "imbalance" else "measure"] = (settle_first + settle, n)
                     phases["measure_end_counters"] = _plant_report(g, "plant report after measuring")
                 status = _status(obs.status)           # before the stop: the controller's counters of the run
-                code = g.stop("spindle_plant")
-                if code != 0:
-                    raise GraphError(f"spindle_plant exited with {code} on SIGINT: {g.stderr_tail('spindle_plant')}")
+                if processes:
+                    code = g.stop("spindle_plant")
+                    if code != 0:
+                        raise GraphError(f"spindle_plant exited with {code} on SIGINT: "
+                                         f"{g.stderr_tail('spindle_plant')}")
+                else:                                  # cleaned up, the plant writes its truth log
+                    for verb in ("deactivate", "cleanup"):
+                        g.transition("spindle_plant", verb)
                 if not os.path.exists(truth_path):
                     raise GraphError(f"spindle_plant wrote no truth log at {truth_path} (a plant without the "
                                      "truth_log_path parameter?): " + (g.stderr_tail("spindle_plant") or "no log"))
@@ -307,8 +322,8 @@ def run_realtime(scenario: str, rpm: float, seed: int = 0, horizon: int = DEFAUL
                 g.close()
         out = evaluate(scenario, truth_path, windows, ref)
     plant = out.pop("_plant_counters")
-    doc = {"scenario": scenario, "rpm": float(rpm), "preset": preset, "seed": int(seed), "realtime": True,
-           "processes": True, "horizon_samples": int(horizon), "load_processes": int(load),
+    doc = {"scenario": scenario, "rpm": float(rpm), "preset": preset, "seed": int(seed), "realtime": mode == "realtime",
+           "processes": processes, "horizon_samples": int(horizon), "load_processes": int(load),
            "rt_priority": int(rt_priority),
            "nodes": [s.executable for s in specs]}
     doc.update(run)
