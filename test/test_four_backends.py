@@ -4,22 +4,32 @@ Tracking of the Table 8.1 pulses at 3000 rpm, 20 revolutions measured after the 
 and controller of ``realtime.node_specs``; ``scenarios.run_tracking`` builds the same in-process), every
 back-end with the one model the in-process sweep identified (given to ``lqg_controller`` through a knowledge
 base), so that they differ in transport and clock only: the same driver core, simulator, hold, ground truth and
-evaluator (docs/architecture.md, "In-process, graph, processes, real time").
+evaluator (docs/architecture.md, "In-process, graph, processes, real time").  Lock-step runs are not
+bit-identical across back-ends: the window starts where the controller began tracking, which on the graph
+depends on when its reference and model arrived, so each realises other noise; the band is the spread over
+seeds of the in-process runs.
 
-Slow system test (~70 s): six in-process runs (the spread over seeds), two lock-step graph runs, one
+Slow system test (~70 s): six in-process runs (the spread), two lock-step graph runs in one process, one
 lock-step run across processes and one in real time, each bringing up its nodes.  Marked ``realtime``: its
-real-time run must not share the cores with the other tiers.
+real-time run must not share the cores with the other tiers; the plant and the controller run at SCHED_RR 20
+where this user may (as ``test_realtime_stall``), otherwise at the default policy.
 """
-import math
-
+import numpy as np
 import pytest
 
 from planer_bringup import realtime, scenarios
+from planer_bringup.graph_runner import usable_rt_priority
 
 pytestmark = pytest.mark.realtime
 
 RPM = 3000.0
 SEEDS = range(6)
+BAND_SD = 3.0               # the band: the in-process mean +- 3 standard deviations over SEEDS
+# Real time on top: a late answer is replaced by the horizon's prediction.  Measured at this commit (load
+# average 8 on 2 cores from other work, SCHED_RR 20): 0.111 and 0.096 % with half the periods predicted,
+# against the in-process 0.116-0.179 % (seeds 0-5) and the lock-step graph's 0.085-0.171 % (seeds 0-2); the
+# real-time figures of docs/results.md sat up to 0.2 pp above the lock-step one.
+RT_MARGIN_PCT = 0.2
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +40,7 @@ def model_and_kb(tmp_path_factory):
 
 def _graph(kb, seed, mode, processes):
     out = realtime.run_realtime("tracking", RPM, seed, realtime.DEFAULT_HORIZON, 0, kb_path=kb, mode=mode,
-                                processes=processes)
+                                processes=processes, rt_priority=usable_rt_priority(20) if mode == "realtime" else 0)
     print(f"{mode}, processes {processes}, seed {seed}: {out['average_error_pct']:.4f} %, {out['deadline']}")
     return out
 
@@ -38,21 +48,15 @@ def _graph(kb, seed, mode, processes):
 def test_tracking_agrees_on_all_four_backends(model_and_kb):
     """Slow (ten tracking runs, four bring-ups of the nodes: see the module docstring)."""
     ident, kb = model_and_kb
-    spread = [scenarios.run_tracking(RPM, "rig", seed, ident)["average_error_pct"] for seed in SEEDS]
-    lo, hi = min(spread), max(spread)
-    width = hi - lo
-    print(f"in-process over seeds {list(SEEDS)}: {[round(v, 4) for v in spread]} %")
-    graph = [_graph(kb, seed, "lockstep", False) for seed in (0, 1)]
-    processes = _graph(kb, 0, "lockstep", True)
+    spread = np.array([scenarios.run_tracking(RPM, "rig", seed, ident)["average_error_pct"] for seed in SEEDS])
+    lo, hi = spread.mean() - BAND_SD * spread.std(ddof=1), spread.mean() + BAND_SD * spread.std(ddof=1)
+    print(f"in-process over seeds {list(SEEDS)}: {spread.round(4).tolist()} %, band {lo:.4f}-{hi:.4f} %")
+    lockstep = [_graph(kb, 0, "lockstep", False), _graph(kb, 1, "lockstep", False), _graph(kb, 0, "lockstep", True)]
     rt = _graph(kb, 0, "realtime", True)
-    # lock-step: simulated time; across processes the same samples and answers as in one process
-    for out in (*graph, processes):
+    for out in lockstep:            # simulated time: every period closed by its own answer
         d = out["deadline"]
-        assert d["fresh"] == d["samples"] - 1 and d["zero"] == 0 and d["driver_watchdog_trips"] == 0, d
-        assert lo - 0.5 * width <= out["average_error_pct"] <= hi + 0.5 * width, (out["average_error_pct"], spread)
-    assert math.isclose(processes["average_error_pct"], graph[0]["average_error_pct"], rel_tol=1e-9)
-    # real time: late answers are replaced by the horizon's predictions (a busy core makes more of them)
-    assert rt["average_error_pct"] <= hi + RT_MARGIN_PCT, (rt["average_error_pct"], spread, rt["deadline"])
-
-
-RT_MARGIN_PCT = 0.3
+        assert d["predicted"] == d["held"] == d["driver_watchdog_trips"] == 0 and d["fresh"] >= d["samples"] - 2, d
+        assert out["realtime"] is False
+        assert lo <= out["average_error_pct"] <= hi, (out["average_error_pct"], spread)
+    assert rt["realtime"] is True and rt["deadline"]["samples"] > 0
+    assert lo <= rt["average_error_pct"] <= hi + RT_MARGIN_PCT, (rt["average_error_pct"], spread, rt["deadline"])
