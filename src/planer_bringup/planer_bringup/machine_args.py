@@ -33,7 +33,8 @@ SCENARIO_HELP = """scenarios (default speed in brackets; --all-speeds runs the t
   secondary-loop      vision-corrected run-outs, pass by pass (section 7.6) [1000]
 """
 CUTTING = ("cutting", "cutting-imbalance", "two-knife", "secondary-loop")
-GRAPH_SCENARIOS = ("cutting", "cutting-imbalance", "secondary-loop")
+GRAPH_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance", "cutting", "cutting-imbalance", "secondary-loop")
+LOCKSTEP_SCENARIOS = GRAPH_SCENARIOS[:3]    # through the graph as realtime.run_realtime(mode="lockstep")
 HOLD_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance")
 REALTIME_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance", "cutting")   # realtime.REALTIME_SCENARIOS
 FAMILY_SCENARIOS = ("tracking", "imbalance", "tracking-imbalance")                # family_runs.BARS
@@ -94,11 +95,10 @@ def parser() -> argparse.ArgumentParser:
                         "period late, as a motion controller interpolates; default zoh)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--graph", action="store_true",
-                      help="cutting / cutting-imbalance / secondary-loop through the ROS graph, every node in this "
-                           "process")
+                      help="through the ROS graph, every node in this process (lock-step; tracking, imbalance, "
+                           "tracking-imbalance, cutting, cutting-imbalance, secondary-loop)")
     mode.add_argument("--processes", action="store_true",
-                      help="cutting / cutting-imbalance / secondary-loop through the ROS graph, one process per node "
-                           "(as ros2 run)")
+                      help="the same through the ROS graph, one process per node (as ros2 run)")
     p.add_argument("--heads", default=None, metavar="A,B",
                    help="cutting with --processes/--graph: several heads on one domain, each its plant, reference and "
                         "controller under /A, /B, ... (identified, then tracking; planer_bringup.heads)")

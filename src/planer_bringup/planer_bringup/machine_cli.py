@@ -12,10 +12,12 @@ cutting-imbalance (section 8.4: 4060 g mm at knife 4, 1500 rpm, 200 mm/s), two-k
 --rpm 1200 or 2400, default 2400) and secondary-loop (section 7.6: the reference corrected from
 the camera's measurement, pass by pass).  ``--graph`` runs cutting / cutting-imbalance / secondary-loop
 through the ROS graph (every node, this process), ``--processes`` the same graph one process per node
-(``machine_graph``); cutting-imbalance there gives each cut's diagnosis (defect_classifier on the camera's
-profile) beside the cutterhead's true vibration (the plant's ground truth).  ``--processes --realtime``
-runs tracking, imbalance, tracking-imbalance or cutting with the plant on the wall clock (``realtime``),
-optionally beside ``--load N`` busy processes.
+(``machine_graph``), and tracking / imbalance / tracking-imbalance through the driver node lock-step
+(``realtime.run_realtime``, the real-time runs' scenario on the lock-step clock); cutting-imbalance there
+gives each cut's diagnosis (defect_classifier on the camera's profile) beside the cutterhead's true
+vibration (the plant's ground truth).  ``--processes --realtime`` runs tracking, imbalance,
+tracking-imbalance or cutting with the plant on the wall clock (``realtime``), optionally beside ``--load N``
+busy processes.
 ``--preset family`` draws a spindle from the plant family (``plant_sim.family``; tracking, imbalance,
 tracking-imbalance): ``--plant-seed N`` runs one, ``--plant-seeds 1-20`` runs each and summarises
 (``family_runs``).  Tracking results give the thesis-structure LQG (no learning, no feedforward) beside

@@ -53,7 +53,9 @@ def realtime_summary(args, out) -> str:
                   f"{out['compensated']['width_sd_mm']:.4f} mm")
     d = out["deadline"]
     parts = ", ".join(f"{k} {d[k]}" for k in ("fresh", "predicted", "held", "zero", "late", "skipped") if k in d)
-    return (f"{s} {out['rpm']:g} rpm real time ({out['preset']}, horizon {out['horizon_samples']}, load "
+    clock = "real time" if out["realtime"] else "lock-step"
+    where = "processes" if out["processes"] else "one process"
+    return (f"{s} {out['rpm']:g} rpm {clock}, {where} ({out['preset']}, horizon {out['horizon_samples']}, load "
             f"{out['load_processes']}): {figure}; {d.get('samples', 0)} samples ({parts}), watchdog trips "
             f"{d['watchdog_trips']} (driver {d['driver_watchdog_trips']}, controller "
             f"{d['controller_watchdog_trips']}), re-arms {d['rearms']}")
@@ -66,7 +68,7 @@ def _preset_label(out) -> str:
 
 def summary(args, out) -> str:
     s = args.scenario
-    if args.realtime:
+    if "deadline" in out:                  # through the graph's driver: real time or lock-step
         return realtime_summary(args, out)
     if s == "secondary-loop":
         steps = ", ".join(f"pass {p['pass']}: {p['residual_runout_um']:.3f} um / {p['width_sd_mm']:.4f} mm"

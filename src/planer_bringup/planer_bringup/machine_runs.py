@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from planer_tools import thesis_reference
 
-from .machine_args import CUTTING, DEFAULT_HORIZON_SAMPLES, DEFAULT_RPM, SPEEDS
+from .machine_args import CUTTING, DEFAULT_HORIZON_SAMPLES, DEFAULT_RPM, LOCKSTEP_SCENARIOS, SPEEDS
 
 THESIS = {  # the comparison column of the JSON, rpm -> figure
     "tracking": thesis_reference.column("table_8_2_tracking_error_pct", "avg"),                # average error %
@@ -70,11 +70,12 @@ def _thesis_structure(args, rpm, model, progress) -> dict:
 def run_one(args, rpm, model, progress, keep):
     from . import scenarios
     ps = plant_seed(args)
-    if args.realtime:
-        from .realtime import run_realtime
+    if args.realtime or ((args.graph or args.processes) and args.scenario in LOCKSTEP_SCENARIOS):
+        from .realtime import run_realtime          # one scenario description for the graph's back-ends
         horizon = DEFAULT_HORIZON_SAMPLES if args.horizon is None else args.horizon
         return run_realtime(args.scenario, rpm, args.seed, horizon, args.load or 0, progress, args.preset, args.kb,
-                            rt_priority=args.rt_priority or 0)
+                            rt_priority=args.rt_priority or 0, mode="realtime" if args.realtime else "lockstep",
+                            processes=bool(args.processes))
     if args.graph or args.processes:
         from . import machine_graph
         run = {"cutting": machine_graph.run_graph_cutting,
