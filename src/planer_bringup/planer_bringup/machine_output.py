@@ -53,8 +53,8 @@ def realtime_summary(args, out) -> str:
                   f"{out['compensated']['width_sd_mm']:.4f} mm")
     d = out["deadline"]
     parts = ", ".join(f"{k} {d[k]}" for k in ("fresh", "predicted", "held", "zero", "late", "skipped") if k in d)
-    clock = "real time" if out["realtime"] else "lock-step"
-    where = "processes" if out["processes"] else "one process"
+    clock = "real time" if out.get("realtime", True) else "lock-step"
+    where = "processes" if out.get("processes", True) else "one process"
     return (f"{s} {out['rpm']:g} rpm {clock}, {where} ({out['preset']}, horizon {out['horizon_samples']}, load "
             f"{out['load_processes']}): {figure}; {d.get('samples', 0)} samples ({parts}), watchdog trips "
             f"{d['watchdog_trips']} (driver {d['driver_watchdog_trips']}, controller "
