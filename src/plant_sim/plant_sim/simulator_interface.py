@@ -30,7 +30,7 @@ import numpy as np
 from planer_tools.machine_facts import TABLE_8_7_KNIFE_COUNTS, knife_positions_problem
 
 from .feed_table import FeedTableConfig
-from .hardware_interface import FeedReading, HardwareInterface, SensorReading
+from .hardware_interface import DriverParameterError, FeedReading, HardwareInterface, SensorReading
 from .imbalance import ImbalanceMass
 from .machine import SimulatedSpindle, SpindleConfig
 from .spindle_dynamics import PlantConfigError
@@ -38,11 +38,6 @@ from .surface_recorder import SurfaceRecorder
 from .truth_log import TruthLog
 
 __all__ = ["SimulatorInterface"]
-
-
-
-class SimulatorParameterError(ValueError):
-    """A simulator parameter that cannot build the machine; the message says which and why."""
 
 
 def _cut_block(block):
@@ -121,9 +116,9 @@ class SimulatorInterface(HardwareInterface):
         machine.set_feed_speed(p["feed_speed_mm_s"])
         for name in ("surface_spacing_mm",):
             if not p[name] > 0:
-                raise SimulatorParameterError(f"parameter {name} = {p[name]}: expected > 0")
+                raise DriverParameterError(f"parameter {name} = {p[name]}: expected > 0")
         if p["surface_revs"] < 0:
-            raise SimulatorParameterError(f"parameter surface_revs = {p['surface_revs']}: expected >= 0")
+            raise DriverParameterError(f"parameter surface_revs = {p['surface_revs']}: expected >= 0")
         recorder = None
         if p["surface_revs"] > 0:
             recorder = SurfaceRecorder(p["knife_radii_mm"], p["knife_positions_counts"], p["rpm"],
@@ -145,7 +140,7 @@ class SimulatorInterface(HardwareInterface):
                 why = "at this control rate a period is a single integration sub-step"
             else:
                 why = f"it must divide the {rows} integration sub-steps per period"
-            raise SimulatorParameterError(f"parameter probe_oversampling = {n}: expected 0 (all sub-steps) or one "
+            raise DriverParameterError(f"parameter probe_oversampling = {n}: expected 0 (all sub-steps) or one "
                                           f"of {allowed} ({why})")
         return n
 
@@ -153,12 +148,12 @@ class SimulatorInterface(HardwareInterface):
     def _config(p, period_s: float) -> SpindleConfig:
         bad_radii = [r for r in p["knife_radii_mm"] if not (math.isfinite(r) and 10.0 <= r <= 500.0)]
         if bad_radii:
-            raise SimulatorParameterError(f"parameter knife_radii_mm has {bad_radii[0]!r}: expected radii of "
+            raise DriverParameterError(f"parameter knife_radii_mm has {bad_radii[0]!r}: expected radii of "
                                           "10..500 mm")
         if problem := knife_positions_problem(p["knife_positions_counts"]):
-            raise SimulatorParameterError(problem)
+            raise DriverParameterError(problem)
         if len(p["knife_positions_counts"]) != len(p["knife_radii_mm"]):
-            raise SimulatorParameterError(
+            raise DriverParameterError(
                 f"parameter knife_positions_counts has {len(p['knife_positions_counts'])} entries: expected one "
                 f"per knife ({len(p['knife_radii_mm'])} radii in knife_radii_mm)")
         try:
@@ -166,7 +161,7 @@ class SimulatorInterface(HardwareInterface):
             if p["imbalance_mass_g"] != 0.0:
                 added = (ImbalanceMass(p["imbalance_mass_g"], p["imbalance_radius_mm"], p["imbalance_angle_rad"]),)
             elif not p["imbalance_radius_mm"] > 0:
-                raise SimulatorParameterError(
+                raise DriverParameterError(
                     f"parameter imbalance_radius_mm = {p['imbalance_radius_mm']}: expected > 0 mm")
             kwargs = {} if p["residual_imbalance"] else {"residual": None}
             return SpindleConfig(
@@ -176,7 +171,7 @@ class SimulatorInterface(HardwareInterface):
                 cutting_enabled=p["cutting_forces"], feed=FeedTableConfig(max_speed_mm_s=p["feed_max_mm_s"]),
                 plant_seed=p["plant_seed"], hold=p["hold"], **kwargs)
         except PlantConfigError as exc:
-            raise SimulatorParameterError(f"bad plant parameters: {exc}") from None
+            raise DriverParameterError(f"bad plant parameters: {exc}") from None
 
     # --- the interface ---
     def read(self) -> SensorReading:
