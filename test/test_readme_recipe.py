@@ -35,6 +35,8 @@ def test_the_readme_recipe_parses_into_the_steps_it_promises():
 
 
 def test_the_readme_closed_loop_recipe_identifies_tracks_and_stops_cleanly(ros_env):
+    """Slow (~30-60 s): three node processes started as a user would, a whole Identify over DDS (the default
+    10 s sweep in lock-step) and the tracking that follows, then every node stopped with SIGTERM."""
     jobs, outputs = [], {}
     try:
         for line in recipe_lines():
@@ -73,4 +75,8 @@ def test_the_readme_closed_loop_recipe_identifies_tracks_and_stops_cleanly(ros_e
                   if ": " in line and not line.startswith(" "))
     assert status["mode"] == "2 (tracking)", outputs["planer-echo"]
     assert status["reference_revision"] == "1" and status["watchdog_trips"] == "0", outputs["planer-echo"]
-    assert float(status["rms_tracking_error_um"]) < 1.5, outputs["planer-echo"]
+    # One status snapshot: the rms of the last revolution (20 samples at 3000 rpm against the 12 um trapezoidal
+    # pulses), which scatters 1.43-1.52 um between snapshots of a loop that tracks (test_minimal_drivers
+    # measured it); open loop the reference alone is 5.3 um rms.  The bar the other graph tests hold a tracking
+    # loop's snapshot to; eq. 8.2 at the knives is judged by the scenarios.
+    assert float(status["rms_tracking_error_um"]) < 2.0, outputs["planer-echo"]
