@@ -28,6 +28,7 @@ BARS = {
     "tracking-imbalance": {"figure": "efficiency_pct", "better": "higher", "bar": 97.0},
 }
 MAX_PLANT_SEEDS = 1000
+PROBE_OVERSAMPLING = (1, 10)     # probe readings per period: once (no sub-period readings) or at 10 kHz
 
 
 class FamilyError(ValueError):
@@ -57,17 +58,23 @@ def _pulses(out: dict) -> list:
             for p in out["pulses"]]
 
 
-def run_plant(scenario: str, plant_seed: int, speeds=FAMILY_SPEEDS, seed: int = 0, hold: str = "zoh") -> dict:
+def run_plant(scenario: str, plant_seed: int, speeds=FAMILY_SPEEDS, seed: int = 0, hold: str = "zoh",
+              probe_oversampling: int = 10, zoh_inter_sample: bool = False) -> dict:
     """One family plant: identification, then ``scenario`` at each speed with both controllers;
-    ``hold``: the driver's set-point hold (``plant_sim.machine.HOLDS``)."""
+    ``hold``: the driver's set-point hold (``plant_sim.machine.HOLDS``); ``probe_oversampling``: probe
+    readings per period the driver gives (10: at 10 kHz; 1: once per period, no sub-period readings);
+    ``zoh_inter_sample``: without them, the identified model's ZOH equivalent between the samples."""
     from plant_sim.family import draw_family_plant
     from . import scenarios as sc
-    res = sc.identify_on_machine("family", seed, plant_seed=plant_seed, hold=hold)
+    if probe_oversampling not in PROBE_OVERSAMPLING:
+        raise FamilyError(f"probe_oversampling = {probe_oversampling}: expected one of {PROBE_OVERSAMPLING}")
+    kw = {"plant_seed": plant_seed, "hold": hold, "oversample": probe_oversampling}
+    res = sc.identify_on_machine("family", seed, zoh_inter_sample=zoh_inter_sample, **kw)
     thesis_cfg = replace(sc.preset_controller_config("family", thesis=True), learning=False, feedforward=False)
     runs = []
     for rpm in speeds:
         if scenario == "imbalance":
-            o = sc.run_imbalance(rpm, "family", seed, res, plant_seed=plant_seed, hold=hold)
+            o = sc.run_imbalance(rpm, "family", seed, res, **kw)
             runs.append({"rpm": rpm, "reduction_pct": o["reduction_pct"],
                          "uncontrolled_amplitude_um": o["uncontrolled_amplitude_um"],
                          "controlled_amplitude_um": o["controlled_amplitude_um"],
@@ -78,8 +85,8 @@ def run_plant(scenario: str, plant_seed: int, speeds=FAMILY_SPEEDS, seed: int = 
                                                 "amplitude_um": o["hybrid_feedforward_amplitude_um"]}})
             continue
         run = sc.run_tracking if scenario == "tracking" else sc.run_tracking_imbalance
-        o = run(rpm, "family", seed, res, plant_seed=plant_seed, hold=hold)
-        t = run(rpm, "family", seed, res, thesis_cfg, plant_seed=plant_seed, hold=hold)
+        o = run(rpm, "family", seed, res, **kw)
+        t = run(rpm, "family", seed, res, thesis_cfg, **kw)
         runs.append({"rpm": rpm, "average_error_pct": o["average_error_pct"], "efficiency_pct": o["efficiency_pct"],
                      "pulses": _pulses(o), "saturation_count": o["saturation_count"],
                      "peak_voltage_v": o["peak_voltage_v"], "harmonics": o["harmonics"],
@@ -88,10 +95,10 @@ def run_plant(scenario: str, plant_seed: int, speeds=FAMILY_SPEEDS, seed: int = 
     g = res.inter_sample
     ident = {"order": res.order, "fit_pct": res.model.fit_pct, "dc_gain_um_per_v": res.model.dc_gain_um_per_v(),
              "inter_sample": None if g is None else {
-                 "fit_pct": g.fit_pct, "taps": int(g.taps.shape[1]), "dead_time_s": g.delay_s(0.05),
+                 "source": g.source, "fit_pct": g.fit_pct, "taps": int(g.taps.shape[1]), "dead_time_s": g.delay_s(0.05),
                  "lag_s": g.delay_s(0.5)}}
     return {"plant_seed": plant_seed, "plant": draw_family_plant(plant_seed).to_dict(), "hold": hold,
-            "identification": ident, "runs": runs}
+            "probe_oversampling": probe_oversampling, "identification": ident, "runs": runs}
 
 
 def _figure(run: dict, scenario: str, thesis: bool) -> float:
@@ -129,7 +136,8 @@ def summarise(scenario: str, plants: list) -> dict:
 
 
 def run_family(scenario: str, plant_seeds: list, speeds=FAMILY_SPEEDS, seed: int = 0, jobs: int = 1,
-               progress: bool = True, hold: str = "zoh") -> dict:
+               progress: bool = True, hold: str = "zoh", probe_oversampling: int = 10,
+               zoh_inter_sample: bool = False) -> dict:
     """``scenario`` over ``plant_seeds`` (one worker process per plant, ``jobs`` at a time)."""
     if scenario not in BARS:
         raise FamilyError(f"scenario {scenario!r}: the family runs {tuple(BARS)}")
@@ -138,18 +146,22 @@ def run_family(scenario: str, plant_seeds: list, speeds=FAMILY_SPEEDS, seed: int
     with phase(f"{scenario} over {len(plant_seeds)} family plants", len(plant_seeds), progress, "plants") as bar:
         if jobs <= 1:
             for ps in plant_seeds:
-                results[ps] = run_plant(scenario, ps, speeds, seed, hold)
+                results[ps] = run_plant(scenario, ps, speeds, seed, hold, probe_oversampling, zoh_inter_sample)
                 bar.update(1)
         else:
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-                futures = {pool.submit(run_plant, scenario, ps, tuple(speeds), seed, hold): ps for ps in plant_seeds}
+                futures = {pool.submit(run_plant, scenario, ps, tuple(speeds), seed, hold, probe_oversampling,
+                                       zoh_inter_sample): ps
+                           for ps in plant_seeds}
                 from concurrent.futures import as_completed
                 for f in as_completed(futures):
                     results[futures[f]] = f.result()
                     bar.update(1)
     plants = [results[ps] for ps in plant_seeds]
-    return {"scenario": scenario, "preset": "family", "seed": seed, "hold": hold, "speeds_rpm": list(speeds),
+    return {"scenario": scenario, "preset": "family", "seed": seed, "hold": hold,
+            "probe_oversampling": probe_oversampling, "zoh_inter_sample": zoh_inter_sample,
+            "speeds_rpm": list(speeds),
             "plant_seeds": list(plant_seeds), "plants": plants, "summary": summarise(scenario, plants),
             "note": "controller = LQG + harmonic learning (the project's addition to the thesis); thesis_structure "
                     "= the thesis' LQG alone (no learning, no feedforward)"}

@@ -92,6 +92,13 @@ def parser() -> argparse.ArgumentParser:
                    help="tracking, imbalance, tracking-imbalance in-process: the driver's set-point hold over a period "
                         "(zoh: held, as hardware without interpolation; linear: ramped to the new set-point, one "
                         "period late, as a motion controller interpolates; default zoh)")
+    p.add_argument("--probe-oversampling", type=int, choices=(1, 10), default=10, metavar="N",
+                   help="--preset family: probe readings per period the driver gives the controller (10: at 10 kHz, "
+                        "default; 1: once per period, no sub-period readings: the between-sample behaviour then "
+                        "comes from the identified model, docs/controller/inter-sample.md)")
+    p.add_argument("--zoh-inter-sample", action="store_true",
+                   help="with --probe-oversampling 1: the identified model's ZOH equivalent between the samples "
+                        "(default: none, the targets are met at the samples)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--graph", action="store_true",
                       help="cutting / cutting-imbalance / secondary-loop through the ROS graph, every node in this "

@@ -46,7 +46,8 @@ def _run_family(args, progress: bool) -> int:
     from .family_runs import run_family
     try:
         doc = run_family(args.scenario, args.plant_seed_list, speeds(args), args.seed, args.jobs, progress,
-                         hold=args.hold)
+                         hold=args.hold, probe_oversampling=args.probe_oversampling,
+                         zoh_inter_sample=args.zoh_inter_sample)
     except KeyboardInterrupt:
         print("planer-machine: interrupted", file=sys.stderr)
         return 130

@@ -160,15 +160,19 @@ class Harness:
 
 
 def identify_on_machine(preset: str = "rig", seed: int = 0, rpm: float = 600.0, config: ControllerConfig | None = None,
-                        progress: bool = False, plant_seed: int = 0, hold: str = "zoh"):
+                        progress: bool = False, plant_seed: int = 0, hold: str = "zoh",
+                        oversample: int | None = None, zoh_inter_sample: bool = False):
     """Section 6.5 on the simulated machine: sweep at ``rpm`` (600 = slowest; the thesis' spindle stood
     still), N4SID + PEM, order choice, and the inter-sample model from the probes read at 10 kHz (rig,
-    family); ``hold``: the driver's set-point hold (``plant_sim.machine.HOLDS``), learned from the
-    data like the rest.  Returns the IdentificationResult."""
+    family; ``oversample`` 1: read once per period, the model's own ZOH equivalent instead); ``hold``:
+    the driver's set-point hold (``plant_sim.machine.HOLDS``), learned from the data like the rest.
+    ``zoh_inter_sample``: without sub-period readings, the model's ZOH equivalent between the samples
+    (``SweepConfig.zoh_inter_sample``).  Returns the IdentificationResult."""
     ctl = SpindleController(config or preset_controller_config(preset))
-    h = Harness(preset, rpm, seed, ctl, progress=progress, plant_seed=plant_seed, hold=hold)
-    ctl.start_identification(SweepConfig())
-    h.run(SweepConfig().samples + 5, label="identification")
+    h = Harness(preset, rpm, seed, ctl, oversample=oversample, progress=progress, plant_seed=plant_seed, hold=hold)
+    sweep = SweepConfig(zoh_inter_sample=zoh_inter_sample)
+    ctl.start_identification(sweep)
+    h.run(sweep.samples + 5, label="identification")
     return ctl.finish_identification()
 
 
@@ -205,7 +209,8 @@ def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model:
     ref = reference if reference is not None else table_8_1_reference(rpm)
     cfg = config if config is not None else preset_controller_config(preset)
     if model is None:
-        model = identify_on_machine(preset, seed, progress=progress, plant_seed=plant_seed, hold=hold)
+        model = identify_on_machine(preset, seed, progress=progress, plant_seed=plant_seed, hold=hold,
+                                    oversample=oversample)
     model, grey = _split(model)
     radii = tuple(60.0 + e * 1e-3 for e in ref.runout_um)
     ctl = SpindleController(cfg, model, grey)
@@ -235,18 +240,21 @@ def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model:
 def run_imbalance(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model: StateSpaceModel | None = None,
                   config: ControllerConfig | None = None, imbalance=None, settle_s: float = 1.5,
                   measure_revs: int = 20, progress: bool = False, keep_record: bool = False,
-                  thesis_config: ControllerConfig | None = None, plant_seed: int = 0, hold: str = "zoh"):
-    """Table 8.3: 735 g mm, zero reference: uncontrolled vs feedback only vs hybrid (thesis) vs ours."""
+                  thesis_config: ControllerConfig | None = None, plant_seed: int = 0, hold: str = "zoh",
+                  oversample: int | None = None):
+    """Table 8.3: 735 g mm, zero reference: uncontrolled vs feedback only vs hybrid (thesis) vs ours
+    (``oversample`` as ``run_tracking``)."""
     cfg = config if config is not None else preset_controller_config(preset)
     tcfg = thesis_config if thesis_config is not None else preset_controller_config(preset, thesis=True)
     if model is None:
-        model = identify_on_machine(preset, seed, progress=progress, plant_seed=plant_seed, hold=hold)
+        model = identify_on_machine(preset, seed, progress=progress, plant_seed=plant_seed, hold=hold,
+                                    oversample=oversample)
     model, grey = _split(model)
     masses = imbalance if imbalance is not None else IMBALANCE_735()
     out = {"rpm": rpm, "preset": preset, "seed": seed, "imbalance_g_mm": sum(m.moment_g_mm for m in masses),
            "model_order": model.order, "model_fit_pct": model.fit_pct}
     # 1) uncontrolled, also the thesis' predetermination of X and theta_a (section 7.4, probes + encoder)
-    h = Harness(preset, rpm, seed, None, progress=progress, plant_seed=plant_seed, hold=hold)
+    h = Harness(preset, rpm, seed, None, oversample=oversample, progress=progress, plant_seed=plant_seed, hold=hold)
     h.machine.set_added_imbalance(masses)
     h.run_seconds(0.3)
     n = int(math.ceil(20 * h.periods_per_rev()))
@@ -302,10 +310,10 @@ def run_imbalance(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model
 def run_tracking_imbalance(rpm: float = 1000.0, preset: str = "rig", seed: int = 0, model=None, config=None,
                            settle_s: float = 1.5, measure_revs: int = 20, progress: bool = False,
                            keep_record: bool = False, plant_seed: int = 0, label: str | None = None,
-                           hold: str = "zoh"):
+                           hold: str = "zoh", oversample: int | None = None):
     """Table 8.5: the Table 8.1 pulse train with the 735 g mm imbalance attached."""
     out = run_tracking(rpm, preset, seed, model, config, IMBALANCE_735(), None, settle_s, measure_revs, progress,
-                       keep_record, plant_seed=plant_seed, label=label or f"tracking-imbalance {rpm:g} rpm",
+                       keep_record, oversample, plant_seed=plant_seed, label=label or f"tracking-imbalance {rpm:g} rpm",
                        hold=hold)
     out["imbalance_g_mm"] = 735.0
     return out

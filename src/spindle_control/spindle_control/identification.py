@@ -9,7 +9,8 @@ model is returned balanced with F = B (process noise of eq. 7.18 as an input dis
 output-error fit has no noise model).  When the driver oversampled its probes during the sweep,
 the inter-sample model (``inter_sample.py``, one FIR per instant within the period) is fitted on
 the same record and kept only if its fit is within 2 % of the black-box model's; without them
-what happens between the samples is not observable and no inter-sample model is made.
+no inter-sample model is made, or with ``SweepConfig.zoh_inter_sample`` the identified model's
+own ZOH equivalent stands in (``zoh_equivalent.py``: what the samples cannot show, it cannot either).
 The procedure, the sweep's aliasing and the thesis' sweep-duration inconsistency:
 docs/controller/identification.md.
 """
@@ -24,6 +25,7 @@ from .inter_sample import InterSampleModel, fit_inter_sample_model
 from .plant_model import IdentificationError, StateSpaceModel
 from .subspace import balanced_realisation, fit_pct, n4sid, nuisance_basis, refine_pem, remove_nuisance
 from .sweep import SweepConfig
+from .zoh_equivalent import zoh_inter_sample_model
 
 __all__ = ["IdentificationResult", "identify", "choose_order", "GREY_BOX_TOLERANCE_PCT"]
 
@@ -101,9 +103,18 @@ def identify(u_v, y_um, config: SweepConfig = SweepConfig(), spindle_hz: float |
     notes = [f"order {o}: validation fit {fits[o]:.2f} % (N4SID alone {fits_n4[o]:.2f} %, without removing "
              f"drift/spindle vibration {fits_raw[o]:.2f} %)" for o in config.orders]
     grey = None
-    if inter_sample and y_sub_um is None:
+    if inter_sample and y_sub_um is None and not config.zoh_inter_sample:
         notes.append("no inter-sample model: the probes were read once per period, and samples at the control "
                      "rate do not show what happens between them (the targets are met at the samples)")
+    elif inter_sample and y_sub_um is None:
+        try:
+            grey = zoh_inter_sample_model(model)
+            notes.append(f"inter-sample model: the identified model's ZOH equivalent ({grey.taps.shape[1]} taps; the "
+                         "probes were read once per period, so modes above the Nyquist frequency and a dead time "
+                         "within the period are not seen)")
+        except IdentificationError as err:
+            notes.append(f"no inter-sample model: the probes were read once per period and the model has no ZOH "
+                         f"equivalent ({err}); the targets are met at the samples")
     elif inter_sample:
         try:
             grey = fit_inter_sample_model(u, y_sub_um, ts, spindle_hz)

@@ -28,7 +28,9 @@ import numpy as np
 from .plant_model import IdentificationError
 from .subspace import nuisance_basis
 
-__all__ = ["InterSampleModel", "fit_inter_sample_model", "FIR_TAPS"]
+__all__ = ["InterSampleModel", "fit_inter_sample_model", "FIR_TAPS", "PROBE_SOURCE"]
+
+PROBE_SOURCE = "sub-period probe readings"
 
 # FIR lengths tried [periods]; the validation fit chooses (80 ms: a 350 Hz mode with damping 0.05 has
 # decayed to 2e-4; a short FIR has less estimation noise where the plant settles sooner)
@@ -50,12 +52,16 @@ class InterSampleModel:
         Validation fit (second half of the sweep), mean over the phases.
     fit_pct_by_phase : tuple
         The same per phase tau_1 .. tau_M.
+    source : str
+        Where the taps come from: ``PROBE_SOURCE`` (fitted to sub-period probe readings) or the
+        identified model's ZOH equivalent (``zoh_equivalent.MODEL_SOURCE``).
     """
 
     taps: np.ndarray
     sample_period_s: float = 1e-3
     fit_pct: float = math.nan
     fit_pct_by_phase: tuple = field(default=())
+    source: str = PROBE_SOURCE
 
     def __post_init__(self):
         g = np.asarray(self.taps, dtype=float)
@@ -173,14 +179,15 @@ class InterSampleModel:
     def to_dict(self) -> dict:
         return {"taps_um_per_v": self.taps.tolist(), "sample_period_s": self.sample_period_s,
                 "fit_pct": None if not math.isfinite(self.fit_pct) else self.fit_pct,
-                "fit_pct_by_phase": list(self.fit_pct_by_phase)}
+                "fit_pct_by_phase": list(self.fit_pct_by_phase), "source": self.source}
 
     @classmethod
     def from_dict(cls, d: dict) -> "InterSampleModel":
         try:
             fit = d.get("fit_pct")
             return cls(np.asarray(d["taps_um_per_v"], dtype=float), float(d.get("sample_period_s", 1e-3)),
-                       math.nan if fit is None else float(fit), tuple(float(v) for v in d.get("fit_pct_by_phase", ())))
+                       math.nan if fit is None else float(fit), tuple(float(v) for v in d.get("fit_pct_by_phase", ())),
+                       str(d.get("source", PROBE_SOURCE)))
         except (KeyError, TypeError, ValueError) as err:
             raise IdentificationError(f"inter-sample model record is malformed (expected taps_um_per_v, "
                                       f"the lifted FIR of a probe-oversampled sweep): {err}") from err

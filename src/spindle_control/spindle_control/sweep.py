@@ -28,6 +28,7 @@ class SweepConfig:
     sample_period_s: float = 1e-3
     orders: tuple = (2, 4, 6)
     order_gain_pct: float = 1.0
+    zoh_inter_sample: bool = False     # no sub-period readings: the model's ZOH equivalent between the samples
 
     def __post_init__(self):
         def bad(name, expected):

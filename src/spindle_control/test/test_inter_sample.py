@@ -6,10 +6,11 @@ import pytest
 from scipy.linalg import expm
 
 from spindle_control.identification import identify
-from spindle_control.inter_sample import InterSampleModel, fit_inter_sample_model
+from spindle_control.inter_sample import PROBE_SOURCE, InterSampleModel, fit_inter_sample_model
 from spindle_control.plant_model import IdentificationError
 from spindle_control.sweep import SweepConfig, sweep_voltage_v
 from spindle_control.sweep_recorder import SweepRecorder
+from spindle_control.zoh_equivalent import MODEL_SOURCE
 
 pytestmark = pytest.mark.scenario
 
@@ -93,15 +94,18 @@ def test_interpolation_between_the_probe_instants_matches_the_continuous_respons
     assert np.max(np.abs(got - want)) < 0.03 * np.max(np.abs(want))
 
 
-def test_identify_without_probe_oversampling_makes_no_inter_sample_model():
+def test_identify_without_probe_oversampling_none_or_the_models_zoh_equivalent():
     plant = _plant()
     u = sweep_voltage_v(SweepConfig())
     ys = _simulate(plant, u, noise_um=0.05)
     res = identify(u, ys[:, -1], SweepConfig())
-    assert res.inter_sample is None
-    assert any("no inter-sample model" in n for n in res.notes)
+    assert res.inter_sample is None and any("no inter-sample model" in n for n in res.notes)
+    res = identify(u, ys[:, -1], SweepConfig(zoh_inter_sample=True))
+    assert res.inter_sample is not None and res.inter_sample.source == MODEL_SOURCE
+    assert any("ZOH equivalent" in n for n in res.notes)
     res = identify(u, ys[:, -1], SweepConfig(), y_sub_um=ys)
     assert res.inter_sample is not None and res.inter_sample.fit_pct >= res.model.fit_pct - 2.0
+    assert res.inter_sample.source == PROBE_SOURCE
 
 
 def test_recorder_keeps_sub_samples_and_drops_a_missing_first_row():
