@@ -17,6 +17,8 @@ then the output limits, and the compensator's time update with the voltage actua
   When the sample carries the probe readings within its period (``y_sub``), the error is
   demodulated at each of those M instants and averaged instead: the images at h w + n 2 pi / Ts
   then cancel exactly (n not a multiple of M), from measurements rather than from the model.
+  Without the inter-sample model the learned band is narrowed (``band_config``): the hold's
+  images of harmonics near the Nyquist frequency move the spindle between the samples unseen.
 * Online estimates: the uncontrolled-equivalent once-per-revolution vibration (probe minus what
   the model says the applied voltage did) for the imbalance, the residual vibration, and the rms
   tracking error over the last revolution (cutterhead, x 1.26).
@@ -27,6 +29,7 @@ then the output limits, and the compensator's time update with the voltage actua
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from planer_tools.machine_facts import TWO_PI
@@ -46,6 +49,7 @@ __all__ = ["ControlLaw"]
 # samples ahead (docs/controller/horizon.md).  The learning then waits a revolution after the last such
 # period: its error was caused by voltages it did not choose, and learning from it winds it up.
 APPLIED_DEPARTURE_V = 1.0
+BLIND_MIN_HARMONICS = 2      # without an inter-sample model: learn at least this many harmonics
 
 
 class ControlLaw:
@@ -114,6 +118,23 @@ class ControlLaw:
     def harmonics(self) -> int:
         return self.learning.harmonics if self.learning is not None else 0
 
+    def band_config(self, config: ControllerConfig, rpm: float) -> ControllerConfig:
+        """``config`` with the learned band narrowed when there is no inter-sample model.
+
+        Without one the targets are met at the samples, and the hold's images of a harmonic at f
+        (at 1/Ts - f, 1/Ts + f, ..., with 1/h of its size) move the spindle between them in a way no
+        1 kHz sample shows; the nearer f is to the Nyquist frequency, the nearer and larger its first
+        image (a mode near 500 Hz, on either side, is where the family's first modes lie).  So the
+        learning keeps to ``blind_nyquist_fraction`` of the Nyquist frequency, and to at least
+        ``BLIND_MIN_HARMONICS`` harmonics (the constant and two harmonics pass through four knife
+        constraints, eq. 7.4).
+        """
+        if self.inter_sample is not None and config.inter_sample_correction:
+            return config
+        need = BLIND_MIN_HARMONICS * 2.0 * self._ts * rpm / 60.0 + 1e-9      # fraction giving that many harmonics
+        frac = min(config.learning_nyquist_fraction, max(config.blind_nyquist_fraction, need))
+        return config if frac == config.learning_nyquist_fraction else replace(config, learning_nyquist_fraction=frac)
+
     def set_speed(self, rpm: float) -> None:
         """Speed design, learning (keeping what was learned) and estimators for ``rpm``."""
         old = self.learning
@@ -122,7 +143,8 @@ class ControlLaw:
             h = harmonic_count(rpm, self._ts, self.config.max_harmonics, self.config.learning_nyquist_fraction)
             self.alias_taps = grey.alias_fir(TWO_PI * rpm / 60.0 * np.arange(1, h + 1), ALIAS_TAPS)
             self._alias_rev[:] = self.alias_taps[::-1]
-        self.speed = sp = SpeedDesign(self.gains, self.config, rpm, self.lag_s, grey, self.alias_taps)
+        self.speed = sp = SpeedDesign(self.gains, self.band_config(self.config, rpm), rpm, self.lag_s, grey,
+                                      self.alias_taps)
         self.learning = HarmonicLearning(sp.closed_loop_response, sp.learning_step, self.config.learning_leak)
         if old is not None and old.harmonics and self.learning.harmonics:
             k = min(old.harmonics, self.learning.harmonics)
@@ -148,7 +170,7 @@ class ControlLaw:
         cur = self.speed
         if cur is None or self.gains is None:
             return None
-        speed = SpeedDesign(self.gains, config, cur.rpm, self.lag_s, None, self.alias_taps)
+        speed = SpeedDesign(self.gains, self.band_config(config, cur.rpm), cur.rpm, self.lag_s, None, self.alias_taps)
         speed.kernel_taus_s, speed.kernel = cur.kernel_taus_s, cur.kernel   # unchanged by the gain
         return speed
 

@@ -61,6 +61,7 @@ class ControllerConfig:
     learning_gain: float = 0.1
     learning_leak: float = 1e-5
     learning_nyquist_fraction: float = 0.95
+    blind_nyquist_fraction: float = 0.3  # no inter-sample model: harmonics up to this fraction (at least 2)
     inter_sample_correction: bool = True
     knife_trim_gain: float = 1.0         # knife-point trim, confirmed batches (reference_schedule); 0 = off
     max_harmonics: int = 60
@@ -109,6 +110,8 @@ class ControllerConfig:
                                         "0 <= value <= 1 (fraction of a significant knife-point error trimmed)")
         if not (finite_number(self.learning_nyquist_fraction) and 0 < self.learning_nyquist_fraction <= 1):
             raise ControllerConfigError("learning_nyquist_fraction", self.learning_nyquist_fraction, "0 < value <= 1")
+        if not (finite_number(self.blind_nyquist_fraction) and 0 < self.blind_nyquist_fraction <= 1):
+            raise ControllerConfigError("blind_nyquist_fraction", self.blind_nyquist_fraction, "0 < value <= 1")
         if not (isinstance(self.max_harmonics, int) and 0 <= self.max_harmonics <= 200):
             raise ControllerConfigError("max_harmonics", self.max_harmonics, "an integer 0..200")
         if not (finite_number(self.voltage_limit_v) and 0 < self.voltage_limit_v <= 150):

@@ -92,3 +92,25 @@ def test_source_survives_the_record():
     g = zoh_inter_sample_model(_discrete(ac, bc, c), M)
     back = InterSampleModel.from_dict(g.to_dict())
     assert back.source == MODEL_SOURCE and np.array_equal(back.taps, g.taps)
+
+
+def _appendix_b():
+    from planer_tools import thesis_reference
+    t = thesis_reference.table("appendix_b_model")
+    return StateSpaceModel(t["A"], t["B"], t["C"], t["F"], t["Ts_s"], source="Appendix B")
+
+
+@pytest.mark.parametrize("rpm, blind, full", [(2000.0, 4, 14), (3000.0, 3, 9), (4000.0, 2, 7), (5000.0, 2, 5)])
+def test_without_an_inter_sample_model_the_learned_band_is_narrowed(rpm, blind, full):
+    from spindle_control.controller import SpindleController
+    from spindle_control.controller_config import ControllerConfig
+    model = _appendix_b()
+    ctl = SpindleController(ControllerConfig(), model)
+    ctl.law.set_speed(rpm)
+    assert ctl.law.harmonics == blind                      # 0.3 x Nyquist, at least 2
+    ctl = SpindleController(ControllerConfig(), model, zoh_inter_sample_model(model))
+    ctl.law.set_speed(rpm)
+    assert ctl.law.harmonics == full                       # 0.95 x Nyquist
+    ctl = SpindleController(ControllerConfig(blind_nyquist_fraction=1.0), model)
+    ctl.law.set_speed(rpm)
+    assert ctl.law.harmonics == full                       # never beyond learning_nyquist_fraction
