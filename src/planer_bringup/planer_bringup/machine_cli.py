@@ -83,6 +83,10 @@ def main(argv=None) -> int:
         print(f"planer-machine: {problem}", file=sys.stderr)
         return 2
     progress = not args.quiet
+    if (args.probe_oversampling != 10 or args.zoh_inter_sample) and args.plant_seeds is None:
+        print("planer-machine: --probe-oversampling / --zoh-inter-sample: with --preset family --plant-seeds only "
+              "(e.g. --plant-seeds 7)", file=sys.stderr)
+        return 2
     if args.plant_seeds is not None:
         return _run_family(args, progress)
     try:

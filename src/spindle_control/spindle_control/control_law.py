@@ -125,7 +125,7 @@ class ControlLaw:
         (at 1/Ts - f, 1/Ts + f, ..., with 1/h of its size) move the spindle between them in a way no
         1 kHz sample shows; the nearer f is to the Nyquist frequency, the nearer and larger its first
         image (a mode near 500 Hz, on either side, is where the family's first modes lie).  So the
-        learning keeps to ``blind_nyquist_fraction`` of the Nyquist frequency, and to at least
+        learning keeps to ``blind_nyquist_fraction`` (0.2) of the Nyquist frequency, and to at least
         ``BLIND_MIN_HARMONICS`` harmonics (the constant and two harmonics pass through four knife
         constraints, eq. 7.4).
         """

@@ -100,14 +100,14 @@ def _appendix_b():
     return StateSpaceModel(t["A"], t["B"], t["C"], t["F"], t["Ts_s"], source="Appendix B")
 
 
-@pytest.mark.parametrize("rpm, blind, full", [(2000.0, 4, 14), (3000.0, 3, 9), (4000.0, 2, 7), (5000.0, 2, 5)])
+@pytest.mark.parametrize("rpm, blind, full", [(2000.0, 3, 14), (3000.0, 2, 9), (4000.0, 2, 7), (5000.0, 2, 5)])
 def test_without_an_inter_sample_model_the_learned_band_is_narrowed(rpm, blind, full):
     from spindle_control.controller import SpindleController
     from spindle_control.controller_config import ControllerConfig
     model = _appendix_b()
     ctl = SpindleController(ControllerConfig(), model)
     ctl.law.set_speed(rpm)
-    assert ctl.law.harmonics == blind                      # 0.3 x Nyquist, at least 2
+    assert ctl.law.harmonics == blind                      # 0.2 x Nyquist, at least 2
     ctl = SpindleController(ControllerConfig(), model, zoh_inter_sample_model(model))
     ctl.law.set_speed(rpm)
     assert ctl.law.harmonics == full                       # 0.95 x Nyquist
