@@ -78,7 +78,9 @@ class Harness:
     def __init__(self, preset: str = "rig", rpm: float = 3000.0, seed: int = 0,
                  controller: SpindleController | None = None, knife_counts=TABLE_8_7_KNIFE_COUNTS,
                  knife_radii_mm=None, progress: bool = False, plant_overrides: dict | None = None,
-                 plant_seed: int = 0, hold: str = "zoh"):
+                 plant_seed: int = 0, hold: str = "zoh", oversample: int | None = None):
+        """``oversample``: probe readings per period in each sample (None: one per integration sub-step, as
+        spindle_plant's default; 1: none, the driver that reads its probes once per period)."""
         SimulatedSpindle, SpindleConfig, _ = _plant()
         from plant_sim.simulator_interface import SimulatorInterface
         kw = dict(preset=preset, rpm=rpm, knife_count=len(knife_counts), knife_angles_counts=tuple(knife_counts),
@@ -89,8 +91,8 @@ class Harness:
             kw["hold"] = hold
         kw.update(plant_overrides or {})
         self.machine = SimulatedSpindle(SpindleConfig(**kw), seed=seed)
-        # as spindle_plant's default probe_oversampling: a probe reading at every integration sub-step
-        self.hardware = SimulatorInterface(self.machine, probe_oversampling=self.machine.truth_substeps)
+        n = self.machine.truth_substeps if oversample is None else int(oversample)
+        self.hardware = SimulatorInterface(self.machine, probe_oversampling=n)
         self.loop = LockStep(self.hardware)
         self.controller = controller
         self.progress = progress
@@ -170,8 +172,9 @@ def _settle_and_measure(h: Harness, settle_s: float, measure_revs: int, label: s
 def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model: StateSpaceModel | None = None,
                  config: ControllerConfig | None = None, imbalance=None, reference: RunoutReference | None = None,
                  settle_s: float = 1.5, measure_revs: int = 20, progress: bool = False, keep_record: bool = False,
-                 plant_seed: int = 0, label: str | None = None, hold: str = "zoh"):
-    """Table 8.1 pulse trains (6, 8, 5, 0 um at knives 60/560/1060/1560 counts) tracked at ``rpm``."""
+                 plant_seed: int = 0, label: str | None = None, hold: str = "zoh", oversample: int | None = None):
+    """Table 8.1 pulse trains (6, 8, 5, 0 um at knives 60/560/1060/1560 counts) tracked at ``rpm``
+    (``oversample``: probe readings per period, as ``Harness``)."""
     ref = reference if reference is not None else table_8_1_reference(rpm)
     cfg = config if config is not None else preset_controller_config(preset)
     if model is None:
@@ -181,7 +184,7 @@ def run_tracking(rpm: float = 3000.0, preset: str = "rig", seed: int = 0, model:
     radii = tuple(60.0 + e * 1e-3 for e in ref.runout_um)
     ctl = SpindleController(cfg, model, grey)
     h = Harness(preset, rpm, seed, ctl, ref.knife_position_counts, radii, progress=progress, plant_seed=plant_seed,
-                hold=hold)
+                hold=hold, oversample=oversample)
     if imbalance:
         h.machine.set_added_imbalance(imbalance)
     h.run(5)
@@ -279,8 +282,8 @@ def run_tracking_imbalance(rpm: float = 1000.0, preset: str = "rig", seed: int =
                            hold: str = "zoh", oversample: int | None = None):
     """Table 8.5: the Table 8.1 pulse train with the 735 g mm imbalance attached."""
     out = run_tracking(rpm, preset, seed, model, config, IMBALANCE_735(), None, settle_s, measure_revs, progress,
-                       keep_record, oversample, plant_seed=plant_seed, label=label or f"tracking-imbalance {rpm:g} rpm",
-                       hold=hold)
+                       keep_record, plant_seed=plant_seed, label=label or f"tracking-imbalance {rpm:g} rpm",
+                       hold=hold, oversample=oversample)
     out["imbalance_g_mm"] = 735.0
     return out
 
