@@ -59,11 +59,14 @@ def _pulses(out: dict) -> list:
 
 
 def run_plant(scenario: str, plant_seed: int, speeds=FAMILY_SPEEDS, seed: int = 0, hold: str = "zoh",
-              probe_oversampling: int = 10, zoh_inter_sample: bool = False) -> dict:
+              probe_oversampling: int = 10, zoh_inter_sample: bool = False,
+              blind_nyquist_fraction: float | None = None) -> dict:
     """One family plant: identification, then ``scenario`` at each speed with both controllers;
     ``hold``: the driver's set-point hold (``plant_sim.machine.HOLDS``); ``probe_oversampling``: probe
     readings per period the driver gives (10: at 10 kHz; 1: once per period, no sub-period readings);
-    ``zoh_inter_sample``: without them, the identified model's ZOH equivalent between the samples."""
+    ``zoh_inter_sample``: without them, the identified model's ZOH equivalent between the samples;
+    ``blind_nyquist_fraction``: the controller's learned band without an inter-sample model (None: its
+    default, the full band)."""
     from plant_sim.family import draw_family_plant
     from . import scenarios as sc
     if probe_oversampling not in PROBE_OVERSAMPLING:
@@ -71,10 +74,12 @@ def run_plant(scenario: str, plant_seed: int, speeds=FAMILY_SPEEDS, seed: int = 
     kw = {"plant_seed": plant_seed, "hold": hold, "oversample": probe_oversampling}
     res = sc.identify_on_machine("family", seed, zoh_inter_sample=zoh_inter_sample, **kw)
     thesis_cfg = replace(sc.preset_controller_config("family", thesis=True), learning=False, feedforward=False)
+    cfg = sc.preset_controller_config("family", **({} if blind_nyquist_fraction is None else
+                                                   {"blind_nyquist_fraction": blind_nyquist_fraction}))
     runs = []
     for rpm in speeds:
         if scenario == "imbalance":
-            o = sc.run_imbalance(rpm, "family", seed, res, **kw)
+            o = sc.run_imbalance(rpm, "family", seed, res, cfg, **kw)
             runs.append({"rpm": rpm, "reduction_pct": o["reduction_pct"],
                          "uncontrolled_amplitude_um": o["uncontrolled_amplitude_um"],
                          "controlled_amplitude_um": o["controlled_amplitude_um"],
@@ -85,7 +90,7 @@ def run_plant(scenario: str, plant_seed: int, speeds=FAMILY_SPEEDS, seed: int = 
                                                 "amplitude_um": o["hybrid_feedforward_amplitude_um"]}})
             continue
         run = sc.run_tracking if scenario == "tracking" else sc.run_tracking_imbalance
-        o = run(rpm, "family", seed, res, **kw)
+        o = run(rpm, "family", seed, res, cfg, **kw)
         t = run(rpm, "family", seed, res, thesis_cfg, **kw)
         runs.append({"rpm": rpm, "average_error_pct": o["average_error_pct"], "efficiency_pct": o["efficiency_pct"],
                      "pulses": _pulses(o), "saturation_count": o["saturation_count"],
@@ -137,7 +142,7 @@ def summarise(scenario: str, plants: list) -> dict:
 
 def run_family(scenario: str, plant_seeds: list, speeds=FAMILY_SPEEDS, seed: int = 0, jobs: int = 1,
                progress: bool = True, hold: str = "zoh", probe_oversampling: int = 10,
-               zoh_inter_sample: bool = False) -> dict:
+               zoh_inter_sample: bool = False, blind_nyquist_fraction: float | None = None) -> dict:
     """``scenario`` over ``plant_seeds`` (one worker process per plant, ``jobs`` at a time)."""
     if scenario not in BARS:
         raise FamilyError(f"scenario {scenario!r}: the family runs {tuple(BARS)}")
@@ -146,13 +151,14 @@ def run_family(scenario: str, plant_seeds: list, speeds=FAMILY_SPEEDS, seed: int
     with phase(f"{scenario} over {len(plant_seeds)} family plants", len(plant_seeds), progress, "plants") as bar:
         if jobs <= 1:
             for ps in plant_seeds:
-                results[ps] = run_plant(scenario, ps, speeds, seed, hold, probe_oversampling, zoh_inter_sample)
+                results[ps] = run_plant(scenario, ps, speeds, seed, hold, probe_oversampling, zoh_inter_sample,
+                                        blind_nyquist_fraction)
                 bar.update(1)
         else:
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
                 futures = {pool.submit(run_plant, scenario, ps, tuple(speeds), seed, hold, probe_oversampling,
-                                       zoh_inter_sample): ps
+                                       zoh_inter_sample, blind_nyquist_fraction): ps
                            for ps in plant_seeds}
                 from concurrent.futures import as_completed
                 for f in as_completed(futures):
@@ -161,6 +167,7 @@ def run_family(scenario: str, plant_seeds: list, speeds=FAMILY_SPEEDS, seed: int
     plants = [results[ps] for ps in plant_seeds]
     return {"scenario": scenario, "preset": "family", "seed": seed, "hold": hold,
             "probe_oversampling": probe_oversampling, "zoh_inter_sample": zoh_inter_sample,
+            "blind_nyquist_fraction": blind_nyquist_fraction,
             "speeds_rpm": list(speeds),
             "plant_seeds": list(plant_seeds), "plants": plants, "summary": summarise(scenario, plants),
             "note": "controller = LQG + harmonic learning (the project's addition to the thesis); thesis_structure "

@@ -97,6 +97,10 @@ def parser() -> argparse.ArgumentParser:
                    help="--preset family: probe readings per period the driver gives the controller (10: at 10 kHz, "
                         "default; 1: once per period, no sub-period readings: the between-sample behaviour then "
                         "comes from the identified model, docs/controller/inter-sample.md)")
+    p.add_argument("--blind-nyquist-fraction", type=float, default=None, metavar="F",
+                   help="--preset family: without an inter-sample model the controller learns harmonics up to F x "
+                        "the Nyquist frequency only (at least 2; 0.2 in docs/controller/inter-sample.md; default: "
+                        "the full band)")
     p.add_argument("--zoh-inter-sample", action="store_true",
                    help="with --probe-oversampling 1: the identified model's ZOH equivalent between the samples "
                         "(default: none, the targets are met at the samples)")

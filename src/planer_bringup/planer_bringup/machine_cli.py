@@ -49,7 +49,7 @@ def _run_family(args, progress: bool) -> int:
     try:
         doc = run_family(args.scenario, args.plant_seed_list, speeds(args), args.seed, args.jobs, progress,
                          hold=args.hold, probe_oversampling=args.probe_oversampling,
-                         zoh_inter_sample=args.zoh_inter_sample)
+                         zoh_inter_sample=args.zoh_inter_sample, blind_nyquist_fraction=args.blind_nyquist_fraction)
     except KeyboardInterrupt:
         print("planer-machine: interrupted", file=sys.stderr)
         return 130
@@ -85,8 +85,10 @@ def main(argv=None) -> int:
         print(f"planer-machine: {problem}", file=sys.stderr)
         return 2
     progress = not args.quiet
-    if (args.probe_oversampling != 10 or args.zoh_inter_sample) and args.plant_seeds is None:
-        print("planer-machine: --probe-oversampling / --zoh-inter-sample: with --preset family --plant-seeds only "
+    if (args.probe_oversampling != 10 or args.zoh_inter_sample or args.blind_nyquist_fraction is not None) \
+            and args.plant_seeds is None:
+        print("planer-machine: --probe-oversampling / --zoh-inter-sample / --blind-nyquist-fraction: with --preset "
+              "family --plant-seeds only "
               "(e.g. --plant-seeds 7)", file=sys.stderr)
         return 2
     if args.plant_seeds is not None:

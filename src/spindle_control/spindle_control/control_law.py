@@ -125,9 +125,11 @@ class ControlLaw:
         (at 1/Ts - f, 1/Ts + f, ..., with 1/h of its size) move the spindle between them in a way no
         1 kHz sample shows; the nearer f is to the Nyquist frequency, the nearer and larger its first
         image (a mode near 500 Hz, on either side, is where the family's first modes lie).  So the
-        learning keeps to ``blind_nyquist_fraction`` (0.2) of the Nyquist frequency, and to at least
-        ``BLIND_MIN_HARMONICS`` harmonics (the constant and two harmonics pass through four knife
-        constraints, eq. 7.4).
+        learning can keep to ``blind_nyquist_fraction`` of the Nyquist frequency (0.2 on the family's
+        plants, docs/controller/inter-sample.md), and to at least ``BLIND_MIN_HARMONICS`` harmonics (the
+        constant and two harmonics pass through four knife constraints, eq. 7.4).  Off by default (1.0):
+        on the rig without readings the full band tracks the knives better (1.13 against 1.23 % at 3000
+        rpm) and the samples far better (status rms 0.38 against 3.2 um).
         """
         if self.inter_sample is not None and config.inter_sample_correction:
             return config

@@ -61,7 +61,7 @@ class ControllerConfig:
     learning_gain: float = 0.1
     learning_leak: float = 1e-5
     learning_nyquist_fraction: float = 0.95
-    blind_nyquist_fraction: float = 0.2  # no inter-sample model: harmonics up to this fraction (at least 2)
+    blind_nyquist_fraction: float = 1.0  # no inter-sample model: harmonics up to this fraction (at least 2; 1 = off)
     inter_sample_correction: bool = True
     knife_trim_gain: float = 1.0         # knife-point trim, confirmed batches (reference_schedule); 0 = off
     max_harmonics: int = 60

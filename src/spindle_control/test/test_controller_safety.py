@@ -264,7 +264,7 @@ def test_losing_the_index_stops_tracking_until_it_is_seen_again():
 def test_prepare_speed_precomputes_and_rejects_nonsense():
     ctl = controller()
     ctl.prepare_speed(3000.0)
-    assert ctl.status().harmonics == 2        # no inter-sample model: 0.2 x Nyquist, at least 2 (band_config)
+    assert ctl.status().harmonics == 9        # the full band (no narrowing without a blind_nyquist_fraction)
     with pytest.raises(ValueError):
         ctl.prepare_speed(math.nan)
 

@@ -101,16 +101,16 @@ def _appendix_b():
 
 
 @pytest.mark.parametrize("rpm, blind, full", [(2000.0, 3, 14), (3000.0, 2, 9), (4000.0, 2, 7), (5000.0, 2, 5)])
-def test_without_an_inter_sample_model_the_learned_band_is_narrowed(rpm, blind, full):
+def test_without_an_inter_sample_model_the_learned_band_is_narrowed_on_request(rpm, blind, full):
     from spindle_control.controller import SpindleController
     from spindle_control.controller_config import ControllerConfig
     model = _appendix_b()
-    ctl = SpindleController(ControllerConfig(), model)
+    ctl = SpindleController(ControllerConfig(blind_nyquist_fraction=0.2), model)
     ctl.law.set_speed(rpm)
     assert ctl.law.harmonics == blind                      # 0.2 x Nyquist, at least 2
-    ctl = SpindleController(ControllerConfig(), model, zoh_inter_sample_model(model))
+    ctl = SpindleController(ControllerConfig(blind_nyquist_fraction=0.2), model, zoh_inter_sample_model(model))
     ctl.law.set_speed(rpm)
-    assert ctl.law.harmonics == full                       # 0.95 x Nyquist
-    ctl = SpindleController(ControllerConfig(blind_nyquist_fraction=1.0), model)
+    assert ctl.law.harmonics == full                       # with an inter-sample model: 0.95 x Nyquist
+    ctl = SpindleController(ControllerConfig(), model)
     ctl.law.set_speed(rpm)
-    assert ctl.law.harmonics == full                       # never beyond learning_nyquist_fraction
+    assert ctl.law.harmonics == full                       # the default: the full band
