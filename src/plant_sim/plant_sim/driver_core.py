@@ -309,6 +309,9 @@ class DriverCore:
         due = int((now - self._t0) / self.period_s + 0.5)   # nearest: timer jitter of +-T/2 is not lateness
         behind = due - self.sample_index
         while self.sample_index < due:
+            if self.config.max_samples and self.samples_published >= self.config.max_samples:
+                self.finished = True          # a catch-up never closes a period past the last sample
+                break
             self.close_period()
             n = self.sample_index
             if due - n >= MAX_BEHIND_PERIODS:
